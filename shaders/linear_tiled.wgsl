@@ -1,0 +1,82 @@
+// Linear layer, workgroup-memory tiled: a 16×16 workgroup computes a 64×64
+// block of y = act(x · wᵀ + bias), staging 64×16 slices of x and w in
+// workgroup memory. Discrete GPUs run this fastest; software adapters pay
+// too much for its barriers (see gpu::kernels::LinearVariant).
+
+struct Params {
+    m: u32,
+    k: u32,
+    n: u32,
+    act: u32,
+    has_bias: u32,
+    x_bstride: u32,
+    w_bstride: u32,
+    y_bstride: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+
+// 64 rows × 4 vec4 (16 floats of K) each.
+var<workgroup> xs: array<vec4<f32>, 256>;
+var<workgroup> ws: array<vec4<f32>, 256>;
+
+// K is a multiple of 4 (vec4 rows); the K tail of the last slice reads zeros.
+@compute @workgroup_size(16, 16, 1)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,
+        @builtin(local_invocation_index) li: u32) {
+    let k4 = p.k / 4u;
+    let xb = wid.z * p.x_bstride / 4u;
+    let wb = wid.z * p.w_bstride / 4u;
+    let row0 = wid.y * 64u;
+    let col0 = wid.x * 64u;
+    // Each invocation stages one vec4 of x and one of w per slice.
+    let lr = li / 4u;
+    let lk = li % 4u;
+    let xrow = min(row0 + lr, p.m - 1u);
+    let wrow = min(col0 + lr, p.n - 1u);
+    var acc: array<array<f32, 4>, 4>;
+    for (var k0 = 0u; k0 < k4; k0 += 4u) {
+        let kk = k0 + lk;
+        var xv = vec4<f32>(0.0);
+        var wv = vec4<f32>(0.0);
+        if (kk < k4) {
+            xv = x[xb + xrow * k4 + kk];
+            wv = w[wb + wrow * k4 + kk];
+        }
+        xs[li] = xv;
+        ws[li] = wv;
+        workgroupBarrier();
+        for (var q = 0u; q < 4u; q++) {
+            var a: array<vec4<f32>, 4>;
+            var b: array<vec4<f32>, 4>;
+            for (var i = 0u; i < 4u; i++) {
+                a[i] = xs[(lid.y + 16u * i) * 4u + q];
+                b[i] = ws[(lid.x + 16u * i) * 4u + q];
+            }
+            for (var i = 0u; i < 4u; i++) {
+                for (var j = 0u; j < 4u; j++) {
+                    acc[i][j] += dot(a[i], b[j]);
+                }
+            }
+        }
+        workgroupBarrier();
+    }
+    let yb = wid.z * p.y_bstride;
+    for (var i = 0u; i < 4u; i++) {
+        let r = row0 + lid.y + 16u * i;
+        for (var j = 0u; j < 4u; j++) {
+            let c = col0 + lid.x + 16u * j;
+            if (r < p.m && c < p.n) {
+                var bv = 0.0;
+                if (p.has_bias == 1u) {
+                    bv = bias[c];
+                }
+                y[yb + r * p.n + c] = activate(p.act, acc[i][j] + bv);
+            }
+        }
+    }
+}

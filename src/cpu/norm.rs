@@ -1,0 +1,16 @@
+//! LayerNorm reference: biased variance, as PyTorch and Keras.
+
+use rayon::prelude::*;
+
+pub fn layernorm(x: &[f32], gamma: &[f32], beta: &[f32], y: &mut [f32], width: usize, eps: f32) {
+    y.par_chunks_mut(width)
+        .zip(x.par_chunks(width))
+        .for_each(|(yr, xr)| {
+            let mean = xr.iter().sum::<f32>() / width as f32;
+            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
+            let inv = 1.0 / (var + eps).sqrt();
+            for i in 0..width {
+                yr[i] = (xr[i] - mean) * inv * gamma[i] + beta[i];
+            }
+        });
+}

@@ -1,0 +1,149 @@
+//! A graph is a model planned for one batch size: values (inputs, constants,
+//! intermediates) and a fixed list of ops over them. Backends turn it into an
+//! executable plan once and run that plan many times.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use crate::ops::{Op, ValueId};
+
+#[derive(Clone, Debug)]
+pub enum ValueKind {
+    /// Written by the caller before each run.
+    Input,
+    /// Weights, uploaded once at plan time.
+    Const(Arc<Vec<f32>>),
+    /// Produced by an op.
+    Temp,
+}
+
+#[derive(Clone, Debug)]
+pub struct Value {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub kind: ValueKind,
+}
+
+impl Value {
+    pub fn len(&self) -> usize {
+        self.shape.iter().product()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct Graph {
+    pub values: Vec<Value>,
+    pub ops: Vec<Op>,
+    /// Inputs by name, in the order they were declared.
+    pub inputs: Vec<(String, ValueId)>,
+    /// Values a caller may read back: the final output and named taps.
+    pub outputs: BTreeMap<String, ValueId>,
+}
+
+impl Graph {
+    pub fn add_value(&mut self, name: impl Into<String>, shape: Vec<usize>, kind: ValueKind) -> ValueId {
+        self.values.push(Value {
+            name: name.into(),
+            shape,
+            kind,
+        });
+        self.values.len() - 1
+    }
+
+    pub fn input(&mut self, name: &str, shape: Vec<usize>) -> ValueId {
+        if let Some((_, id)) = self.inputs.iter().find(|(n, _)| n == name) {
+            return *id;
+        }
+        let id = self.add_value(name, shape, ValueKind::Input);
+        self.inputs.push((name.to_string(), id));
+        id
+    }
+
+    pub fn constant(&mut self, name: impl Into<String>, shape: Vec<usize>, data: Arc<Vec<f32>>) -> ValueId {
+        debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+        self.add_value(name, shape, ValueKind::Const(data))
+    }
+
+    pub fn temp(&mut self, name: impl Into<String>, shape: Vec<usize>) -> ValueId {
+        self.add_value(name, shape, ValueKind::Temp)
+    }
+
+    pub fn push(&mut self, op: Op) -> ValueId {
+        let y = op.output();
+        self.ops.push(op);
+        y
+    }
+
+    pub fn mark_output(&mut self, name: impl Into<String>, id: ValueId) {
+        self.outputs.insert(name.into(), id);
+    }
+
+    pub fn flops(&self) -> u64 {
+        self.ops.iter().map(Op::flops).sum()
+    }
+
+    /// Assigns every intermediate to a reusable slot: a slot is freed after
+    /// the last op that reads its value, unless the value is in `keep`.
+    /// An op's output never shares a slot with its inputs.
+    pub fn allocate(&self, keep: &[ValueId]) -> Allocation {
+        let mut last_use = vec![None::<usize>; self.values.len()];
+        for (i, op) in self.ops.iter().enumerate() {
+            for v in op.inputs() {
+                last_use[v] = Some(i);
+            }
+        }
+        let mut slot_of = vec![None; self.values.len()];
+        let mut slot_len: Vec<usize> = Vec::new();
+        let mut free: Vec<usize> = Vec::new();
+        for (i, op) in self.ops.iter().enumerate() {
+            let y = op.output();
+            if slot_of[y].is_none() && matches!(self.values[y].kind, ValueKind::Temp) {
+                let need = self.values[y].len();
+                // Best fit: the smallest free slot that holds it, else grow the largest.
+                let pick = free
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| slot_len[**s] >= need)
+                    .min_by_key(|(_, s)| slot_len[**s])
+                    .or_else(|| free.iter().enumerate().max_by_key(|(_, s)| slot_len[**s]))
+                    .map(|(fi, _)| fi);
+                let slot = match pick {
+                    Some(fi) => free.swap_remove(fi),
+                    None => {
+                        slot_len.push(0);
+                        slot_len.len() - 1
+                    }
+                };
+                slot_len[slot] = slot_len[slot].max(need);
+                slot_of[y] = Some(slot);
+            }
+            for v in op.inputs() {
+                if last_use[v] == Some(i) && !keep.contains(&v) {
+                    if let Some(s) = slot_of[v] {
+                        if !free.contains(&s) {
+                            free.push(s);
+                        }
+                    }
+                }
+            }
+            // An output nobody reads is dead at once (unless kept).
+            if last_use[y].is_none() && !keep.contains(&y) {
+                if let Some(s) = slot_of[y] {
+                    free.push(s);
+                }
+            }
+        }
+        Allocation { slot_of, slot_len }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Allocation {
+    /// The slot of each intermediate value (None for inputs and constants).
+    pub slot_of: Vec<Option<usize>>,
+    /// Length in f32 of each slot.
+    pub slot_len: Vec<usize>,
+}

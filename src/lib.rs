@@ -1,0 +1,13 @@
+//! vitped: an inference engine for the VIT-Ped pedestrian crossing-intention
+//! models, on any wgpu adapter through hand-written WGSL kernels, with a CPU
+//! reference backend that computes the same op set.
+
+pub mod cpu;
+pub mod error;
+pub mod gpu;
+pub mod graph;
+pub mod ops;
+pub mod rng;
+pub mod tensor;
+
+pub use error::{Error, Result};

@@ -1,0 +1,342 @@
+//! Every WGSL kernel against its CPU twin on seeded random data, at shapes
+//! that fit no tile (1, 7, 33, 197, 393, 1568 tokens; widths 4..192).
+//! Tolerance: max |gpu - cpu| ≤ TOL · max(1, |cpu|).
+
+mod common;
+
+use std::sync::Arc;
+
+use common::{assert_close, run_both};
+use vitped::gpu::LinearVariant;
+use vitped::graph::Graph;
+use vitped::ops::{Activation, CopyPart, Op};
+use vitped::rng::Rng;
+
+const TOL: f32 = 1e-4;
+
+fn data(rng: &mut Rng, n: usize) -> Vec<f32> {
+    rng.vec_uniform(n, 1.0)
+}
+
+fn linear_case(batch: usize, m: usize, k: usize, n: usize, w_shared: bool, act: Activation, variant: LinearVariant) {
+    let mut rng = Rng::new((m * 1000 + k * 10 + n) as u64);
+    let mut g = Graph::default();
+    let x = g.input("x", vec![batch, m, k]);
+    let wn = if w_shared { n * k } else { batch * n * k };
+    let w = g.constant("w", vec![wn], Arc::new(rng.vec_uniform(wn, 0.3)));
+    let b = g.constant("b", vec![n], Arc::new(data(&mut rng, n)));
+    let y = g.temp("y", vec![batch, m, n]);
+    g.push(Op::Linear {
+        x,
+        w,
+        bias: Some(b),
+        y,
+        batch,
+        m,
+        k,
+        n,
+        w_shared,
+        act,
+    });
+    let (cpu, gpu) = run_both(&g, &[data(&mut rng, batch * m * k)], y, Some(variant));
+    assert_close(&gpu, &cpu, TOL, &format!("linear {batch}x{m}x{k}->{n} {act:?} {variant:?}"));
+}
+
+#[test]
+fn linear_blocked_matches_cpu() {
+    for &(m, k, n) in &[(1, 4, 1), (7, 36, 33), (33, 64, 197), (197, 192, 96), (393, 128, 64), (1568, 192, 768)] {
+        linear_case(1, m, k, n, true, Activation::None, LinearVariant::Blocked);
+    }
+    linear_case(1, 33, 96, 7, true, Activation::GeluErf, LinearVariant::Blocked);
+    linear_case(1, 7, 64, 33, true, Activation::GeluTanh, LinearVariant::Blocked);
+}
+
+#[test]
+fn linear_tiled_matches_cpu() {
+    for &(m, k, n) in &[(1, 4, 1), (7, 36, 33), (33, 64, 197), (197, 192, 96), (393, 128, 64), (1568, 192, 768)] {
+        linear_case(1, m, k, n, true, Activation::None, LinearVariant::Tiled);
+    }
+    linear_case(1, 33, 96, 7, true, Activation::GeluErf, LinearVariant::Tiled);
+}
+
+#[test]
+fn linear_odd_width_matches_cpu() {
+    // K not a multiple of 4 takes the scalar kernel whatever the variant.
+    for &(m, k, n) in &[(1, 1, 1), (7, 7, 5), (33, 33, 64), (197, 15, 4)] {
+        linear_case(1, m, k, n, true, Activation::GeluErf, LinearVariant::Blocked);
+    }
+}
+
+#[test]
+fn linear_batched_matches_cpu() {
+    for variant in [LinearVariant::Blocked, LinearVariant::Tiled] {
+        linear_case(3, 33, 36, 7, false, Activation::None, variant);
+        linear_case(4, 7, 64, 33, true, Activation::None, variant);
+        linear_case(3, 7, 5, 9, false, Activation::None, variant);
+    }
+}
+
+fn attention_case(groups: usize, tokens: usize, heads: usize, head_dim: usize, causal: bool) {
+    let mut rng = Rng::new((tokens * 31 + heads) as u64);
+    let d = heads * head_dim;
+    let mut g = Graph::default();
+    let qkv = g.input("qkv", vec![groups, tokens, 3 * d]);
+    let y = g.temp("y", vec![groups, tokens, d]);
+    g.push(Op::Attention {
+        qkv,
+        y,
+        groups,
+        tokens,
+        heads,
+        head_dim,
+        causal,
+    });
+    let input: Vec<f32> = (0..groups * tokens * 3 * d).map(|_| rng.uniform(2.0)).collect();
+    let (cpu, gpu) = run_both(&g, &[input], y, None);
+    assert_close(&gpu, &cpu, TOL, &format!("attention g{groups} n{tokens} h{heads} dh{head_dim} causal={causal}"));
+}
+
+#[test]
+fn attention_matches_cpu() {
+    for &(groups, tokens, heads, dh) in &[(1, 1, 1, 4), (2, 7, 2, 18), (3, 33, 4, 16), (1, 197, 3, 32), (2, 393, 4, 24)] {
+        attention_case(groups, tokens, heads, dh, false);
+        attention_case(groups, tokens, heads, dh, true);
+    }
+    // Odd head widths and the largest the kernel takes.
+    attention_case(2, 7, 1, 2, false);
+    attention_case(1, 33, 1, 128, true);
+}
+
+#[test]
+fn attention_long_sequence_matches_cpu() {
+    // A 224×224×16 clip with 2×16×16 tubelets: 1568 tokens, d 192, 4 heads.
+    attention_case(1, 1568, 4, 48, false);
+}
+
+#[test]
+fn layernorm_matches_cpu() {
+    for &(rows, width) in &[(1, 4), (7, 36), (33, 64), (197, 96), (393, 128), (1568, 192)] {
+        let mut rng = Rng::new(rows as u64);
+        let mut g = Graph::default();
+        let x = g.input("x", vec![rows, width]);
+        let gamma = g.constant("g", vec![width], Arc::new(data(&mut rng, width)));
+        let beta = g.constant("b", vec![width], Arc::new(data(&mut rng, width)));
+        let y = g.temp("y", vec![rows, width]);
+        g.push(Op::LayerNorm {
+            x,
+            gamma,
+            beta,
+            y,
+            rows,
+            width,
+            eps: 1e-6,
+        });
+        let input: Vec<f32> = (0..rows * width).map(|i| rng.uniform(3.0) + (i % 5) as f32).collect();
+        let (cpu, gpu) = run_both(&g, &[input], y, None);
+        assert_close(&gpu, &cpu, TOL, &format!("layernorm {rows}x{width}"));
+    }
+}
+
+#[test]
+fn elementwise_matches_cpu() {
+    for &len in &[1, 7, 33, 197 * 64, 1568 * 192] {
+        let mut rng = Rng::new(len as u64);
+        let a: Vec<f32> = (0..len).map(|_| rng.uniform(8.0)).collect();
+        let b: Vec<f32> = (0..len).map(|_| rng.uniform(8.0)).collect();
+        for kind in 0..4 {
+            let mut g = Graph::default();
+            let x = g.input("a", vec![len]);
+            let z = g.input("b", vec![len]);
+            let y = g.temp("y", vec![len]);
+            g.push(match kind {
+                0 => Op::Gelu { x, y, len, tanh: false },
+                1 => Op::Gelu { x, y, len, tanh: true },
+                2 => Op::Sigmoid { x, y, len },
+                _ => Op::Add { a: x, b: z, y, len },
+            });
+            let (cpu, gpu) = run_both(&g, &[a.clone(), b.clone()], y, None);
+            assert_close(&gpu, &cpu, TOL, &format!("elementwise kind {kind} len {len}"));
+        }
+    }
+}
+
+#[test]
+fn positions_match_cpu() {
+    for &(groups, tokens, width) in &[(1, 1, 4), (2, 7, 36), (3, 33, 64), (1, 197, 96), (2, 393, 128), (1, 1568, 192)] {
+        let mut rng = Rng::new(tokens as u64);
+        for learned in [false, true] {
+            let mut g = Graph::default();
+            let x = g.input("x", vec![groups, tokens, width]);
+            let table = learned.then(|| g.constant("pe", vec![tokens, width], Arc::new(data(&mut rng, tokens * width))));
+            let y = g.temp("y", vec![groups, tokens, width]);
+            g.push(Op::AddPositions {
+                x,
+                table,
+                y,
+                groups,
+                tokens,
+                width,
+            });
+            let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
+            // sin/cos of angles up to 1567 rad: f32 argument rounding alone is ~1e-4.
+            let tol = if learned { TOL } else { 5e-4 };
+            assert_close(&gpu, &cpu, tol, &format!("positions {groups}x{tokens}x{width} learned={learned}"));
+        }
+    }
+}
+
+#[test]
+fn tubelet_embedding_matches_direct_convolution() {
+    // patchify (GPU) + linear (GPU) against the CPU's direct Conv3d.
+    for &(batch, dims, tubelet, d) in &[
+        (1, [2, 4, 4], [1, 2, 2], 4),
+        (2, [4, 12, 8], [2, 4, 4], 36),
+        (1, [16, 32, 32], [2, 8, 8], 64),
+        (1, [4, 48, 48], [2, 16, 16], 96),
+    ] {
+        let mut rng = Rng::new(d as u64);
+        let [t, h, w] = dims;
+        let [kt, kh, kw] = tubelet;
+        let ntok = (t / kt) * (h / kh) * (w / kw);
+        let cols = 3 * kt * kh * kw;
+        let weight = rng.vec_uniform(d * cols, 0.2);
+        let bias = data(&mut rng, d);
+        let frames: Vec<f32> = (0..batch * t * h * w * 3).map(|_| rng.unit()).collect();
+        let mut g = Graph::default();
+        let x = g.input("x", vec![batch, t, h, w, 3]);
+        let cols_v = g.temp("cols", vec![batch * ntok, cols]);
+        g.push(Op::Patchify {
+            x,
+            y: cols_v,
+            batch,
+            frames: t,
+            height: h,
+            width: w,
+            tubelet,
+        });
+        let wv = g.constant("w", vec![d, cols], Arc::new(weight.clone()));
+        let bv = g.constant("b", vec![d], Arc::new(bias.clone()));
+        let y = g.temp("y", vec![batch * ntok, d]);
+        g.push(Op::Linear {
+            x: cols_v,
+            w: wv,
+            bias: Some(bv),
+            y,
+            batch: 1,
+            m: batch * ntok,
+            k: cols,
+            n: d,
+            w_shared: true,
+            act: Activation::None,
+        });
+        let (cpu, gpu) = run_both(&g, &[frames.clone()], y, None);
+        let direct = vitped::cpu::embed::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
+        assert_close(&cpu, &direct, TOL, "cpu patchify+linear vs direct conv");
+        assert_close(&gpu, &direct, TOL, &format!("gpu tubelet {dims:?} {tubelet:?} d{d}"));
+    }
+}
+
+#[test]
+fn feature_tokens_match_cpu() {
+    for &(rows, features, width) in &[(1, 1, 4), (7, 5, 36), (15, 7, 64), (33 * 15, 11, 96)] {
+        let mut rng = Rng::new(rows as u64);
+        let mut g = Graph::default();
+        let x = g.input("x", vec![rows, features]);
+        let w = g.constant("w", vec![features, width], Arc::new(data(&mut rng, features * width)));
+        let b = g.constant("b", vec![features, width], Arc::new(data(&mut rng, features * width)));
+        let y = g.temp("y", vec![rows, features, width]);
+        g.push(Op::FeatureTokens {
+            x,
+            w,
+            b,
+            y,
+            rows,
+            features,
+            width,
+        });
+        let (cpu, gpu) = run_both(&g, &[data(&mut rng, rows * features)], y, None);
+        assert_close(&gpu, &cpu, TOL, &format!("feature tokens {rows}x{features}x{width}"));
+    }
+}
+
+#[test]
+fn mean_pool_matches_cpu() {
+    for &(groups, tokens, width) in &[(1, 1, 4), (7, 7, 36), (3, 33, 64), (2, 197, 96), (1, 1568, 192)] {
+        for skip_first in [false, true] {
+            if skip_first && tokens == 1 {
+                continue; // nothing left to average
+            }
+            let mut rng = Rng::new(tokens as u64);
+            let mut g = Graph::default();
+            let x = g.input("x", vec![groups, tokens, width]);
+            let y = g.temp("y", vec![groups, width]);
+            g.push(Op::MeanPool {
+                x,
+                y,
+                groups,
+                tokens,
+                width,
+                skip_first,
+            });
+            let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
+            assert_close(&gpu, &cpu, TOL, &format!("mean pool {groups}x{tokens}x{width}"));
+        }
+    }
+}
+
+#[test]
+fn concat_matches_cpu() {
+    // Prepend a CLS (broadcast), then two token runs: [cls | a (7 tokens) | b (33 tokens)], width 36.
+    let (groups, width) = (3, 36);
+    let mut rng = Rng::new(9);
+    let mut g = Graph::default();
+    let a = g.input("a", vec![groups, 7, width]);
+    let b = g.input("b", vec![groups, 33, width]);
+    let cls = g.constant("cls", vec![width], Arc::new(data(&mut rng, width)));
+    let out_width = 41 * width;
+    let y = g.temp("y", vec![groups, 41, width]);
+    g.push(Op::Concat {
+        parts: vec![
+            CopyPart { src: cls, src_stride: 0, src_offset: 0, len: width, dst_offset: 0 },
+            CopyPart { src: a, src_stride: 7 * width, src_offset: 0, len: 7 * width, dst_offset: width },
+            CopyPart { src: b, src_stride: 33 * width, src_offset: 0, len: 33 * width, dst_offset: 8 * width },
+        ],
+        y,
+        groups,
+        out_width,
+    });
+    let av = data(&mut rng, groups * 7 * width);
+    let bv = data(&mut rng, groups * 33 * width);
+    let (cpu, gpu) = run_both(&g, &[av.clone(), bv], y, None);
+    assert_eq!(gpu, cpu, "concat must copy exactly");
+    assert_eq!(&cpu[width..8 * width], &av[..7 * width]);
+}
+
+#[test]
+fn lstm_matches_cpu() {
+    for &(batch, steps, hidden) in &[(1, 1, 4), (3, 7, 33), (2, 33, 64), (7, 16, 128)] {
+        let mut rng = Rng::new(hidden as u64);
+        let mut g = Graph::default();
+        let xproj = g.input("xproj", vec![batch, steps, 4 * hidden]);
+        let w_hh = g.constant("w_hh", vec![4 * hidden, hidden], Arc::new(rng.vec_uniform(4 * hidden * hidden, 0.3)));
+        let y = g.temp("y", vec![batch, hidden]);
+        g.push(Op::LstmRecurrent {
+            xproj,
+            w_hh,
+            y,
+            batch,
+            steps,
+            hidden,
+        });
+        let (cpu, gpu) = run_both(&g, &[data(&mut rng, batch * steps * 4 * hidden)], y, None);
+        assert_close(&gpu, &cpu, TOL, &format!("lstm b{batch} t{steps} h{hidden}"));
+    }
+}
+
+#[test]
+fn every_kernel_compiles() {
+    let ctx = common::gpu();
+    for name in vitped::gpu::kernels::KERNELS {
+        ctx.kernels.get(&ctx.device, name).unwrap_or_else(|e| panic!("{e}"));
+    }
+}
