@@ -2,12 +2,19 @@
 //! models, on any wgpu adapter through hand-written WGSL kernels, with a CPU
 //! reference backend that computes the same op set.
 
+pub mod cli;
+pub mod config;
 pub mod cpu;
 pub mod error;
 pub mod gpu;
 pub mod graph;
+pub mod io;
+pub mod model;
 pub mod ops;
 pub mod rng;
+pub mod session;
 pub mod tensor;
 
 pub use error::{Error, Result};
+pub use model::Model;
+pub use session::{Backend, Prediction, Session};

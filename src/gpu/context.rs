@@ -90,7 +90,18 @@ pub struct GpuContext {
 
 impl GpuContext {
     pub fn new(req: &AdapterRequest) -> Result<Self> {
-        let adapters = list_adapters(req)?;
+        // Without a named backend, GL is only a fallback: it duplicates the
+        // Vulkan adapters where both exist and is the slowest path.
+        let mut adapters = if req.backend.is_none() {
+            let instance = new_instance();
+            pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY))
+        } else {
+            Vec::new()
+        };
+        if adapters.is_empty() {
+            adapters = list_adapters(req)?;
+        }
+        adapters.sort_by_key(|a| rank(a.get_info().device_type));
         if adapters.is_empty() {
             return Err(Error::Gpu(INSTALL_HINT.to_string()));
         }

@@ -1,0 +1,254 @@
+//! What each subcommand does.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use super::{Cli, Command, DeviceArgs};
+use crate::error::{Error, Result};
+use crate::gpu::{context, AdapterRequest, GpuContext, LinearVariant};
+use crate::model::Model;
+use crate::rng::Rng;
+use crate::session::{Backend, Session};
+use crate::tensor::{shape_str, Tensor};
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Info { device } => info(&device),
+        Command::Run { weights, inputs, out, batch, device } => run_model(&weights, &inputs, out.as_deref(), batch, &device),
+        Command::Inspect { weights } => inspect(&weights),
+        Command::Init { config, seed, out } => init(&config, seed, &out),
+        Command::Demo { batch, device } => demo(batch, &device),
+    }
+}
+
+impl DeviceArgs {
+    fn request(&self) -> AdapterRequest {
+        let backend = match self.backend.as_str() {
+            "gpu" | "both" | "cpu" => None,
+            other => Some(other.to_string()),
+        };
+        AdapterRequest { backend, name: self.adapter.clone() }
+    }
+
+    fn variant(&self) -> Result<Option<LinearVariant>> {
+        self.linear
+            .as_deref()
+            .map(|s| LinearVariant::from_name(s).ok_or_else(|| Error::Other(format!("--linear must be blocked or tiled, not `{s}`"))))
+            .transpose()
+    }
+
+    /// The backends to run, in order: the GPU first where asked.
+    fn backends(&self) -> Result<Vec<Backend>> {
+        let gpu = || -> Result<Backend> { Ok(Backend::Gpu(Arc::new(GpuContext::new(&self.request())?))) };
+        Ok(match self.backend.as_str() {
+            "cpu" => vec![Backend::Cpu],
+            "both" => vec![gpu()?, Backend::Cpu],
+            _ => vec![gpu()?],
+        })
+    }
+}
+
+fn info(device: &DeviceArgs) -> Result<()> {
+    let req = device.request();
+    let adapters = context::list_adapters(&req)?;
+    if adapters.is_empty() {
+        return Err(Error::Gpu(context::INSTALL_HINT.into()));
+    }
+    let chosen = context::choose(&adapters, &req);
+    for (i, a) in adapters.iter().enumerate() {
+        let inf = a.get_info();
+        let l = a.limits();
+        let f = a.features();
+        let mark = if Some(i) == chosen { "  <- chosen" } else { "" };
+        println!("[{i}] {}{mark}", inf.name);
+        println!("    backend {:?}, type {:?}, driver {} {}", inf.backend, inf.device_type, inf.driver, inf.driver_info);
+        println!(
+            "    max storage binding {} MiB, max buffer {} MiB, workgroup memory {} KiB, invocations/workgroup {}, workgroups/dimension {}",
+            l.max_storage_buffer_binding_size >> 20,
+            l.max_buffer_size >> 20,
+            l.max_compute_workgroup_storage_size >> 10,
+            l.max_compute_invocations_per_workgroup,
+            l.max_compute_workgroups_per_dimension
+        );
+        let has = |x: wgpu::Features| if f.contains(x) { "yes" } else { "no" };
+        println!(
+            "    f16 {}, subgroups {}, timestamp queries {}; linear kernel: {:?}",
+            has(wgpu::Features::SHADER_F16),
+            has(wgpu::Features::SUBGROUP),
+            has(wgpu::Features::TIMESTAMP_QUERY),
+            LinearVariant::for_adapter(inf.device_type)
+        );
+    }
+    if chosen.is_none() {
+        return Err(Error::Gpu(format!("no adapter name contains `{}`", req.name.unwrap_or_default())));
+    }
+    Ok(())
+}
+
+fn run_model(weights: &Path, inputs: &Path, out: Option<&Path>, batch: usize, device: &DeviceArgs) -> Result<()> {
+    if batch == 0 {
+        return Err(Error::Other("--batch must be at least 1".into()));
+    }
+    let model = Model::load(weights)?;
+    let file = crate::io::read(inputs)?;
+    let mut results = Vec::new();
+    for backend in device.backends()? {
+        let mut s = Session::with_variant(&model, &backend, batch, &[], device.variant()?)?;
+        let p = s.predict(&file.tensors).map_err(|e| match e {
+            Error::Input { name, reason } => Error::Input { name: format!("{name}` in `{}", inputs.display()), reason },
+            e => e,
+        })?;
+        eprintln!("{}: {} samples in {:.3} s", backend.name(), p.probability.len(), s.last_wall_seconds);
+        results.push(p.probability);
+    }
+    if let [gpu, cpu] = &results[..] {
+        let diff = gpu.iter().zip(cpu).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        eprintln!("largest |gpu - cpu| probability difference: {diff:e}");
+    }
+    let probs = &results[0];
+    match out {
+        Some(path) => {
+            let t = BTreeMap::from([("probability".to_string(), Tensor::new(vec![probs.len()], probs.clone()))]);
+            crate::io::write(path, &t, HashMap::new())?;
+            eprintln!("wrote {}", path.display());
+        }
+        None => {
+            for p in probs {
+                println!("{p}");
+            }
+        }
+    }
+    Ok(())
+}
+
+fn human(n: u64) -> String {
+    match n {
+        n if n >= 1_000_000_000 => format!("{:.2} G", n as f64 / 1e9),
+        n if n >= 1_000_000 => format!("{:.2} M", n as f64 / 1e6),
+        n if n >= 1_000 => format!("{:.1} k", n as f64 / 1e3),
+        n => n.to_string(),
+    }
+}
+
+fn inspect(path: &Path) -> Result<()> {
+    let model = Model::load(path)?;
+    println!("{}: {}", path.display(), model.config.name().unwrap_or("(unnamed)"));
+    let pretty = serde_json::from_str::<serde_json::Value>(&model.config_json)
+        .and_then(|v| serde_json::to_string_pretty(&v))
+        .unwrap_or_else(|_| model.config_json.clone());
+    println!("config:\n{pretty}");
+    println!("inputs:");
+    for (name, shape) in model.inputs() {
+        println!("  {name}: [N, {}]", shape_str(&shape).trim_matches(|c| c == '[' || c == ']'));
+    }
+    let mut groups: BTreeMap<String, usize> = BTreeMap::new();
+    for (name, shape) in model.tensors() {
+        let parts: Vec<&str> = name.split('.').collect();
+        let key = match parts.as_slice() {
+            ["members", i, "streams", s, ..] => format!("members.{i}.streams.{s}"),
+            ["members", i, rest, ..] => format!("members.{i}.{rest}"),
+            ["streams", s, ..] => format!("streams.{s}"),
+            [first, ..] => first.to_string(),
+            [] => String::new(),
+        };
+        *groups.entry(key).or_default() += shape.iter().product::<usize>();
+    }
+    println!("parameters: {} in all", human(model.parameter_count() as u64));
+    for (k, n) in &groups {
+        println!("  {k}: {}", human(*n as u64));
+    }
+    let g = model.graph(1)?;
+    println!("FLOPs per clip: {} ({} ops)", human(g.flops()), g.ops.len());
+    println!("tensors:");
+    for (name, shape) in model.tensors() {
+        let dt = model.dtypes.get(name).map(String::as_str).unwrap_or("F32");
+        println!("  {name:<48} {dt:<5} {}", shape_str(shape));
+    }
+    Ok(())
+}
+
+fn init(config: &Path, seed: u64, out: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(config).map_err(|e| Error::io(config, e))?;
+    let model = Model::init(&text, seed).map_err(|e| match e {
+        Error::Config(m) => Error::Config(format!("{}: {m}", config.display())),
+        e => e,
+    })?;
+    model.save(out)?;
+    println!("wrote {} ({} parameters, seed {seed})", out.display(), human(model.parameter_count() as u64));
+    Ok(())
+}
+
+/// The presets shipped in weights/configs/.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("bbox-only", include_str!("../../weights/configs/bbox-only.json")),
+    ("nonvisual", include_str!("../../weights/configs/nonvisual.json")),
+    ("small-multimodal", include_str!("../../weights/configs/small-multimodal.json")),
+    ("spatiotemporal-224", include_str!("../../weights/configs/spatiotemporal-224.json")),
+    ("ensemble-3", include_str!("../../weights/configs/ensemble-3.json")),
+];
+
+/// Plausible inputs for a model: boxes that drift, frames in [0, 1].
+pub fn synthetic_inputs(model: &Model, samples: usize, seed: u64) -> BTreeMap<String, Tensor> {
+    let mut rng = Rng::new(seed);
+    model
+        .inputs()
+        .into_iter()
+        .map(|(name, shape)| {
+            let mut full = vec![samples];
+            full.extend(&shape);
+            let n: usize = full.iter().product();
+            let visual = shape.len() == 4;
+            let data = (0..n).map(|_| if visual { rng.unit() } else { rng.uniform(20.0) }).collect();
+            (name, Tensor::new(full, data))
+        })
+        .collect()
+}
+
+fn demo(batch: usize, device: &DeviceArgs) -> Result<()> {
+    let gpu = if device.backend == "cpu" {
+        None
+    } else {
+        match GpuContext::new(&device.request()) {
+            Ok(c) => Some(Backend::Gpu(Arc::new(c))),
+            Err(e) => {
+                eprintln!("notice: {e}\nnotice: running the CPU backend only");
+                None
+            }
+        }
+    };
+    if let Some(g) = &gpu {
+        println!("GPU backend: {}", g.name());
+    }
+    println!("{:<20} {:>10} {:>12} {:>12} {:>9} {:>12}", "preset", "GFLOP/clip", "gpu ms", "cpu ms", "cpu/gpu", "max |diff|");
+    for (name, json) in PRESETS {
+        let model = Model::init(json, 0)?;
+        let flops = model.graph(1)?.flops() as f64 / 1e9;
+        let inputs = synthetic_inputs(&model, batch, 1);
+        let t = Instant::now();
+        let mut cpu = Session::new(&model, &Backend::Cpu, batch, &[])?;
+        let _ = t;
+        let c = cpu.predict(&inputs)?;
+        let cpu_ms = cpu.last_wall_seconds * 1e3;
+        let (gpu_ms, diff) = match &gpu {
+            Some(g) => match Session::with_variant(&model, g, batch, &[], device.variant()?) {
+                Ok(mut s) => {
+                    s.predict(&inputs)?; // warm-up
+                    let p = s.predict(&inputs)?;
+                    let d = p.probability.iter().zip(&c.probability).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                    (format!("{:.2}", s.last_wall_seconds * 1e3), format!("{d:.1e}"))
+                }
+                Err(e) => {
+                    eprintln!("{name}: GPU plan refused: {e}");
+                    ("-".into(), "-".into())
+                }
+            },
+            None => ("-".into(), "-".into()),
+        };
+        let ratio = gpu_ms.parse::<f64>().map(|g| format!("{:.2}", cpu_ms / g)).unwrap_or_else(|_| "-".into());
+        println!("{name:<20} {flops:>10.3} {gpu_ms:>12} {cpu_ms:>12.2} {ratio:>9} {diff:>12}");
+    }
+    println!("(seeded random weights, synthetic inputs, batch {batch}; trained weights come with the JAAD issue)");
+    Ok(())
+}

@@ -1,0 +1,78 @@
+//! The `vitped` command line.
+
+mod commands;
+
+use clap::{Parser, Subcommand};
+
+pub use commands::run;
+
+#[derive(Parser)]
+#[command(name = "vitped", version, about = "Run VIT-Ped pedestrian crossing-intention models on GPUs (WGSL) or the CPU", long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Adapter selection shared by every command that runs a model.
+#[derive(clap::Args, Clone, Debug)]
+pub struct DeviceArgs {
+    /// gpu (any wgpu adapter), cpu (reference backend), both (run both and
+    /// compare), or a wgpu backend: vulkan, metal, dx12, gl
+    #[arg(long, env = "VITPED_BACKEND", default_value = "gpu")]
+    pub backend: String,
+    /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
+    #[arg(long, env = "WGPU_ADAPTER_NAME")]
+    pub adapter: Option<String>,
+    /// Linear kernel: blocked (no workgroup memory) or tiled; default by adapter type
+    #[arg(long)]
+    pub linear: Option<String>,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// List every GPU adapter wgpu finds, its limits and features, and which one would be used
+    Info {
+        #[command(flatten)]
+        device: DeviceArgs,
+    },
+    /// Run a model over inputs from a .safetensors file (tensors keyed by stream name)
+    Run {
+        /// The model (.safetensors with a vitped.config)
+        #[arg(long)]
+        weights: std::path::PathBuf,
+        /// Inputs: one tensor per stream, [N, ...] as in MODEL.md section 2
+        #[arg(long)]
+        inputs: std::path::PathBuf,
+        /// Write `probability` [N] here (.safetensors); without it, print one per line
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// Samples per GPU submission
+        #[arg(long, default_value_t = 32)]
+        batch: usize,
+        #[command(flatten)]
+        device: DeviceArgs,
+    },
+    /// Show a model's config, parameters per stream, FLOPs per clip and its tensors
+    Inspect {
+        /// The model file
+        weights: std::path::PathBuf,
+    },
+    /// Write a model with seeded random weights (PyTorch-like init) from a config
+    Init {
+        /// A vitped-1 config (JSON), e.g. weights/configs/bbox-only.json
+        #[arg(long)]
+        config: std::path::PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// The main job: run every preset on the GPU and the CPU backends, compare and time them
+    Demo {
+        /// Samples per run
+        #[arg(long, default_value_t = 8)]
+        batch: usize,
+        #[command(flatten)]
+        device: DeviceArgs,
+    },
+}

@@ -1,0 +1,583 @@
+//! The vitped-1 model configuration (MODEL.md section 3): parsed strictly
+//! (an unknown key is an error) and validated for impossible combinations.
+
+use serde::Deserialize;
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Gelu {
+    Erf,
+    Tanh,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Feature {
+    Bbox,
+    Center,
+    Pose,
+    Speed,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedEncoding {
+    Code,
+    Onehot,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Tokenizer {
+    Linear,
+    Ft,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PosEncoding {
+    Sinusoidal,
+    Learned,
+    None,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mlp {
+    Standard,
+    GeluBoth,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pool {
+    Mean,
+    Cls,
+    Last,
+    None,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VisualInput {
+    LocalContext,
+    LocalSurround,
+    GlobalContext,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Arch {
+    Spatiotemporal,
+    Factorised,
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NonVisual {
+    pub name: String,
+    pub features: Vec<Feature>,
+    #[serde(default = "yes")]
+    pub normalize: bool,
+    #[serde(default = "SpeedEncoding::default")]
+    pub speed_encoding: SpeedEncoding,
+    #[serde(default = "Tokenizer::default")]
+    pub tokenizer: Tokenizer,
+    /// None means the default: off for `linear`, on for `ft`.
+    pub cls: Option<bool>,
+    #[serde(default = "PosEncoding::sinusoidal")]
+    pub pos_encoding: PosEncoding,
+    pub d_model: usize,
+    pub heads: usize,
+    pub layers: usize,
+    pub mlp_dim: usize,
+    #[serde(default)]
+    pub causal: bool,
+    #[serde(default = "Mlp::default")]
+    pub mlp: Mlp,
+    #[serde(default = "Pool::default")]
+    pub pool: Pool,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Vivit {
+    pub name: String,
+    pub input: VisualInput,
+    pub image_size: [usize; 2],
+    pub tubelet: [usize; 3],
+    pub arch: Arch,
+    pub d_model: usize,
+    pub heads: usize,
+    pub mlp_dim: usize,
+    pub layers: usize,
+    pub temporal_layers: Option<usize>,
+    #[serde(default = "PosEncoding::learned")]
+    pub pos_encoding: PosEncoding,
+    #[serde(default)]
+    pub cls: bool,
+    #[serde(default = "Mlp::default")]
+    pub mlp: Mlp,
+    #[serde(default = "Pool::default")]
+    pub pool: Pool,
+}
+
+impl SpeedEncoding {
+    fn default() -> Self {
+        SpeedEncoding::Code
+    }
+}
+impl Tokenizer {
+    fn default() -> Self {
+        Tokenizer::Linear
+    }
+}
+impl PosEncoding {
+    fn sinusoidal() -> Self {
+        PosEncoding::Sinusoidal
+    }
+    fn learned() -> Self {
+        PosEncoding::Learned
+    }
+}
+impl Mlp {
+    fn default() -> Self {
+        Mlp::Standard
+    }
+}
+impl Pool {
+    fn default() -> Self {
+        Pool::Mean
+    }
+}
+
+#[derive(Clone, Debug)]
+pub enum Stream {
+    NonVisual(NonVisual),
+    Vivit(Vivit),
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Fusion {
+    ConcatFfn {
+        #[serde(default)]
+        hidden: Vec<usize>,
+    },
+    Gap,
+    Transformer {
+        d_model: usize,
+        heads: usize,
+        layers: usize,
+        mlp_dim: usize,
+    },
+    Lstm {
+        proj_dim: usize,
+        hidden_size: usize,
+    },
+}
+
+/// One model (an ensemble member, or the whole file).
+#[derive(Clone, Debug)]
+pub struct ModelConfig {
+    pub name: Option<String>,
+    pub frames: usize,
+    pub norm_eps: f32,
+    pub gelu: Gelu,
+    pub streams: Vec<Stream>,
+    pub fusion: Fusion,
+}
+
+#[derive(Clone, Debug)]
+pub enum Config {
+    Single(ModelConfig),
+    Ensemble {
+        name: Option<String>,
+        members: Vec<ModelConfig>,
+    },
+}
+
+/// Width of one frame of a feature, as it reaches the model.
+pub fn feature_width(f: Feature, speed: SpeedEncoding) -> usize {
+    match f {
+        Feature::Bbox => 4,
+        Feature::Center => 2,
+        Feature::Pose => 36,
+        Feature::Speed => match speed {
+            SpeedEncoding::Code => 1,
+            SpeedEncoding::Onehot => 5,
+        },
+    }
+}
+
+impl NonVisual {
+    pub fn cls(&self) -> bool {
+        self.cls.unwrap_or(self.tokenizer == Tokenizer::Ft)
+    }
+    pub fn features_width(&self) -> usize {
+        self.features.iter().map(|&f| feature_width(f, self.speed_encoding)).sum()
+    }
+    /// Time steps of the input: T-1 with the delta encoding, else T.
+    pub fn steps(&self, frames: usize) -> usize {
+        if self.normalize {
+            frames - 1
+        } else {
+            frames
+        }
+    }
+    /// Tokens after the tokenizer and the optional CLS.
+    pub fn tokens(&self, frames: usize) -> usize {
+        let per_step = match self.tokenizer {
+            Tokenizer::Linear => 1,
+            Tokenizer::Ft => self.features_width(),
+        };
+        self.steps(frames) * per_step + usize::from(self.cls())
+    }
+}
+
+impl Vivit {
+    pub fn grid(&self, frames: usize) -> [usize; 3] {
+        [frames / self.tubelet[0], self.image_size[0] / self.tubelet[1], self.image_size[1] / self.tubelet[2]]
+    }
+    /// Tokens of the stream's final output (what `pool: none` keeps).
+    pub fn tokens(&self, frames: usize) -> usize {
+        let [nt, nh, nw] = self.grid(frames);
+        let cls = usize::from(self.cls);
+        match self.arch {
+            Arch::Spatiotemporal => nt * nh * nw + cls,
+            Arch::Factorised => nt + cls,
+        }
+    }
+}
+
+impl Stream {
+    pub fn name(&self) -> &str {
+        match self {
+            Stream::NonVisual(s) => &s.name,
+            Stream::Vivit(s) => &s.name,
+        }
+    }
+    pub fn d_model(&self) -> usize {
+        match self {
+            Stream::NonVisual(s) => s.d_model,
+            Stream::Vivit(s) => s.d_model,
+        }
+    }
+    pub fn pool(&self) -> Pool {
+        match self {
+            Stream::NonVisual(s) => s.pool,
+            Stream::Vivit(s) => s.pool,
+        }
+    }
+    pub fn tokens(&self, frames: usize) -> usize {
+        match self {
+            Stream::NonVisual(s) => s.tokens(frames),
+            Stream::Vivit(s) => s.tokens(frames),
+        }
+    }
+    /// The input shape without the batch axis (MODEL.md section 2).
+    pub fn input_shape(&self, frames: usize) -> Vec<usize> {
+        match self {
+            Stream::NonVisual(s) => vec![s.steps(frames), s.features_width()],
+            Stream::Vivit(s) => vec![frames, s.image_size[0], s.image_size[1], 3],
+        }
+    }
+}
+
+fn err(msg: impl Into<String>) -> Error {
+    Error::Config(msg.into())
+}
+
+fn take<T: serde::de::DeserializeOwned>(v: Value, what: &str) -> Result<T> {
+    serde_json::from_value(v).map_err(|e| err(format!("{what}: {e}")))
+}
+
+const MODEL_KEYS: &[&str] = &["format", "name", "frames", "norm_eps", "gelu", "streams", "fusion"];
+
+impl Config {
+    /// Parses and validates a config from its JSON text.
+    pub fn parse(text: &str) -> Result<Self> {
+        let v: Value = serde_json::from_str(text).map_err(|e| err(format!("not valid JSON: {e}")))?;
+        let Value::Object(obj) = v else {
+            return Err(err("must be a JSON object"));
+        };
+        match obj.get("format").and_then(Value::as_str) {
+            Some("vitped-1") => {}
+            Some(other) => return Err(err(format!("`format` is `{other}`; this engine reads `vitped-1`"))),
+            None => return Err(err("missing `format` (expected \"vitped-1\")")),
+        }
+        if let Some(members) = obj.get("ensemble") {
+            for k in obj.keys() {
+                if !["format", "name", "ensemble"].contains(&k.as_str()) {
+                    return Err(err(format!("unknown key `{k}` in an ensemble config (expected format, name, ensemble)")));
+                }
+            }
+            let Value::Array(members) = members else {
+                return Err(err("`ensemble` must be a list of member configs"));
+            };
+            if members.is_empty() {
+                return Err(err("`ensemble` is empty"));
+            }
+            let mut out = Vec::new();
+            for (i, m) in members.iter().enumerate() {
+                let Value::Object(mo) = m else {
+                    return Err(err(format!("ensemble[{i}] must be an object")));
+                };
+                if mo.contains_key("format") {
+                    return Err(err(format!("ensemble[{i}] must not have `format` (only the file's top level has it)")));
+                }
+                if mo.contains_key("ensemble") {
+                    return Err(err(format!("ensemble[{i}]: nested ensembles are not supported")));
+                }
+                out.push(parse_model(mo, &format!("ensemble[{i}]"))?);
+            }
+            let name = take(obj.get("name").cloned().unwrap_or(Value::Null), "name")?;
+            let cfg = Config::Ensemble { name, members: out };
+            cfg.check_shared_inputs()?;
+            return Ok(cfg);
+        }
+        Ok(Config::Single(parse_model(&obj, "config")?))
+    }
+
+    pub fn members(&self) -> &[ModelConfig] {
+        match self {
+            Config::Single(m) => std::slice::from_ref(m),
+            Config::Ensemble { members, .. } => members,
+        }
+    }
+
+    pub fn name(&self) -> Option<&str> {
+        match self {
+            Config::Single(m) => m.name.as_deref(),
+            Config::Ensemble { name, .. } => name.as_deref(),
+        }
+    }
+
+    /// Every input the model reads: (stream name, shape without batch), first use first.
+    pub fn inputs(&self) -> Vec<(String, Vec<usize>)> {
+        let mut out: Vec<(String, Vec<usize>)> = Vec::new();
+        for m in self.members() {
+            for s in &m.streams {
+                if !out.iter().any(|(n, _)| n == s.name()) {
+                    out.push((s.name().to_string(), s.input_shape(m.frames)));
+                }
+            }
+        }
+        out
+    }
+
+    fn check_shared_inputs(&self) -> Result<()> {
+        let mut seen: Vec<(String, Vec<usize>, usize)> = Vec::new();
+        for (i, m) in self.members().iter().enumerate() {
+            for s in &m.streams {
+                let shape = s.input_shape(m.frames);
+                if let Some((_, other, j)) = seen.iter().find(|(n, _, _)| n == s.name()) {
+                    if *other != shape {
+                        return Err(err(format!(
+                            "input `{}` is read by ensemble members {j} and {i} with different shapes {other:?} and {shape:?}",
+                            s.name()
+                        )));
+                    }
+                } else {
+                    seen.push((s.name().to_string(), shape, i));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelConfig> {
+    for k in obj.keys() {
+        if !MODEL_KEYS.contains(&k.as_str()) {
+            return Err(err(format!("{at}: unknown key `{k}` (expected one of {})", MODEL_KEYS.join(", "))));
+        }
+    }
+    let get = |k: &str| obj.get(k).cloned().unwrap_or(Value::Null);
+    let name: Option<String> = take(get("name"), &format!("{at}.name"))?;
+    let frames: usize = match obj.get("frames") {
+        Some(v) => take(v.clone(), &format!("{at}.frames"))?,
+        None => 16,
+    };
+    let norm_eps: f32 = match obj.get("norm_eps") {
+        Some(v) => take(v.clone(), &format!("{at}.norm_eps"))?,
+        None => 1e-6,
+    };
+    let gelu: Gelu = match obj.get("gelu") {
+        Some(v) => take(v.clone(), &format!("{at}.gelu"))?,
+        None => Gelu::Erf,
+    };
+    if frames == 0 {
+        return Err(err(format!("{at}.frames must be at least 1")));
+    }
+    if !(norm_eps > 0.0 && norm_eps.is_finite()) {
+        return Err(err(format!("{at}.norm_eps must be a positive number, found {norm_eps}")));
+    }
+    let Some(Value::Array(raw_streams)) = obj.get("streams") else {
+        return Err(err(format!("{at}: missing `streams` (a non-empty list)")));
+    };
+    if raw_streams.is_empty() {
+        return Err(err(format!("{at}.streams is empty")));
+    }
+    let mut streams = Vec::new();
+    for (i, s) in raw_streams.iter().enumerate() {
+        let here = format!("{at}.streams[{i}]");
+        let Value::Object(so) = s else {
+            return Err(err(format!("{here} must be an object")));
+        };
+        let mut so = so.clone();
+        let kind = so.remove("kind");
+        let stream = match kind.as_ref().and_then(Value::as_str) {
+            Some("nonvisual") => Stream::NonVisual(take(Value::Object(so), &here)?),
+            Some("vivit") => Stream::Vivit(take(Value::Object(so), &here)?),
+            Some(k) => return Err(err(format!("{here}.kind is `{k}`; expected `nonvisual` or `vivit`"))),
+            None => return Err(err(format!("{here}: missing `kind` (`nonvisual` or `vivit`)"))),
+        };
+        validate_stream(&stream, frames, &format!("{here} (`{}`)", stream.name()))?;
+        if streams.iter().any(|o: &Stream| o.name() == stream.name()) {
+            return Err(err(format!("{here}: stream name `{}` is used twice", stream.name())));
+        }
+        streams.push(stream);
+    }
+    let fusion: Fusion = match obj.get("fusion") {
+        Some(v) => take(v.clone(), &format!("{at}.fusion"))?,
+        None => return Err(err(format!("{at}: missing `fusion`"))),
+    };
+    validate_fusion(&fusion, &streams, &format!("{at}.fusion"))?;
+    Ok(ModelConfig {
+        name,
+        frames,
+        norm_eps,
+        gelu,
+        streams,
+        fusion,
+    })
+}
+
+fn positive(v: usize, what: &str) -> Result<()> {
+    if v == 0 {
+        return Err(err(format!("{what} must be at least 1")));
+    }
+    Ok(())
+}
+
+fn check_dims(at: &str, d_model: usize, heads: usize, mlp_dim: usize) -> Result<()> {
+    positive(d_model, &format!("{at}: d_model"))?;
+    positive(heads, &format!("{at}: heads"))?;
+    positive(mlp_dim, &format!("{at}: mlp_dim"))?;
+    if d_model % heads != 0 {
+        return Err(err(format!("{at}: d_model {d_model} is not a multiple of heads {heads}")));
+    }
+    Ok(())
+}
+
+fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
+    if s.name().is_empty() {
+        return Err(err(format!("{at}: `name` is empty")));
+    }
+    match s {
+        Stream::NonVisual(n) => {
+            check_dims(at, n.d_model, n.heads, n.mlp_dim)?;
+            if n.features.is_empty() {
+                return Err(err(format!("{at}: `features` is empty")));
+            }
+            for (i, f) in n.features.iter().enumerate() {
+                if n.features[..i].contains(f) {
+                    return Err(err(format!("{at}: feature {f:?} is listed twice")));
+                }
+            }
+            if n.tokenizer == Tokenizer::Ft && n.cls == Some(false) {
+                return Err(err(format!("{at}: the `ft` tokenizer always has a CLS token; `cls: false` is not allowed with it")));
+            }
+            if n.normalize && frames < 2 {
+                return Err(err(format!("{at}: `normalize` needs at least 2 frames")));
+            }
+            if n.pool == Pool::Cls && !n.cls() {
+                return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
+            }
+            if n.pool == Pool::Mean && n.tokens(frames) <= usize::from(n.cls()) {
+                return Err(err(format!("{at}: `pool: mean` has no token besides the CLS to average")));
+            }
+        }
+        Stream::Vivit(v) => {
+            check_dims(at, v.d_model, v.heads, v.mlp_dim)?;
+            let [kt, kh, kw] = v.tubelet;
+            let [h, w] = v.image_size;
+            if kt == 0 || kh == 0 || kw == 0 || h == 0 || w == 0 {
+                return Err(err(format!("{at}: tubelet and image_size must be positive")));
+            }
+            if frames % kt != 0 || h % kh != 0 || w % kw != 0 {
+                return Err(err(format!(
+                    "{at}: tubelet {:?} does not divide frames × image_size {:?}",
+                    v.tubelet,
+                    [frames, h, w]
+                )));
+            }
+            if v.pos_encoding == PosEncoding::None {
+                return Err(err(format!("{at}: `pos_encoding` of a vivit stream is `learned` or `sinusoidal`")));
+            }
+            if v.pool == Pool::Last {
+                return Err(err(format!("{at}: `pool` of a vivit stream is `mean`, `cls` or `none`")));
+            }
+            if v.pool == Pool::Cls && !v.cls {
+                return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
+            }
+            match (v.arch, v.temporal_layers) {
+                (Arch::Factorised, None) => {
+                    return Err(err(format!("{at}: a factorised stream needs `temporal_layers`")))
+                }
+                (Arch::Spatiotemporal, Some(_)) => {
+                    return Err(err(format!("{at}: `temporal_layers` applies to factorised streams only")))
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok(())
+}
+
+fn validate_fusion(f: &Fusion, streams: &[Stream], at: &str) -> Result<()> {
+    let check_pool = |ok: &dyn Fn(Pool) -> bool, need: &str| -> Result<()> {
+        for s in streams {
+            if !ok(s.pool()) {
+                return Err(err(format!(
+                    "{at}: stream `{}` has `pool: {:?}`, but this fusion needs {need}",
+                    s.name(),
+                    s.pool()
+                )));
+            }
+        }
+        Ok(())
+    };
+    match f {
+        Fusion::ConcatFfn { hidden } => {
+            check_pool(&|p| p != Pool::None, "every stream pooled (not `none`)")?;
+            if hidden.contains(&0) {
+                return Err(err(format!("{at}: hidden widths must be at least 1")));
+            }
+        }
+        Fusion::Gap => check_pool(&|p| p == Pool::Mean, "`pool: mean` on every stream")?,
+        Fusion::Transformer {
+            d_model,
+            heads,
+            mlp_dim,
+            ..
+        } => {
+            check_pool(&|p| p == Pool::None, "`pool: none` on every stream")?;
+            check_dims(at, *d_model, *heads, *mlp_dim)?;
+        }
+        Fusion::Lstm { proj_dim, hidden_size } => {
+            check_pool(&|p| p == Pool::None, "`pool: none` on every stream")?;
+            positive(*proj_dim, &format!("{at}: proj_dim"))?;
+            positive(*hidden_size, &format!("{at}: hidden_size"))?;
+        }
+    }
+    Ok(())
+}

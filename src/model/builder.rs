@@ -1,0 +1,273 @@
+//! The building blocks every stream and fusion shares: linear layers,
+//! LayerNorm, encoder blocks, CLS tokens, positions and pooling, each
+//! emitting ops into one graph for a fixed batch size.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use super::weights::{Param, WeightSource};
+use crate::config::{Mlp, Pool, PosEncoding};
+use crate::error::Result;
+use crate::graph::Graph;
+use crate::ops::{Activation, CopyPart, Op, ValueId};
+
+/// Tokens of one sequence batch: `[groups, tokens, width]`, rows contiguous.
+#[derive(Clone, Copy, Debug)]
+pub struct Seq {
+    pub v: ValueId,
+    pub groups: usize,
+    pub tokens: usize,
+    pub width: usize,
+}
+
+impl Seq {
+    pub fn rows(&self) -> usize {
+        self.groups * self.tokens
+    }
+}
+
+pub struct Builder<'w> {
+    pub g: Graph,
+    pub batch: usize,
+    pub eps: f32,
+    pub act: Activation,
+    weights: &'w dyn WeightSource,
+    consts: HashMap<String, ValueId>,
+    /// Prefixed to every tensor and intermediate name (`members.{i}.` in ensembles).
+    pub prefix: String,
+}
+
+/// Everything an encoder needs to know.
+#[derive(Clone, Copy, Debug)]
+pub struct EncoderSpec {
+    pub heads: usize,
+    pub mlp_dim: usize,
+    pub layers: usize,
+    pub mlp: Mlp,
+    pub causal: bool,
+}
+
+impl<'w> Builder<'w> {
+    pub fn new(weights: &'w dyn WeightSource, batch: usize) -> Self {
+        Builder {
+            g: Graph::default(),
+            batch,
+            eps: 1e-6,
+            act: Activation::GeluErf,
+            weights,
+            consts: HashMap::new(),
+            prefix: String::new(),
+        }
+    }
+
+    /// A parameter as a graph constant (one constant per tensor name).
+    pub fn param(&mut self, name: &str, shape: &[usize], kind: Param) -> Result<ValueId> {
+        let full = format!("{}{name}", self.prefix);
+        if let Some(&id) = self.consts.get(&full) {
+            return Ok(id);
+        }
+        let data = self.weights.get(&full, shape, kind)?;
+        let id = self.g.constant(full.clone(), shape.to_vec(), data);
+        self.consts.insert(full, id);
+        Ok(id)
+    }
+
+    fn param_data(&mut self, name: &str, shape: &[usize], kind: Param) -> Result<Arc<Vec<f32>>> {
+        self.weights.get(&format!("{}{name}", self.prefix), shape, kind)
+    }
+
+    pub fn temp(&mut self, name: &str, shape: Vec<usize>) -> ValueId {
+        let full = format!("{}{name}", self.prefix);
+        self.g.temp(full, shape)
+    }
+
+    pub fn tap(&mut self, name: &str, v: ValueId) {
+        let full = format!("{}{name}", self.prefix);
+        self.g.mark_output(full, v);
+    }
+
+    /// `Lin_{name}`: weight `[out, in]`, bias `[out]`, over `rows` rows.
+    pub fn linear(&mut self, x: ValueId, rows: usize, input: usize, out: usize, name: &str, act: Activation) -> Result<ValueId> {
+        let kind = Param::Uniform { fan_in: input };
+        let w = self.param(&format!("{name}.weight"), &[out, input], kind)?;
+        let b = self.param(&format!("{name}.bias"), &[out], kind)?;
+        let y = self.temp(&format!("{name}.out"), vec![rows, out]);
+        Ok(self.g.push(Op::Linear {
+            x,
+            w,
+            bias: Some(b),
+            y,
+            batch: 1,
+            m: rows,
+            k: input,
+            n: out,
+            w_shared: true,
+            act,
+        }))
+    }
+
+    pub fn linear_seq(&mut self, s: Seq, out: usize, name: &str, act: Activation) -> Result<Seq> {
+        let v = self.linear(s.v, s.rows(), s.width, out, name, act)?;
+        Ok(Seq { v, width: out, ..s })
+    }
+
+    pub fn layernorm(&mut self, s: Seq, name: &str) -> Result<Seq> {
+        let gamma = self.param(&format!("{name}.weight"), &[s.width], Param::NormWeight)?;
+        let beta = self.param(&format!("{name}.bias"), &[s.width], Param::NormBias)?;
+        let y = self.temp(&format!("{name}.out"), vec![s.rows(), s.width]);
+        let v = self.g.push(Op::LayerNorm {
+            x: s.v,
+            gamma,
+            beta,
+            y,
+            rows: s.rows(),
+            width: s.width,
+            eps: self.eps,
+        });
+        Ok(Seq { v, ..s })
+    }
+
+    pub fn add(&mut self, a: Seq, b: ValueId, name: &str) -> Seq {
+        let len = a.rows() * a.width;
+        let y = self.temp(name, vec![a.rows(), a.width]);
+        let v = self.g.push(Op::Add { a: a.v, b, y, len });
+        Seq { v, ..a }
+    }
+
+    /// Pre-norm encoder block (MODEL.md section 4), q, k, v fused into one linear.
+    pub fn block(&mut self, x: Seq, p: &str, spec: &EncoderSpec) -> Result<Seq> {
+        let d = x.width;
+        let h = self.layernorm(x, &format!("{p}.norm1"))?;
+        let kind = Param::Uniform { fan_in: d };
+        let mut wqkv = Vec::with_capacity(3 * d * d);
+        let mut bqkv = Vec::with_capacity(3 * d);
+        for part in ["q", "k", "v"] {
+            wqkv.extend_from_slice(&self.param_data(&format!("{p}.attn.{part}.weight"), &[d, d], kind)?);
+            bqkv.extend_from_slice(&self.param_data(&format!("{p}.attn.{part}.bias"), &[d], kind)?);
+        }
+        let pre = self.prefix.clone();
+        let w = self.g.constant(format!("{pre}{p}.attn.qkv.weight"), vec![3 * d, d], Arc::new(wqkv));
+        let b = self.g.constant(format!("{pre}{p}.attn.qkv.bias"), vec![3 * d], Arc::new(bqkv));
+        let qkv = self.temp(&format!("{p}.attn.qkv"), vec![h.rows(), 3 * d]);
+        self.g.push(Op::Linear {
+            x: h.v,
+            w,
+            bias: Some(b),
+            y: qkv,
+            batch: 1,
+            m: h.rows(),
+            k: d,
+            n: 3 * d,
+            w_shared: true,
+            act: Activation::None,
+        });
+        let att = self.temp(&format!("{p}.attn.heads"), vec![h.rows(), d]);
+        self.g.push(Op::Attention {
+            qkv,
+            y: att,
+            groups: x.groups,
+            tokens: x.tokens,
+            heads: spec.heads,
+            head_dim: d / spec.heads,
+            causal: spec.causal,
+        });
+        let o = self.linear(att, h.rows(), d, d, &format!("{p}.attn.o"), Activation::None)?;
+        let x = self.add(x, o, &format!("{p}.attn_residual"));
+        let h = self.layernorm(x, &format!("{p}.norm2"))?;
+        let f = self.linear(h.v, h.rows(), d, spec.mlp_dim, &format!("{p}.mlp.fc1"), self.act)?;
+        let act2 = match spec.mlp {
+            Mlp::Standard => Activation::None,
+            Mlp::GeluBoth => self.act,
+        };
+        let f = self.linear(f, h.rows(), spec.mlp_dim, d, &format!("{p}.mlp.fc2"), act2)?;
+        Ok(self.add(x, f, &format!("{p}.mlp_residual")))
+    }
+
+    /// Blocks `{p}.blocks.{i}`, then the final LayerNorm `{p}.norm`.
+    pub fn encoder(&mut self, mut x: Seq, p: &str, spec: &EncoderSpec) -> Result<Seq> {
+        for i in 0..spec.layers {
+            x = self.block(x, &format!("{p}.blocks.{i}"), spec)?;
+        }
+        self.layernorm(x, &format!("{p}.norm"))
+    }
+
+    /// Strided copies into a fresh `[groups, out_width]` value.
+    pub fn concat(&mut self, parts: Vec<CopyPart>, groups: usize, out_width: usize, name: &str) -> ValueId {
+        let y = self.temp(name, vec![groups, out_width]);
+        self.g.push(Op::Concat {
+            parts,
+            y,
+            groups,
+            out_width,
+        })
+    }
+
+    /// Prepends the learned `{p}.cls_token [d]` to every group.
+    pub fn prepend_cls(&mut self, s: Seq, p: &str) -> Result<Seq> {
+        let d = s.width;
+        let cls = self.param(&format!("{p}.cls_token"), &[d], Param::Embedding)?;
+        let n = s.tokens * d;
+        let v = self.concat(
+            vec![
+                CopyPart { src: cls, src_stride: 0, src_offset: 0, len: d, dst_offset: 0 },
+                CopyPart { src: s.v, src_stride: n, src_offset: 0, len: n, dst_offset: d },
+            ],
+            s.groups,
+            n + d,
+            &format!("{p}.with_cls"),
+        );
+        Ok(Seq { v, tokens: s.tokens + 1, ..s })
+    }
+
+    pub fn positions(&mut self, s: Seq, kind: PosEncoding, p: &str) -> Result<Seq> {
+        let table = match kind {
+            PosEncoding::None => return Ok(s),
+            PosEncoding::Sinusoidal => None,
+            PosEncoding::Learned => Some(self.param(&format!("{p}.pos_embedding"), &[s.tokens, s.width], Param::Embedding)?),
+        };
+        let y = self.temp(&format!("{p}.with_positions"), vec![s.rows(), s.width]);
+        let v = self.g.push(Op::AddPositions {
+            x: s.v,
+            table,
+            y,
+            groups: s.groups,
+            tokens: s.tokens,
+            width: s.width,
+        });
+        Ok(Seq { v, ..s })
+    }
+
+    /// Mean over tokens (skipping the CLS if there is one).
+    pub fn mean(&mut self, s: Seq, skip_first: bool, name: &str) -> ValueId {
+        let y = self.temp(name, vec![s.groups, s.width]);
+        self.g.push(Op::MeanPool {
+            x: s.v,
+            y,
+            groups: s.groups,
+            tokens: s.tokens,
+            width: s.width,
+            skip_first,
+        })
+    }
+
+    /// One token of every group, as `[groups, width]`.
+    pub fn select(&mut self, s: Seq, token: usize, name: &str) -> ValueId {
+        let n = s.tokens * s.width;
+        self.concat(
+            vec![CopyPart { src: s.v, src_stride: n, src_offset: token * s.width, len: s.width, dst_offset: 0 }],
+            s.groups,
+            s.width,
+            name,
+        )
+    }
+
+    /// A stream's pooling; `None` for `pool: none` (tokens are kept).
+    pub fn pool(&mut self, s: Seq, pool: Pool, has_cls: bool, name: &str) -> Option<ValueId> {
+        match pool {
+            Pool::Mean => Some(self.mean(s, has_cls, name)),
+            Pool::Cls => Some(self.select(s, 0, name)),
+            Pool::Last => Some(self.select(s, s.tokens - 1, name)),
+            Pool::None => None,
+        }
+    }
+}

@@ -1,0 +1,156 @@
+//! Models are data: a config plus tensors, built into a graph for a batch
+//! size. Nothing here touches wgpu.
+
+pub mod builder;
+pub mod fusion;
+pub mod streams;
+pub mod weights;
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use builder::Builder;
+use weights::{Param, RandomInit, WeightSource, Weights};
+
+use crate::config::{Config, Gelu, ModelConfig, Stream};
+use crate::error::{Error, Result};
+use crate::graph::Graph;
+use crate::ops::{Activation, CopyPart, ValueId};
+use crate::tensor::Tensor;
+
+pub const CONFIG_KEY: &str = "vitped.config";
+
+pub struct Model {
+    pub config: Config,
+    /// The config as stored in the file.
+    pub config_json: String,
+    weights: Weights,
+    /// Dtype of each tensor as stored (f16/bf16 are widened at load).
+    pub dtypes: BTreeMap<String, String>,
+}
+
+impl Model {
+    /// Loads and fully checks a vitped-1 file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let file = crate::io::read(path)?;
+        let Some(json) = file.metadata.get(CONFIG_KEY) else {
+            return Err(Error::Safetensors {
+                path: path.to_path_buf(),
+                reason: format!("no `{CONFIG_KEY}` in the metadata: not a vitped-1 model"),
+            });
+        };
+        let mut m = Self::from_tensors(json, file.tensors)?;
+        m.dtypes = file.dtypes;
+        Ok(m)
+    }
+
+    /// Checks every tensor against what the config implies: missing, wrongly
+    /// shaped and unexpected tensors are errors naming the tensor.
+    pub fn from_tensors(config_json: &str, tensors: BTreeMap<String, Tensor>) -> Result<Self> {
+        let config = Config::parse(config_json)?;
+        let weights = Weights::new(tensors);
+        build(&config, &weights, 1)?;
+        if let Some(extra) = weights.unused().first() {
+            return Err(Error::tensor(extra.clone(), "unexpected: the config has no place for it"));
+        }
+        Ok(Model {
+            config,
+            config_json: config_json.to_string(),
+            weights,
+            dtypes: BTreeMap::new(),
+        })
+    }
+
+    /// A model with seeded random weights (PyTorch-like init).
+    pub fn init(config_json: &str, seed: u64) -> Result<Self> {
+        let config = Config::parse(config_json)?;
+        let init = RandomInit::new(seed);
+        build(&config, &init, 1)?;
+        Self::from_tensors(config_json, init.into_tensors())
+    }
+
+    pub fn graph(&self, batch: usize) -> Result<Graph> {
+        if batch == 0 {
+            return Err(Error::Plan("batch size must be at least 1".into()));
+        }
+        build(&self.config, &self.weights, batch)
+    }
+
+    pub fn tensors(&self) -> impl Iterator<Item = (&String, &Vec<usize>)> {
+        self.weights.iter()
+    }
+
+    pub fn parameter_count(&self) -> usize {
+        self.tensors().map(|(_, s)| s.iter().product::<usize>()).sum()
+    }
+
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let mut tensors = BTreeMap::new();
+        for (name, shape) in self.weights.iter() {
+            let data = self.weights.get(name, shape, Param::NormBias)?;
+            tensors.insert(name.clone(), Tensor::new(shape.clone(), data.to_vec()));
+        }
+        let meta = HashMap::from([(CONFIG_KEY.to_string(), self.config_json.clone())]);
+        crate::io::write(path, &tensors, meta)
+    }
+
+    /// Input names and their shapes without the batch axis.
+    pub fn inputs(&self) -> Vec<(String, Vec<usize>)> {
+        self.config.inputs()
+    }
+}
+
+fn activation(g: Gelu) -> Activation {
+    match g {
+        Gelu::Erf => Activation::GeluErf,
+        Gelu::Tanh => Activation::GeluTanh,
+    }
+}
+
+/// One member: its streams, fusion and head. Returns the probability `[B]`.
+fn build_member(b: &mut Builder, m: &ModelConfig) -> Result<ValueId> {
+    b.eps = m.norm_eps;
+    b.act = activation(m.gelu);
+    let mut outs = Vec::new();
+    for s in &m.streams {
+        outs.push(match s {
+            Stream::NonVisual(n) => streams::nonvisual(b, n, m.frames)?,
+            Stream::Vivit(v) => streams::vivit(b, v, m.frames)?,
+        });
+    }
+    let (x, width) = fusion::fuse(b, &m.fusion, &m.streams, outs)?;
+    b.tap("fusion.out", x);
+    let (logit, prob) = fusion::head(b, x, width, "head")?;
+    b.tap("logit", logit);
+    b.tap("probability", prob);
+    Ok(prob)
+}
+
+/// The whole model as a graph for `batch` samples. Output `probability` `[B]`.
+pub fn build(config: &Config, weights: &dyn WeightSource, batch: usize) -> Result<Graph> {
+    let mut b = Builder::new(weights, batch);
+    match config {
+        Config::Single(m) => {
+            build_member(&mut b, m)?;
+        }
+        Config::Ensemble { members, .. } => {
+            let mut probs = Vec::new();
+            for (i, m) in members.iter().enumerate() {
+                b.prefix = format!("members.{i}.");
+                probs.push(build_member(&mut b, m)?);
+            }
+            b.prefix.clear();
+            let count = probs.len();
+            let parts = probs
+                .iter()
+                .enumerate()
+                .map(|(i, &p)| CopyPart { src: p, src_stride: 1, src_offset: 0, len: 1, dst_offset: i })
+                .collect();
+            let p = b.concat(parts, batch, count, "ensemble.members");
+            let (logit, prob) = fusion::head(&mut b, p, count, "ensemble.combine")?;
+            b.tap("logit", logit);
+            b.tap("probability", prob);
+        }
+    }
+    Ok(b.g)
+}

@@ -1,0 +1,111 @@
+//! The two stream kinds of MODEL.md: non-visual tracks and ViViT clips.
+
+use super::builder::{Builder, EncoderSpec, Seq};
+use super::weights::Param;
+use crate::config::{Arch, NonVisual, Tokenizer, Vivit};
+use crate::error::Result;
+use crate::ops::{Activation, Op};
+
+/// What a stream hands to the fusion.
+pub enum StreamOut {
+    /// `pool` mean / cls / last: `[B, d]`.
+    Pooled(crate::ops::ValueId, usize),
+    /// `pool: none`: every token of the final LayerNorm output.
+    Tokens(Seq),
+}
+
+pub fn nonvisual(b: &mut Builder, s: &NonVisual, frames: usize) -> Result<StreamOut> {
+    let p = format!("streams.{}", s.name);
+    let steps = s.steps(frames);
+    let f = s.features_width();
+    let d = s.d_model;
+    let x = b.g.input(&s.name, vec![b.batch, steps, f]);
+    let mut seq = match s.tokenizer {
+        Tokenizer::Linear => {
+            let v = b.linear(x, b.batch * steps, f, d, &format!("{p}.embed"), Activation::None)?;
+            Seq { v, groups: b.batch, tokens: steps, width: d }
+        }
+        Tokenizer::Ft => {
+            let kind = Param::Uniform { fan_in: d };
+            let w = b.param(&format!("{p}.embed.weight"), &[f, d], kind)?;
+            let bias = b.param(&format!("{p}.embed.bias"), &[f, d], kind)?;
+            let y = b.temp(&format!("{p}.embed.out"), vec![b.batch * steps * f, d]);
+            let v = b.g.push(Op::FeatureTokens { x, w, b: bias, y, rows: b.batch * steps, features: f, width: d });
+            Seq { v, groups: b.batch, tokens: steps * f, width: d }
+        }
+    };
+    if s.cls() {
+        seq = b.prepend_cls(seq, &p)?;
+    }
+    seq = b.positions(seq, s.pos_encoding, &p)?;
+    let spec = EncoderSpec { heads: s.heads, mlp_dim: s.mlp_dim, layers: s.layers, mlp: s.mlp, causal: s.causal };
+    let out = b.encoder(seq, &p, &spec)?;
+    b.tap(&format!("{p}.tokens"), out.v);
+    Ok(finish(b, out, s.pool, s.cls(), &p))
+}
+
+fn finish(b: &mut Builder, out: Seq, pool: crate::config::Pool, cls: bool, p: &str) -> StreamOut {
+    match b.pool(out, pool, cls, &format!("{p}.pooled")) {
+        Some(v) => {
+            b.tap(&format!("{p}.pooled"), v);
+            StreamOut::Pooled(v, out.width)
+        }
+        None => StreamOut::Tokens(out),
+    }
+}
+
+pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
+    let p = format!("streams.{}", s.name);
+    let [h, w] = s.image_size;
+    let [kt, kh, kw] = s.tubelet;
+    let [nt, nh, nw] = s.grid(frames);
+    let d = s.d_model;
+    let cols = 3 * kt * kh * kw;
+    let ntok = nt * nh * nw;
+    let x = b.g.input(&s.name, vec![b.batch, frames, h, w, 3]);
+    let patches = b.temp(&format!("{p}.patches"), vec![b.batch * ntok, cols]);
+    b.g.push(Op::Patchify { x, y: patches, batch: b.batch, frames, height: h, width: w, tubelet: s.tubelet });
+    let kind = Param::Uniform { fan_in: cols };
+    // Conv3d weights [d, 3, kt, kh, kw] are, row by row, the [d, cols] of a linear layer.
+    let wt = b.param(&format!("{p}.embed.weight"), &[d, 3, kt, kh, kw], kind)?;
+    let bias = b.param(&format!("{p}.embed.bias"), &[d], kind)?;
+    let y = b.temp(&format!("{p}.embed.out"), vec![b.batch * ntok, d]);
+    let rows = b.batch * ntok;
+    let v = b.g.push(Op::Linear { x: patches, w: wt, bias: Some(bias), y, batch: 1, m: rows, k: cols, n: d, w_shared: true, act: Activation::None });
+    let spec = |layers| EncoderSpec { heads: s.heads, mlp_dim: s.mlp_dim, layers, mlp: s.mlp, causal: false };
+    let out = match s.arch {
+        Arch::Spatiotemporal => {
+            let mut seq = Seq { v, groups: b.batch, tokens: ntok, width: d };
+            if s.cls {
+                seq = b.prepend_cls(seq, &p)?;
+            }
+            seq = b.positions(seq, s.pos_encoding, &p)?;
+            b.encoder(seq, &p, &spec(s.layers))?
+        }
+        Arch::Factorised => {
+            // Each t' is its own group of nh·nw tokens for the spatial encoder.
+            let sp = format!("{p}.spatial");
+            let mut seq = Seq { v, groups: b.batch * nt, tokens: nh * nw, width: d };
+            if s.cls {
+                seq = b.prepend_cls(seq, &sp)?;
+            }
+            seq = b.positions(seq, s.pos_encoding, &sp)?;
+            let spatial = b.encoder(seq, &sp, &spec(s.layers))?;
+            let frame_vecs = if s.cls {
+                b.select(spatial, 0, &format!("{sp}.frames"))
+            } else {
+                b.mean(spatial, false, &format!("{sp}.frames"))
+            };
+            b.tap(&format!("{sp}.frames"), frame_vecs);
+            let tp = format!("{p}.temporal");
+            let mut seq = Seq { v: frame_vecs, groups: b.batch, tokens: nt, width: d };
+            if s.cls {
+                seq = b.prepend_cls(seq, &tp)?;
+            }
+            seq = b.positions(seq, s.pos_encoding, &tp)?;
+            b.encoder(seq, &tp, &spec(s.temporal_layers.unwrap_or(0)))?
+        }
+    };
+    b.tap(&format!("{p}.tokens"), out.v);
+    Ok(finish(b, out, s.pool, s.cls, &p))
+}

@@ -1,0 +1,112 @@
+//! Where a graph builder gets its tensors: a loaded file (every request is
+//! checked against the shape the config implies) or seeded random init.
+
+use std::cell::RefCell;
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+
+use crate::error::{Error, Result};
+use crate::rng::Rng;
+use crate::tensor::{shape_str, Tensor};
+
+/// What a parameter is, so random init can follow PyTorch's defaults.
+#[derive(Clone, Copy, Debug)]
+pub enum Param {
+    /// Linear / Conv3d / LSTM weights and biases: U(-1/√fan_in, 1/√fan_in).
+    Uniform { fan_in: usize },
+    NormWeight,
+    NormBias,
+    /// CLS tokens and learned positions: N(0, 0.02²).
+    Embedding,
+}
+
+pub trait WeightSource {
+    fn get(&self, name: &str, shape: &[usize], kind: Param) -> Result<Arc<Vec<f32>>>;
+}
+
+/// Tensors from a file. Tracks which were used, so unexpected ones are reported.
+pub struct Weights {
+    tensors: BTreeMap<String, (Vec<usize>, Arc<Vec<f32>>)>,
+    used: RefCell<BTreeSet<String>>,
+}
+
+impl Weights {
+    pub fn new(tensors: BTreeMap<String, Tensor>) -> Self {
+        Weights {
+            tensors: tensors
+                .into_iter()
+                .map(|(n, t)| (n, (t.shape, Arc::new(t.data))))
+                .collect(),
+            used: RefCell::new(BTreeSet::new()),
+        }
+    }
+
+    /// The tensors no graph asked for.
+    pub fn unused(&self) -> Vec<String> {
+        let used = self.used.borrow();
+        self.tensors.keys().filter(|k| !used.contains(*k)).cloned().collect()
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = (&String, &Vec<usize>)> {
+        self.tensors.iter().map(|(n, (s, _))| (n, s))
+    }
+
+    pub fn reset_usage(&self) {
+        self.used.borrow_mut().clear();
+    }
+}
+
+impl WeightSource for Weights {
+    fn get(&self, name: &str, shape: &[usize], _: Param) -> Result<Arc<Vec<f32>>> {
+        let Some((found, data)) = self.tensors.get(name) else {
+            return Err(Error::tensor(name, format!("missing (expected shape {})", shape_str(shape))));
+        };
+        if found != shape {
+            return Err(Error::tensor(
+                name,
+                format!("expected shape {}, found {}", shape_str(shape), shape_str(found)),
+            ));
+        }
+        self.used.borrow_mut().insert(name.to_string());
+        Ok(data.clone())
+    }
+}
+
+/// Seeded random parameters, PyTorch-like; remembers what it made.
+pub struct RandomInit {
+    rng: RefCell<Rng>,
+    made: RefCell<BTreeMap<String, Tensor>>,
+}
+
+impl RandomInit {
+    pub fn new(seed: u64) -> Self {
+        RandomInit {
+            rng: RefCell::new(Rng::new(seed)),
+            made: RefCell::new(BTreeMap::new()),
+        }
+    }
+
+    pub fn into_tensors(self) -> BTreeMap<String, Tensor> {
+        self.made.into_inner()
+    }
+}
+
+impl WeightSource for RandomInit {
+    fn get(&self, name: &str, shape: &[usize], kind: Param) -> Result<Arc<Vec<f32>>> {
+        if let Some(t) = self.made.borrow().get(name) {
+            return Ok(Arc::new(t.data.clone()));
+        }
+        let n: usize = shape.iter().product();
+        let mut rng = self.rng.borrow_mut();
+        let data: Vec<f32> = match kind {
+            Param::Uniform { fan_in } => rng.vec_uniform(n, 1.0 / (fan_in.max(1) as f32).sqrt()),
+            Param::NormWeight => vec![1.0; n],
+            Param::NormBias => vec![0.0; n],
+            Param::Embedding => (0..n).map(|_| 0.02 * rng.normal().clamp(-2.0, 2.0)).collect(),
+        };
+        self.made
+            .borrow_mut()
+            .insert(name.to_string(), Tensor::new(shape.to_vec(), data.clone()));
+        Ok(Arc::new(data))
+    }
+}

@@ -1,0 +1,181 @@
+//! A model planned once on a backend for a batch size, then run many times.
+//! Inputs of any sample count are fed in batches (the last one zero-padded).
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::cpu::CpuPlan;
+use crate::error::{Error, Result};
+use crate::gpu::{GpuContext, GpuPlan, LinearVariant};
+use crate::model::Model;
+use crate::ops::ValueId;
+use crate::tensor::{shape_str, Tensor};
+
+#[derive(Clone)]
+pub enum Backend {
+    Cpu,
+    Gpu(Arc<GpuContext>),
+}
+
+impl Backend {
+    pub fn name(&self) -> String {
+        match self {
+            Backend::Cpu => "cpu".into(),
+            Backend::Gpu(c) => format!("gpu: {}", c.describe()),
+        }
+    }
+}
+
+enum Plan {
+    Cpu(Box<CpuPlan>),
+    Gpu(Box<GpuPlan>),
+}
+
+pub struct Session {
+    plan: Plan,
+    batch: usize,
+    /// (name, value, shape without batch) of every input.
+    inputs: Vec<(String, ValueId, Vec<usize>)>,
+    /// Values read back each run: `probability` first, then the taps.
+    reads: Vec<(String, ValueId)>,
+    /// Seconds the device spent in kernels during the last run (GPU with timestamps).
+    pub last_kernel_seconds: Option<f64>,
+    pub last_wall_seconds: f64,
+}
+
+/// What a prediction gives back: per read value, all samples concatenated.
+#[derive(Clone, Debug)]
+pub struct Prediction {
+    pub probability: Vec<f32>,
+    /// Requested intermediates, `[samples, ...]`.
+    pub taps: BTreeMap<String, Tensor>,
+}
+
+impl Session {
+    /// Plans `model` for `batch` samples per run; `taps` names intermediates
+    /// to read back (see `vitped inspect` or `Graph::outputs` for the names).
+    pub fn new(model: &Model, backend: &Backend, batch: usize, taps: &[&str]) -> Result<Self> {
+        Self::with_variant(model, backend, batch, taps, None)
+    }
+
+    pub fn with_variant(model: &Model, backend: &Backend, batch: usize, taps: &[&str], variant: Option<LinearVariant>) -> Result<Self> {
+        let graph = model.graph(batch)?;
+        let mut reads = vec![("probability".to_string(), graph.outputs["probability"])];
+        for &t in taps {
+            let Some(&id) = graph.outputs.get(t) else {
+                let known: Vec<&str> = graph.outputs.keys().map(String::as_str).collect();
+                return Err(Error::Plan(format!("no intermediate named `{t}`; known: {}", known.join(", "))));
+            };
+            reads.push((t.to_string(), id));
+        }
+        let ids: Vec<ValueId> = reads.iter().map(|r| r.1).collect();
+        let inputs = graph
+            .inputs
+            .iter()
+            .map(|(n, id)| (n.clone(), *id, graph.values[*id].shape[1..].to_vec()))
+            .collect();
+        let plan = match backend {
+            Backend::Cpu => Plan::Cpu(Box::new(CpuPlan::new(&graph, &ids))),
+            Backend::Gpu(ctx) => Plan::Gpu(Box::new(GpuPlan::new(ctx, &graph, &ids, variant)?)),
+        };
+        Ok(Session { plan, batch, inputs, reads, last_kernel_seconds: None, last_wall_seconds: 0.0 })
+    }
+
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Checks the inputs: every one present, shapes `[N, ...]` with one N, finite values.
+    fn check(&self, inputs: &BTreeMap<String, Tensor>) -> Result<usize> {
+        let mut samples = None;
+        for (name, _, shape) in &self.inputs {
+            let Some(t) = inputs.get(name) else {
+                return Err(Error::input(name, format!("missing (expected shape [N, {}])", shape_str(shape).trim_matches(|c| c == '[' || c == ']'))));
+            };
+            if t.shape.len() != shape.len() + 1 || t.shape[1..] != shape[..] {
+                return Err(Error::input(
+                    name,
+                    format!("expected shape [N, {}], found {}", shape_str(shape).trim_matches(|c| c == '[' || c == ']'), shape_str(&t.shape)),
+                ));
+            }
+            match samples {
+                None => samples = Some(t.shape[0]),
+                Some(n) if n != t.shape[0] => {
+                    return Err(Error::input(name, format!("has {} samples, other inputs have {n}", t.shape[0])));
+                }
+                _ => {}
+            }
+            if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
+                let per = t.len() / t.shape[0].max(1);
+                return Err(Error::input(name, format!("sample {} holds a non-finite value ({}) at flat index {i}", i / per.max(1), t.data[i])));
+            }
+        }
+        let n = samples.unwrap_or(0);
+        if n == 0 {
+            return Err(Error::Other("inputs hold no samples".into()));
+        }
+        Ok(n)
+    }
+
+    /// Runs every sample, `batch` at a time.
+    pub fn predict(&mut self, inputs: &BTreeMap<String, Tensor>) -> Result<Prediction> {
+        let n = self.check(inputs)?;
+        let mut outs: Vec<Vec<f32>> = vec![Vec::new(); self.reads.len()];
+        let mut start = 0;
+        let mut wall = 0.0;
+        let mut kernel = None::<f64>;
+        while start < n {
+            let take = self.batch.min(n - start);
+            for (name, id, shape) in &self.inputs {
+                let per: usize = shape.iter().product();
+                let src = &inputs[name].data[start * per..(start + take) * per];
+                let mut chunk;
+                let data = if take == self.batch {
+                    src
+                } else {
+                    chunk = vec![0.0; self.batch * per];
+                    chunk[..src.len()].copy_from_slice(src);
+                    &chunk[..]
+                };
+                match &mut self.plan {
+                    Plan::Cpu(p) => p.write_input(*id, data),
+                    Plan::Gpu(p) => p.write_input(*id, data),
+                }
+            }
+            let t0 = Instant::now();
+            let values = match &mut self.plan {
+                Plan::Cpu(p) => {
+                    p.run();
+                    self.reads.iter().map(|(_, id)| p.read(*id)).collect::<Vec<_>>()
+                }
+                Plan::Gpu(p) => {
+                    let r = p.run()?;
+                    if let Some(k) = r.kernel_seconds {
+                        *kernel.get_or_insert(0.0) += k;
+                    }
+                    r.values
+                }
+            };
+            wall += t0.elapsed().as_secs_f64();
+            for (o, v) in outs.iter_mut().zip(values) {
+                let per = v.len() / self.batch;
+                o.extend_from_slice(&v[..take * per]);
+            }
+            start += take;
+        }
+        self.last_wall_seconds = wall;
+        self.last_kernel_seconds = kernel;
+        let mut outs = outs.into_iter();
+        let probability = outs.next().unwrap();
+        let taps = self.reads[1..]
+            .iter()
+            .zip(outs)
+            .map(|((name, _), data)| {
+                let per = data.len() / n;
+                (name.clone(), Tensor::new(vec![n, per], data))
+            })
+            .collect();
+        Ok(Prediction { probability, taps })
+    }
+}

@@ -1,0 +1,115 @@
+//! The CPU reference kernels against cases computed by hand (values from
+//! the formulas, evaluated in f64 with Python's math module).
+
+use vitped::cpu::{activation, attention, embed, lstm, norm};
+
+fn close(got: f32, want: f64, what: &str) {
+    assert!(
+        (got as f64 - want).abs() <= 2e-6 * want.abs().max(1.0),
+        "{what}: got {got}, want {want}"
+    );
+}
+
+#[test]
+fn attention_two_tokens_one_head() {
+    // token 0: q = k = [1, 0], v = [1, 2]; token 1: q = k = [0, 1], v = [3, 4].
+    let qkv = [1.0, 0.0, 1.0, 0.0, 1.0, 2.0, 0.0, 1.0, 0.0, 1.0, 3.0, 4.0];
+    let mut y = [0.0f32; 4];
+    attention::attention(&qkv, &mut y, 2, 1, 2, false);
+    // softmax([1/√2, 0]) = [0.66976, 0.33024]
+    let p = 0.669_761_549_326_656_9;
+    close(y[0], p + (1.0 - p) * 3.0, "token 0 channel 0");
+    close(y[1], 2.0 * p + (1.0 - p) * 4.0, "token 0 channel 1");
+    close(y[2], (1.0 - p) + p * 3.0, "token 1 channel 0");
+    close(y[3], 2.0 * (1.0 - p) + p * 4.0, "token 1 channel 1");
+    // Causal: token 0 sees only itself.
+    attention::attention(&qkv, &mut y, 2, 1, 2, true);
+    close(y[0], 1.0, "causal token 0");
+    close(y[1], 2.0, "causal token 0");
+    close(y[2], (1.0 - p) + p * 3.0, "causal token 1");
+}
+
+#[test]
+fn layernorm_of_a_known_vector() {
+    // mean 2.5, biased variance 1.25.
+    let mut y = [0.0f32; 4];
+    norm::layernorm(&[1.0, 2.0, 3.0, 4.0], &[1.0, 1.0, 2.0, 1.0], &[0.0, 0.0, 0.0, 1.0], &mut y, 4, 0.0);
+    let s = 1.25f64.sqrt();
+    close(y[0], -1.5 / s, "x0");
+    close(y[1], -0.5 / s, "x1");
+    close(y[2], 2.0 * 0.5 / s, "x2 (gamma 2)");
+    close(y[3], 1.5 / s + 1.0, "x3 (beta 1)");
+}
+
+#[test]
+fn gelu_at_known_points() {
+    // PyTorch: F.gelu(x) and F.gelu(x, approximate="tanh").
+    for (x, erf, tanh) in [
+        (0.0, 0.0, 0.0),
+        (1.0, 0.841_344_746_068_542_9, 0.841_191_990_607_477_4),
+        (-1.0, -0.158_655_253_931_457_05, -0.158_808_009_392_522_56),
+        (2.0, 1.954_499_736_103_642, 1.954_597_694_087_775),
+        (-3.0, -0.004_049_694_095_729_3, -0.003_637_392_031_786_26),
+    ] {
+        close(activation::gelu_erf(x as f32), erf, &format!("gelu erf({x})"));
+        close(activation::gelu_tanh(x as f32), tanh, &format!("gelu tanh({x})"));
+    }
+    close(activation::sigmoid(0.0), 0.5, "sigmoid(0)");
+    close(activation::sigmoid(2.0), 0.880_797_077_977_882_3, "sigmoid(2)");
+}
+
+#[test]
+fn tubelet_1x2x2_on_a_known_image() {
+    // One frame 2×2, pixel (h, w) channel c = (h·2 + w)·3 + c + 1, i.e. 1..12.
+    let x: Vec<f32> = (1..=12).map(|v| v as f32).collect();
+    // Output 0 sums the red channel; output 1 takes every channel of pixel (1, 0).
+    let mut w = vec![0.0f32; 2 * 3 * 2 * 2];
+    for b in 0..2 {
+        for e in 0..2 {
+            w[b * 2 + e] = 1.0; // [0, c=0, 0, b, e]
+        }
+    }
+    for c in 0..3 {
+        w[12 + c * 4 + 2] = 1.0; // [1, c, 0, b=1, e=0]
+    }
+    let y = embed::tubelet_conv(&x, &w, &[0.5, 0.0], 1, [1, 2, 2], [1, 2, 2]);
+    close(y[0], 1.0 + 4.0 + 7.0 + 10.0 + 0.5, "red sum + bias");
+    close(y[1], 7.0 + 8.0 + 9.0, "pixel (1, 0)");
+    // The im2col path lays the same pixels out in Conv3d weight order.
+    let mut cols = vec![0.0; 12];
+    embed::patchify(&x, &mut cols, 1, [1, 2, 2], [1, 2, 2]);
+    assert_eq!(cols, vec![1.0, 4.0, 7.0, 10.0, 2.0, 5.0, 8.0, 11.0, 3.0, 6.0, 9.0, 12.0]);
+}
+
+#[test]
+fn lstm_steps() {
+    // hidden 1, input 1, x = 1 at both steps, w_ih = 0.5, bias 0.
+    let w_ih = [0.5f32; 4];
+    let bias = [0.0f32; 4];
+    // One step, w_hh irrelevant: every gate sees 0.5.
+    let h1 = lstm::lstm(&[1.0], &w_ih, &[0.25; 4], &bias, 1, 1, 1);
+    close(h1[0], 0.174_269_718_656_105_08, "h after one step");
+    // Two steps with w_hh = 0.25: gates see 0.5 + 0.25·h1; f·c carries the cell.
+    let h2 = lstm::lstm(&[1.0, 1.0], &w_ih, &[0.25; 4], &bias, 1, 2, 1);
+    close(h2[0], 0.290_145_633_819_165_2, "h after two steps");
+}
+
+#[test]
+fn sinusoidal_positions_at_known_points() {
+    // width 4: PE[p, 0] = sin(p), PE[p, 1] = cos(p), PE[p, 2] = sin(p/100), PE[p, 3] = cos(p/100).
+    close(embed::sinusoidal(0, 0, 4), 0.0, "PE[0,0]");
+    close(embed::sinusoidal(0, 1, 4), 1.0, "PE[0,1]");
+    close(embed::sinusoidal(1, 0, 4), 1f64.sin(), "PE[1,0]");
+    close(embed::sinusoidal(1, 1, 4), 1f64.cos(), "PE[1,1]");
+    close(embed::sinusoidal(1, 2, 4), 0.01f64.sin(), "PE[1,2]");
+    close(embed::sinusoidal(5, 3, 4), 0.05f64.cos(), "PE[5,3]");
+    close(embed::sinusoidal(15, 2, 4), 0.15f64.sin(), "PE[15,2]");
+}
+
+#[test]
+fn linear_by_hand() {
+    // x = [1, 2], w = [[1, 0], [2, 3], [-1, 1]], bias = [0.5, 0, 1].
+    let mut y = [0.0f32; 3];
+    vitped::cpu::linear::linear(&[1.0, 2.0], &[1.0, 0.0, 2.0, 3.0, -1.0, 1.0], Some(&[0.5, 0.0, 1.0]), &mut y, 2, 3, vitped::ops::Activation::None);
+    assert_eq!(y, [1.5, 8.0, 2.0]);
+}
