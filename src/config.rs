@@ -548,9 +548,9 @@ fn validate_fusion(f: &Fusion, streams: &[Stream], at: &str) -> Result<()> {
         for s in streams {
             if !ok(s.pool()) {
                 return Err(err(format!(
-                    "{at}: stream `{}` has `pool: {:?}`, but this fusion needs {need}",
+                    "{at}: stream `{}` has `pool: {}`, but this fusion needs {need}",
                     s.name(),
-                    s.pool()
+                    format!("{:?}", s.pool()).to_lowercase()
                 )));
             }
         }

@@ -2,6 +2,8 @@
 
 mod commands;
 
+pub use commands::{synthetic_inputs, PRESETS};
+
 use clap::{Parser, Subcommand};
 
 pub use commands::run;

@@ -1,0 +1,238 @@
+//! Seeded random models for every config option and fusion: the GPU and CPU
+//! backends agree (probabilities within 1e-4, logits within 1e-3 relative),
+//! batches do not mix samples, and causal streams do not look ahead.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use common::{assert_close, gpu};
+use vitped::cli::synthetic_inputs;
+use vitped::tensor::Tensor;
+use vitped::{Backend, Model, Session};
+
+fn nv(name: &str, extra: &str) -> String {
+    format!(r#"{{ "kind": "nonvisual", "name": "{name}", "features": ["bbox", "center", "speed"], "d_model": 16, "heads": 2, "layers": 2, "mlp_dim": 24 {extra} }}"#)
+}
+
+fn vv(name: &str, extra: &str) -> String {
+    format!(r#"{{ "kind": "vivit", "name": "{name}", "input": "local_context", "image_size": [32, 24], "tubelet": [2, 8, 8], "d_model": 16, "heads": 2, "mlp_dim": 20, "layers": 1 {extra} }}"#)
+}
+
+fn model(streams: &[String], fusion: &str, top: &str) -> String {
+    format!(r#"{{ "format": "vitped-1", "frames": 4 {top}, "streams": [{}], "fusion": {fusion} }}"#, streams.join(","))
+}
+
+const GAP: &str = r#"{ "kind": "gap" }"#;
+
+/// Every option of MODEL.md, each at least once.
+fn cases() -> Vec<(&'static str, String)> {
+    let st = r#", "arch": "spatiotemporal""#;
+    let fa = r#", "arch": "factorised", "temporal_layers": 1"#;
+    vec![
+        ("nv linear sinusoidal mean", model(&[nv("a", "")], GAP, "")),
+        ("nv ft learned cls gelu_both tanh", model(&[nv("a", r#", "tokenizer": "ft", "pos_encoding": "learned", "pool": "cls", "mlp": "gelu_both""#)], r#"{ "kind": "concat_ffn", "hidden": [8] }"#, r#", "gelu": "tanh""#)),
+        ("nv causal last none-pos raw onehot", model(&[nv("a", r#", "causal": true, "pool": "last", "pos_encoding": "none", "normalize": false, "speed_encoding": "onehot""#)], r#"{ "kind": "concat_ffn", "hidden": [] }"#, r#", "norm_eps": 1e-5"#)),
+        ("nv cls mean causal", model(&[nv("a", r#", "cls": true, "causal": true"#)], GAP, "")),
+        ("vivit spatiotemporal learned", model(&[vv("v", st)], GAP, "")),
+        ("vivit spatiotemporal cls sinusoidal gelu_both", model(&[vv("v", &format!(r#"{st}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal", "mlp": "gelu_both""#))], GAP.replace("gap", "concat_ffn").as_str(), "")),
+        ("vivit factorised mean", model(&[vv("v", fa)], GAP, "")),
+        ("vivit factorised cls sinusoidal", model(&[vv("v", &format!(r#"{fa}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal""#))], r#"{ "kind": "concat_ffn", "hidden": [12, 6] }"#, "")),
+        ("concat_ffn two streams", model(&[nv("a", ""), vv("v", fa)], r#"{ "kind": "concat_ffn", "hidden": [16, 8] }"#, "")),
+        ("gap two streams", model(&[nv("a", ""), vv("v", st)], GAP, "")),
+        ("transformer fusion", model(&[nv("a", r#", "pool": "none", "cls": true"#), vv("v", &format!(r#"{fa}, "pool": "none""#))], r#"{ "kind": "transformer", "d_model": 12, "heads": 3, "layers": 2, "mlp_dim": 16 }"#, "")),
+        ("lstm fusion", model(&[nv("a", r#", "pool": "none""#), vv("v", &format!(r#"{st}, "pool": "none""#))], r#"{ "kind": "lstm", "proj_dim": 10, "hidden_size": 9 }"#, "")),
+        ("ensemble", format!(
+            r#"{{ "format": "vitped-1", "ensemble": [ {{ "frames": 4, "streams": [{}], "fusion": {GAP} }}, {{ "frames": 4, "streams": [{}], "fusion": {{ "kind": "concat_ffn" }} }}, {{ "frames": 4, "streams": [{}, {}], "fusion": {GAP} }} ] }}"#,
+            nv("a", ""), nv("a", r#", "cls": true, "pool": "cls", "d_model": 8"#), nv("a", ""), vv("v", st)
+        )),
+    ]
+}
+
+fn predict(m: &Model, backend: &Backend, batch: usize, inputs: &BTreeMap<String, Tensor>, taps: &[&str]) -> vitped::Prediction {
+    Session::new(m, backend, batch, taps).expect("plan").predict(inputs).expect("predict")
+}
+
+#[test]
+fn gpu_and_cpu_agree_on_every_option() {
+    let g = Backend::Gpu(gpu());
+    for (i, (what, json)) in cases().into_iter().enumerate() {
+        let m = Model::init(&json, i as u64).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let inputs = synthetic_inputs(&m, 3, 7);
+        let c = predict(&m, &Backend::Cpu, 3, &inputs, &["logit"]);
+        let p = predict(&m, &g, 3, &inputs, &["logit"]);
+        assert_close(&p.probability, &c.probability, 1e-4, &format!("{what}: probability"));
+        let (pl, cl) = (&p.taps["logit"].data, &c.taps["logit"].data);
+        for (a, b) in pl.iter().zip(cl) {
+            assert!((a - b).abs() <= 1e-3 * b.abs().max(1e-2), "{what}: logit gpu {a} cpu {b}");
+        }
+        assert!(c.probability.iter().all(|p| p.is_finite() && *p > 0.0 && *p < 1.0), "{what}: {:?}", c.probability);
+    }
+}
+
+#[test]
+fn samples_do_not_mix_in_a_batch() {
+    let g = Backend::Gpu(gpu());
+    for (what, json) in cases() {
+        let m = Model::init(&json, 3).unwrap();
+        let inputs = synthetic_inputs(&m, 7, 11);
+        for backend in [&Backend::Cpu, &g] {
+            let all = predict(&m, backend, 7, &inputs, &[]).probability;
+            for i in [0usize, 4, 6] {
+                let one: BTreeMap<String, Tensor> = inputs
+                    .iter()
+                    .map(|(k, t)| {
+                        let per = t.len() / 7;
+                        let mut shape = t.shape.clone();
+                        shape[0] = 1;
+                        (k.clone(), Tensor::new(shape, t.data[i * per..(i + 1) * per].to_vec()))
+                    })
+                    .collect();
+                let alone = predict(&m, backend, 1, &one, &[]).probability[0];
+                assert!((alone - all[i]).abs() <= 1e-5, "{what} on {}: sample {i} alone {alone}, in batch {}", backend.name(), all[i]);
+            }
+        }
+    }
+}
+
+#[test]
+fn causal_tokens_do_not_see_later_frames() {
+    let json = model(&[nv("a", r#", "causal": true, "pool": "last""#)], r#"{ "kind": "concat_ffn", "hidden": [] }"#, "");
+    let m = Model::init(&json, 5).unwrap();
+    let inputs = synthetic_inputs(&m, 2, 1);
+    let mut changed = inputs.clone();
+    let t = changed.get_mut("a").unwrap();
+    let (steps, f) = (t.shape[1], t.shape[2]);
+    for b in 0..2 {
+        for c in 0..f {
+            t.data[(b * steps + steps - 1) * f + c] += 5.0;
+        }
+    }
+    for backend in [Backend::Cpu, Backend::Gpu(gpu())] {
+        let before = &predict(&m, &backend, 2, &inputs, &["streams.a.tokens"]).taps["streams.a.tokens"];
+        let after = &predict(&m, &backend, 2, &changed, &["streams.a.tokens"]).taps["streams.a.tokens"];
+        let d = 16;
+        for b in 0..2 {
+            for tok in 0..steps {
+                let at = (b * steps + tok) * d;
+                let same = before.data[at..at + d] == after.data[at..at + d];
+                if tok + 1 < steps {
+                    assert!(same, "{}: token {tok} changed when only the last frame did", backend.name());
+                } else {
+                    assert!(!same, "{}: the last token must see the last frame", backend.name());
+                }
+            }
+        }
+    }
+}
+
+/// d_model 2, one head, one block, one feature over 2 frames, every weight
+/// chosen by hand; the expected output is computed here in f64 from the
+/// formulas of MODEL.md section 4, independently of the engine's kernels.
+#[test]
+fn hand_built_model() {
+    let json = r#"{ "format": "vitped-1", "frames": 2, "norm_eps": 1e-6, "streams": [
+        { "kind": "nonvisual", "name": "s", "features": ["speed"], "normalize": false, "pos_encoding": "none",
+          "d_model": 2, "heads": 1, "layers": 1, "mlp_dim": 2 } ], "fusion": { "kind": "gap" } }"#;
+    let t = |shape: Vec<usize>, d: &[f64]| Tensor::new(shape, d.iter().map(|&v| v as f32).collect());
+    let p = "streams.s.";
+    let mut w = BTreeMap::new();
+    let mut put = |n: &str, shape: Vec<usize>, d: &[f64]| {
+        w.insert(format!("{p}{n}"), t(shape, d));
+    };
+    put("embed.weight", vec![2, 1], &[1.0, -1.0]);
+    put("embed.bias", vec![2], &[0.5, 0.0]);
+    put("blocks.0.norm1.weight", vec![2], &[1.0, 2.0]);
+    put("blocks.0.norm1.bias", vec![2], &[0.0, 0.5]);
+    put("blocks.0.attn.q.weight", vec![2, 2], &[1.0, 0.0, 0.0, 1.0]);
+    put("blocks.0.attn.q.bias", vec![2], &[0.0, 0.0]);
+    put("blocks.0.attn.k.weight", vec![2, 2], &[0.5, 0.5, -0.5, 0.5]);
+    put("blocks.0.attn.k.bias", vec![2], &[0.1, 0.0]);
+    put("blocks.0.attn.v.weight", vec![2, 2], &[1.0, 1.0, 0.0, 2.0]);
+    put("blocks.0.attn.v.bias", vec![2], &[0.0, -0.2]);
+    put("blocks.0.attn.o.weight", vec![2, 2], &[0.5, 0.0, 0.25, 1.0]);
+    put("blocks.0.attn.o.bias", vec![2], &[0.0, 0.1]);
+    put("blocks.0.norm2.weight", vec![2], &[1.0, 1.0]);
+    put("blocks.0.norm2.bias", vec![2], &[0.0, 0.0]);
+    put("blocks.0.mlp.fc1.weight", vec![2, 2], &[1.0, -1.0, 0.5, 0.5]);
+    put("blocks.0.mlp.fc1.bias", vec![2], &[0.0, 0.3]);
+    put("blocks.0.mlp.fc2.weight", vec![2, 2], &[1.0, 0.0, -1.0, 1.0]);
+    put("blocks.0.mlp.fc2.bias", vec![2], &[0.0, 0.0]);
+    put("norm.weight", vec![2], &[1.0, 0.5]);
+    put("norm.bias", vec![2], &[0.0, 0.0]);
+    w.insert("head.weight".into(), t(vec![1, 2], &[2.0, -1.0]));
+    w.insert("head.bias".into(), t(vec![1], &[0.1]));
+    let m = Model::from_tensors(json, w).unwrap();
+
+    // The same forward pass by hand, in f64.
+    let x = [1.0f64, 3.0]; // speed codes of the two frames
+    let lin = |v: [f64; 2], w: [f64; 4], b: [f64; 2]| [w[0] * v[0] + w[1] * v[1] + b[0], w[2] * v[0] + w[3] * v[1] + b[1]];
+    let ln = |v: [f64; 2], g: [f64; 2], b: [f64; 2]| {
+        let m = (v[0] + v[1]) / 2.0;
+        let var = ((v[0] - m).powi(2) + (v[1] - m).powi(2)) / 2.0;
+        let s = (var + 1e-6).sqrt();
+        [(v[0] - m) / s * g[0] + b[0], (v[1] - m) / s * g[1] + b[1]]
+    };
+    let erf = |x: f64| {
+        // Abramowitz-Stegun 7.1.26 is not used here: a 30-term Taylor series is exact enough for |x| < 3.
+        let mut sum = 0.0;
+        let mut term = x;
+        for n in 0..60 {
+            sum += term / (2 * n + 1) as f64;
+            term *= -x * x / (n + 1) as f64;
+        }
+        sum * 2.0 / std::f64::consts::PI.sqrt()
+    };
+    let gelu = |v: f64| 0.5 * v * (1.0 + erf(v / 2f64.sqrt()));
+    let mut tok: Vec<[f64; 2]> = x.iter().map(|&v| [v * 1.0 + 0.5, -v]).collect();
+    let h: Vec<[f64; 2]> = tok.iter().map(|&t| ln(t, [1.0, 2.0], [0.0, 0.5])).collect();
+    let q: Vec<[f64; 2]> = h.iter().map(|&v| lin(v, [1.0, 0.0, 0.0, 1.0], [0.0, 0.0])).collect();
+    let k: Vec<[f64; 2]> = h.iter().map(|&v| lin(v, [0.5, 0.5, -0.5, 0.5], [0.1, 0.0])).collect();
+    let v: Vec<[f64; 2]> = h.iter().map(|&u| lin(u, [1.0, 1.0, 0.0, 2.0], [0.0, -0.2])).collect();
+    for i in 0..2 {
+        let s: Vec<f64> = (0..2).map(|j| (q[i][0] * k[j][0] + q[i][1] * k[j][1]) / 2f64.sqrt()).collect();
+        let mx = s[0].max(s[1]);
+        let e: Vec<f64> = s.iter().map(|z| (z - mx).exp()).collect();
+        let z = e[0] + e[1];
+        let a = [(e[0] * v[0][0] + e[1] * v[1][0]) / z, (e[0] * v[0][1] + e[1] * v[1][1]) / z];
+        let o = lin(a, [0.5, 0.0, 0.25, 1.0], [0.0, 0.1]);
+        tok[i] = [tok[i][0] + o[0], tok[i][1] + o[1]];
+    }
+    // Rows are independent from here on; attention read the pre-residual h of both tokens above.
+    for t in tok.iter_mut() {
+        let h2 = ln(*t, [1.0, 1.0], [0.0, 0.0]);
+        let f = lin(h2, [1.0, -1.0, 0.5, 0.5], [0.0, 0.3]);
+        let f = lin([gelu(f[0]), gelu(f[1])], [1.0, 0.0, -1.0, 1.0], [0.0, 0.0]);
+        *t = [t[0] + f[0], t[1] + f[1]];
+        *t = ln(*t, [1.0, 0.5], [0.0, 0.0]);
+    }
+    let pooled = [(tok[0][0] + tok[1][0]) / 2.0, (tok[0][1] + tok[1][1]) / 2.0];
+    let logit = 2.0 * pooled[0] - pooled[1] + 0.1;
+    let want = 1.0 / (1.0 + (-logit).exp());
+
+    let inputs = BTreeMap::from([("s".to_string(), Tensor::new(vec![1, 2, 1], vec![1.0, 3.0]))]);
+    for backend in [Backend::Cpu, Backend::Gpu(gpu())] {
+        let got = predict(&m, &backend, 1, &inputs, &[]).probability[0] as f64;
+        assert!((got - want).abs() < 1e-5, "{}: got {got}, by hand {want}", backend.name());
+    }
+}
+
+#[test]
+fn presets_load_and_agree() {
+    let g = Backend::Gpu(gpu());
+    for (name, json) in vitped::cli::PRESETS {
+        let m = Model::init(json, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
+        if *name == "spatiotemporal-224" {
+            // 14 GFLOP per clip: checked at batch 1 to keep the suite short.
+            let inputs = synthetic_inputs(&m, 1, 2);
+            let c = predict(&m, &Backend::Cpu, 1, &inputs, &[]);
+            let p = predict(&m, &g, 1, &inputs, &[]);
+            assert_close(&p.probability, &c.probability, 1e-4, name);
+            continue;
+        }
+        let inputs = synthetic_inputs(&m, 2, 2);
+        let c = predict(&m, &Backend::Cpu, 2, &inputs, &[]);
+        let p = predict(&m, &g, 2, &inputs, &[]);
+        assert_close(&p.probability, &c.probability, 1e-4, name);
+    }
+}
