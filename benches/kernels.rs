@@ -18,7 +18,12 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// (cpu seconds, gpu seconds) per run of the graph's single output.
-fn time(ctx: &Arc<GpuContext>, g: &Graph, variant: Option<LinearVariant>, reps: usize) -> (f64, f64) {
+fn time(
+    ctx: &Arc<GpuContext>,
+    g: &Graph,
+    variant: Option<LinearVariant>,
+    reps: usize,
+) -> (f64, f64) {
     let out = g.ops.last().unwrap().output();
     let mut rng = Rng::new(1);
     let mut cpu = CpuPlan::new(g, &[out]);
@@ -30,16 +35,25 @@ fn time(ctx: &Arc<GpuContext>, g: &Graph, variant: Option<LinearVariant>, reps: 
     }
     cpu.run();
     gpu.run().unwrap();
-    let c = median((0..reps).map(|_| {
-        let t = Instant::now();
-        cpu.run();
-        t.elapsed().as_secs_f64()
-    }).collect());
-    let gt = median((0..reps).map(|_| {
-        let t = Instant::now();
-        let r = gpu.run().unwrap();
-        r.kernel_seconds.unwrap_or_else(|| t.elapsed().as_secs_f64())
-    }).collect());
+    let c = median(
+        (0..reps)
+            .map(|_| {
+                let t = Instant::now();
+                cpu.run();
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    );
+    let gt = median(
+        (0..reps)
+            .map(|_| {
+                let t = Instant::now();
+                let r = gpu.run().unwrap();
+                r.kernel_seconds
+                    .unwrap_or_else(|| t.elapsed().as_secs_f64())
+            })
+            .collect(),
+    );
     (c, gt)
 }
 
@@ -50,7 +64,18 @@ fn linear(m: usize, k: usize, n: usize) -> Graph {
     let w = g.constant("w", vec![n, k], Arc::new(rng.vec_uniform(n * k, 0.1)));
     let b = g.constant("b", vec![n], Arc::new(rng.vec_uniform(n, 0.1)));
     let y = g.temp("y", vec![m, n]);
-    g.push(Op::Linear { x, w, bias: Some(b), y, batch: 1, m, k, n, w_shared: true, act: Activation::None });
+    g.push(Op::Linear {
+        x,
+        w,
+        bias: Some(b),
+        y,
+        batch: 1,
+        m,
+        k,
+        n,
+        w_shared: true,
+        act: Activation::None,
+    });
     g
 }
 
@@ -58,7 +83,15 @@ fn attention(groups: usize, tokens: usize, heads: usize, d: usize) -> Graph {
     let mut g = Graph::default();
     let qkv = g.input("qkv", vec![groups, tokens, 3 * d]);
     let y = g.temp("y", vec![groups, tokens, d]);
-    g.push(Op::Attention { qkv, y, groups, tokens, heads, head_dim: d / heads, causal: false });
+    g.push(Op::Attention {
+        qkv,
+        y,
+        groups,
+        tokens,
+        heads,
+        head_dim: d / heads,
+        causal: false,
+    });
     g
 }
 
@@ -68,7 +101,15 @@ fn layernorm(rows: usize, width: usize) -> Graph {
     let gamma = g.constant("g", vec![width], Arc::new(vec![1.0; width]));
     let beta = g.constant("b", vec![width], Arc::new(vec![0.0; width]));
     let y = g.temp("y", vec![rows, width]);
-    g.push(Op::LayerNorm { x, gamma, beta, y, rows, width, eps: 1e-6 });
+    g.push(Op::LayerNorm {
+        x,
+        gamma,
+        beta,
+        y,
+        rows,
+        width,
+        eps: 1e-6,
+    });
     g
 }
 
@@ -76,31 +117,78 @@ fn gelu(len: usize) -> Graph {
     let mut g = Graph::default();
     let x = g.input("x", vec![len]);
     let y = g.temp("y", vec![len]);
-    g.push(Op::Gelu { x, y, len, tanh: false });
+    g.push(Op::Gelu {
+        x,
+        y,
+        len,
+        tanh: false,
+    });
     g
 }
 
 fn main() {
-    let ctx = Arc::new(GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
-        eprintln!("{e}");
-        std::process::exit(1)
-    }));
-    println!("adapter: {}  (timestamps: {})", ctx.describe(), ctx.device.features().contains(wgpu::Features::TIMESTAMP_QUERY));
-    println!("{:<34} {:>10} {:>12} {:>12} {:>9}", "kernel", "work", "gpu", "cpu", "gpu/cpu");
+    let ctx = Arc::new(
+        GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
+            eprintln!("{e}");
+            std::process::exit(1)
+        }),
+    );
+    println!(
+        "adapter: {}  (timestamps: {})",
+        ctx.describe(),
+        ctx.device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
+    );
+    println!(
+        "{:<34} {:>10} {:>12} {:>12} {:>9}",
+        "kernel", "work", "gpu", "cpu", "gpu/cpu"
+    );
     let report = |name: String, work: f64, unit: &str, (c, g): (f64, f64)| {
-        println!("{name:<34} {:>8.2} {unit:<2} {:>9.2} {unit:<2}/s {:>7.2} {unit:<2}/s {:>8.2}x", work, work / g, work / c, c / g);
+        println!(
+            "{name:<34} {:>8.2} {unit:<2} {:>9.2} {unit:<2}/s {:>7.2} {unit:<2}/s {:>8.2}x",
+            work,
+            work / g,
+            work / c,
+            c / g
+        );
     };
-    for &(m, k, n) in &[(512, 512, 512), (392, 128, 384), (1568, 192, 768), (1568, 768, 192)] {
+    for &(m, k, n) in &[
+        (512, 512, 512),
+        (392, 128, 384),
+        (1568, 192, 768),
+        (1568, 768, 192),
+    ] {
         let flops = 2.0 * (m * k * n) as f64 / 1e9;
         for v in [LinearVariant::Blocked, LinearVariant::Tiled] {
-            report(format!("linear {m}x{k}->{n} {v:?}"), flops, "GF", time(&ctx, &linear(m, k, n), Some(v), 5));
+            report(
+                format!("linear {m}x{k}->{n} {v:?}"),
+                flops,
+                "GF",
+                time(&ctx, &linear(m, k, n), Some(v), 5),
+            );
         }
     }
     for &(tokens, heads, d) in &[(392, 4, 128), (1568, 4, 192)] {
         let flops = 4.0 * (tokens * tokens * d) as f64 / 1e9;
-        report(format!("attention {tokens} tokens {heads} heads d{d}"), flops, "GF", time(&ctx, &attention(1, tokens, heads, d), None, 3));
+        report(
+            format!("attention {tokens} tokens {heads} heads d{d}"),
+            flops,
+            "GF",
+            time(&ctx, &attention(1, tokens, heads, d), None, 3),
+        );
     }
     let gb = |n: usize| (n * 8) as f64 / 1e6; // read + write f32, in MB
-    report("layernorm 1568x192".into(), gb(1568 * 192), "MB", time(&ctx, &layernorm(1568, 192), None, 9));
-    report("gelu 1568x768".into(), gb(1568 * 768), "MB", time(&ctx, &gelu(1568 * 768), None, 9));
+    report(
+        "layernorm 1568x192".into(),
+        gb(1568 * 192),
+        "MB",
+        time(&ctx, &layernorm(1568, 192), None, 9),
+    );
+    report(
+        "gelu 1568x768".into(),
+        gb(1568 * 768),
+        "MB",
+        time(&ctx, &gelu(1568 * 768), None, 9),
+    );
 }

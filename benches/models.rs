@@ -9,13 +9,18 @@ use vitped::gpu::{AdapterRequest, GpuContext};
 use vitped::{Backend, Model, Session};
 
 fn main() {
-    let ctx = Arc::new(GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
-        eprintln!("{e}");
-        std::process::exit(1)
-    }));
+    let ctx = Arc::new(
+        GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
+            eprintln!("{e}");
+            std::process::exit(1)
+        }),
+    );
     let gpu = Backend::Gpu(ctx.clone());
     println!("adapter: {}", ctx.describe());
-    println!("{:<20} {:>5} {:>11} {:>11} {:>8} {:>14}", "preset", "batch", "gpu ms", "cpu ms", "cpu/gpu", "outside kernels");
+    println!(
+        "{:<20} {:>5} {:>11} {:>11} {:>8} {:>14}",
+        "preset", "batch", "gpu ms", "cpu ms", "cpu/gpu", "outside kernels"
+    );
     let quick = std::env::var("VITPED_BENCH_QUICK").is_ok();
     for (name, json) in PRESETS {
         let model = Model::init(json, 0).unwrap();
@@ -49,8 +54,16 @@ fn main() {
                     kb = g.last_kernel_seconds;
                 }
             }
-            let outside = kb.map(|k| format!("{:.1}%", 100.0 * (1.0 - k / gb).max(0.0))).unwrap_or_else(|| "n/a".into());
-            println!("{name:<20} {batch:>5} {:>11.2} {:>11.2} {:>8.2} {:>14}", gb * 1e3, cb * 1e3, cb / gb, outside);
+            let outside = kb
+                .map(|k| format!("{:.1}%", 100.0 * (1.0 - k / gb).max(0.0)))
+                .unwrap_or_else(|| "n/a".into());
+            println!(
+                "{name:<20} {batch:>5} {:>11.2} {:>11.2} {:>8.2} {:>14}",
+                gb * 1e3,
+                cb * 1e3,
+                cb / gb,
+                outside
+            );
         }
     }
 }

@@ -222,7 +222,10 @@ impl NonVisual {
         self.cls.unwrap_or(self.tokenizer == Tokenizer::Ft)
     }
     pub fn features_width(&self) -> usize {
-        self.features.iter().map(|&f| feature_width(f, self.speed_encoding)).sum()
+        self.features
+            .iter()
+            .map(|&f| feature_width(f, self.speed_encoding))
+            .sum()
     }
     /// Time steps of the input: T-1 with the delta encoding, else T.
     pub fn steps(&self, frames: usize) -> usize {
@@ -244,7 +247,11 @@ impl NonVisual {
 
 impl Vivit {
     pub fn grid(&self, frames: usize) -> [usize; 3] {
-        [frames / self.tubelet[0], self.image_size[0] / self.tubelet[1], self.image_size[1] / self.tubelet[2]]
+        [
+            frames / self.tubelet[0],
+            self.image_size[0] / self.tubelet[1],
+            self.image_size[1] / self.tubelet[2],
+        ]
     }
     /// Tokens of the stream's final output (what `pool: none` keeps).
     pub fn tokens(&self, frames: usize) -> usize {
@@ -299,24 +306,33 @@ fn take<T: serde::de::DeserializeOwned>(v: Value, what: &str) -> Result<T> {
     serde_json::from_value(v).map_err(|e| err(format!("{what}: {e}")))
 }
 
-const MODEL_KEYS: &[&str] = &["format", "name", "frames", "norm_eps", "gelu", "streams", "fusion"];
+const MODEL_KEYS: &[&str] = &[
+    "format", "name", "frames", "norm_eps", "gelu", "streams", "fusion",
+];
 
 impl Config {
     /// Parses and validates a config from its JSON text.
     pub fn parse(text: &str) -> Result<Self> {
-        let v: Value = serde_json::from_str(text).map_err(|e| err(format!("not valid JSON: {e}")))?;
+        let v: Value =
+            serde_json::from_str(text).map_err(|e| err(format!("not valid JSON: {e}")))?;
         let Value::Object(obj) = v else {
             return Err(err("must be a JSON object"));
         };
         match obj.get("format").and_then(Value::as_str) {
             Some("vitped-1") => {}
-            Some(other) => return Err(err(format!("`format` is `{other}`; this engine reads `vitped-1`"))),
+            Some(other) => {
+                return Err(err(format!(
+                    "`format` is `{other}`; this engine reads `vitped-1`"
+                )))
+            }
             None => return Err(err("missing `format` (expected \"vitped-1\")")),
         }
         if let Some(members) = obj.get("ensemble") {
             for k in obj.keys() {
                 if !["format", "name", "ensemble"].contains(&k.as_str()) {
-                    return Err(err(format!("unknown key `{k}` in an ensemble config (expected format, name, ensemble)")));
+                    return Err(err(format!(
+                        "unknown key `{k}` in an ensemble config (expected format, name, ensemble)"
+                    )));
                 }
             }
             let Value::Array(members) = members else {
@@ -331,10 +347,14 @@ impl Config {
                     return Err(err(format!("ensemble[{i}] must be an object")));
                 };
                 if mo.contains_key("format") {
-                    return Err(err(format!("ensemble[{i}] must not have `format` (only the file's top level has it)")));
+                    return Err(err(format!(
+                        "ensemble[{i}] must not have `format` (only the file's top level has it)"
+                    )));
                 }
                 if mo.contains_key("ensemble") {
-                    return Err(err(format!("ensemble[{i}]: nested ensembles are not supported")));
+                    return Err(err(format!(
+                        "ensemble[{i}]: nested ensembles are not supported"
+                    )));
                 }
                 out.push(parse_model(mo, &format!("ensemble[{i}]"))?);
             }
@@ -397,7 +417,10 @@ impl Config {
 fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelConfig> {
     for k in obj.keys() {
         if !MODEL_KEYS.contains(&k.as_str()) {
-            return Err(err(format!("{at}: unknown key `{k}` (expected one of {})", MODEL_KEYS.join(", "))));
+            return Err(err(format!(
+                "{at}: unknown key `{k}` (expected one of {})",
+                MODEL_KEYS.join(", ")
+            )));
         }
     }
     let get = |k: &str| obj.get(k).cloned().unwrap_or(Value::Null);
@@ -418,7 +441,9 @@ fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelCo
         return Err(err(format!("{at}.frames must be at least 1")));
     }
     if !(norm_eps > 0.0 && norm_eps.is_finite()) {
-        return Err(err(format!("{at}.norm_eps must be a positive number, found {norm_eps}")));
+        return Err(err(format!(
+            "{at}.norm_eps must be a positive number, found {norm_eps}"
+        )));
     }
     let Some(Value::Array(raw_streams)) = obj.get("streams") else {
         return Err(err(format!("{at}: missing `streams` (a non-empty list)")));
@@ -437,12 +462,23 @@ fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelCo
         let stream = match kind.as_ref().and_then(Value::as_str) {
             Some("nonvisual") => Stream::NonVisual(take(Value::Object(so), &here)?),
             Some("vivit") => Stream::Vivit(take(Value::Object(so), &here)?),
-            Some(k) => return Err(err(format!("{here}.kind is `{k}`; expected `nonvisual` or `vivit`"))),
-            None => return Err(err(format!("{here}: missing `kind` (`nonvisual` or `vivit`)"))),
+            Some(k) => {
+                return Err(err(format!(
+                    "{here}.kind is `{k}`; expected `nonvisual` or `vivit`"
+                )))
+            }
+            None => {
+                return Err(err(format!(
+                    "{here}: missing `kind` (`nonvisual` or `vivit`)"
+                )))
+            }
         };
         validate_stream(&stream, frames, &format!("{here} (`{}`)", stream.name()))?;
         if streams.iter().any(|o: &Stream| o.name() == stream.name()) {
-            return Err(err(format!("{here}: stream name `{}` is used twice", stream.name())));
+            return Err(err(format!(
+                "{here}: stream name `{}` is used twice",
+                stream.name()
+            )));
         }
         streams.push(stream);
     }
@@ -472,8 +508,10 @@ fn check_dims(at: &str, d_model: usize, heads: usize, mlp_dim: usize) -> Result<
     positive(d_model, &format!("{at}: d_model"))?;
     positive(heads, &format!("{at}: heads"))?;
     positive(mlp_dim, &format!("{at}: mlp_dim"))?;
-    if d_model % heads != 0 {
-        return Err(err(format!("{at}: d_model {d_model} is not a multiple of heads {heads}")));
+    if !d_model.is_multiple_of(heads) {
+        return Err(err(format!(
+            "{at}: d_model {d_model} is not a multiple of heads {heads}"
+        )));
     }
     Ok(())
 }
@@ -503,7 +541,9 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
                 return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
             }
             if n.pool == Pool::Mean && n.tokens(frames) <= usize::from(n.cls()) {
-                return Err(err(format!("{at}: `pool: mean` has no token besides the CLS to average")));
+                return Err(err(format!(
+                    "{at}: `pool: mean` has no token besides the CLS to average"
+                )));
             }
         }
         Stream::Vivit(v) => {
@@ -511,9 +551,11 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
             let [kt, kh, kw] = v.tubelet;
             let [h, w] = v.image_size;
             if kt == 0 || kh == 0 || kw == 0 || h == 0 || w == 0 {
-                return Err(err(format!("{at}: tubelet and image_size must be positive")));
+                return Err(err(format!(
+                    "{at}: tubelet and image_size must be positive"
+                )));
             }
-            if frames % kt != 0 || h % kh != 0 || w % kw != 0 {
+            if !frames.is_multiple_of(kt) || h % kh != 0 || w % kw != 0 {
                 return Err(err(format!(
                     "{at}: tubelet {:?} does not divide frames × image_size {:?}",
                     v.tubelet,
@@ -521,20 +563,28 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
                 )));
             }
             if v.pos_encoding == PosEncoding::None {
-                return Err(err(format!("{at}: `pos_encoding` of a vivit stream is `learned` or `sinusoidal`")));
+                return Err(err(format!(
+                    "{at}: `pos_encoding` of a vivit stream is `learned` or `sinusoidal`"
+                )));
             }
             if v.pool == Pool::Last {
-                return Err(err(format!("{at}: `pool` of a vivit stream is `mean`, `cls` or `none`")));
+                return Err(err(format!(
+                    "{at}: `pool` of a vivit stream is `mean`, `cls` or `none`"
+                )));
             }
             if v.pool == Pool::Cls && !v.cls {
                 return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
             }
             match (v.arch, v.temporal_layers) {
                 (Arch::Factorised, None) => {
-                    return Err(err(format!("{at}: a factorised stream needs `temporal_layers`")))
+                    return Err(err(format!(
+                        "{at}: a factorised stream needs `temporal_layers`"
+                    )))
                 }
                 (Arch::Spatiotemporal, Some(_)) => {
-                    return Err(err(format!("{at}: `temporal_layers` applies to factorised streams only")))
+                    return Err(err(format!(
+                        "{at}: `temporal_layers` applies to factorised streams only"
+                    )))
                 }
                 _ => {}
             }
@@ -573,7 +623,10 @@ fn validate_fusion(f: &Fusion, streams: &[Stream], at: &str) -> Result<()> {
             check_pool(&|p| p == Pool::None, "`pool: none` on every stream")?;
             check_dims(at, *d_model, *heads, *mlp_dim)?;
         }
-        Fusion::Lstm { proj_dim, hidden_size } => {
+        Fusion::Lstm {
+            proj_dim,
+            hidden_size,
+        } => {
             check_pool(&|p| p == Pool::None, "`pool: none` on every stream")?;
             positive(*proj_dim, &format!("{at}: proj_dim"))?;
             positive(*hidden_size, &format!("{at}: hidden_size"))?;

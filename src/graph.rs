@@ -44,7 +44,12 @@ pub struct Graph {
 }
 
 impl Graph {
-    pub fn add_value(&mut self, name: impl Into<String>, shape: Vec<usize>, kind: ValueKind) -> ValueId {
+    pub fn add_value(
+        &mut self,
+        name: impl Into<String>,
+        shape: Vec<usize>,
+        kind: ValueKind,
+    ) -> ValueId {
         self.values.push(Value {
             name: name.into(),
             shape,
@@ -62,7 +67,12 @@ impl Graph {
         id
     }
 
-    pub fn constant(&mut self, name: impl Into<String>, shape: Vec<usize>, data: Arc<Vec<f32>>) -> ValueId {
+    pub fn constant(
+        &mut self,
+        name: impl Into<String>,
+        shape: Vec<usize>,
+        data: Arc<Vec<f32>>,
+    ) -> ValueId {
         debug_assert_eq!(shape.iter().product::<usize>(), data.len());
         self.add_value(name, shape, ValueKind::Const(data))
     }

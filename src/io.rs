@@ -45,7 +45,10 @@ pub fn read(path: &Path) -> Result<TensorFile> {
 
 fn widen(name: &str, dtype: Dtype, bytes: &[u8]) -> Result<Vec<f32>> {
     let f = match dtype {
-        Dtype::F32 => bytes.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect(),
+        Dtype::F32 => bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect(),
         Dtype::F16 => bytes
             .chunks_exact(2)
             .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
@@ -55,24 +58,44 @@ fn widen(name: &str, dtype: Dtype, bytes: &[u8]) -> Result<Vec<f32>> {
             .map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32())
             .collect(),
         other => {
-            return Err(Error::tensor(name, format!("dtype {other:?} is not supported (f32, f16 or bf16)")));
+            return Err(Error::tensor(
+                name,
+                format!("dtype {other:?} is not supported (f32, f16 or bf16)"),
+            ));
         }
     };
     Ok(f)
 }
 
 /// Writes f32 tensors (sorted by name) with metadata.
-pub fn write(path: &Path, tensors: &BTreeMap<String, Tensor>, metadata: HashMap<String, String>) -> Result<()> {
+pub fn write(
+    path: &Path,
+    tensors: &BTreeMap<String, Tensor>,
+    metadata: HashMap<String, String>,
+) -> Result<()> {
     let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
         .iter()
-        .map(|(n, t)| (n.clone(), bytemuck::cast_slice::<f32, u8>(&t.data).to_vec(), t.shape.clone()))
+        .map(|(n, t)| {
+            (
+                n.clone(),
+                bytemuck::cast_slice::<f32, u8>(&t.data).to_vec(),
+                t.shape.clone(),
+            )
+        })
         .collect();
     let views: Vec<(String, TensorView)> = bytes
         .iter()
-        .map(|(n, b, s)| Ok((n.clone(), TensorView::new(Dtype::F32, s.clone(), b).map_err(|e| Error::tensor(n, e.to_string()))?)))
+        .map(|(n, b, s)| {
+            Ok((
+                n.clone(),
+                TensorView::new(Dtype::F32, s.clone(), b)
+                    .map_err(|e| Error::tensor(n, e.to_string()))?,
+            ))
+        })
         .collect::<Result<_>>()?;
     let meta = (!metadata.is_empty()).then_some(metadata);
-    let out = safetensors::serialize(views, &meta).map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+    let out = safetensors::serialize(views, &meta)
+        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
     // Write beside the target and rename, so an interrupted write loses nothing.
     let tmp = path.with_extension("safetensors.partial");
     std::fs::write(&tmp, out).map_err(|e| Error::io(&tmp, e))?;

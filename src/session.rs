@@ -59,13 +59,22 @@ impl Session {
         Self::with_variant(model, backend, batch, taps, None)
     }
 
-    pub fn with_variant(model: &Model, backend: &Backend, batch: usize, taps: &[&str], variant: Option<LinearVariant>) -> Result<Self> {
+    pub fn with_variant(
+        model: &Model,
+        backend: &Backend,
+        batch: usize,
+        taps: &[&str],
+        variant: Option<LinearVariant>,
+    ) -> Result<Self> {
         let graph = model.graph(batch)?;
         let mut reads = vec![("probability".to_string(), graph.outputs["probability"])];
         for &t in taps {
             let Some(&id) = graph.outputs.get(t) else {
                 let known: Vec<&str> = graph.outputs.keys().map(String::as_str).collect();
-                return Err(Error::Plan(format!("no intermediate named `{t}`; known: {}", known.join(", "))));
+                return Err(Error::Plan(format!(
+                    "no intermediate named `{t}`; known: {}",
+                    known.join(", ")
+                )));
             };
             reads.push((t.to_string(), id));
         }
@@ -79,7 +88,14 @@ impl Session {
             Backend::Cpu => Plan::Cpu(Box::new(CpuPlan::new(&graph, &ids))),
             Backend::Gpu(ctx) => Plan::Gpu(Box::new(GpuPlan::new(ctx, &graph, &ids, variant)?)),
         };
-        Ok(Session { plan, batch, inputs, reads, last_kernel_seconds: None, last_wall_seconds: 0.0 })
+        Ok(Session {
+            plan,
+            batch,
+            inputs,
+            reads,
+            last_kernel_seconds: None,
+            last_wall_seconds: 0.0,
+        })
     }
 
     pub fn batch(&self) -> usize {
@@ -91,24 +107,44 @@ impl Session {
         let mut samples = None;
         for (name, _, shape) in &self.inputs {
             let Some(t) = inputs.get(name) else {
-                return Err(Error::input(name, format!("missing (expected shape [N, {}])", shape_str(shape).trim_matches(|c| c == '[' || c == ']'))));
+                return Err(Error::input(
+                    name,
+                    format!(
+                        "missing (expected shape [N, {}])",
+                        shape_str(shape).trim_matches(|c| c == '[' || c == ']')
+                    ),
+                ));
             };
             if t.shape.len() != shape.len() + 1 || t.shape[1..] != shape[..] {
                 return Err(Error::input(
                     name,
-                    format!("expected shape [N, {}], found {}", shape_str(shape).trim_matches(|c| c == '[' || c == ']'), shape_str(&t.shape)),
+                    format!(
+                        "expected shape [N, {}], found {}",
+                        shape_str(shape).trim_matches(|c| c == '[' || c == ']'),
+                        shape_str(&t.shape)
+                    ),
                 ));
             }
             match samples {
                 None => samples = Some(t.shape[0]),
                 Some(n) if n != t.shape[0] => {
-                    return Err(Error::input(name, format!("has {} samples, other inputs have {n}", t.shape[0])));
+                    return Err(Error::input(
+                        name,
+                        format!("has {} samples, other inputs have {n}", t.shape[0]),
+                    ));
                 }
                 _ => {}
             }
             if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
                 let per = t.len() / t.shape[0].max(1);
-                return Err(Error::input(name, format!("sample {} holds a non-finite value ({}) at flat index {i}", i / per.max(1), t.data[i])));
+                return Err(Error::input(
+                    name,
+                    format!(
+                        "sample {} holds a non-finite value ({}) at flat index {i}",
+                        i / per.max(1),
+                        t.data[i]
+                    ),
+                ));
             }
         }
         let n = samples.unwrap_or(0);
@@ -147,7 +183,10 @@ impl Session {
             let values = match &mut self.plan {
                 Plan::Cpu(p) => {
                     p.run();
-                    self.reads.iter().map(|(_, id)| p.read(*id)).collect::<Vec<_>>()
+                    self.reads
+                        .iter()
+                        .map(|(_, id)| p.read(*id))
+                        .collect::<Vec<_>>()
                 }
                 Plan::Gpu(p) => {
                     let r = p.run()?;

@@ -17,17 +17,30 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn vitped(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_vitped")).args(args).output().expect("run vitped");
+    let out = Command::new(env!("CARGO_BIN_EXE_vitped"))
+        .args(args)
+        .output()
+        .expect("run vitped");
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert!(!stderr.contains("panicked"), "vitped {args:?} panicked:\n{stderr}");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).to_string(), stderr)
+    assert!(
+        !stderr.contains("panicked"),
+        "vitped {args:?} panicked:\n{stderr}"
+    );
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        stderr,
+    )
 }
 
 fn fails_with(args: &[&str], needles: &[&str]) {
     let (ok, _, err) = vitped(args);
     assert!(!ok, "vitped {args:?} should fail");
     for n in needles {
-        assert!(err.contains(n), "vitped {args:?}: error should mention `{n}`:\n{err}");
+        assert!(
+            err.contains(n),
+            "vitped {args:?}: error should mention `{n}`:\n{err}"
+        );
     }
 }
 
@@ -39,7 +52,10 @@ fn bbox_model() -> PathBuf {
 
 fn inputs_file(name: &str, tensors: &[(&str, Tensor)]) -> PathBuf {
     let p = tmp(name);
-    let map: BTreeMap<String, Tensor> = tensors.iter().map(|(n, t)| (n.to_string(), t.clone())).collect();
+    let map: BTreeMap<String, Tensor> = tensors
+        .iter()
+        .map(|(n, t)| (n.to_string(), t.clone()))
+        .collect();
     vitped::io::write(&p, &map, HashMap::new()).unwrap();
     p
 }
@@ -51,15 +67,41 @@ fn s(p: &Path) -> &str {
 #[test]
 fn init_run_inspect() {
     let m = bbox_model();
-    let x = inputs_file("ok.safetensors", &[("bbox", Tensor::new(vec![3, 15, 4], (0..180).map(|i| i as f32 * 0.1).collect()))]);
-    let (ok, out, err) = vitped(&["run", "--weights", s(&m), "--inputs", s(&x), "--backend", "both"]);
+    let x = inputs_file(
+        "ok.safetensors",
+        &[(
+            "bbox",
+            Tensor::new(vec![3, 15, 4], (0..180).map(|i| i as f32 * 0.1).collect()),
+        )],
+    );
+    let (ok, out, err) = vitped(&[
+        "run",
+        "--weights",
+        s(&m),
+        "--inputs",
+        s(&x),
+        "--backend",
+        "both",
+    ]);
     assert!(ok, "{err}");
     let probs: Vec<f32> = out.lines().map(|l| l.parse().unwrap()).collect();
     assert_eq!(probs.len(), 3);
     assert!(probs.iter().all(|p| *p > 0.0 && *p < 1.0));
     assert!(err.contains("largest |gpu - cpu|"), "{err}");
     let y = tmp("y.safetensors");
-    let (ok, _, err) = vitped(&["run", "--weights", s(&m), "--inputs", s(&x), "--backend", "cpu", "--out", s(&y), "--batch", "2"]);
+    let (ok, _, err) = vitped(&[
+        "run",
+        "--weights",
+        s(&m),
+        "--inputs",
+        s(&x),
+        "--backend",
+        "cpu",
+        "--out",
+        s(&y),
+        "--batch",
+        "2",
+    ]);
     assert!(ok, "{err}");
     let file = vitped::io::read(&y).unwrap();
     let written = &file.tensors["probability"].data;
@@ -68,14 +110,20 @@ fn init_run_inspect() {
     }
     let (ok, out, _) = vitped(&["inspect", s(&m)]);
     assert!(ok);
-    assert!(out.contains("streams.bbox.blocks.1.mlp.fc2.weight") && out.contains("FLOPs per clip"), "{out}");
+    assert!(
+        out.contains("streams.bbox.blocks.1.mlp.fc2.weight") && out.contains("FLOPs per clip"),
+        "{out}"
+    );
 }
 
 #[test]
 fn not_a_safetensors_file() {
     let p = tmp("junk.safetensors");
     std::fs::write(&p, b"hello, not a model").unwrap();
-    fails_with(&["inspect", s(&p)], &["junk.safetensors", "not a readable safetensors"]);
+    fails_with(
+        &["inspect", s(&p)],
+        &["junk.safetensors", "not a readable safetensors"],
+    );
 }
 
 #[test]
@@ -84,45 +132,88 @@ fn truncated_file() {
     let bytes = std::fs::read(&m).unwrap();
     let p = tmp("truncated.safetensors");
     std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
-    fails_with(&["inspect", s(&p)], &["truncated.safetensors", "not a readable safetensors"]);
+    fails_with(
+        &["inspect", s(&p)],
+        &["truncated.safetensors", "not a readable safetensors"],
+    );
 }
 
 #[test]
 fn file_without_config() {
-    let p = inputs_file("noconfig.safetensors", &[("head.weight", Tensor::zeros(vec![1, 64]))]);
-    fails_with(&["inspect", s(&p)], &["noconfig.safetensors", "vitped.config"]);
+    let p = inputs_file(
+        "noconfig.safetensors",
+        &[("head.weight", Tensor::zeros(vec![1, 64]))],
+    );
+    fails_with(
+        &["inspect", s(&p)],
+        &["noconfig.safetensors", "vitped.config"],
+    );
 }
 
 #[test]
 fn missing_model_file() {
-    fails_with(&["inspect", "/nonexistent/model.safetensors"], &["/nonexistent/model.safetensors"]);
+    fails_with(
+        &["inspect", "/nonexistent/model.safetensors"],
+        &["/nonexistent/model.safetensors"],
+    );
 }
 
 #[test]
 fn config_with_a_typo() {
     let p = tmp("typo.json");
     std::fs::write(&p, BBOX.replace("\"layers\"", "\"layrs\"")).unwrap();
-    fails_with(&["init", "--config", s(&p), "--out", s(&tmp("x.safetensors"))], &["typo.json", "layrs"]);
+    fails_with(
+        &["init", "--config", s(&p), "--out", s(&tmp("x.safetensors"))],
+        &["typo.json", "layrs"],
+    );
     std::fs::write(&p, BBOX.replace("\"frames\"", "\"frame\"")).unwrap();
-    fails_with(&["init", "--config", s(&p), "--out", s(&tmp("x.safetensors"))], &["unknown key `frame`"]);
+    fails_with(
+        &["init", "--config", s(&p), "--out", s(&tmp("x.safetensors"))],
+        &["unknown key `frame`"],
+    );
 }
 
 #[test]
 fn impossible_configs() {
     for (from, to, needle) in [
         ("\"heads\": 4", "\"heads\": 5", "not a multiple of heads"),
-        ("\"pool\": \"mean\"", "\"pool\": \"cls\"", "needs `cls: true`"),
-        ("\"pool\": \"mean\"", "\"pool\": \"none\"", "needs `pool: mean`"),
-        ("\"format\": \"vitped-1\"", "\"format\": \"vitped-2\"", "vitped-2"),
-        ("\"features\": [\"bbox\"]", "\"features\": [\"bbox\", \"bbox\"]", "twice"),
+        (
+            "\"pool\": \"mean\"",
+            "\"pool\": \"cls\"",
+            "needs `cls: true`",
+        ),
+        (
+            "\"pool\": \"mean\"",
+            "\"pool\": \"none\"",
+            "needs `pool: mean`",
+        ),
+        (
+            "\"format\": \"vitped-1\"",
+            "\"format\": \"vitped-2\"",
+            "vitped-2",
+        ),
+        (
+            "\"features\": [\"bbox\"]",
+            "\"features\": [\"bbox\", \"bbox\"]",
+            "twice",
+        ),
     ] {
-        let err = Model::init(&BBOX.replace(from, to), 0).err().expect(needle).to_string();
+        let err = Model::init(&BBOX.replace(from, to), 0)
+            .err()
+            .expect(needle)
+            .to_string();
         assert!(err.contains(needle), "{to}: {err}");
     }
     let vivit = include_str!("../weights/configs/spatiotemporal-224.json");
-    let err = Model::init(&vivit.replace("[2, 16, 16]", "[3, 16, 16]"), 0).err().unwrap().to_string();
+    let err = Model::init(&vivit.replace("[2, 16, 16]", "[3, 16, 16]"), 0)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("does not divide"), "{err}");
-    let err = Model::init(&vivit.replace("\"spatiotemporal\"", "\"factorised\""), 0).err().unwrap().to_string();
+    let err = Model::init(&vivit.replace("\"spatiotemporal\"", "\"factorised\""), 0)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("temporal_layers"), "{err}");
 }
 
@@ -133,39 +224,120 @@ fn tensors_that_do_not_match_the_config() {
     let _ = good;
     let mut missing = base.clone();
     missing.remove("streams.bbox.blocks.0.attn.k.weight");
-    let e = Model::from_tensors(BBOX, missing).err().unwrap().to_string();
-    assert!(e.contains("streams.bbox.blocks.0.attn.k.weight") && e.contains("missing") && e.contains("[64, 64]"), "{e}");
+    let e = Model::from_tensors(BBOX, missing)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("streams.bbox.blocks.0.attn.k.weight")
+            && e.contains("missing")
+            && e.contains("[64, 64]"),
+        "{e}"
+    );
     let mut wrong = base.clone();
     wrong.insert("head.weight".into(), Tensor::zeros(vec![1, 32]));
     let e = Model::from_tensors(BBOX, wrong).err().unwrap().to_string();
-    assert!(e.contains("head.weight") && e.contains("expected shape [1, 64], found [1, 32]"), "{e}");
+    assert!(
+        e.contains("head.weight") && e.contains("expected shape [1, 64], found [1, 32]"),
+        "{e}"
+    );
     let mut extra = base;
-    extra.insert("streams.bbox.blocks.2.norm1.weight".into(), Tensor::zeros(vec![64]));
+    extra.insert(
+        "streams.bbox.blocks.2.norm1.weight".into(),
+        Tensor::zeros(vec![64]),
+    );
     let e = Model::from_tensors(BBOX, extra).err().unwrap().to_string();
-    assert!(e.contains("streams.bbox.blocks.2.norm1.weight") && e.contains("unexpected"), "{e}");
+    assert!(
+        e.contains("streams.bbox.blocks.2.norm1.weight") && e.contains("unexpected"),
+        "{e}"
+    );
 }
 
 #[test]
 fn bad_inputs() {
     let m = bbox_model();
-    let wrong = inputs_file("wrong.safetensors", &[("bbox", Tensor::zeros(vec![2, 16, 4]))]);
-    fails_with(&["run", "--weights", s(&m), "--inputs", s(&wrong), "--backend", "cpu"], &["bbox", "expected shape [N, 15, 4], found [2, 16, 4]"]);
-    let missing = inputs_file("missing.safetensors", &[("boxes", Tensor::zeros(vec![2, 15, 4]))]);
-    fails_with(&["run", "--weights", s(&m), "--inputs", s(&missing), "--backend", "cpu"], &["bbox", "missing"]);
+    let wrong = inputs_file(
+        "wrong.safetensors",
+        &[("bbox", Tensor::zeros(vec![2, 16, 4]))],
+    );
+    fails_with(
+        &[
+            "run",
+            "--weights",
+            s(&m),
+            "--inputs",
+            s(&wrong),
+            "--backend",
+            "cpu",
+        ],
+        &["bbox", "expected shape [N, 15, 4], found [2, 16, 4]"],
+    );
+    let missing = inputs_file(
+        "missing.safetensors",
+        &[("boxes", Tensor::zeros(vec![2, 15, 4]))],
+    );
+    fails_with(
+        &[
+            "run",
+            "--weights",
+            s(&m),
+            "--inputs",
+            s(&missing),
+            "--backend",
+            "cpu",
+        ],
+        &["bbox", "missing"],
+    );
     let mut nan = Tensor::zeros(vec![2, 15, 4]);
     nan.data[70] = f32::NAN;
     let nan = inputs_file("nan.safetensors", &[("bbox", nan)]);
-    fails_with(&["run", "--weights", s(&m), "--inputs", s(&nan), "--backend", "cpu"], &["bbox", "sample 1", "non-finite"]);
+    fails_with(
+        &[
+            "run",
+            "--weights",
+            s(&m),
+            "--inputs",
+            s(&nan),
+            "--backend",
+            "cpu",
+        ],
+        &["bbox", "sample 1", "non-finite"],
+    );
     let mut inf = Tensor::zeros(vec![1, 15, 4]);
     inf.data[3] = f32::INFINITY;
     let inf = inputs_file("inf.safetensors", &[("bbox", inf)]);
-    fails_with(&["run", "--weights", s(&m), "--inputs", s(&inf), "--backend", "gpu"], &["non-finite"]);
-    fails_with(&["run", "--weights", s(&m), "--inputs", s(&wrong), "--backend", "quantum"], &["unknown backend `quantum`"]);
+    fails_with(
+        &[
+            "run",
+            "--weights",
+            s(&m),
+            "--inputs",
+            s(&inf),
+            "--backend",
+            "gpu",
+        ],
+        &["non-finite"],
+    );
+    fails_with(
+        &[
+            "run",
+            "--weights",
+            s(&m),
+            "--inputs",
+            s(&wrong),
+            "--backend",
+            "quantum",
+        ],
+        &["unknown backend `quantum`"],
+    );
 }
 
 #[test]
 fn info_lists_an_adapter() {
     let (ok, out, err) = vitped(&["info"]);
     assert!(ok, "vitped info failed (is lavapipe installed?): {err}");
-    assert!(out.contains("<- chosen") && out.contains("max storage binding"), "{out}");
+    assert!(
+        out.contains("<- chosen") && out.contains("max storage binding"),
+        "{out}"
+    );
 }

@@ -18,7 +18,15 @@ fn data(rng: &mut Rng, n: usize) -> Vec<f32> {
     rng.vec_uniform(n, 1.0)
 }
 
-fn linear_case(batch: usize, m: usize, k: usize, n: usize, w_shared: bool, act: Activation, variant: LinearVariant) {
+fn linear_case(
+    batch: usize,
+    m: usize,
+    k: usize,
+    n: usize,
+    w_shared: bool,
+    act: Activation,
+    variant: LinearVariant,
+) {
     let mut rng = Rng::new((m * 1000 + k * 10 + n) as u64);
     let mut g = Graph::default();
     let x = g.input("x", vec![batch, m, k]);
@@ -39,31 +47,82 @@ fn linear_case(batch: usize, m: usize, k: usize, n: usize, w_shared: bool, act: 
         act,
     });
     let (cpu, gpu) = run_both(&g, &[data(&mut rng, batch * m * k)], y, Some(variant));
-    assert_close(&gpu, &cpu, TOL, &format!("linear {batch}x{m}x{k}->{n} {act:?} {variant:?}"));
+    assert_close(
+        &gpu,
+        &cpu,
+        TOL,
+        &format!("linear {batch}x{m}x{k}->{n} {act:?} {variant:?}"),
+    );
 }
 
 #[test]
 fn linear_blocked_matches_cpu() {
-    for &(m, k, n) in &[(1, 4, 1), (7, 36, 33), (33, 64, 197), (197, 192, 96), (393, 128, 64), (1568, 192, 768)] {
+    for &(m, k, n) in &[
+        (1, 4, 1),
+        (7, 36, 33),
+        (33, 64, 197),
+        (197, 192, 96),
+        (393, 128, 64),
+        (1568, 192, 768),
+    ] {
         linear_case(1, m, k, n, true, Activation::None, LinearVariant::Blocked);
     }
-    linear_case(1, 33, 96, 7, true, Activation::GeluErf, LinearVariant::Blocked);
-    linear_case(1, 7, 64, 33, true, Activation::GeluTanh, LinearVariant::Blocked);
+    linear_case(
+        1,
+        33,
+        96,
+        7,
+        true,
+        Activation::GeluErf,
+        LinearVariant::Blocked,
+    );
+    linear_case(
+        1,
+        7,
+        64,
+        33,
+        true,
+        Activation::GeluTanh,
+        LinearVariant::Blocked,
+    );
 }
 
 #[test]
 fn linear_tiled_matches_cpu() {
-    for &(m, k, n) in &[(1, 4, 1), (7, 36, 33), (33, 64, 197), (197, 192, 96), (393, 128, 64), (1568, 192, 768)] {
+    for &(m, k, n) in &[
+        (1, 4, 1),
+        (7, 36, 33),
+        (33, 64, 197),
+        (197, 192, 96),
+        (393, 128, 64),
+        (1568, 192, 768),
+    ] {
         linear_case(1, m, k, n, true, Activation::None, LinearVariant::Tiled);
     }
-    linear_case(1, 33, 96, 7, true, Activation::GeluErf, LinearVariant::Tiled);
+    linear_case(
+        1,
+        33,
+        96,
+        7,
+        true,
+        Activation::GeluErf,
+        LinearVariant::Tiled,
+    );
 }
 
 #[test]
 fn linear_odd_width_matches_cpu() {
     // K not a multiple of 4 takes the scalar kernel whatever the variant.
     for &(m, k, n) in &[(1, 1, 1), (7, 7, 5), (33, 33, 64), (197, 15, 4)] {
-        linear_case(1, m, k, n, true, Activation::GeluErf, LinearVariant::Blocked);
+        linear_case(
+            1,
+            m,
+            k,
+            n,
+            true,
+            Activation::GeluErf,
+            LinearVariant::Blocked,
+        );
     }
 }
 
@@ -91,14 +150,27 @@ fn attention_case(groups: usize, tokens: usize, heads: usize, head_dim: usize, c
         head_dim,
         causal,
     });
-    let input: Vec<f32> = (0..groups * tokens * 3 * d).map(|_| rng.uniform(2.0)).collect();
+    let input: Vec<f32> = (0..groups * tokens * 3 * d)
+        .map(|_| rng.uniform(2.0))
+        .collect();
     let (cpu, gpu) = run_both(&g, &[input], y, None);
-    assert_close(&gpu, &cpu, TOL, &format!("attention g{groups} n{tokens} h{heads} dh{head_dim} causal={causal}"));
+    assert_close(
+        &gpu,
+        &cpu,
+        TOL,
+        &format!("attention g{groups} n{tokens} h{heads} dh{head_dim} causal={causal}"),
+    );
 }
 
 #[test]
 fn attention_matches_cpu() {
-    for &(groups, tokens, heads, dh) in &[(1, 1, 1, 4), (2, 7, 2, 18), (3, 33, 4, 16), (1, 197, 3, 32), (2, 393, 4, 24)] {
+    for &(groups, tokens, heads, dh) in &[
+        (1, 1, 1, 4),
+        (2, 7, 2, 18),
+        (3, 33, 4, 16),
+        (1, 197, 3, 32),
+        (2, 393, 4, 24),
+    ] {
         attention_case(groups, tokens, heads, dh, false);
         attention_case(groups, tokens, heads, dh, true);
     }
@@ -115,7 +187,14 @@ fn attention_long_sequence_matches_cpu() {
 
 #[test]
 fn layernorm_matches_cpu() {
-    for &(rows, width) in &[(1, 4), (7, 36), (33, 64), (197, 96), (393, 128), (1568, 192)] {
+    for &(rows, width) in &[
+        (1, 4),
+        (7, 36),
+        (33, 64),
+        (197, 96),
+        (393, 128),
+        (1568, 192),
+    ] {
         let mut rng = Rng::new(rows as u64);
         let mut g = Graph::default();
         let x = g.input("x", vec![rows, width]);
@@ -131,7 +210,9 @@ fn layernorm_matches_cpu() {
             width,
             eps: 1e-6,
         });
-        let input: Vec<f32> = (0..rows * width).map(|i| rng.uniform(3.0) + (i % 5) as f32).collect();
+        let input: Vec<f32> = (0..rows * width)
+            .map(|i| rng.uniform(3.0) + (i % 5) as f32)
+            .collect();
         let (cpu, gpu) = run_both(&g, &[input], y, None);
         assert_close(&gpu, &cpu, TOL, &format!("layernorm {rows}x{width}"));
     }
@@ -149,25 +230,53 @@ fn elementwise_matches_cpu() {
             let z = g.input("b", vec![len]);
             let y = g.temp("y", vec![len]);
             g.push(match kind {
-                0 => Op::Gelu { x, y, len, tanh: false },
-                1 => Op::Gelu { x, y, len, tanh: true },
+                0 => Op::Gelu {
+                    x,
+                    y,
+                    len,
+                    tanh: false,
+                },
+                1 => Op::Gelu {
+                    x,
+                    y,
+                    len,
+                    tanh: true,
+                },
                 2 => Op::Sigmoid { x, y, len },
                 _ => Op::Add { a: x, b: z, y, len },
             });
             let (cpu, gpu) = run_both(&g, &[a.clone(), b.clone()], y, None);
-            assert_close(&gpu, &cpu, TOL, &format!("elementwise kind {kind} len {len}"));
+            assert_close(
+                &gpu,
+                &cpu,
+                TOL,
+                &format!("elementwise kind {kind} len {len}"),
+            );
         }
     }
 }
 
 #[test]
 fn positions_match_cpu() {
-    for &(groups, tokens, width) in &[(1, 1, 4), (2, 7, 36), (3, 33, 64), (1, 197, 96), (2, 393, 128), (1, 1568, 192)] {
+    for &(groups, tokens, width) in &[
+        (1, 1, 4),
+        (2, 7, 36),
+        (3, 33, 64),
+        (1, 197, 96),
+        (2, 393, 128),
+        (1, 1568, 192),
+    ] {
         let mut rng = Rng::new(tokens as u64);
         for learned in [false, true] {
             let mut g = Graph::default();
             let x = g.input("x", vec![groups, tokens, width]);
-            let table = learned.then(|| g.constant("pe", vec![tokens, width], Arc::new(data(&mut rng, tokens * width))));
+            let table = learned.then(|| {
+                g.constant(
+                    "pe",
+                    vec![tokens, width],
+                    Arc::new(data(&mut rng, tokens * width)),
+                )
+            });
             let y = g.temp("y", vec![groups, tokens, width]);
             g.push(Op::AddPositions {
                 x,
@@ -180,7 +289,12 @@ fn positions_match_cpu() {
             let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
             // sin/cos of angles up to 1567 rad: f32 argument rounding alone is ~1e-4.
             let tol = if learned { TOL } else { 5e-4 };
-            assert_close(&gpu, &cpu, tol, &format!("positions {groups}x{tokens}x{width} learned={learned}"));
+            assert_close(
+                &gpu,
+                &cpu,
+                tol,
+                &format!("positions {groups}x{tokens}x{width} learned={learned}"),
+            );
         }
     }
 }
@@ -230,9 +344,15 @@ fn tubelet_embedding_matches_direct_convolution() {
             act: Activation::None,
         });
         let (cpu, gpu) = run_both(&g, &[frames.clone()], y, None);
-        let direct = vitped::cpu::embed::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
+        let direct =
+            vitped::cpu::embed::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
         assert_close(&cpu, &direct, TOL, "cpu patchify+linear vs direct conv");
-        assert_close(&gpu, &direct, TOL, &format!("gpu tubelet {dims:?} {tubelet:?} d{d}"));
+        assert_close(
+            &gpu,
+            &direct,
+            TOL,
+            &format!("gpu tubelet {dims:?} {tubelet:?} d{d}"),
+        );
     }
 }
 
@@ -242,8 +362,16 @@ fn feature_tokens_match_cpu() {
         let mut rng = Rng::new(rows as u64);
         let mut g = Graph::default();
         let x = g.input("x", vec![rows, features]);
-        let w = g.constant("w", vec![features, width], Arc::new(data(&mut rng, features * width)));
-        let b = g.constant("b", vec![features, width], Arc::new(data(&mut rng, features * width)));
+        let w = g.constant(
+            "w",
+            vec![features, width],
+            Arc::new(data(&mut rng, features * width)),
+        );
+        let b = g.constant(
+            "b",
+            vec![features, width],
+            Arc::new(data(&mut rng, features * width)),
+        );
         let y = g.temp("y", vec![rows, features, width]);
         g.push(Op::FeatureTokens {
             x,
@@ -255,13 +383,24 @@ fn feature_tokens_match_cpu() {
             width,
         });
         let (cpu, gpu) = run_both(&g, &[data(&mut rng, rows * features)], y, None);
-        assert_close(&gpu, &cpu, TOL, &format!("feature tokens {rows}x{features}x{width}"));
+        assert_close(
+            &gpu,
+            &cpu,
+            TOL,
+            &format!("feature tokens {rows}x{features}x{width}"),
+        );
     }
 }
 
 #[test]
 fn mean_pool_matches_cpu() {
-    for &(groups, tokens, width) in &[(1, 1, 4), (7, 7, 36), (3, 33, 64), (2, 197, 96), (1, 1568, 192)] {
+    for &(groups, tokens, width) in &[
+        (1, 1, 4),
+        (7, 7, 36),
+        (3, 33, 64),
+        (2, 197, 96),
+        (1, 1568, 192),
+    ] {
         for skip_first in [false, true] {
             if skip_first && tokens == 1 {
                 continue; // nothing left to average
@@ -279,7 +418,12 @@ fn mean_pool_matches_cpu() {
                 skip_first,
             });
             let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
-            assert_close(&gpu, &cpu, TOL, &format!("mean pool {groups}x{tokens}x{width}"));
+            assert_close(
+                &gpu,
+                &cpu,
+                TOL,
+                &format!("mean pool {groups}x{tokens}x{width}"),
+            );
         }
     }
 }
@@ -297,9 +441,27 @@ fn concat_matches_cpu() {
     let y = g.temp("y", vec![groups, 41, width]);
     g.push(Op::Concat {
         parts: vec![
-            CopyPart { src: cls, src_stride: 0, src_offset: 0, len: width, dst_offset: 0 },
-            CopyPart { src: a, src_stride: 7 * width, src_offset: 0, len: 7 * width, dst_offset: width },
-            CopyPart { src: b, src_stride: 33 * width, src_offset: 0, len: 33 * width, dst_offset: 8 * width },
+            CopyPart {
+                src: cls,
+                src_stride: 0,
+                src_offset: 0,
+                len: width,
+                dst_offset: 0,
+            },
+            CopyPart {
+                src: a,
+                src_stride: 7 * width,
+                src_offset: 0,
+                len: 7 * width,
+                dst_offset: width,
+            },
+            CopyPart {
+                src: b,
+                src_stride: 33 * width,
+                src_offset: 0,
+                len: 33 * width,
+                dst_offset: 8 * width,
+            },
         ],
         y,
         groups,
@@ -318,7 +480,11 @@ fn lstm_matches_cpu() {
         let mut rng = Rng::new(hidden as u64);
         let mut g = Graph::default();
         let xproj = g.input("xproj", vec![batch, steps, 4 * hidden]);
-        let w_hh = g.constant("w_hh", vec![4 * hidden, hidden], Arc::new(rng.vec_uniform(4 * hidden * hidden, 0.3)));
+        let w_hh = g.constant(
+            "w_hh",
+            vec![4 * hidden, hidden],
+            Arc::new(rng.vec_uniform(4 * hidden * hidden, 0.3)),
+        );
         let y = g.temp("y", vec![batch, hidden]);
         g.push(Op::LstmRecurrent {
             xproj,
@@ -329,7 +495,12 @@ fn lstm_matches_cpu() {
             hidden,
         });
         let (cpu, gpu) = run_both(&g, &[data(&mut rng, batch * steps * 4 * hidden)], y, None);
-        assert_close(&gpu, &cpu, TOL, &format!("lstm b{batch} t{steps} h{hidden}"));
+        assert_close(
+            &gpu,
+            &cpu,
+            TOL,
+            &format!("lstm b{batch} t{steps} h{hidden}"),
+        );
     }
 }
 
@@ -337,6 +508,8 @@ fn lstm_matches_cpu() {
 fn every_kernel_compiles() {
     let ctx = common::gpu();
     for name in vitped::gpu::kernels::KERNELS {
-        ctx.kernels.get(&ctx.device, name).unwrap_or_else(|e| panic!("{e}"));
+        ctx.kernels
+            .get(&ctx.device, name)
+            .unwrap_or_else(|e| panic!("{e}"));
     }
 }

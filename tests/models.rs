@@ -12,15 +12,22 @@ use vitped::tensor::Tensor;
 use vitped::{Backend, Model, Session};
 
 fn nv(name: &str, extra: &str) -> String {
-    format!(r#"{{ "kind": "nonvisual", "name": "{name}", "features": ["bbox", "center", "speed"], "d_model": 16, "heads": 2, "layers": 2, "mlp_dim": 24 {extra} }}"#)
+    format!(
+        r#"{{ "kind": "nonvisual", "name": "{name}", "features": ["bbox", "center", "speed"], "d_model": 16, "heads": 2, "layers": 2, "mlp_dim": 24 {extra} }}"#
+    )
 }
 
 fn vv(name: &str, extra: &str) -> String {
-    format!(r#"{{ "kind": "vivit", "name": "{name}", "input": "local_context", "image_size": [32, 24], "tubelet": [2, 8, 8], "d_model": 16, "heads": 2, "mlp_dim": 20, "layers": 1 {extra} }}"#)
+    format!(
+        r#"{{ "kind": "vivit", "name": "{name}", "input": "local_context", "image_size": [32, 24], "tubelet": [2, 8, 8], "d_model": 16, "heads": 2, "mlp_dim": 20, "layers": 1 {extra} }}"#
+    )
 }
 
 fn model(streams: &[String], fusion: &str, top: &str) -> String {
-    format!(r#"{{ "format": "vitped-1", "frames": 4 {top}, "streams": [{}], "fusion": {fusion} }}"#, streams.join(","))
+    format!(
+        r#"{{ "format": "vitped-1", "frames": 4 {top}, "streams": [{}], "fusion": {fusion} }}"#,
+        streams.join(",")
+    )
 }
 
 const GAP: &str = r#"{ "kind": "gap" }"#;
@@ -31,26 +38,119 @@ fn cases() -> Vec<(&'static str, String)> {
     let fa = r#", "arch": "factorised", "temporal_layers": 1"#;
     vec![
         ("nv linear sinusoidal mean", model(&[nv("a", "")], GAP, "")),
-        ("nv ft learned cls gelu_both tanh", model(&[nv("a", r#", "tokenizer": "ft", "pos_encoding": "learned", "pool": "cls", "mlp": "gelu_both""#)], r#"{ "kind": "concat_ffn", "hidden": [8] }"#, r#", "gelu": "tanh""#)),
-        ("nv causal last none-pos raw onehot", model(&[nv("a", r#", "causal": true, "pool": "last", "pos_encoding": "none", "normalize": false, "speed_encoding": "onehot""#)], r#"{ "kind": "concat_ffn", "hidden": [] }"#, r#", "norm_eps": 1e-5"#)),
-        ("nv cls mean causal", model(&[nv("a", r#", "cls": true, "causal": true"#)], GAP, "")),
-        ("vivit spatiotemporal learned", model(&[vv("v", st)], GAP, "")),
-        ("vivit spatiotemporal cls sinusoidal gelu_both", model(&[vv("v", &format!(r#"{st}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal", "mlp": "gelu_both""#))], GAP.replace("gap", "concat_ffn").as_str(), "")),
+        (
+            "nv ft learned cls gelu_both tanh",
+            model(
+                &[nv(
+                    "a",
+                    r#", "tokenizer": "ft", "pos_encoding": "learned", "pool": "cls", "mlp": "gelu_both""#,
+                )],
+                r#"{ "kind": "concat_ffn", "hidden": [8] }"#,
+                r#", "gelu": "tanh""#,
+            ),
+        ),
+        (
+            "nv causal last none-pos raw onehot",
+            model(
+                &[nv(
+                    "a",
+                    r#", "causal": true, "pool": "last", "pos_encoding": "none", "normalize": false, "speed_encoding": "onehot""#,
+                )],
+                r#"{ "kind": "concat_ffn", "hidden": [] }"#,
+                r#", "norm_eps": 1e-5"#,
+            ),
+        ),
+        (
+            "nv cls mean causal",
+            model(&[nv("a", r#", "cls": true, "causal": true"#)], GAP, ""),
+        ),
+        (
+            "vivit spatiotemporal learned",
+            model(&[vv("v", st)], GAP, ""),
+        ),
+        (
+            "vivit spatiotemporal cls sinusoidal gelu_both",
+            model(
+                &[vv(
+                    "v",
+                    &format!(
+                        r#"{st}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal", "mlp": "gelu_both""#
+                    ),
+                )],
+                GAP.replace("gap", "concat_ffn").as_str(),
+                "",
+            ),
+        ),
         ("vivit factorised mean", model(&[vv("v", fa)], GAP, "")),
-        ("vivit factorised cls sinusoidal", model(&[vv("v", &format!(r#"{fa}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal""#))], r#"{ "kind": "concat_ffn", "hidden": [12, 6] }"#, "")),
-        ("concat_ffn two streams", model(&[nv("a", ""), vv("v", fa)], r#"{ "kind": "concat_ffn", "hidden": [16, 8] }"#, "")),
-        ("gap two streams", model(&[nv("a", ""), vv("v", st)], GAP, "")),
-        ("transformer fusion", model(&[nv("a", r#", "pool": "none", "cls": true"#), vv("v", &format!(r#"{fa}, "pool": "none""#))], r#"{ "kind": "transformer", "d_model": 12, "heads": 3, "layers": 2, "mlp_dim": 16 }"#, "")),
-        ("lstm fusion", model(&[nv("a", r#", "pool": "none""#), vv("v", &format!(r#"{st}, "pool": "none""#))], r#"{ "kind": "lstm", "proj_dim": 10, "hidden_size": 9 }"#, "")),
-        ("ensemble", format!(
-            r#"{{ "format": "vitped-1", "ensemble": [ {{ "frames": 4, "streams": [{}], "fusion": {GAP} }}, {{ "frames": 4, "streams": [{}], "fusion": {{ "kind": "concat_ffn" }} }}, {{ "frames": 4, "streams": [{}, {}], "fusion": {GAP} }} ] }}"#,
-            nv("a", ""), nv("a", r#", "cls": true, "pool": "cls", "d_model": 8"#), nv("a", ""), vv("v", st)
-        )),
+        (
+            "vivit factorised cls sinusoidal",
+            model(
+                &[vv(
+                    "v",
+                    &format!(r#"{fa}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal""#),
+                )],
+                r#"{ "kind": "concat_ffn", "hidden": [12, 6] }"#,
+                "",
+            ),
+        ),
+        (
+            "concat_ffn two streams",
+            model(
+                &[nv("a", ""), vv("v", fa)],
+                r#"{ "kind": "concat_ffn", "hidden": [16, 8] }"#,
+                "",
+            ),
+        ),
+        (
+            "gap two streams",
+            model(&[nv("a", ""), vv("v", st)], GAP, ""),
+        ),
+        (
+            "transformer fusion",
+            model(
+                &[
+                    nv("a", r#", "pool": "none", "cls": true"#),
+                    vv("v", &format!(r#"{fa}, "pool": "none""#)),
+                ],
+                r#"{ "kind": "transformer", "d_model": 12, "heads": 3, "layers": 2, "mlp_dim": 16 }"#,
+                "",
+            ),
+        ),
+        (
+            "lstm fusion",
+            model(
+                &[
+                    nv("a", r#", "pool": "none""#),
+                    vv("v", &format!(r#"{st}, "pool": "none""#)),
+                ],
+                r#"{ "kind": "lstm", "proj_dim": 10, "hidden_size": 9 }"#,
+                "",
+            ),
+        ),
+        (
+            "ensemble",
+            format!(
+                r#"{{ "format": "vitped-1", "ensemble": [ {{ "frames": 4, "streams": [{}], "fusion": {GAP} }}, {{ "frames": 4, "streams": [{}], "fusion": {{ "kind": "concat_ffn" }} }}, {{ "frames": 4, "streams": [{}, {}], "fusion": {GAP} }} ] }}"#,
+                nv("a", ""),
+                nv("a", r#", "cls": true, "pool": "cls", "d_model": 8"#),
+                nv("a", ""),
+                vv("v", st)
+            ),
+        ),
     ]
 }
 
-fn predict(m: &Model, backend: &Backend, batch: usize, inputs: &BTreeMap<String, Tensor>, taps: &[&str]) -> vitped::Prediction {
-    Session::new(m, backend, batch, taps).expect("plan").predict(inputs).expect("predict")
+fn predict(
+    m: &Model,
+    backend: &Backend,
+    batch: usize,
+    inputs: &BTreeMap<String, Tensor>,
+    taps: &[&str],
+) -> vitped::Prediction {
+    Session::new(m, backend, batch, taps)
+        .expect("plan")
+        .predict(inputs)
+        .expect("predict")
 }
 
 #[test]
@@ -61,12 +161,26 @@ fn gpu_and_cpu_agree_on_every_option() {
         let inputs = synthetic_inputs(&m, 3, 7);
         let c = predict(&m, &Backend::Cpu, 3, &inputs, &["logit"]);
         let p = predict(&m, &g, 3, &inputs, &["logit"]);
-        assert_close(&p.probability, &c.probability, 1e-4, &format!("{what}: probability"));
+        assert_close(
+            &p.probability,
+            &c.probability,
+            1e-4,
+            &format!("{what}: probability"),
+        );
         let (pl, cl) = (&p.taps["logit"].data, &c.taps["logit"].data);
         for (a, b) in pl.iter().zip(cl) {
-            assert!((a - b).abs() <= 1e-3 * b.abs().max(1e-2), "{what}: logit gpu {a} cpu {b}");
+            assert!(
+                (a - b).abs() <= 1e-3 * b.abs().max(1e-2),
+                "{what}: logit gpu {a} cpu {b}"
+            );
         }
-        assert!(c.probability.iter().all(|p| p.is_finite() && *p > 0.0 && *p < 1.0), "{what}: {:?}", c.probability);
+        assert!(
+            c.probability
+                .iter()
+                .all(|p| p.is_finite() && *p > 0.0 && *p < 1.0),
+            "{what}: {:?}",
+            c.probability
+        );
     }
 }
 
@@ -85,11 +199,19 @@ fn samples_do_not_mix_in_a_batch() {
                         let per = t.len() / 7;
                         let mut shape = t.shape.clone();
                         shape[0] = 1;
-                        (k.clone(), Tensor::new(shape, t.data[i * per..(i + 1) * per].to_vec()))
+                        (
+                            k.clone(),
+                            Tensor::new(shape, t.data[i * per..(i + 1) * per].to_vec()),
+                        )
                     })
                     .collect();
                 let alone = predict(&m, backend, 1, &one, &[]).probability[0];
-                assert!((alone - all[i]).abs() <= 1e-5, "{what} on {}: sample {i} alone {alone}, in batch {}", backend.name(), all[i]);
+                assert!(
+                    (alone - all[i]).abs() <= 1e-5,
+                    "{what} on {}: sample {i} alone {alone}, in batch {}",
+                    backend.name(),
+                    all[i]
+                );
             }
         }
     }
@@ -97,7 +219,11 @@ fn samples_do_not_mix_in_a_batch() {
 
 #[test]
 fn causal_tokens_do_not_see_later_frames() {
-    let json = model(&[nv("a", r#", "causal": true, "pool": "last""#)], r#"{ "kind": "concat_ffn", "hidden": [] }"#, "");
+    let json = model(
+        &[nv("a", r#", "causal": true, "pool": "last""#)],
+        r#"{ "kind": "concat_ffn", "hidden": [] }"#,
+        "",
+    );
     let m = Model::init(&json, 5).unwrap();
     let inputs = synthetic_inputs(&m, 2, 1);
     let mut changed = inputs.clone();
@@ -109,17 +235,27 @@ fn causal_tokens_do_not_see_later_frames() {
         }
     }
     for backend in [Backend::Cpu, Backend::Gpu(gpu())] {
-        let before = &predict(&m, &backend, 2, &inputs, &["streams.a.tokens"]).taps["streams.a.tokens"];
-        let after = &predict(&m, &backend, 2, &changed, &["streams.a.tokens"]).taps["streams.a.tokens"];
+        let before =
+            &predict(&m, &backend, 2, &inputs, &["streams.a.tokens"]).taps["streams.a.tokens"];
+        let after =
+            &predict(&m, &backend, 2, &changed, &["streams.a.tokens"]).taps["streams.a.tokens"];
         let d = 16;
         for b in 0..2 {
             for tok in 0..steps {
                 let at = (b * steps + tok) * d;
                 let same = before.data[at..at + d] == after.data[at..at + d];
                 if tok + 1 < steps {
-                    assert!(same, "{}: token {tok} changed when only the last frame did", backend.name());
+                    assert!(
+                        same,
+                        "{}: token {tok} changed when only the last frame did",
+                        backend.name()
+                    );
                 } else {
-                    assert!(!same, "{}: the last token must see the last frame", backend.name());
+                    assert!(
+                        !same,
+                        "{}: the last token must see the last frame",
+                        backend.name()
+                    );
                 }
             }
         }
@@ -134,7 +270,8 @@ fn hand_built_model() {
     let json = r#"{ "format": "vitped-1", "frames": 2, "norm_eps": 1e-6, "streams": [
         { "kind": "nonvisual", "name": "s", "features": ["speed"], "normalize": false, "pos_encoding": "none",
           "d_model": 2, "heads": 1, "layers": 1, "mlp_dim": 2 } ], "fusion": { "kind": "gap" } }"#;
-    let t = |shape: Vec<usize>, d: &[f64]| Tensor::new(shape, d.iter().map(|&v| v as f32).collect());
+    let t =
+        |shape: Vec<usize>, d: &[f64]| Tensor::new(shape, d.iter().map(|&v| v as f32).collect());
     let p = "streams.s.";
     let mut w = BTreeMap::new();
     let mut put = |n: &str, shape: Vec<usize>, d: &[f64]| {
@@ -154,9 +291,17 @@ fn hand_built_model() {
     put("blocks.0.attn.o.bias", vec![2], &[0.0, 0.1]);
     put("blocks.0.norm2.weight", vec![2], &[1.0, 1.0]);
     put("blocks.0.norm2.bias", vec![2], &[0.0, 0.0]);
-    put("blocks.0.mlp.fc1.weight", vec![2, 2], &[1.0, -1.0, 0.5, 0.5]);
+    put(
+        "blocks.0.mlp.fc1.weight",
+        vec![2, 2],
+        &[1.0, -1.0, 0.5, 0.5],
+    );
     put("blocks.0.mlp.fc1.bias", vec![2], &[0.0, 0.3]);
-    put("blocks.0.mlp.fc2.weight", vec![2, 2], &[1.0, 0.0, -1.0, 1.0]);
+    put(
+        "blocks.0.mlp.fc2.weight",
+        vec![2, 2],
+        &[1.0, 0.0, -1.0, 1.0],
+    );
     put("blocks.0.mlp.fc2.bias", vec![2], &[0.0, 0.0]);
     put("norm.weight", vec![2], &[1.0, 0.5]);
     put("norm.bias", vec![2], &[0.0, 0.0]);
@@ -166,7 +311,12 @@ fn hand_built_model() {
 
     // The same forward pass by hand, in f64.
     let x = [1.0f64, 3.0]; // speed codes of the two frames
-    let lin = |v: [f64; 2], w: [f64; 4], b: [f64; 2]| [w[0] * v[0] + w[1] * v[1] + b[0], w[2] * v[0] + w[3] * v[1] + b[1]];
+    let lin = |v: [f64; 2], w: [f64; 4], b: [f64; 2]| {
+        [
+            w[0] * v[0] + w[1] * v[1] + b[0],
+            w[2] * v[0] + w[3] * v[1] + b[1],
+        ]
+    };
     let ln = |v: [f64; 2], g: [f64; 2], b: [f64; 2]| {
         let m = (v[0] + v[1]) / 2.0;
         let var = ((v[0] - m).powi(2) + (v[1] - m).powi(2)) / 2.0;
@@ -186,15 +336,29 @@ fn hand_built_model() {
     let gelu = |v: f64| 0.5 * v * (1.0 + erf(v / 2f64.sqrt()));
     let mut tok: Vec<[f64; 2]> = x.iter().map(|&v| [v * 1.0 + 0.5, -v]).collect();
     let h: Vec<[f64; 2]> = tok.iter().map(|&t| ln(t, [1.0, 2.0], [0.0, 0.5])).collect();
-    let q: Vec<[f64; 2]> = h.iter().map(|&v| lin(v, [1.0, 0.0, 0.0, 1.0], [0.0, 0.0])).collect();
-    let k: Vec<[f64; 2]> = h.iter().map(|&v| lin(v, [0.5, 0.5, -0.5, 0.5], [0.1, 0.0])).collect();
-    let v: Vec<[f64; 2]> = h.iter().map(|&u| lin(u, [1.0, 1.0, 0.0, 2.0], [0.0, -0.2])).collect();
+    let q: Vec<[f64; 2]> = h
+        .iter()
+        .map(|&v| lin(v, [1.0, 0.0, 0.0, 1.0], [0.0, 0.0]))
+        .collect();
+    let k: Vec<[f64; 2]> = h
+        .iter()
+        .map(|&v| lin(v, [0.5, 0.5, -0.5, 0.5], [0.1, 0.0]))
+        .collect();
+    let v: Vec<[f64; 2]> = h
+        .iter()
+        .map(|&u| lin(u, [1.0, 1.0, 0.0, 2.0], [0.0, -0.2]))
+        .collect();
     for i in 0..2 {
-        let s: Vec<f64> = (0..2).map(|j| (q[i][0] * k[j][0] + q[i][1] * k[j][1]) / 2f64.sqrt()).collect();
+        let s: Vec<f64> = (0..2)
+            .map(|j| (q[i][0] * k[j][0] + q[i][1] * k[j][1]) / 2f64.sqrt())
+            .collect();
         let mx = s[0].max(s[1]);
         let e: Vec<f64> = s.iter().map(|z| (z - mx).exp()).collect();
         let z = e[0] + e[1];
-        let a = [(e[0] * v[0][0] + e[1] * v[1][0]) / z, (e[0] * v[0][1] + e[1] * v[1][1]) / z];
+        let a = [
+            (e[0] * v[0][0] + e[1] * v[1][0]) / z,
+            (e[0] * v[0][1] + e[1] * v[1][1]) / z,
+        ];
         let o = lin(a, [0.5, 0.0, 0.25, 1.0], [0.0, 0.1]);
         tok[i] = [tok[i][0] + o[0], tok[i][1] + o[1]];
     }
@@ -213,7 +377,11 @@ fn hand_built_model() {
     let inputs = BTreeMap::from([("s".to_string(), Tensor::new(vec![1, 2, 1], vec![1.0, 3.0]))]);
     for backend in [Backend::Cpu, Backend::Gpu(gpu())] {
         let got = predict(&m, &backend, 1, &inputs, &[]).probability[0] as f64;
-        assert!((got - want).abs() < 1e-5, "{}: got {got}, by hand {want}", backend.name());
+        assert!(
+            (got - want).abs() < 1e-5,
+            "{}: got {got}, by hand {want}",
+            backend.name()
+        );
     }
 }
 
@@ -235,4 +403,69 @@ fn presets_load_and_agree() {
         let p = predict(&m, &g, 2, &inputs, &[]);
         assert_close(&p.probability, &c.probability, 1e-4, name);
     }
+}
+
+#[test]
+fn f16_and_bf16_tensors_are_widened() {
+    use safetensors::tensor::{Dtype, TensorView};
+    let json = include_str!("../weights/configs/bbox-only.json");
+    let m = Model::init(json, 4).unwrap();
+    let dir = std::env::temp_dir().join(format!("vitped-f16-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f32_path = dir.join("m.safetensors");
+    m.save(&f32_path).unwrap();
+    let file = vitped::io::read(&f32_path).unwrap();
+    for (dtype, name) in [(Dtype::F16, "f16"), (Dtype::BF16, "bf16")] {
+        let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = file
+            .tensors
+            .iter()
+            .map(|(n, t)| {
+                let b: Vec<u8> = t
+                    .data
+                    .iter()
+                    .flat_map(|&v| match dtype {
+                        Dtype::F16 => half::f16::from_f32(v).to_le_bytes(),
+                        _ => half::bf16::from_f32(v).to_le_bytes(),
+                    })
+                    .collect();
+                (n.clone(), b, t.shape.clone())
+            })
+            .collect();
+        let views: Vec<(String, TensorView)> = bytes
+            .iter()
+            .map(|(n, b, s)| (n.clone(), TensorView::new(dtype, s.clone(), b).unwrap()))
+            .collect();
+        let meta = Some(std::collections::HashMap::from([(
+            "vitped.config".to_string(),
+            json.to_string(),
+        )]));
+        let path = dir.join(format!("m-{name}.safetensors"));
+        std::fs::write(&path, safetensors::serialize(views, &meta).unwrap()).unwrap();
+        let half_model = Model::load(&path).unwrap();
+        assert_eq!(half_model.dtypes["head.weight"], format!("{dtype:?}"));
+        let inputs = synthetic_inputs(&m, 2, 9);
+        let a = predict(&m, &Backend::Cpu, 2, &inputs, &[]).probability;
+        let b = predict(&half_model, &Backend::Cpu, 2, &inputs, &[]).probability;
+        // Only the rounding of the weights differs.
+        assert_close(&b, &a, 2e-2, name);
+        assert_ne!(a, b, "{name}: weights should have been rounded");
+    }
+}
+
+#[test]
+fn tensors_over_the_storage_binding_are_refused_by_name() {
+    let m = Model::init(
+        include_str!("../weights/configs/spatiotemporal-224.json"),
+        0,
+    )
+    .unwrap();
+    let graph = m.graph(32).unwrap();
+    let err = vitped::gpu::GpuPlan::new(&gpu(), &graph, &[graph.outputs["probability"]], None)
+        .err()
+        .expect("must refuse");
+    let e = err.to_string();
+    assert!(
+        e.contains("local_context") && e.contains("MiB") && e.contains("storage binding"),
+        "{e}"
+    );
 }

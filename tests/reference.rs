@@ -33,7 +33,14 @@ fn attention_two_tokens_one_head() {
 fn layernorm_of_a_known_vector() {
     // mean 2.5, biased variance 1.25.
     let mut y = [0.0f32; 4];
-    norm::layernorm(&[1.0, 2.0, 3.0, 4.0], &[1.0, 1.0, 2.0, 1.0], &[0.0, 0.0, 0.0, 1.0], &mut y, 4, 0.0);
+    norm::layernorm(
+        &[1.0, 2.0, 3.0, 4.0],
+        &[1.0, 1.0, 2.0, 1.0],
+        &[0.0, 0.0, 0.0, 1.0],
+        &mut y,
+        4,
+        0.0,
+    );
     let s = 1.25f64.sqrt();
     close(y[0], -1.5 / s, "x0");
     close(y[1], -0.5 / s, "x1");
@@ -51,11 +58,23 @@ fn gelu_at_known_points() {
         (2.0, 1.954_499_736_103_642, 1.954_597_694_087_775),
         (-3.0, -0.004_049_694_095_729_3, -0.003_637_392_031_786_26),
     ] {
-        close(activation::gelu_erf(x as f32), erf, &format!("gelu erf({x})"));
-        close(activation::gelu_tanh(x as f32), tanh, &format!("gelu tanh({x})"));
+        close(
+            activation::gelu_erf(x as f32),
+            erf,
+            &format!("gelu erf({x})"),
+        );
+        close(
+            activation::gelu_tanh(x as f32),
+            tanh,
+            &format!("gelu tanh({x})"),
+        );
     }
     close(activation::sigmoid(0.0), 0.5, "sigmoid(0)");
-    close(activation::sigmoid(2.0), 0.880_797_077_977_882_3, "sigmoid(2)");
+    close(
+        activation::sigmoid(2.0),
+        0.880_797_077_977_882_3,
+        "sigmoid(2)",
+    );
 }
 
 #[test]
@@ -78,7 +97,10 @@ fn tubelet_1x2x2_on_a_known_image() {
     // The im2col path lays the same pixels out in Conv3d weight order.
     let mut cols = vec![0.0; 12];
     embed::patchify(&x, &mut cols, 1, [1, 2, 2], [1, 2, 2]);
-    assert_eq!(cols, vec![1.0, 4.0, 7.0, 10.0, 2.0, 5.0, 8.0, 11.0, 3.0, 6.0, 9.0, 12.0]);
+    assert_eq!(
+        cols,
+        vec![1.0, 4.0, 7.0, 10.0, 2.0, 5.0, 8.0, 11.0, 3.0, 6.0, 9.0, 12.0]
+    );
 }
 
 #[test]
@@ -110,6 +132,14 @@ fn sinusoidal_positions_at_known_points() {
 fn linear_by_hand() {
     // x = [1, 2], w = [[1, 0], [2, 3], [-1, 1]], bias = [0.5, 0, 1].
     let mut y = [0.0f32; 3];
-    vitped::cpu::linear::linear(&[1.0, 2.0], &[1.0, 0.0, 2.0, 3.0, -1.0, 1.0], Some(&[0.5, 0.0, 1.0]), &mut y, 2, 3, vitped::ops::Activation::None);
+    vitped::cpu::linear::linear(
+        &[1.0, 2.0],
+        &[1.0, 0.0, 2.0, 3.0, -1.0, 1.0],
+        Some(&[0.5, 0.0, 1.0]),
+        &mut y,
+        2,
+        3,
+        vitped::ops::Activation::None,
+    );
     assert_eq!(y, [1.5, 8.0, 2.0]);
 }

@@ -16,7 +16,13 @@ use crate::tensor::{shape_str, Tensor};
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Info { device } => info(&device),
-        Command::Run { weights, inputs, out, batch, device } => run_model(&weights, &inputs, out.as_deref(), batch, &device),
+        Command::Run {
+            weights,
+            inputs,
+            out,
+            batch,
+            device,
+        } => run_model(&weights, &inputs, out.as_deref(), batch, &device),
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
         Command::Demo { batch, device } => demo(batch, &device),
@@ -29,19 +35,27 @@ impl DeviceArgs {
             "gpu" | "both" | "cpu" => None,
             other => Some(other.to_string()),
         };
-        AdapterRequest { backend, name: self.adapter.clone() }
+        AdapterRequest {
+            backend,
+            name: self.adapter.clone(),
+        }
     }
 
     fn variant(&self) -> Result<Option<LinearVariant>> {
         self.linear
             .as_deref()
-            .map(|s| LinearVariant::from_name(s).ok_or_else(|| Error::Other(format!("--linear must be blocked or tiled, not `{s}`"))))
+            .map(|s| {
+                LinearVariant::from_name(s).ok_or_else(|| {
+                    Error::Other(format!("--linear must be blocked or tiled, not `{s}`"))
+                })
+            })
             .transpose()
     }
 
     /// The backends to run, in order: the GPU first where asked.
     fn backends(&self) -> Result<Vec<Backend>> {
-        let gpu = || -> Result<Backend> { Ok(Backend::Gpu(Arc::new(GpuContext::new(&self.request())?))) };
+        let gpu =
+            || -> Result<Backend> { Ok(Backend::Gpu(Arc::new(GpuContext::new(&self.request())?))) };
         Ok(match self.backend.as_str() {
             "cpu" => vec![Backend::Cpu],
             "both" => vec![gpu()?, Backend::Cpu],
@@ -63,7 +77,10 @@ fn info(device: &DeviceArgs) -> Result<()> {
         let f = a.features();
         let mark = if Some(i) == chosen { "  <- chosen" } else { "" };
         println!("[{i}] {}{mark}", inf.name);
-        println!("    backend {:?}, type {:?}, driver {} {}", inf.backend, inf.device_type, inf.driver, inf.driver_info);
+        println!(
+            "    backend {:?}, type {:?}, driver {} {}",
+            inf.backend, inf.device_type, inf.driver, inf.driver_info
+        );
         println!(
             "    max storage binding {} MiB, max buffer {} MiB, workgroup memory {} KiB, invocations/workgroup {}, workgroups/dimension {}",
             l.max_storage_buffer_binding_size >> 20,
@@ -82,12 +99,21 @@ fn info(device: &DeviceArgs) -> Result<()> {
         );
     }
     if chosen.is_none() {
-        return Err(Error::Gpu(format!("no adapter name contains `{}`", req.name.unwrap_or_default())));
+        return Err(Error::Gpu(format!(
+            "no adapter name contains `{}`",
+            req.name.unwrap_or_default()
+        )));
     }
     Ok(())
 }
 
-fn run_model(weights: &Path, inputs: &Path, out: Option<&Path>, batch: usize, device: &DeviceArgs) -> Result<()> {
+fn run_model(
+    weights: &Path,
+    inputs: &Path,
+    out: Option<&Path>,
+    batch: usize,
+    device: &DeviceArgs,
+) -> Result<()> {
     if batch == 0 {
         return Err(Error::Other("--batch must be at least 1".into()));
     }
@@ -97,20 +123,35 @@ fn run_model(weights: &Path, inputs: &Path, out: Option<&Path>, batch: usize, de
     for backend in device.backends()? {
         let mut s = Session::with_variant(&model, &backend, batch, &[], device.variant()?)?;
         let p = s.predict(&file.tensors).map_err(|e| match e {
-            Error::Input { name, reason } => Error::Input { name: format!("{name}` in `{}", inputs.display()), reason },
+            Error::Input { name, reason } => Error::Input {
+                name: format!("{name}` in `{}", inputs.display()),
+                reason,
+            },
             e => e,
         })?;
-        eprintln!("{}: {} samples in {:.3} s", backend.name(), p.probability.len(), s.last_wall_seconds);
+        eprintln!(
+            "{}: {} samples in {:.3} s",
+            backend.name(),
+            p.probability.len(),
+            s.last_wall_seconds
+        );
         results.push(p.probability);
     }
     if let [gpu, cpu] = &results[..] {
-        let diff = gpu.iter().zip(cpu).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let diff = gpu
+            .iter()
+            .zip(cpu)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
         eprintln!("largest |gpu - cpu| probability difference: {diff:e}");
     }
     let probs = &results[0];
     match out {
         Some(path) => {
-            let t = BTreeMap::from([("probability".to_string(), Tensor::new(vec![probs.len()], probs.clone()))]);
+            let t = BTreeMap::from([(
+                "probability".to_string(),
+                Tensor::new(vec![probs.len()], probs.clone()),
+            )]);
             crate::io::write(path, &t, HashMap::new())?;
             eprintln!("wrote {}", path.display());
         }
@@ -134,14 +175,21 @@ fn human(n: u64) -> String {
 
 fn inspect(path: &Path) -> Result<()> {
     let model = Model::load(path)?;
-    println!("{}: {}", path.display(), model.config.name().unwrap_or("(unnamed)"));
+    println!(
+        "{}: {}",
+        path.display(),
+        model.config.name().unwrap_or("(unnamed)")
+    );
     let pretty = serde_json::from_str::<serde_json::Value>(&model.config_json)
         .and_then(|v| serde_json::to_string_pretty(&v))
         .unwrap_or_else(|_| model.config_json.clone());
     println!("config:\n{pretty}");
     println!("inputs:");
     for (name, shape) in model.inputs() {
-        println!("  {name}: [N, {}]", shape_str(&shape).trim_matches(|c| c == '[' || c == ']'));
+        println!(
+            "  {name}: [N, {}]",
+            shape_str(&shape).trim_matches(|c| c == '[' || c == ']')
+        );
     }
     let mut groups: BTreeMap<String, usize> = BTreeMap::new();
     for (name, shape) in model.tensors() {
@@ -155,7 +203,10 @@ fn inspect(path: &Path) -> Result<()> {
         };
         *groups.entry(key).or_default() += shape.iter().product::<usize>();
     }
-    println!("parameters: {} in all", human(model.parameter_count() as u64));
+    println!(
+        "parameters: {} in all",
+        human(model.parameter_count() as u64)
+    );
     for (k, n) in &groups {
         println!("  {k}: {}", human(*n as u64));
     }
@@ -176,17 +227,36 @@ fn init(config: &Path, seed: u64, out: &Path) -> Result<()> {
         e => e,
     })?;
     model.save(out)?;
-    println!("wrote {} ({} parameters, seed {seed})", out.display(), human(model.parameter_count() as u64));
+    println!(
+        "wrote {} ({} parameters, seed {seed})",
+        out.display(),
+        human(model.parameter_count() as u64)
+    );
     Ok(())
 }
 
 /// The presets shipped in weights/configs/.
 pub const PRESETS: &[(&str, &str)] = &[
-    ("bbox-only", include_str!("../../weights/configs/bbox-only.json")),
-    ("nonvisual", include_str!("../../weights/configs/nonvisual.json")),
-    ("small-multimodal", include_str!("../../weights/configs/small-multimodal.json")),
-    ("spatiotemporal-224", include_str!("../../weights/configs/spatiotemporal-224.json")),
-    ("ensemble-3", include_str!("../../weights/configs/ensemble-3.json")),
+    (
+        "bbox-only",
+        include_str!("../../weights/configs/bbox-only.json"),
+    ),
+    (
+        "nonvisual",
+        include_str!("../../weights/configs/nonvisual.json"),
+    ),
+    (
+        "small-multimodal",
+        include_str!("../../weights/configs/small-multimodal.json"),
+    ),
+    (
+        "spatiotemporal-224",
+        include_str!("../../weights/configs/spatiotemporal-224.json"),
+    ),
+    (
+        "ensemble-3",
+        include_str!("../../weights/configs/ensemble-3.json"),
+    ),
 ];
 
 /// Plausible inputs for a model: boxes that drift, frames in [0, 1].
@@ -200,7 +270,15 @@ pub fn synthetic_inputs(model: &Model, samples: usize, seed: u64) -> BTreeMap<St
             full.extend(&shape);
             let n: usize = full.iter().product();
             let visual = shape.len() == 4;
-            let data = (0..n).map(|_| if visual { rng.unit() } else { rng.uniform(20.0) }).collect();
+            let data = (0..n)
+                .map(|_| {
+                    if visual {
+                        rng.unit()
+                    } else {
+                        rng.uniform(20.0)
+                    }
+                })
+                .collect();
             (name, Tensor::new(full, data))
         })
         .collect()
@@ -221,7 +299,10 @@ fn demo(batch: usize, device: &DeviceArgs) -> Result<()> {
     if let Some(g) = &gpu {
         println!("GPU backend: {}", g.name());
     }
-    println!("{:<20} {:>10} {:>12} {:>12} {:>9} {:>12}", "preset", "GFLOP/clip", "gpu ms", "cpu ms", "cpu/gpu", "max |diff|");
+    println!(
+        "{:<20} {:>10} {:>12} {:>12} {:>9} {:>12}",
+        "preset", "GFLOP/clip", "gpu ms", "cpu ms", "cpu/gpu", "max |diff|"
+    );
     for (name, json) in PRESETS {
         let model = Model::init(json, 0)?;
         let flops = model.graph(1)?.flops() as f64 / 1e9;
@@ -236,8 +317,16 @@ fn demo(batch: usize, device: &DeviceArgs) -> Result<()> {
                 Ok(mut s) => {
                     s.predict(&inputs)?; // warm-up
                     let p = s.predict(&inputs)?;
-                    let d = p.probability.iter().zip(&c.probability).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-                    (format!("{:.2}", s.last_wall_seconds * 1e3), format!("{d:.1e}"))
+                    let d = p
+                        .probability
+                        .iter()
+                        .zip(&c.probability)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0f32, f32::max);
+                    (
+                        format!("{:.2}", s.last_wall_seconds * 1e3),
+                        format!("{d:.1e}"),
+                    )
                 }
                 Err(e) => {
                     eprintln!("{name}: GPU plan refused: {e}");
@@ -246,7 +335,10 @@ fn demo(batch: usize, device: &DeviceArgs) -> Result<()> {
             },
             None => ("-".into(), "-".into()),
         };
-        let ratio = gpu_ms.parse::<f64>().map(|g| format!("{:.2}", cpu_ms / g)).unwrap_or_else(|_| "-".into());
+        let ratio = gpu_ms
+            .parse::<f64>()
+            .map(|g| format!("{:.2}", cpu_ms / g))
+            .unwrap_or_else(|_| "-".into());
         println!("{name:<20} {flops:>10.3} {gpu_ms:>12} {cpu_ms:>12.2} {ratio:>9} {diff:>12}");
     }
     println!("(seeded random weights, synthetic inputs, batch {batch}; trained weights come with the JAAD issue)");

@@ -5,7 +5,7 @@
 pub fn sinusoidal(p: usize, c: usize, width: usize) -> f32 {
     let i2 = (c - c % 2) as f32;
     let angle = p as f32 * (-(i2 / width as f32) * 10000f32.ln()).exp();
-    if c % 2 == 0 {
+    if c.is_multiple_of(2) {
         angle.sin()
     } else {
         angle.cos()
@@ -77,6 +77,7 @@ pub fn tubelet_conv(
         for tp in 0..nt {
             for hp in 0..nh {
                 for wp in 0..nw {
+                    #[allow(clippy::needless_range_loop)]
                     for o in 0..d {
                         let mut s = bias[o];
                         for c in 0..3 {
@@ -104,7 +105,14 @@ pub fn tubelet_conv(
 }
 
 /// `y[r, f, :] = x[r, f] · w[f, :] + b[f, :]`.
-pub fn feature_tokens(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], features: usize, width: usize) {
+pub fn feature_tokens(
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    features: usize,
+    width: usize,
+) {
     for (i, &v) in x.iter().enumerate() {
         let f = i % features;
         let out = &mut y[i * width..(i + 1) * width];

@@ -12,7 +12,8 @@ pub fn lstm_recurrent(xproj: &[f32], w_hh: &[f32], y: &mut [f32], steps: usize, 
         let mut c = vec![0.0f32; hidden];
         for t in 0..steps {
             let xp = &xproj[(b * steps + t) * h4..][..h4];
-            let gate = |row: usize, h: &[f32]| xp[row] + dot(&w_hh[row * hidden..(row + 1) * hidden], h);
+            let gate =
+                |row: usize, h: &[f32]| xp[row] + dot(&w_hh[row * hidden..(row + 1) * hidden], h);
             let mut h_new = vec![0.0f32; hidden];
             for j in 0..hidden {
                 let i = sigmoid(gate(j, &h));
@@ -29,10 +30,26 @@ pub fn lstm_recurrent(xproj: &[f32], w_hh: &[f32], y: &mut [f32], steps: usize, 
 }
 
 /// The whole LSTM: `x [batch, steps, in]`, `w_ih [4h, in]`, `w_hh [4h, h]`, `bias [4h]`.
-pub fn lstm(x: &[f32], w_ih: &[f32], w_hh: &[f32], bias: &[f32], batch: usize, steps: usize, hidden: usize) -> Vec<f32> {
+pub fn lstm(
+    x: &[f32],
+    w_ih: &[f32],
+    w_hh: &[f32],
+    bias: &[f32],
+    batch: usize,
+    steps: usize,
+    hidden: usize,
+) -> Vec<f32> {
     let input = x.len() / (batch * steps);
     let mut xproj = vec![0.0; batch * steps * 4 * hidden];
-    super::linear::linear(x, w_ih, Some(bias), &mut xproj, input, 4 * hidden, crate::ops::Activation::None);
+    super::linear::linear(
+        x,
+        w_ih,
+        Some(bias),
+        &mut xproj,
+        input,
+        4 * hidden,
+        crate::ops::Activation::None,
+    );
     let mut y = vec![0.0; batch * hidden];
     lstm_recurrent(&xproj, w_hh, &mut y, steps, hidden);
     y

@@ -45,7 +45,10 @@ impl CpuPlan {
 
     /// Copies an input in; the caller has checked its length.
     pub fn write_input(&mut self, id: ValueId, data: &[f32]) {
-        self.inputs.get_mut(&id).expect("not an input").copy_from_slice(data);
+        self.inputs
+            .get_mut(&id)
+            .expect("not an input")
+            .copy_from_slice(data);
     }
 
     pub fn read(&self, id: ValueId) -> Vec<f32> {

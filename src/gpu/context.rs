@@ -21,10 +21,14 @@ impl AdapterRequest {
     /// Fills unset fields from the environment.
     pub fn with_env(mut self) -> Self {
         if self.backend.is_none() {
-            self.backend = std::env::var("VITPED_BACKEND").ok().filter(|s| !s.is_empty());
+            self.backend = std::env::var("VITPED_BACKEND")
+                .ok()
+                .filter(|s| !s.is_empty());
         }
         if self.name.is_none() {
-            self.name = std::env::var("WGPU_ADAPTER_NAME").ok().filter(|s| !s.is_empty());
+            self.name = std::env::var("WGPU_ADAPTER_NAME")
+                .ok()
+                .filter(|s| !s.is_empty());
         }
         self
     }
@@ -157,6 +161,9 @@ impl GpuContext {
     }
 
     pub fn describe(&self) -> String {
-        format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
+        format!(
+            "{} ({:?}, {:?})",
+            self.info.name, self.info.backend, self.info.device_type
+        )
     }
 }

@@ -111,7 +111,10 @@ impl KernelCache {
         }
         let layout = pipeline.get_bind_group_layout(0);
         let k = Arc::new(Kernel { pipeline, layout });
-        self.kernels.lock().unwrap().insert(name.to_string(), k.clone());
+        self.kernels
+            .lock()
+            .unwrap()
+            .insert(name.to_string(), k.clone());
         Ok(k)
     }
 }

@@ -76,7 +76,9 @@ impl GpuPlan {
         }
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let alloc = graph.allocate(reads);
-        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+        let storage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST;
         let slots: Vec<Arc<wgpu::Buffer>> = alloc
             .slot_len
             .iter()
@@ -107,11 +109,13 @@ impl GpuPlan {
                 ValueKind::Const(data) => {
                     let mut bytes = bytemuck::cast_slice::<f32, u8>(data).to_vec();
                     bytes.resize(padded_bytes(data.len()) as usize, 0);
-                    Some(Arc::new(device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                        label: Some(&v.name),
-                        contents: &bytes,
-                        usage: storage,
-                    })))
+                    Some(Arc::new(device.create_buffer_init(
+                        &wgpu::util::BufferInitDescriptor {
+                            label: Some(&v.name),
+                            contents: &bytes,
+                            usage: storage,
+                        },
+                    )))
                 }
             };
         }
@@ -142,22 +146,26 @@ impl GpuPlan {
                 (id, at, len)
             })
             .collect();
-        let timestamps = ctx.device.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
-            let set = device.create_query_set(&wgpu::QuerySetDescriptor {
-                label: Some("pass time"),
-                ty: wgpu::QueryType::Timestamp,
-                count: 2,
+        let timestamps = ctx
+            .device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
+            .then(|| {
+                let set = device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("pass time"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: 2,
+                });
+                let resolve = device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("timestamps"),
+                    size: 16,
+                    usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                });
+                // Timestamps land after the values, 8-byte aligned.
+                let at = (offset * 4).div_ceil(8) as u64 * 8;
+                (set, resolve, at)
             });
-            let resolve = device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("timestamps"),
-                size: 16,
-                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            });
-            // Timestamps land after the values, 8-byte aligned.
-            let at = (offset * 4).div_ceil(8) as u64 * 8;
-            (set, resolve, at)
-        });
         let staging_bytes = match &timestamps {
             Some((_, _, at)) => at + 16,
             None => (offset * 4).max(4) as u64,
@@ -189,9 +197,14 @@ impl GpuPlan {
 
     /// Queues an input's data for the next run; the caller has checked its length.
     pub fn write_input(&self, id: ValueId, data: &[f32]) {
-        debug_assert!(self.inputs.iter().any(|&(i, len)| i == id && len == data.len()));
+        debug_assert!(self
+            .inputs
+            .iter()
+            .any(|&(i, len)| i == id && len == data.len()));
         let buf = self.buffer_of[id].as_ref().expect("input buffer");
-        self.ctx.queue.write_buffer(buf, 0, bytemuck::cast_slice(data));
+        self.ctx
+            .queue
+            .write_buffer(buf, 0, bytemuck::cast_slice(data));
     }
 
     /// One submission: every dispatch in one compute pass, then the readback copies.
@@ -199,13 +212,18 @@ impl GpuPlan {
         let ctx = &self.ctx;
         let mut enc = ctx
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("inference") });
-        {
-            let timestamp_writes = self.timestamps.as_ref().map(|(set, _, _)| wgpu::ComputePassTimestampWrites {
-                query_set: set,
-                beginning_of_pass_write_index: Some(0),
-                end_of_pass_write_index: Some(1),
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("inference"),
             });
+        {
+            let timestamp_writes =
+                self.timestamps
+                    .as_ref()
+                    .map(|(set, _, _)| wgpu::ComputePassTimestampWrites {
+                        query_set: set,
+                        beginning_of_pass_write_index: Some(0),
+                        end_of_pass_write_index: Some(1),
+                    });
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("graph"),
                 timestamp_writes,
@@ -217,8 +235,16 @@ impl GpuPlan {
             }
         }
         for &(id, at, len) in &self.reads {
-            let buf = self.buffer_of[id].as_ref().expect("read of an unallocated value");
-            enc.copy_buffer_to_buffer(buf, 0, &self.staging, (at * 4) as u64, Some((len * 4) as u64));
+            let buf = self.buffer_of[id]
+                .as_ref()
+                .expect("read of an unallocated value");
+            enc.copy_buffer_to_buffer(
+                buf,
+                0,
+                &self.staging,
+                (at * 4) as u64,
+                Some((len * 4) as u64),
+            );
         }
         if let Some((set, resolve, at)) = &self.timestamps {
             enc.resolve_query_set(set, 0..2, resolve, 0);
@@ -286,7 +312,13 @@ impl DispatchBuilder<'_> {
         self.buffer_of[id].as_ref().expect("value without a buffer")
     }
 
-    fn push(&self, kernel: &str, params: &[u32], bufs: &[&wgpu::Buffer], groups: [u32; 3]) -> Result<Dispatch> {
+    fn push(
+        &self,
+        kernel: &str,
+        params: &[u32],
+        bufs: &[&wgpu::Buffer],
+        groups: [u32; 3],
+    ) -> Result<Dispatch> {
         let max = self.ctx.limits.max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > max) {
             return Err(Error::Plan(format!(
@@ -374,7 +406,11 @@ impl DispatchBuilder<'_> {
                 let zeros = self.zeros.clone();
                 let bias_buf = bias.map_or(&*zeros, |b| self.buf(b));
                 let bufs = [self.buf(x), self.buf(w), bias_buf, self.buf(y)];
-                let groups = [n.div_ceil(tile) as u32, m.div_ceil(tile) as u32, batch as u32];
+                let groups = [
+                    n.div_ceil(tile) as u32,
+                    m.div_ceil(tile) as u32,
+                    batch as u32,
+                ];
                 Ok(vec![self.push(kernel, &params, &bufs, groups)?])
             }
             Op::Attention {
@@ -402,10 +438,18 @@ impl DispatchBuilder<'_> {
                 let lanes = if vec4 { head_dim / 4 } else { head_dim };
                 // Loop trips per invocation: q load, 4-key blocks, ≤3 single keys, store.
                 let trips = 2 * lanes + (tokens / 4 + 3) * (2 * lanes + 1);
-                self.check_loop_budget("attention", trips, "fewer tokens or a head width that is a multiple of 4")?;
+                self.check_loop_budget(
+                    "attention",
+                    trips,
+                    "fewer tokens or a head width that is a multiple of 4",
+                )?;
                 let bufs = [self.buf(qkv), self.buf(y)];
                 let g = [tokens.div_ceil(64) as u32, heads as u32, groups as u32];
-                let kernel = if vec4 { "attention" } else { "attention_scalar" };
+                let kernel = if vec4 {
+                    "attention"
+                } else {
+                    "attention_scalar"
+                };
                 Ok(vec![self.push(kernel, &params, &bufs, g)?])
             }
             Op::LayerNorm {
@@ -419,19 +463,39 @@ impl DispatchBuilder<'_> {
             } => {
                 let params = [word(rows), word(width), eps.to_bits()];
                 let bufs = [self.buf(x), self.buf(gamma), self.buf(beta), self.buf(y)];
-                Ok(vec![self.push("layernorm", &params, &bufs, grid_1d(rows, max_dim))?])
+                Ok(vec![self.push(
+                    "layernorm",
+                    &params,
+                    &bufs,
+                    grid_1d(rows, max_dim),
+                )?])
             }
             Op::Gelu { x, y, len, tanh } => {
                 let bufs = [self.buf(x), self.buf(x), self.buf(y)];
-                Ok(vec![self.push("elementwise", &[word(len), u32::from(tanh)], &bufs, grid_1d(len, max_dim))?])
+                Ok(vec![self.push(
+                    "elementwise",
+                    &[word(len), u32::from(tanh)],
+                    &bufs,
+                    grid_1d(len, max_dim),
+                )?])
             }
             Op::Sigmoid { x, y, len } => {
                 let bufs = [self.buf(x), self.buf(x), self.buf(y)];
-                Ok(vec![self.push("elementwise", &[word(len), 2], &bufs, grid_1d(len, max_dim))?])
+                Ok(vec![self.push(
+                    "elementwise",
+                    &[word(len), 2],
+                    &bufs,
+                    grid_1d(len, max_dim),
+                )?])
             }
             Op::Add { a, b, y, len } => {
                 let bufs = [self.buf(a), self.buf(b), self.buf(y)];
-                Ok(vec![self.push("elementwise", &[word(len), 3], &bufs, grid_1d(len, max_dim))?])
+                Ok(vec![self.push(
+                    "elementwise",
+                    &[word(len), 3],
+                    &bufs,
+                    grid_1d(len, max_dim),
+                )?])
             }
             Op::AddPositions {
                 x,
@@ -442,11 +506,21 @@ impl DispatchBuilder<'_> {
                 width,
             } => {
                 let len = groups * tokens * width;
-                let params = [word(len), word(tokens), word(width), u32::from(table.is_some())];
+                let params = [
+                    word(len),
+                    word(tokens),
+                    word(width),
+                    u32::from(table.is_some()),
+                ];
                 let zeros = self.zeros.clone();
                 let table_buf = table.map_or(&*zeros, |t| self.buf(t));
                 let bufs = [self.buf(x), table_buf, self.buf(y)];
-                Ok(vec![self.push("positions", &params, &bufs, grid_1d(len, max_dim))?])
+                Ok(vec![self.push(
+                    "positions",
+                    &params,
+                    &bufs,
+                    grid_1d(len, max_dim),
+                )?])
             }
             Op::Patchify {
                 x,
@@ -468,7 +542,12 @@ impl DispatchBuilder<'_> {
                     word(tubelet[2]),
                 ];
                 let bufs = [self.buf(x), self.buf(y)];
-                Ok(vec![self.push("patchify", &params, &bufs, grid_1d(len, max_dim))?])
+                Ok(vec![self.push(
+                    "patchify",
+                    &params,
+                    &bufs,
+                    grid_1d(len, max_dim),
+                )?])
             }
             Op::FeatureTokens {
                 x,
@@ -482,7 +561,12 @@ impl DispatchBuilder<'_> {
                 let len = rows * features * width;
                 let params = [word(len), word(features), word(width)];
                 let bufs = [self.buf(x), self.buf(w), self.buf(b), self.buf(y)];
-                Ok(vec![self.push("feature_tokens", &params, &bufs, grid_1d(len, max_dim))?])
+                Ok(vec![self.push(
+                    "feature_tokens",
+                    &params,
+                    &bufs,
+                    grid_1d(len, max_dim),
+                )?])
             }
             Op::MeanPool {
                 x,
@@ -495,7 +579,12 @@ impl DispatchBuilder<'_> {
                 let len = groups * width;
                 let params = [word(len), word(tokens), word(width), u32::from(skip_first)];
                 let bufs = [self.buf(x), self.buf(y)];
-                Ok(vec![self.push("mean_pool", &params, &bufs, grid_1d(len, max_dim))?])
+                Ok(vec![self.push(
+                    "mean_pool",
+                    &params,
+                    &bufs,
+                    grid_1d(len, max_dim),
+                )?])
             }
             Op::Concat {
                 ref parts,
@@ -533,9 +622,18 @@ impl DispatchBuilder<'_> {
                     )));
                 }
                 let trips = steps * hidden.div_ceil(256) * (hidden + 1) + 2;
-                self.check_loop_budget("lstm", trips, "a shorter sequence or a smaller hidden size")?;
+                self.check_loop_budget(
+                    "lstm",
+                    trips,
+                    "a shorter sequence or a smaller hidden size",
+                )?;
                 let bufs = [self.buf(xproj), self.buf(w_hh), self.buf(y)];
-                Ok(vec![self.push("lstm", &[word(steps), word(hidden)], &bufs, [batch as u32, 1, 1])?])
+                Ok(vec![self.push(
+                    "lstm",
+                    &[word(steps), word(hidden)],
+                    &bufs,
+                    [batch as u32, 1, 1],
+                )?])
             }
         }
     }

@@ -73,7 +73,8 @@ impl<'w> Builder<'w> {
     }
 
     fn param_data(&mut self, name: &str, shape: &[usize], kind: Param) -> Result<Arc<Vec<f32>>> {
-        self.weights.get(&format!("{}{name}", self.prefix), shape, kind)
+        self.weights
+            .get(&format!("{}{name}", self.prefix), shape, kind)
     }
 
     pub fn temp(&mut self, name: &str, shape: Vec<usize>) -> ValueId {
@@ -87,7 +88,15 @@ impl<'w> Builder<'w> {
     }
 
     /// `Lin_{name}`: weight `[out, in]`, bias `[out]`, over `rows` rows.
-    pub fn linear(&mut self, x: ValueId, rows: usize, input: usize, out: usize, name: &str, act: Activation) -> Result<ValueId> {
+    pub fn linear(
+        &mut self,
+        x: ValueId,
+        rows: usize,
+        input: usize,
+        out: usize,
+        name: &str,
+        act: Activation,
+    ) -> Result<ValueId> {
         let kind = Param::Uniform { fan_in: input };
         let w = self.param(&format!("{name}.weight"), &[out, input], kind)?;
         let b = self.param(&format!("{name}.bias"), &[out], kind)?;
@@ -142,12 +151,28 @@ impl<'w> Builder<'w> {
         let mut wqkv = Vec::with_capacity(3 * d * d);
         let mut bqkv = Vec::with_capacity(3 * d);
         for part in ["q", "k", "v"] {
-            wqkv.extend_from_slice(&self.param_data(&format!("{p}.attn.{part}.weight"), &[d, d], kind)?);
-            bqkv.extend_from_slice(&self.param_data(&format!("{p}.attn.{part}.bias"), &[d], kind)?);
+            wqkv.extend_from_slice(&self.param_data(
+                &format!("{p}.attn.{part}.weight"),
+                &[d, d],
+                kind,
+            )?);
+            bqkv.extend_from_slice(&self.param_data(
+                &format!("{p}.attn.{part}.bias"),
+                &[d],
+                kind,
+            )?);
         }
         let pre = self.prefix.clone();
-        let w = self.g.constant(format!("{pre}{p}.attn.qkv.weight"), vec![3 * d, d], Arc::new(wqkv));
-        let b = self.g.constant(format!("{pre}{p}.attn.qkv.bias"), vec![3 * d], Arc::new(bqkv));
+        let w = self.g.constant(
+            format!("{pre}{p}.attn.qkv.weight"),
+            vec![3 * d, d],
+            Arc::new(wqkv),
+        );
+        let b = self.g.constant(
+            format!("{pre}{p}.attn.qkv.bias"),
+            vec![3 * d],
+            Arc::new(bqkv),
+        );
         let qkv = self.temp(&format!("{p}.attn.qkv"), vec![h.rows(), 3 * d]);
         self.g.push(Op::Linear {
             x: h.v,
@@ -171,10 +196,24 @@ impl<'w> Builder<'w> {
             head_dim: d / spec.heads,
             causal: spec.causal,
         });
-        let o = self.linear(att, h.rows(), d, d, &format!("{p}.attn.o"), Activation::None)?;
+        let o = self.linear(
+            att,
+            h.rows(),
+            d,
+            d,
+            &format!("{p}.attn.o"),
+            Activation::None,
+        )?;
         let x = self.add(x, o, &format!("{p}.attn_residual"));
         let h = self.layernorm(x, &format!("{p}.norm2"))?;
-        let f = self.linear(h.v, h.rows(), d, spec.mlp_dim, &format!("{p}.mlp.fc1"), self.act)?;
+        let f = self.linear(
+            h.v,
+            h.rows(),
+            d,
+            spec.mlp_dim,
+            &format!("{p}.mlp.fc1"),
+            self.act,
+        )?;
         let act2 = match spec.mlp {
             Mlp::Standard => Activation::None,
             Mlp::GeluBoth => self.act,
@@ -192,7 +231,13 @@ impl<'w> Builder<'w> {
     }
 
     /// Strided copies into a fresh `[groups, out_width]` value.
-    pub fn concat(&mut self, parts: Vec<CopyPart>, groups: usize, out_width: usize, name: &str) -> ValueId {
+    pub fn concat(
+        &mut self,
+        parts: Vec<CopyPart>,
+        groups: usize,
+        out_width: usize,
+        name: &str,
+    ) -> ValueId {
         let y = self.temp(name, vec![groups, out_width]);
         self.g.push(Op::Concat {
             parts,
@@ -209,21 +254,41 @@ impl<'w> Builder<'w> {
         let n = s.tokens * d;
         let v = self.concat(
             vec![
-                CopyPart { src: cls, src_stride: 0, src_offset: 0, len: d, dst_offset: 0 },
-                CopyPart { src: s.v, src_stride: n, src_offset: 0, len: n, dst_offset: d },
+                CopyPart {
+                    src: cls,
+                    src_stride: 0,
+                    src_offset: 0,
+                    len: d,
+                    dst_offset: 0,
+                },
+                CopyPart {
+                    src: s.v,
+                    src_stride: n,
+                    src_offset: 0,
+                    len: n,
+                    dst_offset: d,
+                },
             ],
             s.groups,
             n + d,
             &format!("{p}.with_cls"),
         );
-        Ok(Seq { v, tokens: s.tokens + 1, ..s })
+        Ok(Seq {
+            v,
+            tokens: s.tokens + 1,
+            ..s
+        })
     }
 
     pub fn positions(&mut self, s: Seq, kind: PosEncoding, p: &str) -> Result<Seq> {
         let table = match kind {
             PosEncoding::None => return Ok(s),
             PosEncoding::Sinusoidal => None,
-            PosEncoding::Learned => Some(self.param(&format!("{p}.pos_embedding"), &[s.tokens, s.width], Param::Embedding)?),
+            PosEncoding::Learned => Some(self.param(
+                &format!("{p}.pos_embedding"),
+                &[s.tokens, s.width],
+                Param::Embedding,
+            )?),
         };
         let y = self.temp(&format!("{p}.with_positions"), vec![s.rows(), s.width]);
         let v = self.g.push(Op::AddPositions {
@@ -254,7 +319,13 @@ impl<'w> Builder<'w> {
     pub fn select(&mut self, s: Seq, token: usize, name: &str) -> ValueId {
         let n = s.tokens * s.width;
         self.concat(
-            vec![CopyPart { src: s.v, src_stride: n, src_offset: token * s.width, len: s.width, dst_offset: 0 }],
+            vec![CopyPart {
+                src: s.v,
+                src_stride: n,
+                src_offset: token * s.width,
+                len: s.width,
+                dst_offset: 0,
+            }],
             s.groups,
             s.width,
             name,

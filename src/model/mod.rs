@@ -51,7 +51,10 @@ impl Model {
         let weights = Weights::new(tensors);
         build(&config, &weights, 1)?;
         if let Some(extra) = weights.unused().first() {
-            return Err(Error::tensor(extra.clone(), "unexpected: the config has no place for it"));
+            return Err(Error::tensor(
+                extra.clone(),
+                "unexpected: the config has no place for it",
+            ));
         }
         Ok(Model {
             config,
@@ -81,7 +84,9 @@ impl Model {
     }
 
     pub fn parameter_count(&self) -> usize {
-        self.tensors().map(|(_, s)| s.iter().product::<usize>()).sum()
+        self.tensors()
+            .map(|(_, s)| s.iter().product::<usize>())
+            .sum()
     }
 
     pub fn save(&self, path: &Path) -> Result<()> {
@@ -144,7 +149,13 @@ pub fn build(config: &Config, weights: &dyn WeightSource, batch: usize) -> Resul
             let parts = probs
                 .iter()
                 .enumerate()
-                .map(|(i, &p)| CopyPart { src: p, src_stride: 1, src_offset: 0, len: 1, dst_offset: i })
+                .map(|(i, &p)| CopyPart {
+                    src: p,
+                    src_stride: 1,
+                    src_offset: 0,
+                    len: 1,
+                    dst_offset: i,
+                })
                 .collect();
             let p = b.concat(parts, batch, count, "ensemble.members");
             let (logit, prob) = fusion::head(&mut b, p, count, "ensemble.combine")?;

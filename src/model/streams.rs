@@ -22,23 +22,54 @@ pub fn nonvisual(b: &mut Builder, s: &NonVisual, frames: usize) -> Result<Stream
     let x = b.g.input(&s.name, vec![b.batch, steps, f]);
     let mut seq = match s.tokenizer {
         Tokenizer::Linear => {
-            let v = b.linear(x, b.batch * steps, f, d, &format!("{p}.embed"), Activation::None)?;
-            Seq { v, groups: b.batch, tokens: steps, width: d }
+            let v = b.linear(
+                x,
+                b.batch * steps,
+                f,
+                d,
+                &format!("{p}.embed"),
+                Activation::None,
+            )?;
+            Seq {
+                v,
+                groups: b.batch,
+                tokens: steps,
+                width: d,
+            }
         }
         Tokenizer::Ft => {
             let kind = Param::Uniform { fan_in: d };
             let w = b.param(&format!("{p}.embed.weight"), &[f, d], kind)?;
             let bias = b.param(&format!("{p}.embed.bias"), &[f, d], kind)?;
             let y = b.temp(&format!("{p}.embed.out"), vec![b.batch * steps * f, d]);
-            let v = b.g.push(Op::FeatureTokens { x, w, b: bias, y, rows: b.batch * steps, features: f, width: d });
-            Seq { v, groups: b.batch, tokens: steps * f, width: d }
+            let v = b.g.push(Op::FeatureTokens {
+                x,
+                w,
+                b: bias,
+                y,
+                rows: b.batch * steps,
+                features: f,
+                width: d,
+            });
+            Seq {
+                v,
+                groups: b.batch,
+                tokens: steps * f,
+                width: d,
+            }
         }
     };
     if s.cls() {
         seq = b.prepend_cls(seq, &p)?;
     }
     seq = b.positions(seq, s.pos_encoding, &p)?;
-    let spec = EncoderSpec { heads: s.heads, mlp_dim: s.mlp_dim, layers: s.layers, mlp: s.mlp, causal: s.causal };
+    let spec = EncoderSpec {
+        heads: s.heads,
+        mlp_dim: s.mlp_dim,
+        layers: s.layers,
+        mlp: s.mlp,
+        causal: s.causal,
+    };
     let out = b.encoder(seq, &p, &spec)?;
     b.tap(&format!("{p}.tokens"), out.v);
     Ok(finish(b, out, s.pool, s.cls(), &p))
@@ -64,18 +95,48 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
     let ntok = nt * nh * nw;
     let x = b.g.input(&s.name, vec![b.batch, frames, h, w, 3]);
     let patches = b.temp(&format!("{p}.patches"), vec![b.batch * ntok, cols]);
-    b.g.push(Op::Patchify { x, y: patches, batch: b.batch, frames, height: h, width: w, tubelet: s.tubelet });
+    b.g.push(Op::Patchify {
+        x,
+        y: patches,
+        batch: b.batch,
+        frames,
+        height: h,
+        width: w,
+        tubelet: s.tubelet,
+    });
     let kind = Param::Uniform { fan_in: cols };
     // Conv3d weights [d, 3, kt, kh, kw] are, row by row, the [d, cols] of a linear layer.
     let wt = b.param(&format!("{p}.embed.weight"), &[d, 3, kt, kh, kw], kind)?;
     let bias = b.param(&format!("{p}.embed.bias"), &[d], kind)?;
     let y = b.temp(&format!("{p}.embed.out"), vec![b.batch * ntok, d]);
     let rows = b.batch * ntok;
-    let v = b.g.push(Op::Linear { x: patches, w: wt, bias: Some(bias), y, batch: 1, m: rows, k: cols, n: d, w_shared: true, act: Activation::None });
-    let spec = |layers| EncoderSpec { heads: s.heads, mlp_dim: s.mlp_dim, layers, mlp: s.mlp, causal: false };
+    let v = b.g.push(Op::Linear {
+        x: patches,
+        w: wt,
+        bias: Some(bias),
+        y,
+        batch: 1,
+        m: rows,
+        k: cols,
+        n: d,
+        w_shared: true,
+        act: Activation::None,
+    });
+    let spec = |layers| EncoderSpec {
+        heads: s.heads,
+        mlp_dim: s.mlp_dim,
+        layers,
+        mlp: s.mlp,
+        causal: false,
+    };
     let out = match s.arch {
         Arch::Spatiotemporal => {
-            let mut seq = Seq { v, groups: b.batch, tokens: ntok, width: d };
+            let mut seq = Seq {
+                v,
+                groups: b.batch,
+                tokens: ntok,
+                width: d,
+            };
             if s.cls {
                 seq = b.prepend_cls(seq, &p)?;
             }
@@ -85,7 +146,12 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
         Arch::Factorised => {
             // Each t' is its own group of nh·nw tokens for the spatial encoder.
             let sp = format!("{p}.spatial");
-            let mut seq = Seq { v, groups: b.batch * nt, tokens: nh * nw, width: d };
+            let mut seq = Seq {
+                v,
+                groups: b.batch * nt,
+                tokens: nh * nw,
+                width: d,
+            };
             if s.cls {
                 seq = b.prepend_cls(seq, &sp)?;
             }
@@ -98,7 +164,12 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
             };
             b.tap(&format!("{sp}.frames"), frame_vecs);
             let tp = format!("{p}.temporal");
-            let mut seq = Seq { v: frame_vecs, groups: b.batch, tokens: nt, width: d };
+            let mut seq = Seq {
+                v: frame_vecs,
+                groups: b.batch,
+                tokens: nt,
+                width: d,
+            };
             if s.cls {
                 seq = b.prepend_cls(seq, &tp)?;
             }

@@ -13,7 +13,9 @@ use crate::tensor::{shape_str, Tensor};
 #[derive(Clone, Copy, Debug)]
 pub enum Param {
     /// Linear / Conv3d / LSTM weights and biases: U(-1/√fan_in, 1/√fan_in).
-    Uniform { fan_in: usize },
+    Uniform {
+        fan_in: usize,
+    },
     NormWeight,
     NormBias,
     /// CLS tokens and learned positions: N(0, 0.02²).
@@ -44,7 +46,11 @@ impl Weights {
     /// The tensors no graph asked for.
     pub fn unused(&self) -> Vec<String> {
         let used = self.used.borrow();
-        self.tensors.keys().filter(|k| !used.contains(*k)).cloned().collect()
+        self.tensors
+            .keys()
+            .filter(|k| !used.contains(*k))
+            .cloned()
+            .collect()
     }
 
     pub fn iter(&self) -> impl Iterator<Item = (&String, &Vec<usize>)> {
@@ -59,12 +65,19 @@ impl Weights {
 impl WeightSource for Weights {
     fn get(&self, name: &str, shape: &[usize], _: Param) -> Result<Arc<Vec<f32>>> {
         let Some((found, data)) = self.tensors.get(name) else {
-            return Err(Error::tensor(name, format!("missing (expected shape {})", shape_str(shape))));
+            return Err(Error::tensor(
+                name,
+                format!("missing (expected shape {})", shape_str(shape)),
+            ));
         };
         if found != shape {
             return Err(Error::tensor(
                 name,
-                format!("expected shape {}, found {}", shape_str(shape), shape_str(found)),
+                format!(
+                    "expected shape {}, found {}",
+                    shape_str(shape),
+                    shape_str(found)
+                ),
             ));
         }
         self.used.borrow_mut().insert(name.to_string());
@@ -102,7 +115,9 @@ impl WeightSource for RandomInit {
             Param::Uniform { fan_in } => rng.vec_uniform(n, 1.0 / (fan_in.max(1) as f32).sqrt()),
             Param::NormWeight => vec![1.0; n],
             Param::NormBias => vec![0.0; n],
-            Param::Embedding => (0..n).map(|_| 0.02 * rng.normal().clamp(-2.0, 2.0)).collect(),
+            Param::Embedding => (0..n)
+                .map(|_| 0.02 * rng.normal().clamp(-2.0, 2.0))
+                .collect(),
         };
         self.made
             .borrow_mut()

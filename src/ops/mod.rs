@@ -217,9 +217,7 @@ impl Op {
     /// Floating-point operations (a multiply-add counts 2).
     pub fn flops(&self) -> u64 {
         let f = match self {
-            Op::Linear {
-                batch, m, k, n, ..
-            } => 2 * batch * m * k * n,
+            Op::Linear { batch, m, k, n, .. } => 2 * batch * m * k * n,
             Op::Attention {
                 groups,
                 tokens,

@@ -11,10 +11,12 @@ use vitped::ops::ValueId;
 
 pub fn gpu() -> Arc<GpuContext> {
     static CTX: OnceLock<Arc<GpuContext>> = OnceLock::new();
-    CTX.get_or_init(|| match GpuContext::new(&AdapterRequest::default().with_env()) {
-        Ok(c) => Arc::new(c),
-        Err(e) => panic!("GPU tests need an adapter: {e}"),
-    })
+    CTX.get_or_init(
+        || match GpuContext::new(&AdapterRequest::default().with_env()) {
+            Ok(c) => Arc::new(c),
+            Err(e) => panic!("GPU tests need an adapter: {e}"),
+        },
+    )
     .clone()
 }
 
