@@ -5,10 +5,12 @@
 pub mod cli;
 pub mod config;
 pub mod cpu;
+pub mod data;
 pub mod error;
 pub mod gpu;
 pub mod graph;
 pub mod io;
+pub mod metrics;
 pub mod model;
 pub mod ops;
 pub mod rng;

@@ -343,7 +343,7 @@ fn tubelet_embedding_matches_direct_convolution() {
             w_shared: true,
             act: Activation::None,
         });
-        let (cpu, gpu) = run_both(&g, &[frames.clone()], y, None);
+        let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, None);
         let direct =
             vitped::cpu::embed::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
         assert_close(&cpu, &direct, TOL, "cpu patchify+linear vs direct conv");

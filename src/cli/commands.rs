@@ -26,10 +26,40 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
         Command::Demo { batch, device } => demo(batch, &device),
+        Command::Dataset {
+            jaad,
+            subset,
+            split,
+            weights,
+            out,
+        } => super::jaad::dataset(&jaad, &subset, &split, weights.as_deref(), &out),
+        Command::Eval {
+            jaad,
+            subset,
+            split,
+            weights,
+            predictions,
+            json,
+            batch,
+            device,
+        } => {
+            let backend = device.backends()?.remove(0);
+            super::jaad::eval(
+                &jaad,
+                &subset,
+                &split,
+                &weights,
+                predictions.as_deref(),
+                json,
+                batch,
+                &backend,
+            )
+        }
     }
 }
 
 impl DeviceArgs {
+    /// The GPU request these flags make.
     fn request(&self) -> AdapterRequest {
         let backend = match self.backend.as_str() {
             "gpu" | "both" | "cpu" => None,
@@ -53,7 +83,7 @@ impl DeviceArgs {
     }
 
     /// The backends to run, in order: the GPU first where asked.
-    fn backends(&self) -> Result<Vec<Backend>> {
+    pub(super) fn backends(&self) -> Result<Vec<Backend>> {
         let gpu =
             || -> Result<Backend> { Ok(Backend::Gpu(Arc::new(GpuContext::new(&self.request())?))) };
         Ok(match self.backend.as_str() {

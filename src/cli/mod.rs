@@ -1,6 +1,7 @@
 //! The `vitped` command line.
 
 mod commands;
+mod jaad;
 
 pub use commands::{synthetic_inputs, PRESETS};
 
@@ -68,6 +69,44 @@ pub enum Command {
         seed: u64,
         #[arg(long)]
         out: std::path::PathBuf,
+    },
+    /// Export the benchmark's sequences of a JAAD split as tensors (inputs keyed by stream name, labels, ids)
+    Dataset {
+        /// The JAAD folder (annotations/, annotations_vehicle/, annotations_attributes/, split_ids/)
+        #[arg(long)]
+        jaad: std::path::PathBuf,
+        /// all (jaad_all) or beh (jaad_beh)
+        #[arg(long, default_value = "all")]
+        subset: String,
+        /// train, val or test
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// The features are made for this model's non-visual streams (default: bbox, center, speed as code and as one-hot)
+        #[arg(long)]
+        weights: Option<std::path::PathBuf>,
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Evaluate a model on a JAAD split: sample count, positives and every metric
+    Eval {
+        #[arg(long)]
+        jaad: std::path::PathBuf,
+        #[arg(long, default_value = "all")]
+        subset: String,
+        #[arg(long, default_value = "test")]
+        split: String,
+        #[arg(long)]
+        weights: std::path::PathBuf,
+        /// Write one row per sample: video,pedestrian,start_frame,label,probability
+        #[arg(long)]
+        predictions: Option<std::path::PathBuf>,
+        /// Print one JSON object instead of a table
+        #[arg(long)]
+        json: bool,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        #[command(flatten)]
+        device: DeviceArgs,
     },
     /// The main job: run every preset on the GPU and the CPU backends, compare and time them
     Demo {

@@ -1,0 +1,4 @@
+//! Data: the JAAD reader and the benchmark's sequences and features.
+
+pub mod jaad;
+pub mod sequences;
