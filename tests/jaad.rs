@@ -49,9 +49,8 @@ fn delta_features_start_from_the_first_box() {
         SpeedEncoding::Onehot,
     );
     assert_eq!(f.len(), 15 * (4 + 2 + 5));
-    for k in 0..4 {
-        assert_eq!(f[k], w.boxes[1][k] - w.boxes[0][k]);
-    }
+    let delta: Vec<f32> = (0..4).map(|k| w.boxes[1][k] - w.boxes[0][k]).collect();
+    assert_eq!(&f[..4], &delta[..]);
     let one_hot = &f[6..11];
     assert_eq!(one_hot.iter().sum::<f32>(), 1.0);
     assert_eq!(one_hot[w.actions[1] as usize], 1.0);
