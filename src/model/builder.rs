@@ -302,6 +302,20 @@ impl<'w> Builder<'w> {
         Ok(Seq { v, ..s })
     }
 
+    /// What every encoder input gets first: the optional CLS, then positions.
+    pub fn cls_and_positions(
+        &mut self,
+        mut s: Seq,
+        cls: bool,
+        pos: PosEncoding,
+        p: &str,
+    ) -> Result<Seq> {
+        if cls {
+            s = self.prepend_cls(s, p)?;
+        }
+        self.positions(s, pos, p)
+    }
+
     /// Mean over tokens (skipping the CLS if there is one).
     pub fn mean(&mut self, s: Seq, skip_first: bool, name: &str) -> ValueId {
         let y = self.temp(name, vec![s.groups, s.width]);

@@ -59,10 +59,7 @@ pub fn nonvisual(b: &mut Builder, s: &NonVisual, frames: usize) -> Result<Stream
             }
         }
     };
-    if s.cls() {
-        seq = b.prepend_cls(seq, &p)?;
-    }
-    seq = b.positions(seq, s.pos_encoding, &p)?;
+    seq = b.cls_and_positions(seq, s.cls(), s.pos_encoding, &p)?;
     let spec = EncoderSpec {
         heads: s.heads,
         mlp_dim: s.mlp_dim,
@@ -137,10 +134,7 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
                 tokens: ntok,
                 width: d,
             };
-            if s.cls {
-                seq = b.prepend_cls(seq, &p)?;
-            }
-            seq = b.positions(seq, s.pos_encoding, &p)?;
+            seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &p)?;
             b.encoder(seq, &p, &spec(s.layers))?
         }
         Arch::Factorised => {
@@ -152,10 +146,7 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
                 tokens: nh * nw,
                 width: d,
             };
-            if s.cls {
-                seq = b.prepend_cls(seq, &sp)?;
-            }
-            seq = b.positions(seq, s.pos_encoding, &sp)?;
+            seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &sp)?;
             let spatial = b.encoder(seq, &sp, &spec(s.layers))?;
             let frame_vecs = if s.cls {
                 b.select(spatial, 0, &format!("{sp}.frames"))
@@ -170,10 +161,7 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
                 tokens: nt,
                 width: d,
             };
-            if s.cls {
-                seq = b.prepend_cls(seq, &tp)?;
-            }
-            seq = b.positions(seq, s.pos_encoding, &tp)?;
+            seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &tp)?;
             b.encoder(seq, &tp, &spec(s.temporal_layers.unwrap_or(0)))?
         }
     };
