@@ -3,7 +3,6 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::Arc;
-use std::time::Instant;
 
 use super::{Cli, Command, DeviceArgs};
 use crate::error::{Error, Result};
@@ -26,17 +25,11 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
         Command::Demo { batch, device } => demo(batch, &device),
-        Command::Dataset {
-            jaad,
-            subset,
-            split,
-            weights,
-            out,
-        } => super::jaad::dataset(&jaad, &subset, &split, weights.as_deref(), &out),
+        Command::Dataset { data, weights, out } => {
+            super::jaad::dataset(&data, weights.as_deref(), &out)
+        }
         Command::Eval {
-            jaad,
-            subset,
-            split,
+            data,
             weights,
             predictions,
             json,
@@ -45,9 +38,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } => {
             let backend = device.backends()?.remove(0);
             super::jaad::eval(
-                &jaad,
-                &subset,
-                &split,
+                &data,
                 &weights,
                 predictions.as_deref(),
                 json,
@@ -337,9 +328,7 @@ fn demo(batch: usize, device: &DeviceArgs) -> Result<()> {
         let model = Model::init(json, 0)?;
         let flops = model.graph(1)?.flops() as f64 / 1e9;
         let inputs = synthetic_inputs(&model, batch, 1);
-        let t = Instant::now();
         let mut cpu = Session::new(&model, &Backend::Cpu, batch, &[])?;
-        let _ = t;
         let c = cpu.predict(&inputs)?;
         let cpu_ms = cpu.last_wall_seconds * 1e3;
         let (gpu_ms, diff) = match &gpu {

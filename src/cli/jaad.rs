@@ -4,6 +4,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
 use std::path::Path;
 
+use super::SplitArgs;
 use crate::config::{Feature, SpeedEncoding, Stream};
 use crate::data::sequences::{features, windows, Subset, Window};
 use crate::error::{Error, Result};
@@ -46,15 +47,8 @@ fn stack(ws: &[Window], spec: &FeatureSpec) -> Tensor {
     Tensor::new(vec![ws.len(), steps, width], rows.concat())
 }
 
-pub fn dataset(
-    jaad: &Path,
-    subset: &str,
-    split: &str,
-    weights: Option<&Path>,
-    out: &Path,
-) -> Result<()> {
-    let subset = Subset::parse(subset)?;
-    let ws = windows(jaad, subset, split)?;
+pub fn dataset(data: &SplitArgs, weights: Option<&Path>, out: &Path) -> Result<()> {
+    let ws = windows(&data.jaad, Subset::parse(&data.subset)?, &data.split)?;
     let specs = match weights {
         Some(p) => model_features(&Model::load(p)?)?,
         None => vec![
@@ -110,24 +104,21 @@ pub fn dataset(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 pub fn eval(
-    jaad: &Path,
-    subset: &str,
-    split: &str,
+    data: &SplitArgs,
     weights: &Path,
     predictions: Option<&Path>,
     json: bool,
     batch: usize,
     backend: &Backend,
 ) -> Result<()> {
-    let subset = Subset::parse(subset)?;
+    let subset = Subset::parse(&data.subset)?;
     let model = Model::load(weights)?;
     let specs = model_features(&model)?;
     if specs.iter().any(|s| s.1.contains(&Feature::Pose)) {
         eprintln!("notice: pose features are zeros (JAAD pose data is not available)");
     }
-    let ws = windows(jaad, subset, split)?;
+    let ws = windows(&data.jaad, subset, &data.split)?;
     let inputs: BTreeMap<String, Tensor> =
         specs.iter().map(|s| (s.0.clone(), stack(&ws, s))).collect();
     let mut session = Session::new(&model, backend, batch.max(1), &[])?;
@@ -157,9 +148,10 @@ pub fn eval(
         );
     } else {
         println!(
-            "{} on jaad_{} {split} ({})",
+            "{} on jaad_{} {} ({})",
             weights.display(),
             if subset == Subset::All { "all" } else { "beh" },
+            data.split,
             backend.name()
         );
         println!("samples {}  positives {}", m.samples, m.positives);

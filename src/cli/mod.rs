@@ -31,6 +31,20 @@ pub struct DeviceArgs {
     pub linear: Option<String>,
 }
 
+/// Which JAAD windows a command reads.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SplitArgs {
+    /// The JAAD folder (annotations/, annotations_vehicle/, annotations_attributes/, split_ids/)
+    #[arg(long)]
+    pub jaad: std::path::PathBuf,
+    /// all (jaad_all) or beh (jaad_beh)
+    #[arg(long, default_value = "all")]
+    pub subset: String,
+    /// train, val or test
+    #[arg(long, default_value = "test")]
+    pub split: String,
+}
+
 #[derive(Subcommand)]
 pub enum Command {
     /// List every GPU adapter wgpu finds, its limits and features, and which one would be used
@@ -72,15 +86,8 @@ pub enum Command {
     },
     /// Export the benchmark's sequences of a JAAD split as tensors (inputs keyed by stream name, labels, ids)
     Dataset {
-        /// The JAAD folder (annotations/, annotations_vehicle/, annotations_attributes/, split_ids/)
-        #[arg(long)]
-        jaad: std::path::PathBuf,
-        /// all (jaad_all) or beh (jaad_beh)
-        #[arg(long, default_value = "all")]
-        subset: String,
-        /// train, val or test
-        #[arg(long, default_value = "test")]
-        split: String,
+        #[command(flatten)]
+        data: SplitArgs,
         /// The features are made for this model's non-visual streams (default: bbox, center, speed as code and as one-hot)
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
@@ -89,12 +96,8 @@ pub enum Command {
     },
     /// Evaluate a model on a JAAD split: sample count, positives and every metric
     Eval {
-        #[arg(long)]
-        jaad: std::path::PathBuf,
-        #[arg(long, default_value = "all")]
-        subset: String,
-        #[arg(long, default_value = "test")]
-        split: String,
+        #[command(flatten)]
+        data: SplitArgs,
         #[arg(long)]
         weights: std::path::PathBuf,
         /// Write one row per sample: video,pedestrian,start_frame,label,probability

@@ -191,10 +191,6 @@ impl GpuPlan {
         })
     }
 
-    pub fn dispatch_count(&self) -> usize {
-        self.dispatches.len()
-    }
-
     /// Queues an input's data for the next run; the caller has checked its length.
     pub fn write_input(&self, id: ValueId, data: &[f32]) {
         debug_assert!(self

@@ -56,10 +56,6 @@ impl Weights {
     pub fn iter(&self) -> impl Iterator<Item = (&String, &Vec<usize>)> {
         self.tensors.iter().map(|(n, (s, _))| (n, s))
     }
-
-    pub fn reset_usage(&self) {
-        self.used.borrow_mut().clear();
-    }
 }
 
 impl WeightSource for Weights {
