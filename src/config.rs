@@ -311,6 +311,15 @@ const MODEL_KEYS: &[&str] = &[
 ];
 
 impl Config {
+    /// Reads, parses and validates a config file; errors name the file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
+        Self::parse(&text).map_err(|e| match e {
+            crate::Error::Config(m) => crate::Error::Config(format!("{}: {m}", path.display())),
+            e => e,
+        })
+    }
+
     /// Parses and validates a config from its JSON text.
     pub fn parse(text: &str) -> Result<Self> {
         let v: Value =

@@ -26,6 +26,14 @@ impl Tensor {
         }
     }
 
+    /// Rows `start..end` of the first axis.
+    pub fn rows(&self, start: usize, end: usize) -> Tensor {
+        let row: usize = self.shape[1..].iter().product();
+        let mut shape = self.shape.clone();
+        shape[0] = end - start;
+        Tensor::new(shape, self.data[start * row..end * row].to_vec())
+    }
+
     pub fn len(&self) -> usize {
         self.data.len()
     }

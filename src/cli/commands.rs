@@ -24,9 +24,37 @@ pub fn run(cli: Cli) -> Result<()> {
         } => run_model(&weights, &inputs, out.as_deref(), batch, &device),
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
-        Command::Demo { batch, device } => demo(batch, &device),
-        Command::Dataset { data, weights, out } => {
-            super::jaad::dataset(&data, weights.as_deref(), &out)
+        Command::Bench { batch, device } => bench(batch, &device),
+        Command::Demo {
+            jaad,
+            weights,
+            device,
+        } => {
+            let gpu = device.gpu_or_notice();
+            super::jaad::demo(
+                jaad.as_deref().unwrap_or(Path::new(super::jaad::DEMO_JAAD)),
+                weights
+                    .as_deref()
+                    .unwrap_or(Path::new(super::jaad::DEMO_WEIGHTS)),
+                gpu,
+            )
+        }
+        Command::Dataset {
+            data,
+            weights,
+            config,
+            out,
+        } => {
+            use super::jaad::FeatureSource;
+            let source = match (&weights, &config) {
+                (Some(w), None) => FeatureSource::Weights(w),
+                (None, Some(c)) => FeatureSource::Config(c),
+                (None, None) => FeatureSource::Default,
+                (Some(_), Some(_)) => {
+                    return Err(Error::Other("give --weights or --config, not both".into()))
+                }
+            };
+            super::jaad::dataset(&data, source, &out)
         }
         Command::Eval {
             data,
@@ -71,6 +99,21 @@ impl DeviceArgs {
                 })
             })
             .transpose()
+    }
+
+    /// The GPU unless `--backend cpu`; with no adapter, None and a notice on
+    /// stderr that the CPU backend runs instead.
+    fn gpu_or_notice(&self) -> Option<Backend> {
+        if self.backend == "cpu" {
+            return None;
+        }
+        match GpuContext::new(&self.request()) {
+            Ok(c) => Some(Backend::Gpu(Arc::new(c))),
+            Err(e) => {
+                eprintln!("notice: {e}\nnotice: running the CPU backend instead");
+                None
+            }
+        }
     }
 
     /// The backends to run, in order: the GPU first where asked.
@@ -305,18 +348,8 @@ pub fn synthetic_inputs(model: &Model, samples: usize, seed: u64) -> BTreeMap<St
         .collect()
 }
 
-fn demo(batch: usize, device: &DeviceArgs) -> Result<()> {
-    let gpu = if device.backend == "cpu" {
-        None
-    } else {
-        match GpuContext::new(&device.request()) {
-            Ok(c) => Some(Backend::Gpu(Arc::new(c))),
-            Err(e) => {
-                eprintln!("notice: {e}\nnotice: running the CPU backend only");
-                None
-            }
-        }
-    };
+fn bench(batch: usize, device: &DeviceArgs) -> Result<()> {
+    let gpu = device.gpu_or_notice();
     if let Some(g) = &gpu {
         println!("GPU backend: {}", g.name());
     }
@@ -360,6 +393,6 @@ fn demo(batch: usize, device: &DeviceArgs) -> Result<()> {
             .unwrap_or_else(|_| "-".into());
         println!("{name:<20} {flops:>10.3} {gpu_ms:>12} {cpu_ms:>12.2} {ratio:>9} {diff:>12}");
     }
-    println!("(seeded random weights, synthetic inputs, batch {batch}; trained weights come with the JAAD issue)");
+    println!("(seeded random weights, synthetic inputs, batch {batch})");
     Ok(())
 }

@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::SplitArgs;
-use crate::config::{Feature, SpeedEncoding, Stream};
+use crate::config::{Config, Feature, SpeedEncoding, Stream};
 use crate::data::sequences::{features, windows, Subset, Window};
 use crate::error::{Error, Result};
 use crate::metrics::evaluate;
@@ -16,9 +16,9 @@ use crate::tensor::Tensor;
 /// (stream name, features, normalize, speed encoding) of every non-visual input.
 type FeatureSpec = (String, Vec<Feature>, bool, SpeedEncoding);
 
-fn model_features(model: &Model) -> Result<Vec<FeatureSpec>> {
+fn model_features(config: &Config) -> Result<Vec<FeatureSpec>> {
     let mut out: Vec<FeatureSpec> = Vec::new();
-    for m in model.config.members() {
+    for m in config.members() {
         for s in &m.streams {
             match s {
                 Stream::NonVisual(n) if !out.iter().any(|o| o.0 == n.name) => {
@@ -47,11 +47,19 @@ fn stack(ws: &[Window], spec: &FeatureSpec) -> Tensor {
     Tensor::new(vec![ws.len(), steps, width], rows.concat())
 }
 
-pub fn dataset(data: &SplitArgs, weights: Option<&Path>, out: &Path) -> Result<()> {
+/// Where `vitped dataset` takes its feature list from.
+pub enum FeatureSource<'a> {
+    Weights(&'a Path),
+    Config(&'a Path),
+    Default,
+}
+
+pub fn dataset(data: &SplitArgs, source: FeatureSource, out: &Path) -> Result<()> {
     let ws = windows(&data.jaad, Subset::parse(&data.subset)?, &data.split)?;
-    let specs = match weights {
-        Some(p) => model_features(&Model::load(p)?)?,
-        None => vec![
+    let specs = match source {
+        FeatureSource::Weights(p) => model_features(&Model::load(p)?.config)?,
+        FeatureSource::Config(p) => model_features(&Config::from_file(p)?)?,
+        FeatureSource::Default => vec![
             (
                 "bbox".into(),
                 vec![Feature::Bbox],
@@ -104,6 +112,37 @@ pub fn dataset(data: &SplitArgs, weights: Option<&Path>, out: &Path) -> Result<(
     Ok(())
 }
 
+/// Samples per progress step: big enough that the bar costs nothing.
+const PROGRESS_CHUNK: usize = 512;
+
+/// `session.predict` in chunks, with a progress bar on stderr (drawn only on a terminal).
+fn predict_with_progress(
+    session: &mut Session,
+    inputs: &BTreeMap<String, Tensor>,
+    n: usize,
+) -> Result<Vec<f32>> {
+    let bar = indicatif::ProgressBar::new(n as u64).with_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} windows ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message("predicting");
+    let mut out = Vec::with_capacity(n);
+    let mut at = 0;
+    while at < n {
+        let end = (at + PROGRESS_CHUNK).min(n);
+        let chunk: BTreeMap<String, Tensor> = inputs
+            .iter()
+            .map(|(k, t)| (k.clone(), t.rows(at, end)))
+            .collect();
+        out.extend(session.predict(&chunk)?.probability);
+        bar.set_position(end as u64);
+        at = end;
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
 pub fn eval(
     data: &SplitArgs,
     weights: &Path,
@@ -114,7 +153,7 @@ pub fn eval(
 ) -> Result<()> {
     let subset = Subset::parse(&data.subset)?;
     let model = Model::load(weights)?;
-    let specs = model_features(&model)?;
+    let specs = model_features(&model.config)?;
     if specs.iter().any(|s| s.1.contains(&Feature::Pose)) {
         eprintln!("notice: pose features are zeros (JAAD pose data is not available)");
     }
@@ -122,7 +161,7 @@ pub fn eval(
     let inputs: BTreeMap<String, Tensor> =
         specs.iter().map(|s| (s.0.clone(), stack(&ws, s))).collect();
     let mut session = Session::new(&model, backend, batch.max(1), &[])?;
-    let probs = session.predict(&inputs)?.probability;
+    let probs = predict_with_progress(&mut session, &inputs, ws.len())?;
     let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
     let m = evaluate(&labels, &probs);
     if let Some(p) = predictions {
@@ -158,6 +197,92 @@ pub fn eval(
         println!(
             "accuracy {:.3}  auc {:.3}  balanced_accuracy {:.3}  f1 {:.3}  precision {:.3}  recall {:.3}",
             m.accuracy, m.auc, m.balanced_accuracy, m.f1, m.precision, m.recall
+        );
+    }
+    Ok(())
+}
+
+/// Where `vitped demo` looks by default: the project's own excerpt and model.
+pub const DEMO_JAAD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/jaad-excerpt");
+pub const DEMO_WEIGHTS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/weights/bbox-only-jaad_all.safetensors"
+);
+
+/// The main job: a trained model over real JAAD tracks, per pedestrian and
+/// window, then the metrics; on a GPU where there is one, checked against the CPU.
+pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
+    for p in [jaad, weights] {
+        if !p.exists() {
+            return Err(Error::Other(format!(
+                "{} does not exist: run the demo from the project's checkout, or pass --jaad and --weights",
+                p.display()
+            )));
+        }
+    }
+    let model = Model::load(weights)?;
+    let specs = model_features(&model.config)?;
+    let ws = windows(jaad, Subset::All, "test")?;
+    if ws.is_empty() {
+        return Err(Error::data(jaad, "no benchmark windows in the test split"));
+    }
+    let inputs: BTreeMap<String, Tensor> =
+        specs.iter().map(|s| (s.0.clone(), stack(&ws, s))).collect();
+    let backend = gpu.unwrap_or(Backend::Cpu);
+    let mut session = Session::new(&model, &backend, ws.len().min(256), &[])?;
+    let probs = session.predict(&inputs)?.probability;
+    let seconds = session.last_wall_seconds;
+
+    println!(
+        "{} ({} parameters) on {} windows of JAAD test videos in {}",
+        model.config.name().unwrap_or("model"),
+        model.parameter_count(),
+        ws.len(),
+        jaad.display()
+    );
+    println!("backend: {}", backend.name());
+    println!("probability of crossing per window (! = wrong side of 0.5), oldest window first");
+    println!(
+        "{:<11} {:<11} {:>5}  windows",
+        "video", "pedestrian", "truth"
+    );
+    let mut i = 0;
+    while i < ws.len() {
+        let (v, ped, label) = (&ws[i].video, &ws[i].pedestrian, ws[i].label);
+        let mut cells = Vec::new();
+        while i < ws.len() && ws[i].video == *v && ws[i].pedestrian == *ped {
+            let p = probs[i];
+            let wrong = (p >= 0.5) != (label == 1);
+            cells.push(format!("{p:.2}{}", if wrong { "!" } else { " " }));
+            i += 1;
+        }
+        println!("{v:<11} {ped:<11} {label:>5}  {}", cells.join(" "));
+    }
+    let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
+    let m = evaluate(&labels, &probs);
+    println!(
+        "windows {}  positives {}  accuracy {:.3}  auc {:.3}  balanced_accuracy {:.3}  f1 {:.3}  precision {:.3}  recall {:.3}",
+        m.samples, m.positives, m.accuracy, m.auc, m.balanced_accuracy, m.f1, m.precision, m.recall
+    );
+    if matches!(backend, Backend::Gpu(_)) {
+        let mut cpu = Session::new(&model, &Backend::Cpu, ws.len().min(256), &[])?;
+        let c = cpu.predict(&inputs)?.probability;
+        let diff = c
+            .iter()
+            .zip(&probs)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        println!(
+            "GPU {:.1} ms, CPU backend {:.1} ms for all {} windows; max |GPU - CPU| {diff:.1e}",
+            seconds * 1e3,
+            cpu.last_wall_seconds * 1e3,
+            ws.len()
+        );
+    } else {
+        println!(
+            "CPU backend {:.1} ms for all {} windows",
+            seconds * 1e3,
+            ws.len()
         );
     }
     Ok(())

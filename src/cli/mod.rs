@@ -88,9 +88,12 @@ pub enum Command {
     Dataset {
         #[command(flatten)]
         data: SplitArgs,
-        /// The features are made for this model's non-visual streams (default: bbox, center, speed as code and as one-hot)
+        /// The features are made for this model's non-visual streams (default: `bbox` = bbox, and `nonvisual` = bbox, center, speed one-hot)
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
+        /// As --weights, from a config (JSON) before there are weights, e.g. for training
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
         #[arg(long)]
         out: std::path::PathBuf,
     },
@@ -111,8 +114,19 @@ pub enum Command {
         #[command(flatten)]
         device: DeviceArgs,
     },
-    /// The main job: run every preset on the GPU and the CPU backends, compare and time them
+    /// The main job: the shipped bbox-only model over the project's JAAD excerpt, per pedestrian and window, then the metrics (GPU if there is one, else lavapipe, else the CPU backend)
     Demo {
+        /// A JAAD folder (default: the excerpt in tests/fixtures/jaad-excerpt)
+        #[arg(long)]
+        jaad: Option<std::path::PathBuf>,
+        /// The model (default: weights/bbox-only-jaad_all.safetensors)
+        #[arg(long)]
+        weights: Option<std::path::PathBuf>,
+        #[command(flatten)]
+        device: DeviceArgs,
+    },
+    /// Time every preset (seeded random weights, synthetic inputs) on the GPU and the CPU backends and compare their outputs
+    Bench {
         /// Samples per run
         #[arg(long, default_value_t = 8)]
         batch: usize,

@@ -60,14 +60,19 @@ fn rank(t: wgpu::DeviceType) -> u8 {
     }
 }
 
-fn new_instance() -> wgpu::Instance {
-    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+/// An instance of just `backends` (and of those `WGPU_BACKEND` allows):
+/// opening GL when it is not wanted costs time and prints EGL noise.
+fn new_instance(backends: wgpu::Backends) -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    desc.backends &= backends;
+    wgpu::Instance::new(desc)
 }
 
 /// Every adapter visible to wgpu for the request's backends, best first.
 pub fn list_adapters(req: &AdapterRequest) -> Result<Vec<wgpu::Adapter>> {
-    let instance = new_instance();
-    let mut adapters = pollster::block_on(instance.enumerate_adapters(req.backends()?));
+    let backends = req.backends()?;
+    let instance = new_instance(backends);
+    let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
     adapters.sort_by_key(|a| rank(a.get_info().device_type));
     Ok(adapters)
 }
@@ -97,7 +102,7 @@ impl GpuContext {
         // Without a named backend, GL is only a fallback: it duplicates the
         // Vulkan adapters where both exist and is the slowest path.
         let mut adapters = if req.backend.is_none() {
-            let instance = new_instance();
+            let instance = new_instance(wgpu::Backends::PRIMARY);
             pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY))
         } else {
             Vec::new()

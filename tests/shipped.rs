@@ -1,0 +1,188 @@
+//! The shipped, trained models: the engine reproduces Keras's own predictions
+//! for them (fixtures written by tools/train.py --fixture), the fixtures' inputs
+//! are exactly the engine's JAAD features, and `vitped eval` / `vitped demo`
+//! give the same numbers on the GPU and the CPU backends over the excerpt.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::gpu;
+use vitped::config::Stream;
+use vitped::data::sequences::{features, windows, Subset};
+use vitped::{Backend, Model, Session};
+
+const SHIPPED: [&str; 4] = [
+    "bbox-only-jaad_all",
+    "bbox-only-jaad_beh",
+    "nonvisual-jaad_all",
+    "nonvisual-jaad_beh",
+];
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn weights(name: &str) -> PathBuf {
+    root().join("weights").join(format!("{name}.safetensors"))
+}
+
+fn fixture(name: &str) -> vitped::io::TensorFile {
+    let p = root().join(format!(
+        "tests/fixtures/keras_predictions/{name}.safetensors"
+    ));
+    vitped::io::read(&p).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn matches_keras(backend: &Backend) {
+    for name in SHIPPED {
+        let model = Model::load(&weights(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let f = fixture(name);
+        let inputs: BTreeMap<_, _> = f
+            .tensors
+            .iter()
+            .filter_map(|(k, t)| k.strip_prefix("input.").map(|s| (s.to_string(), t.clone())))
+            .collect();
+        let want = &f.tensors["probability"].data;
+        assert!(
+            want.len() >= 200,
+            "{name}: fixture has {} samples",
+            want.len()
+        );
+        let mut s = Session::new(&model, backend, 64, &[]).unwrap();
+        let got = s.predict(&inputs).unwrap().probability;
+        let err = got
+            .iter()
+            .zip(want)
+            .map(|(g, w)| (g - w).abs())
+            .fold(0.0f32, f32::max);
+        eprintln!(
+            "{name} on {}: {} samples within {err:.1e} of Keras",
+            backend.name(),
+            want.len()
+        );
+        assert!(
+            err <= 1e-4,
+            "{name} on {}: {err:e} from Keras's predictions",
+            backend.name()
+        );
+    }
+}
+
+#[test]
+fn cpu_reproduces_keras_predictions() {
+    matches_keras(&Backend::Cpu);
+}
+
+#[test]
+fn gpu_reproduces_keras_predictions() {
+    matches_keras(&Backend::Gpu(gpu()));
+}
+
+/// The fixtures' inputs are what the engine computes from JAAD for the same
+/// windows, so Keras was trained and checked on the engine's own features.
+#[test]
+fn fixture_inputs_are_the_engines_jaad_features() {
+    let jaad = std::env::var("VITPED_JAAD")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| root().join("../shared/jaad"));
+    assert!(
+        jaad.join("annotations").is_dir(),
+        "JAAD annotations not found at {} — this test did NOT run. Clone ykotseruba/JAAD and set VITPED_JAAD.",
+        jaad.display()
+    );
+    for name in SHIPPED {
+        let subset = if name.ends_with("beh") {
+            Subset::Beh
+        } else {
+            Subset::All
+        };
+        let ws = windows(&jaad, subset, "test").unwrap();
+        let model = Model::load(&weights(name)).unwrap();
+        let f = fixture(name);
+        let index = &f.tensors["index"].data;
+        for s in &model.config.members()[0].streams {
+            let Stream::NonVisual(n) = s else {
+                panic!("{name}: visual stream")
+            };
+            let want = &f.tensors[&format!("input.{}", n.name)];
+            let row = want.len() / index.len();
+            for (k, &i) in index.iter().enumerate() {
+                let got = features(&ws[i as usize], &n.features, n.normalize, n.speed_encoding);
+                assert_eq!(got, want.data[k * row..(k + 1) * row], "{name}: window {i}");
+            }
+        }
+    }
+}
+
+fn vitped(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_vitped"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "vitped {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+#[test]
+fn eval_on_the_excerpt_is_the_same_on_gpu_and_cpu() {
+    let excerpt = root().join("tests/fixtures/jaad-excerpt");
+    for name in SHIPPED {
+        let w = weights(name);
+        let run = |backend: &str| {
+            let text = vitped(&[
+                "eval",
+                "--jaad",
+                excerpt.to_str().unwrap(),
+                "--subset",
+                if name.ends_with("beh") { "beh" } else { "all" },
+                "--weights",
+                w.to_str().unwrap(),
+                "--json",
+                "--backend",
+                backend,
+            ]);
+            let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+            v
+        };
+        let (g, c) = (run("gpu"), run("cpu"));
+        assert!(
+            g["samples"].as_u64().unwrap() > 0,
+            "{name}: no samples in the excerpt"
+        );
+        for key in [
+            "samples",
+            "positives",
+            "accuracy",
+            "f1",
+            "precision",
+            "recall",
+            "balanced_accuracy",
+        ] {
+            assert_eq!(g[key], c[key], "{name}: {key} differs between GPU and CPU");
+        }
+        let auc = (g["auc"].as_f64().unwrap() - c["auc"].as_f64().unwrap()).abs();
+        assert!(auc < 1e-3, "{name}: ROC AUC differs by {auc}");
+    }
+}
+
+#[test]
+fn demo_runs_the_shipped_model_over_the_excerpt() {
+    let text = vitped(&["demo"]);
+    assert!(
+        text.contains("windows 242  positives 88"),
+        "demo output:\n{text}"
+    );
+    assert!(text.contains("video_0178"), "demo output:\n{text}");
+    assert!(
+        text.contains("max |GPU - CPU|"),
+        "demo did not compare with the CPU:\n{text}"
+    );
+}
