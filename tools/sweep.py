@@ -24,6 +24,12 @@ VARIANTS = [
     ("d64-l2-cls-drop0.1", {"cls": True, "pool": "cls"}, {"kind": "concat_ffn", "hidden": [64]}, 0.1),
     ("d64-l2-learned-drop0.1", {"pos_encoding": "learned"}, None, 0.1),
     ("d64-l2-speedcode-drop0.1", {"speed_encoding": "code"}, None, 0.1),
+    # second round, around the first round's best (d32-l1) on jaad_all
+    ("d32-l1-drop0.1", {"d_model": 32, "heads": 2, "layers": 1, "mlp_dim": 64}, None, 0.1),
+    ("d16-l1", {"d_model": 16, "heads": 2, "layers": 1, "mlp_dim": 32}, None, 0.0),
+    ("d32-l2", {"d_model": 32, "heads": 2, "layers": 2, "mlp_dim": 64}, None, 0.0),
+    ("d32-l1-speedcode", {"d_model": 32, "heads": 2, "layers": 1, "mlp_dim": 64,
+                          "speed_encoding": "code"}, None, 0.0),
 ]
 
 
@@ -43,6 +49,7 @@ def main():
     ap.add_argument("--jaad", required=True)
     ap.add_argument("--subset", choices=["all", "beh"], default="all")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--variants", help="comma-separated tags to run (default: all)")
     ap.add_argument("--out", default=os.path.join(HERE, ".cache", "sweep"))
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
@@ -50,6 +57,8 @@ def main():
     for kind in FEATURES:
         for tag, over, fusion, dropout in VARIANTS:
             if kind == "bbox-only" and "speed" in tag:
+                continue
+            if args.variants and tag not in args.variants.split(","):
                 continue
             name = f"{kind}-{tag}-{args.subset}"
             cfg_path = os.path.join(args.out, f"{name}.json")
@@ -68,9 +77,11 @@ def main():
             rows.append(row)
             print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
     path = os.path.join(args.out, f"sweep-{args.subset}.csv")
-    with open(path, "w", newline="") as f:
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
+        if new:
+            w.writeheader()
         w.writerows(rows)
     print(f"wrote {path}")
 
