@@ -34,6 +34,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 from vitped_keras import build, complete, export, load  # noqa: E402
 from vitped_keras.config import members  # noqa: E402
+from vitped_keras.load_weights import load_weights  # noqa: E402
 
 FIXTURE_SAMPLES = 300
 
@@ -105,6 +106,7 @@ def main():
     ap.add_argument("--vitped", default=os.path.join(HERE, "..", "target", "release", "vitped"),
                     help="the vitped binary (cargo build --release)")
     ap.add_argument("--cache", default=os.path.join(HERE, ".cache"), help="where the exported sequences go")
+    ap.add_argument("--init", help="start from this vitped-1 file (same config), e.g. a jaad_all model for jaad_beh")
     ap.add_argument("--verbose", type=int, default=2, help="Keras fit verbosity (0 quiet, 2 one line per epoch)")
     ap.add_argument("--fixture", help="write Keras's predictions on test samples here (.safetensors)")
     args = ap.parse_args()
@@ -120,6 +122,8 @@ def main():
     print(f"train {len(y_train)} ({int(y_train.sum())} positive), val {len(y_val)} ({int(y_val.sum())} positive)")
 
     model = build(cfg, dropout=args.dropout)
+    if args.init:
+        load_weights(model, args.init)
     model.compile(optimizer=keras.optimizers.Adam(args.lr), loss="binary_crossentropy",
                   metrics=["accuracy"])
     callbacks = [
@@ -144,7 +148,7 @@ def main():
         "seed": args.seed, "epochs_run": epochs_run, "best_epoch": best + 1,
         "val_loss": round(float(hist.history["val_loss"][best]), 5),
         "val": {k: round(v, 4) for k, v in vm.items()},
-        "dropout": args.dropout, "keras": keras.__version__, "jax": jax.__version__,
+        "dropout": args.dropout, "init": args.init and os.path.basename(args.init), "keras": keras.__version__, "jax": jax.__version__,
     }
     export(model, complete(json.loads(open(args.config).read())), args.out,
            extra_metadata={"vitped.trained": json.dumps(record)})

@@ -5,5 +5,6 @@ with the Keras ViViT example."""
 from .build import build
 from .config import complete, load
 from .export import export, tensors
+from .load_weights import load_weights
 
-__all__ = ["build", "complete", "load", "export", "tensors"]
+__all__ = ["build", "complete", "load", "export", "tensors", "load_weights"]
