@@ -8,17 +8,10 @@ use std::time::Instant;
 use vitped::config::{Feature, SpeedEncoding};
 use vitped::data::sequences::{features, windows, Subset};
 
+mod common;
+
 fn jaad() -> PathBuf {
-    let dir = std::env::var("VITPED_JAAD")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/jaad")));
-    assert!(
-        dir.join("annotations").is_dir(),
-        "JAAD annotations not found at {} — these tests did NOT run. Clone the dataset's public repository \
-         (ykotseruba/JAAD) and set VITPED_JAAD to it.",
-        dir.display()
-    );
-    dir
+    common::jaad_dir()
 }
 
 fn count(subset: Subset, split: &str) -> (usize, usize) {

@@ -85,14 +85,7 @@ fn gpu_reproduces_keras_predictions() {
 /// windows, so Keras was trained and checked on the engine's own features.
 #[test]
 fn fixture_inputs_are_the_engines_jaad_features() {
-    let jaad = std::env::var("VITPED_JAAD")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root().join("../shared/jaad"));
-    assert!(
-        jaad.join("annotations").is_dir(),
-        "JAAD annotations not found at {} — this test did NOT run. Clone ykotseruba/JAAD and set VITPED_JAAD.",
-        jaad.display()
-    );
+    let jaad = common::jaad_dir();
     for name in SHIPPED {
         let subset = if name.ends_with("beh") {
             Subset::Beh

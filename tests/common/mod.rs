@@ -58,3 +58,20 @@ pub fn assert_close(got: &[f32], want: &[f32], tol: f32, what: &str) {
     let e = max_rel_err(got, want);
     assert!(e <= tol, "{what}: max error {e:e} over tolerance {tol:e}");
 }
+
+/// The full JAAD annotations: the folder `VITPED_JAAD` names (default
+/// ../shared/jaad). Missing, the test fails loudly and says how to get it.
+pub fn jaad_dir() -> std::path::PathBuf {
+    let dir = std::env::var("VITPED_JAAD")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| {
+            std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/jaad"))
+        });
+    assert!(
+        dir.join("annotations").is_dir(),
+        "JAAD annotations not found at {} — this test did NOT run. Clone the dataset's public repository \
+         (ykotseruba/JAAD) and set VITPED_JAAD to it.",
+        dir.display()
+    );
+    dir
+}
