@@ -183,7 +183,13 @@ fn main() {
         "layernorm 1568x192".into(),
         gb(1568 * 192),
         "MB",
-        time(&ctx, &layernorm(1568, 192), None, 9),
+        time(&ctx, &layernorm(1568, 192), Some(LinearVariant::Blocked), 9),
+    );
+    report(
+        "layernorm 1568x192 wg/row".into(),
+        gb(1568 * 192),
+        "MB",
+        time(&ctx, &layernorm(1568, 192), Some(LinearVariant::Tiled), 9),
     );
     report(
         "gelu 1568x768".into(),

@@ -191,7 +191,10 @@ fn layernorm_matches_cpu() {
         (1, 4),
         (7, 36),
         (33, 64),
+        (5, 1),
+        (3, 33),
         (197, 96),
+        (2, 197),
         (393, 128),
         (1568, 192),
     ] {
@@ -213,8 +216,16 @@ fn layernorm_matches_cpu() {
         let input: Vec<f32> = (0..rows * width)
             .map(|i| rng.uniform(3.0) + (i % 5) as f32)
             .collect();
-        let (cpu, gpu) = run_both(&g, &[input], y, None);
-        assert_close(&gpu, &cpu, TOL, &format!("layernorm {rows}x{width}"));
+        // Blocked runs the per-row kernel, Tiled the workgroup-per-row one.
+        for variant in [LinearVariant::Blocked, LinearVariant::Tiled] {
+            let (cpu, gpu) = run_both(&g, &[input.clone()], y, Some(variant));
+            assert_close(
+                &gpu,
+                &cpu,
+                TOL,
+                &format!("layernorm {rows}x{width} {variant:?}"),
+            );
+        }
     }
 }
 

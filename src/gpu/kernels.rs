@@ -18,6 +18,7 @@ fn source(name: &str) -> Option<String> {
         "attention" => (include_str!("../../shaders/attention.wgsl"), false),
         "attention_scalar" => (include_str!("../../shaders/attention_scalar.wgsl"), false),
         "layernorm" => (include_str!("../../shaders/layernorm.wgsl"), false),
+        "layernorm_wg" => (include_str!("../../shaders/layernorm_wg.wgsl"), false),
         "elementwise" => (include_str!("../../shaders/elementwise.wgsl"), true),
         "positions" => (include_str!("../../shaders/positions.wgsl"), false),
         "patchify" => (include_str!("../../shaders/patchify.wgsl"), false),
@@ -42,6 +43,7 @@ pub const KERNELS: &[&str] = &[
     "attention",
     "attention_scalar",
     "layernorm",
+    "layernorm_wg",
     "elementwise",
     "positions",
     "patchify",
@@ -51,9 +53,10 @@ pub const KERNELS: &[&str] = &[
     "lstm",
 ];
 
-/// How the linear layer is computed. Software adapters run the
-/// register-blocked kernel best (workgroup barriers are costly there);
-/// hardware GPUs favour the workgroup-memory tiled one.
+/// How the linear layer (and with it the row reductions) is computed.
+/// Software adapters run the register-blocked kernel and one-invocation-per-row
+/// LayerNorm best (workgroup barriers are costly there); hardware GPUs favour
+/// the workgroup-memory tiled linear and the workgroup-per-row LayerNorm.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LinearVariant {
     Blocked,

@@ -459,12 +459,11 @@ impl DispatchBuilder<'_> {
             } => {
                 let params = [word(rows), word(width), eps.to_bits()];
                 let bufs = [self.buf(x), self.buf(gamma), self.buf(beta), self.buf(y)];
-                Ok(vec![self.push(
-                    "layernorm",
-                    &params,
-                    &bufs,
-                    grid_1d(rows, max_dim),
-                )?])
+                let (kernel, grid) = match variant {
+                    LinearVariant::Blocked => ("layernorm", grid_1d(rows, max_dim)),
+                    LinearVariant::Tiled => ("layernorm_wg", grid_1d(rows * 64, max_dim)),
+                };
+                Ok(vec![self.push(kernel, &params, &bufs, grid)?])
             }
             Op::Gelu { x, y, len, tanh } => {
                 let bufs = [self.buf(x), self.buf(x), self.buf(y)];
