@@ -218,7 +218,7 @@ fn layernorm_matches_cpu() {
             .collect();
         // Blocked runs the per-row kernel, Tiled the workgroup-per-row one.
         for variant in [LinearVariant::Blocked, LinearVariant::Tiled] {
-            let (cpu, gpu) = run_both(&g, &[input.clone()], y, Some(variant));
+            let (cpu, gpu) = run_both(&g, std::slice::from_ref(&input), y, Some(variant));
             assert_close(
                 &gpu,
                 &cpu,
