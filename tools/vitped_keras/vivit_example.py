@@ -27,7 +27,7 @@ LEAVES = (layers.Conv3D, layers.Embedding, layers.LayerNormalization,
           layers.MultiHeadAttention, layers.Dense)
 
 
-class ImportError_(ValueError):
+class UnsupportedModel(ValueError):
     pass
 
 
@@ -50,13 +50,13 @@ def _gelu_kind(fn, where):
             keras.activations.gelu(keras.ops.convert_to_tensor(x), approximate=approx)))
         if np.max(np.abs(y - ref)) < 1e-6:
             return kind
-    raise ImportError_(f"{where}: the MLP activation is not GELU (erf or tanh); vitped-1 cannot express it")
+    raise UnsupportedModel(f"{where}: the MLP activation is not GELU (erf or tanh); vitped-1 cannot express it")
 
 
 def _take(leaves, kind, what):
     if not leaves or not isinstance(leaves[0], kind):
         got = type(leaves[0]).__name__ if leaves else "the end of the model"
-        raise ImportError_(f"expected {what} ({kind.__name__}), found {got}")
+        raise UnsupportedModel(f"expected {what} ({kind.__name__}), found {got}")
     return leaves.pop(0)
 
 
@@ -64,15 +64,15 @@ def import_model(model, name="local_context", input_kind="local_context"):
     """(config dict, {tensor name: array}) of a Keras-ViViT-example model."""
     shape = model.inputs[0].shape  # (None, T, H, W, C)
     if len(shape) != 5 or shape[-1] != 3:
-        raise ImportError_(f"input shape {tuple(shape)}: vitped-1 ViViT streams take [B, T, H, W, 3] RGB frames")
+        raise UnsupportedModel(f"input shape {tuple(shape)}: vitped-1 ViViT streams take [B, T, H, W, 3] RGB frames")
     frames, h, w = int(shape[1]), int(shape[2]), int(shape[3])
     leaves = _leaves(model)
     conv = _take(leaves, layers.Conv3D, "the tubelet embedding")
     tub = tuple(conv.kernel_size)
     if tuple(conv.strides) != tub or conv.padding != "valid":
-        raise ImportError_(f"Conv3D {conv.name}: kernel {tub}, strides {tuple(conv.strides)}, padding {conv.padding}: a tubelet needs kernel = stride and valid padding")
+        raise UnsupportedModel(f"Conv3D {conv.name}: kernel {tub}, strides {tuple(conv.strides)}, padding {conv.padding}: a tubelet needs kernel = stride and valid padding")
     if frames % tub[0] or h % tub[1] or w % tub[2]:
-        raise ImportError_(f"tubelet {tub} does not divide the input {frames}x{h}x{w}")
+        raise UnsupportedModel(f"tubelet {tub} does not divide the input {frames}x{h}x{w}")
     d = conv.filters
     p = f"streams.{name}"
     t = {f"{p}.embed.{k}": v for k, v in layer_tensors(conv).items()}
@@ -87,16 +87,16 @@ def import_model(model, name="local_context", input_kind="local_context"):
         fc1 = _take(leaves, layers.Dense, f"block {i}'s first MLP Dense")
         fc2 = _take(leaves, layers.Dense, f"block {i}'s second MLP Dense")
         if att._key_dim * att._num_heads != d:
-            raise ImportError_(f"{att.name}: heads x key_dim = {att._num_heads}x{att._key_dim} is not d_model {d}")
+            raise UnsupportedModel(f"{att.name}: heads x key_dim = {att._num_heads}x{att._key_dim} is not d_model {d}")
         heads, mlp_dim = att._num_heads, fc1.units
         for n in (n1, n2):
             eps = n.epsilon if eps is None else eps
             if n.epsilon != eps:
-                raise ImportError_(f"{n.name}: epsilon {n.epsilon} differs from {eps}; vitped-1 has one norm_eps")
+                raise UnsupportedModel(f"{n.name}: epsilon {n.epsilon} differs from {eps}; vitped-1 has one norm_eps")
         for fc in (fc1, fc2):
             kind = _gelu_kind(fc.activation, fc.name)
             if gelu not in (None, kind):
-                raise ImportError_(f"{fc.name}: GELU {kind} after GELU {gelu} elsewhere; vitped-1 has one gelu")
+                raise UnsupportedModel(f"{fc.name}: GELU {kind} after GELU {gelu} elsewhere; vitped-1 has one gelu")
             gelu = kind
         for short, layer in (("norm1", n1), ("attn", att), ("norm2", n2),
                              ("mlp.fc1", fc1), ("mlp.fc2", fc2)):
@@ -105,7 +105,7 @@ def import_model(model, name="local_context", input_kind="local_context"):
         i += 1
     norm = _take(leaves, layers.LayerNormalization, "the final LayerNorm")
     if eps is not None and norm.epsilon != eps:
-        raise ImportError_(f"{norm.name}: epsilon {norm.epsilon} differs from the blocks' {eps}")
+        raise UnsupportedModel(f"{norm.name}: epsilon {norm.epsilon} differs from the blocks' {eps}")
     t.update({f"{p}.norm.{k}": v for k, v in layer_tensors(norm).items()})
     head = _take(leaves, layers.Dense, "the classifier")
     wk = np.asarray(keras.ops.convert_to_numpy(head.kernel), np.float32)
@@ -117,7 +117,7 @@ def import_model(model, name="local_context", input_kind="local_context"):
         # softmax over 2 classes is sigmoid(z1 - z0): P(class 1) = crossing.
         w1, b1 = wk[:, 1] - wk[:, 0], bk[1] - bk[0]
     else:
-        raise ImportError_(f"classifier {head.name}: {head.units} units with {act}; vitped-1 has one crossing probability (1 sigmoid unit or 2 softmax units)")
+        raise UnsupportedModel(f"classifier {head.name}: {head.units} units with {act}; vitped-1 has one crossing probability (1 sigmoid unit or 2 softmax units)")
     t["head.weight"] = w1[None, :].astype(np.float32)
     t["head.bias"] = np.array([b1], np.float32)
     cfg = {
