@@ -1,5 +1,8 @@
-// LayerNorm over the last axis (biased variance), one invocation per row:
-// no barriers, two passes over the row (mean, then variance).
+// LayerNorm over the last axis (biased variance), two ways:
+// - per_row: one invocation per row, no barriers, two passes over the row
+//   (mean, then variance). Software adapters, where barriers are costly.
+// - per_workgroup: one 64-wide workgroup per row, strided coalesced loads and
+//   tree reductions in workgroup memory. Hardware GPUs.
 
 struct Params {
     rows: u32,
@@ -14,7 +17,7 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
 @compute @workgroup_size(64, 1, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn per_row(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let row = gid.x + gid.y * nwg.x * 64u;
     if (row >= p.rows) {
         return;
@@ -33,6 +36,52 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     let inv = 1.0 / sqrt(sq / n + p.eps);
     for (var c = 0u; c < p.width; c++) {
+        y[off + c] = (x[off + c] - mean) * inv * gamma[c] + beta[c];
+    }
+}
+
+const WG: u32 = 64u;
+var<workgroup> part: array<f32, 64>;
+
+// The sum of `v` over the workgroup, returned to every invocation.
+fn total(v: f32, li: u32) -> f32 {
+    part[li] = v;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s = s / 2u) {
+        if (li < s) {
+            part[li] += part[li + s];
+        }
+        workgroupBarrier();
+    }
+    let r = part[0];
+    workgroupBarrier();
+    return r;
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn per_workgroup(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let row = wid.x + wid.y * nwg.x;
+    if (row >= p.rows) {
+        return;
+    }
+    let off = row * p.width;
+    let n = f32(p.width);
+    var s = 0.0;
+    for (var c = li; c < p.width; c += WG) {
+        s += x[off + c];
+    }
+    let mean = total(s, li) / n;
+    var q = 0.0;
+    for (var c = li; c < p.width; c += WG) {
+        let v = x[off + c] - mean;
+        q += v * v;
+    }
+    let inv = 1.0 / sqrt(total(q, li) / n + p.eps);
+    for (var c = li; c < p.width; c += WG) {
         y[off + c] = (x[off + c] - mean) * inv * gamma[c] + beta[c];
     }
 }

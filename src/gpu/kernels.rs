@@ -8,17 +8,23 @@ use crate::error::{Error, Result};
 
 const ACTIVATION: &str = include_str!("../../shaders/activation.wgsl");
 
-/// Kernel sources by name; kernels that call GELU or sigmoid get the shared
-/// activation functions prepended.
-fn source(name: &str) -> Option<String> {
+/// Kernel source and entry point by name; kernels that call GELU or sigmoid
+/// get the shared activation functions prepended. Variants of one op share a
+/// file and differ in entry point.
+fn source(name: &str) -> Option<(String, &'static str)> {
+    let layernorm = include_str!("../../shaders/layernorm.wgsl");
+    let entry = match name {
+        "layernorm" => "per_row",
+        "layernorm_wg" => "per_workgroup",
+        _ => "main",
+    };
     let (body, needs_activation) = match name {
         "linear_blocked" => (include_str!("../../shaders/linear_blocked.wgsl"), true),
         "linear_tiled" => (include_str!("../../shaders/linear_tiled.wgsl"), true),
         "linear_small" => (include_str!("../../shaders/linear_small.wgsl"), true),
         "attention" => (include_str!("../../shaders/attention.wgsl"), false),
         "attention_scalar" => (include_str!("../../shaders/attention_scalar.wgsl"), false),
-        "layernorm" => (include_str!("../../shaders/layernorm.wgsl"), false),
-        "layernorm_wg" => (include_str!("../../shaders/layernorm_wg.wgsl"), false),
+        "layernorm" | "layernorm_wg" => (layernorm, false),
         "elementwise" => (include_str!("../../shaders/elementwise.wgsl"), true),
         "positions" => (include_str!("../../shaders/positions.wgsl"), false),
         "patchify" => (include_str!("../../shaders/patchify.wgsl"), false),
@@ -28,11 +34,12 @@ fn source(name: &str) -> Option<String> {
         "lstm" => (include_str!("../../shaders/lstm.wgsl"), true),
         _ => return None,
     };
-    Some(if needs_activation {
+    let src = if needs_activation {
         format!("{ACTIVATION}\n{body}")
     } else {
         body.to_string()
-    })
+    };
+    Some((src, entry))
 }
 
 /// Every kernel name, for tests that compile them all.
@@ -95,7 +102,8 @@ impl KernelCache {
         if let Some(k) = self.kernels.lock().unwrap().get(name) {
             return Ok(k.clone());
         }
-        let src = source(name).ok_or_else(|| Error::Gpu(format!("no kernel named `{name}`")))?;
+        let (src, entry) =
+            source(name).ok_or_else(|| Error::Gpu(format!("no kernel named `{name}`")))?;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(name),
@@ -105,7 +113,7 @@ impl KernelCache {
             label: Some(name),
             layout: None,
             module: &module,
-            entry_point: Some("main"),
+            entry_point: Some(entry),
             compilation_options: Default::default(),
             cache: None,
         });
