@@ -22,16 +22,18 @@ pub enum Feature {
     Speed,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SpeedEncoding {
+    #[default]
     Code,
     Onehot,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Tokenizer {
+    #[default]
     Linear,
     Ft,
 }
@@ -44,16 +46,18 @@ pub enum PosEncoding {
     None,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Mlp {
+    #[default]
     Standard,
     GeluBoth,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Pool {
+    #[default]
     Mean,
     Cls,
     Last,
@@ -86,9 +90,9 @@ pub struct NonVisual {
     pub features: Vec<Feature>,
     #[serde(default = "yes")]
     pub normalize: bool,
-    #[serde(default = "SpeedEncoding::default")]
+    #[serde(default)]
     pub speed_encoding: SpeedEncoding,
-    #[serde(default = "Tokenizer::default")]
+    #[serde(default)]
     pub tokenizer: Tokenizer,
     /// None means the default: off for `linear`, on for `ft`.
     pub cls: Option<bool>,
@@ -100,9 +104,9 @@ pub struct NonVisual {
     pub mlp_dim: usize,
     #[serde(default)]
     pub causal: bool,
-    #[serde(default = "Mlp::default")]
+    #[serde(default)]
     pub mlp: Mlp,
-    #[serde(default = "Pool::default")]
+    #[serde(default)]
     pub pool: Pool,
 }
 
@@ -123,38 +127,19 @@ pub struct Vivit {
     pub pos_encoding: PosEncoding,
     #[serde(default)]
     pub cls: bool,
-    #[serde(default = "Mlp::default")]
+    #[serde(default)]
     pub mlp: Mlp,
-    #[serde(default = "Pool::default")]
+    #[serde(default)]
     pub pool: Pool,
 }
 
-impl SpeedEncoding {
-    fn default() -> Self {
-        SpeedEncoding::Code
-    }
-}
-impl Tokenizer {
-    fn default() -> Self {
-        Tokenizer::Linear
-    }
-}
+// The two stream kinds default to different position encodings (MODEL.md).
 impl PosEncoding {
     fn sinusoidal() -> Self {
         PosEncoding::Sinusoidal
     }
     fn learned() -> Self {
         PosEncoding::Learned
-    }
-}
-impl Mlp {
-    fn default() -> Self {
-        Mlp::Standard
-    }
-}
-impl Pool {
-    fn default() -> Self {
-        Pool::Mean
     }
 }
 

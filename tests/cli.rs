@@ -3,8 +3,10 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
+mod common;
+
+use common::vitped;
 use vitped::tensor::Tensor;
 use vitped::Model;
 
@@ -14,23 +16,6 @@ fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("vitped-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
-}
-
-fn vitped(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .args(args)
-        .output()
-        .expect("run vitped");
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert!(
-        !stderr.contains("panicked"),
-        "vitped {args:?} panicked:\n{stderr}"
-    );
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).to_string(),
-        stderr,
-    )
 }
 
 fn fails_with(args: &[&str], needles: &[&str]) {
@@ -253,6 +238,22 @@ fn tensors_that_do_not_match_the_config() {
     );
 }
 
+/// `vitped run` of `model` on `inputs` must fail, naming every needle.
+fn run_fails(model: &Path, inputs: &Path, backend: &str, needles: &[&str]) {
+    fails_with(
+        &[
+            "run",
+            "--weights",
+            s(model),
+            "--inputs",
+            s(inputs),
+            "--backend",
+            backend,
+        ],
+        needles,
+    );
+}
+
 #[test]
 fn bad_inputs() {
     let m = bbox_model();
@@ -260,76 +261,26 @@ fn bad_inputs() {
         "wrong.safetensors",
         &[("bbox", Tensor::zeros(vec![2, 16, 4]))],
     );
-    fails_with(
-        &[
-            "run",
-            "--weights",
-            s(&m),
-            "--inputs",
-            s(&wrong),
-            "--backend",
-            "cpu",
-        ],
+    run_fails(
+        &m,
+        &wrong,
+        "cpu",
         &["bbox", "expected shape [N, 15, 4], found [2, 16, 4]"],
     );
     let missing = inputs_file(
         "missing.safetensors",
         &[("boxes", Tensor::zeros(vec![2, 15, 4]))],
     );
-    fails_with(
-        &[
-            "run",
-            "--weights",
-            s(&m),
-            "--inputs",
-            s(&missing),
-            "--backend",
-            "cpu",
-        ],
-        &["bbox", "missing"],
-    );
+    run_fails(&m, &missing, "cpu", &["bbox", "missing"]);
     let mut nan = Tensor::zeros(vec![2, 15, 4]);
     nan.data[70] = f32::NAN;
     let nan = inputs_file("nan.safetensors", &[("bbox", nan)]);
-    fails_with(
-        &[
-            "run",
-            "--weights",
-            s(&m),
-            "--inputs",
-            s(&nan),
-            "--backend",
-            "cpu",
-        ],
-        &["bbox", "sample 1", "non-finite"],
-    );
+    run_fails(&m, &nan, "cpu", &["bbox", "sample 1", "non-finite"]);
     let mut inf = Tensor::zeros(vec![1, 15, 4]);
     inf.data[3] = f32::INFINITY;
     let inf = inputs_file("inf.safetensors", &[("bbox", inf)]);
-    fails_with(
-        &[
-            "run",
-            "--weights",
-            s(&m),
-            "--inputs",
-            s(&inf),
-            "--backend",
-            "gpu",
-        ],
-        &["non-finite"],
-    );
-    fails_with(
-        &[
-            "run",
-            "--weights",
-            s(&m),
-            "--inputs",
-            s(&wrong),
-            "--backend",
-            "quantum",
-        ],
-        &["unknown backend `quantum`"],
-    );
+    run_fails(&m, &inf, "gpu", &["non-finite"]);
+    run_fails(&m, &wrong, "quantum", &["unknown backend `quantum`"]);
 }
 
 #[test]

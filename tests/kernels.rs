@@ -55,27 +55,26 @@ fn linear_case(
     );
 }
 
+/// (m, k, n) with K a multiple of 4, from one row to a ViViT-sized layer.
+const LINEAR_SHAPES: &[(usize, usize, usize)] = &[
+    (1, 4, 1),
+    (7, 36, 33),
+    (33, 64, 197),
+    (197, 192, 96),
+    (393, 128, 64),
+    (1568, 192, 768),
+];
+
+fn linear_variant_cases(variant: LinearVariant) {
+    for &(m, k, n) in LINEAR_SHAPES {
+        linear_case(1, m, k, n, true, Activation::None, variant);
+    }
+    linear_case(1, 33, 96, 7, true, Activation::GeluErf, variant);
+}
+
 #[test]
 fn linear_blocked_matches_cpu() {
-    for &(m, k, n) in &[
-        (1, 4, 1),
-        (7, 36, 33),
-        (33, 64, 197),
-        (197, 192, 96),
-        (393, 128, 64),
-        (1568, 192, 768),
-    ] {
-        linear_case(1, m, k, n, true, Activation::None, LinearVariant::Blocked);
-    }
-    linear_case(
-        1,
-        33,
-        96,
-        7,
-        true,
-        Activation::GeluErf,
-        LinearVariant::Blocked,
-    );
+    linear_variant_cases(LinearVariant::Blocked);
     linear_case(
         1,
         7,
@@ -89,25 +88,7 @@ fn linear_blocked_matches_cpu() {
 
 #[test]
 fn linear_tiled_matches_cpu() {
-    for &(m, k, n) in &[
-        (1, 4, 1),
-        (7, 36, 33),
-        (33, 64, 197),
-        (197, 192, 96),
-        (393, 128, 64),
-        (1568, 192, 768),
-    ] {
-        linear_case(1, m, k, n, true, Activation::None, LinearVariant::Tiled);
-    }
-    linear_case(
-        1,
-        33,
-        96,
-        7,
-        true,
-        Activation::GeluErf,
-        LinearVariant::Tiled,
-    );
+    linear_variant_cases(LinearVariant::Tiled);
 }
 
 #[test]

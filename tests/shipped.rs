@@ -7,7 +7,6 @@ mod common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use common::gpu;
 use vitped::config::Stream;
@@ -110,18 +109,11 @@ fn fixture_inputs_are_the_engines_jaad_features() {
     }
 }
 
-fn vitped(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .args(args)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(
-        out.status.success(),
-        "vitped {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
+/// stdout of a `vitped` run that must succeed.
+fn vitped_ok(args: &[&str]) -> String {
+    let (ok, out, err) = common::vitped(args);
+    assert!(ok, "vitped {args:?} failed: {err}");
+    out
 }
 
 #[test]
@@ -130,7 +122,7 @@ fn eval_on_the_excerpt_is_the_same_on_gpu_and_cpu() {
     for name in SHIPPED {
         let w = weights(name);
         let run = |backend: &str| {
-            let text = vitped(&[
+            let text = vitped_ok(&[
                 "eval",
                 "--jaad",
                 excerpt.to_str().unwrap(),
@@ -168,7 +160,7 @@ fn eval_on_the_excerpt_is_the_same_on_gpu_and_cpu() {
 
 #[test]
 fn demo_runs_the_shipped_model_over_the_excerpt() {
-    let text = vitped(&["demo"]);
+    let text = vitped_ok(&["demo"]);
     assert!(
         text.contains("windows 242  positives 88"),
         "demo output:\n{text}"

@@ -46,13 +46,11 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
         } => {
             use super::jaad::FeatureSource;
+            // clap refuses --weights with --config.
             let source = match (&weights, &config) {
-                (Some(w), None) => FeatureSource::Weights(w),
+                (Some(w), _) => FeatureSource::Weights(w),
                 (None, Some(c)) => FeatureSource::Config(c),
                 (None, None) => FeatureSource::Default,
-                (Some(_), Some(_)) => {
-                    return Err(Error::Other("give --weights or --config, not both".into()))
-                }
             };
             super::jaad::dataset(&data, source, &out)
         }

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use super::SplitArgs;
 use crate::config::{Config, Feature, SpeedEncoding, Stream};
-use crate::data::sequences::{features, windows, Subset, Window};
+use crate::data::sequences::{features, windows, Subset, Window, OBSERVE};
 use crate::error::{Error, Result};
 use crate::metrics::evaluate;
 use crate::model::Model;
@@ -42,9 +42,14 @@ fn stack(ws: &[Window], spec: &FeatureSpec) -> Tensor {
         .iter()
         .map(|w| features(w, &spec.1, spec.2, spec.3))
         .collect();
-    let steps = if spec.2 { 15 } else { 16 };
+    let steps = if spec.2 { OBSERVE - 1 } else { OBSERVE };
     let width = rows.first().map_or(0, |r| r.len() / steps);
     Tensor::new(vec![ws.len(), steps, width], rows.concat())
+}
+
+/// One input tensor per non-visual stream, keyed by stream name.
+fn stream_inputs(ws: &[Window], specs: &[FeatureSpec]) -> BTreeMap<String, Tensor> {
+    specs.iter().map(|s| (s.0.clone(), stack(ws, s))).collect()
 }
 
 /// Where `vitped dataset` takes its feature list from.
@@ -74,10 +79,7 @@ pub fn dataset(data: &SplitArgs, source: FeatureSource, out: &Path) -> Result<()
             ),
         ],
     };
-    let mut t = BTreeMap::new();
-    for spec in &specs {
-        t.insert(spec.0.clone(), stack(&ws, spec));
-    }
+    let mut t = stream_inputs(&ws, &specs);
     let n = ws.len();
     t.insert(
         "label".into(),
@@ -158,8 +160,7 @@ pub fn eval(
         eprintln!("notice: pose features are zeros (JAAD pose data is not available)");
     }
     let ws = windows(&data.jaad, subset, &data.split)?;
-    let inputs: BTreeMap<String, Tensor> =
-        specs.iter().map(|s| (s.0.clone(), stack(&ws, s))).collect();
+    let inputs = stream_inputs(&ws, &specs);
     let mut session = Session::new(&model, backend, batch.max(1), &[])?;
     let probs = predict_with_progress(&mut session, &inputs, ws.len())?;
     let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
@@ -226,8 +227,7 @@ pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
     if ws.is_empty() {
         return Err(Error::data(jaad, "no benchmark windows in the test split"));
     }
-    let inputs: BTreeMap<String, Tensor> =
-        specs.iter().map(|s| (s.0.clone(), stack(&ws, s))).collect();
+    let inputs = stream_inputs(&ws, &specs);
     let backend = gpu.unwrap_or(Backend::Cpu);
     let mut session = Session::new(&model, &backend, ws.len().min(256), &[])?;
     let probs = session.predict(&inputs)?.probability;

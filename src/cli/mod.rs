@@ -92,7 +92,7 @@ pub enum Command {
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
         /// As --weights, from a config (JSON) before there are weights, e.g. for training
-        #[arg(long)]
+        #[arg(long, conflicts_with = "weights")]
         config: Option<std::path::PathBuf>,
         #[arg(long)]
         out: std::path::PathBuf,

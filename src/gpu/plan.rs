@@ -303,9 +303,37 @@ fn word(x: usize) -> u32 {
     x as u32
 }
 
+/// The `mode` of shaders/elementwise.wgsl.
+#[derive(Clone, Copy)]
+enum Elementwise {
+    GeluErf = 0,
+    GeluTanh = 1,
+    Sigmoid = 2,
+    Add = 3,
+}
+
 impl DispatchBuilder<'_> {
     fn buf(&self, id: ValueId) -> &wgpu::Buffer {
         self.buffer_of[id].as_ref().expect("value without a buffer")
+    }
+
+    /// `y = mode(a)`, or `y = a + b` for `Add` (unary modes ignore `b`).
+    fn elementwise(
+        &self,
+        mode: Elementwise,
+        a: ValueId,
+        b: ValueId,
+        y: ValueId,
+        len: usize,
+    ) -> Result<Dispatch> {
+        let max_dim = self.ctx.limits.max_compute_workgroups_per_dimension;
+        let bufs = [self.buf(a), self.buf(b), self.buf(y)];
+        self.push(
+            "elementwise",
+            &[word(len), mode as u32],
+            &bufs,
+            grid_1d(len, max_dim),
+        )
     }
 
     fn push(
@@ -466,31 +494,22 @@ impl DispatchBuilder<'_> {
                 Ok(vec![self.push(kernel, &params, &bufs, grid)?])
             }
             Op::Gelu { x, y, len, tanh } => {
-                let bufs = [self.buf(x), self.buf(x), self.buf(y)];
-                Ok(vec![self.push(
-                    "elementwise",
-                    &[word(len), u32::from(tanh)],
-                    &bufs,
-                    grid_1d(len, max_dim),
-                )?])
+                let mode = if tanh {
+                    Elementwise::GeluTanh
+                } else {
+                    Elementwise::GeluErf
+                };
+                Ok(vec![self.elementwise(mode, x, x, y, len)?])
             }
-            Op::Sigmoid { x, y, len } => {
-                let bufs = [self.buf(x), self.buf(x), self.buf(y)];
-                Ok(vec![self.push(
-                    "elementwise",
-                    &[word(len), 2],
-                    &bufs,
-                    grid_1d(len, max_dim),
-                )?])
-            }
+            Op::Sigmoid { x, y, len } => Ok(vec![self.elementwise(
+                Elementwise::Sigmoid,
+                x,
+                x,
+                y,
+                len,
+            )?]),
             Op::Add { a, b, y, len } => {
-                let bufs = [self.buf(a), self.buf(b), self.buf(y)];
-                Ok(vec![self.push(
-                    "elementwise",
-                    &[word(len), 3],
-                    &bufs,
-                    grid_1d(len, max_dim),
-                )?])
+                Ok(vec![self.elementwise(Elementwise::Add, a, b, y, len)?])
             }
             Op::AddPositions {
                 x,

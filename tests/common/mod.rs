@@ -75,3 +75,21 @@ pub fn jaad_dir() -> std::path::PathBuf {
     );
     dir
 }
+
+/// Runs the `vitped` binary: (success, stdout, stderr). A panic is a test failure.
+pub fn vitped(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
+        .args(args)
+        .output()
+        .expect("run vitped");
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(
+        !stderr.contains("panicked"),
+        "vitped {args:?} panicked:\n{stderr}"
+    );
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        stderr,
+    )
+}
