@@ -6,11 +6,11 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use vitped::cpu::CpuPlan;
-use vitped::gpu::{AdapterRequest, GpuContext, GpuPlan, LinearVariant};
+use vitped::gpu::{AdapterRequest, GpuContext, LinearVariant};
 use vitped::graph::Graph;
-use vitped::ops::{Activation, Op};
+use vitped::ops::{Activation, Attention, LayerNorm, Linear, Unary, UnaryFn};
 use vitped::rng::Rng;
+use vitped::Backend;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -24,22 +24,24 @@ fn time(
     variant: Option<LinearVariant>,
     reps: usize,
 ) -> (f64, f64) {
-    let out = g.ops.last().unwrap().output();
+    let out = g.ops.last().unwrap().output_id();
     let mut rng = Rng::new(1);
-    let mut cpu = CpuPlan::new(g, &[out]);
-    let gpu = GpuPlan::new(ctx, g, &[out], variant).expect("plan");
+    let mut cpu = Backend::Cpu.plan(g, &[out], None).expect("plan");
+    let mut gpu = Backend::Gpu(ctx.clone())
+        .plan(g, &[out], variant)
+        .expect("plan");
     for (_, id) in &g.inputs {
         let data = rng.vec_uniform(g.values[*id].len(), 1.0);
-        cpu.write_input(*id, &data);
-        gpu.write_input(*id, &data);
+        cpu.write_input(*id, &data).unwrap();
+        gpu.write_input(*id, &data).unwrap();
     }
-    cpu.run();
+    cpu.run().unwrap();
     gpu.run().unwrap();
     let c = median(
         (0..reps)
             .map(|_| {
                 let t = Instant::now();
-                cpu.run();
+                cpu.run().unwrap();
                 t.elapsed().as_secs_f64()
             })
             .collect(),
@@ -64,18 +66,17 @@ fn linear(m: usize, k: usize, n: usize) -> Graph {
     let w = g.constant("w", vec![n, k], Arc::new(rng.vec_uniform(n * k, 0.1)));
     let b = g.constant("b", vec![n], Arc::new(rng.vec_uniform(n, 0.1)));
     let y = g.temp("y", vec![m, n]);
-    g.push(Op::Linear {
+    g.push(Linear {
         x,
         w,
         bias: Some(b),
         y,
-        batch: 1,
         m,
         k,
         n,
-        w_shared: true,
         act: Activation::None,
-    });
+    })
+    .expect("graph");
     g
 }
 
@@ -83,7 +84,7 @@ fn attention(groups: usize, tokens: usize, heads: usize, d: usize) -> Graph {
     let mut g = Graph::default();
     let qkv = g.input("qkv", vec![groups, tokens, 3 * d]);
     let y = g.temp("y", vec![groups, tokens, d]);
-    g.push(Op::Attention {
+    g.push(Attention {
         qkv,
         y,
         groups,
@@ -91,7 +92,8 @@ fn attention(groups: usize, tokens: usize, heads: usize, d: usize) -> Graph {
         heads,
         head_dim: d / heads,
         causal: false,
-    });
+    })
+    .expect("graph");
     g
 }
 
@@ -101,7 +103,7 @@ fn layernorm(rows: usize, width: usize) -> Graph {
     let gamma = g.constant("g", vec![width], Arc::new(vec![1.0; width]));
     let beta = g.constant("b", vec![width], Arc::new(vec![0.0; width]));
     let y = g.temp("y", vec![rows, width]);
-    g.push(Op::LayerNorm {
+    g.push(LayerNorm {
         x,
         gamma,
         beta,
@@ -109,7 +111,8 @@ fn layernorm(rows: usize, width: usize) -> Graph {
         rows,
         width,
         eps: 1e-6,
-    });
+    })
+    .expect("graph");
     g
 }
 
@@ -117,12 +120,13 @@ fn gelu(len: usize) -> Graph {
     let mut g = Graph::default();
     let x = g.input("x", vec![len]);
     let y = g.temp("y", vec![len]);
-    g.push(Op::Gelu {
+    g.push(Unary {
         x,
         y,
         len,
-        tanh: false,
-    });
+        f: UnaryFn::GeluErf,
+    })
+    .expect("graph");
     g
 }
 

@@ -4,8 +4,8 @@
 
 use std::sync::Arc;
 
-use vitped::cli::{synthetic_inputs, PRESETS};
 use vitped::gpu::{AdapterRequest, GpuContext};
+use vitped::model::presets::{synthetic_inputs, PRESETS};
 use vitped::{Backend, Model, Session};
 
 fn main() {

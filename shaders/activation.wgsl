@@ -22,13 +22,17 @@ fn sigmoid(v: f32) -> f32 {
     return 1.0 / (1.0 + exp(-v));
 }
 
-// 0: none, 1: GELU (erf), 2: GELU (tanh); see ops::Activation::code.
-fn activate(code: u32, v: f32) -> f32 {
-    if (code == 1u) {
+// The activation a linear kernel fuses, chosen per pipeline by override
+// constants that gpu::kernels::linear sets from ops::Activation.
+override GELU: bool = false;
+override GELU_TANH: bool = false;
+
+fn activate(v: f32) -> f32 {
+    if (GELU) {
+        if (GELU_TANH) {
+            return gelu_tanh(v);
+        }
         return gelu_erf(v);
-    }
-    if (code == 2u) {
-        return gelu_tanh(v);
     }
     return v;
 }

@@ -7,21 +7,13 @@
 // attention_scalar.wgsl takes the rest): besides speed, this keeps the loop
 // count per invocation low, which lavapipe caps at 65535 (see gpu::plan).
 
-struct Params {
-    tokens: u32,
-    heads: u32,
-    head_dim: u32,
-    causal: u32,
-    scale: f32,
-}
-
 const MAX_HEAD_VEC4: u32 = 32u; // head_dim ≤ 128
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> y: array<vec4<f32>>;
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     let h = gid.y;

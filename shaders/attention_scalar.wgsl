@@ -1,21 +1,13 @@
 // Multi-head attention for head widths that are not a multiple of 4: the
 // same online softmax as attention.wgsl, with scalar channels.
 
-struct Params {
-    tokens: u32,
-    heads: u32,
-    head_dim: u32,
-    causal: u32,
-    scale: f32,
-}
-
 const MAX_HEAD_DIM: u32 = 128u;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> qkv: array<f32>;
 @group(0) @binding(2) var<storage, read_write> y: array<f32>;
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     let h = gid.y;

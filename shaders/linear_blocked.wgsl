@@ -2,35 +2,24 @@
 // y = act(x · wᵀ + bias) straight from storage, with no workgroup memory and
 // no barriers (what software adapters such as lavapipe run fastest).
 
-struct Params {
-    m: u32,
-    k: u32,
-    n: u32,
-    act: u32,
-    has_bias: u32,
-    x_bstride: u32,
-    w_bstride: u32,
-    y_bstride: u32,
-}
-
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
-fn store(row: u32, col: u32, v: f32, yb: u32) {
+fn store(row: u32, col: u32, v: f32) {
     if (row < p.m && col < p.n) {
         var b = 0.0;
         if (p.has_bias == 1u) {
             b = bias[col];
         }
-        y[yb + row * p.n + col] = activate(p.act, v + b);
+        y[row * p.n + col] = activate(v + b);
     }
 }
 
 // K is a multiple of 4 here (linear_small.wgsl serves the rest), so rows are vec4-aligned.
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n0 = gid.x * 4u;
     let m0 = gid.y * 4u;
@@ -38,17 +27,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let k4 = p.k / 4u;
-    let xb = gid.z * p.x_bstride / 4u;
-    let wb = gid.z * p.w_bstride / 4u;
     // Rows past the edge read the last row; their results are not stored.
-    let x0 = xb + min(m0, p.m - 1u) * k4;
-    let x1 = xb + min(m0 + 1u, p.m - 1u) * k4;
-    let x2 = xb + min(m0 + 2u, p.m - 1u) * k4;
-    let x3 = xb + min(m0 + 3u, p.m - 1u) * k4;
-    let w0 = wb + min(n0, p.n - 1u) * k4;
-    let w1 = wb + min(n0 + 1u, p.n - 1u) * k4;
-    let w2 = wb + min(n0 + 2u, p.n - 1u) * k4;
-    let w3 = wb + min(n0 + 3u, p.n - 1u) * k4;
+    let x0 = min(m0, p.m - 1u) * k4;
+    let x1 = min(m0 + 1u, p.m - 1u) * k4;
+    let x2 = min(m0 + 2u, p.m - 1u) * k4;
+    let x3 = min(m0 + 3u, p.m - 1u) * k4;
+    let w0 = min(n0, p.n - 1u) * k4;
+    let w1 = min(n0 + 1u, p.n - 1u) * k4;
+    let w2 = min(n0 + 2u, p.n - 1u) * k4;
+    let w3 = min(n0 + 3u, p.n - 1u) * k4;
     var c0 = vec4<f32>(0.0);
     var c1 = vec4<f32>(0.0);
     var c2 = vec4<f32>(0.0);
@@ -67,13 +54,12 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         c2 += vec4<f32>(dot(a2, b0), dot(a2, b1), dot(a2, b2), dot(a2, b3));
         c3 += vec4<f32>(dot(a3, b0), dot(a3, b1), dot(a3, b2), dot(a3, b3));
     }
-    let yb = gid.z * p.y_bstride;
     let rows = array<vec4<f32>, 4>(c0, c1, c2, c3);
     for (var i = 0u; i < 4u; i++) {
         let r = rows[i];
-        store(m0 + i, n0, r.x, yb);
-        store(m0 + i, n0 + 1u, r.y, yb);
-        store(m0 + i, n0 + 2u, r.z, yb);
-        store(m0 + i, n0 + 3u, r.w, yb);
+        store(m0 + i, n0, r.x);
+        store(m0 + i, n0 + 1u, r.y);
+        store(m0 + i, n0 + 2u, r.z);
+        store(m0 + i, n0 + 3u, r.w);
     }
 }

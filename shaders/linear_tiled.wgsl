@@ -3,17 +3,6 @@
 // workgroup memory. Discrete GPUs run this fastest; software adapters pay
 // too much for its barriers (see gpu::kernels::LinearVariant).
 
-struct Params {
-    m: u32,
-    k: u32,
-    n: u32,
-    act: u32,
-    has_bias: u32,
-    x_bstride: u32,
-    w_bstride: u32,
-    y_bstride: u32,
-}
-
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
@@ -25,12 +14,10 @@ var<workgroup> xs: array<vec4<f32>, 256>;
 var<workgroup> ws: array<vec4<f32>, 256>;
 
 // K is a multiple of 4 (vec4 rows); the K tail of the last slice reads zeros.
-@compute @workgroup_size(16, 16, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,
         @builtin(local_invocation_index) li: u32) {
     let k4 = p.k / 4u;
-    let xb = wid.z * p.x_bstride / 4u;
-    let wb = wid.z * p.w_bstride / 4u;
     let row0 = wid.y * 64u;
     let col0 = wid.x * 64u;
     // Each invocation stages one vec4 of x and one of w per slice.
@@ -44,8 +31,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         var xv = vec4<f32>(0.0);
         var wv = vec4<f32>(0.0);
         if (kk < k4) {
-            xv = x[xb + xrow * k4 + kk];
-            wv = w[wb + wrow * k4 + kk];
+            xv = x[xrow * k4 + kk];
+            wv = w[wrow * k4 + kk];
         }
         xs[li] = xv;
         ws[li] = wv;
@@ -65,7 +52,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         }
         workgroupBarrier();
     }
-    let yb = wid.z * p.y_bstride;
     for (var i = 0u; i < 4u; i++) {
         let r = row0 + lid.y + 16u * i;
         for (var j = 0u; j < 4u; j++) {
@@ -75,7 +61,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
                 if (p.has_bias == 1u) {
                     bv = bias[c];
                 }
-                y[yb + r * p.n + c] = activate(p.act, acc[i][j] + bv);
+                y[r * p.n + c] = activate(acc[i][j] + bv);
             }
         }
     }

@@ -1,23 +1,13 @@
 // im2col for the tubelet embedding: [B, T, H, W, 3] → [B, nt·nh·nw, 3·kt·kh·kw],
 // one invocation per output element; a linear kernel finishes the Conv3d.
 
-struct Params {
-    len: u32,
-    frames: u32,
-    height: u32,
-    width: u32,
-    kt: u32,
-    kh: u32,
-    kw: u32,
-}
-
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> y: array<f32>;
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 64u;
+    let i = gid.x + gid.y * nwg.x * WG_X;
     if (i >= p.len) {
         return;
     }

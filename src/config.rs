@@ -156,7 +156,9 @@ pub enum Fusion {
         #[serde(default)]
         hidden: Vec<usize>,
     },
-    Gap,
+    /// Written `{}` so that serde refuses keys it does not know here too
+    /// (a unit variant of an internally tagged enum accepts any).
+    Gap {},
     Transformer {
         d_model: usize,
         heads: usize,
@@ -291,9 +293,41 @@ fn take<T: serde::de::DeserializeOwned>(v: Value, what: &str) -> Result<T> {
     serde_json::from_value(v).map_err(|e| err(format!("{what}: {e}")))
 }
 
-const MODEL_KEYS: &[&str] = &[
-    "format", "name", "frames", "norm_eps", "gelu", "streams", "fusion",
-];
+/// The keys of one model's config; `format` only at a file's top level.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelKeys {
+    #[serde(default)]
+    format: Option<String>,
+    #[serde(default)]
+    name: Option<String>,
+    #[serde(default = "default_frames")]
+    frames: usize,
+    #[serde(default = "default_norm_eps")]
+    norm_eps: f32,
+    #[serde(default = "default_gelu")]
+    gelu: Gelu,
+    streams: Vec<StreamKeys>,
+    fusion: Fusion,
+}
+
+/// A stream's keys, picked by its `kind`.
+#[derive(Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+enum StreamKeys {
+    Nonvisual(NonVisual),
+    Vivit(Vivit),
+}
+
+fn default_frames() -> usize {
+    16
+}
+fn default_norm_eps() -> f32 {
+    1e-6
+}
+fn default_gelu() -> Gelu {
+    Gelu::Erf
+}
 
 impl Config {
     /// Reads, parses and validates a config file; errors name the file.
@@ -409,65 +443,32 @@ impl Config {
 }
 
 fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelConfig> {
-    for k in obj.keys() {
-        if !MODEL_KEYS.contains(&k.as_str()) {
-            return Err(err(format!(
-                "{at}: unknown key `{k}` (expected one of {})",
-                MODEL_KEYS.join(", ")
-            )));
-        }
-    }
-    let get = |k: &str| obj.get(k).cloned().unwrap_or(Value::Null);
-    let name: Option<String> = take(get("name"), &format!("{at}.name"))?;
-    let frames: usize = match obj.get("frames") {
-        Some(v) => take(v.clone(), &format!("{at}.frames"))?,
-        None => 16,
-    };
-    let norm_eps: f32 = match obj.get("norm_eps") {
-        Some(v) => take(v.clone(), &format!("{at}.norm_eps"))?,
-        None => 1e-6,
-    };
-    let gelu: Gelu = match obj.get("gelu") {
-        Some(v) => take(v.clone(), &format!("{at}.gelu"))?,
-        None => Gelu::Erf,
-    };
-    if frames == 0 {
+    let keys: ModelKeys = take(Value::Object(obj.clone()), at)?;
+    let _ = keys.format; // checked by the caller
+    if keys.frames == 0 {
         return Err(err(format!("{at}.frames must be at least 1")));
     }
-    if !(norm_eps > 0.0 && norm_eps.is_finite()) {
+    if !(keys.norm_eps > 0.0 && keys.norm_eps.is_finite()) {
         return Err(err(format!(
-            "{at}.norm_eps must be a positive number, found {norm_eps}"
+            "{at}.norm_eps must be a positive number, found {}",
+            keys.norm_eps
         )));
     }
-    let Some(Value::Array(raw_streams)) = obj.get("streams") else {
-        return Err(err(format!("{at}: missing `streams` (a non-empty list)")));
-    };
-    if raw_streams.is_empty() {
+    if keys.streams.is_empty() {
         return Err(err(format!("{at}.streams is empty")));
     }
     let mut streams = Vec::new();
-    for (i, s) in raw_streams.iter().enumerate() {
+    for (i, s) in keys.streams.into_iter().enumerate() {
         let here = format!("{at}.streams[{i}]");
-        let Value::Object(so) = s else {
-            return Err(err(format!("{here} must be an object")));
+        let stream = match s {
+            StreamKeys::Nonvisual(n) => Stream::NonVisual(n),
+            StreamKeys::Vivit(v) => Stream::Vivit(v),
         };
-        let mut so = so.clone();
-        let kind = so.remove("kind");
-        let stream = match kind.as_ref().and_then(Value::as_str) {
-            Some("nonvisual") => Stream::NonVisual(take(Value::Object(so), &here)?),
-            Some("vivit") => Stream::Vivit(take(Value::Object(so), &here)?),
-            Some(k) => {
-                return Err(err(format!(
-                    "{here}.kind is `{k}`; expected `nonvisual` or `vivit`"
-                )))
-            }
-            None => {
-                return Err(err(format!(
-                    "{here}: missing `kind` (`nonvisual` or `vivit`)"
-                )))
-            }
-        };
-        validate_stream(&stream, frames, &format!("{here} (`{}`)", stream.name()))?;
+        validate_stream(
+            &stream,
+            keys.frames,
+            &format!("{here} (`{}`)", stream.name()),
+        )?;
         if streams.iter().any(|o: &Stream| o.name() == stream.name()) {
             return Err(err(format!(
                 "{here}: stream name `{}` is used twice",
@@ -476,18 +477,14 @@ fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelCo
         }
         streams.push(stream);
     }
-    let fusion: Fusion = match obj.get("fusion") {
-        Some(v) => take(v.clone(), &format!("{at}.fusion"))?,
-        None => return Err(err(format!("{at}: missing `fusion`"))),
-    };
-    validate_fusion(&fusion, &streams, &format!("{at}.fusion"))?;
+    validate_fusion(&keys.fusion, &streams, &format!("{at}.fusion"))?;
     Ok(ModelConfig {
-        name,
-        frames,
-        norm_eps,
-        gelu,
+        name: keys.name,
+        frames: keys.frames,
+        norm_eps: keys.norm_eps,
+        gelu: keys.gelu,
         streams,
-        fusion,
+        fusion: keys.fusion,
     })
 }
 
@@ -607,7 +604,7 @@ fn validate_fusion(f: &Fusion, streams: &[Stream], at: &str) -> Result<()> {
                 return Err(err(format!("{at}: hidden widths must be at least 1")));
             }
         }
-        Fusion::Gap => check_pool(&|p| p == Pool::Mean, "`pool: mean` on every stream")?,
+        Fusion::Gap {} => check_pool(&|p| p == Pool::Mean, "`pool: mean` on every stream")?,
         Fusion::Transformer {
             d_model,
             heads,

@@ -24,8 +24,17 @@ pub enum Error {
     Gpu(String),
     #[error("{path}: {reason}")]
     Data { path: PathBuf, reason: String },
+    /// A command-line flag with a value it cannot take.
+    #[error("{flag}: {reason}")]
+    Flag { flag: String, reason: String },
+    /// The model asks for something this build or this data cannot give.
     #[error("{0}")]
-    Other(String),
+    Unsupported(String),
+    #[error("the inputs hold no samples")]
+    NoSamples,
+    /// A file or folder the command needs is not there.
+    #[error("{path} does not exist: {hint}")]
+    Missing { path: PathBuf, hint: String },
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -46,6 +55,12 @@ impl Error {
     pub fn input(name: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Input {
             name: name.into(),
+            reason: reason.into(),
+        }
+    }
+    pub fn flag(flag: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Flag {
+            flag: flag.into(),
             reason: reason.into(),
         }
     }

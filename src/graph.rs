@@ -5,7 +5,8 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use crate::ops::{Op, ValueId};
+use crate::error::{Error, Result};
+use crate::ops::{Need, Op, OpInfo, ValueId};
 
 #[derive(Clone, Debug)]
 pub enum ValueKind {
@@ -81,10 +82,46 @@ impl Graph {
         self.add_value(name, shape, ValueKind::Temp)
     }
 
-    pub fn push(&mut self, op: Op) -> ValueId {
-        let y = op.output();
+    /// Appends an op after checking that every value it names exists and
+    /// has the length the op needs; returns the op's output.
+    pub fn push(&mut self, op: impl Into<Op>) -> Result<ValueId> {
+        let op = op.into();
+        let (y, out_len) = op.output();
+        let check = |id: ValueId, ok: &dyn Fn(usize) -> bool, need: usize, role: &str| {
+            let Some(v) = self.values.get(id) else {
+                return Err(Error::Plan(format!(
+                    "op `{}` {role} value {id}, which the graph does not have",
+                    op.name()
+                )));
+            };
+            if ok(v.len()) {
+                Ok(())
+            } else {
+                Err(Error::Plan(format!(
+                    "op `{}` {role} `{}` {} ({} elements) but needs {need}",
+                    op.name(),
+                    v.name,
+                    crate::tensor::shape_str(&v.shape),
+                    v.len()
+                )))
+            }
+        };
+        for need in op.reads() {
+            match need {
+                Need::Exactly(id, n) => check(id, &|l| l == n, n, "reads")?,
+                Need::AtLeast(id, n) => check(id, &|l| l >= n, n, "reads")?,
+            }
+        }
+        check(y, &|l| l == out_len, out_len, "writes")?;
+        if !matches!(self.values[y].kind, ValueKind::Temp) {
+            return Err(Error::Plan(format!(
+                "op `{}` writes `{}`, which is an input or a constant",
+                op.name(),
+                self.values[y].name
+            )));
+        }
         self.ops.push(op);
-        y
+        Ok(y)
     }
 
     pub fn mark_output(&mut self, name: impl Into<String>, id: ValueId) {
@@ -92,7 +129,7 @@ impl Graph {
     }
 
     pub fn flops(&self) -> u64 {
-        self.ops.iter().map(Op::flops).sum()
+        self.ops.iter().map(OpInfo::flops).sum()
     }
 
     /// Assigns every intermediate to a reusable slot: a slot is freed after
@@ -109,7 +146,7 @@ impl Graph {
         let mut slot_len: Vec<usize> = Vec::new();
         let mut free: Vec<usize> = Vec::new();
         for (i, op) in self.ops.iter().enumerate() {
-            let y = op.output();
+            let y = op.output_id();
             if slot_of[y].is_none() && matches!(self.values[y].kind, ValueKind::Temp) {
                 let need = self.values[y].len();
                 // Best fit: the smallest free slot that holds it, else grow the largest.

@@ -95,7 +95,7 @@ pub fn write(
         .collect::<Result<_>>()?;
     let meta = (!metadata.is_empty()).then_some(metadata);
     let out = safetensors::serialize(views, &meta)
-        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+        .map_err(|e| Error::data(path, format!("cannot serialize the tensors: {e}")))?;
     // Write beside the target and rename, so an interrupted write loses nothing.
     let tmp = path.with_extension("safetensors.partial");
     std::fs::write(&tmp, out).map_err(|e| Error::io(&tmp, e))?;

@@ -2,6 +2,7 @@
 //! models, on any wgpu adapter through hand-written WGSL kernels, with a CPU
 //! reference backend that computes the same op set.
 
+pub mod backend;
 pub mod cli;
 pub mod config;
 pub mod cpu;
@@ -17,6 +18,7 @@ pub mod rng;
 pub mod session;
 pub mod tensor;
 
+pub use backend::{Backend, Plan};
 pub use error::{Error, Result};
 pub use model::Model;
-pub use session::{Backend, Prediction, Session};
+pub use session::{Prediction, Session};

@@ -2,38 +2,18 @@
 //! Inputs of any sample count are fed in batches (the last one zero-padded).
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
 use std::time::Instant;
 
-use crate::cpu::CpuPlan;
+pub use crate::backend::Backend;
+use crate::backend::Plan;
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, GpuPlan, LinearVariant};
+use crate::gpu::LinearVariant;
 use crate::model::Model;
 use crate::ops::ValueId;
 use crate::tensor::{shape_str, Tensor};
 
-#[derive(Clone)]
-pub enum Backend {
-    Cpu,
-    Gpu(Arc<GpuContext>),
-}
-
-impl Backend {
-    pub fn name(&self) -> String {
-        match self {
-            Backend::Cpu => "cpu".into(),
-            Backend::Gpu(c) => format!("gpu: {}", c.describe()),
-        }
-    }
-}
-
-enum Plan {
-    Cpu(Box<CpuPlan>),
-    Gpu(Box<GpuPlan>),
-}
-
 pub struct Session {
-    plan: Plan,
+    plan: Box<dyn Plan>,
     batch: usize,
     /// (name, value, shape without batch) of every input.
     inputs: Vec<(String, ValueId, Vec<usize>)>,
@@ -84,10 +64,7 @@ impl Session {
             .iter()
             .map(|(n, id)| (n.clone(), *id, graph.values[*id].shape[1..].to_vec()))
             .collect();
-        let plan = match backend {
-            Backend::Cpu => Plan::Cpu(Box::new(CpuPlan::new(&graph, &ids))),
-            Backend::Gpu(ctx) => Plan::Gpu(Box::new(GpuPlan::new(ctx, &graph, &ids, variant)?)),
-        };
+        let plan = backend.plan(&graph, &ids, variant)?;
         Ok(Session {
             plan,
             batch,
@@ -149,7 +126,7 @@ impl Session {
         }
         let n = samples.unwrap_or(0);
         if n == 0 {
-            return Err(Error::Other("inputs hold no samples".into()));
+            return Err(Error::NoSamples);
         }
         Ok(n)
     }
@@ -174,33 +151,19 @@ impl Session {
                     chunk[..src.len()].copy_from_slice(src);
                     &chunk[..]
                 };
-                match &mut self.plan {
-                    Plan::Cpu(p) => p.write_input(*id, data),
-                    Plan::Gpu(p) => p.write_input(*id, data),
-                }
+                self.plan.write_input(*id, data)?;
             }
             let t0 = Instant::now();
-            let values = match &mut self.plan {
-                Plan::Cpu(p) => {
-                    p.run();
-                    self.reads
-                        .iter()
-                        .map(|(_, id)| p.read(*id))
-                        .collect::<Vec<_>>()
-                }
-                Plan::Gpu(p) => {
-                    let r = p.run()?;
-                    if let Some(k) = r.kernel_seconds {
-                        *kernel.get_or_insert(0.0) += k;
-                    }
-                    r.values
-                }
-            };
-            wall += t0.elapsed().as_secs_f64();
-            for (o, v) in outs.iter_mut().zip(values) {
+            let stats = self.plan.run()?;
+            if let Some(k) = stats.kernel_seconds {
+                *kernel.get_or_insert(0.0) += k;
+            }
+            for (o, (_, id)) in outs.iter_mut().zip(&self.reads) {
+                let v = self.plan.read(*id)?;
                 let per = v.len() / self.batch;
                 o.extend_from_slice(&v[..take * per]);
             }
+            wall += t0.elapsed().as_secs_f64();
             start += take;
         }
         self.last_wall_seconds = wall;

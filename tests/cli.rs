@@ -154,7 +154,7 @@ fn config_with_a_typo() {
     std::fs::write(&p, BBOX.replace("\"frames\"", "\"frame\"")).unwrap();
     fails_with(
         &["init", "--config", s(&p), "--out", s(&tmp("x.safetensors"))],
-        &["unknown key `frame`"],
+        &["unknown field `frame`, expected one of `format`"],
     );
 }
 
@@ -280,7 +280,15 @@ fn bad_inputs() {
     inf.data[3] = f32::INFINITY;
     let inf = inputs_file("inf.safetensors", &[("bbox", inf)]);
     run_fails(&m, &inf, "gpu", &["non-finite"]);
-    run_fails(&m, &wrong, "quantum", &["unknown backend `quantum`"]);
+    run_fails(
+        &m,
+        &wrong,
+        "quantum",
+        &[
+            "invalid value 'quantum' for '--backend",
+            "possible values: gpu, cpu, both, vulkan",
+        ],
+    );
 }
 
 #[test]

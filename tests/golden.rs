@@ -89,12 +89,7 @@ fn check(backend: &Backend) {
             .predict(&c.inputs)
             .unwrap_or_else(|e| panic!("{}: {e}", c.name));
         let want = &c.outputs["probability"].data;
-        let perr = got
-            .probability
-            .iter()
-            .zip(want)
-            .map(|(g, w)| (g - w).abs())
-            .fold(0.0f32, f32::max);
+        let perr = vitped::backend::max_abs_diff(&got.probability, want);
         assert_eq!(
             got.probability.len(),
             want.len(),

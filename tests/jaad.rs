@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use vitped::config::{Feature, SpeedEncoding};
-use vitped::data::sequences::{features, windows, Subset};
+use vitped::data::sequences::{features, windows, Split, Subset};
 
 mod common;
 
@@ -14,7 +14,7 @@ fn jaad() -> PathBuf {
     common::jaad_dir()
 }
 
-fn count(subset: Subset, split: &str) -> (usize, usize) {
+fn count(subset: Subset, split: Split) -> (usize, usize) {
     let w = windows(&jaad(), subset, split).unwrap();
     (w.len(), w.iter().filter(|w| w.label == 1).count())
 }
@@ -22,10 +22,26 @@ fn count(subset: Subset, split: &str) -> (usize, usize) {
 #[test]
 fn sequence_counts_match_jaad_md() {
     let t = Instant::now();
-    assert_eq!(count(Subset::All, "train"), (8613, 1760), "jaad_all train");
-    assert_eq!(count(Subset::All, "test"), (6732, 1177), "jaad_all test");
-    assert_eq!(count(Subset::Beh, "train"), (2134, 1760), "jaad_beh train");
-    assert_eq!(count(Subset::Beh, "test"), (1881, 1177), "jaad_beh test");
+    assert_eq!(
+        count(Subset::All, Split::Train),
+        (8613, 1760),
+        "jaad_all train"
+    );
+    assert_eq!(
+        count(Subset::All, Split::Test),
+        (6732, 1177),
+        "jaad_all test"
+    );
+    assert_eq!(
+        count(Subset::Beh, Split::Train),
+        (2134, 1760),
+        "jaad_beh train"
+    );
+    assert_eq!(
+        count(Subset::Beh, Split::Test),
+        (1881, 1177),
+        "jaad_beh test"
+    );
     eprintln!(
         "read both splits twice in {:.2} s",
         t.elapsed().as_secs_f64()
@@ -34,7 +50,7 @@ fn sequence_counts_match_jaad_md() {
 
 #[test]
 fn delta_features_start_from_the_first_box() {
-    let w = &windows(&jaad(), Subset::Beh, "test").unwrap()[0];
+    let w = &windows(&jaad(), Subset::Beh, Split::Test).unwrap()[0];
     let f = features(
         w,
         &[Feature::Bbox, Feature::Center, Feature::Speed],

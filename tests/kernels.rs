@@ -9,7 +9,10 @@ use std::sync::Arc;
 use common::{assert_close, run_both};
 use vitped::gpu::LinearVariant;
 use vitped::graph::Graph;
-use vitped::ops::{Activation, CopyPart, Op};
+use vitped::ops::{
+    Activation, Add, AddPositions, Attention, Concat, CopyPart, FeatureTokens, LayerNorm, Linear,
+    LstmRecurrent, MeanPool, Patchify, Unary, UnaryFn,
+};
 use vitped::rng::Rng;
 
 const TOL: f32 = 1e-4;
@@ -18,40 +21,30 @@ fn data(rng: &mut Rng, n: usize) -> Vec<f32> {
     rng.vec_uniform(n, 1.0)
 }
 
-fn linear_case(
-    batch: usize,
-    m: usize,
-    k: usize,
-    n: usize,
-    w_shared: bool,
-    act: Activation,
-    variant: LinearVariant,
-) {
+fn linear_case(m: usize, k: usize, n: usize, act: Activation, variant: LinearVariant) {
     let mut rng = Rng::new((m * 1000 + k * 10 + n) as u64);
     let mut g = Graph::default();
-    let x = g.input("x", vec![batch, m, k]);
-    let wn = if w_shared { n * k } else { batch * n * k };
-    let w = g.constant("w", vec![wn], Arc::new(rng.vec_uniform(wn, 0.3)));
+    let x = g.input("x", vec![m, k]);
+    let w = g.constant("w", vec![n, k], Arc::new(rng.vec_uniform(n * k, 0.3)));
     let b = g.constant("b", vec![n], Arc::new(data(&mut rng, n)));
-    let y = g.temp("y", vec![batch, m, n]);
-    g.push(Op::Linear {
+    let y = g.temp("y", vec![m, n]);
+    g.push(Linear {
         x,
         w,
         bias: Some(b),
         y,
-        batch,
         m,
         k,
         n,
-        w_shared,
         act,
-    });
-    let (cpu, gpu) = run_both(&g, &[data(&mut rng, batch * m * k)], y, Some(variant));
+    })
+    .unwrap();
+    let (cpu, gpu) = run_both(&g, &[data(&mut rng, m * k)], y, Some(variant));
     assert_close(
         &gpu,
         &cpu,
         TOL,
-        &format!("linear {batch}x{m}x{k}->{n} {act:?} {variant:?}"),
+        &format!("linear {m}x{k}->{n} {act:?} {variant:?}"),
     );
 }
 
@@ -67,23 +60,15 @@ const LINEAR_SHAPES: &[(usize, usize, usize)] = &[
 
 fn linear_variant_cases(variant: LinearVariant) {
     for &(m, k, n) in LINEAR_SHAPES {
-        linear_case(1, m, k, n, true, Activation::None, variant);
+        linear_case(m, k, n, Activation::None, variant);
     }
-    linear_case(1, 33, 96, 7, true, Activation::GeluErf, variant);
+    linear_case(33, 96, 7, Activation::GeluErf, variant);
 }
 
 #[test]
 fn linear_blocked_matches_cpu() {
     linear_variant_cases(LinearVariant::Blocked);
-    linear_case(
-        1,
-        7,
-        64,
-        33,
-        true,
-        Activation::GeluTanh,
-        LinearVariant::Blocked,
-    );
+    linear_case(7, 64, 33, Activation::GeluTanh, LinearVariant::Blocked);
 }
 
 #[test]
@@ -95,24 +80,7 @@ fn linear_tiled_matches_cpu() {
 fn linear_odd_width_matches_cpu() {
     // K not a multiple of 4 takes the scalar kernel whatever the variant.
     for &(m, k, n) in &[(1, 1, 1), (7, 7, 5), (33, 33, 64), (197, 15, 4)] {
-        linear_case(
-            1,
-            m,
-            k,
-            n,
-            true,
-            Activation::GeluErf,
-            LinearVariant::Blocked,
-        );
-    }
-}
-
-#[test]
-fn linear_batched_matches_cpu() {
-    for variant in [LinearVariant::Blocked, LinearVariant::Tiled] {
-        linear_case(3, 33, 36, 7, false, Activation::None, variant);
-        linear_case(4, 7, 64, 33, true, Activation::None, variant);
-        linear_case(3, 7, 5, 9, false, Activation::None, variant);
+        linear_case(m, k, n, Activation::GeluErf, LinearVariant::Blocked);
     }
 }
 
@@ -122,7 +90,7 @@ fn attention_case(groups: usize, tokens: usize, heads: usize, head_dim: usize, c
     let mut g = Graph::default();
     let qkv = g.input("qkv", vec![groups, tokens, 3 * d]);
     let y = g.temp("y", vec![groups, tokens, d]);
-    g.push(Op::Attention {
+    g.push(Attention {
         qkv,
         y,
         groups,
@@ -130,7 +98,8 @@ fn attention_case(groups: usize, tokens: usize, heads: usize, head_dim: usize, c
         heads,
         head_dim,
         causal,
-    });
+    })
+    .unwrap();
     let input: Vec<f32> = (0..groups * tokens * 3 * d)
         .map(|_| rng.uniform(2.0))
         .collect();
@@ -185,7 +154,7 @@ fn layernorm_matches_cpu() {
         let gamma = g.constant("g", vec![width], Arc::new(data(&mut rng, width)));
         let beta = g.constant("b", vec![width], Arc::new(data(&mut rng, width)));
         let y = g.temp("y", vec![rows, width]);
-        g.push(Op::LayerNorm {
+        g.push(LayerNorm {
             x,
             gamma,
             beta,
@@ -193,7 +162,8 @@ fn layernorm_matches_cpu() {
             rows,
             width,
             eps: 1e-6,
-        });
+        })
+        .unwrap();
         let input: Vec<f32> = (0..rows * width)
             .map(|i| rng.uniform(3.0) + (i % 5) as f32)
             .collect();
@@ -221,22 +191,12 @@ fn elementwise_matches_cpu() {
             let x = g.input("a", vec![len]);
             let z = g.input("b", vec![len]);
             let y = g.temp("y", vec![len]);
-            g.push(match kind {
-                0 => Op::Gelu {
-                    x,
-                    y,
-                    len,
-                    tanh: false,
-                },
-                1 => Op::Gelu {
-                    x,
-                    y,
-                    len,
-                    tanh: true,
-                },
-                2 => Op::Sigmoid { x, y, len },
-                _ => Op::Add { a: x, b: z, y, len },
-            });
+            let f = [UnaryFn::GeluErf, UnaryFn::GeluTanh, UnaryFn::Sigmoid];
+            match f.get(kind) {
+                Some(&f) => g.push(Unary { x, y, len, f }),
+                None => g.push(Add { a: x, b: z, y, len }),
+            }
+            .unwrap();
             let (cpu, gpu) = run_both(&g, &[a.clone(), b.clone()], y, None);
             assert_close(
                 &gpu,
@@ -270,14 +230,15 @@ fn positions_match_cpu() {
                 )
             });
             let y = g.temp("y", vec![groups, tokens, width]);
-            g.push(Op::AddPositions {
+            g.push(AddPositions {
                 x,
                 table,
                 y,
                 groups,
                 tokens,
                 width,
-            });
+            })
+            .unwrap();
             let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
             // sin/cos of angles up to 1567 rad: f32 argument rounding alone is ~1e-4.
             let tol = if learned { TOL } else { 5e-4 };
@@ -311,7 +272,7 @@ fn tubelet_embedding_matches_direct_convolution() {
         let mut g = Graph::default();
         let x = g.input("x", vec![batch, t, h, w, 3]);
         let cols_v = g.temp("cols", vec![batch * ntok, cols]);
-        g.push(Op::Patchify {
+        g.push(Patchify {
             x,
             y: cols_v,
             batch,
@@ -319,25 +280,24 @@ fn tubelet_embedding_matches_direct_convolution() {
             height: h,
             width: w,
             tubelet,
-        });
+        })
+        .unwrap();
         let wv = g.constant("w", vec![d, cols], Arc::new(weight.clone()));
         let bv = g.constant("b", vec![d], Arc::new(bias.clone()));
         let y = g.temp("y", vec![batch * ntok, d]);
-        g.push(Op::Linear {
+        g.push(Linear {
             x: cols_v,
             w: wv,
             bias: Some(bv),
             y,
-            batch: 1,
             m: batch * ntok,
             k: cols,
             n: d,
-            w_shared: true,
             act: Activation::None,
-        });
+        })
+        .unwrap();
         let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, None);
-        let direct =
-            vitped::cpu::embed::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
+        let direct = common::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
         assert_close(&cpu, &direct, TOL, "cpu patchify+linear vs direct conv");
         assert_close(
             &gpu,
@@ -365,7 +325,7 @@ fn feature_tokens_match_cpu() {
             Arc::new(data(&mut rng, features * width)),
         );
         let y = g.temp("y", vec![rows, features, width]);
-        g.push(Op::FeatureTokens {
+        g.push(FeatureTokens {
             x,
             w,
             b,
@@ -373,7 +333,8 @@ fn feature_tokens_match_cpu() {
             rows,
             features,
             width,
-        });
+        })
+        .unwrap();
         let (cpu, gpu) = run_both(&g, &[data(&mut rng, rows * features)], y, None);
         assert_close(
             &gpu,
@@ -401,14 +362,15 @@ fn mean_pool_matches_cpu() {
             let mut g = Graph::default();
             let x = g.input("x", vec![groups, tokens, width]);
             let y = g.temp("y", vec![groups, width]);
-            g.push(Op::MeanPool {
+            g.push(MeanPool {
                 x,
                 y,
                 groups,
                 tokens,
                 width,
                 skip_first,
-            });
+            })
+            .unwrap();
             let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
             assert_close(
                 &gpu,
@@ -431,7 +393,7 @@ fn concat_matches_cpu() {
     let cls = g.constant("cls", vec![width], Arc::new(data(&mut rng, width)));
     let out_width = 41 * width;
     let y = g.temp("y", vec![groups, 41, width]);
-    g.push(Op::Concat {
+    g.push(Concat {
         parts: vec![
             CopyPart {
                 src: cls,
@@ -458,7 +420,8 @@ fn concat_matches_cpu() {
         y,
         groups,
         out_width,
-    });
+    })
+    .unwrap();
     let av = data(&mut rng, groups * 7 * width);
     let bv = data(&mut rng, groups * 33 * width);
     let (cpu, gpu) = run_both(&g, &[av.clone(), bv], y, None);
@@ -478,14 +441,15 @@ fn lstm_matches_cpu() {
             Arc::new(rng.vec_uniform(4 * hidden * hidden, 0.3)),
         );
         let y = g.temp("y", vec![batch, hidden]);
-        g.push(Op::LstmRecurrent {
+        g.push(LstmRecurrent {
             xproj,
             w_hh,
             y,
             batch,
             steps,
             hidden,
-        });
+        })
+        .unwrap();
         let (cpu, gpu) = run_both(&g, &[data(&mut rng, batch * steps * 4 * hidden)], y, None);
         assert_close(
             &gpu,
@@ -497,11 +461,46 @@ fn lstm_matches_cpu() {
 }
 
 #[test]
-fn every_kernel_compiles() {
+fn every_kernel_compiles_with_every_activation() {
     let ctx = common::gpu();
-    for name in vitped::gpu::kernels::KERNELS {
-        ctx.kernels
-            .get(&ctx.device, name)
-            .unwrap_or_else(|e| panic!("{e}"));
+    let kernels = vitped::gpu::kernels::all_kernels();
+    let mut names: Vec<&str> = kernels.iter().map(|k| k.name).collect();
+    names.sort();
+    names.dedup();
+    assert_eq!(names.len(), kernels.len(), "kernel names must be unique");
+    for k in kernels {
+        let acts: &[Activation] = if k.activation && k.name.starts_with("linear") {
+            &[Activation::None, Activation::GeluErf, Activation::GeluTanh]
+        } else {
+            &[Activation::None]
+        };
+        for &act in acts {
+            let constants = vitped::gpu::kernels::activation_constants(act);
+            ctx.pipelines
+                .get(&ctx.device, k, constants)
+                .unwrap_or_else(|e| panic!("{e}"));
+        }
     }
+}
+
+#[test]
+fn a_mis_sized_operand_is_refused_when_pushed() {
+    let mut g = Graph::default();
+    let x = g.input("x", vec![3, 4]);
+    let w = g.constant("w", vec![5, 4], Arc::new(vec![0.0; 20]));
+    let y = g.temp("y", vec![3, 6]);
+    let e = g
+        .push(Linear {
+            x,
+            w,
+            bias: None,
+            y,
+            m: 3,
+            k: 4,
+            n: 5,
+            act: Activation::None,
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`y` [3, 6] (18 elements) but needs 15"), "{e}");
 }

@@ -7,7 +7,7 @@ mod common;
 use std::collections::BTreeMap;
 
 use common::{assert_close, gpu};
-use vitped::cli::synthetic_inputs;
+use vitped::model::presets::synthetic_inputs;
 use vitped::tensor::Tensor;
 use vitped::{Backend, Model, Session};
 
@@ -388,7 +388,7 @@ fn hand_built_model() {
 #[test]
 fn presets_load_and_agree() {
     let g = Backend::Gpu(gpu());
-    for (name, json) in vitped::cli::PRESETS {
+    for (name, json) in vitped::model::presets::PRESETS {
         let m = Model::init(json, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
         if *name == "spatiotemporal-224" {
             // 14 GFLOP per clip: checked at batch 1 to keep the suite short.
@@ -460,7 +460,8 @@ fn tensors_over_the_storage_binding_are_refused_by_name() {
     )
     .unwrap();
     let graph = m.graph(32).unwrap();
-    let err = vitped::gpu::GpuPlan::new(&gpu(), &graph, &[graph.outputs["probability"]], None)
+    let err = Backend::Gpu(gpu())
+        .plan(&graph, &[graph.outputs["probability"]], None)
         .err()
         .expect("must refuse");
     let e = err.to_string();

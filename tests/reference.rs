@@ -1,7 +1,9 @@
 //! The CPU reference kernels against cases computed by hand (values from
 //! the formulas, evaluated in f64 with Python's math module).
 
-use vitped::cpu::{activation, attention, embed, lstm, norm};
+mod common;
+
+use vitped::cpu::{add_positions, attention, layer_norm, patchify, unary};
 
 fn close(got: f32, want: f64, what: &str) {
     assert!(
@@ -33,7 +35,7 @@ fn attention_two_tokens_one_head() {
 fn layernorm_of_a_known_vector() {
     // mean 2.5, biased variance 1.25.
     let mut y = [0.0f32; 4];
-    norm::layernorm(
+    layer_norm::layernorm(
         &[1.0, 2.0, 3.0, 4.0],
         &[1.0, 1.0, 2.0, 1.0],
         &[0.0, 0.0, 0.0, 1.0],
@@ -58,23 +60,11 @@ fn gelu_at_known_points() {
         (2.0, 1.954_499_736_103_642, 1.954_597_694_087_775),
         (-3.0, -0.004_049_694_095_729_3, -0.003_637_392_031_786_26),
     ] {
-        close(
-            activation::gelu_erf(x as f32),
-            erf,
-            &format!("gelu erf({x})"),
-        );
-        close(
-            activation::gelu_tanh(x as f32),
-            tanh,
-            &format!("gelu tanh({x})"),
-        );
+        close(unary::gelu_erf(x as f32), erf, &format!("gelu erf({x})"));
+        close(unary::gelu_tanh(x as f32), tanh, &format!("gelu tanh({x})"));
     }
-    close(activation::sigmoid(0.0), 0.5, "sigmoid(0)");
-    close(
-        activation::sigmoid(2.0),
-        0.880_797_077_977_882_3,
-        "sigmoid(2)",
-    );
+    close(unary::sigmoid(0.0), 0.5, "sigmoid(0)");
+    close(unary::sigmoid(2.0), 0.880_797_077_977_882_3, "sigmoid(2)");
 }
 
 #[test]
@@ -91,12 +81,12 @@ fn tubelet_1x2x2_on_a_known_image() {
     for c in 0..3 {
         w[12 + c * 4 + 2] = 1.0; // [1, c, 0, b=1, e=0]
     }
-    let y = embed::tubelet_conv(&x, &w, &[0.5, 0.0], 1, [1, 2, 2], [1, 2, 2]);
+    let y = common::tubelet_conv(&x, &w, &[0.5, 0.0], 1, [1, 2, 2], [1, 2, 2]);
     close(y[0], 1.0 + 4.0 + 7.0 + 10.0 + 0.5, "red sum + bias");
     close(y[1], 7.0 + 8.0 + 9.0, "pixel (1, 0)");
     // The im2col path lays the same pixels out in Conv3d weight order.
     let mut cols = vec![0.0; 12];
-    embed::patchify(&x, &mut cols, 1, [1, 2, 2], [1, 2, 2]);
+    patchify::patchify(&x, &mut cols, 1, [1, 2, 2], [1, 2, 2]);
     assert_eq!(
         cols,
         vec![1.0, 4.0, 7.0, 10.0, 2.0, 5.0, 8.0, 11.0, 3.0, 6.0, 9.0, 12.0]
@@ -109,23 +99,27 @@ fn lstm_steps() {
     let w_ih = [0.5f32; 4];
     let bias = [0.0f32; 4];
     // One step, w_hh irrelevant: every gate sees 0.5.
-    let h1 = lstm::lstm(&[1.0], &w_ih, &[0.25; 4], &bias, 1, 1, 1);
+    let h1 = common::lstm(&[1.0], &w_ih, &[0.25; 4], &bias, 1, 1, 1);
     close(h1[0], 0.174_269_718_656_105_08, "h after one step");
     // Two steps with w_hh = 0.25: gates see 0.5 + 0.25·h1; f·c carries the cell.
-    let h2 = lstm::lstm(&[1.0, 1.0], &w_ih, &[0.25; 4], &bias, 1, 2, 1);
+    let h2 = common::lstm(&[1.0, 1.0], &w_ih, &[0.25; 4], &bias, 1, 2, 1);
     close(h2[0], 0.290_145_633_819_165_2, "h after two steps");
 }
 
 #[test]
 fn sinusoidal_positions_at_known_points() {
     // width 4: PE[p, 0] = sin(p), PE[p, 1] = cos(p), PE[p, 2] = sin(p/100), PE[p, 3] = cos(p/100).
-    close(embed::sinusoidal(0, 0, 4), 0.0, "PE[0,0]");
-    close(embed::sinusoidal(0, 1, 4), 1.0, "PE[0,1]");
-    close(embed::sinusoidal(1, 0, 4), 1f64.sin(), "PE[1,0]");
-    close(embed::sinusoidal(1, 1, 4), 1f64.cos(), "PE[1,1]");
-    close(embed::sinusoidal(1, 2, 4), 0.01f64.sin(), "PE[1,2]");
-    close(embed::sinusoidal(5, 3, 4), 0.05f64.cos(), "PE[5,3]");
-    close(embed::sinusoidal(15, 2, 4), 0.15f64.sin(), "PE[15,2]");
+    close(add_positions::sinusoidal(0, 0, 4), 0.0, "PE[0,0]");
+    close(add_positions::sinusoidal(0, 1, 4), 1.0, "PE[0,1]");
+    close(add_positions::sinusoidal(1, 0, 4), 1f64.sin(), "PE[1,0]");
+    close(add_positions::sinusoidal(1, 1, 4), 1f64.cos(), "PE[1,1]");
+    close(add_positions::sinusoidal(1, 2, 4), 0.01f64.sin(), "PE[1,2]");
+    close(add_positions::sinusoidal(5, 3, 4), 0.05f64.cos(), "PE[5,3]");
+    close(
+        add_positions::sinusoidal(15, 2, 4),
+        0.15f64.sin(),
+        "PE[15,2]",
+    );
 }
 
 #[test]

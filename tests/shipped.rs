@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use common::gpu;
 use vitped::config::Stream;
-use vitped::data::sequences::{features, windows, Subset};
+use vitped::data::sequences::{features, windows, Split, Subset};
 use vitped::{Backend, Model, Session};
 
 const SHIPPED: [&str; 4] = [
@@ -52,11 +52,7 @@ fn matches_keras(backend: &Backend) {
         );
         let mut s = Session::new(&model, backend, 64, &[]).unwrap();
         let got = s.predict(&inputs).unwrap().probability;
-        let err = got
-            .iter()
-            .zip(want)
-            .map(|(g, w)| (g - w).abs())
-            .fold(0.0f32, f32::max);
+        let err = vitped::backend::max_abs_diff(&got, want);
         eprintln!(
             "{name} on {}: {} samples within {err:.1e} of Keras",
             backend.name(),
@@ -91,7 +87,7 @@ fn fixture_inputs_are_the_engines_jaad_features() {
         } else {
             Subset::All
         };
-        let ws = windows(&jaad, subset, "test").unwrap();
+        let ws = windows(&jaad, subset, Split::Test).unwrap();
         let model = Model::load(&weights(name)).unwrap();
         let f = fixture(name);
         let index = &f.tensors["index"].data;

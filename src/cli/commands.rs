@@ -4,12 +4,14 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::Arc;
 
+use super::BackendArg;
 use super::{Cli, Command, DeviceArgs};
+use crate::backend::{max_abs_diff, Backend};
 use crate::error::{Error, Result};
 use crate::gpu::{context, AdapterRequest, GpuContext, LinearVariant};
+use crate::model::presets::{synthetic_inputs, PRESETS};
 use crate::model::Model;
-use crate::rng::Rng;
-use crate::session::{Backend, Session};
+use crate::session::Session;
 use crate::tensor::{shape_str, Tensor};
 
 pub fn run(cli: Cli) -> Result<()> {
@@ -78,31 +80,20 @@ pub fn run(cli: Cli) -> Result<()> {
 impl DeviceArgs {
     /// The GPU request these flags make.
     fn request(&self) -> AdapterRequest {
-        let backend = match self.backend.as_str() {
-            "gpu" | "both" | "cpu" => None,
-            other => Some(other.to_string()),
-        };
         AdapterRequest {
-            backend,
+            backend: self.backend.wgpu(),
             name: self.adapter.clone(),
         }
     }
 
-    fn variant(&self) -> Result<Option<LinearVariant>> {
+    fn variant(&self) -> Option<LinearVariant> {
         self.linear
-            .as_deref()
-            .map(|s| {
-                LinearVariant::from_name(s).ok_or_else(|| {
-                    Error::Other(format!("--linear must be blocked or tiled, not `{s}`"))
-                })
-            })
-            .transpose()
     }
 
     /// The GPU unless `--backend cpu`; with no adapter, None and a notice on
     /// stderr that the CPU backend runs instead.
     fn gpu_or_notice(&self) -> Option<Backend> {
-        if self.backend == "cpu" {
+        if self.backend == BackendArg::Cpu {
             return None;
         }
         match GpuContext::new(&self.request()) {
@@ -118,9 +109,9 @@ impl DeviceArgs {
     pub(super) fn backends(&self) -> Result<Vec<Backend>> {
         let gpu =
             || -> Result<Backend> { Ok(Backend::Gpu(Arc::new(GpuContext::new(&self.request())?))) };
-        Ok(match self.backend.as_str() {
-            "cpu" => vec![Backend::Cpu],
-            "both" => vec![gpu()?, Backend::Cpu],
+        Ok(match self.backend {
+            BackendArg::Cpu => vec![Backend::Cpu],
+            BackendArg::Both => vec![gpu()?, Backend::Cpu],
             _ => vec![gpu()?],
         })
     }
@@ -128,36 +119,32 @@ impl DeviceArgs {
 
 fn info(device: &DeviceArgs) -> Result<()> {
     let req = device.request();
-    let adapters = context::list_adapters(&req)?;
+    let (adapters, chosen) = context::describe_adapters(&req)?;
     if adapters.is_empty() {
         return Err(Error::Gpu(context::INSTALL_HINT.into()));
     }
-    let chosen = context::choose(&adapters, &req);
     for (i, a) in adapters.iter().enumerate() {
-        let inf = a.get_info();
-        let l = a.limits();
-        let f = a.features();
         let mark = if Some(i) == chosen { "  <- chosen" } else { "" };
-        println!("[{i}] {}{mark}", inf.name);
+        let yes = |b: bool| if b { "yes" } else { "no" };
+        println!("[{i}] {}{mark}", a.name);
         println!(
-            "    backend {:?}, type {:?}, driver {} {}",
-            inf.backend, inf.device_type, inf.driver, inf.driver_info
+            "    backend {}, type {}, driver {}",
+            a.backend, a.device_type, a.driver
         );
         println!(
             "    max storage binding {} MiB, max buffer {} MiB, workgroup memory {} KiB, invocations/workgroup {}, workgroups/dimension {}",
-            l.max_storage_buffer_binding_size >> 20,
-            l.max_buffer_size >> 20,
-            l.max_compute_workgroup_storage_size >> 10,
-            l.max_compute_invocations_per_workgroup,
-            l.max_compute_workgroups_per_dimension
+            a.max_storage_binding >> 20,
+            a.max_buffer >> 20,
+            a.workgroup_memory >> 10,
+            a.invocations_per_workgroup,
+            a.workgroups_per_dimension
         );
-        let has = |x: wgpu::Features| if f.contains(x) { "yes" } else { "no" };
         println!(
             "    f16 {}, subgroups {}, timestamp queries {}; linear kernel: {:?}",
-            has(wgpu::Features::SHADER_F16),
-            has(wgpu::Features::SUBGROUP),
-            has(wgpu::Features::TIMESTAMP_QUERY),
-            LinearVariant::for_adapter(inf.device_type)
+            yes(a.f16),
+            yes(a.subgroups),
+            yes(a.timestamps),
+            a.linear
         );
     }
     if chosen.is_none() {
@@ -177,13 +164,13 @@ fn run_model(
     device: &DeviceArgs,
 ) -> Result<()> {
     if batch == 0 {
-        return Err(Error::Other("--batch must be at least 1".into()));
+        return Err(Error::flag("--batch", "must be at least 1"));
     }
     let model = Model::load(weights)?;
     let file = crate::io::read(inputs)?;
     let mut results = Vec::new();
     for backend in device.backends()? {
-        let mut s = Session::with_variant(&model, &backend, batch, &[], device.variant()?)?;
+        let mut s = Session::with_variant(&model, &backend, batch, &[], device.variant())?;
         let p = s.predict(&file.tensors).map_err(|e| match e {
             Error::Input { name, reason } => Error::Input {
                 name: format!("{name}` in `{}", inputs.display()),
@@ -200,11 +187,7 @@ fn run_model(
         results.push(p.probability);
     }
     if let [gpu, cpu] = &results[..] {
-        let diff = gpu
-            .iter()
-            .zip(cpu)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let diff = max_abs_diff(gpu, cpu);
         eprintln!("largest |gpu - cpu| probability difference: {diff:e}");
     }
     let probs = &results[0];
@@ -297,55 +280,6 @@ fn init(config: &Path, seed: u64, out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The presets shipped in weights/configs/.
-pub const PRESETS: &[(&str, &str)] = &[
-    (
-        "bbox-only",
-        include_str!("../../weights/configs/bbox-only.json"),
-    ),
-    (
-        "nonvisual",
-        include_str!("../../weights/configs/nonvisual.json"),
-    ),
-    (
-        "small-multimodal",
-        include_str!("../../weights/configs/small-multimodal.json"),
-    ),
-    (
-        "spatiotemporal-224",
-        include_str!("../../weights/configs/spatiotemporal-224.json"),
-    ),
-    (
-        "ensemble-3",
-        include_str!("../../weights/configs/ensemble-3.json"),
-    ),
-];
-
-/// Plausible inputs for a model: boxes that drift, frames in [0, 1].
-pub fn synthetic_inputs(model: &Model, samples: usize, seed: u64) -> BTreeMap<String, Tensor> {
-    let mut rng = Rng::new(seed);
-    model
-        .inputs()
-        .into_iter()
-        .map(|(name, shape)| {
-            let mut full = vec![samples];
-            full.extend(&shape);
-            let n: usize = full.iter().product();
-            let visual = shape.len() == 4;
-            let data = (0..n)
-                .map(|_| {
-                    if visual {
-                        rng.unit()
-                    } else {
-                        rng.uniform(20.0)
-                    }
-                })
-                .collect();
-            (name, Tensor::new(full, data))
-        })
-        .collect()
-}
-
 fn bench(batch: usize, device: &DeviceArgs) -> Result<()> {
     let gpu = device.gpu_or_notice();
     if let Some(g) = &gpu {
@@ -363,16 +297,11 @@ fn bench(batch: usize, device: &DeviceArgs) -> Result<()> {
         let c = cpu.predict(&inputs)?;
         let cpu_ms = cpu.last_wall_seconds * 1e3;
         let (gpu_ms, diff) = match &gpu {
-            Some(g) => match Session::with_variant(&model, g, batch, &[], device.variant()?) {
+            Some(g) => match Session::with_variant(&model, g, batch, &[], device.variant()) {
                 Ok(mut s) => {
                     s.predict(&inputs)?; // warm-up
                     let p = s.predict(&inputs)?;
-                    let d = p
-                        .probability
-                        .iter()
-                        .zip(&c.probability)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0f32, f32::max);
+                    let d = max_abs_diff(&p.probability, &c.probability);
                     (
                         format!("{:.2}", s.last_wall_seconds * 1e3),
                         format!("{d:.1e}"),

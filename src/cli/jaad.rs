@@ -5,52 +5,15 @@ use std::io::Write;
 use std::path::Path;
 
 use super::SplitArgs;
-use crate::config::{Config, Feature, SpeedEncoding, Stream};
-use crate::data::sequences::{features, windows, Subset, Window, OBSERVE};
+use crate::backend::{max_abs_diff, Backend};
+use crate::config::{Config, Feature};
+use crate::data::features::{default_specs, model_specs, stream_inputs};
+use crate::data::sequences::{windows, Split, Subset};
 use crate::error::{Error, Result};
 use crate::metrics::evaluate;
 use crate::model::Model;
-use crate::session::{Backend, Session};
+use crate::session::Session;
 use crate::tensor::Tensor;
-
-/// (stream name, features, normalize, speed encoding) of every non-visual input.
-type FeatureSpec = (String, Vec<Feature>, bool, SpeedEncoding);
-
-fn model_features(config: &Config) -> Result<Vec<FeatureSpec>> {
-    let mut out: Vec<FeatureSpec> = Vec::new();
-    for m in config.members() {
-        for s in &m.streams {
-            match s {
-                Stream::NonVisual(n) if !out.iter().any(|o| o.0 == n.name) => {
-                    out.push((n.name.clone(), n.features.clone(), n.normalize, n.speed_encoding))
-                }
-                Stream::NonVisual(_) => {}
-                Stream::Vivit(v) => {
-                    return Err(Error::Other(format!(
-                        "stream `{}` is visual: JAAD's videos are not available here, so only non-visual models can be evaluated",
-                        v.name
-                    )))
-                }
-            }
-        }
-    }
-    Ok(out)
-}
-
-fn stack(ws: &[Window], spec: &FeatureSpec) -> Tensor {
-    let rows: Vec<Vec<f32>> = ws
-        .iter()
-        .map(|w| features(w, &spec.1, spec.2, spec.3))
-        .collect();
-    let steps = if spec.2 { OBSERVE - 1 } else { OBSERVE };
-    let width = rows.first().map_or(0, |r| r.len() / steps);
-    Tensor::new(vec![ws.len(), steps, width], rows.concat())
-}
-
-/// One input tensor per non-visual stream, keyed by stream name.
-fn stream_inputs(ws: &[Window], specs: &[FeatureSpec]) -> BTreeMap<String, Tensor> {
-    specs.iter().map(|s| (s.0.clone(), stack(ws, s))).collect()
-}
 
 /// Where `vitped dataset` takes its feature list from.
 pub enum FeatureSource<'a> {
@@ -60,24 +23,11 @@ pub enum FeatureSource<'a> {
 }
 
 pub fn dataset(data: &SplitArgs, source: FeatureSource, out: &Path) -> Result<()> {
-    let ws = windows(&data.jaad, Subset::parse(&data.subset)?, &data.split)?;
+    let ws = windows(&data.jaad, data.subset, data.split)?;
     let specs = match source {
-        FeatureSource::Weights(p) => model_features(&Model::load(p)?.config)?,
-        FeatureSource::Config(p) => model_features(&Config::from_file(p)?)?,
-        FeatureSource::Default => vec![
-            (
-                "bbox".into(),
-                vec![Feature::Bbox],
-                true,
-                SpeedEncoding::Code,
-            ),
-            (
-                "nonvisual".into(),
-                vec![Feature::Bbox, Feature::Center, Feature::Speed],
-                true,
-                SpeedEncoding::Onehot,
-            ),
-        ],
+        FeatureSource::Weights(p) => model_specs(&Model::load(p)?.config)?,
+        FeatureSource::Config(p) => model_specs(&Config::from_file(p)?)?,
+        FeatureSource::Default => default_specs(),
     };
     let mut t = stream_inputs(&ws, &specs);
     let n = ws.len();
@@ -153,13 +103,13 @@ pub fn eval(
     batch: usize,
     backend: &Backend,
 ) -> Result<()> {
-    let subset = Subset::parse(&data.subset)?;
+    let subset = data.subset;
     let model = Model::load(weights)?;
-    let specs = model_features(&model.config)?;
-    if specs.iter().any(|s| s.1.contains(&Feature::Pose)) {
+    let specs = model_specs(&model.config)?;
+    if specs.iter().any(|s| s.features.contains(&Feature::Pose)) {
         eprintln!("notice: pose features are zeros (JAAD pose data is not available)");
     }
-    let ws = windows(&data.jaad, subset, &data.split)?;
+    let ws = windows(&data.jaad, subset, data.split)?;
     let inputs = stream_inputs(&ws, &specs);
     let mut session = Session::new(&model, backend, batch.max(1), &[])?;
     let probs = predict_with_progress(&mut session, &inputs, ws.len())?;
@@ -188,10 +138,10 @@ pub fn eval(
         );
     } else {
         println!(
-            "{} on jaad_{} {} ({})",
+            "{} on {} {} ({})",
             weights.display(),
-            if subset == Subset::All { "all" } else { "beh" },
-            data.split,
+            subset.name(),
+            data.split.name(),
             backend.name()
         );
         println!("samples {}  positives {}", m.samples, m.positives);
@@ -215,15 +165,16 @@ pub const DEMO_WEIGHTS: &str = concat!(
 pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
     for p in [jaad, weights] {
         if !p.exists() {
-            return Err(Error::Other(format!(
-                "{} does not exist: run the demo from the project's checkout, or pass --jaad and --weights",
-                p.display()
-            )));
+            return Err(Error::Missing {
+                path: p.to_path_buf(),
+                hint: "run the demo from the project's checkout, or pass --jaad and --weights"
+                    .into(),
+            });
         }
     }
     let model = Model::load(weights)?;
-    let specs = model_features(&model.config)?;
-    let ws = windows(jaad, Subset::All, "test")?;
+    let specs = model_specs(&model.config)?;
+    let ws = windows(jaad, Subset::All, Split::Test)?;
     if ws.is_empty() {
         return Err(Error::data(jaad, "no benchmark windows in the test split"));
     }
@@ -264,14 +215,10 @@ pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
         "windows {}  positives {}  accuracy {:.3}  auc {:.3}  balanced_accuracy {:.3}  f1 {:.3}  precision {:.3}  recall {:.3}",
         m.samples, m.positives, m.accuracy, m.auc, m.balanced_accuracy, m.f1, m.precision, m.recall
     );
-    if matches!(backend, Backend::Gpu(_)) {
+    if backend.is_gpu() {
         let mut cpu = Session::new(&model, &Backend::Cpu, ws.len().min(256), &[])?;
         let c = cpu.predict(&inputs)?.probability;
-        let diff = c
-            .iter()
-            .zip(&probs)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let diff = max_abs_diff(&c, &probs);
         println!(
             "GPU {:.1} ms, CPU backend {:.1} ms for all {} windows; max |GPU - CPU| {diff:.1e}",
             seconds * 1e3,

@@ -3,11 +3,12 @@
 mod commands;
 mod jaad;
 
-pub use commands::{synthetic_inputs, PRESETS};
-
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 
 pub use commands::run;
+
+use crate::data::sequences::{Split, Subset};
+use crate::gpu::{LinearVariant, WgpuBackend};
 
 #[derive(Parser)]
 #[command(name = "vitped", version, about = "Run VIT-Ped pedestrian crossing-intention models on GPUs (WGSL) or the CPU", long_about = None)]
@@ -16,19 +17,50 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// Where a command runs its model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    /// Any wgpu adapter (the best one found)
+    Gpu,
+    /// The CPU reference backend (needs no adapter)
+    Cpu,
+    /// The GPU, then the CPU, and the largest difference between them
+    Both,
+    /// A Vulkan adapter only
+    Vulkan,
+    /// A Metal adapter only (macOS)
+    Metal,
+    /// A DirectX 12 adapter only (Windows)
+    Dx12,
+    /// An OpenGL adapter only
+    Gl,
+}
+
+impl BackendArg {
+    /// The one wgpu backend this names, if it names one.
+    pub fn wgpu(self) -> Option<WgpuBackend> {
+        match self {
+            BackendArg::Vulkan => Some(WgpuBackend::Vulkan),
+            BackendArg::Metal => Some(WgpuBackend::Metal),
+            BackendArg::Dx12 => Some(WgpuBackend::Dx12),
+            BackendArg::Gl => Some(WgpuBackend::Gl),
+            BackendArg::Gpu | BackendArg::Cpu | BackendArg::Both => None,
+        }
+    }
+}
+
 /// Adapter selection shared by every command that runs a model.
 #[derive(clap::Args, Clone, Debug)]
 pub struct DeviceArgs {
-    /// gpu (any wgpu adapter), cpu (reference backend), both (run both and
-    /// compare), or a wgpu backend: vulkan, metal, dx12, gl
-    #[arg(long, env = "VITPED_BACKEND", default_value = "gpu")]
-    pub backend: String,
+    /// Where to run
+    #[arg(long, env = "VITPED_BACKEND", value_enum, default_value_t = BackendArg::Gpu)]
+    pub backend: BackendArg,
     /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
     #[arg(long, env = "WGPU_ADAPTER_NAME")]
     pub adapter: Option<String>,
-    /// Linear kernel: blocked (no workgroup memory) or tiled; default by adapter type
-    #[arg(long)]
-    pub linear: Option<String>,
+    /// Linear kernel; default by adapter type (blocked on software adapters, tiled on GPUs)
+    #[arg(long, value_enum)]
+    pub linear: Option<LinearVariant>,
 }
 
 /// Which JAAD windows a command reads.
@@ -38,11 +70,11 @@ pub struct SplitArgs {
     #[arg(long)]
     pub jaad: std::path::PathBuf,
     /// all (jaad_all) or beh (jaad_beh)
-    #[arg(long, default_value = "all")]
-    pub subset: String,
-    /// train, val or test
-    #[arg(long, default_value = "test")]
-    pub split: String,
+    #[arg(long, value_enum, default_value_t = Subset::All)]
+    pub subset: Subset,
+    /// Which split list of split_ids/default/
+    #[arg(long, value_enum, default_value_t = Split::Test)]
+    pub split: Split,
 }
 
 #[derive(Subcommand)]

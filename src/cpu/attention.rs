@@ -3,6 +3,9 @@
 
 use rayon::prelude::*;
 
+use super::{CpuOp, Values};
+use crate::ops::Attention;
+
 /// `qkv [groups, tokens, 3d]` → `y [groups, tokens, d]`.
 pub fn attention(
     qkv: &[f32],
@@ -43,4 +46,11 @@ pub fn attention(
             }
         }
     });
+}
+
+impl CpuOp for Attention {
+    fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+        let qkv = v.get(self.qkv);
+        attention(qkv, y, self.tokens, self.heads, self.head_dim, self.causal);
+    }
 }

@@ -2,8 +2,9 @@
 
 use rayon::prelude::*;
 
-use super::activation::activate;
-use crate::ops::Activation;
+use super::unary::activate;
+use super::{CpuOp, Values};
+use crate::ops::{Activation, Linear};
 
 /// Dot product with eight partial sums, so the compiler can vectorise it.
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
@@ -43,30 +44,17 @@ pub fn linear(
         });
 }
 
-/// The batched form: item b uses `x[b]`, `y[b]` and `w[b]` (or one shared `w`).
-#[allow(clippy::too_many_arguments)]
-pub fn linear_batched(
-    x: &[f32],
-    w: &[f32],
-    bias: Option<&[f32]>,
-    y: &mut [f32],
-    batch: usize,
-    m: usize,
-    k: usize,
-    n: usize,
-    w_shared: bool,
-    act: Activation,
-) {
-    for b in 0..batch {
-        let wb = if w_shared { 0 } else { b * n * k };
+impl CpuOp for Linear {
+    fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+        let bias = self.bias.map(|b| v.get(b));
         linear(
-            &x[b * m * k..(b + 1) * m * k],
-            &w[wb..wb + n * k],
+            v.get(self.x),
+            v.get(self.w),
             bias,
-            &mut y[b * m * n..(b + 1) * m * n],
-            k,
-            n,
-            act,
+            y,
+            self.k,
+            self.n,
+            self.act,
         );
     }
 }

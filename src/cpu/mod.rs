@@ -1,18 +1,53 @@
 //! The CPU backend: reference kernels simple enough to trust by reading
-//! (rows in parallel with rayon), and a plan that runs a graph with them.
+//! (rows in parallel with rayon), one file per op, and a plan that runs a
+//! graph with them.
 
-pub mod activation;
+pub mod add;
+pub mod add_positions;
 pub mod attention;
-pub mod embed;
+pub mod concat;
+pub mod feature_tokens;
+pub mod layer_norm;
 pub mod linear;
-pub mod lstm;
-pub mod norm;
-pub mod pool;
+pub mod lstm_recurrent;
+pub mod mean_pool;
+pub mod patchify;
+pub mod unary;
 
 use std::collections::BTreeMap;
 
+use crate::backend::{Plan, RunStats};
+use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
-use crate::ops::{Op, ValueId};
+use crate::ops::*;
+
+/// What each op implements on the CPU: its output from the values it reads.
+pub trait CpuOp {
+    /// Writes the op's output into `y` (already sized, see `OpInfo::output`).
+    fn run_cpu(&self, v: &Values, y: &mut [f32]);
+}
+
+macro_rules! cpu_dispatch {
+    ($($variant:ident($ty:ident)),* $(,)?) => {
+        impl CpuOp for Op {
+            fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+                match self { $(Op::$variant(o) => o.run_cpu(v, y)),* }
+            }
+        }
+    };
+}
+crate::for_each_op!(cpu_dispatch);
+
+/// Read access to a plan's values while one op runs.
+pub struct Values<'a> {
+    plan: &'a CpuPlan,
+}
+
+impl Values<'_> {
+    pub fn get(&self, id: ValueId) -> &[f32] {
+        self.plan.get(id)
+    }
+}
 
 /// A graph made ready for the CPU: every intermediate has a slot, allocated once.
 pub struct CpuPlan {
@@ -20,11 +55,13 @@ pub struct CpuPlan {
     slot_of: Vec<Option<usize>>,
     slots: Vec<Vec<f32>>,
     inputs: BTreeMap<ValueId, Vec<f32>>,
+    reads: Vec<ValueId>,
 }
 
 impl CpuPlan {
-    pub fn new(graph: &Graph, keep: &[ValueId]) -> Self {
-        let alloc = graph.allocate(keep);
+    /// Plans `graph`; `reads` are the values `read` may return after a run.
+    pub fn new(graph: &Graph, reads: &[ValueId]) -> Self {
+        let alloc = graph.allocate(reads);
         let slots = alloc.slot_len.iter().map(|&n| vec![0.0; n]).collect();
         let inputs = graph
             .inputs
@@ -36,23 +73,8 @@ impl CpuPlan {
             slot_of: alloc.slot_of,
             slots,
             inputs,
+            reads: reads.to_vec(),
         }
-    }
-
-    pub fn graph(&self) -> &Graph {
-        &self.graph
-    }
-
-    /// Copies an input in; the caller has checked its length.
-    pub fn write_input(&mut self, id: ValueId, data: &[f32]) {
-        self.inputs
-            .get_mut(&id)
-            .expect("not an input")
-            .copy_from_slice(data);
-    }
-
-    pub fn read(&self, id: ValueId) -> Vec<f32> {
-        self.get(id).to_vec()
     }
 
     fn get(&self, id: ValueId) -> &[f32] {
@@ -63,112 +85,49 @@ impl CpuPlan {
             ValueKind::Temp => &self.slots[self.slot_of[id].expect("unallocated value")][..len],
         }
     }
+}
 
-    pub fn run(&mut self) {
+impl Plan for CpuPlan {
+    fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
+        let name = &self.graph.values.get(id).map_or("?", |v| v.name.as_str());
+        let Some(buf) = self.inputs.get_mut(&id) else {
+            return Err(Error::Plan(format!(
+                "value {id} (`{name}`) is not an input"
+            )));
+        };
+        if buf.len() != data.len() {
+            return Err(Error::input(
+                *name,
+                format!(
+                    "the plan holds {} values, {} were given",
+                    buf.len(),
+                    data.len()
+                ),
+            ));
+        }
+        buf.copy_from_slice(data);
+        Ok(())
+    }
+
+    fn run(&mut self) -> Result<RunStats> {
         for i in 0..self.graph.ops.len() {
-            let op = &self.graph.ops[i];
-            let y_id = op.output();
+            let y_id = self.graph.ops[i].output_id();
             let slot = self.slot_of[y_id].expect("op output must be an intermediate");
             let len = self.graph.values[y_id].len();
             // The output slot never holds an input of the same op (see Graph::allocate).
             let mut out = std::mem::take(&mut self.slots[slot]);
-            self.run_op(op, &mut out[..len]);
+            self.graph.ops[i].run_cpu(&Values { plan: self }, &mut out[..len]);
             self.slots[slot] = out;
         }
+        Ok(RunStats::default())
     }
 
-    fn run_op(&self, op: &Op, y: &mut [f32]) {
-        match *op {
-            Op::Linear {
-                x,
-                w,
-                bias,
-                batch,
-                m,
-                k,
-                n,
-                w_shared,
-                act,
-                ..
-            } => linear::linear_batched(
-                self.get(x),
-                self.get(w),
-                bias.map(|b| self.get(b)),
-                y,
-                batch,
-                m,
-                k,
-                n,
-                w_shared,
-                act,
-            ),
-            Op::Attention {
-                qkv,
-                tokens,
-                heads,
-                head_dim,
-                causal,
-                ..
-            } => attention::attention(self.get(qkv), y, tokens, heads, head_dim, causal),
-            Op::LayerNorm {
-                x,
-                gamma,
-                beta,
-                width,
-                eps,
-                ..
-            } => norm::layernorm(self.get(x), self.get(gamma), self.get(beta), y, width, eps),
-            Op::Gelu { x, tanh, .. } => activation::gelu(self.get(x), y, tanh),
-            Op::Add { a, b, .. } => activation::add(self.get(a), self.get(b), y),
-            Op::Sigmoid { x, .. } => activation::sigmoid_all(self.get(x), y),
-            Op::AddPositions {
-                x,
-                table,
-                tokens,
-                width,
-                ..
-            } => embed::add_positions(self.get(x), table.map(|t| self.get(t)), y, tokens, width),
-            Op::Patchify {
-                x,
-                batch,
-                frames,
-                height,
-                width,
-                tubelet,
-                ..
-            } => embed::patchify(self.get(x), y, batch, [frames, height, width], tubelet),
-            Op::FeatureTokens {
-                x,
-                w,
-                b,
-                features,
-                width,
-                ..
-            } => embed::feature_tokens(self.get(x), self.get(w), self.get(b), y, features, width),
-            Op::MeanPool {
-                x,
-                tokens,
-                width,
-                skip_first,
-                ..
-            } => pool::mean_pool(self.get(x), y, tokens, width, skip_first),
-            Op::Concat {
-                ref parts,
-                groups,
-                out_width,
-                ..
-            } => {
-                for p in parts {
-                    pool::copy_part(self.get(p.src), p, y, groups, out_width);
-                }
-            }
-            Op::LstmRecurrent {
-                xproj,
-                w_hh,
-                steps,
-                hidden,
-                ..
-            } => lstm::lstm_recurrent(self.get(xproj), self.get(w_hh), y, steps, hidden),
+    fn read(&self, id: ValueId) -> Result<&[f32]> {
+        if !self.reads.contains(&id) {
+            return Err(Error::Plan(format!(
+                "value {id} was not planned for reading"
+            )));
         }
+        Ok(self.get(id))
     }
 }

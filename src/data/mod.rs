@@ -1,4 +1,6 @@
-//! Data: the JAAD reader and the benchmark's sequences and features.
+//! Data: the JAAD reader, the benchmark's sequences, and the features that
+//! turn them into model inputs.
 
+pub mod features;
 pub mod jaad;
 pub mod sequences;

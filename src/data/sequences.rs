@@ -5,7 +5,7 @@ use std::path::Path;
 
 use super::jaad::{read_video, split, Video};
 use crate::config::{Feature, SpeedEncoding};
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 pub const OBSERVE: usize = 16;
 pub const TTE_MIN: usize = 30;
@@ -13,20 +13,39 @@ pub const TTE_MAX: usize = 60;
 /// int((1 - 0.8) · 16)
 pub const STEP: usize = 3;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// JAAD.md's two benchmark subsets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Subset {
+    /// jaad_all: every pedestrian track.
     All,
+    /// jaad_beh: tracks with behaviour annotations (ids ending in `b`).
     Beh,
 }
 
 impl Subset {
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "all" => Ok(Subset::All),
-            "beh" => Ok(Subset::Beh),
-            _ => Err(Error::Other(format!(
-                "--subset must be all or beh, not `{s}`"
-            ))),
+    pub fn name(self) -> &'static str {
+        match self {
+            Subset::All => "jaad_all",
+            Subset::Beh => "jaad_beh",
+        }
+    }
+}
+
+/// The default split lists of `split_ids/default/`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Split {
+    Train,
+    Val,
+    Test,
+}
+
+impl Split {
+    /// The list's file stem.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
         }
     }
 }
@@ -116,9 +135,9 @@ pub fn video_windows(v: &Video, subset: Subset) -> Vec<Window> {
 }
 
 /// The windows of a split (`split_ids/default/{split}.txt`), videos in list order.
-pub fn windows(jaad: &Path, subset: Subset, split_name: &str) -> Result<Vec<Window>> {
+pub fn windows(jaad: &Path, subset: Subset, which: Split) -> Result<Vec<Window>> {
     let mut out = Vec::new();
-    for name in split(jaad, "default", split_name)? {
+    for name in split(jaad, "default", which.name())? {
         out.extend(video_windows(&read_video(jaad, &name)?, subset));
     }
     Ok(out)

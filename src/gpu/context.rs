@@ -9,21 +9,67 @@ pub const INSTALL_HINT: &str = "no GPU adapter found. Install a Vulkan driver (o
 `apt-get install mesa-vulkan-drivers libvulkan1` gives the lavapipe software adapter), \
 or run with `--backend cpu`, which needs no GPU";
 
+/// A wgpu backend a user may name (`--backend vulkan`, ...).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WgpuBackend {
+    Vulkan,
+    Metal,
+    Dx12,
+    Gl,
+}
+
+impl WgpuBackend {
+    fn bits(self) -> wgpu::Backends {
+        match self {
+            WgpuBackend::Vulkan => wgpu::Backends::VULKAN,
+            WgpuBackend::Metal => wgpu::Backends::METAL,
+            WgpuBackend::Dx12 => wgpu::Backends::DX12,
+            WgpuBackend::Gl => wgpu::Backends::GL,
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s.to_ascii_lowercase().as_str() {
+            "vulkan" => WgpuBackend::Vulkan,
+            "metal" => WgpuBackend::Metal,
+            "dx12" => WgpuBackend::Dx12,
+            "gl" => WgpuBackend::Gl,
+            _ => return None,
+        })
+    }
+
+    /// Whether wgpu was built with this backend for this platform.
+    fn compiled_in(self) -> bool {
+        match self {
+            WgpuBackend::Vulkan | WgpuBackend::Gl => cfg!(any(
+                target_os = "linux",
+                target_os = "windows",
+                target_os = "android",
+                target_os = "freebsd"
+            )),
+            WgpuBackend::Metal => cfg!(any(target_os = "macos", target_os = "ios")),
+            WgpuBackend::Dx12 => cfg!(target_os = "windows"),
+        }
+    }
+}
+
 /// How the user asked for an adapter: `--backend` / `VITPED_BACKEND` and
 /// `--adapter` / `WGPU_ADAPTER_NAME`.
 #[derive(Clone, Debug, Default)]
 pub struct AdapterRequest {
-    pub backend: Option<String>,
+    /// One wgpu backend only; None tries them all.
+    pub backend: Option<WgpuBackend>,
     pub name: Option<String>,
 }
 
 impl AdapterRequest {
-    /// Fills unset fields from the environment.
+    /// Fills unset fields from the environment (`VITPED_BACKEND` names a
+    /// wgpu backend; `gpu`, `cpu` and `both` leave the choice open).
     pub fn with_env(mut self) -> Self {
         if self.backend.is_none() {
             self.backend = std::env::var("VITPED_BACKEND")
                 .ok()
-                .filter(|s| !s.is_empty());
+                .and_then(|s| WgpuBackend::parse(&s));
         }
         if self.name.is_none() {
             self.name = std::env::var("WGPU_ADAPTER_NAME")
@@ -34,19 +80,30 @@ impl AdapterRequest {
     }
 
     fn backends(&self) -> Result<wgpu::Backends> {
-        Ok(match self.backend.as_deref().map(str::to_ascii_lowercase).as_deref() {
-            None | Some("gpu") | Some("auto") => wgpu::Backends::all(),
-            Some("vulkan") => wgpu::Backends::VULKAN,
-            Some("metal") => wgpu::Backends::METAL,
-            Some("dx12") => wgpu::Backends::DX12,
-            Some("gl") => wgpu::Backends::GL,
-            Some(other) => {
-                return Err(Error::Gpu(format!(
-                    "unknown backend `{other}`: expected vulkan, metal, dx12 or gl (or cpu for the CPU backend)"
-                )))
-            }
-        })
+        match self.backend {
+            None => Ok(wgpu::Backends::all()),
+            Some(b) if !b.compiled_in() => Err(Error::Gpu(format!(
+                "the {b:?} backend does not exist on this platform ({}); use vulkan or gl here, or --backend cpu",
+                std::env::consts::OS
+            ))),
+            Some(b) => Ok(b.bits()),
+        }
     }
+}
+
+/// Mesa's device-select Vulkan layer asks Wayland for a display and prints
+/// "XDG_RUNTIME_DIR is invalid" on headless machines; vitped orders the
+/// adapters itself, so the layer has nothing to add. Done once, before the
+/// first instance loads the Vulkan layers.
+fn quiet_headless_mesa() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("XDG_RUNTIME_DIR").is_none()
+            && std::env::var_os("NODEVICE_SELECT").is_none()
+        {
+            std::env::set_var("NODEVICE_SELECT", "1");
+        }
+    });
 }
 
 /// Preference order: discrete, integrated, virtual, software, other.
@@ -63,6 +120,7 @@ fn rank(t: wgpu::DeviceType) -> u8 {
 /// An instance of just `backends` (and of those `WGPU_BACKEND` allows):
 /// opening GL when it is not wanted costs time and prints EGL noise.
 fn new_instance(backends: wgpu::Backends) -> wgpu::Instance {
+    quiet_headless_mesa();
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
     desc.backends &= backends;
     wgpu::Instance::new(desc)
@@ -92,7 +150,7 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
-    pub kernels: super::kernels::KernelCache,
+    pub pipelines: super::pipelines::PipelineCache,
     /// Validation errors that escaped an error scope, reported by the next call.
     pub(crate) lost: Arc<Mutex<Option<String>>>,
 }
@@ -148,7 +206,7 @@ impl GpuContext {
             queue,
             info,
             limits,
-            kernels: Default::default(),
+            pipelines: Default::default(),
             lost,
         })
     }
@@ -171,4 +229,53 @@ impl GpuContext {
             self.info.name, self.info.backend, self.info.device_type
         )
     }
+}
+
+/// What `vitped info` shows of one adapter.
+#[derive(Clone, Debug)]
+pub struct AdapterInfo {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub max_storage_binding: u64,
+    pub max_buffer: u64,
+    pub workgroup_memory: u32,
+    pub invocations_per_workgroup: u32,
+    pub workgroups_per_dimension: u32,
+    pub f16: bool,
+    pub subgroups: bool,
+    pub timestamps: bool,
+    pub linear: super::LinearVariant,
+}
+
+/// Every adapter the request can see, best first, and the index of the one
+/// it would choose.
+pub fn describe_adapters(req: &AdapterRequest) -> Result<(Vec<AdapterInfo>, Option<usize>)> {
+    let adapters = list_adapters(req)?;
+    let chosen = choose(&adapters, req);
+    let infos = adapters
+        .iter()
+        .map(|a| {
+            let i = a.get_info();
+            let l = a.limits();
+            let f = a.features();
+            AdapterInfo {
+                name: i.name.clone(),
+                backend: format!("{:?}", i.backend),
+                device_type: format!("{:?}", i.device_type),
+                driver: format!("{} {}", i.driver, i.driver_info),
+                max_storage_binding: l.max_storage_buffer_binding_size,
+                max_buffer: l.max_buffer_size,
+                workgroup_memory: l.max_compute_workgroup_storage_size,
+                invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+                workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+                f16: f.contains(wgpu::Features::SHADER_F16),
+                subgroups: f.contains(wgpu::Features::SUBGROUP),
+                timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),
+                linear: super::LinearVariant::for_adapter(i.device_type),
+            }
+        })
+        .collect();
+    Ok((infos, chosen))
 }

@@ -1,10 +1,13 @@
-//! The GPU backend: adapter choice, the WGSL kernel cache, and plans that run
+//! The GPU backend: adapter choice, the kernels of every op (Rust side in
+//! `kernels/`, WGSL in `shaders/`), compiled pipelines, and plans that run
 //! a graph with one queue submission per batch.
 
 pub mod context;
+pub mod kernel;
 pub mod kernels;
+pub mod pipelines;
 pub mod plan;
 
-pub use context::{AdapterRequest, GpuContext, INSTALL_HINT};
+pub use context::{AdapterInfo, AdapterRequest, GpuContext, WgpuBackend, INSTALL_HINT};
 pub use kernels::LinearVariant;
-pub use plan::{GpuPlan, GpuRun};
+pub use plan::GpuPlan;

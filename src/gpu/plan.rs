@@ -1,19 +1,24 @@
-//! A graph made executable on a device: every buffer, uniform, bind group and
-//! pipeline is created here, once. A run writes the inputs, encodes one
-//! compute pass, submits once and reads the requested values back.
+//! A graph made executable on a device: every buffer, the one uniform buffer
+//! holding all dispatches' parameters, every bind group and pipeline are
+//! created here, once. A run writes the inputs, encodes one compute pass,
+//! submits once and reads the requested values back.
 
+use std::num::NonZeroU64;
 use std::sync::Arc;
 
 use wgpu::util::DeviceExt;
 
 use super::context::GpuContext;
-use super::kernels::{Kernel, LinearVariant};
+use super::kernel::{Binding, Launch, Target};
+use super::kernels::{self, LinearVariant};
+use super::pipelines::Pipeline;
+use crate::backend::{Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
-use crate::ops::{Op, ValueId};
+use crate::ops::{OpInfo, ValueId};
 
 struct Dispatch {
-    kernel: Arc<Kernel>,
+    pipeline: Arc<Pipeline>,
     bind_group: wgpu::BindGroup,
     groups: [u32; 3],
 }
@@ -22,34 +27,21 @@ pub struct GpuPlan {
     ctx: Arc<GpuContext>,
     /// The buffer holding each value (slots are shared between dead values).
     buffer_of: Vec<Option<Arc<wgpu::Buffer>>>,
+    names: Vec<String>,
     inputs: Vec<(ValueId, usize)>,
     dispatches: Vec<Dispatch>,
+    /// (value, offset in the staging buffer, length) of every value read back.
     reads: Vec<(ValueId, usize, usize)>,
+    /// The values of the last run, in the order of `reads`.
+    results: Vec<Vec<f32>>,
     staging: wgpu::Buffer,
     timestamps: Option<(wgpu::QuerySet, wgpu::Buffer, u64)>,
-    pub linear_variant: LinearVariant,
-}
-
-/// What one run gives back.
-pub struct GpuRun {
-    /// The requested values, in the order they were asked for.
-    pub values: Vec<Vec<f32>>,
-    /// Time the compute pass took on the device, where timestamps are supported.
-    pub kernel_seconds: Option<f64>,
 }
 
 /// Storage buffers are at least 16 bytes and a multiple of 16, so that any
 /// kernel may view them as `array<vec4<f32>>`.
 fn padded_bytes(len: usize) -> u64 {
     ((len * 4).max(16).div_ceil(16) * 16) as u64
-}
-
-/// A 1-D grid of 64-wide workgroups covering `len` items, folded into two
-/// dimensions past the per-dimension limit (kernels use `num_workgroups`).
-fn grid_1d(len: usize, max_dim: u32) -> [u32; 3] {
-    let wgs = len.div_ceil(64).max(1) as u64;
-    let x = wgs.min(max_dim as u64);
-    [x as u32, wgs.div_ceil(x) as u32, 1]
 }
 
 impl GpuPlan {
@@ -62,7 +54,7 @@ impl GpuPlan {
         let device = &ctx.device;
         let max_binding = ctx.limits.max_storage_buffer_binding_size;
         for v in &graph.values {
-            let bytes = (v.len() * 4) as u64;
+            let bytes = (v.len() as u64).saturating_mul(4);
             if bytes > max_binding {
                 return Err(Error::Plan(format!(
                     "tensor `{}` {} needs {} MiB, more than this adapter's largest storage binding ({} MiB); \
@@ -74,66 +66,69 @@ impl GpuPlan {
                 )));
             }
         }
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let alloc = graph.allocate(reads);
-        let storage = wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::COPY_SRC
-            | wgpu::BufferUsages::COPY_DST;
-        let slots: Vec<Arc<wgpu::Buffer>> = alloc
-            .slot_len
-            .iter()
-            .enumerate()
-            .map(|(i, &len)| {
-                Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(&format!("slot {i}")),
-                    size: padded_bytes(len),
-                    usage: storage,
-                    mapped_at_creation: false,
-                }))
-            })
-            .collect();
-        let mut buffer_of = vec![None; graph.values.len()];
-        let mut inputs = Vec::new();
-        for (id, v) in graph.values.iter().enumerate() {
-            buffer_of[id] = match &v.kind {
-                ValueKind::Temp => alloc.slot_of[id].map(|s| slots[s].clone()),
-                ValueKind::Input => {
-                    inputs.push((id, v.len()));
-                    Some(Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
-                        label: Some(&v.name),
-                        size: padded_bytes(v.len()),
-                        usage: storage,
-                        mapped_at_creation: false,
-                    })))
+        let target = Target {
+            variant: variant.unwrap_or_else(|| LinearVariant::for_adapter(ctx.info.device_type)),
+            software: ctx.is_software(),
+            max_workgroups_per_dim: ctx.limits.max_compute_workgroups_per_dimension,
+        };
+        let mut launches = Vec::new();
+        for op in &graph.ops {
+            for l in kernels::launches(op, &target)? {
+                let max = target.max_workgroups_per_dim;
+                if l.groups.iter().any(|&g| g > max) {
+                    return Err(Error::Plan(format!(
+                        "op `{}` needs {:?} workgroups of kernel `{}`, over this adapter's {max} per dimension",
+                        op.name(),
+                        l.groups,
+                        l.kernel.name
+                    )));
                 }
-                ValueKind::Const(data) => {
-                    let mut bytes = bytemuck::cast_slice::<f32, u8>(data).to_vec();
-                    bytes.resize(padded_bytes(data.len()) as usize, 0);
-                    Some(Arc::new(device.create_buffer_init(
-                        &wgpu::util::BufferInitDescriptor {
-                            label: Some(&v.name),
-                            contents: &bytes,
-                            usage: storage,
-                        },
-                    )))
-                }
-            };
+                launches.push(l);
+            }
         }
-        let zeros = Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("no bias"),
+
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let buffer_of = Self::value_buffers(ctx, graph, reads);
+        let zeros = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("zeros"),
             size: 16,
             usage: wgpu::BufferUsages::STORAGE,
             mapped_at_creation: false,
-        }));
-        let variant = variant.unwrap_or_else(|| LinearVariant::for_adapter(ctx.info.device_type));
-        let builder = DispatchBuilder {
-            ctx,
-            buffer_of: &buffer_of,
-            zeros,
-        };
-        let mut dispatches = Vec::new();
-        for op in &graph.ops {
-            dispatches.extend(builder.op(op, variant)?);
+        });
+        let (uniform, offsets) = Self::uniforms(ctx, &launches);
+        let mut dispatches = Vec::with_capacity(launches.len());
+        for (l, &(offset, size)) in launches.iter().zip(&offsets) {
+            let pipeline = ctx.pipelines.get(device, l.kernel, &l.constants)?;
+            let mut entries = vec![wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &uniform,
+                    offset,
+                    size: NonZeroU64::new(size),
+                }),
+            }];
+            for (i, b) in l.bindings.iter().enumerate() {
+                let buffer = match *b {
+                    Binding::Value(id) => buffer_of[id]
+                        .as_deref()
+                        .ok_or_else(|| Error::Plan(format!("value {id} has no buffer")))?,
+                    Binding::Zeros => &zeros,
+                };
+                entries.push(wgpu::BindGroupEntry {
+                    binding: i as u32 + 1,
+                    resource: buffer.as_entire_binding(),
+                });
+            }
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(l.kernel.name),
+                layout: &pipeline.layout,
+                entries: &entries,
+            });
+            dispatches.push(Dispatch {
+                pipeline,
+                bind_group,
+                groups: l.groups,
+            });
         }
 
         let mut offset = 0usize;
@@ -146,8 +141,7 @@ impl GpuPlan {
                 (id, at, len)
             })
             .collect();
-        let timestamps = ctx
-            .device
+        let timestamps = device
             .features()
             .contains(wgpu::Features::TIMESTAMP_QUERY)
             .then(|| {
@@ -179,34 +173,113 @@ impl GpuPlan {
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("planning failed: {e}")));
         }
+        let inputs = graph
+            .inputs
+            .iter()
+            .map(|&(_, id)| (id, graph.values[id].len()))
+            .collect();
         Ok(GpuPlan {
             ctx: ctx.clone(),
             buffer_of,
+            names: graph.values.iter().map(|v| v.name.clone()).collect(),
             inputs,
             dispatches,
+            results: vec![Vec::new(); reads.len()],
             reads,
             staging,
             timestamps,
-            linear_variant: variant,
         })
     }
 
-    /// Queues an input's data for the next run; the caller has checked its length.
-    pub fn write_input(&self, id: ValueId, data: &[f32]) {
-        debug_assert!(self
-            .inputs
+    /// One buffer per input and constant, and the shared slots of the intermediates.
+    fn value_buffers(
+        ctx: &GpuContext,
+        graph: &Graph,
+        reads: &[ValueId],
+    ) -> Vec<Option<Arc<wgpu::Buffer>>> {
+        let device = &ctx.device;
+        let alloc = graph.allocate(reads);
+        let storage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST;
+        let slots: Vec<Arc<wgpu::Buffer>> = alloc
+            .slot_len
             .iter()
-            .any(|&(i, len)| i == id && len == data.len()));
-        let buf = self.buffer_of[id].as_ref().expect("input buffer");
-        self.ctx
-            .queue
-            .write_buffer(buf, 0, bytemuck::cast_slice(data));
+            .enumerate()
+            .map(|(i, &len)| {
+                Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("slot {i}")),
+                    size: padded_bytes(len),
+                    usage: storage,
+                    mapped_at_creation: false,
+                }))
+            })
+            .collect();
+        graph
+            .values
+            .iter()
+            .enumerate()
+            .map(|(id, v)| match &v.kind {
+                ValueKind::Temp => alloc.slot_of[id].map(|s| slots[s].clone()),
+                ValueKind::Input => Some(Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&v.name),
+                    size: padded_bytes(v.len()),
+                    usage: storage,
+                    mapped_at_creation: false,
+                }))),
+                ValueKind::Const(data) => {
+                    let mut bytes = bytemuck::cast_slice::<f32, u8>(data).to_vec();
+                    bytes.resize(padded_bytes(data.len()) as usize, 0);
+                    Some(Arc::new(device.create_buffer_init(
+                        &wgpu::util::BufferInitDescriptor {
+                            label: Some(&v.name),
+                            contents: &bytes,
+                            usage: storage,
+                        },
+                    )))
+                }
+            })
+            .collect()
     }
 
-    /// One submission: every dispatch in one compute pass, then the readback copies.
-    pub fn run(&self) -> Result<GpuRun> {
-        let ctx = &self.ctx;
-        let mut enc = ctx
+    /// Every launch's parameters in one uniform buffer, each at an offset the
+    /// adapter accepts; returns the buffer and each launch's (offset, size).
+    fn uniforms(ctx: &GpuContext, launches: &[Launch]) -> (wgpu::Buffer, Vec<(u64, u64)>) {
+        let align = ctx.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
+        let mut bytes = Vec::new();
+        let mut offsets = Vec::with_capacity(launches.len());
+        for l in launches {
+            let at = bytes.len().div_ceil(align) * align;
+            let size = l.params.len().max(4).div_ceil(16) * 16;
+            bytes.resize(at, 0);
+            bytes.extend_from_slice(&l.params);
+            bytes.resize(at + size, 0);
+            offsets.push((at as u64, size as u64));
+        }
+        bytes.resize(bytes.len().max(16), 0);
+        let buffer = ctx
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("params"),
+                contents: &bytes,
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
+        (buffer, offsets)
+    }
+
+    /// Seconds of the last compute pass from the timestamps in `view`.
+    fn pass_seconds(&self, view: &[u8]) -> Option<f64> {
+        let (_, _, at) = self.timestamps.as_ref()?;
+        let at = *at as usize;
+        let t0 = u64::from_le_bytes(view[at..at + 8].try_into().ok()?);
+        let t1 = u64::from_le_bytes(view[at + 8..at + 16].try_into().ok()?);
+        let period = self.ctx.queue.get_timestamp_period() as f64;
+        Some(t1.saturating_sub(t0) as f64 * period * 1e-9)
+    }
+
+    fn encode(&self) -> wgpu::CommandBuffer {
+        let mut enc = self
+            .ctx
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("inference"),
@@ -225,28 +298,60 @@ impl GpuPlan {
                 timestamp_writes,
             });
             for d in &self.dispatches {
-                pass.set_pipeline(&d.kernel.pipeline);
+                pass.set_pipeline(&d.pipeline.pipeline);
                 pass.set_bind_group(0, &d.bind_group, &[]);
                 pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
             }
         }
         for &(id, at, len) in &self.reads {
-            let buf = self.buffer_of[id]
-                .as_ref()
-                .expect("read of an unallocated value");
-            enc.copy_buffer_to_buffer(
-                buf,
-                0,
-                &self.staging,
-                (at * 4) as u64,
-                Some((len * 4) as u64),
-            );
+            if let Some(buf) = &self.buffer_of[id] {
+                enc.copy_buffer_to_buffer(
+                    buf,
+                    0,
+                    &self.staging,
+                    (at * 4) as u64,
+                    Some((len * 4) as u64),
+                );
+            }
         }
         if let Some((set, resolve, at)) = &self.timestamps {
             enc.resolve_query_set(set, 0..2, resolve, 0);
             enc.copy_buffer_to_buffer(resolve, 0, &self.staging, *at, Some(16));
         }
-        let index = ctx.queue.submit([enc.finish()]);
+        enc.finish()
+    }
+
+    /// How many dispatches one run encodes.
+    pub fn dispatch_count(&self) -> usize {
+        self.dispatches.len()
+    }
+}
+
+impl Plan for GpuPlan {
+    fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
+        let name = self.names.get(id).map_or("?", String::as_str);
+        let Some(&(_, len)) = self.inputs.iter().find(|(i, _)| *i == id) else {
+            return Err(Error::Plan(format!(
+                "value {id} (`{name}`) is not an input"
+            )));
+        };
+        if len != data.len() {
+            return Err(Error::input(
+                name,
+                format!("the plan holds {len} values, {} were given", data.len()),
+            ));
+        }
+        let buf = self.buffer_of[id].as_ref().expect("inputs have buffers");
+        self.ctx
+            .queue
+            .write_buffer(buf, 0, bytemuck::cast_slice(data));
+        Ok(())
+    }
+
+    /// One submission: every dispatch in one compute pass, then the readback copies.
+    fn run(&mut self) -> Result<RunStats> {
+        let ctx = self.ctx.clone();
+        let index = ctx.queue.submit([self.encode()]);
         let slice = self.staging.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -262,393 +367,27 @@ impl GpuPlan {
         rx.recv()
             .map_err(|_| Error::Gpu("readback was dropped".into()))?
             .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
-        let (values, kernel_seconds) = {
+        let kernel_seconds = {
             let view = slice
                 .get_mapped_range()
                 .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
-            let values = self
-                .reads
-                .iter()
-                .map(|&(_, at, len)| {
-                    bytemuck::cast_slice::<u8, f32>(&view[at * 4..(at + len) * 4]).to_vec()
-                })
-                .collect();
-            let seconds = self.timestamps.as_ref().map(|(_, _, at)| {
-                let at = *at as usize;
-                let t: [u64; 2] = [
-                    u64::from_le_bytes(view[at..at + 8].try_into().unwrap()),
-                    u64::from_le_bytes(view[at + 8..at + 16].try_into().unwrap()),
-                ];
-                t[1].saturating_sub(t[0]) as f64 * ctx.queue.get_timestamp_period() as f64 * 1e-9
-            });
-            (values, seconds)
+            for (out, &(_, at, len)) in self.results.iter_mut().zip(&self.reads) {
+                out.clear();
+                out.extend_from_slice(bytemuck::cast_slice::<u8, f32>(
+                    &view[at * 4..(at + len) * 4],
+                ));
+            }
+            self.pass_seconds(&view)
         };
         self.staging.unmap();
-        Ok(GpuRun {
-            values,
-            kernel_seconds,
-        })
-    }
-}
-
-/// Turns ops into dispatches: picks the kernel, writes its uniform, binds its buffers.
-struct DispatchBuilder<'a> {
-    ctx: &'a GpuContext,
-    buffer_of: &'a [Option<Arc<wgpu::Buffer>>],
-    zeros: Arc<wgpu::Buffer>,
-}
-
-/// A uniform's words: u32 fields, f32 fields as their bits.
-fn word(x: usize) -> u32 {
-    x as u32
-}
-
-/// The `mode` of shaders/elementwise.wgsl.
-#[derive(Clone, Copy)]
-enum Elementwise {
-    GeluErf = 0,
-    GeluTanh = 1,
-    Sigmoid = 2,
-    Add = 3,
-}
-
-impl DispatchBuilder<'_> {
-    fn buf(&self, id: ValueId) -> &wgpu::Buffer {
-        self.buffer_of[id].as_ref().expect("value without a buffer")
+        Ok(RunStats { kernel_seconds })
     }
 
-    /// `y = mode(a)`, or `y = a + b` for `Add` (unary modes ignore `b`).
-    fn elementwise(
-        &self,
-        mode: Elementwise,
-        a: ValueId,
-        b: ValueId,
-        y: ValueId,
-        len: usize,
-    ) -> Result<Dispatch> {
-        let max_dim = self.ctx.limits.max_compute_workgroups_per_dimension;
-        let bufs = [self.buf(a), self.buf(b), self.buf(y)];
-        self.push(
-            "elementwise",
-            &[word(len), mode as u32],
-            &bufs,
-            grid_1d(len, max_dim),
-        )
-    }
-
-    fn push(
-        &self,
-        kernel: &str,
-        params: &[u32],
-        bufs: &[&wgpu::Buffer],
-        groups: [u32; 3],
-    ) -> Result<Dispatch> {
-        let max = self.ctx.limits.max_compute_workgroups_per_dimension;
-        if groups.iter().any(|&g| g > max) {
-            return Err(Error::Plan(format!(
-                "kernel `{kernel}` needs {groups:?} workgroups, over this adapter's {max} per dimension"
-            )));
-        }
-        let device = &self.ctx.device;
-        let kernel = self.ctx.kernels.get(device, kernel)?;
-        let mut words = params.to_vec();
-        words.resize(params.len().div_ceil(4).max(1) * 4, 0);
-        let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("params"),
-            contents: bytemuck::cast_slice(&words),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
-        let mut entries = vec![wgpu::BindGroupEntry {
-            binding: 0,
-            resource: uniform.as_entire_binding(),
-        }];
-        for (i, b) in bufs.iter().enumerate() {
-            entries.push(wgpu::BindGroupEntry {
-                binding: i as u32 + 1,
-                resource: b.as_entire_binding(),
-            });
-        }
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &kernel.layout,
-            entries: &entries,
-        });
-        Ok(Dispatch {
-            kernel,
-            bind_group,
-            groups,
-        })
-    }
-
-    /// lavapipe (Mesa's llvmpipe) stops any invocation after 65535 loop
-    /// iterations in total, silently: refuse plans that would cross it there.
-    fn check_loop_budget(&self, kernel: &str, trips: usize, hint: &str) -> Result<()> {
-        const SOFTWARE_LOOP_LIMIT: usize = 65_535;
-        if self.ctx.is_software() && trips >= SOFTWARE_LOOP_LIMIT {
-            return Err(Error::Plan(format!(
-                "kernel `{kernel}` would run {trips} loop iterations per invocation; software adapters \
-                 such as lavapipe stop at {SOFTWARE_LOOP_LIMIT} and return wrong results. Use {hint}, \
-                 a hardware GPU, or --backend cpu"
-            )));
-        }
-        Ok(())
-    }
-
-    fn op(&self, op: &Op, variant: LinearVariant) -> Result<Vec<Dispatch>> {
-        let max_dim = self.ctx.limits.max_compute_workgroups_per_dimension;
-        match *op {
-            Op::Linear {
-                x,
-                w,
-                bias,
-                y,
-                batch,
-                m,
-                k,
-                n,
-                w_shared,
-                act,
-            } => {
-                let (kernel, tile) = if k % 4 != 0 {
-                    ("linear_small", 8)
-                } else {
-                    match variant {
-                        LinearVariant::Blocked => ("linear_blocked", 32),
-                        LinearVariant::Tiled => ("linear_tiled", 64),
-                    }
-                };
-                let params = [
-                    word(m),
-                    word(k),
-                    word(n),
-                    act.code(),
-                    u32::from(bias.is_some()),
-                    word(m * k),
-                    if w_shared { 0 } else { word(n * k) },
-                    word(m * n),
-                ];
-                let zeros = self.zeros.clone();
-                let bias_buf = bias.map_or(&*zeros, |b| self.buf(b));
-                let bufs = [self.buf(x), self.buf(w), bias_buf, self.buf(y)];
-                let groups = [
-                    n.div_ceil(tile) as u32,
-                    m.div_ceil(tile) as u32,
-                    batch as u32,
-                ];
-                Ok(vec![self.push(kernel, &params, &bufs, groups)?])
-            }
-            Op::Attention {
-                qkv,
-                y,
-                groups,
-                tokens,
-                heads,
-                head_dim,
-                causal,
-            } => {
-                if head_dim > 128 {
-                    return Err(Error::Plan(format!(
-                        "attention head width {head_dim} is over the GPU kernel's 128"
-                    )));
-                }
-                let params = [
-                    word(tokens),
-                    word(heads),
-                    word(head_dim),
-                    u32::from(causal),
-                    (1.0 / (head_dim as f32).sqrt()).to_bits(),
-                ];
-                let vec4 = head_dim % 4 == 0;
-                let lanes = if vec4 { head_dim / 4 } else { head_dim };
-                // Loop trips per invocation: q load, 4-key blocks, ≤3 single keys, store.
-                let trips = 2 * lanes + (tokens / 4 + 3) * (2 * lanes + 1);
-                self.check_loop_budget(
-                    "attention",
-                    trips,
-                    "fewer tokens or a head width that is a multiple of 4",
-                )?;
-                let bufs = [self.buf(qkv), self.buf(y)];
-                let g = [tokens.div_ceil(64) as u32, heads as u32, groups as u32];
-                let kernel = if vec4 {
-                    "attention"
-                } else {
-                    "attention_scalar"
-                };
-                Ok(vec![self.push(kernel, &params, &bufs, g)?])
-            }
-            Op::LayerNorm {
-                x,
-                gamma,
-                beta,
-                y,
-                rows,
-                width,
-                eps,
-            } => {
-                let params = [word(rows), word(width), eps.to_bits()];
-                let bufs = [self.buf(x), self.buf(gamma), self.buf(beta), self.buf(y)];
-                let (kernel, grid) = match variant {
-                    LinearVariant::Blocked => ("layernorm", grid_1d(rows, max_dim)),
-                    LinearVariant::Tiled => ("layernorm_wg", grid_1d(rows * 64, max_dim)),
-                };
-                Ok(vec![self.push(kernel, &params, &bufs, grid)?])
-            }
-            Op::Gelu { x, y, len, tanh } => {
-                let mode = if tanh {
-                    Elementwise::GeluTanh
-                } else {
-                    Elementwise::GeluErf
-                };
-                Ok(vec![self.elementwise(mode, x, x, y, len)?])
-            }
-            Op::Sigmoid { x, y, len } => Ok(vec![self.elementwise(
-                Elementwise::Sigmoid,
-                x,
-                x,
-                y,
-                len,
-            )?]),
-            Op::Add { a, b, y, len } => {
-                Ok(vec![self.elementwise(Elementwise::Add, a, b, y, len)?])
-            }
-            Op::AddPositions {
-                x,
-                table,
-                y,
-                groups,
-                tokens,
-                width,
-            } => {
-                let len = groups * tokens * width;
-                let params = [
-                    word(len),
-                    word(tokens),
-                    word(width),
-                    u32::from(table.is_some()),
-                ];
-                let zeros = self.zeros.clone();
-                let table_buf = table.map_or(&*zeros, |t| self.buf(t));
-                let bufs = [self.buf(x), table_buf, self.buf(y)];
-                Ok(vec![self.push(
-                    "positions",
-                    &params,
-                    &bufs,
-                    grid_1d(len, max_dim),
-                )?])
-            }
-            Op::Patchify {
-                x,
-                y,
-                batch,
-                frames,
-                height,
-                width,
-                tubelet,
-            } => {
-                let len = batch * frames * height * width * 3;
-                let params = [
-                    word(len),
-                    word(frames),
-                    word(height),
-                    word(width),
-                    word(tubelet[0]),
-                    word(tubelet[1]),
-                    word(tubelet[2]),
-                ];
-                let bufs = [self.buf(x), self.buf(y)];
-                Ok(vec![self.push(
-                    "patchify",
-                    &params,
-                    &bufs,
-                    grid_1d(len, max_dim),
-                )?])
-            }
-            Op::FeatureTokens {
-                x,
-                w,
-                b,
-                y,
-                rows,
-                features,
-                width,
-            } => {
-                let len = rows * features * width;
-                let params = [word(len), word(features), word(width)];
-                let bufs = [self.buf(x), self.buf(w), self.buf(b), self.buf(y)];
-                Ok(vec![self.push(
-                    "feature_tokens",
-                    &params,
-                    &bufs,
-                    grid_1d(len, max_dim),
-                )?])
-            }
-            Op::MeanPool {
-                x,
-                y,
-                groups,
-                tokens,
-                width,
-                skip_first,
-            } => {
-                let len = groups * width;
-                let params = [word(len), word(tokens), word(width), u32::from(skip_first)];
-                let bufs = [self.buf(x), self.buf(y)];
-                Ok(vec![self.push(
-                    "mean_pool",
-                    &params,
-                    &bufs,
-                    grid_1d(len, max_dim),
-                )?])
-            }
-            Op::Concat {
-                ref parts,
-                y,
-                groups,
-                out_width,
-            } => {
-                let mut out = Vec::new();
-                for p in parts {
-                    let count = groups * p.len;
-                    let params = [
-                        word(count),
-                        word(p.len),
-                        word(p.src_stride),
-                        word(p.src_offset),
-                        word(out_width),
-                        word(p.dst_offset),
-                    ];
-                    let bufs = [self.buf(p.src), self.buf(y)];
-                    out.push(self.push("copy", &params, &bufs, grid_1d(count, max_dim))?);
-                }
-                Ok(out)
-            }
-            Op::LstmRecurrent {
-                xproj,
-                w_hh,
-                y,
-                batch,
-                steps,
-                hidden,
-            } => {
-                if hidden > 1024 {
-                    return Err(Error::Plan(format!(
-                        "LSTM hidden size {hidden} is over the GPU kernel's 1024"
-                    )));
-                }
-                let trips = steps * hidden.div_ceil(256) * (hidden + 1) + 2;
-                self.check_loop_budget(
-                    "lstm",
-                    trips,
-                    "a shorter sequence or a smaller hidden size",
-                )?;
-                let bufs = [self.buf(xproj), self.buf(w_hh), self.buf(y)];
-                Ok(vec![self.push(
-                    "lstm",
-                    &[word(steps), word(hidden)],
-                    &bufs,
-                    [batch as u32, 1, 1],
-                )?])
-            }
-        }
+    fn read(&self, id: ValueId) -> Result<&[f32]> {
+        self.reads
+            .iter()
+            .position(|r| r.0 == id)
+            .map(|i| &self.results[i][..])
+            .ok_or_else(|| Error::Plan(format!("value {id} was not planned for reading")))
     }
 }

@@ -9,7 +9,10 @@ use super::weights::{Param, WeightSource};
 use crate::config::{Mlp, Pool, PosEncoding};
 use crate::error::Result;
 use crate::graph::Graph;
-use crate::ops::{Activation, CopyPart, Op, ValueId};
+use crate::ops::{
+    Activation, Add, AddPositions, Attention, Concat, CopyPart, LayerNorm, Linear, MeanPool,
+    ValueId,
+};
 
 /// Tokens of one sequence batch: `[groups, tokens, width]`, rows contiguous.
 #[derive(Clone, Copy, Debug)]
@@ -101,18 +104,16 @@ impl<'w> Builder<'w> {
         let w = self.param(&format!("{name}.weight"), &[out, input], kind)?;
         let b = self.param(&format!("{name}.bias"), &[out], kind)?;
         let y = self.temp(&format!("{name}.out"), vec![rows, out]);
-        Ok(self.g.push(Op::Linear {
+        self.g.push(Linear {
             x,
             w,
             bias: Some(b),
             y,
-            batch: 1,
             m: rows,
             k: input,
             n: out,
-            w_shared: true,
             act,
-        }))
+        })
     }
 
     pub fn linear_seq(&mut self, s: Seq, out: usize, name: &str, act: Activation) -> Result<Seq> {
@@ -124,7 +125,7 @@ impl<'w> Builder<'w> {
         let gamma = self.param(&format!("{name}.weight"), &[s.width], Param::NormWeight)?;
         let beta = self.param(&format!("{name}.bias"), &[s.width], Param::NormBias)?;
         let y = self.temp(&format!("{name}.out"), vec![s.rows(), s.width]);
-        let v = self.g.push(Op::LayerNorm {
+        let v = self.g.push(LayerNorm {
             x: s.v,
             gamma,
             beta,
@@ -132,15 +133,15 @@ impl<'w> Builder<'w> {
             rows: s.rows(),
             width: s.width,
             eps: self.eps,
-        });
+        })?;
         Ok(Seq { v, ..s })
     }
 
-    pub fn add(&mut self, a: Seq, b: ValueId, name: &str) -> Seq {
+    pub fn add(&mut self, a: Seq, b: ValueId, name: &str) -> Result<Seq> {
         let len = a.rows() * a.width;
         let y = self.temp(name, vec![a.rows(), a.width]);
-        let v = self.g.push(Op::Add { a: a.v, b, y, len });
-        Seq { v, ..a }
+        let v = self.g.push(Add { a: a.v, b, y, len })?;
+        Ok(Seq { v, ..a })
     }
 
     /// Pre-norm encoder block (MODEL.md section 4), q, k, v fused into one linear.
@@ -174,20 +175,18 @@ impl<'w> Builder<'w> {
             Arc::new(bqkv),
         );
         let qkv = self.temp(&format!("{p}.attn.qkv"), vec![h.rows(), 3 * d]);
-        self.g.push(Op::Linear {
+        self.g.push(Linear {
             x: h.v,
             w,
             bias: Some(b),
             y: qkv,
-            batch: 1,
             m: h.rows(),
             k: d,
             n: 3 * d,
-            w_shared: true,
             act: Activation::None,
-        });
+        })?;
         let att = self.temp(&format!("{p}.attn.heads"), vec![h.rows(), d]);
-        self.g.push(Op::Attention {
+        self.g.push(Attention {
             qkv,
             y: att,
             groups: x.groups,
@@ -195,7 +194,7 @@ impl<'w> Builder<'w> {
             heads: spec.heads,
             head_dim: d / spec.heads,
             causal: spec.causal,
-        });
+        })?;
         let o = self.linear(
             att,
             h.rows(),
@@ -204,7 +203,7 @@ impl<'w> Builder<'w> {
             &format!("{p}.attn.o"),
             Activation::None,
         )?;
-        let x = self.add(x, o, &format!("{p}.attn_residual"));
+        let x = self.add(x, o, &format!("{p}.attn_residual"))?;
         let h = self.layernorm(x, &format!("{p}.norm2"))?;
         let f = self.linear(
             h.v,
@@ -219,7 +218,7 @@ impl<'w> Builder<'w> {
             Mlp::GeluBoth => self.act,
         };
         let f = self.linear(f, h.rows(), spec.mlp_dim, d, &format!("{p}.mlp.fc2"), act2)?;
-        Ok(self.add(x, f, &format!("{p}.mlp_residual")))
+        self.add(x, f, &format!("{p}.mlp_residual"))
     }
 
     /// Blocks `{p}.blocks.{i}`, then the final LayerNorm `{p}.norm`.
@@ -237,9 +236,9 @@ impl<'w> Builder<'w> {
         groups: usize,
         out_width: usize,
         name: &str,
-    ) -> ValueId {
+    ) -> Result<ValueId> {
         let y = self.temp(name, vec![groups, out_width]);
-        self.g.push(Op::Concat {
+        self.g.push(Concat {
             parts,
             y,
             groups,
@@ -272,7 +271,7 @@ impl<'w> Builder<'w> {
             s.groups,
             n + d,
             &format!("{p}.with_cls"),
-        );
+        )?;
         Ok(Seq {
             v,
             tokens: s.tokens + 1,
@@ -291,14 +290,14 @@ impl<'w> Builder<'w> {
             )?),
         };
         let y = self.temp(&format!("{p}.with_positions"), vec![s.rows(), s.width]);
-        let v = self.g.push(Op::AddPositions {
+        let v = self.g.push(AddPositions {
             x: s.v,
             table,
             y,
             groups: s.groups,
             tokens: s.tokens,
             width: s.width,
-        });
+        })?;
         Ok(Seq { v, ..s })
     }
 
@@ -317,9 +316,9 @@ impl<'w> Builder<'w> {
     }
 
     /// Mean over tokens (skipping the CLS if there is one).
-    pub fn mean(&mut self, s: Seq, skip_first: bool, name: &str) -> ValueId {
+    pub fn mean(&mut self, s: Seq, skip_first: bool, name: &str) -> Result<ValueId> {
         let y = self.temp(name, vec![s.groups, s.width]);
-        self.g.push(Op::MeanPool {
+        self.g.push(MeanPool {
             x: s.v,
             y,
             groups: s.groups,
@@ -330,7 +329,7 @@ impl<'w> Builder<'w> {
     }
 
     /// One token of every group, as `[groups, width]`.
-    pub fn select(&mut self, s: Seq, token: usize, name: &str) -> ValueId {
+    pub fn select(&mut self, s: Seq, token: usize, name: &str) -> Result<ValueId> {
         let n = s.tokens * s.width;
         self.concat(
             vec![CopyPart {
@@ -347,12 +346,18 @@ impl<'w> Builder<'w> {
     }
 
     /// A stream's pooling; `None` for `pool: none` (tokens are kept).
-    pub fn pool(&mut self, s: Seq, pool: Pool, has_cls: bool, name: &str) -> Option<ValueId> {
-        match pool {
-            Pool::Mean => Some(self.mean(s, has_cls, name)),
-            Pool::Cls => Some(self.select(s, 0, name)),
-            Pool::Last => Some(self.select(s, s.tokens - 1, name)),
+    pub fn pool(
+        &mut self,
+        s: Seq,
+        pool: Pool,
+        has_cls: bool,
+        name: &str,
+    ) -> Result<Option<ValueId>> {
+        Ok(match pool {
+            Pool::Mean => Some(self.mean(s, has_cls, name)?),
+            Pool::Cls => Some(self.select(s, 0, name)?),
+            Pool::Last => Some(self.select(s, s.tokens - 1, name)?),
             Pool::None => None,
-        }
+        })
     }
 }

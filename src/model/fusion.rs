@@ -5,7 +5,7 @@ use super::streams::StreamOut;
 use super::weights::Param;
 use crate::config::{Fusion, Mlp, PosEncoding, Stream};
 use crate::error::Result;
-use crate::ops::{Activation, CopyPart, Op, ValueId};
+use crate::ops::{Activation, CopyPart, Linear, LstmRecurrent, Unary, UnaryFn, ValueId};
 
 /// Returns the fused feature vector `[B, width]` and its width.
 pub fn fuse(
@@ -16,14 +16,14 @@ pub fn fuse(
 ) -> Result<(ValueId, usize)> {
     match fusion {
         Fusion::ConcatFfn { hidden } => {
-            let (mut x, mut width) = concat_pooled(b, outs);
+            let (mut x, mut width) = concat_pooled(b, outs)?;
             for (j, &h) in hidden.iter().enumerate() {
                 x = b.linear(x, b.batch, width, h, &format!("fusion.mlp.{j}"), b.act)?;
                 width = h;
             }
             Ok((x, width))
         }
-        Fusion::Gap => Ok(concat_pooled(b, outs)),
+        Fusion::Gap {} => concat_pooled(b, outs),
         Fusion::Transformer {
             d_model,
             heads,
@@ -40,7 +40,7 @@ pub fn fuse(
                 causal: false,
             };
             let enc = b.encoder(joint, "fusion", &spec)?;
-            Ok((b.mean(enc, false, "fusion.pooled"), *d_model))
+            Ok((b.mean(enc, false, "fusion.pooled")?, *d_model))
         }
         Fusion::Lstm {
             proj_dim,
@@ -53,33 +53,31 @@ pub fn fuse(
             let w_hh = b.param("fusion.lstm.weight_hh", &[4 * h, h], kind)?;
             let bias = b.param("fusion.lstm.bias", &[4 * h], kind)?;
             let xproj = b.temp("fusion.lstm.xproj", vec![joint.rows(), 4 * h]);
-            b.g.push(Op::Linear {
+            b.g.push(Linear {
                 x: joint.v,
                 w: w_ih,
                 bias: Some(bias),
                 y: xproj,
-                batch: 1,
                 m: joint.rows(),
                 k: *proj_dim,
                 n: 4 * h,
-                w_shared: true,
                 act: Activation::None,
-            });
+            })?;
             let y = b.temp("fusion.lstm.out", vec![b.batch, h]);
-            b.g.push(Op::LstmRecurrent {
+            b.g.push(LstmRecurrent {
                 xproj,
                 w_hh,
                 y,
                 batch: b.batch,
                 steps: joint.tokens,
                 hidden: h,
-            });
+            })?;
             Ok((y, h))
         }
     }
 }
 
-fn concat_pooled(b: &mut Builder, outs: Vec<StreamOut>) -> (ValueId, usize) {
+fn concat_pooled(b: &mut Builder, outs: Vec<StreamOut>) -> Result<(ValueId, usize)> {
     let pooled: Vec<(ValueId, usize)> = outs
         .into_iter()
         .map(|o| match o {
@@ -88,7 +86,7 @@ fn concat_pooled(b: &mut Builder, outs: Vec<StreamOut>) -> (ValueId, usize) {
         })
         .collect();
     if let [single] = pooled[..] {
-        return single;
+        return Ok(single);
     }
     let total: usize = pooled.iter().map(|p| p.1).sum();
     let mut parts = Vec::new();
@@ -103,7 +101,7 @@ fn concat_pooled(b: &mut Builder, outs: Vec<StreamOut>) -> (ValueId, usize) {
         });
         at += w;
     }
-    (b.concat(parts, b.batch, total, "fusion.concat"), total)
+    Ok((b.concat(parts, b.batch, total, "fusion.concat")?, total))
 }
 
 /// Projects each stream's tokens with `fusion.proj.{name}` and joins them along the token axis.
@@ -139,7 +137,7 @@ fn project_and_join(
         });
         at += n;
     }
-    let v = b.concat(parts, b.batch, tokens * width, "fusion.tokens");
+    let v = b.concat(parts, b.batch, tokens * width, "fusion.tokens")?;
     Ok(Seq {
         v,
         groups: b.batch,
@@ -152,10 +150,11 @@ fn project_and_join(
 pub fn head(b: &mut Builder, x: ValueId, width: usize, name: &str) -> Result<(ValueId, ValueId)> {
     let logit = b.linear(x, b.batch, width, 1, name, Activation::None)?;
     let y = b.temp("probability", vec![b.batch]);
-    let prob = b.g.push(Op::Sigmoid {
+    let prob = b.g.push(Unary {
         x: logit,
         y,
         len: b.batch,
-    });
+        f: UnaryFn::Sigmoid,
+    })?;
     Ok((logit, prob))
 }

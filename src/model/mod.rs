@@ -3,6 +3,7 @@
 
 pub mod builder;
 pub mod fusion;
+pub mod presets;
 pub mod streams;
 pub mod weights;
 
@@ -157,7 +158,7 @@ pub fn build(config: &Config, weights: &dyn WeightSource, batch: usize) -> Resul
                     dst_offset: i,
                 })
                 .collect();
-            let p = b.concat(parts, batch, count, "ensemble.members");
+            let p = b.concat(parts, batch, count, "ensemble.members")?;
             let (logit, prob) = fusion::head(&mut b, p, count, "ensemble.combine")?;
             b.tap("logit", logit);
             b.tap("probability", prob);

@@ -4,7 +4,7 @@ use super::builder::{Builder, EncoderSpec, Seq};
 use super::weights::Param;
 use crate::config::{Arch, NonVisual, Tokenizer, Vivit};
 use crate::error::Result;
-use crate::ops::{Activation, Op};
+use crate::ops::{Activation, FeatureTokens, Linear, Patchify};
 
 /// What a stream hands to the fusion.
 pub enum StreamOut {
@@ -42,7 +42,7 @@ pub fn nonvisual(b: &mut Builder, s: &NonVisual, frames: usize) -> Result<Stream
             let w = b.param(&format!("{p}.embed.weight"), &[f, d], kind)?;
             let bias = b.param(&format!("{p}.embed.bias"), &[f, d], kind)?;
             let y = b.temp(&format!("{p}.embed.out"), vec![b.batch * steps * f, d]);
-            let v = b.g.push(Op::FeatureTokens {
+            let v = b.g.push(FeatureTokens {
                 x,
                 w,
                 b: bias,
@@ -50,7 +50,7 @@ pub fn nonvisual(b: &mut Builder, s: &NonVisual, frames: usize) -> Result<Stream
                 rows: b.batch * steps,
                 features: f,
                 width: d,
-            });
+            })?;
             Seq {
                 v,
                 groups: b.batch,
@@ -69,17 +69,23 @@ pub fn nonvisual(b: &mut Builder, s: &NonVisual, frames: usize) -> Result<Stream
     };
     let out = b.encoder(seq, &p, &spec)?;
     b.tap(&format!("{p}.tokens"), out.v);
-    Ok(finish(b, out, s.pool, s.cls(), &p))
+    finish(b, out, s.pool, s.cls(), &p)
 }
 
-fn finish(b: &mut Builder, out: Seq, pool: crate::config::Pool, cls: bool, p: &str) -> StreamOut {
-    match b.pool(out, pool, cls, &format!("{p}.pooled")) {
+fn finish(
+    b: &mut Builder,
+    out: Seq,
+    pool: crate::config::Pool,
+    cls: bool,
+    p: &str,
+) -> Result<StreamOut> {
+    Ok(match b.pool(out, pool, cls, &format!("{p}.pooled"))? {
         Some(v) => {
             b.tap(&format!("{p}.pooled"), v);
             StreamOut::Pooled(v, out.width)
         }
         None => StreamOut::Tokens(out),
-    }
+    })
 }
 
 pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
@@ -92,7 +98,7 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
     let ntok = nt * nh * nw;
     let x = b.g.input(&s.name, vec![b.batch, frames, h, w, 3]);
     let patches = b.temp(&format!("{p}.patches"), vec![b.batch * ntok, cols]);
-    b.g.push(Op::Patchify {
+    b.g.push(Patchify {
         x,
         y: patches,
         batch: b.batch,
@@ -100,25 +106,23 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
         height: h,
         width: w,
         tubelet: s.tubelet,
-    });
+    })?;
     let kind = Param::Uniform { fan_in: cols };
     // Conv3d weights [d, 3, kt, kh, kw] are, row by row, the [d, cols] of a linear layer.
     let wt = b.param(&format!("{p}.embed.weight"), &[d, 3, kt, kh, kw], kind)?;
     let bias = b.param(&format!("{p}.embed.bias"), &[d], kind)?;
     let y = b.temp(&format!("{p}.embed.out"), vec![b.batch * ntok, d]);
     let rows = b.batch * ntok;
-    let v = b.g.push(Op::Linear {
+    let v = b.g.push(Linear {
         x: patches,
         w: wt,
         bias: Some(bias),
         y,
-        batch: 1,
         m: rows,
         k: cols,
         n: d,
-        w_shared: true,
         act: Activation::None,
-    });
+    })?;
     let spec = |layers| EncoderSpec {
         heads: s.heads,
         mlp_dim: s.mlp_dim,
@@ -149,9 +153,9 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
             seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &sp)?;
             let spatial = b.encoder(seq, &sp, &spec(s.layers))?;
             let frame_vecs = if s.cls {
-                b.select(spatial, 0, &format!("{sp}.frames"))
+                b.select(spatial, 0, &format!("{sp}.frames"))?
             } else {
-                b.mean(spatial, false, &format!("{sp}.frames"))
+                b.mean(spatial, false, &format!("{sp}.frames"))?
             };
             b.tap(&format!("{sp}.frames"), frame_vecs);
             let tp = format!("{p}.temporal");
@@ -166,5 +170,5 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
         }
     };
     b.tap(&format!("{p}.tokens"), out.v);
-    Ok(finish(b, out, s.pool, s.cls, &p))
+    finish(b, out, s.pool, s.cls, &p)
 }

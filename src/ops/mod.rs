@@ -1,259 +1,145 @@
-//! The op set. Each op is plain data over value ids; the CPU backend
-//! (`crate::cpu`) and the GPU backend (`crate::gpu`) each implement every op,
-//! and `tests/` checks that they agree.
+//! The op set: one struct per op, plain data over value ids. Every op is
+//! listed once, in [`for_each_op!`]; the enum [`Op`], the CPU backend's
+//! dispatch (`crate::cpu`) and the GPU backend's (`crate::gpu::kernels`) are
+//! all generated from that list, so a new op cannot be missing from one of them.
 
+mod add;
+mod add_positions;
+mod attention;
+mod concat;
+mod feature_tokens;
+mod layer_norm;
+mod linear;
+mod lstm_recurrent;
+mod mean_pool;
+mod patchify;
+mod unary;
+
+pub use add::Add;
+pub use add_positions::AddPositions;
+pub use attention::Attention;
+pub use concat::{Concat, CopyPart};
+pub use feature_tokens::FeatureTokens;
+pub use layer_norm::LayerNorm;
+pub use linear::{Activation, Linear};
+pub use lstm_recurrent::LstmRecurrent;
+pub use mean_pool::MeanPool;
+pub use patchify::Patchify;
+pub use unary::{Unary, UnaryFn};
+
+/// Index of a value in a [`crate::graph::Graph`].
 pub type ValueId = usize;
 
-/// Activation fused into a linear layer.
+/// How many elements an op needs a value to hold.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Activation {
-    None,
-    /// x·Φ(x), PyTorch `nn.GELU()`.
-    GeluErf,
-    /// The tanh approximation, PyTorch `nn.GELU("tanh")`, flax `nn.gelu`.
-    GeluTanh,
+pub enum Need {
+    Exactly(ValueId, usize),
+    /// Strided reads (concatenation parts) touch a prefix of their source.
+    AtLeast(ValueId, usize),
 }
 
-impl Activation {
-    pub fn code(self) -> u32 {
+impl Need {
+    pub fn id(self) -> ValueId {
         match self {
-            Activation::None => 0,
-            Activation::GeluErf => 1,
-            Activation::GeluTanh => 2,
+            Need::Exactly(id, _) | Need::AtLeast(id, _) => id,
         }
     }
 }
 
-/// One contiguous run copied per group: `dst[g·out_width + dst_offset + j] =
-/// src[g·src_stride + src_offset + j]` for `j < len`. A `src_stride` of 0
-/// broadcasts one vector (a CLS token) to every group.
-#[derive(Clone, Debug, PartialEq)]
-pub struct CopyPart {
-    pub src: ValueId,
-    pub src_stride: usize,
-    pub src_offset: usize,
-    pub len: usize,
-    pub dst_offset: usize,
+/// What every op must say about itself; the graph checks `reads` and
+/// `output` against its values when the op is pushed.
+pub trait OpInfo {
+    /// Short name, as used in messages and benchmarks.
+    fn name(&self) -> &'static str;
+    /// Every value the op reads, with the length it needs.
+    fn reads(&self) -> Vec<Need>;
+    /// The value the op writes and its length.
+    fn output(&self) -> (ValueId, usize);
+    /// Floating-point operations (a multiply-add counts 2).
+    fn flops(&self) -> u64;
+    /// Bytes read and written, assuming each operand is touched once.
+    fn bytes(&self) -> u64 {
+        let read: usize = self
+            .reads()
+            .iter()
+            .map(|n| match *n {
+                Need::Exactly(_, l) | Need::AtLeast(_, l) => l,
+            })
+            .sum();
+        4 * (read + self.output().1) as u64
+    }
 }
 
-#[derive(Clone, Debug, PartialEq)]
-pub enum Op {
-    /// `y[b][m, n] = act(Σ_k x[b][m, k] · w[b][n, k] + bias[n])`: PyTorch's
-    /// `[out, in]` weight layout. `batch > 1` is the batched form: each batch
-    /// item has its own x and y; `w_shared` makes all items use one weight.
-    Linear {
-        x: ValueId,
-        w: ValueId,
-        bias: Option<ValueId>,
-        y: ValueId,
-        batch: usize,
-        m: usize,
-        k: usize,
-        n: usize,
-        w_shared: bool,
-        act: Activation,
-    },
-    /// Multi-head attention over `qkv [groups, tokens, 3·d]` (q, k, v side by
-    /// side, head j in columns j·dh..(j+1)·dh of each), giving `[groups, tokens, d]`.
-    Attention {
-        qkv: ValueId,
-        y: ValueId,
-        groups: usize,
-        tokens: usize,
-        heads: usize,
-        head_dim: usize,
-        causal: bool,
-    },
-    /// LayerNorm over the last axis, biased variance.
-    LayerNorm {
-        x: ValueId,
-        gamma: ValueId,
-        beta: ValueId,
-        y: ValueId,
-        rows: usize,
-        width: usize,
-        eps: f32,
-    },
-    Gelu {
-        x: ValueId,
-        y: ValueId,
-        len: usize,
-        tanh: bool,
-    },
-    /// `y = a + b`, elementwise (residual connections).
-    Add {
-        a: ValueId,
-        b: ValueId,
-        y: ValueId,
-        len: usize,
-    },
-    Sigmoid {
-        x: ValueId,
-        y: ValueId,
-        len: usize,
-    },
-    /// `y[g, p, :] = x[g, p, :] + PE[p, :]`, PE sinusoidal (computed) or a
-    /// learned `[tokens, width]` table.
-    AddPositions {
-        x: ValueId,
-        table: Option<ValueId>,
-        y: ValueId,
-        groups: usize,
-        tokens: usize,
-        width: usize,
-    },
-    /// The im2col half of the tubelet embedding: `[B, T, H, W, 3]` into
-    /// `[B, nt·nh·nw, 3·kt·kh·kw]` rows (t' slowest; columns in PyTorch
-    /// Conv3d weight order c, a, b, e), so a Linear finishes the convolution.
-    Patchify {
-        x: ValueId,
-        y: ValueId,
-        batch: usize,
-        frames: usize,
-        height: usize,
-        width: usize,
-        tubelet: [usize; 3],
-    },
-    /// FT-Transformer tokenizer: `y[r, f, :] = x[r, f] · w[f, :] + b[f, :]`.
-    FeatureTokens {
-        x: ValueId,
-        w: ValueId,
-        b: ValueId,
-        y: ValueId,
-        rows: usize,
-        features: usize,
-        width: usize,
-    },
-    /// Mean over tokens of `[groups, tokens, width]`, optionally skipping token 0 (CLS).
-    MeanPool {
-        x: ValueId,
-        y: ValueId,
-        groups: usize,
-        tokens: usize,
-        width: usize,
-        skip_first: bool,
-    },
-    /// Strided copies into `y [groups, out_width]`: concatenation along the
-    /// token or the feature axis, prepending a CLS token, selecting a token.
-    Concat {
-        parts: Vec<CopyPart>,
-        y: ValueId,
-        groups: usize,
-        out_width: usize,
-    },
-    /// The recurrent half of a single-layer LSTM (gate order i, f, g, o; zero
-    /// initial state): `xproj [batch, steps, 4h]` already holds
-    /// `x·W_ihᵀ + bias`; the output is the last hidden state `[batch, h]`.
-    LstmRecurrent {
-        xproj: ValueId,
-        w_hh: ValueId,
-        y: ValueId,
-        batch: usize,
-        steps: usize,
-        hidden: usize,
-    },
+/// Calls `$m!` with every op of the set, as `Variant(Type)` pairs. The one
+/// list of ops: adding an op means adding it here.
+#[macro_export]
+macro_rules! for_each_op {
+    ($m:ident) => {
+        $m! {
+            Linear(Linear),
+            Attention(Attention),
+            LayerNorm(LayerNorm),
+            Unary(Unary),
+            Add(Add),
+            AddPositions(AddPositions),
+            Patchify(Patchify),
+            FeatureTokens(FeatureTokens),
+            MeanPool(MeanPool),
+            Concat(Concat),
+            LstmRecurrent(LstmRecurrent),
+        }
+    };
 }
+
+macro_rules! define_op_enum {
+    ($($variant:ident($ty:ident)),* $(,)?) => {
+        /// One op of a graph.
+        #[derive(Clone, Debug, PartialEq)]
+        pub enum Op {
+            $($variant($ty)),*
+        }
+
+        $(impl From<$ty> for Op {
+            fn from(op: $ty) -> Op {
+                Op::$variant(op)
+            }
+        })*
+
+        impl OpInfo for Op {
+            fn name(&self) -> &'static str {
+                match self { $(Op::$variant(o) => o.name()),* }
+            }
+            fn reads(&self) -> Vec<Need> {
+                match self { $(Op::$variant(o) => o.reads()),* }
+            }
+            fn output(&self) -> (ValueId, usize) {
+                match self { $(Op::$variant(o) => o.output()),* }
+            }
+            fn flops(&self) -> u64 {
+                match self { $(Op::$variant(o) => o.flops()),* }
+            }
+            fn bytes(&self) -> u64 {
+                match self { $(Op::$variant(o) => o.bytes()),* }
+            }
+        }
+    };
+}
+
+for_each_op!(define_op_enum);
 
 impl Op {
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Op::Linear { .. } => "linear",
-            Op::Attention { .. } => "attention",
-            Op::LayerNorm { .. } => "layernorm",
-            Op::Gelu { .. } => "gelu",
-            Op::Add { .. } => "add",
-            Op::Sigmoid { .. } => "sigmoid",
-            Op::AddPositions { .. } => "positions",
-            Op::Patchify { .. } => "patchify",
-            Op::FeatureTokens { .. } => "feature_tokens",
-            Op::MeanPool { .. } => "mean_pool",
-            Op::Concat { .. } => "concat",
-            Op::LstmRecurrent { .. } => "lstm",
-        }
-    }
-
-    /// Values the op reads.
+    /// The ids of the values the op reads.
     pub fn inputs(&self) -> Vec<ValueId> {
-        match self {
-            Op::Linear { x, w, bias, .. } => {
-                let mut v = vec![*x, *w];
-                v.extend(bias);
-                v
-            }
-            Op::Attention { qkv, .. } => vec![*qkv],
-            Op::LayerNorm { x, gamma, beta, .. } => vec![*x, *gamma, *beta],
-            Op::Gelu { x, .. } | Op::Sigmoid { x, .. } | Op::MeanPool { x, .. } => vec![*x],
-            Op::Patchify { x, .. } => vec![*x],
-            Op::Add { a, b, .. } => vec![*a, *b],
-            Op::AddPositions { x, table, .. } => {
-                let mut v = vec![*x];
-                v.extend(table);
-                v
-            }
-            Op::FeatureTokens { x, w, b, .. } => vec![*x, *w, *b],
-            Op::Concat { parts, .. } => parts.iter().map(|p| p.src).collect(),
-            Op::LstmRecurrent { xproj, w_hh, .. } => vec![*xproj, *w_hh],
-        }
+        self.reads().into_iter().map(Need::id).collect()
     }
 
-    /// The value the op writes.
-    pub fn output(&self) -> ValueId {
-        match self {
-            Op::Linear { y, .. }
-            | Op::Attention { y, .. }
-            | Op::LayerNorm { y, .. }
-            | Op::Gelu { y, .. }
-            | Op::Add { y, .. }
-            | Op::Sigmoid { y, .. }
-            | Op::AddPositions { y, .. }
-            | Op::Patchify { y, .. }
-            | Op::FeatureTokens { y, .. }
-            | Op::MeanPool { y, .. }
-            | Op::Concat { y, .. }
-            | Op::LstmRecurrent { y, .. } => *y,
-        }
+    /// The id of the value the op writes.
+    pub fn output_id(&self) -> ValueId {
+        self.output().0
     }
+}
 
-    /// Floating-point operations (a multiply-add counts 2).
-    pub fn flops(&self) -> u64 {
-        let f = match self {
-            Op::Linear { batch, m, k, n, .. } => 2 * batch * m * k * n,
-            Op::Attention {
-                groups,
-                tokens,
-                heads,
-                head_dim,
-                ..
-            } => 4 * groups * heads * tokens * tokens * head_dim,
-            Op::LayerNorm { rows, width, .. } => 8 * rows * width,
-            Op::Gelu { len, .. } | Op::Sigmoid { len, .. } => 8 * len,
-            Op::Add { len, .. } => *len,
-            Op::AddPositions {
-                groups,
-                tokens,
-                width,
-                ..
-            } => groups * tokens * width,
-            Op::Patchify { .. } | Op::Concat { .. } => 0,
-            Op::FeatureTokens {
-                rows,
-                features,
-                width,
-                ..
-            } => 2 * rows * features * width,
-            Op::MeanPool {
-                groups,
-                tokens,
-                width,
-                ..
-            } => groups * tokens * width,
-            Op::LstmRecurrent {
-                batch,
-                steps,
-                hidden,
-                ..
-            } => batch * steps * (8 * hidden * hidden + 12 * hidden),
-        };
-        f as u64
-    }
+/// `a * b * ...` as u64 for FLOP counts (sizes are bounded at config time).
+pub(crate) fn product(dims: &[usize]) -> u64 {
+    dims.iter().map(|&d| d as u64).product()
 }

@@ -4,10 +4,10 @@
 
 use std::sync::{Arc, OnceLock};
 
-use vitped::cpu::CpuPlan;
-use vitped::gpu::{AdapterRequest, GpuContext, GpuPlan, LinearVariant};
+use vitped::gpu::{AdapterRequest, GpuContext, LinearVariant};
 use vitped::graph::Graph;
 use vitped::ops::ValueId;
+use vitped::Backend;
 
 pub fn gpu() -> Arc<GpuContext> {
     static CTX: OnceLock<Arc<GpuContext>> = OnceLock::new();
@@ -28,15 +28,90 @@ pub fn run_both(
     out: ValueId,
     variant: Option<LinearVariant>,
 ) -> (Vec<f32>, Vec<f32>) {
-    let mut cpu = CpuPlan::new(graph, &[out]);
-    let gpu_plan = GpuPlan::new(&gpu(), graph, &[out], variant).expect("gpu plan");
-    for ((_, id), data) in graph.inputs.iter().zip(inputs) {
-        cpu.write_input(*id, data);
-        gpu_plan.write_input(*id, data);
+    let mut results = [Backend::Cpu, Backend::Gpu(gpu())].map(|backend| {
+        let mut plan = backend.plan(graph, &[out], variant).expect("plan");
+        for ((_, id), data) in graph.inputs.iter().zip(inputs) {
+            plan.write_input(*id, data).expect("write input");
+        }
+        plan.run().expect("run");
+        plan.read(out).expect("read").to_vec()
+    });
+    let gpu = std::mem::take(&mut results[1]);
+    (std::mem::take(&mut results[0]), gpu)
+}
+
+/// The tubelet embedding written as the spec writes it, a 3-D convolution with
+/// kernel = stride: the reference that `patchify` + linear is checked against.
+/// `weight [d, 3, kt, kh, kw]`, `bias [d]`, output `[B, nt·nh·nw, d]`.
+pub fn tubelet_conv(
+    x: &[f32],
+    weight: &[f32],
+    bias: &[f32],
+    batch: usize,
+    dims: [usize; 3],
+    tubelet: [usize; 3],
+) -> Vec<f32> {
+    let [t, h, w] = dims;
+    let [kt, kh, kw] = tubelet;
+    let d = bias.len();
+    let (nt, nh, nw) = (t / kt, h / kh, w / kw);
+    let mut y = Vec::with_capacity(batch * nt * nh * nw * d);
+    for b in 0..batch {
+        for tp in 0..nt {
+            for hp in 0..nh {
+                for wp in 0..nw {
+                    #[allow(clippy::needless_range_loop)]
+                    for o in 0..d {
+                        let mut s = bias[o];
+                        for c in 0..3 {
+                            for a in 0..kt {
+                                for bb in 0..kh {
+                                    for e in 0..kw {
+                                        let xi = (((b * t + tp * kt + a) * h + hp * kh + bb) * w
+                                            + wp * kw
+                                            + e)
+                                            * 3
+                                            + c;
+                                        let wi = (((o * 3 + c) * kt + a) * kh + bb) * kw + e;
+                                        s += x[xi] * weight[wi];
+                                    }
+                                }
+                            }
+                        }
+                        y.push(s);
+                    }
+                }
+            }
+        }
     }
-    cpu.run();
-    let g = gpu_plan.run().expect("gpu run").values.remove(0);
-    (cpu.read(out), g)
+    y
+}
+
+/// The whole single-layer LSTM (the input projection, then the recurrence):
+/// `x [batch, steps, in]`, `w_ih [4h, in]`, `w_hh [4h, h]`, `bias [4h]`.
+pub fn lstm(
+    x: &[f32],
+    w_ih: &[f32],
+    w_hh: &[f32],
+    bias: &[f32],
+    batch: usize,
+    steps: usize,
+    hidden: usize,
+) -> Vec<f32> {
+    let input = x.len() / (batch * steps);
+    let mut xproj = vec![0.0; batch * steps * 4 * hidden];
+    vitped::cpu::linear::linear(
+        x,
+        w_ih,
+        Some(bias),
+        &mut xproj,
+        input,
+        4 * hidden,
+        vitped::ops::Activation::None,
+    );
+    let mut y = vec![0.0; batch * hidden];
+    vitped::cpu::lstm_recurrent::lstm_recurrent(&xproj, w_hh, &mut y, steps, hidden);
+    y
 }
 
 /// max |a - b| / max(1, |b|): the error measure every tolerance here uses.

@@ -1,12 +1,7 @@
 // The recurrence of a single-layer LSTM (gates i, f, g, o; zero initial state)
-// over xproj = x·W_ihᵀ + bias: one 256-wide workgroup per sequence, the hidden
+// over xproj = x·W_ihᵀ + bias: one workgroup per sequence, the hidden
 // state in workgroup memory (ping-pong, so a step reads only the previous
 // state). The four gates of a unit share one pass over h.
-
-struct Params {
-    steps: u32,
-    hidden: u32,
-}
 
 const MAX_HIDDEN: u32 = 1024u;
 
@@ -18,11 +13,11 @@ const MAX_HIDDEN: u32 = 1024u;
 var<workgroup> h_state: array<f32, 2048>; // two halves of MAX_HIDDEN
 var<workgroup> c_state: array<f32, MAX_HIDDEN>;
 
-@compute @workgroup_size(256, 1, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let b = wid.x;
     let hs = p.hidden;
-    for (var j = lid.x; j < hs; j += 256u) {
+    for (var j = lid.x; j < hs; j += WG_X) {
         h_state[j] = 0.0;
         c_state[j] = 0.0;
     }
@@ -31,7 +26,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         let hin = (t % 2u) * MAX_HIDDEN;
         let hout = MAX_HIDDEN - hin;
         let xp = (b * p.steps + t) * 4u * hs;
-        for (var j = lid.x; j < hs; j += 256u) {
+        for (var j = lid.x; j < hs; j += WG_X) {
             var z = vec4<f32>(xproj[xp + j], xproj[xp + hs + j], xproj[xp + 2u * hs + j], xproj[xp + 3u * hs + j]);
             for (var k = 0u; k < hs; k++) {
                 let hk = h_state[hin + k];
@@ -49,7 +44,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         workgroupBarrier();
     }
     let last = (p.steps % 2u) * MAX_HIDDEN;
-    for (var j = lid.x; j < hs; j += 256u) {
+    for (var j = lid.x; j < hs; j += WG_X) {
         y[b * hs + j] = h_state[last + j];
     }
 }

@@ -4,21 +4,15 @@
 // - per_workgroup: one 64-wide workgroup per row, strided coalesced loads and
 //   tree reductions in workgroup memory. Hardware GPUs.
 
-struct Params {
-    rows: u32,
-    width: u32,
-    eps: f32,
-}
-
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> gamma: array<f32>;
 @group(0) @binding(3) var<storage, read> beta: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn per_row(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let row = gid.x + gid.y * nwg.x * 64u;
+    let row = gid.x + gid.y * nwg.x * WG_X;
     if (row >= p.rows) {
         return;
     }
@@ -40,14 +34,13 @@ fn per_row(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroup
     }
 }
 
-const WG: u32 = 64u;
-var<workgroup> part: array<f32, 64>;
+var<workgroup> part: array<f32, WG_X>;
 
 // The sum of `v` over the workgroup, returned to every invocation.
 fn total(v: f32, li: u32) -> f32 {
     part[li] = v;
     workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s = s / 2u) {
+    for (var s = WG_X / 2u; s > 0u; s = s / 2u) {
         if (li < s) {
             part[li] += part[li + s];
         }
@@ -58,7 +51,7 @@ fn total(v: f32, li: u32) -> f32 {
     return r;
 }
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn per_workgroup(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
@@ -71,17 +64,17 @@ fn per_workgroup(
     let off = row * p.width;
     let n = f32(p.width);
     var s = 0.0;
-    for (var c = li; c < p.width; c += WG) {
+    for (var c = li; c < p.width; c += WG_X) {
         s += x[off + c];
     }
     let mean = total(s, li) / n;
     var q = 0.0;
-    for (var c = li; c < p.width; c += WG) {
+    for (var c = li; c < p.width; c += WG_X) {
         let v = x[off + c] - mean;
         q += v * v;
     }
     let inv = 1.0 / sqrt(total(q, li) / n + p.eps);
-    for (var c = li; c < p.width; c += WG) {
+    for (var c = li; c < p.width; c += WG_X) {
         y[off + c] = (x[off + c] - mean) * inv * gamma[c] + beta[c];
     }
 }

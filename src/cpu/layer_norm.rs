@@ -2,6 +2,9 @@
 
 use rayon::prelude::*;
 
+use super::{CpuOp, Values};
+use crate::ops::LayerNorm;
+
 pub fn layernorm(x: &[f32], gamma: &[f32], beta: &[f32], y: &mut [f32], width: usize, eps: f32) {
     y.par_chunks_mut(width)
         .zip(x.par_chunks(width))
@@ -13,4 +16,11 @@ pub fn layernorm(x: &[f32], gamma: &[f32], beta: &[f32], y: &mut [f32], width: u
                 yr[i] = (xr[i] - mean) * inv * gamma[i] + beta[i];
             }
         });
+}
+
+impl CpuOp for LayerNorm {
+    fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+        let (x, g, b) = (v.get(self.x), v.get(self.gamma), v.get(self.beta));
+        layernorm(x, g, b, y, self.width, self.eps);
+    }
 }

@@ -1,21 +1,14 @@
 // Adds positional encodings to [groups, tokens, width]: a learned table, or
 // the sinusoidal PE computed here (same f32 formula as cpu::embed::sinusoidal).
 
-struct Params {
-    len: u32,
-    tokens: u32,
-    width: u32,
-    has_table: u32,
-}
-
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> table: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 64u;
+    let i = gid.x + gid.y * nwg.x * WG_X;
     if (i >= p.len) {
         return;
     }

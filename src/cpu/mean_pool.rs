@@ -1,6 +1,7 @@
-//! Pooling and data movement.
+//! Mean over tokens.
 
-use crate::ops::CopyPart;
+use super::{CpuOp, Values};
+use crate::ops::MeanPool;
 
 /// Mean over tokens of `[groups, tokens, width]`, optionally without token 0.
 pub fn mean_pool(x: &[f32], y: &mut [f32], tokens: usize, width: usize, skip_first: bool) {
@@ -20,11 +21,8 @@ pub fn mean_pool(x: &[f32], y: &mut [f32], tokens: usize, width: usize, skip_fir
     }
 }
 
-/// One part of a `Concat`: see [`CopyPart`].
-pub fn copy_part(src: &[f32], part: &CopyPart, y: &mut [f32], groups: usize, out_width: usize) {
-    for g in 0..groups {
-        let s = g * part.src_stride + part.src_offset;
-        let d = g * out_width + part.dst_offset;
-        y[d..d + part.len].copy_from_slice(&src[s..s + part.len]);
+impl CpuOp for MeanPool {
+    fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+        mean_pool(v.get(self.x), y, self.tokens, self.width, self.skip_first);
     }
 }

@@ -1,7 +1,9 @@
 //! Single-layer LSTM reference, PyTorch gate order i, f, g, o, zero initial state.
 
-use super::activation::sigmoid;
 use super::linear::dot;
+use super::unary::sigmoid;
+use super::{CpuOp, Values};
+use crate::ops::LstmRecurrent;
 
 /// The recurrence over precomputed input projections `xproj [batch, steps, 4h]`
 /// (`x·W_ihᵀ + bias`); returns the last hidden state in `y [batch, h]`.
@@ -29,28 +31,9 @@ pub fn lstm_recurrent(xproj: &[f32], w_hh: &[f32], y: &mut [f32], steps: usize, 
     }
 }
 
-/// The whole LSTM: `x [batch, steps, in]`, `w_ih [4h, in]`, `w_hh [4h, h]`, `bias [4h]`.
-pub fn lstm(
-    x: &[f32],
-    w_ih: &[f32],
-    w_hh: &[f32],
-    bias: &[f32],
-    batch: usize,
-    steps: usize,
-    hidden: usize,
-) -> Vec<f32> {
-    let input = x.len() / (batch * steps);
-    let mut xproj = vec![0.0; batch * steps * 4 * hidden];
-    super::linear::linear(
-        x,
-        w_ih,
-        Some(bias),
-        &mut xproj,
-        input,
-        4 * hidden,
-        crate::ops::Activation::None,
-    );
-    let mut y = vec![0.0; batch * hidden];
-    lstm_recurrent(&xproj, w_hh, &mut y, steps, hidden);
-    y
+impl CpuOp for LstmRecurrent {
+    fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+        let (xproj, w_hh) = (v.get(self.xproj), v.get(self.w_hh));
+        lstm_recurrent(xproj, w_hh, y, self.steps, self.hidden);
+    }
 }

@@ -1,6 +1,8 @@
-//! Elementwise reference kernels.
+//! Elementwise functions: GELU (both forms) and the sigmoid, also used by the
+//! kernels that fuse them.
 
-use crate::ops::Activation;
+use super::{CpuOp, Values};
+use crate::ops::{Activation, Unary, UnaryFn};
 
 /// erf by Abramowitz & Stegun 7.1.26 (|error| ≤ 1.5e-7); the WGSL kernels use
 /// the same formula, WGSL having no erf.
@@ -23,6 +25,11 @@ pub fn gelu_tanh(x: f32) -> f32 {
     0.5 * x * (1.0 + (C * (x + 0.044_715 * x * x * x)).tanh())
 }
 
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// The activation a linear layer fuses.
 pub fn activate(act: Activation, x: f32) -> f32 {
     match act {
         Activation::None => x,
@@ -31,25 +38,15 @@ pub fn activate(act: Activation, x: f32) -> f32 {
     }
 }
 
-pub fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
-}
-
-pub fn gelu(x: &[f32], y: &mut [f32], tanh: bool) {
-    let f = if tanh { gelu_tanh } else { gelu_erf };
-    for (o, &v) in y.iter_mut().zip(x) {
-        *o = f(v);
-    }
-}
-
-pub fn add(a: &[f32], b: &[f32], y: &mut [f32]) {
-    for ((o, &u), &v) in y.iter_mut().zip(a).zip(b) {
-        *o = u + v;
-    }
-}
-
-pub fn sigmoid_all(x: &[f32], y: &mut [f32]) {
-    for (o, &v) in y.iter_mut().zip(x) {
-        *o = sigmoid(v);
+impl CpuOp for Unary {
+    fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+        let f = match self.f {
+            UnaryFn::GeluErf => gelu_erf,
+            UnaryFn::GeluTanh => gelu_tanh,
+            UnaryFn::Sigmoid => sigmoid,
+        };
+        for (o, &x) in y.iter_mut().zip(v.get(self.x)) {
+            *o = f(x);
+        }
     }
 }

@@ -1,0 +1,72 @@
+//! The two backends behind one trait: a graph is planned once on a backend,
+//! then its inputs are written, it is run and its outputs are read, as often
+//! as the caller likes.
+
+use std::sync::Arc;
+
+use crate::cpu::CpuPlan;
+use crate::error::Result;
+use crate::gpu::{GpuContext, GpuPlan, LinearVariant};
+use crate::graph::Graph;
+use crate::ops::ValueId;
+
+/// What one run reports.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunStats {
+    /// Seconds the device spent in the compute pass, where the adapter has timestamps.
+    pub kernel_seconds: Option<f64>,
+}
+
+/// A graph made executable: every buffer allocated, every kernel chosen.
+pub trait Plan {
+    /// Sets input `id` for the next run; the length must be the input's.
+    fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()>;
+    /// Runs every op once (on a GPU: one queue submission).
+    fn run(&mut self) -> Result<RunStats>;
+    /// A value planned for reading, as of the last run.
+    fn read(&self, id: ValueId) -> Result<&[f32]>;
+}
+
+/// Where a graph runs.
+#[derive(Clone)]
+pub enum Backend {
+    /// The CPU reference backend.
+    Cpu,
+    /// A wgpu adapter.
+    Gpu(Arc<GpuContext>),
+}
+
+impl Backend {
+    pub fn name(&self) -> String {
+        match self {
+            Backend::Cpu => "cpu".into(),
+            Backend::Gpu(c) => format!("gpu: {}", c.describe()),
+        }
+    }
+
+    pub fn is_gpu(&self) -> bool {
+        matches!(self, Backend::Gpu(_))
+    }
+
+    /// Plans `graph` here; `reads` are the values `Plan::read` may return.
+    /// `variant` overrides the GPU's linear kernel choice (ignored on the CPU).
+    pub fn plan(
+        &self,
+        graph: &Graph,
+        reads: &[ValueId],
+        variant: Option<LinearVariant>,
+    ) -> Result<Box<dyn Plan>> {
+        Ok(match self {
+            Backend::Cpu => Box::new(CpuPlan::new(graph, reads)),
+            Backend::Gpu(ctx) => Box::new(GpuPlan::new(ctx, graph, reads, variant)?),
+        })
+    }
+}
+
+/// The largest |a - b| over two equally long outputs (GPU against CPU).
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max)
+}

@@ -1,0 +1,97 @@
+//! From benchmark windows to model inputs: which features each non-visual
+//! stream of a model takes, and the tensors keyed by stream name.
+
+use std::collections::BTreeMap;
+
+use super::sequences::{features, Window, OBSERVE};
+use crate::config::{Config, Feature, SpeedEncoding, Stream};
+use crate::error::{Error, Result};
+use crate::tensor::Tensor;
+
+/// What one non-visual stream is fed (MODEL.md section 5).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeatureSpec {
+    /// The stream's name: its input tensor's key.
+    pub stream: String,
+    pub features: Vec<Feature>,
+    /// Features relative to the window's first observation (which is then dropped).
+    pub normalize: bool,
+    pub speed: SpeedEncoding,
+}
+
+impl FeatureSpec {
+    /// Steps per window after normalisation.
+    pub fn steps(&self) -> usize {
+        if self.normalize {
+            OBSERVE - 1
+        } else {
+            OBSERVE
+        }
+    }
+
+    /// `[windows, steps, F]` for this stream.
+    pub fn stack(&self, ws: &[Window]) -> Tensor {
+        let rows: Vec<Vec<f32>> = ws
+            .iter()
+            .map(|w| features(w, &self.features, self.normalize, self.speed))
+            .collect();
+        let width = rows.first().map_or(0, |r| r.len() / self.steps());
+        Tensor::new(vec![ws.len(), self.steps(), width], rows.concat())
+    }
+}
+
+/// The streams `vitped dataset` writes without a model: `bbox` (bbox only)
+/// and `nonvisual` (bbox, center, one-hot speed).
+pub fn default_specs() -> Vec<FeatureSpec> {
+    vec![
+        FeatureSpec {
+            stream: "bbox".into(),
+            features: vec![Feature::Bbox],
+            normalize: true,
+            speed: SpeedEncoding::Code,
+        },
+        FeatureSpec {
+            stream: "nonvisual".into(),
+            features: vec![Feature::Bbox, Feature::Center, Feature::Speed],
+            normalize: true,
+            speed: SpeedEncoding::Onehot,
+        },
+    ]
+}
+
+/// One spec per distinct non-visual stream of a model (ensemble members
+/// sharing a stream name share its input). Visual streams are refused: JAAD's
+/// videos are not available here.
+pub fn model_specs(config: &Config) -> Result<Vec<FeatureSpec>> {
+    let mut out: Vec<FeatureSpec> = Vec::new();
+    for m in config.members() {
+        for s in &m.streams {
+            match s {
+                Stream::NonVisual(n) if !out.iter().any(|o| o.stream == n.name) => {
+                    out.push(FeatureSpec {
+                        stream: n.name.clone(),
+                        features: n.features.clone(),
+                        normalize: n.normalize,
+                        speed: n.speed_encoding,
+                    })
+                }
+                Stream::NonVisual(_) => {}
+                Stream::Vivit(v) => {
+                    return Err(Error::Unsupported(format!(
+                        "stream `{}` is visual: JAAD's videos are not available here, so only non-visual models can be evaluated",
+                        v.name
+                    )))
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// One input tensor per stream, keyed by stream name.
+pub fn stream_inputs(ws: &[Window], specs: &[FeatureSpec]) -> BTreeMap<String, Tensor> {
+    specs
+        .iter()
+        .map(|s| (s.stream.clone(), s.stack(ws)))
+        .collect()
+}

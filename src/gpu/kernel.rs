@@ -1,0 +1,184 @@
+//! What a GPU kernel is on the Rust side: its WGSL, its typed parameters,
+//! its workgroup size; and what one op asks of the device (a [`Launch`]),
+//! without touching wgpu, so ops stay plain data.
+
+use std::marker::PhantomData;
+
+use super::kernels::LinearVariant;
+use crate::error::{Error, Result};
+use crate::ops::ValueId;
+
+/// A `#[repr(C)]` parameter block that is also the WGSL `struct Params` the
+/// kernel reads at `@group(0) @binding(0)`. Made by [`wgsl_params!`], which
+/// writes both from one field list.
+pub trait Params: bytemuck::Pod {
+    /// The WGSL declaration of this struct, named `Params`.
+    const WGSL: &'static str;
+}
+
+/// Declares a kernel's parameter struct once, for Rust and for WGSL. Fields
+/// are 4-byte scalars (`u32`, `i32`, `f32`), so the `#[repr(C)]` layout and
+/// WGSL's uniform layout are the same by construction.
+#[macro_export]
+macro_rules! wgsl_params {
+    ($(#[$m:meta])* pub struct $name:ident { $($(#[$fm:meta])* $field:ident : $ty:ident),* $(,)? }) => {
+        $(#[$m])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
+        pub struct $name { $($(#[$fm])* pub $field: $ty),* }
+
+        impl $crate::gpu::kernel::Params for $name {
+            const WGSL: &'static str = concat!(
+                "struct Params {\n",
+                $("    ", stringify!($field), ": ", stringify!($ty), ",\n",)*
+                "}\n"
+            );
+        }
+
+        const _: () = { $(assert!(std::mem::size_of::<$ty>() == 4);)* };
+    };
+}
+
+/// The untyped description of one pipeline: everything needed to compile it.
+#[derive(Debug)]
+pub struct KernelSource {
+    /// Unique among all kernels; with the override constants, the pipeline cache key.
+    pub name: &'static str,
+    /// The shader file (without its `Params`, which comes from Rust).
+    pub body: &'static str,
+    pub entry: &'static str,
+    /// WGSL of the parameter struct.
+    pub params: &'static str,
+    /// `@workgroup_size(WG_X, WG_Y, WG_Z)` in the shader.
+    pub workgroup: [u32; 3],
+    /// Whether the shader calls the shared functions of `shaders/activation.wgsl`.
+    pub activation: bool,
+}
+
+const ACTIVATION: &str = include_str!("../../shaders/activation.wgsl");
+
+impl KernelSource {
+    /// The whole module: shared functions, workgroup size, `Params`, the body.
+    pub fn wgsl(&self) -> String {
+        let [x, y, z] = self.workgroup;
+        format!(
+            "{}const WG_X: u32 = {x}u;\nconst WG_Y: u32 = {y}u;\nconst WG_Z: u32 = {z}u;\n{}\n{}",
+            if self.activation { ACTIVATION } else { "" },
+            self.params,
+            self.body
+        )
+    }
+
+    pub fn invocations(&self) -> u32 {
+        self.workgroup.iter().product()
+    }
+}
+
+/// A kernel whose launches must pass parameters of type `P`.
+pub struct Kernel<P> {
+    pub src: KernelSource,
+    _params: PhantomData<P>,
+}
+
+impl<P: Params> Kernel<P> {
+    pub const fn new(
+        name: &'static str,
+        body: &'static str,
+        entry: &'static str,
+        workgroup: [u32; 3],
+        activation: bool,
+    ) -> Self {
+        Kernel {
+            src: KernelSource {
+                name,
+                body,
+                entry,
+                params: P::WGSL,
+                workgroup,
+                activation,
+            },
+            _params: PhantomData,
+        }
+    }
+}
+
+/// A buffer bound at `@binding(i + 1)`, in the order the shader declares them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Binding {
+    Value(ValueId),
+    /// A small zeroed buffer, for optional operands the kernel does not read
+    /// (a missing bias or position table).
+    Zeros,
+}
+
+/// One dispatch an op asks for.
+#[derive(Debug)]
+pub struct Launch {
+    pub kernel: &'static KernelSource,
+    /// WGSL `override` values this pipeline is specialised with.
+    pub constants: Vec<(&'static str, f64)>,
+    pub params: Vec<u8>,
+    pub bindings: Vec<Binding>,
+    pub groups: [u32; 3],
+}
+
+impl Launch {
+    pub fn new<P: Params>(
+        kernel: &'static Kernel<P>,
+        params: P,
+        bindings: Vec<Binding>,
+        groups: [u32; 3],
+    ) -> Self {
+        Launch {
+            kernel: &kernel.src,
+            constants: Vec::new(),
+            params: bytemuck::bytes_of(&params).to_vec(),
+            bindings,
+            groups,
+        }
+    }
+
+    pub fn with_constants(mut self, constants: &[(&'static str, f64)]) -> Self {
+        self.constants = constants.to_vec();
+        self
+    }
+}
+
+/// What an op's GPU side may know about the device it is planned for.
+#[derive(Clone, Copy, Debug)]
+pub struct Target {
+    pub variant: LinearVariant,
+    /// A software rasteriser (lavapipe): see [`Target::check_loop_budget`].
+    pub software: bool,
+    pub max_workgroups_per_dim: u32,
+}
+
+impl Target {
+    /// A 1-D grid of `workgroup`-wide groups covering `len` items, folded into
+    /// two dimensions past the per-dimension limit (kernels index with
+    /// `gid.x + gid.y * nwg.x * WG_X`).
+    pub fn grid_1d(&self, len: usize, workgroup: u32) -> [u32; 3] {
+        let wgs = (len as u64).div_ceil(workgroup as u64).max(1);
+        let x = wgs.min(self.max_workgroups_per_dim as u64);
+        [x as u32, wgs.div_ceil(x) as u32, 1]
+    }
+
+    /// lavapipe (Mesa's llvmpipe) stops any invocation after 65535 loop
+    /// iterations in total, silently: refuse plans that would cross it there.
+    pub fn check_loop_budget(&self, kernel: &str, trips: usize, hint: &str) -> Result<()> {
+        const SOFTWARE_LOOP_LIMIT: usize = 65_535;
+        if self.software && trips >= SOFTWARE_LOOP_LIMIT {
+            return Err(Error::Plan(format!(
+                "kernel `{kernel}` would run {trips} loop iterations per invocation; software adapters \
+                 such as lavapipe stop at {SOFTWARE_LOOP_LIMIT} and return wrong results. Use {hint}, \
+                 a hardware GPU, or --backend cpu"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Sizes as uniform words; the plan refuses sizes past u32 before this runs.
+pub fn word(x: usize) -> u32 {
+    u32::try_from(x).unwrap_or(u32::MAX)
+}

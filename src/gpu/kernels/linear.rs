@@ -1,0 +1,77 @@
+use super::GpuOp;
+use crate::error::Result;
+use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
+use crate::gpu::kernels::LinearVariant;
+use crate::ops::{Activation, Linear};
+
+crate::wgsl_params! {
+    pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32 }
+}
+
+/// 4×4 outputs per invocation from storage, no workgroup memory: software adapters.
+static BLOCKED: Kernel<LinearParams> = Kernel::new(
+    "linear_blocked",
+    include_str!("../../../shaders/linear_blocked.wgsl"),
+    "main",
+    [8, 8, 1],
+    true,
+);
+/// 64×64 tiles in workgroup memory: hardware GPUs.
+static TILED: Kernel<LinearParams> = Kernel::new(
+    "linear_tiled",
+    include_str!("../../../shaders/linear_tiled.wgsl"),
+    "main",
+    [16, 16, 1],
+    true,
+);
+/// One output per invocation, scalar loads: K not a multiple of 4.
+static SMALL: Kernel<LinearParams> = Kernel::new(
+    "linear_small",
+    include_str!("../../../shaders/linear_small.wgsl"),
+    "main",
+    [8, 8, 1],
+    true,
+);
+
+/// The `override` flags of shaders/activation.wgsl that select `act`.
+pub fn activation_constants(act: Activation) -> &'static [(&'static str, f64)] {
+    match act {
+        Activation::None => &[],
+        Activation::GeluErf => &[("GELU", 1.0)],
+        Activation::GeluTanh => &[("GELU", 1.0), ("GELU_TANH", 1.0)],
+    }
+}
+
+impl GpuOp for Linear {
+    fn kernels() -> Vec<&'static KernelSource> {
+        vec![&BLOCKED.src, &TILED.src, &SMALL.src]
+    }
+
+    fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
+        // Outputs per workgroup along n and m.
+        let (kernel, tile) = if !self.k.is_multiple_of(4) {
+            (&SMALL, 8)
+        } else {
+            match target.variant {
+                LinearVariant::Blocked => (&BLOCKED, 32),
+                LinearVariant::Tiled => (&TILED, 64),
+            }
+        };
+        let params = LinearParams {
+            m: word(self.m),
+            k: word(self.k),
+            n: word(self.n),
+            has_bias: u32::from(self.bias.is_some()),
+        };
+        let bias = self.bias.map_or(Binding::Zeros, Binding::Value);
+        let bindings = vec![
+            Binding::Value(self.x),
+            Binding::Value(self.w),
+            bias,
+            Binding::Value(self.y),
+        ];
+        let groups = [word(self.n.div_ceil(tile)), word(self.m.div_ceil(tile)), 1];
+        Ok(vec![Launch::new(kernel, params, bindings, groups)
+            .with_constants(activation_constants(self.act))])
+    }
+}

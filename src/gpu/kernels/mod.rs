@@ -1,0 +1,66 @@
+//! The GPU side of every op: each file holds one op's kernels (their WGSL,
+//! parameter struct and workgroup size) and turns the op into launches.
+
+mod add;
+mod add_positions;
+mod attention;
+mod concat;
+mod feature_tokens;
+mod layer_norm;
+mod linear;
+mod lstm_recurrent;
+mod mean_pool;
+mod patchify;
+mod unary;
+
+pub use linear::activation_constants;
+
+use super::kernel::{KernelSource, Launch, Target};
+use crate::error::Result;
+use crate::ops::*;
+
+/// What each op implements on the GPU.
+pub trait GpuOp {
+    /// Every kernel this op may launch (for the registry and its tests).
+    fn kernels() -> Vec<&'static KernelSource>
+    where
+        Self: Sized;
+    /// The dispatches that compute the op on `target`, in order.
+    fn launches(&self, target: &Target) -> Result<Vec<Launch>>;
+}
+
+macro_rules! gpu_dispatch {
+    ($($variant:ident($ty:ident)),* $(,)?) => {
+        /// The dispatches of any op.
+        pub fn launches(op: &Op, target: &Target) -> Result<Vec<Launch>> {
+            match op { $(Op::$variant(o) => o.launches(target)),* }
+        }
+
+        /// Every kernel of every op: the registry, made from the op list.
+        pub fn all_kernels() -> Vec<&'static KernelSource> {
+            let mut all = Vec::new();
+            $(all.extend(<$ty as GpuOp>::kernels());)*
+            all
+        }
+    };
+}
+crate::for_each_op!(gpu_dispatch);
+
+/// How the linear layer (and with it the row reductions) is computed.
+/// Software adapters run the register-blocked kernel and one-invocation-per-row
+/// LayerNorm best (workgroup barriers are costly there); hardware GPUs favour
+/// the workgroup-memory tiled linear and the workgroup-per-row LayerNorm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LinearVariant {
+    Blocked,
+    Tiled,
+}
+
+impl LinearVariant {
+    pub fn for_adapter(device_type: wgpu::DeviceType) -> Self {
+        match device_type {
+            wgpu::DeviceType::Cpu => LinearVariant::Blocked,
+            _ => LinearVariant::Tiled,
+        }
+    }
+}

@@ -1,0 +1,39 @@
+use super::{product, Need, OpInfo, ValueId};
+
+/// `y[g, p, :] = x[g, p, :] + PE[p, :]` over `[groups, tokens, width]`: PE is
+/// a learned `table [tokens, width]`, or sinusoidal (computed) without one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AddPositions {
+    pub x: ValueId,
+    pub table: Option<ValueId>,
+    pub y: ValueId,
+    pub groups: usize,
+    pub tokens: usize,
+    pub width: usize,
+}
+
+impl AddPositions {
+    pub(crate) fn len(&self) -> usize {
+        self.groups * self.tokens * self.width
+    }
+}
+
+impl OpInfo for AddPositions {
+    fn name(&self) -> &'static str {
+        "add_positions"
+    }
+    fn reads(&self) -> Vec<Need> {
+        let mut v = vec![Need::Exactly(self.x, self.len())];
+        v.extend(
+            self.table
+                .map(|t| Need::Exactly(t, self.tokens * self.width)),
+        );
+        v
+    }
+    fn output(&self) -> (ValueId, usize) {
+        (self.y, self.len())
+    }
+    fn flops(&self) -> u64 {
+        product(&[self.groups, self.tokens, self.width])
+    }
+}

@@ -1,0 +1,45 @@
+use super::{product, Need, OpInfo, ValueId};
+
+/// Activation fused into a linear layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    None,
+    /// x·Φ(x), PyTorch `nn.GELU()`.
+    GeluErf,
+    /// The tanh approximation, PyTorch `nn.GELU("tanh")`, flax `nn.gelu`.
+    GeluTanh,
+}
+
+/// `y [m, n] = act(x [m, k] · w [n, k]ᵀ + bias [n])`: PyTorch's `[out, in]`
+/// weight layout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Linear {
+    pub x: ValueId,
+    pub w: ValueId,
+    pub bias: Option<ValueId>,
+    pub y: ValueId,
+    pub m: usize,
+    pub k: usize,
+    pub n: usize,
+    pub act: Activation,
+}
+
+impl OpInfo for Linear {
+    fn name(&self) -> &'static str {
+        "linear"
+    }
+    fn reads(&self) -> Vec<Need> {
+        let mut v = vec![
+            Need::Exactly(self.x, self.m * self.k),
+            Need::Exactly(self.w, self.n * self.k),
+        ];
+        v.extend(self.bias.map(|b| Need::Exactly(b, self.n)));
+        v
+    }
+    fn output(&self) -> (ValueId, usize) {
+        (self.y, self.m * self.n)
+    }
+    fn flops(&self) -> u64 {
+        2 * product(&[self.m, self.k, self.n])
+    }
+}
