@@ -96,13 +96,46 @@ impl GpuPlan {
             mapped_at_creation: false,
         });
         let (uniform, offsets) = Self::uniforms(ctx, &launches);
+        let dispatches = Self::bind(ctx, &launches, &buffer_of, &zeros, &uniform, &offsets)?;
+        let (reads, staging, timestamps) = Self::readback(ctx, graph, reads);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Gpu(format!("planning failed: {e}")));
+        }
+        let inputs = graph
+            .inputs
+            .iter()
+            .map(|&(_, id)| (id, graph.values[id].len()))
+            .collect();
+        Ok(GpuPlan {
+            ctx: ctx.clone(),
+            buffer_of,
+            names: graph.values.iter().map(|v| v.name.clone()).collect(),
+            inputs,
+            dispatches,
+            results: vec![Vec::new(); reads.len()],
+            reads,
+            staging,
+            timestamps,
+        })
+    }
+
+    /// A bind group per launch: its slice of the uniform buffer, then its buffers.
+    fn bind(
+        ctx: &GpuContext,
+        launches: &[Launch],
+        buffer_of: &[Option<Arc<wgpu::Buffer>>],
+        zeros: &wgpu::Buffer,
+        uniform: &wgpu::Buffer,
+        offsets: &[(u64, u64)],
+    ) -> Result<Vec<Dispatch>> {
+        let device = &ctx.device;
         let mut dispatches = Vec::with_capacity(launches.len());
-        for (l, &(offset, size)) in launches.iter().zip(&offsets) {
+        for (l, &(offset, size)) in launches.iter().zip(offsets) {
             let pipeline = ctx.pipelines.get(device, l.kernel, &l.constants)?;
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
                 resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &uniform,
+                    buffer: uniform,
                     offset,
                     size: NonZeroU64::new(size),
                 }),
@@ -112,7 +145,7 @@ impl GpuPlan {
                     Binding::Value(id) => buffer_of[id]
                         .as_deref()
                         .ok_or_else(|| Error::Plan(format!("value {id} has no buffer")))?,
-                    Binding::Zeros => &zeros,
+                    Binding::Zeros => zeros,
                 };
                 entries.push(wgpu::BindGroupEntry {
                     binding: i as u32 + 1,
@@ -131,6 +164,22 @@ impl GpuPlan {
             });
         }
 
+        Ok(dispatches)
+    }
+
+    /// Where each read value lands in the staging buffer, the buffer, and the
+    /// timestamp queries (after the values) where the adapter has them.
+    #[allow(clippy::type_complexity)]
+    fn readback(
+        ctx: &GpuContext,
+        graph: &Graph,
+        reads: &[ValueId],
+    ) -> (
+        Vec<(ValueId, usize, usize)>,
+        wgpu::Buffer,
+        Option<(wgpu::QuerySet, wgpu::Buffer, u64)>,
+    ) {
+        let device = &ctx.device;
         let mut offset = 0usize;
         let reads: Vec<(ValueId, usize, usize)> = reads
             .iter()
@@ -170,25 +219,7 @@ impl GpuPlan {
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!("planning failed: {e}")));
-        }
-        let inputs = graph
-            .inputs
-            .iter()
-            .map(|&(_, id)| (id, graph.values[id].len()))
-            .collect();
-        Ok(GpuPlan {
-            ctx: ctx.clone(),
-            buffer_of,
-            names: graph.values.iter().map(|v| v.name.clone()).collect(),
-            inputs,
-            dispatches,
-            results: vec![Vec::new(); reads.len()],
-            reads,
-            staging,
-            timestamps,
-        })
+        (reads, staging, timestamps)
     }
 
     /// One buffer per input and constant, and the shared slots of the intermediates.
