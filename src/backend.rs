@@ -57,7 +57,7 @@ impl Backend {
         variant: Option<LinearVariant>,
     ) -> Result<Box<dyn Plan>> {
         Ok(match self {
-            Backend::Cpu => Box::new(CpuPlan::new(graph, reads)),
+            Backend::Cpu => Box::new(CpuPlan::new(graph, reads)?),
             Backend::Gpu(ctx) => Box::new(GpuPlan::new(ctx, graph, reads, variant)?),
         })
     }

@@ -4,6 +4,10 @@
 use serde::Deserialize;
 use serde_json::Value;
 
+use crate::limits::{
+    MAX_FRAMES, MAX_HEADS, MAX_IMAGE_SIDE, MAX_LAYERS, MAX_MEMBERS, MAX_TOKENS, MAX_WIDTH,
+};
+
 use crate::error::{Error, Result};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -332,7 +336,7 @@ fn default_gelu() -> Gelu {
 impl Config {
     /// Reads, parses and validates a config file; errors name the file.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
+        let text = crate::io::read_text(path)?;
         Self::parse(&text).map_err(|e| match e {
             crate::Error::Config(m) => crate::Error::Config(format!("{}: {m}", path.display())),
             e => e,
@@ -369,6 +373,7 @@ impl Config {
             if members.is_empty() {
                 return Err(err("`ensemble` is empty"));
             }
+            limit(members.len(), MAX_MEMBERS, "ensemble members")?;
             let mut out = Vec::new();
             for (i, m) in members.iter().enumerate() {
                 let Value::Object(mo) = m else {
@@ -448,6 +453,7 @@ fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelCo
     if keys.frames == 0 {
         return Err(err(format!("{at}.frames must be at least 1")));
     }
+    limit(keys.frames, MAX_FRAMES, &format!("{at}.frames"))?;
     if !(keys.norm_eps > 0.0 && keys.norm_eps.is_finite()) {
         return Err(err(format!(
             "{at}.norm_eps must be a positive number, found {}",
@@ -495,10 +501,19 @@ fn positive(v: usize, what: &str) -> Result<()> {
     Ok(())
 }
 
+fn limit(v: usize, max: usize, what: &str) -> Result<()> {
+    crate::limits::at_most(v, max, what)
+        .map(|_| ())
+        .map_err(err)
+}
+
 fn check_dims(at: &str, d_model: usize, heads: usize, mlp_dim: usize) -> Result<()> {
     positive(d_model, &format!("{at}: d_model"))?;
     positive(heads, &format!("{at}: heads"))?;
     positive(mlp_dim, &format!("{at}: mlp_dim"))?;
+    limit(d_model, MAX_WIDTH, &format!("{at}: d_model"))?;
+    limit(heads, MAX_HEADS, &format!("{at}: heads"))?;
+    limit(mlp_dim, MAX_WIDTH, &format!("{at}: mlp_dim"))?;
     if !d_model.is_multiple_of(heads) {
         return Err(err(format!(
             "{at}: d_model {d_model} is not a multiple of heads {heads}"
@@ -514,6 +529,7 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
     match s {
         Stream::NonVisual(n) => {
             check_dims(at, n.d_model, n.heads, n.mlp_dim)?;
+            limit(n.layers, MAX_LAYERS, &format!("{at}: layers"))?;
             if n.features.is_empty() {
                 return Err(err(format!("{at}: `features` is empty")));
             }
@@ -531,6 +547,7 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
             if n.pool == Pool::Cls && !n.cls() {
                 return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
             }
+            limit(n.tokens(frames), MAX_TOKENS, &format!("{at}: tokens"))?;
             if n.pool == Pool::Mean && n.tokens(frames) <= usize::from(n.cls()) {
                 return Err(err(format!(
                     "{at}: `pool: mean` has no token besides the CLS to average"
@@ -539,8 +556,15 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
         }
         Stream::Vivit(v) => {
             check_dims(at, v.d_model, v.heads, v.mlp_dim)?;
+            limit(v.layers, MAX_LAYERS, &format!("{at}: layers"))?;
+            limit(
+                v.temporal_layers.unwrap_or(0),
+                MAX_LAYERS,
+                &format!("{at}: temporal_layers"),
+            )?;
             let [kt, kh, kw] = v.tubelet;
             let [h, w] = v.image_size;
+            limit(h.max(w), MAX_IMAGE_SIDE, &format!("{at}: image_size"))?;
             if kt == 0 || kh == 0 || kw == 0 || h == 0 || w == 0 {
                 return Err(err(format!(
                     "{at}: tubelet and image_size must be positive"
@@ -553,6 +577,8 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
                     [frames, h, w]
                 )));
             }
+            let [nt, nh, nw] = [frames / kt, h / kh, w / kw];
+            limit(nt * nh * nw, MAX_TOKENS, &format!("{at}: tokens"))?;
             if v.pos_encoding == PosEncoding::None {
                 return Err(err(format!(
                     "{at}: `pos_encoding` of a vivit stream is `learned` or `sinusoidal`"
@@ -603,16 +629,21 @@ fn validate_fusion(f: &Fusion, streams: &[Stream], at: &str) -> Result<()> {
             if hidden.contains(&0) {
                 return Err(err(format!("{at}: hidden widths must be at least 1")));
             }
+            limit(hidden.len(), MAX_LAYERS, &format!("{at}: hidden layers"))?;
+            for &h in hidden {
+                limit(h, MAX_WIDTH, &format!("{at}: hidden width"))?;
+            }
         }
         Fusion::Gap {} => check_pool(&|p| p == Pool::Mean, "`pool: mean` on every stream")?,
         Fusion::Transformer {
             d_model,
             heads,
             mlp_dim,
-            ..
+            layers,
         } => {
             check_pool(&|p| p == Pool::None, "`pool: none` on every stream")?;
             check_dims(at, *d_model, *heads, *mlp_dim)?;
+            limit(*layers, MAX_LAYERS, &format!("{at}: layers"))?;
         }
         Fusion::Lstm {
             proj_dim,
@@ -621,6 +652,8 @@ fn validate_fusion(f: &Fusion, streams: &[Stream], at: &str) -> Result<()> {
             check_pool(&|p| p == Pool::None, "`pool: none` on every stream")?;
             positive(*proj_dim, &format!("{at}: proj_dim"))?;
             positive(*hidden_size, &format!("{at}: hidden_size"))?;
+            limit(*proj_dim, MAX_WIDTH, &format!("{at}: proj_dim"))?;
+            limit(*hidden_size, MAX_WIDTH, &format!("{at}: hidden_size"))?;
         }
     }
     Ok(())

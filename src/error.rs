@@ -32,6 +32,9 @@ pub enum Error {
     Unsupported(String),
     #[error("the inputs hold no samples")]
     NoSamples,
+    /// Something wrong with one sample (counted from 0 in the caller's inputs).
+    #[error("sample {sample}: {reason}")]
+    Sample { sample: usize, reason: String },
     /// A file or folder the command needs is not there.
     #[error("{path} does not exist: {hint}")]
     Missing { path: PathBuf, hint: String },

@@ -187,6 +187,31 @@ impl Graph {
     }
 }
 
+impl Graph {
+    /// Refuses a plan whose inputs and intermediate slots need more than
+    /// `limits::MAX_PLAN_BYTES`, before anything is allocated.
+    pub fn check_plan_size(&self, alloc: &Allocation) -> Result<()> {
+        let inputs = self
+            .inputs
+            .iter()
+            .map(|&(_, id)| self.values[id].len() as u64);
+        let slots = alloc.slot_len.iter().map(|&n| n as u64);
+        let bytes = inputs
+            .chain(slots)
+            .fold(0u64, |a, n| a.saturating_add(n.saturating_mul(4)));
+        let max = crate::limits::MAX_PLAN_BYTES;
+        if bytes > max {
+            return Err(Error::Plan(format!(
+                "the plan needs {} MiB for its inputs and intermediates, over the limit of {} MiB \
+                 (docs/LIMITS.md); use a smaller batch",
+                bytes >> 20,
+                max >> 20
+            )));
+        }
+        Ok(())
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct Allocation {
     /// The slot of each intermediate value (None for inputs and constants).

@@ -11,6 +11,7 @@ pub mod error;
 pub mod gpu;
 pub mod graph;
 pub mod io;
+pub mod limits;
 pub mod metrics;
 pub mod model;
 pub mod ops;

@@ -113,15 +113,15 @@ impl Session {
                 _ => {}
             }
             if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
-                let per = t.len() / t.shape[0].max(1);
-                return Err(Error::input(
-                    name,
-                    format!(
-                        "sample {} holds a non-finite value ({}) at flat index {i}",
-                        i / per.max(1),
-                        t.data[i]
+                let per = (t.len() / t.shape[0].max(1)).max(1);
+                return Err(Error::Sample {
+                    sample: i / per,
+                    reason: format!(
+                        "input `{name}` holds a non-finite value ({}) at index {} of the sample",
+                        t.data[i],
+                        i % per
                     ),
-                ));
+                });
             }
         }
         let n = samples.unwrap_or(0);
@@ -169,7 +169,17 @@ impl Session {
         self.last_wall_seconds = wall;
         self.last_kernel_seconds = kernel;
         let mut outs = outs.into_iter();
-        let probability = outs.next().unwrap();
+        let probability = outs.next().unwrap_or_default();
+        if let Some(i) = probability.iter().position(|p| !p.is_finite()) {
+            return Err(Error::Sample {
+                sample: i,
+                reason: format!(
+                    "the model gives a non-finite probability ({}): the inputs are too large \
+                     for f32 arithmetic",
+                    probability[i]
+                ),
+            });
+        }
         let taps = self.reads[1..]
             .iter()
             .zip(outs)

@@ -63,17 +63,14 @@ pub fn run(cli: Cli) -> Result<()> {
             json,
             batch,
             device,
-        } => {
-            let backend = device.backends()?.remove(0);
-            super::jaad::eval(
-                &data,
-                &weights,
-                predictions.as_deref(),
-                json,
-                batch,
-                &backend,
-            )
-        }
+        } => super::jaad::eval(
+            &data,
+            &weights,
+            predictions.as_deref(),
+            json,
+            batch,
+            &device.backends()?,
+        ),
     }
 }
 
@@ -163,11 +160,19 @@ fn run_model(
     batch: usize,
     device: &DeviceArgs,
 ) -> Result<()> {
-    if batch == 0 {
-        return Err(Error::flag("--batch", "must be at least 1"));
+    let batch = check_batch(batch)?;
+    if let Some(o) = out {
+        crate::io::check_output_path(o)?;
     }
     let model = Model::load(weights)?;
     let file = crate::io::read(inputs)?;
+    let samples = file
+        .tensors
+        .values()
+        .map(|t| t.shape.first().copied().unwrap_or(0))
+        .max();
+    // A plan for more samples than there are would only allocate emptiness.
+    let batch = batch.min(samples.unwrap_or(1).max(1));
     let mut results = Vec::new();
     for backend in device.backends()? {
         let mut s = Session::with_variant(&model, &backend, batch, &[], device.variant())?;
@@ -176,6 +181,9 @@ fn run_model(
                 name: format!("{name}` in `{}", inputs.display()),
                 reason,
             },
+            Error::Sample { sample, reason } => {
+                Error::data(inputs, format!("sample {sample}: {reason}"))
+            }
             e => e,
         })?;
         eprintln!(
@@ -207,6 +215,15 @@ fn run_model(
         }
     }
     Ok(())
+}
+
+/// `--batch` between 1 and `limits::MAX_BATCH`.
+pub(super) fn check_batch(batch: usize) -> Result<usize> {
+    if batch == 0 {
+        return Err(Error::flag("--batch", "must be at least 1"));
+    }
+    crate::limits::at_most(batch, crate::limits::MAX_BATCH, "--batch")
+        .map_err(|m| Error::flag("--batch", m))
 }
 
 fn human(n: u64) -> String {
@@ -266,7 +283,8 @@ fn inspect(path: &Path) -> Result<()> {
 }
 
 fn init(config: &Path, seed: u64, out: &Path) -> Result<()> {
-    let text = std::fs::read_to_string(config).map_err(|e| Error::io(config, e))?;
+    crate::io::check_output_path(out)?;
+    let text = crate::io::read_text(config)?;
     let model = Model::init(&text, seed).map_err(|e| match e {
         Error::Config(m) => Error::Config(format!("{}: {m}", config.display())),
         e => e,
@@ -281,6 +299,7 @@ fn init(config: &Path, seed: u64, out: &Path) -> Result<()> {
 }
 
 fn bench(batch: usize, device: &DeviceArgs) -> Result<()> {
+    let batch = check_batch(batch)?;
     let gpu = device.gpu_or_notice();
     if let Some(g) = &gpu {
         println!("GPU backend: {}", g.name());

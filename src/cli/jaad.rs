@@ -1,14 +1,14 @@
 //! `vitped dataset` and `vitped eval`: the JAAD benchmark from the command line.
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
+use std::fmt::Write;
 use std::path::Path;
 
 use super::SplitArgs;
 use crate::backend::{max_abs_diff, Backend};
 use crate::config::{Config, Feature};
 use crate::data::features::{default_specs, model_specs, stream_inputs};
-use crate::data::sequences::{windows, Split, Subset};
+use crate::data::sequences::{windows, Split, Subset, OBSERVE};
 use crate::error::{Error, Result};
 use crate::metrics::evaluate;
 use crate::model::Model;
@@ -22,13 +22,37 @@ pub enum FeatureSource<'a> {
     Default,
 }
 
+/// JAAD windows hold `OBSERVE` frames: a model that takes another count
+/// cannot read them.
+fn check_frames(config: &Config, what: &Path) -> Result<()> {
+    for m in config.members() {
+        if m.frames != OBSERVE {
+            return Err(Error::Unsupported(format!(
+                "{}: the model takes {} frames, but JAAD benchmark windows hold {OBSERVE} (docs/JAAD.md)",
+                what.display(),
+                m.frames
+            )));
+        }
+    }
+    Ok(())
+}
+
 pub fn dataset(data: &SplitArgs, source: FeatureSource, out: &Path) -> Result<()> {
-    let ws = windows(&data.jaad, data.subset, data.split)?;
+    crate::io::check_output_path(out)?;
     let specs = match source {
-        FeatureSource::Weights(p) => model_specs(&Model::load(p)?.config)?,
-        FeatureSource::Config(p) => model_specs(&Config::from_file(p)?)?,
+        FeatureSource::Weights(p) => {
+            let c = Model::load(p)?.config;
+            check_frames(&c, p)?;
+            model_specs(&c)?
+        }
+        FeatureSource::Config(p) => {
+            let c = Config::from_file(p)?;
+            check_frames(&c, p)?;
+            model_specs(&c)?
+        }
         FeatureSource::Default => default_specs(),
     };
+    let ws = windows(&data.jaad, data.subset, data.split)?;
     let mut t = stream_inputs(&ws, &specs);
     let n = ws.len();
     t.insert(
@@ -87,7 +111,15 @@ fn predict_with_progress(
             .iter()
             .map(|(k, t)| (k.clone(), t.rows(at, end)))
             .collect();
-        out.extend(session.predict(&chunk)?.probability);
+        let p = session.predict(&chunk).map_err(|e| match e {
+            // Samples count from the chunk's start; the caller's from 0.
+            Error::Sample { sample, reason } => Error::Sample {
+                sample: sample + at,
+                reason,
+            },
+            e => e,
+        })?;
+        out.extend(p.probability);
         bar.set_position(end as u64);
         at = end;
     }
@@ -101,39 +133,80 @@ pub fn eval(
     predictions: Option<&Path>,
     json: bool,
     batch: usize,
-    backend: &Backend,
+    backends: &[Backend],
 ) -> Result<()> {
     let subset = data.subset;
+    let batch = super::commands::check_batch(batch)?;
+    if let Some(p) = predictions {
+        crate::io::check_output_path(p)?;
+    }
     let model = Model::load(weights)?;
+    check_frames(&model.config, weights)?;
     let specs = model_specs(&model.config)?;
     if specs.iter().any(|s| s.features.contains(&Feature::Pose)) {
         eprintln!("notice: pose features are zeros (JAAD pose data is not available)");
     }
     let ws = windows(&data.jaad, subset, data.split)?;
+    if ws.is_empty() {
+        return Err(Error::data(
+            &data.jaad,
+            format!(
+                "{} {} has no benchmark windows: nothing to evaluate",
+                subset.name(),
+                data.split.name()
+            ),
+        ));
+    }
     let inputs = stream_inputs(&ws, &specs);
-    let mut session = Session::new(&model, backend, batch.max(1), &[])?;
-    let probs = predict_with_progress(&mut session, &inputs, ws.len())?;
+    let mut runs = Vec::new();
+    for backend in backends {
+        let mut session = Session::new(&model, backend, batch.min(ws.len()), &[])?;
+        let probs =
+            predict_with_progress(&mut session, &inputs, ws.len()).map_err(|e| match e {
+                Error::Sample { sample, reason } => {
+                    let w = &ws[sample];
+                    Error::data(
+                        &data.jaad,
+                        format!(
+                            "video {}, pedestrian {}, window from frame {}: {reason}",
+                            w.video, w.pedestrian, w.start_frame
+                        ),
+                    )
+                }
+                e => e,
+            })?;
+        runs.push(probs);
+    }
+    let diff = match &runs[..] {
+        [gpu, cpu] => {
+            let d = max_abs_diff(gpu, cpu);
+            eprintln!("largest |gpu - cpu| probability difference: {d:e}");
+            Some(d)
+        }
+        _ => None,
+    };
+    let probs = runs.swap_remove(0);
+    let backend = &backends[0];
     let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
     let m = evaluate(&labels, &probs);
     if let Some(p) = predictions {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| Error::io(p, e))?);
-        let io = |e| Error::io(p, e);
-        writeln!(f, "video,pedestrian,start_frame,label,probability").map_err(io)?;
+        let mut csv = String::from("video,pedestrian,start_frame,label,probability\n");
         for (w, pr) in ws.iter().zip(&probs) {
-            writeln!(
-                f,
+            let _ = writeln!(
+                csv,
                 "{},{},{},{},{pr}",
                 w.video, w.pedestrian, w.start_frame, w.label
-            )
-            .map_err(io)?;
+            );
         }
+        crate::io::write_atomically(p, csv.as_bytes())?;
     }
     if json {
         println!(
             "{}",
             serde_json::json!({
                 "samples": m.samples, "positives": m.positives, "accuracy": m.accuracy, "auc": m.auc,
-                "balanced_accuracy": m.balanced_accuracy, "f1": m.f1, "precision": m.precision, "recall": m.recall
+                "balanced_accuracy": m.balanced_accuracy, "f1": m.f1, "precision": m.precision, "recall": m.recall,
+                "max_gpu_cpu_difference": diff
             })
         );
     } else {
@@ -179,10 +252,23 @@ pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
         return Err(Error::data(jaad, "no benchmark windows in the test split"));
     }
     let inputs = stream_inputs(&ws, &specs);
-    let backend = gpu.unwrap_or(Backend::Cpu);
-    let mut session = Session::new(&model, &backend, ws.len().min(256), &[])?;
-    let probs = session.predict(&inputs)?.probability;
-    let seconds = session.last_wall_seconds;
+    let batch = ws.len().min(256);
+    let mut backend = gpu.unwrap_or(Backend::Cpu);
+    let run = |backend: &Backend| -> Result<(Vec<f32>, f64)> {
+        let mut session = Session::new(&model, backend, batch, &[])?;
+        let probs = session.predict(&inputs)?.probability;
+        Ok((probs, session.last_wall_seconds))
+    };
+    let (probs, seconds) = match run(&backend) {
+        // A device that fails (lost, timed out, refused the plan) is no reason
+        // to show nothing: the CPU backend computes the same.
+        Err(e) if backend.is_gpu() => {
+            eprintln!("notice: the GPU failed: {e}\nnotice: running the CPU backend instead");
+            backend = Backend::Cpu;
+            run(&backend)?
+        }
+        r => r?,
+    };
 
     println!(
         "{} ({} parameters) on {} windows of JAAD test videos in {}",

@@ -60,21 +60,22 @@ pub struct CpuPlan {
 
 impl CpuPlan {
     /// Plans `graph`; `reads` are the values `read` may return after a run.
-    pub fn new(graph: &Graph, reads: &[ValueId]) -> Self {
+    pub fn new(graph: &Graph, reads: &[ValueId]) -> Result<Self> {
         let alloc = graph.allocate(reads);
+        graph.check_plan_size(&alloc)?;
         let slots = alloc.slot_len.iter().map(|&n| vec![0.0; n]).collect();
         let inputs = graph
             .inputs
             .iter()
             .map(|(_, id)| (*id, vec![0.0; graph.values[*id].len()]))
             .collect();
-        CpuPlan {
+        Ok(CpuPlan {
             graph: graph.clone(),
             slot_of: alloc.slot_of,
             slots,
             inputs,
             reads: reads.to_vec(),
-        }
+        })
     }
 
     fn get(&self, id: ValueId) -> &[f32] {

@@ -35,12 +35,79 @@ pub struct Video {
     pub attributes: BTreeMap<String, Pedestrian>,
 }
 
+use crate::limits::{MAX_COORDINATE, MAX_VIDEO_FRAMES, MAX_XML_DEPTH};
+
 fn read_xml(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    crate::io::read_text(path)
+}
+
+/// The deepest element nesting of `text`, counted without parsing, so that a
+/// hostile file cannot overflow the stack of the recursive XML parser. It
+/// never undercounts: comments, declarations and quoted `>` are skipped.
+fn xml_depth(text: &str) -> usize {
+    let b = text.as_bytes();
+    let (mut depth, mut deepest, mut i) = (0usize, 0usize, 0usize);
+    while let Some(off) = b[i..].iter().position(|&c| c == b'<') {
+        i += off + 1;
+        match b.get(i) {
+            Some(b'/') => depth = depth.saturating_sub(1),
+            Some(b'?') | Some(b'!') => {}
+            _ => {
+                // Find the tag's end outside quotes; `/>` closes it at once.
+                let mut quote = None;
+                let mut j = i;
+                while j < b.len() {
+                    match (quote, b[j]) {
+                        (None, b'"') | (None, b'\'') => quote = Some(b[j]),
+                        (Some(q), c) if c == q => quote = None,
+                        (None, b'>') => break,
+                        _ => {}
+                    }
+                    j += 1;
+                }
+                if j == 0 || b.get(j - 1) != Some(&b'/') {
+                    depth += 1;
+                    deepest = deepest.max(depth);
+                }
+                i = j;
+            }
+        }
+    }
+    deepest
 }
 
 fn parse<'a>(path: &Path, text: &'a str) -> Result<roxmltree::Document<'a>> {
+    let depth = xml_depth(text);
+    if depth > MAX_XML_DEPTH {
+        return Err(Error::data(
+            path,
+            format!(
+                "elements nest {depth} deep, over the limit of {MAX_XML_DEPTH} (docs/LIMITS.md)"
+            ),
+        ));
+    }
     roxmltree::Document::parse(text).map_err(|e| Error::data(path, format!("malformed XML: {e}")))
+}
+
+/// Says what a JAAD folder must hold when `jaad` does not hold it.
+pub fn check_folder(jaad: &Path) -> Result<()> {
+    for sub in [
+        "annotations",
+        "annotations_vehicle",
+        "annotations_attributes",
+        "split_ids/default",
+    ] {
+        if !jaad.join(sub).is_dir() {
+            return Err(Error::data(
+                jaad,
+                format!(
+                    "not a JAAD folder: it has no {sub}/ (expected annotations/, annotations_vehicle/, \
+                     annotations_attributes/ and split_ids/ as in the JAAD repository, ykotseruba/JAAD)"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Where in the file a node starts, as "line L" (JAAD files are often one line).
@@ -65,16 +132,44 @@ fn attr<T: std::str::FromStr>(
             ),
         )
     })?;
-    raw.trim().parse().map_err(|_| {
+    number(raw).map_err(|why| {
         Error::data(
             path,
             format!(
-                "<{}> at {}: `{name}` = `{raw}` is not a number",
+                "<{}> at {}: `{name}` = `{raw}` {why}",
                 node.tag_name().name(),
                 at(doc, node)
             ),
         )
     })
+}
+
+/// Parses a number, saying whether it is no number or one out of range.
+fn number<T: std::str::FromStr>(raw: &str) -> std::result::Result<T, String> {
+    let raw = raw.trim();
+    raw.parse().map_err(|_| match raw.parse::<f64>() {
+        Ok(v) if v.is_finite() => format!("is out of range for a {}", std::any::type_name::<T>()),
+        _ => "is not a number".to_string(),
+    })
+}
+
+/// A box is finite, within `MAX_COORDINATE` and not inverted.
+fn check_box(b: &[f32; 4]) -> std::result::Result<(), String> {
+    if let Some(v) = b
+        .iter()
+        .find(|v| !v.is_finite() || v.abs() > MAX_COORDINATE)
+    {
+        return Err(format!(
+            "coordinate {v} is not a finite number within ±{MAX_COORDINATE}"
+        ));
+    }
+    if b[2] < b[0] || b[3] < b[1] {
+        return Err(format!(
+            "the box [{}, {}, {}, {}] is inverted (xbr < xtl or ybr < ytl)",
+            b[0], b[1], b[2], b[3]
+        ));
+    }
+    Ok(())
 }
 
 pub fn action_code(action: &str) -> Option<u8> {
@@ -108,14 +203,19 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
     let text = read_xml(&path)?;
     let doc = parse(&path, &text)?;
     let find = |tag: &str| doc.descendants().find(|n| n.has_tag_name(tag));
-    let text_of =
-        |tag: &str| -> Result<u32> {
-            let n = find(tag).ok_or_else(|| Error::data(&path, format!("no <{tag}>")))?;
-            n.text().unwrap_or("").trim().parse().map_err(|_| {
-                Error::data(&path, format!("<{tag}> at {} is not a number", at(&doc, n)))
-            })
-        };
-    let frame_count = text_of("size")? as usize;
+    let text_of = |tag: &str| -> Result<u32> {
+        let n = find(tag).ok_or_else(|| Error::data(&path, format!("no <{tag}>")))?;
+        number(n.text().unwrap_or(""))
+            .map_err(|why| Error::data(&path, format!("<{tag}> at {} {why}", at(&doc, n))))
+    };
+    let frame_count = text_of("size")?;
+    if u64::from(frame_count) > MAX_VIDEO_FRAMES {
+        return Err(Error::data(
+            &path,
+            format!("<size> is {frame_count} frames, over the limit of {MAX_VIDEO_FRAMES} (docs/LIMITS.md)"),
+        ));
+    }
+    let frame_count = frame_count as usize;
     let width = text_of("width")?;
     let height = text_of("height")?;
     let mut tracks = Vec::new();
@@ -142,13 +242,23 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
             if attr::<u32>(&path, &doc, b, "outside")? == 1 {
                 continue;
             }
-            track.frames.push(attr(&path, &doc, b, "frame")?);
-            track.boxes.push([
-                attr(&path, &doc, b, "xtl")?,
-                attr(&path, &doc, b, "ytl")?,
-                attr(&path, &doc, b, "xbr")?,
-                attr(&path, &doc, b, "ybr")?,
-            ]);
+            let frame: u32 = attr(&path, &doc, b, "frame")?;
+            let mut coords = [0f32; 4];
+            for (c, name) in coords.iter_mut().zip(["xtl", "ytl", "xbr", "ybr"]) {
+                *c = attr(&path, &doc, b, name)?;
+            }
+            check_box(&coords).map_err(|why| {
+                Error::data(
+                    &path,
+                    format!(
+                        "pedestrian `{}`, frame {frame} (<box> at {}): {why}",
+                        track.id,
+                        at(&doc, b)
+                    ),
+                )
+            })?;
+            track.frames.push(frame);
+            track.boxes.push(coords);
         }
         if track.id.is_empty() {
             return Err(Error::data(
@@ -166,7 +276,17 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
     let vdoc = parse(&vpath, &vtext)?;
     let mut vehicle = vec![0u8; frame_count];
     for f in vdoc.descendants().filter(|n| n.has_tag_name("frame")) {
-        let id: usize = attr(&vpath, &vdoc, f, "id")?;
+        let id: u64 = attr(&vpath, &vdoc, f, "id")?;
+        if id >= MAX_VIDEO_FRAMES {
+            return Err(Error::data(
+                &vpath,
+                format!(
+                    "<frame> at {}: id {id} is over the limit of {MAX_VIDEO_FRAMES} frames (docs/LIMITS.md)",
+                    at(&vdoc, f)
+                ),
+            ));
+        }
+        let id = id as usize;
         let action = f.attribute("action").unwrap_or("");
         let code = action_code(action).ok_or_else(|| {
             Error::data(

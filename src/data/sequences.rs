@@ -136,6 +136,7 @@ pub fn video_windows(v: &Video, subset: Subset) -> Vec<Window> {
 
 /// The windows of a split (`split_ids/default/{split}.txt`), videos in list order.
 pub fn windows(jaad: &Path, subset: Subset, which: Split) -> Result<Vec<Window>> {
+    super::jaad::check_folder(jaad)?;
     let mut out = Vec::new();
     for name in split(jaad, "default", which.name())? {
         out.extend(video_windows(&read_video(jaad, &name)?, subset));

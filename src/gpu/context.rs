@@ -151,8 +151,11 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
     pub pipelines: super::pipelines::PipelineCache,
-    /// Validation errors that escaped an error scope, reported by the next call.
+    /// Validation errors that escaped an error scope, and device loss,
+    /// reported by the next call.
     pub(crate) lost: Arc<Mutex<Option<String>>>,
+    /// How long a run may take on the device (`VITPED_GPU_TIMEOUT_S`, default 120 s).
+    pub timeout: std::time::Duration,
 }
 
 impl GpuContext {
@@ -196,11 +199,24 @@ impl GpuContext {
         let lost = Arc::new(Mutex::new(None));
         let sink = lost.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-            let mut slot = sink.lock().unwrap();
+            let mut slot = sink.lock().unwrap_or_else(|p| p.into_inner());
             if slot.is_none() {
                 *slot = Some(e.to_string());
             }
         }));
+        let sink = lost.clone();
+        device.set_device_lost_callback(move |reason, msg| {
+            let mut slot = sink.lock().unwrap_or_else(|p| p.into_inner());
+            *slot = Some(format!("the device was lost ({reason:?}): {msg}"));
+        });
+        let timeout = std::env::var("VITPED_GPU_TIMEOUT_S")
+            .ok()
+            .and_then(|s| s.parse::<f64>().ok())
+            .filter(|s| s.is_finite() && *s > 0.0)
+            .map_or(
+                std::time::Duration::from_secs(120),
+                std::time::Duration::from_secs_f64,
+            );
         Ok(GpuContext {
             device,
             queue,
@@ -208,6 +224,7 @@ impl GpuContext {
             limits,
             pipelines: Default::default(),
             lost,
+            timeout,
         })
     }
 
@@ -217,7 +234,7 @@ impl GpuContext {
     }
 
     pub(crate) fn take_error(&self) -> Result<()> {
-        match self.lost.lock().unwrap().take() {
+        match self.lost.lock().unwrap_or_else(|p| p.into_inner()).take() {
             Some(e) => Err(Error::Gpu(e)),
             None => Ok(()),
         }

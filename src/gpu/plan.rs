@@ -36,6 +36,8 @@ pub struct GpuPlan {
     results: Vec<Vec<f32>>,
     staging: wgpu::Buffer,
     timestamps: Option<(wgpu::QuerySet, wgpu::Buffer, u64)>,
+    /// Set when a run did not finish: the staging buffer may still be in use.
+    broken: Option<String>,
 }
 
 /// Storage buffers are at least 16 bytes and a multiple of 16, so that any
@@ -66,6 +68,7 @@ impl GpuPlan {
                 )));
             }
         }
+        graph.check_plan_size(&graph.allocate(reads))?;
         let target = Target {
             variant: variant.unwrap_or_else(|| LinearVariant::for_adapter(ctx.info.device_type)),
             software: ctx.is_software(),
@@ -116,6 +119,7 @@ impl GpuPlan {
             reads,
             staging,
             timestamps,
+            broken: None,
         })
     }
 
@@ -381,20 +385,38 @@ impl Plan for GpuPlan {
 
     /// One submission: every dispatch in one compute pass, then the readback copies.
     fn run(&mut self) -> Result<RunStats> {
+        if let Some(why) = &self.broken {
+            return Err(Error::Gpu(format!(
+                "this plan cannot run again: {why}; plan the model again"
+            )));
+        }
         let ctx = self.ctx.clone();
+        ctx.take_error()?;
         let index = ctx.queue.submit([self.encode()]);
         let slice = self.staging.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        ctx.device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(index),
-                timeout: None,
-            })
-            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
-        ctx.take_error()?;
+        let waited = ctx.device.poll(wgpu::PollType::Wait {
+            submission_index: Some(index),
+            timeout: Some(ctx.timeout),
+        });
+        if let Err(e) = waited {
+            let why = match e {
+                wgpu::PollError::Timeout => format!(
+                    "the device did not finish a run within {:.3} s (VITPED_GPU_TIMEOUT_S sets the limit)",
+                    ctx.timeout.as_secs_f64()
+                ),
+                e => format!("waiting for the device failed: {e}"),
+            };
+            self.broken = Some(why.clone());
+            return Err(Error::Gpu(why));
+        }
+        if let Err(e) = ctx.take_error() {
+            self.broken = Some(e.to_string());
+            return Err(e);
+        }
         rx.recv()
             .map_err(|_| Error::Gpu("readback was dropped".into()))?
             .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;

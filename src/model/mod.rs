@@ -77,6 +77,8 @@ impl Model {
         if batch == 0 {
             return Err(Error::Plan("batch size must be at least 1".into()));
         }
+        crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the batch size")
+            .map_err(Error::Plan)?;
         build(&self.config, &self.weights, batch)
     }
 

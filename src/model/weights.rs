@@ -76,6 +76,15 @@ impl WeightSource for Weights {
                 ),
             ));
         }
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::tensor(
+                name,
+                format!(
+                    "holds a non-finite value ({}) at flat index {i}: the model would give NaN",
+                    data[i]
+                ),
+            ));
+        }
         self.used.borrow_mut().insert(name.to_string());
         Ok(data.clone())
     }
@@ -85,6 +94,7 @@ impl WeightSource for Weights {
 pub struct RandomInit {
     rng: RefCell<Rng>,
     made: RefCell<BTreeMap<String, Tensor>>,
+    count: RefCell<u64>,
 }
 
 impl RandomInit {
@@ -92,6 +102,7 @@ impl RandomInit {
         RandomInit {
             rng: RefCell::new(Rng::new(seed)),
             made: RefCell::new(BTreeMap::new()),
+            count: RefCell::new(0),
         }
     }
 
@@ -106,6 +117,14 @@ impl WeightSource for RandomInit {
             return Ok(Arc::new(t.data.clone()));
         }
         let n: usize = shape.iter().product();
+        let total = *self.count.borrow() + n as u64;
+        if total > crate::limits::MAX_PARAMETERS {
+            return Err(Error::Config(format!(
+                "the model needs more than {} parameters (at `{name}`), over the limit (docs/LIMITS.md)",
+                crate::limits::MAX_PARAMETERS
+            )));
+        }
+        *self.count.borrow_mut() = total;
         let mut rng = self.rng.borrow_mut();
         let data: Vec<f32> = match kind {
             Param::Uniform { fan_in } => rng.vec_uniform(n, 1.0 / (fan_in.max(1) as f32).sqrt()),
