@@ -408,7 +408,10 @@ impl Plan for GpuPlan {
                     "the device did not finish a run within {:.3} s (VITPED_GPU_TIMEOUT_S sets the limit)",
                     ctx.timeout.as_secs_f64()
                 ),
-                e => format!("waiting for the device failed: {e}"),
+                wgpu::PollError::WrongSubmissionIndex(..) => match ctx.take_error() {
+                    Err(lost) => format!("the device refused the run: {lost}"),
+                    Ok(()) => "the device refused the run: it was lost or destroyed".into(),
+                },
             };
             self.broken = Some(why.clone());
             return Err(Error::Gpu(why));

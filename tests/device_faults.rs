@@ -1,0 +1,90 @@
+//! Device faults on lavapipe: a run past its timeout and a lost device end
+//! with clear errors (never a hang or a panic), and `demo` falls back to the
+//! CPU backend when the GPU fails.
+
+mod common;
+
+use std::sync::Arc;
+
+use vitped::gpu::{AdapterRequest, GpuContext};
+use vitped::graph::Graph;
+use vitped::ops::Attention;
+use vitped::Backend;
+
+/// Attention over 1568 tokens: hundreds of milliseconds on lavapipe.
+fn heavy_graph() -> (Graph, usize) {
+    let mut g = Graph::default();
+    let (tokens, d) = (1568, 192);
+    let qkv = g.input("qkv", vec![1, tokens, 3 * d]);
+    let y = g.temp("y", vec![1, tokens, d]);
+    g.push(Attention {
+        qkv,
+        y,
+        groups: 1,
+        tokens,
+        heads: 4,
+        head_dim: d / 4,
+        causal: false,
+    })
+    .unwrap();
+    (g, y)
+}
+
+fn fresh_context() -> GpuContext {
+    GpuContext::new(&AdapterRequest::default().with_env())
+        .unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"))
+}
+
+#[test]
+fn a_run_past_the_timeout_is_an_error_and_the_plan_refuses_to_run_again() {
+    let mut ctx = fresh_context();
+    ctx.timeout = std::time::Duration::from_micros(50);
+    let (g, y) = heavy_graph();
+    let mut plan = Backend::Gpu(Arc::new(ctx)).plan(&g, &[y], None).unwrap();
+    plan.write_input(g.inputs[0].1, &vec![0.5; 1568 * 576])
+        .unwrap();
+    let e = plan
+        .run()
+        .err()
+        .expect("a 50 µs timeout must fail")
+        .to_string();
+    assert!(e.contains("did not finish a run within"), "{e}");
+    let again = plan
+        .run()
+        .err()
+        .expect("a broken plan must refuse")
+        .to_string();
+    assert!(again.contains("cannot run again"), "{again}");
+}
+
+#[test]
+fn a_lost_device_is_an_error() {
+    let ctx = Arc::new(fresh_context());
+    let (g, y) = heavy_graph();
+    let mut plan = Backend::Gpu(ctx.clone()).plan(&g, &[y], None).unwrap();
+    ctx.device.destroy();
+    let e = plan
+        .run()
+        .err()
+        .expect("a run on a destroyed device must fail");
+    let e = e.to_string();
+    eprintln!("{e}");
+    assert!(e.contains("the device refused the run"), "{e}");
+}
+
+#[test]
+fn demo_falls_back_to_the_cpu_when_the_gpu_fails() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
+        .arg("demo")
+        .env("VITPED_GPU_TIMEOUT_S", "0.000001")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("the GPU failed") && err.contains("running the CPU backend instead"),
+        "{err}"
+    );
+    assert!(stdout.contains("backend: cpu"), "{stdout}");
+}

@@ -1,0 +1,352 @@
+//! A fuzz harness on stable Rust: a seeded mutator over valid files, fed to
+//! the loaders and readers a user's files reach (safetensors models, configs,
+//! input files, JAAD XML). Any panic is a failure; the input that caused it
+//! is saved under `tests/fixtures/fuzz/<target>/` and replayed first on every
+//! later run, so each crash ever found stays a regression case.
+//!
+//! Time per target: `VITPED_FUZZ_SECONDS` (default 12; four targets run in
+//! parallel threads). An hour: `VITPED_FUZZ_SECONDS=900 cargo test --release
+//! --test fuzz -- --nocapture`. Seed: `VITPED_FUZZ_SEED` (default 1).
+//! Aborts (stack overflow, allocation failure) end the test process, which
+//! fails the run as loudly; the printed seed and case number reproduce them.
+
+use std::collections::BTreeMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use vitped::config::{Config, Stream};
+use vitped::rng::Rng;
+use vitped::{Backend, Model, Session};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn budget() -> Duration {
+    let s = std::env::var("VITPED_FUZZ_SECONDS")
+        .ok()
+        .and_then(|s| s.parse::<f64>().ok())
+        .unwrap_or(12.0);
+    Duration::from_secs_f64(s.max(0.1))
+}
+
+fn seed() -> u64 {
+    std::env::var("VITPED_FUZZ_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1)
+}
+
+/// Numbers that break careless size arithmetic.
+const EXTREMES: &[&str] = &[
+    "0",
+    "-1",
+    "1e39",
+    "NaN",
+    "inf",
+    "4294967295",
+    "4294967296",
+    "18446744073709551615",
+    "18446744073709551616",
+    "9223372036854775808",
+    "99999999999999999999999",
+    "1000000000",
+    "65536",
+    "3e38",
+    "-3e38",
+];
+
+fn below(rng: &mut Rng, n: usize) -> usize {
+    (rng.next_u64() % n.max(1) as u64) as usize
+}
+
+/// One to four random edits of `data`.
+fn mutate(rng: &mut Rng, data: &[u8]) -> Vec<u8> {
+    let mut d = data.to_vec();
+    for _ in 0..1 + below(rng, 4) {
+        let at = below(rng, d.len() + 1);
+        match below(rng, 8) {
+            0 if !d.is_empty() => {
+                let i = below(rng, d.len());
+                d[i] ^= 1 << below(rng, 8);
+            }
+            1 if !d.is_empty() => {
+                let i = below(rng, d.len());
+                d[i] = [0u8, 0xff, b'"', b'<', b'>', b'9', b'{', b'-'][below(rng, 8)];
+            }
+            2 => d.truncate(at),
+            3 if at < d.len() => {
+                let n = below(rng, 64).min(d.len() - at);
+                d.drain(at..at + n);
+            }
+            4 if !d.is_empty() => {
+                let from = below(rng, d.len());
+                let n = below(rng, 256).min(d.len() - from);
+                let chunk: Vec<u8> = d[from..from + n].to_vec();
+                d.splice(at..at, chunk);
+            }
+            5 | 6 => {
+                // Replace a quoted value (XML attribute, JSON string) with an extreme number.
+                let x = EXTREMES[below(rng, EXTREMES.len())].as_bytes();
+                if let Some(q) = (at..d.len()).find(|&i| d[i] == b'"') {
+                    let end = (q + 1..d.len()).find(|&i| d[i] == b'"').unwrap_or(d.len());
+                    d.splice(q + 1..end, x.iter().copied());
+                }
+            }
+            _ => {
+                // Replace a run of digits with an extreme number.
+                let start = (at..d.len())
+                    .find(|&i| d[i].is_ascii_digit())
+                    .unwrap_or(d.len());
+                let end = (start..d.len())
+                    .find(|&i| !d[i].is_ascii_digit() && d[i] != b'.')
+                    .unwrap_or(d.len());
+                let x = EXTREMES[below(rng, EXTREMES.len())].as_bytes();
+                d.splice(start..end, x.iter().copied());
+            }
+        }
+    }
+    d
+}
+
+/// A rough parameter count, so that the harness only runs models that are
+/// cheap to build (a valid config may legally ask for a gigabyte).
+fn cheap(config: &Config) -> bool {
+    config.members().iter().all(|m| {
+        m.streams.iter().all(|s| match s {
+            Stream::NonVisual(n) => n.layers * n.d_model * n.mlp_dim <= 1 << 16,
+            Stream::Vivit(v) => {
+                v.layers * v.d_model * v.mlp_dim <= 1 << 16
+                    && v.image_size[0] * v.image_size[1] * m.frames <= 1 << 16
+            }
+        })
+    })
+}
+
+struct Target {
+    name: &'static str,
+    seeds: Vec<Vec<u8>>,
+    run: fn(&[u8], &Path),
+}
+
+fn model_file(bytes: &[u8], scratch: &Path) {
+    let p = scratch.join("model.safetensors");
+    std::fs::write(&p, bytes).unwrap();
+    if let Ok(m) = Model::load(&p) {
+        if cheap(&m.config) {
+            let inputs = vitped::model::presets::synthetic_inputs(&m, 2, 1);
+            if let Ok(mut s) = Session::new(&m, &Backend::Cpu, 2, &[]) {
+                let _ = s.predict(&inputs);
+            }
+        }
+    }
+}
+
+fn config(bytes: &[u8], _: &Path) {
+    let text = String::from_utf8_lossy(bytes);
+    if let Ok(c) = Config::parse(&text) {
+        if cheap(&c) {
+            let _ = Model::init(&text, 0).map(|m| m.graph(3).map(|g| g.flops()));
+        }
+    }
+}
+
+fn inputs(bytes: &[u8], scratch: &Path) {
+    let p = scratch.join("inputs.safetensors");
+    std::fs::write(&p, bytes).unwrap();
+    let model = Path::new(ROOT).join("weights/nonvisual-jaad_all.safetensors");
+    let m = Model::load(&model).unwrap();
+    if let Ok(f) = vitped::io::read(&p) {
+        if let Ok(mut s) = Session::new(&m, &Backend::Cpu, 4, &[]) {
+            let _ = s.predict(&f.tensors);
+        }
+    }
+}
+
+/// One XML file of one video (the first byte picks which), the others as
+/// shipped; the reader sees them as a JAAD folder.
+const VIDEO: &str = "video_0092";
+const JAAD_FILES: [&str; 3] = [
+    "annotations/video_0092.xml",
+    "annotations_vehicle/video_0092_vehicle.xml",
+    "annotations_attributes/video_0092_attributes.xml",
+];
+
+fn jaad_xml(bytes: &[u8], scratch: &Path) {
+    let which = bytes.first().map_or(0, |b| *b as usize % 3);
+    for (i, file) in JAAD_FILES.iter().enumerate() {
+        let p = scratch.join(file);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        let content = if i == which {
+            bytes.get(1..).unwrap_or_default().to_vec()
+        } else {
+            read(Path::new("tests/fixtures/jaad-excerpt").join(file))
+        };
+        std::fs::write(p, content).unwrap();
+    }
+    if let Ok(v) = vitped::data::jaad::read_video(scratch, VIDEO) {
+        let specs = vitped::data::features::default_specs();
+        for subset in [
+            vitped::data::sequences::Subset::All,
+            vitped::data::sequences::Subset::Beh,
+        ] {
+            let ws = vitped::data::sequences::video_windows(&v, subset);
+            let _ = vitped::data::features::stream_inputs(&ws, &specs);
+        }
+    }
+}
+
+fn read(p: impl AsRef<Path>) -> Vec<u8> {
+    std::fs::read(Path::new(ROOT).join(p)).unwrap()
+}
+
+fn targets() -> Vec<Target> {
+    let mut inputs_seed = BTreeMap::new();
+    inputs_seed.insert(
+        "nonvisual".to_string(),
+        vitped::tensor::Tensor::new(vec![2, 15, 11], (0..330).map(|i| i as f32 * 0.01).collect()),
+    );
+    let inputs_path = std::env::temp_dir().join(format!(
+        "vitped-fuzz-seed-{}-{:?}.safetensors",
+        std::process::id(),
+        std::thread::current().id()
+    ));
+    vitped::io::write(&inputs_path, &inputs_seed, Default::default()).unwrap();
+    let inputs_bytes = std::fs::read(&inputs_path).unwrap();
+    let _ = std::fs::remove_file(&inputs_path);
+    let configs = std::fs::read_dir(Path::new(ROOT).join("weights/configs"))
+        .unwrap()
+        .map(|e| std::fs::read(e.unwrap().path()).unwrap())
+        .collect();
+    let xml = JAAD_FILES
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let mut b = vec![i as u8];
+            b.extend(read(Path::new("tests/fixtures/jaad-excerpt").join(f)));
+            b
+        })
+        .collect();
+    vec![
+        Target {
+            name: "model_file",
+            seeds: vec![
+                read("weights/bbox-only-jaad_all.safetensors"),
+                read("tests/fixtures/golden/nonvisual_f16.safetensors"),
+                read("tests/fixtures/golden/ensemble.safetensors"),
+                read("tests/fixtures/golden/nv_ft_learned_cls_gelu_both_tanh.safetensors"),
+            ],
+            run: model_file,
+        },
+        Target {
+            name: "config",
+            seeds: configs,
+            run: config,
+        },
+        Target {
+            name: "inputs",
+            seeds: vec![inputs_bytes],
+            run: inputs,
+        },
+        Target {
+            name: "jaad_xml",
+            seeds: xml,
+            run: jaad_xml,
+        },
+    ]
+}
+
+/// The regression cases of a target, replayed before any new case.
+fn regressions(name: &str) -> Vec<PathBuf> {
+    let dir = Path::new(ROOT).join("tests/fixtures/fuzz").join(name);
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Where the case being run is kept, so that one which aborts the process
+/// (stack overflow, allocation failure) survives it: the next run finds it,
+/// saves it as a regression case and fails.
+fn pending_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fuzz-{name}.pending"))
+}
+
+fn fuzz(t: &Target) {
+    let pending = pending_path(t.name);
+    if let Ok(bytes) = std::fs::read(&pending) {
+        let dir = Path::new(ROOT).join("tests/fixtures/fuzz").join(t.name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(format!("aborted-{}.bin", bytes.len()));
+        std::fs::write(&p, &bytes).unwrap();
+        let _ = std::fs::remove_file(&pending);
+        panic!(
+            "{}: the last run aborted on the input now saved as {}",
+            t.name,
+            p.display()
+        );
+    }
+    let scratch =
+        std::env::temp_dir().join(format!("vitped-fuzz-{}-{}", t.name, std::process::id()));
+    std::fs::create_dir_all(&scratch).unwrap();
+    let quiet = |f: &dyn Fn()| catch_unwind(AssertUnwindSafe(f)).is_ok();
+    for case in regressions(t.name) {
+        let bytes = std::fs::read(&case).unwrap();
+        assert!(
+            quiet(&|| (t.run)(&bytes, &scratch)),
+            "regression case {} panics again",
+            case.display()
+        );
+    }
+    let mut rng = Rng::new(seed() ^ t.name.len() as u64);
+    let start = Instant::now();
+    let mut cases = 0u64;
+    let mut found = Vec::new();
+    while start.elapsed() < budget() {
+        let base = &t.seeds[below(&mut rng, t.seeds.len())];
+        let bytes = mutate(&mut rng, base);
+        cases += 1;
+        std::fs::write(&pending, &bytes).unwrap();
+        if !quiet(&|| (t.run)(&bytes, &scratch)) {
+            let dir = Path::new(ROOT).join("tests/fixtures/fuzz").join(t.name);
+            std::fs::create_dir_all(&dir).unwrap();
+            let p = dir.join(format!("seed{}-case{cases}.bin", seed()));
+            std::fs::write(&p, &bytes).unwrap();
+            found.push(p);
+        }
+    }
+    eprintln!(
+        "fuzz {}: {cases} cases in {:.1} s, {} regression cases replayed, {} panics",
+        t.name,
+        start.elapsed().as_secs_f64(),
+        regressions(t.name).len() - found.len(),
+        found.len()
+    );
+    let _ = std::fs::remove_dir_all(&scratch);
+    let _ = std::fs::remove_file(&pending);
+    assert!(
+        found.is_empty(),
+        "{}: inputs that panic, saved as regression cases: {found:?}",
+        t.name
+    );
+}
+
+#[test]
+fn fuzz_model_files() {
+    fuzz(&targets().remove(0));
+}
+
+#[test]
+fn fuzz_configs() {
+    fuzz(&targets().remove(1));
+}
+
+#[test]
+fn fuzz_input_files() {
+    fuzz(&targets().remove(2));
+}
+
+#[test]
+fn fuzz_jaad_xml() {
+    fuzz(&targets().remove(3));
+}
