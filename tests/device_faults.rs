@@ -45,14 +45,12 @@ fn a_run_past_the_timeout_is_an_error_and_the_plan_refuses_to_run_again() {
         .unwrap();
     let e = plan
         .run()
-        .err()
-        .expect("a 50 µs timeout must fail")
+        .expect_err("a 50 µs timeout must fail")
         .to_string();
     assert!(e.contains("did not finish a run within"), "{e}");
     let again = plan
         .run()
-        .err()
-        .expect("a broken plan must refuse")
+        .expect_err("a broken plan must refuse")
         .to_string();
     assert!(again.contains("cannot run again"), "{again}");
 }
@@ -65,8 +63,7 @@ fn a_lost_device_is_an_error() {
     ctx.device.destroy();
     let e = plan
         .run()
-        .err()
-        .expect("a run on a destroyed device must fail");
+        .expect_err("a run on a destroyed device must fail");
     let e = e.to_string();
     eprintln!("{e}");
     assert!(e.contains("the device refused the run"), "{e}");
