@@ -547,3 +547,34 @@ fn eval_backend_both_runs_and_compares_both() {
     let d = v["max_gpu_cpu_difference"].as_f64().expect("a difference");
     assert!(d < 1e-4, "{d}");
 }
+
+#[test]
+fn eval_names_the_window_whose_result_is_not_finite() {
+    // Finite but enormous weights: the embedding overflows to inf, LayerNorm
+    // turns it into NaN, and the window must be named, not scored.
+    let model = Model::init(BBOX, 1).unwrap();
+    let mut tensors = BTreeMap::new();
+    for (name, shape) in model.tensors() {
+        let n: usize = shape.iter().product();
+        tensors.insert(name.clone(), Tensor::new(shape.clone(), vec![3e38; n]));
+    }
+    let p = tmp("overflow.safetensors");
+    let meta = HashMap::from([(vitped::model::CONFIG_KEY.to_string(), BBOX.to_string())]);
+    vitped::io::write(&p, &tensors, meta).unwrap();
+    fails_with(
+        &[
+            "eval",
+            "--jaad",
+            EXCERPT,
+            "--weights",
+            s(&p),
+            "--backend",
+            "cpu",
+        ],
+        &[
+            "video video_0092, pedestrian",
+            "window from frame",
+            "non-finite probability",
+        ],
+    );
+}
