@@ -146,7 +146,7 @@ fn main() {
     );
     println!(
         "{:<34} {:>10} {:>12} {:>12} {:>9}",
-        "kernel", "work", "gpu", "cpu", "gpu/cpu"
+        "kernel", "work", "gpu", "cpu", "GPU/CPU throughput"
     );
     let report = |name: String, work: f64, unit: &str, (c, g): (f64, f64)| {
         println!(

@@ -3,6 +3,7 @@
 //! reference backend that computes the same op set.
 
 pub mod backend;
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod cpu;
@@ -15,6 +16,7 @@ pub mod limits;
 pub mod metrics;
 pub mod model;
 pub mod ops;
+pub mod plots;
 pub mod rng;
 pub mod session;
 pub mod tensor;

@@ -2,12 +2,16 @@
 //! recall at 0.5; ROC AUC on the probabilities; balanced accuracy (what the
 //! benchmark's code reports as "AUC").
 
+/// The metrics of one evaluation. Thresholded ones use p ≥ 0.5 as positive.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Metrics {
     pub samples: usize,
     pub positives: usize,
     pub accuracy: f64,
-    pub auc: f64,
+    /// Area under the ROC curve of the probabilities (not reported by the paper).
+    pub roc_auc: f64,
+    /// (TPR + TNR) / 2 at 0.5: what the paper's tables and the benchmark's
+    /// code call "AUC" (`roc_auc_score` on rounded predictions).
     pub balanced_accuracy: f64,
     pub f1: f64,
     pub precision: f64,
@@ -55,6 +59,56 @@ pub fn roc_auc(labels: &[u8], probs: &[f32]) -> f64 {
     (sum - pos * (pos + 1.0) / 2.0) / (pos * neg)
 }
 
+/// Points of the ROC curve (false-positive rate, true-positive rate) and of
+/// the precision-recall curve (recall, precision), one per distinct threshold,
+/// from the highest threshold down; and the (FPR, TPR) and (recall,
+/// precision) of the 0.5 operating point.
+#[derive(Clone, Debug, Default)]
+pub struct Curves {
+    pub roc: Vec<(f64, f64)>,
+    pub pr: Vec<(f64, f64)>,
+    pub roc_at_half: (f64, f64),
+    pub pr_at_half: (f64, f64),
+}
+
+pub fn curves(labels: &[u8], probs: &[f32]) -> Curves {
+    let mut idx: Vec<usize> = (0..probs.len()).collect();
+    idx.sort_by(|&a, &b| probs[b].total_cmp(&probs[a]));
+    let pos = labels.iter().filter(|&&l| l == 1).count();
+    let neg = labels.len() - pos;
+    let (mut tp, mut fp) = (0usize, 0usize);
+    let mut c = Curves {
+        roc: vec![(0.0, 0.0)],
+        pr: Vec::new(),
+        ..Default::default()
+    };
+    let mut i = 0;
+    while i < idx.len() {
+        let t = probs[idx[i]];
+        while i < idx.len() && probs[idx[i]] == t {
+            if labels[idx[i]] == 1 {
+                tp += 1;
+            } else {
+                fp += 1;
+            }
+            i += 1;
+        }
+        c.roc.push((ratio(fp, neg), ratio(tp, pos)));
+        c.pr.push((ratio(tp, pos), ratio(tp, tp + fp)));
+    }
+    let above = |l: u8| {
+        labels
+            .iter()
+            .zip(probs)
+            .filter(|(&x, &p)| x == l && p >= 0.5)
+            .count()
+    };
+    let (tp5, fp5) = (above(1), above(0));
+    c.roc_at_half = (ratio(fp5, neg), ratio(tp5, pos));
+    c.pr_at_half = (ratio(tp5, pos), ratio(tp5, tp5 + fp5));
+    c
+}
+
 pub fn evaluate(labels: &[u8], probs: &[f32]) -> Metrics {
     let (mut tp, mut tn, mut fp, mut fneg) = (0, 0, 0, 0);
     for (&l, &p) in labels.iter().zip(probs) {
@@ -76,7 +130,7 @@ pub fn evaluate(labels: &[u8], probs: &[f32]) -> Metrics {
         samples: labels.len(),
         positives: tp + fneg,
         accuracy: ratio(tp + tn, labels.len()),
-        auc: roc_auc(labels, probs),
+        roc_auc: roc_auc(labels, probs),
         balanced_accuracy: (recall + ratio(tn, tn + fp)) / 2.0,
         f1,
         precision,
@@ -102,7 +156,7 @@ mod tests {
         // recall 2/3, specificity 1/2.
         assert!((m.balanced_accuracy - (2.0 / 3.0 + 0.5) / 2.0).abs() < 1e-12);
         // Pairs (pos, neg) ranked right: (0.9: 2) (0.4: 1 of 2, above 0.1) (0.8: 2) = 5 of 6.
-        assert!((m.auc - 5.0 / 6.0).abs() < 1e-12);
+        assert!((m.roc_auc - 5.0 / 6.0).abs() < 1e-12);
     }
 
     #[test]

@@ -149,7 +149,7 @@ fn eval_on_the_excerpt_is_the_same_on_gpu_and_cpu() {
         ] {
             assert_eq!(g[key], c[key], "{name}: {key} differs between GPU and CPU");
         }
-        let auc = (g["auc"].as_f64().unwrap() - c["auc"].as_f64().unwrap()).abs();
+        let auc = (g["roc_auc"].as_f64().unwrap() - c["roc_auc"].as_f64().unwrap()).abs();
         assert!(auc < 1e-3, "{name}: ROC AUC differs by {auc}");
     }
 }

@@ -4,12 +4,11 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::Arc;
 
-use super::BackendArg;
+use super::{BackendArg, OutputFormat};
 use super::{Cli, Command, DeviceArgs};
 use crate::backend::{max_abs_diff, Backend};
 use crate::error::{Error, Result};
 use crate::gpu::{context, AdapterRequest, GpuContext, LinearVariant};
-use crate::model::presets::{synthetic_inputs, PRESETS};
 use crate::model::Model;
 use crate::session::Session;
 use crate::tensor::{shape_str, Tensor};
@@ -21,12 +20,40 @@ pub fn run(cli: Cli) -> Result<()> {
             weights,
             inputs,
             out,
+            format,
             batch,
             device,
-        } => run_model(&weights, &inputs, out.as_deref(), batch, &device),
+        } => run_model(&weights, &inputs, out.as_deref(), format, batch, &device),
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
-        Command::Bench { batch, device } => bench(batch, &device),
+        Command::Bench {
+            presets,
+            configs,
+            backend,
+            adapter,
+            linear,
+            batches,
+            runs,
+            warmup,
+            json,
+            plot,
+        } => {
+            let device = DeviceArgs {
+                backend,
+                adapter,
+                linear,
+            };
+            let opts = super::bench::BenchOptions {
+                presets,
+                configs,
+                batches,
+                runs,
+                warmup,
+                json,
+                plot,
+            };
+            super::bench::bench(&opts, &device)
+        }
         Command::Demo {
             jaad,
             weights,
@@ -60,17 +87,19 @@ pub fn run(cli: Cli) -> Result<()> {
             data,
             weights,
             predictions,
+            plot,
             json,
             batch,
             device,
-        } => super::jaad::eval(
-            &data,
-            &weights,
-            predictions.as_deref(),
-            json,
-            batch,
-            &device.backends()?,
-        ),
+        } => {
+            let opts = super::jaad::EvalOptions {
+                predictions: predictions.as_deref(),
+                plot: plot.as_deref(),
+                json,
+                batch,
+            };
+            super::jaad::eval(&data, &weights, &opts, &device.backends()?)
+        }
     }
 }
 
@@ -83,13 +112,13 @@ impl DeviceArgs {
         }
     }
 
-    fn variant(&self) -> Option<LinearVariant> {
+    pub(super) fn variant(&self) -> Option<LinearVariant> {
         self.linear
     }
 
     /// The GPU unless `--backend cpu`; with no adapter, None and a notice on
     /// stderr that the CPU backend runs instead.
-    fn gpu_or_notice(&self) -> Option<Backend> {
+    pub(super) fn gpu_or_notice(&self) -> Option<Backend> {
         if self.backend == BackendArg::Cpu {
             return None;
         }
@@ -157,6 +186,7 @@ fn run_model(
     weights: &Path,
     inputs: &Path,
     out: Option<&Path>,
+    format: OutputFormat,
     batch: usize,
     device: &DeviceArgs,
 ) -> Result<()> {
@@ -208,10 +238,74 @@ fn run_model(
             crate::io::write(path, &t, HashMap::new())?;
             eprintln!("wrote {}", path.display());
         }
-        None => {
+        None => print_probabilities(probs, &file, format)?,
+    }
+    Ok(())
+}
+
+/// The ids of each sample where the inputs carry them (`vitped dataset`
+/// writes `vitped.samples` and `start_frame`).
+fn sample_ids(file: &crate::io::TensorFile, n: usize) -> (Option<Vec<String>>, Option<Vec<f32>>) {
+    let ids = file
+        .metadata
+        .get("vitped.samples")
+        .and_then(|s| serde_json::from_str::<Vec<String>>(s).ok())
+        .filter(|v| v.len() == n);
+    let starts = file
+        .tensors
+        .get("start_frame")
+        .filter(|t| t.shape == [n])
+        .map(|t| t.data.clone());
+    (ids, starts)
+}
+
+fn print_probabilities(
+    probs: &[f32],
+    file: &crate::io::TensorFile,
+    format: OutputFormat,
+) -> Result<()> {
+    let (ids, starts) = sample_ids(file, probs.len());
+    let stdout = |e: std::io::Error| Error::io("<stdout>", e);
+    match format {
+        OutputFormat::Text => {
             for p in probs {
                 println!("{p}");
             }
+        }
+        OutputFormat::Csv => {
+            let mut w = csv::Writer::from_writer(std::io::stdout().lock());
+            let csv_err = |e: csv::Error| Error::io("<stdout>", e.into());
+            let mut header = vec!["sample"];
+            header.extend(ids.as_ref().map(|_| "id"));
+            header.extend(starts.as_ref().map(|_| "start_frame"));
+            header.push("probability");
+            w.write_record(&header).map_err(csv_err)?;
+            for (i, p) in probs.iter().enumerate() {
+                let mut row = vec![i.to_string()];
+                row.extend(ids.as_ref().map(|v| v[i].clone()));
+                row.extend(starts.as_ref().map(|v| v[i].to_string()));
+                row.push(p.to_string());
+                w.write_record(&row).map_err(csv_err)?;
+            }
+            w.flush().map_err(stdout)?;
+        }
+        OutputFormat::Json => {
+            let rows: Vec<serde_json::Value> = probs
+                .iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    let mut o = serde_json::json!({ "sample": i, "probability": p });
+                    if let Some(v) = &ids {
+                        o["id"] = v[i].clone().into();
+                    }
+                    if let Some(v) = &starts {
+                        // Frame numbers are stored as f32 (safetensors holds numbers only).
+                        o["start_frame"] = (v[i] as u64).into();
+                    }
+                    o
+                })
+                .collect();
+            println!("{}", serde_json::Value::Array(rows));
         }
     }
     Ok(())
@@ -274,6 +368,20 @@ fn inspect(path: &Path) -> Result<()> {
     }
     let g = model.graph(1)?;
     println!("FLOPs per clip: {} ({} ops)", human(g.flops()), g.ops.len());
+    match model.metadata.get(crate::model::TRAINED_KEY) {
+        Some(t) => {
+            let pretty = serde_json::from_str::<serde_json::Value>(t)
+                .and_then(|v| serde_json::to_string_pretty(&v))
+                .unwrap_or_else(|_| t.clone());
+            println!("training record ({}):\n{pretty}", crate::model::TRAINED_KEY);
+        }
+        None => println!("training record: none (random or externally made weights)"),
+    }
+    for (k, v) in &model.metadata {
+        if k != crate::model::TRAINED_KEY {
+            println!("metadata {k}: {v}");
+        }
+    }
     println!("tensors:");
     for (name, shape) in model.tensors() {
         let dt = model.dtypes.get(name).map(String::as_str).unwrap_or("F32");
@@ -295,50 +403,5 @@ fn init(config: &Path, seed: u64, out: &Path) -> Result<()> {
         out.display(),
         human(model.parameter_count() as u64)
     );
-    Ok(())
-}
-
-fn bench(batch: usize, device: &DeviceArgs) -> Result<()> {
-    let batch = check_batch(batch)?;
-    let gpu = device.gpu_or_notice();
-    if let Some(g) = &gpu {
-        println!("GPU backend: {}", g.name());
-    }
-    println!(
-        "{:<20} {:>10} {:>12} {:>12} {:>9} {:>12}",
-        "preset", "GFLOP/clip", "gpu ms", "cpu ms", "cpu/gpu", "max |diff|"
-    );
-    for (name, json) in PRESETS {
-        let model = Model::init(json, 0)?;
-        let flops = model.graph(1)?.flops() as f64 / 1e9;
-        let inputs = synthetic_inputs(&model, batch, 1);
-        let mut cpu = Session::new(&model, &Backend::Cpu, batch, &[])?;
-        let c = cpu.predict(&inputs)?;
-        let cpu_ms = cpu.last_wall_seconds * 1e3;
-        let (gpu_ms, diff) = match &gpu {
-            Some(g) => match Session::with_variant(&model, g, batch, &[], device.variant()) {
-                Ok(mut s) => {
-                    s.predict(&inputs)?; // warm-up
-                    let p = s.predict(&inputs)?;
-                    let d = max_abs_diff(&p.probability, &c.probability);
-                    (
-                        format!("{:.2}", s.last_wall_seconds * 1e3),
-                        format!("{d:.1e}"),
-                    )
-                }
-                Err(e) => {
-                    eprintln!("{name}: GPU plan refused: {e}");
-                    ("-".into(), "-".into())
-                }
-            },
-            None => ("-".into(), "-".into()),
-        };
-        let ratio = gpu_ms
-            .parse::<f64>()
-            .map(|g| format!("{:.2}", cpu_ms / g))
-            .unwrap_or_else(|_| "-".into());
-        println!("{name:<20} {flops:>10.3} {gpu_ms:>12} {cpu_ms:>12.2} {ratio:>9} {diff:>12}");
-    }
-    println!("(seeded random weights, synthetic inputs, batch {batch})");
     Ok(())
 }

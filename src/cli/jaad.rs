@@ -10,7 +10,7 @@ use crate::config::{Config, Feature};
 use crate::data::features::{default_specs, model_specs, stream_inputs};
 use crate::data::sequences::{windows, Split, Subset, OBSERVE};
 use crate::error::{Error, Result};
-use crate::metrics::evaluate;
+use crate::metrics::{curves, evaluate};
 use crate::model::Model;
 use crate::session::Session;
 use crate::tensor::Tensor;
@@ -130,14 +130,12 @@ fn predict_with_progress(
 pub fn eval(
     data: &SplitArgs,
     weights: &Path,
-    predictions: Option<&Path>,
-    json: bool,
-    batch: usize,
+    opts: &EvalOptions,
     backends: &[Backend],
 ) -> Result<()> {
     let subset = data.subset;
-    let batch = super::commands::check_batch(batch)?;
-    if let Some(p) = predictions {
+    let batch = super::commands::check_batch(opts.batch)?;
+    for p in [opts.predictions, opts.plot].into_iter().flatten() {
         crate::io::check_output_path(p)?;
     }
     let model = Model::load(weights)?;
@@ -189,7 +187,7 @@ pub fn eval(
     let backend = &backends[0];
     let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
     let m = evaluate(&labels, &probs);
-    if let Some(p) = predictions {
+    if let Some(p) = opts.predictions {
         let mut csv = String::from("video,pedestrian,start_frame,label,probability\n");
         for (w, pr) in ws.iter().zip(&probs) {
             let _ = writeln!(
@@ -200,30 +198,60 @@ pub fn eval(
         }
         crate::io::write_atomically(p, csv.as_bytes())?;
     }
-    if json {
+    let name = format!("{} {}", subset.name(), data.split.name());
+    if let Some(p) = opts.plot {
+        let title = format!(
+            "{} on {name} ({} windows, {} positive)",
+            weights.file_name().unwrap_or_default().to_string_lossy(),
+            m.samples,
+            m.positives
+        );
+        crate::plots::roc_pr(p, &title, &curves(&labels, &probs), &m)?;
+        eprintln!("wrote {}", p.display());
+    }
+    if opts.json {
         println!(
             "{}",
             serde_json::json!({
-                "samples": m.samples, "positives": m.positives, "accuracy": m.accuracy, "auc": m.auc,
-                "balanced_accuracy": m.balanced_accuracy, "f1": m.f1, "precision": m.precision, "recall": m.recall,
+                "vitped_version": env!("CARGO_PKG_VERSION"),
+                "model": weights.display().to_string(),
+                "subset": subset.name(),
+                "split": data.split.name(),
+                "backend": backend.name(),
+                "samples": m.samples,
+                "positives": m.positives,
+                "accuracy": m.accuracy,
+                "balanced_accuracy": m.balanced_accuracy,
+                "balanced_accuracy_is": "the paper's \"AUC\" (roc_auc_score on predictions rounded at 0.5)",
+                "roc_auc": m.roc_auc,
+                "f1": m.f1,
+                "precision": m.precision,
+                "recall": m.recall,
                 "max_gpu_cpu_difference": diff
             })
         );
     } else {
-        println!(
-            "{} on {} {} ({})",
-            weights.display(),
-            subset.name(),
-            data.split.name(),
-            backend.name()
-        );
-        println!("samples {}  positives {}", m.samples, m.positives);
-        println!(
-            "accuracy {:.3}  auc {:.3}  balanced_accuracy {:.3}  f1 {:.3}  precision {:.3}  recall {:.3}",
-            m.accuracy, m.auc, m.balanced_accuracy, m.f1, m.precision, m.recall
-        );
+        println!("{} on {name} ({})", weights.display(), backend.name());
+        println!("{}", metrics_line(&m));
     }
     Ok(())
+}
+
+/// The metrics on one line, with both AUCs named unambiguously.
+fn metrics_line(m: &crate::metrics::Metrics) -> String {
+    format!(
+        "windows {}  positives {}  accuracy {:.3}  balanced accuracy (paper \"AUC\") {:.3}  ROC AUC {:.3}  \
+         F1 {:.3}  precision {:.3}  recall {:.3}",
+        m.samples, m.positives, m.accuracy, m.balanced_accuracy, m.roc_auc, m.f1, m.precision, m.recall
+    )
+}
+
+/// What `vitped eval` writes besides its table.
+pub struct EvalOptions<'a> {
+    pub predictions: Option<&'a Path>,
+    pub plot: Option<&'a Path>,
+    pub json: bool,
+    pub batch: usize,
 }
 
 /// Where `vitped demo` looks by default: the project's own excerpt and model.
@@ -297,10 +325,7 @@ pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
     }
     let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
     let m = evaluate(&labels, &probs);
-    println!(
-        "windows {}  positives {}  accuracy {:.3}  auc {:.3}  balanced_accuracy {:.3}  f1 {:.3}  precision {:.3}  recall {:.3}",
-        m.samples, m.positives, m.accuracy, m.auc, m.balanced_accuracy, m.f1, m.precision, m.recall
-    );
+    println!("{}", metrics_line(&m));
     if backend.is_gpu() {
         let mut cpu = Session::new(&model, &Backend::Cpu, ws.len().min(256), &[])?;
         let c = cpu.predict(&inputs)?.probability;

@@ -1,5 +1,6 @@
 //! The `vitped` command line.
 
+mod bench;
 mod commands;
 mod jaad;
 
@@ -9,6 +10,9 @@ pub use commands::run;
 
 use crate::data::sequences::{Split, Subset};
 use crate::gpu::{LinearVariant, WgpuBackend};
+
+/// Where `bench` finds its presets unless told: the checkout's `weights/configs/`.
+pub const DEFAULT_CONFIGS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/weights/configs");
 
 #[derive(Parser)]
 #[command(name = "vitped", version, about = "Run VIT-Ped pedestrian crossing-intention models on GPUs (WGSL) or the CPU", long_about = None)]
@@ -47,6 +51,17 @@ impl BackendArg {
             BackendArg::Gpu | BackendArg::Cpu | BackendArg::Both => None,
         }
     }
+}
+
+/// How `vitped run` prints its results.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum OutputFormat {
+    /// One probability per line
+    Text,
+    /// `sample,id,start_frame,probability` with a header (ids where the inputs carry them)
+    Csv,
+    /// A JSON array of objects with the same fields
+    Json,
 }
 
 /// Adapter selection shared by every command that runs a model.
@@ -92,9 +107,13 @@ pub enum Command {
         /// Inputs: one tensor per stream, [N, ...] as in MODEL.md section 2
         #[arg(long)]
         inputs: std::path::PathBuf,
-        /// Write `probability` [N] here (.safetensors); without it, print one per line
+        /// Write `probability` [N] here (.safetensors) instead of printing
         #[arg(long)]
         out: Option<std::path::PathBuf>,
+        /// How to print the probabilities: one per line, CSV or JSON (with the
+        /// sample index, and the ids and start frames of `vitped dataset` files)
+        #[arg(long, value_enum, default_value_t = OutputFormat::Text)]
+        format: OutputFormat,
         /// Samples per GPU submission
         #[arg(long, default_value_t = 32)]
         batch: usize,
@@ -129,7 +148,13 @@ pub enum Command {
         #[arg(long)]
         out: std::path::PathBuf,
     },
-    /// Evaluate a model on a JAAD split: sample count, positives and every metric
+    /// Evaluate a model on a JAAD split: windows, positives, accuracy, balanced
+    /// accuracy, ROC AUC, F1, precision, recall (docs/JAAD.md)
+    ///
+    /// Two AUCs are reported and named apart: "balanced accuracy" is what the
+    /// VIT-Ped paper's tables and the benchmark's code call "AUC"
+    /// (roc_auc_score on predictions rounded at 0.5, i.e. (TPR + TNR) / 2);
+    /// "ROC AUC" is the area under the ROC curve of the probabilities.
     Eval {
         #[command(flatten)]
         data: SplitArgs,
@@ -138,7 +163,10 @@ pub enum Command {
         /// Write one row per sample: video,pedestrian,start_frame,label,probability
         #[arg(long)]
         predictions: Option<std::path::PathBuf>,
-        /// Print one JSON object instead of a table
+        /// Draw the ROC and precision-recall curves, with the operating point at 0.5, into this PNG
+        #[arg(long)]
+        plot: Option<std::path::PathBuf>,
+        /// Print one JSON object (model, subset, split, backend, version, metrics) instead of a table
         #[arg(long)]
         json: bool,
         #[arg(long, default_value_t = 64)]
@@ -157,12 +185,39 @@ pub enum Command {
         #[command(flatten)]
         device: DeviceArgs,
     },
-    /// Time every preset (seeded random weights, synthetic inputs) on the GPU and the CPU backends and compare their outputs
+    /// Time presets (seeded random weights, synthetic inputs) per backend and
+    /// batch: warm-up, then timed runs; median and spread, clips/s, GFLOP/s,
+    /// GPU time share, and GPU/CPU throughput with the largest difference
     Bench {
-        /// Samples per run
-        #[arg(long, default_value_t = 8)]
-        batch: usize,
-        #[command(flatten)]
-        device: DeviceArgs,
+        /// A preset of --configs by file stem (repeatable; default: all)
+        #[arg(long = "preset", value_name = "NAME")]
+        presets: Vec<String>,
+        /// Folder of preset configs, read at run time
+        #[arg(long, default_value = DEFAULT_CONFIGS)]
+        configs: std::path::PathBuf,
+        /// Which backends to time
+        #[arg(long, value_enum, default_value_t = BackendArg::Both)]
+        backend: BackendArg,
+        /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
+        #[arg(long, env = "WGPU_ADAPTER_NAME")]
+        adapter: Option<String>,
+        /// Linear kernel; default by adapter type
+        #[arg(long, value_enum)]
+        linear: Option<LinearVariant>,
+        /// Samples per run (repeatable)
+        #[arg(long = "batch", default_values_t = vec![1usize, 8])]
+        batches: Vec<usize>,
+        /// Timed runs per (preset, backend, batch)
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Untimed runs first
+        #[arg(long, default_value_t = 1)]
+        warmup: usize,
+        /// Print a JSON array, one object per (preset, backend, batch)
+        #[arg(long)]
+        json: bool,
+        /// Draw clips/s per preset and backend as a bar chart into this PNG
+        #[arg(long)]
+        plot: Option<std::path::PathBuf>,
     },
 }

@@ -28,7 +28,12 @@ pub struct Model {
     weights: Weights,
     /// Dtype of each tensor as stored (f16/bf16 are widened at load).
     pub dtypes: BTreeMap<String, String>,
+    /// The file's other metadata, e.g. `vitped.trained` (how the weights were made).
+    pub metadata: BTreeMap<String, String>,
 }
+
+/// The metadata key of the training record the shipped models carry.
+pub const TRAINED_KEY: &str = "vitped.trained";
 
 impl Model {
     /// Loads and fully checks a vitped-1 file.
@@ -42,6 +47,12 @@ impl Model {
         };
         let mut m = Self::from_tensors(json, file.tensors)?;
         m.dtypes = file.dtypes;
+        m.metadata = file
+            .metadata
+            .iter()
+            .filter(|(k, _)| k.as_str() != CONFIG_KEY)
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
         Ok(m)
     }
 
@@ -62,6 +73,7 @@ impl Model {
             config_json: config_json.to_string(),
             weights,
             dtypes: BTreeMap::new(),
+            metadata: BTreeMap::new(),
         })
     }
 
@@ -98,7 +110,8 @@ impl Model {
             let data = self.weights.get(name, shape, Param::NormBias)?;
             tensors.insert(name.clone(), Tensor::new(shape.clone(), data.to_vec()));
         }
-        let meta = HashMap::from([(CONFIG_KEY.to_string(), self.config_json.clone())]);
+        let mut meta: HashMap<String, String> = self.metadata.clone().into_iter().collect();
+        meta.insert(CONFIG_KEY.to_string(), self.config_json.clone());
         crate::io::write(path, &tensors, meta)
     }
 

@@ -1,0 +1,102 @@
+//! Timing models the way `vitped bench` and `cargo bench --bench models`
+//! report them: warm-up runs, then N timed runs, median and spread, clips
+//! per second, achieved GFLOP/s and the share of wall time the GPU spent in
+//! kernels. Ratios between backends are always GPU/CPU throughput.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::session::Session;
+use crate::tensor::Tensor;
+
+/// The presets of a folder of configs (`weights/configs/`), read at run
+/// time, sorted by name: (name = file stem, JSON text).
+pub fn presets(dir: &Path) -> Result<Vec<(String, String)>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut out = Vec::new();
+    for e in entries {
+        let p = e.map_err(|e| Error::io(dir, e))?.path();
+        if p.extension().is_some_and(|x| x == "json") {
+            let name = p
+                .file_stem()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .to_string();
+            out.push((name, crate::io::read_text(&p)?));
+        }
+    }
+    out.sort();
+    if out.is_empty() {
+        return Err(Error::data(dir, "holds no preset configs (*.json)"));
+    }
+    Ok(out)
+}
+
+/// The timings of one (model, backend, batch).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Timing {
+    pub batch: usize,
+    pub runs: usize,
+    pub ms_median: f64,
+    pub ms_min: f64,
+    pub ms_max: f64,
+    pub clips_per_s: f64,
+    /// Achieved GFLOP/s of the model's FLOPs.
+    pub gflops: f64,
+    /// Kernel time / wall time on GPUs with timestamp queries.
+    pub gpu_time_share: Option<f64>,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+/// Times `runs` predictions of `inputs` (one batch: as many samples as the
+/// session's batch) after `warmup` untimed ones; `on_run(i)` is called
+/// before each timed run (progress).
+pub fn measure(
+    session: &mut Session,
+    inputs: &BTreeMap<String, Tensor>,
+    flop_per_clip: u64,
+    warmup: usize,
+    runs: usize,
+    mut on_run: impl FnMut(usize),
+) -> Result<Timing> {
+    for _ in 0..warmup {
+        session.predict(inputs)?;
+    }
+    let runs = runs.max(1);
+    let mut wall = Vec::with_capacity(runs);
+    let mut share = Vec::new();
+    for i in 0..runs {
+        on_run(i);
+        session.predict(inputs)?;
+        let w = session.last_wall_seconds;
+        wall.push(w);
+        if let Some(k) = session.last_kernel_seconds {
+            share.push((k / w).min(1.0));
+        }
+    }
+    let batch = session.batch();
+    let (ms_min, ms_max) = wall
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &w| (a.min(w), b.max(w)));
+    let med = median(&mut wall);
+    Ok(Timing {
+        batch,
+        runs,
+        ms_median: med * 1e3,
+        ms_min: ms_min * 1e3,
+        ms_max: ms_max * 1e3,
+        clips_per_s: batch as f64 / med,
+        gflops: flop_per_clip as f64 * batch as f64 / med / 1e9,
+        gpu_time_share: (!share.is_empty()).then(|| median(&mut share)),
+    })
+}

@@ -1,0 +1,247 @@
+//! `vitped bench`: presets × backends × batches, timed by `crate::bench`.
+
+use std::path::PathBuf;
+
+use super::{BackendArg, DeviceArgs};
+use crate::backend::{max_abs_diff, Backend};
+use crate::bench::{measure, presets, Timing};
+use crate::error::{Error, Result};
+use crate::model::presets::synthetic_inputs;
+use crate::model::Model;
+use crate::plots::Bar;
+use crate::session::Session;
+
+pub struct BenchOptions {
+    pub presets: Vec<String>,
+    pub configs: PathBuf,
+    pub batches: Vec<usize>,
+    pub runs: usize,
+    pub warmup: usize,
+    pub json: bool,
+    pub plot: Option<PathBuf>,
+}
+
+/// One (preset, backend, batch): its timing, or why it could not run.
+struct Row {
+    preset: String,
+    backend: String,
+    batch: usize,
+    gflop_per_clip: f64,
+    result: std::result::Result<Timing, String>,
+    probs: Vec<f32>,
+}
+
+fn backends(device: &DeviceArgs) -> Result<Vec<Backend>> {
+    let mut out = Vec::new();
+    if device.backend != BackendArg::Cpu {
+        match device.gpu_or_notice() {
+            Some(g) => out.push(g),
+            None if device.backend == BackendArg::Both => {}
+            None => return Err(Error::Gpu(crate::gpu::INSTALL_HINT.into())),
+        }
+    }
+    if matches!(device.backend, BackendArg::Cpu | BackendArg::Both) {
+        out.push(Backend::Cpu);
+    }
+    Ok(out)
+}
+
+pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
+    for &b in &opts.batches {
+        super::commands::check_batch(b)?;
+    }
+    if opts.runs == 0 {
+        return Err(Error::flag("--runs", "must be at least 1"));
+    }
+    if let Some(p) = &opts.plot {
+        crate::io::check_output_path(p)?;
+    }
+    let mut all = presets(&opts.configs)?;
+    if !opts.presets.is_empty() {
+        for p in &opts.presets {
+            if !all.iter().any(|(n, _)| n == p) {
+                let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
+                return Err(Error::flag(
+                    "--preset",
+                    format!(
+                        "no preset `{p}` in {}; known: {}",
+                        opts.configs.display(),
+                        names.join(", ")
+                    ),
+                ));
+            }
+        }
+        all.retain(|(n, _)| opts.presets.contains(n));
+    }
+    let backends = backends(device)?;
+    let progress = indicatif::ProgressBar::new_spinner();
+    let mut rows = Vec::new();
+    for (name, json) in &all {
+        let model = Model::init(json, 0)?;
+        let flop = model.graph(1)?.flops();
+        for &batch in &opts.batches {
+            let inputs = synthetic_inputs(&model, batch, 1);
+            for backend in &backends {
+                let label = match backend {
+                    Backend::Cpu => "cpu".to_string(),
+                    Backend::Gpu(_) => "gpu".to_string(),
+                };
+                let mut probs = Vec::new();
+                let result = Session::with_variant(&model, backend, batch, &[], device.variant())
+                    .and_then(|mut s| {
+                        let t = measure(&mut s, &inputs, flop, opts.warmup, opts.runs, |i| {
+                            progress.set_message(format!(
+                                "{name} batch {batch} on {label}: run {}/{}",
+                                i + 1,
+                                opts.runs
+                            ));
+                            progress.tick();
+                        })?;
+                        probs = s.predict(&inputs)?.probability;
+                        Ok(t)
+                    })
+                    .map_err(|e| e.to_string());
+                rows.push(Row {
+                    preset: name.clone(),
+                    backend: label,
+                    batch,
+                    gflop_per_clip: flop as f64 / 1e9,
+                    result,
+                    probs,
+                });
+            }
+        }
+    }
+    progress.finish_and_clear();
+    let adapter = backends.iter().find_map(|b| match b {
+        Backend::Gpu(c) => Some(c.describe()),
+        Backend::Cpu => None,
+    });
+    if opts.json {
+        print_json(&rows, adapter.as_deref());
+    } else {
+        if let Some(a) = &adapter {
+            println!("gpu: {a}");
+        }
+        print_table(&rows);
+    }
+    if let Some(p) = &opts.plot {
+        let bars: Vec<Bar> = rows
+            .iter()
+            .filter_map(|r| {
+                Some(Bar {
+                    group: format!("{} b{}", r.preset, r.batch),
+                    series: r.backend.clone(),
+                    value: r.result.as_ref().ok()?.clips_per_s,
+                })
+            })
+            .collect();
+        let title = match &adapter {
+            Some(a) => format!("vitped bench: clips per second (log scale); gpu = {a}"),
+            None => "vitped bench: clips per second (log scale)".into(),
+        };
+        crate::plots::bars(p, &title, "clips / s", &bars)?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// GPU/CPU throughput and the largest probability difference of a row's
+/// (preset, batch), where both backends ran.
+fn versus_cpu(rows: &[Row], r: &Row) -> Option<(f64, f32)> {
+    if r.backend == "cpu" {
+        return None;
+    }
+    let cpu = rows
+        .iter()
+        .find(|c| c.backend == "cpu" && c.preset == r.preset && c.batch == r.batch)?;
+    let (g, c) = (r.result.as_ref().ok()?, cpu.result.as_ref().ok()?);
+    Some((
+        g.clips_per_s / c.clips_per_s,
+        max_abs_diff(&r.probs, &cpu.probs),
+    ))
+}
+
+fn print_table(rows: &[Row]) {
+    println!(
+        "{:<20} {:<7} {:>5} {:>10} {:>22} {:>10} {:>9} {:>8} {:>9} {:>9}",
+        "preset",
+        "backend",
+        "batch",
+        "GFLOP/clip",
+        "ms median (min-max)",
+        "clips/s",
+        "GFLOP/s",
+        "GPU time",
+        "GPU/CPU",
+        "max diff"
+    );
+    for r in rows {
+        match &r.result {
+            Ok(t) => {
+                let share = t
+                    .gpu_time_share
+                    .map_or("-".into(), |s| format!("{:.0}%", s * 100.0));
+                let (ratio, diff) = versus_cpu(rows, r)
+                    .map_or(("-".into(), "-".into()), |(x, d)| {
+                        (format!("{x:.2}x"), format!("{d:.1e}"))
+                    });
+                println!(
+                    "{:<20} {:<7} {:>5} {:>10.4} {:>22} {:>10.1} {:>9.2} {:>8} {:>9} {:>9}",
+                    r.preset,
+                    r.backend,
+                    r.batch,
+                    r.gflop_per_clip,
+                    format!("{:.2} ({:.2}-{:.2})", t.ms_median, t.ms_min, t.ms_max),
+                    t.clips_per_s,
+                    t.gflops,
+                    share,
+                    ratio,
+                    diff
+                );
+            }
+            Err(e) => println!(
+                "{:<20} {:<7} {:>5}  not run: {e}",
+                r.preset, r.backend, r.batch
+            ),
+        }
+    }
+    println!(
+        "(seeded random weights, synthetic inputs; GPU/CPU = GPU throughput over CPU throughput)"
+    );
+}
+
+fn print_json(rows: &[Row], adapter: Option<&str>) {
+    let v: Vec<serde_json::Value> = rows
+        .iter()
+        .map(|r| {
+            let mut o = serde_json::json!({
+                "preset": r.preset,
+                "backend": r.backend,
+                "batch": r.batch,
+                "gflop_per_clip": r.gflop_per_clip,
+            });
+            if r.backend == "gpu" {
+                o["adapter"] = adapter.into();
+            }
+            match &r.result {
+                Ok(t) => {
+                    o["clips_per_s"] = t.clips_per_s.into();
+                    o["ms_median"] = t.ms_median.into();
+                    o["ms_min"] = t.ms_min.into();
+                    o["ms_max"] = t.ms_max.into();
+                    o["runs"] = t.runs.into();
+                    o["gflops"] = t.gflops.into();
+                    o["gpu_time_share"] = t.gpu_time_share.into();
+                    if let Some((x, d)) = versus_cpu(rows, r) {
+                        o["gpu_cpu_throughput"] = x.into();
+                        o["max_gpu_cpu_difference"] = d.into();
+                    }
+                }
+                Err(e) => o["error"] = e.clone().into(),
+            }
+            o
+        })
+        .collect();
+    println!("{}", serde_json::Value::Array(v));
+}
