@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! The two backends behind one trait: a graph is planned once on a backend,
 //! then its inputs are written, it is run and its outputs are read, as often
 //! as the caller likes.
@@ -37,6 +38,7 @@ pub enum Backend {
 }
 
 impl Backend {
+    /// `cpu`, or `gpu: ` and the adapter.
     pub fn name(&self) -> String {
         match self {
             Backend::Cpu => "cpu".into(),
@@ -44,12 +46,18 @@ impl Backend {
         }
     }
 
+    /// True for a wgpu adapter.
     pub fn is_gpu(&self) -> bool {
         matches!(self, Backend::Gpu(_))
     }
 
     /// Plans `graph` here; `reads` are the values `Plan::read` may return.
     /// `variant` overrides the GPU's linear kernel choice (ignored on the CPU).
+    ///
+    /// # Errors
+    /// [`crate::Error::Plan`] when the plan is over the limits or the device's
+    /// (the message names the tensor and the sizes), [`crate::Error::Gpu`] when
+    /// a kernel does not compile.
     pub fn plan(
         &self,
         graph: &Graph,

@@ -2,6 +2,7 @@
 //! report them: warm-up runs, then N timed runs, median and spread, clips
 //! per second, achieved GFLOP/s and the share of wall time the GPU spent in
 //! kernels. Ratios between backends are always GPU/CPU throughput.
+#![warn(missing_docs)]
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -36,11 +37,17 @@ pub fn presets(dir: &Path) -> Result<Vec<(String, String)>> {
 /// The timings of one (model, backend, batch).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Timing {
+    /// Samples per run.
     pub batch: usize,
+    /// Timed runs.
     pub runs: usize,
+    /// Median wall time of a run, ms.
     pub ms_median: f64,
+    /// Fastest run, ms.
     pub ms_min: f64,
+    /// Slowest run, ms.
     pub ms_max: f64,
+    /// Samples per second at the median.
     pub clips_per_s: f64,
     /// Achieved GFLOP/s of the model's FLOPs.
     pub gflops: f64,

@@ -1,27 +1,38 @@
+#![warn(missing_docs)]
 //! One error type for the whole crate: every message names the file, tensor,
 //! shape or field at fault, so the CLI can print it and exit non-zero.
 
 use std::path::PathBuf;
 
+/// Everything that can go wrong, each with what a person needs to fix it.
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // the fields are what the variant's message prints
 pub enum Error {
+    /// The OS refused to read or write a file.
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
         source: std::io::Error,
     },
+    /// A file that is not a (complete, vitped-1) safetensors file.
     #[error("{path}: not a readable safetensors file: {reason}")]
     Safetensors { path: PathBuf, reason: String },
+    /// A config that does not parse, or asks for something impossible or over the limits.
     #[error("config: {0}")]
     Config(String),
+    /// A model tensor that is missing, unexpected, mis-shaped or not finite.
     #[error("tensor `{name}`: {reason}")]
     Tensor { name: String, reason: String },
+    /// A model input that is missing or mis-shaped.
     #[error("input `{name}`: {reason}")]
     Input { name: String, reason: String },
+    /// A graph or plan that cannot be built (sizes, limits, unknown taps).
     #[error("plan: {0}")]
     Plan(String),
+    /// The GPU: no adapter, a kernel that does not compile, a lost device, a timeout.
     #[error("gpu: {0}")]
     Gpu(String),
+    /// A data file (JAAD XML, an output path) with something wrong in it.
     #[error("{path}: {reason}")]
     Data { path: PathBuf, reason: String },
     /// A command-line flag with a value it cannot take.
@@ -30,6 +41,7 @@ pub enum Error {
     /// The model asks for something this build or this data cannot give.
     #[error("{0}")]
     Unsupported(String),
+    /// Inputs with zero samples.
     #[error("the inputs hold no samples")]
     NoSamples,
     /// Something wrong with one sample (counted from 0 in the caller's inputs).
@@ -40,33 +52,39 @@ pub enum Error {
     Missing { path: PathBuf, hint: String },
 }
 
+/// The crate's result type.
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
+    /// [`Error::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
             source,
         }
     }
+    /// [`Error::Tensor`] for `name`.
     pub fn tensor(name: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Tensor {
             name: name.into(),
             reason: reason.into(),
         }
     }
+    /// [`Error::Input`] for `name`.
     pub fn input(name: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Input {
             name: name.into(),
             reason: reason.into(),
         }
     }
+    /// [`Error::Flag`] for `flag`.
     pub fn flag(flag: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Flag {
             flag: flag.into(),
             reason: reason.into(),
         }
     }
+    /// [`Error::Data`] for `path`.
     pub fn data(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
         Error::Data {
             path: path.into(),

@@ -1,4 +1,7 @@
-//! Reading and writing `.safetensors` files as f32 tensors plus string metadata.
+//! Reading and writing `.safetensors` files as f32 tensors plus string
+//! metadata, text files, and outputs that are never left half-written.
+
+#![warn(missing_docs)]
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -9,8 +12,11 @@ use safetensors::SafeTensors;
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 
+/// A safetensors file read whole.
 pub struct TensorFile {
+    /// Every tensor, widened to f32, by name.
     pub tensors: BTreeMap<String, Tensor>,
+    /// The `__metadata__` strings.
     pub metadata: HashMap<String, String>,
     /// Each tensor's dtype as stored, e.g. "F16".
     pub dtypes: BTreeMap<String, String>,
@@ -147,7 +153,8 @@ fn widen(name: &str, dtype: Dtype, bytes: &[u8]) -> Result<Vec<f32>> {
     Ok(f)
 }
 
-/// Writes f32 tensors (sorted by name) with metadata.
+/// Writes f32 tensors (sorted by name) with metadata, atomically (see
+/// [`write_atomically`]).
 pub fn write(
     path: &Path,
     tensors: &BTreeMap<String, Tensor>,

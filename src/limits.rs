@@ -2,11 +2,13 @@
 //! Each bound is far above every VIT-Ped model and JAAD file and keeps every
 //! size product below 2^63, so size arithmetic cannot overflow. The table
 //! with the reasons is `docs/LIMITS.md`.
+#![warn(missing_docs)]
 
 /// Frames per clip (`frames`; JAAD windows are 16).
 pub const MAX_FRAMES: usize = 256;
 /// `d_model`, `mlp_dim`, fusion widths, LSTM sizes.
 pub const MAX_WIDTH: usize = 16_384;
+/// Attention heads of one encoder.
 pub const MAX_HEADS: usize = 256;
 /// Encoder layers of one stream or fusion, and hidden layers of `concat_ffn`.
 pub const MAX_LAYERS: usize = 256;

@@ -1,20 +1,27 @@
 //! Binary classification metrics of JAAD.md: accuracy, F1, precision and
 //! recall at 0.5; ROC AUC on the probabilities; balanced accuracy (what the
 //! benchmark's code reports as "AUC").
+#![warn(missing_docs)]
 
 /// The metrics of one evaluation. Thresholded ones use p ≥ 0.5 as positive.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Metrics {
+    /// Windows scored.
     pub samples: usize,
+    /// Windows labelled crossing.
     pub positives: usize,
+    /// Share of windows on the right side of 0.5.
     pub accuracy: f64,
     /// Area under the ROC curve of the probabilities (not reported by the paper).
     pub roc_auc: f64,
     /// (TPR + TNR) / 2 at 0.5: what the paper's tables and the benchmark's
     /// code call "AUC" (`roc_auc_score` on rounded predictions).
     pub balanced_accuracy: f64,
+    /// F1 of the crossing class.
     pub f1: f64,
+    /// Precision of the crossing class.
     pub precision: f64,
+    /// Recall (true-positive rate) of the crossing class.
     pub recall: f64,
 }
 
@@ -65,12 +72,17 @@ pub fn roc_auc(labels: &[u8], probs: &[f32]) -> f64 {
 /// precision) of the 0.5 operating point.
 #[derive(Clone, Debug, Default)]
 pub struct Curves {
+    /// (FPR, TPR) from (0, 0) up.
     pub roc: Vec<(f64, f64)>,
+    /// (recall, precision).
     pub pr: Vec<(f64, f64)>,
+    /// (FPR, TPR) at p = 0.5.
     pub roc_at_half: (f64, f64),
+    /// (recall, precision) at p = 0.5.
     pub pr_at_half: (f64, f64),
 }
 
+/// The curves of `probs` against `labels` (1 = crossing).
 pub fn curves(labels: &[u8], probs: &[f32]) -> Curves {
     let mut idx: Vec<usize> = (0..probs.len()).collect();
     idx.sort_by(|&a, &b| probs[b].total_cmp(&probs[a]));
@@ -109,6 +121,7 @@ pub fn curves(labels: &[u8], probs: &[f32]) -> Curves {
     c
 }
 
+/// Every metric of `probs` against `labels` (1 = crossing).
 pub fn evaluate(labels: &[u8], probs: &[f32]) -> Metrics {
     let (mut tp, mut tn, mut fp, mut fneg) = (0, 0, 0, 0);
     for (&l, &p) in labels.iter().zip(probs) {

@@ -1,6 +1,7 @@
 //! Pictures people would rather look at than read: the ROC and
 //! precision-recall curves of an evaluation, and a bar chart of a benchmark.
 //! PNG through `plotters`, text in the DejaVu Sans font shipped in `assets/`.
+#![warn(missing_docs)]
 
 use std::path::Path;
 
@@ -134,6 +135,7 @@ pub struct Bar {
     pub group: String,
     /// Series (backend): one colour each.
     pub series: String,
+    /// Bar height (clips/s).
     pub value: f64,
 }
 

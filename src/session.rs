@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! A model planned once on a backend for a batch size, then run many times.
 //! Inputs of any sample count are fed in batches (the last one zero-padded).
 
@@ -12,6 +13,24 @@ use crate::model::Model;
 use crate::ops::ValueId;
 use crate::tensor::{shape_str, Tensor};
 
+/// A model planned once on a backend for a batch size: buffers, kernels and
+/// bind groups exist from here on, and every [`Session::predict`] reuses them.
+///
+/// # Example
+///
+/// ```
+/// use std::collections::BTreeMap;
+/// use vitped::{tensor::Tensor, Backend, Model, Session};
+///
+/// let model = Model::load("weights/bbox-only-jaad_all.safetensors".as_ref())?;
+/// let mut session = Session::new(&model, &Backend::Cpu, 4, &["streams.bbox.pooled"])?;
+/// // Ten windows of 15 box deltas: fed as batches of 4, the last one padded.
+/// let inputs = BTreeMap::from([("bbox".to_string(), Tensor::zeros(vec![10, 15, 4]))]);
+/// let out = session.predict(&inputs)?;
+/// assert_eq!(out.probability.len(), 10);
+/// assert_eq!(out.taps["streams.bbox.pooled"].shape, [10, 32]);
+/// # Ok::<(), vitped::Error>(())
+/// ```
 pub struct Session {
     plan: Box<dyn Plan>,
     batch: usize,
@@ -21,12 +40,14 @@ pub struct Session {
     reads: Vec<(String, ValueId)>,
     /// Seconds the device spent in kernels during the last run (GPU with timestamps).
     pub last_kernel_seconds: Option<f64>,
+    /// Wall-clock seconds of the last `predict`, inputs written to outputs read.
     pub last_wall_seconds: f64,
 }
 
 /// What a prediction gives back: per read value, all samples concatenated.
 #[derive(Clone, Debug)]
 pub struct Prediction {
+    /// The crossing probability of every sample, `[samples]`.
     pub probability: Vec<f32>,
     /// Requested intermediates, `[samples, ...]`.
     pub taps: BTreeMap<String, Tensor>,
@@ -35,10 +56,17 @@ pub struct Prediction {
 impl Session {
     /// Plans `model` for `batch` samples per run; `taps` names intermediates
     /// to read back (see `vitped inspect` or `Graph::outputs` for the names).
+    ///
+    /// # Errors
+    /// [`Error::Plan`] for an unknown tap (listing the known ones), a batch over
+    /// the limits, or a plan the device cannot hold; [`Error::Gpu`] when a
+    /// kernel does not compile.
     pub fn new(model: &Model, backend: &Backend, batch: usize, taps: &[&str]) -> Result<Self> {
         Self::with_variant(model, backend, batch, taps, None)
     }
 
+    /// As [`Session::new`], with the GPU's linear kernel chosen by the caller
+    /// (`None`: by adapter type; ignored on the CPU).
     pub fn with_variant(
         model: &Model,
         backend: &Backend,
@@ -75,6 +103,7 @@ impl Session {
         })
     }
 
+    /// Samples per run.
     pub fn batch(&self) -> usize {
         self.batch
     }
@@ -132,6 +161,12 @@ impl Session {
     }
 
     /// Runs every sample, `batch` at a time.
+    ///
+    /// # Errors
+    /// [`Error::Input`] for a missing input or a wrong shape (naming the input
+    /// and both shapes), [`Error::Sample`] for a non-finite input value or a
+    /// non-finite probability (naming the sample), [`Error::NoSamples`], and
+    /// the backend's errors ([`Error::Gpu`] on a device failure).
     pub fn predict(&mut self, inputs: &BTreeMap<String, Tensor>) -> Result<Prediction> {
         let n = self.check(inputs)?;
         let mut outs: Vec<Vec<f32>> = vec![Vec::new(); self.reads.len()];

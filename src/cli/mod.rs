@@ -15,7 +15,14 @@ use crate::gpu::{LinearVariant, WgpuBackend};
 pub const DEFAULT_CONFIGS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/weights/configs");
 
 #[derive(Parser)]
-#[command(name = "vitped", version, about = "Run VIT-Ped pedestrian crossing-intention models on GPUs (WGSL) or the CPU", long_about = None)]
+#[command(
+    name = "vitped",
+    version,
+    about = "Run VIT-Ped pedestrian crossing-intention models on GPUs (WGSL) or the CPU",
+    long_about = None,
+    after_help = "The model format, the JAAD protocol and the input limits are documented in the \
+                  repository: docs/FORMAT.md, docs/JAAD.md, docs/LIMITS.md (and docs/ARCHITECTURE.md)."
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -107,7 +114,7 @@ pub enum Command {
         /// Inputs: one tensor per stream, [N, ...] as in MODEL.md section 2
         #[arg(long)]
         inputs: std::path::PathBuf,
-        /// Write `probability` [N] here (.safetensors) instead of printing
+        /// Write `probability [N]` here (.safetensors) instead of printing
         #[arg(long)]
         out: Option<std::path::PathBuf>,
         /// How to print the probabilities: one per line, CSV or JSON (with the

@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::ops::ValueId;
 
 /// A `#[repr(C)]` parameter block that is also the WGSL `struct Params` the
-/// kernel reads at `@group(0) @binding(0)`. Made by [`wgsl_params!`], which
+/// kernel reads at `@group(0) @binding(0)`. Made by [`wgsl_params!`](crate::wgsl_params), which
 /// writes both from one field list.
 pub trait Params: bytemuck::Pod {
     /// The WGSL declaration of this struct, named `Params`.

@@ -19,9 +19,13 @@ use crate::graph::Graph;
 use crate::ops::{Activation, CopyPart, ValueId};
 use crate::tensor::Tensor;
 
+/// The metadata key that holds a model file's config (docs/FORMAT.md).
 pub const CONFIG_KEY: &str = "vitped.config";
 
+/// A vitped-1 model: its config and its tensors, checked against each other.
+/// [`Model::graph`] builds it for a batch size; a [`crate::Session`] runs it.
 pub struct Model {
+    /// The parsed, validated config.
     pub config: Config,
     /// The config as stored in the file.
     pub config_json: String,
@@ -37,6 +41,11 @@ pub const TRAINED_KEY: &str = "vitped.trained";
 
 impl Model {
     /// Loads and fully checks a vitped-1 file.
+    ///
+    /// # Errors
+    /// [`Error::Io`], [`Error::Safetensors`] (not a vitped-1 file, in words),
+    /// [`Error::Config`], [`Error::Tensor`] (missing, extra, mis-shaped or
+    /// non-finite tensors, by name).
     pub fn load(path: &Path) -> Result<Self> {
         let file = crate::io::read(path)?;
         let Some(json) = file.metadata.get(CONFIG_KEY) else {
@@ -77,7 +86,10 @@ impl Model {
         })
     }
 
-    /// A model with seeded random weights (PyTorch-like init).
+    /// A model with seeded random weights (PyTorch-like init, README "Decisions").
+    ///
+    /// # Errors
+    /// [`Error::Config`], also for a model over `limits::MAX_PARAMETERS`.
     pub fn init(config_json: &str, seed: u64) -> Result<Self> {
         let config = Config::parse(config_json)?;
         let init = RandomInit::new(seed);
@@ -85,6 +97,10 @@ impl Model {
         Self::from_tensors(config_json, init.into_tensors())
     }
 
+    /// The model as a graph for `batch` samples per run.
+    ///
+    /// # Errors
+    /// [`Error::Plan`] for a batch of 0 or over `limits::MAX_BATCH`.
     pub fn graph(&self, batch: usize) -> Result<Graph> {
         if batch == 0 {
             return Err(Error::Plan("batch size must be at least 1".into()));
@@ -94,16 +110,19 @@ impl Model {
         build(&self.config, &self.weights, batch)
     }
 
+    /// Every tensor's name and shape, sorted by name.
     pub fn tensors(&self) -> impl Iterator<Item = (&String, &Vec<usize>)> {
         self.weights.iter()
     }
 
+    /// The number of parameters (elements of all tensors).
     pub fn parameter_count(&self) -> usize {
         self.tensors()
             .map(|(_, s)| s.iter().product::<usize>())
             .sum()
     }
 
+    /// Writes the model (f32 tensors, config and metadata) atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         let mut tensors = BTreeMap::new();
         for (name, shape) in self.weights.iter() {
@@ -148,6 +167,7 @@ fn build_member(b: &mut Builder, m: &ModelConfig) -> Result<ValueId> {
 }
 
 /// The whole model as a graph for `batch` samples. Output `probability` `[B]`.
+/// Builds the graph of `config` for `batch`, taking tensors from `weights`.
 pub fn build(config: &Config, weights: &dyn WeightSource, batch: usize) -> Result<Graph> {
     let mut b = Builder::new(weights, batch);
     match config {

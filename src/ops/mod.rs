@@ -1,5 +1,5 @@
 //! The op set: one struct per op, plain data over value ids. Every op is
-//! listed once, in [`for_each_op!`]; the enum [`Op`], the CPU backend's
+//! listed once, in [`for_each_op!`](crate::for_each_op); the enum [`Op`], the CPU backend's
 //! dispatch (`crate::cpu`) and the GPU backend's (`crate::gpu::kernels`) are
 //! all generated from that list, so a new op cannot be missing from one of them.
 
