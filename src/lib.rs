@@ -51,6 +51,7 @@ pub mod plots;
 pub mod rng;
 pub mod session;
 pub mod tensor;
+pub mod vision;
 
 pub use backend::{Backend, Plan};
 pub use error::{Error, Result};

@@ -6,6 +6,7 @@ pub mod add;
 pub mod add_positions;
 pub mod attention;
 pub mod concat;
+pub mod crop_resize;
 pub mod feature_tokens;
 pub mod layer_norm;
 pub mod linear;

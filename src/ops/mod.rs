@@ -7,6 +7,7 @@ mod add;
 mod add_positions;
 mod attention;
 mod concat;
+mod crop_resize;
 mod feature_tokens;
 mod layer_norm;
 mod linear;
@@ -19,6 +20,7 @@ pub use add::Add;
 pub use add_positions::AddPositions;
 pub use attention::Attention;
 pub use concat::{Concat, CopyPart};
+pub use crop_resize::{CropResize, CropRow, CROP_ROW};
 pub use feature_tokens::FeatureTokens;
 pub use layer_norm::LayerNorm;
 pub use linear::{Activation, Linear};
@@ -87,6 +89,7 @@ macro_rules! for_each_op {
             MeanPool(MeanPool),
             Concat(Concat),
             LstmRecurrent(LstmRecurrent),
+            CropResize(CropResize),
         }
     };
 }

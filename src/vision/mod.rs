@@ -1,0 +1,4 @@
+//! Pixels: frame sources (image folders, video through ffmpeg), track files,
+//! the visual inputs' crop geometry, the streaming predictor and overlays.
+
+pub mod crops;
