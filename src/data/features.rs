@@ -20,23 +20,22 @@ pub struct FeatureSpec {
 }
 
 impl FeatureSpec {
-    /// Steps per window after normalisation.
-    pub fn steps(&self) -> usize {
-        if self.normalize {
-            OBSERVE - 1
-        } else {
-            OBSERVE
-        }
+    /// Steps of a window of `frames` observations after normalisation.
+    pub fn steps(&self, frames: usize) -> usize {
+        frames - usize::from(self.normalize)
     }
 
-    /// `[windows, steps, F]` for this stream.
+    /// `[windows, steps, F]` for this stream; the windows are equally long
+    /// (`OBSERVE` for JAAD's, the model's `frames` when streaming).
     pub fn stack(&self, ws: &[Window]) -> Tensor {
+        let frames = ws.first().map_or(OBSERVE, |w| w.boxes.len());
         let rows: Vec<Vec<f32>> = ws
             .iter()
             .map(|w| features(w, &self.features, self.normalize, self.speed))
             .collect();
-        let width = rows.first().map_or(0, |r| r.len() / self.steps());
-        Tensor::new(vec![ws.len(), self.steps(), width], rows.concat())
+        let steps = self.steps(frames);
+        let width = rows.first().map_or(0, |r| r.len() / steps.max(1));
+        Tensor::new(vec![ws.len(), steps, width], rows.concat())
     }
 }
 

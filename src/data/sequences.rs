@@ -144,7 +144,8 @@ pub fn windows(jaad: &Path, subset: Subset, which: Split) -> Result<Vec<Window>>
     Ok(out)
 }
 
-/// One window's features in the order of `features`, `[steps, F]` flattened.
+/// One window's features in the order of `features`, `[steps, F]` flattened
+/// (steps: the window's length, less one with `normalize`).
 /// `pose` is all zeros: JAAD's pose data is not available here.
 pub fn features(
     w: &Window,
@@ -155,7 +156,7 @@ pub fn features(
     let first = usize::from(normalize);
     let center = |b: &[f32; 4]| [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
     let mut out = Vec::new();
-    for t in first..OBSERVE {
+    for t in first..w.boxes.len() {
         for f in features {
             match f {
                 Feature::Bbox => {

@@ -1,0 +1,256 @@
+//! `vitped predict`: frames and tracks in, a probability per track and frame
+//! out, with overlay frames a person can check.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::DeviceArgs;
+use crate::backend::Backend;
+use crate::config::{Feature, Stream};
+use crate::error::{Error, Result};
+use crate::model::Model;
+use crate::tensor::Tensor;
+use crate::vision::frames::FrameSource;
+use crate::vision::overlay;
+use crate::vision::stream::{StreamOptions, StreamingPredictor};
+use crate::vision::tracks::Tracks;
+
+/// The ego vehicle's action, for models with a `speed` feature.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EgoAction {
+    Stopped,
+    MovingSlow,
+    MovingFast,
+    Decelerating,
+    Accelerating,
+}
+
+/// Everything `vitped predict` is told.
+pub struct PredictArgs {
+    pub frames: Option<PathBuf>,
+    pub video: Option<PathBuf>,
+    pub tracks: Option<PathBuf>,
+    pub weights: PathBuf,
+    pub out: PathBuf,
+    pub stride: usize,
+    pub ego_action: EgoAction,
+    pub max_tracks: usize,
+    pub save_inputs: Option<PathBuf>,
+    pub video_out: Option<PathBuf>,
+    pub fps: f64,
+    pub overlay: bool,
+}
+
+/// What one `predict` run did.
+pub struct PredictSummary {
+    pub frames: usize,
+    pub predictions: usize,
+    pub seconds: f64,
+    pub csv: PathBuf,
+    pub overlay: Option<PathBuf>,
+}
+
+fn prepare_out(out: &Path) -> Result<()> {
+    if out.is_file() {
+        return Err(Error::data(
+            out,
+            "is a file; --out names a folder to write into",
+        ));
+    }
+    std::fs::create_dir_all(out.join("overlay")).map_err(|e| Error::io(out, e))
+}
+
+pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
+    if a.stride == 0 {
+        return Err(Error::flag("--stride", "must be at least 1"));
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0) {
+        return Err(Error::flag("--fps", "must be a positive number"));
+    }
+    let Some(tracks_path) = &a.tracks else {
+        return Err(Error::Unsupported(
+            "--tracks is needed: vitped has no person detector yet, so the boxes come from a \
+             track file (MOTChallenge, the CSV of docs/FORMAT.md, or JAAD XML)"
+                .into(),
+        ));
+    };
+    for p in [&a.save_inputs, &a.video_out].into_iter().flatten() {
+        crate::io::check_output_path(p)?;
+    }
+    let model = Model::load(&a.weights)?;
+    let tracks = Tracks::read(tracks_path)?;
+    let mut source = match (&a.frames, &a.video) {
+        (Some(d), None) => FrameSource::folder(d)?,
+        (None, Some(v)) => FrameSource::video(v)?,
+        _ => return Err(Error::flag("--frames/--video", "give exactly one of them")),
+    };
+    prepare_out(&a.out)?;
+    let uses_speed = model.config.members().iter().any(|m| {
+        m.streams
+            .iter()
+            .any(|s| matches!(s, Stream::NonVisual(n) if n.features.contains(&Feature::Speed)))
+    });
+    if uses_speed {
+        eprintln!(
+            "notice: the model reads the ego vehicle's speed, which frames do not give: \
+             every frame gets --ego-action {:?}",
+            a.ego_action
+        );
+    }
+    let opts = StreamOptions {
+        max_tracks: a.max_tracks,
+        ego_action: a.ego_action as u8,
+    };
+    let mut predictor = StreamingPredictor::new(&model, backend, opts)?;
+    if a.save_inputs.is_some() {
+        predictor.save_inputs();
+    }
+    let bar = indicatif::ProgressBar::new_spinner().with_style(
+        indicatif::ProgressStyle::with_template("{spinner} frame {pos} {msg}")
+            .expect("static template"),
+    );
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    let csv_err = |e: csv::Error| Error::Unsupported(format!("writing the CSV: {e}"));
+    csv.write_record(["frame", "track", "probability"])
+        .map_err(csv_err)?;
+    let mut latest: BTreeMap<String, f32> = BTreeMap::new();
+    let (mut frames, mut predictions) = (0usize, 0usize);
+    let t0 = Instant::now();
+    while let Some(frame) = source.next_frame()? {
+        frames += 1;
+        let dets = tracks.at(frame.index);
+        if (frame.index - 1) % a.stride == 0 {
+            let out = predictor.push(&frame, dets)?;
+            latest.retain(|k, _| dets.iter().any(|d| &d.track == k));
+            for p in out {
+                csv.write_record([
+                    p.frame.to_string(),
+                    p.track.clone(),
+                    p.probability.to_string(),
+                ])
+                .map_err(csv_err)?;
+                latest.insert(p.track, p.probability);
+                predictions += 1;
+            }
+        }
+        if a.overlay {
+            let probs: BTreeMap<&str, f32> = latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            let img = overlay::draw(&frame, dets, &probs)?;
+            let path = a
+                .out
+                .join("overlay")
+                .join(format!("{:06}.png", frame.index));
+            let mut png = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut png, image::ImageFormat::Png)
+                .map_err(|e| Error::data(&path, format!("cannot encode: {e}")))?;
+            crate::io::write_atomically(&path, png.get_ref())?;
+        }
+        bar.set_position(frame.index as u64);
+        bar.set_message(format!("{predictions} predictions"));
+    }
+    bar.finish_and_clear();
+    let seconds = t0.elapsed().as_secs_f64();
+    if frames == 0 {
+        return Err(Error::Unsupported(
+            "the frame source holds no frames".into(),
+        ));
+    }
+    let csv_path = a.out.join("predictions.csv");
+    let bytes = csv
+        .into_inner()
+        .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))?;
+    crate::io::write_atomically(&csv_path, &bytes)?;
+    if let (Some(p), Some(saved)) = (&a.save_inputs, predictor.take_saved()) {
+        let n = saved.frames.len();
+        let mut t: BTreeMap<String, Tensor> = BTreeMap::new();
+        for (k, data) in saved.inputs {
+            let mut shape = vec![n];
+            shape.extend(&saved.shapes[&k]);
+            t.insert(k, Tensor::new(shape, data));
+        }
+        t.insert(
+            "frame".into(),
+            Tensor::new(vec![n], saved.frames.iter().map(|&f| f as f32).collect()),
+        );
+        let numeric = saved
+            .tracks
+            .iter()
+            .map(|s| s.parse::<f32>().unwrap_or(-1.0))
+            .collect();
+        t.insert("track".into(), Tensor::new(vec![n], numeric));
+        let ids: Vec<String> = saved
+            .frames
+            .iter()
+            .zip(&saved.tracks)
+            .map(|(f, k)| format!("{f}/{k}"))
+            .collect();
+        let meta = HashMap::from([
+            (
+                "vitped.samples".to_string(),
+                serde_json::to_string(&ids).unwrap_or_default(),
+            ),
+            (
+                "vitped.note".to_string(),
+                "model inputs of every window of `vitped predict`, sample ids frame/track"
+                    .to_string(),
+            ),
+        ]);
+        crate::io::write(p, &t, meta)?;
+        eprintln!("wrote the inputs of {n} windows to {}", p.display());
+    }
+    if let Some(v) = &a.video_out {
+        encode_video(&a.out.join("overlay"), v, a.fps)?;
+    }
+    Ok(PredictSummary {
+        frames,
+        predictions,
+        seconds,
+        csv: csv_path,
+        overlay: a.overlay.then(|| a.out.join("overlay")),
+    })
+}
+
+fn encode_video(frames: &Path, out: &Path, fps: f64) -> Result<()> {
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-framerate", &fps.to_string(), "-i"])
+        .arg(frames.join("%06d.png"))
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .arg(out)
+        .status()
+        .map_err(|e| {
+            Error::Unsupported(format!(
+                "--video-out needs the `ffmpeg` program (Debian/Ubuntu: apt-get install ffmpeg): {e}"
+            ))
+        })?;
+    if !status.success() {
+        return Err(Error::data(
+            out,
+            format!("ffmpeg could not encode the overlay frames ({status})"),
+        ));
+    }
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
+/// The CLI's entry: runs, then says where everything is.
+pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
+    let backend = match device.gpu_or_notice() {
+        Some(b) => b,
+        None => Backend::Cpu,
+    };
+    let s = predict(a, &backend)?;
+    println!(
+        "{} frames, {} predictions in {:.2} s ({:.1} frames/s) on {}",
+        s.frames,
+        s.predictions,
+        s.seconds,
+        s.frames as f64 / s.seconds.max(1e-9),
+        backend.name()
+    );
+    println!("predictions: {}", s.csv.display());
+    if let Some(o) = s.overlay {
+        println!("overlay frames: {}", o.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,380 @@
+//! The streaming predictor: frames and their tracked boxes in, a crossing
+//! probability per track and frame out. Each track keeps its last T
+//! observations (boxes, and one crop per visual stream); at every frame all
+//! tracks with a full window go through the model together.
+//!
+//! Per frame there is one queue submission for the model (tracks beyond
+//! `max_tracks` take another per `max_tracks`) and, for models with visual
+//! streams, one before it that uploads the frame once and cuts every
+//! pedestrian's crops of every visual stream in one `crop_resize` dispatch
+//! per crop size. A track that misses a frame starts its window again (as
+//! JAAD's tracks, windows are T consecutive observations); a track that is
+//! not in the current frame is dropped.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use super::crops::crop_row;
+use super::frames::Frame;
+use super::tracks::Detection;
+use crate::backend::{Backend, Plan};
+use crate::config::{Stream, VisualInput};
+use crate::data::features::FeatureSpec;
+use crate::data::sequences::Window;
+use crate::error::{Error, Result};
+use crate::graph::Graph;
+use crate::model::Model;
+use crate::ops::{CropResize, CROP_ROW};
+use crate::session::Session;
+use crate::tensor::Tensor;
+
+/// One probability of one track at one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackProbability {
+    /// 1-based frame of the source.
+    pub frame: usize,
+    pub track: String,
+    pub probability: f32,
+}
+
+/// A visual stream's input: which crop, at which size.
+#[derive(Clone, Debug)]
+struct VisualSpec {
+    stream: String,
+    input: VisualInput,
+    size: usize,
+}
+
+struct TrackState {
+    boxes: VecDeque<[f64; 4]>,
+    /// One queue of `[S, S, 3]` crops per visual stream.
+    crops: Vec<VecDeque<Vec<f32>>>,
+    last: usize,
+}
+
+/// The crop plan of one frame size: one `crop_resize` op per crop size.
+struct CropPlan {
+    width: usize,
+    height: usize,
+    plan: Box<dyn Plan>,
+    frames: usize,
+    /// (size, table value, output value, rows) per distinct size.
+    ops: Vec<(usize, usize, usize, usize)>,
+}
+
+/// How the predictor fills what a camera does not give.
+#[derive(Clone, Copy, Debug)]
+pub struct StreamOptions {
+    /// Tracks per model submission (the plan's batch).
+    pub max_tracks: usize,
+    /// The ego vehicle's action code for the `speed` feature (0 stopped ..
+    /// 4 accelerating), used for every frame: a camera alone does not know it.
+    pub ego_action: u8,
+}
+
+/// The inputs of every window run so far (for `--save-inputs`).
+#[derive(Default)]
+pub struct SavedInputs {
+    pub inputs: BTreeMap<String, Vec<f32>>,
+    pub shapes: BTreeMap<String, Vec<usize>>,
+    pub frames: Vec<usize>,
+    pub tracks: Vec<String>,
+}
+
+pub struct StreamingPredictor {
+    window: usize,
+    specs: Vec<FeatureSpec>,
+    visual: Vec<VisualSpec>,
+    session: Session,
+    backend: Backend,
+    crop_plan: Option<CropPlan>,
+    tracks: BTreeMap<String, TrackState>,
+    opts: StreamOptions,
+    saved: Option<SavedInputs>,
+    /// Frames pushed so far: what "consecutive" means for a window.
+    step: usize,
+}
+
+impl StreamingPredictor {
+    /// A predictor for `model` on `backend`. Ensembles must agree on `frames`.
+    pub fn new(model: &Model, backend: &Backend, opts: StreamOptions) -> Result<Self> {
+        let members = model.config.members();
+        let window = members[0].frames;
+        if members.iter().any(|m| m.frames != window) {
+            return Err(Error::Unsupported(
+                "ensemble members with different `frames` cannot share one stream of windows"
+                    .into(),
+            ));
+        }
+        let mut specs: Vec<FeatureSpec> = Vec::new();
+        let mut visual: Vec<VisualSpec> = Vec::new();
+        for m in members {
+            for s in &m.streams {
+                match s {
+                    Stream::NonVisual(n) if !specs.iter().any(|o| o.stream == n.name) => specs
+                        .push(FeatureSpec {
+                            stream: n.name.clone(),
+                            features: n.features.clone(),
+                            normalize: n.normalize,
+                            speed: n.speed_encoding,
+                        }),
+                    Stream::Vivit(v) if !visual.iter().any(|o| o.stream == v.name) => {
+                        if v.image_size[0] != v.image_size[1] {
+                            return Err(Error::Unsupported(format!(
+                                "stream `{}`: crops are square (docs/FORMAT.md), its image_size is {:?}",
+                                v.name, v.image_size
+                            )));
+                        }
+                        visual.push(VisualSpec {
+                            stream: v.name.clone(),
+                            input: v.input,
+                            size: v.image_size[0],
+                        })
+                    }
+                    _ => {}
+                }
+            }
+        }
+        if opts.max_tracks == 0 {
+            return Err(Error::flag("--max-tracks", "must be at least 1"));
+        }
+        let batch =
+            crate::limits::at_most(opts.max_tracks, crate::limits::MAX_BATCH, "--max-tracks")
+                .map_err(|m| Error::flag("--max-tracks", m))?;
+        Ok(StreamingPredictor {
+            window,
+            specs,
+            visual,
+            session: Session::new(model, backend, batch, &[])?,
+            backend: backend.clone(),
+            crop_plan: None,
+            tracks: BTreeMap::new(),
+            opts,
+            saved: None,
+            step: 0,
+        })
+    }
+
+    /// Frames per window (the model's `frames`).
+    pub fn window(&self) -> usize {
+        self.window
+    }
+
+    /// Keeps every window's inputs, for [`StreamingPredictor::take_saved`].
+    pub fn save_inputs(&mut self) {
+        self.saved = Some(SavedInputs::default());
+    }
+
+    /// The inputs kept since `save_inputs`.
+    pub fn take_saved(&mut self) -> Option<SavedInputs> {
+        self.saved.take()
+    }
+
+    /// Tracks whose window is not yet full, with how many observations they have.
+    pub fn pending(&self) -> impl Iterator<Item = (&str, usize)> {
+        self.tracks.iter().map(|(k, t)| (k.as_str(), t.boxes.len()))
+    }
+
+    fn crop_plan(&mut self, frame: &Frame) -> Result<&mut CropPlan> {
+        let fits = self
+            .crop_plan
+            .as_ref()
+            .is_some_and(|p| p.width == frame.width && p.height == frame.height);
+        if !fits {
+            let rows = self.opts.max_tracks;
+            let mut g = Graph::default();
+            let frames = g.input("frame", vec![1, frame.height, frame.width, 3]);
+            let mut sizes: Vec<usize> = self.visual.iter().map(|v| v.size).collect();
+            sizes.sort();
+            sizes.dedup();
+            let mut ops = Vec::new();
+            let mut reads = Vec::new();
+            for s in sizes {
+                let n = rows * self.visual.iter().filter(|v| v.size == s).count();
+                let table = g.input(&format!("table{s}"), vec![n, CROP_ROW]);
+                let y = g.temp(format!("crops{s}"), vec![n, s, s, 3]);
+                g.push(CropResize {
+                    frames,
+                    table,
+                    y,
+                    frame_count: 1,
+                    height: frame.height,
+                    width: frame.width,
+                    crops: n,
+                    size: s,
+                })?;
+                ops.push((s, table, y, n));
+                reads.push(y);
+            }
+            let plan = self.backend.plan(&g, &reads, None)?;
+            self.crop_plan = Some(CropPlan {
+                width: frame.width,
+                height: frame.height,
+                plan,
+                frames,
+                ops,
+            });
+        }
+        Ok(self.crop_plan.as_mut().expect("made above"))
+    }
+
+    /// Every visual stream's crop of every detection (in detection order), or
+    /// nothing for models without visual streams.
+    fn cut(&mut self, frame: &Frame, dets: &[Detection]) -> Result<Vec<Vec<Vec<f32>>>> {
+        if self.visual.is_empty() {
+            return Ok(Vec::new());
+        }
+        let visual = self.visual.clone();
+        let mut out: Vec<Vec<Vec<f32>>> = vec![Vec::with_capacity(visual.len()); dets.len()];
+        let per_run = self.opts.max_tracks;
+        for (ci, chunk) in dets.chunks(per_run).enumerate() {
+            let plan = self.crop_plan(frame)?;
+            plan.plan.write_input(plan.frames, &frame.to_f32())?;
+            for &(s, table, _, n) in &plan.ops {
+                let mut rows = vec![0f32; n * CROP_ROW];
+                let mut r = 0;
+                for v in visual.iter().filter(|v| v.size == s) {
+                    for d in chunk {
+                        let row = crop_row(v.input, d.bbox, 0, frame.width, frame.height, s);
+                        rows[r * CROP_ROW..(r + 1) * CROP_ROW].copy_from_slice(&row.encode());
+                        r += 1;
+                    }
+                }
+                plan.plan.write_input(table, &rows)?;
+            }
+            plan.plan.run()?;
+            let base = ci * per_run;
+            for v in &visual {
+                let &(s, _, y, _) = plan
+                    .ops
+                    .iter()
+                    .find(|o| o.0 == v.size)
+                    .expect("a plan per size");
+                let all = plan.plan.read(y)?;
+                let k = visual
+                    .iter()
+                    .filter(|o| o.size == s)
+                    .position(|o| o.stream == v.stream)
+                    .unwrap_or(0);
+                let per = s * s * 3;
+                for i in 0..chunk.len() {
+                    let at = (k * chunk.len() + i) * per;
+                    out[base + i].push(all[at..at + per].to_vec());
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Takes the next frame and its detections; returns a probability for
+    /// every track whose window is full at this frame. Frames count as
+    /// consecutive in the order they are pushed (`frame.index` is reported,
+    /// so a caller may skip frames of the source).
+    pub fn push(&mut self, frame: &Frame, dets: &[Detection]) -> Result<Vec<TrackProbability>> {
+        let crops = self.cut(frame, dets)?;
+        self.step += 1;
+        let step = self.step;
+        self.tracks
+            .retain(|id, _| dets.iter().any(|d| &d.track == id));
+        for (i, d) in dets.iter().enumerate() {
+            let st = self
+                .tracks
+                .entry(d.track.clone())
+                .or_insert_with(|| TrackState {
+                    boxes: VecDeque::new(),
+                    crops: vec![VecDeque::new(); self.visual.len()],
+                    last: step,
+                });
+            if st.last + 1 < step {
+                // A gap: the window must be consecutive observations.
+                st.boxes.clear();
+                st.crops.iter_mut().for_each(VecDeque::clear);
+            }
+            st.last = step;
+            st.boxes.push_back(d.bbox);
+            if st.boxes.len() > self.window {
+                st.boxes.pop_front();
+            }
+            for (q, c) in st.crops.iter_mut().zip(crops.get(i).into_iter().flatten()) {
+                q.push_back(c.clone());
+                if q.len() > self.window {
+                    q.pop_front();
+                }
+            }
+        }
+        let full: Vec<&String> = dets
+            .iter()
+            .map(|d| &d.track)
+            .filter(|id| self.tracks[*id].boxes.len() == self.window)
+            .collect();
+        if full.is_empty() {
+            return Ok(Vec::new());
+        }
+        let inputs = self.inputs(&full);
+        let probs = self.session.predict(&inputs).map_err(|e| match e {
+            Error::Sample { sample, reason } => Error::Sample {
+                sample,
+                reason: format!(
+                    "track `{}` at frame {}: {reason}",
+                    full[sample], frame.index
+                ),
+            },
+            e => e,
+        })?;
+        if let Some(s) = &mut self.saved {
+            for (k, t) in &inputs {
+                s.inputs
+                    .entry(k.clone())
+                    .or_default()
+                    .extend_from_slice(&t.data);
+                s.shapes.insert(k.clone(), t.shape[1..].to_vec());
+            }
+            s.frames
+                .extend(std::iter::repeat_n(frame.index, full.len()));
+            s.tracks.extend(full.iter().map(|t| t.to_string()));
+        }
+        Ok(full
+            .into_iter()
+            .zip(probs.probability)
+            .map(|(track, probability)| TrackProbability {
+                frame: frame.index,
+                track: track.clone(),
+                probability,
+            })
+            .collect())
+    }
+
+    /// The model inputs of the given full tracks, keyed by stream name.
+    pub(crate) fn inputs(&self, full: &[&String]) -> BTreeMap<String, Tensor> {
+        let mut out = BTreeMap::new();
+        let windows: Vec<Window> = full
+            .iter()
+            .map(|id| {
+                let st = &self.tracks[*id];
+                Window {
+                    video: String::new(),
+                    pedestrian: id.to_string(),
+                    start_frame: 0,
+                    label: 0,
+                    boxes: st.boxes.iter().map(|b| b.map(|v| v as f32)).collect(),
+                    actions: vec![self.opts.ego_action; self.window],
+                }
+            })
+            .collect();
+        for s in &self.specs {
+            out.insert(s.stream.clone(), s.stack(&windows));
+        }
+        for (k, v) in self.visual.iter().enumerate() {
+            let mut data = Vec::with_capacity(full.len() * self.window * v.size * v.size * 3);
+            for id in full {
+                for c in &self.tracks[*id].crops[k] {
+                    data.extend_from_slice(c);
+                }
+            }
+            out.insert(
+                v.stream.clone(),
+                Tensor::new(vec![full.len(), self.window, v.size, v.size, 3], data),
+            );
+        }
+        out
+    }
+}
