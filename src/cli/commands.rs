@@ -88,16 +88,20 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo {
             jaad,
             weights,
+            out,
             device,
         } => {
             let gpu = device.gpu_or_notice();
+            let weights = weights
+                .as_deref()
+                .unwrap_or(Path::new(super::jaad::DEMO_WEIGHTS))
+                .to_path_buf();
             super::jaad::demo(
                 jaad.as_deref().unwrap_or(Path::new(super::jaad::DEMO_JAAD)),
-                weights
-                    .as_deref()
-                    .unwrap_or(Path::new(super::jaad::DEMO_WEIGHTS)),
-                gpu,
-            )
+                &weights,
+                gpu.clone(),
+            )?;
+            super::predict::demo(&weights, &out, gpu)
         }
         Command::Dataset {
             data,

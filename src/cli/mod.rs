@@ -15,6 +15,9 @@ use crate::gpu::{LinearVariant, WgpuBackend};
 /// Where `bench` finds its presets unless told: the checkout's `weights/configs/`.
 pub const DEFAULT_CONFIGS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/weights/configs");
 
+/// Where `demo` writes unless told: `target/demo/` of the checkout.
+pub const DEFAULT_DEMO_OUT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/target/demo");
+
 #[derive(Parser)]
 #[command(
     name = "vitped",
@@ -182,7 +185,10 @@ pub enum Command {
         #[command(flatten)]
         device: DeviceArgs,
     },
-    /// The main job: the shipped bbox-only model over the project's JAAD excerpt, per pedestrian and window, then the metrics (GPU if there is one, else lavapipe, else the CPU backend)
+    /// The main job: the shipped bbox-only model over real footage (the vtest
+    /// excerpt: frames and tracks → a probability per pedestrian and frame,
+    /// drawn on overlay frames), then over the JAAD excerpt with the metrics
+    /// (GPU if there is one, else lavapipe, else the CPU backend)
     Demo {
         /// A JAAD folder (default: the excerpt in tests/fixtures/jaad-excerpt)
         #[arg(long)]
@@ -190,6 +196,9 @@ pub enum Command {
         /// The model (default: weights/bbox-only-jaad_all.safetensors)
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
+        /// Where the real-footage part writes its CSV and overlay frames
+        #[arg(long, default_value = DEFAULT_DEMO_OUT)]
+        out: std::path::PathBuf,
         #[command(flatten)]
         device: DeviceArgs,
     },

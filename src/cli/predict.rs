@@ -254,3 +254,62 @@ pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// The demo's real footage: the vtest excerpt and its (stand-in) tracks.
+pub const DEMO_FRAMES: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/vtest-excerpt/img1"
+);
+/// The tracks of the vtest excerpt (OpenCV HOG + IoU tracker, tools/make_vtest_excerpt.py).
+pub const DEMO_TRACKS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/vtest-excerpt/tracks.txt"
+);
+
+/// The demo's pixels part: frames and tracks through `predict`.
+pub fn demo(weights: &Path, out: &Path, gpu: Option<Backend>) -> Result<()> {
+    let args = PredictArgs {
+        frames: Some(PathBuf::from(DEMO_FRAMES)),
+        video: None,
+        tracks: Some(PathBuf::from(DEMO_TRACKS)),
+        weights: weights.to_path_buf(),
+        out: out.to_path_buf(),
+        stride: 1,
+        ego_action: EgoAction::Stopped,
+        max_tracks: 32,
+        save_inputs: None,
+        video_out: None,
+        fps: 10.0,
+        overlay: true,
+    };
+    println!();
+    println!(
+        "real footage: {} frames of OpenCV's vtest.avi (10 fps), tracks by a stand-in detector (OpenCV HOG + IoU tracker)",
+        std::fs::read_dir(DEMO_FRAMES).map(|d| d.count()).unwrap_or(0)
+    );
+    let mut backend = gpu.unwrap_or(Backend::Cpu);
+    let s = match predict(&args, &backend) {
+        Err(e) if backend.is_gpu() => {
+            eprintln!("notice: the GPU failed: {e}\nnotice: running the CPU backend instead");
+            backend = Backend::Cpu;
+            predict(&args, &backend)?
+        }
+        r => r?,
+    };
+    println!(
+        "{} frames, {} probabilities (one per tracked pedestrian and frame with a full window) \
+         in {:.2} s on {}",
+        s.frames,
+        s.predictions,
+        s.seconds,
+        backend.name()
+    );
+    println!("predictions (frame,track,probability): {}", s.csv.display());
+    if let Some(o) = s.overlay {
+        println!(
+            "overlay frames (red: will cross, p >= 0.5; green: will not; grey: window filling): {}",
+            o.display()
+        );
+    }
+    Ok(())
+}
