@@ -74,8 +74,22 @@ impl Session {
         taps: &[&str],
         variant: Option<LinearVariant>,
     ) -> Result<Self> {
-        let graph = model.graph(batch)?;
-        let mut reads = vec![("probability".to_string(), graph.outputs["probability"])];
+        Self::from_graph(&model.graph(batch)?, backend, batch, taps, variant)
+    }
+
+    /// A session over a graph built for `batch` (e.g. [`Model::graph_from_slices`]),
+    /// which must have a `probability` output.
+    pub fn from_graph(
+        graph: &crate::graph::Graph,
+        backend: &Backend,
+        batch: usize,
+        taps: &[&str],
+        variant: Option<LinearVariant>,
+    ) -> Result<Self> {
+        let Some(&prob) = graph.outputs.get("probability") else {
+            return Err(Error::Plan("the graph has no `probability` output".into()));
+        };
+        let mut reads = vec![("probability".to_string(), prob)];
         for &t in taps {
             let Some(&id) = graph.outputs.get(t) else {
                 let known: Vec<&str> = graph.outputs.keys().map(String::as_str).collect();
@@ -92,7 +106,7 @@ impl Session {
             .iter()
             .map(|(n, id)| (n.clone(), *id, graph.values[*id].shape[1..].to_vec()))
             .collect();
-        let plan = backend.plan(&graph, &ids, variant)?;
+        let plan = backend.plan(graph, &ids, variant)?;
         Ok(Session {
             plan,
             batch,

@@ -249,17 +249,25 @@ fn streaming_equals_recomputing_every_window_from_scratch() {
     let model = visual_model();
     let tracks = Tracks::read(&fixture("vtest-excerpt/tracks.txt")).unwrap();
     let frames = frames();
-    let opts = StreamOptions {
-        max_tracks: 3,
-        ego_action: 2,
-    };
-    for backend in [Backend::Cpu, Backend::Gpu(gpu())] {
+    let cases = [
+        (Backend::Cpu, true),
+        (Backend::Gpu(gpu()), true),
+        (Backend::Cpu, false),
+    ];
+    let mut submissions = Vec::new();
+    for (backend, cache_slices) in cases {
+        let opts = StreamOptions {
+            max_tracks: 3,
+            ego_action: 2,
+            cache_slices,
+        };
         let mut s = StreamingPredictor::new(&model, &backend, opts).unwrap();
         let mut got = Vec::new();
         for f in &frames {
             got.extend(s.push(f, tracks.at(f.index)).unwrap());
         }
         assert!(got.len() > 40, "{} predictions", got.len());
+        submissions.push(s.submissions());
         let mut reference = Session::new(&model, &Backend::Cpu, 1, &[]).unwrap();
         let mut worst = 0f32;
         for p in &got {
@@ -308,11 +316,40 @@ fn streaming_equals_recomputing_every_window_from_scratch() {
             backend.name()
         );
         eprintln!(
-            "{}: {} windows, worst |streaming - recompute| {worst:.1e}",
+            "{} (slices cached: {cache_slices}): {} windows, worst |streaming - recompute| {worst:.1e}",
             backend.name(),
             got.len()
         );
     }
+    // Cached slices cost their own submissions (one per frame and stream).
+    assert!(submissions[0] > submissions[2], "{submissions:?}");
+}
+
+#[test]
+fn a_frame_costs_one_model_submission() {
+    let model =
+        Model::load(&Path::new(ROOT).join("weights/bbox-only-jaad_all.safetensors")).unwrap();
+    let tracks = Tracks::read(&fixture("vtest-excerpt/tracks.txt")).unwrap();
+    let opts = StreamOptions {
+        max_tracks: 32,
+        ego_action: 0,
+        cache_slices: true,
+    };
+    let mut s = StreamingPredictor::new(&model, &Backend::Gpu(gpu()), opts).unwrap();
+    let mut frames_with_windows = 0;
+    for f in frames() {
+        let before = s.submissions();
+        let n = s.push(&f, tracks.at(f.index)).unwrap().len();
+        let used = s.submissions() - before;
+        assert_eq!(
+            used,
+            usize::from(n > 0),
+            "frame {}: {n} windows, {used} submissions",
+            f.index
+        );
+        frames_with_windows += usize::from(n > 0);
+    }
+    assert!(frames_with_windows >= 20);
 }
 
 #[test]

@@ -101,6 +101,7 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
     let opts = StreamOptions {
         max_tracks: a.max_tracks,
         ego_action: a.ego_action as u8,
+        cache_slices: true,
     };
     let mut predictor = StreamingPredictor::new(&model, backend, opts)?;
     if a.save_inputs.is_some() {

@@ -38,6 +38,9 @@ pub struct Builder<'w> {
     consts: HashMap<String, ValueId>,
     /// Prefixed to every tensor and intermediate name (`members.{i}.` in ensembles).
     pub prefix: String,
+    /// Factorised ViViT streams read their per-slice spatial outputs as inputs
+    /// (`streams::slices_input`) instead of computing them (streaming).
+    pub slices_as_inputs: bool,
 }
 
 /// Everything an encoder needs to know.
@@ -60,6 +63,7 @@ impl<'w> Builder<'w> {
             weights,
             consts: HashMap::new(),
             prefix: String::new(),
+            slices_as_inputs: false,
         }
     }
 

@@ -115,6 +115,44 @@ impl Model {
         self.weights.iter()
     }
 
+    /// The model with every factorised ViViT stream's spatial encoder taken
+    /// out: such a stream reads input `{prefix}{name}.slices [B, nt, d]`, the
+    /// outputs of [`Model::slice_graph`] for its nt time slices (streaming
+    /// computes each slice once, when its last frame arrives).
+    pub fn graph_from_slices(&self, batch: usize) -> Result<Graph> {
+        self.graph(batch)?;
+        build_with(&self.config, &self.weights, batch, true)
+    }
+
+    /// One time slice (kt frames) per sample through the spatial encoder of
+    /// every factorised ViViT stream: inputs `{prefix}{name}.clip [B, kt, H,
+    /// W, 3]`, outputs (`Graph::outputs`) `{prefix}{name}.slices [B, d]`.
+    /// None when the model has no factorised stream.
+    pub fn slice_graph(&self, batch: usize) -> Result<Option<Graph>> {
+        self.graph(batch)?;
+        let mut b = Builder::new(&self.weights, batch);
+        let mut any = false;
+        let ensemble = matches!(self.config, Config::Ensemble { .. });
+        for (i, m) in self.config.members().iter().enumerate() {
+            b.prefix = if ensemble {
+                format!("members.{i}.")
+            } else {
+                String::new()
+            };
+            b.eps = m.norm_eps;
+            b.act = activation(m.gelu);
+            for s in &m.streams {
+                if let Stream::Vivit(v) = s {
+                    if v.arch == crate::config::Arch::Factorised {
+                        streams::slice_of(&mut b, v)?;
+                        any = true;
+                    }
+                }
+            }
+        }
+        Ok(any.then_some(b.g))
+    }
+
     /// The number of parameters (elements of all tensors).
     pub fn parameter_count(&self) -> usize {
         self.tensors()
@@ -169,7 +207,19 @@ fn build_member(b: &mut Builder, m: &ModelConfig) -> Result<ValueId> {
 /// The whole model as a graph for `batch` samples. Output `probability` `[B]`.
 /// Builds the graph of `config` for `batch`, taking tensors from `weights`.
 pub fn build(config: &Config, weights: &dyn WeightSource, batch: usize) -> Result<Graph> {
+    build_with(config, weights, batch, false)
+}
+
+/// As [`build`]; with `slices_as_inputs`, factorised ViViT streams read their
+/// spatial outputs from `streams::slices_input` inputs `[B, nt, d]`.
+pub fn build_with(
+    config: &Config,
+    weights: &dyn WeightSource,
+    batch: usize,
+    slices_as_inputs: bool,
+) -> Result<Graph> {
     let mut b = Builder::new(weights, batch);
+    b.slices_as_inputs = slices_as_inputs;
     match config {
         Config::Single(m) => {
             build_member(&mut b, m)?;

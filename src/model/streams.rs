@@ -4,7 +4,7 @@ use super::builder::{Builder, EncoderSpec, Seq};
 use super::weights::Param;
 use crate::config::{Arch, NonVisual, Tokenizer, Vivit};
 use crate::error::Result;
-use crate::ops::{Activation, FeatureTokens, Linear, Patchify};
+use crate::ops::{Activation, FeatureTokens, Linear, Patchify, ValueId};
 
 /// What a stream hands to the fusion.
 pub enum StreamOut {
@@ -88,20 +88,21 @@ fn finish(
     })
 }
 
-pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
+/// The tubelet embedding of `clips` clips of `frames` frames each (input `x`
+/// `[clips, frames, H, W, 3]`): tokens `[clips · nt · nh · nw, d]`.
+fn embed(b: &mut Builder, s: &Vivit, x: ValueId, clips: usize, frames: usize) -> Result<ValueId> {
     let p = format!("streams.{}", s.name);
     let [h, w] = s.image_size;
     let [kt, kh, kw] = s.tubelet;
     let [nt, nh, nw] = s.grid(frames);
     let d = s.d_model;
     let cols = 3 * kt * kh * kw;
-    let ntok = nt * nh * nw;
-    let x = b.g.input(&s.name, vec![b.batch, frames, h, w, 3]);
-    let patches = b.temp(&format!("{p}.patches"), vec![b.batch * ntok, cols]);
+    let rows = clips * nt * nh * nw;
+    let patches = b.temp(&format!("{p}.patches"), vec![rows, cols]);
     b.g.push(Patchify {
         x,
         y: patches,
-        batch: b.batch,
+        batch: clips,
         frames,
         height: h,
         width: w,
@@ -111,9 +112,8 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
     // Conv3d weights [d, 3, kt, kh, kw] are, row by row, the [d, cols] of a linear layer.
     let wt = b.param(&format!("{p}.embed.weight"), &[d, 3, kt, kh, kw], kind)?;
     let bias = b.param(&format!("{p}.embed.bias"), &[d], kind)?;
-    let y = b.temp(&format!("{p}.embed.out"), vec![b.batch * ntok, d]);
-    let rows = b.batch * ntok;
-    let v = b.g.push(Linear {
+    let y = b.temp(&format!("{p}.embed.out"), vec![rows, d]);
+    b.g.push(Linear {
         x: patches,
         w: wt,
         bias: Some(bias),
@@ -122,16 +122,83 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
         k: cols,
         n: d,
         act: Activation::None,
-    })?;
-    let spec = |layers| EncoderSpec {
+    })
+}
+
+fn encoder_spec(s: &Vivit, layers: usize) -> EncoderSpec {
+    EncoderSpec {
         heads: s.heads,
         mlp_dim: s.mlp_dim,
         layers,
         mlp: s.mlp,
         causal: false,
+    }
+}
+
+/// A factorised stream's spatial half: each time slice's nh·nw tokens
+/// through the spatial encoder, one vector per slice (its CLS output, or the
+/// mean of its tokens): `[clips · nt, d]` for `clips` clips of `frames`.
+fn spatial_slices(
+    b: &mut Builder,
+    s: &Vivit,
+    x: ValueId,
+    clips: usize,
+    frames: usize,
+) -> Result<ValueId> {
+    let sp = format!("streams.{}.spatial", s.name);
+    let [nt, nh, nw] = s.grid(frames);
+    let v = embed(b, s, x, clips, frames)?;
+    let mut seq = Seq {
+        v,
+        groups: clips * nt,
+        tokens: nh * nw,
+        width: s.d_model,
     };
+    seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &sp)?;
+    let spatial = b.encoder(seq, &sp, &encoder_spec(s, s.layers))?;
+    let frame_vecs = if s.cls {
+        b.select(spatial, 0, &format!("{sp}.frames"))?
+    } else {
+        b.mean(spatial, false, &format!("{sp}.frames"))?
+    };
+    b.tap(&format!("{sp}.frames"), frame_vecs);
+    Ok(frame_vecs)
+}
+
+/// The name of the input that replaces a factorised stream's spatial half
+/// when slices are computed apart (`Model::graph_from_slices`): `[B, nt, d]`.
+pub fn slices_input(prefix: &str, stream: &str) -> String {
+    format!("{prefix}{stream}.slices")
+}
+
+/// The name of a slice graph's input clip, `[B, kt, H, W, 3]`.
+pub fn clip_input(prefix: &str, stream: &str) -> String {
+    format!("{prefix}{stream}.clip")
+}
+
+/// One time slice (kt frames) per sample through a factorised stream's
+/// spatial half; the output is tapped as `slices_input(prefix, name)`, `[B, d]`.
+pub fn slice_of(b: &mut Builder, s: &Vivit) -> Result<()> {
+    let [h, w] = s.image_size;
+    let kt = s.tubelet[0];
+    let x =
+        b.g.input(&clip_input(&b.prefix, &s.name), vec![b.batch, kt, h, w, 3]);
+    let v = spatial_slices(b, s, x, b.batch, kt)?;
+    let name = slices_input(&b.prefix, &s.name);
+    b.g.mark_output(name, v);
+    Ok(())
+}
+
+pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
+    let p = format!("streams.{}", s.name);
+    let [h, w] = s.image_size;
+    let [nt, nh, nw] = s.grid(frames);
+    let d = s.d_model;
+    let ntok = nt * nh * nw;
     let out = match s.arch {
         Arch::Spatiotemporal => {
+            let x = b.g.input(&s.name, vec![b.batch, frames, h, w, 3]);
+            let v = embed(b, s, x, b.batch, frames)?;
             let mut seq = Seq {
                 v,
                 groups: b.batch,
@@ -139,25 +206,17 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
                 width: d,
             };
             seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &p)?;
-            b.encoder(seq, &p, &spec(s.layers))?
+            b.encoder(seq, &p, &encoder_spec(s, s.layers))?
         }
         Arch::Factorised => {
-            // Each t' is its own group of nh·nw tokens for the spatial encoder.
-            let sp = format!("{p}.spatial");
-            let mut seq = Seq {
-                v,
-                groups: b.batch * nt,
-                tokens: nh * nw,
-                width: d,
-            };
-            seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &sp)?;
-            let spatial = b.encoder(seq, &sp, &spec(s.layers))?;
-            let frame_vecs = if s.cls {
-                b.select(spatial, 0, &format!("{sp}.frames"))?
+            // Slices computed apart arrive as an input; else each t' is its
+            // own group of nh·nw tokens for the spatial encoder here.
+            let frame_vecs = if b.slices_as_inputs {
+                b.g.input(&slices_input(&b.prefix, &s.name), vec![b.batch, nt, d])
             } else {
-                b.mean(spatial, false, &format!("{sp}.frames"))?
+                let x = b.g.input(&s.name, vec![b.batch, frames, h, w, 3]);
+                spatial_slices(b, s, x, b.batch, frames)?
             };
-            b.tap(&format!("{sp}.frames"), frame_vecs);
             let tp = format!("{p}.temporal");
             let mut seq = Seq {
                 v: frame_vecs,
@@ -166,7 +225,7 @@ pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
                 width: d,
             };
             seq = b.cls_and_positions(seq, s.cls, s.pos_encoding, &tp)?;
-            b.encoder(seq, &tp, &spec(s.temporal_layers.unwrap_or(0)))?
+            b.encoder(seq, &tp, &encoder_spec(s, s.temporal_layers.unwrap_or(0)))?
         }
     };
     b.tap(&format!("{p}.tokens"), out.v);

@@ -48,7 +48,27 @@ struct TrackState {
     boxes: VecDeque<[f64; 4]>,
     /// One queue of `[S, S, 3]` crops per visual stream.
     crops: Vec<VecDeque<Vec<f32>>>,
+    /// One queue of slice vectors `[d]` per cached factorised stream: entry i
+    /// is the slice of the kt frames that ended at that observation.
+    slices: Vec<VecDeque<Vec<f32>>>,
     last: usize,
+}
+
+/// A factorised ViViT stream whose spatial half runs once per slice.
+struct SliceSpec {
+    /// Index into `visual` of the crops it reads.
+    visual: usize,
+    kt: usize,
+    d: usize,
+    /// The main graph's input `{prefix}{name}.slices`.
+    input: String,
+    clip: crate::ops::ValueId,
+    out: crate::ops::ValueId,
+}
+
+struct SlicePlan {
+    plan: Box<dyn Plan>,
+    specs: Vec<SliceSpec>,
 }
 
 /// The crop plan of one frame size: one `crop_resize` op per crop size.
@@ -69,6 +89,10 @@ pub struct StreamOptions {
     /// The ego vehicle's action code for the `speed` feature (0 stopped ..
     /// 4 accelerating), used for every frame: a camera alone does not know it.
     pub ego_action: u8,
+    /// Run each time slice of a factorised ViViT stream through its spatial
+    /// encoder once, when its last frame arrives, and keep the result; off:
+    /// every window is recomputed whole.
+    pub cache_slices: bool,
 }
 
 /// The inputs of every window run so far (for `--save-inputs`).
@@ -92,6 +116,12 @@ pub struct StreamingPredictor {
     saved: Option<SavedInputs>,
     /// Frames pushed so far: what "consecutive" means for a window.
     step: usize,
+    slices: Option<SlicePlan>,
+    /// The main graph's inputs (frames of factorised streams are not among
+    /// them when slices are cached).
+    input_names: Vec<String>,
+    /// Queue submissions so far (crops, slices, model).
+    submissions: usize,
 }
 
 impl StreamingPredictor {
@@ -140,18 +170,41 @@ impl StreamingPredictor {
         let batch =
             crate::limits::at_most(opts.max_tracks, crate::limits::MAX_BATCH, "--max-tracks")
                 .map_err(|m| Error::flag("--max-tracks", m))?;
+        let slice_graph = if opts.cache_slices {
+            model.slice_graph(batch)?
+        } else {
+            None
+        };
+        let (graph, slices) = match slice_graph {
+            Some(sg) => {
+                let plan = slice_plan(&sg, &visual, batch, backend)?;
+                (model.graph_from_slices(batch)?, Some(plan))
+            }
+            None => (model.graph(batch)?, None),
+        };
+        let input_names = graph.inputs.iter().map(|(n, _)| n.clone()).collect();
         Ok(StreamingPredictor {
             window,
             specs,
             visual,
-            session: Session::new(model, backend, batch, &[])?,
+            session: Session::from_graph(&graph, backend, batch, &[], None)?,
             backend: backend.clone(),
             crop_plan: None,
             tracks: BTreeMap::new(),
             opts,
             saved: None,
             step: 0,
+            slices,
+            input_names,
+            submissions: 0,
         })
+    }
+
+    /// Queue submissions so far: per frame one for the crops (visual models),
+    /// one for new slices (cached factorised streams) and one for the model,
+    /// each per `max_tracks` tracks.
+    pub fn submissions(&self) -> usize {
+        self.submissions
     }
 
     /// Frames per window (the model's `frames`).
@@ -226,6 +279,7 @@ impl StreamingPredictor {
         let visual = self.visual.clone();
         let mut out: Vec<Vec<Vec<f32>>> = vec![Vec::with_capacity(visual.len()); dets.len()];
         let per_run = self.opts.max_tracks;
+        self.submissions += dets.len().div_ceil(per_run);
         for (ci, chunk) in dets.chunks(per_run).enumerate() {
             let plan = self.crop_plan(frame)?;
             plan.plan.write_input(plan.frames, &frame.to_f32())?;
@@ -271,6 +325,7 @@ impl StreamingPredictor {
     /// so a caller may skip frames of the source).
     pub fn push(&mut self, frame: &Frame, dets: &[Detection]) -> Result<Vec<TrackProbability>> {
         let crops = self.cut(frame, dets)?;
+        let cached = self.slices.as_ref().map_or(0, |s| s.specs.len());
         self.step += 1;
         let step = self.step;
         self.tracks
@@ -282,12 +337,14 @@ impl StreamingPredictor {
                 .or_insert_with(|| TrackState {
                     boxes: VecDeque::new(),
                     crops: vec![VecDeque::new(); self.visual.len()],
+                    slices: vec![VecDeque::new(); cached],
                     last: step,
                 });
             if st.last + 1 < step {
                 // A gap: the window must be consecutive observations.
                 st.boxes.clear();
                 st.crops.iter_mut().for_each(VecDeque::clear);
+                st.slices.iter_mut().for_each(VecDeque::clear);
             }
             st.last = step;
             st.boxes.push_back(d.bbox);
@@ -301,6 +358,7 @@ impl StreamingPredictor {
                 }
             }
         }
+        self.run_slices(dets)?;
         let full: Vec<&String> = dets
             .iter()
             .map(|d| &d.track)
@@ -310,6 +368,7 @@ impl StreamingPredictor {
             return Ok(Vec::new());
         }
         let inputs = self.inputs(&full);
+        self.submissions += full.len().div_ceil(self.opts.max_tracks);
         let probs = self.session.predict(&inputs).map_err(|e| match e {
             Error::Sample { sample, reason } => Error::Sample {
                 sample,
@@ -343,6 +402,46 @@ impl StreamingPredictor {
             .collect())
     }
 
+    /// Runs the newest slice of every track with at least kt crops through
+    /// the cached streams' spatial encoders, and keeps the results.
+    fn run_slices(&mut self, dets: &[Detection]) -> Result<()> {
+        let Some(sp) = &mut self.slices else {
+            return Ok(());
+        };
+        let m = self.opts.max_tracks;
+        for (si, spec) in sp.specs.iter().enumerate() {
+            let ready: Vec<&String> = dets
+                .iter()
+                .map(|d| &d.track)
+                .filter(|id| self.tracks[*id].crops[spec.visual].len() >= spec.kt)
+                .collect();
+            let size = self.visual[spec.visual].size;
+            let per_clip = spec.kt * size * size * 3;
+            for chunk in ready.chunks(m) {
+                let mut clip = vec![0f32; m * per_clip];
+                for (i, id) in chunk.iter().enumerate() {
+                    let q = &self.tracks[*id].crops[spec.visual];
+                    for (j, c) in q.iter().skip(q.len() - spec.kt).enumerate() {
+                        let at = i * per_clip + j * size * size * 3;
+                        clip[at..at + c.len()].copy_from_slice(c);
+                    }
+                }
+                sp.plan.write_input(spec.clip, &clip)?;
+                sp.plan.run()?;
+                self.submissions += 1;
+                let out = sp.plan.read(spec.out)?;
+                for (i, id) in chunk.iter().enumerate() {
+                    let q = &mut self.tracks.get_mut(*id).expect("a tracked id").slices[si];
+                    q.push_back(out[i * spec.d..(i + 1) * spec.d].to_vec());
+                    if q.len() > self.window - spec.kt + 1 {
+                        q.pop_front();
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The model inputs of the given full tracks, keyed by stream name.
     pub(crate) fn inputs(&self, full: &[&String]) -> BTreeMap<String, Tensor> {
         let mut out = BTreeMap::new();
@@ -363,7 +462,27 @@ impl StreamingPredictor {
         for s in &self.specs {
             out.insert(s.stream.clone(), s.stack(&windows));
         }
+        if let Some(sp) = &self.slices {
+            for (si, spec) in sp.specs.iter().enumerate() {
+                let nt = self.window / spec.kt;
+                let mut data = Vec::with_capacity(full.len() * nt * spec.d);
+                for id in full {
+                    let q = &self.tracks[*id].slices[si];
+                    // The slices that end at this frame, kt, 2·kt, ... frames ago, oldest first.
+                    for j in 0..nt {
+                        data.extend_from_slice(&q[q.len() - 1 - (nt - 1 - j) * spec.kt]);
+                    }
+                }
+                out.insert(
+                    spec.input.clone(),
+                    Tensor::new(vec![full.len(), nt, spec.d], data),
+                );
+            }
+        }
         for (k, v) in self.visual.iter().enumerate() {
+            if !self.input_names.contains(&v.stream) {
+                continue;
+            }
             let mut data = Vec::with_capacity(full.len() * self.window * v.size * v.size * 3);
             for id in full {
                 for c in &self.tracks[*id].crops[k] {
@@ -377,4 +496,48 @@ impl StreamingPredictor {
         }
         out
     }
+}
+
+/// The plan of a model's slice graph, and which of its inputs and outputs
+/// belong to which visual stream.
+fn slice_plan(
+    sg: &Graph,
+    visual: &[VisualSpec],
+    batch: usize,
+    backend: &Backend,
+) -> Result<SlicePlan> {
+    let mut specs = Vec::new();
+    let mut reads = Vec::new();
+    for (name, &out) in &sg.outputs {
+        let Some(stream) = name.strip_suffix(".slices") else {
+            continue;
+        };
+        // `members.{i}.{stream}` in ensembles, `{stream}` otherwise.
+        let (prefix, stream_name) = match stream.strip_prefix("members.") {
+            Some(rest) => match rest.split_once('.') {
+                Some((i, n)) => (format!("members.{i}."), n.to_string()),
+                None => continue,
+            },
+            None => (String::new(), stream.to_string()),
+        };
+        let clip_name = crate::model::streams::clip_input(&prefix, &stream_name);
+        let Some(&(_, clip)) = sg.inputs.iter().find(|(n, _)| *n == clip_name) else {
+            continue;
+        };
+        let vi = visual
+            .iter()
+            .position(|v| v.stream == stream_name)
+            .ok_or_else(|| Error::Plan(format!("no visual stream `{stream_name}`")))?;
+        specs.push(SliceSpec {
+            visual: vi,
+            kt: sg.values[clip].shape[1],
+            d: sg.values[out].len() / batch,
+            input: name.clone(),
+            clip,
+            out,
+        });
+        reads.push(out);
+    }
+    let plan = backend.plan(sg, &reads, None)?;
+    Ok(SlicePlan { plan, specs })
 }
