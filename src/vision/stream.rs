@@ -108,15 +108,24 @@ pub struct StreamingPredictor {
     window: usize,
     specs: Vec<FeatureSpec>,
     visual: Vec<VisualSpec>,
-    session: Session,
+    /// Model sessions by batch bucket (`bucket`), planned on first use.
+    sessions: BTreeMap<usize, Session>,
+    /// The model's graph per batch bucket (with slices as inputs where cached).
+    graphs: BTreeMap<usize, Graph>,
     backend: Backend,
-    crop_plan: Option<CropPlan>,
+    /// Crop plans by rows bucket, for the current frame size.
+    crop_plans: BTreeMap<usize, CropPlan>,
     tracks: BTreeMap<String, TrackState>,
     opts: StreamOptions,
     saved: Option<SavedInputs>,
     /// Frames pushed so far: what "consecutive" means for a window.
     step: usize,
-    slices: Option<SlicePlan>,
+    /// Slice plans by rows bucket, planned on first use.
+    slices: BTreeMap<usize, SlicePlan>,
+    slice_graphs: BTreeMap<usize, Graph>,
+    /// Cached factorised streams: (visual index, kt, d, input name), the
+    /// same for every bucket.
+    slice_meta: Vec<(usize, usize, usize, String)>,
     /// The main graph's inputs (frames of factorised streams are not among
     /// them when slices are cached).
     input_names: Vec<String>,
@@ -170,31 +179,47 @@ impl StreamingPredictor {
         let batch =
             crate::limits::at_most(opts.max_tracks, crate::limits::MAX_BATCH, "--max-tracks")
                 .map_err(|m| Error::flag("--max-tracks", m))?;
-        let slice_graph = if opts.cache_slices {
-            model.slice_graph(batch)?
-        } else {
-            None
-        };
-        let (graph, slices) = match slice_graph {
-            Some(sg) => {
-                let plan = slice_plan(&sg, &visual, batch, backend)?;
-                (model.graph_from_slices(batch)?, Some(plan))
+        let buckets = buckets(batch);
+        let mut graphs = BTreeMap::new();
+        let mut slice_graphs = BTreeMap::new();
+        let cached = opts.cache_slices && model.slice_graph(1)?.is_some();
+        for &b in &buckets {
+            if cached {
+                graphs.insert(b, model.graph_from_slices(b)?);
+                slice_graphs.insert(b, model.slice_graph(b)?.expect("factorised streams"));
+            } else {
+                graphs.insert(b, model.graph(b)?);
             }
-            None => (model.graph(batch)?, None),
+        }
+        let slice_meta = match slice_graphs.get(&batch) {
+            Some(sg) => slice_specs(sg, &visual, batch)?
+                .into_iter()
+                .map(|s| (s.visual, s.kt, s.d, s.input))
+                .collect(),
+            None => Vec::new(),
         };
+        let graph = &graphs[&batch];
         let input_names = graph.inputs.iter().map(|(n, _)| n.clone()).collect();
+        // The largest plan first: a model the device cannot hold fails here.
+        let sessions = BTreeMap::from([(
+            batch,
+            Session::from_graph(graph, backend, batch, &[], None)?,
+        )]);
         Ok(StreamingPredictor {
             window,
             specs,
             visual,
-            session: Session::from_graph(&graph, backend, batch, &[], None)?,
+            sessions,
+            graphs,
             backend: backend.clone(),
-            crop_plan: None,
+            crop_plans: BTreeMap::new(),
             tracks: BTreeMap::new(),
             opts,
             saved: None,
             step: 0,
-            slices,
+            slices: BTreeMap::new(),
+            slice_graphs,
+            slice_meta,
             input_names,
             submissions: 0,
         })
@@ -227,13 +252,15 @@ impl StreamingPredictor {
         self.tracks.iter().map(|(k, t)| (k.as_str(), t.boxes.len()))
     }
 
-    fn crop_plan(&mut self, frame: &Frame) -> Result<&mut CropPlan> {
-        let fits = self
-            .crop_plan
-            .as_ref()
-            .is_some_and(|p| p.width == frame.width && p.height == frame.height);
-        if !fits {
-            let rows = self.opts.max_tracks;
+    fn crop_plan(&mut self, frame: &Frame, rows: usize) -> Result<&mut CropPlan> {
+        if self
+            .crop_plans
+            .values()
+            .any(|p| p.width != frame.width || p.height != frame.height)
+        {
+            self.crop_plans.clear();
+        }
+        if !self.crop_plans.contains_key(&rows) {
             let mut g = Graph::default();
             let frames = g.input("frame", vec![1, frame.height, frame.width, 3]);
             let mut sizes: Vec<usize> = self.visual.iter().map(|v| v.size).collect();
@@ -259,15 +286,16 @@ impl StreamingPredictor {
                 reads.push(y);
             }
             let plan = self.backend.plan(&g, &reads, None)?;
-            self.crop_plan = Some(CropPlan {
+            let p = CropPlan {
                 width: frame.width,
                 height: frame.height,
                 plan,
                 frames,
                 ops,
-            });
+            };
+            self.crop_plans.insert(rows, p);
         }
-        Ok(self.crop_plan.as_mut().expect("made above"))
+        Ok(self.crop_plans.get_mut(&rows).expect("made above"))
     }
 
     /// Every visual stream's crop of every detection (in detection order), or
@@ -280,9 +308,11 @@ impl StreamingPredictor {
         let mut out: Vec<Vec<Vec<f32>>> = vec![Vec::with_capacity(visual.len()); dets.len()];
         let per_run = self.opts.max_tracks;
         self.submissions += dets.len().div_ceil(per_run);
+        let pixels = frame.to_f32();
         for (ci, chunk) in dets.chunks(per_run).enumerate() {
-            let plan = self.crop_plan(frame)?;
-            plan.plan.write_input(plan.frames, &frame.to_f32())?;
+            let rows = bucket(chunk.len(), per_run);
+            let plan = self.crop_plan(frame, rows)?;
+            plan.plan.write_input(plan.frames, &pixels)?;
             for &(s, table, _, n) in &plan.ops {
                 let mut rows = vec![0f32; n * CROP_ROW];
                 let mut r = 0;
@@ -325,7 +355,7 @@ impl StreamingPredictor {
     /// so a caller may skip frames of the source).
     pub fn push(&mut self, frame: &Frame, dets: &[Detection]) -> Result<Vec<TrackProbability>> {
         let crops = self.cut(frame, dets)?;
-        let cached = self.slices.as_ref().map_or(0, |s| s.specs.len());
+        let cached = self.slice_meta.len();
         self.step += 1;
         let step = self.step;
         self.tracks
@@ -369,7 +399,13 @@ impl StreamingPredictor {
         }
         let inputs = self.inputs(&full);
         self.submissions += full.len().div_ceil(self.opts.max_tracks);
-        let probs = self.session.predict(&inputs).map_err(|e| match e {
+        let b = bucket(full.len(), self.opts.max_tracks);
+        if !self.sessions.contains_key(&b) {
+            let s = Session::from_graph(&self.graphs[&b], &self.backend, b, &[], None)?;
+            self.sessions.insert(b, s);
+        }
+        let session = self.sessions.get_mut(&b).expect("planned above");
+        let probs = session.predict(&inputs).map_err(|e| match e {
             Error::Sample { sample, reason } => Error::Sample {
                 sample,
                 reason: format!(
@@ -405,23 +441,29 @@ impl StreamingPredictor {
     /// Runs the newest slice of every track with at least kt crops through
     /// the cached streams' spatial encoders, and keeps the results.
     fn run_slices(&mut self, dets: &[Detection]) -> Result<()> {
-        let Some(sp) = &mut self.slices else {
-            return Ok(());
-        };
         let m = self.opts.max_tracks;
-        for (si, spec) in sp.specs.iter().enumerate() {
-            let ready: Vec<&String> = dets
+        for si in 0..self.slice_meta.len() {
+            let (vi, kt, d, _) = self.slice_meta[si].clone();
+            let ready: Vec<String> = dets
                 .iter()
-                .map(|d| &d.track)
-                .filter(|id| self.tracks[*id].crops[spec.visual].len() >= spec.kt)
+                .map(|d| d.track.clone())
+                .filter(|id| self.tracks[id].crops[vi].len() >= kt)
                 .collect();
-            let size = self.visual[spec.visual].size;
-            let per_clip = spec.kt * size * size * 3;
+            let size = self.visual[vi].size;
+            let per_clip = kt * size * size * 3;
             for chunk in ready.chunks(m) {
-                let mut clip = vec![0f32; m * per_clip];
+                let rows = bucket(chunk.len(), m);
+                if !self.slices.contains_key(&rows) {
+                    let sg = &self.slice_graphs[&rows];
+                    let plan = slice_plan(sg, &self.visual, rows, &self.backend)?;
+                    self.slices.insert(rows, plan);
+                }
+                let sp = self.slices.get_mut(&rows).expect("planned above");
+                let spec = &sp.specs[si];
+                let mut clip = vec![0f32; rows * per_clip];
                 for (i, id) in chunk.iter().enumerate() {
-                    let q = &self.tracks[*id].crops[spec.visual];
-                    for (j, c) in q.iter().skip(q.len() - spec.kt).enumerate() {
+                    let q = &self.tracks[id].crops[vi];
+                    for (j, c) in q.iter().skip(q.len() - kt).enumerate() {
                         let at = i * per_clip + j * size * size * 3;
                         clip[at..at + c.len()].copy_from_slice(c);
                     }
@@ -429,11 +471,11 @@ impl StreamingPredictor {
                 sp.plan.write_input(spec.clip, &clip)?;
                 sp.plan.run()?;
                 self.submissions += 1;
-                let out = sp.plan.read(spec.out)?;
+                let out = sp.plan.read(spec.out)?.to_vec();
                 for (i, id) in chunk.iter().enumerate() {
-                    let q = &mut self.tracks.get_mut(*id).expect("a tracked id").slices[si];
-                    q.push_back(out[i * spec.d..(i + 1) * spec.d].to_vec());
-                    if q.len() > self.window - spec.kt + 1 {
+                    let q = &mut self.tracks.get_mut(id).expect("a tracked id").slices[si];
+                    q.push_back(out[i * d..(i + 1) * d].to_vec());
+                    if q.len() > self.window - kt + 1 {
                         q.pop_front();
                     }
                 }
@@ -462,22 +504,17 @@ impl StreamingPredictor {
         for s in &self.specs {
             out.insert(s.stream.clone(), s.stack(&windows));
         }
-        if let Some(sp) = &self.slices {
-            for (si, spec) in sp.specs.iter().enumerate() {
-                let nt = self.window / spec.kt;
-                let mut data = Vec::with_capacity(full.len() * nt * spec.d);
-                for id in full {
-                    let q = &self.tracks[*id].slices[si];
-                    // The slices that end at this frame, kt, 2·kt, ... frames ago, oldest first.
-                    for j in 0..nt {
-                        data.extend_from_slice(&q[q.len() - 1 - (nt - 1 - j) * spec.kt]);
-                    }
+        for (si, (_, kt, d, input)) in self.slice_meta.iter().enumerate() {
+            let nt = self.window / kt;
+            let mut data = Vec::with_capacity(full.len() * nt * d);
+            for id in full {
+                let q = &self.tracks[*id].slices[si];
+                // The slices that end at this frame, kt, 2·kt, ... frames ago, oldest first.
+                for j in 0..nt {
+                    data.extend_from_slice(&q[q.len() - 1 - (nt - 1 - j) * kt]);
                 }
-                out.insert(
-                    spec.input.clone(),
-                    Tensor::new(vec![full.len(), nt, spec.d], data),
-                );
             }
+            out.insert(input.clone(), Tensor::new(vec![full.len(), nt, *d], data));
         }
         for (k, v) in self.visual.iter().enumerate() {
             if !self.input_names.contains(&v.stream) {
@@ -498,16 +535,25 @@ impl StreamingPredictor {
     }
 }
 
-/// The plan of a model's slice graph, and which of its inputs and outputs
-/// belong to which visual stream.
-fn slice_plan(
-    sg: &Graph,
-    visual: &[VisualSpec],
-    batch: usize,
-    backend: &Backend,
-) -> Result<SlicePlan> {
+/// Plans for a few batch sizes, so that a frame with few tracks does not pay
+/// for `max_tracks`: powers of two below `max`, and `max`.
+fn buckets(max: usize) -> Vec<usize> {
+    let mut v: Vec<usize> = (0..)
+        .map(|i| 1usize << i)
+        .take_while(|&b| b < max)
+        .collect();
+    v.push(max);
+    v
+}
+
+/// The smallest bucket that holds `n` (`max` beyond it: the work is split).
+fn bucket(n: usize, max: usize) -> usize {
+    buckets(max).into_iter().find(|&b| b >= n).unwrap_or(max)
+}
+
+/// Which of a slice graph's inputs and outputs belong to which visual stream.
+fn slice_specs(sg: &Graph, visual: &[VisualSpec], batch: usize) -> Result<Vec<SliceSpec>> {
     let mut specs = Vec::new();
-    let mut reads = Vec::new();
     for (name, &out) in &sg.outputs {
         let Some(stream) = name.strip_suffix(".slices") else {
             continue;
@@ -536,8 +582,19 @@ fn slice_plan(
             clip,
             out,
         });
-        reads.push(out);
     }
+    Ok(specs)
+}
+
+/// The plan of a slice graph for `batch` rows.
+fn slice_plan(
+    sg: &Graph,
+    visual: &[VisualSpec],
+    batch: usize,
+    backend: &Backend,
+) -> Result<SlicePlan> {
+    let specs = slice_specs(sg, visual, batch)?;
+    let reads: Vec<_> = specs.iter().map(|s| s.out).collect();
     let plan = backend.plan(sg, &reads, None)?;
     Ok(SlicePlan { plan, specs })
 }
