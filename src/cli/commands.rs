@@ -26,37 +26,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } => run_model(&weights, &inputs, out.as_deref(), format, batch, &device),
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
-        Command::Predict {
-            frames,
-            video,
-            tracks,
-            weights,
-            out,
-            stride,
-            ego_action,
-            max_tracks,
-            save_inputs,
-            video_out,
-            fps,
-            no_overlay,
-            device,
-        } => {
-            let args = super::predict::PredictArgs {
-                frames,
-                video,
-                tracks,
-                weights,
-                out,
-                stride,
-                ego_action,
-                max_tracks,
-                save_inputs,
-                video_out,
-                fps,
-                overlay: !no_overlay,
-            };
-            super::predict::run(&args, &device)
-        }
+        Command::Predict { args, device } => super::predict::run(&args, &device),
         Command::Bench {
             presets,
             configs,

@@ -213,42 +213,8 @@ pub enum Command {
     /// source). Frames do not give the ego vehicle's speed: models that read it
     /// get --ego-action for every frame.
     Predict {
-        /// A folder of frames (.jpg/.png, name order, frame k = k-th file)
-        #[arg(long, conflicts_with = "video", required_unless_present = "video")]
-        frames: Option<std::path::PathBuf>,
-        /// A video file, decoded by the `ffmpeg` program
-        #[arg(long)]
-        video: Option<std::path::PathBuf>,
-        /// Tracks: MOTChallenge (.txt), CSV `frame,track,x1,y1,x2,y2` with that header, or JAAD annotations (.xml)
-        #[arg(long)]
-        tracks: Option<std::path::PathBuf>,
-        /// The model
-        #[arg(long)]
-        weights: std::path::PathBuf,
-        /// Output folder (made if missing)
-        #[arg(long)]
-        out: std::path::PathBuf,
-        /// Use every Nth frame of the source (e.g. 2 for a 60 fps source and a 30 fps model)
-        #[arg(long, default_value_t = 1)]
-        stride: usize,
-        /// The ego vehicle's action, for models with a `speed` feature
-        #[arg(long, value_enum, default_value_t = predict::EgoAction::Stopped)]
-        ego_action: predict::EgoAction,
-        /// Tracks per model submission
-        #[arg(long, default_value_t = 32)]
-        max_tracks: usize,
-        /// Also write the model inputs of every window (tensors by stream, plus `frame` and `track`)
-        #[arg(long)]
-        save_inputs: Option<std::path::PathBuf>,
-        /// Also encode the overlay frames into this video with ffmpeg
-        #[arg(long)]
-        video_out: Option<std::path::PathBuf>,
-        /// Frame rate of --video-out
-        #[arg(long, default_value_t = 10.0)]
-        fps: f64,
-        /// Skip the overlay frames
-        #[arg(long)]
-        no_overlay: bool,
+        #[command(flatten)]
+        args: predict::PredictArgs,
         #[command(flatten)]
         device: DeviceArgs,
     },

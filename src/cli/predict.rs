@@ -27,19 +27,44 @@ pub enum EgoAction {
 }
 
 /// Everything `vitped predict` is told.
+#[derive(clap::Args, Clone, Debug)]
 pub struct PredictArgs {
-    pub frames: Option<PathBuf>,
-    pub video: Option<PathBuf>,
-    pub tracks: Option<PathBuf>,
-    pub weights: PathBuf,
-    pub out: PathBuf,
+    /// A folder of frames (.jpg/.png, name order, frame k = k-th file)
+    #[arg(long, conflicts_with = "video", required_unless_present = "video")]
+    pub frames: Option<std::path::PathBuf>,
+    /// A video file, decoded by the `ffmpeg` program
+    #[arg(long)]
+    pub video: Option<std::path::PathBuf>,
+    /// Tracks: MOTChallenge (.txt), CSV `frame,track,x1,y1,x2,y2` with that header, or JAAD annotations (.xml)
+    #[arg(long)]
+    pub tracks: Option<std::path::PathBuf>,
+    /// The model
+    #[arg(long)]
+    pub weights: std::path::PathBuf,
+    /// Output folder (made if missing)
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Use every Nth frame of the source (e.g. 2 for a 60 fps source and a 30 fps model)
+    #[arg(long, default_value_t = 1)]
     pub stride: usize,
+    /// The ego vehicle's action, for models with a `speed` feature
+    #[arg(long, value_enum, default_value_t = EgoAction::Stopped)]
     pub ego_action: EgoAction,
+    /// Tracks per model submission
+    #[arg(long, default_value_t = 32)]
     pub max_tracks: usize,
-    pub save_inputs: Option<PathBuf>,
-    pub video_out: Option<PathBuf>,
+    /// Also write the model inputs of every window (tensors by stream, plus `frame` and `track`)
+    #[arg(long)]
+    pub save_inputs: Option<std::path::PathBuf>,
+    /// Also encode the overlay frames into this video with ffmpeg
+    #[arg(long)]
+    pub video_out: Option<std::path::PathBuf>,
+    /// Frame rate of --video-out
+    #[arg(long, default_value_t = 10.0)]
     pub fps: f64,
-    pub overlay: bool,
+    /// Skip the overlay frames
+    #[arg(long)]
+    pub no_overlay: bool,
 }
 
 /// What one `predict` run did.
@@ -135,17 +160,8 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
                 predictions += 1;
             }
         }
-        if a.overlay {
-            let probs: BTreeMap<&str, f32> = latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-            let img = overlay::draw(&frame, dets, &probs)?;
-            let path = a
-                .out
-                .join("overlay")
-                .join(format!("{:06}.png", frame.index));
-            let mut png = std::io::Cursor::new(Vec::new());
-            img.write_to(&mut png, image::ImageFormat::Png)
-                .map_err(|e| Error::data(&path, format!("cannot encode: {e}")))?;
-            crate::io::write_atomically(&path, png.get_ref())?;
+        if !a.no_overlay {
+            write_overlay(&a.out, &frame, dets, &latest)?;
         }
         bar.set_position(frame.index as u64);
         bar.set_message(format!("{predictions} predictions"));
@@ -163,42 +179,7 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
         .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))?;
     crate::io::write_atomically(&csv_path, &bytes)?;
     if let (Some(p), Some(saved)) = (&a.save_inputs, predictor.take_saved()) {
-        let n = saved.frames.len();
-        let mut t: BTreeMap<String, Tensor> = BTreeMap::new();
-        for (k, data) in saved.inputs {
-            let mut shape = vec![n];
-            shape.extend(&saved.shapes[&k]);
-            t.insert(k, Tensor::new(shape, data));
-        }
-        t.insert(
-            "frame".into(),
-            Tensor::new(vec![n], saved.frames.iter().map(|&f| f as f32).collect()),
-        );
-        let numeric = saved
-            .tracks
-            .iter()
-            .map(|s| s.parse::<f32>().unwrap_or(-1.0))
-            .collect();
-        t.insert("track".into(), Tensor::new(vec![n], numeric));
-        let ids: Vec<String> = saved
-            .frames
-            .iter()
-            .zip(&saved.tracks)
-            .map(|(f, k)| format!("{f}/{k}"))
-            .collect();
-        let meta = HashMap::from([
-            (
-                "vitped.samples".to_string(),
-                serde_json::to_string(&ids).unwrap_or_default(),
-            ),
-            (
-                "vitped.note".to_string(),
-                "model inputs of every window of `vitped predict`, sample ids frame/track"
-                    .to_string(),
-            ),
-        ]);
-        crate::io::write(p, &t, meta)?;
-        eprintln!("wrote the inputs of {n} windows to {}", p.display());
+        write_saved(p, saved)?;
     }
     if let Some(v) = &a.video_out {
         encode_video(&a.out.join("overlay"), v, a.fps)?;
@@ -208,8 +189,64 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
         predictions,
         seconds,
         csv: csv_path,
-        overlay: a.overlay.then(|| a.out.join("overlay")),
+        overlay: (!a.no_overlay).then(|| a.out.join("overlay")),
     })
+}
+
+/// `OUT/overlay/NNNNNN.png` of one frame, with each track's latest probability.
+fn write_overlay(
+    out: &Path,
+    frame: &crate::vision::frames::Frame,
+    dets: &[crate::vision::tracks::Detection],
+    latest: &BTreeMap<String, f32>,
+) -> Result<()> {
+    let probs: BTreeMap<&str, f32> = latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+    let img = overlay::draw(frame, dets, &probs)?;
+    let path = out.join("overlay").join(format!("{:06}.png", frame.index));
+    let mut png = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut png, image::ImageFormat::Png)
+        .map_err(|e| Error::data(&path, format!("cannot encode: {e}")))?;
+    crate::io::write_atomically(&path, png.get_ref())
+}
+
+/// `--save-inputs`: every window's inputs, `frame` and `track`, and the ids.
+fn write_saved(p: &Path, saved: crate::vision::stream::SavedInputs) -> Result<()> {
+    let n = saved.frames.len();
+    let mut t: BTreeMap<String, Tensor> = BTreeMap::new();
+    for (k, data) in saved.inputs {
+        let mut shape = vec![n];
+        shape.extend(&saved.shapes[&k]);
+        t.insert(k, Tensor::new(shape, data));
+    }
+    t.insert(
+        "frame".into(),
+        Tensor::new(vec![n], saved.frames.iter().map(|&f| f as f32).collect()),
+    );
+    let numeric = saved
+        .tracks
+        .iter()
+        .map(|s| s.parse::<f32>().unwrap_or(-1.0))
+        .collect();
+    t.insert("track".into(), Tensor::new(vec![n], numeric));
+    let ids: Vec<String> = saved
+        .frames
+        .iter()
+        .zip(&saved.tracks)
+        .map(|(f, k)| format!("{f}/{k}"))
+        .collect();
+    let meta = HashMap::from([
+        (
+            "vitped.samples".to_string(),
+            serde_json::to_string(&ids).unwrap_or_default(),
+        ),
+        (
+            "vitped.note".to_string(),
+            "model inputs of every window of `vitped predict`, sample ids frame/track".to_string(),
+        ),
+    ]);
+    crate::io::write(p, &t, meta)?;
+    eprintln!("wrote the inputs of {n} windows to {}", p.display());
+    Ok(())
 }
 
 fn encode_video(frames: &Path, out: &Path, fps: f64) -> Result<()> {
@@ -281,7 +318,7 @@ pub fn demo(weights: &Path, out: &Path, gpu: Option<Backend>) -> Result<()> {
         save_inputs: None,
         video_out: None,
         fps: 10.0,
-        overlay: true,
+        no_overlay: false,
     };
     println!();
     println!(

@@ -269,6 +269,21 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
         tracks.push(track);
     }
 
+    let vehicle = read_vehicle(jaad, name, frame_count)?;
+    let attributes = read_attributes(jaad, name)?;
+    Ok(Video {
+        name: name.to_string(),
+        frame_count,
+        width,
+        height,
+        tracks,
+        vehicle,
+        attributes,
+    })
+}
+
+/// The ego vehicle's action code per frame, from `annotations_vehicle/`.
+fn read_vehicle(jaad: &Path, name: &str, frame_count: usize) -> Result<Vec<u8>> {
     let vpath = jaad
         .join("annotations_vehicle")
         .join(format!("{name}_vehicle.xml"));
@@ -299,7 +314,11 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
         }
         vehicle[id] = code;
     }
+    Ok(vehicle)
+}
 
+/// `crossing` and `crossing_point` per pedestrian, from `annotations_attributes/`.
+fn read_attributes(jaad: &Path, name: &str) -> Result<BTreeMap<String, Pedestrian>> {
     let apath = jaad
         .join("annotations_attributes")
         .join(format!("{name}_attributes.xml"));
@@ -316,13 +335,5 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
             },
         );
     }
-    Ok(Video {
-        name: name.to_string(),
-        frame_count,
-        width,
-        height,
-        tracks,
-        vehicle,
-        attributes,
-    })
+    Ok(attributes)
 }

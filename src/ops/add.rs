@@ -3,9 +3,13 @@ use super::{Need, OpInfo, ValueId};
 /// `y = a + b` elementwise over `len` elements (residual connections).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Add {
+    /// First operand `[len]`.
     pub a: ValueId,
+    /// Second operand `[len]`.
     pub b: ValueId,
+    /// Output `[len]`.
     pub y: ValueId,
+    /// Elements.
     pub len: usize,
 }
 

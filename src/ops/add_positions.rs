@@ -4,11 +4,17 @@ use super::{product, Need, OpInfo, ValueId};
 /// a learned `table [tokens, width]`, or sinusoidal (computed) without one.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AddPositions {
+    /// Input `[groups, tokens, width]`.
     pub x: ValueId,
+    /// Learned table `[tokens, width]`; none for sinusoidal.
     pub table: Option<ValueId>,
+    /// Output, as `x`.
     pub y: ValueId,
+    /// Sequences.
     pub groups: usize,
+    /// Positions per sequence.
     pub tokens: usize,
+    /// Channels.
     pub width: usize,
 }
 

@@ -5,12 +5,19 @@ use super::{product, Need, OpInfo, ValueId};
 /// `d = heads · head_dim`; `causal` lets token i see tokens 0..=i only.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Attention {
+    /// Input `[groups, tokens, 3·d]`.
     pub qkv: ValueId,
+    /// Output `[groups, tokens, d]`.
     pub y: ValueId,
+    /// Independent sequences.
     pub groups: usize,
+    /// Tokens per sequence.
     pub tokens: usize,
+    /// Heads.
     pub heads: usize,
+    /// Width of one head (d / heads).
     pub head_dim: usize,
+    /// Token i sees tokens 0..=i only.
     pub causal: bool,
 }
 

@@ -5,10 +5,15 @@ use super::{Need, OpInfo, ValueId};
 /// broadcasts one vector (a CLS token) to every group.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CopyPart {
+    /// The value copied from.
     pub src: ValueId,
+    /// Elements between groups in `src` (0: broadcast).
     pub src_stride: usize,
+    /// Start within a group of `src`.
     pub src_offset: usize,
+    /// Elements copied per group.
     pub len: usize,
+    /// Start within a group of the output.
     pub dst_offset: usize,
 }
 
@@ -16,9 +21,13 @@ pub struct CopyPart {
 /// token or the feature axis, prepending a CLS token, selecting a token.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Concat {
+    /// Copies, applied in order.
     pub parts: Vec<CopyPart>,
+    /// Output `[groups, out_width]`.
     pub y: ValueId,
+    /// Groups (rows) of the output.
     pub groups: usize,
+    /// Elements per output group.
     pub out_width: usize,
 }
 

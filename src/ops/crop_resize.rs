@@ -12,13 +12,21 @@ pub const CROP_ROW: usize = 16;
 /// `local_surround` input).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CropResize {
+    /// Frames `[frame_count, height, width, 3]`, pixel / 255.
     pub frames: ValueId,
+    /// One row of `CROP_ROW` floats per crop (`CropRow::encode`).
     pub table: ValueId,
+    /// Output `[crops, size, size, 3]`.
     pub y: ValueId,
+    /// Frames in `frames`.
     pub frame_count: usize,
+    /// Frame rows.
     pub height: usize,
+    /// Frame columns.
     pub width: usize,
+    /// Crops cut.
     pub crops: usize,
+    /// Output side.
     pub size: usize,
 }
 

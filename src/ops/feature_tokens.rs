@@ -4,12 +4,19 @@ use super::{product, Need, OpInfo, ValueId};
 /// `x [rows, features]`, `w`, `b [features, width]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FeatureTokens {
+    /// Input `[rows, features]`.
     pub x: ValueId,
+    /// Weights `[features, width]`.
     pub w: ValueId,
+    /// Biases `[features, width]`.
     pub b: ValueId,
+    /// Output `[rows, features, width]`.
     pub y: ValueId,
+    /// Rows (samples × steps).
     pub rows: usize,
+    /// Scalars per row.
     pub features: usize,
+    /// Token width.
     pub width: usize,
 }
 

@@ -4,12 +4,19 @@ use super::{product, Need, OpInfo, ValueId};
 /// PyTorch and Keras): `y = (x - mean) / sqrt(var + eps) · gamma + beta`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LayerNorm {
+    /// Input `[rows, width]`.
     pub x: ValueId,
+    /// Scale `[width]`.
     pub gamma: ValueId,
+    /// Shift `[width]`.
     pub beta: ValueId,
+    /// Output `[rows, width]`.
     pub y: ValueId,
+    /// Rows.
     pub rows: usize,
+    /// Normalised width.
     pub width: usize,
+    /// Added to the variance.
     pub eps: f32,
 }
 

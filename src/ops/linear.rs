@@ -14,13 +14,21 @@ pub enum Activation {
 /// weight layout.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Linear {
+    /// Input `[m, k]`.
     pub x: ValueId,
+    /// Weight `[n, k]` (PyTorch layout).
     pub w: ValueId,
+    /// Bias `[n]`, if any.
     pub bias: Option<ValueId>,
+    /// Output `[m, n]`.
     pub y: ValueId,
+    /// Rows.
     pub m: usize,
+    /// Input width.
     pub k: usize,
+    /// Output width.
     pub n: usize,
+    /// Applied after the bias.
     pub act: Activation,
 }
 

@@ -6,11 +6,17 @@ use super::{product, Need, OpInfo, ValueId};
 /// state `y [batch, h]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LstmRecurrent {
+    /// Input projections `[batch, steps, 4h]`.
     pub xproj: ValueId,
+    /// Recurrent weights `[4h, h]`.
     pub w_hh: ValueId,
+    /// Last hidden state `[batch, h]`.
     pub y: ValueId,
+    /// Sequences.
     pub batch: usize,
+    /// Time steps.
     pub steps: usize,
+    /// Hidden size h.
     pub hidden: usize,
 }
 

@@ -4,11 +4,17 @@ use super::{product, Need, OpInfo, ValueId};
 /// width]`, optionally skipping token 0 (the CLS).
 #[derive(Clone, Debug, PartialEq)]
 pub struct MeanPool {
+    /// Input `[groups, tokens, width]`.
     pub x: ValueId,
+    /// Output `[groups, width]`.
     pub y: ValueId,
+    /// Sequences.
     pub groups: usize,
+    /// Tokens per sequence.
     pub tokens: usize,
+    /// Channels.
     pub width: usize,
+    /// Leave token 0 (the CLS) out.
     pub skip_first: bool,
 }
 

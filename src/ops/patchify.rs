@@ -6,12 +6,19 @@ use super::{Need, OpInfo, ValueId};
 /// finishes the convolution. The sizes divide by the tubelet (config checks it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Patchify {
+    /// Input `[batch, frames, height, width, 3]`.
     pub x: ValueId,
+    /// Output `[batch·nt·nh·nw, 3·kt·kh·kw]`.
     pub y: ValueId,
+    /// Clips.
     pub batch: usize,
+    /// Frames per clip.
     pub frames: usize,
+    /// Rows per frame.
     pub height: usize,
+    /// Columns per frame.
     pub width: usize,
+    /// `[kt, kh, kw]`.
     pub tubelet: [usize; 3],
 }
 

@@ -14,9 +14,13 @@ pub enum UnaryFn {
 /// `y[i] = f(x[i])` over `len` elements.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Unary {
+    /// Input `[len]`.
     pub x: ValueId,
+    /// Output `[len]`.
     pub y: ValueId,
+    /// Elements.
     pub len: usize,
+    /// The function.
     pub f: UnaryFn,
 }
 
