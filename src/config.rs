@@ -10,76 +10,109 @@ use crate::limits::{
 
 use crate::error::{Error, Result};
 
+/// Which GELU every block uses (`gelu`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Gelu {
+    /// x·Φ(x) (PyTorch `nn.GELU()`).
     Erf,
+    /// The tanh approximation.
     Tanh,
 }
 
+/// A non-visual feature (docs/FORMAT.md, "Inputs").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Feature {
+    /// The box, 4 values.
     Bbox,
+    /// The box centre, 2 values.
     Center,
+    /// 18 joints, 36 values (zeros here).
     Pose,
+    /// The ego vehicle's action.
     Speed,
 }
 
+/// How `speed` reaches the model.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SpeedEncoding {
+    /// One value, 0..4.
     #[default]
     Code,
+    /// A one-hot vector of 5.
     Onehot,
 }
 
+/// How a non-visual stream makes tokens.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Tokenizer {
+    /// One token per frame.
     #[default]
     Linear,
+    /// One token per (frame, feature value) (FT-Transformer).
     Ft,
 }
 
+/// Positional encoding.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PosEncoding {
+    /// Computed sin/cos.
     Sinusoidal,
+    /// A learned table.
     Learned,
+    /// None.
     None,
 }
 
+/// The encoder block's MLP.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Mlp {
+    /// fc2(gelu(fc1(x))).
     #[default]
     Standard,
+    /// gelu(fc2(gelu(fc1(x)))), the Keras ViViT example's.
     GeluBoth,
 }
 
+/// How a stream pools its tokens.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Pool {
+    /// Mean over tokens (without the CLS).
     #[default]
     Mean,
+    /// The CLS token.
     Cls,
+    /// The last token.
     Last,
+    /// Keep every token (for the transformer and LSTM fusions).
     None,
 }
 
+/// Which crop a ViViT stream sees (docs/FORMAT.md, "Visual inputs").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum VisualInput {
+    /// The enlarged, squarified box.
     LocalContext,
+    /// The same, with the box itself grey.
     LocalSurround,
+    /// The whole frame.
     GlobalContext,
 }
 
+/// ViViT variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Arch {
+    /// One encoder over every tubelet token (ViViT model 1).
     Spatiotemporal,
+    /// A spatial encoder per time slice, then a temporal one (ViViT model 2).
     Factorised,
 }
 
@@ -87,52 +120,81 @@ fn yes() -> bool {
     true
 }
 
+/// A `nonvisual` stream (docs/FORMAT.md).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NonVisual {
+    /// Unique; names the input and prefixes the tensors.
     pub name: String,
+    /// Features, in input order.
     pub features: Vec<Feature>,
+    /// Delta encoding against the first frame.
     #[serde(default = "yes")]
     pub normalize: bool,
+    /// How `speed` is encoded.
     #[serde(default)]
     pub speed_encoding: SpeedEncoding,
+    /// Token per frame or per feature value.
     #[serde(default)]
     pub tokenizer: Tokenizer,
     /// None means the default: off for `linear`, on for `ft`.
     pub cls: Option<bool>,
+    /// Positional encoding.
     #[serde(default = "PosEncoding::sinusoidal")]
     pub pos_encoding: PosEncoding,
+    /// Token width.
     pub d_model: usize,
+    /// Attention heads.
     pub heads: usize,
+    /// Encoder blocks (spatial encoder blocks when factorised).
     pub layers: usize,
+    /// MLP hidden width.
     pub mlp_dim: usize,
+    /// Token i attends to 0..=i only.
     #[serde(default)]
     pub causal: bool,
+    /// MLP form.
     #[serde(default)]
     pub mlp: Mlp,
+    /// Pooling.
     #[serde(default)]
     pub pool: Pool,
 }
 
+/// A `vivit` stream (docs/FORMAT.md).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Vivit {
+    /// Unique; names the input and prefixes the tensors.
     pub name: String,
+    /// Which crop.
     pub input: VisualInput,
+    /// `[H, W]` of the crops.
     pub image_size: [usize; 2],
+    /// `[kt, kh, kw]`.
     pub tubelet: [usize; 3],
+    /// Spatiotemporal or factorised.
     pub arch: Arch,
+    /// Token width.
     pub d_model: usize,
+    /// Attention heads.
     pub heads: usize,
+    /// MLP hidden width.
     pub mlp_dim: usize,
+    /// Encoder blocks (spatial encoder blocks when factorised).
     pub layers: usize,
+    /// Temporal encoder blocks (factorised).
     pub temporal_layers: Option<usize>,
+    /// Positional encoding.
     #[serde(default = "PosEncoding::learned")]
     pub pos_encoding: PosEncoding,
+    /// CLS token(s).
     #[serde(default)]
     pub cls: bool,
+    /// MLP form.
     #[serde(default)]
     pub mlp: Mlp,
+    /// Pooling.
     #[serde(default)]
     pub pool: Pool,
 }
@@ -147,30 +209,44 @@ impl PosEncoding {
     }
 }
 
+/// One stream of a model.
 #[derive(Clone, Debug)]
 pub enum Stream {
+    /// A `nonvisual` stream (docs/FORMAT.md).
     NonVisual(NonVisual),
+    /// A `vivit` stream (docs/FORMAT.md).
     Vivit(Vivit),
 }
 
+/// How a model joins its streams (docs/FORMAT.md, "Fusion").
 #[derive(Clone, Debug, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Fusion {
+    /// Concatenate pooled streams, then GELU layers.
     ConcatFfn {
+        /// Hidden widths.
         #[serde(default)]
         hidden: Vec<usize>,
     },
     /// Written `{}` so that serde refuses keys it does not know here too
     /// (a unit variant of an internally tagged enum accepts any).
     Gap {},
+    /// A joint encoder over every stream's tokens.
     Transformer {
+        /// Token width.
         d_model: usize,
+        /// Attention heads.
         heads: usize,
+        /// Encoder blocks (spatial encoder blocks when factorised).
         layers: usize,
+        /// MLP hidden width.
         mlp_dim: usize,
     },
+    /// A one-layer LSTM over every stream's tokens.
     Lstm {
+        /// Width each stream is projected to.
         proj_dim: usize,
+        /// LSTM hidden size.
         hidden_size: usize,
     },
 }
@@ -178,19 +254,30 @@ pub enum Fusion {
 /// One model (an ensemble member, or the whole file).
 #[derive(Clone, Debug)]
 pub struct ModelConfig {
+    /// Unique; names the input and prefixes the tensors.
     pub name: Option<String>,
+    /// Frames per window (T).
     pub frames: usize,
+    /// Every LayerNorm's epsilon.
     pub norm_eps: f32,
+    /// GELU form.
     pub gelu: Gelu,
+    /// Streams in config order.
     pub streams: Vec<Stream>,
+    /// How they are joined.
     pub fusion: Fusion,
 }
 
+/// A parsed, validated vitped-1 config.
 #[derive(Clone, Debug)]
 pub enum Config {
+    /// One model.
     Single(ModelConfig),
+    /// Members joined by a learned sigmoid.
     Ensemble {
+        /// Free text.
         name: Option<String>,
+        /// The member models.
         members: Vec<ModelConfig>,
     },
 }
@@ -209,9 +296,11 @@ pub fn feature_width(f: Feature, speed: SpeedEncoding) -> usize {
 }
 
 impl NonVisual {
+    /// Whether the stream has a CLS token (always with `ft`).
     pub fn cls(&self) -> bool {
         self.cls.unwrap_or(self.tokenizer == Tokenizer::Ft)
     }
+    /// Values per frame (F).
     pub fn features_width(&self) -> usize {
         self.features
             .iter()
@@ -237,6 +326,7 @@ impl NonVisual {
 }
 
 impl Vivit {
+    /// Tokens along (t, h, w) for `frames` frames.
     pub fn grid(&self, frames: usize) -> [usize; 3] {
         [
             frames / self.tubelet[0],
@@ -256,24 +346,28 @@ impl Vivit {
 }
 
 impl Stream {
+    /// The stream's name.
     pub fn name(&self) -> &str {
         match self {
             Stream::NonVisual(s) => &s.name,
             Stream::Vivit(s) => &s.name,
         }
     }
+    /// The stream's token width.
     pub fn d_model(&self) -> usize {
         match self {
             Stream::NonVisual(s) => s.d_model,
             Stream::Vivit(s) => s.d_model,
         }
     }
+    /// The stream's pooling.
     pub fn pool(&self) -> Pool {
         match self {
             Stream::NonVisual(s) => s.pool,
             Stream::Vivit(s) => s.pool,
         }
     }
+    /// Tokens the stream's encoder sees.
     pub fn tokens(&self, frames: usize) -> usize {
         match self {
             Stream::NonVisual(s) => s.tokens(frames),
@@ -320,6 +414,7 @@ struct ModelKeys {
 #[serde(tag = "kind", rename_all = "snake_case")]
 enum StreamKeys {
     Nonvisual(NonVisual),
+    /// A `vivit` stream (docs/FORMAT.md).
     Vivit(Vivit),
 }
 
@@ -399,6 +494,7 @@ impl Config {
         Ok(Config::Single(parse_model(&obj, "config")?))
     }
 
+    /// The models of the file (one unless an ensemble).
     pub fn members(&self) -> &[ModelConfig] {
         match self {
             Config::Single(m) => std::slice::from_ref(m),
@@ -406,6 +502,7 @@ impl Config {
         }
     }
 
+    /// The file's `name`.
     pub fn name(&self) -> Option<&str> {
         match self {
             Config::Single(m) => m.name.as_deref(),

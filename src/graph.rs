@@ -8,6 +8,7 @@ use std::sync::Arc;
 use crate::error::{Error, Result};
 use crate::ops::{Need, Op, OpInfo, ValueId};
 
+/// Where a value's data comes from.
 #[derive(Clone, Debug)]
 pub enum ValueKind {
     /// Written by the caller before each run.
@@ -18,25 +19,34 @@ pub enum ValueKind {
     Temp,
 }
 
+/// One tensor of a graph.
 #[derive(Clone, Debug)]
 pub struct Value {
+    /// Its name (tensor, input or intermediate).
     pub name: String,
+    /// Its shape.
     pub shape: Vec<usize>,
+    /// Input, constant or intermediate.
     pub kind: ValueKind,
 }
 
 impl Value {
+    /// Elements.
     pub fn len(&self) -> usize {
         self.shape.iter().product()
     }
+    /// True without elements.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 }
 
+/// A model planned for one batch size.
 #[derive(Clone, Debug, Default)]
 pub struct Graph {
+    /// Every value.
     pub values: Vec<Value>,
+    /// The ops, in execution order.
     pub ops: Vec<Op>,
     /// Inputs by name, in the order they were declared.
     pub inputs: Vec<(String, ValueId)>,
@@ -45,6 +55,7 @@ pub struct Graph {
 }
 
 impl Graph {
+    /// Adds a value.
     pub fn add_value(
         &mut self,
         name: impl Into<String>,
@@ -59,6 +70,7 @@ impl Graph {
         self.values.len() - 1
     }
 
+    /// An input (the same id for a name declared twice).
     pub fn input(&mut self, name: &str, shape: Vec<usize>) -> ValueId {
         if let Some((_, id)) = self.inputs.iter().find(|(n, _)| n == name) {
             return *id;
@@ -68,6 +80,7 @@ impl Graph {
         id
     }
 
+    /// A constant (weights).
     pub fn constant(
         &mut self,
         name: impl Into<String>,
@@ -78,6 +91,7 @@ impl Graph {
         self.add_value(name, shape, ValueKind::Const(data))
     }
 
+    /// An intermediate.
     pub fn temp(&mut self, name: impl Into<String>, shape: Vec<usize>) -> ValueId {
         self.add_value(name, shape, ValueKind::Temp)
     }
@@ -124,10 +138,12 @@ impl Graph {
         Ok(y)
     }
 
+    /// Names a value callers may read back.
     pub fn mark_output(&mut self, name: impl Into<String>, id: ValueId) {
         self.outputs.insert(name.into(), id);
     }
 
+    /// FLOPs of every op.
     pub fn flops(&self) -> u64 {
         self.ops.iter().map(OpInfo::flops).sum()
     }
@@ -212,6 +228,7 @@ impl Graph {
     }
 }
 
+/// Where every intermediate lives.
 #[derive(Clone, Debug)]
 pub struct Allocation {
     /// The slot of each intermediate value (None for inputs and constants).

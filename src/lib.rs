@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! vitped: an inference engine for the VIT-Ped pedestrian crossing-intention
 //! models (a transformer over box / pose / speed tracks, and video vision
 //! transformers over image crops), on any wgpu adapter through hand-written

@@ -1,12 +1,15 @@
 //! A small seeded generator (splitmix64) for reproducible weights and test data.
 
+/// splitmix64.
 pub struct Rng(u64);
 
 impl Rng {
+    /// Seeded.
     pub fn new(seed: u64) -> Self {
         Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
     }
 
+    /// The next 64 bits.
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
@@ -32,6 +35,7 @@ impl Rng {
         (-2.0 * u1.ln()).sqrt() * (2.0 * std::f32::consts::PI * u2).cos()
     }
 
+    /// `n` values uniform in [−bound, bound).
     pub fn vec_uniform(&mut self, n: usize, bound: f32) -> Vec<f32> {
         (0..n).map(|_| self.uniform(bound)).collect()
     }

@@ -13,6 +13,7 @@ use crate::model::Model;
 use crate::session::Session;
 use crate::tensor::{shape_str, Tensor};
 
+/// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Info { device } => info(&device),

@@ -27,7 +27,9 @@ pub const DEFAULT_DEMO_OUT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/target/
     after_help = "The model format, the JAAD protocol and the input limits are documented in the \
                   repository: docs/FORMAT.md, docs/JAAD.md, docs/LIMITS.md (and docs/ARCHITECTURE.md)."
 )]
+/// The parsed command line.
 pub struct Cli {
+    /// The subcommand.
     #[command(subcommand)]
     pub command: Command,
 }
@@ -103,7 +105,9 @@ pub struct SplitArgs {
     pub split: Split,
 }
 
+/// The subcommands; each one's doc comment is its `--help`.
 #[derive(Subcommand)]
+#[allow(missing_docs)] // flattened flag groups (`device`, `data`, `args`) document their own flags
 pub enum Command {
     /// List every GPU adapter wgpu finds, its limits and features, and which one would be used
     Info {
@@ -141,8 +145,10 @@ pub enum Command {
         /// A vitped-1 config (JSON), e.g. weights/configs/bbox-only.json
         #[arg(long)]
         config: std::path::PathBuf,
+        /// Seed of the random weights
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Where to write the model (.safetensors)
         #[arg(long)]
         out: std::path::PathBuf,
     },
@@ -156,6 +162,7 @@ pub enum Command {
         /// As --weights, from a config (JSON) before there are weights, e.g. for training
         #[arg(long, conflicts_with = "weights")]
         config: Option<std::path::PathBuf>,
+        /// Where to write the windows (.safetensors)
         #[arg(long)]
         out: std::path::PathBuf,
     },
@@ -169,6 +176,7 @@ pub enum Command {
     Eval {
         #[command(flatten)]
         data: SplitArgs,
+        /// The model
         #[arg(long)]
         weights: std::path::PathBuf,
         /// Write one row per sample: video,pedestrian,start_frame,label,probability
@@ -180,6 +188,7 @@ pub enum Command {
         /// Print one JSON object (model, subset, split, backend, version, metrics) instead of a table
         #[arg(long)]
         json: bool,
+        /// Samples per submission
         #[arg(long, default_value_t = 64)]
         batch: usize,
         #[command(flatten)]

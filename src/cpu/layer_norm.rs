@@ -5,6 +5,7 @@ use rayon::prelude::*;
 use super::{CpuOp, Values};
 use crate::ops::LayerNorm;
 
+/// `y = (x − mean) / sqrt(var + eps) · gamma + beta` per row of `width`.
 pub fn layernorm(x: &[f32], gamma: &[f32], beta: &[f32], y: &mut [f32], width: usize, eps: f32) {
     y.par_chunks_mut(width)
         .zip(x.par_chunks(width))

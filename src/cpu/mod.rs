@@ -45,6 +45,7 @@ pub struct Values<'a> {
 }
 
 impl Values<'_> {
+    /// The data of value `id`.
     pub fn get(&self, id: ValueId) -> &[f32] {
         self.plan.get(id)
     }

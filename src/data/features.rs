@@ -13,9 +13,11 @@ use crate::tensor::Tensor;
 pub struct FeatureSpec {
     /// The stream's name: its input tensor's key.
     pub stream: String,
+    /// The features, in input order.
     pub features: Vec<Feature>,
     /// Features relative to the window's first observation (which is then dropped).
     pub normalize: bool,
+    /// How `speed` is encoded.
     pub speed: SpeedEncoding,
 }
 

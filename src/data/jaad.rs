@@ -6,10 +6,12 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
+/// One pedestrian track of an annotation file.
 #[derive(Clone, Debug)]
 pub struct Track {
     /// `pedestrian` or `ped` (groups, `people`, are not read).
     pub label: String,
+    /// The pedestrian id (`…b` behaviour-annotated, `…p` groups).
     pub id: String,
     /// Frames inside the picture (boxes with `outside="1"` are left out), in order.
     pub frames: Vec<u32>,
@@ -17,21 +19,31 @@ pub struct Track {
     pub boxes: Vec<[f32; 4]>,
 }
 
+/// A pedestrian's attributes.
 #[derive(Clone, Debug)]
 pub struct Pedestrian {
+    /// 1 crossing, 0 not, −1 irrelevant.
     pub crossing: i32,
+    /// The frame of the crossing decision, −1 if none.
     pub crossing_point: i64,
 }
 
+/// One video's annotations.
 #[derive(Clone, Debug)]
 pub struct Video {
+    /// `video_XXXX`.
     pub name: String,
+    /// Frames (`<size>`).
     pub frame_count: usize,
+    /// Frame width in pixels.
     pub width: u32,
+    /// Frame height in pixels.
     pub height: u32,
+    /// Pedestrian tracks.
     pub tracks: Vec<Track>,
     /// Ego-vehicle action code per frame (0 stopped .. 4 accelerating).
     pub vehicle: Vec<u8>,
+    /// Attributes by pedestrian id.
     pub attributes: BTreeMap<String, Pedestrian>,
 }
 
@@ -172,6 +184,7 @@ fn check_box(b: &[f32; 4]) -> std::result::Result<(), String> {
     Ok(())
 }
 
+/// The code of an ego-vehicle action name (0 stopped .. 4 accelerating).
 pub fn action_code(action: &str) -> Option<u8> {
     Some(match action {
         "stopped" => 0,
@@ -198,6 +211,7 @@ pub fn split(jaad: &Path, set: &str, split: &str) -> Result<Vec<String>> {
         .collect())
 }
 
+/// Reads one video's three annotation files from a JAAD folder.
 pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
     let path: PathBuf = jaad.join("annotations").join(format!("{name}.xml"));
     let text = read_xml(&path)?;

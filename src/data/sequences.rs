@@ -7,8 +7,11 @@ use super::jaad::{read_video, split, Video};
 use crate::config::{Feature, SpeedEncoding};
 use crate::error::Result;
 
+/// Observed frames per window (T).
 pub const OBSERVE: usize = 16;
+/// Fewest frames between a window's end and the event.
 pub const TTE_MIN: usize = 30;
+/// Most frames between a window's end and the event.
 pub const TTE_MAX: usize = 60;
 /// int((1 - 0.8) · 16)
 pub const STEP: usize = 3;
@@ -23,6 +26,7 @@ pub enum Subset {
 }
 
 impl Subset {
+    /// `jaad_all` or `jaad_beh`.
     pub fn name(self) -> &'static str {
         match self {
             Subset::All => "jaad_all",
@@ -34,8 +38,11 @@ impl Subset {
 /// The default split lists of `split_ids/default/`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Split {
+    /// `train.txt`.
     Train,
+    /// `val.txt`.
     Val,
+    /// `test.txt`.
     Test,
 }
 
@@ -53,9 +60,13 @@ impl Split {
 /// One observed window of one track.
 #[derive(Clone, Debug)]
 pub struct Window {
+    /// The video's name.
     pub video: String,
+    /// The pedestrian's id.
     pub pedestrian: String,
+    /// First observed frame (0-based).
     pub start_frame: u32,
+    /// 1 crossing, 0 not.
     pub label: u8,
     /// OBSERVE boxes, pixels.
     pub boxes: Vec<[f32; 4]>,

@@ -12,9 +12,13 @@ or run with `--backend cpu`, which needs no GPU";
 /// A wgpu backend a user may name (`--backend vulkan`, ...).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WgpuBackend {
+    /// Vulkan (Linux, Windows, Android).
     Vulkan,
+    /// Metal (macOS, iOS).
     Metal,
+    /// DirectX 12 (Windows).
     Dx12,
+    /// OpenGL / GLES.
     Gl,
 }
 
@@ -28,6 +32,7 @@ impl WgpuBackend {
         }
     }
 
+    /// `vulkan`, `metal`, `dx12` or `gl`.
     pub fn parse(s: &str) -> Option<Self> {
         Some(match s.to_ascii_lowercase().as_str() {
             "vulkan" => WgpuBackend::Vulkan,
@@ -59,6 +64,7 @@ impl WgpuBackend {
 pub struct AdapterRequest {
     /// One wgpu backend only; None tries them all.
     pub backend: Option<WgpuBackend>,
+    /// Pick the first adapter whose name contains this (case-insensitive).
     pub name: Option<String>,
 }
 
@@ -146,10 +152,15 @@ pub fn choose(adapters: &[wgpu::Adapter], req: &AdapterRequest) -> Option<usize>
 
 /// An open device and what we know about it.
 pub struct GpuContext {
+    /// The open device.
     pub device: wgpu::Device,
+    /// Its queue.
     pub queue: wgpu::Queue,
+    /// The adapter it was opened on.
     pub info: wgpu::AdapterInfo,
+    /// The adapter's limits (all requested).
     pub limits: wgpu::Limits,
+    /// Compiled pipelines, by kernel and constants.
     pub pipelines: super::pipelines::PipelineCache,
     /// Validation errors that escaped an error scope, and device loss,
     /// reported by the next call.
@@ -159,6 +170,7 @@ pub struct GpuContext {
 }
 
 impl GpuContext {
+    /// Opens the best adapter the request allows (discrete, integrated, virtual, software).
     pub fn new(req: &AdapterRequest) -> Result<Self> {
         // Without a named backend, GL is only a fallback: it duplicates the
         // Vulkan adapters where both exist and is the slowest path.
@@ -240,6 +252,7 @@ impl GpuContext {
         }
     }
 
+    /// Name, backend and type of the adapter.
     pub fn describe(&self) -> String {
         format!(
             "{} ({:?}, {:?})",
@@ -251,18 +264,31 @@ impl GpuContext {
 /// What `vitped info` shows of one adapter.
 #[derive(Clone, Debug)]
 pub struct AdapterInfo {
+    /// Adapter name.
     pub name: String,
+    /// wgpu backend.
     pub backend: String,
+    /// Discrete, integrated, virtual or CPU.
     pub device_type: String,
+    /// Driver name and version.
     pub driver: String,
+    /// Largest storage binding, bytes.
     pub max_storage_binding: u64,
+    /// Largest buffer, bytes.
     pub max_buffer: u64,
+    /// Workgroup memory, bytes.
     pub workgroup_memory: u32,
+    /// Invocations per workgroup.
     pub invocations_per_workgroup: u32,
+    /// Workgroups per dispatch dimension.
     pub workgroups_per_dimension: u32,
+    /// SHADER_F16.
     pub f16: bool,
+    /// SUBGROUP.
     pub subgroups: bool,
+    /// TIMESTAMP_QUERY.
     pub timestamps: bool,
+    /// The linear kernel vitped picks here.
     pub linear: super::LinearVariant,
 }
 

@@ -46,6 +46,7 @@ pub struct KernelSource {
     pub name: &'static str,
     /// The shader file (without its `Params`, which comes from Rust).
     pub body: &'static str,
+    /// The entry point.
     pub entry: &'static str,
     /// WGSL of the parameter struct.
     pub params: &'static str,
@@ -69,6 +70,7 @@ impl KernelSource {
         )
     }
 
+    /// Invocations per workgroup.
     pub fn invocations(&self) -> u32 {
         self.workgroup.iter().product()
     }
@@ -76,11 +78,13 @@ impl KernelSource {
 
 /// A kernel whose launches must pass parameters of type `P`.
 pub struct Kernel<P> {
+    /// What compiles it.
     pub src: KernelSource,
     _params: PhantomData<P>,
 }
 
 impl<P: Params> Kernel<P> {
+    /// A kernel of `body` (with its `Params` prepended) at `entry`.
     pub const fn new(
         name: &'static str,
         body: &'static str,
@@ -105,6 +109,7 @@ impl<P: Params> Kernel<P> {
 /// A buffer bound at `@binding(i + 1)`, in the order the shader declares them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Binding {
+    /// A graph value's buffer.
     Value(ValueId),
     /// A small zeroed buffer, for optional operands the kernel does not read
     /// (a missing bias or position table).
@@ -114,15 +119,20 @@ pub enum Binding {
 /// One dispatch an op asks for.
 #[derive(Debug)]
 pub struct Launch {
+    /// What runs.
     pub kernel: &'static KernelSource,
     /// WGSL `override` values this pipeline is specialised with.
     pub constants: Vec<(&'static str, f64)>,
+    /// Its parameter block's bytes.
     pub params: Vec<u8>,
+    /// Buffers, from `@binding(1)` on.
     pub bindings: Vec<Binding>,
+    /// Workgroups per dimension.
     pub groups: [u32; 3],
 }
 
 impl Launch {
+    /// A launch of `kernel` with typed `params`.
     pub fn new<P: Params>(
         kernel: &'static Kernel<P>,
         params: P,
@@ -138,6 +148,7 @@ impl Launch {
         }
     }
 
+    /// Sets WGSL `override` constants.
     pub fn with_constants(mut self, constants: &[(&'static str, f64)]) -> Self {
         self.constants = constants.to_vec();
         self
@@ -147,9 +158,11 @@ impl Launch {
 /// What an op's GPU side may know about the device it is planned for.
 #[derive(Clone, Copy, Debug)]
 pub struct Target {
+    /// Linear and LayerNorm kernel family.
     pub variant: LinearVariant,
     /// A software rasteriser (lavapipe): see [`Target::check_loop_budget`].
     pub software: bool,
+    /// The adapter's limit per dispatch dimension.
     pub max_workgroups_per_dim: u32,
 }
 

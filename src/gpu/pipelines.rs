@@ -6,17 +6,22 @@ use std::sync::{Arc, Mutex};
 use super::kernel::KernelSource;
 use crate::error::{Error, Result};
 
+/// A compiled kernel and its bind group layout.
 pub struct Pipeline {
+    /// The pipeline.
     pub pipeline: wgpu::ComputePipeline,
+    /// Its bind group layout (group 0).
     pub layout: wgpu::BindGroupLayout,
 }
 
+/// Pipelines compiled on first use and kept.
 #[derive(Default)]
 pub struct PipelineCache {
     pipelines: Mutex<HashMap<String, Arc<Pipeline>>>,
 }
 
 impl PipelineCache {
+    /// The pipeline of `kernel` with `constants`, compiled if new.
     pub fn get(
         &self,
         device: &wgpu::Device,

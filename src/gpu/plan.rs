@@ -23,6 +23,7 @@ struct Dispatch {
     groups: [u32; 3],
 }
 
+/// A graph made executable on a GPU (see the module docs).
 pub struct GpuPlan {
     ctx: Arc<GpuContext>,
     /// The buffer holding each value (slots are shared between dead values).
@@ -47,6 +48,7 @@ fn padded_bytes(len: usize) -> u64 {
 }
 
 impl GpuPlan {
+    /// Allocates every buffer, the uniform buffer, bind groups and pipelines for `graph`.
     pub fn new(
         ctx: &Arc<GpuContext>,
         graph: &Graph,

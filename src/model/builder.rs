@@ -17,22 +17,32 @@ use crate::ops::{
 /// Tokens of one sequence batch: `[groups, tokens, width]`, rows contiguous.
 #[derive(Clone, Copy, Debug)]
 pub struct Seq {
+    /// The value.
     pub v: ValueId,
+    /// Sequences.
     pub groups: usize,
+    /// Tokens per sequence.
     pub tokens: usize,
+    /// Token width.
     pub width: usize,
 }
 
 impl Seq {
+    /// groups · tokens.
     pub fn rows(&self) -> usize {
         self.groups * self.tokens
     }
 }
 
+/// Emits a model's ops into one graph.
 pub struct Builder<'w> {
+    /// The graph being built.
     pub g: Graph,
+    /// Samples per run.
     pub batch: usize,
+    /// LayerNorm epsilon of the current member.
     pub eps: f32,
+    /// GELU of the current member.
     pub act: Activation,
     weights: &'w dyn WeightSource,
     consts: HashMap<String, ValueId>,
@@ -46,14 +56,20 @@ pub struct Builder<'w> {
 /// Everything an encoder needs to know.
 #[derive(Clone, Copy, Debug)]
 pub struct EncoderSpec {
+    /// Heads.
     pub heads: usize,
+    /// MLP width.
     pub mlp_dim: usize,
+    /// Blocks.
     pub layers: usize,
+    /// MLP form.
     pub mlp: Mlp,
+    /// Causal mask.
     pub causal: bool,
 }
 
 impl<'w> Builder<'w> {
+    /// A builder drawing tensors from `weights`.
     pub fn new(weights: &'w dyn WeightSource, batch: usize) -> Self {
         Builder {
             g: Graph::default(),
@@ -84,11 +100,13 @@ impl<'w> Builder<'w> {
             .get(&format!("{}{name}", self.prefix), shape, kind)
     }
 
+    /// An intermediate named under the prefix.
     pub fn temp(&mut self, name: &str, shape: Vec<usize>) -> ValueId {
         let full = format!("{}{name}", self.prefix);
         self.g.temp(full, shape)
     }
 
+    /// Names an intermediate callers may read.
     pub fn tap(&mut self, name: &str, v: ValueId) {
         let full = format!("{}{name}", self.prefix);
         self.g.mark_output(full, v);
@@ -120,11 +138,13 @@ impl<'w> Builder<'w> {
         })
     }
 
+    /// A linear layer over a sequence's tokens.
     pub fn linear_seq(&mut self, s: Seq, out: usize, name: &str, act: Activation) -> Result<Seq> {
         let v = self.linear(s.v, s.rows(), s.width, out, name, act)?;
         Ok(Seq { v, width: out, ..s })
     }
 
+    /// LayerNorm `{name}` over a sequence.
     pub fn layernorm(&mut self, s: Seq, name: &str) -> Result<Seq> {
         let gamma = self.param(&format!("{name}.weight"), &[s.width], Param::NormWeight)?;
         let beta = self.param(&format!("{name}.bias"), &[s.width], Param::NormBias)?;
@@ -141,6 +161,7 @@ impl<'w> Builder<'w> {
         Ok(Seq { v, ..s })
     }
 
+    /// A residual sum.
     pub fn add(&mut self, a: Seq, b: ValueId, name: &str) -> Result<Seq> {
         let len = a.rows() * a.width;
         let y = self.temp(name, vec![a.rows(), a.width]);
@@ -283,6 +304,7 @@ impl<'w> Builder<'w> {
         })
     }
 
+    /// Adds positions of `kind` (tensors under `p`).
     pub fn positions(&mut self, s: Seq, kind: PosEncoding, p: &str) -> Result<Seq> {
         let table = match kind {
             PosEncoding::None => return Ok(s),

@@ -14,6 +14,7 @@ pub enum StreamOut {
     Tokens(Seq),
 }
 
+/// A non-visual stream's graph (docs/FORMAT.md).
 pub fn nonvisual(b: &mut Builder, s: &NonVisual, frames: usize) -> Result<StreamOut> {
     let p = format!("streams.{}", s.name);
     let steps = s.steps(frames);
@@ -189,6 +190,7 @@ pub fn slice_of(b: &mut Builder, s: &Vivit) -> Result<()> {
     Ok(())
 }
 
+/// A ViViT stream's graph (docs/FORMAT.md).
 pub fn vivit(b: &mut Builder, s: &Vivit, frames: usize) -> Result<StreamOut> {
     let p = format!("streams.{}", s.name);
     let [h, w] = s.image_size;

@@ -14,15 +14,23 @@ use crate::tensor::{shape_str, Tensor};
 pub enum Param {
     /// Linear / Conv3d / LSTM weights and biases: U(-1/√fan_in, 1/√fan_in).
     Uniform {
+        /// Inputs per output: the bound is 1/√fan_in.
         fan_in: usize,
     },
+    /// Ones.
     NormWeight,
+    /// Zeros.
     NormBias,
     /// CLS tokens and learned positions: N(0, 0.02²).
     Embedding,
 }
 
+/// Where a graph builder takes its tensors from: a file or random init.
 pub trait WeightSource {
+    /// The tensor `name` of `shape` (made with `kind` where random).
+    ///
+    /// # Errors
+    /// [`Error::Tensor`] for a missing, mis-shaped or non-finite tensor.
     fn get(&self, name: &str, shape: &[usize], kind: Param) -> Result<Arc<Vec<f32>>>;
 }
 
@@ -33,6 +41,7 @@ pub struct Weights {
 }
 
 impl Weights {
+    /// The tensors of a file.
     pub fn new(tensors: BTreeMap<String, Tensor>) -> Self {
         Weights {
             tensors: tensors
@@ -53,6 +62,7 @@ impl Weights {
             .collect()
     }
 
+    /// Names and shapes.
     pub fn iter(&self) -> impl Iterator<Item = (&String, &Vec<usize>)> {
         self.tensors.iter().map(|(n, (s, _))| (n, s))
     }
@@ -98,6 +108,7 @@ pub struct RandomInit {
 }
 
 impl RandomInit {
+    /// Seeded random parameters.
     pub fn new(seed: u64) -> Self {
         RandomInit {
             rng: RefCell::new(Rng::new(seed)),
@@ -106,6 +117,7 @@ impl RandomInit {
         }
     }
 
+    /// Everything made so far.
     pub fn into_tensors(self) -> BTreeMap<String, Tensor> {
         self.made.into_inner()
     }

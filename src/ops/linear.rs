@@ -3,6 +3,7 @@ use super::{product, Need, OpInfo, ValueId};
 /// Activation fused into a linear layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Activation {
+    /// None.
     None,
     /// x·Φ(x), PyTorch `nn.GELU()`.
     GeluErf,

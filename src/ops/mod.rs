@@ -35,12 +35,14 @@ pub type ValueId = usize;
 /// How many elements an op needs a value to hold.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Need {
+    /// Exactly this many.
     Exactly(ValueId, usize),
     /// Strided reads (concatenation parts) touch a prefix of their source.
     AtLeast(ValueId, usize),
 }
 
 impl Need {
+    /// The value needed.
     pub fn id(self) -> ValueId {
         match self {
             Need::Exactly(id, _) | Need::AtLeast(id, _) => id,
@@ -99,7 +101,7 @@ macro_rules! define_op_enum {
         /// One op of a graph.
         #[derive(Clone, Debug, PartialEq)]
         pub enum Op {
-            $($variant($ty)),*
+            $(#[doc = concat!("See [`", stringify!($ty), "`].")] $variant($ty)),*
         }
 
         $(impl From<$ty> for Op {

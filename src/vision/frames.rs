@@ -13,7 +13,9 @@ use crate::error::{Error, Result};
 pub struct Frame {
     /// 1-based index in the source.
     pub index: usize,
+    /// Pixels per row.
     pub width: usize,
+    /// Rows.
     pub height: usize,
     /// `height · width · 3` bytes.
     pub rgb: Vec<u8>,
@@ -32,14 +34,25 @@ pub const MAX_FRAME_SIDE: usize = 16_384;
 /// Where frames come from.
 pub enum FrameSource {
     /// Image files, in name order.
-    Folder { files: Vec<PathBuf>, next: usize },
+    Folder {
+        /// The image files, in name order.
+        files: Vec<PathBuf>,
+        /// Files read so far.
+        next: usize,
+    },
     /// `ffmpeg` piping raw RGB frames of `width × height`.
     Video {
+        /// The video file.
         path: PathBuf,
+        /// The running `ffmpeg`.
         child: Child,
+        /// Its raw RGB output.
         stdout: ChildStdout,
+        /// Frame width.
         width: usize,
+        /// Frame height.
         height: usize,
+        /// Frames read so far.
         next: usize,
     },
 }

@@ -32,7 +32,9 @@ use crate::tensor::Tensor;
 pub struct TrackProbability {
     /// 1-based frame of the source.
     pub frame: usize,
+    /// The track's id.
     pub track: String,
+    /// p(crossing).
     pub probability: f32,
 }
 
@@ -98,12 +100,17 @@ pub struct StreamOptions {
 /// The inputs of every window run so far (for `--save-inputs`).
 #[derive(Default)]
 pub struct SavedInputs {
+    /// Inputs by stream name, every window concatenated.
     pub inputs: BTreeMap<String, Vec<f32>>,
+    /// Each input's shape without the sample axis.
     pub shapes: BTreeMap<String, Vec<usize>>,
+    /// Each window's frame.
     pub frames: Vec<usize>,
+    /// Each window's track.
     pub tracks: Vec<String>,
 }
 
+/// Frames and detections in, per-track probabilities out (module docs).
 pub struct StreamingPredictor {
     window: usize,
     specs: Vec<FeatureSpec>,

@@ -23,6 +23,7 @@ pub struct Detection {
 /// Every detection by 1-based frame.
 #[derive(Clone, Debug, Default)]
 pub struct Tracks {
+    /// Detections by 1-based frame.
     pub frames: BTreeMap<usize, Vec<Detection>>,
 }
 

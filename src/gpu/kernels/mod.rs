@@ -53,11 +53,14 @@ crate::for_each_op!(gpu_dispatch);
 /// the workgroup-memory tiled linear and the workgroup-per-row LayerNorm.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum LinearVariant {
+    /// 4×4 outputs per invocation, no workgroup memory (software adapters).
     Blocked,
+    /// 64×64 tiles in workgroup memory (hardware GPUs).
     Tiled,
 }
 
 impl LinearVariant {
+    /// The variant vitped picks for a device type.
     pub fn for_adapter(device_type: wgpu::DeviceType) -> Self {
         match device_type {
             wgpu::DeviceType::Cpu => LinearVariant::Blocked,
