@@ -137,3 +137,32 @@ fn linear_by_hand() {
     );
     assert_eq!(y, [1.5, 8.0, 2.0]);
 }
+
+#[test]
+fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
+    use vitped::ops::Activation;
+    let mut rng = vitped::rng::Rng::new(11);
+    for &(m, k, n) in &[
+        (1, 1, 1),
+        (7, 5, 3),
+        (33, 36, 7),
+        (197, 192, 96),
+        (1, 768, 33),
+        (393, 128, 64),
+    ] {
+        for act in [Activation::None, Activation::GeluErf, Activation::GeluTanh] {
+            let x = rng.vec_uniform(m * k, 1.0);
+            let w = rng.vec_uniform(n * k, 0.3);
+            let b = rng.vec_uniform(n, 1.0);
+            let (mut want, mut got) = (vec![0.0; m * n], vec![0.0; m * n]);
+            vitped::cpu::linear::linear(&x, &w, Some(&b), &mut want, k, n, act);
+            vitped::cpu::linear::linear_gemm(&x, &w, Some(&b), &mut got, m, k, n, act);
+            let e = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(e <= 1e-5, "{m}x{k}->{n} {act:?}: {e:e}");
+        }
+    }
+}

@@ -1,4 +1,8 @@
-//! Linear layer reference: one dot product per output, rows in parallel.
+//! The linear layer on the CPU, twice: the reference (one dot product per
+//! output, rows in parallel, simple enough to trust by reading) and the fast
+//! path the plans run (a blocked, vectorised GEMM from the `gemm` crate, then
+//! the bias and the activation per row), which `tests/reference.rs` holds to
+//! the reference.
 
 use rayon::prelude::*;
 
@@ -44,17 +48,73 @@ pub fn linear(
         });
 }
 
+/// Below this many multiply-adds one thread is faster than a parallel GEMM
+/// (rayon's start-up costs tens of microseconds).
+const PARALLEL_WORK: usize = 1 << 18;
+
+/// The fast path: `y[m, n] = act(x[m, k] · w[n, k]ᵀ + bias)` through `gemm`.
+///
+/// # Panics
+/// When a slice is shorter than its shape says (the graph checks every
+/// operand's length when the op is pushed).
+#[allow(clippy::too_many_arguments)]
+pub fn linear_gemm(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+    m: usize,
+    k: usize,
+    n: usize,
+    act: Activation,
+) {
+    assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
+    assert!(bias.is_none_or(|b| b.len() >= n));
+    let par = if m * n * k >= PARALLEL_WORK {
+        gemm::Parallelism::Rayon(0)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the asserts above keep every index the strides reach in
+    // bounds: x is m×k row-major (row stride k), wᵀ is read as k×n with
+    // column stride k (w's rows), y is m×n row-major; y does not alias x or w.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            y.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            x.as_ptr(),
+            1,
+            k as isize,
+            w.as_ptr(),
+            k as isize,
+            1,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+    if bias.is_none() && act == Activation::None {
+        return;
+    }
+    for row in y[..m * n].chunks_mut(n) {
+        for (j, out) in row.iter_mut().enumerate() {
+            *out = activate(act, *out + bias.map_or(0.0, |b| b[j]));
+        }
+    }
+}
+
 impl CpuOp for Linear {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let bias = self.bias.map(|b| v.get(b));
-        linear(
-            v.get(self.x),
-            v.get(self.w),
-            bias,
-            y,
-            self.k,
-            self.n,
-            self.act,
-        );
+        let (x, w) = (v.get(self.x), v.get(self.w));
+        linear_gemm(x, w, bias, y, self.m, self.k, self.n, self.act);
     }
 }
