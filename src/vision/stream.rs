@@ -324,9 +324,14 @@ impl StreamingPredictor {
                 let mut rows = vec![0f32; n * CROP_ROW];
                 let mut r = 0;
                 for v in visual.iter().filter(|v| v.size == s) {
-                    for d in chunk {
-                        let row = crop_row(v.input, d.bbox, 0, frame.width, frame.height, s);
-                        rows[r * CROP_ROW..(r + 1) * CROP_ROW].copy_from_slice(&row.encode());
+                    for (i, d) in chunk.iter().enumerate() {
+                        // The global context is the frame's, not the box's: cut
+                        // once (row 0 of the first run) and shared by every track.
+                        let shared = v.input == VisualInput::GlobalContext && (ci > 0 || i > 0);
+                        if !shared {
+                            let row = crop_row(v.input, d.bbox, 0, frame.width, frame.height, s);
+                            rows[r * CROP_ROW..(r + 1) * CROP_ROW].copy_from_slice(&row.encode());
+                        }
                         r += 1;
                     }
                 }
@@ -348,8 +353,17 @@ impl StreamingPredictor {
                     .unwrap_or(0);
                 let per = s * s * 3;
                 for i in 0..chunk.len() {
-                    let at = (k * chunk.len() + i) * per;
-                    out[base + i].push(all[at..at + per].to_vec());
+                    let c = if v.input == VisualInput::GlobalContext {
+                        if ci > 0 {
+                            out[0][out[base + i].len()].clone()
+                        } else {
+                            all[k * chunk.len() * per..][..per].to_vec()
+                        }
+                    } else {
+                        let at = (k * chunk.len() + i) * per;
+                        all[at..at + per].to_vec()
+                    };
+                    out[base + i].push(c);
                 }
             }
         }
@@ -458,8 +472,10 @@ impl StreamingPredictor {
                 .collect();
             let size = self.visual[vi].size;
             let per_clip = kt * size * size * 3;
+            // Every track's global-context slice is the same frames'.
+            let global = self.visual[vi].input == VisualInput::GlobalContext;
             for chunk in ready.chunks(m) {
-                let rows = bucket(chunk.len(), m);
+                let rows = bucket(if global { 1 } else { chunk.len() }, m);
                 if !self.slices.contains_key(&rows) {
                     let sg = &self.slice_graphs[&rows];
                     let plan = slice_plan(sg, &self.visual, rows, &self.backend)?;
@@ -468,7 +484,8 @@ impl StreamingPredictor {
                 let sp = self.slices.get_mut(&rows).expect("planned above");
                 let spec = &sp.specs[si];
                 let mut clip = vec![0f32; rows * per_clip];
-                for (i, id) in chunk.iter().enumerate() {
+                let cut = if global { &chunk[..1] } else { chunk };
+                for (i, id) in cut.iter().enumerate() {
                     let q = &self.tracks[id].crops[vi];
                     for (j, c) in q.iter().skip(q.len() - kt).enumerate() {
                         let at = i * per_clip + j * size * size * 3;
@@ -481,6 +498,7 @@ impl StreamingPredictor {
                 let out = sp.plan.read(spec.out)?.to_vec();
                 for (i, id) in chunk.iter().enumerate() {
                     let q = &mut self.tracks.get_mut(id).expect("a tracked id").slices[si];
+                    let i = if global { 0 } else { i };
                     q.push_back(out[i * d..(i + 1) * d].to_vec());
                     if q.len() > self.window - kt + 1 {
                         q.pop_front();
