@@ -166,3 +166,35 @@ fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
         }
     }
 }
+
+#[test]
+fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
+    let mut rng = vitped::rng::Rng::new(5);
+    for &(groups, tokens, heads, dh) in &[
+        (1, 1, 1, 4),
+        (2, 7, 2, 18),
+        (3, 33, 4, 16),
+        (1, 197, 3, 32),
+        (2, 65, 1, 7),
+    ] {
+        for causal in [false, true] {
+            let d = heads * dh;
+            let qkv = rng.vec_uniform(groups * tokens * 3 * d, 2.0);
+            let (mut want, mut got) = (
+                vec![0.0; groups * tokens * d],
+                vec![0.0; groups * tokens * d],
+            );
+            attention::attention(&qkv, &mut want, tokens, heads, dh, causal);
+            attention::attention_gemm(&qkv, &mut got, groups, tokens, heads, dh, causal);
+            let e = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(
+                e <= 1e-5,
+                "g{groups} n{tokens} h{heads} dh{dh} causal={causal}: {e:e}"
+            );
+        }
+    }
+}
