@@ -48,6 +48,21 @@ fn render(
     crate::io::write_atomically(path, png.get_ref())
 }
 
+/// The series legend, in the one style both charts use.
+fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    at: SeriesLabelPosition,
+) -> std::result::Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(at)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|x| x.to_string())
+}
+
 /// ROC (left) and precision-recall (right) curves, each with the operating
 /// point at p = 0.5 marked, and the metrics in the titles.
 pub fn roc_pr(path: &Path, title: &str, c: &Curves, m: &Metrics) -> Result<()> {
@@ -115,14 +130,7 @@ pub fn roc_pr(path: &Path, title: &str, c: &Curves, m: &Metrics) -> Result<()> {
                 .map_err(|x| e(x.to_string()))?
                 .label("operating point p = 0.5")
                 .legend(|(x, y)| Circle::new((x + 9, y), 5, RED.filled()));
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.3))
-                .label_font(("sans-serif", 13))
-                .draw()
-                .map_err(|x| e(x.to_string()))?;
+            legend(&mut chart, SeriesLabelPosition::LowerRight).map_err(&e)?;
         }
         Ok(())
     })
@@ -208,14 +216,7 @@ pub fn bars(path: &Path, title: &str, y_label: &str, bars: &[Bar]) -> Result<()>
                     Rectangle::new([(x, y - 5), (x + 14, y + 5)], colour.filled())
                 });
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(&e)?;
         Ok(())
     })
 }

@@ -6,28 +6,11 @@ use std::path::{Path, PathBuf};
 
 mod common;
 
-use common::vitped;
+use common::{fails_with, tmp, vitped};
 use vitped::tensor::Tensor;
 use vitped::Model;
 
 const BBOX: &str = include_str!("../weights/configs/bbox-only.json");
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vitped-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn fails_with(args: &[&str], needles: &[&str]) {
-    let (ok, _, err) = vitped(args);
-    assert!(!ok, "vitped {args:?} should fail");
-    for n in needles {
-        assert!(
-            err.contains(n),
-            "vitped {args:?}: error should mention `{n}`:\n{err}"
-        );
-    }
-}
 
 fn bbox_model() -> PathBuf {
     let p = tmp("bbox.safetensors");

@@ -7,38 +7,25 @@ use std::path::{Path, PathBuf};
 
 mod common;
 
-use common::vitped;
+use common::{tmp, vitped};
 use vitped::tensor::Tensor;
 use vitped::Model;
 
 const BBOX: &str = include_str!("../weights/configs/bbox-only.json");
 const EXCERPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/jaad-excerpt");
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vitped-hard-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// Runs vitped, which must fail (no signal: `status.success()` is false with
-/// an exit code) with every needle in its stderr.
+/// `common::fails_with`, and the process ended with an error line (not a
+/// signal or a panic).
 fn fails_with(args: &[&str], needles: &[&str]) -> String {
-    let (ok, out, err) = vitped(args);
-    assert!(!ok, "vitped {args:?} should fail; stdout:\n{out}");
+    let err = common::fails_with(args, needles);
     assert!(
         err.contains("error:"),
         "vitped {args:?} died without an error line:\n{err}"
     );
-    for n in needles {
-        assert!(
-            err.contains(n),
-            "vitped {args:?}: error should mention `{n}`:\n{err}"
-        );
-    }
     err
 }
 

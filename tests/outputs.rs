@@ -5,19 +5,13 @@ mod common;
 
 use std::path::PathBuf;
 
-use common::vitped;
+use common::{tmp, vitped};
 
 const EXCERPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/jaad-excerpt");
 const MODEL: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/weights/bbox-only-jaad_all.safetensors"
 );
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vitped-out-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
 
 fn ok(args: &[&str]) -> String {
     let (ok, out, err) = vitped(args);

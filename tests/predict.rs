@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use common::{gpu, vitped};
+use common::{gpu, tmp, vitped};
 use vitped::config::VisualInput;
 use vitped::graph::Graph;
 use vitped::ops::{CropResize, CROP_ROW};
@@ -23,12 +23,6 @@ const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
 fn fixture(p: &str) -> PathBuf {
     Path::new(ROOT).join("tests/fixtures").join(p)
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vitped-predict-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
 }
 
 #[test]

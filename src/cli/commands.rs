@@ -62,7 +62,8 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             device,
         } => {
-            let gpu = device.gpu_or_notice();
+            // One backend for both parts: a GPU that failed in the first is not tried again.
+            let mut backend = device.gpu_or_notice().unwrap_or(Backend::Cpu);
             let weights = weights
                 .as_deref()
                 .unwrap_or(Path::new(super::jaad::DEMO_WEIGHTS))
@@ -70,9 +71,9 @@ pub fn run(cli: Cli) -> Result<()> {
             super::jaad::demo(
                 jaad.as_deref().unwrap_or(Path::new(super::jaad::DEMO_JAAD)),
                 &weights,
-                gpu.clone(),
+                &mut backend,
             )?;
-            super::predict::demo(&weights, &out, gpu)
+            super::predict::demo(&weights, &out, &mut backend)
         }
         Command::Dataset {
             data,
@@ -315,6 +316,23 @@ fn print_probabilities(
         }
     }
     Ok(())
+}
+
+/// Runs `f` on `backend`; when a GPU fails (lost, timed out, refused the
+/// plan), says so and runs it again on the CPU backend, which computes the
+/// same, leaving `backend` on the CPU for what follows.
+pub(super) fn with_cpu_fallback<T>(
+    backend: &mut Backend,
+    f: impl Fn(&Backend) -> Result<T>,
+) -> Result<T> {
+    match f(backend) {
+        Err(e) if backend.is_gpu() => {
+            eprintln!("notice: the GPU failed: {e}\nnotice: running the CPU backend instead");
+            *backend = Backend::Cpu;
+            f(backend)
+        }
+        r => r,
+    }
 }
 
 /// `--batch` between 1 and `limits::MAX_BATCH`.

@@ -263,7 +263,7 @@ pub const DEMO_WEIGHTS: &str = concat!(
 
 /// The main job: a trained model over real JAAD tracks, per pedestrian and
 /// window, then the metrics; on a GPU where there is one, checked against the CPU.
-pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
+pub fn demo(jaad: &Path, weights: &Path, backend: &mut Backend) -> Result<()> {
     for p in [jaad, weights] {
         if !p.exists() {
             return Err(Error::Missing {
@@ -281,22 +281,13 @@ pub fn demo(jaad: &Path, weights: &Path, gpu: Option<Backend>) -> Result<()> {
     }
     let inputs = stream_inputs(&ws, &specs);
     let batch = ws.len().min(256);
-    let mut backend = gpu.unwrap_or(Backend::Cpu);
     let run = |backend: &Backend| -> Result<(Vec<f32>, f64)> {
         let mut session = Session::new(&model, backend, batch, &[])?;
         let probs = session.predict(&inputs)?.probability;
         Ok((probs, session.last_wall_seconds))
     };
-    let (probs, seconds) = match run(&backend) {
-        // A device that fails (lost, timed out, refused the plan) is no reason
-        // to show nothing: the CPU backend computes the same.
-        Err(e) if backend.is_gpu() => {
-            eprintln!("notice: the GPU failed: {e}\nnotice: running the CPU backend instead");
-            backend = Backend::Cpu;
-            run(&backend)?
-        }
-        r => r?,
-    };
+    let (probs, seconds) = super::commands::with_cpu_fallback(backend, run)?;
+    let backend = &*backend;
 
     println!(
         "{} ({} parameters) on {} windows of JAAD test videos in {}",

@@ -305,7 +305,7 @@ pub const DEMO_TRACKS: &str = concat!(
 );
 
 /// The demo's pixels part: frames and tracks through `predict`.
-pub fn demo(weights: &Path, out: &Path, gpu: Option<Backend>) -> Result<()> {
+pub fn demo(weights: &Path, out: &Path, backend: &mut Backend) -> Result<()> {
     let args = PredictArgs {
         frames: Some(PathBuf::from(DEMO_FRAMES)),
         video: None,
@@ -325,15 +325,7 @@ pub fn demo(weights: &Path, out: &Path, gpu: Option<Backend>) -> Result<()> {
         "real footage: {} frames of OpenCV's vtest.avi (10 fps), tracks by a stand-in detector (OpenCV HOG + IoU tracker)",
         std::fs::read_dir(DEMO_FRAMES).map(|d| d.count()).unwrap_or(0)
     );
-    let mut backend = gpu.unwrap_or(Backend::Cpu);
-    let s = match predict(&args, &backend) {
-        Err(e) if backend.is_gpu() => {
-            eprintln!("notice: the GPU failed: {e}\nnotice: running the CPU backend instead");
-            backend = Backend::Cpu;
-            predict(&args, &backend)?
-        }
-        r => r?,
-    };
+    let s = super::commands::with_cpu_fallback(backend, |b| predict(&args, b))?;
     println!(
         "{} frames, {} probabilities (one per tracked pedestrian and frame with a full window) \
          in {:.2} s on {}",

@@ -69,11 +69,6 @@ impl KernelSource {
             self.body
         )
     }
-
-    /// Invocations per workgroup.
-    pub fn invocations(&self) -> u32 {
-        self.workgroup.iter().product()
-    }
 }
 
 /// A kernel whose launches must pass parameters of type `P`.

@@ -357,11 +357,6 @@ impl GpuPlan {
         }
         enc.finish()
     }
-
-    /// How many dispatches one run encodes.
-    pub fn dispatch_count(&self) -> usize {
-        self.dispatches.len()
-    }
 }
 
 impl Plan for GpuPlan {

@@ -102,11 +102,7 @@ impl Model {
     /// # Errors
     /// [`Error::Plan`] for a batch of 0 or over `limits::MAX_BATCH`.
     pub fn graph(&self, batch: usize) -> Result<Graph> {
-        if batch == 0 {
-            return Err(Error::Plan("batch size must be at least 1".into()));
-        }
-        crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the batch size")
-            .map_err(Error::Plan)?;
+        check_batch(batch)?;
         build(&self.config, &self.weights, batch)
     }
 
@@ -120,7 +116,7 @@ impl Model {
     /// outputs of [`Model::slice_graph`] for its nt time slices (streaming
     /// computes each slice once, when its last frame arrives).
     pub fn graph_from_slices(&self, batch: usize) -> Result<Graph> {
-        self.graph(batch)?;
+        check_batch(batch)?;
         build_with(&self.config, &self.weights, batch, true)
     }
 
@@ -129,9 +125,8 @@ impl Model {
     /// W, 3]`, outputs (`Graph::outputs`) `{prefix}{name}.slices [B, d]`.
     /// None when the model has no factorised stream.
     pub fn slice_graph(&self, batch: usize) -> Result<Option<Graph>> {
-        self.graph(batch)?;
+        check_batch(batch)?;
         let mut b = Builder::new(&self.weights, batch);
-        let mut any = false;
         let ensemble = matches!(self.config, Config::Ensemble { .. });
         for (i, m) in self.config.members().iter().enumerate() {
             b.prefix = if ensemble {
@@ -145,12 +140,21 @@ impl Model {
                 if let Stream::Vivit(v) = s {
                     if v.arch == crate::config::Arch::Factorised {
                         streams::slice_of(&mut b, v)?;
-                        any = true;
                     }
                 }
             }
         }
-        Ok(any.then_some(b.g))
+        Ok(self.has_factorised_streams().then_some(b.g))
+    }
+
+    /// Whether any stream (of any member) is a factorised ViViT, whose time
+    /// slices [`Model::slice_graph`] computes apart.
+    pub fn has_factorised_streams(&self) -> bool {
+        self.config.members().iter().any(|m| {
+            m.streams
+                .iter()
+                .any(|s| matches!(s, Stream::Vivit(v) if v.arch == crate::config::Arch::Factorised))
+        })
     }
 
     /// The number of parameters (elements of all tensors).
@@ -176,6 +180,16 @@ impl Model {
     pub fn inputs(&self) -> Vec<(String, Vec<usize>)> {
         self.config.inputs()
     }
+}
+
+/// A batch size between 1 and `limits::MAX_BATCH`.
+fn check_batch(batch: usize) -> Result<()> {
+    if batch == 0 {
+        return Err(Error::Plan("batch size must be at least 1".into()));
+    }
+    crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the batch size")
+        .map(|_| ())
+        .map_err(Error::Plan)
 }
 
 fn activation(g: Gelu) -> Activation {

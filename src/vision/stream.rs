@@ -189,7 +189,7 @@ impl StreamingPredictor {
         let buckets = buckets(batch);
         let mut graphs = BTreeMap::new();
         let mut slice_graphs = BTreeMap::new();
-        let cached = opts.cache_slices && model.slice_graph(1)?.is_some();
+        let cached = opts.cache_slices && model.has_factorised_streams();
         for &b in &buckets {
             if cached {
                 graphs.insert(b, model.graph_from_slices(b)?);
@@ -252,11 +252,6 @@ impl StreamingPredictor {
     /// The inputs kept since `save_inputs`.
     pub fn take_saved(&mut self) -> Option<SavedInputs> {
         self.saved.take()
-    }
-
-    /// Tracks whose window is not yet full, with how many observations they have.
-    pub fn pending(&self) -> impl Iterator<Item = (&str, usize)> {
-        self.tracks.iter().map(|(k, t)| (k.as_str(), t.boxes.len()))
     }
 
     fn crop_plan(&mut self, frame: &Frame, rows: usize) -> Result<&mut CropPlan> {

@@ -58,10 +58,8 @@ impl Tracks {
             let bad = |field: &str, why: String| {
                 Error::data(path, format!("line {}, field `{field}`: {why}", i + 1))
             };
-            let need = match form {
-                Form::Mot => 6,
-                Form::Csv => 6,
-            };
+            // Both forms start with six fields: frame, id and four box numbers.
+            let need = 6;
             if f.len() < need {
                 return Err(bad(
                     "row",

@@ -168,3 +168,24 @@ pub fn vitped(args: &[&str]) -> (bool, String, String) {
         stderr,
     )
 }
+
+/// A path in this test binary's own temporary folder (made on first use).
+pub fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("vitped-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Runs the `vitped` binary, which must fail with every needle in its
+/// stderr; returns the stderr.
+pub fn fails_with(args: &[&str], needles: &[&str]) -> String {
+    let (ok, out, err) = vitped(args);
+    assert!(!ok, "vitped {args:?} should fail; stdout:\n{out}");
+    for n in needles {
+        assert!(
+            err.contains(n),
+            "vitped {args:?}: error should mention `{n}`:\n{err}"
+        );
+    }
+    err
+}
