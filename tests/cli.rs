@@ -6,17 +6,11 @@ use std::path::{Path, PathBuf};
 
 mod common;
 
-use common::{fails_with, tmp, vitped};
+use common::{bbox_model, fails_with, s, tmp, vitped};
 use vitped::tensor::Tensor;
 use vitped::Model;
 
 const BBOX: &str = include_str!("../weights/configs/bbox-only.json");
-
-fn bbox_model() -> PathBuf {
-    let p = tmp("bbox.safetensors");
-    Model::init(BBOX, 1).unwrap().save(&p).unwrap();
-    p
-}
 
 fn inputs_file(name: &str, tensors: &[(&str, Tensor)]) -> PathBuf {
     let p = tmp(name);
@@ -26,10 +20,6 @@ fn inputs_file(name: &str, tensors: &[(&str, Tensor)]) -> PathBuf {
         .collect();
     vitped::io::write(&p, &map, HashMap::new()).unwrap();
     p
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 #[test]

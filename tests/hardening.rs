@@ -7,16 +7,12 @@ use std::path::{Path, PathBuf};
 
 mod common;
 
-use common::{tmp, vitped};
+use common::{bbox_model, s, tmp, vitped};
 use vitped::tensor::Tensor;
 use vitped::Model;
 
 const BBOX: &str = include_str!("../weights/configs/bbox-only.json");
 const EXCERPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/jaad-excerpt");
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// `common::fails_with`, and the process ended with an error line (not a
 /// signal or a panic).
@@ -172,14 +168,6 @@ fn folders_and_splits_that_are_not_jaad_say_what_is_expected() {
         ],
         &["invalid value 'testing'", "train, val, test"],
     );
-}
-
-fn bbox_model() -> PathBuf {
-    let p = tmp("bbox.safetensors");
-    if !p.exists() {
-        Model::init(BBOX, 1).unwrap().save(&p).unwrap();
-    }
-    p
 }
 
 fn inputs_file(name: &str, n: usize, value: f32) -> PathBuf {

@@ -189,3 +189,21 @@ pub fn fails_with(args: &[&str], needles: &[&str]) -> String {
     }
     err
 }
+
+/// A path as the `&str` argument the binary takes.
+pub fn s(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The bbox-only preset with seed-1 random weights, written once per test
+/// binary (atomically, so parallel tests see a whole file or none).
+pub fn bbox_model() -> std::path::PathBuf {
+    let p = tmp("bbox.safetensors");
+    if !p.exists() {
+        vitped::Model::init(include_str!("../../weights/configs/bbox-only.json"), 1)
+            .unwrap()
+            .save(&p)
+            .unwrap();
+    }
+    p
+}
