@@ -25,7 +25,7 @@ fn main() -> vitped::Result<()> {
         Subset::All,
         Split::Test,
     )?;
-    let inputs = stream_inputs(&ws, &model_specs(&model.config)?);
+    let inputs = stream_inputs(&ws, &model_specs(&model.config)?)?;
     for (name, t) in &inputs {
         println!("input `{name}`: {:?}", t.shape);
     }

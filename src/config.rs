@@ -32,6 +32,51 @@ pub enum Feature {
     Pose,
     /// The ego vehicle's action.
     Speed,
+    /// A zebra crossing in the scene (`annotations_traffic/`), 1 value.
+    PedCrossing,
+    /// A pedestrian-crossing sign in the scene, 1 value.
+    PedSign,
+    /// A stop sign in the scene, 1 value.
+    StopSign,
+    /// The traffic light facing the vehicle: red, green (both 0 for none), 2 values.
+    TrafficLight,
+    /// The video's road: street, parking lot, garage (one-hot), 3 values.
+    RoadType,
+    /// The pedestrian's body orientation (`annotations_appearance/`):
+    /// front, back, left, right, 4 values (all 0 where the frame has no entry).
+    Orientation,
+    /// What the pedestrian carries or pushes: phone, umbrella, stroller or
+    /// cart, bicycle or motorcycle, baby, other object, 6 values.
+    Carrying,
+}
+
+impl Feature {
+    /// The feature's name in a config.
+    pub fn name(self) -> &'static str {
+        match self {
+            Feature::Bbox => "bbox",
+            Feature::Center => "center",
+            Feature::Pose => "pose",
+            Feature::Speed => "speed",
+            Feature::PedCrossing => "ped_crossing",
+            Feature::PedSign => "ped_sign",
+            Feature::StopSign => "stop_sign",
+            Feature::TrafficLight => "traffic_light",
+            Feature::RoadType => "road_type",
+            Feature::Orientation => "orientation",
+            Feature::Carrying => "carrying",
+        }
+    }
+
+    /// Whether the feature comes from JAAD's scene (`annotations_traffic/`)
+    /// or appearance (`annotations_appearance/`) annotations, which a
+    /// stream of frames does not give.
+    pub fn is_context(self) -> bool {
+        !matches!(
+            self,
+            Feature::Bbox | Feature::Center | Feature::Pose | Feature::Speed
+        )
+    }
 }
 
 /// How `speed` reaches the model.
@@ -288,6 +333,11 @@ pub fn feature_width(f: Feature, speed: SpeedEncoding) -> usize {
         Feature::Bbox => 4,
         Feature::Center => 2,
         Feature::Pose => 36,
+        Feature::PedCrossing | Feature::PedSign | Feature::StopSign => 1,
+        Feature::TrafficLight => 2,
+        Feature::RoadType => 3,
+        Feature::Orientation => 4,
+        Feature::Carrying => 6,
         Feature::Speed => match speed {
             SpeedEncoding::Code => 1,
             SpeedEncoding::Onehot => 5,

@@ -7,8 +7,8 @@ use std::path::Path;
 use super::SplitArgs;
 use crate::backend::{max_abs_diff, Backend};
 use crate::config::{Config, Feature};
-use crate::data::features::{default_specs, model_specs, stream_inputs};
-use crate::data::sequences::{windows, Split, Subset, OBSERVE};
+use crate::data::features::{default_specs, model_specs, needs_context, stream_inputs};
+use crate::data::sequences::{windows_with, Split, Subset, OBSERVE};
 use crate::error::{Error, Result};
 use crate::metrics::{curves, evaluate};
 use crate::model::Model;
@@ -52,8 +52,8 @@ pub fn dataset(data: &SplitArgs, source: FeatureSource, out: &Path) -> Result<()
         }
         FeatureSource::Default => default_specs(),
     };
-    let ws = windows(&data.jaad, data.subset, data.split)?;
-    let mut t = stream_inputs(&ws, &specs);
+    let ws = windows_with(&data.jaad, data.subset, data.split, needs_context(&specs))?;
+    let mut t = stream_inputs(&ws, &specs)?;
     let n = ws.len();
     t.insert(
         "label".into(),
@@ -144,7 +144,7 @@ pub fn eval(
     if specs.iter().any(|s| s.features.contains(&Feature::Pose)) {
         eprintln!("notice: pose features are zeros (JAAD pose data is not available)");
     }
-    let ws = windows(&data.jaad, subset, data.split)?;
+    let ws = windows_with(&data.jaad, subset, data.split, needs_context(&specs))?;
     if ws.is_empty() {
         return Err(Error::data(
             &data.jaad,
@@ -155,7 +155,7 @@ pub fn eval(
             ),
         ));
     }
-    let inputs = stream_inputs(&ws, &specs);
+    let inputs = stream_inputs(&ws, &specs)?;
     let mut runs = Vec::new();
     for backend in backends {
         let mut session = Session::new(&model, backend, batch.min(ws.len()), &[])?;
@@ -275,11 +275,11 @@ pub fn demo(jaad: &Path, weights: &Path, backend: &mut Backend) -> Result<()> {
     }
     let model = Model::load(weights)?;
     let specs = model_specs(&model.config)?;
-    let ws = windows(jaad, Subset::All, Split::Test)?;
+    let ws = windows_with(jaad, Subset::All, Split::Test, needs_context(&specs))?;
     if ws.is_empty() {
         return Err(Error::data(jaad, "no benchmark windows in the test split"));
     }
-    let inputs = stream_inputs(&ws, &specs);
+    let inputs = stream_inputs(&ws, &specs)?;
     let batch = ws.len().min(256);
     let run = |backend: &Backend| -> Result<(Vec<f32>, f64)> {
         let mut session = Session::new(&model, backend, batch, &[])?;

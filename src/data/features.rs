@@ -29,7 +29,20 @@ impl FeatureSpec {
 
     /// `[windows, steps, F]` for this stream; the windows are equally long
     /// (`OBSERVE` for JAAD's, the model's `frames` when streaming).
-    pub fn stack(&self, ws: &[Window]) -> Tensor {
+    pub fn stack(&self, ws: &[Window]) -> Result<Tensor> {
+        if let Some(f) = self.features.iter().find(|f| f.is_context()) {
+            if let Some(w) = ws.iter().find(|w| !w.has_context()) {
+                return Err(Error::Unsupported(format!(
+                    "stream `{}` reads `{}`, a JAAD scene or appearance feature, but the window of \
+                     pedestrian `{}` (video `{}`) carries no such records \
+                     (read the windows with data::sequences::windows_with(.., true))",
+                    self.stream,
+                    f.name(),
+                    w.pedestrian,
+                    w.video
+                )));
+            }
+        }
         let frames = ws.first().map_or(OBSERVE, |w| w.boxes.len());
         let rows: Vec<Vec<f32>> = ws
             .iter()
@@ -37,7 +50,12 @@ impl FeatureSpec {
             .collect();
         let steps = self.steps(frames);
         let width = rows.first().map_or(0, |r| r.len() / steps.max(1));
-        Tensor::new(vec![ws.len(), steps, width], rows.concat())
+        Ok(Tensor::new(vec![ws.len(), steps, width], rows.concat()))
+    }
+
+    /// Whether this stream reads a scene or appearance feature.
+    pub fn needs_context(&self) -> bool {
+        self.features.iter().any(|f| f.is_context())
     }
 }
 
@@ -90,9 +108,14 @@ pub fn model_specs(config: &Config) -> Result<Vec<FeatureSpec>> {
 }
 
 /// One input tensor per stream, keyed by stream name.
-pub fn stream_inputs(ws: &[Window], specs: &[FeatureSpec]) -> BTreeMap<String, Tensor> {
+pub fn stream_inputs(ws: &[Window], specs: &[FeatureSpec]) -> Result<BTreeMap<String, Tensor>> {
     specs
         .iter()
-        .map(|s| (s.stream.clone(), s.stack(ws)))
+        .map(|s| Ok((s.stream.clone(), s.stack(ws)?)))
         .collect()
+}
+
+/// Whether any of the specs reads a scene or appearance feature.
+pub fn needs_context(specs: &[FeatureSpec]) -> bool {
+    specs.iter().any(FeatureSpec::needs_context)
 }

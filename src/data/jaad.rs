@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use super::context::{read_context, VideoContext};
 use crate::error::{Error, Result};
 
 /// One pedestrian track of an annotation file.
@@ -45,11 +46,13 @@ pub struct Video {
     pub vehicle: Vec<u8>,
     /// Attributes by pedestrian id.
     pub attributes: BTreeMap<String, Pedestrian>,
+    /// Scene and appearance, when read (`read_video_with_context`).
+    pub context: Option<VideoContext>,
 }
 
 use crate::limits::{MAX_COORDINATE, MAX_VIDEO_FRAMES, MAX_XML_DEPTH};
 
-fn read_xml(path: &Path) -> Result<String> {
+pub(crate) fn read_xml(path: &Path) -> Result<String> {
     crate::io::read_text(path)
 }
 
@@ -88,7 +91,7 @@ fn xml_depth(text: &str) -> usize {
     deepest
 }
 
-fn parse<'a>(path: &Path, text: &'a str) -> Result<roxmltree::Document<'a>> {
+pub(crate) fn parse<'a>(path: &Path, text: &'a str) -> Result<roxmltree::Document<'a>> {
     let depth = xml_depth(text);
     if depth > MAX_XML_DEPTH {
         return Err(Error::data(
@@ -123,12 +126,12 @@ pub fn check_folder(jaad: &Path) -> Result<()> {
 }
 
 /// Where in the file a node starts, as "line L" (JAAD files are often one line).
-fn at(doc: &roxmltree::Document, node: roxmltree::Node) -> String {
+pub(crate) fn at(doc: &roxmltree::Document, node: roxmltree::Node) -> String {
     let p = doc.text_pos_at(node.range().start);
     format!("line {}, column {}", p.row, p.col)
 }
 
-fn attr<T: std::str::FromStr>(
+pub(crate) fn attr<T: std::str::FromStr>(
     path: &Path,
     doc: &roxmltree::Document,
     node: roxmltree::Node,
@@ -213,6 +216,16 @@ pub fn split(jaad: &Path, set: &str, split: &str) -> Result<Vec<String>> {
 
 /// Reads one video's three annotation files from a JAAD folder.
 pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
+    read_video_with(jaad, name, false)
+}
+
+/// Reads one video's three annotation files and its scene and appearance
+/// files (`data::context`).
+pub fn read_video_with_context(jaad: &Path, name: &str) -> Result<Video> {
+    read_video_with(jaad, name, true)
+}
+
+fn read_video_with(jaad: &Path, name: &str, context: bool) -> Result<Video> {
     let path: PathBuf = jaad.join("annotations").join(format!("{name}.xml"));
     let text = read_xml(&path)?;
     let doc = parse(&path, &text)?;
@@ -285,6 +298,11 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
 
     let vehicle = read_vehicle(jaad, name, frame_count)?;
     let attributes = read_attributes(jaad, name)?;
+    let context = if context {
+        Some(read_context(jaad, name, frame_count)?)
+    } else {
+        None
+    };
     Ok(Video {
         name: name.to_string(),
         frame_count,
@@ -293,6 +311,7 @@ pub fn read_video(jaad: &Path, name: &str) -> Result<Video> {
         tracks,
         vehicle,
         attributes,
+        context,
     })
 }
 

@@ -3,7 +3,8 @@
 
 use std::path::Path;
 
-use super::jaad::{read_video, split, Video};
+use super::context::{FrameContext, Light, Road, CARRYING_BITS, ORIENTATION_BITS};
+use super::jaad::{read_video, read_video_with_context, split, Video};
 use crate::config::{Feature, SpeedEncoding};
 use crate::error::Result;
 
@@ -72,6 +73,16 @@ pub struct Window {
     pub boxes: Vec<[f32; 4]>,
     /// OBSERVE ego-vehicle action codes.
     pub actions: Vec<u8>,
+    /// OBSERVE scene and appearance records; empty where the video's
+    /// context was not read (then the context features cannot be made).
+    pub context: Vec<FrameContext>,
+}
+
+impl Window {
+    /// Whether the window carries its scene and appearance records.
+    pub fn has_context(&self) -> bool {
+        self.context.len() == self.boxes.len()
+    }
 }
 
 /// A track cut and labelled by step 3, before windowing.
@@ -138,6 +149,9 @@ pub fn video_windows(v: &Video, subset: Subset) -> Vec<Window> {
                     .iter()
                     .map(|&f| v.vehicle.get(f as usize).copied().unwrap_or(0))
                     .collect(),
+                context: v.context.as_ref().map_or_else(Vec::new, |vc| {
+                    frames.iter().map(|&f| vc.at(&c.id, f)).collect()
+                }),
             });
             i += STEP;
         }
@@ -147,17 +161,38 @@ pub fn video_windows(v: &Video, subset: Subset) -> Vec<Window> {
 
 /// The windows of a split (`split_ids/default/{split}.txt`), videos in list order.
 pub fn windows(jaad: &Path, subset: Subset, which: Split) -> Result<Vec<Window>> {
+    windows_with(jaad, subset, which, false)
+}
+
+/// [`windows`], with each window's scene and appearance records when
+/// `context` (they need `annotations_traffic/` and `annotations_appearance/`).
+pub fn windows_with(
+    jaad: &Path,
+    subset: Subset,
+    which: Split,
+    context: bool,
+) -> Result<Vec<Window>> {
     super::jaad::check_folder(jaad)?;
+    if context {
+        super::context::check_folders(jaad)?;
+    }
     let mut out = Vec::new();
     for name in split(jaad, "default", which.name())? {
-        out.extend(video_windows(&read_video(jaad, &name)?, subset));
+        let v = if context {
+            read_video_with_context(jaad, &name)?
+        } else {
+            read_video(jaad, &name)?
+        };
+        out.extend(video_windows(&v, subset));
     }
     Ok(out)
 }
 
 /// One window's features in the order of `features`, `[steps, F]` flattened
 /// (steps: the window's length, less one with `normalize`).
-/// `pose` is all zeros: JAAD's pose data is not available here.
+/// `pose` is all zeros: JAAD's pose data is not available here. The context
+/// features are zeros where `w.context` is empty: check
+/// [`Window::has_context`] first (`FeatureSpec::stack` does).
 pub fn features(
     w: &Window,
     features: &[Feature],
@@ -166,6 +201,8 @@ pub fn features(
 ) -> Vec<f32> {
     let first = usize::from(normalize);
     let center = |b: &[f32; 4]| [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
+    let ctx = |t: usize| w.context.get(t).copied().unwrap_or_default();
+    let one = |b: bool| if b { 1.0 } else { 0.0 };
     let mut out = Vec::new();
     for t in first..w.boxes.len() {
         for f in features {
@@ -182,6 +219,27 @@ pub fn features(
                     }
                 }
                 Feature::Pose => out.extend([0.0; 36]),
+                Feature::PedCrossing => out.push(f32::from(u8::from(ctx(t).scene.ped_crossing))),
+                Feature::PedSign => out.push(f32::from(u8::from(ctx(t).scene.ped_sign))),
+                Feature::StopSign => out.push(f32::from(u8::from(ctx(t).scene.stop_sign))),
+                Feature::TrafficLight => {
+                    let l = ctx(t).scene.light;
+                    out.extend([one(l == Light::Red), one(l == Light::Green)]);
+                }
+                Feature::RoadType => {
+                    let r = ctx(t).road;
+                    out.extend([
+                        one(r == Road::Street),
+                        one(r == Road::ParkingLot),
+                        one(r == Road::Garage),
+                    ]);
+                }
+                Feature::Orientation => {
+                    out.extend(ORIENTATION_BITS.map(|b| one(ctx(t).appearance & (1 << b) != 0)))
+                }
+                Feature::Carrying => {
+                    out.extend(CARRYING_BITS.map(|b| one(ctx(t).appearance & (1 << b) != 0)))
+                }
                 Feature::Speed => match speed {
                     SpeedEncoding::Code => out.push(f32::from(w.actions[t])),
                     SpeedEncoding::Onehot => {

@@ -156,6 +156,15 @@ impl StreamingPredictor {
         for m in members {
             for s in &m.streams {
                 match s {
+                    Stream::NonVisual(n) if n.features.iter().any(|f| f.is_context()) => {
+                        let f = n.features.iter().find(|f| f.is_context()).expect("checked");
+                        return Err(Error::Unsupported(format!(
+                            "stream `{}` reads `{}`, a JAAD scene or appearance annotation that frames \
+                             and tracks do not give: such models run on JAAD windows (`vitped eval`) only",
+                            n.name,
+                            f.name()
+                        )));
+                    }
                     Stream::NonVisual(n) if !specs.iter().any(|o| o.stream == n.name) => specs
                         .push(FeatureSpec {
                             stream: n.name.clone(),
@@ -518,11 +527,14 @@ impl StreamingPredictor {
                     label: 0,
                     boxes: st.boxes.iter().map(|b| b.map(|v| v as f32)).collect(),
                     actions: vec![self.opts.ego_action; self.window],
+                    context: Vec::new(),
                 }
             })
             .collect();
         for s in &self.specs {
-            out.insert(s.stream.clone(), s.stack(&windows));
+            // `new` refuses context features, the one way `stack` fails.
+            let t = s.stack(&windows).expect("no context features in a stream");
+            out.insert(s.stream.clone(), t);
         }
         for (si, (_, kt, d, input)) in self.slice_meta.iter().enumerate() {
             let nt = self.window / kt;

@@ -2,7 +2,9 @@
 
 import json
 
-FEATURE_WIDTH = {"bbox": 4, "center": 2, "pose": 36}
+FEATURE_WIDTH = {"bbox": 4, "center": 2, "pose": 36, "ped_crossing": 1, "ped_sign": 1,
+                 "stop_sign": 1, "traffic_light": 2, "road_type": 3, "orientation": 4,
+                 "carrying": 6}
 
 NONVISUAL_DEFAULTS = {
     "normalize": True, "speed_encoding": "code", "tokenizer": "linear", "cls": False,
