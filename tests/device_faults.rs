@@ -72,7 +72,7 @@ fn a_lost_device_is_an_error() {
 #[test]
 fn demo_falls_back_to_the_cpu_when_the_gpu_fails() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .arg("demo")
+        .args(["demo", "--backend", "gpu"])
         .env("VITPED_GPU_TIMEOUT_S", "0.000001")
         .output()
         .unwrap();
@@ -84,4 +84,28 @@ fn demo_falls_back_to_the_cpu_when_the_gpu_fails() {
         "{err}"
     );
     assert!(stdout.contains("backend: cpu"), "{stdout}");
+}
+
+/// By default a software adapter is passed over for the CPU backend, with a
+/// notice that says so; `--backend gpu` runs it.
+#[test]
+fn default_backend_prefers_the_cpu_over_a_software_adapter() {
+    let run = |extra: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
+            .arg("demo")
+            .args(extra)
+            .env("WGPU_ADAPTER_NAME", "llvmpipe")
+            .env_remove("VITPED_BACKEND")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(out.status.success(), "{err}");
+        (String::from_utf8_lossy(&out.stdout).to_string(), err)
+    };
+    let (stdout, err) = run(&[]);
+    assert!(err.contains("software rasteriser") && err.contains("llvmpipe"), "{err}");
+    assert!(stdout.contains("backend: cpu"), "{stdout}");
+    let (stdout, err) = run(&["--backend", "gpu"]);
+    assert!(!err.contains("software rasteriser"), "{err}");
+    assert!(stdout.contains("llvmpipe"), "{stdout}");
 }

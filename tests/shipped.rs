@@ -9,8 +9,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use common::gpu;
-use vitped::config::Stream;
-use vitped::data::sequences::{features, windows, Split, Subset};
+use vitped::data::features::{model_specs, needs_context};
+use vitped::data::sequences::{features, windows_with, Split, Subset};
 use vitped::{Backend, Model, Session};
 
 const SHIPPED: [&str; 4] = [
@@ -87,18 +87,16 @@ fn fixture_inputs_are_the_engines_jaad_features() {
         } else {
             Subset::All
         };
-        let ws = windows(&jaad, subset, Split::Test).unwrap();
         let model = Model::load(&weights(name)).unwrap();
+        let specs = model_specs(&model.config).unwrap();
+        let ws = windows_with(&jaad, subset, Split::Test, needs_context(&specs)).unwrap();
         let f = fixture(name);
         let index = &f.tensors["index"].data;
-        for s in &model.config.members()[0].streams {
-            let Stream::NonVisual(n) = s else {
-                panic!("{name}: visual stream")
-            };
-            let want = &f.tensors[&format!("input.{}", n.name)];
+        for spec in &specs {
+            let want = &f.tensors[&format!("input.{}", spec.stream)];
             let row = want.len() / index.len();
             for (k, &i) in index.iter().enumerate() {
-                let got = features(&ws[i as usize], &n.features, n.normalize, n.speed_encoding);
+                let got = features(&ws[i as usize], &spec.features, spec.normalize, spec.speed);
                 assert_eq!(got, want.data[k * row..(k + 1) * row], "{name}: window {i}");
             }
         }

@@ -108,6 +108,8 @@ def main():
     ap.add_argument("--cache", default=os.path.join(HERE, ".cache"), help="where the exported sequences go")
     ap.add_argument("--init", help="start from this vitped-1 file (same config), e.g. a jaad_all model for jaad_beh")
     ap.add_argument("--verbose", type=int, default=2, help="Keras fit verbosity (0 quiet, 2 one line per epoch)")
+    ap.add_argument("--class-weights", choices=["balanced", "none"], default="balanced",
+                    help="balanced: the paper's (negatives pos/total, positives neg/total)")
     ap.add_argument("--fixture", help="write Keras's predictions on test samples here (.safetensors)")
     args = ap.parse_args()
 
@@ -134,7 +136,8 @@ def main():
     ]
     t0 = time.time()
     hist = model.fit(x_train, y_train, batch_size=args.batch, epochs=args.epochs,
-                     validation_data=(x_val, y_val), class_weight=class_weights(y_train),
+                     validation_data=(x_val, y_val),
+                     class_weight=class_weights(y_train) if args.class_weights == "balanced" else None,
                      callbacks=callbacks, shuffle=True, verbose=args.verbose)
     epochs_run = len(hist.history["loss"])
     best = int(np.argmin(hist.history["val_loss"]))
@@ -148,7 +151,7 @@ def main():
         "seed": args.seed, "epochs_run": epochs_run, "best_epoch": best + 1,
         "val_loss": round(float(hist.history["val_loss"][best]), 5),
         "val": {k: round(v, 4) for k, v in vm.items()},
-        "dropout": args.dropout, "init": args.init and os.path.basename(args.init), "keras": keras.__version__, "jax": jax.__version__,
+        "dropout": args.dropout, "class_weights": args.class_weights, "init": args.init and os.path.basename(args.init), "keras": keras.__version__, "jax": jax.__version__,
     }
     export(model, complete(json.loads(open(args.config).read())), args.out,
            extra_metadata={"vitped.trained": json.dumps(record)})

@@ -124,12 +124,22 @@ impl DeviceArgs {
     }
 
     /// The GPU unless `--backend cpu`; with no adapter, None and a notice on
-    /// stderr that the CPU backend runs instead.
+    /// stderr that the CPU backend runs instead. With `auto` (the default), a
+    /// software adapter is passed over for the CPU backend, with a notice.
     pub(super) fn gpu_or_notice(&self) -> Option<Backend> {
         if self.backend == BackendArg::Cpu {
             return None;
         }
         match GpuContext::new(&self.request()) {
+            Ok(c) if self.backend == BackendArg::Auto && c.is_software() => {
+                eprintln!(
+                    "notice: the only GPU adapter is {}, a software rasteriser that runs these \
+                     models slower than the CPU backend (`vitped bench`); running the CPU backend \
+                     (`--backend gpu` runs the adapter)",
+                    c.describe()
+                );
+                None
+            }
             Ok(c) => Some(Backend::Gpu(Arc::new(c))),
             Err(e) => {
                 eprintln!("notice: {e}\nnotice: running the CPU backend instead");
@@ -144,6 +154,7 @@ impl DeviceArgs {
             || -> Result<Backend> { Ok(Backend::Gpu(Arc::new(GpuContext::new(&self.request())?))) };
         Ok(match self.backend {
             BackendArg::Cpu => vec![Backend::Cpu],
+            BackendArg::Auto => vec![self.gpu_or_notice().unwrap_or(Backend::Cpu)],
             BackendArg::Both => vec![gpu()?, Backend::Cpu],
             _ => vec![gpu()?],
         })

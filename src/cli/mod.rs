@@ -37,7 +37,10 @@ pub struct Cli {
 /// Where a command runs its model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum BackendArg {
-    /// Any wgpu adapter (the best one found)
+    /// A hardware GPU if there is one, else the CPU backend (a software
+    /// adapter such as lavapipe is slower than the CPU backend; ask for it with `gpu`)
+    Auto,
+    /// Any wgpu adapter (the best one found, software ones included)
     Gpu,
     /// The CPU reference backend (needs no adapter)
     Cpu,
@@ -61,7 +64,7 @@ impl BackendArg {
             BackendArg::Metal => Some(WgpuBackend::Metal),
             BackendArg::Dx12 => Some(WgpuBackend::Dx12),
             BackendArg::Gl => Some(WgpuBackend::Gl),
-            BackendArg::Gpu | BackendArg::Cpu | BackendArg::Both => None,
+            BackendArg::Auto | BackendArg::Gpu | BackendArg::Cpu | BackendArg::Both => None,
         }
     }
 }
@@ -81,7 +84,7 @@ pub enum OutputFormat {
 #[derive(clap::Args, Clone, Debug)]
 pub struct DeviceArgs {
     /// Where to run
-    #[arg(long, env = "VITPED_BACKEND", value_enum, default_value_t = BackendArg::Gpu)]
+    #[arg(long, env = "VITPED_BACKEND", value_enum, default_value_t = BackendArg::Auto)]
     pub backend: BackendArg,
     /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
     #[arg(long, env = "WGPU_ADAPTER_NAME")]
