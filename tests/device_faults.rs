@@ -103,7 +103,10 @@ fn default_backend_prefers_the_cpu_over_a_software_adapter() {
         (String::from_utf8_lossy(&out.stdout).to_string(), err)
     };
     let (stdout, err) = run(&[]);
-    assert!(err.contains("software rasteriser") && err.contains("llvmpipe"), "{err}");
+    assert!(
+        err.contains("software rasteriser") && err.contains("llvmpipe"),
+        "{err}"
+    );
     assert!(stdout.contains("backend: cpu"), "{stdout}");
     let (stdout, err) = run(&["--backend", "gpu"]);
     assert!(!err.contains("software rasteriser"), "{err}");

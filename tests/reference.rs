@@ -198,3 +198,48 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
         }
     }
 }
+
+#[test]
+fn the_fast_exp_and_gelu_match_libm_and_the_reference() {
+    let mut worst_exp = 0f64;
+    let mut worst_gelu = 0f32;
+    for i in 0..=200_000 {
+        let x = -87.0 + 175.0 * i as f32 / 200_000.0;
+        let want = (x as f64).exp();
+        let got = unary::exp_fast(x) as f64;
+        worst_exp = worst_exp.max((got - want).abs() / want);
+        let g = -10.0 + 20.0 * i as f32 / 200_000.0;
+        worst_gelu = worst_gelu.max((unary::gelu_erf_fast(g) - unary::gelu_erf(g)).abs());
+    }
+    assert!(worst_exp <= 3e-7, "exp_fast: relative error {worst_exp:e}");
+    assert!(
+        worst_gelu <= 1e-6,
+        "gelu_erf_fast: {worst_gelu:e} from the reference"
+    );
+    assert_eq!(unary::exp_fast(-200.0), unary::exp_fast(-87.3));
+    assert!(unary::exp_fast(200.0).is_finite());
+    // 0 at 0, and GELU(x) − x/2 = (x/2)·erf(x/√2) is even.
+    assert_eq!(unary::gelu_erf_fast(0.0), 0.0);
+    let (a, b) = (unary::gelu_erf_fast(1.3), unary::gelu_erf_fast(-1.3));
+    assert!(((a - 0.65) - (b + 0.65)).abs() < 1e-6);
+}
+
+#[test]
+fn the_fast_positions_match_the_reference() {
+    let mut rng = vitped::rng::Rng::new(5);
+    for &(groups, tokens, width) in &[(1, 1, 2), (3, 7, 6), (2, 197, 32), (33, 15, 64)] {
+        let x = rng.vec_uniform(groups * tokens * width, 1.0);
+        let table = rng.vec_uniform(tokens * width, 1.0);
+        for t in [None, Some(&table[..])] {
+            let (mut want, mut got) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            add_positions::add_positions(&x, t, &mut want, tokens, width);
+            add_positions::add_positions_fast(&x, t, &mut got, tokens, width);
+            assert_eq!(
+                got,
+                want,
+                "{groups}x{tokens}x{width}, table {}",
+                t.is_some()
+            );
+        }
+    }
+}

@@ -13,11 +13,15 @@ use vitped::data::features::{model_specs, needs_context};
 use vitped::data::sequences::{features, windows_with, Split, Subset};
 use vitped::{Backend, Model, Session};
 
-const SHIPPED: [&str; 4] = [
+const SHIPPED: [&str; 8] = [
     "bbox-only-jaad_all",
     "bbox-only-jaad_beh",
     "nonvisual-jaad_all",
     "nonvisual-jaad_beh",
+    "scene-jaad_all",
+    "context-jaad_beh",
+    "ours7-jaad_all",
+    "ours7-jaad_beh",
 ];
 
 fn root() -> &'static Path {
@@ -154,7 +158,7 @@ fn eval_on_the_excerpt_is_the_same_on_gpu_and_cpu() {
 
 #[test]
 fn demo_runs_the_shipped_model_over_the_excerpt() {
-    let text = vitped_ok(&["demo"]);
+    let text = vitped_ok(&["demo", "--backend", "gpu"]);
     assert!(
         text.contains("windows 242  positives 88"),
         "demo output:\n{text}"

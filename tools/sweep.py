@@ -42,9 +42,11 @@ VARIANTS = [
     # third round, with the context features: the paper's Ours 9 (causal mask,
     # last token) and Ours 8 (FT tokenizer), and no class weights.
     ("d32-l1-causal", {"d_model": 32, "heads": 2, "layers": 1, "mlp_dim": 64,
-                       "causal": True, "pool": "last"}, None, 0.0),
+                       "causal": True, "pool": "last"}, {"kind": "concat_ffn", "hidden": []}, 0.0),
     ("d16-l1-ft", {"d_model": 16, "heads": 2, "layers": 1, "mlp_dim": 32,
-                   "tokenizer": "ft", "pool": "cls"}, None, 0.0),
+                   "tokenizer": "ft", "pool": "cls"}, {"kind": "concat_ffn", "hidden": []}, 0.0),
+    ("d32-l1-speedcode-drop0.1", {"d_model": 32, "heads": 2, "layers": 1, "mlp_dim": 64,
+                                  "speed_encoding": "code"}, None, 0.1),
     ("d32-l1-noweights", {"d_model": 32, "heads": 2, "layers": 1, "mlp_dim": 64}, None, 0.0),
 ]
 
@@ -74,6 +76,7 @@ def main():
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
     rows = []
+    path = os.path.join(args.out, f"sweep-{args.subset}.csv")
     for kind in FEATURES:
         if args.features and kind not in args.features.split(","):
             continue
@@ -83,6 +86,10 @@ def main():
             if args.variants and tag not in args.variants.split(","):
                 continue
             name = f"{kind}-{tag}-{args.subset}"
+            if args.init:
+                name += f"-from-all-lr{args.lr:g}"
+            elif args.lr != 3e-4:
+                name += f"-lr{args.lr:g}"
             cfg_path = os.path.join(args.out, f"{name}.json")
             with open(cfg_path, "w") as f:
                 json.dump(config(kind, over, fusion), f, indent=1)
@@ -104,13 +111,13 @@ def main():
                    "val_loss": rec["val_loss"], **rec["val"]}
             rows.append(row)
             print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
-    path = os.path.join(args.out, f"sweep-{args.subset}.csv")
-    new = not os.path.exists(path)
-    with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        if new:
-            w.writeheader()
-        w.writerows(rows)
+            # One row at a time, so that an interrupted sweep keeps what it ran.
+            new = not os.path.exists(path)
+            with open(path, "a", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(row))
+                if new:
+                    w.writeheader()
+                w.writerow(row)
     print(f"wrote {path}")
 
 

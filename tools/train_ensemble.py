@@ -59,7 +59,8 @@ def assemble(paths):
                 sys.exit(f"{path}: stream `{s['name']}` is visual; JAAD's videos are not here")
             key = json.dumps([s["features"], s["normalize"], s["speed_encoding"]])
             if s["name"] in seen and seen[s["name"]] != key:
-                renames[s["name"]] = f"{s['name']}_{i}"
+                same = [n for n, k in seen.items() if k == key and n.startswith(s["name"] + "_")]
+                renames[s["name"]] = same[0] if same else f"{s['name']}_{i}"
             seen.setdefault(renames.get(s["name"], s["name"]), key)
         for s in cfg["streams"]:
             s["name"] = renames.get(s["name"], s["name"])

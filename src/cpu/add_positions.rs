@@ -28,9 +28,36 @@ pub fn add_positions(x: &[f32], table: Option<&[f32]>, y: &mut [f32], tokens: us
     }
 }
 
+/// The fast path: the sinusoidal table is made once per call (tokens × width
+/// sines, not groups × tokens × width), then added row by row.
+pub fn add_positions_fast(
+    x: &[f32],
+    table: Option<&[f32]>,
+    y: &mut [f32],
+    tokens: usize,
+    width: usize,
+) {
+    let made: Vec<f32>;
+    let table = match table {
+        Some(t) => t,
+        None => {
+            made = (0..tokens * width)
+                .map(|i| sinusoidal(i / width, i % width, width))
+                .collect();
+            &made
+        }
+    };
+    let seq = tokens * width;
+    for (yg, xg) in y.chunks_mut(seq).zip(x.chunks(seq)) {
+        for ((o, &v), &pe) in yg.iter_mut().zip(xg).zip(&table[..seq]) {
+            *o = v + pe;
+        }
+    }
+}
+
 impl CpuOp for AddPositions {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let table = self.table.map(|t| v.get(t));
-        add_positions(v.get(self.x), table, y, self.tokens, self.width);
+        add_positions_fast(v.get(self.x), table, y, self.tokens, self.width);
     }
 }

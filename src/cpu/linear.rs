@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::unary::activate;
+use super::unary::{activate, bias_activate};
 use super::{CpuOp, Values};
 use crate::ops::{Activation, Linear};
 
@@ -104,10 +104,9 @@ pub fn linear_gemm(
     if bias.is_none() && act == Activation::None {
         return;
     }
+    let bias = bias.map(|b| &b[..n]);
     for row in y[..m * n].chunks_mut(n) {
-        for (j, out) in row.iter_mut().enumerate() {
-            *out = activate(act, *out + bias.map_or(0.0, |b| b[j]));
-        }
+        bias_activate(row, bias, act);
     }
 }
 

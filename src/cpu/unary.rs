@@ -32,6 +32,58 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
+/// e^x (saturating above x = 88) without a libm call, so that loops over it vectorise: x = n·ln2 + r,
+/// |r| ≤ ln2/2, e^r by its degree-7 Taylor polynomial (relative error below
+/// 2e-7 over the f32 range; tests/reference.rs holds it to `f32::exp`).
+#[inline(always)]
+pub fn exp_fast(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let x = x.clamp(-87.3, 88.0);
+    let n = (x * std::f32::consts::LOG2_E).round();
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r / 5040.0))))));
+    // 2^n by the exponent bits: n is in [-126, 128] after the clamp.
+    let two_n = f32::from_bits(((n as i32 + 127).clamp(1, 254) as u32) << 23);
+    p * two_n
+}
+
+/// [`gelu_erf`] with [`exp_fast`]: the fast path's GELU.
+#[inline(always)]
+pub fn gelu_erf_fast(x: f32) -> f32 {
+    let z = x * std::f32::consts::FRAC_1_SQRT_2;
+    let a = z.abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * a);
+    let poly = t
+        * (0.254_829_6
+            + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152_1 + t * 1.061_405_4))));
+    let erf_abs = 1.0 - poly * exp_fast(-a * a);
+    0.5 * x * (1.0 + erf_abs.copysign(z))
+}
+
+/// `row[j] = act(row[j] + bias[j])` in place, in loops the compiler
+/// vectorises (one per activation, no call per element).
+pub fn bias_activate(row: &mut [f32], bias: Option<&[f32]>, act: Activation) {
+    match (bias, act) {
+        (None, Activation::None) => {}
+        (Some(b), Activation::None) => row.iter_mut().zip(b).for_each(|(v, b)| *v += b),
+        (Some(b), Activation::GeluErf) => row
+            .iter_mut()
+            .zip(b)
+            .for_each(|(v, b)| *v = gelu_erf_fast(*v + b)),
+        (None, Activation::GeluErf) => row.iter_mut().for_each(|v| *v = gelu_erf_fast(*v)),
+        (b, Activation::GeluTanh) => {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = gelu_tanh(*v + b.map_or(0.0, |b| b[j]));
+            }
+        }
+    }
+}
+
 /// The activation a linear layer fuses.
 pub fn activate(act: Activation, x: f32) -> f32 {
     match act {

@@ -1,0 +1,116 @@
+"""Peer benchmark: each preset as one vitped-1 file (seeded random weights from
+`vitped init`), run by the Keras reference jitted on JAX (XLA, CPU) and by
+`vitped bench --backend cpu` on the same machine, interleaved (JAX, vitped,
+JAX, vitped) so that both see the same load. Prints clips/s per preset and
+batch and the vitped/JAX ratio, as a Markdown table (the README's).
+
+    KERAS_BACKEND=jax tools/.venv/bin/python tools/bench_jax.py [--seconds 3] [--rounds 2]
+
+Inputs are uniform random of each stream's shape: the models' cost does not
+depend on the values. The best of the rounds is kept for each side.
+"""
+
+import argparse
+import glob
+import json
+import os
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("KERAS_BACKEND", "jax")
+
+import jax
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from vitped_keras import build, load  # noqa: E402
+from vitped_keras import config as C  # noqa: E402
+from vitped_keras.load_weights import load_weights  # noqa: E402
+
+# The batches the performance issue asks for; spatiotemporal-224 is too big for 32.
+BATCHES = {"spatiotemporal-224": [1, 4]}
+DEFAULT_BATCHES = [1, 32]
+
+
+def jax_runner(path):
+    """A function of the batch size giving clips/s over `seconds` of jitted calls."""
+    cfg = load(open_config(path))
+    model = build(cfg)
+    load_weights(model, path)
+    tv = [v.value for v in model.trainable_variables]
+    ntv = [v.value for v in model.non_trainable_variables]
+    fn = jax.jit(lambda tv, ntv, x: model.stateless_call(tv, ntv, x, training=False)[0])
+    rng = np.random.default_rng(0)
+
+    def run(batch, seconds):
+        x = {}
+        for m in C.members(cfg):
+            for s in m["streams"]:
+                x[s["name"]] = rng.random((batch, *C.input_shape(s, m["frames"])), np.float32)
+        fn(tv, ntv, x).block_until_ready()  # compile and warm up
+        times = []
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds or len(times) < 3:
+            t = time.perf_counter()
+            fn(tv, ntv, x).block_until_ready()
+            times.append(time.perf_counter() - t)
+        return batch / float(np.median(times))
+
+    return run
+
+
+def open_config(path):
+    from safetensors import safe_open
+    with safe_open(path, "np") as f:
+        return json.dumps(json.loads(f.metadata()["vitped.config"]))
+
+
+def vitped_run(vitped, preset, batch, seconds, per_run_s):
+    runs = max(3, min(200, int(seconds / max(per_run_s, 1e-4))))
+    out = subprocess.run([vitped, "bench", "--preset", preset, "--batch", str(batch), "--backend", "cpu",
+                          "--json", "--runs", str(runs)], check=True, capture_output=True, text=True)
+    row = json.loads(out.stdout)[0]
+    return row["clips_per_s"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--configs", default=os.path.join(HERE, "..", "weights", "configs"))
+    ap.add_argument("--preset", action="append", help="file stem in --configs (repeatable; default all)")
+    ap.add_argument("--seconds", type=float, default=3.0, help="per side, round, preset and batch")
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--vitped", default=os.path.join(HERE, "..", "target", "release", "vitped"))
+    ap.add_argument("--json", help="also write the rows here")
+    args = ap.parse_args()
+    presets = args.preset or sorted(os.path.splitext(os.path.basename(p))[0]
+                                    for p in glob.glob(os.path.join(args.configs, "*.json")))
+    cache = os.path.join(HERE, ".cache", "bench")
+    os.makedirs(cache, exist_ok=True)
+    rows = []
+    print(f"JAX {jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} CPUs", file=sys.stderr)
+    print("| preset | batch | vitped CPU clips/s | JAX/XLA clips/s | vitped / JAX |")
+    print("| --- | --- | --- | --- | --- |")
+    for preset in presets:
+        path = os.path.join(cache, f"{preset}.safetensors")
+        subprocess.run([args.vitped, "init", "--config", os.path.join(args.configs, f"{preset}.json"),
+                        "--seed", "1", "--out", path], check=True, capture_output=True)
+        run = jax_runner(path)
+        for batch in BATCHES.get(preset, DEFAULT_BATCHES):
+            best_jax, best_vitped = 0.0, 0.0
+            for _ in range(args.rounds):
+                j = run(batch, args.seconds)
+                v = vitped_run(args.vitped, preset, batch, args.seconds, batch / max(j, 1e-9))
+                best_jax, best_vitped = max(best_jax, j), max(best_vitped, v)
+            rows.append({"preset": preset, "batch": batch, "vitped_cpu_clips_per_s": best_vitped,
+                         "jax_clips_per_s": best_jax, "ratio": best_vitped / best_jax})
+            print(f"| {preset} | {batch} | {best_vitped:,.1f} | {best_jax:,.1f} | {best_vitped / best_jax:.2f}× |",
+                  flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
