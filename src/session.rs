@@ -7,6 +7,7 @@ use std::time::Instant;
 
 pub use crate::backend::Backend;
 use crate::backend::Plan;
+use crate::cpu::split::SplitPlan;
 use crate::error::{Error, Result};
 use crate::gpu::LinearVariant;
 use crate::model::Model;
@@ -40,7 +41,10 @@ pub struct Session {
     reads: Vec<(String, ValueId)>,
     /// Seconds the device spent in kernels during the last run (GPU with timestamps).
     pub last_kernel_seconds: Option<f64>,
-    /// Wall-clock seconds of the last `predict`, inputs written to outputs read.
+    /// Parts the batch is cut into, each run on its own thread (CPU; 1: whole).
+    parts: usize,
+    /// Wall-clock seconds of the whole last `predict`: the input checks, the
+    /// copies in, the runs and the copies out.
     pub last_wall_seconds: f64,
 }
 
@@ -74,7 +78,28 @@ impl Session {
         taps: &[&str],
         variant: Option<LinearVariant>,
     ) -> Result<Self> {
-        Self::from_graph(&model.graph(batch)?, backend, batch, taps, variant)
+        let graph = model.graph(batch)?;
+        let parts = rayon::current_num_threads().min(batch);
+        if matches!(backend, Backend::Cpu) && parts >= 2 {
+            // Equal parts, the first ones one sample larger where it does not divide.
+            let sizes = (0..parts).map(|i| batch / parts + usize::from(i < batch % parts));
+            let graphs = sizes
+                .map(|b| Ok((model.graph(b)?, b)))
+                .collect::<Result<Vec<_>>>()?;
+            let mut cut = 1;
+            let mut s = Self::assemble(&graph, batch, taps, |ids| {
+                match SplitPlan::new(&graph, graphs, ids)? {
+                    Some(p) => {
+                        cut = p.parts();
+                        Ok(Box::new(p))
+                    }
+                    None => backend.plan(&graph, ids, variant),
+                }
+            })?;
+            s.parts = cut;
+            return Ok(s);
+        }
+        Self::from_graph(&graph, backend, batch, taps, variant)
     }
 
     /// A session over a graph built for `batch` (e.g. [`Model::graph_from_slices`]),
@@ -85,6 +110,16 @@ impl Session {
         batch: usize,
         taps: &[&str],
         variant: Option<LinearVariant>,
+    ) -> Result<Self> {
+        Self::assemble(graph, batch, taps, |ids| backend.plan(graph, ids, variant))
+    }
+
+    /// The session over `graph` with the plan `make` gives for the read ids.
+    fn assemble(
+        graph: &crate::graph::Graph,
+        batch: usize,
+        taps: &[&str],
+        make: impl FnOnce(&[ValueId]) -> Result<Box<dyn Plan>>,
     ) -> Result<Self> {
         let Some(&prob) = graph.outputs.get("probability") else {
             return Err(Error::Plan("the graph has no `probability` output".into()));
@@ -106,13 +141,14 @@ impl Session {
             .iter()
             .map(|(n, id)| (n.clone(), *id, graph.values[*id].shape[1..].to_vec()))
             .collect();
-        let plan = backend.plan(graph, &ids, variant)?;
+        let plan = make(&ids)?;
         Ok(Session {
             plan,
             batch,
             inputs,
             reads,
             last_kernel_seconds: None,
+            parts: 1,
             last_wall_seconds: 0.0,
         })
     }
@@ -120,6 +156,13 @@ impl Session {
     /// Samples per run.
     pub fn batch(&self) -> usize {
         self.batch
+    }
+
+    /// How many parts a run cuts the batch into, one per thread, each planned
+    /// whole (the CPU backend, batches of two or more: `cpu::split`); 1 when
+    /// the batch runs as one plan.
+    pub fn parts(&self) -> usize {
+        self.parts
     }
 
     /// Checks the inputs: every one present, shapes `[N, ...]` with one N, finite values.
@@ -182,10 +225,10 @@ impl Session {
     /// non-finite probability (naming the sample), [`Error::NoSamples`], and
     /// the backend's errors ([`Error::Gpu`] on a device failure).
     pub fn predict(&mut self, inputs: &BTreeMap<String, Tensor>) -> Result<Prediction> {
+        let t0 = Instant::now();
         let n = self.check(inputs)?;
         let mut outs: Vec<Vec<f32>> = vec![Vec::new(); self.reads.len()];
         let mut start = 0;
-        let mut wall = 0.0;
         let mut kernel = None::<f64>;
         while start < n {
             let take = self.batch.min(n - start);
@@ -202,7 +245,6 @@ impl Session {
                 };
                 self.plan.write_input(*id, data)?;
             }
-            let t0 = Instant::now();
             let stats = self.plan.run()?;
             if let Some(k) = stats.kernel_seconds {
                 *kernel.get_or_insert(0.0) += k;
@@ -212,10 +254,9 @@ impl Session {
                 let per = v.len() / self.batch;
                 o.extend_from_slice(&v[..take * per]);
             }
-            wall += t0.elapsed().as_secs_f64();
             start += take;
         }
-        self.last_wall_seconds = wall;
+        self.last_wall_seconds = t0.elapsed().as_secs_f64();
         self.last_kernel_seconds = kernel;
         let mut outs = outs.into_iter();
         let probability = outs.next().unwrap_or_default();

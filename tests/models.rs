@@ -184,6 +184,43 @@ fn gpu_and_cpu_agree_on_every_option() {
     }
 }
 
+/// The CPU session cuts a batch into one part per thread (`cpu::split`):
+/// every option's probabilities and taps equal the batch planned whole.
+#[test]
+fn a_batch_cut_into_parts_equals_the_whole() {
+    assert!(
+        rayon::current_num_threads() >= 2,
+        "the split needs two threads"
+    );
+    for (what, json) in cases() {
+        let m = Model::init(&json, 5).unwrap();
+        for batch in [2, 7] {
+            let inputs = synthetic_inputs(&m, batch, 13);
+            let taps = ["logit"];
+            let mut split = Session::new(&m, &Backend::Cpu, batch, &taps).unwrap();
+            assert_eq!(split.parts(), 2, "{what}, batch {batch}: not cut");
+            let parts = split.predict(&inputs).unwrap();
+            let whole =
+                Session::from_graph(&m.graph(batch).unwrap(), &Backend::Cpu, batch, &taps, None)
+                    .unwrap()
+                    .predict(&inputs)
+                    .unwrap();
+            assert_close(
+                &parts.probability,
+                &whole.probability,
+                1e-6,
+                &format!("{what}, batch {batch}"),
+            );
+            assert_close(
+                &parts.taps["logit"].data,
+                &whole.taps["logit"].data,
+                1e-5,
+                &format!("{what}, batch {batch}: logit"),
+            );
+        }
+    }
+}
+
 #[test]
 fn samples_do_not_mix_in_a_batch() {
     let g = Backend::Gpu(gpu());

@@ -3,6 +3,7 @@
 
 use rayon::prelude::*;
 
+use super::unary::exp_fast;
 use super::{CpuOp, Values};
 use crate::ops::Attention;
 
@@ -48,11 +49,14 @@ pub fn attention(
     });
 }
 
-/// The fast path: per (group, head), scores = q·kᵀ and out = softmax·v as
-/// two GEMMs (the `gemm` crate, reading q, k and v in place at their 3d row
-/// stride), (group, head) pairs in parallel. No allocation per query row;
-/// causal scores above the diagonal are set to −∞ before the softmax.
-/// Tested against [`attention`].
+/// The fast path: per (group, head), S = Q·Kᵀ·scale and O = softmax(S)·V as
+/// two GEMMs (`gemm` crate) reading Q, K and V in place at the 3d row stride,
+/// the softmax in a loop the compiler vectorises. Heads run in parallel when
+/// the op is big enough to pay for rayon's hand-off, one after the other
+/// (with one pair of scratch buffers) below that.
+///
+/// # Panics
+/// When `qkv` or `y` is shorter than the shape says.
 #[allow(clippy::too_many_arguments)]
 pub fn attention_gemm(
     qkv: &[f32],
@@ -66,107 +70,140 @@ pub fn attention_gemm(
     let d = heads * head_dim;
     let n = tokens;
     assert!(qkv.len() >= groups * n * 3 * d && y.len() >= groups * n * d);
-    let scale = 1.0 / (head_dim as f32).sqrt();
-    let outs: Vec<Vec<f32>> = (0..groups * heads)
-        .into_par_iter()
-        .map(|gh| {
-            let (g, h) = (gh / heads, gh % heads);
-            let base = g * n * 3 * d + h * head_dim;
-            let mut scores = vec![0f32; n * n];
-            let mut out = vec![0f32; n * head_dim];
-            // SAFETY: q, k and v are read at offsets base, base + d, base + 2d
-            // with row stride 3d over n rows of head_dim columns, inside the
-            // asserted length; scores and out are this task's own buffers.
-            unsafe {
-                gemm::gemm(
-                    n,
-                    n,
-                    head_dim,
-                    scores.as_mut_ptr(),
-                    1,
-                    n as isize,
-                    false,
-                    qkv.as_ptr().add(base),
-                    1,
-                    (3 * d) as isize,
-                    qkv.as_ptr().add(base + d),
-                    (3 * d) as isize,
-                    1,
-                    0.0,
-                    scale,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
-            for (i, row) in scores.chunks_mut(n).enumerate() {
-                if causal {
-                    row[i + 1..].fill(f32::NEG_INFINITY);
-                }
-                let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-                let mut sum = 0.0;
-                for s in row.iter_mut() {
-                    *s = (*s - max).exp();
-                    sum += *s;
-                }
-                let inv = 1.0 / sum;
-                row.iter_mut().for_each(|s| *s *= inv);
-            }
-            // SAFETY: as above; v at base + 2d, row stride 3d.
-            unsafe {
-                gemm::gemm(
-                    n,
-                    head_dim,
-                    n,
-                    out.as_mut_ptr(),
-                    1,
-                    head_dim as isize,
-                    false,
-                    scores.as_ptr(),
-                    1,
-                    n as isize,
-                    qkv.as_ptr().add(base + 2 * d),
-                    1,
-                    (3 * d) as isize,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
-            out
-        })
-        .collect();
-    for (gh, out) in outs.iter().enumerate() {
+    let head = |gh: usize, scores: &mut [f32], out: &mut [f32]| {
+        one_head(qkv, gh, n, heads, head_dim, causal, scores, out)
+    };
+    let place = |y: &mut [f32], gh: usize, out: &[f32]| {
         let (g, h) = (gh / heads, gh % heads);
         for (t, row) in out.chunks(head_dim).enumerate() {
             let at = (g * n + t) * d + h * head_dim;
             y[at..at + head_dim].copy_from_slice(row);
         }
+    };
+    if groups * heads * n * n * head_dim < PARALLEL_WORK || groups * heads == 1 {
+        let (mut scores, mut out) = (vec![0f32; n * n], vec![0f32; n * head_dim]);
+        for gh in 0..groups * heads {
+            head(gh, &mut scores, &mut out);
+            place(y, gh, &out);
+        }
+        return;
+    }
+    let outs: Vec<Vec<f32>> = (0..groups * heads)
+        .into_par_iter()
+        .map_init(
+            || vec![0f32; n * n],
+            |scores, gh| {
+                let mut out = vec![0f32; n * head_dim];
+                head(gh, scores, &mut out);
+                out
+            },
+        )
+        .collect();
+    for (gh, out) in outs.iter().enumerate() {
+        place(y, gh, out);
     }
 }
 
-/// Below this many score multiply-adds per head the reference loop is faster.
-const GEMM_WORK: usize = 4096;
+/// Below this many score multiply-adds in all, heads run on one thread.
+const PARALLEL_WORK: usize = 1 << 17;
+
+/// One (group, head): `out [n, head_dim]` from the 3d-strided Q, K, V.
+#[allow(clippy::too_many_arguments)]
+fn one_head(
+    qkv: &[f32],
+    gh: usize,
+    n: usize,
+    heads: usize,
+    head_dim: usize,
+    causal: bool,
+    scores: &mut [f32],
+    out: &mut [f32],
+) {
+    let d = heads * head_dim;
+    let (g, h) = (gh / heads, gh % heads);
+    let base = g * n * 3 * d + h * head_dim;
+    let scale = 1.0 / (head_dim as f32).sqrt();
+    // SAFETY (both calls): the caller checked qkv holds groups·n rows of 3d;
+    // Q, K and V of this head start at base, base + d, base + 2d and span n
+    // rows of stride 3d and head_dim columns; scores is n×n, out n×head_dim.
+    unsafe {
+        gemm::gemm(
+            n,
+            n,
+            head_dim,
+            scores.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            qkv.as_ptr().add(base),
+            1,
+            (3 * d) as isize,
+            qkv.as_ptr().add(base + d),
+            (3 * d) as isize,
+            1,
+            0.0,
+            scale,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+    softmax_rows(&mut scores[..n * n], n, causal);
+    unsafe {
+        gemm::gemm(
+            n,
+            head_dim,
+            n,
+            out.as_mut_ptr(),
+            1,
+            head_dim as isize,
+            false,
+            scores.as_ptr(),
+            1,
+            n as isize,
+            qkv.as_ptr().add(base + 2 * d),
+            1,
+            (3 * d) as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+super::wide_fn! {
+    /// Each row of `n` scores → its softmax; causal rows keep keys 0..=i.
+    fn softmax_rows(scores: &mut [f32], n: usize, causal: bool) {
+        for (i, row) in scores.chunks_mut(n).enumerate() {
+            if causal {
+                row[i + 1..].fill(f32::NEG_INFINITY);
+            }
+            // A compare-and-select max vectorises; f32::max (NaN rules) does not.
+            let max = row
+                .iter()
+                .fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+            // Three loops: the exp one vectorises only without the running sum.
+            row.iter_mut().for_each(|s| *s = exp_fast(*s - max));
+            let inv = 1.0 / super::linear::sum(row);
+            row.iter_mut().for_each(|s| *s *= inv);
+        }
+    }
+}
 
 impl CpuOp for Attention {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
-        let qkv = v.get(self.qkv);
-        if self.tokens * self.tokens * self.head_dim >= GEMM_WORK {
-            attention_gemm(
-                qkv,
-                y,
-                self.groups,
-                self.tokens,
-                self.heads,
-                self.head_dim,
-                self.causal,
-            );
-        } else {
-            attention(qkv, y, self.tokens, self.heads, self.head_dim, self.causal);
-        }
+        attention_gemm(
+            v.get(self.qkv),
+            y,
+            self.groups,
+            self.tokens,
+            self.heads,
+            self.head_dim,
+            self.causal,
+        );
     }
 }

@@ -2,21 +2,38 @@
 
 use rayon::prelude::*;
 
+use super::linear::{dot, sum};
 use super::{CpuOp, Values};
 use crate::ops::LayerNorm;
 
 /// `y = (x − mean) / sqrt(var + eps) · gamma + beta` per row of `width`.
 pub fn layernorm(x: &[f32], gamma: &[f32], beta: &[f32], y: &mut [f32], width: usize, eps: f32) {
-    y.par_chunks_mut(width)
-        .zip(x.par_chunks(width))
-        .for_each(|(yr, xr)| {
-            let mean = xr.iter().sum::<f32>() / width as f32;
-            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
-            let inv = 1.0 / (var + eps).sqrt();
-            for i in 0..width {
-                yr[i] = (xr[i] - mean) * inv * gamma[i] + beta[i];
+    // Rayon's hand-off costs more than a small op (tens of microseconds).
+    if y.len() < super::PARALLEL_ELEMENTS {
+        rows(x, gamma, beta, y, width, eps);
+    } else {
+        let per_task = width * (super::PARALLEL_ELEMENTS / 4 / width).max(1);
+        y.par_chunks_mut(per_task)
+            .zip(x.par_chunks(per_task))
+            .for_each(|(yc, xc)| rows(xc, gamma, beta, yc, width, eps));
+    }
+}
+
+super::wide_fn! {
+    /// [`layernorm`] of whole rows, on this thread.
+    fn rows(x: &[f32], gamma: &[f32], beta: &[f32], y: &mut [f32], width: usize, eps: f32) {
+        for (yr, xr) in y.chunks_mut(width).zip(x.chunks(width)) {
+            let mean = sum(xr) / width as f32;
+            for (o, &v) in yr.iter_mut().zip(xr) {
+                *o = v - mean;
             }
-        });
+            let var = dot(yr, yr) / width as f32;
+            let inv = 1.0 / (var + eps).sqrt();
+            for ((o, &g), &b) in yr.iter_mut().zip(gamma).zip(beta) {
+                *o = *o * inv * g + b;
+            }
+        }
+    }
 }
 
 impl CpuOp for LayerNorm {

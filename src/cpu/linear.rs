@@ -6,11 +6,12 @@
 
 use rayon::prelude::*;
 
-use super::unary::{activate, bias_activate};
+use super::unary::{activate, bias_activate_rows};
 use super::{CpuOp, Values};
 use crate::ops::{Activation, Linear};
 
 /// Dot product with eight partial sums, so the compiler can vectorise it.
+#[inline(always)]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let ca = a.chunks_exact(8);
@@ -26,6 +27,20 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
         s += x * y;
     }
     s
+}
+
+/// Sum with eight partial sums, so the compiler can vectorise it.
+#[inline(always)]
+pub fn sum(a: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let c = a.chunks_exact(8);
+    let rest = c.remainder();
+    for x in c {
+        for i in 0..8 {
+            acc[i] += x[i];
+        }
+    }
+    acc.iter().sum::<f32>() + rest.iter().sum::<f32>()
 }
 
 /// `y[m, n] = act(Σ_k x[m, k] · w[n, k] + bias[n])`.
@@ -104,10 +119,7 @@ pub fn linear_gemm(
     if bias.is_none() && act == Activation::None {
         return;
     }
-    let bias = bias.map(|b| &b[..n]);
-    for row in y[..m * n].chunks_mut(n) {
-        bias_activate(row, bias, act);
-    }
+    bias_activate_rows(&mut y[..m * n], n, bias.map(|b| &b[..n]), act);
 }
 
 impl CpuOp for Linear {

@@ -2,6 +2,32 @@
 //! (rows in parallel with rayon), one file per op, and a plan that runs a
 //! graph with them.
 
+/// Defines a function whose body is compiled twice, for baseline x86-64
+/// (SSE2, 4 lanes: what the build targets) and for AVX2 + FMA (8 lanes),
+/// and runs the second where the CPU has those features. For the hot
+/// elementwise loops; the body must be safe code.
+macro_rules! wide_fn {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$m])* $vis fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn body($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    body($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    // SAFETY: the CPU has the features `avx2` is compiled for.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            body($($arg),*)
+        }
+    };
+}
+pub(crate) use wide_fn;
+
 pub mod add;
 pub mod add_positions;
 pub mod attention;
@@ -13,6 +39,7 @@ pub mod linear;
 pub mod lstm_recurrent;
 pub mod mean_pool;
 pub mod patchify;
+pub mod split;
 pub mod unary;
 
 use std::collections::BTreeMap;
@@ -21,6 +48,10 @@ use crate::backend::{Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::*;
+
+/// Elementwise ops over fewer values than this run on one thread: rayon's
+/// hand-off (tens of microseconds) costs more than the work.
+pub(crate) const PARALLEL_ELEMENTS: usize = 1 << 15;
 
 /// What each op implements on the CPU: its output from the values it reads.
 pub trait CpuOp {

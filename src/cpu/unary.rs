@@ -40,16 +40,20 @@ pub fn exp_fast(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
     let x = x.clamp(-87.3, 88.0);
-    let n = (x * std::f32::consts::LOG2_E).round();
+    // Round to nearest by adding 1.5·2^23: the sum's low mantissa bits then
+    // hold n itself (f32::round and `as i32` would stop the loop vectorising).
+    const SHIFT: f32 = 12_582_912.0;
+    let t = x * std::f32::consts::LOG2_E + SHIFT;
+    let n = t - SHIFT;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0
                     + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r / 5040.0))))));
-    // 2^n by the exponent bits: n is in [-126, 128] after the clamp.
-    let two_n = f32::from_bits(((n as i32 + 127).clamp(1, 254) as u32) << 23);
-    p * two_n
+    // 2^n from the exponent bits: n + 127 is in [1, 254] after the clamp.
+    let biased = t.to_bits().wrapping_sub(SHIFT.to_bits()).wrapping_add(127);
+    p * f32::from_bits(biased << 23)
 }
 
 /// [`gelu_erf`] with [`exp_fast`]: the fast path's GELU.
@@ -67,6 +71,7 @@ pub fn gelu_erf_fast(x: f32) -> f32 {
 
 /// `row[j] = act(row[j] + bias[j])` in place, in loops the compiler
 /// vectorises (one per activation, no call per element).
+#[inline(always)]
 pub fn bias_activate(row: &mut [f32], bias: Option<&[f32]>, act: Activation) {
     match (bias, act) {
         (None, Activation::None) => {}
@@ -80,6 +85,15 @@ pub fn bias_activate(row: &mut [f32], bias: Option<&[f32]>, act: Activation) {
             for (j, v) in row.iter_mut().enumerate() {
                 *v = gelu_tanh(*v + b.map_or(0.0, |b| b[j]));
             }
+        }
+    }
+}
+
+super::wide_fn! {
+    /// [`bias_activate`] on every row of `n` values of `y`.
+    pub fn bias_activate_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>, act: Activation) {
+        for row in y.chunks_mut(n) {
+            bias_activate(row, bias, act);
         }
     }
 }

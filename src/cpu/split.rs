@@ -1,0 +1,144 @@
+//! A batch cut into parts, one per thread, each part a whole [`CpuPlan`] of
+//! its own, the parts run side by side. For models whose ops are small this
+//! beats spreading every op across the threads: one hand-off per run instead
+//! of one per op (rayon's costs tens of microseconds, and a batch-32 run of
+//! the bbox-only preset is 25 ops of 20-150 µs).
+
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+
+use super::CpuPlan;
+use crate::backend::{Plan, RunStats};
+use crate::error::{Error, Result};
+use crate::graph::Graph;
+use crate::ops::ValueId;
+
+/// One part: its plan, its samples, and its ids of the whole plan's values.
+struct Part {
+    plan: CpuPlan,
+    samples: usize,
+    /// Whole-graph input id → this part's.
+    inputs: BTreeMap<ValueId, ValueId>,
+    /// Whole-graph read id → this part's.
+    reads: BTreeMap<ValueId, ValueId>,
+}
+
+/// The CPU plan of a batch run as parts (see the module docs).
+pub struct SplitPlan {
+    parts: Vec<Part>,
+    batch: usize,
+    /// Each read value of the whole batch, gathered after a run.
+    gathered: BTreeMap<ValueId, Vec<f32>>,
+}
+
+impl SplitPlan {
+    /// `whole` is the graph of the whole batch (its ids are the plan's), and
+    /// `parts` the graphs of the parts with their sample counts, in batch
+    /// order, built by the same builder. None when a part's inputs or reads
+    /// are not the whole graph's cut by samples (then the whole graph must
+    /// be planned as one).
+    pub fn new(
+        whole: &Graph,
+        parts: Vec<(Graph, usize)>,
+        reads: &[ValueId],
+    ) -> Result<Option<Self>> {
+        let batch: usize = parts.iter().map(|p| p.1).sum();
+        if batch == 0 {
+            return Ok(None);
+        }
+        let name_of: BTreeMap<ValueId, &String> =
+            whole.outputs.iter().map(|(n, &id)| (id, n)).collect();
+        let mut out = Vec::with_capacity(parts.len());
+        for (g, samples) in parts {
+            let cut = |whole_id: ValueId, part_id: ValueId| {
+                whole.values[whole_id].len() / batch * samples == g.values[part_id].len()
+                    && whole.values[whole_id].len().is_multiple_of(batch)
+            };
+            let mut inputs = BTreeMap::new();
+            for (name, id) in &whole.inputs {
+                match g.inputs.iter().find(|(n, _)| n == name) {
+                    Some(&(_, pid)) if cut(*id, pid) => inputs.insert(*id, pid),
+                    _ => return Ok(None),
+                };
+            }
+            let mut part_reads = BTreeMap::new();
+            for id in reads {
+                match name_of.get(id).and_then(|n| g.outputs.get(*n)) {
+                    Some(&pid) if cut(*id, pid) => part_reads.insert(*id, pid),
+                    _ => return Ok(None),
+                };
+            }
+            let ids: Vec<ValueId> = part_reads.values().copied().collect();
+            out.push(Part {
+                plan: CpuPlan::new(&g, &ids)?,
+                samples,
+                inputs,
+                reads: part_reads,
+            });
+        }
+        let gathered = reads
+            .iter()
+            .map(|&id| (id, vec![0.0; whole.values[id].len()]))
+            .collect();
+        Ok(Some(SplitPlan {
+            parts: out,
+            batch,
+            gathered,
+        }))
+    }
+
+    /// How many parts run side by side.
+    pub fn parts(&self) -> usize {
+        self.parts.len()
+    }
+}
+
+impl Plan for SplitPlan {
+    fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
+        if !data.len().is_multiple_of(self.batch) {
+            return Err(Error::input(
+                format!("value {id}"),
+                format!(
+                    "{} values do not split into {} samples",
+                    data.len(),
+                    self.batch
+                ),
+            ));
+        }
+        let per = data.len() / self.batch;
+        let mut at = 0;
+        for p in &mut self.parts {
+            let Some(&pid) = p.inputs.get(&id) else {
+                return Err(Error::Plan(format!("value {id} is not an input")));
+            };
+            p.plan.write_input(pid, &data[at..at + p.samples * per])?;
+            at += p.samples * per;
+        }
+        Ok(())
+    }
+
+    fn run(&mut self) -> Result<RunStats> {
+        self.parts
+            .par_iter_mut()
+            .map(|p| p.plan.run().map(|_| ()))
+            .collect::<Result<Vec<()>>>()?;
+        for (id, buf) in &mut self.gathered {
+            let per = buf.len() / self.batch;
+            let mut at = 0;
+            for p in &self.parts {
+                let v = p.plan.read(p.reads[id])?;
+                buf[at..at + p.samples * per].copy_from_slice(&v[..p.samples * per]);
+                at += p.samples * per;
+            }
+        }
+        Ok(RunStats::default())
+    }
+
+    fn read(&self, id: ValueId) -> Result<&[f32]> {
+        self.gathered
+            .get(&id)
+            .map(Vec::as_slice)
+            .ok_or_else(|| Error::Plan(format!("value {id} was not planned for reading")))
+    }
+}
