@@ -1,5 +1,8 @@
 // im2col for the tubelet embedding: [B, T, H, W, 3] → [B, nt·nh·nw, 3·kt·kh·kw],
-// one invocation per output element; a linear kernel finishes the Conv3d.
+// a linear kernel finishes the Conv3d. One invocation per (token, a, bb) row
+// of a tubelet: it reads kw contiguous pixels (3·kw floats) and writes them
+// as 3 runs of kw, so the index arithmetic (integer div/mod, scalar on
+// llvmpipe) is done once per 3·kw outputs, not per output.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
@@ -7,30 +10,32 @@
 
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG_X;
-    if (i >= p.len) {
+    let r = gid.x + gid.y * nwg.x * WG_X;
+    if (r >= p.rows) {
         return;
     }
-    let cols = 3u * p.kt * p.kh * p.kw;
     let nt = p.frames / p.kt;
     let nh = p.height / p.kh;
     let nw = p.width / p.kw;
-    var col = i % cols;
-    var tok = i / cols;
-    let e = col % p.kw;
-    col /= p.kw;
-    let bb = col % p.kh;
-    col /= p.kh;
-    let a = col % p.kt;
-    let c = col / p.kt;
-    let wp = tok % nw;
-    tok /= nw;
-    let hp = tok % nh;
-    tok /= nh;
-    let tp = tok % nt;
-    let b = tok / nt;
-    let ft = tp * p.kt + a;
-    let fh = hp * p.kh + bb;
-    let fw = wp * p.kw + e;
-    y[i] = x[(((b * p.frames + ft) * p.height + fh) * p.width + fw) * 3u + c];
+    var q = r;
+    let bb = q % p.kh;
+    q /= p.kh;
+    let a = q % p.kt;
+    q /= p.kt;
+    let tok = q;
+    let wp = q % nw;
+    q /= nw;
+    let hp = q % nh;
+    q /= nh;
+    let tp = q % nt;
+    let b = q / nt;
+    let src = (((b * p.frames + tp * p.kt + a) * p.height + hp * p.kh + bb) * p.width + wp * p.kw) * 3u;
+    let plane = p.kt * p.kh * p.kw;
+    let dst = tok * 3u * plane + (a * p.kh + bb) * p.kw;
+    for (var e = 0u; e < p.kw; e = e + 1u) {
+        let s = src + 3u * e;
+        y[dst + e] = x[s];
+        y[dst + plane + e] = x[s + 1u];
+        y[dst + 2u * plane + e] = x[s + 2u];
+    }
 }

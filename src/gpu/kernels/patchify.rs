@@ -4,7 +4,7 @@ use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::Patchify;
 
 crate::wgsl_params! {
-    pub struct PatchifyParams { len: u32, frames: u32, height: u32, width: u32, kt: u32, kh: u32, kw: u32 }
+    pub struct PatchifyParams { rows: u32, frames: u32, height: u32, width: u32, kt: u32, kh: u32, kw: u32 }
 }
 
 static PATCHIFY: Kernel<PatchifyParams> = Kernel::new(
@@ -21,10 +21,11 @@ impl GpuOp for Patchify {
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
-        let len = self.len();
         let [kt, kh, kw] = self.tubelet;
+        // One invocation per (token, frame of the tubelet, row of the tubelet).
+        let rows = self.len() / (3 * kw);
         let params = PatchifyParams {
-            len: word(len),
+            rows: word(rows),
             frames: word(self.frames),
             height: word(self.height),
             width: word(self.width),
@@ -33,7 +34,7 @@ impl GpuOp for Patchify {
             kw: word(kw),
         };
         let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
-        let grid = target.grid_1d(len, PATCHIFY.src.workgroup[0]);
+        let grid = target.grid_1d(rows, PATCHIFY.src.workgroup[0]);
         Ok(vec![Launch::new(&PATCHIFY, params, bindings, grid)])
     }
 }
