@@ -7,7 +7,13 @@
 // attention_scalar.wgsl takes the rest): besides speed, this keeps the loop
 // count per invocation low, which lavapipe caps at 65535 (see gpu::plan).
 
-const MAX_HEAD_VEC4: u32 = 32u; // head_dim ≤ 128
+// HEAD_VEC4 (the size of q and acc) is prepended per kernel: 32 (head_dim
+// ≤ 128) for the generic one, head_dim / 4 exactly for the common widths.
+// DH4, head_dim / 4, is set per pipeline: with constant loop bounds that
+// cover whole arrays the compiler can unroll the channel loops and keep q
+// and acc in registers (indexed by a runtime bound, llvmpipe keeps private
+// arrays in memory).
+override DH4: u32 = 1u;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> qkv: array<vec4<f32>>;
@@ -21,15 +27,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (i >= p.tokens) {
         return;
     }
-    let dh4 = p.head_dim / 4u;
+    let dh4 = DH4;
     let d4 = p.heads * dh4;
     let stride = 3u * d4;
     let base = g * p.tokens * stride;
     let qoff = base + i * stride + h * dh4;
     let koff = base + d4 + h * dh4;
     let voff = base + 2u * d4 + h * dh4;
-    var q: array<vec4<f32>, MAX_HEAD_VEC4>;
-    var acc: array<vec4<f32>, MAX_HEAD_VEC4>;
+    var q: array<vec4<f32>, HEAD_VEC4>;
+    var acc: array<vec4<f32>, HEAD_VEC4>;
     for (var c = 0u; c < dh4; c++) {
         q[c] = qkv[qoff + c] * p.scale;
         acc[c] = vec4<f32>(0.0);

@@ -2,6 +2,8 @@
 // same online softmax as attention.wgsl, with scalar channels.
 
 const MAX_HEAD_DIM: u32 = 128u;
+// head_dim, set per pipeline (constant loop bounds: see attention.wgsl).
+override DH: u32 = 1u;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> qkv: array<f32>;
@@ -15,7 +17,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (i >= p.tokens) {
         return;
     }
-    let dh = p.head_dim;
+    let dh = DH;
     let d = p.heads * dh;
     let stride = 3u * d;
     let base = g * p.tokens * stride;

@@ -120,6 +120,9 @@ fn attention_matches_cpu() {
         (3, 33, 4, 16),
         (1, 197, 3, 32),
         (2, 393, 4, 24),
+        // The widths with kernels of their own (gpu/kernels/attention.rs).
+        (2, 9, 2, 48),
+        (1, 65, 1, 64),
     ] {
         attention_case(groups, tokens, heads, dh, false);
         attention_case(groups, tokens, heads, dh, true);

@@ -7,14 +7,38 @@ crate::wgsl_params! {
     pub struct AttentionParams { tokens: u32, heads: u32, head_dim: u32, causal: u32, scale: f32 }
 }
 
-/// Head channels as vec4: head_dim a multiple of 4.
+/// Head channels as vec4: head_dim a multiple of 4, at most 128.
 static VEC4: Kernel<AttentionParams> = Kernel::new(
     "attention",
-    include_str!("../../../shaders/attention.wgsl"),
+    concat!("const HEAD_VEC4: u32 = 32u;\n", include_str!("../../../shaders/attention.wgsl")),
     "main",
     [64, 1, 1],
     false,
 );
+
+/// The same kernel with q and acc sized to the head exactly, for the
+/// common head widths 16, 32, 48 and 64 (see the shader).
+macro_rules! exact {
+    ($name:ident, $key:literal, $dh4:literal) => {
+        static $name: Kernel<AttentionParams> = Kernel::new(
+            $key,
+            concat!(
+                "const HEAD_VEC4: u32 = ",
+                $dh4,
+                "u;\n",
+                include_str!("../../../shaders/attention.wgsl")
+            ),
+            "main",
+            [64, 1, 1],
+            false,
+        );
+    };
+}
+exact!(VEC4_16, "attention_dh16", 4);
+exact!(VEC4_32, "attention_dh32", 8);
+exact!(VEC4_48, "attention_dh48", 12);
+exact!(VEC4_64, "attention_dh64", 16);
+
 static SCALAR: Kernel<AttentionParams> = Kernel::new(
     "attention_scalar",
     include_str!("../../../shaders/attention_scalar.wgsl"),
@@ -28,7 +52,14 @@ const MAX_HEAD_DIM: usize = 128;
 
 impl GpuOp for Attention {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![&VEC4.src, &SCALAR.src]
+        vec![
+            &VEC4.src,
+            &VEC4_16.src,
+            &VEC4_32.src,
+            &VEC4_48.src,
+            &VEC4_64.src,
+            &SCALAR.src,
+        ]
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
@@ -58,7 +89,14 @@ impl GpuOp for Attention {
             causal: u32::from(self.causal),
             scale: 1.0 / (self.head_dim as f32).sqrt(),
         };
-        let kernel = if vec4 { &VEC4 } else { &SCALAR };
+        let kernel = match (vec4, self.head_dim) {
+            (false, _) => &SCALAR,
+            (true, 16) => &VEC4_16,
+            (true, 32) => &VEC4_32,
+            (true, 48) => &VEC4_48,
+            (true, 64) => &VEC4_64,
+            (true, _) => &VEC4,
+        };
         let wg = kernel.src.workgroup[0] as usize;
         let groups = [
             word(self.tokens.div_ceil(wg)),
@@ -66,6 +104,10 @@ impl GpuOp for Attention {
             word(self.groups),
         ];
         let bindings = vec![Binding::Value(self.qkv), Binding::Value(self.y)];
-        Ok(vec![Launch::new(kernel, params, bindings, groups)])
+        // The head width as a pipeline constant (one pipeline per width).
+        let width = (if vec4 { "DH4" } else { "DH" }, lanes as f64);
+        Ok(vec![
+            Launch::new(kernel, params, bindings, groups).with_constants(&[width])
+        ])
     }
 }
