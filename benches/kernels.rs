@@ -75,6 +75,7 @@ fn linear(m: usize, k: usize, n: usize) -> Graph {
         k,
         n,
         act: Activation::None,
+        residual: None,
     })
     .expect("graph");
     g

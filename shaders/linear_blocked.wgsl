@@ -1,12 +1,14 @@
 // Linear layer, register-blocked: each invocation computes a 4×4 block of
-// y = act(x · wᵀ + bias) straight from storage, with no workgroup memory and
-// no barriers (what software adapters such as lavapipe run fastest).
+// y = act(x · wᵀ + bias) + residual straight from storage, with no
+// workgroup memory and no barriers (what software adapters such as lavapipe
+// run fastest).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(5) var<storage, read> residual: array<f32>;
 
 fn store(row: u32, col: u32, v: f32) {
     if (row < p.m && col < p.n) {
@@ -14,7 +16,11 @@ fn store(row: u32, col: u32, v: f32) {
         if (p.has_bias == 1u) {
             b = bias[col];
         }
-        y[row * p.n + col] = activate(v + b);
+        var r = 0.0;
+        if (p.has_residual == 1u) {
+            r = residual[row * p.n + col];
+        }
+        y[row * p.n + col] = activate(v + b) + r;
     }
 }
 

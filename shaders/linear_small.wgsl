@@ -6,6 +6,7 @@
 @group(0) @binding(2) var<storage, read> w: array<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(5) var<storage, read> residual: array<f32>;
 
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -23,5 +24,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (p.has_bias == 1u) {
         s += bias[col];
     }
-    y[row * p.n + col] = activate(s);
+    var r = 0.0;
+    if (p.has_residual == 1u) {
+        r = residual[row * p.n + col];
+    }
+    y[row * p.n + col] = activate(s) + r;
 }

@@ -1,5 +1,5 @@
 // Linear layer, workgroup-memory tiled: a 16×16 workgroup computes a 64×64
-// block of y = act(x · wᵀ + bias), staging 64×16 slices of x and w in
+// block of y = act(x · wᵀ + bias) + residual, staging 64×16 slices of x and w in
 // workgroup memory. Discrete GPUs run this fastest; software adapters pay
 // too much for its barriers (see gpu::kernels::LinearVariant).
 
@@ -8,6 +8,7 @@
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(5) var<storage, read> residual: array<f32>;
 
 // 64 rows × 4 vec4 (16 floats of K) each.
 var<workgroup> xs: array<vec4<f32>, 256>;
@@ -61,7 +62,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
                 if (p.has_bias == 1u) {
                     bv = bias[c];
                 }
-                y[r * p.n + c] = activate(acc[i][j] + bv);
+                var rv = 0.0;
+                if (p.has_residual == 1u) {
+                    rv = residual[r * p.n + c];
+                }
+                y[r * p.n + c] = activate(acc[i][j] + bv) + rv;
             }
         }
     }

@@ -37,6 +37,7 @@ fn linear_case(m: usize, k: usize, n: usize, act: Activation, variant: LinearVar
         k,
         n,
         act,
+        residual: None,
     })
     .unwrap();
     let (cpu, gpu) = run_both(&g, &[data(&mut rng, m * k)], y, Some(variant));
@@ -81,6 +82,49 @@ fn linear_odd_width_matches_cpu() {
     // K not a multiple of 4 takes the scalar kernel whatever the variant.
     for &(m, k, n) in &[(1, 1, 1), (7, 7, 5), (33, 33, 64), (197, 15, 4)] {
         linear_case(m, k, n, Activation::GeluErf, LinearVariant::Blocked);
+    }
+}
+
+/// `y = act(x·wᵀ + b) + r` fused, on each kernel (K % 4 ≠ 0 takes the
+/// scalar one), against the reference linear plus the sum done here.
+#[test]
+fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
+    for &(m, k, n, variant) in &[
+        (1, 4, 1, LinearVariant::Blocked),
+        (33, 64, 197, LinearVariant::Blocked),
+        (7, 36, 33, LinearVariant::Tiled),
+        (197, 192, 96, LinearVariant::Tiled),
+        (33, 33, 7, LinearVariant::Blocked),
+    ] {
+        let mut rng = Rng::new((m * 7 + n) as u64);
+        let wd = rng.vec_uniform(n * k, 0.3);
+        let bd = data(&mut rng, n);
+        let (xd, rd) = (data(&mut rng, m * k), data(&mut rng, m * n));
+        let mut g = Graph::default();
+        let x = g.input("x", vec![m, k]);
+        let r = g.input("r", vec![m, n]);
+        let w = g.constant("w", vec![n, k], Arc::new(wd.clone()));
+        let b = g.constant("b", vec![n], Arc::new(bd.clone()));
+        let y = g.temp("y", vec![m, n]);
+        g.push(Linear {
+            x,
+            w,
+            bias: Some(b),
+            y,
+            m,
+            k,
+            n,
+            act: Activation::GeluErf,
+            residual: Some(r),
+        })
+        .unwrap();
+        let mut want = vec![0.0; m * n];
+        vitped::cpu::linear::linear(&xd, &wd, Some(&bd), &mut want, k, n, Activation::GeluErf);
+        want.iter_mut().zip(&rd).for_each(|(a, b)| *a += b);
+        let (cpu, gpu) = run_both(&g, &[xd, rd], y, Some(variant));
+        let what = format!("linear+residual {m}x{k}->{n} {variant:?}");
+        assert_close(&cpu, &want, TOL, &format!("cpu {what}"));
+        assert_close(&gpu, &want, TOL, &format!("gpu {what}"));
     }
 }
 
@@ -297,6 +341,7 @@ fn tubelet_embedding_matches_direct_convolution() {
             k: cols,
             n: d,
             act: Activation::None,
+            residual: None,
         })
         .unwrap();
         let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, None);
@@ -502,6 +547,7 @@ fn a_mis_sized_operand_is_refused_when_pushed() {
             k: 4,
             n: 5,
             act: Activation::None,
+            residual: None,
         })
         .unwrap_err()
         .to_string();

@@ -122,10 +122,20 @@ pub fn linear_gemm(
     bias_activate_rows(&mut y[..m * n], n, bias.map(|b| &b[..n]), act);
 }
 
+super::wide_fn! {
+    /// `y += r`.
+    fn add_in_place(y: &mut [f32], r: &[f32]) {
+        y.iter_mut().zip(r).for_each(|(a, b)| *a += b);
+    }
+}
+
 impl CpuOp for Linear {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let bias = self.bias.map(|b| v.get(b));
         let (x, w) = (v.get(self.x), v.get(self.w));
         linear_gemm(x, w, bias, y, self.m, self.k, self.n, self.act);
+        if let Some(r) = self.residual {
+            add_in_place(y, v.get(r));
+        }
     }
 }

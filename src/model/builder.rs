@@ -122,10 +122,50 @@ impl<'w> Builder<'w> {
         name: &str,
         act: Activation,
     ) -> Result<ValueId> {
+        let y = self.temp(&format!("{name}.out"), vec![rows, out]);
+        self.linear_into(x, rows, input, out, name, act, None, y)
+    }
+
+    /// `residual + Lin_{name}(x)` (no activation), one op, into a value
+    /// named `out_name`: the residual sums of an encoder block.
+    pub fn linear_residual(
+        &mut self,
+        x: ValueId,
+        residual: Seq,
+        input: usize,
+        name: &str,
+        out_name: &str,
+    ) -> Result<Seq> {
+        let (rows, out) = (residual.rows(), residual.width);
+        let y = self.temp(out_name, vec![rows, out]);
+        let v = self.linear_into(
+            x,
+            rows,
+            input,
+            out,
+            name,
+            Activation::None,
+            Some(residual.v),
+            y,
+        )?;
+        Ok(Seq { v, ..residual })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn linear_into(
+        &mut self,
+        x: ValueId,
+        rows: usize,
+        input: usize,
+        out: usize,
+        name: &str,
+        act: Activation,
+        residual: Option<ValueId>,
+        y: ValueId,
+    ) -> Result<ValueId> {
         let kind = Param::Uniform { fan_in: input };
         let w = self.param(&format!("{name}.weight"), &[out, input], kind)?;
         let b = self.param(&format!("{name}.bias"), &[out], kind)?;
-        let y = self.temp(&format!("{name}.out"), vec![rows, out]);
         self.g.push(Linear {
             x,
             w,
@@ -135,6 +175,7 @@ impl<'w> Builder<'w> {
             k: input,
             n: out,
             act,
+            residual,
         })
     }
 
@@ -209,6 +250,7 @@ impl<'w> Builder<'w> {
             k: d,
             n: 3 * d,
             act: Activation::None,
+            residual: None,
         })?;
         let att = self.temp(&format!("{p}.attn.heads"), vec![h.rows(), d]);
         self.g.push(Attention {
@@ -220,15 +262,13 @@ impl<'w> Builder<'w> {
             head_dim: d / spec.heads,
             causal: spec.causal,
         })?;
-        let o = self.linear(
+        let x = self.linear_residual(
             att,
-            h.rows(),
-            d,
+            x,
             d,
             &format!("{p}.attn.o"),
-            Activation::None,
+            &format!("{p}.attn_residual"),
         )?;
-        let x = self.add(x, o, &format!("{p}.attn_residual"))?;
         let h = self.layernorm(x, &format!("{p}.norm2"))?;
         let f = self.linear(
             h.v,
@@ -242,6 +282,15 @@ impl<'w> Builder<'w> {
             Mlp::Standard => Activation::None,
             Mlp::GeluBoth => self.act,
         };
+        if act2 == Activation::None {
+            return self.linear_residual(
+                f,
+                x,
+                spec.mlp_dim,
+                &format!("{p}.mlp.fc2"),
+                &format!("{p}.mlp_residual"),
+            );
+        }
         let f = self.linear(f, h.rows(), spec.mlp_dim, d, &format!("{p}.mlp.fc2"), act2)?;
         self.add(x, f, &format!("{p}.mlp_residual"))
     }

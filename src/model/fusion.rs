@@ -62,6 +62,7 @@ pub fn fuse(
                 k: *proj_dim,
                 n: 4 * h,
                 act: Activation::None,
+                residual: None,
             })?;
             let y = b.temp("fusion.lstm.out", vec![b.batch, h]);
             b.g.push(LstmRecurrent {

@@ -123,6 +123,7 @@ fn embed(b: &mut Builder, s: &Vivit, x: ValueId, clips: usize, frames: usize) ->
         k: cols,
         n: d,
         act: Activation::None,
+        residual: None,
     })
 }
 

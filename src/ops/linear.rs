@@ -11,8 +11,9 @@ pub enum Activation {
     GeluTanh,
 }
 
-/// `y [m, n] = act(x [m, k] · w [n, k]ᵀ + bias [n])`: PyTorch's `[out, in]`
-/// weight layout.
+/// `y [m, n] = act(x [m, k] · w [n, k]ᵀ + bias [n]) + residual [m, n]`:
+/// PyTorch's `[out, in]` weight layout; the residual sum of an encoder block
+/// fused in (one pass over y instead of two, one dispatch fewer).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Linear {
     /// Input `[m, k]`.
@@ -31,6 +32,8 @@ pub struct Linear {
     pub n: usize,
     /// Applied after the bias.
     pub act: Activation,
+    /// `[m, n]` added after the activation, if any.
+    pub residual: Option<ValueId>,
 }
 
 impl OpInfo for Linear {
@@ -43,6 +46,7 @@ impl OpInfo for Linear {
             Need::Exactly(self.w, self.n * self.k),
         ];
         v.extend(self.bias.map(|b| Need::Exactly(b, self.n)));
+        v.extend(self.residual.map(|r| Need::Exactly(r, self.m * self.n)));
         v
     }
     fn output(&self) -> (ValueId, usize) {

@@ -10,7 +10,10 @@ crate::wgsl_params! {
 /// Head channels as vec4: head_dim a multiple of 4, at most 128.
 static VEC4: Kernel<AttentionParams> = Kernel::new(
     "attention",
-    concat!("const HEAD_VEC4: u32 = 32u;\n", include_str!("../../../shaders/attention.wgsl")),
+    concat!(
+        "const HEAD_VEC4: u32 = 32u;\n",
+        include_str!("../../../shaders/attention.wgsl")
+    ),
     "main",
     [64, 1, 1],
     false,

@@ -5,7 +5,7 @@ use crate::gpu::kernels::LinearVariant;
 use crate::ops::{Activation, Linear};
 
 crate::wgsl_params! {
-    pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32 }
+    pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32, has_residual: u32 }
 }
 
 /// 4×4 outputs per invocation from storage, no workgroup memory: software adapters.
@@ -62,6 +62,7 @@ impl GpuOp for Linear {
             k: word(self.k),
             n: word(self.n),
             has_bias: u32::from(self.bias.is_some()),
+            has_residual: u32::from(self.residual.is_some()),
         };
         let bias = self.bias.map_or(Binding::Zeros, Binding::Value);
         let bindings = vec![
@@ -69,6 +70,7 @@ impl GpuOp for Linear {
             Binding::Value(self.w),
             bias,
             Binding::Value(self.y),
+            self.residual.map_or(Binding::Zeros, Binding::Value),
         ];
         let groups = [word(self.n.div_ceil(tile)), word(self.m.div_ceil(tile)), 1];
         Ok(vec![Launch::new(kernel, params, bindings, groups)
