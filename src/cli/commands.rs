@@ -28,6 +28,22 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
         Command::Predict { args, device } => super::predict::run(&args, &device),
+        Command::Track {
+            detections,
+            out,
+            max_age,
+            min_hits,
+            iou,
+            min_score,
+        } => {
+            let opts = crate::vision::tracker::TrackerOptions {
+                max_age,
+                min_hits,
+                iou,
+                min_score,
+            };
+            track(&detections, &out, opts)
+        }
         Command::Bench {
             presets,
             configs,
@@ -159,6 +175,47 @@ impl DeviceArgs {
             _ => vec![gpu()?],
         })
     }
+}
+
+fn track(
+    detections: &Path,
+    out: &Path,
+    opts: crate::vision::tracker::TrackerOptions,
+) -> Result<()> {
+    if !(0.0..=1.0).contains(&opts.iou) {
+        return Err(Error::flag("--iou", "must be within 0 and 1"));
+    }
+    if opts.min_hits == 0 {
+        return Err(Error::flag("--min-hits", "must be at least 1"));
+    }
+    crate::io::check_output_path(out)?;
+    let dets = crate::vision::tracks::Tracks::read_detections(detections)?;
+    let last = dets.frames.keys().next_back().copied().unwrap_or(0);
+    let tracks = crate::vision::tracker::track_all(&dets, opts);
+    let mut text = String::new();
+    let (mut rows, mut ids) = (0usize, std::collections::BTreeSet::new());
+    for (frame, boxes) in &tracks.frames {
+        for b in boxes {
+            let [x1, y1, x2, y2] = b.bbox;
+            text.push_str(&format!(
+                "{frame},{},{x1:.2},{y1:.2},{:.2},{:.2},{:.4},-1,-1,-1\n",
+                b.track,
+                x2 - x1,
+                y2 - y1,
+                b.score
+            ));
+            rows += 1;
+            ids.insert(&b.track);
+        }
+    }
+    crate::io::write_atomically(out, text.as_bytes())?;
+    println!(
+        "{} detections in {last} frames -> {} tracks, {rows} boxes: {}",
+        dets.frames.values().map(Vec::len).sum::<usize>(),
+        ids.len(),
+        out.display()
+    );
+    Ok(())
 }
 
 fn info(device: &DeviceArgs) -> Result<()> {

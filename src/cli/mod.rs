@@ -200,7 +200,8 @@ pub enum Command {
     /// The main job: the shipped bbox-only model over real footage (the vtest
     /// excerpt: frames and tracks → a probability per pedestrian and frame,
     /// drawn on overlay frames), then over the JAAD excerpt with the metrics
-    /// (GPU if there is one, else lavapipe, else the CPU backend)
+    /// (a hardware GPU if there is one, else the CPU backend; `--backend gpu`
+    /// takes lavapipe too)
     Demo {
         /// A JAAD folder (default: the excerpt in tests/fixtures/jaad-excerpt)
         #[arg(long)]
@@ -229,6 +230,31 @@ pub enum Command {
         args: predict::PredictArgs,
         #[command(flatten)]
         device: DeviceArgs,
+    },
+    /// Detections in, tracks out: SORT (a constant-velocity Kalman filter per
+    /// track, Hungarian matching on IoU) over MOTChallenge detections
+    /// (`frame,-1,left,top,width,height,score,...`, 1-based frames), written
+    /// as MOTChallenge tracks (`frame,id,left,top,width,height,score,-1,-1,-1`)
+    /// that `vitped predict --tracks` reads
+    Track {
+        /// The detections (MOTChallenge text; the id column is ignored)
+        #[arg(long)]
+        detections: std::path::PathBuf,
+        /// Where the tracks go
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Frames a track may go unmatched before it ends
+        #[arg(long, default_value_t = 3)]
+        max_age: usize,
+        /// Consecutive matches before a track is reported
+        #[arg(long, default_value_t = 3)]
+        min_hits: usize,
+        /// Least IoU between a track's predicted box and its detection
+        #[arg(long, default_value_t = 0.3)]
+        iou: f64,
+        /// Detections scoring below this are ignored
+        #[arg(long, default_value_t = 0.0)]
+        min_score: f64,
     },
     /// Time presets (seeded random weights, synthetic inputs) per backend and
     /// batch: warm-up, then timed runs; median and spread, clips/s, GFLOP/s,

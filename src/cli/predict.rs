@@ -36,8 +36,12 @@ pub struct PredictArgs {
     #[arg(long)]
     pub video: Option<std::path::PathBuf>,
     /// Tracks: MOTChallenge (.txt), CSV `frame,track,x1,y1,x2,y2` with that header, or JAAD annotations (.xml)
-    #[arg(long)]
+    #[arg(long, conflicts_with = "detections")]
     pub tracks: Option<std::path::PathBuf>,
+    /// Detections instead of tracks (MOTChallenge `frame,-1,left,top,width,height,score`):
+    /// tracked first by `vitped track`'s tracker with its defaults
+    #[arg(long)]
+    pub detections: Option<std::path::PathBuf>,
     /// The model
     #[arg(long)]
     pub weights: std::path::PathBuf,
@@ -93,18 +97,24 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
     if !(a.fps.is_finite() && a.fps > 0.0) {
         return Err(Error::flag("--fps", "must be a positive number"));
     }
-    let Some(tracks_path) = &a.tracks else {
-        return Err(Error::Unsupported(
-            "--tracks is needed: vitped has no person detector yet, so the boxes come from a \
-             track file (MOTChallenge, the CSV of docs/FORMAT.md, or JAAD XML)"
-                .into(),
-        ));
-    };
     for p in [&a.save_inputs, &a.video_out].into_iter().flatten() {
         crate::io::check_output_path(p)?;
     }
     let model = Model::load(&a.weights)?;
-    let tracks = Tracks::read(tracks_path)?;
+    let tracks =
+        match (&a.tracks, &a.detections) {
+            (Some(t), _) => Tracks::read(t)?,
+            (None, Some(d)) => crate::vision::tracker::track_all(
+                &Tracks::read_detections(d)?,
+                crate::vision::tracker::TrackerOptions::default(),
+            ),
+            (None, None) => return Err(Error::Unsupported(
+                "--tracks or --detections is needed: vitped has no person detector yet, so the \
+                 boxes come from a track file (MOTChallenge, the CSV of docs/FORMAT.md, or JAAD \
+                 XML) or from MOTChallenge detections that `vitped track`'s tracker links"
+                    .into(),
+            )),
+        };
     let mut source = match (&a.frames, &a.video) {
         (Some(d), None) => FrameSource::folder(d)?,
         (None, Some(v)) => FrameSource::video(v)?,
@@ -310,6 +320,7 @@ pub fn demo(weights: &Path, out: &Path, backend: &mut Backend) -> Result<()> {
         frames: Some(PathBuf::from(DEMO_FRAMES)),
         video: None,
         tracks: Some(PathBuf::from(DEMO_TRACKS)),
+        detections: None,
         weights: weights.to_path_buf(),
         out: out.to_path_buf(),
         stride: 1,

@@ -47,7 +47,36 @@ impl Tracks {
         }
     }
 
+    /// Reads MOTChallenge detections (`frame,-1,left,top,width,height,score,...`):
+    /// the track file's rows with the id column ignored (every row is its own
+    /// detection; ids become `det0`, `det1`, ... per frame).
+    pub fn read_detections(path: &Path) -> Result<Self> {
+        let text = crate::io::read_text(path)?;
+        let mut t = Self::parse_rows(path, &text, Form::Mot)?;
+        for dets in t.frames.values_mut() {
+            for (i, d) in dets.iter_mut().enumerate() {
+                d.track = format!("det{i}");
+            }
+        }
+        Ok(t)
+    }
+
     fn parse(path: &Path, text: &str, form: Form) -> Result<Self> {
+        let t = Self::parse_rows(path, text, form)?;
+        for (k, dets) in &t.frames {
+            for (i, d) in dets.iter().enumerate() {
+                if dets[..i].iter().any(|o| o.track == d.track) {
+                    return Err(Error::data(
+                        path,
+                        format!("frame {k} has track `{}` twice", d.track),
+                    ));
+                }
+            }
+        }
+        Ok(t)
+    }
+
+    fn parse_rows(path: &Path, text: &str, form: Form) -> Result<Self> {
         let mut t = Tracks::default();
         for (i, line) in text.lines().enumerate() {
             let line = line.trim();
@@ -126,17 +155,7 @@ impl Tracks {
                 .push(Detection { track, bbox, score });
         }
         if t.frames.is_empty() {
-            return Err(Error::data(path, "holds no tracks"));
-        }
-        for (k, dets) in &t.frames {
-            for (i, d) in dets.iter().enumerate() {
-                if dets[..i].iter().any(|o| o.track == d.track) {
-                    return Err(Error::data(
-                        path,
-                        format!("frame {k} has track `{}` twice", d.track),
-                    ));
-                }
-            }
+            return Err(Error::data(path, "holds no rows"));
         }
         Ok(t)
     }
