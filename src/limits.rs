@@ -30,6 +30,8 @@ pub const MAX_TEXT_FILE_BYTES: u64 = 256 << 20;
 pub const MAX_XML_DEPTH: usize = 256;
 /// Frames of one annotated video (`<size>`, frame ids; JAAD's longest has 1,200).
 pub const MAX_VIDEO_FRAMES: u64 = 1_000_000;
+/// Detections of one frame given to the tracker (its matching is cubic in them).
+pub const MAX_DETECTIONS_PER_FRAME: usize = 1024;
 /// |coordinate| of a box, pixels.
 pub const MAX_COORDINATE: f32 = 1.0e6;
 

@@ -259,7 +259,7 @@ fn bad_inputs() {
         "quantum",
         &[
             "invalid value 'quantum' for '--backend",
-            "possible values: gpu, cpu, both, vulkan",
+            "possible values: auto, gpu, cpu, both, vulkan",
         ],
     );
 }

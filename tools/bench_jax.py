@@ -8,6 +8,9 @@ batch and the vitped/JAX ratio, as a Markdown table (the README's).
 
 Inputs are uniform random of each stream's shape: the models' cost does not
 depend on the values. The best of the rounds is kept for each side.
+`--before OLD_VITPED` also times an older vitped binary in the same rounds
+(a before/after table), and `--gpu` each binary's GPU backend too (the
+adapter `vitped info` chooses, lavapipe on a machine without a GPU).
 """
 
 import argparse
@@ -67,10 +70,13 @@ def open_config(path):
         return json.dumps(json.loads(f.metadata()["vitped.config"]))
 
 
-def vitped_run(vitped, preset, batch, seconds, per_run_s):
+def vitped_run(vitped, preset, batch, seconds, per_run_s, backend="cpu", configs=None):
     runs = max(3, min(200, int(seconds / max(per_run_s, 1e-4))))
-    out = subprocess.run([vitped, "bench", "--preset", preset, "--batch", str(batch), "--backend", "cpu",
-                          "--json", "--runs", str(runs)], check=True, capture_output=True, text=True)
+    cmd = [vitped, "bench", "--preset", preset, "--batch", str(batch), "--backend", backend,
+           "--json", "--runs", str(runs)]
+    if configs:
+        cmd += ["--configs", configs]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
     row = json.loads(out.stdout)[0]
     return row["clips_per_s"]
 
@@ -83,6 +89,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--vitped", default=os.path.join(HERE, "..", "target", "release", "vitped"))
     ap.add_argument("--json", help="also write the rows here")
+    ap.add_argument("--before", help="an older vitped binary to time in the same rounds")
+    ap.add_argument("--gpu", action="store_true", help="also time --backend gpu of each binary")
     args = ap.parse_args()
     presets = args.preset or sorted(os.path.splitext(os.path.basename(p))[0]
                                     for p in glob.glob(os.path.join(args.configs, "*.json")))
@@ -90,23 +98,36 @@ def main():
     os.makedirs(cache, exist_ok=True)
     rows = []
     print(f"JAX {jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} CPUs", file=sys.stderr)
-    print("| preset | batch | vitped CPU clips/s | JAX/XLA clips/s | vitped / JAX |")
-    print("| --- | --- | --- | --- | --- |")
+    sides = [("vitped CPU", args.vitped, "cpu")]
+    if args.gpu:
+        sides.append(("vitped GPU", args.vitped, "gpu"))
+    if args.before:
+        sides.insert(0, ("before CPU", args.before, "cpu"))
+        if args.gpu:
+            sides.insert(1, ("before GPU", args.before, "gpu"))
+    head = " | ".join(f"{name} clips/s" for name, _, _ in sides)
+    print(f"| preset | batch | JAX/XLA clips/s | {head} | vitped CPU / JAX |")
+    print("| --- | --- | --- |" + " --- |" * len(sides) + " --- |")
     for preset in presets:
         path = os.path.join(cache, f"{preset}.safetensors")
         subprocess.run([args.vitped, "init", "--config", os.path.join(args.configs, f"{preset}.json"),
                         "--seed", "1", "--out", path], check=True, capture_output=True)
         run = jax_runner(path)
         for batch in BATCHES.get(preset, DEFAULT_BATCHES):
-            best_jax, best_vitped = 0.0, 0.0
+            best_jax, best = 0.0, [0.0] * len(sides)
             for _ in range(args.rounds):
                 j = run(batch, args.seconds)
-                v = vitped_run(args.vitped, preset, batch, args.seconds, batch / max(j, 1e-9))
-                best_jax, best_vitped = max(best_jax, j), max(best_vitped, v)
-            rows.append({"preset": preset, "batch": batch, "vitped_cpu_clips_per_s": best_vitped,
-                         "jax_clips_per_s": best_jax, "ratio": best_vitped / best_jax})
-            print(f"| {preset} | {batch} | {best_vitped:,.1f} | {best_jax:,.1f} | {best_vitped / best_jax:.2f}× |",
-                  flush=True)
+                best_jax = max(best_jax, j)
+                for i, (_, binary, backend) in enumerate(sides):
+                    # GPU runs are slow on software adapters: fewer of them.
+                    secs = args.seconds if backend == "cpu" else args.seconds / 2
+                    v = vitped_run(binary, preset, batch, secs, batch / max(j, 1e-9), backend, args.configs)
+                    best[i] = max(best[i], v)
+            cpu = best[[n for n, _, _ in sides].index("vitped CPU")]
+            rows.append({"preset": preset, "batch": batch, "jax_clips_per_s": best_jax,
+                         **{name: v for (name, _, _), v in zip(sides, best)}, "ratio": cpu / best_jax})
+            cells = " | ".join(f"{v:,.1f}" for v in best)
+            print(f"| {preset} | {batch} | {best_jax:,.1f} | {cells} | {cpu / best_jax:.2f}× |", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)

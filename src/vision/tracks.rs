@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::limits::{MAX_COORDINATE, MAX_VIDEO_FRAMES};
+use crate::limits::{MAX_COORDINATE, MAX_DETECTIONS_PER_FRAME, MAX_VIDEO_FRAMES};
 
 /// One tracked box in one frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -53,6 +53,19 @@ impl Tracks {
     pub fn read_detections(path: &Path) -> Result<Self> {
         let text = crate::io::read_text(path)?;
         let mut t = Self::parse_rows(path, &text, Form::Mot)?;
+        if let Some((k, d)) = t
+            .frames
+            .iter()
+            .find(|(_, d)| d.len() > MAX_DETECTIONS_PER_FRAME)
+        {
+            return Err(Error::data(
+                path,
+                format!(
+                    "frame {k} has {} detections, over the limit of {MAX_DETECTIONS_PER_FRAME} (docs/LIMITS.md)",
+                    d.len()
+                ),
+            ));
+        }
         for dets in t.frames.values_mut() {
             for (i, d) in dets.iter_mut().enumerate() {
                 d.track = format!("det{i}");
