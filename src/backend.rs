@@ -24,6 +24,15 @@ pub trait Plan {
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()>;
     /// Runs every op once (on a GPU: one queue submission).
     fn run(&mut self) -> Result<RunStats>;
+    /// Writes every input from `inputs` and runs. A plan that can read the
+    /// caller's memory in place (the CPU's) does so instead of copying it:
+    /// the inputs are then not held twice.
+    fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
+        for (id, data) in inputs {
+            self.write_input(*id, data)?;
+        }
+        self.run()
+    }
     /// A value planned for reading, as of the last run.
     fn read(&self, id: ValueId) -> Result<&[f32]>;
 }

@@ -232,20 +232,35 @@ impl Session {
         let mut kernel = None::<f64>;
         while start < n {
             let take = self.batch.min(n - start);
-            for (name, id, shape) in &self.inputs {
-                let per: usize = shape.iter().product();
-                let src = &inputs[name].data[start * per..(start + take) * per];
-                let mut chunk;
-                let data = if take == self.batch {
-                    src
-                } else {
-                    chunk = vec![0.0; self.batch * per];
-                    chunk[..src.len()].copy_from_slice(src);
-                    &chunk[..]
-                };
-                self.plan.write_input(*id, data)?;
+            // Full batches are handed over in place (the CPU plans read
+            // them without a copy); the last, short one is zero-padded.
+            let padded: Vec<Vec<f32>>;
+            let mut given: Vec<(ValueId, &[f32])> = Vec::with_capacity(self.inputs.len());
+            if take == self.batch {
+                for (name, id, shape) in &self.inputs {
+                    let per: usize = shape.iter().product();
+                    given.push((*id, &inputs[name].data[start * per..(start + take) * per]));
+                }
+            } else {
+                padded = self
+                    .inputs
+                    .iter()
+                    .map(|(name, _, shape)| {
+                        let per: usize = shape.iter().product();
+                        let mut chunk = vec![0.0; self.batch * per];
+                        chunk[..take * per]
+                            .copy_from_slice(&inputs[name].data[start * per..(start + take) * per]);
+                        chunk
+                    })
+                    .collect();
+                given.extend(
+                    self.inputs
+                        .iter()
+                        .zip(&padded)
+                        .map(|((_, id, _), d)| (*id, &d[..])),
+                );
             }
-            let stats = self.plan.run()?;
+            let stats = self.plan.run_with(&given)?;
             if let Some(k) = stats.kernel_seconds {
                 *kernel.get_or_insert(0.0) += k;
             }

@@ -507,3 +507,30 @@ fn tensors_over_the_storage_binding_are_refused_by_name() {
         "{e}"
     );
 }
+
+/// `Plan::run_with` (inputs read in place, what `Session` does on the CPU)
+/// gives what writing the inputs and running gives, and refuses a wrong length.
+#[test]
+fn inputs_read_in_place_equal_inputs_copied() {
+    let (_, json) = &cases()[0];
+    let m = Model::init(json, 2).unwrap();
+    let g = m.graph(3).unwrap();
+    let prob = g.outputs["probability"];
+    let inputs = synthetic_inputs(&m, 3, 4);
+    let given: Vec<(usize, &[f32])> = g
+        .inputs
+        .iter()
+        .map(|(name, id)| (*id, &inputs[name].data[..]))
+        .collect();
+    let mut a = Backend::Cpu.plan(&g, &[prob], None).unwrap();
+    for (id, d) in &given {
+        a.write_input(*id, d).unwrap();
+    }
+    a.run().unwrap();
+    let mut b = Backend::Cpu.plan(&g, &[prob], None).unwrap();
+    b.run_with(&given).unwrap();
+    assert_eq!(a.read(prob).unwrap(), b.read(prob).unwrap());
+    let short: Vec<(usize, &[f32])> = given.iter().map(|(id, d)| (*id, &d[1..])).collect();
+    let e = b.run_with(&short).unwrap_err().to_string();
+    assert!(e.contains("were given"), "{e}");
+}

@@ -73,12 +73,17 @@ crate::for_each_op!(cpu_dispatch);
 /// Read access to a plan's values while one op runs.
 pub struct Values<'a> {
     plan: &'a CpuPlan,
+    /// Inputs read in place from the caller's memory (`Plan::run_with`).
+    borrowed: &'a [(ValueId, &'a [f32])],
 }
 
 impl Values<'_> {
     /// The data of value `id`.
     pub fn get(&self, id: ValueId) -> &[f32] {
-        self.plan.get(id)
+        match self.borrowed.iter().find(|(i, _)| *i == id) {
+            Some((_, d)) => d,
+            None => self.plan.get(id),
+        }
     }
 }
 
@@ -97,11 +102,9 @@ impl CpuPlan {
         let alloc = graph.allocate(reads);
         graph.check_plan_size(&alloc)?;
         let slots = alloc.slot_len.iter().map(|&n| vec![0.0; n]).collect();
-        let inputs = graph
-            .inputs
-            .iter()
-            .map(|(_, id)| (*id, vec![0.0; graph.values[*id].len()]))
-            .collect();
+        // Input buffers are made on the first write_input: runs through
+        // run_with read the caller's memory and need none.
+        let inputs = BTreeMap::new();
         Ok(CpuPlan {
             graph: graph.clone(),
             slot_of: alloc.slot_of,
@@ -121,14 +124,35 @@ impl CpuPlan {
     }
 }
 
+impl CpuPlan {
+    /// Every op once, inputs in `borrowed` read in place, the rest from the plan.
+    fn execute(&mut self, borrowed: &[(ValueId, &[f32])]) {
+        for i in 0..self.graph.ops.len() {
+            let y_id = self.graph.ops[i].output_id();
+            let slot = self.slot_of[y_id].expect("op output must be an intermediate");
+            let len = self.graph.values[y_id].len();
+            // The output slot never holds an input of the same op (see Graph::allocate).
+            let mut out = std::mem::take(&mut self.slots[slot]);
+            let values = Values {
+                plan: self,
+                borrowed,
+            };
+            self.graph.ops[i].run_cpu(&values, &mut out[..len]);
+            self.slots[slot] = out;
+        }
+    }
+}
+
 impl Plan for CpuPlan {
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
         let name = &self.graph.values.get(id).map_or("?", |v| v.name.as_str());
-        let Some(buf) = self.inputs.get_mut(&id) else {
+        if !self.graph.inputs.iter().any(|(_, i)| *i == id) {
             return Err(Error::Plan(format!(
                 "value {id} (`{name}`) is not an input"
             )));
-        };
+        }
+        let len = self.graph.values[id].len();
+        let buf = self.inputs.entry(id).or_insert_with(|| vec![0.0; len]);
         if buf.len() != data.len() {
             return Err(Error::input(
                 *name,
@@ -144,15 +168,35 @@ impl Plan for CpuPlan {
     }
 
     fn run(&mut self) -> Result<RunStats> {
-        for i in 0..self.graph.ops.len() {
-            let y_id = self.graph.ops[i].output_id();
-            let slot = self.slot_of[y_id].expect("op output must be an intermediate");
-            let len = self.graph.values[y_id].len();
-            // The output slot never holds an input of the same op (see Graph::allocate).
-            let mut out = std::mem::take(&mut self.slots[slot]);
-            self.graph.ops[i].run_cpu(&Values { plan: self }, &mut out[..len]);
-            self.slots[slot] = out;
+        // Inputs never written read as zeros, as a fresh plan's always did.
+        for (_, id) in &self.graph.inputs {
+            let len = self.graph.values[*id].len();
+            self.inputs.entry(*id).or_insert_with(|| vec![0.0; len]);
         }
+        self.execute(&[]);
+        Ok(RunStats::default())
+    }
+
+    fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
+        for (id, data) in inputs {
+            let v = self.graph.values.get(*id);
+            let want = v.map(|v| v.len());
+            match v.map(|v| &v.kind) {
+                Some(ValueKind::Input) if want == Some(data.len()) => {}
+                Some(ValueKind::Input) => {
+                    return Err(Error::input(
+                        v.map_or("?", |v| v.name.as_str()),
+                        format!(
+                            "the plan holds {} values, {} were given",
+                            want.unwrap_or(0),
+                            data.len()
+                        ),
+                    ))
+                }
+                _ => return Err(Error::Plan(format!("value {id} is not an input"))),
+            }
+        }
+        self.execute(inputs);
         Ok(RunStats::default())
     }
 

@@ -123,6 +123,52 @@ impl Plan for SplitPlan {
             .par_iter_mut()
             .map(|p| p.plan.run().map(|_| ()))
             .collect::<Result<Vec<()>>>()?;
+        self.gather()
+    }
+
+    fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
+        // Each part reads its samples' rows of the caller's inputs in place.
+        let mut cuts: Vec<Vec<(ValueId, &[f32])>> = vec![Vec::new(); self.parts.len()];
+        for (id, data) in inputs {
+            if !data.len().is_multiple_of(self.batch) {
+                return Err(Error::input(
+                    format!("value {id}"),
+                    format!(
+                        "{} values do not split into {} samples",
+                        data.len(),
+                        self.batch
+                    ),
+                ));
+            }
+            let per = data.len() / self.batch;
+            let mut at = 0;
+            for (p, cut) in self.parts.iter().zip(&mut cuts) {
+                let Some(&pid) = p.inputs.get(id) else {
+                    return Err(Error::Plan(format!("value {id} is not an input")));
+                };
+                cut.push((pid, &data[at..at + p.samples * per]));
+                at += p.samples * per;
+            }
+        }
+        self.parts
+            .par_iter_mut()
+            .zip(cuts.par_iter())
+            .map(|(p, cut)| p.plan.run_with(cut).map(|_| ()))
+            .collect::<Result<Vec<()>>>()?;
+        self.gather()
+    }
+
+    fn read(&self, id: ValueId) -> Result<&[f32]> {
+        self.gathered
+            .get(&id)
+            .map(Vec::as_slice)
+            .ok_or_else(|| Error::Plan(format!("value {id} was not planned for reading")))
+    }
+}
+
+impl SplitPlan {
+    /// Copies each part's share of every read value into the whole batch's.
+    fn gather(&mut self) -> Result<RunStats> {
         for (id, buf) in &mut self.gathered {
             let per = buf.len() / self.batch;
             let mut at = 0;
@@ -133,12 +179,5 @@ impl Plan for SplitPlan {
             }
         }
         Ok(RunStats::default())
-    }
-
-    fn read(&self, id: ValueId) -> Result<&[f32]> {
-        self.gathered
-            .get(&id)
-            .map(Vec::as_slice)
-            .ok_or_else(|| Error::Plan(format!("value {id} was not planned for reading")))
     }
 }
