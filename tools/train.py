@@ -53,6 +53,22 @@ def sequences(vitped, config, jaad, subset, split, cache):
     return t, label
 
 
+def write_fixture(model, x_test, path, weights, subset):
+    """Keras's predictions on FIXTURE_SAMPLES evenly spaced test windows, with
+    their inputs and indices: what tests/shipped.rs holds the engine to."""
+    n = len(next(iter(x_test.values())))
+    idx = np.linspace(0, n - 1, FIXTURE_SAMPLES).round().astype(np.int64)
+    sub = {k: np.ascontiguousarray(v[idx]) for k, v in x_test.items()}
+    p = model.predict(sub, batch_size=256, verbose=0).ravel().astype(np.float32)
+    body = {f"input.{k}": v for k, v in sub.items()}
+    body["probability"] = p
+    body["index"] = idx.astype(np.float32)
+    save_file(body, path, metadata={
+        "weights": os.path.basename(weights), "subset": subset, "split": "test",
+        "keras": keras.__version__, "jax": jax.__version__})
+    print(f"wrote {path} ({FIXTURE_SAMPLES} test samples)")
+
+
 def class_weights(y):
     pos = float(y.sum())
     total = float(len(y))
@@ -160,18 +176,7 @@ def main():
 
     if args.fixture:
         x_test, _ = sequences(args.vitped, args.config, args.jaad, args.subset, "test", args.cache)
-        n = len(next(iter(x_test.values())))
-        idx = np.linspace(0, n - 1, FIXTURE_SAMPLES).round().astype(np.int64)
-        sub = {k: np.ascontiguousarray(v[idx]) for k, v in x_test.items()}
-        p = model.predict(sub, batch_size=256, verbose=0).ravel().astype(np.float32)
-        body = {f"input.{k}": v for k, v in sub.items()}
-        body["probability"] = p
-        body["index"] = idx.astype(np.float32)
-        save_file(body, args.fixture, metadata={
-            "weights": os.path.basename(args.out), "subset": args.subset, "split": "test",
-            "keras": keras.__version__, "jax": jax.__version__})
-        print(f"wrote {args.fixture} ({FIXTURE_SAMPLES} test samples)")
-
+        write_fixture(model, x_test, args.fixture, args.out, args.subset)
 
 if __name__ == "__main__":
     main()

@@ -27,11 +27,10 @@ import jax
 import keras
 import numpy as np
 from safetensors import safe_open
-from safetensors.numpy import save_file
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-from train import FIXTURE_SAMPLES, class_weights, sequences, val_metrics  # noqa: E402
+from train import class_weights, sequences, val_metrics, write_fixture  # noqa: E402
 from vitped_keras import build, complete  # noqa: E402
 from vitped_keras.export import save  # noqa: E402
 from vitped_keras.load_weights import load_weights  # noqa: E402
@@ -158,18 +157,7 @@ def main():
         model = build(cfg)
         load_weights(model, args.out)
         x_test, _ = sequences(args.vitped, cfg_path, args.jaad, args.subset, "test", args.cache)
-        n = len(next(iter(x_test.values())))
-        idx = np.linspace(0, n - 1, FIXTURE_SAMPLES).round().astype(np.int64)
-        sub = {k: np.ascontiguousarray(v[idx]) for k, v in x_test.items()}
-        p = model.predict(sub, batch_size=256, verbose=0).ravel().astype(np.float32)
-        body = {f"input.{k}": v for k, v in sub.items()}
-        body["probability"] = p
-        body["index"] = idx.astype(np.float32)
-        save_file(body, args.fixture, metadata={
-            "weights": os.path.basename(args.out), "subset": args.subset, "split": "test",
-            "keras": keras.__version__, "jax": jax.__version__})
-        print(f"wrote {args.fixture} ({FIXTURE_SAMPLES} test samples)")
-
+        write_fixture(model, x_test, args.fixture, args.out, args.subset)
 
 if __name__ == "__main__":
     main()

@@ -96,24 +96,9 @@ impl SplitPlan {
 
 impl Plan for SplitPlan {
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
-        if !data.len().is_multiple_of(self.batch) {
-            return Err(Error::input(
-                format!("value {id}"),
-                format!(
-                    "{} values do not split into {} samples",
-                    data.len(),
-                    self.batch
-                ),
-            ));
-        }
-        let per = data.len() / self.batch;
-        let mut at = 0;
-        for p in &mut self.parts {
-            let Some(&pid) = p.inputs.get(&id) else {
-                return Err(Error::Plan(format!("value {id} is not an input")));
-            };
-            p.plan.write_input(pid, &data[at..at + p.samples * per])?;
-            at += p.samples * per;
+        let cut = self.cut(id, data)?;
+        for (p, (pid, rows)) in self.parts.iter_mut().zip(cut) {
+            p.plan.write_input(pid, rows)?;
         }
         Ok(())
     }
@@ -130,24 +115,8 @@ impl Plan for SplitPlan {
         // Each part reads its samples' rows of the caller's inputs in place.
         let mut cuts: Vec<Vec<(ValueId, &[f32])>> = vec![Vec::new(); self.parts.len()];
         for (id, data) in inputs {
-            if !data.len().is_multiple_of(self.batch) {
-                return Err(Error::input(
-                    format!("value {id}"),
-                    format!(
-                        "{} values do not split into {} samples",
-                        data.len(),
-                        self.batch
-                    ),
-                ));
-            }
-            let per = data.len() / self.batch;
-            let mut at = 0;
-            for (p, cut) in self.parts.iter().zip(&mut cuts) {
-                let Some(&pid) = p.inputs.get(id) else {
-                    return Err(Error::Plan(format!("value {id} is not an input")));
-                };
-                cut.push((pid, &data[at..at + p.samples * per]));
-                at += p.samples * per;
+            for (cut, part) in cuts.iter_mut().zip(self.cut(*id, data)?) {
+                cut.push(part);
             }
         }
         self.parts
@@ -167,6 +136,31 @@ impl Plan for SplitPlan {
 }
 
 impl SplitPlan {
+    /// Input `id`'s rows of each part, with the part's id of that input.
+    fn cut<'d>(&self, id: ValueId, data: &'d [f32]) -> Result<Vec<(ValueId, &'d [f32])>> {
+        if !data.len().is_multiple_of(self.batch) {
+            return Err(Error::input(
+                format!("value {id}"),
+                format!(
+                    "{} values do not split into {} samples",
+                    data.len(),
+                    self.batch
+                ),
+            ));
+        }
+        let per = data.len() / self.batch;
+        let mut at = 0;
+        let mut out = Vec::with_capacity(self.parts.len());
+        for p in &self.parts {
+            let Some(&pid) = p.inputs.get(&id) else {
+                return Err(Error::Plan(format!("value {id} is not an input")));
+            };
+            out.push((pid, &data[at..at + p.samples * per]));
+            at += p.samples * per;
+        }
+        Ok(out)
+    }
+
     /// Copies each part's share of every read value into the whole batch's.
     fn gather(&mut self) -> Result<RunStats> {
         for (id, buf) in &mut self.gathered {
