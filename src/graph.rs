@@ -100,6 +100,8 @@ impl Graph {
     /// has the length the op needs; returns the op's output.
     pub fn push(&mut self, op: impl Into<Op>) -> Result<ValueId> {
         let op = op.into();
+        op.check()
+            .map_err(|why| Error::Plan(format!("op `{}`: {why}", op.name())))?;
         let (y, out_len) = op.output();
         let check = |id: ValueId, ok: &dyn Fn(usize) -> bool, need: usize, role: &str| {
             let Some(v) = self.values.get(id) else {

@@ -553,3 +553,113 @@ fn a_mis_sized_operand_is_refused_when_pushed() {
         .to_string();
     assert!(e.contains("`y` [3, 6] (18 elements) but needs 15"), "{e}");
 }
+
+/// A conv2d graph over `[batch, h, w, cin]` with seeded weights; (graph, x, y).
+#[allow(clippy::too_many_arguments)]
+fn conv_graph(
+    batch: usize,
+    h: usize,
+    w: usize,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    pad: [usize; 4],
+    groups: usize,
+    act: vitped::ops::ConvActivation,
+) -> (Graph, Vec<f32>, usize) {
+    let mut rng = Rng::new((h * 100 + cin * 10 + cout + k) as u64);
+    let op0 = vitped::ops::Conv2d {
+        x: 0,
+        w: 0,
+        bias: None,
+        y: 0,
+        batch,
+        height: h,
+        width: w,
+        cin,
+        cout,
+        kernel: [k, k],
+        stride: [stride, stride],
+        pad,
+        groups,
+        act,
+    };
+    let [oh, ow] = op0.out_size();
+    let mut g = Graph::default();
+    let x = g.input("x", vec![batch, h, w, cin]);
+    let wv = g.constant(
+        "w",
+        vec![cout, k, k, cin / groups],
+        Arc::new(rng.vec_uniform(cout * k * k * cin / groups, 0.5)),
+    );
+    let bv = g.constant("b", vec![cout], Arc::new(data(&mut rng, cout)));
+    let y = g.temp("y", vec![batch, oh, ow, cout]);
+    g.push(vitped::ops::Conv2d {
+        x,
+        w: wv,
+        bias: Some(bv),
+        y,
+        ..op0
+    })
+    .unwrap();
+    (g, data(&mut rng, batch * h * w * cin), y)
+}
+
+/// Conv2d on the GPU against the CPU reference: kernel 1 and 3, stride 1 and
+/// 2, symmetric and TF-"SAME"-style uneven padding, groups (depthwise
+/// included), every fused activation, at sizes that fit no workgroup.
+#[test]
+fn conv2d_matches_cpu() {
+    use vitped::ops::ConvActivation as A;
+    for &(b, h, w, cin, cout, k, s, pad, groups, act) in &[
+        (1, 7, 5, 3, 4, 3, 1, [1, 1, 1, 1], 1, A::None),
+        (2, 9, 9, 8, 8, 3, 2, [1, 1, 1, 1], 8, A::LeakyRelu(0.1)),
+        (1, 13, 11, 6, 10, 1, 1, [0, 0, 0, 0], 2, A::Relu),
+        (1, 16, 16, 5, 7, 3, 2, [0, 0, 1, 1], 1, A::Silu),
+        (3, 1, 1, 4, 33, 1, 1, [0, 0, 0, 0], 1, A::None),
+        (1, 33, 20, 16, 16, 3, 1, [1, 1, 1, 1], 16, A::LeakyRelu(0.2)),
+    ] {
+        let (g, x, y) = conv_graph(b, h, w, cin, cout, k, s, pad, groups, act);
+        let (cpu, gpu) = run_both(&g, &[x], y, None);
+        assert_close(
+            &gpu,
+            &cpu,
+            TOL,
+            &format!("conv2d {h}x{w}x{cin}->{cout} k{k} s{s} {pad:?} g{groups} {act:?}"),
+        );
+    }
+}
+
+#[test]
+fn conv2d_refuses_bad_geometry_by_name() {
+    use vitped::ops::ConvActivation as A;
+    let push = |cin, cout, k, s, pad, groups| {
+        let mut g = Graph::default();
+        let x = g.input("x", vec![1, 4, 4, cin]);
+        let w = g.temp("w", vec![1]);
+        let y = g.temp("y", vec![1]);
+        g.push(vitped::ops::Conv2d {
+            x,
+            w,
+            bias: None,
+            y,
+            batch: 1,
+            height: 4,
+            width: 4,
+            cin,
+            cout,
+            kernel: [k, k],
+            stride: [s, s],
+            pad,
+            groups,
+            act: A::None,
+        })
+        .unwrap_err()
+        .to_string()
+    };
+    assert!(push(6, 4, 3, 1, [0; 4], 4).contains("groups 4 must divide"));
+    assert!(push(4, 4, 3, 0, [0; 4], 1).contains("stride"));
+    assert!(push(4, 4, 3, 1, [3, 0, 0, 0], 1).contains("padding"));
+    assert!(push(4, 4, 5, 1, [0; 4], 1).contains("smaller than the kernel"));
+}

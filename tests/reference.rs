@@ -243,3 +243,53 @@ fn the_fast_positions_match_the_reference() {
         }
     }
 }
+
+#[test]
+fn conv2d_by_hand() {
+    use std::sync::Arc;
+    use vitped::backend::Backend;
+    use vitped::graph::Graph;
+    use vitped::ops::{Conv2d, ConvActivation};
+    // One 3x3 single-channel image, a 2x2 kernel of ones with stride 1, one
+    // zero row and column of padding on top and left: each output is the sum
+    // of the 2x2 window ending at it.
+    let mut g = Graph::default();
+    let x = g.input("x", vec![1, 3, 3, 1]);
+    let w = g.constant("w", vec![1, 2, 2, 1], Arc::new(vec![1.0; 4]));
+    let b = g.constant("b", vec![1], Arc::new(vec![0.5]));
+    let y = g.temp("y", vec![1, 3, 3, 1]);
+    g.push(Conv2d {
+        x,
+        w,
+        bias: Some(b),
+        y,
+        batch: 1,
+        height: 3,
+        width: 3,
+        cin: 1,
+        cout: 1,
+        kernel: [2, 2],
+        stride: [1, 1],
+        pad: [1, 1, 0, 0],
+        groups: 1,
+        act: ConvActivation::LeakyRelu(0.5),
+    })
+    .unwrap();
+    let mut plan = Backend::Cpu.plan(&g, &[y], None).unwrap();
+    plan.write_input(x, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, -40.0])
+        .unwrap();
+    plan.run().unwrap();
+    // Windows: [1], [1,2], [2,3] / [1,4], [1,2,4,5], [2,3,5,6] / [4,7], [4,5,7,8], [5,6,8,-40].
+    let want = [
+        1.5,
+        3.5,
+        5.5,
+        5.5,
+        12.5,
+        16.5,
+        11.5,
+        24.5,
+        0.5 * (-21.0 + 0.5),
+    ];
+    assert_eq!(plan.read(y).unwrap(), &want);
+}

@@ -32,6 +32,7 @@ pub mod add;
 pub mod add_positions;
 pub mod attention;
 pub mod concat;
+pub mod conv2d;
 pub mod crop_resize;
 pub mod feature_tokens;
 pub mod layer_norm;

@@ -7,6 +7,7 @@ mod add;
 mod add_positions;
 mod attention;
 mod concat;
+mod conv2d;
 mod crop_resize;
 mod feature_tokens;
 mod layer_norm;
@@ -20,6 +21,7 @@ pub use add::Add;
 pub use add_positions::AddPositions;
 pub use attention::Attention;
 pub use concat::{Concat, CopyPart};
+pub use conv2d::{Conv2d, ConvActivation};
 pub use crop_resize::{CropResize, CropRow, CROP_ROW};
 pub use feature_tokens::FeatureTokens;
 pub use layer_norm::LayerNorm;
@@ -61,6 +63,10 @@ pub trait OpInfo {
     fn output(&self) -> (ValueId, usize);
     /// Floating-point operations (a multiply-add counts 2).
     fn flops(&self) -> u64;
+    /// What is wrong with the op's own parameters (beyond operand sizes), if anything.
+    fn check(&self) -> std::result::Result<(), String> {
+        Ok(())
+    }
     /// Bytes read and written, assuming each operand is touched once.
     fn bytes(&self) -> u64 {
         let read: usize = self
@@ -92,6 +98,7 @@ macro_rules! for_each_op {
             Concat(Concat),
             LstmRecurrent(LstmRecurrent),
             CropResize(CropResize),
+            Conv2d(Conv2d),
         }
     };
 }
@@ -122,6 +129,9 @@ macro_rules! define_op_enum {
             }
             fn flops(&self) -> u64 {
                 match self { $(Op::$variant(o) => o.flops()),* }
+            }
+            fn check(&self) -> std::result::Result<(), String> {
+                match self { $(Op::$variant(o) => o.check()),* }
             }
             fn bytes(&self) -> u64 {
                 match self { $(Op::$variant(o) => o.bytes()),* }

@@ -5,6 +5,7 @@ mod add;
 mod add_positions;
 mod attention;
 mod concat;
+mod conv2d;
 mod crop_resize;
 mod feature_tokens;
 mod layer_norm;

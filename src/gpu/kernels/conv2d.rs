@@ -1,0 +1,74 @@
+use super::GpuOp;
+use crate::error::Result;
+use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
+use crate::ops::{Conv2d, ConvActivation};
+
+crate::wgsl_params! {
+    pub struct Conv2dParams {
+        len: u32, height: u32, width: u32, cin: u32, cout: u32, oh: u32, ow: u32,
+        kh: u32, kw: u32, sh: u32, sw: u32, pad_top: u32, pad_left: u32, groups: u32,
+        has_bias: u32, slope: f32
+    }
+}
+
+/// One invocation per output value (direct convolution).
+static CONV2D: Kernel<Conv2dParams> = Kernel::new(
+    "conv2d",
+    include_str!("../../../shaders/conv2d.wgsl"),
+    "main",
+    [64, 1, 1],
+    false,
+);
+
+impl GpuOp for Conv2d {
+    fn kernels() -> Vec<&'static KernelSource> {
+        vec![&CONV2D.src]
+    }
+
+    fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
+        let [oh, ow] = self.out_size();
+        let [kh, kw] = self.kernel;
+        let [sh, sw] = self.stride;
+        // Loop trips per invocation: every (ky, kx) row of cin/groups products.
+        target.check_loop_budget(
+            "conv2d",
+            kh * kw * (self.group_cin() + 1),
+            "fewer input channels per group",
+        )?;
+        let len = self.batch * oh * ow * self.cout;
+        let (code, slope) = match self.act {
+            ConvActivation::None => (0.0, 0.0),
+            ConvActivation::Relu => (1.0, 0.0),
+            ConvActivation::LeakyRelu(s) => (2.0, s),
+            ConvActivation::Silu => (3.0, 0.0),
+        };
+        let params = Conv2dParams {
+            len: word(len),
+            height: word(self.height),
+            width: word(self.width),
+            cin: word(self.cin),
+            cout: word(self.cout),
+            oh: word(oh),
+            ow: word(ow),
+            kh: word(kh),
+            kw: word(kw),
+            sh: word(sh),
+            sw: word(sw),
+            pad_top: word(self.pad[0]),
+            pad_left: word(self.pad[1]),
+            groups: word(self.groups),
+            has_bias: u32::from(self.bias.is_some()),
+            slope,
+        };
+        let bindings = vec![
+            Binding::Value(self.x),
+            Binding::Value(self.w),
+            self.bias.map_or(Binding::Zeros, Binding::Value),
+            Binding::Value(self.y),
+        ];
+        let grid = target.grid_1d(len, CONV2D.src.workgroup[0]);
+        Ok(vec![
+            Launch::new(&CONV2D, params, bindings, grid).with_constants(&[("CONV_ACT", code)])
+        ])
+    }
+}
