@@ -663,3 +663,65 @@ fn conv2d_refuses_bad_geometry_by_name() {
     assert!(push(4, 4, 3, 1, [3, 0, 0, 0], 1).contains("padding"));
     assert!(push(4, 4, 5, 1, [0; 4], 1).contains("smaller than the kernel"));
 }
+
+/// Max-pooling and both resizes on the GPU against the CPU reference, at
+/// sizes that fit no workgroup (down- and up-sampling, odd factors).
+#[test]
+fn pool_and_resize_match_cpu() {
+    use vitped::ops::{MaxPool2d, Resize2d, ResizeMode};
+    let mut rng = Rng::new(77);
+    for &(b, h, w, c, k, s, pad) in &[
+        (1, 7, 5, 3, 3, 2, [1, 1, 1, 1]),
+        (2, 16, 16, 8, 2, 2, [0, 0, 0, 0]),
+        (1, 13, 9, 5, 3, 1, [1, 1, 1, 1]),
+    ] {
+        let op0 = MaxPool2d {
+            x: 0,
+            y: 0,
+            batch: b,
+            height: h,
+            width: w,
+            channels: c,
+            kernel: [k, k],
+            stride: [s, s],
+            pad,
+        };
+        let [oh, ow] = op0.out_size();
+        let mut g = Graph::default();
+        let x = g.input("x", vec![b, h, w, c]);
+        let y = g.temp("y", vec![b, oh, ow, c]);
+        g.push(MaxPool2d { x, y, ..op0 }).unwrap();
+        let (cpu, gpu) = run_both(&g, &[data(&mut rng, b * h * w * c)], y, None);
+        assert_eq!(gpu, cpu, "max_pool2d {h}x{w}x{c} k{k} s{s}");
+    }
+    for &(b, h, w, c, out) in &[
+        (1, 7, 5, 3, [13, 10]),
+        (2, 13, 13, 4, [26, 26]),
+        (1, 26, 20, 2, [13, 7]),
+        (1, 1, 1, 3, [4, 2]),
+    ] {
+        for mode in [ResizeMode::Nearest, ResizeMode::Bilinear] {
+            let mut g = Graph::default();
+            let x = g.input("x", vec![b, h, w, c]);
+            let y = g.temp("y", vec![b, out[0], out[1], c]);
+            g.push(Resize2d {
+                x,
+                y,
+                batch: b,
+                height: h,
+                width: w,
+                channels: c,
+                out,
+                mode,
+            })
+            .unwrap();
+            let (cpu, gpu) = run_both(&g, &[data(&mut rng, b * h * w * c)], y, None);
+            assert_close(
+                &gpu,
+                &cpu,
+                1e-6,
+                &format!("resize {h}x{w} -> {out:?} {mode:?}"),
+            );
+        }
+    }
+}

@@ -293,3 +293,58 @@ fn conv2d_by_hand() {
     ];
     assert_eq!(plan.read(y).unwrap(), &want);
 }
+
+#[test]
+fn pool_and_resize_by_hand() {
+    use vitped::backend::Backend;
+    use vitped::graph::Graph;
+    use vitped::ops::{MaxPool2d, Resize2d, ResizeMode};
+    let run = |g: &Graph, x: usize, input: &[f32], y: usize| {
+        let mut plan = Backend::Cpu.plan(g, &[y], None).unwrap();
+        plan.write_input(x, input).unwrap();
+        plan.run().unwrap();
+        plan.read(y).unwrap().to_vec()
+    };
+    // 2x2 max-pool, stride 1, of a 3x3 image.
+    let mut g = Graph::default();
+    let x = g.input("x", vec![1, 3, 3, 1]);
+    let y = g.temp("y", vec![1, 2, 2, 1]);
+    g.push(MaxPool2d {
+        x,
+        y,
+        batch: 1,
+        height: 3,
+        width: 3,
+        channels: 1,
+        kernel: [2, 2],
+        stride: [1, 1],
+        pad: [0; 4],
+    })
+    .unwrap();
+    assert_eq!(
+        run(&g, x, &[1.0, 5.0, 2.0, 4.0, 3.0, 9.0, 0.0, 8.0, 7.0], y),
+        [5.0, 9.0, 8.0, 9.0]
+    );
+    // A row of two pixels [0, 1] to four: TF's half-pixel centres sample at
+    // −0.25, 0.25, 0.75, 1.25 → 0, 0.25, 0.75, 1 (clamped at the edges).
+    for (mode, want) in [
+        (ResizeMode::Bilinear, [0.0, 0.25, 0.75, 1.0]),
+        (ResizeMode::Nearest, [0.0, 0.0, 1.0, 1.0]),
+    ] {
+        let mut g = Graph::default();
+        let x = g.input("x", vec![1, 1, 2, 1]);
+        let y = g.temp("y", vec![1, 1, 4, 1]);
+        g.push(Resize2d {
+            x,
+            y,
+            batch: 1,
+            height: 1,
+            width: 2,
+            channels: 1,
+            out: [1, 4],
+            mode,
+        })
+        .unwrap();
+        assert_eq!(run(&g, x, &[0.0, 1.0], y), want, "{mode:?}");
+    }
+}

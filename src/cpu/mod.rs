@@ -40,6 +40,7 @@ pub mod linear;
 pub mod lstm_recurrent;
 pub mod mean_pool;
 pub mod patchify;
+pub mod pool_resize;
 pub mod split;
 pub mod unary;
 

@@ -15,6 +15,7 @@ mod linear;
 mod lstm_recurrent;
 mod mean_pool;
 mod patchify;
+mod pool_resize;
 mod unary;
 
 pub use add::Add;
@@ -29,6 +30,7 @@ pub use linear::{Activation, Linear};
 pub use lstm_recurrent::LstmRecurrent;
 pub use mean_pool::MeanPool;
 pub use patchify::Patchify;
+pub use pool_resize::{MaxPool2d, Resize2d, ResizeMode};
 pub use unary::{Unary, UnaryFn};
 
 /// Index of a value in a [`crate::graph::Graph`].
@@ -99,6 +101,8 @@ macro_rules! for_each_op {
             LstmRecurrent(LstmRecurrent),
             CropResize(CropResize),
             Conv2d(Conv2d),
+            MaxPool2d(MaxPool2d),
+            Resize2d(Resize2d),
         }
     };
 }

@@ -13,6 +13,7 @@ mod linear;
 mod lstm_recurrent;
 mod mean_pool;
 mod patchify;
+mod pool_resize;
 mod unary;
 
 pub use linear::activation_constants;
