@@ -725,3 +725,23 @@ fn pool_and_resize_match_cpu() {
         }
     }
 }
+
+#[test]
+fn softmax_matches_cpu() {
+    let mut rng = Rng::new(8);
+    for &(rows, width) in &[(1, 1), (7, 8), (33, 17), (197, 8)] {
+        let mut g = Graph::default();
+        let x = g.input("x", vec![rows, width]);
+        let y = g.temp("y", vec![rows, width]);
+        g.push(vitped::ops::Softmax { x, y, rows, width }).unwrap();
+        let input: Vec<f32> = data(&mut rng, rows * width)
+            .iter()
+            .map(|v| 10.0 * v)
+            .collect();
+        let (cpu, gpu) = run_both(&g, &[input], y, None);
+        assert_close(&gpu, &cpu, TOL, &format!("softmax {rows}x{width}"));
+        for row in cpu.chunks(width) {
+            assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        }
+    }
+}

@@ -348,3 +348,28 @@ fn pool_and_resize_by_hand() {
         assert_eq!(run(&g, x, &[0.0, 1.0], y), want, "{mode:?}");
     }
 }
+
+#[test]
+fn softmax_by_hand() {
+    use vitped::backend::Backend;
+    use vitped::graph::Graph;
+    let mut g = Graph::default();
+    let x = g.input("x", vec![2, 2]);
+    let y = g.temp("y", vec![2, 2]);
+    g.push(vitped::ops::Softmax {
+        x,
+        y,
+        rows: 2,
+        width: 2,
+    })
+    .unwrap();
+    let mut plan = Backend::Cpu.plan(&g, &[y], None).unwrap();
+    // softmax([0, ln 3]) = [1/4, 3/4]; a huge row must not overflow.
+    plan.write_input(x, &[0.0, 3f32.ln(), 1000.0, 1000.0])
+        .unwrap();
+    plan.run().unwrap();
+    let got = plan.read(y).unwrap();
+    for (g, w) in got.iter().zip([0.25, 0.75, 0.5, 0.5]) {
+        close(*g, w, "softmax");
+    }
+}

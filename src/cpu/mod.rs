@@ -41,6 +41,7 @@ pub mod lstm_recurrent;
 pub mod mean_pool;
 pub mod patchify;
 pub mod pool_resize;
+pub mod softmax;
 pub mod split;
 pub mod unary;
 

@@ -16,6 +16,7 @@ mod lstm_recurrent;
 mod mean_pool;
 mod patchify;
 mod pool_resize;
+mod softmax;
 mod unary;
 
 pub use add::Add;
@@ -31,6 +32,7 @@ pub use lstm_recurrent::LstmRecurrent;
 pub use mean_pool::MeanPool;
 pub use patchify::Patchify;
 pub use pool_resize::{MaxPool2d, Resize2d, ResizeMode};
+pub use softmax::Softmax;
 pub use unary::{Unary, UnaryFn};
 
 /// Index of a value in a [`crate::graph::Graph`].
@@ -103,6 +105,7 @@ macro_rules! for_each_op {
             Conv2d(Conv2d),
             MaxPool2d(MaxPool2d),
             Resize2d(Resize2d),
+            Softmax(Softmax),
         }
     };
 }

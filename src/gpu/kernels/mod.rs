@@ -14,6 +14,7 @@ mod lstm_recurrent;
 mod mean_pool;
 mod patchify;
 mod pool_resize;
+mod softmax;
 mod unary;
 
 pub use linear::activation_constants;
