@@ -150,7 +150,10 @@ def main():
         "keras": keras.__version__, "jax": jax.__version__,
     }
     save(args.out, tensors, cfg, extra_metadata={"vitped.trained": json.dumps(record)})
-    print(f"wrote {args.out}")
+    # The config beside the file too, as the shipped single models have it.
+    with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
+        f.write(json.dumps(cfg, indent=2) + "\n")
+    print(f"wrote {args.out} and its .json")
     print(json.dumps(record))
 
     if args.fixture:
