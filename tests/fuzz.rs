@@ -195,6 +195,52 @@ fn jaad_xml(bytes: &[u8], scratch: &Path) {
     }
 }
 
+/// The scene or the appearance file of one video (the first byte picks
+/// which), everything else as shipped.
+const CONTEXT_FILES: [&str; 2] = [
+    "annotations_traffic/video_0092_traffic.xml",
+    "annotations_appearance/video_0092_appearance.xml",
+];
+
+fn context_xml(bytes: &[u8], scratch: &Path) {
+    let which = bytes.first().map_or(0, |b| *b as usize % 2);
+    for file in JAAD_FILES.iter().chain(&CONTEXT_FILES) {
+        let p = scratch.join(file);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        let content = if *file == CONTEXT_FILES[which] {
+            bytes.get(1..).unwrap_or_default().to_vec()
+        } else {
+            read(Path::new("tests/fixtures/jaad-excerpt").join(file))
+        };
+        std::fs::write(p, content).unwrap();
+    }
+    if let Ok(v) = vitped::data::jaad::read_video_with_context(scratch, VIDEO) {
+        let spec = vitped::data::features::FeatureSpec {
+            stream: "nonvisual".into(),
+            features: vec![
+                vitped::config::Feature::Bbox,
+                vitped::config::Feature::TrafficLight,
+                vitped::config::Feature::RoadType,
+                vitped::config::Feature::Orientation,
+                vitped::config::Feature::Carrying,
+            ],
+            normalize: true,
+            speed: vitped::config::SpeedEncoding::Code,
+        };
+        let ws = vitped::data::sequences::video_windows(&v, vitped::data::sequences::Subset::All);
+        let _ = vitped::data::features::stream_inputs(&ws, &[spec]);
+    }
+}
+
+/// A MOTChallenge detection file through the reader and the tracker.
+fn detections(bytes: &[u8], scratch: &Path) {
+    let p = scratch.join("det.txt");
+    std::fs::write(&p, bytes).unwrap();
+    if let Ok(d) = vitped::vision::tracks::Tracks::read_detections(&p) {
+        let _ = vitped::vision::tracker::track_all(&d, Default::default());
+    }
+}
+
 fn read(p: impl AsRef<Path>) -> Vec<u8> {
     std::fs::read(Path::new(ROOT).join(p)).unwrap()
 }
@@ -251,6 +297,27 @@ fn targets() -> Vec<Target> {
             name: "jaad_xml",
             seeds: xml,
             run: jaad_xml,
+        },
+        Target {
+            name: "context_xml",
+            seeds: CONTEXT_FILES
+                .iter()
+                .enumerate()
+                .map(|(i, f)| {
+                    let mut b = vec![i as u8];
+                    b.extend(read(Path::new("tests/fixtures/jaad-excerpt").join(f)));
+                    b
+                })
+                .collect(),
+            run: context_xml,
+        },
+        Target {
+            name: "detections",
+            seeds: vec![
+                read("tests/fixtures/mot/TUD-Campus/gt.txt"),
+                read("tests/fixtures/mot/TUD-Stadtmitte/test.txt"),
+            ],
+            run: detections,
         },
     ]
 }
@@ -349,4 +416,14 @@ fn fuzz_input_files() {
 #[test]
 fn fuzz_jaad_xml() {
     fuzz(&targets().remove(3));
+}
+
+#[test]
+fn fuzz_context_xml() {
+    fuzz(&targets().remove(4));
+}
+
+#[test]
+fn fuzz_detection_files() {
+    fuzz(&targets().remove(5));
 }
