@@ -158,7 +158,8 @@ fn eval_on_the_excerpt_is_the_same_on_gpu_and_cpu() {
 
 #[test]
 fn demo_runs_the_shipped_model_over_the_excerpt() {
-    let text = vitped_ok(&["demo", "--backend", "gpu"]);
+    let out = common::tmp("demo");
+    let text = vitped_ok(&["demo", "--backend", "gpu", "--out", out.to_str().unwrap()]);
     assert!(
         text.contains("windows 242  positives 88"),
         "demo output:\n{text}"
