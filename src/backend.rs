@@ -35,6 +35,10 @@ pub trait Plan {
     }
     /// A value planned for reading, as of the last run.
     fn read(&self, id: ValueId) -> Result<&[f32]>;
+    /// Compute dispatches per run, for plans that have them (GPU).
+    fn dispatches(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// Where a graph runs.

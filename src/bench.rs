@@ -53,6 +53,10 @@ pub struct Timing {
     pub gflops: f64,
     /// Kernel time / wall time on GPUs with timestamp queries.
     pub gpu_time_share: Option<f64>,
+    /// Compute dispatches per run (GPU).
+    pub dispatches: Option<usize>,
+    /// Parts the batch is cut into, one per thread (CPU; 1: whole).
+    pub parts: usize,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -105,5 +109,7 @@ pub fn measure(
         clips_per_s: batch as f64 / med,
         gflops: flop_per_clip as f64 * batch as f64 / med / 1e9,
         gpu_time_share: (!share.is_empty()).then(|| median(&mut share)),
+        dispatches: session.dispatches(),
+        parts: session.parts(),
     })
 }

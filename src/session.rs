@@ -158,6 +158,12 @@ impl Session {
         self.batch
     }
 
+    /// Compute dispatches per batch on a GPU (one queue submission holds
+    /// them all); None on the CPU.
+    pub fn dispatches(&self) -> Option<usize> {
+        self.plan.dispatches()
+    }
+
     /// How many parts a run cuts the batch into, one per thread, each planned
     /// whole (the CPU backend, batches of two or more: `cpu::split`); 1 when
     /// the batch runs as one plan.

@@ -164,7 +164,7 @@ fn versus_cpu(rows: &[Row], r: &Row) -> Option<(f64, f32)> {
 
 fn print_table(rows: &[Row]) {
     println!(
-        "{:<20} {:<7} {:>5} {:>10} {:>22} {:>10} {:>9} {:>8} {:>9} {:>9}",
+        "{:<20} {:<7} {:>5} {:>10} {:>22} {:>10} {:>9} {:>8} {:>9} {:>9} {:>10}",
         "preset",
         "backend",
         "batch",
@@ -174,7 +174,8 @@ fn print_table(rows: &[Row]) {
         "GFLOP/s",
         "GPU time",
         "GPU/CPU",
-        "max diff"
+        "max diff",
+        "plan"
     );
     for r in rows {
         match &r.result {
@@ -186,8 +187,12 @@ fn print_table(rows: &[Row]) {
                     .map_or(("-".into(), "-".into()), |(x, d)| {
                         (format!("{x:.2}x"), format!("{d:.1e}"))
                     });
+                let plan = match t.dispatches {
+                    Some(d) => format!("{d} disp."),
+                    None => format!("{} part{}", t.parts, if t.parts == 1 { "" } else { "s" }),
+                };
                 println!(
-                    "{:<20} {:<7} {:>5} {:>10.4} {:>22} {:>10.1} {:>9.2} {:>8} {:>9} {:>9}",
+                    "{:<20} {:<7} {:>5} {:>10.4} {:>22} {:>10.1} {:>9.2} {:>8} {:>9} {:>9} {:>10}",
                     r.preset,
                     r.backend,
                     r.batch,
@@ -197,7 +202,8 @@ fn print_table(rows: &[Row]) {
                     t.gflops,
                     share,
                     ratio,
-                    diff
+                    diff,
+                    plan
                 );
             }
             Err(e) => println!(
@@ -207,7 +213,8 @@ fn print_table(rows: &[Row]) {
         }
     }
     println!(
-        "(seeded random weights, synthetic inputs; GPU/CPU = GPU throughput over CPU throughput)"
+        "(seeded random weights, synthetic inputs; GPU/CPU = GPU throughput over CPU throughput; \
+         plan: compute dispatches per run on the GPU, batch parts run side by side on the CPU)"
     );
 }
 
@@ -233,6 +240,8 @@ fn print_json(rows: &[Row], adapter: Option<&str>) {
                     o["runs"] = t.runs.into();
                     o["gflops"] = t.gflops.into();
                     o["gpu_time_share"] = t.gpu_time_share.into();
+                    o["dispatches"] = t.dispatches.into();
+                    o["cpu_parts"] = t.parts.into();
                     if let Some((x, d)) = versus_cpu(rows, r) {
                         o["gpu_cpu_throughput"] = x.into();
                         o["max_gpu_cpu_difference"] = d.into();

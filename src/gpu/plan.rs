@@ -360,6 +360,10 @@ impl GpuPlan {
 }
 
 impl Plan for GpuPlan {
+    fn dispatches(&self) -> Option<usize> {
+        Some(self.dispatches.len())
+    }
+
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
         let name = self.names.get(id).map_or("?", String::as_str);
         let Some(&(_, len)) = self.inputs.iter().find(|(i, _)| *i == id) else {
