@@ -10,8 +10,7 @@ use crate::config::{Mlp, Pool, PosEncoding};
 use crate::error::Result;
 use crate::graph::Graph;
 use crate::ops::{
-    Activation, Add, AddPositions, Attention, Concat, CopyPart, LayerNorm, Linear, MeanPool,
-    ValueId,
+    Activation, AddPositions, Attention, Concat, CopyPart, LayerNorm, Linear, MeanPool, ValueId,
 };
 
 /// Tokens of one sequence batch: `[groups, tokens, width]`, rows contiguous.
@@ -126,28 +125,20 @@ impl<'w> Builder<'w> {
         self.linear_into(x, rows, input, out, name, act, None, y)
     }
 
-    /// `residual + Lin_{name}(x)` (no activation), one op, into a value
-    /// named `out_name`: the residual sums of an encoder block.
+    /// `residual + act(Lin_{name}(x))`, one op, into a value named
+    /// `out_name`: the residual sums of an encoder block.
     pub fn linear_residual(
         &mut self,
         x: ValueId,
         residual: Seq,
         input: usize,
         name: &str,
+        act: Activation,
         out_name: &str,
     ) -> Result<Seq> {
         let (rows, out) = (residual.rows(), residual.width);
         let y = self.temp(out_name, vec![rows, out]);
-        let v = self.linear_into(
-            x,
-            rows,
-            input,
-            out,
-            name,
-            Activation::None,
-            Some(residual.v),
-            y,
-        )?;
+        let v = self.linear_into(x, rows, input, out, name, act, Some(residual.v), y)?;
         Ok(Seq { v, ..residual })
     }
 
@@ -200,14 +191,6 @@ impl<'w> Builder<'w> {
             eps: self.eps,
         })?;
         Ok(Seq { v, ..s })
-    }
-
-    /// A residual sum.
-    pub fn add(&mut self, a: Seq, b: ValueId, name: &str) -> Result<Seq> {
-        let len = a.rows() * a.width;
-        let y = self.temp(name, vec![a.rows(), a.width]);
-        let v = self.g.push(Add { a: a.v, b, y, len })?;
-        Ok(Seq { v, ..a })
     }
 
     /// Pre-norm encoder block (MODEL.md section 4), q, k, v fused into one linear.
@@ -267,6 +250,7 @@ impl<'w> Builder<'w> {
             x,
             d,
             &format!("{p}.attn.o"),
+            Activation::None,
             &format!("{p}.attn_residual"),
         )?;
         let h = self.layernorm(x, &format!("{p}.norm2"))?;
@@ -282,17 +266,14 @@ impl<'w> Builder<'w> {
             Mlp::Standard => Activation::None,
             Mlp::GeluBoth => self.act,
         };
-        if act2 == Activation::None {
-            return self.linear_residual(
-                f,
-                x,
-                spec.mlp_dim,
-                &format!("{p}.mlp.fc2"),
-                &format!("{p}.mlp_residual"),
-            );
-        }
-        let f = self.linear(f, h.rows(), spec.mlp_dim, d, &format!("{p}.mlp.fc2"), act2)?;
-        self.add(x, f, &format!("{p}.mlp_residual"))
+        self.linear_residual(
+            f,
+            x,
+            spec.mlp_dim,
+            &format!("{p}.mlp.fc2"),
+            act2,
+            &format!("{p}.mlp_residual"),
+        )
     }
 
     /// Blocks `{p}.blocks.{i}`, then the final LayerNorm `{p}.norm`.
