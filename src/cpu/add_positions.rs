@@ -1,19 +1,8 @@
 //! Positional encodings added to tokens.
 
 use super::{CpuOp, Values};
+pub use crate::ops::sinusoidal;
 use crate::ops::AddPositions;
-
-/// Sinusoidal PE: `PE[p, 2i] = sin(p / 10000^(2i/d))`, `PE[p, 2i+1] = cos(..)`.
-/// Computed in f32 the way the WGSL kernel computes it.
-pub fn sinusoidal(p: usize, c: usize, width: usize) -> f32 {
-    let i2 = (c - c % 2) as f32;
-    let angle = p as f32 * (-(i2 / width as f32) * 10000f32.ln()).exp();
-    if c.is_multiple_of(2) {
-        angle.sin()
-    } else {
-        angle.cos()
-    }
-}
 
 /// `y[g, p, c] = x[g, p, c] + PE[p, c]` (table `[tokens, width]`, or sinusoidal).
 pub fn add_positions(x: &[f32], table: Option<&[f32]>, y: &mut [f32], tokens: usize, width: usize) {
@@ -28,8 +17,9 @@ pub fn add_positions(x: &[f32], table: Option<&[f32]>, y: &mut [f32], tokens: us
     }
 }
 
-/// The fast path: the sinusoidal table is made once per call (tokens × width
-/// sines, not groups × tokens × width), then added row by row.
+/// The fast path: the table added row by row (models always give one:
+/// `Builder::positions` makes the sinusoidal table once, with the graph).
+/// Without a table it is made here, once per call.
 pub fn add_positions_fast(
     x: &[f32],
     table: Option<&[f32]>,
@@ -41,9 +31,7 @@ pub fn add_positions_fast(
     let table = match table {
         Some(t) => t,
         None => {
-            made = (0..tokens * width)
-                .map(|i| sinusoidal(i / width, i % width, width))
-                .collect();
+            made = crate::ops::sinusoidal_table(tokens, width);
             &made
         }
     };

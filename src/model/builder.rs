@@ -338,7 +338,12 @@ impl<'w> Builder<'w> {
     pub fn positions(&mut self, s: Seq, kind: PosEncoding, p: &str) -> Result<Seq> {
         let table = match kind {
             PosEncoding::None => return Ok(s),
-            PosEncoding::Sinusoidal => None,
+            // Made once here, not per run: a constant of the graph.
+            PosEncoding::Sinusoidal => Some(self.g.constant(
+                format!("{}{p}.sinusoidal_positions", self.prefix),
+                vec![s.tokens, s.width],
+                Arc::new(crate::ops::sinusoidal_table(s.tokens, s.width)),
+            )),
             PosEncoding::Learned => Some(self.param(
                 &format!("{p}.pos_embedding"),
                 &[s.tokens, s.width],

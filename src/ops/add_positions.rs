@@ -18,6 +18,25 @@ pub struct AddPositions {
     pub width: usize,
 }
 
+/// Sinusoidal PE: `PE[p, 2i] = sin(p / 10000^(2i/d))`, `PE[p, 2i+1] = cos(..)`.
+/// Computed in f32 the way the WGSL kernel computes it.
+pub fn sinusoidal(p: usize, c: usize, width: usize) -> f32 {
+    let i2 = (c - c % 2) as f32;
+    let angle = p as f32 * (-(i2 / width as f32) * 10000f32.ln()).exp();
+    if c.is_multiple_of(2) {
+        angle.sin()
+    } else {
+        angle.cos()
+    }
+}
+
+/// The `[tokens, width]` table of [`sinusoidal`].
+pub fn sinusoidal_table(tokens: usize, width: usize) -> Vec<f32> {
+    (0..tokens * width)
+        .map(|i| sinusoidal(i / width, i % width, width))
+        .collect()
+}
+
 impl AddPositions {
     pub(crate) fn len(&self) -> usize {
         self.groups * self.tokens * self.width

@@ -20,7 +20,7 @@ mod softmax;
 mod unary;
 
 pub use add::Add;
-pub use add_positions::AddPositions;
+pub use add_positions::{sinusoidal, sinusoidal_table, AddPositions};
 pub use attention::Attention;
 pub use concat::{Concat, CopyPart};
 pub use conv2d::{Conv2d, ConvActivation};
