@@ -16,7 +16,7 @@ pub fn conv_activate(act: ConvActivation, v: f32) -> f32 {
                 slope * v
             }
         }
-        ConvActivation::Silu => v / (1.0 + (-v).exp()),
+        ConvActivation::Silu => v * super::unary::sigmoid(v),
     }
 }
 

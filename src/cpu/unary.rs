@@ -7,13 +7,19 @@ use crate::ops::{Activation, Unary, UnaryFn};
 /// erf by Abramowitz & Stegun 7.1.26 (|error| ≤ 1.5e-7); the WGSL kernels use
 /// the same formula, WGSL having no erf.
 pub fn erf(x: f32) -> f32 {
-    let s = x.signum();
+    erf_with(x, f32::exp)
+}
+
+/// The formula of [`erf`] with the given `exp` (libm's for the reference,
+/// [`exp_fast`] for the fast path).
+#[inline(always)]
+fn erf_with(x: f32, exp: impl Fn(f32) -> f32) -> f32 {
     let a = x.abs();
     let t = 1.0 / (1.0 + 0.327_591_1 * a);
     let poly = t
         * (0.254_829_6
             + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152_1 + t * 1.061_405_4))));
-    s * (1.0 - poly * (-a * a).exp())
+    (1.0 - poly * exp(-a * a)).copysign(x)
 }
 
 /// x·Φ(x).
@@ -59,14 +65,7 @@ pub fn exp_fast(x: f32) -> f32 {
 /// [`gelu_erf`] with [`exp_fast`]: the fast path's GELU.
 #[inline(always)]
 pub fn gelu_erf_fast(x: f32) -> f32 {
-    let z = x * std::f32::consts::FRAC_1_SQRT_2;
-    let a = z.abs();
-    let t = 1.0 / (1.0 + 0.327_591_1 * a);
-    let poly = t
-        * (0.254_829_6
-            + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152_1 + t * 1.061_405_4))));
-    let erf_abs = 1.0 - poly * exp_fast(-a * a);
-    0.5 * x * (1.0 + erf_abs.copysign(z))
+    0.5 * x * (1.0 + erf_with(x * std::f32::consts::FRAC_1_SQRT_2, exp_fast))
 }
 
 /// `row[j] = act(row[j] + bias[j])` in place, in loops the compiler

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use super::sequences::{features, Window, OBSERVE};
-use crate::config::{Config, Feature, SpeedEncoding, Stream};
+use crate::config::{Config, Feature, NonVisual, SpeedEncoding, Stream};
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 
@@ -22,6 +22,16 @@ pub struct FeatureSpec {
 }
 
 impl FeatureSpec {
+    /// What a non-visual stream of a config reads.
+    pub fn of(n: &NonVisual) -> Self {
+        FeatureSpec {
+            stream: n.name.clone(),
+            features: n.features.clone(),
+            normalize: n.normalize,
+            speed: n.speed_encoding,
+        }
+    }
+
     /// Steps of a window of `frames` observations after normalisation.
     pub fn steps(&self, frames: usize) -> usize {
         frames - usize::from(self.normalize)
@@ -87,12 +97,7 @@ pub fn model_specs(config: &Config) -> Result<Vec<FeatureSpec>> {
         for s in &m.streams {
             match s {
                 Stream::NonVisual(n) if !out.iter().any(|o| o.stream == n.name) => {
-                    out.push(FeatureSpec {
-                        stream: n.name.clone(),
-                        features: n.features.clone(),
-                        normalize: n.normalize,
-                        speed: n.speed_encoding,
-                    })
+                    out.push(FeatureSpec::of(n))
                 }
                 Stream::NonVisual(_) => {}
                 Stream::Vivit(v) => {

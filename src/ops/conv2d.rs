@@ -53,20 +53,64 @@ pub struct Conv2d {
 impl Conv2d {
     /// `[out_height, out_width]`: ⌊(H + top + bottom − kh) / sh⌋ + 1, and the same across.
     pub fn out_size(&self) -> [usize; 2] {
-        let [kh, kw] = self.kernel;
-        let [sh, sw] = self.stride;
-        let h = self.height + self.pad[0] + self.pad[2];
-        let w = self.width + self.pad[1] + self.pad[3];
-        [
-            h.checked_sub(kh).map_or(0, |v| v / sh.max(1) + 1),
-            w.checked_sub(kw).map_or(0, |v| v / sw.max(1) + 1),
-        ]
+        window_out(
+            [self.height, self.width],
+            self.kernel,
+            self.stride,
+            self.pad,
+        )
     }
 
     /// Input channels each output channel reads.
     pub fn group_cin(&self) -> usize {
         self.cin / self.groups.max(1)
     }
+}
+
+/// `[oh, ow]` of a `kernel` window sliding by `stride` over a `size` image
+/// with `pad` (`[top, left, bottom, right]`): ⌊(H + top + bottom − kh) / sh⌋ + 1
+/// and the same across; 0 where the window does not fit.
+pub(crate) fn window_out(
+    size: [usize; 2],
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    pad: [usize; 4],
+) -> [usize; 2] {
+    let along = |len: usize, lo: usize, hi: usize, k: usize, s: usize| {
+        (len + lo + hi)
+            .checked_sub(k)
+            .map_or(0, |v| v / s.max(1) + 1)
+    };
+    [
+        along(size[0], pad[0], pad[2], kernel[0], stride[0]),
+        along(size[1], pad[1], pad[3], kernel[1], stride[1]),
+    ]
+}
+
+/// What is wrong with a sliding window's geometry, if anything (conv and pooling).
+pub(crate) fn check_window(
+    size: [usize; 2],
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    pad: [usize; 4],
+) -> std::result::Result<(), String> {
+    if kernel.contains(&0) || stride.contains(&0) {
+        return Err(format!(
+            "kernel {kernel:?} and stride {stride:?} must be at least 1"
+        ));
+    }
+    if pad[0] >= kernel[0] || pad[2] >= kernel[0] || pad[1] >= kernel[1] || pad[3] >= kernel[1] {
+        return Err(format!(
+            "padding {pad:?} must be smaller than the kernel {kernel:?}"
+        ));
+    }
+    if window_out(size, kernel, stride, pad).contains(&0) {
+        return Err(format!(
+            "a {}x{} image with padding {pad:?} is smaller than the kernel {kernel:?}",
+            size[0], size[1]
+        ));
+    }
+    Ok(())
 }
 
 impl OpInfo for Conv2d {
@@ -93,8 +137,6 @@ impl OpInfo for Conv2d {
         (self.y, product(&[self.batch, oh, ow, self.cout]) as usize)
     }
     fn check(&self) -> std::result::Result<(), String> {
-        let [kh, kw] = self.kernel;
-        let [sh, sw] = self.stride;
         if self.groups == 0
             || !self.cin.is_multiple_of(self.groups)
             || !self.cout.is_multiple_of(self.groups)
@@ -104,25 +146,12 @@ impl OpInfo for Conv2d {
                 self.groups, self.cin, self.cout
             ));
         }
-        if kh == 0 || kw == 0 || sh == 0 || sw == 0 {
-            return Err(format!(
-                "kernel {:?} and stride {:?} must be at least 1",
-                self.kernel, self.stride
-            ));
-        }
-        if self.pad[0] >= kh || self.pad[2] >= kh || self.pad[1] >= kw || self.pad[3] >= kw {
-            return Err(format!(
-                "padding {:?} must be smaller than the kernel {:?}",
-                self.pad, self.kernel
-            ));
-        }
-        if self.out_size().contains(&0) {
-            return Err(format!(
-                "a {}x{} image with padding {:?} is smaller than the kernel {:?}",
-                self.height, self.width, self.pad, self.kernel
-            ));
-        }
-        Ok(())
+        check_window(
+            [self.height, self.width],
+            self.kernel,
+            self.stride,
+            self.pad,
+        )
     }
     fn flops(&self) -> u64 {
         let [oh, ow] = self.out_size();

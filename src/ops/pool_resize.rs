@@ -1,3 +1,4 @@
+use super::conv2d::{check_window, window_out};
 use super::{product, Need, OpInfo, ValueId};
 
 /// Max over `kernel` windows of channels-last images, stride `stride`,
@@ -27,14 +28,12 @@ pub struct MaxPool2d {
 impl MaxPool2d {
     /// `[oh, ow]`, as for a convolution.
     pub fn out_size(&self) -> [usize; 2] {
-        let h = self.height + self.pad[0] + self.pad[2];
-        let w = self.width + self.pad[1] + self.pad[3];
-        [
-            h.checked_sub(self.kernel[0])
-                .map_or(0, |v| v / self.stride[0].max(1) + 1),
-            w.checked_sub(self.kernel[1])
-                .map_or(0, |v| v / self.stride[1].max(1) + 1),
-        ]
+        window_out(
+            [self.height, self.width],
+            self.kernel,
+            self.stride,
+            self.pad,
+        )
     }
 }
 
@@ -67,29 +66,12 @@ impl OpInfo for MaxPool2d {
         ])
     }
     fn check(&self) -> std::result::Result<(), String> {
-        if self.kernel.contains(&0) || self.stride.contains(&0) {
-            return Err(format!(
-                "kernel {:?} and stride {:?} must be at least 1",
-                self.kernel, self.stride
-            ));
-        }
-        if self.pad[0] >= self.kernel[0]
-            || self.pad[2] >= self.kernel[0]
-            || self.pad[1] >= self.kernel[1]
-            || self.pad[3] >= self.kernel[1]
-        {
-            return Err(format!(
-                "padding {:?} must be smaller than the kernel {:?}",
-                self.pad, self.kernel
-            ));
-        }
-        if self.out_size().contains(&0) {
-            return Err(format!(
-                "a {}x{} image is smaller than the kernel {:?}",
-                self.height, self.width, self.kernel
-            ));
-        }
-        Ok(())
+        check_window(
+            [self.height, self.width],
+            self.kernel,
+            self.stride,
+            self.pad,
+        )
     }
 }
 

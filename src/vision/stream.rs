@@ -155,9 +155,8 @@ impl StreamingPredictor {
         let mut visual: Vec<VisualSpec> = Vec::new();
         for m in members {
             for s in &m.streams {
-                match s {
-                    Stream::NonVisual(n) if n.features.iter().any(|f| f.is_context()) => {
-                        let f = n.features.iter().find(|f| f.is_context()).expect("checked");
+                if let Stream::NonVisual(n) = s {
+                    if let Some(f) = n.features.iter().find(|f| f.is_context()) {
                         return Err(Error::Unsupported(format!(
                             "stream `{}` reads `{}`, a JAAD scene or appearance annotation that frames \
                              and tracks do not give: such models run on JAAD windows (`vitped eval`) only",
@@ -165,13 +164,11 @@ impl StreamingPredictor {
                             f.name()
                         )));
                     }
-                    Stream::NonVisual(n) if !specs.iter().any(|o| o.stream == n.name) => specs
-                        .push(FeatureSpec {
-                            stream: n.name.clone(),
-                            features: n.features.clone(),
-                            normalize: n.normalize,
-                            speed: n.speed_encoding,
-                        }),
+                }
+                match s {
+                    Stream::NonVisual(n) if !specs.iter().any(|o| o.stream == n.name) => {
+                        specs.push(FeatureSpec::of(n))
+                    }
                     Stream::Vivit(v) if !visual.iter().any(|o| o.stream == v.name) => {
                         if v.image_size[0] != v.image_size[1] {
                             return Err(Error::Unsupported(format!(

@@ -101,6 +101,11 @@ impl Axis {
 const MEASURE_STD: f64 = 0.05;
 const PROCESS_STD: f64 = 0.02;
 
+/// The variance of a measured coordinate of a box of height `h`.
+fn measure_var(h: f64) -> f64 {
+    (MEASURE_STD * h).powi(2).max(1e-6)
+}
+
 #[derive(Clone, Debug)]
 struct Track {
     id: u64,
@@ -115,7 +120,7 @@ struct Track {
 impl Track {
     fn new(id: u64, b: &[f64; 4], score: f64) -> Self {
         let z = measure(b);
-        let r = (MEASURE_STD * z[3]).powi(2).max(1e-6);
+        let r = measure_var(z[3]);
         Track {
             id,
             axes: z.map(|v| Axis::new(v, r)),
@@ -208,7 +213,7 @@ impl Tracker {
             let (b, score) = dets[di];
             let t = &mut self.tracks[ti];
             let z = measure(b);
-            let r = (MEASURE_STD * z[3]).powi(2).max(1e-6);
+            let r = measure_var(z[3]);
             t.axes.iter_mut().zip(z).for_each(|(a, z)| a.update(z, r));
             t.streak = if t.since_update == 1 { t.streak + 1 } else { 1 };
             t.confirmed |= t.streak >= self.opts.min_hits;
