@@ -1,8 +1,17 @@
-//! 2-D convolution, the reference: one output at a time, straight from the
-//! formula of `ops::Conv2d` (out-of-image pixels read as zero).
+//! 2-D convolution on the CPU, twice: the reference (one output at a time,
+//! straight from the formula of `ops::Conv2d`, out-of-image pixels read as
+//! zero) and the fast path the plans run for ungrouped convolutions:
+//! im2col over blocks of output pixels, each block one GEMM against the
+//! `[cout, kh·kw·cin]` weight (already its layout), blocks in parallel.
+//! `tests/reference.rs` holds the fast path to the reference.
 
+use std::cell::RefCell;
+
+use rayon::prelude::*;
+
+use super::linear::linear_gemm_on;
 use super::{CpuOp, Values};
-use crate::ops::{Conv2d, ConvActivation};
+use crate::ops::{Activation, Conv2d, ConvActivation};
 
 /// The fused activation.
 pub fn conv_activate(act: ConvActivation, v: f32) -> f32 {
@@ -24,41 +33,145 @@ impl CpuOp for Conv2d {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let (x, w) = (v.get(self.x), v.get(self.w));
         let bias = self.bias.map(|b| v.get(b));
-        let [oh, ow] = self.out_size();
-        let [kh, kw] = self.kernel;
-        let [sh, sw] = self.stride;
-        let (gin, gout) = (self.group_cin(), self.cout / self.groups);
-        let mut out = y.iter_mut();
-        for b in 0..self.batch {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    for co in 0..self.cout {
-                        let g = co / gout;
-                        let mut s = bias.map_or(0.0, |b| b[co]);
-                        for ky in 0..kh {
-                            // Signed: the padding reaches before the image.
-                            let iy = (oy * sh + ky) as isize - self.pad[0] as isize;
-                            if iy < 0 || iy >= self.height as isize {
+        if self.groups == 1 {
+            conv2d_gemm(self, x, w, bias, y);
+        } else {
+            conv2d_reference(self, x, w, bias, y);
+        }
+    }
+}
+
+/// Output pixels per im2col block: about 256 KiB of patches, so a block
+/// stays in the L2 cache while its GEMM reads it.
+fn block_pixels(k: usize) -> usize {
+    ((64 << 10) / k.max(1)).clamp(16, 4096)
+}
+
+thread_local! {
+    static PATCHES: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// The fast path (groups = 1): `y = act(im2col(x) · wᵀ + bias)`.
+///
+/// # Panics
+/// When a slice is shorter than the op's shapes say (the graph checks
+/// every operand's length when the op is pushed), or for grouped convolutions.
+pub fn conv2d_gemm(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+    assert_eq!(op.groups, 1, "conv2d_gemm computes ungrouped convolutions");
+    let [oh, ow] = op.out_size();
+    let [kh, kw] = op.kernel;
+    let (cin, cout) = (op.cin, op.cout);
+    let k = kh * kw * cin;
+    let m = op.batch * oh * ow;
+    let pointwise = kh == 1 && kw == 1 && op.stride == [1, 1] && op.pad == [0; 4];
+    if pointwise {
+        // A 1×1 convolution is a linear layer over pixels.
+        linear_gemm_on(
+            x,
+            w,
+            bias,
+            y,
+            m,
+            k,
+            cout,
+            Activation::None,
+            m * k * cout >= 1 << 18,
+        );
+        activate_all(op.act, &mut y[..m * cout]);
+        return;
+    }
+    let block = block_pixels(k);
+    y[..m * cout]
+        .par_chunks_mut(block * cout)
+        .enumerate()
+        .for_each(|(bi, yb)| {
+            let first = bi * block;
+            let rows = yb.len() / cout;
+            PATCHES.with(|cell| {
+                let mut patches = cell.borrow_mut();
+                patches.resize(rows * k, 0.0);
+                for r in 0..rows {
+                    im2col_row(op, x, first + r, [oh, ow], &mut patches[r * k..(r + 1) * k]);
+                }
+                linear_gemm_on(
+                    &patches,
+                    w,
+                    bias,
+                    yb,
+                    rows,
+                    k,
+                    cout,
+                    Activation::None,
+                    false,
+                );
+            });
+            activate_all(op.act, yb);
+        });
+}
+
+/// The patch of output pixel `p` (batch-major, then row, then column):
+/// `[kh, kw, cin]`, zeros where the window leaves the image.
+fn im2col_row(op: &Conv2d, x: &[f32], p: usize, [oh, ow]: [usize; 2], out: &mut [f32]) {
+    let (b, rest) = (p / (oh * ow), p % (oh * ow));
+    let (oy, ox) = (rest / ow, rest % ow);
+    let [kh, kw] = op.kernel;
+    let cin = op.cin;
+    for ky in 0..kh {
+        let iy = (oy * op.stride[0] + ky) as isize - op.pad[0] as isize;
+        for kx in 0..kw {
+            let dst = &mut out[(ky * kw + kx) * cin..(ky * kw + kx + 1) * cin];
+            let ix = (ox * op.stride[1] + kx) as isize - op.pad[1] as isize;
+            if iy < 0 || iy >= op.height as isize || ix < 0 || ix >= op.width as isize {
+                dst.fill(0.0);
+            } else {
+                let at = ((b * op.height + iy as usize) * op.width + ix as usize) * cin;
+                dst.copy_from_slice(&x[at..at + cin]);
+            }
+        }
+    }
+}
+
+fn activate_all(act: ConvActivation, y: &mut [f32]) {
+    if act != ConvActivation::None {
+        y.iter_mut().for_each(|v| *v = conv_activate(act, *v));
+    }
+}
+
+/// The reference: every output from the formula.
+pub fn conv2d_reference(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+    let [oh, ow] = op.out_size();
+    let [kh, kw] = op.kernel;
+    let [sh, sw] = op.stride;
+    let (gin, gout) = (op.group_cin(), op.cout / op.groups);
+    let mut out = y.iter_mut();
+    for b in 0..op.batch {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                for co in 0..op.cout {
+                    let g = co / gout;
+                    let mut acc = bias.map_or(0.0, |b| b[co]);
+                    for ky in 0..kh {
+                        // Signed: the padding reaches before the image.
+                        let iy = (oy * sh + ky) as isize - op.pad[0] as isize;
+                        if iy < 0 || iy >= op.height as isize {
+                            continue;
+                        }
+                        for kx in 0..kw {
+                            let ix = (ox * sw + kx) as isize - op.pad[1] as isize;
+                            if ix < 0 || ix >= op.width as isize {
                                 continue;
                             }
-                            for kx in 0..kw {
-                                let ix = (ox * sw + kx) as isize - self.pad[1] as isize;
-                                if ix < 0 || ix >= self.width as isize {
-                                    continue;
-                                }
-                                let px = ((b * self.height + iy as usize) * self.width
-                                    + ix as usize)
-                                    * self.cin
-                                    + g * gin;
-                                let wk = ((co * kh + ky) * kw + kx) * gin;
-                                for ci in 0..gin {
-                                    s += x[px + ci] * w[wk + ci];
-                                }
+                            let px = ((b * op.height + iy as usize) * op.width + ix as usize)
+                                * op.cin
+                                + g * gin;
+                            let wk = ((co * kh + ky) * kw + kx) * gin;
+                            for ci in 0..gin {
+                                acc += x[px + ci] * w[wk + ci];
                             }
                         }
-                        if let Some(o) = out.next() {
-                            *o = conv_activate(self.act, s);
-                        }
+                    }
+                    if let Some(o) = out.next() {
+                        *o = conv_activate(op.act, acc);
                     }
                 }
             }

@@ -83,9 +83,29 @@ pub fn linear_gemm(
     n: usize,
     act: Activation,
 ) {
+    linear_gemm_on(x, w, bias, y, m, k, n, act, m * n * k >= PARALLEL_WORK);
+}
+
+/// As [`linear_gemm`], on all threads or on the calling one (for callers
+/// that already run blocks in parallel).
+///
+/// # Panics
+/// As [`linear_gemm`].
+#[allow(clippy::too_many_arguments)]
+pub fn linear_gemm_on(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+    m: usize,
+    k: usize,
+    n: usize,
+    act: Activation,
+    parallel: bool,
+) {
     assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
     assert!(bias.is_none_or(|b| b.len() >= n));
-    let par = if m * n * k >= PARALLEL_WORK {
+    let par = if parallel {
         gemm::Parallelism::Rayon(0)
     } else {
         gemm::Parallelism::None

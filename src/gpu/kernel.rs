@@ -150,6 +150,29 @@ impl Launch {
     }
 }
 
+/// Which convolution kernel ungrouped convolutions with cin a multiple of 4
+/// use. The blocked (implicit GEMM) one is the default on every adapter:
+/// on lavapipe it is 9x faster than the direct one in NanoDet-g
+/// (`docs/DETECTOR.md`); `VITPED_CONV=direct` selects the direct one, for
+/// measuring.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConvVariant {
+    /// 4 pixels × 4 channels per invocation, vec4 loads.
+    Blocked,
+    /// One output per invocation.
+    Direct,
+}
+
+impl ConvVariant {
+    /// From `VITPED_CONV` (`direct` or `blocked`), else blocked.
+    pub fn from_env() -> Self {
+        match std::env::var("VITPED_CONV").as_deref() {
+            Ok("direct") => ConvVariant::Direct,
+            _ => ConvVariant::Blocked,
+        }
+    }
+}
+
 /// What an op's GPU side may know about the device it is planned for.
 #[derive(Clone, Copy, Debug)]
 pub struct Target {
@@ -159,6 +182,8 @@ pub struct Target {
     pub software: bool,
     /// The adapter's limit per dispatch dimension.
     pub max_workgroups_per_dim: u32,
+    /// Convolution kernel family.
+    pub conv: ConvVariant,
 }
 
 impl Target {

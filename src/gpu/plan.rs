@@ -75,6 +75,7 @@ impl GpuPlan {
             variant: variant.unwrap_or_else(|| LinearVariant::for_adapter(ctx.info.device_type)),
             software: ctx.is_software(),
             max_workgroups_per_dim: ctx.limits.max_compute_workgroups_per_dimension,
+            conv: crate::gpu::kernel::ConvVariant::from_env(),
         };
         let mut launches = Vec::new();
         for op in &graph.ops {

@@ -22,6 +22,30 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// Decodes an image file (PNG, JPEG, ...) as frame `index`.
+    ///
+    /// # Errors
+    /// [`Error::Data`] naming the file when it is not a readable image or
+    /// is over [`MAX_FRAME_SIDE`] per side.
+    pub fn read(path: &Path, index: usize) -> Result<Frame> {
+        let img = image::open(path)
+            .map_err(|e| Error::data(path, format!("not a readable image: {e}")))?
+            .to_rgb8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        if w.max(h) > MAX_FRAME_SIDE {
+            return Err(Error::data(
+                path,
+                format!("{w}×{h} is over {MAX_FRAME_SIDE} per side"),
+            ));
+        }
+        Ok(Frame {
+            index,
+            width: w,
+            height: h,
+            rgb: img.into_raw(),
+        })
+    }
+
     /// The pixels as `[H, W, 3]` f32 in [0, 1].
     pub fn to_f32(&self) -> Vec<f32> {
         self.rgb.iter().map(|&v| v as f32 / 255.0).collect()
@@ -149,22 +173,7 @@ impl FrameSource {
                     return Ok(None);
                 };
                 *next += 1;
-                let img = image::open(p)
-                    .map_err(|e| Error::data(p, format!("not a readable image: {e}")))?
-                    .to_rgb8();
-                let (w, h) = (img.width() as usize, img.height() as usize);
-                if w.max(h) > MAX_FRAME_SIDE {
-                    return Err(Error::data(
-                        p,
-                        format!("{w}×{h} is over {MAX_FRAME_SIDE} per side"),
-                    ));
-                }
-                Ok(Some(Frame {
-                    index: *next,
-                    width: w,
-                    height: h,
-                    rgb: img.into_raw(),
-                }))
+                Frame::read(p, *next).map(Some)
             }
             FrameSource::Video {
                 path,

@@ -4,6 +4,7 @@
 
 pub mod assignment;
 pub mod crops;
+pub mod detector;
 pub mod frames;
 pub mod overlay;
 pub mod stream;

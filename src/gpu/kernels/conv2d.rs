@@ -1,6 +1,6 @@
 use super::GpuOp;
 use crate::error::Result;
-use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
+use crate::gpu::kernel::{word, Binding, ConvVariant, Kernel, KernelSource, Launch, Target};
 use crate::ops::{Conv2d, ConvActivation};
 
 crate::wgsl_params! {
@@ -10,6 +10,24 @@ crate::wgsl_params! {
         has_bias: u32, slope: f32
     }
 }
+
+crate::wgsl_params! {
+    pub struct Conv2dBlockedParams {
+        m: u32, height: u32, width: u32, cin: u32, cout: u32, oh: u32, ow: u32,
+        kh: u32, kw: u32, sh: u32, sw: u32, pad_top: u32, pad_left: u32,
+        has_bias: u32, slope: f32
+    }
+}
+
+/// 4 pixels × 4 channels per invocation, vec4 loads (implicit GEMM):
+/// ungrouped convolutions with cin a multiple of 4.
+static CONV2D_BLOCKED: Kernel<Conv2dBlockedParams> = Kernel::new(
+    "conv2d_blocked",
+    include_str!("../../../shaders/conv2d_blocked.wgsl"),
+    "main",
+    [8, 8, 1],
+    false,
+);
 
 /// One invocation per output value (direct convolution).
 static CONV2D: Kernel<Conv2dParams> = Kernel::new(
@@ -22,7 +40,7 @@ static CONV2D: Kernel<Conv2dParams> = Kernel::new(
 
 impl GpuOp for Conv2d {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![&CONV2D.src]
+        vec![&CONV2D.src, &CONV2D_BLOCKED.src]
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
@@ -42,6 +60,37 @@ impl GpuOp for Conv2d {
             ConvActivation::LeakyRelu(s) => (2.0, s),
             ConvActivation::Silu => (3.0, 0.0),
         };
+        let blocked = self.groups == 1 && self.cin.is_multiple_of(4);
+        if blocked && target.conv != ConvVariant::Direct {
+            let m = self.batch * oh * ow;
+            let params = Conv2dBlockedParams {
+                m: word(m),
+                height: word(self.height),
+                width: word(self.width),
+                cin: word(self.cin),
+                cout: word(self.cout),
+                oh: word(oh),
+                ow: word(ow),
+                kh: word(kh),
+                kw: word(kw),
+                sh: word(sh),
+                sw: word(sw),
+                pad_top: word(self.pad[0]),
+                pad_left: word(self.pad[1]),
+                has_bias: u32::from(self.bias.is_some()),
+                slope,
+            };
+            let bindings = vec![
+                Binding::Value(self.x),
+                Binding::Value(self.w),
+                self.bias.map_or(Binding::Zeros, Binding::Value),
+                Binding::Value(self.y),
+            ];
+            // 8×8 invocations of 4×4 outputs: 32 channels × 32 pixels per group.
+            let groups = [word(self.cout.div_ceil(32)), word(m.div_ceil(32)), 1];
+            return Ok(vec![Launch::new(&CONV2D_BLOCKED, params, bindings, groups)
+                .with_constants(&[("CONV_ACT", code)])]);
+        }
         let params = Conv2dParams {
             len: word(len),
             height: word(self.height),

@@ -1,0 +1,42 @@
+//! Runs the shipped detector on one image and prints the person boxes:
+//! `cargo run --release --example detect_frame -- IMAGE [cpu|gpu]`.
+use std::path::Path;
+
+use vitped::backend::Backend;
+use vitped::vision::detector::{DecodeOptions, Detector, SHIPPED};
+use vitped::vision::frames::Frame;
+
+fn main() -> vitped::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let image = args
+        .get(1)
+        .map(String::as_str)
+        .unwrap_or("tests/fixtures/vtest-excerpt/crops/frame000025.png");
+    let backend = match args.get(2).map(String::as_str) {
+        Some("gpu") => Backend::Gpu(std::sync::Arc::new(vitped::gpu::GpuContext::new(
+            &vitped::gpu::AdapterRequest::default().with_env(),
+        )?)),
+        _ => Backend::Cpu,
+    };
+    let frame = Frame::read(Path::new(image), 1)?;
+    let det = Detector::load(Path::new(SHIPPED))?;
+    let mut s = det.session(&backend, 1, [frame.height, frame.width])?;
+    for _ in 0..2 {
+        let t = std::time::Instant::now();
+        let boxes = s.detect(&[&frame], &DecodeOptions::default())?;
+        let dt = t.elapsed().as_secs_f64();
+        println!(
+            "{} boxes in {:.3} s ({:.1} GFLOP/s)",
+            boxes[0].len(),
+            dt,
+            s.flops() as f64 / dt / 1e9
+        );
+        for b in &boxes[0] {
+            println!(
+                "  {:.1} {:.1} {:.1} {:.1}  {:.3}",
+                b.bbox[0], b.bbox[1], b.bbox[2], b.bbox[3], b.score
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,430 @@
+//! A detector config and its tensors → an engine graph for one batch size
+//! and frame size: frames `[batch, H, W, 3]` (0–255) resized to the
+//! network's input, the layers, and per head the class scores (sigmoid) and
+//! the distance-bin probabilities (softmax per side) as outputs.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+
+use super::config::{ActivationName, DetectorConfig, Layer};
+use crate::error::{Error, Result};
+use crate::graph::Graph;
+use crate::ops::{
+    Add, Concat, Conv2d, ConvActivation, CopyPart, MaxPool2d, Resize2d, ResizeMode, Softmax, Unary,
+    UnaryFn, ValueId,
+};
+use crate::tensor::{shape_str, Tensor};
+
+/// One head's outputs in the graph.
+#[derive(Clone, Copy, Debug)]
+pub struct HeadValues {
+    /// `[batch · cells, classes]` sigmoid scores.
+    pub scores: ValueId,
+    /// `[batch · cells · 4, reg_max + 1]` bin probabilities (left, top, right, bottom).
+    pub bins: ValueId,
+}
+
+/// The graph and where its ends are.
+pub struct DetectorGraph {
+    /// The ops.
+    pub graph: Graph,
+    /// The frames input.
+    pub frames: ValueId,
+    /// Per head, in the config's order.
+    pub heads: Vec<HeadValues>,
+}
+
+/// A channels-last image value: its id and `[height, width, channels]`.
+#[derive(Clone, Copy)]
+struct Image {
+    id: ValueId,
+    hwc: [usize; 3],
+}
+
+struct Build<'a> {
+    cfg: &'a DetectorConfig,
+    tensors: &'a BTreeMap<String, Tensor>,
+    used: BTreeSet<&'a str>,
+    graph: Graph,
+    batch: usize,
+    values: BTreeMap<String, Image>,
+}
+
+/// Builds the detector graph for `batch` frames of `frame` = `[height, width]`.
+///
+/// # Errors
+/// [`Error::Tensor`] for a missing or mis-shaped tensor (naming it),
+/// [`Error::Plan`] for layers whose shapes do not fit (naming the layer).
+pub fn build(
+    cfg: &DetectorConfig,
+    tensors: &BTreeMap<String, Tensor>,
+    batch: usize,
+    frame: [usize; 2],
+) -> Result<DetectorGraph> {
+    let mut b = Build {
+        cfg,
+        tensors,
+        used: BTreeSet::new(),
+        graph: Graph::default(),
+        batch,
+        values: BTreeMap::new(),
+    };
+    let frames = b.graph.input("frames", vec![batch, frame[0], frame[1], 3]);
+    let inp = &cfg.input;
+    let image = if frame == [inp.height, inp.width] {
+        frames
+    } else {
+        let y = b.graph.temp("image", vec![batch, inp.height, inp.width, 3]);
+        b.graph.push(Resize2d {
+            x: frames,
+            y,
+            batch,
+            height: frame[0],
+            width: frame[1],
+            channels: 3,
+            out: [inp.height, inp.width],
+            mode: ResizeMode::Bilinear,
+        })?
+    };
+    b.values.insert(
+        inp.name.clone(),
+        Image {
+            id: image,
+            hwc: [inp.height, inp.width, 3],
+        },
+    );
+    for (k, layer) in cfg.layers.iter().enumerate() {
+        let reads_image = match layer {
+            Layer::Conv2d { .. } => false,
+            Layer::MaxPool2d { input, .. } | Layer::ResizeBilinear { input, .. } => {
+                *input == inp.name
+            }
+            Layer::Concat { inputs, .. } | Layer::Add { inputs, .. } => inputs.contains(&inp.name),
+        };
+        if reads_image && inp.scale != 1.0 {
+            return Err(Error::Plan(format!(
+                "layers[{k}] (`{}`) reads the input `{}`: its scale is folded into \
+                 convolutions, so only convolutions may read it",
+                layer.output(),
+                inp.name
+            )));
+        }
+        let out = b.layer(layer).map_err(|e| in_layer(k, layer.output(), e))?;
+        b.values.insert(layer.output().to_string(), out);
+    }
+    let mut heads = Vec::new();
+    for (k, h) in cfg.heads.iter().enumerate() {
+        let v = b.values[&h.input];
+        let want = [h.cells[0], h.cells[1], h.channels()];
+        if v.hwc != want {
+            return Err(Error::Plan(format!(
+                "heads[{k}] reads `{}` of {}, but its cells and classes need {}",
+                h.input,
+                shape_str(&v.hwc),
+                shape_str(&want)
+            )));
+        }
+        let rows = batch * h.cells[0] * h.cells[1];
+        let part = |offset: usize, len: usize| CopyPart {
+            src: v.id,
+            src_stride: h.channels(),
+            src_offset: offset,
+            len,
+            dst_offset: 0,
+        };
+        let logits = b
+            .graph
+            .temp(format!("head{k}.logits"), vec![rows, h.classes]);
+        b.graph.push(Concat {
+            parts: vec![part(0, h.classes)],
+            y: logits,
+            groups: rows,
+            out_width: h.classes,
+        })?;
+        let scores = b
+            .graph
+            .temp(format!("head{k}.scores"), vec![rows, h.classes]);
+        b.graph.push(Unary {
+            x: logits,
+            y: scores,
+            len: rows * h.classes,
+            f: UnaryFn::Sigmoid,
+        })?;
+        let nb = h.reg_max + 1;
+        let raw = b
+            .graph
+            .temp(format!("head{k}.distance_logits"), vec![rows * 4, nb]);
+        b.graph.push(Concat {
+            parts: vec![part(h.classes, 4 * nb)],
+            y: raw,
+            groups: rows,
+            out_width: 4 * nb,
+        })?;
+        let bins = b.graph.temp(format!("head{k}.bins"), vec![rows * 4, nb]);
+        b.graph.push(Softmax {
+            x: raw,
+            y: bins,
+            rows: rows * 4,
+            width: nb,
+        })?;
+        b.graph.mark_output(format!("head{k}.scores"), scores);
+        b.graph.mark_output(format!("head{k}.bins"), bins);
+        heads.push(HeadValues { scores, bins });
+    }
+    let unused: Vec<&String> = tensors
+        .keys()
+        .filter(|n| !b.used.contains(n.as_str()))
+        .collect();
+    if let Some(n) = unused.first() {
+        return Err(Error::tensor(
+            n.as_str(),
+            format!(
+                "is in the file but no layer reads it ({} unused tensors): the file and its config disagree",
+                unused.len()
+            ),
+        ));
+    }
+    Ok(DetectorGraph {
+        graph: b.graph,
+        frames,
+        heads,
+    })
+}
+
+fn in_layer(k: usize, output: &str, e: Error) -> Error {
+    match e {
+        Error::Plan(m) => Error::Plan(format!("layers[{k}] (`{output}`): {m}")),
+        other => other,
+    }
+}
+
+impl<'a> Build<'a> {
+    fn value(&self, name: &str) -> Image {
+        // The config check guarantees every read value was written before.
+        self.values[name]
+    }
+
+    fn tensor(&mut self, name: &'a str, shape: &[usize]) -> Result<&'a Tensor> {
+        let Some(t) = self.tensors.get(name) else {
+            return Err(Error::tensor(
+                name,
+                format!("missing (expected shape {})", shape_str(shape)),
+            ));
+        };
+        if t.shape != shape {
+            return Err(Error::tensor(
+                name,
+                format!(
+                    "has shape {}, but its layer needs {}",
+                    shape_str(&t.shape),
+                    shape_str(shape)
+                ),
+            ));
+        }
+        if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::tensor(name, format!("element {i} is {}", t.data[i])));
+        }
+        self.used.insert(name);
+        Ok(t)
+    }
+
+    fn temp(&mut self, name: &str, hwc: [usize; 3]) -> ValueId {
+        self.graph
+            .temp(name, vec![self.batch, hwc[0], hwc[1], hwc[2]])
+    }
+
+    fn layer(&mut self, layer: &'a Layer) -> Result<Image> {
+        let batch = self.batch;
+        match layer {
+            Layer::Conv2d {
+                input,
+                output,
+                weight,
+                bias,
+                stride,
+                pad,
+                groups,
+                activation,
+                slope,
+                ..
+            } => {
+                let x = self.value(input);
+                let [h, w, cin] = x.hwc;
+                let t = self.tensors.get(weight.as_str()).ok_or_else(|| {
+                    Error::tensor(weight.as_str(), "missing (a [cout, kh, kw, cin] weight)")
+                })?;
+                let (cout, kh, kw) = match t.shape[..] {
+                    [co, a, b, _] => (co, a, b),
+                    _ => {
+                        return Err(Error::tensor(
+                            weight.as_str(),
+                            format!(
+                                "has shape {}; [cout, kh, kw, cin] is expected",
+                                shape_str(&t.shape)
+                            ),
+                        ))
+                    }
+                };
+                if cin % groups != 0 || cout % groups != 0 {
+                    return Err(Error::Plan(format!(
+                        "{cin} input and {cout} output channels do not split into {groups} groups"
+                    )));
+                }
+                let wt = self.tensor(weight, &[cout, kh, kw, cin / groups])?;
+                // The input scale (1/255) is folded into the convolutions that
+                // read the image: conv(s·x) = conv_{s·w}(x), padding stays zero.
+                let data = if *input == self.cfg.input.name && self.cfg.input.scale != 1.0 {
+                    let s = self.cfg.input.scale;
+                    Arc::new(wt.data.iter().map(|v| v * s).collect())
+                } else {
+                    Arc::new(wt.data.clone())
+                };
+                let w_id = self.graph.constant(weight.clone(), wt.shape.clone(), data);
+                let bias_id = match bias {
+                    Some(bn) => {
+                        let bt = self.tensor(bn, &[cout])?;
+                        Some(
+                            self.graph
+                                .constant(bn.clone(), vec![cout], Arc::new(bt.data.clone())),
+                        )
+                    }
+                    None => None,
+                };
+                let act = match activation {
+                    ActivationName::None => ConvActivation::None,
+                    ActivationName::Relu => ConvActivation::Relu,
+                    ActivationName::LeakyRelu => ConvActivation::LeakyRelu(slope.unwrap_or(0.01)),
+                    ActivationName::Silu => ConvActivation::Silu,
+                };
+                let mut op = Conv2d {
+                    x: x.id,
+                    w: w_id,
+                    bias: bias_id,
+                    y: 0,
+                    batch,
+                    height: h,
+                    width: w,
+                    cin,
+                    cout,
+                    kernel: [kh, kw],
+                    stride: *stride,
+                    pad: *pad,
+                    groups: *groups,
+                    act,
+                };
+                crate::ops::OpInfo::check(&op).map_err(Error::Plan)?;
+                let [oh, ow] = op.out_size();
+                op.y = self.temp(output, [oh, ow, cout]);
+                let id = self.graph.push(op)?;
+                Ok(Image {
+                    id,
+                    hwc: [oh, ow, cout],
+                })
+            }
+            Layer::MaxPool2d {
+                input,
+                output,
+                kernel,
+                stride,
+                pad,
+            } => {
+                let x = self.value(input);
+                let [h, w, c] = x.hwc;
+                let mut op = MaxPool2d {
+                    x: x.id,
+                    y: 0,
+                    batch,
+                    height: h,
+                    width: w,
+                    channels: c,
+                    kernel: *kernel,
+                    stride: *stride,
+                    pad: *pad,
+                };
+                crate::ops::OpInfo::check(&op).map_err(Error::Plan)?;
+                let [oh, ow] = op.out_size();
+                op.y = self.temp(output, [oh, ow, c]);
+                let id = self.graph.push(op)?;
+                Ok(Image {
+                    id,
+                    hwc: [oh, ow, c],
+                })
+            }
+            Layer::Concat { inputs, output } => {
+                let parts: Vec<Image> = inputs.iter().map(|n| self.value(n)).collect();
+                let [h, w, _] = parts[0].hwc;
+                if let Some(p) = parts.iter().find(|p| p.hwc[..2] != [h, w]) {
+                    return Err(Error::Plan(format!(
+                        "concat of a {h}x{w} and a {}x{} image",
+                        p.hwc[0], p.hwc[1]
+                    )));
+                }
+                let total: usize = parts.iter().map(|p| p.hwc[2]).sum();
+                let mut copies = Vec::new();
+                let mut at = 0;
+                for p in &parts {
+                    copies.push(CopyPart {
+                        src: p.id,
+                        src_stride: p.hwc[2],
+                        src_offset: 0,
+                        len: p.hwc[2],
+                        dst_offset: at,
+                    });
+                    at += p.hwc[2];
+                }
+                let y = self.temp(output, [h, w, total]);
+                let id = self.graph.push(Concat {
+                    parts: copies,
+                    y,
+                    groups: batch * h * w,
+                    out_width: total,
+                })?;
+                Ok(Image {
+                    id,
+                    hwc: [h, w, total],
+                })
+            }
+            Layer::ResizeBilinear {
+                input,
+                output,
+                size,
+            } => {
+                let x = self.value(input);
+                let [h, w, c] = x.hwc;
+                let y = self.temp(output, [size[0], size[1], c]);
+                let id = self.graph.push(Resize2d {
+                    x: x.id,
+                    y,
+                    batch,
+                    height: h,
+                    width: w,
+                    channels: c,
+                    out: *size,
+                    mode: ResizeMode::Bilinear,
+                })?;
+                Ok(Image {
+                    id,
+                    hwc: [size[0], size[1], c],
+                })
+            }
+            Layer::Add { inputs, output } => {
+                let (a, b) = (self.value(&inputs[0]), self.value(&inputs[1]));
+                if a.hwc != b.hwc {
+                    return Err(Error::Plan(format!(
+                        "add of {} and {}",
+                        shape_str(&a.hwc),
+                        shape_str(&b.hwc)
+                    )));
+                }
+                let y = self.temp(output, a.hwc);
+                let id = self.graph.push(Add {
+                    a: a.id,
+                    b: b.id,
+                    y,
+                    len: batch * a.hwc.iter().product::<usize>(),
+                })?;
+                Ok(Image { id, hwc: a.hwc })
+            }
+        }
+    }
+}

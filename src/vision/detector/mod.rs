@@ -1,0 +1,237 @@
+//! The person detector on the engine's own ops: a vitped-detector-1 file
+//! (NanoDet-g converted from TF.js by `tools/convert_nanodet.py`,
+//! `docs/DETECTOR.md`) built into a graph per batch and frame size, run on
+//! either backend, decoded into boxes. Frames go in as 0–255 RGB; the
+//! resize to the network's input is the graph's first op, so a batch of
+//! frames is one submission and only the head outputs are read back.
+
+pub mod config;
+pub mod decode;
+pub mod graph;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::backend::{Backend, Plan};
+use crate::error::{Error, Result};
+use crate::tensor::Tensor;
+use crate::vision::frames::Frame;
+pub use config::DetectorConfig;
+pub use decode::{BoxDetection, DecodeOptions};
+use graph::{DetectorGraph, HeadValues};
+
+/// The `format` metadata of a detector file.
+pub const FORMAT: &str = "vitped-detector-1";
+/// The shipped detector.
+pub const SHIPPED: &str = "weights/nanodet-g-416.safetensors";
+
+/// A loaded detector: config and tensors (f32).
+pub struct Detector {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// Its config.
+    pub config: DetectorConfig,
+    tensors: BTreeMap<String, Tensor>,
+}
+
+impl Detector {
+    /// Reads and checks a detector file.
+    ///
+    /// # Errors
+    /// The file's errors, naming it: not safetensors, not a detector file,
+    /// a config field that is wrong.
+    pub fn load(path: &Path) -> Result<Self> {
+        let file = crate::io::read(path)?;
+        let bad = |reason: String| Error::data(path, reason);
+        match file.metadata.get("format").map(String::as_str) {
+            Some(FORMAT) => {}
+            Some(other) => {
+                return Err(bad(format!(
+                    "has format `{other}`; a detector file ({FORMAT}) is expected"
+                )))
+            }
+            None if file.metadata.contains_key(crate::model::CONFIG_KEY) => {
+                return Err(bad(format!(
+                    "is a vitped-1 intention model, not a detector ({FORMAT}); pass it as --weights"
+                )))
+            }
+            None => {
+                return Err(bad(format!(
+                    "has no `format` metadata; a {FORMAT} file is expected"
+                )))
+            }
+        }
+        let Some(json) = file.metadata.get("config") else {
+            return Err(bad(
+                "has no `config` metadata (the detector's layers)".into()
+            ));
+        };
+        let config = DetectorConfig::parse(json).map_err(bad)?;
+        let params: u64 = file.tensors.values().map(|t| t.data.len() as u64).sum();
+        if params > crate::limits::MAX_PARAMETERS {
+            return Err(bad(format!(
+                "holds {params} parameters, over the limit of {} (docs/LIMITS.md)",
+                crate::limits::MAX_PARAMETERS
+            )));
+        }
+        Ok(Detector {
+            path: path.to_path_buf(),
+            config,
+            tensors: file.tensors,
+        })
+    }
+
+    /// The graph for `batch` frames of `[height, width]`.
+    ///
+    /// # Errors
+    /// See [`graph::build`].
+    pub fn graph(&self, batch: usize, frame: [usize; 2]) -> Result<DetectorGraph> {
+        graph::build(&self.config, &self.tensors, batch, frame)
+    }
+
+    /// Parameters.
+    pub fn parameter_count(&self) -> usize {
+        self.tensors.values().map(|t| t.data.len()).sum()
+    }
+
+    /// A session planned on `backend` for `batch` frames of `frame` = `[height, width]`.
+    ///
+    /// # Errors
+    /// Frame sizes past the limits, and the graph's and the plan's errors.
+    pub fn session(
+        &self,
+        backend: &Backend,
+        batch: usize,
+        frame: [usize; 2],
+    ) -> Result<DetectorSession> {
+        let side = crate::vision::frames::MAX_FRAME_SIDE;
+        if frame[0] == 0 || frame[1] == 0 || frame[0] > side || frame[1] > side {
+            return Err(Error::Plan(format!(
+                "frames of {}x{} pixels: each side must be 1 to {side}",
+                frame[1], frame[0]
+            )));
+        }
+        crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the detector batch")
+            .map_err(Error::Plan)?;
+        let g = self.graph(batch.max(1), frame)?;
+        let reads: Vec<_> = g.heads.iter().flat_map(|h| [h.scores, h.bins]).collect();
+        let plan = backend.plan(&g.graph, &reads, None)?;
+        Ok(DetectorSession {
+            config: self.config.clone(),
+            plan,
+            frames: g.frames,
+            heads: g.heads,
+            batch: batch.max(1),
+            frame,
+            flops: g.graph.flops(),
+            input: vec![0.0; batch.max(1) * frame[0] * frame[1] * 3],
+        })
+    }
+}
+
+/// A planned detector: frames in, boxes out, as often as the caller likes.
+pub struct DetectorSession {
+    config: DetectorConfig,
+    plan: Box<dyn Plan>,
+    frames: crate::ops::ValueId,
+    heads: Vec<HeadValues>,
+    batch: usize,
+    frame: [usize; 2],
+    flops: u64,
+    input: Vec<f32>,
+}
+
+/// One head's outputs for a run, all frames of the batch.
+#[derive(Clone, Debug)]
+pub struct HeadOutputs {
+    /// `[frames, cells, classes]`.
+    pub scores: Vec<f32>,
+    /// `[frames, cells, 4, reg_max + 1]`.
+    pub bins: Vec<f32>,
+}
+
+impl DetectorSession {
+    /// Frames per run.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// FLOPs per run (all frames of a batch).
+    pub fn flops(&self) -> u64 {
+        self.flops
+    }
+
+    /// GPU dispatches per run, on the GPU.
+    pub fn dispatches(&self) -> Option<usize> {
+        self.plan.dispatches()
+    }
+
+    /// Runs up to `batch` frames; the head outputs of those frames.
+    ///
+    /// # Errors
+    /// [`Error::Input`] for too many frames or a frame of another size, and
+    /// the backend's errors.
+    pub fn run_raw(&mut self, frames: &[&Frame]) -> Result<Vec<HeadOutputs>> {
+        if frames.is_empty() || frames.len() > self.batch {
+            return Err(Error::input(
+                "frames",
+                format!("{} frames given; 1 to {} per run", frames.len(), self.batch),
+            ));
+        }
+        let per = self.frame[0] * self.frame[1] * 3;
+        for (k, f) in frames.iter().enumerate() {
+            if [f.height, f.width] != self.frame || f.rgb.len() != per {
+                return Err(Error::input(
+                    "frames",
+                    format!(
+                        "frame {} is {}x{}, the session was planned for {}x{}",
+                        f.index, f.width, f.height, self.frame[1], self.frame[0]
+                    ),
+                ));
+            }
+            for (d, &s) in self.input[k * per..(k + 1) * per].iter_mut().zip(&f.rgb) {
+                *d = s as f32;
+            }
+        }
+        self.input[frames.len() * per..].fill(0.0);
+        self.plan.run_with(&[(self.frames, &self.input)])?;
+        let n = frames.len();
+        let mut out = Vec::new();
+        for (h, spec) in self.heads.iter().zip(&self.config.heads) {
+            let cells = spec.cells[0] * spec.cells[1];
+            let scores = self.plan.read(h.scores)?[..n * cells * spec.classes].to_vec();
+            let bins = self.plan.read(h.bins)?[..n * cells * 4 * (spec.reg_max + 1)].to_vec();
+            out.push(HeadOutputs { scores, bins });
+        }
+        Ok(out)
+    }
+
+    /// Detects in up to `batch` frames: per frame, the boxes kept.
+    ///
+    /// # Errors
+    /// As [`DetectorSession::run_raw`].
+    pub fn detect(
+        &mut self,
+        frames: &[&Frame],
+        opts: &DecodeOptions,
+    ) -> Result<Vec<Vec<BoxDetection>>> {
+        let raw = self.run_raw(frames)?;
+        Ok((0..frames.len())
+            .map(|b| {
+                let slices: Vec<decode::HeadSlices> = raw
+                    .iter()
+                    .zip(&self.config.heads)
+                    .map(|(o, spec)| {
+                        let cells = spec.cells[0] * spec.cells[1];
+                        let (ns, nb) = (cells * spec.classes, cells * 4 * (spec.reg_max + 1));
+                        decode::HeadSlices {
+                            scores: &o.scores[b * ns..(b + 1) * ns],
+                            bins: &o.bins[b * nb..(b + 1) * nb],
+                        }
+                    })
+                    .collect();
+                decode::decode(&self.config, &slices, self.frame, opts)
+            })
+            .collect())
+    }
+}
