@@ -619,6 +619,12 @@ fn conv2d_matches_cpu() {
         (1, 16, 16, 5, 7, 3, 2, [0, 0, 1, 1], 1, A::Silu),
         (3, 1, 1, 4, 33, 1, 1, [0, 0, 0, 0], 1, A::None),
         (1, 33, 20, 16, 16, 3, 1, [1, 1, 1, 1], 16, A::LeakyRelu(0.2)),
+        // cin a multiple of 4, one group: the blocked (implicit GEMM) kernel,
+        // with pixels and channels that fill no 4×4 block.
+        (2, 13, 11, 8, 7, 3, 2, [1, 0, 1, 1], 1, A::LeakyRelu(0.1)),
+        (1, 33, 19, 12, 33, 3, 1, [1, 1, 1, 1], 1, A::Silu),
+        (1, 7, 7, 4, 5, 1, 1, [0, 0, 0, 0], 1, A::Relu),
+        (1, 1, 1, 4, 1, 3, 1, [1, 1, 1, 1], 1, A::None),
     ] {
         let (g, x, y) = conv_graph(b, h, w, cin, cout, k, s, pad, groups, act);
         let (cpu, gpu) = run_both(&g, &[x], y, None);

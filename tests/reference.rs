@@ -275,9 +275,9 @@ fn conv2d_by_hand() {
         act: ConvActivation::LeakyRelu(0.5),
     })
     .unwrap();
+    let image = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, -40.0];
     let mut plan = Backend::Cpu.plan(&g, &[y], None).unwrap();
-    plan.write_input(x, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, -40.0])
-        .unwrap();
+    plan.write_input(x, &image).unwrap();
     plan.run().unwrap();
     // Windows: [1], [1,2], [2,3] / [1,4], [1,2,4,5], [2,3,5,6] / [4,7], [4,5,7,8], [5,6,8,-40].
     let want = [
@@ -291,7 +291,61 @@ fn conv2d_by_hand() {
         24.5,
         0.5 * (-21.0 + 0.5),
     ];
+    // The plan runs the im2col + GEMM path; the reference gives the same.
     assert_eq!(plan.read(y).unwrap(), &want);
+    let vitped::ops::Op::Conv2d(op) = &g.ops[0] else {
+        unreachable!()
+    };
+    let mut got = [0.0; 9];
+    vitped::cpu::conv2d::conv2d_reference(op, &image, &[1.0; 4], Some(&[0.5]), &mut got);
+    assert_eq!(got, want);
+}
+
+/// The im2col + GEMM convolution against the reference: 1×1 (the pointwise
+/// shortcut), 3×3 at stride 1 and 2, uneven padding, several images, and
+/// blocks that do not divide the output.
+#[test]
+fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
+    use vitped::ops::{Conv2d, ConvActivation as A};
+    let mut rng = vitped::rng::Rng::new(5);
+    for &(b, h, w, cin, cout, k, s, pad, act) in &[
+        (1, 1, 1, 1, 1, 1, 1, [0, 0, 0, 0], A::None),
+        (2, 7, 5, 3, 7, 3, 1, [1, 1, 1, 1], A::LeakyRelu(0.1)),
+        (1, 33, 19, 8, 33, 3, 2, [0, 0, 1, 1], A::Relu),
+        (3, 13, 11, 12, 5, 1, 1, [0, 0, 0, 0], A::Silu),
+        (1, 64, 70, 16, 24, 3, 1, [1, 1, 1, 1], A::None),
+        (1, 9, 9, 5, 4, 1, 2, [0, 0, 0, 0], A::None),
+    ] {
+        let op = Conv2d {
+            x: 0,
+            w: 1,
+            bias: Some(2),
+            y: 3,
+            batch: b,
+            height: h,
+            width: w,
+            cin,
+            cout,
+            kernel: [k, k],
+            stride: [s, s],
+            pad,
+            groups: 1,
+            act,
+        };
+        let [oh, ow] = op.out_size();
+        let x = rng.vec_uniform(b * h * w * cin, 1.0);
+        let wt = rng.vec_uniform(cout * k * k * cin, 0.5);
+        let bias = rng.vec_uniform(cout, 0.5);
+        let (mut want, mut got) = (vec![0.0; b * oh * ow * cout], vec![0.0; b * oh * ow * cout]);
+        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, Some(&bias), &mut want);
+        vitped::cpu::conv2d::conv2d_gemm(&op, &x, &wt, Some(&bias), &mut got);
+        let e = got
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+            .fold(0f32, f32::max);
+        assert!(e <= 1e-5, "{b}x{h}x{w}x{cin}->{cout} k{k} s{s} {pad:?} {act:?}: {e:e}");
+    }
 }
 
 #[test]

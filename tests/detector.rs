@@ -1,0 +1,225 @@
+//! The shipped detector (NanoDet-g, converted from TF.js) against TF.js
+//! itself: `tests/fixtures/detector/nanodet-tfjs.json` holds what
+//! `tools/tfjs/nanodet_reference.mjs` computed with tfjs-backend-cpu on two
+//! real vtest frames (PNG, so both sides decode the same pixels). Raw head
+//! outputs must agree to 1e-3, the boxes after NMS must be the same cells
+//! with coordinates within 0.5 px, on both backends.
+
+mod common;
+
+use std::path::Path;
+
+use serde_json::Value;
+use vitped::backend::Backend;
+use vitped::vision::detector::{DecodeOptions, Detector, HeadOutputs, SHIPPED};
+use vitped::vision::frames::Frame;
+
+const RAW_TOL: f32 = 1e-3;
+const BOX_TOL: f64 = 0.5;
+
+fn fixture() -> Value {
+    let text = std::fs::read_to_string("tests/fixtures/detector/nanodet-tfjs.json").unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn floats(v: &Value) -> Vec<f32> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap() as f32)
+        .collect()
+}
+
+fn frames(fx: &Value) -> Vec<Frame> {
+    fx["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let name = f["file"].as_str().unwrap();
+            Frame::read(
+                &Path::new("tests/fixtures/vtest-excerpt/crops").join(name),
+                i + 1,
+            )
+            .unwrap()
+        })
+        .collect()
+}
+
+fn max_diff(got: &[f32], want: &[f32], what: &str) -> f32 {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    got.iter()
+        .zip(want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max)
+}
+
+/// Runs both frames as one batch on `backend` and checks every fixture value.
+fn matches_tfjs(backend: Backend) {
+    let fx = fixture();
+    let frames = frames(&fx);
+    let det = Detector::load(Path::new(SHIPPED)).unwrap();
+    let mut s = det
+        .session(&backend, frames.len(), [frames[0].height, frames[0].width])
+        .unwrap();
+    let refs: Vec<&Frame> = frames.iter().collect();
+    let raw: Vec<HeadOutputs> = s.run_raw(&refs).unwrap();
+    let d = &fx["decode"];
+    let opts = DecodeOptions {
+        class: d["class"].as_u64().unwrap() as usize,
+        score_threshold: d["score_threshold"].as_f64().unwrap() as f32,
+        iou_threshold: d["iou_threshold"].as_f64().unwrap() as f32,
+        max_detections: d["max_detections"].as_u64().unwrap() as usize,
+    };
+    let boxes = s.detect(&refs, &opts).unwrap();
+    let mut worst = 0f32;
+    for (b, f) in fx["frames"].as_array().unwrap().iter().enumerate() {
+        for (k, (h, spec)) in f["heads"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(&det.config.heads)
+            .enumerate()
+        {
+            let cells = spec.cells[0] * spec.cells[1];
+            let (nc, nb) = (spec.classes, 4 * (spec.reg_max + 1));
+            let scores = &raw[k].scores[b * cells * nc..(b + 1) * cells * nc];
+            let bins = &raw[k].bins[b * cells * nb..(b + 1) * cells * nb];
+            let person: Vec<f32> = (0..cells).map(|c| scores[c * nc + opts.class]).collect();
+            let what = format!("frame {b} head {k}");
+            worst = worst.max(max_diff(&person, &floats(&h["person"]), &what));
+            let sampled: Vec<usize> = h["sampled_cells"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| c.as_u64().unwrap() as usize)
+                .collect();
+            assert!(!sampled.is_empty(), "{what}: no sampled cells");
+            let got_s: Vec<f32> = sampled
+                .iter()
+                .flat_map(|&c| scores[c * nc..(c + 1) * nc].to_vec())
+                .collect();
+            let got_b: Vec<f32> = sampled
+                .iter()
+                .flat_map(|&c| bins[c * nb..(c + 1) * nb].to_vec())
+                .collect();
+            worst = worst.max(max_diff(&got_s, &floats(&h["sampled_scores"]), &what));
+            worst = worst.max(max_diff(&got_b, &floats(&h["sampled_bins"]), &what));
+        }
+        let want = f["boxes"].as_array().unwrap();
+        let got = &boxes[b];
+        assert!(!want.is_empty(), "frame {b}: the fixture has no boxes");
+        assert_eq!(
+            got.len(),
+            want.len(),
+            "frame {b}: {} boxes, TF.js kept {}: {got:?}",
+            got.len(),
+            want.len()
+        );
+        for (g, w) in got.iter().zip(want) {
+            assert_eq!(
+                (g.head, g.cell),
+                (
+                    w["head"].as_u64().unwrap() as usize,
+                    w["cell"].as_u64().unwrap() as usize
+                ),
+                "frame {b}: box order"
+            );
+            for (a, e) in g.bbox.iter().zip(floats(&w["bbox"])) {
+                assert!(
+                    (a - e as f64).abs() <= BOX_TOL,
+                    "frame {b}: box {:?} against TF.js {:?}",
+                    g.bbox,
+                    w["bbox"]
+                );
+            }
+            assert!((g.score - w["score"].as_f64().unwrap() as f32).abs() <= RAW_TOL);
+        }
+    }
+    assert!(
+        worst <= RAW_TOL,
+        "{}: head outputs differ from TF.js by {worst:e}",
+        backend.name()
+    );
+    eprintln!(
+        "{}: largest difference from TF.js {worst:e}",
+        backend.name()
+    );
+}
+
+#[test]
+fn detector_matches_tfjs_on_the_cpu() {
+    matches_tfjs(Backend::Cpu);
+}
+
+#[test]
+fn detector_matches_tfjs_on_the_gpu() {
+    matches_tfjs(Backend::Gpu(common::gpu()));
+}
+
+/// The overlay check in numbers: the detector finds people where the
+/// stand-in tracks of the excerpt (OpenCV's HOG detector) put them. Frame 25
+/// has a HOG box around the pair at x ≈ 660–730; a NanoDet box overlaps it.
+#[test]
+fn detector_finds_the_pedestrians_the_excerpt_tracks_hold() {
+    let tracks =
+        vitped::vision::tracks::Tracks::read(Path::new("tests/fixtures/vtest-excerpt/tracks.txt"))
+            .unwrap();
+    let frame = Frame::read(
+        Path::new("tests/fixtures/vtest-excerpt/crops/frame000025.png"),
+        25,
+    )
+    .unwrap();
+    let det = Detector::load(Path::new(SHIPPED)).unwrap();
+    let mut s = det
+        .session(&Backend::Cpu, 1, [frame.height, frame.width])
+        .unwrap();
+    let boxes = &s.detect(&[&frame], &DecodeOptions::default()).unwrap()[0];
+    let hog = tracks.at(25);
+    assert!(!hog.is_empty());
+    let matched = hog
+        .iter()
+        .filter(|t| {
+            boxes
+                .iter()
+                .any(|b| vitped::vision::detector::decode::iou(&b.bbox, &t.bbox) > 0.3)
+        })
+        .count();
+    assert!(
+        matched >= 1,
+        "no NanoDet box overlaps a HOG box of frame 25: {boxes:?} vs {hog:?}"
+    );
+}
+
+#[test]
+fn a_model_file_is_not_a_detector() {
+    let e = Detector::load(&common::bbox_model()).err().unwrap().to_string();
+    assert!(e.contains("intention model") && e.contains("vitped-detector-1"), "{e}");
+}
+
+#[test]
+fn bad_detector_configs_are_refused_by_field() {
+    use vitped::vision::detector::DetectorConfig;
+    let good = {
+        let f = vitped::io::read(Path::new(SHIPPED)).unwrap();
+        f.metadata["config"].clone()
+    };
+    assert!(DetectorConfig::parse(&good).is_ok());
+    let mut v: Value = serde_json::from_str(&good).unwrap();
+    v["layers"][3]["input"] = "nowhere".into();
+    let e = DetectorConfig::parse(&v.to_string()).unwrap_err();
+    assert!(e.contains("layers[3] reads `nowhere`"), "{e}");
+    let mut v: Value = serde_json::from_str(&good).unwrap();
+    v["input"]["height"] = 1_000_000.into();
+    let e = DetectorConfig::parse(&v.to_string()).unwrap_err();
+    assert!(e.contains("input.height") && e.contains("limit"), "{e}");
+    let mut v: Value = serde_json::from_str(&good).unwrap();
+    v["heads"][0]["classes"] = 3.into();
+    let e = DetectorConfig::parse(&v.to_string()).unwrap_err();
+    assert!(e.contains("heads[0] has 3 classes"), "{e}");
+    let mut v: Value = serde_json::from_str(&good).unwrap();
+    v["layers"][0]["op"] = "deformable_conv".into();
+    let e = DetectorConfig::parse(&v.to_string()).unwrap_err();
+    assert!(e.contains("deformable_conv"), "{e}");
+}
