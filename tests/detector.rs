@@ -194,8 +194,14 @@ fn detector_finds_the_pedestrians_the_excerpt_tracks_hold() {
 
 #[test]
 fn a_model_file_is_not_a_detector() {
-    let e = Detector::load(&common::bbox_model()).err().unwrap().to_string();
-    assert!(e.contains("intention model") && e.contains("vitped-detector-1"), "{e}");
+    let e = Detector::load(&common::bbox_model())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("intention model") && e.contains("vitped-detector-1"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -222,4 +228,100 @@ fn bad_detector_configs_are_refused_by_field() {
     v["layers"][0]["op"] = "deformable_conv".into();
     let e = DetectorConfig::parse(&v.to_string()).unwrap_err();
     assert!(e.contains("deformable_conv"), "{e}");
+}
+
+/// `vitped detect` writes MOTChallenge detections: ten fields, 1-based
+/// frames, id -1, boxes inside the frame, scores above the threshold.
+#[test]
+fn the_detect_command_writes_mot_detections() {
+    let out = common::tmp("detect").join("det.txt");
+    std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    let (ok, text, err) = common::vitped(&[
+        "detect",
+        "--frames",
+        "tests/fixtures/vtest-excerpt/img1",
+        "--out",
+        common::s(&out),
+        "--backend",
+        "cpu",
+        "--min-score",
+        "0.4",
+    ]);
+    assert!(ok, "{err}");
+    assert!(text.contains("person boxes in 40 frames"), "{text}");
+    let rows = std::fs::read_to_string(&out).unwrap();
+    let mut frames = std::collections::BTreeSet::new();
+    for line in rows.lines() {
+        let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        assert_eq!(f.len(), 10, "{line}");
+        assert!(f[0] >= 1.0 && f[0] <= 40.0 && f[1] == -1.0, "{line}");
+        assert!(
+            f[2] >= 0.0 && f[3] >= 0.0 && f[2] + f[4] <= 768.01 && f[3] + f[5] <= 576.01,
+            "{line}"
+        );
+        assert!(f[6] > 0.4 && f[6] <= 1.0, "{line}");
+        frames.insert(f[0] as usize);
+    }
+    assert!(
+        frames.len() >= 35,
+        "boxes in only {} of 40 frames",
+        frames.len()
+    );
+    // What `vitped track` reads.
+    let dets = vitped::vision::tracks::Tracks::read_detections(&out).unwrap();
+    assert_eq!(dets.boxes(), rows.lines().count());
+}
+
+#[test]
+fn the_detect_command_refuses_bad_flags_and_files_by_name() {
+    let out = common::tmp("detect-bad").join("det.txt");
+    std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    let frames = "tests/fixtures/vtest-excerpt/img1";
+    common::fails_with(
+        &[
+            "detect",
+            "--frames",
+            frames,
+            "--out",
+            common::s(&out),
+            "--min-score",
+            "1.5",
+        ],
+        &["--min-score"],
+    );
+    common::fails_with(
+        &[
+            "detect",
+            "--frames",
+            frames,
+            "--out",
+            common::s(&out),
+            "--max-per-frame",
+            "0",
+        ],
+        &["--max-per-frame"],
+    );
+    let model = common::bbox_model();
+    common::fails_with(
+        &[
+            "detect",
+            "--frames",
+            frames,
+            "--out",
+            common::s(&out),
+            "--detector",
+            common::s(&model),
+        ],
+        &["intention model", "vitped-detector-1"],
+    );
+    common::fails_with(
+        &[
+            "detect",
+            "--frames",
+            "tests/fixtures/no-such-folder",
+            "--out",
+            common::s(&out),
+        ],
+        &["no-such-folder"],
+    );
 }

@@ -161,16 +161,33 @@ fn predict_from_detections_tracks_them_first() {
     let csv = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
     let n = csv.lines().skip(1).count();
     assert!(n > 40, "{n} predictions");
-    fails_with(
-        &[
-            "predict",
-            "--frames",
-            s(&root.join("tests/fixtures/vtest-excerpt/img1")),
-            "--weights",
-            s(&root.join("weights/bbox-only-jaad_all.safetensors")),
-            "--out",
-            s(&tmp("none")),
-        ],
-        &["--tracks or --detections"],
+    // Neither tracks nor detections: the engine's detector and tracker make
+    // them, and both are written beside the predictions.
+    let out = tmp("predict-detected");
+    let (ok, _, err) = vitped(&[
+        "predict",
+        "--frames",
+        s(&root.join("tests/fixtures/vtest-excerpt/img1")),
+        "--weights",
+        s(&root.join("weights/bbox-only-jaad_all.safetensors")),
+        "--out",
+        s(&out),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(ok, "{err}");
+    assert!(err.contains("detected") && err.contains("tracks"), "{err}");
+    let tracks = vitped::vision::tracks::Tracks::read(&out.join("tracks.txt")).unwrap();
+    let ids: std::collections::BTreeSet<&String> =
+        tracks.frames.values().flatten().map(|d| &d.track).collect();
+    assert!(ids.len() >= 3, "{} tracks", ids.len());
+    let dets =
+        vitped::vision::tracks::Tracks::read_detections(&out.join("detections.txt")).unwrap();
+    assert!(
+        dets.boxes() >= 100,
+        "{} detections in 40 frames",
+        dets.boxes()
     );
+    let csv = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
+    assert!(csv.lines().skip(1).count() > 20, "{csv}");
 }

@@ -28,6 +28,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Inspect { weights } => inspect(&weights),
         Command::Init { config, seed, out } => init(&config, seed, &out),
         Command::Predict { args, device } => super::predict::run(&args, &device),
+        Command::Detect { args, device } => super::detect::run(&args, &device),
         Command::Track {
             detections,
             out,
@@ -192,22 +193,10 @@ fn track(
     let dets = crate::vision::tracks::Tracks::read_detections(detections)?;
     let last = dets.frames.keys().next_back().copied().unwrap_or(0);
     let tracks = crate::vision::tracker::track_all(&dets, opts);
-    let mut text = String::new();
-    let (mut rows, mut ids) = (0usize, std::collections::BTreeSet::new());
-    for (frame, boxes) in &tracks.frames {
-        for b in boxes {
-            let [x1, y1, x2, y2] = b.bbox;
-            text.push_str(&format!(
-                "{frame},{},{x1:.2},{y1:.2},{:.2},{:.2},{:.4},-1,-1,-1\n",
-                b.track,
-                x2 - x1,
-                y2 - y1,
-                b.score
-            ));
-            rows += 1;
-            ids.insert(&b.track);
-        }
-    }
+    let text = tracks.mot_text(true);
+    let rows = tracks.boxes();
+    let ids: std::collections::BTreeSet<&String> =
+        tracks.frames.values().flatten().map(|b| &b.track).collect();
     crate::io::write_atomically(out, text.as_bytes())?;
     println!(
         "{} detections in {last} frames -> {} tracks, {rows} boxes: {}",

@@ -2,6 +2,7 @@
 
 mod bench;
 mod commands;
+mod detect;
 mod jaad;
 mod predict;
 
@@ -228,6 +229,16 @@ pub enum Command {
     Predict {
         #[command(flatten)]
         args: predict::PredictArgs,
+        #[command(flatten)]
+        device: DeviceArgs,
+    },
+    /// Frames in, person detections out: the shipped NanoDet-g (converted
+    /// from TF.js, docs/DETECTOR.md) on the engine, written as MOTChallenge
+    /// detections (`frame,-1,left,top,width,height,score,-1,-1,-1`, 1-based
+    /// frames) that `vitped track` links into tracks
+    Detect {
+        #[command(flatten)]
+        args: detect::DetectArgs,
         #[command(flatten)]
         device: DeviceArgs,
     },

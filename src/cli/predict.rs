@@ -11,7 +11,6 @@ use crate::config::{Feature, Stream};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::tensor::Tensor;
-use crate::vision::frames::FrameSource;
 use crate::vision::overlay;
 use crate::vision::stream::{StreamOptions, StreamingPredictor};
 use crate::vision::tracks::Tracks;
@@ -39,9 +38,13 @@ pub struct PredictArgs {
     #[arg(long, conflicts_with = "detections")]
     pub tracks: Option<std::path::PathBuf>,
     /// Detections instead of tracks (MOTChallenge `frame,-1,left,top,width,height,score`):
-    /// tracked first by `vitped track`'s tracker with its defaults
+    /// tracked first by `vitped track`'s tracker with its defaults. With
+    /// neither --tracks nor --detections, the detector finds the pedestrians
+    /// (`vitped detect`) and the tracker links them; both are written to OUT
     #[arg(long)]
     pub detections: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub detector: super::detect::DetectorArgs,
     /// The model
     #[arg(long)]
     pub weights: std::path::PathBuf,
@@ -101,26 +104,39 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
         crate::io::check_output_path(p)?;
     }
     let model = Model::load(&a.weights)?;
-    let tracks =
-        match (&a.tracks, &a.detections) {
-            (Some(t), _) => Tracks::read(t)?,
-            (None, Some(d)) => crate::vision::tracker::track_all(
-                &Tracks::read_detections(d)?,
-                crate::vision::tracker::TrackerOptions::default(),
-            ),
-            (None, None) => return Err(Error::Unsupported(
-                "--tracks or --detections is needed: vitped has no person detector yet, so the \
-                 boxes come from a track file (MOTChallenge, the CSV of docs/FORMAT.md, or JAAD \
-                 XML) or from MOTChallenge detections that `vitped track`'s tracker links"
-                    .into(),
-            )),
-        };
-    let mut source = match (&a.frames, &a.video) {
-        (Some(d), None) => FrameSource::folder(d)?,
-        (None, Some(v)) => FrameSource::video(v)?,
-        _ => return Err(Error::flag("--frames/--video", "give exactly one of them")),
-    };
+    let mut source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref())?;
     prepare_out(&a.out)?;
+    let tracks = match (&a.tracks, &a.detections) {
+        (Some(t), _) => Tracks::read(t)?,
+        (None, Some(d)) => crate::vision::tracker::track_all(
+            &Tracks::read_detections(d)?,
+            crate::vision::tracker::TrackerOptions::default(),
+        ),
+        (None, None) => {
+            // detect → track, a first pass over the frames; the boxes are
+            // read back for the tracker (it runs on the CPU) before the crops.
+            let (dets, n, secs) =
+                super::detect::detect_with_progress(&a.detector, &mut source, a.stride, backend)?;
+            let tracks = crate::vision::tracker::track_all(
+                &dets,
+                crate::vision::tracker::TrackerOptions::default(),
+            );
+            let (dpath, tpath) = (a.out.join("detections.txt"), a.out.join("tracks.txt"));
+            crate::io::write_atomically(&dpath, dets.mot_text(false).as_bytes())?;
+            crate::io::write_atomically(&tpath, tracks.mot_text(true).as_bytes())?;
+            eprintln!(
+                "detected {} person boxes in {n} frames ({:.1} frames/s, {}), tracked into {} tracks: {}, {}",
+                dets.boxes(),
+                n as f64 / secs.max(1e-9),
+                a.detector.detector.display(),
+                tracks.frames.values().flatten().map(|d| &d.track).collect::<std::collections::BTreeSet<_>>().len(),
+                dpath.display(),
+                tpath.display()
+            );
+            source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref())?;
+            tracks
+        }
+    };
     let uses_speed = model.config.members().iter().any(|m| {
         m.streams
             .iter()
@@ -308,19 +324,15 @@ pub const DEMO_FRAMES: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/tests/fixtures/vtest-excerpt/img1"
 );
-/// The tracks of the vtest excerpt (OpenCV HOG + IoU tracker, tools/make_vtest_excerpt.py).
-pub const DEMO_TRACKS: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/tests/fixtures/vtest-excerpt/tracks.txt"
-);
 
 /// The demo's pixels part: frames and tracks through `predict`.
 pub fn demo(weights: &Path, out: &Path, backend: &mut Backend) -> Result<()> {
     let args = PredictArgs {
         frames: Some(PathBuf::from(DEMO_FRAMES)),
         video: None,
-        tracks: Some(PathBuf::from(DEMO_TRACKS)),
+        tracks: None,
         detections: None,
+        detector: super::detect::DetectorArgs::default(),
         weights: weights.to_path_buf(),
         out: out.to_path_buf(),
         stride: 1,
@@ -333,7 +345,8 @@ pub fn demo(weights: &Path, out: &Path, backend: &mut Backend) -> Result<()> {
     };
     println!();
     println!(
-        "real footage: {} frames of OpenCV's vtest.avi (10 fps), tracks by a stand-in detector (OpenCV HOG + IoU tracker)",
+        "real footage: {} frames of OpenCV's vtest.avi (10 fps): the engine's detector (NanoDet-g) \
+         finds the pedestrians, its tracker (SORT) links them, the model predicts",
         std::fs::read_dir(DEMO_FRAMES).map(|d| d.count()).unwrap_or(0)
     );
     let s = super::commands::with_cpu_fallback(backend, |b| predict(&args, b))?;

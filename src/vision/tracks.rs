@@ -28,6 +28,31 @@ pub struct Tracks {
 }
 
 impl Tracks {
+    /// MOTChallenge text: `frame,id,left,top,width,height,score,-1,-1,-1`
+    /// per box, frames in order; the id column is `-1` for detections
+    /// (`ids` false), the track id otherwise.
+    pub fn mot_text(&self, ids: bool) -> String {
+        let mut text = String::new();
+        for (frame, boxes) in &self.frames {
+            for b in boxes {
+                let [x1, y1, x2, y2] = b.bbox;
+                let id = if ids { b.track.as_str() } else { "-1" };
+                text.push_str(&format!(
+                    "{frame},{id},{x1:.2},{y1:.2},{:.2},{:.2},{:.4},-1,-1,-1\n",
+                    x2 - x1,
+                    y2 - y1,
+                    b.score
+                ));
+            }
+        }
+        text
+    }
+
+    /// Boxes in all frames.
+    pub fn boxes(&self) -> usize {
+        self.frames.values().map(Vec::len).sum()
+    }
+
     /// The detections of frame `k` (1-based).
     pub fn at(&self, k: usize) -> &[Detection] {
         self.frames.get(&k).map_or(&[], Vec::as_slice)

@@ -1,0 +1,150 @@
+//! `vitped detect`: frames in, MOTChallenge person detections out, from the
+//! shipped NanoDet-g running on the engine.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::DeviceArgs;
+use crate::backend::Backend;
+use crate::error::{Error, Result};
+use crate::vision::detector::{DecodeOptions, DetectOptions, Detector};
+use crate::vision::frames::FrameSource;
+use crate::vision::tracks::Tracks;
+
+/// The shipped detector, found beside the crate.
+pub const DEFAULT_DETECTOR: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/weights/nanodet-g-416.safetensors"
+);
+
+/// How the detector is run and which boxes it keeps (shared by `detect` and `predict`).
+#[derive(clap::Args, Clone, Debug)]
+pub struct DetectorArgs {
+    /// The detector (a vitped-detector-1 file, docs/DETECTOR.md)
+    #[arg(long, default_value = DEFAULT_DETECTOR)]
+    pub detector: PathBuf,
+    /// Keep person boxes scoring above this
+    #[arg(long, default_value_t = DecodeOptions::default().score_threshold)]
+    pub min_score: f32,
+    /// Non-maximum suppression: drop a box overlapping a better one by at least this IoU
+    #[arg(long, default_value_t = DecodeOptions::default().iou_threshold)]
+    pub nms_iou: f32,
+    /// At most this many boxes per frame
+    #[arg(long, default_value_t = DecodeOptions::default().max_detections)]
+    pub max_per_frame: usize,
+    /// Frames per detector run
+    #[arg(long, default_value_t = 4)]
+    pub detect_batch: usize,
+}
+
+impl Default for DetectorArgs {
+    /// The shipped detector with its documented defaults.
+    fn default() -> Self {
+        let d = DecodeOptions::default();
+        DetectorArgs {
+            detector: PathBuf::from(DEFAULT_DETECTOR),
+            min_score: d.score_threshold,
+            nms_iou: d.iou_threshold,
+            max_per_frame: d.max_detections,
+            detect_batch: 4,
+        }
+    }
+}
+
+impl DetectorArgs {
+    /// The options, checked.
+    pub fn options(&self, stride: usize) -> Result<DetectOptions> {
+        if !(self.min_score.is_finite() && (0.0..1.0).contains(&self.min_score)) {
+            return Err(Error::flag("--min-score", "must be at least 0 and below 1"));
+        }
+        if !(self.nms_iou.is_finite() && self.nms_iou > 0.0 && self.nms_iou <= 1.0) {
+            return Err(Error::flag("--nms-iou", "must be above 0 and at most 1"));
+        }
+        let max = crate::limits::MAX_DETECTIONS_PER_FRAME;
+        if self.max_per_frame == 0 || self.max_per_frame > max {
+            return Err(Error::flag(
+                "--max-per-frame",
+                format!("must be 1 to {max} (docs/LIMITS.md)"),
+            ));
+        }
+        if self.detect_batch == 0 || self.detect_batch > 64 {
+            return Err(Error::flag("--detect-batch", "must be 1 to 64"));
+        }
+        Ok(DetectOptions {
+            batch: self.detect_batch,
+            decode: DecodeOptions {
+                score_threshold: self.min_score,
+                iou_threshold: self.nms_iou,
+                max_detections: self.max_per_frame,
+                ..DecodeOptions::default()
+            },
+            stride,
+        })
+    }
+}
+
+/// Everything `vitped detect` is told.
+#[derive(clap::Args, Clone, Debug)]
+pub struct DetectArgs {
+    /// A folder of frames (.jpg/.png, name order, frame k = k-th file)
+    #[arg(long, conflicts_with = "video", required_unless_present = "video")]
+    pub frames: Option<PathBuf>,
+    /// A video file, decoded by the `ffmpeg` program
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// Where the detections go (MOTChallenge text)
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub detector: DetectorArgs,
+}
+
+/// Opens `--frames` or `--video`.
+pub fn open_source(frames: Option<&Path>, video: Option<&Path>) -> Result<FrameSource> {
+    match (frames, video) {
+        (Some(d), None) => FrameSource::folder(d),
+        (None, Some(v)) => FrameSource::video(v),
+        _ => Err(Error::flag("--frames/--video", "give exactly one of them")),
+    }
+}
+
+/// Runs the detector over a source with a progress line; the detections.
+pub fn detect_with_progress(
+    det_args: &DetectorArgs,
+    source: &mut FrameSource,
+    stride: usize,
+    backend: &Backend,
+) -> Result<(Tracks, usize, f64)> {
+    let opts = det_args.options(stride)?;
+    let det = Detector::load(&det_args.detector)?;
+    let bar = indicatif::ProgressBar::new_spinner().with_style(
+        indicatif::ProgressStyle::with_template("{spinner} detecting: frame {pos} ({per_sec})")
+            .expect("static template"),
+    );
+    let t0 = Instant::now();
+    let mut frames = 0usize;
+    let dets = crate::vision::detector::detect_source(&det, backend, source, &opts, |k| {
+        frames += 1;
+        bar.set_position(k as u64);
+    })?;
+    bar.finish_and_clear();
+    Ok((dets, frames, t0.elapsed().as_secs_f64()))
+}
+
+/// `vitped detect`.
+pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
+    crate::io::check_output_path(&a.out)?;
+    a.detector.options(1)?;
+    let backend = device.gpu_or_notice().unwrap_or(Backend::Cpu);
+    let mut source = open_source(a.frames.as_deref(), a.video.as_deref())?;
+    let (dets, frames, seconds) = detect_with_progress(&a.detector, &mut source, 1, &backend)?;
+    crate::io::write_atomically(&a.out, dets.mot_text(false).as_bytes())?;
+    println!(
+        "{} person boxes in {frames} frames ({:.1} frames/s on {}): {}",
+        dets.boxes(),
+        frames as f64 / seconds.max(1e-9),
+        backend.name(),
+        a.out.display()
+    );
+    Ok(())
+}
