@@ -1,10 +1,10 @@
 //! A fuzz harness on stable Rust: a seeded mutator over valid files, fed to
 //! the loaders and readers a user's files reach (safetensors models, configs,
-//! input files, JAAD XML). Any panic is a failure; the input that caused it
+//! input files, JAAD XML, detections, detector configs). Any panic is a failure; the input that caused it
 //! is saved under `tests/fixtures/fuzz/<target>/` and replayed first on every
 //! later run, so each crash ever found stays a regression case.
 //!
-//! Time per target: `VITPED_FUZZ_SECONDS` (default 12; four targets run in
+//! Time per target: `VITPED_FUZZ_SECONDS` (default 12; the targets run in
 //! parallel threads). An hour: `VITPED_FUZZ_SECONDS=900 cargo test --release
 //! --test fuzz -- --nocapture`. Seed: `VITPED_FUZZ_SEED` (default 1).
 //! Aborts (stack overflow, allocation failure) end the test process, which
@@ -241,6 +241,29 @@ fn detections(bytes: &[u8], scratch: &Path) {
     }
 }
 
+/// The shipped detector, loaded once: mutated configs are built against its tensors.
+fn shipped_detector() -> &'static vitped::vision::detector::Detector {
+    static DET: std::sync::OnceLock<vitped::vision::detector::Detector> =
+        std::sync::OnceLock::new();
+    DET.get_or_init(|| {
+        vitped::vision::detector::Detector::load(
+            &Path::new(ROOT).join(vitped::vision::detector::SHIPPED),
+        )
+        .unwrap()
+    })
+}
+
+/// A detector config through the parser, then the graph builder at a small frame.
+fn detector_config(bytes: &[u8], _: &Path) {
+    let Ok(text) = std::str::from_utf8(bytes) else {
+        return;
+    };
+    if let Ok(cfg) = vitped::vision::detector::DetectorConfig::parse(text) {
+        let det = shipped_detector();
+        let _ = vitped::vision::detector::graph::build(&cfg, det.tensors(), 1, [48, 64]);
+    }
+}
+
 fn read(p: impl AsRef<Path>) -> Vec<u8> {
     std::fs::read(Path::new(ROOT).join(p)).unwrap()
 }
@@ -319,7 +342,17 @@ fn targets() -> Vec<Target> {
             ],
             run: detections,
         },
+        Target {
+            name: "detector_config",
+            seeds: vec![shipped_detector_config()],
+            run: detector_config,
+        },
     ]
+}
+
+fn shipped_detector_config() -> Vec<u8> {
+    let f = vitped::io::read(&Path::new(ROOT).join(vitped::vision::detector::SHIPPED)).unwrap();
+    f.metadata["config"].clone().into_bytes()
 }
 
 /// The regression cases of a target, replayed before any new case.
@@ -426,4 +459,9 @@ fn fuzz_context_xml() {
 #[test]
 fn fuzz_detection_files() {
     fuzz(&targets().remove(5));
+}
+
+#[test]
+fn fuzz_detector_configs() {
+    fuzz(&targets().remove(6));
 }

@@ -89,6 +89,11 @@ impl Detector {
         graph::build(&self.config, &self.tensors, batch, frame)
     }
 
+    /// The tensors, widened to f32, by name.
+    pub fn tensors(&self) -> &BTreeMap<String, Tensor> {
+        &self.tensors
+    }
+
     /// Parameters.
     pub fn parameter_count(&self) -> usize {
         self.tensors.values().map(|t| t.data.len()).sum()
