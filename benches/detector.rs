@@ -48,8 +48,8 @@ fn main() {
         dir.display()
     );
     println!(
-        "{:<48} {:>5} {:>9} {:>9} {:>8}",
-        "backend", "batch", "frames/s", "GFLOP/s", "boxes/f"
+        "{:<48} {:>5} {:>9} {:>9}",
+        "backend", "batch", "frames/s", "GFLOP/s"
     );
     let mut rows = Vec::new();
     for backend in &backends {
@@ -64,21 +64,16 @@ fn main() {
                     .collect()
             };
             s.detect(&chunk(0), &opts).unwrap_or_else(|e| fail(e)); // warm-up
-            let (mut runs, mut boxes) = (0usize, 0usize);
+            let mut runs = 0usize;
             let t0 = Instant::now();
             while t0.elapsed().as_secs_f64() < seconds || runs == 0 {
-                let out = s.detect(&chunk(runs), &opts).unwrap_or_else(|e| fail(e));
-                boxes += out.iter().map(Vec::len).sum::<usize>();
+                s.detect(&chunk(runs), &opts).unwrap_or_else(|e| fail(e));
                 runs += 1;
             }
             let dt = t0.elapsed().as_secs_f64();
             let fps = (runs * batch) as f64 / dt;
             let gflops = s.flops() as f64 * runs as f64 / dt / 1e9;
-            println!(
-                "{:<48} {batch:>5} {fps:>9.2} {gflops:>9.1} {:>8.2}",
-                backend.name(),
-                boxes as f64 / (runs * batch) as f64
-            );
+            println!("{:<48} {batch:>5} {fps:>9.2} {gflops:>9.1}", backend.name());
             rows.push(format!(
                 "{{\"backend\":{:?},\"batch\":{batch},\"frames_per_second\":{fps:.3},\"gflops\":{gflops:.2}}}",
                 backend.name()
