@@ -325,3 +325,129 @@ fn the_detect_command_refuses_bad_flags_and_files_by_name() {
         &["no-such-folder"],
     );
 }
+
+/// Batch norm after a convolution is folded into its weight and bias when
+/// the graph is built: a one-layer detector with BN gives, on both
+/// backends, what the conv (the reference loop) then BN computed apart give.
+#[test]
+fn batch_norm_is_folded_into_the_convolution() {
+    use std::collections::{BTreeMap, HashMap};
+    use vitped::ops::{Conv2d, ConvActivation};
+    use vitped::tensor::Tensor;
+    let (h, w, cin, cout) = (7usize, 9usize, 3usize, 9usize); // 1 class + 4 × 2 bins
+    let mut rng = vitped::rng::Rng::new(3);
+    let weight = rng.vec_uniform(cout * 3 * 3 * cin, 0.5);
+    let bias = rng.vec_uniform(cout, 0.5);
+    let mean = rng.vec_uniform(cout, 0.5);
+    let var: Vec<f32> = rng
+        .vec_uniform(cout, 0.5)
+        .iter()
+        .map(|v| v.abs() + 0.1)
+        .collect();
+    let gamma = rng.vec_uniform(cout, 1.0);
+    let beta = rng.vec_uniform(cout, 0.5);
+    let eps = 1e-3f32;
+    let config = serde_json::json!({
+        "kind": "nanodet-gfl",
+        "input": {"name": "image", "height": h, "width": w, "channels": 3, "scale": 1.0,
+                  "resize": "bilinear-half-pixel"},
+        "layers": [{"op": "conv2d", "input": "image", "output": "c", "weight": "c.w", "bias": "c.b",
+                    "stride": [1, 1], "pad": [1, 1, 1, 1], "groups": 1, "activation": "none",
+                    "batch_norm": {"mean": "bn.m", "variance": "bn.v", "scale": "bn.g",
+                                   "offset": "bn.b", "epsilon": eps}}],
+        "heads": [{"input": "c", "stride": 1, "cells": [h, w], "classes": 1, "reg_max": 1}],
+        "classes": ["person"],
+        "center_offset": 0.5
+    });
+    let mut tensors = BTreeMap::new();
+    tensors.insert(
+        "c.w".to_string(),
+        Tensor::new(vec![cout, 3, 3, cin], weight.clone()),
+    );
+    for (n, v) in [
+        ("c.b", &bias),
+        ("bn.m", &mean),
+        ("bn.v", &var),
+        ("bn.g", &gamma),
+        ("bn.b", &beta),
+    ] {
+        tensors.insert(n.to_string(), Tensor::new(vec![cout], v.clone()));
+    }
+    let path = common::tmp("bn-detector.safetensors");
+    let mut meta = HashMap::new();
+    meta.insert("format".to_string(), "vitped-detector-1".to_string());
+    meta.insert("config".to_string(), config.to_string());
+    vitped::io::write(&path, &tensors, meta).unwrap();
+    let det = Detector::load(&path).unwrap();
+    let rgb: Vec<u8> = (0..h * w * 3).map(|i| (i * 37 % 251) as u8).collect();
+    let frame = Frame {
+        index: 1,
+        width: w,
+        height: h,
+        rgb: rgb.clone(),
+    };
+    // The expectation: the conv by the reference loop, then BN, sigmoid and softmax.
+    let op = Conv2d {
+        x: 0,
+        w: 0,
+        bias: None,
+        y: 0,
+        batch: 1,
+        height: h,
+        width: w,
+        cin,
+        cout,
+        kernel: [3, 3],
+        stride: [1, 1],
+        pad: [1, 1, 1, 1],
+        groups: 1,
+        act: ConvActivation::None,
+    };
+    let x: Vec<f32> = rgb.iter().map(|&v| v as f32).collect();
+    let mut z = vec![0.0; h * w * cout];
+    vitped::cpu::conv2d::conv2d_reference(&op, &x, &weight, Some(&bias), &mut z);
+    for (i, v) in z.iter_mut().enumerate() {
+        let c = i % cout;
+        *v = (*v - mean[c]) / (var[c] + eps).sqrt() * gamma[c] + beta[c];
+    }
+    for backend in [Backend::Cpu, Backend::Gpu(common::gpu())] {
+        let mut s = det.session(&backend, 1, [h, w]).unwrap();
+        let raw = s.run_raw(&[&frame]).unwrap();
+        for cell in 0..h * w {
+            let zc = &z[cell * cout..(cell + 1) * cout];
+            let score = 1.0 / (1.0 + (-zc[0]).exp());
+            let got = raw[0].scores[cell];
+            assert!(
+                (got - score).abs() <= 1e-4 * score.max(1.0),
+                "{} cell {cell}: {got} vs {score}",
+                backend.name()
+            );
+            for side in 0..4 {
+                let (a, b) = (zc[1 + 2 * side], zc[2 + 2 * side]);
+                let p0 = 1.0 / (1.0 + (b - a).exp());
+                let g = raw[0].bins[cell * 8 + side * 2];
+                assert!(
+                    (g - p0).abs() <= 1e-4,
+                    "{} cell {cell} side {side}: {g} vs {p0}",
+                    backend.name()
+                );
+            }
+        }
+    }
+    // A non-positive variance + epsilon is refused, naming the tensor.
+    tensors.insert(
+        "bn.v".to_string(),
+        Tensor::new(vec![cout], vec![-1.0; cout]),
+    );
+    let mut meta = HashMap::new();
+    meta.insert("format".to_string(), "vitped-detector-1".to_string());
+    meta.insert("config".to_string(), config.to_string());
+    vitped::io::write(&path, &tensors, meta).unwrap();
+    let e = Detector::load(&path)
+        .unwrap()
+        .session(&Backend::Cpu, 1, [h, w])
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("bn.v") && e.contains("variance"), "{e}");
+}

@@ -47,6 +47,25 @@ pub enum ActivationName {
     Silu,
 }
 
+/// Batch normalisation after a convolution, folded into its weight and bias
+/// when the graph is built: `y = (z − mean) · scale / √(variance + epsilon) + offset`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BatchNormSpec {
+    /// Tensor `[cout]`: the running mean.
+    pub mean: String,
+    /// Tensor `[cout]`: the running variance.
+    pub variance: String,
+    /// Tensor `[cout]` (γ), or ones.
+    #[serde(default)]
+    pub scale: Option<String>,
+    /// Tensor `[cout]` (β), or zeros.
+    #[serde(default)]
+    pub offset: Option<String>,
+    /// Added to the variance (PyTorch's default 1e-5).
+    pub epsilon: f32,
+}
+
 /// One layer: reads named values, writes one.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(tag = "op", rename_all = "snake_case", deny_unknown_fields)]
@@ -72,6 +91,9 @@ pub enum Layer {
         /// LeakyReLU's negative slope.
         #[serde(default)]
         slope: Option<f32>,
+        /// Batch norm between the convolution and the activation, folded at load time.
+        #[serde(default)]
+        batch_norm: Option<BatchNormSpec>,
         /// The TF.js node it came from (informative).
         #[serde(default)]
         tf_name: Option<String>,
@@ -254,9 +276,18 @@ impl DetectorConfig {
                 activation,
                 slope,
                 groups,
+                batch_norm,
                 ..
             } = layer
             {
+                if let Some(bn) = batch_norm {
+                    if !(bn.epsilon.is_finite() && bn.epsilon >= 0.0) {
+                        return Err(format!(
+                            "layers[{k}]: batch_norm.epsilon {} must be finite and at least 0",
+                            bn.epsilon
+                        ));
+                    }
+                }
                 if *activation == ActivationName::LeakyRelu && !slope.is_some_and(f32::is_finite) {
                     return Err(format!("layers[{k}]: leaky_relu needs a finite `slope`"));
                 }

@@ -6,7 +6,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use super::config::{ActivationName, DetectorConfig, Layer};
+use super::config::{ActivationName, BatchNormSpec, DetectorConfig, Layer};
 use crate::error::{Error, Result};
 use crate::graph::Graph;
 use crate::ops::{
@@ -228,6 +228,49 @@ impl<'a> Build<'a> {
         Ok(t)
     }
 
+    /// The weight and bias with batch norm folded in: per output channel,
+    /// `f = scale / √(variance + epsilon)`, `w' = f · w`, `b' = f · (b − mean) + offset`.
+    fn fold_batch_norm(
+        &mut self,
+        bn: &'a BatchNormSpec,
+        w: &[f32],
+        bias: Option<Vec<f32>>,
+        cout: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let mean = self.tensor(&bn.mean, &[cout])?.data.clone();
+        let var = self.tensor(&bn.variance, &[cout])?;
+        if let Some(i) = var.data.iter().position(|&v| v + bn.epsilon <= 0.0) {
+            return Err(Error::tensor(
+                bn.variance.as_str(),
+                format!(
+                    "element {i} is {}: variance + epsilon must be positive",
+                    var.data[i]
+                ),
+            ));
+        }
+        let var = var.data.clone();
+        let scale = match &bn.scale {
+            Some(n) => self.tensor(n, &[cout])?.data.clone(),
+            None => vec![1.0; cout],
+        };
+        let offset = match &bn.offset {
+            Some(n) => self.tensor(n, &[cout])?.data.clone(),
+            None => vec![0.0; cout],
+        };
+        let per = w.len() / cout.max(1);
+        let mut w = w.to_vec();
+        let mut b = bias.unwrap_or_else(|| vec![0.0; cout]);
+        for co in 0..cout {
+            // In f64: the folded values are rounded once.
+            let f = scale[co] as f64 / (var[co] as f64 + bn.epsilon as f64).sqrt();
+            for v in &mut w[co * per..(co + 1) * per] {
+                *v = (*v as f64 * f) as f32;
+            }
+            b[co] = ((b[co] as f64 - mean[co] as f64) * f + offset[co] as f64) as f32;
+        }
+        Ok((w, b))
+    }
+
     fn temp(&mut self, name: &str, hwc: [usize; 3]) -> ValueId {
         self.graph
             .temp(name, vec![self.batch, hwc[0], hwc[1], hwc[2]])
@@ -246,6 +289,7 @@ impl<'a> Build<'a> {
                 groups,
                 activation,
                 slope,
+                batch_norm,
                 ..
             } => {
                 let x = self.value(input);
@@ -279,17 +323,25 @@ impl<'a> Build<'a> {
                 } else {
                     Arc::new(wt.data.clone())
                 };
-                let w_id = self.graph.constant(weight.clone(), wt.shape.clone(), data);
-                let bias_id = match bias {
-                    Some(bn) => {
-                        let bt = self.tensor(bn, &[cout])?;
-                        Some(
-                            self.graph
-                                .constant(bn.clone(), vec![cout], Arc::new(bt.data.clone())),
-                        )
-                    }
+                let mut bias_data = match bias {
+                    Some(bn) => Some(self.tensor(bn, &[cout])?.data.clone()),
                     None => None,
                 };
+                let data = match batch_norm {
+                    Some(bn) => {
+                        let (w, b) = self.fold_batch_norm(bn, &data, bias_data.take(), cout)?;
+                        bias_data = Some(b);
+                        Arc::new(w)
+                    }
+                    None => data,
+                };
+                let w_id = self.graph.constant(weight.clone(), wt.shape.clone(), data);
+                let bias_id = bias_data.map(|b| {
+                    let name = bias
+                        .clone()
+                        .unwrap_or_else(|| format!("{output}.folded_bias"));
+                    self.graph.constant(name, vec![cout], Arc::new(b))
+                });
                 let act = match activation {
                     ActivationName::None => ConvActivation::None,
                     ActivationName::Relu => ConvActivation::Relu,
