@@ -10,7 +10,8 @@ use crate::config::{Mlp, Pool, PosEncoding};
 use crate::error::Result;
 use crate::graph::Graph;
 use crate::ops::{
-    Activation, AddPositions, Attention, Concat, CopyPart, LayerNorm, Linear, MeanPool, ValueId,
+    Activation, AddPositions, Attention, Concat, CopyPart, EncoderBlock, LayerNorm, Linear,
+    MeanPool, ValueId,
 };
 
 /// Tokens of one sequence batch: `[groups, tokens, width]`, rows contiguous.
@@ -50,6 +51,9 @@ pub struct Builder<'w> {
     /// Factorised ViViT streams read their per-slice spatial outputs as inputs
     /// (`streams::slices_input`) instead of computing them (streaming).
     pub slices_as_inputs: bool,
+    /// Small encoder blocks become one [`EncoderBlock`] op (default; the
+    /// environment's `VITPED_FUSED_BLOCKS=0` turns it off, for measuring).
+    pub fuse_blocks: bool,
 }
 
 /// Everything an encoder needs to know.
@@ -79,6 +83,7 @@ impl<'w> Builder<'w> {
             consts: HashMap::new(),
             prefix: String::new(),
             slices_as_inputs: false,
+            fuse_blocks: std::env::var("VITPED_FUSED_BLOCKS").as_deref() != Ok("0"),
         }
     }
 
@@ -196,6 +201,9 @@ impl<'w> Builder<'w> {
     /// Pre-norm encoder block (MODEL.md section 4), q, k, v fused into one linear.
     pub fn block(&mut self, x: Seq, p: &str, spec: &EncoderSpec) -> Result<Seq> {
         let d = x.width;
+        if self.fuse_blocks && EncoderBlock::fits(x.tokens, d, spec.heads, spec.mlp_dim) {
+            return self.fused_block(x, p, spec);
+        }
         let h = self.layernorm(x, &format!("{p}.norm1"))?;
         let kind = Param::Uniform { fan_in: d };
         let mut wqkv = Vec::with_capacity(3 * d * d);
@@ -274,6 +282,93 @@ impl<'w> Builder<'w> {
             act2,
             &format!("{p}.mlp_residual"),
         )
+    }
+
+    /// The block as one op: its tensors (asked for in the unfused order, so
+    /// seeded random init gives the same weights) packed into one constant.
+    fn fused_block(&mut self, x: Seq, p: &str, spec: &EncoderSpec) -> Result<Seq> {
+        let (d, m) = (x.width, spec.mlp_dim);
+        let mut packed = Vec::with_capacity(EncoderBlock::params_len(d, m));
+        let lin = |fan_in| Param::Uniform { fan_in };
+        let norm = |b: &mut Self, name: &str, out: &mut Vec<f32>| -> Result<()> {
+            out.extend_from_slice(&b.param_data(
+                &format!("{p}.{name}.weight"),
+                &[d],
+                Param::NormWeight,
+            )?);
+            out.extend_from_slice(&b.param_data(
+                &format!("{p}.{name}.bias"),
+                &[d],
+                Param::NormBias,
+            )?);
+            Ok(())
+        };
+        norm(self, "norm1", &mut packed)?;
+        let (mut wqkv, mut bqkv) = (Vec::with_capacity(3 * d * d), Vec::with_capacity(3 * d));
+        for part in ["q", "k", "v"] {
+            wqkv.extend_from_slice(&self.param_data(
+                &format!("{p}.attn.{part}.weight"),
+                &[d, d],
+                lin(d),
+            )?);
+            bqkv.extend_from_slice(&self.param_data(
+                &format!("{p}.attn.{part}.bias"),
+                &[d],
+                lin(d),
+            )?);
+        }
+        packed.extend(wqkv);
+        packed.extend(bqkv);
+        for (name, out, fan_in) in [("attn.o", d, d)] {
+            packed.extend_from_slice(&self.param_data(
+                &format!("{p}.{name}.weight"),
+                &[out, fan_in],
+                lin(fan_in),
+            )?);
+            packed.extend_from_slice(&self.param_data(
+                &format!("{p}.{name}.bias"),
+                &[out],
+                lin(fan_in),
+            )?);
+        }
+        norm(self, "norm2", &mut packed)?;
+        for (name, out, fan_in) in [("mlp.fc1", m, d), ("mlp.fc2", d, m)] {
+            packed.extend_from_slice(&self.param_data(
+                &format!("{p}.{name}.weight"),
+                &[out, fan_in],
+                lin(fan_in),
+            )?);
+            packed.extend_from_slice(&self.param_data(
+                &format!("{p}.{name}.bias"),
+                &[out],
+                lin(fan_in),
+            )?);
+        }
+        let pre = self.prefix.clone();
+        let params = self.g.constant(
+            format!("{pre}{p}.fused"),
+            vec![packed.len()],
+            Arc::new(packed),
+        );
+        let y = self.temp(&format!("{p}.out"), vec![x.rows(), d]);
+        let v = self.g.push(EncoderBlock {
+            x: x.v,
+            params,
+            y,
+            groups: x.groups,
+            tokens: x.tokens,
+            d,
+            heads: spec.heads,
+            mlp_dim: m,
+            causal: spec.causal,
+            eps: self.eps,
+            act: self.act,
+            act2: match spec.mlp {
+                Mlp::Standard => Activation::None,
+                Mlp::GeluBoth => self.act,
+            },
+        })?;
+        Ok(Seq { v, ..x })
     }
 
     /// Blocks `{p}.blocks.{i}`, then the final LayerNorm `{p}.norm`.

@@ -9,6 +9,7 @@ mod attention;
 mod concat;
 mod conv2d;
 mod crop_resize;
+mod encoder_block;
 mod feature_tokens;
 mod layer_norm;
 mod linear;
@@ -25,6 +26,7 @@ pub use attention::Attention;
 pub use concat::{Concat, CopyPart};
 pub use conv2d::{Conv2d, ConvActivation};
 pub use crop_resize::{CropResize, CropRow, CROP_ROW};
+pub use encoder_block::{EncoderBlock, FUSED_BLOCK_FLOATS, FUSED_BLOCK_LANES, FUSED_BLOCK_TRIPS};
 pub use feature_tokens::FeatureTokens;
 pub use layer_norm::LayerNorm;
 pub use linear::{Activation, Linear};
@@ -106,6 +108,7 @@ macro_rules! for_each_op {
             MaxPool2d(MaxPool2d),
             Resize2d(Resize2d),
             Softmax(Softmax),
+            EncoderBlock(EncoderBlock),
         }
     };
 }

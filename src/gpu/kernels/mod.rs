@@ -7,6 +7,7 @@ mod attention;
 mod concat;
 mod conv2d;
 mod crop_resize;
+mod encoder_block;
 mod feature_tokens;
 mod layer_norm;
 mod linear;
