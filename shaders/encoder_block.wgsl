@@ -6,17 +6,19 @@
 // stream after attention lives in `y` itself: every element of `y` is
 // written and re-read by the same invocation, and rows other invocations
 // wrote are read after a storage barrier. No private arrays, so nothing is
-// spilled to memory on llvmpipe.
+// spilled to memory on llvmpipe. Rows are read as vec4 (d, the MLP width
+// and the head width are multiples of 4; weight offsets are in vec4s).
 
 override FC2_ACT: bool = false;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> w: array<f32>;
+@group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 
-const SHARED: u32 = 4096u;
-var<workgroup> sh: array<f32, SHARED>;
+// In vec4s: 16 KiB.
+const SHARED: u32 = 1024u;
+var<workgroup> sh: array<vec4<f32>, SHARED>;
 
 // LayerNorm of row `r` of the block's input (from x or y) into sh[ns + r·d].
 fn norm_row(src_is_y: bool, base: u32, r: u32, g_at: u32, b_at: u32) {
@@ -33,9 +35,15 @@ fn norm_row(src_is_y: bool, base: u32, r: u32, g_at: u32, b_at: u32) {
         sq += v * v;
     }
     let inv = 1.0 / sqrt(sq / f32(d) + p.eps);
-    for (var c = 0u; c < d; c++) {
-        let v = select(x[off + c], y[off + c], src_is_y);
-        sh[r * d + c] = (v - mean) * inv * w[g_at + c] + w[b_at + c];
+    let d4 = d / 4u;
+    for (var c = 0u; c < d4; c++) {
+        let o = off + 4u * c;
+        let v = select(
+            vec4<f32>(x[o], x[o + 1u], x[o + 2u], x[o + 3u]),
+            vec4<f32>(y[o], y[o + 1u], y[o + 2u], y[o + 3u]),
+            src_is_y,
+        );
+        sh[r * d4 + c] = (v - mean) * inv * w[g_at + c] + w[b_at + c];
     }
 }
 
@@ -51,9 +59,12 @@ fn main(
     }
     let t = p.tokens;
     let d = p.d;
+    let d4 = d / 4u;
     let n3 = 3u * d;
+    let n34 = n3 / 4u;
     let base = g * t * d;
-    let hs = t * d;
+    // vec4 offsets of the q·k·v (later MLP hidden) rows.
+    let hs = t * d4;
     let lanes = WG_X;
 
     for (var r = li; r < t; r += lanes) {
@@ -61,68 +72,87 @@ fn main(
     }
     workgroupBarrier();
 
+    // q·k·v: each invocation 4 output columns (one vec4) of a row.
     for (var r = 0u; r < t; r++) {
-        for (var c = li; c < n3; c += lanes) {
-            var s = w[p.o_qkv_b + c];
-            let wr = p.o_qkv_w + c * d;
-            for (var k = 0u; k < d; k++) {
-                s += sh[r * d + k] * w[wr + k];
+        for (var c4 = li; c4 < n34; c4 += lanes) {
+            let c = 4u * c4;
+            var s = w[p.o_qkv_b + c4];
+            let w0 = p.o_qkv_w + c * d4;
+            for (var k = 0u; k < d4; k++) {
+                let a = sh[r * d4 + k];
+                s += vec4<f32>(
+                    dot(a, w[w0 + k]),
+                    dot(a, w[w0 + d4 + k]),
+                    dot(a, w[w0 + 2u * d4 + k]),
+                    dot(a, w[w0 + 3u * d4 + k]),
+                );
             }
-            sh[hs + r * n3 + c] = s;
+            sh[hs + r * n34 + c4] = s;
         }
     }
     workgroupBarrier();
 
-    // Attention, one (head, query) pair per invocation; the output goes to
-    // ns, whose normalised rows the q·k·v step no longer needs.
-    let dh = p.head_dim;
+    // Attention, one (head, query) pair per invocation; the output goes
+    // where the normalised rows were (the q·k·v step no longer needs them).
+    let dh4 = p.head_dim / 4u;
     for (var q = li; q < p.heads * t; q += lanes) {
         let h = q / t;
         let i = q % t;
-        let qo = hs + i * n3 + h * dh;
+        let qo = hs + i * n34 + h * dh4;
         let last = select(t - 1u, i, p.causal == 1u);
         var mx = -3.4e38;
         for (var j = 0u; j <= last; j++) {
-            let ko = hs + j * n3 + d + h * dh;
+            let ko = hs + j * n34 + d4 + h * dh4;
             var s = 0.0;
-            for (var c = 0u; c < dh; c++) {
-                s += sh[qo + c] * sh[ko + c];
+            for (var c = 0u; c < dh4; c++) {
+                s += dot(sh[qo + c], sh[ko + c]);
             }
             mx = max(mx, s * p.scale);
         }
-        let out = i * d + h * dh;
-        for (var c = 0u; c < dh; c++) {
-            sh[out + c] = 0.0;
+        let out = i * d4 + h * dh4;
+        for (var c = 0u; c < dh4; c++) {
+            sh[out + c] = vec4<f32>(0.0);
         }
         var l = 0.0;
         for (var j = 0u; j <= last; j++) {
-            let ko = hs + j * n3 + d + h * dh;
-            let vo = hs + j * n3 + 2u * d + h * dh;
+            let ko = hs + j * n34 + d4 + h * dh4;
+            let vo = hs + j * n34 + 2u * d4 + h * dh4;
             var s = 0.0;
-            for (var c = 0u; c < dh; c++) {
-                s += sh[qo + c] * sh[ko + c];
+            for (var c = 0u; c < dh4; c++) {
+                s += dot(sh[qo + c], sh[ko + c]);
             }
             let e = exp(s * p.scale - mx);
             l += e;
-            for (var c = 0u; c < dh; c++) {
+            for (var c = 0u; c < dh4; c++) {
                 sh[out + c] += e * sh[vo + c];
             }
         }
         let inv = 1.0 / l;
-        for (var c = 0u; c < dh; c++) {
+        for (var c = 0u; c < dh4; c++) {
             sh[out + c] *= inv;
         }
     }
     workgroupBarrier();
 
     for (var r = 0u; r < t; r++) {
-        for (var c = li; c < d; c += lanes) {
-            var s = w[p.o_proj_b + c];
-            let wr = p.o_proj_w + c * d;
-            for (var k = 0u; k < d; k++) {
-                s += sh[r * d + k] * w[wr + k];
+        for (var c4 = li; c4 < d4; c4 += lanes) {
+            let c = 4u * c4;
+            var s = w[p.o_proj_b + c4];
+            let w0 = p.o_proj_w + c * d4;
+            for (var k = 0u; k < d4; k++) {
+                let a = sh[r * d4 + k];
+                s += vec4<f32>(
+                    dot(a, w[w0 + k]),
+                    dot(a, w[w0 + d4 + k]),
+                    dot(a, w[w0 + 2u * d4 + k]),
+                    dot(a, w[w0 + 3u * d4 + k]),
+                );
             }
-            y[base + r * d + c] = x[base + r * d + c] + s;
+            let o = base + r * d + c;
+            y[o] = x[o] + s.x;
+            y[o + 1u] = x[o + 1u] + s.y;
+            y[o + 2u] = x[o + 2u] + s.z;
+            y[o + 3u] = x[o + 3u] + s.w;
         }
     }
     storageBarrier();
@@ -132,30 +162,48 @@ fn main(
     }
     workgroupBarrier();
 
-    let m = p.mlp;
+    let m4 = p.mlp / 4u;
     for (var r = 0u; r < t; r++) {
-        for (var c = li; c < m; c += lanes) {
-            var s = w[p.o_fc1_b + c];
-            let wr = p.o_fc1_w + c * d;
-            for (var k = 0u; k < d; k++) {
-                s += sh[r * d + k] * w[wr + k];
+        for (var c4 = li; c4 < m4; c4 += lanes) {
+            let c = 4u * c4;
+            var s = w[p.o_fc1_b + c4];
+            let w0 = p.o_fc1_w + c * d4;
+            for (var k = 0u; k < d4; k++) {
+                let a = sh[r * d4 + k];
+                s += vec4<f32>(
+                    dot(a, w[w0 + k]),
+                    dot(a, w[w0 + d4 + k]),
+                    dot(a, w[w0 + 2u * d4 + k]),
+                    dot(a, w[w0 + 3u * d4 + k]),
+                );
             }
-            sh[hs + r * m + c] = activate(s);
+            sh[hs + r * m4 + c4] = vec4<f32>(activate(s.x), activate(s.y), activate(s.z), activate(s.w));
         }
     }
     workgroupBarrier();
 
     for (var r = 0u; r < t; r++) {
-        for (var c = li; c < d; c += lanes) {
-            var s = w[p.o_fc2_b + c];
-            let wr = p.o_fc2_w + c * m;
-            for (var k = 0u; k < m; k++) {
-                s += sh[hs + r * m + k] * w[wr + k];
+        for (var c4 = li; c4 < d4; c4 += lanes) {
+            let c = 4u * c4;
+            var s = w[p.o_fc2_b + c4];
+            let w0 = p.o_fc2_w + c * m4;
+            for (var k = 0u; k < m4; k++) {
+                let a = sh[hs + r * m4 + k];
+                s += vec4<f32>(
+                    dot(a, w[w0 + k]),
+                    dot(a, w[w0 + m4 + k]),
+                    dot(a, w[w0 + 2u * m4 + k]),
+                    dot(a, w[w0 + 3u * m4 + k]),
+                );
             }
             if (FC2_ACT) {
-                s = activate(s);
+                s = vec4<f32>(activate(s.x), activate(s.y), activate(s.z), activate(s.w));
             }
-            y[base + r * d + c] += s;
+            let o = base + r * d + c;
+            y[o] += s.x;
+            y[o + 1u] += s.y;
+            y[o + 2u] += s.z;
+            y[o + 3u] += s.w;
         }
     }
 }

@@ -751,3 +751,48 @@ fn softmax_matches_cpu() {
         }
     }
 }
+
+/// The fused encoder block on the GPU against its CPU twin, at token counts,
+/// widths and head counts that fit no 64-lane workgroup evenly, causal and
+/// not, both GELUs, with and without fc2's activation.
+#[test]
+fn encoder_block_matches_cpu() {
+    use vitped::ops::{Activation as A, EncoderBlock};
+    for &(groups, tokens, d, heads, mlp, causal, act, act2) in &[
+        (2, 1, 4, 1, 8, false, A::GeluErf, A::None),
+        (3, 7, 12, 3, 20, true, A::GeluTanh, A::GeluTanh),
+        (1, 33, 16, 2, 16, false, A::GeluErf, A::None),
+        (5, 15, 32, 2, 64, true, A::GeluErf, A::GeluErf),
+    ] {
+        assert!(EncoderBlock::fits(tokens, d, heads, mlp));
+        let mut rng = Rng::new((tokens * 31 + d) as u64);
+        let mut g = Graph::default();
+        let x = g.input("x", vec![groups, tokens, d]);
+        let n = EncoderBlock::params_len(d, mlp);
+        let params = g.constant("p", vec![n], Arc::new(rng.vec_uniform(n, 0.4)));
+        let y = g.temp("y", vec![groups, tokens, d]);
+        g.push(EncoderBlock {
+            x,
+            params,
+            y,
+            groups,
+            tokens,
+            d,
+            heads,
+            mlp_dim: mlp,
+            causal,
+            eps: 1e-5,
+            act,
+            act2,
+        })
+        .unwrap();
+        let input = rng.vec_uniform(groups * tokens * d, 1.0);
+        let (cpu, gpu) = run_both(&g, &[input], y, None);
+        assert_close(
+            &gpu,
+            &cpu,
+            TOL,
+            &format!("encoder_block g{groups} t{tokens} d{d} h{heads} m{mlp} causal {causal}"),
+        );
+    }
+}

@@ -534,3 +534,47 @@ fn inputs_read_in_place_equal_inputs_copied() {
     let e = b.run_with(&short).unwrap_err().to_string();
     assert!(e.contains("were given"), "{e}");
 }
+
+/// Small encoder blocks fused into one `EncoderBlock` op compute what the
+/// block's seven ops compute: on the CPU to 1e-5, on the GPU (the fused
+/// kernel) to the GPU tolerance, for every option that fuses.
+#[test]
+fn fused_blocks_equal_the_unfused_ops() {
+    let g = Backend::Gpu(gpu());
+    let mut fused_cases = 0;
+    for (i, (what, json)) in cases().into_iter().enumerate() {
+        let m = Model::init(&json, i as u64).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let fused = m.graph_with_fused_blocks(3, true).unwrap();
+        let blocks = fused
+            .ops
+            .iter()
+            .filter(|o| vitped::ops::OpInfo::name(*o) == "encoder_block")
+            .count();
+        if blocks == 0 {
+            continue;
+        }
+        fused_cases += 1;
+        let plain = m.graph_with_fused_blocks(3, false).unwrap();
+        assert!(plain.ops.len() >= fused.ops.len() + 6 * blocks, "{what}");
+        let inputs = synthetic_inputs(&m, 3, 7);
+        let run = |graph: &vitped::graph::Graph, b: &Backend| {
+            Session::from_graph(graph, b, 3, &[], None)
+                .expect("plan")
+                .predict(&inputs)
+                .expect("predict")
+                .probability
+        };
+        let want = run(&plain, &Backend::Cpu);
+        assert_close(
+            &run(&fused, &Backend::Cpu),
+            &want,
+            1e-5,
+            &format!("{what}: fused cpu"),
+        );
+        assert_close(&run(&fused, &g), &want, 1e-4, &format!("{what}: fused gpu"));
+    }
+    assert!(
+        fused_cases >= 4,
+        "only {fused_cases} cases have blocks that fuse"
+    );
+}

@@ -51,8 +51,9 @@ pub struct Builder<'w> {
     /// Factorised ViViT streams read their per-slice spatial outputs as inputs
     /// (`streams::slices_input`) instead of computing them (streaming).
     pub slices_as_inputs: bool,
-    /// Small encoder blocks become one [`EncoderBlock`] op (default; the
-    /// environment's `VITPED_FUSED_BLOCKS=0` turns it off, for measuring).
+    /// Small encoder blocks become one [`EncoderBlock`] op. Off by default:
+    /// on lavapipe the fused kernel is slower than the block's 7 dispatches
+    /// (README, Performance); `VITPED_FUSED_BLOCKS=1` turns it on.
     pub fuse_blocks: bool,
 }
 
@@ -83,7 +84,7 @@ impl<'w> Builder<'w> {
             consts: HashMap::new(),
             prefix: String::new(),
             slices_as_inputs: false,
-            fuse_blocks: std::env::var("VITPED_FUSED_BLOCKS").as_deref() != Ok("0"),
+            fuse_blocks: std::env::var("VITPED_FUSED_BLOCKS").as_deref() == Ok("1"),
         }
     }
 
@@ -319,18 +320,12 @@ impl<'w> Builder<'w> {
         }
         packed.extend(wqkv);
         packed.extend(bqkv);
-        for (name, out, fan_in) in [("attn.o", d, d)] {
-            packed.extend_from_slice(&self.param_data(
-                &format!("{p}.{name}.weight"),
-                &[out, fan_in],
-                lin(fan_in),
-            )?);
-            packed.extend_from_slice(&self.param_data(
-                &format!("{p}.{name}.bias"),
-                &[out],
-                lin(fan_in),
-            )?);
-        }
+        packed.extend_from_slice(&self.param_data(
+            &format!("{p}.attn.o.weight"),
+            &[d, d],
+            lin(d),
+        )?);
+        packed.extend_from_slice(&self.param_data(&format!("{p}.attn.o.bias"), &[d], lin(d))?);
         norm(self, "norm2", &mut packed)?;
         for (name, out, fan_in) in [("mlp.fc1", m, d), ("mlp.fc2", d, m)] {
             packed.extend_from_slice(&self.param_data(

@@ -106,6 +106,17 @@ impl Model {
         build(&self.config, &self.weights, batch)
     }
 
+    /// As [`Model::graph`], with small encoder blocks fused into one
+    /// [`crate::ops::EncoderBlock`] op each (`fused`) or not, whatever
+    /// `VITPED_FUSED_BLOCKS` says.
+    ///
+    /// # Errors
+    /// As [`Model::graph`].
+    pub fn graph_with_fused_blocks(&self, batch: usize, fused: bool) -> Result<Graph> {
+        check_batch(batch)?;
+        build_opts(&self.config, &self.weights, batch, false, Some(fused))
+    }
+
     /// Every tensor's name and shape, sorted by name.
     pub fn tensors(&self) -> impl Iterator<Item = (&String, &Vec<usize>)> {
         self.weights.iter()
@@ -232,8 +243,22 @@ pub fn build_with(
     batch: usize,
     slices_as_inputs: bool,
 ) -> Result<Graph> {
+    build_opts(config, weights, batch, slices_as_inputs, None)
+}
+
+/// As [`build_with`]; `fuse_blocks` overrides the builder's default.
+fn build_opts(
+    config: &Config,
+    weights: &dyn WeightSource,
+    batch: usize,
+    slices_as_inputs: bool,
+    fuse_blocks: Option<bool>,
+) -> Result<Graph> {
     let mut b = Builder::new(weights, batch);
     b.slices_as_inputs = slices_as_inputs;
+    if let Some(f) = fuse_blocks {
+        b.fuse_blocks = f;
+    }
     match config {
         Config::Single(m) => {
             build_member(&mut b, m)?;

@@ -85,18 +85,25 @@ impl EncoderBlock {
         let lanes = FUSED_BLOCK_LANES;
         let per = |n: usize| n.div_ceil(lanes);
         let dh = d / heads.max(1);
-        2 * per(tokens) * 3 * d
-            + tokens * per(3 * d) * (d + 1)
-            + per(heads * tokens) * (tokens * (3 * dh + 2) + 3 * dh + 2)
-            + tokens * per(d) * (d + 1)
-            + tokens * per(mlp) * (d + 1)
-            + tokens * per(d) * (mlp + 1)
+        // In vec4 steps, as the kernel runs them (LayerNorm's sums are scalar).
+        let (d4, m4, dh4) = (d.div_ceil(4), mlp.div_ceil(4), dh.div_ceil(4));
+        2 * per(tokens) * (2 * d + d4)
+            + tokens * per(3 * d4) * (d4 + 1)
+            + per(heads * tokens) * (tokens * (3 * dh4 + 2) + 3 * dh4 + 2)
+            + tokens * per(d4) * (d4 + 1)
+            + tokens * per(m4) * (d4 + 1)
+            + tokens * per(d4) * (m4 + 1)
     }
 
     /// Whether a block of this shape fits the fused op's memory and loop budget.
     pub fn fits(tokens: usize, d: usize, heads: usize, mlp: usize) -> bool {
+        // vec4 rows in the GPU kernel: every width a multiple of 4 (so every
+        // part of the packed weights starts at a multiple of 4, too).
         heads > 0
             && d.is_multiple_of(heads)
+            && d.is_multiple_of(4)
+            && mlp.is_multiple_of(4)
+            && (d / heads).is_multiple_of(4)
             && tokens * d + tokens * (3 * d).max(mlp) <= FUSED_BLOCK_FLOATS
             && Self::trips(tokens, d, heads, mlp) <= FUSED_BLOCK_TRIPS
     }

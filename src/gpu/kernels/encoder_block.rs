@@ -38,7 +38,8 @@ impl GpuOp for EncoderBlock {
                 self.act2, self.act
             )));
         }
-        let o = self.offsets().map(word);
+        // The kernel reads the weights as vec4: offsets in vec4s.
+        let o = self.offsets().map(|v| word(v / 4));
         let params = EncoderBlockParams {
             groups: word(self.groups),
             tokens: word(self.tokens),
