@@ -1,6 +1,6 @@
 //! The shipped detector (NanoDet-g, converted from TF.js) against TF.js
 //! itself: `tests/fixtures/detector/nanodet-tfjs.json` holds what
-//! `tools/tfjs/nanodet_reference.mjs` computed with tfjs-backend-cpu on two
+//! `tools/tfjs/nanodet_reference.mjs` computed with tfjs-backend-cpu on three
 //! real vtest frames (PNG, so both sides decode the same pixels). Raw head
 //! outputs must agree to 1e-3, the boxes after NMS must be the same cells
 //! with coordinates within 0.5 px, on both backends.
@@ -37,12 +37,8 @@ fn frames(fx: &Value) -> Vec<Frame> {
         .iter()
         .enumerate()
         .map(|(i, f)| {
-            let name = f["file"].as_str().unwrap();
-            Frame::read(
-                &Path::new("tests/fixtures/vtest-excerpt/crops").join(name),
-                i + 1,
-            )
-            .unwrap()
+            // Paths from the repository root, as the fixture's maker was given them.
+            Frame::read(Path::new(f["file"].as_str().unwrap()), i + 1).unwrap()
         })
         .collect()
 }

@@ -147,7 +147,7 @@ async function main() {
     out.forEach((h) => { h.scores.dispose(); h.bins.dispose(); });
     const kept = boxes(f, data);
     fixture.frames.push({
-      file: f.file.split('/').slice(-1)[0],
+      file: f.file,
       width: f.width,
       height: f.height,
       heads: data.map(({ scores, bins }) => {
