@@ -232,12 +232,15 @@ fn bad_detector_configs_are_refused_by_field() {
 fn the_detect_command_writes_mot_detections() {
     let out = common::tmp("detect").join("det.txt");
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    let overlay = common::tmp("detect").join("overlay");
     let (ok, text, err) = common::vitped(&[
         "detect",
         "--frames",
         "tests/fixtures/vtest-excerpt/img1",
         "--out",
         common::s(&out),
+        "--overlay",
+        common::s(&overlay),
         "--backend",
         "cpu",
         "--min-score",
@@ -263,6 +266,10 @@ fn the_detect_command_writes_mot_detections() {
         "boxes in only {} of 40 frames",
         frames.len()
     );
+    // One overlay frame per source frame, at the source's size.
+    let first = image::open(overlay.join("000001.png")).unwrap();
+    assert_eq!((first.width(), first.height()), (768, 576));
+    assert_eq!(std::fs::read_dir(&overlay).unwrap().count(), 40);
     // What `vitped track` reads.
     let dets = vitped::vision::tracks::Tracks::read_detections(&out).unwrap();
     assert_eq!(dets.boxes(), rows.lines().count());

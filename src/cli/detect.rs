@@ -95,6 +95,9 @@ pub struct DetectArgs {
     /// Where the detections go (MOTChallenge text)
     #[arg(long)]
     pub out: PathBuf,
+    /// Also draw each frame's boxes (labelled with their scores) into this folder, as NNNNNN.png
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
     #[command(flatten)]
     pub detector: DetectorArgs,
 }
@@ -108,12 +111,14 @@ pub fn open_source(frames: Option<&Path>, video: Option<&Path>) -> Result<FrameS
     }
 }
 
-/// Runs the detector over a source with a progress line; the detections.
+/// Runs the detector over a source with a progress line, drawing overlay
+/// frames into `overlay` if given; the detections.
 pub fn detect_with_progress(
     det_args: &DetectorArgs,
     source: &mut FrameSource,
     stride: usize,
     backend: &Backend,
+    overlay: Option<&Path>,
 ) -> Result<(Tracks, usize, f64)> {
     let opts = det_args.options(stride)?;
     let det = Detector::load(&det_args.detector)?;
@@ -123,9 +128,23 @@ pub fn detect_with_progress(
     );
     let t0 = Instant::now();
     let mut frames = 0usize;
-    let dets = crate::vision::detector::detect_source(&det, backend, source, &opts, |k| {
+    let dets = crate::vision::detector::detect_source(&det, backend, source, &opts, |f, dets| {
         frames += 1;
-        bar.set_position(k as u64);
+        bar.set_position(f.index as u64);
+        if let Some(dir) = overlay {
+            let labelled: Vec<_> = dets
+                .iter()
+                .map(|d| crate::vision::tracks::Detection {
+                    track: format!("person {:.2}", d.score),
+                    ..d.clone()
+                })
+                .collect();
+            let img = crate::vision::overlay::draw(f, &labelled, &Default::default())?;
+            let p = dir.join(format!("{:06}.png", f.index));
+            img.save(&p)
+                .map_err(|e| Error::data(&p, format!("cannot write the overlay frame: {e}")))?;
+        }
+        Ok(())
     })?;
     bar.finish_and_clear();
     Ok((dets, frames, t0.elapsed().as_secs_f64()))
@@ -136,8 +155,15 @@ pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
     crate::io::check_output_path(&a.out)?;
     a.detector.options(1)?;
     let backend = device.gpu_or_notice().unwrap_or(Backend::Cpu);
+    if let Some(dir) = &a.overlay {
+        if dir.is_file() {
+            return Err(Error::data(dir, "is a file; --overlay names a folder"));
+        }
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
     let mut source = open_source(a.frames.as_deref(), a.video.as_deref())?;
-    let (dets, frames, seconds) = detect_with_progress(&a.detector, &mut source, 1, &backend)?;
+    let (dets, frames, seconds) =
+        detect_with_progress(&a.detector, &mut source, 1, &backend, a.overlay.as_deref())?;
     crate::io::write_atomically(&a.out, dets.mot_text(false).as_bytes())?;
     println!(
         "{} person boxes in {frames} frames ({:.1} frames/s on {}): {}",

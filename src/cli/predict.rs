@@ -115,8 +115,13 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
         (None, None) => {
             // detect → track, a first pass over the frames; the boxes are
             // read back for the tracker (it runs on the CPU) before the crops.
-            let (dets, n, secs) =
-                super::detect::detect_with_progress(&a.detector, &mut source, a.stride, backend)?;
+            let (dets, n, secs) = super::detect::detect_with_progress(
+                &a.detector,
+                &mut source,
+                a.stride,
+                backend,
+                None,
+            )?;
             let tracks = crate::vision::tracker::track_all(
                 &dets,
                 crate::vision::tracker::TrackerOptions::default(),

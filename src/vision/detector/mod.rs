@@ -254,7 +254,8 @@ pub struct DetectOptions {
 
 /// Detects in every frame of `source`, `batch` frames per run: the boxes as
 /// MOTChallenge-style detections by 1-based frame (ids `det0`, `det1`, ...
-/// per frame). `progress` is told each frame's index as it is done.
+/// per frame). `on_frame` sees each frame with its detections as it is done
+/// (progress, overlays); its error stops the run.
 ///
 /// # Errors
 /// The frame source's errors, a frame whose size differs from the first
@@ -264,7 +265,7 @@ pub fn detect_source(
     backend: &Backend,
     source: &mut crate::vision::frames::FrameSource,
     opts: &DetectOptions,
-    mut progress: impl FnMut(usize),
+    mut on_frame: impl FnMut(&Frame, &[crate::vision::tracks::Detection]) -> Result<()>,
 ) -> Result<crate::vision::tracks::Tracks> {
     use crate::vision::tracks::{Detection, Tracks};
     let mut out = Tracks::default();
@@ -296,10 +297,10 @@ pub fn detect_source(
                     score: b.score as f64,
                 })
                 .collect();
+            on_frame(f, &dets)?;
             if !dets.is_empty() {
                 out.frames.insert(f.index, dets);
             }
-            progress(f.index);
         }
         pending.clear();
         Ok(())
