@@ -8,6 +8,7 @@
 pub mod config;
 pub mod decode;
 pub mod graph;
+mod run;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -19,6 +20,7 @@ use crate::vision::frames::Frame;
 pub use config::DetectorConfig;
 pub use decode::{BoxDetection, DecodeOptions};
 use graph::{DetectorGraph, HeadValues};
+pub use run::{detect_source, DetectOptions};
 
 /// The `format` metadata of a detector file.
 pub const FORMAT: &str = "vitped-detector-1";
@@ -239,93 +241,4 @@ impl DetectorSession {
             })
             .collect())
     }
-}
-
-/// What [`detect_source`] is told.
-#[derive(Clone, Copy, Debug)]
-pub struct DetectOptions {
-    /// Frames per run.
-    pub batch: usize,
-    /// Which boxes are kept.
-    pub decode: DecodeOptions,
-    /// Use every Nth frame (the others get no detections).
-    pub stride: usize,
-}
-
-/// Detects in every frame of `source`, `batch` frames per run: the boxes as
-/// MOTChallenge-style detections by 1-based frame (ids `det0`, `det1`, ...
-/// per frame). `on_frame` sees each frame with its detections as it is done
-/// (progress, overlays); its error stops the run.
-///
-/// # Errors
-/// The frame source's errors, a frame whose size differs from the first
-/// (naming both), and the session's.
-pub fn detect_source(
-    det: &Detector,
-    backend: &Backend,
-    source: &mut crate::vision::frames::FrameSource,
-    opts: &DetectOptions,
-    mut on_frame: impl FnMut(&Frame, &[crate::vision::tracks::Detection]) -> Result<()>,
-) -> Result<crate::vision::tracks::Tracks> {
-    use crate::vision::tracks::{Detection, Tracks};
-    let mut out = Tracks::default();
-    let mut session: Option<DetectorSession> = None;
-    let mut pending: Vec<Frame> = Vec::new();
-    let mut flush = |pending: &mut Vec<Frame>,
-                     session: &mut Option<DetectorSession>,
-                     out: &mut Tracks|
-     -> Result<()> {
-        if pending.is_empty() {
-            return Ok(());
-        }
-        let s = match session {
-            Some(s) => s,
-            None => session.insert(det.session(
-                backend,
-                opts.batch,
-                [pending[0].height, pending[0].width],
-            )?),
-        };
-        let refs: Vec<&Frame> = pending.iter().collect();
-        for (f, boxes) in pending.iter().zip(s.detect(&refs, &opts.decode)?) {
-            let dets: Vec<Detection> = boxes
-                .iter()
-                .enumerate()
-                .map(|(i, b)| Detection {
-                    track: format!("det{i}"),
-                    bbox: b.bbox,
-                    score: b.score as f64,
-                })
-                .collect();
-            on_frame(f, &dets)?;
-            if !dets.is_empty() {
-                out.frames.insert(f.index, dets);
-            }
-        }
-        pending.clear();
-        Ok(())
-    };
-    let mut first: Option<[usize; 2]> = None;
-    while let Some(frame) = source.next_frame()? {
-        let size = [frame.height, frame.width];
-        let first = *first.get_or_insert(size);
-        if size != first {
-            return Err(Error::input(
-                "frames",
-                format!(
-                    "frame {} is {}x{}, but the first frame is {}x{}: one source, one frame size",
-                    frame.index, size[1], size[0], first[1], first[0]
-                ),
-            ));
-        }
-        if (frame.index - 1) % opts.stride.max(1) != 0 {
-            continue;
-        }
-        pending.push(frame);
-        if pending.len() == opts.batch.max(1) {
-            flush(&mut pending, &mut session, &mut out)?;
-        }
-    }
-    flush(&mut pending, &mut session, &mut out)?;
-    Ok(out)
 }

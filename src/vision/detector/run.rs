@@ -1,0 +1,113 @@
+//! A whole frame source through the detector, `batch` frames per run: the
+//! boxes as MOTChallenge-style detections by 1-based frame.
+
+use super::{DecodeOptions, Detector, DetectorSession};
+use crate::backend::Backend;
+use crate::error::{Error, Result};
+use crate::vision::frames::{Frame, FrameSource};
+use crate::vision::tracks::{Detection, Tracks};
+
+/// What [`detect_source`] is told.
+#[derive(Clone, Copy, Debug)]
+pub struct DetectOptions {
+    /// Frames per run.
+    pub batch: usize,
+    /// Which boxes are kept.
+    pub decode: DecodeOptions,
+    /// Use every Nth frame (the others get no detections).
+    pub stride: usize,
+}
+
+/// Detects in every frame of `source`: the boxes by 1-based frame (ids
+/// `det0`, `det1`, ... per frame). `on_frame` sees each frame with its
+/// detections as it is done (progress, overlays); its error stops the run.
+///
+/// # Errors
+/// The frame source's errors, a frame whose size differs from the first
+/// (naming both), and the session's.
+pub fn detect_source(
+    det: &Detector,
+    backend: &Backend,
+    source: &mut FrameSource,
+    opts: &DetectOptions,
+    mut on_frame: impl FnMut(&Frame, &[Detection]) -> Result<()>,
+) -> Result<Tracks> {
+    let mut run = Run {
+        det,
+        backend,
+        opts,
+        session: None,
+        out: Tracks::default(),
+    };
+    let batch = opts.batch.max(1);
+    let mut pending: Vec<Frame> = Vec::with_capacity(batch);
+    let mut first: Option<[usize; 2]> = None;
+    while let Some(frame) = source.next_frame()? {
+        let size = [frame.height, frame.width];
+        let first = *first.get_or_insert(size);
+        if size != first {
+            return Err(Error::input(
+                "frames",
+                format!(
+                    "frame {} is {}x{}, but the first frame is {}x{}: one source, one frame size",
+                    frame.index, size[1], size[0], first[1], first[0]
+                ),
+            ));
+        }
+        if (frame.index - 1) % opts.stride.max(1) != 0 {
+            continue;
+        }
+        pending.push(frame);
+        if pending.len() == batch {
+            run.batch(&pending, &mut on_frame)?;
+            pending.clear();
+        }
+    }
+    if !pending.is_empty() {
+        run.batch(&pending, &mut on_frame)?;
+    }
+    Ok(run.out)
+}
+
+/// The session (planned for the first frame's size) and what it found.
+struct Run<'a> {
+    det: &'a Detector,
+    backend: &'a Backend,
+    opts: &'a DetectOptions,
+    session: Option<DetectorSession>,
+    out: Tracks,
+}
+
+impl Run<'_> {
+    fn batch(
+        &mut self,
+        frames: &[Frame],
+        on_frame: &mut impl FnMut(&Frame, &[Detection]) -> Result<()>,
+    ) -> Result<()> {
+        let s = match &mut self.session {
+            Some(s) => s,
+            None => self.session.insert(self.det.session(
+                self.backend,
+                self.opts.batch,
+                [frames[0].height, frames[0].width],
+            )?),
+        };
+        let refs: Vec<&Frame> = frames.iter().collect();
+        for (f, boxes) in frames.iter().zip(s.detect(&refs, &self.opts.decode)?) {
+            let dets: Vec<Detection> = boxes
+                .iter()
+                .enumerate()
+                .map(|(i, b)| Detection {
+                    track: format!("det{i}"),
+                    bbox: b.bbox,
+                    score: b.score as f64,
+                })
+                .collect();
+            on_frame(f, &dets)?;
+            if !dets.is_empty() {
+                self.out.frames.insert(f.index, dets);
+            }
+        }
+        Ok(())
+    }
+}
