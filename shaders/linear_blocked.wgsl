@@ -5,10 +5,23 @@
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> w: array<vec4<u32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<storage, read> residual: array<f32>;
+
+// Weights are f32, or f16 pairs packed in u32s when the plan stores them so
+// (W_F16, gpu::plan): `i` counts vec4s of f32 either way.
+override W_F16: bool = false;
+
+fn load_w(i: u32) -> vec4<f32> {
+    if (W_F16) {
+        let v = w[i / 2u];
+        let h = select(v.xy, v.zw, (i & 1u) == 1u);
+        return vec4<f32>(unpack2x16float(h.x), unpack2x16float(h.y));
+    }
+    return bitcast<vec4<f32>>(w[i]);
+}
 
 fn store(row: u32, col: u32, v: f32) {
     if (row < p.m && col < p.n) {
@@ -51,10 +64,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let a1 = x[x1 + kk];
         let a2 = x[x2 + kk];
         let a3 = x[x3 + kk];
-        let b0 = w[w0 + kk];
-        let b1 = w[w1 + kk];
-        let b2 = w[w2 + kk];
-        let b3 = w[w3 + kk];
+        let b0 = load_w(w0 + kk);
+        let b1 = load_w(w1 + kk);
+        let b2 = load_w(w2 + kk);
+        let b3 = load_w(w3 + kk);
         c0 += vec4<f32>(dot(a0, b0), dot(a0, b1), dot(a0, b2), dot(a0, b3));
         c1 += vec4<f32>(dot(a1, b0), dot(a1, b1), dot(a1, b2), dot(a1, b3));
         c2 += vec4<f32>(dot(a2, b0), dot(a2, b1), dot(a2, b2), dot(a2, b3));

@@ -5,10 +5,23 @@
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> w: array<vec4<u32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<storage, read> residual: array<f32>;
+
+// Weights are f32, or f16 pairs packed in u32s when the plan stores them so
+// (W_F16, gpu::plan): `i` counts vec4s of f32 either way.
+override W_F16: bool = false;
+
+fn load_w(i: u32) -> vec4<f32> {
+    if (W_F16) {
+        let v = w[i / 2u];
+        let h = select(v.xy, v.zw, (i & 1u) == 1u);
+        return vec4<f32>(unpack2x16float(h.x), unpack2x16float(h.y));
+    }
+    return bitcast<vec4<f32>>(w[i]);
+}
 
 // 64 rows × 4 vec4 (16 floats of K) each.
 var<workgroup> xs: array<vec4<f32>, 256>;
@@ -33,7 +46,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         var wv = vec4<f32>(0.0);
         if (kk < k4) {
             xv = x[xrow * k4 + kk];
-            wv = w[wrow * k4 + kk];
+            wv = load_w(wrow * k4 + kk);
         }
         xs[li] = xv;
         ws[li] = wv;

@@ -578,3 +578,40 @@ fn fused_blocks_equal_the_unfused_ops() {
         "only {fused_cases} cases have blocks that fuse"
     );
 }
+
+/// Linear weights stored as f16 on the GPU (`GpuPlan::with_f16_weights`;
+/// arithmetic stays f32): every preset's probabilities within 1e-3 of the
+/// CPU's f32, and the weights really are stored as f16.
+#[test]
+fn f16_weights_stay_within_1e_3_of_f32() {
+    use vitped::backend::Plan;
+    let ctx = gpu();
+    for (name, json) in vitped::model::presets::PRESETS {
+        let n = if *name == "spatiotemporal-224" { 1 } else { 2 };
+        let m = Model::init(json, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let graph = m.graph(n).unwrap();
+        let prob = graph.outputs["probability"];
+        let inputs = synthetic_inputs(&m, n, 2);
+        let mut f16 = vitped::gpu::GpuPlan::with_f16_weights(&ctx, &graph, &[prob], None, true)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(f16.f16_values() > 0, "{name}: no weight stored as f16");
+        let mut cpu = Backend::Cpu.plan(&graph, &[prob], None).unwrap();
+        for (input, id) in &graph.inputs {
+            f16.write_input(*id, &inputs[input].data).unwrap();
+            cpu.write_input(*id, &inputs[input].data).unwrap();
+        }
+        f16.run().unwrap();
+        cpu.run().unwrap();
+        let (a, b) = (f16.read(prob).unwrap(), cpu.read(prob).unwrap());
+        let worst = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert!(
+            worst <= 1e-3,
+            "{name}: f16 weights differ from f32 by {worst:e}"
+        );
+        eprintln!("{name}: f16 weights, largest probability difference {worst:e}");
+    }
+}

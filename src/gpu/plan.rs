@@ -3,6 +3,7 @@
 //! created here, once. A run writes the inputs, encodes one compute pass,
 //! submits once and reads the requested values back.
 
+use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
 use std::sync::Arc;
 
@@ -15,7 +16,7 @@ use super::pipelines::Pipeline;
 use crate::backend::{Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
-use crate::ops::{OpInfo, ValueId};
+use crate::ops::{Op, OpInfo, ValueId};
 
 struct Dispatch {
     pipeline: Arc<Pipeline>,
@@ -31,6 +32,8 @@ pub struct GpuPlan {
     names: Vec<String>,
     inputs: Vec<(ValueId, usize)>,
     dispatches: Vec<Dispatch>,
+    /// Constants stored as f16.
+    f16_values: usize,
     /// (value, offset in the staging buffer, length) of every value read back.
     reads: Vec<(ValueId, usize, usize)>,
     /// The values of the last run, in the order of `reads`.
@@ -55,6 +58,25 @@ impl GpuPlan {
         reads: &[ValueId],
         variant: Option<LinearVariant>,
     ) -> Result<Self> {
+        let f16 = std::env::var("VITPED_F16_WEIGHTS").as_deref() == Ok("1");
+        Self::with_f16_weights(ctx, graph, reads, variant, f16)
+    }
+
+    /// As [`GpuPlan::new`]; with `f16_weights`, the weights of linear layers
+    /// (constants read only as a `Linear` weight with K a multiple of 4) are
+    /// stored as f16 and widened in the kernel: half the weight memory and
+    /// bandwidth, each weight rounded once (`VITPED_F16_WEIGHTS=1` asks
+    /// [`GpuPlan::new`] for it). Arithmetic stays f32.
+    ///
+    /// # Errors
+    /// As [`GpuPlan::new`].
+    pub fn with_f16_weights(
+        ctx: &Arc<GpuContext>,
+        graph: &Graph,
+        reads: &[ValueId],
+        variant: Option<LinearVariant>,
+        f16_weights: bool,
+    ) -> Result<Self> {
         let device = &ctx.device;
         let max_binding = ctx.limits.max_storage_buffer_binding_size;
         for v in &graph.values {
@@ -77,9 +99,20 @@ impl GpuPlan {
             max_workgroups_per_dim: ctx.limits.max_compute_workgroups_per_dimension,
             conv: crate::gpu::kernel::ConvVariant::from_env(),
         };
+        let half = if f16_weights {
+            Self::f16_weights(graph, reads)
+        } else {
+            HashSet::new()
+        };
         let mut launches = Vec::new();
         for op in &graph.ops {
-            for l in kernels::launches(op, &target)? {
+            for mut l in kernels::launches(op, &target)? {
+                // The two vec4 linear kernels read their weight (binding 2) through load_w.
+                if matches!(l.kernel.name, "linear_blocked" | "linear_tiled")
+                    && matches!(l.bindings.get(1), Some(Binding::Value(w)) if half.contains(w))
+                {
+                    l.constants.push(("W_F16", 1.0));
+                }
                 let max = target.max_workgroups_per_dim;
                 if l.groups.iter().any(|&g| g > max) {
                     return Err(Error::Plan(format!(
@@ -94,7 +127,7 @@ impl GpuPlan {
         }
 
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let buffer_of = Self::value_buffers(ctx, graph, reads);
+        let buffer_of = Self::value_buffers(ctx, graph, reads, &half);
         let zeros = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("zeros"),
             size: 16,
@@ -118,6 +151,7 @@ impl GpuPlan {
             names: graph.values.iter().map(|v| v.name.clone()).collect(),
             inputs,
             dispatches,
+            f16_values: half.len(),
             results: vec![Vec::new(); reads.len()],
             reads,
             staging,
@@ -230,10 +264,30 @@ impl GpuPlan {
     }
 
     /// One buffer per input and constant, and the shared slots of the intermediates.
+    /// The constants that may be stored as f16: read only as the weight of
+    /// linear layers with K a multiple of 4 (the vec4 kernels), never read back.
+    fn f16_weights(graph: &Graph, reads: &[ValueId]) -> HashSet<ValueId> {
+        let mut ok: HashMap<ValueId, bool> = HashMap::new();
+        for op in &graph.ops {
+            for v in op.inputs() {
+                let as_weight = matches!(op, Op::Linear(l) if l.w == v && l.k.is_multiple_of(4));
+                let e = ok.entry(v).or_insert(true);
+                *e &= as_weight;
+            }
+        }
+        ok.into_iter()
+            .filter(|&(v, fine)| {
+                fine && !reads.contains(&v) && matches!(graph.values[v].kind, ValueKind::Const(_))
+            })
+            .map(|(v, _)| v)
+            .collect()
+    }
+
     fn value_buffers(
         ctx: &GpuContext,
         graph: &Graph,
         reads: &[ValueId],
+        half: &HashSet<ValueId>,
     ) -> Vec<Option<Arc<wgpu::Buffer>>> {
         let device = &ctx.device;
         let alloc = graph.allocate(reads);
@@ -265,6 +319,20 @@ impl GpuPlan {
                     usage: storage,
                     mapped_at_creation: false,
                 }))),
+                ValueKind::Const(data) if half.contains(&id) => {
+                    let mut bytes: Vec<u8> = data
+                        .iter()
+                        .flat_map(|&v| half::f16::from_f32(v).to_le_bytes())
+                        .collect();
+                    bytes.resize(padded_bytes(data.len().div_ceil(2)) as usize, 0);
+                    Some(Arc::new(device.create_buffer_init(
+                        &wgpu::util::BufferInitDescriptor {
+                            label: Some(&v.name),
+                            contents: &bytes,
+                            usage: storage,
+                        },
+                    )))
+                }
                 ValueKind::Const(data) => {
                     let mut bytes = bytemuck::cast_slice::<f32, u8>(data).to_vec();
                     bytes.resize(padded_bytes(data.len()) as usize, 0);
@@ -357,6 +425,13 @@ impl GpuPlan {
             enc.copy_buffer_to_buffer(resolve, 0, &self.staging, *at, Some(16));
         }
         enc.finish()
+    }
+}
+
+impl GpuPlan {
+    /// How many constants the plan stores as f16 ([`GpuPlan::with_f16_weights`]).
+    pub fn f16_values(&self) -> usize {
+        self.f16_values
     }
 }
 
