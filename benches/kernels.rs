@@ -165,7 +165,11 @@ fn main() {
         (1568, 768, 192),
     ] {
         let flops = 2.0 * (m * k * n) as f64 / 1e9;
-        for v in [LinearVariant::Blocked, LinearVariant::Tiled] {
+        for v in [
+            LinearVariant::Blocked,
+            LinearVariant::Tiled,
+            LinearVariant::Subgroup,
+        ] {
             report(
                 format!("linear {m}x{k}->{n} {v:?}"),
                 flops,

@@ -77,6 +77,15 @@ fn linear_tiled_matches_cpu() {
     linear_variant_cases(LinearVariant::Tiled);
 }
 
+/// The 8-lane subgroup kernel (lavapipe's default): rows that fill no
+/// 128-row workgroup, columns that fill no 8-column one.
+#[test]
+fn linear_subgroup_matches_cpu() {
+    linear_variant_cases(LinearVariant::Subgroup);
+    linear_case(7, 64, 33, Activation::GeluTanh, LinearVariant::Subgroup);
+    linear_case(129, 36, 9, Activation::GeluErf, LinearVariant::Subgroup);
+}
+
 #[test]
 fn linear_odd_width_matches_cpu() {
     // K not a multiple of 4 takes the scalar kernel whatever the variant.
@@ -95,6 +104,8 @@ fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
         (7, 36, 33, LinearVariant::Tiled),
         (197, 192, 96, LinearVariant::Tiled),
         (33, 33, 7, LinearVariant::Blocked),
+        (130, 68, 13, LinearVariant::Subgroup),
+        (1, 4, 1, LinearVariant::Subgroup),
     ] {
         let mut rng = Rng::new((m * 7 + n) as u64);
         let wd = rng.vec_uniform(n * k, 0.3);

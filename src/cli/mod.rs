@@ -90,7 +90,7 @@ pub struct DeviceArgs {
     /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
     #[arg(long, env = "WGPU_ADAPTER_NAME")]
     pub adapter: Option<String>,
-    /// Linear kernel; default by adapter type (blocked on software adapters, tiled on GPUs)
+    /// Linear kernel; default by adapter (subgroup on software adapters with 8-lane subgroups such as lavapipe, blocked on other software adapters, tiled on GPUs)
     #[arg(long, value_enum)]
     pub linear: Option<LinearVariant>,
 }

@@ -200,7 +200,8 @@ impl GpuContext {
         let limits = adapter.limits();
         let desc = wgpu::DeviceDescriptor {
             label: Some("vitped"),
-            required_features: adapter.features() & wgpu::Features::TIMESTAMP_QUERY,
+            required_features: adapter.features()
+                & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP),
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -316,7 +317,12 @@ pub fn describe_adapters(req: &AdapterRequest) -> Result<(Vec<AdapterInfo>, Opti
                 f16: f.contains(wgpu::Features::SHADER_F16),
                 subgroups: f.contains(wgpu::Features::SUBGROUP),
                 timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),
-                linear: super::LinearVariant::for_adapter(i.device_type),
+                linear: super::LinearVariant::for_adapter(
+                    i.device_type,
+                    f.contains(wgpu::Features::SUBGROUP)
+                        && i.subgroup_min_size == 8
+                        && i.subgroup_max_size == 8,
+                ),
             }
         })
         .collect();

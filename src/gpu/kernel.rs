@@ -184,6 +184,8 @@ pub struct Target {
     pub max_workgroups_per_dim: u32,
     /// Convolution kernel family.
     pub conv: ConvVariant,
+    /// Subgroups are on and always 8 lanes wide (llvmpipe on 256-bit SIMD).
+    pub subgroup8: bool,
 }
 
 impl Target {

@@ -93,11 +93,16 @@ impl GpuPlan {
             }
         }
         graph.check_plan_size(&graph.allocate(reads))?;
+        let subgroup8 = device.features().contains(wgpu::Features::SUBGROUP)
+            && ctx.info.subgroup_min_size == 8
+            && ctx.info.subgroup_max_size == 8;
         let target = Target {
-            variant: variant.unwrap_or_else(|| LinearVariant::for_adapter(ctx.info.device_type)),
+            variant: variant
+                .unwrap_or_else(|| LinearVariant::for_adapter(ctx.info.device_type, subgroup8)),
             software: ctx.is_software(),
             max_workgroups_per_dim: ctx.limits.max_compute_workgroups_per_dimension,
             conv: crate::gpu::kernel::ConvVariant::from_env(),
+            subgroup8,
         };
         let half = if f16_weights {
             Self::f16_weights(graph, reads)
@@ -107,9 +112,11 @@ impl GpuPlan {
         let mut launches = Vec::new();
         for op in &graph.ops {
             for mut l in kernels::launches(op, &target)? {
-                // The two vec4 linear kernels read their weight (binding 2) through load_w.
-                if matches!(l.kernel.name, "linear_blocked" | "linear_tiled")
-                    && matches!(l.bindings.get(1), Some(Binding::Value(w)) if half.contains(w))
+                // The vec4 linear kernels read their weight (binding 2) through load_w.
+                if matches!(
+                    l.kernel.name,
+                    "linear_blocked" | "linear_tiled" | "linear_subgroup"
+                ) && matches!(l.bindings.get(1), Some(Binding::Value(w)) if half.contains(w))
                 {
                     l.constants.push(("W_F16", 1.0));
                 }

@@ -33,7 +33,7 @@ impl GpuOp for LayerNorm {
             Binding::Value(self.y),
         ];
         let (kernel, invocations) = match target.variant {
-            LinearVariant::Blocked => (&PER_ROW, self.rows),
+            LinearVariant::Blocked | LinearVariant::Subgroup => (&PER_ROW, self.rows),
             LinearVariant::Tiled => (
                 &PER_WORKGROUP,
                 self.rows * PER_WORKGROUP.src.workgroup[0] as usize,

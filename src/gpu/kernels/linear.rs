@@ -1,5 +1,5 @@
 use super::GpuOp;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::gpu::kernels::LinearVariant;
 use crate::ops::{Activation, Linear};
@@ -24,6 +24,17 @@ static TILED: Kernel<LinearParams> = Kernel::new(
     [16, 16, 1],
     true,
 );
+/// 2 rows × 8 columns per lane, w rows shared by subgroupBroadcast: 8-lane subgroups.
+static SUBGROUP: Kernel<LinearParams> = Kernel::new(
+    "linear_subgroup",
+    include_str!("../../../shaders/linear_subgroup.wgsl"),
+    "main",
+    [64, 1, 1],
+    true,
+);
+/// Rows below which the subgroup variant runs the blocked kernel (bbox-only
+/// at batch 1 has 15; measured on lavapipe, README).
+const SUBGROUP_MIN_ROWS: usize = 64;
 /// One output per invocation, scalar loads: K not a multiple of 4.
 static SMALL: Kernel<LinearParams> = Kernel::new(
     "linear_small",
@@ -44,17 +55,28 @@ pub fn activation_constants(act: Activation) -> &'static [(&'static str, f64)] {
 
 impl GpuOp for Linear {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![&BLOCKED.src, &TILED.src, &SMALL.src]
+        vec![&BLOCKED.src, &TILED.src, &SMALL.src, &SUBGROUP.src]
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
+        if target.variant == LinearVariant::Subgroup && !target.subgroup8 {
+            return Err(Error::Plan(
+                "the subgroup linear kernel needs an adapter whose subgroups are exactly 8 lanes \
+                 wide (lavapipe); use --linear blocked or tiled"
+                    .into(),
+            ));
+        }
         // Outputs per workgroup along n and m.
         let (kernel, tile) = if !self.k.is_multiple_of(4) {
-            (&SMALL, 8)
+            (&SMALL, [8, 8])
         } else {
             match target.variant {
-                LinearVariant::Blocked => (&BLOCKED, 32),
-                LinearVariant::Tiled => (&TILED, 64),
+                LinearVariant::Blocked => (&BLOCKED, [32, 32]),
+                LinearVariant::Tiled => (&TILED, [64, 64]),
+                // 8 columns × 128 rows: two rows per invocation of 64. Below
+                // 64 rows most of its lanes would idle: the blocked kernel.
+                LinearVariant::Subgroup if self.m >= SUBGROUP_MIN_ROWS => (&SUBGROUP, [8, 128]),
+                LinearVariant::Subgroup => (&BLOCKED, [32, 32]),
             }
         };
         let params = LinearParams {
@@ -72,7 +94,11 @@ impl GpuOp for Linear {
             Binding::Value(self.y),
             self.residual.map_or(Binding::Zeros, Binding::Value),
         ];
-        let groups = [word(self.n.div_ceil(tile)), word(self.m.div_ceil(tile)), 1];
+        let groups = [
+            word(self.n.div_ceil(tile[0])),
+            word(self.m.div_ceil(tile[1])),
+            1,
+        ];
         Ok(vec![Launch::new(kernel, params, bindings, groups)
             .with_constants(activation_constants(self.act))])
     }

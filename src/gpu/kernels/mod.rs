@@ -61,12 +61,17 @@ pub enum LinearVariant {
     Blocked,
     /// 64×64 tiles in workgroup memory (hardware GPUs).
     Tiled,
+    /// 2×8 outputs per invocation, weights shared across an 8-lane subgroup
+    /// (software adapters with 8-lane subgroups: lavapipe on 256-bit SIMD).
+    Subgroup,
 }
 
 impl LinearVariant {
-    /// The variant vitped picks for a device type.
-    pub fn for_adapter(device_type: wgpu::DeviceType) -> Self {
+    /// The variant vitped picks for a device type, and whether its subgroups
+    /// are on and exactly 8 lanes wide.
+    pub fn for_adapter(device_type: wgpu::DeviceType, subgroup8: bool) -> Self {
         match device_type {
+            wgpu::DeviceType::Cpu if subgroup8 => LinearVariant::Subgroup,
             wgpu::DeviceType::Cpu => LinearVariant::Blocked,
             _ => LinearVariant::Tiled,
         }
