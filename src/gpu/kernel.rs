@@ -151,24 +151,30 @@ impl Launch {
 }
 
 /// Which convolution kernel ungrouped convolutions with cin a multiple of 4
-/// use. The blocked (implicit GEMM) one is the default on every adapter:
-/// on lavapipe it is 9x faster than the direct one in NanoDet-g
-/// (`docs/DETECTOR.md`); `VITPED_CONV=direct` selects the direct one, for
-/// measuring.
+/// use (`docs/DETECTOR.md`). By default the subgroup one on software
+/// adapters with 8-lane subgroups (lavapipe) and the blocked (implicit
+/// GEMM) one elsewhere; `VITPED_CONV=direct|blocked|subgroup` forces one,
+/// for measuring.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConvVariant {
+    /// Chosen by adapter.
+    Auto,
     /// 4 pixels × 4 channels per invocation, vec4 loads.
     Blocked,
+    /// 2 pixels × 8 channels per invocation, filters shared across an 8-lane subgroup.
+    Subgroup,
     /// One output per invocation.
     Direct,
 }
 
 impl ConvVariant {
-    /// From `VITPED_CONV` (`direct` or `blocked`), else blocked.
+    /// From `VITPED_CONV`, else chosen by adapter.
     pub fn from_env() -> Self {
         match std::env::var("VITPED_CONV").as_deref() {
             Ok("direct") => ConvVariant::Direct,
-            _ => ConvVariant::Blocked,
+            Ok("blocked") => ConvVariant::Blocked,
+            Ok("subgroup") => ConvVariant::Subgroup,
+            _ => ConvVariant::Auto,
         }
     }
 }

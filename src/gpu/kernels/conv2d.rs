@@ -1,5 +1,5 @@
 use super::GpuOp;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, ConvVariant, Kernel, KernelSource, Launch, Target};
 use crate::ops::{Conv2d, ConvActivation};
 
@@ -23,11 +23,31 @@ crate::wgsl_params! {
 /// ungrouped convolutions with cin a multiple of 4.
 static CONV2D_BLOCKED: Kernel<Conv2dBlockedParams> = Kernel::new(
     "conv2d_blocked",
-    include_str!("../../../shaders/conv2d_blocked.wgsl"),
+    concat!(
+        include_str!("../../../shaders/conv2d_common.wgsl"),
+        include_str!("../../../shaders/conv2d_blocked.wgsl")
+    ),
     "main",
     [8, 8, 1],
     false,
 );
+
+/// 2 pixels × 8 channels per invocation, the filters shared across an
+/// 8-lane subgroup: software adapters with 8-lane subgroups (lavapipe).
+static CONV2D_SUBGROUP: Kernel<Conv2dBlockedParams> = Kernel::new(
+    "conv2d_subgroup",
+    concat!(
+        include_str!("../../../shaders/conv2d_common.wgsl"),
+        include_str!("../../../shaders/conv2d_subgroup.wgsl")
+    ),
+    "main",
+    [64, 1, 1],
+    false,
+);
+
+/// Output pixels below which the subgroup kernel's 128-pixel tile would
+/// mostly idle (the blocked kernel then).
+const SUBGROUP_MIN_PIXELS: usize = 64;
 
 /// One invocation per output value (direct convolution).
 static CONV2D: Kernel<Conv2dParams> = Kernel::new(
@@ -40,7 +60,7 @@ static CONV2D: Kernel<Conv2dParams> = Kernel::new(
 
 impl GpuOp for Conv2d {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![&CONV2D.src, &CONV2D_BLOCKED.src]
+        vec![&CONV2D.src, &CONV2D_BLOCKED.src, &CONV2D_SUBGROUP.src]
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
@@ -86,6 +106,30 @@ impl GpuOp for Conv2d {
                 self.bias.map_or(Binding::Zeros, Binding::Value),
                 Binding::Value(self.y),
             ];
+            let subgroup = match target.conv {
+                ConvVariant::Subgroup => true,
+                ConvVariant::Auto => {
+                    target.subgroup8 && target.software && m >= SUBGROUP_MIN_PIXELS
+                }
+                _ => false,
+            };
+            if subgroup {
+                if !target.subgroup8 {
+                    return Err(Error::Plan(
+                        "the subgroup conv kernel needs 8-lane subgroups (lavapipe); \
+                         use VITPED_CONV=blocked"
+                            .into(),
+                    ));
+                }
+                let groups = [word(self.cout.div_ceil(8)), word(m.div_ceil(128)), 1];
+                return Ok(vec![Launch::new(
+                    &CONV2D_SUBGROUP,
+                    params,
+                    bindings,
+                    groups,
+                )
+                .with_constants(&[("CONV_ACT", code)])]);
+            }
             // 8×8 invocations of 4×4 outputs: 32 channels × 32 pixels per group.
             let groups = [word(self.cout.div_ceil(32)), word(m.div_ceil(32)), 1];
             return Ok(vec![Launch::new(&CONV2D_BLOCKED, params, bindings, groups)
