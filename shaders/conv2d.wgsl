@@ -3,22 +3,13 @@
 // reads as zero. The fused activation is chosen per pipeline (CONV_ACT:
 // 0 none, 1 ReLU, 2 LeakyReLU with p.slope, 3 SiLU).
 
-override CONV_ACT: u32 = 0u;
+// (conv_act: conv_act.wgsl.)
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> w: array<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
-
-fn conv_act(v: f32) -> f32 {
-    switch (CONV_ACT) {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(p.slope * v, v, v >= 0.0); }
-        case 3u: { return v / (1.0 + exp(-v)); }
-        default: { return v; }
-    }
-}
 
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {

@@ -1,23 +1,12 @@
 // Shared by conv2d_blocked.wgsl and conv2d_subgroup.wgsl (prepended to
-// each): the bindings, the fused activation, the guarded store, and where
+// each, after conv_act.wgsl): the bindings, the guarded store, and where
 // an output pixel's window lies in the input.
-
-override CONV_ACT: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
-
-fn conv_act(v: f32) -> f32 {
-    switch (CONV_ACT) {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(p.slope * v, v, v >= 0.0); }
-        case 3u: { return v / (1.0 + exp(-v)); }
-        default: { return v; }
-    }
-}
 
 fn store(row: u32, col: u32, v: f32) {
     if (row < p.m && col < p.cout) {

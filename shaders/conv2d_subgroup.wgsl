@@ -7,18 +7,8 @@
 // from the invocation index alone, so the tile is covered however the
 // adapter forms subgroups. cin is a multiple of 4 and groups = 1.
 
-// (Bindings and helpers: conv2d_common.wgsl.)
-
-fn store8(row: u32, n0: u32, a: vec4<f32>, b: vec4<f32>) {
-    store(row, n0, a.x);
-    store(row, n0 + 1u, a.y);
-    store(row, n0 + 2u, a.z);
-    store(row, n0 + 3u, a.w);
-    store(row, n0 + 4u, b.x);
-    store(row, n0 + 5u, b.y);
-    store(row, n0 + 6u, b.z);
-    store(row, n0 + 7u, b.w);
-}
+// (Bindings and helpers: conv2d_common.wgsl; the 2×8 step and store:
+// subgroup_2x8.wgsl.)
 
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(
@@ -36,10 +26,7 @@ fn main(
     let oa = origin(pa);
     let ob = origin(pb);
     let wr = min(n0 + lane, p.cout - 1u) * row;
-    var a0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0);
-    var b0 = vec4<f32>(0.0);
-    var b1 = vec4<f32>(0.0);
+    var acc = Acc2x8();
     for (var ky = 0u; ky < p.kh; ky++) {
         for (var kx = 0u; kx < p.kw; kx++) {
             let ta = tap(oa, ky, kx);
@@ -48,24 +35,9 @@ fn main(
             let sb = f32(tb.y);
             let wk = wr + (ky * p.kw + kx) * c4;
             for (var ci = 0u; ci < c4; ci++) {
-                let u = x[ta.x + ci] * sa;
-                let v = x[tb.x + ci] * sb;
-                let own = w[wk + ci];
-                let w0 = subgroupBroadcast(own, 0u);
-                let w1 = subgroupBroadcast(own, 1u);
-                let w2 = subgroupBroadcast(own, 2u);
-                let w3 = subgroupBroadcast(own, 3u);
-                let w4 = subgroupBroadcast(own, 4u);
-                let w5 = subgroupBroadcast(own, 5u);
-                let w6 = subgroupBroadcast(own, 6u);
-                let w7 = subgroupBroadcast(own, 7u);
-                a0 += vec4<f32>(dot(u, w0), dot(u, w1), dot(u, w2), dot(u, w3));
-                a1 += vec4<f32>(dot(u, w4), dot(u, w5), dot(u, w6), dot(u, w7));
-                b0 += vec4<f32>(dot(v, w0), dot(v, w1), dot(v, w2), dot(v, w3));
-                b1 += vec4<f32>(dot(v, w4), dot(v, w5), dot(v, w6), dot(v, w7));
+                acc = step_2x8(acc, x[ta.x + ci] * sa, x[tb.x + ci] * sb, w[wk + ci]);
             }
         }
     }
-    store8(pa, n0, a0, a1);
-    store8(pb, n0, b0, b1);
+    store_2x8(pa, pb, n0, acc);
 }

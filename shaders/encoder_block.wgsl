@@ -47,6 +47,16 @@ fn norm_row(src_is_y: bool, base: u32, r: u32, g_at: u32, b_at: u32) {
     }
 }
 
+// a · the 4 weight rows starting at vec4 `at`, `stride` vec4 apart.
+fn dot4_rows(a: vec4<f32>, at: u32, stride: u32) -> vec4<f32> {
+    return vec4<f32>(
+        dot(a, w[at]),
+        dot(a, w[at + stride]),
+        dot(a, w[at + 2u * stride]),
+        dot(a, w[at + 3u * stride]),
+    );
+}
+
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(
     @builtin(local_invocation_index) li: u32,
@@ -80,12 +90,7 @@ fn main(
             let w0 = p.o_qkv_w + c * d4;
             for (var k = 0u; k < d4; k++) {
                 let a = sh[r * d4 + k];
-                s += vec4<f32>(
-                    dot(a, w[w0 + k]),
-                    dot(a, w[w0 + d4 + k]),
-                    dot(a, w[w0 + 2u * d4 + k]),
-                    dot(a, w[w0 + 3u * d4 + k]),
-                );
+                s += dot4_rows(a, w0 + k, d4);
             }
             sh[hs + r * n34 + c4] = s;
         }
@@ -141,12 +146,7 @@ fn main(
             let w0 = p.o_proj_w + c * d4;
             for (var k = 0u; k < d4; k++) {
                 let a = sh[r * d4 + k];
-                s += vec4<f32>(
-                    dot(a, w[w0 + k]),
-                    dot(a, w[w0 + d4 + k]),
-                    dot(a, w[w0 + 2u * d4 + k]),
-                    dot(a, w[w0 + 3u * d4 + k]),
-                );
+                s += dot4_rows(a, w0 + k, d4);
             }
             let o = base + r * d + c;
             y[o] = x[o] + s.x;
@@ -170,12 +170,7 @@ fn main(
             let w0 = p.o_fc1_w + c * d4;
             for (var k = 0u; k < d4; k++) {
                 let a = sh[r * d4 + k];
-                s += vec4<f32>(
-                    dot(a, w[w0 + k]),
-                    dot(a, w[w0 + d4 + k]),
-                    dot(a, w[w0 + 2u * d4 + k]),
-                    dot(a, w[w0 + 3u * d4 + k]),
-                );
+                s += dot4_rows(a, w0 + k, d4);
             }
             sh[hs + r * m4 + c4] = vec4<f32>(activate(s.x), activate(s.y), activate(s.z), activate(s.w));
         }
@@ -189,12 +184,7 @@ fn main(
             let w0 = p.o_fc2_w + c * m4;
             for (var k = 0u; k < m4; k++) {
                 let a = sh[hs + r * m4 + k];
-                s += vec4<f32>(
-                    dot(a, w[w0 + k]),
-                    dot(a, w[w0 + m4 + k]),
-                    dot(a, w[w0 + 2u * m4 + k]),
-                    dot(a, w[w0 + 3u * m4 + k]),
-                );
+                s += dot4_rows(a, w0 + k, m4);
             }
             if (FC2_ACT) {
                 s = vec4<f32>(activate(s.x), activate(s.y), activate(s.z), activate(s.w));

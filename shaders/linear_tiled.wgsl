@@ -3,25 +3,7 @@
 // workgroup memory. Discrete GPUs run this fastest; software adapters pay
 // too much for its barriers (see gpu::kernels::LinearVariant).
 
-@group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> w: array<vec4<u32>>;
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
-@group(0) @binding(5) var<storage, read> residual: array<f32>;
-
-// Weights are f32, or f16 pairs packed in u32s when the plan stores them so
-// (W_F16, gpu::plan): `i` counts vec4s of f32 either way.
-override W_F16: bool = false;
-
-fn load_w(i: u32) -> vec4<f32> {
-    if (W_F16) {
-        let v = w[i / 2u];
-        let h = select(v.xy, v.zw, (i & 1u) == 1u);
-        return vec4<f32>(unpack2x16float(h.x), unpack2x16float(h.y));
-    }
-    return bitcast<vec4<f32>>(w[i]);
-}
+// (Bindings, load_w and store: linear_common.wgsl.)
 
 // 64 rows × 4 vec4 (16 floats of K) each.
 var<workgroup> xs: array<vec4<f32>, 256>;
@@ -67,20 +49,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         workgroupBarrier();
     }
     for (var i = 0u; i < 4u; i++) {
-        let r = row0 + lid.y + 16u * i;
         for (var j = 0u; j < 4u; j++) {
-            let c = col0 + lid.x + 16u * j;
-            if (r < p.m && c < p.n) {
-                var bv = 0.0;
-                if (p.has_bias == 1u) {
-                    bv = bias[c];
-                }
-                var rv = 0.0;
-                if (p.has_residual == 1u) {
-                    rv = residual[r * p.n + c];
-                }
-                y[r * p.n + c] = activate(acc[i][j] + bv) + rv;
-            }
+            store(row0 + lid.y + 16u * i, col0 + lid.x + 16u * j, acc[i][j]);
         }
     }
 }

@@ -24,6 +24,7 @@ crate::wgsl_params! {
 static CONV2D_BLOCKED: Kernel<Conv2dBlockedParams> = Kernel::new(
     "conv2d_blocked",
     concat!(
+        include_str!("../../../shaders/conv_act.wgsl"),
         include_str!("../../../shaders/conv2d_common.wgsl"),
         include_str!("../../../shaders/conv2d_blocked.wgsl")
     ),
@@ -37,7 +38,9 @@ static CONV2D_BLOCKED: Kernel<Conv2dBlockedParams> = Kernel::new(
 static CONV2D_SUBGROUP: Kernel<Conv2dBlockedParams> = Kernel::new(
     "conv2d_subgroup",
     concat!(
+        include_str!("../../../shaders/conv_act.wgsl"),
         include_str!("../../../shaders/conv2d_common.wgsl"),
+        include_str!("../../../shaders/subgroup_2x8.wgsl"),
         include_str!("../../../shaders/conv2d_subgroup.wgsl")
     ),
     "main",
@@ -52,7 +55,10 @@ const SUBGROUP_MIN_PIXELS: usize = 64;
 /// One invocation per output value (direct convolution).
 static CONV2D: Kernel<Conv2dParams> = Kernel::new(
     "conv2d",
-    include_str!("../../../shaders/conv2d.wgsl"),
+    concat!(
+        include_str!("../../../shaders/conv_act.wgsl"),
+        include_str!("../../../shaders/conv2d.wgsl")
+    ),
     "main",
     [64, 1, 1],
     false,
@@ -80,6 +86,12 @@ impl GpuOp for Conv2d {
             ConvActivation::LeakyRelu(s) => (2.0, s),
             ConvActivation::Silu => (3.0, 0.0),
         };
+        let bindings = vec![
+            Binding::Value(self.x),
+            Binding::Value(self.w),
+            self.bias.map_or(Binding::Zeros, Binding::Value),
+            Binding::Value(self.y),
+        ];
         let blocked = self.groups == 1 && self.cin.is_multiple_of(4);
         if blocked && target.conv != ConvVariant::Direct {
             let m = self.batch * oh * ow;
@@ -100,12 +112,6 @@ impl GpuOp for Conv2d {
                 has_bias: u32::from(self.bias.is_some()),
                 slope,
             };
-            let bindings = vec![
-                Binding::Value(self.x),
-                Binding::Value(self.w),
-                self.bias.map_or(Binding::Zeros, Binding::Value),
-                Binding::Value(self.y),
-            ];
             let subgroup = match target.conv {
                 ConvVariant::Subgroup => true,
                 ConvVariant::Auto => {
@@ -153,12 +159,6 @@ impl GpuOp for Conv2d {
             has_bias: u32::from(self.bias.is_some()),
             slope,
         };
-        let bindings = vec![
-            Binding::Value(self.x),
-            Binding::Value(self.w),
-            self.bias.map_or(Binding::Zeros, Binding::Value),
-            Binding::Value(self.y),
-        ];
         let grid = target.grid_1d(len, CONV2D.src.workgroup[0]);
         Ok(vec![
             Launch::new(&CONV2D, params, bindings, grid).with_constants(&[("CONV_ACT", code)])

@@ -11,7 +11,10 @@ crate::wgsl_params! {
 /// 4×4 outputs per invocation from storage, no workgroup memory: software adapters.
 static BLOCKED: Kernel<LinearParams> = Kernel::new(
     "linear_blocked",
-    include_str!("../../../shaders/linear_blocked.wgsl"),
+    concat!(
+        include_str!("../../../shaders/linear_common.wgsl"),
+        include_str!("../../../shaders/linear_blocked.wgsl")
+    ),
     "main",
     [8, 8, 1],
     true,
@@ -19,7 +22,10 @@ static BLOCKED: Kernel<LinearParams> = Kernel::new(
 /// 64×64 tiles in workgroup memory: hardware GPUs.
 static TILED: Kernel<LinearParams> = Kernel::new(
     "linear_tiled",
-    include_str!("../../../shaders/linear_tiled.wgsl"),
+    concat!(
+        include_str!("../../../shaders/linear_common.wgsl"),
+        include_str!("../../../shaders/linear_tiled.wgsl")
+    ),
     "main",
     [16, 16, 1],
     true,
@@ -27,7 +33,11 @@ static TILED: Kernel<LinearParams> = Kernel::new(
 /// 2 rows × 8 columns per lane, w rows shared by subgroupBroadcast: 8-lane subgroups.
 static SUBGROUP: Kernel<LinearParams> = Kernel::new(
     "linear_subgroup",
-    include_str!("../../../shaders/linear_subgroup.wgsl"),
+    concat!(
+        include_str!("../../../shaders/linear_common.wgsl"),
+        include_str!("../../../shaders/subgroup_2x8.wgsl"),
+        include_str!("../../../shaders/linear_subgroup.wgsl")
+    ),
     "main",
     [64, 1, 1],
     true,

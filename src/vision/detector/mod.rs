@@ -120,7 +120,8 @@ impl Detector {
         }
         crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the detector batch")
             .map_err(Error::Plan)?;
-        let g = self.graph(batch.max(1), frame)?;
+        let batch = batch.max(1);
+        let g = self.graph(batch, frame)?;
         let reads: Vec<_> = g.heads.iter().flat_map(|h| [h.scores, h.bins]).collect();
         let plan = backend.plan(&g.graph, &reads, None)?;
         Ok(DetectorSession {
@@ -128,10 +129,10 @@ impl Detector {
             plan,
             frames: g.frames,
             heads: g.heads,
-            batch: batch.max(1),
+            batch,
             frame,
             flops: g.graph.flops(),
-            input: vec![0.0; batch.max(1) * frame[0] * frame[1] * 3],
+            input: vec![0.0; batch * frame[0] * frame[1] * 3],
         })
     }
 }
