@@ -180,12 +180,16 @@ fn main() {
     }
     for &(tokens, heads, d) in &[(392, 4, 128), (1568, 4, 192)] {
         let flops = 4.0 * (tokens * tokens * d) as f64 / 1e9;
-        report(
-            format!("attention {tokens} tokens {heads} heads d{d}"),
-            flops,
-            "GF",
-            time(&ctx, &attention(1, tokens, heads, d), None, 3),
-        );
+        // The blocked family runs the plain kernel, the subgroup family the
+        // shared-key one (where the adapter has 8-lane subgroups).
+        for v in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+            report(
+                format!("attention {tokens} tok {heads} heads d{d} {v:?}"),
+                flops,
+                "GF",
+                time(&ctx, &attention(1, tokens, heads, d), Some(v), 3),
+            );
+        }
     }
     let gb = |n: usize| (n * 8) as f64 / 1e6; // read + write f32, in MB
     report(

@@ -18,6 +18,17 @@ pub struct RunStats {
     pub kernel_seconds: Option<f64>,
 }
 
+/// One kernel's time in a profiled run ([`Plan::profile`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KernelTime {
+    /// Index of the op in `Graph::ops`.
+    pub op: usize,
+    /// The kernel (GPU: its pipeline name; CPU: the op's name).
+    pub kernel: &'static str,
+    /// Seconds it took.
+    pub seconds: f64,
+}
+
 /// A graph made executable: every buffer allocated, every kernel chosen.
 pub trait Plan {
     /// Sets input `id` for the next run; the length must be the input's.
@@ -38,6 +49,19 @@ pub trait Plan {
     /// Compute dispatches per run, for plans that have them (GPU).
     fn dispatches(&self) -> Option<usize> {
         None
+    }
+    /// Runs every op once on the inputs last written, timing each kernel
+    /// apart (a GPU plan puts each dispatch in its own timed pass, so the
+    /// total is a little above a plain run's). For finding what to speed up;
+    /// plain runs are what benchmarks time.
+    ///
+    /// # Errors
+    /// [`crate::Error::Plan`] where the plan cannot time its kernels (a GPU
+    /// without timestamp queries, a CPU batch cut into parts), and the run's errors.
+    fn profile(&mut self) -> Result<Vec<KernelTime>> {
+        Err(crate::Error::Plan(
+            "this plan cannot time its kernels one by one".into(),
+        ))
     }
 }
 

@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::ops::OpInfo;
 use crate::session::Session;
 use crate::tensor::Tensor;
 
@@ -113,3 +114,91 @@ pub fn measure(
         parts: session.parts(),
     })
 }
+
+/// One op's time in [`profile`]: the median over the profiled runs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OpProfile {
+    /// Index in `Graph::ops`.
+    pub op: usize,
+    /// The name of the op's output value (e.g. `streams.bbox.block0.mlp1`).
+    pub name: String,
+    /// The op's kind (`linear`, `attention`, ...).
+    pub kind: &'static str,
+    /// Its kernels in order, with each one's median seconds.
+    pub kernels: Vec<(&'static str, f64)>,
+    /// Floating-point operations of the op.
+    pub flops: u64,
+}
+
+impl OpProfile {
+    /// Median seconds of all its kernels together.
+    pub fn seconds(&self) -> f64 {
+        self.kernels.iter().map(|k| k.1).sum()
+    }
+}
+
+/// Times every op of `graph` on `backend`, kernel by kernel
+/// ([`crate::backend::Plan::profile`]), after `warmup` plain runs; each
+/// kernel's time is its median over `runs` profiled runs. On the CPU the
+/// graph runs as one plan (a batch is not cut into parts), so the figures
+/// are per op, not the throughput of `bench`.
+///
+/// # Errors
+/// A missing input, the plan's errors, and [`Error::Plan`] where the backend
+/// cannot time kernels (a GPU without timestamp queries).
+pub fn profile(
+    graph: &crate::graph::Graph,
+    backend: &crate::backend::Backend,
+    variant: Option<crate::gpu::LinearVariant>,
+    inputs: &BTreeMap<String, Tensor>,
+    warmup: usize,
+    runs: usize,
+) -> Result<Vec<OpProfile>> {
+    let reads: Vec<_> = graph
+        .outputs
+        .get("probability")
+        .into_iter()
+        .copied()
+        .collect();
+    let mut plan = backend.plan(graph, &reads, variant)?;
+    for (name, id) in &graph.inputs {
+        let t = inputs
+            .get(name)
+            .ok_or_else(|| Error::input(name.as_str(), "missing"))?;
+        plan.write_input(*id, &t.data)?;
+    }
+    for _ in 0..warmup {
+        plan.run()?;
+    }
+    let mut samples: Vec<KernelSample> = Vec::new();
+    for _ in 0..runs.max(1) {
+        let times = plan.profile()?;
+        if samples.is_empty() {
+            samples = times.iter().map(|t| (t.op, t.kernel, Vec::new())).collect();
+        }
+        for (s, t) in samples.iter_mut().zip(times) {
+            s.2.push(t.seconds);
+        }
+    }
+    let mut out: Vec<OpProfile> = Vec::new();
+    for (op, kernel, mut secs) in samples {
+        let s = median(&mut secs);
+        match out.last_mut() {
+            Some(p) if p.op == op => p.kernels.push((kernel, s)),
+            _ => {
+                let o = &graph.ops[op];
+                out.push(OpProfile {
+                    op,
+                    name: graph.values[o.output_id()].name.clone(),
+                    kind: o.name(),
+                    kernels: vec![(kernel, s)],
+                    flops: o.flops(),
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// (op, kernel, seconds of each profiled run).
+type KernelSample = (usize, &'static str, Vec<f64>);

@@ -139,7 +139,14 @@ fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
     }
 }
 
-fn attention_case(groups: usize, tokens: usize, heads: usize, head_dim: usize, causal: bool) {
+fn attention_case(
+    groups: usize,
+    tokens: usize,
+    heads: usize,
+    head_dim: usize,
+    causal: bool,
+    variant: LinearVariant,
+) {
     let mut rng = Rng::new((tokens * 31 + heads) as u64);
     let d = heads * head_dim;
     let mut g = Graph::default();
@@ -158,17 +165,26 @@ fn attention_case(groups: usize, tokens: usize, heads: usize, head_dim: usize, c
     let input: Vec<f32> = (0..groups * tokens * 3 * d)
         .map(|_| rng.uniform(2.0))
         .collect();
-    let (cpu, gpu) = run_both(&g, &[input], y, None);
+    let (cpu, gpu) = run_both(&g, &[input], y, Some(variant));
     assert_close(
         &gpu,
         &cpu,
         TOL,
-        &format!("attention g{groups} n{tokens} h{heads} dh{head_dim} causal={causal}"),
+        &format!("attention g{groups} n{tokens} h{heads} dh{head_dim} causal={causal} {variant:?}"),
     );
 }
 
+/// Both kernel families: the blocked one runs the plain kernels, the
+/// subgroup one (lavapipe's default) shares keys across the subgroup for
+/// head widths 16, 32, 48 and 64, with token counts that fill no block of 8.
 #[test]
 fn attention_matches_cpu() {
+    for variant in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+        attention_cases(variant);
+    }
+}
+
+fn attention_cases(variant: LinearVariant) {
     for &(groups, tokens, heads, dh) in &[
         (1, 1, 1, 4),
         (2, 7, 2, 18),
@@ -178,19 +194,23 @@ fn attention_matches_cpu() {
         // The widths with kernels of their own (gpu/kernels/attention.rs).
         (2, 9, 2, 48),
         (1, 65, 1, 64),
+        (3, 1, 2, 16),
+        (2, 8, 1, 32),
     ] {
-        attention_case(groups, tokens, heads, dh, false);
-        attention_case(groups, tokens, heads, dh, true);
+        attention_case(groups, tokens, heads, dh, false, variant);
+        attention_case(groups, tokens, heads, dh, true, variant);
     }
     // Odd head widths and the largest the kernel takes.
-    attention_case(2, 7, 1, 2, false);
-    attention_case(1, 33, 1, 128, true);
+    attention_case(2, 7, 1, 2, false, variant);
+    attention_case(1, 33, 1, 128, true, variant);
 }
 
 #[test]
 fn attention_long_sequence_matches_cpu() {
     // A 224×224×16 clip with 2×16×16 tubelets: 1568 tokens, d 192, 4 heads.
-    attention_case(1, 1568, 4, 48, false);
+    for variant in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+        attention_case(1, 1568, 4, 48, false, variant);
+    }
 }
 
 #[test]

@@ -29,6 +29,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Init { config, seed, out } => init(&config, seed, &out),
         Command::Predict { args, device } => super::predict::run(&args, &device),
         Command::Detect { args, device } => super::detect::run(&args, &device),
+        Command::Profile { args, device } => super::profile::run(&args, &device),
         Command::Track {
             detections,
             out,

@@ -5,6 +5,7 @@ mod commands;
 mod detect;
 mod jaad;
 mod predict;
+mod profile;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
@@ -301,5 +302,15 @@ pub enum Command {
         /// Draw clips/s per preset and backend as a bar chart into this PNG
         #[arg(long)]
         plot: Option<std::path::PathBuf>,
+    },
+    /// Where a model's time goes: every op run once per profiled run, each
+    /// kernel timed apart (GPU: a timed compute pass per dispatch; CPU: the
+    /// op's wall time, the batch as one plan). Prints the time per op kind,
+    /// per kernel, and the slowest ops; medians over --runs
+    Profile {
+        #[command(flatten)]
+        args: profile::ProfileArgs,
+        #[command(flatten)]
+        device: DeviceArgs,
     },
 }

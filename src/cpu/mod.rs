@@ -48,7 +48,7 @@ pub mod unary;
 
 use std::collections::BTreeMap;
 
-use crate::backend::{Plan, RunStats};
+use crate::backend::{KernelTime, Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::*;
@@ -132,18 +132,23 @@ impl CpuPlan {
     /// Every op once, inputs in `borrowed` read in place, the rest from the plan.
     fn execute(&mut self, borrowed: &[(ValueId, &[f32])]) {
         for i in 0..self.graph.ops.len() {
-            let y_id = self.graph.ops[i].output_id();
-            let slot = self.slot_of[y_id].expect("op output must be an intermediate");
-            let len = self.graph.values[y_id].len();
-            // The output slot never holds an input of the same op (see Graph::allocate).
-            let mut out = std::mem::take(&mut self.slots[slot]);
-            let values = Values {
-                plan: self,
-                borrowed,
-            };
-            self.graph.ops[i].run_cpu(&values, &mut out[..len]);
-            self.slots[slot] = out;
+            self.run_op(i, borrowed);
         }
+    }
+
+    /// Op `i` into its output slot.
+    fn run_op(&mut self, i: usize, borrowed: &[(ValueId, &[f32])]) {
+        let y_id = self.graph.ops[i].output_id();
+        let slot = self.slot_of[y_id].expect("op output must be an intermediate");
+        let len = self.graph.values[y_id].len();
+        // The output slot never holds an input of the same op (see Graph::allocate).
+        let mut out = std::mem::take(&mut self.slots[slot]);
+        let values = Values {
+            plan: self,
+            borrowed,
+        };
+        self.graph.ops[i].run_cpu(&values, &mut out[..len]);
+        self.slots[slot] = out;
     }
 }
 
@@ -202,6 +207,24 @@ impl Plan for CpuPlan {
         }
         self.execute(inputs);
         Ok(RunStats::default())
+    }
+
+    fn profile(&mut self) -> Result<Vec<KernelTime>> {
+        for (_, id) in &self.graph.inputs {
+            let len = self.graph.values[*id].len();
+            self.inputs.entry(*id).or_insert_with(|| vec![0.0; len]);
+        }
+        let mut times = Vec::with_capacity(self.graph.ops.len());
+        for i in 0..self.graph.ops.len() {
+            let t0 = std::time::Instant::now();
+            self.run_op(i, &[]);
+            times.push(KernelTime {
+                op: i,
+                kernel: self.graph.ops[i].name(),
+                seconds: t0.elapsed().as_secs_f64(),
+            });
+        }
+        Ok(times)
     }
 
     fn read(&self, id: ValueId) -> Result<&[f32]> {

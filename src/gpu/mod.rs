@@ -7,6 +7,7 @@ pub mod kernel;
 pub mod kernels;
 pub mod pipelines;
 pub mod plan;
+mod profile;
 
 pub use context::{AdapterInfo, AdapterRequest, GpuContext, WgpuBackend, INSTALL_HINT};
 pub use kernels::LinearVariant;

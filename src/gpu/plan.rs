@@ -13,25 +13,28 @@ use super::context::GpuContext;
 use super::kernel::{Binding, Launch, Target};
 use super::kernels::{self, LinearVariant};
 use super::pipelines::Pipeline;
-use crate::backend::{Plan, RunStats};
+use crate::backend::{KernelTime, Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::{Op, OpInfo, ValueId};
 
-struct Dispatch {
-    pipeline: Arc<Pipeline>,
-    bind_group: wgpu::BindGroup,
-    groups: [u32; 3],
+pub(super) struct Dispatch {
+    pub(super) pipeline: Arc<Pipeline>,
+    pub(super) bind_group: wgpu::BindGroup,
+    pub(super) groups: [u32; 3],
+    /// The op it computes (index in `Graph::ops`) and its kernel, for profiles.
+    pub(super) op: usize,
+    pub(super) kernel: &'static str,
 }
 
 /// A graph made executable on a GPU (see the module docs).
 pub struct GpuPlan {
-    ctx: Arc<GpuContext>,
+    pub(super) ctx: Arc<GpuContext>,
     /// The buffer holding each value (slots are shared between dead values).
     buffer_of: Vec<Option<Arc<wgpu::Buffer>>>,
     names: Vec<String>,
     inputs: Vec<(ValueId, usize)>,
-    dispatches: Vec<Dispatch>,
+    pub(super) dispatches: Vec<Dispatch>,
     /// Constants stored as f16.
     f16_values: usize,
     /// (value, offset in the staging buffer, length) of every value read back.
@@ -41,7 +44,7 @@ pub struct GpuPlan {
     staging: wgpu::Buffer,
     timestamps: Option<(wgpu::QuerySet, wgpu::Buffer, u64)>,
     /// Set when a run did not finish: the staging buffer may still be in use.
-    broken: Option<String>,
+    pub(super) broken: Option<String>,
 }
 
 /// Storage buffers are at least 16 bytes and a multiple of 16, so that any
@@ -110,7 +113,8 @@ impl GpuPlan {
             HashSet::new()
         };
         let mut launches = Vec::new();
-        for op in &graph.ops {
+        let mut op_of = Vec::new();
+        for (i, op) in graph.ops.iter().enumerate() {
             for mut l in kernels::launches(op, &target)? {
                 // The vec4 linear kernels read their weight (binding 2) through load_w.
                 if matches!(
@@ -130,6 +134,7 @@ impl GpuPlan {
                     )));
                 }
                 launches.push(l);
+                op_of.push(i);
             }
         }
 
@@ -142,7 +147,9 @@ impl GpuPlan {
             mapped_at_creation: false,
         });
         let (uniform, offsets) = Self::uniforms(ctx, &launches);
-        let dispatches = Self::bind(ctx, &launches, &buffer_of, &zeros, &uniform, &offsets)?;
+        let dispatches = Self::bind(
+            ctx, &launches, &op_of, &buffer_of, &zeros, &uniform, &offsets,
+        )?;
         let (reads, staging, timestamps) = Self::readback(ctx, graph, reads);
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("planning failed: {e}")));
@@ -171,6 +178,7 @@ impl GpuPlan {
     fn bind(
         ctx: &GpuContext,
         launches: &[Launch],
+        op_of: &[usize],
         buffer_of: &[Option<Arc<wgpu::Buffer>>],
         zeros: &wgpu::Buffer,
         uniform: &wgpu::Buffer,
@@ -178,7 +186,7 @@ impl GpuPlan {
     ) -> Result<Vec<Dispatch>> {
         let device = &ctx.device;
         let mut dispatches = Vec::with_capacity(launches.len());
-        for (l, &(offset, size)) in launches.iter().zip(offsets) {
+        for ((l, &(offset, size)), &op) in launches.iter().zip(offsets).zip(op_of) {
             let pipeline = ctx.pipelines.get(device, l.kernel, &l.constants)?;
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
@@ -209,6 +217,8 @@ impl GpuPlan {
                 pipeline,
                 bind_group,
                 groups: l.groups,
+                op,
+                kernel: l.kernel.name,
             });
         }
 
@@ -521,6 +531,10 @@ impl Plan for GpuPlan {
         };
         self.staging.unmap();
         Ok(RunStats { kernel_seconds })
+    }
+
+    fn profile(&mut self) -> Result<Vec<KernelTime>> {
+        self.time_dispatches()
     }
 
     fn read(&self, id: ValueId) -> Result<&[f32]> {

@@ -1,6 +1,7 @@
 use super::GpuOp;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
+use crate::gpu::LinearVariant;
 use crate::ops::Attention;
 
 crate::wgsl_params! {
@@ -42,6 +43,29 @@ exact!(VEC4_32, "attention_dh32", 8);
 exact!(VEC4_48, "attention_dh48", 12);
 exact!(VEC4_64, "attention_dh64", 16);
 
+/// Keys shared across an 8-lane subgroup (software adapters: lavapipe),
+/// for the same head widths.
+macro_rules! shared {
+    ($name:ident, $key:literal, $dh4:literal) => {
+        static $name: Kernel<AttentionParams> = Kernel::new(
+            $key,
+            concat!(
+                "const HEAD_VEC4: u32 = ",
+                $dh4,
+                "u;\n",
+                include_str!("../../../shaders/attention_subgroup.wgsl")
+            ),
+            "main",
+            [64, 1, 1],
+            false,
+        );
+    };
+}
+shared!(SUBGROUP_16, "attention_subgroup_dh16", 4);
+shared!(SUBGROUP_32, "attention_subgroup_dh32", 8);
+shared!(SUBGROUP_48, "attention_subgroup_dh48", 12);
+shared!(SUBGROUP_64, "attention_subgroup_dh64", 16);
+
 static SCALAR: Kernel<AttentionParams> = Kernel::new(
     "attention_scalar",
     include_str!("../../../shaders/attention_scalar.wgsl"),
@@ -61,6 +85,10 @@ impl GpuOp for Attention {
             &VEC4_32.src,
             &VEC4_48.src,
             &VEC4_64.src,
+            &SUBGROUP_16.src,
+            &SUBGROUP_32.src,
+            &SUBGROUP_48.src,
+            &SUBGROUP_64.src,
             &SCALAR.src,
         ]
     }
@@ -78,8 +106,25 @@ impl GpuOp for Attention {
         } else {
             self.head_dim
         };
-        // Loop trips per invocation: q load, 4-key blocks, ≤3 single keys, store.
-        let trips = 2 * lanes + (self.tokens / 4 + 3) * (2 * lanes + 1);
+        // The shared-key kernels belong to the subgroup kernel family
+        // (`--linear subgroup`, lavapipe's default).
+        let shared = if target.variant == LinearVariant::Subgroup && target.subgroup8 && vec4 {
+            match self.head_dim {
+                16 => Some(&SUBGROUP_16),
+                32 => Some(&SUBGROUP_32),
+                48 => Some(&SUBGROUP_48),
+                64 => Some(&SUBGROUP_64),
+                _ => None,
+            }
+        } else {
+            None
+        };
+        // Loop trips per invocation: q load, key blocks (4 keys, ≤3 single
+        // keys; or 8 shared keys), store.
+        let trips = match shared {
+            Some(_) => 2 * lanes + self.tokens.div_ceil(8) * (3 * lanes + 1),
+            None => 2 * lanes + (self.tokens / 4 + 3) * (2 * lanes + 1),
+        };
         target.check_loop_budget(
             "attention",
             trips,
@@ -93,6 +138,7 @@ impl GpuOp for Attention {
             scale: 1.0 / (self.head_dim as f32).sqrt(),
         };
         let kernel = match (vec4, self.head_dim) {
+            _ if shared.is_some() => shared.unwrap_or(&VEC4),
             (false, _) => &SCALAR,
             (true, 16) => &VEC4_16,
             (true, 32) => &VEC4_32,

@@ -1,0 +1,108 @@
+//! Kernel by kernel timing of a plan (`vitped profile`): each dispatch in
+//! its own compute pass with a timestamp at either end. Diagnostics, not
+//! inference: the query set and its buffers are made per call, and plain
+//! runs keep their single pass.
+
+use super::plan::GpuPlan;
+use crate::backend::KernelTime;
+use crate::error::{Error, Result};
+
+/// Dispatches per submission: two queries each, under wgpu's 4,096 per set.
+const CHUNK: usize = 1024;
+
+impl GpuPlan {
+    /// Runs every dispatch once on the inputs last written, timing each.
+    pub(super) fn time_dispatches(&mut self) -> Result<Vec<KernelTime>> {
+        if let Some(why) = &self.broken {
+            return Err(Error::Gpu(format!(
+                "this plan cannot run again: {why}; plan the model again"
+            )));
+        }
+        let ctx = self.ctx.clone();
+        let device = &ctx.device;
+        if !device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
+            return Err(Error::Plan(format!(
+                "{} has no timestamp queries: its kernels cannot be timed one by one",
+                ctx.describe()
+            )));
+        }
+        ctx.take_error()?;
+        let most = self.dispatches.len().clamp(1, CHUNK);
+        let set = device.create_query_set(&wgpu::QuerySetDescriptor {
+            label: Some("profile"),
+            ty: wgpu::QueryType::Timestamp,
+            count: (2 * most) as u32,
+        });
+        let bytes = (16 * most) as u64;
+        let resolve = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("profile resolve"),
+            size: bytes,
+            usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let staging = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("profile readback"),
+            size: bytes,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        let period = ctx.queue.get_timestamp_period() as f64 * 1e-9;
+        let mut times = Vec::with_capacity(self.dispatches.len());
+        for chunk in self.dispatches.chunks(CHUNK) {
+            let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("profile"),
+            });
+            for (j, d) in chunk.iter().enumerate() {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some(d.kernel),
+                    timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                        query_set: &set,
+                        beginning_of_pass_write_index: Some(2 * j as u32),
+                        end_of_pass_write_index: Some(2 * j as u32 + 1),
+                    }),
+                });
+                pass.set_pipeline(&d.pipeline.pipeline);
+                pass.set_bind_group(0, &d.bind_group, &[]);
+                pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+            }
+            let queries = 2 * chunk.len() as u32;
+            enc.resolve_query_set(&set, 0..queries, &resolve, 0);
+            enc.copy_buffer_to_buffer(&resolve, 0, &staging, 0, Some(8 * queries as u64));
+            let index = ctx.queue.submit([enc.finish()]);
+            let slice = staging.slice(..8 * queries as u64);
+            let (tx, rx) = std::sync::mpsc::channel();
+            slice.map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+            let waited = device.poll(wgpu::PollType::Wait {
+                submission_index: Some(index),
+                timeout: Some(ctx.timeout),
+            });
+            if let Err(e) = waited
+                .map_err(|e| e.to_string())
+                .and(ctx.take_error().map_err(|e| e.to_string()))
+            {
+                self.broken = Some(format!("a profiled run failed: {e}"));
+                return Err(Error::Gpu(format!("a profiled run failed: {e}")));
+            }
+            rx.recv()
+                .map_err(|_| Error::Gpu("profile readback was dropped".into()))?
+                .map_err(|e| Error::Gpu(format!("profile readback failed: {e}")))?;
+            {
+                let view = slice
+                    .get_mapped_range()
+                    .map_err(|e| Error::Gpu(format!("profile readback failed: {e}")))?;
+                let stamps: &[u64] = bytemuck::cast_slice(&view);
+                for (d, pair) in chunk.iter().zip(stamps.chunks_exact(2)) {
+                    times.push(KernelTime {
+                        op: d.op,
+                        kernel: d.kernel,
+                        seconds: pair[1].saturating_sub(pair[0]) as f64 * period,
+                    });
+                }
+            }
+            staging.unmap();
+        }
+        Ok(times)
+    }
+}
