@@ -76,6 +76,7 @@ fn linear(m: usize, k: usize, n: usize) -> Graph {
         n,
         act: Activation::None,
         residual: None,
+        norm: None,
     })
     .expect("graph");
     g

@@ -35,6 +35,7 @@ fn linear_graph(m: usize, k: usize, n: usize) -> Graph {
         n,
         act: Activation::None,
         residual: None,
+        norm: None,
     })
     .expect("graph");
     g

@@ -4,11 +4,22 @@
 // - per_workgroup: one 64-wide workgroup per row, strided coalesced loads and
 //   tree reductions in workgroup memory. Hardware GPUs.
 
+// Without AFFINE, gamma and beta are not applied (the standardisation of a
+// LayerNorm folded into the next linear layer, ops::RowNorm).
+override AFFINE: bool = true;
+
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> gamma: array<f32>;
 @group(0) @binding(3) var<storage, read> beta: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
+
+fn affine(v: f32, c: u32) -> f32 {
+    if (AFFINE) {
+        return v * gamma[c] + beta[c];
+    }
+    return v;
+}
 
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn per_row(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -30,7 +41,7 @@ fn per_row(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroup
     }
     let inv = 1.0 / sqrt(sq / n + p.eps);
     for (var c = 0u; c < p.width; c++) {
-        y[off + c] = (x[off + c] - mean) * inv * gamma[c] + beta[c];
+        y[off + c] = affine((x[off + c] - mean) * inv, c);
     }
 }
 
@@ -75,6 +86,6 @@ fn per_workgroup(
     }
     let inv = 1.0 / sqrt(total(q, li) / n + p.eps);
     for (var c = li; c < p.width; c += WG_X) {
-        y[off + c] = (x[off + c] - mean) * inv * gamma[c] + beta[c];
+        y[off + c] = affine((x[off + c] - mean) * inv, c);
     }
 }

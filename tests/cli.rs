@@ -273,3 +273,82 @@ fn info_lists_an_adapter() {
         "{out}"
     );
 }
+
+/// `vitped profile` on both backends, as JSON: one entry per op of the
+/// graph, every GPU dispatch timed (bbox-only batch 2 has 20), each time
+/// positive; the text form names the slowest ops; bad flags are refused.
+#[test]
+fn profile_times_every_op_and_kernel() {
+    let m = Model::init(BBOX, 0).unwrap();
+    let ops = m.graph(2).unwrap().ops.len();
+    let (ok, out, err) = vitped(&[
+        "profile",
+        "--preset",
+        "bbox-only",
+        "--batch",
+        "2",
+        "--runs",
+        "2",
+        "--backend",
+        "both",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let docs: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per backend"))
+        .collect();
+    assert_eq!(docs.len(), 2, "{out}");
+    for d in &docs {
+        let backend = d["backend"].as_str().unwrap();
+        let entries = d["ops"].as_array().unwrap();
+        assert_eq!(entries.len(), ops, "{backend}");
+        let kernels: Vec<f64> = entries
+            .iter()
+            .flat_map(|o| o["kernels"].as_array().unwrap().iter())
+            .map(|k| k["seconds"].as_f64().unwrap())
+            .collect();
+        assert!(kernels.len() >= ops, "{backend}: {} kernels", kernels.len());
+        assert!(
+            kernels.iter().all(|&t| t > 0.0 && t < 10.0),
+            "{backend}: {kernels:?}"
+        );
+    }
+    assert!(docs[0]["backend"].as_str().unwrap().starts_with("gpu"));
+    let (ok, out, err) = vitped(&[
+        "profile",
+        "--preset",
+        "bbox-only",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--top",
+        "3",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("slowest ops") && out.contains("linear"),
+        "{out}"
+    );
+    fails_with(
+        &["profile", "--backend", "cpu"],
+        &["--preset/--model/--detector"],
+    );
+    fails_with(
+        &["profile", "--preset", "nope", "--backend", "cpu"],
+        &["no preset `nope`", "bbox-only"],
+    );
+    fails_with(
+        &[
+            "profile",
+            "--preset",
+            "bbox-only",
+            "--runs",
+            "0",
+            "--backend",
+            "cpu",
+        ],
+        &["--runs"],
+    );
+}

@@ -11,7 +11,7 @@ use vitped::gpu::LinearVariant;
 use vitped::graph::Graph;
 use vitped::ops::{
     Activation, Add, AddPositions, Attention, Concat, CopyPart, FeatureTokens, LayerNorm, Linear,
-    LstmRecurrent, MeanPool, Patchify, Unary, UnaryFn,
+    LstmRecurrent, MeanPool, PatchEmbed, Patchify, Unary, UnaryFn,
 };
 use vitped::rng::Rng;
 
@@ -38,6 +38,7 @@ fn linear_case(m: usize, k: usize, n: usize, act: Activation, variant: LinearVar
         n,
         act,
         residual: None,
+        norm: None,
     })
     .unwrap();
     let (cpu, gpu) = run_both(&g, &[data(&mut rng, m * k)], y, Some(variant));
@@ -127,6 +128,7 @@ fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
             n,
             act: Activation::GeluErf,
             residual: Some(r),
+            norm: None,
         })
         .unwrap();
         let mut want = vec![0.0; m * n];
@@ -136,6 +138,68 @@ fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
         let what = format!("linear+residual {m}x{k}->{n} {variant:?}");
         assert_close(&cpu, &want, TOL, &format!("cpu {what}"));
         assert_close(&gpu, &want, TOL, &format!("gpu {what}"));
+    }
+}
+
+/// A LayerNorm folded into the linear layer after it (`ops::RowNorm`)
+/// against the CPU reference LayerNorm and linear layer apart: every kernel
+/// family (blocked and subgroup fold it in one pass; tiled, and K not a
+/// multiple of 4 anywhere, standardise into scratch first), rows and columns
+/// that fill no tile, rows with a mean far from zero.
+#[test]
+fn linear_with_folded_layernorm_matches_layernorm_then_linear() {
+    use vitped::cpu::{layer_norm::layernorm, linear::linear};
+    use vitped::ops::RowNorm;
+    for &(m, k, n, offset) in &[
+        (1, 4, 1, 0.0),
+        (7, 36, 5, 0.0),
+        (5, 18, 7, 0.0),
+        (33, 64, 197, 0.0),
+        (130, 64, 192, 50.0),
+        (200, 128, 33, -20.0),
+    ] {
+        let mut rng = Rng::new((m * 7 + k) as u64);
+        let x: Vec<f32> = (0..m * k).map(|_| rng.uniform(2.0) + offset).collect();
+        let w = rng.vec_uniform(n * k, 0.3);
+        let b = rng.vec_uniform(n, 0.3);
+        let gamma: Vec<f32> = (0..k).map(|_| 1.0 + rng.uniform(0.5)).collect();
+        let beta = rng.vec_uniform(k, 0.5);
+        let eps = 1e-6;
+        let mut h = vec![0.0; m * k];
+        layernorm(&x, &gamma, &beta, &mut h, k, eps);
+        let mut want = vec![0.0; m * n];
+        linear(&h, &w, Some(&b), &mut want, k, n, Activation::GeluErf);
+
+        let (wf, bf, colsum) = RowNorm::fold(&w, Some(&b), &gamma, &beta);
+        let mut g = Graph::default();
+        let xv = g.input("x", vec![m, k]);
+        let wv = g.constant("w", vec![n, k], Arc::new(wf));
+        let bv = g.constant("b", vec![n], Arc::new(bf));
+        let cv = g.constant("colsum", vec![n], Arc::new(colsum));
+        let y = g.temp("y", vec![m, n]);
+        g.push(Linear {
+            x: xv,
+            w: wv,
+            bias: Some(bv),
+            y,
+            m,
+            k,
+            n,
+            act: Activation::GeluErf,
+            residual: None,
+            norm: Some(RowNorm { colsum: cv, eps }),
+        })
+        .unwrap();
+        for variant in [
+            LinearVariant::Blocked,
+            LinearVariant::Subgroup,
+            LinearVariant::Tiled,
+        ] {
+            let (cpu, gpu) = run_both(&g, std::slice::from_ref(&x), y, Some(variant));
+            let what = format!("folded norm {m}x{k}->{n} offset {offset} {variant:?}");
+            assert_close(&cpu, &want, TOL, &format!("cpu {what}"));
+            assert_close(&gpu, &want, TOL, &format!("gpu {what}"));
+        }
     }
 }
 
@@ -360,7 +424,11 @@ fn tubelet_embedding_matches_direct_convolution() {
             tubelet,
         })
         .unwrap();
-        let wv = g.constant("w", vec![d, cols], Arc::new(weight.clone()));
+        let wv = g.constant(
+            "w",
+            vec![d, cols],
+            Arc::new(Patchify::pixel_order_weight(&weight, d, tubelet)),
+        );
         let bv = g.constant("b", vec![d], Arc::new(bias.clone()));
         let y = g.temp("y", vec![batch * ntok, d]);
         g.push(Linear {
@@ -373,6 +441,7 @@ fn tubelet_embedding_matches_direct_convolution() {
             n: d,
             act: Activation::None,
             residual: None,
+            norm: None,
         })
         .unwrap();
         let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, None);
@@ -384,6 +453,59 @@ fn tubelet_embedding_matches_direct_convolution() {
             TOL,
             &format!("gpu tubelet {dims:?} {tubelet:?} d{d}"),
         );
+    }
+}
+
+/// The fused op against the same direct Conv3d, on both kernel families:
+/// the subgroup one reads the tubelets in place (kw % 4 == 0), the blocked
+/// one (and kw = 2 anywhere) patches into scratch and runs its linear
+/// kernel; rows and widths that fill no tile.
+#[test]
+fn patch_embed_matches_direct_convolution() {
+    for &(batch, dims, tubelet, d) in &[
+        (1, [2, 4, 4], [1, 2, 2], 4),
+        (2, [4, 12, 8], [2, 4, 4], 36),
+        (3, [2, 16, 20], [2, 4, 4], 7),
+        (1, [16, 32, 32], [2, 8, 8], 64),
+        (2, [4, 48, 48], [2, 16, 16], 33),
+    ] {
+        let mut rng = Rng::new(d as u64 + 7);
+        let [t, h, w] = dims;
+        let [kt, kh, kw] = tubelet;
+        let rows = batch * (t / kt) * (h / kh) * (w / kw);
+        let cols = 3 * kt * kh * kw;
+        let weight = rng.vec_uniform(d * cols, 0.2);
+        let bias = data(&mut rng, d);
+        let frames: Vec<f32> = (0..batch * t * h * w * 3).map(|_| rng.unit()).collect();
+        let mut g = Graph::default();
+        let x = g.input("x", vec![batch, t, h, w, 3]);
+        let wv = g.constant(
+            "w",
+            vec![d, cols],
+            Arc::new(Patchify::pixel_order_weight(&weight, d, tubelet)),
+        );
+        let bv = g.constant("b", vec![d], Arc::new(bias.clone()));
+        let y = g.temp("y", vec![rows, d]);
+        g.push(PatchEmbed {
+            x,
+            w: wv,
+            bias: Some(bv),
+            y,
+            batch,
+            frames: t,
+            height: h,
+            width: w,
+            tubelet,
+            d,
+        })
+        .unwrap();
+        let direct = common::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
+        for variant in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+            let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, Some(variant));
+            let what = format!("patch embed {batch}x{dims:?} {tubelet:?} d{d} {variant:?}");
+            assert_close(&cpu, &direct, TOL, &format!("cpu {what}"));
+            assert_close(&gpu, &direct, TOL, &format!("gpu {what}"));
+        }
     }
 }
 
@@ -579,6 +701,7 @@ fn a_mis_sized_operand_is_refused_when_pushed() {
             n: 5,
             act: Activation::None,
             residual: None,
+            norm: None,
         })
         .unwrap_err()
         .to_string();

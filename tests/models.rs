@@ -555,7 +555,8 @@ fn fused_blocks_equal_the_unfused_ops() {
         }
         fused_cases += 1;
         let plain = m.graph_with_fused_blocks(3, false).unwrap();
-        assert!(plain.ops.len() >= fused.ops.len() + 6 * blocks, "{what}");
+        // Unfused, a block is 5 ops (its LayerNorms folded into qkv and fc1).
+        assert!(plain.ops.len() >= fused.ops.len() + 4 * blocks, "{what}");
         let inputs = synthetic_inputs(&m, 3, 7);
         let run = |graph: &vitped::graph::Graph, b: &Backend| {
             Session::from_graph(graph, b, 3, &[], None)
@@ -577,6 +578,56 @@ fn fused_blocks_equal_the_unfused_ops() {
         fused_cases >= 4,
         "only {fused_cases} cases have blocks that fuse"
     );
+}
+
+/// Each LayerNorm before a block's qkv and fc1 layers folded into that layer
+/// (`ops::RowNorm`, the default) against the LayerNorm ops of their own, on
+/// both backends; the folded graph has two ops fewer per block.
+#[test]
+fn folded_norms_equal_the_unfolded_ops() {
+    let g = Backend::Gpu(gpu());
+    let mut folded_cases = 0;
+    for (i, (what, json)) in cases().into_iter().enumerate() {
+        let m = Model::init(&json, i as u64).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let folded = m.graph_with_folded_norms(3, true).unwrap();
+        let plain = m.graph_with_folded_norms(3, false).unwrap();
+        let norms = |graph: &vitped::graph::Graph| {
+            graph
+                .ops
+                .iter()
+                .filter(|o| matches!(o, vitped::ops::Op::Linear(l) if l.norm.is_some()))
+                .count()
+        };
+        let count = norms(&folded);
+        assert_eq!(norms(&plain), 0, "{what}");
+        assert_eq!(plain.ops.len(), folded.ops.len() + count, "{what}");
+        if count == 0 {
+            continue;
+        }
+        folded_cases += 1;
+        let inputs = synthetic_inputs(&m, 3, 7);
+        let run = |graph: &vitped::graph::Graph, b: &Backend| {
+            Session::from_graph(graph, b, 3, &[], None)
+                .expect("plan")
+                .predict(&inputs)
+                .expect("predict")
+                .probability
+        };
+        let want = run(&plain, &Backend::Cpu);
+        assert_close(
+            &run(&folded, &Backend::Cpu),
+            &want,
+            1e-5,
+            &format!("{what}: folded cpu"),
+        );
+        assert_close(
+            &run(&folded, &g),
+            &want,
+            1e-4,
+            &format!("{what}: folded gpu"),
+        );
+    }
+    assert!(folded_cases >= 4, "only {folded_cases} cases fold norms");
 }
 
 /// Linear weights stored as f16 on the GPU (`GpuPlan::with_f16_weights`;

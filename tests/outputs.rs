@@ -160,9 +160,10 @@ fn bench_json_has_one_object_per_preset_backend_and_batch() {
             assert!(r["gpu_cpu_throughput"].as_f64().unwrap() > 0.0);
             assert!(r["max_gpu_cpu_difference"].as_f64().unwrap() < 1e-4);
             assert!(r["adapter"].is_string());
-            // One dispatch per op, the residual sums fused into the linear
-            // layers (a fusion that saves a dispatch changes these).
-            let want = if r["preset"] == "bbox-only" { 20 } else { 21 };
+            // One dispatch per op, the residual sums and the LayerNorms
+            // before qkv and fc1 fused into the linear layers (a fusion that
+            // saves a dispatch changes these).
+            let want = if r["preset"] == "bbox-only" { 16 } else { 17 };
             assert_eq!(r["dispatches"], want, "{r}");
         } else {
             assert_eq!(r["cpu_parts"], 2, "batch 2 on two threads: {r}");

@@ -4,6 +4,7 @@
 mod common;
 
 use vitped::cpu::{add_positions, attention, layer_norm, patchify, unary};
+use vitped::ops::{PatchEmbed, Patchify};
 
 fn close(got: f32, want: f64, what: &str) {
     assert!(
@@ -84,13 +85,91 @@ fn tubelet_1x2x2_on_a_known_image() {
     let y = common::tubelet_conv(&x, &w, &[0.5, 0.0], 1, [1, 2, 2], [1, 2, 2]);
     close(y[0], 1.0 + 4.0 + 7.0 + 10.0 + 0.5, "red sum + bias");
     close(y[1], 7.0 + 8.0 + 9.0, "pixel (1, 0)");
-    // The im2col path lays the same pixels out in Conv3d weight order.
+    // The im2col path lays the tubelet's pixels out in memory order, and the
+    // weight's columns follow them: output 0 reads every red value.
     let mut cols = vec![0.0; 12];
     patchify::patchify(&x, &mut cols, 1, [1, 2, 2], [1, 2, 2]);
+    assert_eq!(cols, x);
+    let wp = Patchify::pixel_order_weight(&w, 2, [1, 2, 2]);
     assert_eq!(
-        cols,
-        vec![1.0, 4.0, 7.0, 10.0, 2.0, 5.0, 8.0, 11.0, 3.0, 6.0, 9.0, 12.0]
+        wp[..12],
+        [1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     );
+    assert_eq!(
+        wp[12..],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+    );
+}
+
+/// Two clips, two tubelet frames, tubelets 2×2×2 of a 4×4 frame: the rows
+/// come out t', h', w' (t' slowest), each the tubelet's pixels in memory order.
+#[test]
+fn patchify_rows_in_pixel_order() {
+    let (b, t, h, w) = (2, 4, 4, 4);
+    let x: Vec<f32> = (0..b * t * h * w * 3).map(|v| v as f32).collect();
+    let mut y = vec![0.0; x.len()];
+    patchify::patchify(&x, &mut y, b, [t, h, w], [2, 2, 2]);
+    let at = |b: usize, f: usize, r: usize, c: usize, ch: usize| {
+        x[(((b * t + f) * h + r) * w + c) * 3 + ch]
+    };
+    let mut want = Vec::new();
+    for clip in 0..b {
+        for tp in 0..2 {
+            for hp in 0..2 {
+                for wp in 0..2 {
+                    for a in 0..2 {
+                        for bb in 0..2 {
+                            for e in 0..2 {
+                                for ch in 0..3 {
+                                    want.push(at(clip, 2 * tp + a, 2 * hp + bb, 2 * wp + e, ch));
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(y, want);
+}
+
+/// The CPU's slab-by-slab patch embedding against patchify + the reference
+/// linear layer: several clips and tubelet frames, a width that fills no block.
+#[test]
+fn patch_embed_fast_path_matches_reference() {
+    use vitped::cpu::patch_embed::{patch_embed, patch_embed_reference};
+    let mut rng = vitped::rng::Rng::new(5);
+    for &(batch, dims, tubelet, d) in &[
+        (1, [2, 4, 4], [1, 2, 2], 3),
+        (3, [4, 12, 8], [2, 4, 4], 37),
+        (2, [16, 32, 32], [2, 16, 16], 64),
+    ] {
+        let op = PatchEmbed {
+            x: 0,
+            w: 1,
+            bias: Some(2),
+            y: 3,
+            batch,
+            frames: dims[0],
+            height: dims[1],
+            width: dims[2],
+            tubelet,
+            d,
+        };
+        let x = rng.vec_uniform(batch * dims.iter().product::<usize>() * 3, 1.0);
+        let w = rng.vec_uniform(d * op.cols(), 0.2);
+        let bias = rng.vec_uniform(d, 0.2);
+        let mut want = vec![0.0; op.rows() * d];
+        let mut got = vec![0.0; op.rows() * d];
+        patch_embed_reference(&op, &x, &w, Some(&bias), &mut want);
+        patch_embed(&op, &x, &w, Some(&bias), &mut got);
+        for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-4,
+                "{dims:?} {tubelet:?} d{d}: [{i}] {a} vs {b}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -65,7 +65,7 @@ pub fn linear(
 
 /// Below this many multiply-adds one thread is faster than a parallel GEMM
 /// (rayon's start-up costs tens of microseconds).
-const PARALLEL_WORK: usize = 1 << 18;
+pub(crate) const PARALLEL_WORK: usize = 1 << 18;
 
 /// The fast path: `y[m, n] = act(x[m, k] · w[n, k]ᵀ + bias)` through `gemm`.
 ///
@@ -149,10 +149,28 @@ super::wide_fn! {
     }
 }
 
+/// x's rows standardised, `(x − mean) / sqrt(var + eps)`: a LayerNorm
+/// without scale and shift (those are folded into the weights, see
+/// [`crate::ops::RowNorm`]).
+pub fn standardise(x: &[f32], k: usize, eps: f32) -> Vec<f32> {
+    let mut out = vec![0.0; x.len()];
+    let (ones, zeros) = (vec![1.0; k], vec![0.0; k]);
+    super::layer_norm::layernorm(x, &ones, &zeros, &mut out, k, eps);
+    out
+}
+
 impl CpuOp for Linear {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let bias = self.bias.map(|b| v.get(b));
         let (x, w) = (v.get(self.x), v.get(self.w));
+        let standard;
+        let x = match self.norm {
+            Some(norm) => {
+                standard = standardise(&x[..self.m * self.k], self.k, norm.eps);
+                &standard[..]
+            }
+            None => x,
+        };
         linear_gemm(x, w, bias, y, self.m, self.k, self.n, self.act);
         if let Some(r) = self.residual {
             add_in_place(y, v.get(r));

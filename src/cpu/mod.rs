@@ -40,6 +40,7 @@ pub mod layer_norm;
 pub mod linear;
 pub mod lstm_recurrent;
 pub mod mean_pool;
+pub mod patch_embed;
 pub mod patchify;
 pub mod pool_resize;
 pub mod softmax;

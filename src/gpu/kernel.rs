@@ -109,6 +109,11 @@ pub enum Binding {
     /// A small zeroed buffer, for optional operands the kernel does not read
     /// (a missing bias or position table).
     Zeros,
+    /// The plan's scratch buffer, at least this many f32: one buffer shared
+    /// by every launch that asks, so its contents last only from one launch
+    /// to the next launches of the same op (an op's intermediate that no
+    /// other op reads, such as the patches of a two-launch patch embedding).
+    Scratch(usize),
 }
 
 /// One dispatch an op asks for.
@@ -141,6 +146,17 @@ impl Launch {
             bindings,
             groups,
         }
+    }
+
+    /// Binds `to` wherever this launch binds value `from` (an op's launches
+    /// built from another op's, with an intermediate moved to scratch).
+    pub fn rebind(mut self, from: ValueId, to: Binding) -> Self {
+        for b in &mut self.bindings {
+            if *b == Binding::Value(from) {
+                *b = to;
+            }
+        }
+        self
     }
 
     /// Sets WGSL `override` constants.

@@ -27,6 +27,13 @@ pub(super) struct Dispatch {
     pub(super) kernel: &'static str,
 }
 
+/// The buffers every plan has besides the values'.
+struct FixedBuffers<'a> {
+    zeros: &'a wgpu::Buffer,
+    scratch: &'a wgpu::Buffer,
+    uniform: &'a wgpu::Buffer,
+}
+
 /// A graph made executable on a GPU (see the module docs).
 pub struct GpuPlan {
     pub(super) ctx: Arc<GpuContext>,
@@ -119,7 +126,7 @@ impl GpuPlan {
                 // The vec4 linear kernels read their weight (binding 2) through load_w.
                 if matches!(
                     l.kernel.name,
-                    "linear_blocked" | "linear_tiled" | "linear_subgroup"
+                    "linear_blocked" | "linear_tiled" | "linear_subgroup" | "patch_embed_subgroup"
                 ) && matches!(l.bindings.get(1), Some(Binding::Value(w)) if half.contains(w))
                 {
                     l.constants.push(("W_F16", 1.0));
@@ -146,10 +153,36 @@ impl GpuPlan {
             usage: wgpu::BufferUsages::STORAGE,
             mapped_at_creation: false,
         });
+        let scratch_len = launches
+            .iter()
+            .flat_map(|l| &l.bindings)
+            .filter_map(|b| match b {
+                Binding::Scratch(n) => Some(*n),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0);
+        if (scratch_len as u64).saturating_mul(4) > max_binding {
+            return Err(Error::Plan(format!(
+                "an op's scratch needs {} MiB, more than this adapter's largest storage binding \
+                 ({} MiB); use a smaller batch",
+                (scratch_len as u64 * 4) >> 20,
+                max_binding >> 20
+            )));
+        }
+        let scratch = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("scratch"),
+            size: padded_bytes(scratch_len),
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        });
         let (uniform, offsets) = Self::uniforms(ctx, &launches);
-        let dispatches = Self::bind(
-            ctx, &launches, &op_of, &buffer_of, &zeros, &uniform, &offsets,
-        )?;
+        let fixed = FixedBuffers {
+            zeros: &zeros,
+            scratch: &scratch,
+            uniform: &uniform,
+        };
+        let dispatches = Self::bind(ctx, &launches, &op_of, &buffer_of, &fixed, &offsets)?;
         let (reads, staging, timestamps) = Self::readback(ctx, graph, reads);
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("planning failed: {e}")));
@@ -180,8 +213,7 @@ impl GpuPlan {
         launches: &[Launch],
         op_of: &[usize],
         buffer_of: &[Option<Arc<wgpu::Buffer>>],
-        zeros: &wgpu::Buffer,
-        uniform: &wgpu::Buffer,
+        fixed: &FixedBuffers,
         offsets: &[(u64, u64)],
     ) -> Result<Vec<Dispatch>> {
         let device = &ctx.device;
@@ -191,7 +223,7 @@ impl GpuPlan {
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
                 resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: uniform,
+                    buffer: fixed.uniform,
                     offset,
                     size: NonZeroU64::new(size),
                 }),
@@ -201,7 +233,8 @@ impl GpuPlan {
                     Binding::Value(id) => buffer_of[id]
                         .as_deref()
                         .ok_or_else(|| Error::Plan(format!("value {id} has no buffer")))?,
-                    Binding::Zeros => zeros,
+                    Binding::Zeros => fixed.zeros,
+                    Binding::Scratch(_) => fixed.scratch,
                 };
                 entries.push(wgpu::BindGroupEntry {
                     binding: i as u32 + 1,
@@ -287,7 +320,11 @@ impl GpuPlan {
         let mut ok: HashMap<ValueId, bool> = HashMap::new();
         for op in &graph.ops {
             for v in op.inputs() {
-                let as_weight = matches!(op, Op::Linear(l) if l.w == v && l.k.is_multiple_of(4));
+                let as_weight = match op {
+                    Op::Linear(l) => l.w == v && l.k.is_multiple_of(4),
+                    Op::PatchEmbed(p) => p.w == v && p.cols().is_multiple_of(4),
+                    _ => false,
+                };
                 let e = ok.entry(v).or_insert(true);
                 *e &= as_weight;
             }

@@ -11,7 +11,7 @@ use crate::error::Result;
 use crate::graph::Graph;
 use crate::ops::{
     Activation, AddPositions, Attention, Concat, CopyPart, EncoderBlock, LayerNorm, Linear,
-    MeanPool, ValueId,
+    MeanPool, RowNorm, ValueId,
 };
 
 /// Tokens of one sequence batch: `[groups, tokens, width]`, rows contiguous.
@@ -55,7 +55,14 @@ pub struct Builder<'w> {
     /// on lavapipe the fused kernel is slower than the block's 7 dispatches
     /// (README, Performance); `VITPED_FUSED_BLOCKS=1` turns it on.
     pub fuse_blocks: bool,
+    /// The LayerNorm before a block's qkv and fc1 layers is folded into that
+    /// layer ([`RowNorm`]): two dispatches fewer per block on the GPU. On by
+    /// default; `VITPED_FOLD_NORMS=0` turns it off.
+    pub fold_norms: bool,
 }
+
+/// A LayerNorm's scale and shift, to be folded into the next linear layer.
+type NormTensors = (Arc<Vec<f32>>, Arc<Vec<f32>>);
 
 /// Everything an encoder needs to know.
 #[derive(Clone, Copy, Debug)]
@@ -85,6 +92,7 @@ impl<'w> Builder<'w> {
             prefix: String::new(),
             slices_as_inputs: false,
             fuse_blocks: std::env::var("VITPED_FUSED_BLOCKS").as_deref() == Ok("1"),
+            fold_norms: std::env::var("VITPED_FOLD_NORMS").as_deref() != Ok("0"),
         }
     }
 
@@ -96,6 +104,28 @@ impl<'w> Builder<'w> {
         }
         let data = self.weights.get(&full, shape, kind)?;
         let id = self.g.constant(full.clone(), shape.to_vec(), data);
+        self.consts.insert(full, id);
+        Ok(id)
+    }
+
+    /// A parameter rewritten once into the layout an op wants (`map`), as a
+    /// constant of `shape_out` (one constant per tensor name, as [`Builder::param`]).
+    pub fn param_mapped(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        kind: Param,
+        shape_out: Vec<usize>,
+        map: impl FnOnce(&[f32]) -> Vec<f32>,
+    ) -> Result<ValueId> {
+        let full = format!("{}{name}", self.prefix);
+        if let Some(&id) = self.consts.get(&full) {
+            return Ok(id);
+        }
+        let data = self.weights.get(&full, shape, kind)?;
+        let id = self
+            .g
+            .constant(full.clone(), shape_out, Arc::new(map(&data)));
         self.consts.insert(full, id);
         Ok(id)
     }
@@ -173,6 +203,7 @@ impl<'w> Builder<'w> {
             n: out,
             act,
             residual,
+            norm: None,
         })
     }
 
@@ -205,7 +236,8 @@ impl<'w> Builder<'w> {
         if self.fuse_blocks && EncoderBlock::fits(x.tokens, d, spec.heads, spec.mlp_dim) {
             return self.fused_block(x, p, spec);
         }
-        let h = self.layernorm(x, &format!("{p}.norm1"))?;
+        // norm1's tensors first, as unfused: seeded init draws in this order.
+        let (h, norm1) = self.norm_before_linear(x, &format!("{p}.norm1"))?;
         let kind = Param::Uniform { fan_in: d };
         let mut wqkv = Vec::with_capacity(3 * d * d);
         let mut bqkv = Vec::with_capacity(3 * d);
@@ -221,17 +253,7 @@ impl<'w> Builder<'w> {
                 kind,
             )?);
         }
-        let pre = self.prefix.clone();
-        let w = self.g.constant(
-            format!("{pre}{p}.attn.qkv.weight"),
-            vec![3 * d, d],
-            Arc::new(wqkv),
-        );
-        let b = self.g.constant(
-            format!("{pre}{p}.attn.qkv.bias"),
-            vec![3 * d],
-            Arc::new(bqkv),
-        );
+        let (w, b, norm) = self.linear_consts(&format!("{p}.attn.qkv"), wqkv, bqkv, norm1);
         let qkv = self.temp(&format!("{p}.attn.qkv"), vec![h.rows(), 3 * d]);
         self.g.push(Linear {
             x: h.v,
@@ -243,6 +265,7 @@ impl<'w> Builder<'w> {
             n: 3 * d,
             act: Activation::None,
             residual: None,
+            norm,
         })?;
         let att = self.temp(&format!("{p}.attn.heads"), vec![h.rows(), d]);
         self.g.push(Attention {
@@ -262,15 +285,37 @@ impl<'w> Builder<'w> {
             Activation::None,
             &format!("{p}.attn_residual"),
         )?;
-        let h = self.layernorm(x, &format!("{p}.norm2"))?;
-        let f = self.linear(
-            h.v,
-            h.rows(),
-            d,
-            spec.mlp_dim,
-            &format!("{p}.mlp.fc1"),
-            self.act,
-        )?;
+        let (h, norm2) = self.norm_before_linear(x, &format!("{p}.norm2"))?;
+        let f = match norm2 {
+            None => self.linear(
+                h.v,
+                h.rows(),
+                d,
+                spec.mlp_dim,
+                &format!("{p}.mlp.fc1"),
+                self.act,
+            )?,
+            Some(n2) => {
+                let name = format!("{p}.mlp.fc1");
+                let kind = Param::Uniform { fan_in: d };
+                let w = self.param_data(&format!("{name}.weight"), &[spec.mlp_dim, d], kind)?;
+                let b = self.param_data(&format!("{name}.bias"), &[spec.mlp_dim], kind)?;
+                let (w, b, norm) = self.linear_consts(&name, w.to_vec(), b.to_vec(), Some(n2));
+                let y = self.temp(&format!("{name}.out"), vec![h.rows(), spec.mlp_dim]);
+                self.g.push(Linear {
+                    x: h.v,
+                    w,
+                    bias: Some(b),
+                    y,
+                    m: h.rows(),
+                    k: d,
+                    n: spec.mlp_dim,
+                    act: self.act,
+                    residual: None,
+                    norm,
+                })?
+            }
+        };
         let act2 = match spec.mlp {
             Mlp::Standard => Activation::None,
             Mlp::GeluBoth => self.act,
@@ -283,6 +328,52 @@ impl<'w> Builder<'w> {
             act2,
             &format!("{p}.mlp_residual"),
         )
+    }
+
+    /// The LayerNorm `{name}` before a linear layer: with `fold_norms`, x as
+    /// it is and the norm's scale and shift for [`Builder::linear_consts`]
+    /// to fold; otherwise the LayerNorm op's output and nothing.
+    fn norm_before_linear(&mut self, x: Seq, name: &str) -> Result<(Seq, Option<NormTensors>)> {
+        if !self.fold_norms {
+            return Ok((self.layernorm(x, name)?, None));
+        }
+        let gamma = self.param_data(&format!("{name}.weight"), &[x.width], Param::NormWeight)?;
+        let beta = self.param_data(&format!("{name}.bias"), &[x.width], Param::NormBias)?;
+        Ok((x, Some((gamma, beta))))
+    }
+
+    /// A linear layer's weight `[n, k]` and bias `[n]` as constants named
+    /// `{name}.weight` / `.bias`, with the LayerNorm `norm` folded in (and
+    /// its `{name}.colsum`) when given.
+    fn linear_consts(
+        &mut self,
+        name: &str,
+        w: Vec<f32>,
+        b: Vec<f32>,
+        norm: Option<NormTensors>,
+    ) -> (ValueId, ValueId, Option<RowNorm>) {
+        let (n, k) = (b.len(), w.len() / b.len().max(1));
+        let pre = self.prefix.clone();
+        let (w, b, colsum) = match norm {
+            Some((gamma, beta)) => {
+                let (w, b, colsum) = RowNorm::fold(&w, Some(&b), &gamma, &beta);
+                (w, b, Some(colsum))
+            }
+            None => (w, b, None),
+        };
+        let w = self
+            .g
+            .constant(format!("{pre}{name}.weight"), vec![n, k], Arc::new(w));
+        let b = self
+            .g
+            .constant(format!("{pre}{name}.bias"), vec![n], Arc::new(b));
+        let norm = colsum.map(|c| RowNorm {
+            colsum: self
+                .g
+                .constant(format!("{pre}{name}.colsum"), vec![n], Arc::new(c)),
+            eps: self.eps,
+        });
+        (w, b, norm)
     }
 
     /// The block as one op: its tensors (asked for in the unfused order, so

@@ -63,6 +63,7 @@ pub fn fuse(
                 n: 4 * h,
                 act: Activation::None,
                 residual: None,
+                norm: None,
             })?;
             let y = b.temp("fusion.lstm.out", vec![b.batch, h]);
             b.g.push(LstmRecurrent {

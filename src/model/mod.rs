@@ -114,7 +114,26 @@ impl Model {
     /// As [`Model::graph`].
     pub fn graph_with_fused_blocks(&self, batch: usize, fused: bool) -> Result<Graph> {
         check_batch(batch)?;
-        build_opts(&self.config, &self.weights, batch, false, Some(fused))
+        let opts = BuildOptions {
+            fuse_blocks: Some(fused),
+            ..BuildOptions::default()
+        };
+        build_opts(&self.config, &self.weights, batch, false, opts)
+    }
+
+    /// As [`Model::graph`], with each LayerNorm that feeds one linear layer
+    /// folded into it ([`crate::ops::RowNorm`], the default) or kept as an op
+    /// of its own (`folded` false), whatever `VITPED_FOLD_NORMS` says.
+    ///
+    /// # Errors
+    /// As [`Model::graph`].
+    pub fn graph_with_folded_norms(&self, batch: usize, folded: bool) -> Result<Graph> {
+        check_batch(batch)?;
+        let opts = BuildOptions {
+            fold_norms: Some(folded),
+            ..BuildOptions::default()
+        };
+        build_opts(&self.config, &self.weights, batch, false, opts)
     }
 
     /// Every tensor's name and shape, sorted by name.
@@ -243,21 +262,37 @@ pub fn build_with(
     batch: usize,
     slices_as_inputs: bool,
 ) -> Result<Graph> {
-    build_opts(config, weights, batch, slices_as_inputs, None)
+    build_opts(
+        config,
+        weights,
+        batch,
+        slices_as_inputs,
+        BuildOptions::default(),
+    )
 }
 
-/// As [`build_with`]; `fuse_blocks` overrides the builder's default.
+/// Overrides of the builder's defaults (which the environment may set).
+#[derive(Clone, Copy, Debug, Default)]
+struct BuildOptions {
+    fuse_blocks: Option<bool>,
+    fold_norms: Option<bool>,
+}
+
+/// As [`build_with`], with `opts` over the builder's defaults.
 fn build_opts(
     config: &Config,
     weights: &dyn WeightSource,
     batch: usize,
     slices_as_inputs: bool,
-    fuse_blocks: Option<bool>,
+    opts: BuildOptions,
 ) -> Result<Graph> {
     let mut b = Builder::new(weights, batch);
     b.slices_as_inputs = slices_as_inputs;
-    if let Some(f) = fuse_blocks {
+    if let Some(f) = opts.fuse_blocks {
         b.fuse_blocks = f;
+    }
+    if let Some(f) = opts.fold_norms {
+        b.fold_norms = f;
     }
     match config {
         Config::Single(m) => {

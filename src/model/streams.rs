@@ -4,7 +4,7 @@ use super::builder::{Builder, EncoderSpec, Seq};
 use super::weights::Param;
 use crate::config::{Arch, NonVisual, Tokenizer, Vivit};
 use crate::error::Result;
-use crate::ops::{Activation, FeatureTokens, Linear, Patchify, ValueId};
+use crate::ops::{Activation, FeatureTokens, PatchEmbed, Patchify, ValueId};
 
 /// What a stream hands to the fusion.
 pub enum StreamOut {
@@ -93,37 +93,35 @@ fn finish(
 /// `[clips, frames, H, W, 3]`): tokens `[clips · nt · nh · nw, d]`.
 fn embed(b: &mut Builder, s: &Vivit, x: ValueId, clips: usize, frames: usize) -> Result<ValueId> {
     let p = format!("streams.{}", s.name);
-    let [h, w] = s.image_size;
+    let [h, w_px] = s.image_size;
     let [kt, kh, kw] = s.tubelet;
     let [nt, nh, nw] = s.grid(frames);
     let d = s.d_model;
     let cols = 3 * kt * kh * kw;
     let rows = clips * nt * nh * nw;
-    let patches = b.temp(&format!("{p}.patches"), vec![rows, cols]);
-    b.g.push(Patchify {
+    let kind = Param::Uniform { fan_in: cols };
+    // Conv3d weights [d, 3, kt, kh, kw], columns reordered to the pixel
+    // order of the patches, are the [d, cols] of a linear layer.
+    let w = b.param_mapped(
+        &format!("{p}.embed.weight"),
+        &[d, 3, kt, kh, kw],
+        kind,
+        vec![d, cols],
+        |w| Patchify::pixel_order_weight(w, d, s.tubelet),
+    )?;
+    let bias = b.param(&format!("{p}.embed.bias"), &[d], kind)?;
+    let y = b.temp(&format!("{p}.embed.out"), vec![rows, d]);
+    b.g.push(PatchEmbed {
         x,
-        y: patches,
+        w,
+        bias: Some(bias),
+        y,
         batch: clips,
         frames,
         height: h,
-        width: w,
+        width: w_px,
         tubelet: s.tubelet,
-    })?;
-    let kind = Param::Uniform { fan_in: cols };
-    // Conv3d weights [d, 3, kt, kh, kw] are, row by row, the [d, cols] of a linear layer.
-    let wt = b.param(&format!("{p}.embed.weight"), &[d, 3, kt, kh, kw], kind)?;
-    let bias = b.param(&format!("{p}.embed.bias"), &[d], kind)?;
-    let y = b.temp(&format!("{p}.embed.out"), vec![rows, d]);
-    b.g.push(Linear {
-        x: patches,
-        w: wt,
-        bias: Some(bias),
-        y,
-        m: rows,
-        k: cols,
-        n: d,
-        act: Activation::None,
-        residual: None,
+        d,
     })
 }
 

@@ -15,6 +15,7 @@ mod layer_norm;
 mod linear;
 mod lstm_recurrent;
 mod mean_pool;
+mod patch_embed;
 mod patchify;
 mod pool_resize;
 mod softmax;
@@ -29,9 +30,10 @@ pub use crop_resize::{CropResize, CropRow, CROP_ROW};
 pub use encoder_block::{EncoderBlock, FUSED_BLOCK_FLOATS, FUSED_BLOCK_LANES, FUSED_BLOCK_TRIPS};
 pub use feature_tokens::FeatureTokens;
 pub use layer_norm::LayerNorm;
-pub use linear::{Activation, Linear};
+pub use linear::{Activation, Folded, Linear, RowNorm};
 pub use lstm_recurrent::LstmRecurrent;
 pub use mean_pool::MeanPool;
+pub use patch_embed::PatchEmbed;
 pub use patchify::Patchify;
 pub use pool_resize::{MaxPool2d, Resize2d, ResizeMode};
 pub use softmax::Softmax;
@@ -99,6 +101,7 @@ macro_rules! for_each_op {
             Add(Add),
             AddPositions(AddPositions),
             Patchify(Patchify),
+            PatchEmbed(PatchEmbed),
             FeatureTokens(FeatureTokens),
             MeanPool(MeanPool),
             Concat(Concat),

@@ -1,9 +1,12 @@
 use super::{Need, OpInfo, ValueId};
 
 /// The im2col half of the tubelet embedding: `x [batch, frames, height,
-/// width, 3]` into `y [batch·nt·nh·nw, 3·kt·kh·kw]` rows (t' slowest; columns
-/// in PyTorch Conv3d weight order c, a, b, e), so a [`super::Linear`]
-/// finishes the convolution. The sizes divide by the tubelet (config checks it).
+/// width, 3]` into `y [batch·nt·nh·nw, kt·kh·kw·3]` rows (t' slowest), each
+/// row a tubelet's pixels in memory order (a, b, e, c): runs of `3·kw`
+/// contiguous values, so both backends copy runs instead of single values.
+/// A [`super::Linear`] whose weight is the Conv3d weight with its columns in
+/// that order ([`Patchify::pixel_order_weight`]) finishes the convolution.
+/// The sizes divide by the tubelet (config checks it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Patchify {
     /// Input `[batch, frames, height, width, 3]`.
@@ -30,6 +33,29 @@ impl Patchify {
     pub fn grid(&self) -> [usize; 3] {
         let [kt, kh, kw] = self.tubelet;
         [self.frames / kt, self.height / kh, self.width / kw]
+    }
+}
+
+/// PyTorch Conv3d weights `[d, 3, kt, kh, kw]` (columns c, a, b, e) as the
+/// `[d, kt·kh·kw·3]` weight of the linear layer after [`Patchify`] (columns
+/// a, b, e, c).
+pub fn pixel_order_weight(w: &[f32], d: usize, tubelet: [usize; 3]) -> Vec<f32> {
+    let [kt, kh, kw] = tubelet;
+    let plane = kt * kh * kw;
+    let mut out = vec![0.0; d * 3 * plane];
+    for (row_out, row_in) in out.chunks_mut(3 * plane).zip(w.chunks(3 * plane)) {
+        for (i, &v) in row_in.iter().enumerate() {
+            let (c, pixel) = (i / plane, i % plane);
+            row_out[pixel * 3 + c] = v;
+        }
+    }
+    out
+}
+
+impl Patchify {
+    /// See [`pixel_order_weight`].
+    pub fn pixel_order_weight(w: &[f32], d: usize, tubelet: [usize; 3]) -> Vec<f32> {
+        pixel_order_weight(w, d, tubelet)
     }
 }
 

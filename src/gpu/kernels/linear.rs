@@ -5,7 +5,7 @@ use crate::gpu::kernels::LinearVariant;
 use crate::ops::{Activation, Linear};
 
 crate::wgsl_params! {
-    pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32, has_residual: u32 }
+    pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32, has_residual: u32, eps: f32 }
 }
 
 /// 4×4 outputs per invocation from storage, no workgroup memory: software adapters.
@@ -13,6 +13,7 @@ static BLOCKED: Kernel<LinearParams> = Kernel::new(
     "linear_blocked",
     concat!(
         include_str!("../../../shaders/linear_common.wgsl"),
+        include_str!("../../../shaders/linear_norm.wgsl"),
         include_str!("../../../shaders/linear_blocked.wgsl")
     ),
     "main",
@@ -35,6 +36,7 @@ static SUBGROUP: Kernel<LinearParams> = Kernel::new(
     "linear_subgroup",
     concat!(
         include_str!("../../../shaders/linear_common.wgsl"),
+        include_str!("../../../shaders/linear_norm.wgsl"),
         include_str!("../../../shaders/subgroup_2x8.wgsl"),
         include_str!("../../../shaders/linear_subgroup.wgsl")
     ),
@@ -89,27 +91,87 @@ impl GpuOp for Linear {
                 LinearVariant::Subgroup => (&BLOCKED, [32, 32]),
             }
         };
+        // Only the blocked and subgroup kernels fold a LayerNorm in (and
+        // bind its colsum); elsewhere it runs first, into scratch.
+        let folds = std::ptr::eq(kernel, &BLOCKED) || std::ptr::eq(kernel, &SUBGROUP);
+        if let (Some(norm), false) = (self.norm, folds) {
+            return self.standardise_first(norm, target);
+        }
         let params = LinearParams {
             m: word(self.m),
             k: word(self.k),
             n: word(self.n),
             has_bias: u32::from(self.bias.is_some()),
             has_residual: u32::from(self.residual.is_some()),
+            eps: self.norm.map_or(0.0, |n| n.eps),
         };
         let bias = self.bias.map_or(Binding::Zeros, Binding::Value);
-        let bindings = vec![
+        let mut bindings = vec![
             Binding::Value(self.x),
             Binding::Value(self.w),
             bias,
             Binding::Value(self.y),
             self.residual.map_or(Binding::Zeros, Binding::Value),
         ];
+        let mut constants = activation_constants(self.act).to_vec();
+        if folds {
+            bindings.push(
+                self.norm
+                    .map_or(Binding::Zeros, |n| Binding::Value(n.colsum)),
+            );
+            if self.norm.is_some() {
+                constants.push(("NORM", 1.0));
+            }
+        }
         let groups = [
             word(self.n.div_ceil(tile[0])),
             word(self.m.div_ceil(tile[1])),
             1,
         ];
-        Ok(vec![Launch::new(kernel, params, bindings, groups)
-            .with_constants(activation_constants(self.act))])
+        Ok(vec![
+            Launch::new(kernel, params, bindings, groups).with_constants(&constants)
+        ])
+    }
+}
+
+/// Stands for the standardised rows in the two-launch path, rebound to scratch.
+const STANDARD: usize = usize::MAX;
+/// Stands for the absent scale and shift of that LayerNorm.
+const NO_AFFINE: usize = usize::MAX - 1;
+
+impl Linear {
+    /// The kernels that do not fold a LayerNorm: x's rows standardised into
+    /// scratch by the LayerNorm kernel (without its scale and shift), then
+    /// this layer over them.
+    fn standardise_first(&self, norm: crate::ops::RowNorm, target: &Target) -> Result<Vec<Launch>> {
+        let standard = crate::ops::LayerNorm {
+            x: self.x,
+            gamma: NO_AFFINE,
+            beta: NO_AFFINE,
+            y: STANDARD,
+            rows: self.m,
+            width: self.k,
+            eps: norm.eps,
+        };
+        let plain = Linear {
+            x: STANDARD,
+            norm: None,
+            ..self.clone()
+        };
+        let scratch = Binding::Scratch(self.m * self.k);
+        let mut out: Vec<Launch> = standard
+            .launches(target)?
+            .into_iter()
+            .map(|l| {
+                let mut l = l.rebind(NO_AFFINE, Binding::Zeros);
+                l.constants.push(("AFFINE", 0.0));
+                l
+            })
+            .collect();
+        out.extend(plain.launches(target)?);
+        Ok(out
+            .into_iter()
+            .map(|l| l.rebind(STANDARD, scratch))
+            .collect())
     }
 }

@@ -13,6 +13,7 @@ mod layer_norm;
 mod linear;
 mod lstm_recurrent;
 mod mean_pool;
+mod patch_embed;
 mod patchify;
 mod pool_resize;
 mod softmax;

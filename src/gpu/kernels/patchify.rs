@@ -9,7 +9,22 @@ crate::wgsl_params! {
 
 static PATCHIFY: Kernel<PatchifyParams> = Kernel::new(
     "patchify",
-    include_str!("../../../shaders/patchify.wgsl"),
+    concat!(
+        include_str!("../../../shaders/patchify_common.wgsl"),
+        include_str!("../../../shaders/patchify.wgsl")
+    ),
+    "main",
+    [64, 1, 1],
+    false,
+);
+
+/// Runs copied as vec4: the tubelet width is a multiple of 4.
+static PATCHIFY_VEC4: Kernel<PatchifyParams> = Kernel::new(
+    "patchify_vec4",
+    concat!(
+        include_str!("../../../shaders/patchify_common.wgsl"),
+        include_str!("../../../shaders/patchify_vec4.wgsl")
+    ),
     "main",
     [64, 1, 1],
     false,
@@ -17,12 +32,12 @@ static PATCHIFY: Kernel<PatchifyParams> = Kernel::new(
 
 impl GpuOp for Patchify {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![&PATCHIFY.src]
+        vec![&PATCHIFY.src, &PATCHIFY_VEC4.src]
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
         let [kt, kh, kw] = self.tubelet;
-        // One invocation per (token, frame of the tubelet, row of the tubelet).
+        // One invocation per run: (token, frame of the tubelet, row of the tubelet).
         let rows = self.len() / (3 * kw);
         let params = PatchifyParams {
             rows: word(rows),
@@ -34,7 +49,12 @@ impl GpuOp for Patchify {
             kw: word(kw),
         };
         let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
-        let grid = target.grid_1d(rows, PATCHIFY.src.workgroup[0]);
-        Ok(vec![Launch::new(&PATCHIFY, params, bindings, grid)])
+        let kernel = if kw.is_multiple_of(4) {
+            &PATCHIFY_VEC4
+        } else {
+            &PATCHIFY
+        };
+        let grid = target.grid_1d(rows, kernel.src.workgroup[0]);
+        Ok(vec![Launch::new(kernel, params, bindings, grid)])
     }
 }

@@ -1,0 +1,84 @@
+use super::GpuOp;
+use crate::error::Result;
+use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
+use crate::gpu::kernels::LinearVariant;
+use crate::ops::{Activation, Linear, PatchEmbed};
+
+crate::wgsl_params! {
+    /// LinearParams' fields first (linear_common.wgsl's store reads them), then the clip.
+    pub struct PatchEmbedParams {
+        m: u32, k: u32, n: u32, has_bias: u32, has_residual: u32,
+        frames: u32, height: u32, width: u32, kt: u32, kh: u32, kw: u32
+    }
+}
+
+/// Tubelets read in place, weights shared across an 8-lane subgroup.
+static SUBGROUP: Kernel<PatchEmbedParams> = Kernel::new(
+    "patch_embed_subgroup",
+    concat!(
+        include_str!("../../../shaders/linear_common.wgsl"),
+        include_str!("../../../shaders/subgroup_2x8.wgsl"),
+        include_str!("../../../shaders/patch_embed_subgroup.wgsl")
+    ),
+    "main",
+    [64, 1, 1],
+    true,
+);
+
+/// Stands for the patches in the two-launch path, rebound to scratch.
+const PATCHES: usize = usize::MAX;
+
+impl GpuOp for PatchEmbed {
+    fn kernels() -> Vec<&'static KernelSource> {
+        vec![&SUBGROUP.src]
+    }
+
+    fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
+        let (rows, cols) = (self.rows(), self.cols());
+        let [kt, kh, kw] = self.tubelet;
+        if target.variant == LinearVariant::Subgroup && target.subgroup8 && kw.is_multiple_of(4) {
+            let params = PatchEmbedParams {
+                m: word(rows),
+                k: word(cols),
+                n: word(self.d),
+                has_bias: u32::from(self.bias.is_some()),
+                has_residual: 0,
+                frames: word(self.frames),
+                height: word(self.height),
+                width: word(self.width),
+                kt: word(kt),
+                kh: word(kh),
+                kw: word(kw),
+            };
+            let bindings = vec![
+                Binding::Value(self.x),
+                Binding::Value(self.w),
+                self.bias.map_or(Binding::Zeros, Binding::Value),
+                Binding::Value(self.y),
+                Binding::Zeros,
+            ];
+            let groups = [word(self.d.div_ceil(8)), word(rows.div_ceil(128)), 1];
+            return Ok(vec![Launch::new(&SUBGROUP, params, bindings, groups)]);
+        }
+        // Elsewhere: the patches into scratch, then the target's linear kernel.
+        let scratch = Binding::Scratch(rows * cols);
+        let linear = Linear {
+            x: PATCHES,
+            w: self.w,
+            bias: self.bias,
+            y: self.y,
+            m: rows,
+            k: cols,
+            n: self.d,
+            act: Activation::None,
+            residual: None,
+            norm: None,
+        };
+        let mut out: Vec<Launch> = self.patchify(PATCHES).launches(target)?;
+        out.extend(linear.launches(target)?);
+        Ok(out
+            .into_iter()
+            .map(|l| l.rebind(PATCHES, scratch))
+            .collect())
+    }
+}
