@@ -17,12 +17,12 @@ fn main(
     @builtin(local_invocation_index) li: u32,
     @builtin(subgroup_invocation_id) lane: u32,
 ) {
-    // A workgroup: 128 rows (two per invocation) × 8 columns.
-    let m0 = wg.y * 128u;
+    // A workgroup: 2·WG_X rows (two per invocation) × 8 columns.
+    let m0 = wg.y * 2u * WG_X;
     let n0 = wg.x * 8u;
     let k4 = p.k / 4u;
     let ra = m0 + li;
-    let rb = m0 + 64u + li;
+    let rb = m0 + WG_X + li;
     let xa = min(ra, p.m - 1u) * k4;
     let xb = min(rb, p.m - 1u) * k4;
     let wr = min(n0 + lane, p.n - 1u) * k4;

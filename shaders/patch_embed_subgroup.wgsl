@@ -30,10 +30,10 @@ fn main(
     @builtin(local_invocation_index) li: u32,
     @builtin(subgroup_invocation_id) lane: u32,
 ) {
-    let m0 = wg.y * 128u;
+    let m0 = wg.y * 2u * WG_X;
     let n0 = wg.x * 8u;
     let ra = m0 + li;
-    let rb = m0 + 64u + li;
+    let rb = m0 + WG_X + li;
     let xa = token_start(min(ra, p.m - 1u));
     let xb = token_start(min(rb, p.m - 1u));
     let run4 = 3u * p.kw / 4u;

@@ -204,7 +204,7 @@ impl Session {
                 }
                 _ => {}
             }
-            if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
+            if let Some(i) = crate::tensor::first_non_finite(&t.data) {
                 let per = (t.len() / t.shape[0].max(1)).max(1);
                 return Err(Error::Sample {
                     sample: i / per,

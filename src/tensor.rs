@@ -74,3 +74,56 @@ pub fn shape_str(shape: &[usize]) -> String {
     let parts: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     format!("[{}]", parts.join(", "))
 }
+
+/// Values per block of [`first_non_finite`]: one bitwise pass the compiler
+/// vectorises, rayon's hand-off only where a value has many blocks.
+const FINITE_BLOCK: usize = 1 << 14;
+
+/// The index of the first NaN or ±Inf in `data`, if any. Every input of a
+/// prediction goes through it, so it is a vectorised pass over blocks
+/// (exponent bits all ones), in parallel for large inputs, and looks for
+/// the exact position only in a block that failed.
+pub fn first_non_finite(data: &[f32]) -> Option<usize> {
+    use rayon::prelude::*;
+    fn block_ok(b: &[f32]) -> bool {
+        b.iter().fold(0u32, |bad, v| {
+            bad | u32::from(v.to_bits() & 0x7f80_0000 == 0x7f80_0000)
+        }) == 0
+    }
+    let bad_block = if data.len() >= 8 * FINITE_BLOCK {
+        data.par_chunks(FINITE_BLOCK)
+            .position_first(|b| !block_ok(b))
+    } else {
+        data.chunks(FINITE_BLOCK).position(|b| !block_ok(b))
+    }?;
+    let start = bad_block * FINITE_BLOCK;
+    data[start..]
+        .iter()
+        .position(|v| !v.is_finite())
+        .map(|i| start + i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{first_non_finite, FINITE_BLOCK};
+
+    #[test]
+    fn first_non_finite_finds_the_first_bad_value() {
+        let n = 9 * FINITE_BLOCK + 5; // the parallel path, a short last block
+        let mut v = vec![1.0f32; n];
+        v[7] = f32::MAX;
+        v[8] = f32::MIN_POSITIVE / 2.0; // subnormal: finite
+        assert_eq!(first_non_finite(&v), None);
+        for (at, bad) in [
+            (n - 1, f32::NAN),
+            (3 * FINITE_BLOCK + 2, f32::INFINITY),
+            (0, f32::NEG_INFINITY),
+        ] {
+            v[at] = bad;
+            assert_eq!(first_non_finite(&v), Some(at), "{bad} at {at}");
+        }
+        assert_eq!(first_non_finite(&v[1..100]), None);
+        assert_eq!(first_non_finite(&[2.0, f32::NAN, f32::NAN]), Some(1));
+        assert_eq!(first_non_finite(&[]), None);
+    }
+}

@@ -79,12 +79,15 @@ fn linear_tiled_matches_cpu() {
 }
 
 /// The 8-lane subgroup kernel (lavapipe's default): rows that fill no
-/// 128-row workgroup, columns that fill no 8-column one.
+/// workgroup of any of its three widths (128, 64 and 32 rows; 192 and 256
+/// rows take the 64- and 128-row ones), columns that fill no 8-column one.
 #[test]
 fn linear_subgroup_matches_cpu() {
     linear_variant_cases(LinearVariant::Subgroup);
     linear_case(7, 64, 33, Activation::GeluTanh, LinearVariant::Subgroup);
     linear_case(129, 36, 9, Activation::GeluErf, LinearVariant::Subgroup);
+    linear_case(192, 16, 17, Activation::None, LinearVariant::Subgroup);
+    linear_case(256, 8, 15, Activation::GeluErf, LinearVariant::Subgroup);
 }
 
 #[test]

@@ -580,6 +580,41 @@ fn fused_blocks_equal_the_unfused_ops() {
     );
 }
 
+/// Inputs written in place through mappings (lavapipe: unified memory) and
+/// through the queue's staging copy give the same outputs, run after run
+/// with new inputs each time.
+#[test]
+fn mapped_and_staged_inputs_agree() {
+    use vitped::backend::Plan;
+    use vitped::gpu::GpuPlan;
+    let ctx = gpu();
+    let m = Model::init(include_str!("../weights/configs/small-multimodal.json"), 3).unwrap();
+    let graph = m.graph(2).unwrap();
+    let prob = graph.outputs["probability"];
+    let mut mapped = GpuPlan::new(&ctx, &graph, &[prob], None).unwrap();
+    assert!(
+        mapped.mapped_inputs(),
+        "lavapipe should write inputs in place"
+    );
+    let mut staged = GpuPlan::new(&ctx, &graph, &[prob], None).unwrap();
+    staged.use_staging_writes();
+    for seed in [1, 2, 3] {
+        let inputs = synthetic_inputs(&m, 2, seed);
+        let mut outs = Vec::new();
+        for plan in [&mut mapped, &mut staged] {
+            for (name, id) in &graph.inputs {
+                plan.write_input(*id, &inputs[name].data).unwrap();
+            }
+            plan.run().unwrap();
+            outs.push(plan.read(prob).unwrap().to_vec());
+        }
+        assert_eq!(outs[0], outs[1], "seed {seed}");
+        if seed > 1 {
+            assert_ne!(outs[0], [0.0, 0.0]);
+        }
+    }
+}
+
 /// Each LayerNorm before a block's qkv and fc1 layers folded into that layer
 /// (`ops::RowNorm`, the default) against the LayerNorm ops of their own, on
 /// both backends; the folded graph has two ops fewer per block.

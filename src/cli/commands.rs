@@ -231,10 +231,11 @@ fn info(device: &DeviceArgs) -> Result<()> {
             a.workgroups_per_dimension
         );
         println!(
-            "    f16 {}, subgroups {}, timestamp queries {}; linear kernel: {:?}",
+            "    f16 {}, subgroups {}, timestamp queries {}, inputs written in place {}; linear kernel: {:?}",
             yes(a.f16),
             yes(a.subgroups),
             yes(a.timestamps),
+            yes(a.mapped_inputs),
             a.linear
         );
     }

@@ -198,10 +198,19 @@ impl GpuContext {
         let adapter = &adapters[i];
         let info = adapter.get_info();
         let limits = adapter.limits();
+        // Where GPU memory is host memory (lavapipe, integrated GPUs), input
+        // buffers are written in place through a mapping (gpu::plan).
+        let unified = matches!(
+            info.device_type,
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu
+        );
+        let mut wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP;
+        if unified {
+            wanted |= wgpu::Features::MAPPABLE_PRIMARY_BUFFERS;
+        }
         let desc = wgpu::DeviceDescriptor {
             label: Some("vitped"),
-            required_features: adapter.features()
-                & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP),
+            required_features: adapter.features() & wanted,
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -289,6 +298,8 @@ pub struct AdapterInfo {
     pub subgroups: bool,
     /// TIMESTAMP_QUERY.
     pub timestamps: bool,
+    /// Inputs written through mappings (MAPPABLE_PRIMARY_BUFFERS on unified memory).
+    pub mapped_inputs: bool,
     /// The linear kernel vitped picks here.
     pub linear: super::LinearVariant,
 }
@@ -317,6 +328,11 @@ pub fn describe_adapters(req: &AdapterRequest) -> Result<(Vec<AdapterInfo>, Opti
                 f16: f.contains(wgpu::Features::SHADER_F16),
                 subgroups: f.contains(wgpu::Features::SUBGROUP),
                 timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),
+                mapped_inputs: f.contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
+                    && matches!(
+                        i.device_type,
+                        wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu
+                    ),
                 linear: super::LinearVariant::for_adapter(
                     i.device_type,
                     f.contains(wgpu::Features::SUBGROUP)

@@ -52,6 +52,9 @@ pub struct GpuPlan {
     timestamps: Option<(wgpu::QuerySet, wgpu::Buffer, u64)>,
     /// Set when a run did not finish: the staging buffer may still be in use.
     pub(super) broken: Option<String>,
+    /// Inputs are written through a mapping of their own buffers, not
+    /// `write_buffer` (unified memory: one copy instead of two).
+    mapped_inputs: bool,
 }
 
 /// Storage buffers are at least 16 bytes and a multiple of 16, so that any
@@ -124,10 +127,11 @@ impl GpuPlan {
         for (i, op) in graph.ops.iter().enumerate() {
             for mut l in kernels::launches(op, &target)? {
                 // The vec4 linear kernels read their weight (binding 2) through load_w.
-                if matches!(
-                    l.kernel.name,
-                    "linear_blocked" | "linear_tiled" | "linear_subgroup" | "patch_embed_subgroup"
-                ) && matches!(l.bindings.get(1), Some(Binding::Value(w)) if half.contains(w))
+                let vec4_linear = l.kernel.name.starts_with("linear_subgroup")
+                    || l.kernel.name.starts_with("patch_embed_subgroup")
+                    || matches!(l.kernel.name, "linear_blocked" | "linear_tiled");
+                if vec4_linear
+                    && matches!(l.bindings.get(1), Some(Binding::Value(w)) if half.contains(w))
                 {
                     l.constants.push(("W_F16", 1.0));
                 }
@@ -204,6 +208,7 @@ impl GpuPlan {
             staging,
             timestamps,
             broken: None,
+            mapped_inputs: Self::maps_inputs(ctx),
         })
     }
 
@@ -337,6 +342,14 @@ impl GpuPlan {
             .collect()
     }
 
+    /// Whether inputs are written through mappings ([`GpuPlan::write_input`]).
+    fn maps_inputs(ctx: &GpuContext) -> bool {
+        ctx.device
+            .features()
+            .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
+            && std::env::var("VITPED_MAPPED_INPUTS").as_deref() != Ok("0")
+    }
+
     fn value_buffers(
         ctx: &GpuContext,
         graph: &Graph,
@@ -348,6 +361,11 @@ impl GpuPlan {
         let storage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_SRC
             | wgpu::BufferUsages::COPY_DST;
+        let input_usage = if Self::maps_inputs(ctx) {
+            storage | wgpu::BufferUsages::MAP_WRITE
+        } else {
+            storage
+        };
         let slots: Vec<Arc<wgpu::Buffer>> = alloc
             .slot_len
             .iter()
@@ -370,7 +388,7 @@ impl GpuPlan {
                 ValueKind::Input => Some(Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some(&v.name),
                     size: padded_bytes(v.len()),
-                    usage: storage,
+                    usage: input_usage,
                     mapped_at_creation: false,
                 }))),
                 ValueKind::Const(data) if half.contains(&id) => {
@@ -483,6 +501,48 @@ impl GpuPlan {
 }
 
 impl GpuPlan {
+    /// `data` into `buf` through a mapping: the device is idle between runs
+    /// (each run waits for its submission), so the map resolves at once.
+    fn write_mapped(&mut self, buf: &wgpu::Buffer, data: &[f32]) -> Result<()> {
+        let ctx = self.ctx.clone();
+        let slice = buf.slice(..(data.len() * 4) as u64);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Write, move |r| {
+            let _ = tx.send(r);
+        });
+        let waited = ctx.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: Some(ctx.timeout),
+        });
+        if let Err(e) = waited {
+            let why = format!("an input buffer could not be mapped: {e}");
+            self.broken = Some(why.clone());
+            return Err(Error::Gpu(why));
+        }
+        rx.recv()
+            .map_err(|_| Error::Gpu("an input mapping was dropped".into()))?
+            .map_err(|e| Error::Gpu(format!("an input buffer could not be mapped: {e}")))?;
+        slice
+            .get_mapped_range_mut()
+            .map_err(|e| Error::Gpu(format!("an input buffer could not be mapped: {e}")))?
+            .copy_from_slice(bytemuck::cast_slice(data));
+        buf.unmap();
+        Ok(())
+    }
+
+    /// Whether inputs are written through mappings of their buffers (on
+    /// unified memory, where the device has `MAPPABLE_PRIMARY_BUFFERS`) or
+    /// through the queue's staging copy.
+    pub fn mapped_inputs(&self) -> bool {
+        self.mapped_inputs
+    }
+
+    /// Writes inputs through the queue's staging copy from now on (the path
+    /// of discrete GPUs), for tests and measurements on unified memory.
+    pub fn use_staging_writes(&mut self) {
+        self.mapped_inputs = false;
+    }
+
     /// How many constants the plan stores as f16 ([`GpuPlan::with_f16_weights`]).
     pub fn f16_values(&self) -> usize {
         self.f16_values
@@ -507,10 +567,16 @@ impl Plan for GpuPlan {
                 format!("the plan holds {len} values, {} were given", data.len()),
             ));
         }
-        let buf = self.buffer_of[id].as_ref().expect("inputs have buffers");
+        let buf = self.buffer_of[id]
+            .as_ref()
+            .expect("inputs have buffers")
+            .clone();
+        if self.mapped_inputs && !data.is_empty() {
+            return self.write_mapped(&buf, data);
+        }
         self.ctx
             .queue
-            .write_buffer(buf, 0, bytemuck::cast_slice(data));
+            .write_buffer(&buf, 0, bytemuck::cast_slice(data));
         Ok(())
     }
 

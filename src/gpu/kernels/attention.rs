@@ -56,7 +56,9 @@ macro_rules! shared {
                 include_str!("../../../shaders/attention_subgroup.wgsl")
             ),
             "main",
-            [64, 1, 1],
+            // One subgroup per workgroup: 49 tokens (7×7 patches) fill 56
+            // lanes, not 64 (measured 5 % faster on small-multimodal).
+            [8, 1, 1],
             false,
         );
     };

@@ -31,19 +31,39 @@ static TILED: Kernel<LinearParams> = Kernel::new(
     [16, 16, 1],
     true,
 );
-/// 2 rows × 8 columns per lane, w rows shared by subgroupBroadcast: 8-lane subgroups.
-static SUBGROUP: Kernel<LinearParams> = Kernel::new(
-    "linear_subgroup",
-    concat!(
-        include_str!("../../../shaders/linear_common.wgsl"),
-        include_str!("../../../shaders/linear_norm.wgsl"),
-        include_str!("../../../shaders/subgroup_2x8.wgsl"),
-        include_str!("../../../shaders/linear_subgroup.wgsl")
-    ),
-    "main",
-    [64, 1, 1],
-    true,
-);
+/// 2 rows × 8 columns per lane, w rows shared by subgroupBroadcast: 8-lane
+/// subgroups. A workgroup covers 8 columns × twice its width in rows; the
+/// narrower ones waste fewer rows on small batches ([`subgroup_rows`]).
+macro_rules! subgroup_kernel {
+    ($name:ident, $key:literal, $width:literal) => {
+        static $name: Kernel<LinearParams> = Kernel::new(
+            $key,
+            concat!(
+                include_str!("../../../shaders/linear_common.wgsl"),
+                include_str!("../../../shaders/linear_norm.wgsl"),
+                include_str!("../../../shaders/subgroup_2x8.wgsl"),
+                include_str!("../../../shaders/linear_subgroup.wgsl")
+            ),
+            "main",
+            [$width, 1, 1],
+            true,
+        );
+    };
+}
+subgroup_kernel!(SUBGROUP, "linear_subgroup", 64);
+subgroup_kernel!(SUBGROUP_32, "linear_subgroup_32", 32);
+subgroup_kernel!(SUBGROUP_16, "linear_subgroup_16", 16);
+
+/// The rows a subgroup-kernel workgroup covers for `m` rows: of 128, 64 and
+/// 32 (workgroups of 64, 32 and 16 invocations), the one that pads `m` the
+/// least, the largest on a tie (fewer workgroups). At batch 1 a spatial
+/// encoder has 392 rows: 448 computed in tiles of 64, 512 in tiles of 128.
+pub(crate) fn subgroup_rows(m: usize) -> usize {
+    [128, 64, 32]
+        .into_iter()
+        .min_by_key(|&t| (m.div_ceil(t) * t, usize::MAX - t))
+        .unwrap_or(128)
+}
 /// Rows below which the subgroup variant runs the blocked kernel (bbox-only
 /// at batch 1 has 15; measured on lavapipe, README).
 const SUBGROUP_MIN_ROWS: usize = 64;
@@ -67,7 +87,14 @@ pub fn activation_constants(act: Activation) -> &'static [(&'static str, f64)] {
 
 impl GpuOp for Linear {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![&BLOCKED.src, &TILED.src, &SMALL.src, &SUBGROUP.src]
+        vec![
+            &BLOCKED.src,
+            &TILED.src,
+            &SMALL.src,
+            &SUBGROUP.src,
+            &SUBGROUP_32.src,
+            &SUBGROUP_16.src,
+        ]
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
@@ -85,15 +112,22 @@ impl GpuOp for Linear {
             match target.variant {
                 LinearVariant::Blocked => (&BLOCKED, [32, 32]),
                 LinearVariant::Tiled => (&TILED, [64, 64]),
-                // 8 columns × 128 rows: two rows per invocation of 64. Below
-                // 64 rows most of its lanes would idle: the blocked kernel.
-                LinearVariant::Subgroup if self.m >= SUBGROUP_MIN_ROWS => (&SUBGROUP, [8, 128]),
+                // 8 columns × 2 rows per invocation. Below 64 rows most of
+                // its lanes would idle: the blocked kernel.
+                LinearVariant::Subgroup if self.m >= SUBGROUP_MIN_ROWS => {
+                    match subgroup_rows(self.m) {
+                        32 => (&SUBGROUP_16, [8, 32]),
+                        64 => (&SUBGROUP_32, [8, 64]),
+                        _ => (&SUBGROUP, [8, 128]),
+                    }
+                }
                 LinearVariant::Subgroup => (&BLOCKED, [32, 32]),
             }
         };
         // Only the blocked and subgroup kernels fold a LayerNorm in (and
         // bind its colsum); elsewhere it runs first, into scratch.
-        let folds = std::ptr::eq(kernel, &BLOCKED) || std::ptr::eq(kernel, &SUBGROUP);
+        let folds =
+            kernel.src.name.starts_with("linear_subgroup") || std::ptr::eq(kernel, &BLOCKED);
         if let (Some(norm), false) = (self.norm, folds) {
             return self.standardise_first(norm, target);
         }
@@ -173,5 +207,19 @@ impl Linear {
             .into_iter()
             .map(|l| l.rebind(STANDARD, scratch))
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::subgroup_rows;
+
+    #[test]
+    fn subgroup_rows_pads_least_and_prefers_wide_tiles() {
+        assert_eq!(subgroup_rows(392), 32); // 416 rows, not 448 or 512
+        assert_eq!(subgroup_rows(192), 64); // 192 either way: the wider
+        assert_eq!(subgroup_rows(256), 128);
+        assert_eq!(subgroup_rows(12_544), 128);
+        assert_eq!(subgroup_rows(65), 32);
     }
 }

@@ -12,25 +12,33 @@ crate::wgsl_params! {
     }
 }
 
-/// Tubelets read in place, weights shared across an 8-lane subgroup.
-static SUBGROUP: Kernel<PatchEmbedParams> = Kernel::new(
-    "patch_embed_subgroup",
-    concat!(
-        include_str!("../../../shaders/linear_common.wgsl"),
-        include_str!("../../../shaders/subgroup_2x8.wgsl"),
-        include_str!("../../../shaders/patch_embed_subgroup.wgsl")
-    ),
-    "main",
-    [64, 1, 1],
-    true,
-);
+/// Tubelets read in place, weights shared across an 8-lane subgroup; as
+/// the linear layer's, in three widths (`linear::subgroup_rows`).
+macro_rules! subgroup_kernel {
+    ($name:ident, $key:literal, $width:literal) => {
+        static $name: Kernel<PatchEmbedParams> = Kernel::new(
+            $key,
+            concat!(
+                include_str!("../../../shaders/linear_common.wgsl"),
+                include_str!("../../../shaders/subgroup_2x8.wgsl"),
+                include_str!("../../../shaders/patch_embed_subgroup.wgsl")
+            ),
+            "main",
+            [$width, 1, 1],
+            true,
+        );
+    };
+}
+subgroup_kernel!(SUBGROUP, "patch_embed_subgroup", 64);
+subgroup_kernel!(SUBGROUP_32, "patch_embed_subgroup_32", 32);
+subgroup_kernel!(SUBGROUP_16, "patch_embed_subgroup_16", 16);
 
 /// Stands for the patches in the two-launch path, rebound to scratch.
 const PATCHES: usize = usize::MAX;
 
 impl GpuOp for PatchEmbed {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![&SUBGROUP.src]
+        vec![&SUBGROUP.src, &SUBGROUP_32.src, &SUBGROUP_16.src]
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
@@ -57,8 +65,14 @@ impl GpuOp for PatchEmbed {
                 Binding::Value(self.y),
                 Binding::Zeros,
             ];
-            let groups = [word(self.d.div_ceil(8)), word(rows.div_ceil(128)), 1];
-            return Ok(vec![Launch::new(&SUBGROUP, params, bindings, groups)]);
+            let tile = super::linear::subgroup_rows(rows);
+            let kernel = match tile {
+                32 => &SUBGROUP_16,
+                64 => &SUBGROUP_32,
+                _ => &SUBGROUP,
+            };
+            let groups = [word(self.d.div_ceil(8)), word(rows.div_ceil(tile)), 1];
+            return Ok(vec![Launch::new(kernel, params, bindings, groups)]);
         }
         // Elsewhere: the patches into scratch, then the target's linear kernel.
         let scratch = Binding::Scratch(rows * cols);
