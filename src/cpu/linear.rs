@@ -1,8 +1,8 @@
 //! The linear layer on the CPU, twice: the reference (one dot product per
 //! output, rows in parallel, simple enough to trust by reading) and the fast
-//! path the plans run (a blocked, vectorised GEMM from the `gemm` crate, then
-//! the bias and the activation per row), which `tests/reference.rs` holds to
-//! the reference.
+//! path the plans run (a blocked, vectorised GEMM from the `matrixmultiply`
+//! crate, row blocks on every thread for large layers, then the bias and the
+//! activation per row), which `tests/reference.rs` holds to the reference.
 
 use rayon::prelude::*;
 
@@ -67,7 +67,42 @@ pub fn linear(
 /// (rayon's start-up costs tens of microseconds).
 pub(crate) const PARALLEL_WORK: usize = 1 << 18;
 
-/// The fast path: `y[m, n] = act(x[m, k] · w[n, k]ᵀ + bias)` through `gemm`.
+/// Rows per block when a GEMM is split across threads.
+const ROW_BLOCK: usize = 16;
+
+/// `y [m, n] = x [m, k] · w [n, k]ᵀ` on this thread, through
+/// `matrixmultiply` (the fastest of three on the models' shapes,
+/// benches/gemm.rs).
+fn sgemm_nt(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize) {
+    assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: the assert keeps every index the strides reach in bounds: x is
+    // m×k row-major (strides k, 1), wᵀ is read as k×n through w's rows
+    // (strides 1, k), y is m×n row-major (strides n, 1); y aliases neither.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            x.as_ptr(),
+            k as isize,
+            1,
+            w.as_ptr(),
+            1,
+            k as isize,
+            0.0,
+            y.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+/// The fast path: `y[m, n] = act(x[m, k] · w[n, k]ᵀ + bias)` through a
+/// blocked GEMM, then the bias and activation per row.
 ///
 /// # Panics
 /// When a slice is shorter than its shape says (the graph checks every
@@ -105,36 +140,17 @@ pub fn linear_gemm_on(
 ) {
     assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
     assert!(bias.is_none_or(|b| b.len() >= n));
-    let par = if parallel {
-        gemm::Parallelism::Rayon(0)
+    let threads = rayon::current_num_threads();
+    if parallel && threads > 1 && m >= 2 * ROW_BLOCK {
+        // Row blocks on every thread, each its own single-threaded GEMM
+        // (matrixmultiply has no thread pool of its own here).
+        let rows = m.div_ceil(threads).div_ceil(ROW_BLOCK) * ROW_BLOCK;
+        y[..m * n]
+            .par_chunks_mut(rows * n)
+            .zip(x[..m * k].par_chunks(rows * k))
+            .for_each(|(yb, xb)| sgemm_nt(xb, w, yb, xb.len() / k, k, n));
     } else {
-        gemm::Parallelism::None
-    };
-    // SAFETY: the asserts above keep every index the strides reach in
-    // bounds: x is m×k row-major (row stride k), wᵀ is read as k×n with
-    // column stride k (w's rows), y is m×n row-major; y does not alias x or w.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            y.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            x.as_ptr(),
-            1,
-            k as isize,
-            w.as_ptr(),
-            k as isize,
-            1,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            par,
-        );
+        sgemm_nt(x, w, y, m, k, n);
     }
     if bias.is_none() && act == Activation::None {
         return;
