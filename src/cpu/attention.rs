@@ -50,7 +50,7 @@ pub fn attention(
 }
 
 /// The fast path: per (group, head), S = Q·Kᵀ·scale and O = softmax(S)·V as
-/// two GEMMs (`gemm` crate) reading Q, K and V in place at the 3d row stride,
+/// two GEMMs (`matrixmultiply`) reading Q, K and V in place at the 3d row stride,
 /// the softmax in a loop the compiler vectorises. Heads run in parallel when
 /// the op is big enough to pay for rayon's hand-off, one after the other
 /// (with one pair of scratch buffers) below that.
@@ -127,50 +127,40 @@ fn one_head(
     // Q, K and V of this head start at base, base + d, base + 2d and span n
     // rows of stride 3d and head_dim columns; scores is n×n, out n×head_dim.
     unsafe {
-        gemm::gemm(
-            n,
+        matrixmultiply::sgemm(
             n,
             head_dim,
-            scores.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            qkv.as_ptr().add(base),
-            1,
-            (3 * d) as isize,
-            qkv.as_ptr().add(base + d),
-            (3 * d) as isize,
-            1,
-            0.0,
+            n,
             scale,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
+            qkv.as_ptr().add(base),
+            (3 * d) as isize,
+            1,
+            qkv.as_ptr().add(base + d),
+            1,
+            (3 * d) as isize,
+            0.0,
+            scores.as_mut_ptr(),
+            n as isize,
+            1,
         );
     }
     softmax_rows(&mut scores[..n * n], n, causal);
     unsafe {
-        gemm::gemm(
+        matrixmultiply::sgemm(
+            n,
             n,
             head_dim,
-            n,
-            out.as_mut_ptr(),
-            1,
-            head_dim as isize,
-            false,
-            scores.as_ptr(),
-            1,
-            n as isize,
-            qkv.as_ptr().add(base + 2 * d),
-            1,
-            (3 * d) as isize,
-            0.0,
             1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
+            scores.as_ptr(),
+            n as isize,
+            1,
+            qkv.as_ptr().add(base + 2 * d),
+            (3 * d) as isize,
+            1,
+            0.0,
+            out.as_mut_ptr(),
+            head_dim as isize,
+            1,
         );
     }
 }

@@ -1,7 +1,7 @@
 //! The tubelet embedding on the CPU, twice: the reference (all patches,
 //! then the reference linear layer) and the fast path the plans run, which
 //! patches one slab of tokens (one clip's tubelet frame) at a time into a
-//! buffer of its own and multiplies it with `gemm`, so the patches of the
+//! buffer of its own and multiplies it (`linear_gemm_on`), so the patches of the
 //! whole batch are never in memory.
 
 use rayon::prelude::*;
