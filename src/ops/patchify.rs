@@ -36,26 +36,21 @@ impl Patchify {
     }
 }
 
-/// PyTorch Conv3d weights `[d, 3, kt, kh, kw]` (columns c, a, b, e) as the
-/// `[d, kt·kh·kw·3]` weight of the linear layer after [`Patchify`] (columns
-/// a, b, e, c).
-pub fn pixel_order_weight(w: &[f32], d: usize, tubelet: [usize; 3]) -> Vec<f32> {
-    let [kt, kh, kw] = tubelet;
-    let plane = kt * kh * kw;
-    let mut out = vec![0.0; d * 3 * plane];
-    for (row_out, row_in) in out.chunks_mut(3 * plane).zip(w.chunks(3 * plane)) {
-        for (i, &v) in row_in.iter().enumerate() {
-            let (c, pixel) = (i / plane, i % plane);
-            row_out[pixel * 3 + c] = v;
-        }
-    }
-    out
-}
-
 impl Patchify {
-    /// See [`pixel_order_weight`].
+    /// PyTorch Conv3d weights `[d, 3, kt, kh, kw]` (columns c, a, b, e) as
+    /// the `[d, kt·kh·kw·3]` weight of the linear layer after [`Patchify`]
+    /// (columns a, b, e, c).
     pub fn pixel_order_weight(w: &[f32], d: usize, tubelet: [usize; 3]) -> Vec<f32> {
-        pixel_order_weight(w, d, tubelet)
+        let [kt, kh, kw] = tubelet;
+        let plane = kt * kh * kw;
+        let mut out = vec![0.0; d * 3 * plane];
+        for (row_out, row_in) in out.chunks_mut(3 * plane).zip(w.chunks(3 * plane)) {
+            for (i, &v) in row_in.iter().enumerate() {
+                let (c, pixel) = (i / plane, i % plane);
+                row_out[pixel * 3 + c] = v;
+            }
+        }
+        out
     }
 }
 
