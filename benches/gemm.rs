@@ -7,15 +7,19 @@
 //! contiguous along k). Each result is checked against the reference
 //! linear layer first. `cargo bench --bench gemm` (`VITPED_ROUNDS`).
 
+mod common;
+
 use std::time::Instant;
 
-use vitped::cpu::linear::linear;
+use vitped::cpu::linear::{linear, sgemm_nt};
 use vitped::ops::Activation;
 use vitped::rng::Rng;
 
 /// `y = x · wᵀ` with the `gemm` crate on one thread (wᵀ read through strides).
 fn gemm_crate(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize) {
-    // SAFETY: as in `mm` below.
+    assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
+    // SAFETY: x is m×k row-major, w is n×k row-major read as k×n with
+    // strides (1, k), y is m×n row-major; the slices hold those sizes.
     unsafe {
         gemm::gemm(
             m,
@@ -37,30 +41,6 @@ fn gemm_crate(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize)
             false,
             false,
             gemm::Parallelism::None,
-        );
-    }
-}
-
-/// `y = x · wᵀ` with `matrixmultiply` (wᵀ read through strides).
-fn mm(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize) {
-    // SAFETY: x is m×k row-major, w is n×k row-major read as k×n with
-    // strides (1, k), y is m×n row-major; the slices hold those sizes.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            x.as_ptr(),
-            k as isize,
-            1,
-            w.as_ptr(),
-            1,
-            k as isize,
-            0.0,
-            y.as_mut_ptr(),
-            n as isize,
-            1,
         );
     }
 }
@@ -136,13 +116,10 @@ fn tiny(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize) {
 type Kernel = fn(&[f32], &[f32], &mut [f32], usize, usize, usize);
 
 fn main() {
-    let rounds: usize = std::env::var("VITPED_ROUNDS")
-        .ok()
-        .and_then(|r| r.parse().ok())
-        .unwrap_or(3);
+    let rounds = common::rounds(3);
     let kernels: [(&str, Kernel); 3] = [
         ("gemm", gemm_crate),
-        ("matrixmultiply", mm),
+        ("matrixmultiply", sgemm_nt),
         ("tinyblas-style", tiny),
     ];
     // (what, m, k, n): batch-1 and batch-32 shapes of the presets.

@@ -3,19 +3,16 @@
 //! GPU time is the compute pass measured with timestamp queries where the
 //! adapter has them (else wall time of a whole run).
 
+mod common;
+
 use std::sync::Arc;
 use std::time::Instant;
 
-use vitped::gpu::{AdapterRequest, GpuContext, LinearVariant};
+use vitped::gpu::{GpuContext, LinearVariant};
 use vitped::graph::Graph;
-use vitped::ops::{Activation, Attention, LayerNorm, Linear, Unary, UnaryFn};
+use vitped::ops::{Attention, LayerNorm, Unary, UnaryFn};
 use vitped::rng::Rng;
 use vitped::Backend;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    v[v.len() / 2]
-}
 
 /// (cpu seconds, gpu seconds) per run of the graph's single output.
 fn time(
@@ -37,7 +34,7 @@ fn time(
     }
     cpu.run().unwrap();
     gpu.run().unwrap();
-    let c = median(
+    let c = common::median(
         (0..reps)
             .map(|_| {
                 let t = Instant::now();
@@ -46,7 +43,7 @@ fn time(
             })
             .collect(),
     );
-    let gt = median(
+    let gt = common::median(
         (0..reps)
             .map(|_| {
                 let t = Instant::now();
@@ -57,29 +54,6 @@ fn time(
             .collect(),
     );
     (c, gt)
-}
-
-fn linear(m: usize, k: usize, n: usize) -> Graph {
-    let mut g = Graph::default();
-    let mut rng = Rng::new(2);
-    let x = g.input("x", vec![m, k]);
-    let w = g.constant("w", vec![n, k], Arc::new(rng.vec_uniform(n * k, 0.1)));
-    let b = g.constant("b", vec![n], Arc::new(rng.vec_uniform(n, 0.1)));
-    let y = g.temp("y", vec![m, n]);
-    g.push(Linear {
-        x,
-        w,
-        bias: Some(b),
-        y,
-        m,
-        k,
-        n,
-        act: Activation::None,
-        residual: None,
-        norm: None,
-    })
-    .expect("graph");
-    g
 }
 
 fn attention(groups: usize, tokens: usize, heads: usize, d: usize) -> Graph {
@@ -133,12 +107,7 @@ fn gelu(len: usize) -> Graph {
 }
 
 fn main() {
-    let ctx = Arc::new(
-        GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
-            eprintln!("{e}");
-            std::process::exit(1)
-        }),
-    );
+    let ctx = common::gpu();
     println!(
         "adapter: {}  (timestamps: {})",
         ctx.describe(),
@@ -175,7 +144,7 @@ fn main() {
                 format!("linear {m}x{k}->{n} {v:?}"),
                 flops,
                 "GF",
-                time(&ctx, &linear(m, k, n), Some(v), 5),
+                time(&ctx, &common::linear_graph(m, k, n), Some(v), 5),
             );
         }
     }

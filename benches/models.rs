@@ -2,20 +2,14 @@
 //! `vitped::bench::measure` (as `vitped bench` is): GPU/CPU throughput and
 //! the share of GPU wall time spent in kernels. `cargo bench --bench models`.
 
-use std::sync::Arc;
+mod common;
 
 use vitped::bench::measure;
-use vitped::gpu::{AdapterRequest, GpuContext};
 use vitped::model::presets::{synthetic_inputs, PRESETS};
 use vitped::{Backend, Model, Session};
 
 fn main() {
-    let ctx = Arc::new(
-        GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
-            eprintln!("{e}");
-            std::process::exit(1)
-        }),
-    );
+    let ctx = common::gpu();
     let gpu = Backend::Gpu(ctx.clone());
     println!("adapter: {}", ctx.describe());
     println!(

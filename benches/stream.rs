@@ -4,10 +4,10 @@
 //! for small-multimodal (two factorised ViViT streams at 112²) with its time
 //! slices cached and recomputed whole. `cargo bench --bench stream`.
 
-use std::sync::Arc;
+mod common;
+
 use std::time::Instant;
 
-use vitped::gpu::{AdapterRequest, GpuContext};
 use vitped::vision::frames::{Frame, FrameSource};
 use vitped::vision::stream::{StreamOptions, StreamingPredictor};
 use vitped::vision::tracks::Detection;
@@ -56,12 +56,7 @@ fn per_frame(model: &Model, backend: &Backend, n: usize, cache: bool, frames: &[
 }
 
 fn main() {
-    let ctx = Arc::new(
-        GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
-            eprintln!("{e}");
-            std::process::exit(1)
-        }),
-    );
+    let ctx = common::gpu();
     println!("adapter: {}", ctx.describe());
     let mut src =
         FrameSource::folder(&std::path::Path::new(ROOT).join("tests/fixtures/vtest-excerpt/img1"))

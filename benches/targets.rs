@@ -7,44 +7,15 @@
 //! (`Plan::profile`) against the pass, and bbox-only's dispatches at batch 1.
 //! `cargo bench --bench targets` (`VITPED_ROUNDS`, default 5).
 
-use std::sync::Arc;
+mod common;
+
 use std::time::Instant;
 
 use vitped::bench::{measure, profile};
-use vitped::gpu::{AdapterRequest, GpuContext};
-use vitped::graph::Graph;
 use vitped::model::presets::{synthetic_inputs, PRESETS};
-use vitped::ops::{Activation, Linear};
+
 use vitped::rng::Rng;
 use vitped::{Backend, Model, Session};
-
-fn linear_graph(m: usize, k: usize, n: usize) -> Graph {
-    let mut g = Graph::default();
-    let mut rng = Rng::new(2);
-    let x = g.input("x", vec![m, k]);
-    let w = g.constant("w", vec![n, k], Arc::new(rng.vec_uniform(n * k, 0.1)));
-    let b = g.constant("b", vec![n], Arc::new(rng.vec_uniform(n, 0.1)));
-    let y = g.temp("y", vec![m, n]);
-    g.push(Linear {
-        x,
-        w,
-        bias: Some(b),
-        y,
-        m,
-        k,
-        n,
-        act: Activation::None,
-        residual: None,
-        norm: None,
-    })
-    .expect("graph");
-    g
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 fn preset(name: &str) -> Model {
     let json = PRESETS.iter().find(|p| p.0 == name).expect("preset").1;
@@ -52,17 +23,9 @@ fn preset(name: &str) -> Model {
 }
 
 fn main() {
-    let ctx = Arc::new(
-        GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
-            eprintln!("{e}");
-            std::process::exit(1)
-        }),
-    );
+    let ctx = common::gpu();
     let gpu = Backend::Gpu(ctx.clone());
-    let rounds: usize = std::env::var("VITPED_ROUNDS")
-        .ok()
-        .and_then(|r| r.parse().ok())
-        .unwrap_or(5);
+    let rounds = common::rounds(5);
     println!("adapter: {}", ctx.describe());
 
     let bbox = preset("bbox-only");
@@ -72,7 +35,7 @@ fn main() {
         s.dispatches().unwrap_or(0)
     );
 
-    let lin = linear_graph(512, 512, 512);
+    let lin = common::linear_graph(512, 512, 512);
     let out = lin.ops[0].output_id();
     let mut lin_plan = gpu.plan(&lin, &[out], None).expect("plan");
     let x = Rng::new(1).vec_uniform(512 * 512, 1.0);
@@ -96,7 +59,7 @@ fn main() {
     );
     let mut ratios: Vec<Vec<f64>> = vec![Vec::new(); batches.len()];
     for r in 0..rounds {
-        let lin_s = median(
+        let lin_s = common::median(
             (0..5)
                 .map(|_| {
                     let t = Instant::now();
@@ -130,7 +93,7 @@ fn main() {
     for (b, r) in batches.iter().zip(ratios) {
         println!(
             "small-multimodal batch {b}: end to end / linear 512³, median of {rounds} rounds: {:.0}%",
-            100.0 * median(r)
+            100.0 * common::median(r)
         );
     }
 }

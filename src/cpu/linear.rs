@@ -73,7 +73,7 @@ const ROW_BLOCK: usize = 16;
 /// `y [m, n] = x [m, k] · w [n, k]ᵀ` on this thread, through
 /// `matrixmultiply` (the fastest of three on the models' shapes,
 /// benches/gemm.rs).
-fn sgemm_nt(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize) {
+pub fn sgemm_nt(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize) {
     assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
     if m == 0 || n == 0 {
         return;

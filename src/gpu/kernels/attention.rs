@@ -8,65 +8,63 @@ crate::wgsl_params! {
     pub struct AttentionParams { tokens: u32, heads: u32, head_dim: u32, causal: u32, scale: f32 }
 }
 
-/// Head channels as vec4: head_dim a multiple of 4, at most 128.
-static VEC4: Kernel<AttentionParams> = Kernel::new(
-    "attention",
-    concat!(
-        "const HEAD_VEC4: u32 = 32u;\n",
-        include_str!("../../../shaders/attention.wgsl")
-    ),
-    "main",
-    [64, 1, 1],
-    false,
+/// A vec4 attention kernel of `$shader` with q and acc sized to `$dh4` vec4
+/// (see attention.wgsl), in workgroups of `$width`.
+macro_rules! vec4_kernel {
+    ($name:ident, $key:literal, $shader:literal, $dh4:literal, $width:literal) => {
+        static $name: Kernel<AttentionParams> = Kernel::new(
+            $key,
+            concat!(
+                "const HEAD_VEC4: u32 = ",
+                $dh4,
+                "u;\n",
+                include_str!(concat!("../../../shaders/", $shader))
+            ),
+            "main",
+            [$width, 1, 1],
+            false,
+        );
+    };
+}
+// Head channels as vec4: head_dim a multiple of 4, at most 128.
+vec4_kernel!(VEC4, "attention", "attention.wgsl", 32, 64);
+// The same kernel sized to the head exactly, for the common widths 16, 32,
+// 48 and 64 (constant bounds keep q and acc in registers).
+vec4_kernel!(VEC4_16, "attention_dh16", "attention.wgsl", 4, 64);
+vec4_kernel!(VEC4_32, "attention_dh32", "attention.wgsl", 8, 64);
+vec4_kernel!(VEC4_48, "attention_dh48", "attention.wgsl", 12, 64);
+vec4_kernel!(VEC4_64, "attention_dh64", "attention.wgsl", 16, 64);
+// Keys shared across an 8-lane subgroup (software adapters: lavapipe), for
+// the same widths. One subgroup per workgroup: 49 tokens (7×7 patches) fill
+// 56 lanes, not 64 (measured 5 % faster on small-multimodal).
+vec4_kernel!(
+    SUBGROUP_16,
+    "attention_subgroup_dh16",
+    "attention_subgroup.wgsl",
+    4,
+    8
 );
-
-/// The same kernel with q and acc sized to the head exactly, for the
-/// common head widths 16, 32, 48 and 64 (see the shader).
-macro_rules! exact {
-    ($name:ident, $key:literal, $dh4:literal) => {
-        static $name: Kernel<AttentionParams> = Kernel::new(
-            $key,
-            concat!(
-                "const HEAD_VEC4: u32 = ",
-                $dh4,
-                "u;\n",
-                include_str!("../../../shaders/attention.wgsl")
-            ),
-            "main",
-            [64, 1, 1],
-            false,
-        );
-    };
-}
-exact!(VEC4_16, "attention_dh16", 4);
-exact!(VEC4_32, "attention_dh32", 8);
-exact!(VEC4_48, "attention_dh48", 12);
-exact!(VEC4_64, "attention_dh64", 16);
-
-/// Keys shared across an 8-lane subgroup (software adapters: lavapipe),
-/// for the same head widths.
-macro_rules! shared {
-    ($name:ident, $key:literal, $dh4:literal) => {
-        static $name: Kernel<AttentionParams> = Kernel::new(
-            $key,
-            concat!(
-                "const HEAD_VEC4: u32 = ",
-                $dh4,
-                "u;\n",
-                include_str!("../../../shaders/attention_subgroup.wgsl")
-            ),
-            "main",
-            // One subgroup per workgroup: 49 tokens (7×7 patches) fill 56
-            // lanes, not 64 (measured 5 % faster on small-multimodal).
-            [8, 1, 1],
-            false,
-        );
-    };
-}
-shared!(SUBGROUP_16, "attention_subgroup_dh16", 4);
-shared!(SUBGROUP_32, "attention_subgroup_dh32", 8);
-shared!(SUBGROUP_48, "attention_subgroup_dh48", 12);
-shared!(SUBGROUP_64, "attention_subgroup_dh64", 16);
+vec4_kernel!(
+    SUBGROUP_32,
+    "attention_subgroup_dh32",
+    "attention_subgroup.wgsl",
+    8,
+    8
+);
+vec4_kernel!(
+    SUBGROUP_48,
+    "attention_subgroup_dh48",
+    "attention_subgroup.wgsl",
+    12,
+    8
+);
+vec4_kernel!(
+    SUBGROUP_64,
+    "attention_subgroup_dh64",
+    "attention_subgroup.wgsl",
+    16,
+    8
+);
 
 static SCALAR: Kernel<AttentionParams> = Kernel::new(
     "attention_scalar",
