@@ -129,6 +129,9 @@ pub struct Launch {
     pub bindings: Vec<Binding>,
     /// Workgroups per dimension.
     pub groups: [u32; 3],
+    /// The value this kernel reads through `load_w` (linear_common.wgsl), so
+    /// the plan may store it as f16 and set `W_F16` (`GpuPlan::with_f16_weights`).
+    pub f16_weight: Option<ValueId>,
 }
 
 impl Launch {
@@ -145,7 +148,14 @@ impl Launch {
             params: bytemuck::bytes_of(&params).to_vec(),
             bindings,
             groups,
+            f16_weight: None,
         }
+    }
+
+    /// Marks `w` as read through `load_w`: see [`Launch::f16_weight`].
+    pub fn with_f16_weight(mut self, w: ValueId) -> Self {
+        self.f16_weight = Some(w);
+        self
     }
 
     /// Binds `to` wherever this launch binds value `from` (an op's launches

@@ -16,7 +16,7 @@ use super::pipelines::Pipeline;
 use crate::backend::{KernelTime, Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
-use crate::ops::{Op, OpInfo, ValueId};
+use crate::ops::{OpInfo, ValueId};
 
 pub(super) struct Dispatch {
     pub(super) pipeline: Arc<Pipeline>,
@@ -117,24 +117,10 @@ impl GpuPlan {
             conv: crate::gpu::kernel::ConvVariant::from_env(),
             subgroup8,
         };
-        let half = if f16_weights {
-            Self::f16_weights(graph, reads)
-        } else {
-            HashSet::new()
-        };
         let mut launches = Vec::new();
         let mut op_of = Vec::new();
         for (i, op) in graph.ops.iter().enumerate() {
-            for mut l in kernels::launches(op, &target)? {
-                // The vec4 linear kernels read their weight (binding 2) through load_w.
-                let vec4_linear = l.kernel.name.starts_with("linear_subgroup")
-                    || l.kernel.name.starts_with("patch_embed_subgroup")
-                    || matches!(l.kernel.name, "linear_blocked" | "linear_tiled");
-                if vec4_linear
-                    && matches!(l.bindings.get(1), Some(Binding::Value(w)) if half.contains(w))
-                {
-                    l.constants.push(("W_F16", 1.0));
-                }
+            for l in kernels::launches(op, &target)? {
                 let max = target.max_workgroups_per_dim;
                 if l.groups.iter().any(|&g| g > max) {
                     return Err(Error::Plan(format!(
@@ -146,6 +132,16 @@ impl GpuPlan {
                 }
                 launches.push(l);
                 op_of.push(i);
+            }
+        }
+        let half = if f16_weights {
+            Self::f16_weights(graph, reads, &launches)
+        } else {
+            HashSet::new()
+        };
+        for l in &mut launches {
+            if l.f16_weight.is_some_and(|w| half.contains(&w)) {
+                l.constants.push(("W_F16", 1.0));
             }
         }
 
@@ -318,20 +314,15 @@ impl GpuPlan {
         (reads, staging, timestamps)
     }
 
-    /// One buffer per input and constant, and the shared slots of the intermediates.
-    /// The constants that may be stored as f16: read only as the weight of
-    /// linear layers with K a multiple of 4 (the vec4 kernels), never read back.
-    fn f16_weights(graph: &Graph, reads: &[ValueId]) -> HashSet<ValueId> {
+    /// The constants that may be stored as f16: bound only where a launch
+    /// reads them through `load_w` ([`Launch::f16_weight`]), never read back.
+    fn f16_weights(graph: &Graph, reads: &[ValueId], launches: &[Launch]) -> HashSet<ValueId> {
         let mut ok: HashMap<ValueId, bool> = HashMap::new();
-        for op in &graph.ops {
-            for v in op.inputs() {
-                let as_weight = match op {
-                    Op::Linear(l) => l.w == v && l.k.is_multiple_of(4),
-                    Op::PatchEmbed(p) => p.w == v && p.cols().is_multiple_of(4),
-                    _ => false,
-                };
-                let e = ok.entry(v).or_insert(true);
-                *e &= as_weight;
+        for l in launches {
+            for b in &l.bindings {
+                if let Binding::Value(v) = *b {
+                    *ok.entry(v).or_insert(true) &= l.f16_weight == Some(v);
+                }
             }
         }
         ok.into_iter()
@@ -350,6 +341,7 @@ impl GpuPlan {
             && std::env::var("VITPED_MAPPED_INPUTS").as_deref() != Ok("0")
     }
 
+    /// One buffer per input and constant, and the shared slots of the intermediates.
     fn value_buffers(
         ctx: &GpuContext,
         graph: &Graph,

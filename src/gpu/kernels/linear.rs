@@ -105,29 +105,27 @@ impl GpuOp for Linear {
                     .into(),
             ));
         }
-        // Outputs per workgroup along n and m.
-        let (kernel, tile) = if !self.k.is_multiple_of(4) {
-            (&SMALL, [8, 8])
+        // Outputs per workgroup along n and m, and whether the kernel folds
+        // a LayerNorm in (and binds its colsum): the blocked and subgroup
+        // ones; elsewhere the LayerNorm runs first, into scratch.
+        let (kernel, tile, folds) = if !self.k.is_multiple_of(4) {
+            (&SMALL, [8, 8], false)
         } else {
             match target.variant {
-                LinearVariant::Blocked => (&BLOCKED, [32, 32]),
-                LinearVariant::Tiled => (&TILED, [64, 64]),
+                LinearVariant::Blocked => (&BLOCKED, [32, 32], true),
+                LinearVariant::Tiled => (&TILED, [64, 64], false),
                 // 8 columns × 2 rows per invocation. Below 64 rows most of
                 // its lanes would idle: the blocked kernel.
                 LinearVariant::Subgroup if self.m >= SUBGROUP_MIN_ROWS => {
                     match subgroup_rows(self.m) {
-                        32 => (&SUBGROUP_16, [8, 32]),
-                        64 => (&SUBGROUP_32, [8, 64]),
-                        _ => (&SUBGROUP, [8, 128]),
+                        32 => (&SUBGROUP_16, [8, 32], true),
+                        64 => (&SUBGROUP_32, [8, 64], true),
+                        _ => (&SUBGROUP, [8, 128], true),
                     }
                 }
-                LinearVariant::Subgroup => (&BLOCKED, [32, 32]),
+                LinearVariant::Subgroup => (&BLOCKED, [32, 32], true),
             }
         };
-        // Only the blocked and subgroup kernels fold a LayerNorm in (and
-        // bind its colsum); elsewhere it runs first, into scratch.
-        let folds =
-            kernel.src.name.starts_with("linear_subgroup") || std::ptr::eq(kernel, &BLOCKED);
         if let (Some(norm), false) = (self.norm, folds) {
             return self.standardise_first(norm, target);
         }
@@ -162,9 +160,13 @@ impl GpuOp for Linear {
             word(self.m.div_ceil(tile[1])),
             1,
         ];
-        Ok(vec![
-            Launch::new(kernel, params, bindings, groups).with_constants(&constants)
-        ])
+        let launch = Launch::new(kernel, params, bindings, groups).with_constants(&constants);
+        // Every kernel but the scalar one reads w through load_w.
+        Ok(vec![if std::ptr::eq(kernel, &SMALL) {
+            launch
+        } else {
+            launch.with_f16_weight(self.w)
+        }])
     }
 }
 

@@ -72,7 +72,9 @@ impl GpuOp for PatchEmbed {
                 _ => &SUBGROUP,
             };
             let groups = [word(self.d.div_ceil(8)), word(rows.div_ceil(tile)), 1];
-            return Ok(vec![Launch::new(kernel, params, bindings, groups)]);
+            return Ok(vec![
+                Launch::new(kernel, params, bindings, groups).with_f16_weight(self.w)
+            ]);
         }
         // Elsewhere: the patches into scratch, then the target's linear kernel.
         let scratch = Binding::Scratch(rows * cols);
