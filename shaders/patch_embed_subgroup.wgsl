@@ -7,22 +7,7 @@
 // and frame rows start on a vec4) and subgroups of exactly 8.
 
 // (Bindings, load_w and store: linear_common.wgsl, x being the clips; the
-// 2×8 step and store: subgroup_2x8.wgsl.)
-
-// Where token `r`'s first run starts in x, in vec4.
-fn token_start(r: u32) -> u32 {
-    let nh = p.height / p.kh;
-    let nw = p.width / p.kw;
-    let nt = p.frames / p.kt;
-    var q = r;
-    let wp = q % nw;
-    q /= nw;
-    let hp = q % nh;
-    q /= nh;
-    let tp = q % nt;
-    let b = q / nt;
-    return ((((b * p.frames + tp * p.kt) * p.height + hp * p.kh) * p.width + wp * p.kw) * 3u) / 4u;
-}
+// 2×8 step and store: subgroup_2x8.wgsl; tubelet_origin: tubelet.wgsl.)
 
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(
@@ -34,8 +19,8 @@ fn main(
     let n0 = wg.x * 8u;
     let ra = m0 + li;
     let rb = m0 + WG_X + li;
-    let xa = token_start(min(ra, p.m - 1u));
-    let xb = token_start(min(rb, p.m - 1u));
+    let xa = tubelet_origin(min(ra, p.m - 1u)) / 4u;
+    let xb = tubelet_origin(min(rb, p.m - 1u)) / 4u;
     let run4 = 3u * p.kw / 4u;
     let line4 = 3u * p.width / 4u;
     let frame4 = p.height * line4;

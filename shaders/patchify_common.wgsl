@@ -6,22 +6,12 @@
 
 @group(0) @binding(0) var<uniform> p: Params;
 
-// Where run `r` starts in x and in y, in floats.
+// Where run `r` starts in x and in y, in floats (tubelet_origin:
+// tubelet.wgsl).
 fn run_offsets(r: u32) -> vec2<u32> {
-    let nt = p.frames / p.kt;
-    let nh = p.height / p.kh;
-    let nw = p.width / p.kw;
-    var q = r;
-    let bb = q % p.kh;
-    q /= p.kh;
-    let a = q % p.kt;
-    q /= p.kt;
-    let wp = q % nw;
-    q /= nw;
-    let hp = q % nh;
-    q /= nh;
-    let tp = q % nt;
-    let b = q / nt;
-    let src = (((b * p.frames + tp * p.kt + a) * p.height + hp * p.kh + bb) * p.width + wp * p.kw) * 3u;
+    let bb = r % p.kh;
+    let a = (r / p.kh) % p.kt;
+    let tok = r / (p.kh * p.kt);
+    let src = tubelet_origin(tok) + (a * p.height + bb) * p.width * 3u;
     return vec2<u32>(src, r * 3u * p.kw);
 }

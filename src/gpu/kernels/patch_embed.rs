@@ -21,6 +21,7 @@ macro_rules! subgroup_kernel {
             concat!(
                 include_str!("../../../shaders/linear_common.wgsl"),
                 include_str!("../../../shaders/subgroup_2x8.wgsl"),
+                include_str!("../../../shaders/tubelet.wgsl"),
                 include_str!("../../../shaders/patch_embed_subgroup.wgsl")
             ),
             "main",

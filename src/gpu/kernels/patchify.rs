@@ -11,6 +11,7 @@ static PATCHIFY: Kernel<PatchifyParams> = Kernel::new(
     "patchify",
     concat!(
         include_str!("../../../shaders/patchify_common.wgsl"),
+        include_str!("../../../shaders/tubelet.wgsl"),
         include_str!("../../../shaders/patchify.wgsl")
     ),
     "main",
@@ -23,6 +24,7 @@ static PATCHIFY_VEC4: Kernel<PatchifyParams> = Kernel::new(
     "patchify_vec4",
     concat!(
         include_str!("../../../shaders/patchify_common.wgsl"),
+        include_str!("../../../shaders/tubelet.wgsl"),
         include_str!("../../../shaders/patchify_vec4.wgsl")
     ),
     "main",
