@@ -165,16 +165,6 @@ super::wide_fn! {
     }
 }
 
-/// x's rows standardised, `(x − mean) / sqrt(var + eps)`: a LayerNorm
-/// without scale and shift (those are folded into the weights, see
-/// [`crate::ops::RowNorm`]).
-pub fn standardise(x: &[f32], k: usize, eps: f32) -> Vec<f32> {
-    let mut out = vec![0.0; x.len()];
-    let (ones, zeros) = (vec![1.0; k], vec![0.0; k]);
-    super::layer_norm::layernorm(x, &ones, &zeros, &mut out, k, eps);
-    out
-}
-
 impl CpuOp for Linear {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let bias = self.bias.map(|b| v.get(b));
@@ -182,7 +172,9 @@ impl CpuOp for Linear {
         let standard;
         let x = match self.norm {
             Some(norm) => {
-                standard = standardise(&x[..self.m * self.k], self.k, norm.eps);
+                let mut s = vec![0.0; self.m * self.k];
+                super::layer_norm::standardise(&x[..self.m * self.k], &mut s, self.k, norm.eps);
+                standard = s;
                 &standard[..]
             }
             None => x,
