@@ -535,6 +535,33 @@ fn inputs_read_in_place_equal_inputs_copied() {
     assert!(e.contains("were given"), "{e}");
 }
 
+/// `rewritten` (a graph of model `m` at batch 3 with some ops fused or
+/// folded) against `plain` from the CPU: CPU within 1e-5, `gpu` within 1e-4.
+fn assert_rewrite_agrees(
+    m: &Model,
+    plain: &vitped::graph::Graph,
+    rewritten: &vitped::graph::Graph,
+    gpu: &Backend,
+    what: &str,
+) {
+    let inputs = synthetic_inputs(m, 3, 7);
+    let run = |graph: &vitped::graph::Graph, b: &Backend| {
+        Session::from_graph(graph, b, 3, &[], None)
+            .expect("plan")
+            .predict(&inputs)
+            .expect("predict")
+            .probability
+    };
+    let want = run(plain, &Backend::Cpu);
+    assert_close(
+        &run(rewritten, &Backend::Cpu),
+        &want,
+        1e-5,
+        &format!("{what} cpu"),
+    );
+    assert_close(&run(rewritten, gpu), &want, 1e-4, &format!("{what} gpu"));
+}
+
 /// Small encoder blocks fused into one `EncoderBlock` op compute what the
 /// block's seven ops compute: on the CPU to 1e-5, on the GPU (the fused
 /// kernel) to the GPU tolerance, for every option that fuses.
@@ -557,22 +584,7 @@ fn fused_blocks_equal_the_unfused_ops() {
         let plain = m.graph_with_fused_blocks(3, false).unwrap();
         // Unfused, a block is 5 ops (its LayerNorms folded into qkv and fc1).
         assert!(plain.ops.len() >= fused.ops.len() + 4 * blocks, "{what}");
-        let inputs = synthetic_inputs(&m, 3, 7);
-        let run = |graph: &vitped::graph::Graph, b: &Backend| {
-            Session::from_graph(graph, b, 3, &[], None)
-                .expect("plan")
-                .predict(&inputs)
-                .expect("predict")
-                .probability
-        };
-        let want = run(&plain, &Backend::Cpu);
-        assert_close(
-            &run(&fused, &Backend::Cpu),
-            &want,
-            1e-5,
-            &format!("{what}: fused cpu"),
-        );
-        assert_close(&run(&fused, &g), &want, 1e-4, &format!("{what}: fused gpu"));
+        assert_rewrite_agrees(&m, &plain, &fused, &g, &format!("{what}: fused"));
     }
     assert!(
         fused_cases >= 4,
@@ -640,27 +652,7 @@ fn folded_norms_equal_the_unfolded_ops() {
             continue;
         }
         folded_cases += 1;
-        let inputs = synthetic_inputs(&m, 3, 7);
-        let run = |graph: &vitped::graph::Graph, b: &Backend| {
-            Session::from_graph(graph, b, 3, &[], None)
-                .expect("plan")
-                .predict(&inputs)
-                .expect("predict")
-                .probability
-        };
-        let want = run(&plain, &Backend::Cpu);
-        assert_close(
-            &run(&folded, &Backend::Cpu),
-            &want,
-            1e-5,
-            &format!("{what}: folded cpu"),
-        );
-        assert_close(
-            &run(&folded, &g),
-            &want,
-            1e-4,
-            &format!("{what}: folded gpu"),
-        );
+        assert_rewrite_agrees(&m, &plain, &folded, &g, &format!("{what}: folded"));
     }
     assert!(folded_cases >= 4, "only {folded_cases} cases fold norms");
 }
