@@ -397,6 +397,36 @@ fn positions_match_cpu() {
     }
 }
 
+/// Seeded data of a tubelet embedding: Conv3d weight `[d, 3, kt, kh, kw]`,
+/// bias, clips, and the patch matrix's rows and columns.
+struct TubeletCase {
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    frames: Vec<f32>,
+    rows: usize,
+    cols: usize,
+}
+
+impl TubeletCase {
+    fn new(batch: usize, dims: [usize; 3], tubelet: [usize; 3], d: usize, seed: u64) -> Self {
+        let mut rng = Rng::new(seed);
+        let [t, h, w] = dims;
+        let [kt, kh, kw] = tubelet;
+        let cols = 3 * kt * kh * kw;
+        let weight = rng.vec_uniform(d * cols, 0.2);
+        let bias = data(&mut rng, d);
+        let frames = (0..batch * t * h * w * 3).map(|_| rng.unit()).collect();
+        let rows = batch * (t / kt) * (h / kh) * (w / kw);
+        TubeletCase {
+            weight,
+            bias,
+            frames,
+            rows,
+            cols,
+        }
+    }
+}
+
 #[test]
 fn tubelet_embedding_matches_direct_convolution() {
     // patchify (GPU) + linear (GPU) against the CPU's direct Conv3d.
@@ -406,14 +436,15 @@ fn tubelet_embedding_matches_direct_convolution() {
         (1, [16, 32, 32], [2, 8, 8], 64),
         (1, [4, 48, 48], [2, 16, 16], 96),
     ] {
-        let mut rng = Rng::new(d as u64);
+        let TubeletCase {
+            weight,
+            bias,
+            frames,
+            rows,
+            cols,
+        } = TubeletCase::new(batch, dims, tubelet, d, d as u64);
         let [t, h, w] = dims;
-        let [kt, kh, kw] = tubelet;
-        let ntok = (t / kt) * (h / kh) * (w / kw);
-        let cols = 3 * kt * kh * kw;
-        let weight = rng.vec_uniform(d * cols, 0.2);
-        let bias = data(&mut rng, d);
-        let frames: Vec<f32> = (0..batch * t * h * w * 3).map(|_| rng.unit()).collect();
+        let ntok = rows / batch;
         let mut g = Graph::default();
         let x = g.input("x", vec![batch, t, h, w, 3]);
         let cols_v = g.temp("cols", vec![batch * ntok, cols]);
@@ -472,14 +503,14 @@ fn patch_embed_matches_direct_convolution() {
         (1, [16, 32, 32], [2, 8, 8], 64),
         (2, [4, 48, 48], [2, 16, 16], 33),
     ] {
-        let mut rng = Rng::new(d as u64 + 7);
+        let TubeletCase {
+            weight,
+            bias,
+            frames,
+            rows,
+            cols,
+        } = TubeletCase::new(batch, dims, tubelet, d, d as u64 + 7);
         let [t, h, w] = dims;
-        let [kt, kh, kw] = tubelet;
-        let rows = batch * (t / kt) * (h / kh) * (w / kw);
-        let cols = 3 * kt * kh * kw;
-        let weight = rng.vec_uniform(d * cols, 0.2);
-        let bias = data(&mut rng, d);
-        let frames: Vec<f32> = (0..batch * t * h * w * 3).map(|_| rng.unit()).collect();
         let mut g = Graph::default();
         let x = g.input("x", vec![batch, t, h, w, 3]);
         let wv = g.constant(
