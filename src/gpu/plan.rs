@@ -27,6 +27,49 @@ pub(super) struct Dispatch {
     pub(super) kernel: &'static str,
 }
 
+/// Maps `slice` for `mode` and waits for it (and for submission `index`
+/// where given). A device that does not finish in time, refuses the work or
+/// reports an error leaves the plan `broken`: the buffer may still be in
+/// use. `what` names the mapping in the other errors.
+pub(super) fn map_and_wait(
+    ctx: &GpuContext,
+    broken: &mut Option<String>,
+    slice: wgpu::BufferSlice<'_>,
+    mode: wgpu::MapMode,
+    index: Option<wgpu::SubmissionIndex>,
+    what: &str,
+) -> Result<()> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(mode, move |r| {
+        let _ = tx.send(r);
+    });
+    let waited = ctx.device.poll(wgpu::PollType::Wait {
+        submission_index: index,
+        timeout: Some(ctx.timeout),
+    });
+    if let Err(e) = waited {
+        let why = match e {
+            wgpu::PollError::Timeout => format!(
+                "the device did not finish a run within {:.3} s (VITPED_GPU_TIMEOUT_S sets the limit)",
+                ctx.timeout.as_secs_f64()
+            ),
+            wgpu::PollError::WrongSubmissionIndex(..) => match ctx.take_error() {
+                Err(lost) => format!("the device refused the run: {lost}"),
+                Ok(()) => "the device refused the run: it was lost or destroyed".into(),
+            },
+        };
+        *broken = Some(why.clone());
+        return Err(Error::Gpu(why));
+    }
+    if let Err(e) = ctx.take_error() {
+        *broken = Some(e.to_string());
+        return Err(e);
+    }
+    rx.recv()
+        .map_err(|_| Error::Gpu(format!("{what} was dropped")))?
+        .map_err(|e| Error::Gpu(format!("{what} failed: {e}")))
+}
+
 /// The buffers every plan has besides the values'.
 struct FixedBuffers<'a> {
     zeros: &'a wgpu::Buffer,
@@ -493,27 +536,29 @@ impl GpuPlan {
 }
 
 impl GpuPlan {
+    /// An error once a run has failed: its buffers may still be in use.
+    pub(super) fn check_runnable(&self) -> Result<()> {
+        match &self.broken {
+            Some(why) => Err(Error::Gpu(format!(
+                "this plan cannot run again: {why}; plan the model again"
+            ))),
+            None => Ok(()),
+        }
+    }
+
     /// `data` into `buf` through a mapping: the device is idle between runs
     /// (each run waits for its submission), so the map resolves at once.
     fn write_mapped(&mut self, buf: &wgpu::Buffer, data: &[f32]) -> Result<()> {
-        let ctx = self.ctx.clone();
         let slice = buf.slice(..(data.len() * 4) as u64);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Write, move |r| {
-            let _ = tx.send(r);
-        });
-        let waited = ctx.device.poll(wgpu::PollType::Wait {
-            submission_index: None,
-            timeout: Some(ctx.timeout),
-        });
-        if let Err(e) = waited {
-            let why = format!("an input buffer could not be mapped: {e}");
-            self.broken = Some(why.clone());
-            return Err(Error::Gpu(why));
-        }
-        rx.recv()
-            .map_err(|_| Error::Gpu("an input mapping was dropped".into()))?
-            .map_err(|e| Error::Gpu(format!("an input buffer could not be mapped: {e}")))?;
+        let what = "mapping an input buffer";
+        map_and_wait(
+            &self.ctx,
+            &mut self.broken,
+            slice,
+            wgpu::MapMode::Write,
+            None,
+            what,
+        )?;
         slice
             .get_mapped_range_mut()
             .map_err(|e| Error::Gpu(format!("an input buffer could not be mapped: {e}")))?
@@ -574,44 +619,19 @@ impl Plan for GpuPlan {
 
     /// One submission: every dispatch in one compute pass, then the readback copies.
     fn run(&mut self) -> Result<RunStats> {
-        if let Some(why) = &self.broken {
-            return Err(Error::Gpu(format!(
-                "this plan cannot run again: {why}; plan the model again"
-            )));
-        }
+        self.check_runnable()?;
         let ctx = self.ctx.clone();
         ctx.take_error()?;
         let index = ctx.queue.submit([self.encode()]);
         let slice = self.staging.slice(..);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        let waited = ctx.device.poll(wgpu::PollType::Wait {
-            submission_index: Some(index),
-            timeout: Some(ctx.timeout),
-        });
-        if let Err(e) = waited {
-            let why = match e {
-                wgpu::PollError::Timeout => format!(
-                    "the device did not finish a run within {:.3} s (VITPED_GPU_TIMEOUT_S sets the limit)",
-                    ctx.timeout.as_secs_f64()
-                ),
-                wgpu::PollError::WrongSubmissionIndex(..) => match ctx.take_error() {
-                    Err(lost) => format!("the device refused the run: {lost}"),
-                    Ok(()) => "the device refused the run: it was lost or destroyed".into(),
-                },
-            };
-            self.broken = Some(why.clone());
-            return Err(Error::Gpu(why));
-        }
-        if let Err(e) = ctx.take_error() {
-            self.broken = Some(e.to_string());
-            return Err(e);
-        }
-        rx.recv()
-            .map_err(|_| Error::Gpu("readback was dropped".into()))?
-            .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+        map_and_wait(
+            &ctx,
+            &mut self.broken,
+            slice,
+            wgpu::MapMode::Read,
+            Some(index),
+            "readback",
+        )?;
         let kernel_seconds = {
             let view = slice
                 .get_mapped_range()

@@ -3,7 +3,7 @@
 //! inference: the query set and its buffers are made per call, and plain
 //! runs keep their single pass.
 
-use super::plan::GpuPlan;
+use super::plan::{map_and_wait, GpuPlan};
 use crate::backend::KernelTime;
 use crate::error::{Error, Result};
 
@@ -13,11 +13,7 @@ const CHUNK: usize = 1024;
 impl GpuPlan {
     /// Runs every dispatch once on the inputs last written, timing each.
     pub(super) fn time_dispatches(&mut self) -> Result<Vec<KernelTime>> {
-        if let Some(why) = &self.broken {
-            return Err(Error::Gpu(format!(
-                "this plan cannot run again: {why}; plan the model again"
-            )));
-        }
+        self.check_runnable()?;
         let ctx = self.ctx.clone();
         let device = &ctx.device;
         if !device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
@@ -70,24 +66,15 @@ impl GpuPlan {
             enc.copy_buffer_to_buffer(&resolve, 0, &staging, 0, Some(8 * queries as u64));
             let index = ctx.queue.submit([enc.finish()]);
             let slice = staging.slice(..8 * queries as u64);
-            let (tx, rx) = std::sync::mpsc::channel();
-            slice.map_async(wgpu::MapMode::Read, move |r| {
-                let _ = tx.send(r);
-            });
-            let waited = device.poll(wgpu::PollType::Wait {
-                submission_index: Some(index),
-                timeout: Some(ctx.timeout),
-            });
-            if let Err(e) = waited
-                .map_err(|e| e.to_string())
-                .and(ctx.take_error().map_err(|e| e.to_string()))
-            {
-                self.broken = Some(format!("a profiled run failed: {e}"));
-                return Err(Error::Gpu(format!("a profiled run failed: {e}")));
-            }
-            rx.recv()
-                .map_err(|_| Error::Gpu("profile readback was dropped".into()))?
-                .map_err(|e| Error::Gpu(format!("profile readback failed: {e}")))?;
+            let what = "profile readback";
+            map_and_wait(
+                &ctx,
+                &mut self.broken,
+                slice,
+                wgpu::MapMode::Read,
+                Some(index),
+                what,
+            )?;
             {
                 let view = slice
                     .get_mapped_range()
