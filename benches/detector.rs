@@ -33,10 +33,10 @@ fn main() {
         fail(format!("{}: no frames", dir.display()));
     }
     let det = Detector::load(Path::new(SHIPPED)).unwrap_or_else(|e| fail(e));
-    let ctx = GpuContext::new(&AdapterRequest::default().with_env()).map(Arc::new);
-    let mut backends = vec![Backend::Cpu];
+    let ctx = GpuContext::new(&AdapterRequest::default()).map(Arc::new);
+    let mut backends = vec![Backend::cpu()];
     match ctx {
-        Ok(c) => backends.push(Backend::Gpu(c)),
+        Ok(c) => backends.push(Backend::gpu(c)),
         Err(e) => eprintln!("no GPU row: {e}"),
     }
     let size = [frames[0].height, frames[0].width];

@@ -8,7 +8,7 @@ mod common;
 use std::sync::Arc;
 use std::time::Instant;
 
-use vitped::gpu::{GpuContext, LinearVariant};
+use vitped::gpu::{GpuContext, KernelFamily};
 use vitped::graph::Graph;
 use vitped::ops::{Attention, LayerNorm, Unary, UnaryFn};
 use vitped::rng::Rng;
@@ -18,14 +18,20 @@ use vitped::Backend;
 fn time(
     ctx: &Arc<GpuContext>,
     g: &Graph,
-    variant: Option<LinearVariant>,
+    variant: Option<KernelFamily>,
     reps: usize,
 ) -> (f64, f64) {
     let out = g.ops.last().unwrap().output_id();
     let mut rng = Rng::new(1);
-    let mut cpu = Backend::Cpu.plan(g, &[out], None).expect("plan");
-    let mut gpu = Backend::Gpu(ctx.clone())
-        .plan(g, &[out], variant)
+    let mut cpu = Backend::cpu().plan(g, &[out]).expect("plan");
+    let options = vitped::PlanOptions {
+        kernels: variant,
+        fold_norms: false,
+        ..Default::default()
+    };
+    let mut gpu = Backend::gpu(ctx.clone())
+        .with_options(options)
+        .plan(g, &[out])
         .expect("plan");
     for (_, id) in &g.inputs {
         let data = rng.vec_uniform(g.values[*id].len(), 1.0);
@@ -136,9 +142,9 @@ fn main() {
     ] {
         let flops = 2.0 * (m * k * n) as f64 / 1e9;
         for v in [
-            LinearVariant::Blocked,
-            LinearVariant::Tiled,
-            LinearVariant::Subgroup,
+            KernelFamily::Blocked,
+            KernelFamily::Tiled,
+            KernelFamily::Subgroup,
         ] {
             report(
                 format!("linear {m}x{k}->{n} {v:?}"),
@@ -152,7 +158,7 @@ fn main() {
         let flops = 4.0 * (tokens * tokens * d) as f64 / 1e9;
         // The blocked family runs the plain kernel, the subgroup family the
         // shared-key one (where the adapter has 8-lane subgroups).
-        for v in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+        for v in [KernelFamily::Blocked, KernelFamily::Subgroup] {
             report(
                 format!("attention {tokens} tok {heads} heads d{d} {v:?}"),
                 flops,
@@ -166,13 +172,13 @@ fn main() {
         "layernorm 1568x192".into(),
         gb(1568 * 192),
         "MB",
-        time(&ctx, &layernorm(1568, 192), Some(LinearVariant::Blocked), 9),
+        time(&ctx, &layernorm(1568, 192), Some(KernelFamily::Blocked), 9),
     );
     report(
         "layernorm 1568x192 wg/row".into(),
         gb(1568 * 192),
         "MB",
-        time(&ctx, &layernorm(1568, 192), Some(LinearVariant::Tiled), 9),
+        time(&ctx, &layernorm(1568, 192), Some(KernelFamily::Tiled), 9),
     );
     report(
         "gelu 1568x768".into(),

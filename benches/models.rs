@@ -10,7 +10,7 @@ use vitped::{Backend, Model, Session};
 
 fn main() {
     let ctx = common::gpu();
-    let gpu = Backend::Gpu(ctx.clone());
+    let gpu = Backend::gpu(ctx.clone());
     println!("adapter: {}", ctx.describe());
     println!(
         "{:<20} {:>5} {:>11} {:>11} {:>19} {:>14}",
@@ -25,7 +25,7 @@ fn main() {
                 continue;
             }
             let inputs = synthetic_inputs(&model, batch, 3);
-            let mut c = Session::new(&model, &Backend::Cpu, batch, &[]).unwrap();
+            let mut c = Session::new(&model, &Backend::cpu(), batch, &[]).unwrap();
             let mut g = match Session::new(&model, &gpu, batch, &[]) {
                 Ok(s) => s,
                 Err(e) => {

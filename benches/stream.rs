@@ -70,7 +70,7 @@ fn main() {
         "{:<34} {:>11} {:>11} {:>11} {:>11}",
         "model", "pedestrians", "gpu fps", "cpu fps", "GPU/CPU"
     );
-    let backends = [Backend::Gpu(ctx.clone()), Backend::Cpu];
+    let backends = [Backend::gpu(ctx.clone()), Backend::cpu()];
     for (name, model, cache) in [
         ("bbox-only-jaad_all", &bbox, true),
         ("small-multimodal, slices cached", &mm, true),

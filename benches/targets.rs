@@ -24,7 +24,7 @@ fn preset(name: &str) -> Model {
 
 fn main() {
     let ctx = common::gpu();
-    let gpu = Backend::Gpu(ctx.clone());
+    let gpu = Backend::gpu(ctx.clone());
     let rounds = common::rounds(5);
     println!("adapter: {}", ctx.describe());
 
@@ -37,7 +37,7 @@ fn main() {
 
     let lin = common::linear_graph(512, 512, 512);
     let out = lin.ops[0].output_id();
-    let mut lin_plan = gpu.plan(&lin, &[out], None).expect("plan");
+    let mut lin_plan = gpu.plan(&lin, &[out]).expect("plan");
     let x = Rng::new(1).vec_uniform(512 * 512, 1.0);
     lin_plan.write_input(lin.inputs[0].1, &x).expect("input");
     lin_plan.run().expect("run");
@@ -73,7 +73,7 @@ fn main() {
             let runs = if *b == 1 { 9 } else { 3 };
             let t = measure(s, inputs, flop, 1, runs, |_| {}).expect("run");
             let graph = model.graph(*b).expect("graph");
-            let kernels: f64 = profile(&graph, &gpu, None, inputs, 0, 1)
+            let kernels: f64 = profile(&graph, &gpu, inputs, 0, 1)
                 .expect("profile")
                 .iter()
                 .map(|o| o.seconds())

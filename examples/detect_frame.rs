@@ -15,10 +15,10 @@ fn main() -> vitped::Result<()> {
         .map(String::as_str)
         .unwrap_or("tests/fixtures/vtest-excerpt/crops/frame000025.png");
     let backend = match args.get(2).map(String::as_str) {
-        Some("gpu") => Backend::Gpu(std::sync::Arc::new(vitped::gpu::GpuContext::new(
-            &vitped::gpu::AdapterRequest::default().with_env(),
+        Some("gpu") => Backend::gpu(std::sync::Arc::new(vitped::gpu::GpuContext::new(
+            &vitped::gpu::AdapterRequest::default(),
         )?)),
-        _ => Backend::Cpu,
+        _ => Backend::cpu(),
     };
     let frame = Frame::read(Path::new(image), 1)?;
     let det = Detector::load(Path::new(SHIPPED))?;

@@ -30,11 +30,11 @@ fn main() -> vitped::Result<()> {
         println!("input `{name}`: {:?}", t.shape);
     }
 
-    let backend = match GpuContext::new(&AdapterRequest::default().with_env()) {
-        Ok(ctx) => Backend::Gpu(Arc::new(ctx)),
+    let backend = match GpuContext::new(&AdapterRequest::default()) {
+        Ok(ctx) => Backend::gpu(Arc::new(ctx)),
         Err(e) => {
             eprintln!("no GPU ({e}); using the CPU backend");
-            Backend::Cpu
+            Backend::cpu()
         }
     };
     // Planned once for 64 windows per submission; the taps are read back too.

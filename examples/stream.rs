@@ -1,5 +1,7 @@
-//! Feed frames and tracks to the streaming predictor and get a crossing
-//! probability per track and frame: the library side of `vitped predict`.
+//! The paper's whole system as a library call: frames in, the shipped
+//! detector finds the pedestrians, the tracker links them, and the model
+//! gives a crossing probability per track and frame; each stage timed. The
+//! library side of `vitped predict`.
 //!
 //! ```sh
 //! cargo run --release --example stream
@@ -7,40 +9,56 @@
 
 use std::path::Path;
 
+use vitped::vision::detector::{DecodeOptions, Detector};
 use vitped::vision::frames::FrameSource;
-use vitped::vision::stream::{StreamOptions, StreamingPredictor};
-use vitped::vision::tracks::Tracks;
+use vitped::vision::pipeline::{Pipeline, PipelineOptions, Tracking};
+use vitped::vision::stream::StreamOptions;
+use vitped::vision::tracker::TrackerOptions;
 use vitped::{Backend, Model};
 
 fn main() -> vitped::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let model = Model::load(&root.join("weights/bbox-only-jaad_all.safetensors"))?;
-    // Real frames (OpenCV's vtest.avi) and their tracks (MOTChallenge format).
-    let excerpt = root.join("tests/fixtures/vtest-excerpt");
-    let tracks = Tracks::read(&excerpt.join("tracks.txt"))?;
-    let mut frames = FrameSource::folder(&excerpt.join("img1"))?;
-
-    let opts = StreamOptions {
-        max_tracks: 32,
-        ego_action: 0, // a fixed camera: the "vehicle" is stopped
-        cache_slices: true,
+    // Real frames: 40 of OpenCV's vtest.avi.
+    let mut frames = FrameSource::folder(&root.join("tests/fixtures/vtest-excerpt/img1"))?;
+    let tracking = Tracking::Detect {
+        detector: Box::new(Detector::load(
+            &root.join("weights/nanodet-g-416.safetensors"),
+        )?),
+        decode: DecodeOptions::default(),
+        batch: 4,
+        tracker: TrackerOptions::default(),
     };
-    // The CPU backend needs no adapter; Backend::Gpu(...) runs the same on a GPU.
-    let mut predictor = StreamingPredictor::new(&model, &Backend::Cpu, opts)?;
-    println!("windows of {} frames", predictor.window());
-    while let Some(frame) = frames.next_frame()? {
-        let out = predictor.push(&frame, tracks.at(frame.index))?;
-        for p in out {
+    let opts = PipelineOptions {
+        stride: 1,
+        stream: StreamOptions {
+            max_tracks: 32,
+            ego_action: 0, // a fixed camera: the "vehicle" is stopped
+            cache_slices: true,
+        },
+    };
+    // The CPU backend needs no adapter; Backend::gpu(...) runs the same on a GPU.
+    let mut pipeline = Pipeline::new(&model, &Backend::cpu(), tracking, opts)?;
+    let summary = pipeline.run(&mut frames, |r| {
+        for p in r.predictions {
             let verdict = if p.probability >= 0.5 {
                 "will cross"
             } else {
                 "will not cross"
             };
             println!(
-                "frame {:>2}  track {:>2}  p = {:.2}  {verdict}",
+                "frame {:>2}  track {:>2}  p = {:.3}  {verdict}",
                 p.frame, p.track, p.probability
             );
         }
+        Ok(())
+    })?;
+    println!(
+        "{} frames, {} probabilities in {:.2} s",
+        summary.frames, summary.predictions, summary.seconds
+    );
+    for (stage, seconds) in summary.stages.named() {
+        println!("  {stage:<8} {:>6.1} ms", seconds * 1e3);
     }
     Ok(())
 }

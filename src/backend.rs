@@ -1,110 +1,131 @@
 #![warn(missing_docs)]
-//! The two backends behind one trait: a graph is planned once on a backend,
-//! then its inputs are written, it is run and its outputs are read, as often
-//! as the caller likes.
+//! Where a graph runs: a device and the options its plans are made with.
+//! A graph is planned once on a backend ([`crate::plan::Plan`]), then its
+//! inputs are written, it is run and its outputs are read, as often as the
+//! caller likes.
 
 use std::sync::Arc;
 
+use std::borrow::Cow;
+
 use crate::cpu::CpuPlan;
 use crate::error::Result;
-use crate::gpu::{GpuContext, GpuPlan, LinearVariant};
+use crate::gpu::{GpuContext, GpuPlan};
 use crate::graph::Graph;
-use crate::ops::ValueId;
+use crate::ops::{OpInfo, ValueId};
+use crate::options::{AdapterFacts, PlanOptions, PlanReport, Resolved};
+pub use crate::plan::{KernelTime, Plan, RunStats};
 
-/// What one run reports.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct RunStats {
-    /// Seconds the device spent in the compute pass, where the adapter has timestamps.
-    pub kernel_seconds: Option<f64>,
-}
-
-/// One kernel's time in a profiled run ([`Plan::profile`]).
-#[derive(Clone, Debug, PartialEq)]
-pub struct KernelTime {
-    /// Index of the op in `Graph::ops`.
-    pub op: usize,
-    /// The kernel (GPU: its pipeline name; CPU: the op's name).
-    pub kernel: &'static str,
-    /// Seconds it took.
-    pub seconds: f64,
-}
-
-/// A graph made executable: every buffer allocated, every kernel chosen.
-pub trait Plan {
-    /// Sets input `id` for the next run; the length must be the input's.
-    fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()>;
-    /// Runs every op once (on a GPU: one queue submission).
-    fn run(&mut self) -> Result<RunStats>;
-    /// Writes every input from `inputs` and runs. A plan that can read the
-    /// caller's memory in place (the CPU's) does so instead of copying it:
-    /// the inputs are then not held twice.
-    fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
-        for (id, data) in inputs {
-            self.write_input(*id, data)?;
-        }
-        self.run()
-    }
-    /// A value planned for reading, as of the last run.
-    fn read(&self, id: ValueId) -> Result<&[f32]>;
-    /// Compute dispatches per run, for plans that have them (GPU).
-    fn dispatches(&self) -> Option<usize> {
-        None
-    }
-    /// Runs every op once on the inputs last written, timing each kernel
-    /// apart (a GPU plan puts each dispatch in its own timed pass, so the
-    /// total is a little above a plain run's). For finding what to speed up;
-    /// plain runs are what benchmarks time.
-    ///
-    /// # Errors
-    /// [`crate::Error::Plan`] where the plan cannot time its kernels (a GPU
-    /// without timestamp queries, a CPU batch cut into parts), and the run's errors.
-    fn profile(&mut self) -> Result<Vec<KernelTime>> {
-        Err(crate::Error::Plan(
-            "this plan cannot time its kernels one by one".into(),
-        ))
-    }
-}
-
-/// Where a graph runs.
+/// The device a graph runs on.
 #[derive(Clone)]
-pub enum Backend {
+pub enum Device {
     /// The CPU reference backend.
     Cpu,
     /// A wgpu adapter.
     Gpu(Arc<GpuContext>),
 }
 
+/// Where a graph runs, and how ([`PlanOptions`]): every plan made through a
+/// backend gets its options, so one value decides for a whole command.
+#[derive(Clone)]
+pub struct Backend {
+    /// The device.
+    pub device: Device,
+    /// How its plans are made.
+    pub options: PlanOptions,
+}
+
 impl Backend {
+    /// The CPU backend with default options.
+    pub fn cpu() -> Self {
+        Backend {
+            device: Device::Cpu,
+            options: PlanOptions::default(),
+        }
+    }
+
+    /// A GPU backend with default options.
+    pub fn gpu(ctx: Arc<GpuContext>) -> Self {
+        Backend {
+            device: Device::Gpu(ctx),
+            options: PlanOptions::default(),
+        }
+    }
+
+    /// The same device with `options`.
+    pub fn with_options(mut self, options: PlanOptions) -> Self {
+        self.options = options;
+        self
+    }
+
     /// `cpu`, or `gpu: ` and the adapter.
     pub fn name(&self) -> String {
-        match self {
-            Backend::Cpu => "cpu".into(),
-            Backend::Gpu(c) => format!("gpu: {}", c.describe()),
+        match &self.device {
+            Device::Cpu => "cpu".into(),
+            Device::Gpu(c) => format!("gpu: {}", c.describe()),
         }
     }
 
     /// True for a wgpu adapter.
     pub fn is_gpu(&self) -> bool {
-        matches!(self, Backend::Gpu(_))
+        matches!(self.device, Device::Gpu(_))
+    }
+
+    /// The GPU context, on a GPU backend.
+    pub fn gpu_context(&self) -> Option<&Arc<GpuContext>> {
+        match &self.device {
+            Device::Gpu(c) => Some(c),
+            Device::Cpu => None,
+        }
+    }
+
+    /// The choices this backend's plans are made with.
+    pub fn resolved(&self) -> Resolved {
+        match &self.device {
+            Device::Cpu => self.options.resolve(&AdapterFacts::CPU),
+            Device::Gpu(c) => self.options.resolve(&c.facts()),
+        }
+    }
+
+    /// `graph` as this backend runs it: the spec's graph rewritten by the
+    /// passes its options turn on (`passes`). Inputs and outputs keep their ids.
+    pub fn rewrite<'g>(&self, graph: &'g Graph) -> Cow<'g, Graph> {
+        crate::passes::apply(graph, &self.resolved())
     }
 
     /// Plans `graph` here; `reads` are the values `Plan::read` may return.
-    /// `variant` overrides the GPU's linear kernel choice (ignored on the CPU).
     ///
     /// # Errors
     /// [`crate::Error::Plan`] when the plan is over the limits or the device's
     /// (the message names the tensor and the sizes), [`crate::Error::Gpu`] when
     /// a kernel does not compile.
-    pub fn plan(
-        &self,
-        graph: &Graph,
-        reads: &[ValueId],
-        variant: Option<LinearVariant>,
-    ) -> Result<Box<dyn Plan>> {
-        Ok(match self {
-            Backend::Cpu => Box::new(CpuPlan::new(graph, reads)?),
-            Backend::Gpu(ctx) => Box::new(GpuPlan::new(ctx, graph, reads, variant)?),
-        })
+    pub fn plan(&self, graph: &Graph, reads: &[ValueId]) -> Result<Box<dyn Plan>> {
+        let graph = self.rewrite(graph);
+        let resolved = self.resolved();
+        let plan: Box<dyn Plan> = match &self.device {
+            Device::Cpu => Box::new(CpuPlan::new(&graph, reads)?),
+            Device::Gpu(ctx) => Box::new(GpuPlan::new(ctx, &graph, reads, &resolved)?),
+        };
+        self.report(&graph, plan.kernels());
+        Ok(plan)
+    }
+
+    /// Hands a plan's report to [`PlanOptions::on_plan`], where set.
+    pub(crate) fn report(&self, graph: &Graph, kernels: Vec<Vec<&'static str>>) {
+        let Some(hook) = &self.options.on_plan else {
+            return;
+        };
+        let ops = graph
+            .ops
+            .iter()
+            .zip(kernels)
+            .map(|(op, k)| (op.name().to_string(), k))
+            .collect();
+        hook(&PlanReport {
+            backend: self.name(),
+            options: self.resolved(),
+            ops,
+        });
     }
 }
 

@@ -12,9 +12,18 @@ use crate::ops::OpInfo;
 use crate::session::Session;
 use crate::tensor::Tensor;
 
-/// The presets of a folder of configs (`weights/configs/`), read at run
-/// time, sorted by name: (name = file stem, JSON text).
-pub fn presets(dir: &Path) -> Result<Vec<(String, String)>> {
+/// The presets of a folder of configs, read at run time, or without one
+/// those built in ([`crate::model::presets::PRESETS`], `weights/configs/`);
+/// sorted by name: (name = file stem, JSON text).
+pub fn presets(dir: Option<&Path>) -> Result<Vec<(String, String)>> {
+    let Some(dir) = dir else {
+        let mut out: Vec<(String, String)> = crate::model::presets::PRESETS
+            .iter()
+            .map(|(n, j)| (n.to_string(), j.to_string()))
+            .collect();
+        out.sort();
+        return Ok(out);
+    };
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut out = Vec::new();
     for e in entries {
@@ -149,18 +158,19 @@ impl OpProfile {
 pub fn profile(
     graph: &crate::graph::Graph,
     backend: &crate::backend::Backend,
-    variant: Option<crate::gpu::LinearVariant>,
     inputs: &BTreeMap<String, Tensor>,
     warmup: usize,
     runs: usize,
 ) -> Result<Vec<OpProfile>> {
+    // Profiles name the ops the backend runs: the graph after its passes.
+    let graph = &*backend.rewrite(graph);
     let reads: Vec<_> = graph
         .outputs
         .get("probability")
         .into_iter()
         .copied()
         .collect();
-    let mut plan = backend.plan(graph, &reads, variant)?;
+    let mut plan = backend.plan(graph, &reads)?;
     for (name, id) in &graph.inputs {
         let t = inputs
             .get(name)

@@ -64,12 +64,17 @@ pub fn read(path: &Path) -> Result<TensorFile> {
     // SAFETY: the map is read-only and dropped before this function returns;
     // a file truncated underneath us is the only hazard, as with any mmap reader.
     let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    read_bytes(&map, path)
+}
+
+/// As [`read`], from bytes in memory; `path` names them in errors.
+pub fn read_bytes(map: &[u8], path: &Path) -> Result<TensorFile> {
     let bad = |reason: String| Error::Safetensors {
         path: path.to_path_buf(),
         reason,
     };
-    let st = SafeTensors::deserialize(&map).map_err(|e| bad(describe(&e, &map)))?;
-    let (_, meta) = SafeTensors::read_metadata(&map).map_err(|e| bad(describe(&e, &map)))?;
+    let st = SafeTensors::deserialize(map).map_err(|e| bad(describe(&e, map)))?;
+    let (_, meta) = SafeTensors::read_metadata(map).map_err(|e| bad(describe(&e, map)))?;
     let metadata = meta.metadata().clone().unwrap_or_default();
     let mut tensors = BTreeMap::new();
     let mut dtypes = BTreeMap::new();

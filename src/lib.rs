@@ -19,7 +19,7 @@
 //!
 //! let model = Model::load("weights/bbox-only-jaad_all.safetensors".as_ref())?;
 //! assert_eq!(model.inputs(), [("bbox".to_string(), vec![15, 4])]);
-//! let mut cpu = Session::new(&model, &Backend::Cpu, 8, &[])?;
+//! let mut cpu = Session::new(&model, &Backend::cpu(), 8, &[])?;
 //! // A pedestrian drifting right: box deltas from the first of 16 frames.
 //! let deltas: Vec<f32> = (1..16).flat_map(|t| [t as f32 * 4.0, 0.0, t as f32 * 4.0, 0.0]).collect();
 //! let inputs = BTreeMap::from([("bbox".to_string(), Tensor::new(vec![1, 15, 4], deltas))]);
@@ -28,14 +28,16 @@
 //! # Ok::<(), vitped::Error>(())
 //! ```
 //!
-//! On a GPU, pass `Backend::Gpu(Arc::new(GpuContext::new(&AdapterRequest::default())?))`
+//! On a GPU, pass `Backend::gpu(Arc::new(GpuContext::new(&AdapterRequest::default())?))`
 //! instead (see the README's library section). Data for the benchmark comes
 //! from [`data`] (JAAD, `docs/JAAD.md`) and is scored by [`metrics`].
 //! `docs/ARCHITECTURE.md` maps the folders; `docs/LIMITS.md` lists the sizes
 //! every loader accepts.
 
+pub mod assets;
 pub mod backend;
 pub mod bench;
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod config;
 pub mod cpu;
@@ -48,15 +50,20 @@ pub mod limits;
 pub mod metrics;
 pub mod model;
 pub mod ops;
+pub mod options;
+pub mod passes;
+pub mod plan;
+#[cfg(feature = "plots")]
 pub mod plots;
 pub mod rng;
 pub mod session;
 pub mod tensor;
 pub mod vision;
 
-pub use backend::{Backend, Plan};
+pub use backend::{Backend, Device, Plan};
 pub use error::{Error, Result};
 pub use model::Model;
+pub use options::PlanOptions;
 pub use session::{Prediction, Session};
 
 /// The README's code blocks, compiled and run as doctests.

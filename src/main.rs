@@ -8,9 +8,23 @@ fn main() {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    quiet_headless_mesa();
     let cli = vitped::cli::Cli::parse();
     if let Err(e) = vitped::cli::run(cli) {
         eprintln!("error: {e}");
         std::process::exit(1);
+    }
+}
+
+/// Mesa's device-select Vulkan layer asks Wayland for a display and prints
+/// "XDG_RUNTIME_DIR is invalid" on headless machines; vitped orders the
+/// adapters itself, so the layer has nothing to add. Set here, at the edge,
+/// before any thread starts: the library reads and writes no environment.
+fn quiet_headless_mesa() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none()
+        && std::env::var_os("NODEVICE_SELECT").is_none()
+    {
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
     }
 }

@@ -6,12 +6,11 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 pub use crate::backend::Backend;
-use crate::backend::Plan;
 use crate::cpu::split::SplitPlan;
 use crate::error::{Error, Result};
-use crate::gpu::LinearVariant;
 use crate::model::Model;
 use crate::ops::ValueId;
+use crate::plan::Plan;
 use crate::tensor::{shape_str, Tensor};
 
 /// A model planned once on a backend for a batch size: buffers, kernels and
@@ -24,7 +23,7 @@ use crate::tensor::{shape_str, Tensor};
 /// use vitped::{tensor::Tensor, Backend, Model, Session};
 ///
 /// let model = Model::load("weights/bbox-only-jaad_all.safetensors".as_ref())?;
-/// let mut session = Session::new(&model, &Backend::Cpu, 4, &["streams.bbox.pooled"])?;
+/// let mut session = Session::new(&model, &Backend::cpu(), 4, &["streams.bbox.pooled"])?;
 /// // Ten windows of 15 box deltas: fed as batches of 4, the last one padded.
 /// let inputs = BTreeMap::from([("bbox".to_string(), Tensor::zeros(vec![10, 15, 4]))]);
 /// let out = session.predict(&inputs)?;
@@ -66,52 +65,59 @@ impl Session {
     /// the limits, or a plan the device cannot hold; [`Error::Gpu`] when a
     /// kernel does not compile.
     pub fn new(model: &Model, backend: &Backend, batch: usize, taps: &[&str]) -> Result<Self> {
-        Self::with_variant(model, backend, batch, taps, None)
+        Self::from_builder(|b| model.graph(b), backend, batch, taps)
     }
 
-    /// As [`Session::new`], with the GPU's linear kernel chosen by the caller
-    /// (`None`: by adapter type; ignored on the CPU).
-    pub fn with_variant(
-        model: &Model,
+    /// A session over the graphs `graph_for` builds (for `batch`, and on a
+    /// CPU backend that cuts batches, for each part's sample count: e.g.
+    /// [`Model::graph_from_slices`]); they must have a `probability` output.
+    ///
+    /// # Errors
+    /// As [`Session::new`], and `graph_for`'s.
+    pub fn from_builder(
+        graph_for: impl Fn(usize) -> Result<crate::graph::Graph>,
         backend: &Backend,
         batch: usize,
         taps: &[&str],
-        variant: Option<LinearVariant>,
     ) -> Result<Self> {
-        let graph = model.graph(batch)?;
+        let graph = graph_for(batch)?;
         let parts = rayon::current_num_threads().min(batch);
-        if matches!(backend, Backend::Cpu) && parts >= 2 {
-            // Equal parts, the first ones one sample larger where it does not divide.
-            let sizes = (0..parts).map(|i| batch / parts + usize::from(i < batch % parts));
-            let graphs = sizes
-                .map(|b| Ok((model.graph(b)?, b)))
-                .collect::<Result<Vec<_>>>()?;
-            let mut cut = 1;
-            let mut s = Self::assemble(&graph, batch, taps, |ids| {
-                match SplitPlan::new(&graph, graphs, ids)? {
-                    Some(p) => {
-                        cut = p.parts();
-                        Ok(Box::new(p))
-                    }
-                    None => backend.plan(&graph, ids, variant),
-                }
-            })?;
-            s.parts = cut;
-            return Ok(s);
+        let split = !backend.is_gpu() && backend.resolved().cpu_split && parts >= 2;
+        if !split {
+            return Self::assemble(&graph, batch, taps, |ids| backend.plan(&graph, ids));
         }
-        Self::from_graph(&graph, backend, batch, taps, variant)
+        // Equal parts, the first ones one sample larger where it does not divide.
+        let sizes = (0..parts).map(|i| batch / parts + usize::from(i < batch % parts));
+        let graphs = sizes
+            .map(|b| Ok((backend.rewrite(&graph_for(b)?).into_owned(), b)))
+            .collect::<Result<Vec<_>>>()?;
+        let mut cut = 1;
+        let mut s = Self::assemble(&graph, batch, taps, |ids| {
+            match SplitPlan::new(&graph, graphs, ids)? {
+                Some(p) => {
+                    cut = p.parts();
+                    backend.report(&backend.rewrite(&graph), p.kernels());
+                    Ok(Box::new(p))
+                }
+                None => backend.plan(&graph, ids),
+            }
+        })?;
+        s.parts = cut;
+        Ok(s)
     }
 
-    /// A session over a graph built for `batch` (e.g. [`Model::graph_from_slices`]),
-    /// which must have a `probability` output.
+    /// A session over one graph built for `batch`, planned whole (a CPU
+    /// batch is not cut: use [`Session::from_builder`] for that).
+    ///
+    /// # Errors
+    /// As [`Session::new`].
     pub fn from_graph(
         graph: &crate::graph::Graph,
         backend: &Backend,
         batch: usize,
         taps: &[&str],
-        variant: Option<LinearVariant>,
     ) -> Result<Self> {
-        Self::assemble(graph, batch, taps, |ids| backend.plan(graph, ids, variant))
+        Self::assemble(graph, batch, taps, |ids| backend.plan(graph, ids))
     }
 
     /// The session over `graph` with the plan `make` gives for the read ids.
@@ -151,6 +157,11 @@ impl Session {
             parts: 1,
             last_wall_seconds: 0.0,
         })
+    }
+
+    /// The names of the model's inputs, in the graph's order.
+    pub fn input_names(&self) -> Vec<String> {
+        self.inputs.iter().map(|i| i.0.clone()).collect()
     }
 
     /// Samples per run.

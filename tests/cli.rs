@@ -275,12 +275,16 @@ fn info_lists_an_adapter() {
 }
 
 /// `vitped profile` on both backends, as JSON: one entry per op of the
-/// graph, every GPU dispatch timed (bbox-only batch 2 has 20), each time
+/// graph the backend runs, every GPU dispatch timed, each time
 /// positive; the text form names the slowest ops; bad flags are refused.
 #[test]
 fn profile_times_every_op_and_kernel() {
     let m = Model::init(BBOX, 0).unwrap();
-    let ops = m.graph(2).unwrap().ops.len();
+    // Profiles name the ops each backend runs: the graph after its passes.
+    let ops = vitped::Backend::cpu()
+        .rewrite(&m.graph(2).unwrap())
+        .ops
+        .len();
     let (ok, out, err) = vitped(&[
         "profile",
         "--preset",

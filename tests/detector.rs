@@ -146,12 +146,12 @@ fn matches_tfjs(backend: Backend) {
 
 #[test]
 fn detector_matches_tfjs_on_the_cpu() {
-    matches_tfjs(Backend::Cpu);
+    matches_tfjs(Backend::cpu());
 }
 
 #[test]
 fn detector_matches_tfjs_on_the_gpu() {
-    matches_tfjs(Backend::Gpu(common::gpu()));
+    matches_tfjs(Backend::gpu(common::gpu()));
 }
 
 /// The overlay check in numbers: the detector finds people where the
@@ -169,7 +169,7 @@ fn detector_finds_the_pedestrians_the_excerpt_tracks_hold() {
     .unwrap();
     let det = Detector::load(Path::new(SHIPPED)).unwrap();
     let mut s = det
-        .session(&Backend::Cpu, 1, [frame.height, frame.width])
+        .session(&Backend::cpu(), 1, [frame.height, frame.width])
         .unwrap();
     let boxes = &s.detect(&[&frame], &DecodeOptions::default()).unwrap()[0];
     let hog = tracks.at(25);
@@ -413,7 +413,7 @@ fn batch_norm_is_folded_into_the_convolution() {
         let c = i % cout;
         *v = (*v - mean[c]) / (var[c] + eps).sqrt() * gamma[c] + beta[c];
     }
-    for backend in [Backend::Cpu, Backend::Gpu(common::gpu())] {
+    for backend in [Backend::cpu(), Backend::gpu(common::gpu())] {
         let mut s = det.session(&backend, 1, [h, w]).unwrap();
         let raw = s.run_raw(&[&frame]).unwrap();
         for cell in 0..h * w {
@@ -448,7 +448,7 @@ fn batch_norm_is_folded_into_the_convolution() {
     vitped::io::write(&path, &tensors, meta).unwrap();
     let e = Detector::load(&path)
         .unwrap()
-        .session(&Backend::Cpu, 1, [h, w])
+        .session(&Backend::cpu(), 1, [h, w])
         .err()
         .unwrap()
         .to_string();

@@ -31,16 +31,20 @@ fn heavy_graph() -> (Graph, usize) {
 }
 
 fn fresh_context() -> GpuContext {
-    GpuContext::new(&AdapterRequest::default().with_env())
+    GpuContext::new(&AdapterRequest::default())
         .unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"))
 }
 
 #[test]
 fn a_run_past_the_timeout_is_an_error_and_the_plan_refuses_to_run_again() {
-    let mut ctx = fresh_context();
-    ctx.timeout = std::time::Duration::from_micros(50);
+    let ctx = fresh_context();
+    let options = vitped::PlanOptions {
+        gpu_timeout: std::time::Duration::from_micros(50),
+        ..Default::default()
+    };
     let (g, y) = heavy_graph();
-    let mut plan = Backend::Gpu(Arc::new(ctx)).plan(&g, &[y], None).unwrap();
+    let backend = Backend::gpu(Arc::new(ctx)).with_options(options);
+    let mut plan = backend.plan(&g, &[y]).unwrap();
     plan.write_input(g.inputs[0].1, &vec![0.5; 1568 * 576])
         .unwrap();
     let e = plan
@@ -59,7 +63,7 @@ fn a_run_past_the_timeout_is_an_error_and_the_plan_refuses_to_run_again() {
 fn a_lost_device_is_an_error() {
     let ctx = Arc::new(fresh_context());
     let (g, y) = heavy_graph();
-    let mut plan = Backend::Gpu(ctx.clone()).plan(&g, &[y], None).unwrap();
+    let mut plan = Backend::gpu(ctx.clone()).plan(&g, &[y]).unwrap();
     ctx.device.destroy();
     let e = plan
         .run()

@@ -134,7 +134,7 @@ fn model_file(bytes: &[u8], scratch: &Path) {
     if let Ok(m) = Model::load(&p) {
         if cheap(&m.config) {
             let inputs = vitped::model::presets::synthetic_inputs(&m, 2, 1);
-            if let Ok(mut s) = Session::new(&m, &Backend::Cpu, 2, &[]) {
+            if let Ok(mut s) = Session::new(&m, &Backend::cpu(), 2, &[]) {
                 let _ = s.predict(&inputs);
             }
         }
@@ -156,7 +156,7 @@ fn inputs(bytes: &[u8], scratch: &Path) {
     let model = Path::new(ROOT).join("weights/nonvisual-jaad_all.safetensors");
     let m = Model::load(&model).unwrap();
     if let Ok(f) = vitped::io::read(&p) {
-        if let Ok(mut s) = Session::new(&m, &Backend::Cpu, 4, &[]) {
+        if let Ok(mut s) = Session::new(&m, &Backend::cpu(), 4, &[]) {
             let _ = s.predict(&f.tensors);
         }
     }

@@ -126,10 +126,10 @@ fn check(backend: &Backend) {
 
 #[test]
 fn cpu_matches_keras() {
-    check(&Backend::Cpu);
+    check(&Backend::cpu());
 }
 
 #[test]
 fn gpu_matches_keras() {
-    check(&Backend::Gpu(gpu()));
+    check(&Backend::gpu(gpu()));
 }

@@ -7,7 +7,7 @@ mod common;
 use std::sync::Arc;
 
 use common::{assert_close, run_both};
-use vitped::gpu::LinearVariant;
+use vitped::gpu::KernelFamily;
 use vitped::graph::Graph;
 use vitped::ops::{
     Activation, Add, AddPositions, Attention, Concat, CopyPart, FeatureTokens, LayerNorm, Linear,
@@ -21,7 +21,7 @@ fn data(rng: &mut Rng, n: usize) -> Vec<f32> {
     rng.vec_uniform(n, 1.0)
 }
 
-fn linear_case(m: usize, k: usize, n: usize, act: Activation, variant: LinearVariant) {
+fn linear_case(m: usize, k: usize, n: usize, act: Activation, variant: KernelFamily) {
     let mut rng = Rng::new((m * 1000 + k * 10 + n) as u64);
     let mut g = Graph::default();
     let x = g.input("x", vec![m, k]);
@@ -60,7 +60,7 @@ const LINEAR_SHAPES: &[(usize, usize, usize)] = &[
     (1568, 192, 768),
 ];
 
-fn linear_variant_cases(variant: LinearVariant) {
+fn linear_variant_cases(variant: KernelFamily) {
     for &(m, k, n) in LINEAR_SHAPES {
         linear_case(m, k, n, Activation::None, variant);
     }
@@ -69,13 +69,13 @@ fn linear_variant_cases(variant: LinearVariant) {
 
 #[test]
 fn linear_blocked_matches_cpu() {
-    linear_variant_cases(LinearVariant::Blocked);
-    linear_case(7, 64, 33, Activation::GeluTanh, LinearVariant::Blocked);
+    linear_variant_cases(KernelFamily::Blocked);
+    linear_case(7, 64, 33, Activation::GeluTanh, KernelFamily::Blocked);
 }
 
 #[test]
 fn linear_tiled_matches_cpu() {
-    linear_variant_cases(LinearVariant::Tiled);
+    linear_variant_cases(KernelFamily::Tiled);
 }
 
 /// The 8-lane subgroup kernel (lavapipe's default): rows that fill no
@@ -83,18 +83,18 @@ fn linear_tiled_matches_cpu() {
 /// rows take the 64- and 128-row ones), columns that fill no 8-column one.
 #[test]
 fn linear_subgroup_matches_cpu() {
-    linear_variant_cases(LinearVariant::Subgroup);
-    linear_case(7, 64, 33, Activation::GeluTanh, LinearVariant::Subgroup);
-    linear_case(129, 36, 9, Activation::GeluErf, LinearVariant::Subgroup);
-    linear_case(192, 16, 17, Activation::None, LinearVariant::Subgroup);
-    linear_case(256, 8, 15, Activation::GeluErf, LinearVariant::Subgroup);
+    linear_variant_cases(KernelFamily::Subgroup);
+    linear_case(7, 64, 33, Activation::GeluTanh, KernelFamily::Subgroup);
+    linear_case(129, 36, 9, Activation::GeluErf, KernelFamily::Subgroup);
+    linear_case(192, 16, 17, Activation::None, KernelFamily::Subgroup);
+    linear_case(256, 8, 15, Activation::GeluErf, KernelFamily::Subgroup);
 }
 
 #[test]
 fn linear_odd_width_matches_cpu() {
     // K not a multiple of 4 takes the scalar kernel whatever the variant.
     for &(m, k, n) in &[(1, 1, 1), (7, 7, 5), (33, 33, 64), (197, 15, 4)] {
-        linear_case(m, k, n, Activation::GeluErf, LinearVariant::Blocked);
+        linear_case(m, k, n, Activation::GeluErf, KernelFamily::Blocked);
     }
 }
 
@@ -103,13 +103,13 @@ fn linear_odd_width_matches_cpu() {
 #[test]
 fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
     for &(m, k, n, variant) in &[
-        (1, 4, 1, LinearVariant::Blocked),
-        (33, 64, 197, LinearVariant::Blocked),
-        (7, 36, 33, LinearVariant::Tiled),
-        (197, 192, 96, LinearVariant::Tiled),
-        (33, 33, 7, LinearVariant::Blocked),
-        (130, 68, 13, LinearVariant::Subgroup),
-        (1, 4, 1, LinearVariant::Subgroup),
+        (1, 4, 1, KernelFamily::Blocked),
+        (33, 64, 197, KernelFamily::Blocked),
+        (7, 36, 33, KernelFamily::Tiled),
+        (197, 192, 96, KernelFamily::Tiled),
+        (33, 33, 7, KernelFamily::Blocked),
+        (130, 68, 13, KernelFamily::Subgroup),
+        (1, 4, 1, KernelFamily::Subgroup),
     ] {
         let mut rng = Rng::new((m * 7 + n) as u64);
         let wd = rng.vec_uniform(n * k, 0.3);
@@ -194,9 +194,9 @@ fn linear_with_folded_layernorm_matches_layernorm_then_linear() {
         })
         .unwrap();
         for variant in [
-            LinearVariant::Blocked,
-            LinearVariant::Subgroup,
-            LinearVariant::Tiled,
+            KernelFamily::Blocked,
+            KernelFamily::Subgroup,
+            KernelFamily::Tiled,
         ] {
             let (cpu, gpu) = run_both(&g, std::slice::from_ref(&x), y, Some(variant));
             let what = format!("folded norm {m}x{k}->{n} offset {offset} {variant:?}");
@@ -212,7 +212,7 @@ fn attention_case(
     heads: usize,
     head_dim: usize,
     causal: bool,
-    variant: LinearVariant,
+    variant: KernelFamily,
 ) {
     let mut rng = Rng::new((tokens * 31 + heads) as u64);
     let d = heads * head_dim;
@@ -246,12 +246,12 @@ fn attention_case(
 /// head widths 16, 32, 48 and 64, with token counts that fill no block of 8.
 #[test]
 fn attention_matches_cpu() {
-    for variant in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+    for variant in [KernelFamily::Blocked, KernelFamily::Subgroup] {
         attention_cases(variant);
     }
 }
 
-fn attention_cases(variant: LinearVariant) {
+fn attention_cases(variant: KernelFamily) {
     for &(groups, tokens, heads, dh) in &[
         (1, 1, 1, 4),
         (2, 7, 2, 18),
@@ -275,7 +275,7 @@ fn attention_cases(variant: LinearVariant) {
 #[test]
 fn attention_long_sequence_matches_cpu() {
     // A 224×224×16 clip with 2×16×16 tubelets: 1568 tokens, d 192, 4 heads.
-    for variant in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+    for variant in [KernelFamily::Blocked, KernelFamily::Subgroup] {
         attention_case(1, 1568, 4, 48, false, variant);
     }
 }
@@ -313,7 +313,7 @@ fn layernorm_matches_cpu() {
             .map(|i| rng.uniform(3.0) + (i % 5) as f32)
             .collect();
         // Blocked runs the per-row kernel, Tiled the workgroup-per-row one.
-        for variant in [LinearVariant::Blocked, LinearVariant::Tiled] {
+        for variant in [KernelFamily::Blocked, KernelFamily::Tiled] {
             let (cpu, gpu) = run_both(&g, std::slice::from_ref(&input), y, Some(variant));
             assert_close(
                 &gpu,
@@ -534,7 +534,7 @@ fn patch_embed_matches_direct_convolution() {
         })
         .unwrap();
         let direct = common::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
-        for variant in [LinearVariant::Blocked, LinearVariant::Subgroup] {
+        for variant in [KernelFamily::Blocked, KernelFamily::Subgroup] {
             let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, Some(variant));
             let what = format!("patch embed {batch}x{dims:?} {tubelet:?} d{d} {variant:?}");
             assert_close(&cpu, &direct, TOL, &format!("cpu {what}"));

@@ -155,11 +155,11 @@ fn predict(
 
 #[test]
 fn gpu_and_cpu_agree_on_every_option() {
-    let g = Backend::Gpu(gpu());
+    let g = Backend::gpu(gpu());
     for (i, (what, json)) in cases().into_iter().enumerate() {
         let m = Model::init(&json, i as u64).unwrap_or_else(|e| panic!("{what}: {e}"));
         let inputs = synthetic_inputs(&m, 3, 7);
-        let c = predict(&m, &Backend::Cpu, 3, &inputs, &["logit"]);
+        let c = predict(&m, &Backend::cpu(), 3, &inputs, &["logit"]);
         let p = predict(&m, &g, 3, &inputs, &["logit"]);
         assert_close(
             &p.probability,
@@ -197,11 +197,11 @@ fn a_batch_cut_into_parts_equals_the_whole() {
         for batch in [2, 7] {
             let inputs = synthetic_inputs(&m, batch, 13);
             let taps = ["logit"];
-            let mut split = Session::new(&m, &Backend::Cpu, batch, &taps).unwrap();
+            let mut split = Session::new(&m, &Backend::cpu(), batch, &taps).unwrap();
             assert_eq!(split.parts(), 2, "{what}, batch {batch}: not cut");
             let parts = split.predict(&inputs).unwrap();
             let whole =
-                Session::from_graph(&m.graph(batch).unwrap(), &Backend::Cpu, batch, &taps, None)
+                Session::from_graph(&m.graph(batch).unwrap(), &Backend::cpu(), batch, &taps)
                     .unwrap()
                     .predict(&inputs)
                     .unwrap();
@@ -223,11 +223,11 @@ fn a_batch_cut_into_parts_equals_the_whole() {
 
 #[test]
 fn samples_do_not_mix_in_a_batch() {
-    let g = Backend::Gpu(gpu());
+    let g = Backend::gpu(gpu());
     for (what, json) in cases() {
         let m = Model::init(&json, 3).unwrap();
         let inputs = synthetic_inputs(&m, 7, 11);
-        for backend in [&Backend::Cpu, &g] {
+        for backend in [&Backend::cpu(), &g] {
             let all = predict(&m, backend, 7, &inputs, &[]).probability;
             for i in [0usize, 4, 6] {
                 let one: BTreeMap<String, Tensor> = inputs
@@ -271,7 +271,7 @@ fn causal_tokens_do_not_see_later_frames() {
             t.data[(b * steps + steps - 1) * f + c] += 5.0;
         }
     }
-    for backend in [Backend::Cpu, Backend::Gpu(gpu())] {
+    for backend in [Backend::cpu(), Backend::gpu(gpu())] {
         let before =
             &predict(&m, &backend, 2, &inputs, &["streams.a.tokens"]).taps["streams.a.tokens"];
         let after =
@@ -412,7 +412,7 @@ fn hand_built_model() {
     let want = 1.0 / (1.0 + (-logit).exp());
 
     let inputs = BTreeMap::from([("s".to_string(), Tensor::new(vec![1, 2, 1], vec![1.0, 3.0]))]);
-    for backend in [Backend::Cpu, Backend::Gpu(gpu())] {
+    for backend in [Backend::cpu(), Backend::gpu(gpu())] {
         let got = predict(&m, &backend, 1, &inputs, &[]).probability[0] as f64;
         assert!(
             (got - want).abs() < 1e-5,
@@ -424,19 +424,19 @@ fn hand_built_model() {
 
 #[test]
 fn presets_load_and_agree() {
-    let g = Backend::Gpu(gpu());
+    let g = Backend::gpu(gpu());
     for (name, json) in vitped::model::presets::PRESETS {
         let m = Model::init(json, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
         if *name == "spatiotemporal-224" {
             // 14 GFLOP per clip: checked at batch 1 to keep the suite short.
             let inputs = synthetic_inputs(&m, 1, 2);
-            let c = predict(&m, &Backend::Cpu, 1, &inputs, &[]);
+            let c = predict(&m, &Backend::cpu(), 1, &inputs, &[]);
             let p = predict(&m, &g, 1, &inputs, &[]);
             assert_close(&p.probability, &c.probability, 1e-4, name);
             continue;
         }
         let inputs = synthetic_inputs(&m, 2, 2);
-        let c = predict(&m, &Backend::Cpu, 2, &inputs, &[]);
+        let c = predict(&m, &Backend::cpu(), 2, &inputs, &[]);
         let p = predict(&m, &g, 2, &inputs, &[]);
         assert_close(&p.probability, &c.probability, 1e-4, name);
     }
@@ -481,8 +481,8 @@ fn f16_and_bf16_tensors_are_widened() {
         let half_model = Model::load(&path).unwrap();
         assert_eq!(half_model.dtypes["head.weight"], format!("{dtype:?}"));
         let inputs = synthetic_inputs(&m, 2, 9);
-        let a = predict(&m, &Backend::Cpu, 2, &inputs, &[]).probability;
-        let b = predict(&half_model, &Backend::Cpu, 2, &inputs, &[]).probability;
+        let a = predict(&m, &Backend::cpu(), 2, &inputs, &[]).probability;
+        let b = predict(&half_model, &Backend::cpu(), 2, &inputs, &[]).probability;
         // Only the rounding of the weights differs.
         assert_close(&b, &a, 2e-2, name);
         assert_ne!(a, b, "{name}: weights should have been rounded");
@@ -497,8 +497,8 @@ fn tensors_over_the_storage_binding_are_refused_by_name() {
     )
     .unwrap();
     let graph = m.graph(32).unwrap();
-    let err = Backend::Gpu(gpu())
-        .plan(&graph, &[graph.outputs["probability"]], None)
+    let err = Backend::gpu(gpu())
+        .plan(&graph, &[graph.outputs["probability"]])
         .err()
         .expect("must refuse");
     let e = err.to_string();
@@ -522,12 +522,12 @@ fn inputs_read_in_place_equal_inputs_copied() {
         .iter()
         .map(|(name, id)| (*id, &inputs[name].data[..]))
         .collect();
-    let mut a = Backend::Cpu.plan(&g, &[prob], None).unwrap();
+    let mut a = Backend::cpu().plan(&g, &[prob]).unwrap();
     for (id, d) in &given {
         a.write_input(*id, d).unwrap();
     }
     a.run().unwrap();
-    let mut b = Backend::Cpu.plan(&g, &[prob], None).unwrap();
+    let mut b = Backend::cpu().plan(&g, &[prob]).unwrap();
     b.run_with(&given).unwrap();
     assert_eq!(a.read(prob).unwrap(), b.read(prob).unwrap());
     let short: Vec<(usize, &[f32])> = given.iter().map(|(id, d)| (*id, &d[1..])).collect();
@@ -545,16 +545,17 @@ fn assert_rewrite_agrees(
     what: &str,
 ) {
     let inputs = synthetic_inputs(m, 3, 7);
+    // Planned as written: the backends' own passes would rewrite `plain`.
     let run = |graph: &vitped::graph::Graph, b: &Backend| {
-        Session::from_graph(graph, b, 3, &[], None)
+        Session::from_graph(graph, &common::as_written(b.clone(), None), 3, &[])
             .expect("plan")
             .predict(&inputs)
             .expect("predict")
             .probability
     };
-    let want = run(plain, &Backend::Cpu);
+    let want = run(plain, &Backend::cpu());
     assert_close(
-        &run(rewritten, &Backend::Cpu),
+        &run(rewritten, &Backend::cpu()),
         &want,
         1e-5,
         &format!("{what} cpu"),
@@ -567,11 +568,14 @@ fn assert_rewrite_agrees(
 /// kernel) to the GPU tolerance, for every option that fuses.
 #[test]
 fn fused_blocks_equal_the_unfused_ops() {
-    let g = Backend::Gpu(gpu());
+    let g = Backend::gpu(gpu());
     let mut fused_cases = 0;
     for (i, (what, json)) in cases().into_iter().enumerate() {
         let m = Model::init(&json, i as u64).unwrap_or_else(|e| panic!("{what}: {e}"));
-        let fused = m.graph_with_fused_blocks(3, true).unwrap();
+        let plain = m.graph(3).unwrap();
+        let Some(fused) = vitped::passes::fuse_blocks(&plain) else {
+            continue;
+        };
         let blocks = fused
             .ops
             .iter()
@@ -581,9 +585,8 @@ fn fused_blocks_equal_the_unfused_ops() {
             continue;
         }
         fused_cases += 1;
-        let plain = m.graph_with_fused_blocks(3, false).unwrap();
-        // Unfused, a block is 5 ops (its LayerNorms folded into qkv and fc1).
-        assert!(plain.ops.len() >= fused.ops.len() + 4 * blocks, "{what}");
+        // Unfused, a block is 7 ops.
+        assert_eq!(plain.ops.len(), fused.ops.len() + 6 * blocks, "{what}");
         assert_rewrite_agrees(&m, &plain, &fused, &g, &format!("{what}: fused"));
     }
     assert!(
@@ -603,12 +606,13 @@ fn mapped_and_staged_inputs_agree() {
     let m = Model::init(include_str!("../weights/configs/small-multimodal.json"), 3).unwrap();
     let graph = m.graph(2).unwrap();
     let prob = graph.outputs["probability"];
-    let mut mapped = GpuPlan::new(&ctx, &graph, &[prob], None).unwrap();
+    let options = Backend::gpu(ctx.clone()).resolved();
+    let mut mapped = GpuPlan::new(&ctx, &graph, &[prob], &options).unwrap();
     assert!(
         mapped.mapped_inputs(),
         "lavapipe should write inputs in place"
     );
-    let mut staged = GpuPlan::new(&ctx, &graph, &[prob], None).unwrap();
+    let mut staged = GpuPlan::new(&ctx, &graph, &[prob], &options).unwrap();
     staged.use_staging_writes();
     for seed in [1, 2, 3] {
         let inputs = synthetic_inputs(&m, 2, seed);
@@ -632,12 +636,12 @@ fn mapped_and_staged_inputs_agree() {
 /// both backends; the folded graph has two ops fewer per block.
 #[test]
 fn folded_norms_equal_the_unfolded_ops() {
-    let g = Backend::Gpu(gpu());
+    let g = Backend::gpu(gpu());
     let mut folded_cases = 0;
     for (i, (what, json)) in cases().into_iter().enumerate() {
         let m = Model::init(&json, i as u64).unwrap_or_else(|e| panic!("{what}: {e}"));
-        let folded = m.graph_with_folded_norms(3, true).unwrap();
-        let plain = m.graph_with_folded_norms(3, false).unwrap();
+        let plain = m.graph(3).unwrap();
+        let folded = vitped::passes::fold_norms(&plain).unwrap_or_else(|| plain.clone());
         let norms = |graph: &vitped::graph::Graph| {
             graph
                 .ops
@@ -657,7 +661,7 @@ fn folded_norms_equal_the_unfolded_ops() {
     assert!(folded_cases >= 4, "only {folded_cases} cases fold norms");
 }
 
-/// Linear weights stored as f16 on the GPU (`GpuPlan::with_f16_weights`;
+/// Linear weights stored as f16 on the GPU (`PlanOptions::f16_weights`;
 /// arithmetic stays f32): every preset's probabilities within 1e-3 of the
 /// CPU's f32, and the weights really are stored as f16.
 #[test]
@@ -670,10 +674,14 @@ fn f16_weights_stay_within_1e_3_of_f32() {
         let graph = m.graph(n).unwrap();
         let prob = graph.outputs["probability"];
         let inputs = synthetic_inputs(&m, n, 2);
-        let mut f16 = vitped::gpu::GpuPlan::with_f16_weights(&ctx, &graph, &[prob], None, true)
+        let options = vitped::options::Resolved {
+            f16_weights: true,
+            ..Backend::gpu(ctx.clone()).resolved()
+        };
+        let mut f16 = vitped::gpu::GpuPlan::new(&ctx, &graph, &[prob], &options)
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(f16.f16_values() > 0, "{name}: no weight stored as f16");
-        let mut cpu = Backend::Cpu.plan(&graph, &[prob], None).unwrap();
+        let mut cpu = Backend::cpu().plan(&graph, &[prob]).unwrap();
         for (input, id) in &graph.inputs {
             f16.write_input(*id, &inputs[input].data).unwrap();
             cpu.write_input(*id, &inputs[input].data).unwrap();

@@ -178,7 +178,7 @@ fn predict_writes_the_csv_and_an_overlay_per_frame() {
     assert_eq!(f.tensors["frame"].shape, [rows.len()]);
     let model =
         Model::load(&Path::new(ROOT).join("weights/bbox-only-jaad_all.safetensors")).unwrap();
-    let p = Session::new(&model, &Backend::Cpu, 64, &[])
+    let p = Session::new(&model, &Backend::cpu(), 64, &[])
         .unwrap()
         .predict(&f.tensors)
         .unwrap();
@@ -232,7 +232,7 @@ fn crop(frame: &vitped::vision::frames::Frame, input: VisualInput, b: [f64; 4]) 
         size: 32,
     })
     .unwrap();
-    let mut p = Backend::Cpu.plan(&g, &[y], None).unwrap();
+    let mut p = Backend::cpu().plan(&g, &[y]).unwrap();
     p.write_input(f, &frame.to_f32()).unwrap();
     p.run().unwrap();
     p.read(y).unwrap().to_vec()
@@ -244,9 +244,9 @@ fn streaming_equals_recomputing_every_window_from_scratch() {
     let tracks = Tracks::read(&fixture("vtest-excerpt/tracks.txt")).unwrap();
     let frames = frames();
     let cases = [
-        (Backend::Cpu, true),
-        (Backend::Gpu(gpu()), true),
-        (Backend::Cpu, false),
+        (Backend::cpu(), true),
+        (Backend::gpu(gpu()), true),
+        (Backend::cpu(), false),
     ];
     let mut submissions = Vec::new();
     for (backend, cache_slices) in cases {
@@ -262,7 +262,7 @@ fn streaming_equals_recomputing_every_window_from_scratch() {
         }
         assert!(got.len() > 40, "{} predictions", got.len());
         submissions.push(s.submissions());
-        let mut reference = Session::new(&model, &Backend::Cpu, 1, &[]).unwrap();
+        let mut reference = Session::new(&model, &Backend::cpu(), 1, &[]).unwrap();
         let mut worst = 0f32;
         for p in &got {
             // The track's last 6 frames, read again from the track file.
@@ -329,7 +329,7 @@ fn a_frame_costs_one_model_submission() {
         ego_action: 0,
         cache_slices: true,
     };
-    let mut s = StreamingPredictor::new(&model, &Backend::Gpu(gpu()), opts).unwrap();
+    let mut s = StreamingPredictor::new(&model, &Backend::gpu(gpu()), opts).unwrap();
     let mut frames_with_windows = 0;
     for f in frames() {
         let before = s.submissions();

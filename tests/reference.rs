@@ -355,7 +355,7 @@ fn conv2d_by_hand() {
     })
     .unwrap();
     let image = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, -40.0];
-    let mut plan = Backend::Cpu.plan(&g, &[y], None).unwrap();
+    let mut plan = Backend::cpu().plan(&g, &[y]).unwrap();
     plan.write_input(x, &image).unwrap();
     plan.run().unwrap();
     // Windows: [1], [1,2], [2,3] / [1,4], [1,2,4,5], [2,3,5,6] / [4,7], [4,5,7,8], [5,6,8,-40].
@@ -436,7 +436,7 @@ fn pool_and_resize_by_hand() {
     use vitped::graph::Graph;
     use vitped::ops::{MaxPool2d, Resize2d, ResizeMode};
     let run = |g: &Graph, x: usize, input: &[f32], y: usize| {
-        let mut plan = Backend::Cpu.plan(g, &[y], None).unwrap();
+        let mut plan = Backend::cpu().plan(g, &[y]).unwrap();
         plan.write_input(x, input).unwrap();
         plan.run().unwrap();
         plan.read(y).unwrap().to_vec()
@@ -499,7 +499,7 @@ fn softmax_by_hand() {
         width: 2,
     })
     .unwrap();
-    let mut plan = Backend::Cpu.plan(&g, &[y], None).unwrap();
+    let mut plan = Backend::cpu().plan(&g, &[y]).unwrap();
     // softmax([0, ln 3]) = [1/4, 3/4]; a huge row must not overflow.
     plan.write_input(x, &[0.0, 3f32.ln(), 1000.0, 1000.0])
         .unwrap();

@@ -72,12 +72,12 @@ fn matches_keras(backend: &Backend) {
 
 #[test]
 fn cpu_reproduces_keras_predictions() {
-    matches_keras(&Backend::Cpu);
+    matches_keras(&Backend::cpu());
 }
 
 #[test]
 fn gpu_reproduces_keras_predictions() {
-    matches_keras(&Backend::Gpu(gpu()));
+    matches_keras(&Backend::gpu(gpu()));
 }
 
 /// The fixtures' inputs are what the engine computes from JAAD for the same

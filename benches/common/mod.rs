@@ -9,15 +9,17 @@ use vitped::graph::Graph;
 use vitped::ops::{Activation, Linear};
 use vitped::rng::Rng;
 
-/// The adapter `VITPED_BACKEND` / `WGPU_ADAPTER_NAME` choose; without one the
-/// bench ends with the install hint.
+/// The adapter whose name contains `WGPU_ADAPTER_NAME` (any, without it);
+/// without one the bench ends with the install hint.
 pub fn gpu() -> Arc<GpuContext> {
-    Arc::new(
-        GpuContext::new(&AdapterRequest::default().with_env()).unwrap_or_else(|e| {
-            eprintln!("{e}");
-            std::process::exit(1)
-        }),
-    )
+    let request = AdapterRequest {
+        name: std::env::var("WGPU_ADAPTER_NAME").ok(),
+        ..Default::default()
+    };
+    Arc::new(GpuContext::new(&request).unwrap_or_else(|e| {
+        eprintln!("{e}");
+        std::process::exit(1)
+    }))
 }
 
 /// `VITPED_ROUNDS`, else `default`.

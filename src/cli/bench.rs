@@ -13,7 +13,7 @@ use crate::session::Session;
 
 pub struct BenchOptions {
     pub presets: Vec<String>,
-    pub configs: PathBuf,
+    pub configs: Option<PathBuf>,
     pub batches: Vec<usize>,
     pub runs: usize,
     pub warmup: usize,
@@ -34,21 +34,23 @@ struct Row {
 fn backends(device: &DeviceArgs) -> Result<Vec<Backend>> {
     let mut out = Vec::new();
     if device.backend != BackendArg::Cpu {
-        match device.gpu_or_notice() {
-            Some(g) => out.push(g),
-            None if device.backend == BackendArg::Both => {}
-            None => return Err(Error::Gpu(crate::gpu::INSTALL_HINT.into())),
+        match device.gpu() {
+            Ok(g) => out.push(g),
+            Err(e) if device.backend == BackendArg::Both => {
+                eprintln!("notice: {e}\nnotice: timing the CPU backend only");
+            }
+            Err(e) => return Err(e),
         }
     }
     if matches!(device.backend, BackendArg::Cpu | BackendArg::Both) {
-        out.push(Backend::Cpu);
+        out.push(device.cpu()?);
     }
     Ok(out)
 }
 
 pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
     for &b in &opts.batches {
-        super::commands::check_batch(b)?;
+        super::device::check_batch(b)?;
     }
     if opts.runs == 0 {
         return Err(Error::flag("--runs", "must be at least 1"));
@@ -56,7 +58,7 @@ pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
     if let Some(p) = &opts.plot {
         crate::io::check_output_path(p)?;
     }
-    let mut all = presets(&opts.configs)?;
+    let mut all = presets(opts.configs.as_deref())?;
     if !opts.presets.is_empty() {
         for p in &opts.presets {
             if !all.iter().any(|(n, _)| n == p) {
@@ -65,7 +67,9 @@ pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
                     "--preset",
                     format!(
                         "no preset `{p}` in {}; known: {}",
-                        opts.configs.display(),
+                        opts.configs
+                            .as_ref()
+                            .map_or("the built-in presets".into(), |c| c.display().to_string()),
                         names.join(", ")
                     ),
                 ));
@@ -82,12 +86,9 @@ pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
         for &batch in &opts.batches {
             let inputs = synthetic_inputs(&model, batch, 1);
             for backend in &backends {
-                let label = match backend {
-                    Backend::Cpu => "cpu".to_string(),
-                    Backend::Gpu(_) => "gpu".to_string(),
-                };
+                let label = if backend.is_gpu() { "gpu" } else { "cpu" }.to_string();
                 let mut probs = Vec::new();
-                let result = Session::with_variant(&model, backend, batch, &[], device.variant())
+                let result = Session::new(&model, backend, batch, &[])
                     .and_then(|mut s| {
                         let t = measure(&mut s, &inputs, flop, opts.warmup, opts.runs, |i| {
                             progress.set_message(format!(
@@ -113,10 +114,9 @@ pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
         }
     }
     progress.finish_and_clear();
-    let adapter = backends.iter().find_map(|b| match b {
-        Backend::Gpu(c) => Some(c.describe()),
-        Backend::Cpu => None,
-    });
+    let adapter = backends
+        .iter()
+        .find_map(|b| b.gpu_context().map(|c| c.describe()));
     if opts.json {
         print_json(&rows, adapter.as_deref());
     } else {

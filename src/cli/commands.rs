@@ -2,13 +2,13 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
-use std::sync::Arc;
 
-use super::{BackendArg, OutputFormat};
+use super::device::check_batch;
+use super::OutputFormat;
 use super::{Cli, Command, DeviceArgs};
-use crate::backend::{max_abs_diff, Backend};
+use crate::backend::max_abs_diff;
 use crate::error::{Error, Result};
-use crate::gpu::{context, AdapterRequest, GpuContext, LinearVariant};
+use crate::gpu::context;
 use crate::model::Model;
 use crate::session::Session;
 use crate::tensor::{shape_str, Tensor};
@@ -51,7 +51,7 @@ pub fn run(cli: Cli) -> Result<()> {
             configs,
             backend,
             adapter,
-            linear,
+            plan,
             batches,
             runs,
             warmup,
@@ -61,7 +61,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let device = DeviceArgs {
                 backend,
                 adapter,
-                linear,
+                plan,
             };
             let opts = super::bench::BenchOptions {
                 presets,
@@ -77,21 +77,30 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo {
             jaad,
             weights,
+            data,
             out,
             device,
         } => {
+            if out.exists() && !out.is_dir() {
+                return Err(Error::flag(
+                    "--out",
+                    format!("{} is a file; give a folder", out.display()),
+                ));
+            }
+            // `predict` says which model it runs; the JAAD part runs the same one.
+            let model = match &weights {
+                Some(w) => Model::load(w)?,
+                None => Model::shipped_bbox()?,
+            };
+            let jaad = match jaad {
+                Some(j) => j,
+                None => super::find_data(data.as_deref(), super::jaad::DEMO_JAAD)?,
+            };
+            let frames = super::find_data(data.as_deref(), super::predict::DEMO_FRAMES)?;
             // One backend for both parts: a GPU that failed in the first is not tried again.
-            let mut backend = device.gpu_or_notice().unwrap_or(Backend::Cpu);
-            let weights = weights
-                .as_deref()
-                .unwrap_or(Path::new(super::jaad::DEMO_WEIGHTS))
-                .to_path_buf();
-            super::jaad::demo(
-                jaad.as_deref().unwrap_or(Path::new(super::jaad::DEMO_JAAD)),
-                &weights,
-                &mut backend,
-            )?;
-            super::predict::demo(&weights, &out, &mut backend)
+            let mut backend = device.gpu_or_cpu()?;
+            super::jaad::demo(&jaad, &model, &mut backend)?;
+            super::predict::demo(&frames, weights.as_deref(), &out, &mut backend)
         }
         Command::Dataset {
             data,
@@ -128,57 +137,6 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
-impl DeviceArgs {
-    /// The GPU request these flags make.
-    fn request(&self) -> AdapterRequest {
-        AdapterRequest {
-            backend: self.backend.wgpu(),
-            name: self.adapter.clone(),
-        }
-    }
-
-    pub(super) fn variant(&self) -> Option<LinearVariant> {
-        self.linear
-    }
-
-    /// The GPU unless `--backend cpu`; with no adapter, None and a notice on
-    /// stderr that the CPU backend runs instead. With `auto` (the default), a
-    /// software adapter is passed over for the CPU backend, with a notice.
-    pub(super) fn gpu_or_notice(&self) -> Option<Backend> {
-        if self.backend == BackendArg::Cpu {
-            return None;
-        }
-        match GpuContext::new(&self.request()) {
-            Ok(c) if self.backend == BackendArg::Auto && c.is_software() => {
-                eprintln!(
-                    "notice: the only GPU adapter is {}, a software rasteriser that runs these \
-                     models slower than the CPU backend (`vitped bench`); running the CPU backend \
-                     (`--backend gpu` runs the adapter)",
-                    c.describe()
-                );
-                None
-            }
-            Ok(c) => Some(Backend::Gpu(Arc::new(c))),
-            Err(e) => {
-                eprintln!("notice: {e}\nnotice: running the CPU backend instead");
-                None
-            }
-        }
-    }
-
-    /// The backends to run, in order: the GPU first where asked.
-    pub(super) fn backends(&self) -> Result<Vec<Backend>> {
-        let gpu =
-            || -> Result<Backend> { Ok(Backend::Gpu(Arc::new(GpuContext::new(&self.request())?))) };
-        Ok(match self.backend {
-            BackendArg::Cpu => vec![Backend::Cpu],
-            BackendArg::Auto => vec![self.gpu_or_notice().unwrap_or(Backend::Cpu)],
-            BackendArg::Both => vec![gpu()?, Backend::Cpu],
-            _ => vec![gpu()?],
-        })
-    }
-}
-
 fn track(
     detections: &Path,
     out: &Path,
@@ -209,6 +167,7 @@ fn track(
 }
 
 fn info(device: &DeviceArgs) -> Result<()> {
+    let options = device.plan.options()?;
     let req = device.request();
     let (adapters, chosen) = context::describe_adapters(&req)?;
     if adapters.is_empty() {
@@ -231,13 +190,12 @@ fn info(device: &DeviceArgs) -> Result<()> {
             a.workgroups_per_dimension
         );
         println!(
-            "    f16 {}, subgroups {}, timestamp queries {}, inputs written in place {}; linear kernel: {:?}",
+            "    f16 {}, subgroups {}, timestamp queries {}",
             yes(a.f16),
             yes(a.subgroups),
             yes(a.timestamps),
-            yes(a.mapped_inputs),
-            a.linear
         );
+        println!("    plans get: {}", options.resolve(&a.facts));
     }
     if chosen.is_none() {
         return Err(Error::Gpu(format!(
@@ -271,7 +229,7 @@ fn run_model(
     let batch = batch.min(samples.unwrap_or(1).max(1));
     let mut results = Vec::new();
     for backend in device.backends()? {
-        let mut s = Session::with_variant(&model, &backend, batch, &[], device.variant())?;
+        let mut s = Session::new(&model, &backend, batch, &[])?;
         let p = s.predict(&file.tensors).map_err(|e| match e {
             Error::Input { name, reason } => Error::Input {
                 name: format!("{name}` in `{}", inputs.display()),
@@ -375,32 +333,6 @@ fn print_probabilities(
         }
     }
     Ok(())
-}
-
-/// Runs `f` on `backend`; when a GPU fails (lost, timed out, refused the
-/// plan), says so and runs it again on the CPU backend, which computes the
-/// same, leaving `backend` on the CPU for what follows.
-pub(super) fn with_cpu_fallback<T>(
-    backend: &mut Backend,
-    f: impl Fn(&Backend) -> Result<T>,
-) -> Result<T> {
-    match f(backend) {
-        Err(e) if backend.is_gpu() => {
-            eprintln!("notice: the GPU failed: {e}\nnotice: running the CPU backend instead");
-            *backend = Backend::Cpu;
-            f(backend)
-        }
-        r => r,
-    }
-}
-
-/// `--batch` between 1 and `limits::MAX_BATCH`.
-pub(super) fn check_batch(batch: usize) -> Result<usize> {
-    if batch == 0 {
-        return Err(Error::flag("--batch", "must be at least 1"));
-    }
-    crate::limits::at_most(batch, crate::limits::MAX_BATCH, "--batch")
-        .map_err(|m| Error::flag("--batch", m))
 }
 
 fn human(n: u64) -> String {

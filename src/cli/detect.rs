@@ -11,18 +11,12 @@ use crate::vision::detector::{DecodeOptions, DetectOptions, Detector};
 use crate::vision::frames::FrameSource;
 use crate::vision::tracks::Tracks;
 
-/// The shipped detector, found beside the crate.
-pub const DEFAULT_DETECTOR: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/weights/nanodet-g-416.safetensors"
-);
-
 /// How the detector is run and which boxes it keeps (shared by `detect` and `predict`).
 #[derive(clap::Args, Clone, Debug)]
 pub struct DetectorArgs {
-    /// The detector (a vitped-detector-1 file, docs/DETECTOR.md)
-    #[arg(long, default_value = DEFAULT_DETECTOR)]
-    pub detector: PathBuf,
+    /// The detector (a vitped-detector-1 file, docs/DETECTOR.md); default: the shipped NanoDet-g, built into vitped
+    #[arg(long)]
+    pub detector: Option<PathBuf>,
     /// Keep person boxes scoring above this
     #[arg(long, default_value_t = DecodeOptions::default().score_threshold)]
     pub min_score: f32,
@@ -42,7 +36,7 @@ impl Default for DetectorArgs {
     fn default() -> Self {
         let d = DecodeOptions::default();
         DetectorArgs {
-            detector: PathBuf::from(DEFAULT_DETECTOR),
+            detector: None,
             min_score: d.score_threshold,
             nms_iou: d.iou_threshold,
             max_per_frame: d.max_detections,
@@ -52,6 +46,25 @@ impl Default for DetectorArgs {
 }
 
 impl DetectorArgs {
+    /// `--detector`'s file, or the shipped one.
+    ///
+    /// # Errors
+    /// The file's errors, naming it.
+    pub fn load(&self) -> Result<Detector> {
+        match &self.detector {
+            Some(p) => Detector::load(p),
+            None => Detector::shipped(),
+        }
+    }
+
+    /// How the detector is named in messages.
+    pub fn name(&self) -> String {
+        match &self.detector {
+            Some(p) => p.display().to_string(),
+            None => crate::assets::DETECTOR_NAME.to_string(),
+        }
+    }
+
     /// The options, checked.
     pub fn options(&self, stride: usize) -> Result<DetectOptions> {
         if !(self.min_score.is_finite() && (0.0..1.0).contains(&self.min_score)) {
@@ -121,7 +134,7 @@ pub fn detect_with_progress(
     overlay: Option<&Path>,
 ) -> Result<(Tracks, usize, f64)> {
     let opts = det_args.options(stride)?;
-    let det = Detector::load(&det_args.detector)?;
+    let det = det_args.load()?;
     let bar = indicatif::ProgressBar::new_spinner().with_style(
         indicatif::ProgressStyle::with_template("{spinner} detecting: frame {pos} ({per_sec})")
             .expect("static template"),
@@ -154,7 +167,7 @@ pub fn detect_with_progress(
 pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
     crate::io::check_output_path(&a.out)?;
     a.detector.options(1)?;
-    let backend = device.gpu_or_notice().unwrap_or(Backend::Cpu);
+    let backend = device.gpu_or_cpu()?;
     if let Some(dir) = &a.overlay {
         if dir.is_file() {
             return Err(Error::data(dir, "is a file; --overlay names a folder"));

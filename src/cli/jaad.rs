@@ -134,7 +134,7 @@ pub fn eval(
     backends: &[Backend],
 ) -> Result<()> {
     let subset = data.subset;
-    let batch = super::commands::check_batch(opts.batch)?;
+    let batch = super::device::check_batch(opts.batch)?;
     for p in [opts.predictions, opts.plot].into_iter().flatten() {
         crate::io::check_output_path(p)?;
     }
@@ -254,26 +254,18 @@ pub struct EvalOptions<'a> {
     pub batch: usize,
 }
 
-/// Where `vitped demo` looks by default: the project's own excerpt and model.
-pub const DEMO_JAAD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/jaad-excerpt");
-pub const DEMO_WEIGHTS: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/weights/bbox-only-jaad_all.safetensors"
-);
+/// Where `vitped demo` finds its JAAD part, below a data folder.
+pub const DEMO_JAAD: &str = "tests/fixtures/jaad-excerpt";
 
 /// The main job: a trained model over real JAAD tracks, per pedestrian and
 /// window, then the metrics; on a GPU where there is one, checked against the CPU.
-pub fn demo(jaad: &Path, weights: &Path, backend: &mut Backend) -> Result<()> {
-    for p in [jaad, weights] {
-        if !p.exists() {
-            return Err(Error::Missing {
-                path: p.to_path_buf(),
-                hint: "run the demo from the project's checkout, or pass --jaad and --weights"
-                    .into(),
-            });
-        }
+pub fn demo(jaad: &Path, model: &Model, backend: &mut Backend) -> Result<()> {
+    if !jaad.exists() {
+        return Err(Error::Missing {
+            path: jaad.to_path_buf(),
+            hint: "pass --jaad DIR".into(),
+        });
     }
-    let model = Model::load(weights)?;
     let specs = model_specs(&model.config)?;
     let ws = windows_with(jaad, Subset::All, Split::Test, needs_context(&specs))?;
     if ws.is_empty() {
@@ -282,11 +274,11 @@ pub fn demo(jaad: &Path, weights: &Path, backend: &mut Backend) -> Result<()> {
     let inputs = stream_inputs(&ws, &specs)?;
     let batch = ws.len().min(256);
     let run = |backend: &Backend| -> Result<(Vec<f32>, f64)> {
-        let mut session = Session::new(&model, backend, batch, &[])?;
+        let mut session = Session::new(model, backend, batch, &[])?;
         let probs = session.predict(&inputs)?.probability;
         Ok((probs, session.last_wall_seconds))
     };
-    let (probs, seconds) = super::commands::with_cpu_fallback(backend, run)?;
+    let (probs, seconds) = super::device::with_cpu_fallback(backend, run)?;
     let backend = &*backend;
 
     println!(
@@ -318,7 +310,12 @@ pub fn demo(jaad: &Path, weights: &Path, backend: &mut Backend) -> Result<()> {
     let m = evaluate(&labels, &probs);
     println!("{}", metrics_line(&m));
     if backend.is_gpu() {
-        let mut cpu = Session::new(&model, &Backend::Cpu, ws.len().min(256), &[])?;
+        let mut cpu = Session::new(
+            model,
+            &Backend::cpu().with_options(backend.options.clone()),
+            ws.len().min(256),
+            &[],
+        )?;
         let c = cpu.predict(&inputs)?.probability;
         let diff = max_abs_diff(&c, &probs);
         println!(

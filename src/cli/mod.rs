@@ -3,6 +3,7 @@
 mod bench;
 mod commands;
 mod detect;
+mod device;
 mod jaad;
 mod predict;
 mod profile;
@@ -10,15 +11,58 @@ mod profile;
 use clap::{Parser, Subcommand, ValueEnum};
 
 pub use commands::run;
+pub use device::{DeviceArgs, PlanArgs};
+
+/// `--weights`' model, or the shipped box model (said on stderr).
+///
+/// # Errors
+/// The file's errors, naming it.
+pub fn load_model(weights: Option<&std::path::Path>) -> crate::Result<crate::Model> {
+    match weights {
+        Some(w) => crate::Model::load(w),
+        None => {
+            eprintln!(
+                "notice: no --weights given: using the shipped box model, {}",
+                crate::assets::BBOX_MODEL_NAME
+            );
+            crate::Model::shipped_bbox()
+        }
+    }
+}
+
+/// `rel` below the data folder: `explicit`, beside the executable, an
+/// install root's share/vitped, or the checkout this binary was built from.
+///
+/// # Errors
+/// [`crate::Error::Missing`] naming every place it looked.
+pub fn find_data(
+    explicit: Option<&std::path::Path>,
+    rel: &str,
+) -> crate::Result<std::path::PathBuf> {
+    let exe = std::env::current_exe().ok();
+    let dirs = crate::assets::search_path(
+        explicit,
+        exe.as_deref(),
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")),
+    );
+    crate::assets::find(&dirs, rel).map_err(|tried| crate::Error::Missing {
+        path: std::path::PathBuf::from(rel),
+        hint: format!(
+            "looked in {}; pass --data DIR (or VITPED_DATA) naming a folder that holds it",
+            tried
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    })
+}
 
 use crate::data::sequences::{Split, Subset};
-use crate::gpu::{LinearVariant, WgpuBackend};
+use crate::gpu::WgpuBackend;
 
-/// Where `bench` finds its presets unless told: the checkout's `weights/configs/`.
-pub const DEFAULT_CONFIGS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/weights/configs");
-
-/// Where `demo` writes unless told: `target/demo/` of the checkout.
-pub const DEFAULT_DEMO_OUT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/target/demo");
+/// Where `demo` writes unless told, relative to the working directory.
+pub const DEFAULT_DEMO_OUT: &str = "target/demo";
 
 #[derive(Parser)]
 #[command(
@@ -80,20 +124,6 @@ pub enum OutputFormat {
     Csv,
     /// A JSON array of objects with the same fields
     Json,
-}
-
-/// Adapter selection shared by every command that runs a model.
-#[derive(clap::Args, Clone, Debug)]
-pub struct DeviceArgs {
-    /// Where to run
-    #[arg(long, env = "VITPED_BACKEND", value_enum, default_value_t = BackendArg::Auto)]
-    pub backend: BackendArg,
-    /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
-    #[arg(long, env = "WGPU_ADAPTER_NAME")]
-    pub adapter: Option<String>,
-    /// Linear kernel; default by adapter (subgroup on software adapters with 8-lane subgroups such as lavapipe, blocked on other software adapters, tiled on GPUs)
-    #[arg(long, value_enum)]
-    pub linear: Option<LinearVariant>,
 }
 
 /// Which JAAD windows a command reads.
@@ -205,12 +235,16 @@ pub enum Command {
     /// (a hardware GPU if there is one, else the CPU backend; `--backend gpu`
     /// takes lavapipe too)
     Demo {
-        /// A JAAD folder (default: the excerpt in tests/fixtures/jaad-excerpt)
+        /// A JAAD folder (default: the excerpt, tests/fixtures/jaad-excerpt of the data folder)
         #[arg(long)]
         jaad: Option<std::path::PathBuf>,
-        /// The model (default: weights/bbox-only-jaad_all.safetensors)
+        /// The model (default: the shipped weights/bbox-only-jaad_all.safetensors, built into vitped)
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
+        /// The folder holding tests/fixtures/ (the demo's footage and JAAD excerpt); default: the
+        /// checkout beside the executable, INSTALL_ROOT/share/vitped, or the checkout it was built from
+        #[arg(long, env = "VITPED_DATA")]
+        data: Option<std::path::PathBuf>,
         /// Where the real-footage part writes its CSV and overlay frames
         #[arg(long, default_value = DEFAULT_DEMO_OUT)]
         out: std::path::PathBuf,
@@ -272,21 +306,20 @@ pub enum Command {
     /// batch: warm-up, then timed runs; median and spread, clips/s, GFLOP/s,
     /// GPU time share, and GPU/CPU throughput with the largest difference
     Bench {
-        /// A preset of --configs by file stem (repeatable; default: all)
+        /// A preset by name (repeatable; default: all): bbox-only, nonvisual, small-multimodal, spatiotemporal-224, ensemble-3, or a file stem of --configs
         #[arg(long = "preset", value_name = "NAME")]
         presets: Vec<String>,
-        /// Folder of preset configs, read at run time
-        #[arg(long, default_value = DEFAULT_CONFIGS)]
-        configs: std::path::PathBuf,
+        /// Folder of preset configs (*.json) to time instead of the built-in presets
+        #[arg(long)]
+        configs: Option<std::path::PathBuf>,
         /// Which backends to time
         #[arg(long, value_enum, default_value_t = BackendArg::Both)]
         backend: BackendArg,
         /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
         #[arg(long, env = "WGPU_ADAPTER_NAME")]
         adapter: Option<String>,
-        /// Linear kernel; default by adapter type
-        #[arg(long, value_enum)]
-        linear: Option<LinearVariant>,
+        #[command(flatten)]
+        plan: PlanArgs,
         /// Samples per run (repeatable)
         #[arg(long = "batch", default_values_t = vec![1usize, 8])]
         batches: Vec<usize>,

@@ -3,16 +3,15 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use super::DeviceArgs;
 use crate::backend::Backend;
 use crate::config::{Feature, Stream};
 use crate::error::{Error, Result};
-use crate::model::Model;
 use crate::tensor::Tensor;
 use crate::vision::overlay;
-use crate::vision::stream::{StreamOptions, StreamingPredictor};
+use crate::vision::pipeline::{Pipeline, PipelineOptions, StageTimes, Tracking};
+use crate::vision::stream::StreamOptions;
 use crate::vision::tracks::Tracks;
 
 /// The ego vehicle's action, for models with a `speed` feature.
@@ -45,9 +44,9 @@ pub struct PredictArgs {
     pub detections: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub detector: super::detect::DetectorArgs,
-    /// The model
+    /// The model; default: the shipped box model (weights/bbox-only-jaad_all.safetensors, built into vitped)
     #[arg(long)]
-    pub weights: std::path::PathBuf,
+    pub weights: Option<std::path::PathBuf>,
     /// Output folder (made if missing)
     #[arg(long)]
     pub out: std::path::PathBuf,
@@ -79,6 +78,7 @@ pub struct PredictSummary {
     pub frames: usize,
     pub predictions: usize,
     pub seconds: f64,
+    pub stages: StageTimes,
     pub csv: PathBuf,
     pub overlay: Option<PathBuf>,
 }
@@ -94,54 +94,87 @@ fn prepare_out(out: &Path) -> Result<()> {
 }
 
 pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
-    if a.stride == 0 {
-        return Err(Error::flag("--stride", "must be at least 1"));
-    }
     if !(a.fps.is_finite() && a.fps > 0.0) {
         return Err(Error::flag("--fps", "must be a positive number"));
     }
     for p in [&a.save_inputs, &a.video_out].into_iter().flatten() {
         crate::io::check_output_path(p)?;
     }
-    let model = Model::load(&a.weights)?;
+    let model = super::load_model(a.weights.as_deref())?;
     let mut source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref())?;
     prepare_out(&a.out)?;
-    let tracks = match (&a.tracks, &a.detections) {
-        (Some(t), _) => Tracks::read(t)?,
-        (None, Some(d)) => crate::vision::tracker::track_all(
-            &Tracks::read_detections(d)?,
-            crate::vision::tracker::TrackerOptions::default(),
-        ),
-        (None, None) => {
-            // detect → track, a first pass over the frames; the boxes are
-            // read back for the tracker (it runs on the CPU) before the crops.
-            let (dets, n, secs) = super::detect::detect_with_progress(
-                &a.detector,
-                &mut source,
-                a.stride,
-                backend,
-                None,
-            )?;
-            let tracks = crate::vision::tracker::track_all(
-                &dets,
-                crate::vision::tracker::TrackerOptions::default(),
-            );
-            let (dpath, tpath) = (a.out.join("detections.txt"), a.out.join("tracks.txt"));
-            crate::io::write_atomically(&dpath, dets.mot_text(false).as_bytes())?;
-            crate::io::write_atomically(&tpath, tracks.mot_text(true).as_bytes())?;
-            eprintln!(
-                "detected {} person boxes in {n} frames ({:.1} frames/s, {}), tracked into {} tracks: {}, {}",
-                dets.boxes(),
-                n as f64 / secs.max(1e-9),
-                a.detector.detector.display(),
-                tracks.frames.values().flatten().map(|d| &d.track).collect::<std::collections::BTreeSet<_>>().len(),
-                dpath.display(),
-                tpath.display()
-            );
-            source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref())?;
-            tracks
-        }
+    notice_ego_speed(&model, a.ego_action);
+    let opts = PipelineOptions {
+        stride: a.stride,
+        stream: StreamOptions {
+            max_tracks: a.max_tracks,
+            ego_action: a.ego_action as u8,
+            cache_slices: true,
+        },
     };
+    let detecting = a.tracks.is_none() && a.detections.is_none();
+    let mut pipeline = Pipeline::new(&model, backend, tracking(a)?, opts)?;
+    if a.save_inputs.is_some() {
+        pipeline.predictor_mut().save_inputs();
+    }
+    let mut rows = Rows::new()?;
+    let bar = indicatif::ProgressBar::new_spinner().with_style(
+        indicatif::ProgressStyle::with_template("{spinner} frame {pos} {msg}")
+            .expect("static template"),
+    );
+    let summary = pipeline.run(&mut source, |r| {
+        rows.add(r.predictions)?;
+        if !a.no_overlay {
+            write_overlay(&a.out, r.frame, r.tracks, r.latest)?;
+        }
+        bar.set_position(r.frame.index as u64);
+        bar.set_message(format!("{} predictions", rows.count));
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    if detecting {
+        write_tracks(a, &summary)?;
+    }
+    let csv_path = a.out.join("predictions.csv");
+    crate::io::write_atomically(&csv_path, &rows.finish()?)?;
+    if let (Some(p), Some(saved)) = (&a.save_inputs, pipeline.predictor_mut().take_saved()) {
+        write_saved(p, saved)?;
+    }
+    if let Some(v) = &a.video_out {
+        encode_video(&a.out.join("overlay"), v, a.fps)?;
+    }
+    Ok(PredictSummary {
+        frames: summary.frames,
+        predictions: summary.predictions,
+        seconds: summary.seconds,
+        stages: summary.stages,
+        csv: csv_path,
+        overlay: (!a.no_overlay).then(|| a.out.join("overlay")),
+    })
+}
+
+/// Where the tracks come from: `--tracks`, `--detections` through the
+/// tracker, or the detector and the tracker.
+fn tracking(a: &PredictArgs) -> Result<Tracking> {
+    let tracker = crate::vision::tracker::TrackerOptions::default();
+    Ok(match (&a.tracks, &a.detections) {
+        (Some(t), _) => Tracking::Given(Tracks::read(t)?),
+        (None, Some(d)) => Tracking::Detections(Tracks::read_detections(d)?, tracker),
+        (None, None) => {
+            let o = a.detector.options(a.stride)?;
+            Tracking::Detect {
+                detector: Box::new(a.detector.load()?),
+                decode: o.decode,
+                batch: o.batch,
+                tracker,
+            }
+        }
+    })
+}
+
+/// Models that read the ego vehicle's speed get `--ego-action` for every
+/// frame: said once.
+fn notice_ego_speed(model: &crate::model::Model, ego: EgoAction) {
     let uses_speed = model.config.members().iter().any(|m| {
         m.streams
             .iter()
@@ -150,78 +183,73 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
     if uses_speed {
         eprintln!(
             "notice: the model reads the ego vehicle's speed, which frames do not give: \
-             every frame gets --ego-action {:?}",
-            a.ego_action
+             every frame gets --ego-action {ego:?}"
         );
     }
-    let opts = StreamOptions {
-        max_tracks: a.max_tracks,
-        ego_action: a.ego_action as u8,
-        cache_slices: true,
-    };
-    let mut predictor = StreamingPredictor::new(&model, backend, opts)?;
-    if a.save_inputs.is_some() {
-        predictor.save_inputs();
-    }
-    let bar = indicatif::ProgressBar::new_spinner().with_style(
-        indicatif::ProgressStyle::with_template("{spinner} frame {pos} {msg}")
-            .expect("static template"),
+}
+
+/// `OUT/detections.txt` and `OUT/tracks.txt` of a run whose detector found
+/// the pedestrians.
+fn write_tracks(a: &PredictArgs, s: &crate::vision::pipeline::PipelineSummary) -> Result<()> {
+    let (dpath, tpath) = (a.out.join("detections.txt"), a.out.join("tracks.txt"));
+    crate::io::write_atomically(&dpath, s.detections.mot_text(false).as_bytes())?;
+    crate::io::write_atomically(&tpath, s.tracks.mot_text(true).as_bytes())?;
+    let ids: std::collections::BTreeSet<&String> = s
+        .tracks
+        .frames
+        .values()
+        .flatten()
+        .map(|d| &d.track)
+        .collect();
+    eprintln!(
+        "detected {} person boxes in {} frames ({:.1} frames/s of detection, {}), tracked into {} tracks: {}, {}",
+        s.detections.boxes(),
+        s.frames,
+        s.frames as f64 / s.stages.detect.max(1e-9),
+        a.detector.name(),
+        ids.len(),
+        dpath.display(),
+        tpath.display()
     );
-    let mut csv = csv::Writer::from_writer(Vec::new());
-    let csv_err = |e: csv::Error| Error::Unsupported(format!("writing the CSV: {e}"));
-    csv.write_record(["frame", "track", "probability"])
-        .map_err(csv_err)?;
-    let mut latest: BTreeMap<String, f32> = BTreeMap::new();
-    let (mut frames, mut predictions) = (0usize, 0usize);
-    let t0 = Instant::now();
-    while let Some(frame) = source.next_frame()? {
-        frames += 1;
-        let dets = tracks.at(frame.index);
-        if (frame.index - 1) % a.stride == 0 {
-            let out = predictor.push(&frame, dets)?;
-            latest.retain(|k, _| dets.iter().any(|d| &d.track == k));
-            for p in out {
-                csv.write_record([
-                    p.frame.to_string(),
-                    p.track.clone(),
-                    p.probability.to_string(),
-                ])
-                .map_err(csv_err)?;
-                latest.insert(p.track, p.probability);
-                predictions += 1;
-            }
+    Ok(())
+}
+
+/// `predictions.csv`'s rows as they come.
+struct Rows {
+    csv: csv::Writer<Vec<u8>>,
+    count: usize,
+}
+
+impl Rows {
+    fn new() -> Result<Self> {
+        let mut csv = csv::Writer::from_writer(Vec::new());
+        csv.write_record(["frame", "track", "probability"])
+            .map_err(csv_err)?;
+        Ok(Rows { csv, count: 0 })
+    }
+
+    fn add(&mut self, predictions: &[crate::vision::stream::TrackProbability]) -> Result<()> {
+        for p in predictions {
+            let row = [
+                p.frame.to_string(),
+                p.track.clone(),
+                p.probability.to_string(),
+            ];
+            self.csv.write_record(row).map_err(csv_err)?;
+            self.count += 1;
         }
-        if !a.no_overlay {
-            write_overlay(&a.out, &frame, dets, &latest)?;
-        }
-        bar.set_position(frame.index as u64);
-        bar.set_message(format!("{predictions} predictions"));
+        Ok(())
     }
-    bar.finish_and_clear();
-    let seconds = t0.elapsed().as_secs_f64();
-    if frames == 0 {
-        return Err(Error::Unsupported(
-            "the frame source holds no frames".into(),
-        ));
+
+    fn finish(self) -> Result<Vec<u8>> {
+        self.csv
+            .into_inner()
+            .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
     }
-    let csv_path = a.out.join("predictions.csv");
-    let bytes = csv
-        .into_inner()
-        .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))?;
-    crate::io::write_atomically(&csv_path, &bytes)?;
-    if let (Some(p), Some(saved)) = (&a.save_inputs, predictor.take_saved()) {
-        write_saved(p, saved)?;
-    }
-    if let Some(v) = &a.video_out {
-        encode_video(&a.out.join("overlay"), v, a.fps)?;
-    }
-    Ok(PredictSummary {
-        frames,
-        predictions,
-        seconds,
-        csv: csv_path,
-        overlay: (!a.no_overlay).then(|| a.out.join("overlay")),
-    })
+}
+
+fn csv_err(e: csv::Error) -> Error {
+    Error::Unsupported(format!("writing the CSV: {e}"))
 }
 
 /// `OUT/overlay/NNNNNN.png` of one frame, with each track's latest probability.
@@ -304,18 +332,16 @@ fn encode_video(frames: &Path, out: &Path, fps: f64) -> Result<()> {
 
 /// The CLI's entry: runs, then says where everything is.
 pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
-    let backend = match device.gpu_or_notice() {
-        Some(b) => b,
-        None => Backend::Cpu,
-    };
+    let backend = device.gpu_or_cpu()?;
     let s = predict(a, &backend)?;
     println!(
-        "{} frames, {} predictions in {:.2} s ({:.1} frames/s) on {}",
+        "{} frames, {} predictions in {:.2} s end to end ({:.1} frames/s) on {}; {}",
         s.frames,
         s.predictions,
         s.seconds,
         s.frames as f64 / s.seconds.max(1e-9),
-        backend.name()
+        backend.name(),
+        stage_shares(&s.stages, s.seconds)
     );
     println!("predictions: {}", s.csv.display());
     if let Some(o) = s.overlay {
@@ -324,21 +350,33 @@ pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
     Ok(())
 }
 
-/// The demo's real footage: the vtest excerpt and its (stand-in) tracks.
-pub const DEMO_FRAMES: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/tests/fixtures/vtest-excerpt/img1"
-);
+/// "decode 12 %, detect 70 %, ...": each stage's share of `seconds`.
+pub fn stage_shares(st: &StageTimes, seconds: f64) -> String {
+    st.named()
+        .iter()
+        .filter(|(_, t)| *t > 0.0)
+        .map(|(n, t)| format!("{n} {:.0} %", 100.0 * t / seconds.max(1e-9)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
 
-/// The demo's pixels part: frames and tracks through `predict`.
-pub fn demo(weights: &Path, out: &Path, backend: &mut Backend) -> Result<()> {
+/// The demo's real footage, below a data folder: the vtest excerpt.
+pub const DEMO_FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
+
+/// The demo's pixels part: `frames` through `predict`.
+pub fn demo(
+    frames: &Path,
+    weights: Option<&Path>,
+    out: &Path,
+    backend: &mut Backend,
+) -> Result<()> {
     let args = PredictArgs {
-        frames: Some(PathBuf::from(DEMO_FRAMES)),
+        frames: Some(frames.to_path_buf()),
         video: None,
         tracks: None,
         detections: None,
         detector: super::detect::DetectorArgs::default(),
-        weights: weights.to_path_buf(),
+        weights: weights.map(Path::to_path_buf),
         out: out.to_path_buf(),
         stride: 1,
         ego_action: EgoAction::Stopped,
@@ -352,16 +390,17 @@ pub fn demo(weights: &Path, out: &Path, backend: &mut Backend) -> Result<()> {
     println!(
         "real footage: {} frames of OpenCV's vtest.avi (10 fps): the engine's detector (NanoDet-g) \
          finds the pedestrians, its tracker (SORT) links them, the model predicts",
-        std::fs::read_dir(DEMO_FRAMES).map(|d| d.count()).unwrap_or(0)
+        std::fs::read_dir(frames).map(|d| d.count()).unwrap_or(0)
     );
-    let s = super::commands::with_cpu_fallback(backend, |b| predict(&args, b))?;
+    let s = super::device::with_cpu_fallback(backend, |b| predict(&args, b))?;
     println!(
         "{} frames, {} probabilities (one per tracked pedestrian and frame with a full window) \
-         in {:.2} s on {}",
+         in {:.2} s end to end on {}; {}",
         s.frames,
         s.predictions,
         s.seconds,
-        backend.name()
+        backend.name(),
+        stage_shares(&s.stages, s.seconds)
     );
     println!("predictions (frame,track,probability): {}", s.csv.display());
     if let Some(o) = s.overlay {

@@ -16,7 +16,7 @@ use crate::tensor::Tensor;
 /// What `vitped profile` times.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ProfileArgs {
-    /// A preset of --configs by file stem (seeded random weights)
+    /// A preset by name (seeded random weights): bbox-only, nonvisual, small-multimodal, spatiotemporal-224, ensemble-3, or a file stem of --configs
     #[arg(long, value_name = "NAME", conflicts_with_all = ["model", "detector"])]
     pub preset: Option<String>,
     /// A model file (.safetensors, vitped-1)
@@ -28,9 +28,9 @@ pub struct ProfileArgs {
     /// Frame size the detector is fed, WIDTHxHEIGHT
     #[arg(long, default_value = "768x576", value_parser = parse_size)]
     pub frame_size: [usize; 2],
-    /// Folder of preset configs, read at run time
-    #[arg(long, default_value = super::DEFAULT_CONFIGS)]
-    pub configs: PathBuf,
+    /// Folder of preset configs (*.json) to choose from instead of the built-in presets
+    #[arg(long)]
+    pub configs: Option<PathBuf>,
     /// Samples (or frames) per run
     #[arg(long, default_value_t = 1)]
     pub batch: usize,
@@ -62,7 +62,7 @@ fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
 
 /// The graph to profile, its inputs and a label.
 fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> {
-    let batch = super::commands::check_batch(a.batch)?;
+    let batch = super::device::check_batch(a.batch)?;
     if let Some(path) = &a.detector {
         let det = crate::vision::detector::Detector::load(path)?;
         let g = det.graph(batch, a.frame_size)?.graph;
@@ -82,7 +82,7 @@ fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> 
     }
     let (model, label) = match (&a.preset, &a.model) {
         (Some(p), _) => {
-            let all = presets(&a.configs)?;
+            let all = presets(a.configs.as_deref())?;
             let Some((_, json)) = all.iter().find(|(n, _)| n == p) else {
                 let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
                 return Err(Error::flag(
@@ -110,7 +110,7 @@ pub fn run(a: &ProfileArgs, device: &DeviceArgs) -> Result<()> {
     }
     let (graph, inputs, label) = target(a)?;
     for backend in device.backends()? {
-        let ops = profile(&graph, &backend, device.variant(), &inputs, 1, a.runs)?;
+        let ops = profile(&graph, &backend, &inputs, 1, a.runs)?;
         if a.json {
             print_json(&ops, &backend, &label, a.batch);
         } else {

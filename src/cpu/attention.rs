@@ -178,7 +178,7 @@ super::wide_fn! {
                 .fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
             // Three loops: the exp one vectorises only without the running sum.
             row.iter_mut().for_each(|s| *s = exp_fast(*s - max));
-            let inv = 1.0 / super::linear::sum(row);
+            let inv = 1.0 / super::vector::sum(row);
             row.iter_mut().for_each(|s| *s *= inv);
         }
     }

@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 
-use super::linear::{dot, sum};
+use super::vector::{dot, sum};
 use super::{CpuOp, Values};
 use crate::ops::LayerNorm;
 

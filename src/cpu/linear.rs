@@ -7,41 +7,9 @@
 use rayon::prelude::*;
 
 use super::unary::{activate, bias_activate_rows};
+use super::vector::dot;
 use super::{CpuOp, Values};
 use crate::ops::{Activation, Linear};
-
-/// Dot product with eight partial sums, so the compiler can vectorise it.
-#[inline(always)]
-pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let ca = a.chunks_exact(8);
-    let cb = b.chunks_exact(8);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for i in 0..8 {
-            acc[i] += x[i] * y[i];
-        }
-    }
-    let mut s: f32 = acc.iter().sum();
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
-}
-
-/// Sum with eight partial sums, so the compiler can vectorise it.
-#[inline(always)]
-pub fn sum(a: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let c = a.chunks_exact(8);
-    let rest = c.remainder();
-    for x in c {
-        for i in 0..8 {
-            acc[i] += x[i];
-        }
-    }
-    acc.iter().sum::<f32>() + rest.iter().sum::<f32>()
-}
 
 /// `y[m, n] = act(Σ_k x[m, k] · w[n, k] + bias[n])`.
 pub fn linear(

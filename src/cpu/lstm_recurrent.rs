@@ -1,7 +1,7 @@
 //! Single-layer LSTM reference, PyTorch gate order i, f, g, o, zero initial state.
 
-use super::linear::dot;
 use super::unary::sigmoid;
+use super::vector::dot;
 use super::{CpuOp, Values};
 use crate::ops::LstmRecurrent;
 

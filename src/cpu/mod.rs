@@ -46,13 +46,14 @@ pub mod pool_resize;
 pub mod softmax;
 pub mod split;
 pub mod unary;
+pub mod vector;
 
 use std::collections::BTreeMap;
 
-use crate::backend::{KernelTime, Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::*;
+use crate::plan::{KernelTime, Plan, RunStats};
 
 /// Elementwise ops over fewer values than this run on one thread: rayon's
 /// hand-off (tens of microseconds) costs more than the work.
@@ -154,6 +155,10 @@ impl CpuPlan {
 }
 
 impl Plan for CpuPlan {
+    fn kernels(&self) -> Vec<Vec<&'static str>> {
+        self.graph.ops.iter().map(|op| vec![op.name()]).collect()
+    }
+
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
         let name = &self.graph.values.get(id).map_or("?", |v| v.name.as_str());
         if !self.graph.inputs.iter().any(|(_, i)| *i == id) {

@@ -9,10 +9,10 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 
 use super::CpuPlan;
-use crate::backend::{Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::Graph;
 use crate::ops::ValueId;
+use crate::plan::{Plan, RunStats};
 
 /// One part: its plan, its samples, and its ids of the whole plan's values.
 struct Part {
@@ -95,6 +95,12 @@ impl SplitPlan {
 }
 
 impl Plan for SplitPlan {
+    fn kernels(&self) -> Vec<Vec<&'static str>> {
+        self.parts
+            .first()
+            .map_or_else(Vec::new, |p| p.plan.kernels())
+    }
+
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
         let cut = self.cut(id, data)?;
         for (p, (pid, rows)) in self.parts.iter_mut().zip(cut) {

@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::jaad::{at, attr, parse, read_xml};
+use super::xml::{at, attr, parse, read_xml};
 use crate::error::{Error, Result};
 use crate::limits::MAX_VIDEO_FRAMES;
 

@@ -5,3 +5,4 @@ pub mod context;
 pub mod features;
 pub mod jaad;
 pub mod sequences;
+pub mod xml;

@@ -18,7 +18,8 @@ pub const TTE_MAX: usize = 60;
 pub const STEP: usize = 3;
 
 /// JAAD.md's two benchmark subsets.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Subset {
     /// jaad_all: every pedestrian track.
     All,
@@ -37,7 +38,8 @@ impl Subset {
 }
 
 /// The default split lists of `split_ids/default/`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Split {
     /// `train.txt`.
     Train,

@@ -3,6 +3,7 @@
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
+use crate::options::AdapterFacts;
 
 /// The hint printed whenever no GPU adapter can be found.
 pub const INSTALL_HINT: &str = "no GPU adapter found. Install a Vulkan driver (on Debian/Ubuntu: \
@@ -69,22 +70,6 @@ pub struct AdapterRequest {
 }
 
 impl AdapterRequest {
-    /// Fills unset fields from the environment (`VITPED_BACKEND` names a
-    /// wgpu backend; `gpu`, `cpu` and `both` leave the choice open).
-    pub fn with_env(mut self) -> Self {
-        if self.backend.is_none() {
-            self.backend = std::env::var("VITPED_BACKEND")
-                .ok()
-                .and_then(|s| WgpuBackend::parse(&s));
-        }
-        if self.name.is_none() {
-            self.name = std::env::var("WGPU_ADAPTER_NAME")
-                .ok()
-                .filter(|s| !s.is_empty());
-        }
-        self
-    }
-
     fn backends(&self) -> Result<wgpu::Backends> {
         match self.backend {
             None => Ok(wgpu::Backends::all()),
@@ -95,21 +80,6 @@ impl AdapterRequest {
             Some(b) => Ok(b.bits()),
         }
     }
-}
-
-/// Mesa's device-select Vulkan layer asks Wayland for a display and prints
-/// "XDG_RUNTIME_DIR is invalid" on headless machines; vitped orders the
-/// adapters itself, so the layer has nothing to add. Done once, before the
-/// first instance loads the Vulkan layers.
-fn quiet_headless_mesa() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        if std::env::var_os("XDG_RUNTIME_DIR").is_none()
-            && std::env::var_os("NODEVICE_SELECT").is_none()
-        {
-            std::env::set_var("NODEVICE_SELECT", "1");
-        }
-    });
 }
 
 /// Preference order: discrete, integrated, virtual, software, other.
@@ -126,7 +96,6 @@ fn rank(t: wgpu::DeviceType) -> u8 {
 /// An instance of just `backends` (and of those `WGPU_BACKEND` allows):
 /// opening GL when it is not wanted costs time and prints EGL noise.
 fn new_instance(backends: wgpu::Backends) -> wgpu::Instance {
-    quiet_headless_mesa();
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
     desc.backends &= backends;
     wgpu::Instance::new(desc)
@@ -165,8 +134,6 @@ pub struct GpuContext {
     /// Validation errors that escaped an error scope, and device loss,
     /// reported by the next call.
     pub(crate) lost: Arc<Mutex<Option<String>>>,
-    /// How long a run may take on the device (`VITPED_GPU_TIMEOUT_S`, default 120 s).
-    pub timeout: std::time::Duration,
 }
 
 impl GpuContext {
@@ -200,10 +167,7 @@ impl GpuContext {
         let limits = adapter.limits();
         // Where GPU memory is host memory (lavapipe, integrated GPUs), input
         // buffers are written in place through a mapping (gpu::plan).
-        let unified = matches!(
-            info.device_type,
-            wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu
-        );
+        let unified = AdapterFacts::unified(info.device_type);
         let mut wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP;
         if unified {
             wanted |= wgpu::Features::MAPPABLE_PRIMARY_BUFFERS;
@@ -231,14 +195,6 @@ impl GpuContext {
             let mut slot = sink.lock().unwrap_or_else(|p| p.into_inner());
             *slot = Some(format!("the device was lost ({reason:?}): {msg}"));
         });
-        let timeout = std::env::var("VITPED_GPU_TIMEOUT_S")
-            .ok()
-            .and_then(|s| s.parse::<f64>().ok())
-            .filter(|s| s.is_finite() && *s > 0.0)
-            .map_or(
-                std::time::Duration::from_secs(120),
-                std::time::Duration::from_secs_f64,
-            );
         Ok(GpuContext {
             device,
             queue,
@@ -246,8 +202,12 @@ impl GpuContext {
             limits,
             pipelines: Default::default(),
             lost,
-            timeout,
         })
+    }
+
+    /// What the plan options are resolved against (`options`).
+    pub fn facts(&self) -> AdapterFacts {
+        AdapterFacts::of(&self.info, self.device.features())
     }
 
     /// True on software rasterisers (lavapipe, WARP, SwiftShader).
@@ -298,10 +258,8 @@ pub struct AdapterInfo {
     pub subgroups: bool,
     /// TIMESTAMP_QUERY.
     pub timestamps: bool,
-    /// Inputs written through mappings (MAPPABLE_PRIMARY_BUFFERS on unified memory).
-    pub mapped_inputs: bool,
-    /// The linear kernel vitped picks here.
-    pub linear: super::LinearVariant,
+    /// What plan options are resolved against here (`PlanOptions::resolve`).
+    pub facts: AdapterFacts,
 }
 
 /// Every adapter the request can see, best first, and the index of the one
@@ -328,17 +286,7 @@ pub fn describe_adapters(req: &AdapterRequest) -> Result<(Vec<AdapterInfo>, Opti
                 f16: f.contains(wgpu::Features::SHADER_F16),
                 subgroups: f.contains(wgpu::Features::SUBGROUP),
                 timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),
-                mapped_inputs: f.contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
-                    && matches!(
-                        i.device_type,
-                        wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu
-                    ),
-                linear: super::LinearVariant::for_adapter(
-                    i.device_type,
-                    f.contains(wgpu::Features::SUBGROUP)
-                        && i.subgroup_min_size == 8
-                        && i.subgroup_max_size == 8,
-                ),
+                facts: AdapterFacts::of(&i, f),
             }
         })
         .collect();

@@ -4,9 +4,9 @@
 
 use std::marker::PhantomData;
 
-use super::kernels::LinearVariant;
 use crate::error::{Error, Result};
 use crate::ops::ValueId;
+use crate::options::{AdapterFacts, ConvKernel, KernelFamily, Resolved};
 
 /// A `#[repr(C)]` parameter block that is also the WGSL `struct Params` the
 /// kernel reads at `@group(0) @binding(0)`. Made by [`wgsl_params!`](crate::wgsl_params), which
@@ -130,7 +130,7 @@ pub struct Launch {
     /// Workgroups per dimension.
     pub groups: [u32; 3],
     /// The value this kernel reads through `load_w` (linear_common.wgsl), so
-    /// the plan may store it as f16 and set `W_F16` (`GpuPlan::with_f16_weights`).
+    /// the plan may store it as f16 and set `W_F16` (`PlanOptions::f16_weights`).
     pub f16_weight: Option<ValueId>,
 }
 
@@ -176,51 +176,34 @@ impl Launch {
     }
 }
 
-/// Which convolution kernel ungrouped convolutions with cin a multiple of 4
-/// use (`docs/DETECTOR.md`). By default the subgroup one on software
-/// adapters with 8-lane subgroups (lavapipe) and the blocked (implicit
-/// GEMM) one elsewhere; `VITPED_CONV=direct|blocked|subgroup` forces one,
-/// for measuring.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ConvVariant {
-    /// Chosen by adapter.
-    Auto,
-    /// 4 pixels × 4 channels per invocation, vec4 loads.
-    Blocked,
-    /// 2 pixels × 8 channels per invocation, filters shared across an 8-lane subgroup.
-    Subgroup,
-    /// One output per invocation.
-    Direct,
-}
-
-impl ConvVariant {
-    /// From `VITPED_CONV`, else chosen by adapter.
-    pub fn from_env() -> Self {
-        match std::env::var("VITPED_CONV").as_deref() {
-            Ok("direct") => ConvVariant::Direct,
-            Ok("blocked") => ConvVariant::Blocked,
-            Ok("subgroup") => ConvVariant::Subgroup,
-            _ => ConvVariant::Auto,
-        }
-    }
-}
-
 /// What an op's GPU side may know about the device it is planned for.
 #[derive(Clone, Copy, Debug)]
 pub struct Target {
-    /// Linear and LayerNorm kernel family.
-    pub variant: LinearVariant,
+    /// Linear, LayerNorm and attention kernel family.
+    pub kernels: KernelFamily,
     /// A software rasteriser (lavapipe): see [`Target::check_loop_budget`].
     pub software: bool,
     /// The adapter's limit per dispatch dimension.
     pub max_workgroups_per_dim: u32,
     /// Convolution kernel family.
-    pub conv: ConvVariant,
+    pub conv: ConvKernel,
     /// Subgroups are on and always 8 lanes wide (llvmpipe on 256-bit SIMD).
     pub subgroup8: bool,
 }
 
 impl Target {
+    /// The target a device with `facts` and `max_workgroups_per_dim` gets
+    /// under the `options` resolved for it.
+    pub fn new(facts: &AdapterFacts, options: &Resolved, max_workgroups_per_dim: u32) -> Self {
+        Target {
+            kernels: options.kernels,
+            software: facts.software,
+            max_workgroups_per_dim,
+            conv: options.conv,
+            subgroup8: facts.subgroup8,
+        }
+    }
+
     /// A 1-D grid of `workgroup`-wide groups covering `len` items, folded into
     /// two dimensions past the per-dimension limit (kernels index with
     /// `gid.x + gid.y * nwg.x * WG_X`).

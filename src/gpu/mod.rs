@@ -5,10 +5,11 @@
 pub mod context;
 pub mod kernel;
 pub mod kernels;
+pub mod lower;
 pub mod pipelines;
 pub mod plan;
 mod profile;
 
+pub use crate::options::{ConvKernel, KernelFamily};
 pub use context::{AdapterInfo, AdapterRequest, GpuContext, WgpuBackend, INSTALL_HINT};
-pub use kernels::LinearVariant;
 pub use plan::GpuPlan;

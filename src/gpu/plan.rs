@@ -3,7 +3,7 @@
 //! created here, once. A run writes the inputs, encodes one compute pass,
 //! submits once and reads the requested values back.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::num::NonZeroU64;
 use std::sync::Arc;
 
@@ -11,12 +11,13 @@ use wgpu::util::DeviceExt;
 
 use super::context::GpuContext;
 use super::kernel::{Binding, Launch, Target};
-use super::kernels::{self, LinearVariant};
+use super::lower::{lower, Lowered};
 use super::pipelines::Pipeline;
-use crate::backend::{KernelTime, Plan, RunStats};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
-use crate::ops::{OpInfo, ValueId};
+use crate::ops::ValueId;
+use crate::options::Resolved;
+use crate::plan::{KernelTime, Plan, RunStats};
 
 pub(super) struct Dispatch {
     pub(super) pipeline: Arc<Pipeline>,
@@ -33,6 +34,7 @@ pub(super) struct Dispatch {
 /// use. `what` names the mapping in the other errors.
 pub(super) fn map_and_wait(
     ctx: &GpuContext,
+    timeout: std::time::Duration,
     broken: &mut Option<String>,
     slice: wgpu::BufferSlice<'_>,
     mode: wgpu::MapMode,
@@ -45,13 +47,13 @@ pub(super) fn map_and_wait(
     });
     let waited = ctx.device.poll(wgpu::PollType::Wait {
         submission_index: index,
-        timeout: Some(ctx.timeout),
+        timeout: Some(timeout),
     });
     if let Err(e) = waited {
         let why = match e {
             wgpu::PollError::Timeout => format!(
-                "the device did not finish a run within {:.3} s (VITPED_GPU_TIMEOUT_S sets the limit)",
-                ctx.timeout.as_secs_f64()
+                "the device did not finish a run within {:.3} s (--gpu-timeout sets the limit)",
+                timeout.as_secs_f64()
             ),
             wgpu::PollError::WrongSubmissionIndex(..) => match ctx.take_error() {
                 Err(lost) => format!("the device refused the run: {lost}"),
@@ -98,6 +100,10 @@ pub struct GpuPlan {
     /// Inputs are written through a mapping of their own buffers, not
     /// `write_buffer` (unified memory: one copy instead of two).
     mapped_inputs: bool,
+    /// How long a run may take.
+    pub(super) timeout: std::time::Duration,
+    /// The kernels of each op, in op order.
+    kernels: Vec<Vec<&'static str>>,
 }
 
 /// Storage buffers are at least 16 bytes and a multiple of 16, so that any
@@ -107,37 +113,27 @@ fn padded_bytes(len: usize) -> u64 {
 }
 
 impl GpuPlan {
-    /// Allocates every buffer, the uniform buffer, bind groups and pipelines for `graph`.
+    /// Allocates every buffer, the uniform buffer, bind groups and pipelines
+    /// for `graph`, made with the `options` resolved for this device
+    /// ([`crate::Backend::plan`] resolves them; with `f16_weights`, the
+    /// weights of linear layers are stored as f16 and widened in the kernel:
+    /// half the weight memory and bandwidth, arithmetic in f32).
+    ///
+    /// # Errors
+    /// [`Error::Plan`] for a plan over the device's or `docs/LIMITS.md`'s
+    /// sizes, [`Error::Gpu`] when a kernel does not compile.
     pub fn new(
         ctx: &Arc<GpuContext>,
         graph: &Graph,
         reads: &[ValueId],
-        variant: Option<LinearVariant>,
-    ) -> Result<Self> {
-        let f16 = std::env::var("VITPED_F16_WEIGHTS").as_deref() == Ok("1");
-        Self::with_f16_weights(ctx, graph, reads, variant, f16)
-    }
-
-    /// As [`GpuPlan::new`]; with `f16_weights`, the weights of linear layers
-    /// (constants read only as a `Linear` weight with K a multiple of 4) are
-    /// stored as f16 and widened in the kernel: half the weight memory and
-    /// bandwidth, each weight rounded once (`VITPED_F16_WEIGHTS=1` asks
-    /// [`GpuPlan::new`] for it). Arithmetic stays f32.
-    ///
-    /// # Errors
-    /// As [`GpuPlan::new`].
-    pub fn with_f16_weights(
-        ctx: &Arc<GpuContext>,
-        graph: &Graph,
-        reads: &[ValueId],
-        variant: Option<LinearVariant>,
-        f16_weights: bool,
+        options: &Resolved,
     ) -> Result<Self> {
         let device = &ctx.device;
         let max_binding = ctx.limits.max_storage_buffer_binding_size;
-        for v in &graph.values {
+        let used = Self::used(graph, reads);
+        for (id, v) in graph.values.iter().enumerate() {
             let bytes = (v.len() as u64).saturating_mul(4);
-            if bytes > max_binding {
+            if used[id] && bytes > max_binding {
                 return Err(Error::Plan(format!(
                     "tensor `{}` {} needs {} MiB, more than this adapter's largest storage binding ({} MiB); \
                      use a smaller batch",
@@ -149,47 +145,22 @@ impl GpuPlan {
             }
         }
         graph.check_plan_size(&graph.allocate(reads))?;
-        let subgroup8 = device.features().contains(wgpu::Features::SUBGROUP)
-            && ctx.info.subgroup_min_size == 8
-            && ctx.info.subgroup_max_size == 8;
-        let target = Target {
-            variant: variant
-                .unwrap_or_else(|| LinearVariant::for_adapter(ctx.info.device_type, subgroup8)),
-            software: ctx.is_software(),
-            max_workgroups_per_dim: ctx.limits.max_compute_workgroups_per_dimension,
-            conv: crate::gpu::kernel::ConvVariant::from_env(),
-            subgroup8,
-        };
-        let mut launches = Vec::new();
-        let mut op_of = Vec::new();
-        for (i, op) in graph.ops.iter().enumerate() {
-            for l in kernels::launches(op, &target)? {
-                let max = target.max_workgroups_per_dim;
-                if l.groups.iter().any(|&g| g > max) {
-                    return Err(Error::Plan(format!(
-                        "op `{}` needs {:?} workgroups of kernel `{}`, over this adapter's {max} per dimension",
-                        op.name(),
-                        l.groups,
-                        l.kernel.name
-                    )));
-                }
-                launches.push(l);
-                op_of.push(i);
-            }
-        }
-        let half = if f16_weights {
-            Self::f16_weights(graph, reads, &launches)
-        } else {
-            HashSet::new()
-        };
-        for l in &mut launches {
-            if l.f16_weight.is_some_and(|w| half.contains(&w)) {
-                l.constants.push(("W_F16", 1.0));
-            }
-        }
+        let facts = ctx.facts();
+        let target = Target::new(
+            &facts,
+            options,
+            ctx.limits.max_compute_workgroups_per_dimension,
+        );
+        let Lowered {
+            launches,
+            op_of,
+            f16: half,
+        } = lower(graph, reads, &target, options.f16_weights)?;
+        let kernels = Lowered::kernels_of(&launches, &op_of, graph.ops.len());
+        let mapped_inputs = options.mapped_inputs && facts.mappable;
 
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let buffer_of = Self::value_buffers(ctx, graph, reads, &half);
+        let buffer_of = Self::value_buffers(ctx, graph, reads, &half, &used, mapped_inputs);
         let zeros = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("zeros"),
             size: 16,
@@ -247,7 +218,9 @@ impl GpuPlan {
             staging,
             timestamps,
             broken: None,
-            mapped_inputs: Self::maps_inputs(ctx),
+            mapped_inputs,
+            timeout: options.gpu_timeout,
+            kernels,
         })
     }
 
@@ -357,31 +330,22 @@ impl GpuPlan {
         (reads, staging, timestamps)
     }
 
-    /// The constants that may be stored as f16: bound only where a launch
-    /// reads them through `load_w` ([`Launch::f16_weight`]), never read back.
-    fn f16_weights(graph: &Graph, reads: &[ValueId], launches: &[Launch]) -> HashSet<ValueId> {
-        let mut ok: HashMap<ValueId, bool> = HashMap::new();
-        for l in launches {
-            for b in &l.bindings {
-                if let Binding::Value(v) = *b {
-                    *ok.entry(v).or_insert(true) &= l.f16_weight == Some(v);
-                }
+    /// Which values the plan holds: those its ops read or write and those read back.
+    fn used(graph: &Graph, reads: &[ValueId]) -> Vec<bool> {
+        let mut used = vec![false; graph.values.len()];
+        for op in &graph.ops {
+            for v in op.inputs() {
+                used[v] = true;
             }
+            used[op.output_id()] = true;
         }
-        ok.into_iter()
-            .filter(|&(v, fine)| {
-                fine && !reads.contains(&v) && matches!(graph.values[v].kind, ValueKind::Const(_))
-            })
-            .map(|(v, _)| v)
-            .collect()
-    }
-
-    /// Whether inputs are written through mappings ([`GpuPlan::write_input`]).
-    fn maps_inputs(ctx: &GpuContext) -> bool {
-        ctx.device
-            .features()
-            .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
-            && std::env::var("VITPED_MAPPED_INPUTS").as_deref() != Ok("0")
+        for &(_, id) in &graph.inputs {
+            used[id] = true;
+        }
+        for &id in reads {
+            used[id] = true;
+        }
+        used
     }
 
     /// One buffer per input and constant, and the shared slots of the intermediates.
@@ -390,13 +354,15 @@ impl GpuPlan {
         graph: &Graph,
         reads: &[ValueId],
         half: &HashSet<ValueId>,
+        used: &[bool],
+        mapped_inputs: bool,
     ) -> Vec<Option<Arc<wgpu::Buffer>>> {
         let device = &ctx.device;
         let alloc = graph.allocate(reads);
         let storage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_SRC
             | wgpu::BufferUsages::COPY_DST;
-        let input_usage = if Self::maps_inputs(ctx) {
+        let input_usage = if mapped_inputs {
             storage | wgpu::BufferUsages::MAP_WRITE
         } else {
             storage
@@ -419,6 +385,8 @@ impl GpuPlan {
             .iter()
             .enumerate()
             .map(|(id, v)| match &v.kind {
+                // Constants a pass left unread (folded or packed) are not uploaded.
+                ValueKind::Const(_) if !used[id] => None,
                 ValueKind::Temp => alloc.slot_of[id].map(|s| slots[s].clone()),
                 ValueKind::Input => Some(Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some(&v.name),
@@ -553,6 +521,7 @@ impl GpuPlan {
         let what = "mapping an input buffer";
         map_and_wait(
             &self.ctx,
+            self.timeout,
             &mut self.broken,
             slice,
             wgpu::MapMode::Write,
@@ -580,13 +549,17 @@ impl GpuPlan {
         self.mapped_inputs = false;
     }
 
-    /// How many constants the plan stores as f16 ([`GpuPlan::with_f16_weights`]).
+    /// How many constants the plan stores as f16 ([`crate::options::PlanOptions::f16_weights`]).
     pub fn f16_values(&self) -> usize {
         self.f16_values
     }
 }
 
 impl Plan for GpuPlan {
+    fn kernels(&self) -> Vec<Vec<&'static str>> {
+        self.kernels.clone()
+    }
+
     fn dispatches(&self) -> Option<usize> {
         Some(self.dispatches.len())
     }
@@ -626,6 +599,7 @@ impl Plan for GpuPlan {
         let slice = self.staging.slice(..);
         map_and_wait(
             &ctx,
+            self.timeout,
             &mut self.broken,
             slice,
             wgpu::MapMode::Read,

@@ -4,8 +4,8 @@
 //! runs keep their single pass.
 
 use super::plan::{map_and_wait, GpuPlan};
-use crate::backend::KernelTime;
 use crate::error::{Error, Result};
+use crate::plan::KernelTime;
 
 /// Dispatches per submission: two queries each, under wgpu's 4,096 per set.
 const CHUNK: usize = 1024;
@@ -69,6 +69,7 @@ impl GpuPlan {
             let what = "profile readback";
             map_and_wait(
                 &ctx,
+                self.timeout,
                 &mut self.broken,
                 slice,
                 wgpu::MapMode::Read,

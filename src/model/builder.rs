@@ -10,8 +10,7 @@ use crate::config::{Mlp, Pool, PosEncoding};
 use crate::error::Result;
 use crate::graph::Graph;
 use crate::ops::{
-    Activation, AddPositions, Attention, Concat, CopyPart, EncoderBlock, LayerNorm, Linear,
-    MeanPool, RowNorm, ValueId,
+    Activation, AddPositions, Attention, Concat, CopyPart, LayerNorm, Linear, MeanPool, ValueId,
 };
 
 /// Tokens of one sequence batch: `[groups, tokens, width]`, rows contiguous.
@@ -51,18 +50,7 @@ pub struct Builder<'w> {
     /// Factorised ViViT streams read their per-slice spatial outputs as inputs
     /// (`streams::slices_input`) instead of computing them (streaming).
     pub slices_as_inputs: bool,
-    /// Small encoder blocks become one [`EncoderBlock`] op. Off by default:
-    /// on lavapipe the fused kernel is slower than the block's 7 dispatches
-    /// (README, Performance); `VITPED_FUSED_BLOCKS=1` turns it on.
-    pub fuse_blocks: bool,
-    /// The LayerNorm before a block's qkv and fc1 layers is folded into that
-    /// layer ([`RowNorm`]): two dispatches fewer per block on the GPU. On by
-    /// default; `VITPED_FOLD_NORMS=0` turns it off.
-    pub fold_norms: bool,
 }
-
-/// A LayerNorm's scale and shift, to be folded into the next linear layer.
-type NormTensors = (Arc<Vec<f32>>, Arc<Vec<f32>>);
 
 /// Everything an encoder needs to know.
 #[derive(Clone, Copy, Debug)]
@@ -91,8 +79,6 @@ impl<'w> Builder<'w> {
             consts: HashMap::new(),
             prefix: String::new(),
             slices_as_inputs: false,
-            fuse_blocks: std::env::var("VITPED_FUSED_BLOCKS").as_deref() == Ok("1"),
-            fold_norms: std::env::var("VITPED_FOLD_NORMS").as_deref() != Ok("0"),
         }
     }
 
@@ -230,43 +216,13 @@ impl<'w> Builder<'w> {
         Ok(Seq { v, ..s })
     }
 
-    /// Pre-norm encoder block (MODEL.md section 4), q, k, v fused into one linear.
+    /// Pre-norm encoder block (`docs/FORMAT.md`), q, k, v as one linear
+    /// layer over their concatenated weights. Folding its LayerNorms and
+    /// fusing it whole are the backend's choice (`passes`).
     pub fn block(&mut self, x: Seq, p: &str, spec: &EncoderSpec) -> Result<Seq> {
         let d = x.width;
-        if self.fuse_blocks && EncoderBlock::fits(x.tokens, d, spec.heads, spec.mlp_dim) {
-            return self.fused_block(x, p, spec);
-        }
-        // norm1's tensors first, as unfused: seeded init draws in this order.
-        let (h, norm1) = self.norm_before_linear(x, &format!("{p}.norm1"))?;
-        let kind = Param::Uniform { fan_in: d };
-        let mut wqkv = Vec::with_capacity(3 * d * d);
-        let mut bqkv = Vec::with_capacity(3 * d);
-        for part in ["q", "k", "v"] {
-            wqkv.extend_from_slice(&self.param_data(
-                &format!("{p}.attn.{part}.weight"),
-                &[d, d],
-                kind,
-            )?);
-            bqkv.extend_from_slice(&self.param_data(
-                &format!("{p}.attn.{part}.bias"),
-                &[d],
-                kind,
-            )?);
-        }
-        let (w, b, norm) = self.linear_consts(&format!("{p}.attn.qkv"), wqkv, bqkv, norm1);
-        let qkv = self.temp(&format!("{p}.attn.qkv"), vec![h.rows(), 3 * d]);
-        self.g.push(Linear {
-            x: h.v,
-            w,
-            bias: Some(b),
-            y: qkv,
-            m: h.rows(),
-            k: d,
-            n: 3 * d,
-            act: Activation::None,
-            residual: None,
-            norm,
-        })?;
+        let h = self.layernorm(x, &format!("{p}.norm1"))?;
+        let qkv = self.qkv(h, p)?;
         let att = self.temp(&format!("{p}.attn.heads"), vec![h.rows(), d]);
         self.g.push(Attention {
             qkv,
@@ -285,37 +241,9 @@ impl<'w> Builder<'w> {
             Activation::None,
             &format!("{p}.attn_residual"),
         )?;
-        let (h, norm2) = self.norm_before_linear(x, &format!("{p}.norm2"))?;
-        let f = match norm2 {
-            None => self.linear(
-                h.v,
-                h.rows(),
-                d,
-                spec.mlp_dim,
-                &format!("{p}.mlp.fc1"),
-                self.act,
-            )?,
-            Some(n2) => {
-                let name = format!("{p}.mlp.fc1");
-                let kind = Param::Uniform { fan_in: d };
-                let w = self.param_data(&format!("{name}.weight"), &[spec.mlp_dim, d], kind)?;
-                let b = self.param_data(&format!("{name}.bias"), &[spec.mlp_dim], kind)?;
-                let (w, b, norm) = self.linear_consts(&name, w.to_vec(), b.to_vec(), Some(n2));
-                let y = self.temp(&format!("{name}.out"), vec![h.rows(), spec.mlp_dim]);
-                self.g.push(Linear {
-                    x: h.v,
-                    w,
-                    bias: Some(b),
-                    y,
-                    m: h.rows(),
-                    k: d,
-                    n: spec.mlp_dim,
-                    act: self.act,
-                    residual: None,
-                    norm,
-                })?
-            }
-        };
+        let h = self.layernorm(x, &format!("{p}.norm2"))?;
+        let fc1 = format!("{p}.mlp.fc1");
+        let f = self.linear(h.v, h.rows(), d, spec.mlp_dim, &fc1, self.act)?;
         let act2 = match spec.mlp {
             Mlp::Standard => Activation::None,
             Mlp::GeluBoth => self.act,
@@ -330,131 +258,38 @@ impl<'w> Builder<'w> {
         )
     }
 
-    /// The LayerNorm `{name}` before a linear layer: with `fold_norms`, x as
-    /// it is and the norm's scale and shift for [`Builder::linear_consts`]
-    /// to fold; otherwise the LayerNorm op's output and nothing.
-    fn norm_before_linear(&mut self, x: Seq, name: &str) -> Result<(Seq, Option<NormTensors>)> {
-        if !self.fold_norms {
-            return Ok((self.layernorm(x, name)?, None));
+    /// The block's q, k and v projections as one linear layer `{p}.attn.qkv`.
+    fn qkv(&mut self, h: Seq, p: &str) -> Result<ValueId> {
+        let d = h.width;
+        let kind = Param::Uniform { fan_in: d };
+        let mut w = Vec::with_capacity(3 * d * d);
+        let mut b = Vec::with_capacity(3 * d);
+        for part in ["q", "k", "v"] {
+            let name = format!("{p}.attn.{part}");
+            w.extend_from_slice(&self.param_data(&format!("{name}.weight"), &[d, d], kind)?);
+            b.extend_from_slice(&self.param_data(&format!("{name}.bias"), &[d], kind)?);
         }
-        let gamma = self.param_data(&format!("{name}.weight"), &[x.width], Param::NormWeight)?;
-        let beta = self.param_data(&format!("{name}.bias"), &[x.width], Param::NormBias)?;
-        Ok((x, Some((gamma, beta))))
-    }
-
-    /// A linear layer's weight `[n, k]` and bias `[n]` as constants named
-    /// `{name}.weight` / `.bias`, with the LayerNorm `norm` folded in (and
-    /// its `{name}.colsum`) when given.
-    fn linear_consts(
-        &mut self,
-        name: &str,
-        w: Vec<f32>,
-        b: Vec<f32>,
-        norm: Option<NormTensors>,
-    ) -> (ValueId, ValueId, Option<RowNorm>) {
-        let (n, k) = (b.len(), w.len() / b.len().max(1));
         let pre = self.prefix.clone();
-        let (w, b, colsum) = match norm {
-            Some((gamma, beta)) => {
-                let (w, b, colsum) = RowNorm::fold(&w, Some(&b), &gamma, &beta);
-                (w, b, Some(colsum))
-            }
-            None => (w, b, None),
-        };
+        let name = format!("{pre}{p}.attn.qkv");
         let w = self
             .g
-            .constant(format!("{pre}{name}.weight"), vec![n, k], Arc::new(w));
+            .constant(format!("{name}.weight"), vec![3 * d, d], Arc::new(w));
         let b = self
             .g
-            .constant(format!("{pre}{name}.bias"), vec![n], Arc::new(b));
-        let norm = colsum.map(|c| RowNorm {
-            colsum: self
-                .g
-                .constant(format!("{pre}{name}.colsum"), vec![n], Arc::new(c)),
-            eps: self.eps,
-        });
-        (w, b, norm)
-    }
-
-    /// The block as one op: its tensors (asked for in the unfused order, so
-    /// seeded random init gives the same weights) packed into one constant.
-    fn fused_block(&mut self, x: Seq, p: &str, spec: &EncoderSpec) -> Result<Seq> {
-        let (d, m) = (x.width, spec.mlp_dim);
-        let mut packed = Vec::with_capacity(EncoderBlock::params_len(d, m));
-        let lin = |fan_in| Param::Uniform { fan_in };
-        let norm = |b: &mut Self, name: &str, out: &mut Vec<f32>| -> Result<()> {
-            out.extend_from_slice(&b.param_data(
-                &format!("{p}.{name}.weight"),
-                &[d],
-                Param::NormWeight,
-            )?);
-            out.extend_from_slice(&b.param_data(
-                &format!("{p}.{name}.bias"),
-                &[d],
-                Param::NormBias,
-            )?);
-            Ok(())
-        };
-        norm(self, "norm1", &mut packed)?;
-        let (mut wqkv, mut bqkv) = (Vec::with_capacity(3 * d * d), Vec::with_capacity(3 * d));
-        for part in ["q", "k", "v"] {
-            wqkv.extend_from_slice(&self.param_data(
-                &format!("{p}.attn.{part}.weight"),
-                &[d, d],
-                lin(d),
-            )?);
-            bqkv.extend_from_slice(&self.param_data(
-                &format!("{p}.attn.{part}.bias"),
-                &[d],
-                lin(d),
-            )?);
-        }
-        packed.extend(wqkv);
-        packed.extend(bqkv);
-        packed.extend_from_slice(&self.param_data(
-            &format!("{p}.attn.o.weight"),
-            &[d, d],
-            lin(d),
-        )?);
-        packed.extend_from_slice(&self.param_data(&format!("{p}.attn.o.bias"), &[d], lin(d))?);
-        norm(self, "norm2", &mut packed)?;
-        for (name, out, fan_in) in [("mlp.fc1", m, d), ("mlp.fc2", d, m)] {
-            packed.extend_from_slice(&self.param_data(
-                &format!("{p}.{name}.weight"),
-                &[out, fan_in],
-                lin(fan_in),
-            )?);
-            packed.extend_from_slice(&self.param_data(
-                &format!("{p}.{name}.bias"),
-                &[out],
-                lin(fan_in),
-            )?);
-        }
-        let pre = self.prefix.clone();
-        let params = self.g.constant(
-            format!("{pre}{p}.fused"),
-            vec![packed.len()],
-            Arc::new(packed),
-        );
-        let y = self.temp(&format!("{p}.out"), vec![x.rows(), d]);
-        let v = self.g.push(EncoderBlock {
-            x: x.v,
-            params,
+            .constant(format!("{name}.bias"), vec![3 * d], Arc::new(b));
+        let y = self.temp(&format!("{p}.attn.qkv"), vec![h.rows(), 3 * d]);
+        self.g.push(Linear {
+            x: h.v,
+            w,
+            bias: Some(b),
             y,
-            groups: x.groups,
-            tokens: x.tokens,
-            d,
-            heads: spec.heads,
-            mlp_dim: m,
-            causal: spec.causal,
-            eps: self.eps,
-            act: self.act,
-            act2: match spec.mlp {
-                Mlp::Standard => Activation::None,
-                Mlp::GeluBoth => self.act,
-            },
-        })?;
-        Ok(Seq { v, ..x })
+            m: h.rows(),
+            k: d,
+            n: 3 * d,
+            act: Activation::None,
+            residual: None,
+            norm: None,
+        })
     }
 
     /// Blocks `{p}.blocks.{i}`, then the final LayerNorm `{p}.norm`.

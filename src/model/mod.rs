@@ -24,6 +24,8 @@ pub const CONFIG_KEY: &str = "vitped.config";
 
 /// A vitped-1 model: its config and its tensors, checked against each other.
 /// [`Model::graph`] builds it for a batch size; a [`crate::Session`] runs it.
+/// Cloning shares the tensors.
+#[derive(Clone)]
 pub struct Model {
     /// The parsed, validated config.
     pub config: Config,
@@ -47,7 +49,32 @@ impl Model {
     /// [`Error::Config`], [`Error::Tensor`] (missing, extra, mis-shaped or
     /// non-finite tensors, by name).
     pub fn load(path: &Path) -> Result<Self> {
-        let file = crate::io::read(path)?;
+        Self::from_file(crate::io::read(path)?, path)
+    }
+
+    /// A model file's bytes in memory (e.g. [`crate::assets::BBOX_MODEL`]);
+    /// `name` names them in errors.
+    ///
+    /// # Errors
+    /// As [`Model::load`].
+    pub fn from_bytes(bytes: &[u8], name: &Path) -> Result<Self> {
+        Self::from_file(crate::io::read_bytes(bytes, name)?, name)
+    }
+
+    /// The shipped box model (`weights/bbox-only-jaad_all.safetensors`),
+    /// embedded in the build.
+    ///
+    /// # Errors
+    /// None in practice: the embedded file is checked by the tests.
+    #[cfg(feature = "shipped")]
+    pub fn shipped_bbox() -> Result<Self> {
+        Self::from_bytes(
+            crate::assets::BBOX_MODEL,
+            Path::new(crate::assets::BBOX_MODEL_NAME),
+        )
+    }
+
+    fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
         let Some(json) = file.metadata.get(CONFIG_KEY) else {
             return Err(Error::Safetensors {
                 path: path.to_path_buf(),
@@ -104,36 +131,6 @@ impl Model {
     pub fn graph(&self, batch: usize) -> Result<Graph> {
         check_batch(batch)?;
         build(&self.config, &self.weights, batch)
-    }
-
-    /// As [`Model::graph`], with small encoder blocks fused into one
-    /// [`crate::ops::EncoderBlock`] op each (`fused`) or not, whatever
-    /// `VITPED_FUSED_BLOCKS` says.
-    ///
-    /// # Errors
-    /// As [`Model::graph`].
-    pub fn graph_with_fused_blocks(&self, batch: usize, fused: bool) -> Result<Graph> {
-        check_batch(batch)?;
-        let opts = BuildOptions {
-            fuse_blocks: Some(fused),
-            ..BuildOptions::default()
-        };
-        build_opts(&self.config, &self.weights, batch, false, opts)
-    }
-
-    /// As [`Model::graph`], with each LayerNorm that feeds one linear layer
-    /// folded into it ([`crate::ops::RowNorm`], the default) or kept as an op
-    /// of its own (`folded` false), whatever `VITPED_FOLD_NORMS` says.
-    ///
-    /// # Errors
-    /// As [`Model::graph`].
-    pub fn graph_with_folded_norms(&self, batch: usize, folded: bool) -> Result<Graph> {
-        check_batch(batch)?;
-        let opts = BuildOptions {
-            fold_norms: Some(folded),
-            ..BuildOptions::default()
-        };
-        build_opts(&self.config, &self.weights, batch, false, opts)
     }
 
     /// Every tensor's name and shape, sorted by name.
@@ -262,38 +259,8 @@ pub fn build_with(
     batch: usize,
     slices_as_inputs: bool,
 ) -> Result<Graph> {
-    build_opts(
-        config,
-        weights,
-        batch,
-        slices_as_inputs,
-        BuildOptions::default(),
-    )
-}
-
-/// Overrides of the builder's defaults (which the environment may set).
-#[derive(Clone, Copy, Debug, Default)]
-struct BuildOptions {
-    fuse_blocks: Option<bool>,
-    fold_norms: Option<bool>,
-}
-
-/// As [`build_with`], with `opts` over the builder's defaults.
-fn build_opts(
-    config: &Config,
-    weights: &dyn WeightSource,
-    batch: usize,
-    slices_as_inputs: bool,
-    opts: BuildOptions,
-) -> Result<Graph> {
     let mut b = Builder::new(weights, batch);
     b.slices_as_inputs = slices_as_inputs;
-    if let Some(f) = opts.fuse_blocks {
-        b.fuse_blocks = f;
-    }
-    if let Some(f) = opts.fold_norms {
-        b.fold_norms = f;
-    }
     match config {
         Config::Single(m) => {
             build_member(&mut b, m)?;

@@ -35,6 +35,7 @@ pub trait WeightSource {
 }
 
 /// Tensors from a file. Tracks which were used, so unexpected ones are reported.
+#[derive(Clone)]
 pub struct Weights {
     tensors: BTreeMap<String, (Vec<usize>, Arc<Vec<f32>>)>,
     used: RefCell<BTreeSet<String>>,

@@ -1,12 +1,15 @@
 //! Pixels: frame sources (image folders, video through ffmpeg), track files,
 //! the tracker that makes them from detections, the visual inputs' crop
-//! geometry, the streaming predictor and overlays.
+//! geometry, the streaming predictor, the whole pipeline from frames to
+//! probabilities, and overlays.
 
 pub mod assignment;
 pub mod crops;
 pub mod detector;
 pub mod frames;
+#[cfg(feature = "overlay")]
 pub mod overlay;
+pub mod pipeline;
 pub mod stream;
 pub mod tracker;
 pub mod tracks;

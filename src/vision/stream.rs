@@ -117,8 +117,10 @@ pub struct StreamingPredictor {
     visual: Vec<VisualSpec>,
     /// Model sessions by batch bucket (`bucket`), planned on first use.
     sessions: BTreeMap<usize, Session>,
-    /// The model's graph per batch bucket (with slices as inputs where cached).
-    graphs: BTreeMap<usize, Graph>,
+    /// The model (its tensors shared), for the graphs of a CPU batch's parts.
+    model: Model,
+    /// Factorised streams read their cached slices as inputs.
+    cached: bool,
     backend: Backend,
     /// Crop plans by rows bucket, for the current frame size.
     crop_plans: BTreeMap<usize, CropPlan>,
@@ -192,16 +194,11 @@ impl StreamingPredictor {
         let batch =
             crate::limits::at_most(opts.max_tracks, crate::limits::MAX_BATCH, "--max-tracks")
                 .map_err(|m| Error::flag("--max-tracks", m))?;
-        let buckets = buckets(batch);
-        let mut graphs = BTreeMap::new();
         let mut slice_graphs = BTreeMap::new();
         let cached = opts.cache_slices && model.has_factorised_streams();
-        for &b in &buckets {
-            if cached {
-                graphs.insert(b, model.graph_from_slices(b)?);
+        if cached {
+            for b in buckets(batch) {
                 slice_graphs.insert(b, model.slice_graph(b)?.expect("factorised streams"));
-            } else {
-                graphs.insert(b, model.graph(b)?);
             }
         }
         let slice_meta = match slice_graphs.get(&batch) {
@@ -211,19 +208,17 @@ impl StreamingPredictor {
                 .collect(),
             None => Vec::new(),
         };
-        let graph = &graphs[&batch];
-        let input_names = graph.inputs.iter().map(|(n, _)| n.clone()).collect();
         // The largest plan first: a model the device cannot hold fails here.
-        let sessions = BTreeMap::from([(
-            batch,
-            Session::from_graph(graph, backend, batch, &[], None)?,
-        )]);
+        let first = session(model, cached, backend, batch)?;
+        let input_names = first.input_names();
+        let sessions = BTreeMap::from([(batch, first)]);
         Ok(StreamingPredictor {
             window,
             specs,
             visual,
             sessions,
-            graphs,
+            model: model.clone(),
+            cached,
             backend: backend.clone(),
             crop_plans: BTreeMap::new(),
             tracks: BTreeMap::new(),
@@ -293,7 +288,7 @@ impl StreamingPredictor {
                 ops.push((s, table, y, n));
                 reads.push(y);
             }
-            let plan = self.backend.plan(&g, &reads, None)?;
+            let plan = self.backend.plan(&g, &reads)?;
             let p = CropPlan {
                 width: frame.width,
                 height: frame.height,
@@ -423,7 +418,7 @@ impl StreamingPredictor {
         self.submissions += full.len().div_ceil(self.opts.max_tracks);
         let b = bucket(full.len(), self.opts.max_tracks);
         if !self.sessions.contains_key(&b) {
-            let s = Session::from_graph(&self.graphs[&b], &self.backend, b, &[], None)?;
+            let s = session(&self.model, self.cached, &self.backend, b)?;
             self.sessions.insert(b, s);
         }
         let session = self.sessions.get_mut(&b).expect("planned above");
@@ -616,6 +611,19 @@ fn slice_specs(sg: &Graph, visual: &[VisualSpec], batch: usize) -> Result<Vec<Sl
 }
 
 /// The plan of a slice graph for `batch` rows.
+/// The model's session for `batch` windows, its graph reading cached
+/// slices where `cached` (a CPU batch cut per thread, as `Session::new`).
+fn session(model: &Model, cached: bool, backend: &Backend, batch: usize) -> Result<Session> {
+    let graph_for = |b| {
+        if cached {
+            model.graph_from_slices(b)
+        } else {
+            model.graph(b)
+        }
+    };
+    Session::from_builder(graph_for, backend, batch, &[])
+}
+
 fn slice_plan(
     sg: &Graph,
     visual: &[VisualSpec],
@@ -624,6 +632,6 @@ fn slice_plan(
 ) -> Result<SlicePlan> {
     let specs = slice_specs(sg, visual, batch)?;
     let reads: Vec<_> = specs.iter().map(|s| s.out).collect();
-    let plan = backend.plan(sg, &reads, None)?;
+    let plan = backend.plan(sg, &reads)?;
     Ok(SlicePlan { plan, specs })
 }

@@ -4,20 +4,28 @@
 
 use std::sync::{Arc, OnceLock};
 
-use vitped::gpu::{AdapterRequest, GpuContext, LinearVariant};
+use vitped::gpu::{AdapterRequest, GpuContext, KernelFamily};
 use vitped::graph::Graph;
 use vitped::ops::ValueId;
-use vitped::Backend;
+use vitped::{Backend, PlanOptions};
 
 pub fn gpu() -> Arc<GpuContext> {
     static CTX: OnceLock<Arc<GpuContext>> = OnceLock::new();
-    CTX.get_or_init(
-        || match GpuContext::new(&AdapterRequest::default().with_env()) {
-            Ok(c) => Arc::new(c),
-            Err(e) => panic!("GPU tests need an adapter: {e}"),
-        },
-    )
+    CTX.get_or_init(|| match GpuContext::new(&AdapterRequest::default()) {
+        Ok(c) => Arc::new(c),
+        Err(e) => panic!("GPU tests need an adapter: {e}"),
+    })
     .clone()
+}
+
+/// `backend` planning graphs as written (no pass rewrites them), with the
+/// GPU kernel family `kernels` (None: by adapter).
+pub fn as_written(backend: Backend, kernels: Option<KernelFamily>) -> Backend {
+    backend.with_options(PlanOptions {
+        kernels,
+        fold_norms: false,
+        ..PlanOptions::default()
+    })
 }
 
 /// Runs the graph's inputs (in declaration order) through both backends and
@@ -26,10 +34,12 @@ pub fn run_both(
     graph: &Graph,
     inputs: &[Vec<f32>],
     out: ValueId,
-    variant: Option<LinearVariant>,
+    variant: Option<KernelFamily>,
 ) -> (Vec<f32>, Vec<f32>) {
-    let mut results = [Backend::Cpu, Backend::Gpu(gpu())].map(|backend| {
-        let mut plan = backend.plan(graph, &[out], variant).expect("plan");
+    let mut results = [Backend::cpu(), Backend::gpu(gpu())].map(|backend| {
+        let mut plan = as_written(backend, variant)
+            .plan(graph, &[out])
+            .expect("plan");
         for ((_, id), data) in graph.inputs.iter().zip(inputs) {
             plan.write_input(*id, data).expect("write input");
         }

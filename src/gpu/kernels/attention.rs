@@ -1,8 +1,8 @@
 use super::GpuOp;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
-use crate::gpu::LinearVariant;
 use crate::ops::Attention;
+use crate::options::KernelFamily;
 
 crate::wgsl_params! {
     pub struct AttentionParams { tokens: u32, heads: u32, head_dim: u32, causal: u32, scale: f32 }
@@ -107,8 +107,8 @@ impl GpuOp for Attention {
             self.head_dim
         };
         // The shared-key kernels belong to the subgroup kernel family
-        // (`--linear subgroup`, lavapipe's default).
-        let shared = if target.variant == LinearVariant::Subgroup && target.subgroup8 && vec4 {
+        // (`--kernels subgroup`, lavapipe's default).
+        let shared = if target.kernels == KernelFamily::Subgroup && target.subgroup8 && vec4 {
             match self.head_dim {
                 16 => Some(&SUBGROUP_16),
                 32 => Some(&SUBGROUP_32),

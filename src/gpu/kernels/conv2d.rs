@@ -1,7 +1,8 @@
 use super::GpuOp;
 use crate::error::{Error, Result};
-use crate::gpu::kernel::{word, Binding, ConvVariant, Kernel, KernelSource, Launch, Target};
+use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::{Conv2d, ConvActivation};
+use crate::options::ConvKernel;
 
 crate::wgsl_params! {
     pub struct Conv2dParams {
@@ -93,7 +94,7 @@ impl GpuOp for Conv2d {
             Binding::Value(self.y),
         ];
         let blocked = self.groups == 1 && self.cin.is_multiple_of(4);
-        if blocked && target.conv != ConvVariant::Direct {
+        if blocked && target.conv != ConvKernel::Direct {
             let m = self.batch * oh * ow;
             let params = Conv2dBlockedParams {
                 m: word(m),
@@ -112,18 +113,13 @@ impl GpuOp for Conv2d {
                 has_bias: u32::from(self.bias.is_some()),
                 slope,
             };
-            let subgroup = match target.conv {
-                ConvVariant::Subgroup => true,
-                ConvVariant::Auto => {
-                    target.subgroup8 && target.software && m >= SUBGROUP_MIN_PIXELS
-                }
-                _ => false,
-            };
+            // Small layers waste most of a subgroup tile's lanes: blocked there.
+            let subgroup = target.conv == ConvKernel::Subgroup && m >= SUBGROUP_MIN_PIXELS;
             if subgroup {
                 if !target.subgroup8 {
                     return Err(Error::Plan(
                         "the subgroup conv kernel needs 8-lane subgroups (lavapipe); \
-                         use VITPED_CONV=blocked"
+                         use --conv blocked"
                             .into(),
                     ));
                 }

@@ -1,7 +1,8 @@
-use super::{GpuOp, LinearVariant};
+use super::GpuOp;
 use crate::error::Result;
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::LayerNorm;
+use crate::options::KernelFamily;
 
 crate::wgsl_params! {
     pub struct LayerNormParams { rows: u32, width: u32, eps: f32 }
@@ -32,9 +33,9 @@ impl GpuOp for LayerNorm {
             Binding::Value(self.beta),
             Binding::Value(self.y),
         ];
-        let (kernel, invocations) = match target.variant {
-            LinearVariant::Blocked | LinearVariant::Subgroup => (&PER_ROW, self.rows),
-            LinearVariant::Tiled => (
+        let (kernel, invocations) = match target.kernels {
+            KernelFamily::Blocked | KernelFamily::Subgroup => (&PER_ROW, self.rows),
+            KernelFamily::Tiled => (
                 &PER_WORKGROUP,
                 self.rows * PER_WORKGROUP.src.workgroup[0] as usize,
             ),

@@ -1,8 +1,8 @@
 use super::GpuOp;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
-use crate::gpu::kernels::LinearVariant;
 use crate::ops::{Activation, Linear};
+use crate::options::KernelFamily;
 
 crate::wgsl_params! {
     pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32, has_residual: u32, eps: f32 }
@@ -98,10 +98,10 @@ impl GpuOp for Linear {
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
-        if target.variant == LinearVariant::Subgroup && !target.subgroup8 {
+        if target.kernels == KernelFamily::Subgroup && !target.subgroup8 {
             return Err(Error::Plan(
                 "the subgroup linear kernel needs an adapter whose subgroups are exactly 8 lanes \
-                 wide (lavapipe); use --linear blocked or tiled"
+                 wide (lavapipe); use --kernels blocked or tiled"
                     .into(),
             ));
         }
@@ -111,19 +111,19 @@ impl GpuOp for Linear {
         let (kernel, tile, folds) = if !self.k.is_multiple_of(4) {
             (&SMALL, [8, 8], false)
         } else {
-            match target.variant {
-                LinearVariant::Blocked => (&BLOCKED, [32, 32], true),
-                LinearVariant::Tiled => (&TILED, [64, 64], false),
+            match target.kernels {
+                KernelFamily::Blocked => (&BLOCKED, [32, 32], true),
+                KernelFamily::Tiled => (&TILED, [64, 64], false),
                 // 8 columns × 2 rows per invocation. Below 64 rows most of
                 // its lanes would idle: the blocked kernel.
-                LinearVariant::Subgroup if self.m >= SUBGROUP_MIN_ROWS => {
+                KernelFamily::Subgroup if self.m >= SUBGROUP_MIN_ROWS => {
                     match subgroup_rows(self.m) {
                         32 => (&SUBGROUP_16, [8, 32], true),
                         64 => (&SUBGROUP_32, [8, 64], true),
                         _ => (&SUBGROUP, [8, 128], true),
                     }
                 }
-                LinearVariant::Subgroup => (&BLOCKED, [32, 32], true),
+                KernelFamily::Subgroup => (&BLOCKED, [32, 32], true),
             }
         };
         if let (Some(norm), false) = (self.norm, folds) {

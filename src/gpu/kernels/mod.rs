@@ -51,30 +51,3 @@ macro_rules! gpu_dispatch {
     };
 }
 crate::for_each_op!(gpu_dispatch);
-
-/// How the linear layer (and with it the row reductions) is computed.
-/// Software adapters run the register-blocked kernel and one-invocation-per-row
-/// LayerNorm best (workgroup barriers are costly there); hardware GPUs favour
-/// the workgroup-memory tiled linear and the workgroup-per-row LayerNorm.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum LinearVariant {
-    /// 4×4 outputs per invocation, no workgroup memory (software adapters).
-    Blocked,
-    /// 64×64 tiles in workgroup memory (hardware GPUs).
-    Tiled,
-    /// 2×8 outputs per invocation, weights shared across an 8-lane subgroup
-    /// (software adapters with 8-lane subgroups: lavapipe on 256-bit SIMD).
-    Subgroup,
-}
-
-impl LinearVariant {
-    /// The variant vitped picks for a device type, and whether its subgroups
-    /// are on and exactly 8 lanes wide.
-    pub fn for_adapter(device_type: wgpu::DeviceType, subgroup8: bool) -> Self {
-        match device_type {
-            wgpu::DeviceType::Cpu if subgroup8 => LinearVariant::Subgroup,
-            wgpu::DeviceType::Cpu => LinearVariant::Blocked,
-            _ => LinearVariant::Tiled,
-        }
-    }
-}

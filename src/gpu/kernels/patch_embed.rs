@@ -1,8 +1,8 @@
 use super::GpuOp;
 use crate::error::Result;
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
-use crate::gpu::kernels::LinearVariant;
 use crate::ops::{Activation, Linear, PatchEmbed};
+use crate::options::KernelFamily;
 
 crate::wgsl_params! {
     /// LinearParams' fields first (linear_common.wgsl's store reads them), then the clip.
@@ -45,7 +45,7 @@ impl GpuOp for PatchEmbed {
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
         let (rows, cols) = (self.rows(), self.cols());
         let [kt, kh, kw] = self.tubelet;
-        if target.variant == LinearVariant::Subgroup && target.subgroup8 && kw.is_multiple_of(4) {
+        if target.kernels == KernelFamily::Subgroup && target.subgroup8 && kw.is_multiple_of(4) {
             let params = PatchEmbedParams {
                 m: word(rows),
                 k: word(cols),

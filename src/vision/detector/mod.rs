@@ -43,7 +43,31 @@ impl Detector {
     /// The file's errors, naming it: not safetensors, not a detector file,
     /// a config field that is wrong.
     pub fn load(path: &Path) -> Result<Self> {
-        let file = crate::io::read(path)?;
+        Self::from_file(crate::io::read(path)?, path)
+    }
+
+    /// A detector file's bytes in memory (e.g. [`crate::assets::DETECTOR`]);
+    /// `name` names them in errors.
+    ///
+    /// # Errors
+    /// As [`Detector::load`].
+    pub fn from_bytes(bytes: &[u8], name: &Path) -> Result<Self> {
+        Self::from_file(crate::io::read_bytes(bytes, name)?, name)
+    }
+
+    /// The shipped NanoDet-g, embedded in the build (`docs/DETECTOR.md`).
+    ///
+    /// # Errors
+    /// None in practice: the embedded file is checked by the tests.
+    #[cfg(feature = "shipped")]
+    pub fn shipped() -> Result<Self> {
+        Self::from_bytes(
+            crate::assets::DETECTOR,
+            Path::new(crate::assets::DETECTOR_NAME),
+        )
+    }
+
+    fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
         let bad = |reason: String| Error::data(path, reason);
         match file.metadata.get("format").map(String::as_str) {
             Some(FORMAT) => {}
@@ -123,7 +147,7 @@ impl Detector {
         let batch = batch.max(1);
         let g = self.graph(batch, frame)?;
         let reads: Vec<_> = g.heads.iter().flat_map(|h| [h.scores, h.bins]).collect();
-        let plan = backend.plan(&g.graph, &reads, None)?;
+        let plan = backend.plan(&g.graph, &reads)?;
         Ok(DetectorSession {
             config: self.config.clone(),
             plan,

@@ -1,0 +1,381 @@
+//! The paper's whole system as one library call: a frame source, the
+//! pedestrians' tracks (given, linked from given detections, or found by the
+//! detector and linked by the tracker), the streaming predictor, and a
+//! probability per track and frame; every frame is handed to the caller
+//! with its boxes and predictions (to draw overlays, write rows, show
+//! progress), and each stage's time is counted. `vitped predict` and `vitped
+//! demo` are this plus their flags and files.
+//!
+//! One pass over the source: frames are read in detector batches, and each
+//! is tracked, predicted on and handed over in order, so no frame is held
+//! past its batch.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use super::detector::{DecodeOptions, Detector, DetectorSession};
+use super::frames::{Frame, FrameSource};
+use super::stream::{StreamOptions, StreamingPredictor, TrackProbability};
+use super::tracker::{Tracker, TrackerOptions};
+use super::tracks::{Detection, Tracks};
+use crate::backend::Backend;
+use crate::error::{Error, Result};
+use crate::model::Model;
+
+/// Where the pedestrians' tracks come from.
+pub enum Tracking {
+    /// Tracks from a file, boxes by 1-based frame.
+    Given(Tracks),
+    /// Detections from a file, linked by the tracker.
+    Detections(Tracks, TrackerOptions),
+    /// The detector finds the pedestrians, `batch` frames per run, and the
+    /// tracker links them.
+    Detect {
+        /// The detector.
+        detector: Box<Detector>,
+        /// Which boxes it keeps.
+        decode: DecodeOptions,
+        /// Frames per detector run.
+        batch: usize,
+        /// How they are linked.
+        tracker: TrackerOptions,
+    },
+}
+
+/// What a pipeline is told besides its tracks.
+#[derive(Clone, Copy, Debug)]
+pub struct PipelineOptions {
+    /// Use every Nth frame of the source (the others are handed over with
+    /// their boxes but not detected in or predicted on).
+    pub stride: usize,
+    /// The streaming predictor's options.
+    pub stream: StreamOptions,
+}
+
+/// One frame as the pipeline hands it over.
+pub struct FrameResult<'a> {
+    /// The frame.
+    pub frame: &'a Frame,
+    /// The tracked boxes at this frame (ids as track names).
+    pub tracks: &'a [Detection],
+    /// The detector's boxes at this frame, when the detector runs.
+    pub detections: &'a [Detection],
+    /// The probabilities computed at this frame (tracks whose window is full).
+    pub predictions: &'a [TrackProbability],
+    /// Each visible track's latest probability, for drawing.
+    pub latest: &'a BTreeMap<String, f32>,
+}
+
+/// Seconds spent in each stage of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Reading and decoding frames.
+    pub decode: f64,
+    /// The detector.
+    pub detect: f64,
+    /// The tracker.
+    pub track: f64,
+    /// Crops, windows and the model.
+    pub predict: f64,
+    /// The caller's handling of each frame (overlays, rows, progress).
+    pub sink: f64,
+}
+
+impl StageTimes {
+    /// Every stage's seconds with its name, in pipeline order.
+    pub fn named(&self) -> [(&'static str, f64); 5] {
+        [
+            ("decode", self.decode),
+            ("detect", self.detect),
+            ("track", self.track),
+            ("predict", self.predict),
+            ("output", self.sink),
+        ]
+    }
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default)]
+pub struct PipelineSummary {
+    /// Frames read.
+    pub frames: usize,
+    /// Probabilities computed.
+    pub predictions: usize,
+    /// Wall-clock seconds of the whole run.
+    pub seconds: f64,
+    /// Each stage's share of them.
+    pub stages: StageTimes,
+    /// The detector's boxes by frame (empty unless it ran).
+    pub detections: Tracks,
+    /// The tracker's tracks by frame (empty unless the detector ran).
+    pub tracks: Tracks,
+}
+
+/// The detector's state across a run: the session, planned for the first
+/// frame's size.
+struct Detecting {
+    detector: Box<Detector>,
+    decode: DecodeOptions,
+    batch: usize,
+    session: Option<DetectorSession>,
+    tracker: Tracker,
+}
+
+/// A model and its tracks, ready to run over a frame source.
+pub struct Pipeline {
+    predictor: StreamingPredictor,
+    backend: Backend,
+    tracking: Tracking,
+    detecting: Option<Detecting>,
+    opts: PipelineOptions,
+}
+
+impl Pipeline {
+    /// Plans `model` on `backend` for the streaming predictor.
+    ///
+    /// # Errors
+    /// A stride of 0, and the predictor's errors (a model the device cannot
+    /// hold, one whose windows differ between ensemble members).
+    pub fn new(
+        model: &Model,
+        backend: &Backend,
+        tracking: Tracking,
+        opts: PipelineOptions,
+    ) -> Result<Self> {
+        if opts.stride == 0 {
+            return Err(Error::flag("--stride", "must be at least 1"));
+        }
+        let predictor = StreamingPredictor::new(model, backend, opts.stream)?;
+        let (tracking, detecting) = match tracking {
+            Tracking::Detect {
+                detector,
+                decode,
+                batch,
+                tracker,
+            } => {
+                let d = Detecting {
+                    detector,
+                    decode,
+                    batch: batch.max(1),
+                    session: None,
+                    tracker: Tracker::new(tracker),
+                };
+                (Tracking::Given(Tracks::default()), Some(d))
+            }
+            Tracking::Detections(dets, o) => (Tracking::Given(link(&dets, o)), None),
+            given => (given, None),
+        };
+        Ok(Pipeline {
+            predictor,
+            backend: backend.clone(),
+            tracking,
+            detecting,
+            opts,
+        })
+    }
+
+    /// The streaming predictor (e.g. to keep every window's inputs).
+    pub fn predictor_mut(&mut self) -> &mut StreamingPredictor {
+        &mut self.predictor
+    }
+
+    /// Runs over every frame of `source`, handing each to `sink` in order.
+    ///
+    /// # Errors
+    /// The source's, the detector's, the predictor's and the sink's errors;
+    /// a frame whose size differs from the first's; a source with no frames.
+    pub fn run(
+        &mut self,
+        source: &mut FrameSource,
+        mut sink: impl FnMut(&FrameResult) -> Result<()>,
+    ) -> Result<PipelineSummary> {
+        let t0 = Instant::now();
+        let mut run = RunState::default();
+        let batch = self.detecting.as_ref().map_or(1, |d| d.batch);
+        let mut pending: Vec<Frame> = Vec::with_capacity(batch);
+        loop {
+            let t = Instant::now();
+            let next = source.next_frame()?;
+            run.summary.stages.decode += t.elapsed().as_secs_f64();
+            let Some(frame) = next else { break };
+            run.check_size(&frame)?;
+            let on_stride = self.on_stride(&frame);
+            // A frame off the stride waits for its batch, so frames stay in order.
+            pending.push(frame);
+            if on_stride && self.batch_ready(&pending, batch) {
+                self.flush(&mut pending, &mut run, &mut sink)?;
+            }
+        }
+        self.flush(&mut pending, &mut run, &mut sink)?;
+        if run.summary.frames == 0 {
+            return Err(Error::Unsupported(
+                "the frame source holds no frames".into(),
+            ));
+        }
+        run.summary.seconds = t0.elapsed().as_secs_f64();
+        Ok(run.summary)
+    }
+
+    /// Whether `pending` holds a whole detector batch of stride frames.
+    fn batch_ready(&self, pending: &[Frame], batch: usize) -> bool {
+        pending.iter().filter(|f| self.on_stride(f)).count() >= batch
+    }
+
+    /// Whether the stride keeps `frame` (frames are 1-based).
+    fn on_stride(&self, frame: &Frame) -> bool {
+        (frame.index - 1).is_multiple_of(self.opts.stride)
+    }
+
+    /// Detects in the stride frames of `pending` (where the detector runs),
+    /// then tracks, predicts and hands over each frame in order.
+    fn flush(
+        &mut self,
+        pending: &mut Vec<Frame>,
+        run: &mut RunState,
+        sink: &mut impl FnMut(&FrameResult) -> Result<()>,
+    ) -> Result<()> {
+        let detected = self.detect(pending, &mut run.summary.stages)?;
+        for (frame, dets) in pending.drain(..).zip(detected) {
+            let on_stride = self.on_stride(&frame);
+            let t = Instant::now();
+            let tracks = self.tracks_at(&frame, &dets, on_stride, &mut run.summary);
+            run.summary.stages.track += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let predictions = if on_stride {
+                let out = self.predictor.push(&frame, &tracks)?;
+                run.latest
+                    .retain(|k, _| tracks.iter().any(|d| &d.track == k));
+                for p in &out {
+                    run.latest.insert(p.track.clone(), p.probability);
+                }
+                out
+            } else {
+                Vec::new()
+            };
+            run.summary.stages.predict += t.elapsed().as_secs_f64();
+            run.summary.frames += 1;
+            run.summary.predictions += predictions.len();
+            let t = Instant::now();
+            sink(&FrameResult {
+                frame: &frame,
+                tracks: &tracks,
+                detections: &dets,
+                predictions: &predictions,
+                latest: &run.latest,
+            })?;
+            run.summary.stages.sink += t.elapsed().as_secs_f64();
+        }
+        Ok(())
+    }
+
+    /// The detector's boxes for each frame of `frames` (none off the stride,
+    /// or without a detector).
+    fn detect(&mut self, frames: &[Frame], stages: &mut StageTimes) -> Result<Vec<Vec<Detection>>> {
+        let mut out = vec![Vec::new(); frames.len()];
+        let Some(d) = &mut self.detecting else {
+            return Ok(out);
+        };
+        let stride = self.opts.stride;
+        let picked: Vec<usize> = (0..frames.len())
+            .filter(|&i| (frames[i].index - 1).is_multiple_of(stride))
+            .collect();
+        if picked.is_empty() {
+            return Ok(out);
+        }
+        let t = Instant::now();
+        let f0 = &frames[picked[0]];
+        let s = match &mut d.session {
+            Some(s) => s,
+            None => d.session.insert(d.detector.session(
+                &self.backend,
+                d.batch,
+                [f0.height, f0.width],
+            )?),
+        };
+        let refs: Vec<&Frame> = picked.iter().map(|&i| &frames[i]).collect();
+        for (&i, boxes) in picked.iter().zip(s.detect(&refs, &d.decode)?) {
+            out[i] = boxes
+                .iter()
+                .enumerate()
+                .map(|(k, b)| Detection {
+                    track: format!("det{k}"),
+                    bbox: b.bbox,
+                    score: f64::from(b.score),
+                })
+                .collect();
+        }
+        stages.detect += t.elapsed().as_secs_f64();
+        Ok(out)
+    }
+
+    /// The tracked boxes at `frame`: given, or the tracker's update with
+    /// `dets` on stride frames (it sees only the frames detected in, so a
+    /// stride does not age its tracks).
+    fn tracks_at(
+        &mut self,
+        frame: &Frame,
+        dets: &[Detection],
+        on_stride: bool,
+        summary: &mut PipelineSummary,
+    ) -> Vec<Detection> {
+        let Some(d) = &mut self.detecting else {
+            let Tracking::Given(t) = &self.tracking else {
+                return Vec::new();
+            };
+            return t.at(frame.index).to_vec();
+        };
+        if !on_stride {
+            return Vec::new();
+        }
+        if !dets.is_empty() {
+            summary.detections.frames.insert(frame.index, dets.to_vec());
+        }
+        let input: Vec<([f64; 4], f64)> = dets.iter().map(|d| (d.bbox, d.score)).collect();
+        let boxes: Vec<Detection> = d
+            .tracker
+            .update(&input)
+            .into_iter()
+            .map(|b| Detection {
+                track: b.id.to_string(),
+                bbox: b.bbox,
+                score: b.score,
+            })
+            .collect();
+        if !boxes.is_empty() {
+            summary.tracks.frames.insert(frame.index, boxes.clone());
+        }
+        boxes
+    }
+}
+
+/// Detections linked into tracks by the tracker, frame by frame.
+fn link(detections: &Tracks, opts: TrackerOptions) -> Tracks {
+    super::tracker::track_all(detections, opts)
+}
+
+/// What a run carries from frame to frame.
+#[derive(Default)]
+struct RunState {
+    summary: PipelineSummary,
+    latest: BTreeMap<String, f32>,
+    size: Option<[usize; 2]>,
+}
+
+impl RunState {
+    /// One source, one frame size: the detector and the crops are planned
+    /// for the first.
+    fn check_size(&mut self, frame: &Frame) -> Result<()> {
+        let size = [frame.height, frame.width];
+        let first = *self.size.get_or_insert(size);
+        if size != first {
+            return Err(Error::input(
+                "frames",
+                format!(
+                    "frame {} is {}x{}, but the first frame is {}x{}: one source, one frame size",
+                    frame.index, size[1], size[0], first[1], first[0]
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
