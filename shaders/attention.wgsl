@@ -1,7 +1,6 @@
-// Multi-head attention, one invocation per (query, head, group), with an
-// online softmax: the running max is subtracted before every exp, so the
-// result equals softmax(q·kᵀ/√dh)·v without keeping a row of scores, and
-// memory per invocation is O(head_dim) whatever the token count.
+// Multi-head attention, one invocation per (query, head, group), with the
+// online softmax of attention_common.wgsl: memory per invocation is
+// O(head_dim) whatever the token count.
 //
 // Keys go four at a time and head channels as vec4 (head_dim % 4 == 0;
 // attention_scalar.wgsl takes the rest): besides speed, this keeps the loop
@@ -28,24 +27,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let dh4 = DH4;
-    let d4 = p.heads * dh4;
-    let stride = 3u * d4;
-    let base = g * p.tokens * stride;
-    let qoff = base + i * stride + h * dh4;
-    let koff = base + d4 + h * dh4;
-    let voff = base + 2u * d4 + h * dh4;
+    let at = head_offsets(g, i, h, p.tokens, p.heads, dh4);
+    let stride = at.stride;
+    let koff = at.k;
+    let voff = at.v;
     var q: array<vec4<f32>, HEAD_VEC4>;
     var acc: array<vec4<f32>, HEAD_VEC4>;
     for (var c = 0u; c < dh4; c++) {
-        q[c] = qkv[qoff + c] * p.scale;
+        q[c] = qkv[at.q + c] * p.scale;
         acc[c] = vec4<f32>(0.0);
     }
     var keys = p.tokens;
     if (p.causal == 1u) {
         keys = i + 1u;
     }
-    var run_max = -3.0e38;
-    var run_sum = 0.0;
+    var o = online_start();
     var j = 0u;
     for (; j + 4u <= keys; j += 4u) {
         let k0 = koff + j * stride;
@@ -59,16 +55,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 dot(qc, qkv[k0 + 3u * stride + c]),
             );
         }
-        let new_max = max(run_max, max(max(s.x, s.y), max(s.z, s.w)));
-        let correction = exp(run_max - new_max);
-        let w = exp(s - vec4<f32>(new_max));
-        run_sum = run_sum * correction + w.x + w.y + w.z + w.w;
+        let correction = online_rescale(&o, hmax(s));
+        let w = online_weights(&o, s);
         let v0 = voff + j * stride;
         for (var c = 0u; c < dh4; c++) {
             acc[c] = acc[c] * correction + w.x * qkv[v0 + c] + w.y * qkv[v0 + stride + c]
                 + w.z * qkv[v0 + 2u * stride + c] + w.w * qkv[v0 + 3u * stride + c];
         }
-        run_max = new_max;
     }
     for (; j < keys; j++) {
         let k0 = koff + j * stride;
@@ -76,18 +69,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var c = 0u; c < dh4; c++) {
             s += dot(q[c], qkv[k0 + c]);
         }
-        let new_max = max(run_max, s);
-        let correction = exp(run_max - new_max);
-        let w = exp(s - new_max);
-        run_sum = run_sum * correction + w;
+        let correction = online_rescale(&o, s);
+        let w = online_weight(&o, s);
         let v0 = voff + j * stride;
         for (var c = 0u; c < dh4; c++) {
             acc[c] = acc[c] * correction + w * qkv[v0 + c];
         }
-        run_max = new_max;
     }
-    let yoff = (g * p.tokens + i) * d4 + h * dh4;
-    let inv = 1.0 / run_sum;
+    let yoff = out_offset(g, i, h, p.tokens, p.heads, dh4);
+    let inv = 1.0 / o.l;
     for (var c = 0u; c < dh4; c++) {
         y[yoff + c] = acc[c] * inv;
     }

@@ -18,24 +18,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let dh = DH;
-    let d = p.heads * dh;
-    let stride = 3u * d;
-    let base = g * p.tokens * stride;
-    let qoff = base + i * stride + h * dh;
-    let koff = base + d + h * dh;
-    let voff = base + 2u * d + h * dh;
+    let at = head_offsets(g, i, h, p.tokens, p.heads, dh);
+    let stride = at.stride;
+    let koff = at.k;
+    let voff = at.v;
     var q: array<f32, MAX_HEAD_DIM>;
     var acc: array<f32, MAX_HEAD_DIM>;
     for (var c = 0u; c < dh; c++) {
-        q[c] = qkv[qoff + c] * p.scale;
+        q[c] = qkv[at.q + c] * p.scale;
         acc[c] = 0.0;
     }
     var keys = p.tokens;
     if (p.causal == 1u) {
         keys = i + 1u;
     }
-    var run_max = -3.0e38;
-    var run_sum = 0.0;
+    var o = online_start();
     var j = 0u;
     for (; j + 4u <= keys; j += 4u) {
         let k0 = koff + j * stride;
@@ -44,16 +41,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let qc = q[c];
             s += qc * vec4<f32>(qkv[k0 + c], qkv[k0 + stride + c], qkv[k0 + 2u * stride + c], qkv[k0 + 3u * stride + c]);
         }
-        let new_max = max(run_max, max(max(s.x, s.y), max(s.z, s.w)));
-        let correction = exp(run_max - new_max);
-        let w = exp(s - vec4<f32>(new_max));
-        run_sum = run_sum * correction + w.x + w.y + w.z + w.w;
+        let correction = online_rescale(&o, hmax(s));
+        let w = online_weights(&o, s);
         let v0 = voff + j * stride;
         for (var c = 0u; c < dh; c++) {
             let v = vec4<f32>(qkv[v0 + c], qkv[v0 + stride + c], qkv[v0 + 2u * stride + c], qkv[v0 + 3u * stride + c]);
             acc[c] = acc[c] * correction + dot(w, v);
         }
-        run_max = new_max;
     }
     for (; j < keys; j++) {
         let k0 = koff + j * stride;
@@ -61,18 +55,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var c = 0u; c < dh; c++) {
             s += q[c] * qkv[k0 + c];
         }
-        let new_max = max(run_max, s);
-        let correction = exp(run_max - new_max);
-        let w = exp(s - new_max);
-        run_sum = run_sum * correction + w;
+        let correction = online_rescale(&o, s);
+        let w = online_weight(&o, s);
         let v0 = voff + j * stride;
         for (var c = 0u; c < dh; c++) {
             acc[c] = acc[c] * correction + w * qkv[v0 + c];
         }
-        run_max = new_max;
     }
-    let yoff = (g * p.tokens + i) * d + h * dh;
-    let inv = 1.0 / run_sum;
+    let yoff = out_offset(g, i, h, p.tokens, p.heads, dh);
+    let inv = 1.0 / o.l;
     for (var c = 0u; c < dh; c++) {
         y[yoff + c] = acc[c] * inv;
     }

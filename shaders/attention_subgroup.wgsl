@@ -18,10 +18,6 @@ override DH4: u32 = 1u;
 @group(0) @binding(1) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> y: array<vec4<f32>>;
 
-fn hmax(v: vec4<f32>) -> f32 {
-    return max(max(v.x, v.y), max(v.z, v.w));
-}
-
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
 fn main(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -31,17 +27,16 @@ fn main(
     let h = gid.y;
     let g = gid.z;
     let dh4 = DH4;
-    let d4 = p.heads * dh4;
-    let stride = 3u * d4;
     let last = p.tokens - 1u;
-    let base = g * p.tokens * stride;
-    let qoff = base + min(i, last) * stride + h * dh4;
-    let koff = base + d4 + h * dh4;
-    let voff = base + 2u * d4 + h * dh4;
+    // Lanes past the last token compute a copy of it (the subgroup needs them).
+    let at = head_offsets(g, min(i, last), h, p.tokens, p.heads, dh4);
+    let stride = at.stride;
+    let koff = at.k;
+    let voff = at.v;
     var q: array<vec4<f32>, HEAD_VEC4>;
     var acc: array<vec4<f32>, HEAD_VEC4>;
     for (var c = 0u; c < dh4; c++) {
-        q[c] = qkv[qoff + c] * p.scale;
+        q[c] = qkv[at.q + c] * p.scale;
         acc[c] = vec4<f32>(0.0);
     }
     // Keys j < limit count for this lane.
@@ -49,8 +44,7 @@ fn main(
     if (p.causal == 1u) {
         limit = min(i + 1u, p.tokens);
     }
-    var run_max = -3.0e38;
-    var run_sum = 0.0;
+    var o = online_start();
     var kr: array<vec4<f32>, HEAD_VEC4>;
     var vr: array<vec4<f32>, HEAD_VEC4>;
     for (var j = 0u; j < p.tokens; j += 8u) {
@@ -80,13 +74,11 @@ fn main(
         let t0 = vec4<u32>(j, j + 1u, j + 2u, j + 3u);
         let ok0 = t0 < vec4<u32>(limit);
         let ok1 = (t0 + vec4<u32>(4u)) < vec4<u32>(limit);
-        s0 = select(vec4<f32>(-3.0e38), s0, ok0);
-        s1 = select(vec4<f32>(-3.0e38), s1, ok1);
-        let new_max = max(run_max, max(hmax(s0), hmax(s1)));
-        let correction = exp(run_max - new_max);
-        let w0 = select(vec4<f32>(0.0), exp(s0 - vec4<f32>(new_max)), ok0);
-        let w1 = select(vec4<f32>(0.0), exp(s1 - vec4<f32>(new_max)), ok1);
-        run_sum = run_sum * correction + dot(w0, vec4<f32>(1.0)) + dot(w1, vec4<f32>(1.0));
+        s0 = select(vec4<f32>(NEG_INF), s0, ok0);
+        s1 = select(vec4<f32>(NEG_INF), s1, ok1);
+        let correction = online_rescale(&o, max(hmax(s0), hmax(s1)));
+        let w0 = online_weights_masked(&o, s0, ok0);
+        let w1 = online_weights_masked(&o, s1, ok1);
         for (var c = 0u; c < dh4; c++) {
             let v = vr[c];
             acc[c] = acc[c] * correction
@@ -95,11 +87,10 @@ fn main(
                 + w1.x * subgroupBroadcast(v, 4u) + w1.y * subgroupBroadcast(v, 5u)
                 + w1.z * subgroupBroadcast(v, 6u) + w1.w * subgroupBroadcast(v, 7u);
         }
-        run_max = new_max;
     }
     if (i < p.tokens) {
-        let yoff = (g * p.tokens + i) * d4 + h * dh4;
-        let inv = 1.0 / run_sum;
+        let yoff = out_offset(g, i, h, p.tokens, p.heads, dh4);
+        let inv = 1.0 / o.l;
         for (var c = 0u; c < dh4; c++) {
             y[yoff + c] = acc[c] * inv;
         }

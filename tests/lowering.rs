@@ -121,3 +121,120 @@ fn f16_weights_mark_only_linear_weights() {
         assert_eq!(half, l.f16_weight.is_some_and(|w| lowered.f16.contains(&w)));
     }
 }
+
+/// Every kernel declares its parameter block at `@binding(0)` and storage
+/// buffers after it, in a form the layout reader understands.
+#[test]
+fn every_kernel_declares_its_bindings() {
+    use vitped::gpu::kernel::declared_bindings;
+    for k in vitped::gpu::kernels::all_kernels() {
+        let d = declared_bindings(&k.wgsl()).unwrap_or_else(|e| panic!("{}: {e}", k.name));
+        assert!(d[0].binding == 0 && d[0].uniform, "{}: {d:?}", k.name);
+        assert!(d[1..].iter().all(|b| !b.uniform), "{}: {d:?}", k.name);
+        assert!(d.iter().any(|b| !b.read_only), "{} writes nothing", k.name);
+    }
+}
+
+/// Buffers are bound by the name of the WGSL variable: their order in a
+/// launch does not matter, and a launch that names a variable its kernel
+/// lacks, leaves one out, or writes into a constant is refused, naming it.
+#[test]
+fn bindings_are_matched_by_name() {
+    use vitped::gpu::kernel::{Binding, Launch};
+    use vitped::gpu::lower::bind_by_name;
+    let m = Model::init(BBOX, 1).unwrap();
+    let graph = m.graph(1).unwrap();
+    let resolved = PlanOptions::default().resolve(&DISCRETE);
+    let target = Target::new(&DISCRETE, &resolved, 65_535);
+    let prob = graph.outputs["probability"];
+    let mut lowered = lower(&graph, &[prob], &target, false).unwrap();
+    let i = lowered
+        .launches
+        .iter()
+        .position(|l| l.kernel.name == "linear_tiled")
+        .unwrap();
+    let l: &mut Launch = &mut lowered.launches[i];
+    let want = bind_by_name(&graph, l).unwrap();
+    l.bindings.reverse();
+    assert_eq!(bind_by_name(&graph, l).unwrap(), want);
+
+    let named = |l: &Launch, n: &str| l.bindings.iter().position(|(k, _)| *k == n).unwrap();
+    let (x, w, y) = (named(l, "x"), named(l, "w"), named(l, "y"));
+    let mut typo = l.bindings.clone();
+    typo[x].0 = "input";
+    let e = bind_by_name(
+        &graph,
+        &Launch {
+            bindings: typo,
+            ..clone(l)
+        },
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("`input`") && e.to_string().contains("residual"),
+        "{e}"
+    );
+
+    let mut missing = l.bindings.clone();
+    missing.remove(w);
+    let e = bind_by_name(
+        &graph,
+        &Launch {
+            bindings: missing,
+            ..clone(l)
+        },
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("`w`") && e.to_string().contains("not bound"),
+        "{e}"
+    );
+
+    // The output and the weight trading buffers: the weight is a constant.
+    let mut swapped = l.bindings.clone();
+    let (bw, by) = (swapped[w].1, swapped[y].1);
+    swapped[w].1 = by;
+    swapped[y].1 = bw;
+    assert!(matches!(bw, Binding::Value(_)));
+    let e = bind_by_name(
+        &graph,
+        &Launch {
+            bindings: swapped,
+            ..clone(l)
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("`y` is written"), "{e}");
+}
+
+/// A launch with the same kernel, groups and parameters.
+fn clone(l: &vitped::gpu::kernel::Launch) -> vitped::gpu::kernel::Launch {
+    vitped::gpu::kernel::Launch {
+        kernel: l.kernel,
+        constants: l.constants.clone(),
+        params: l.params.clone(),
+        bindings: l.bindings.clone(),
+        groups: l.groups,
+        f16_weight: l.f16_weight,
+    }
+}
+
+/// The detector's convolutions lower on both kinds of adapter too.
+#[test]
+fn the_detector_lowers_everywhere() {
+    let det =
+        vitped::vision::detector::Detector::load("weights/nanodet-g-416.safetensors".as_ref())
+            .unwrap();
+    let g = det.graph(1, [576, 768]).unwrap().graph;
+    for facts in [LAVAPIPE, DISCRETE] {
+        let r = PlanOptions::default().resolve(&facts);
+        let lowered = lower(&g, &[], &Target::new(&facts, &r, 65_535), false).unwrap();
+        let k = lowered.kernels(g.ops.len());
+        let conv = if facts.subgroup8 {
+            "conv2d_subgroup"
+        } else {
+            "conv2d_blocked"
+        };
+        assert!(k.iter().flatten().any(|n| *n == conv), "{k:?}");
+    }
+}

@@ -101,7 +101,7 @@ impl<P: Params> Kernel<P> {
     }
 }
 
-/// A buffer bound at `@binding(i + 1)`, in the order the shader declares them.
+/// A buffer a launch binds to one of its kernel's storage variables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Binding {
     /// A graph value's buffer.
@@ -125,8 +125,10 @@ pub struct Launch {
     pub constants: Vec<(&'static str, f64)>,
     /// Its parameter block's bytes.
     pub params: Vec<u8>,
-    /// Buffers, from `@binding(1)` on.
-    pub bindings: Vec<Binding>,
+    /// Buffers by the name of the WGSL variable each is bound to; the plan
+    /// matches them to the kernel's declarations ([`declared_bindings`]),
+    /// so two buffers cannot trade places unnoticed.
+    pub bindings: Vec<(&'static str, Binding)>,
     /// Workgroups per dimension.
     pub groups: [u32; 3],
     /// The value this kernel reads through `load_w` (linear_common.wgsl), so
@@ -139,7 +141,7 @@ impl Launch {
     pub fn new<P: Params>(
         kernel: &'static Kernel<P>,
         params: P,
-        bindings: Vec<Binding>,
+        bindings: Vec<(&'static str, Binding)>,
         groups: [u32; 3],
     ) -> Self {
         Launch {
@@ -161,7 +163,7 @@ impl Launch {
     /// Binds `to` wherever this launch binds value `from` (an op's launches
     /// built from another op's, with an intermediate moved to scratch).
     pub fn rebind(mut self, from: ValueId, to: Binding) -> Self {
-        for b in &mut self.bindings {
+        for (_, b) in &mut self.bindings {
             if *b == Binding::Value(from) {
                 *b = to;
             }
@@ -174,6 +176,65 @@ impl Launch {
         self.constants = constants.to_vec();
         self
     }
+}
+
+/// One storage or uniform variable a kernel declares at `@group(0)`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Declared {
+    /// Its `@binding(N)`.
+    pub binding: u32,
+    /// The variable's name.
+    pub name: String,
+    /// `var<uniform>` (the parameter block).
+    pub uniform: bool,
+    /// `var<storage, read>`: the kernel only reads it.
+    pub read_only: bool,
+}
+
+/// Every `@group(0) @binding(N) var<...> name` of `wgsl`, by binding: what
+/// a pipeline's explicit layout and a launch's names are checked against.
+///
+/// # Errors
+/// A declaration this reader does not understand, quoted.
+pub fn declared_bindings(wgsl: &str) -> Result<Vec<Declared>> {
+    let mut out = Vec::new();
+    for line in wgsl.lines().map(|l| l.split("//").next().unwrap_or("")) {
+        let Some(at) = line.find("@binding(") else {
+            continue;
+        };
+        let bad = || {
+            Error::Plan(format!(
+                "a binding this reader does not understand: `{}`",
+                line.trim()
+            ))
+        };
+        let rest = &line[at + "@binding(".len()..];
+        let (num, rest) = rest.split_once(')').ok_or_else(bad)?;
+        let binding: u32 = num.trim().parse().map_err(|_| bad())?;
+        let (kind, rest) = rest
+            .split_once("var<")
+            .and_then(|(_, r)| r.split_once('>'))
+            .ok_or_else(bad)?;
+        let name = rest.split(':').next().unwrap_or("").trim();
+        let kind: Vec<&str> = kind.split(',').map(str::trim).collect();
+        let (uniform, read_only) = match kind.as_slice() {
+            ["uniform"] => (true, true),
+            ["storage", "read"] | ["storage"] => (false, true),
+            ["storage", "read_write"] => (false, false),
+            _ => return Err(bad()),
+        };
+        if name.is_empty() || out.iter().any(|d: &Declared| d.binding == binding) {
+            return Err(bad());
+        }
+        out.push(Declared {
+            binding,
+            name: name.to_string(),
+            uniform,
+            read_only,
+        });
+    }
+    out.sort_by_key(|d| d.binding);
+    Ok(out)
 }
 
 /// What an op's GPU side may know about the device it is planned for.

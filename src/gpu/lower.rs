@@ -5,7 +5,7 @@
 
 use std::collections::{HashMap, HashSet};
 
-use super::kernel::{Binding, Launch, Target};
+use super::kernel::{declared_bindings, Binding, Launch, Target};
 use super::kernels;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
@@ -20,6 +20,8 @@ pub struct Lowered {
     pub op_of: Vec<usize>,
     /// Constants stored as f16 (read only through `load_w`).
     pub f16: HashSet<ValueId>,
+    /// Each launch's buffers in `@binding` order (1, 2, ...), matched by name.
+    pub bound: Vec<Vec<(u32, Binding)>>,
 }
 
 impl Lowered {
@@ -67,6 +69,10 @@ pub fn lower(
             op_of.push(i);
         }
     }
+    let bound = launches
+        .iter()
+        .map(|l| bind_by_name(graph, l))
+        .collect::<Result<Vec<_>>>()?;
     let f16 = if f16_weights {
         f16_constants(graph, reads, &launches)
     } else {
@@ -81,6 +87,7 @@ pub fn lower(
         launches,
         op_of,
         f16,
+        bound,
     })
 }
 
@@ -89,7 +96,7 @@ pub fn lower(
 fn f16_constants(graph: &Graph, reads: &[ValueId], launches: &[Launch]) -> HashSet<ValueId> {
     let mut ok: HashMap<ValueId, bool> = HashMap::new();
     for l in launches {
-        for b in &l.bindings {
+        for (_, b) in &l.bindings {
             if let Binding::Value(v) = *b {
                 *ok.entry(v).or_insert(true) &= l.f16_weight == Some(v);
             }
@@ -101,4 +108,58 @@ fn f16_constants(graph: &Graph, reads: &[ValueId], launches: &[Launch]) -> HashS
         })
         .map(|(v, _)| v)
         .collect()
+}
+
+/// `launch`'s buffers in binding order: each storage variable its kernel
+/// declares bound exactly once, by name, and the writable ones to an
+/// intermediate or scratch, never to an input, a constant or the zeros.
+///
+/// # Errors
+/// [`Error::Plan`] naming the kernel and the variable that is missing,
+/// unknown, bound twice or bound read-only data for writing.
+pub fn bind_by_name(graph: &Graph, launch: &Launch) -> Result<Vec<(u32, Binding)>> {
+    let kernel = launch.kernel.name;
+    let declared = declared_bindings(&launch.kernel.wgsl())?;
+    let bad = |why: String| Error::Plan(format!("kernel `{kernel}`: {why}"));
+    for (name, _) in &launch.bindings {
+        let n = launch.bindings.iter().filter(|(m, _)| m == name).count();
+        if n > 1 {
+            return Err(bad(format!("`{name}` is bound {n} times")));
+        }
+        if !declared.iter().any(|d| !d.uniform && d.name == *name) {
+            let known: Vec<&str> = declared
+                .iter()
+                .filter(|d| !d.uniform)
+                .map(|d| d.name.as_str())
+                .collect();
+            return Err(bad(format!(
+                "binds `{name}`, which it does not declare (it declares {})",
+                known.join(", ")
+            )));
+        }
+    }
+    let mut out = Vec::new();
+    for d in declared.iter().filter(|d| !d.uniform) {
+        let Some(&(_, b)) = launch.bindings.iter().find(|(n, _)| *n == d.name) else {
+            return Err(bad(format!(
+                "`{}` (@binding({})) is not bound",
+                d.name, d.binding
+            )));
+        };
+        let writable_ok = match b {
+            Binding::Value(id) => {
+                matches!(graph.values.get(id).map(|v| &v.kind), Some(ValueKind::Temp))
+            }
+            Binding::Scratch(_) => true,
+            Binding::Zeros => false,
+        };
+        if !d.read_only && !writable_ok {
+            return Err(bad(format!(
+                "`{}` is written, but is bound to {b:?}, which is not an intermediate",
+                d.name
+            )));
+        }
+        out.push((d.binding, b));
+    }
+    Ok(out)
 }

@@ -155,6 +155,7 @@ impl GpuPlan {
             launches,
             op_of,
             f16: half,
+            bound,
         } = lower(graph, reads, &target, options.f16_weights)?;
         let kernels = Lowered::kernels_of(&launches, &op_of, graph.ops.len());
         let mapped_inputs = options.mapped_inputs && facts.mappable;
@@ -170,7 +171,7 @@ impl GpuPlan {
         let scratch_len = launches
             .iter()
             .flat_map(|l| &l.bindings)
-            .filter_map(|b| match b {
+            .filter_map(|(_, b)| match b {
                 Binding::Scratch(n) => Some(*n),
                 _ => None,
             })
@@ -196,7 +197,7 @@ impl GpuPlan {
             scratch: &scratch,
             uniform: &uniform,
         };
-        let dispatches = Self::bind(ctx, &launches, &op_of, &buffer_of, &fixed, &offsets)?;
+        let dispatches = Self::bind(ctx, &launches, &bound, &op_of, &buffer_of, &fixed, &offsets)?;
         let (reads, staging, timestamps) = Self::readback(ctx, graph, reads);
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("planning failed: {e}")));
@@ -228,6 +229,7 @@ impl GpuPlan {
     fn bind(
         ctx: &GpuContext,
         launches: &[Launch],
+        bound: &[Vec<(u32, Binding)>],
         op_of: &[usize],
         buffer_of: &[Option<Arc<wgpu::Buffer>>],
         fixed: &FixedBuffers,
@@ -235,7 +237,9 @@ impl GpuPlan {
     ) -> Result<Vec<Dispatch>> {
         let device = &ctx.device;
         let mut dispatches = Vec::with_capacity(launches.len());
-        for ((l, &(offset, size)), &op) in launches.iter().zip(offsets).zip(op_of) {
+        for (((l, &(offset, size)), &op), bound) in
+            launches.iter().zip(offsets).zip(op_of).zip(bound)
+        {
             let pipeline = ctx.pipelines.get(device, l.kernel, &l.constants)?;
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
@@ -245,8 +249,8 @@ impl GpuPlan {
                     size: NonZeroU64::new(size),
                 }),
             }];
-            for (i, b) in l.bindings.iter().enumerate() {
-                let buffer = match *b {
+            for &(binding, b) in bound {
+                let buffer = match b {
                     Binding::Value(id) => buffer_of[id]
                         .as_deref()
                         .ok_or_else(|| Error::Plan(format!("value {id} has no buffer")))?,
@@ -254,7 +258,7 @@ impl GpuPlan {
                     Binding::Scratch(_) => fixed.scratch,
                 };
                 entries.push(wgpu::BindGroupEntry {
-                    binding: i as u32 + 1,
+                    binding,
                     resource: buffer.as_entire_binding(),
                 });
             }

@@ -23,9 +23,9 @@ impl GpuOp for Add {
             len: word(self.len),
         };
         let bindings = vec![
-            Binding::Value(self.a),
-            Binding::Value(self.b),
-            Binding::Value(self.y),
+            ("a", Binding::Value(self.a)),
+            ("b", Binding::Value(self.b)),
+            ("y", Binding::Value(self.y)),
         ];
         Ok(vec![Launch::new(&ADD, params, bindings, grid)])
     }

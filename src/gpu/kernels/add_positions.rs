@@ -29,7 +29,11 @@ impl GpuOp for AddPositions {
             has_table: u32::from(self.table.is_some()),
         };
         let table = self.table.map_or(Binding::Zeros, Binding::Value);
-        let bindings = vec![Binding::Value(self.x), table, Binding::Value(self.y)];
+        let bindings = vec![
+            ("x", Binding::Value(self.x)),
+            ("table", table),
+            ("y", Binding::Value(self.y)),
+        ];
         let grid = target.grid_1d(len, ADD_POSITIONS.src.workgroup[0]);
         Ok(vec![Launch::new(&ADD_POSITIONS, params, bindings, grid)])
     }

@@ -18,6 +18,7 @@ macro_rules! vec4_kernel {
                 "const HEAD_VEC4: u32 = ",
                 $dh4,
                 "u;\n",
+                include_str!("../../../shaders/attention_common.wgsl"),
                 include_str!(concat!("../../../shaders/", $shader))
             ),
             "main",
@@ -68,7 +69,10 @@ vec4_kernel!(
 
 static SCALAR: Kernel<AttentionParams> = Kernel::new(
     "attention_scalar",
-    include_str!("../../../shaders/attention_scalar.wgsl"),
+    concat!(
+        include_str!("../../../shaders/attention_common.wgsl"),
+        include_str!("../../../shaders/attention_scalar.wgsl")
+    ),
     "main",
     [64, 1, 1],
     false,
@@ -152,7 +156,10 @@ impl GpuOp for Attention {
             word(self.heads),
             word(self.groups),
         ];
-        let bindings = vec![Binding::Value(self.qkv), Binding::Value(self.y)];
+        let bindings = vec![
+            ("qkv", Binding::Value(self.qkv)),
+            ("y", Binding::Value(self.y)),
+        ];
         // The head width as a pipeline constant (one pipeline per width).
         let width = (if vec4 { "DH4" } else { "DH" }, lanes as f64);
         Ok(vec![

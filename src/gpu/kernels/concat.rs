@@ -37,7 +37,10 @@ impl GpuOp for Concat {
                     out_width: word(self.out_width),
                     dst_offset: word(p.dst_offset),
                 };
-                let bindings = vec![Binding::Value(p.src), Binding::Value(self.y)];
+                let bindings = vec![
+                    ("src", Binding::Value(p.src)),
+                    ("dst", Binding::Value(self.y)),
+                ];
                 let grid = target.grid_1d(count, COPY_PART.src.workgroup[0]);
                 Launch::new(&COPY_PART, params, bindings, grid)
             })

@@ -88,10 +88,10 @@ impl GpuOp for Conv2d {
             ConvActivation::Silu => (3.0, 0.0),
         };
         let bindings = vec![
-            Binding::Value(self.x),
-            Binding::Value(self.w),
-            self.bias.map_or(Binding::Zeros, Binding::Value),
-            Binding::Value(self.y),
+            ("x", Binding::Value(self.x)),
+            ("w", Binding::Value(self.w)),
+            ("bias", self.bias.map_or(Binding::Zeros, Binding::Value)),
+            ("y", Binding::Value(self.y)),
         ];
         let blocked = self.groups == 1 && self.cin.is_multiple_of(4);
         if blocked && target.conv != ConvKernel::Direct {

@@ -29,9 +29,9 @@ impl GpuOp for CropResize {
             size: word(self.size),
         };
         let bindings = vec![
-            Binding::Value(self.frames),
-            Binding::Value(self.table),
-            Binding::Value(self.y),
+            ("frames", Binding::Value(self.frames)),
+            ("table", Binding::Value(self.table)),
+            ("y", Binding::Value(self.y)),
         ];
         let pixels = self.size * self.size;
         let groups = [

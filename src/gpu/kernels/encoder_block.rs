@@ -64,9 +64,9 @@ impl GpuOp for EncoderBlock {
             o_fc2_b: o[11],
         };
         let bindings = vec![
-            Binding::Value(self.x),
-            Binding::Value(self.params),
-            Binding::Value(self.y),
+            ("x", Binding::Value(self.x)),
+            ("w", Binding::Value(self.params)),
+            ("y", Binding::Value(self.y)),
         ];
         // One workgroup per sequence, folded into two dimensions past the limit.
         let max = target.max_workgroups_per_dim as usize;

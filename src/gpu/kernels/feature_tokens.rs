@@ -28,10 +28,10 @@ impl GpuOp for FeatureTokens {
             width: word(self.width),
         };
         let bindings = vec![
-            Binding::Value(self.x),
-            Binding::Value(self.w),
-            Binding::Value(self.b),
-            Binding::Value(self.y),
+            ("x", Binding::Value(self.x)),
+            ("w", Binding::Value(self.w)),
+            ("b", Binding::Value(self.b)),
+            ("y", Binding::Value(self.y)),
         ];
         let grid = target.grid_1d(len, FEATURE_TOKENS.src.workgroup[0]);
         Ok(vec![Launch::new(&FEATURE_TOKENS, params, bindings, grid)])

@@ -28,10 +28,10 @@ impl GpuOp for LayerNorm {
             eps: self.eps,
         };
         let bindings = vec![
-            Binding::Value(self.x),
-            Binding::Value(self.gamma),
-            Binding::Value(self.beta),
-            Binding::Value(self.y),
+            ("x", Binding::Value(self.x)),
+            ("gamma", Binding::Value(self.gamma)),
+            ("beta", Binding::Value(self.beta)),
+            ("y", Binding::Value(self.y)),
         ];
         let (kernel, invocations) = match target.kernels {
             KernelFamily::Blocked | KernelFamily::Subgroup => (&PER_ROW, self.rows),

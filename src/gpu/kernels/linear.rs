@@ -139,18 +139,21 @@ impl GpuOp for Linear {
         };
         let bias = self.bias.map_or(Binding::Zeros, Binding::Value);
         let mut bindings = vec![
-            Binding::Value(self.x),
-            Binding::Value(self.w),
-            bias,
-            Binding::Value(self.y),
-            self.residual.map_or(Binding::Zeros, Binding::Value),
+            ("x", Binding::Value(self.x)),
+            ("w", Binding::Value(self.w)),
+            ("bias", bias),
+            ("y", Binding::Value(self.y)),
+            (
+                "residual",
+                self.residual.map_or(Binding::Zeros, Binding::Value),
+            ),
         ];
         let mut constants = activation_constants(self.act).to_vec();
         if folds {
-            bindings.push(
-                self.norm
-                    .map_or(Binding::Zeros, |n| Binding::Value(n.colsum)),
-            );
+            let colsum = self
+                .norm
+                .map_or(Binding::Zeros, |n| Binding::Value(n.colsum));
+            bindings.push(("colsum", colsum));
             if self.norm.is_some() {
                 constants.push(("NORM", 1.0));
             }

@@ -43,9 +43,9 @@ impl GpuOp for LstmRecurrent {
             hidden: word(h),
         };
         let bindings = vec![
-            Binding::Value(self.xproj),
-            Binding::Value(self.w_hh),
-            Binding::Value(self.y),
+            ("xproj", Binding::Value(self.xproj)),
+            ("w_hh", Binding::Value(self.w_hh)),
+            ("y", Binding::Value(self.y)),
         ];
         Ok(vec![Launch::new(
             &LSTM,

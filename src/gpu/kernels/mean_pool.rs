@@ -28,7 +28,7 @@ impl GpuOp for MeanPool {
             width: word(self.width),
             skip_first: u32::from(self.skip_first),
         };
-        let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
+        let bindings = vec![("x", Binding::Value(self.x)), ("y", Binding::Value(self.y))];
         let grid = target.grid_1d(len, MEAN_POOL.src.workgroup[0]);
         Ok(vec![Launch::new(&MEAN_POOL, params, bindings, grid)])
     }

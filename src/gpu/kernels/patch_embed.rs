@@ -60,11 +60,11 @@ impl GpuOp for PatchEmbed {
                 kw: word(kw),
             };
             let bindings = vec![
-                Binding::Value(self.x),
-                Binding::Value(self.w),
-                self.bias.map_or(Binding::Zeros, Binding::Value),
-                Binding::Value(self.y),
-                Binding::Zeros,
+                ("x", Binding::Value(self.x)),
+                ("w", Binding::Value(self.w)),
+                ("bias", self.bias.map_or(Binding::Zeros, Binding::Value)),
+                ("y", Binding::Value(self.y)),
+                ("residual", Binding::Zeros),
             ];
             let tile = super::linear::subgroup_rows(rows);
             let kernel = match tile {

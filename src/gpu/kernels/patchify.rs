@@ -50,7 +50,7 @@ impl GpuOp for Patchify {
             kh: word(kh),
             kw: word(kw),
         };
-        let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
+        let bindings = vec![("x", Binding::Value(self.x)), ("y", Binding::Value(self.y))];
         let kernel = if kw.is_multiple_of(4) {
             &PATCHIFY_VEC4
         } else {

@@ -60,7 +60,7 @@ impl GpuOp for MaxPool2d {
             pad_top: word(self.pad[0]),
             pad_left: word(self.pad[1]),
         };
-        let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
+        let bindings = vec![("x", Binding::Value(self.x)), ("y", Binding::Value(self.y))];
         let grid = target.grid_1d(len, MAX_POOL.src.workgroup[0]);
         Ok(vec![Launch::new(&MAX_POOL, params, bindings, grid)])
     }
@@ -85,7 +85,7 @@ impl GpuOp for Resize2d {
             ResizeMode::Nearest => &NEAREST,
             ResizeMode::Bilinear => &BILINEAR,
         };
-        let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
+        let bindings = vec![("x", Binding::Value(self.x)), ("y", Binding::Value(self.y))];
         let grid = target.grid_1d(len, kernel.src.workgroup[0]);
         Ok(vec![Launch::new(kernel, params, bindings, grid)])
     }

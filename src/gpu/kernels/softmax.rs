@@ -26,7 +26,7 @@ impl GpuOp for Softmax {
             rows: word(self.rows),
             width: word(self.width),
         };
-        let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
+        let bindings = vec![("x", Binding::Value(self.x)), ("y", Binding::Value(self.y))];
         let grid = target.grid_1d(self.rows, SOFTMAX.src.workgroup[0]);
         Ok(vec![Launch::new(&SOFTMAX, params, bindings, grid)])
     }

@@ -35,7 +35,7 @@ impl GpuOp for Unary {
         let params = LenParams {
             len: word(self.len),
         };
-        let bindings = vec![Binding::Value(self.x), Binding::Value(self.y)];
+        let bindings = vec![("x", Binding::Value(self.x)), ("y", Binding::Value(self.y))];
         Ok(vec![Launch::new(kernel, params, bindings, grid)])
     }
 }
