@@ -69,108 +69,15 @@ pub fn build(
         batch,
         values: BTreeMap::new(),
     };
-    let frames = b.graph.input("frames", vec![batch, frame[0], frame[1], 3]);
-    let inp = &cfg.input;
-    let image = if frame == [inp.height, inp.width] {
-        frames
-    } else {
-        let y = b.graph.temp("image", vec![batch, inp.height, inp.width, 3]);
-        b.graph.push(Resize2d {
-            x: frames,
-            y,
-            batch,
-            height: frame[0],
-            width: frame[1],
-            channels: 3,
-            out: [inp.height, inp.width],
-            mode: ResizeMode::Bilinear,
-        })?
-    };
-    b.values.insert(
-        inp.name.clone(),
-        Image {
-            id: image,
-            hwc: [inp.height, inp.width, 3],
-        },
-    );
+    let frames = b.input(frame)?;
     for (k, layer) in cfg.layers.iter().enumerate() {
-        let reads_image = match layer {
-            Layer::Conv2d { .. } => false,
-            Layer::MaxPool2d { input, .. } | Layer::ResizeBilinear { input, .. } => {
-                *input == inp.name
-            }
-            Layer::Concat { inputs, .. } | Layer::Add { inputs, .. } => inputs.contains(&inp.name),
-        };
-        if reads_image && inp.scale != 1.0 {
-            return Err(Error::Plan(format!(
-                "layers[{k}] (`{}`) reads the input `{}`: its scale is folded into \
-                 convolutions, so only convolutions may read it",
-                layer.output(),
-                inp.name
-            )));
-        }
+        b.check_reads_of_input(k, layer)?;
         let out = b.layer(layer).map_err(|e| in_layer(k, layer.output(), e))?;
         b.values.insert(layer.output().to_string(), out);
     }
-    let mut heads = Vec::new();
-    for (k, h) in cfg.heads.iter().enumerate() {
-        let v = b.values[&h.input];
-        let want = [h.cells[0], h.cells[1], h.channels()];
-        if v.hwc != want {
-            return Err(Error::Plan(format!(
-                "heads[{k}] reads `{}` of {}, but its cells and classes need {}",
-                h.input,
-                shape_str(&v.hwc),
-                shape_str(&want)
-            )));
-        }
-        let rows = batch * h.cells[0] * h.cells[1];
-        let part = |offset: usize, len: usize| CopyPart {
-            src: v.id,
-            src_stride: h.channels(),
-            src_offset: offset,
-            len,
-            dst_offset: 0,
-        };
-        let logits = b
-            .graph
-            .temp(format!("head{k}.logits"), vec![rows, h.classes]);
-        b.graph.push(Concat {
-            parts: vec![part(0, h.classes)],
-            y: logits,
-            groups: rows,
-            out_width: h.classes,
-        })?;
-        let scores = b
-            .graph
-            .temp(format!("head{k}.scores"), vec![rows, h.classes]);
-        b.graph.push(Unary {
-            x: logits,
-            y: scores,
-            len: rows * h.classes,
-            f: UnaryFn::Sigmoid,
-        })?;
-        let nb = h.reg_max + 1;
-        let raw = b
-            .graph
-            .temp(format!("head{k}.distance_logits"), vec![rows * 4, nb]);
-        b.graph.push(Concat {
-            parts: vec![part(h.classes, 4 * nb)],
-            y: raw,
-            groups: rows,
-            out_width: 4 * nb,
-        })?;
-        let bins = b.graph.temp(format!("head{k}.bins"), vec![rows * 4, nb]);
-        b.graph.push(Softmax {
-            x: raw,
-            y: bins,
-            rows: rows * 4,
-            width: nb,
-        })?;
-        b.graph.mark_output(format!("head{k}.scores"), scores);
-        b.graph.mark_output(format!("head{k}.bins"), bins);
-        heads.push(HeadValues { scores, bins });
-    }
+    let heads = (0..cfg.heads.len())
+        .map(|k| b.head(k))
+        .collect::<Result<Vec<_>>>()?;
     let unused: Vec<&String> = tensors
         .keys()
         .filter(|n| !b.used.contains(n.as_str()))
@@ -189,6 +96,133 @@ pub fn build(
         frames,
         heads,
     })
+}
+
+impl Build<'_> {
+    /// The frames input, resized to the network's input where it differs.
+    fn input(&mut self, frame: [usize; 2]) -> Result<ValueId> {
+        let (inp, batch) = (&self.cfg.input, self.batch);
+        let frames = self
+            .graph
+            .input("frames", vec![batch, frame[0], frame[1], 3]);
+        let image = if frame == [inp.height, inp.width] {
+            frames
+        } else {
+            let y = self
+                .graph
+                .temp("image", vec![batch, inp.height, inp.width, 3]);
+            self.graph.push(Resize2d {
+                x: frames,
+                y,
+                batch,
+                height: frame[0],
+                width: frame[1],
+                channels: 3,
+                out: [inp.height, inp.width],
+                mode: ResizeMode::Bilinear,
+            })?
+        };
+        let hwc = [inp.height, inp.width, 3];
+        self.values
+            .insert(inp.name.clone(), Image { id: image, hwc });
+        Ok(frames)
+    }
+
+    /// The input's scale is folded into the convolutions that read it, so
+    /// only convolutions may read a scaled input.
+    fn check_reads_of_input(&self, k: usize, layer: &Layer) -> Result<()> {
+        let inp = &self.cfg.input;
+        let reads_image = match layer {
+            Layer::Conv2d { .. } => false,
+            Layer::MaxPool2d { input, .. } | Layer::ResizeBilinear { input, .. } => {
+                *input == inp.name
+            }
+            Layer::Concat { inputs, .. } | Layer::Add { inputs, .. } => inputs.contains(&inp.name),
+        };
+        if reads_image && inp.scale != 1.0 {
+            return Err(Error::Plan(format!(
+                "layers[{k}] (`{}`) reads the input `{}`: its scale is folded into \
+                 convolutions, so only convolutions may read it",
+                layer.output(),
+                inp.name
+            )));
+        }
+        Ok(())
+    }
+
+    /// Head `k`: its class scores (sigmoid) and distance bins (softmax per side).
+    fn head(&mut self, k: usize) -> Result<HeadValues> {
+        let h = &self.cfg.heads[k];
+        let v = self.values[&h.input];
+        let want = [h.cells[0], h.cells[1], h.channels()];
+        if v.hwc != want {
+            return Err(Error::Plan(format!(
+                "heads[{k}] reads `{}` of {}, but its cells and classes need {}",
+                h.input,
+                shape_str(&v.hwc),
+                shape_str(&want)
+            )));
+        }
+        let rows = self.batch * h.cells[0] * h.cells[1];
+        let nb = h.reg_max + 1;
+        let logits = self.head_part(
+            v,
+            h.channels(),
+            [0, h.classes],
+            rows,
+            &format!("head{k}.logits"),
+        )?;
+        let scores = self
+            .graph
+            .temp(format!("head{k}.scores"), vec![rows, h.classes]);
+        self.graph.push(Unary {
+            x: logits,
+            y: scores,
+            len: rows * h.classes,
+            f: UnaryFn::Sigmoid,
+        })?;
+        let raw = self.head_part(
+            v,
+            h.channels(),
+            [h.classes, 4 * nb],
+            rows,
+            &format!("head{k}.distance_logits"),
+        )?;
+        let bins = self.graph.temp(format!("head{k}.bins"), vec![rows * 4, nb]);
+        self.graph.push(Softmax {
+            x: raw,
+            y: bins,
+            rows: rows * 4,
+            width: nb,
+        })?;
+        self.graph.mark_output(format!("head{k}.scores"), scores);
+        self.graph.mark_output(format!("head{k}.bins"), bins);
+        Ok(HeadValues { scores, bins })
+    }
+
+    /// Channels `[offset, offset + len)` of every cell of `v` as `[rows, len]`.
+    fn head_part(
+        &mut self,
+        v: Image,
+        channels: usize,
+        [offset, len]: [usize; 2],
+        rows: usize,
+        name: &str,
+    ) -> Result<ValueId> {
+        let y = self.graph.temp(name, vec![rows, len]);
+        self.graph.push(Concat {
+            parts: vec![CopyPart {
+                src: v.id,
+                src_stride: channels,
+                src_offset: offset,
+                len,
+                dst_offset: 0,
+            }],
+            y,
+            groups: rows,
+            out_width: len,
+        })
+    }
 }
 
 fn in_layer(k: usize, output: &str, e: Error) -> Error {
@@ -277,7 +311,6 @@ impl<'a> Build<'a> {
     }
 
     fn layer(&mut self, layer: &'a Layer) -> Result<Image> {
-        let batch = self.batch;
         match layer {
             Layer::Conv2d {
                 input,
@@ -291,192 +324,250 @@ impl<'a> Build<'a> {
                 slope,
                 batch_norm,
                 ..
-            } => {
-                let x = self.value(input);
-                let [h, w, cin] = x.hwc;
-                let t = self.tensors.get(weight.as_str()).ok_or_else(|| {
-                    Error::tensor(weight.as_str(), "missing (a [cout, kh, kw, cin] weight)")
-                })?;
-                let (cout, kh, kw) = match t.shape[..] {
-                    [co, a, b, _] => (co, a, b),
-                    _ => {
-                        return Err(Error::tensor(
-                            weight.as_str(),
-                            format!(
-                                "has shape {}; [cout, kh, kw, cin] is expected",
-                                shape_str(&t.shape)
-                            ),
-                        ))
-                    }
-                };
-                if cin % groups != 0 || cout % groups != 0 {
-                    return Err(Error::Plan(format!(
-                        "{cin} input and {cout} output channels do not split into {groups} groups"
-                    )));
-                }
-                let wt = self.tensor(weight, &[cout, kh, kw, cin / groups])?;
-                // The input scale (1/255) is folded into the convolutions that
-                // read the image: conv(s·x) = conv_{s·w}(x), padding stays zero.
-                let data = if *input == self.cfg.input.name && self.cfg.input.scale != 1.0 {
-                    let s = self.cfg.input.scale;
-                    Arc::new(wt.data.iter().map(|v| v * s).collect())
-                } else {
-                    Arc::new(wt.data.clone())
-                };
-                let mut bias_data = match bias {
-                    Some(bn) => Some(self.tensor(bn, &[cout])?.data.clone()),
-                    None => None,
-                };
-                let data = match batch_norm {
-                    Some(bn) => {
-                        let (w, b) = self.fold_batch_norm(bn, &data, bias_data.take(), cout)?;
-                        bias_data = Some(b);
-                        Arc::new(w)
-                    }
-                    None => data,
-                };
-                let w_id = self.graph.constant(weight.clone(), wt.shape.clone(), data);
-                let bias_id = bias_data.map(|b| {
-                    let name = bias
-                        .clone()
-                        .unwrap_or_else(|| format!("{output}.folded_bias"));
-                    self.graph.constant(name, vec![cout], Arc::new(b))
-                });
-                let act = match activation {
+            } => self.conv(&ConvLayer {
+                input,
+                output,
+                weight,
+                bias: bias.as_deref(),
+                stride: *stride,
+                pad: *pad,
+                groups: *groups,
+                act: match activation {
                     ActivationName::None => ConvActivation::None,
                     ActivationName::Relu => ConvActivation::Relu,
                     ActivationName::LeakyRelu => ConvActivation::LeakyRelu(slope.unwrap_or(0.01)),
                     ActivationName::Silu => ConvActivation::Silu,
-                };
-                let mut op = Conv2d {
-                    x: x.id,
-                    w: w_id,
-                    bias: bias_id,
-                    y: 0,
-                    batch,
-                    height: h,
-                    width: w,
-                    cin,
-                    cout,
-                    kernel: [kh, kw],
-                    stride: *stride,
-                    pad: *pad,
-                    groups: *groups,
-                    act,
-                };
-                crate::ops::OpInfo::check(&op).map_err(Error::Plan)?;
-                let [oh, ow] = op.out_size();
-                op.y = self.temp(output, [oh, ow, cout]);
-                let id = self.graph.push(op)?;
-                Ok(Image {
-                    id,
-                    hwc: [oh, ow, cout],
-                })
-            }
+                },
+                batch_norm: batch_norm.as_ref(),
+            }),
             Layer::MaxPool2d {
                 input,
                 output,
                 kernel,
                 stride,
                 pad,
-            } => {
-                let x = self.value(input);
-                let [h, w, c] = x.hwc;
-                let mut op = MaxPool2d {
-                    x: x.id,
-                    y: 0,
-                    batch,
-                    height: h,
-                    width: w,
-                    channels: c,
-                    kernel: *kernel,
-                    stride: *stride,
-                    pad: *pad,
-                };
-                crate::ops::OpInfo::check(&op).map_err(Error::Plan)?;
-                let [oh, ow] = op.out_size();
-                op.y = self.temp(output, [oh, ow, c]);
-                let id = self.graph.push(op)?;
-                Ok(Image {
-                    id,
-                    hwc: [oh, ow, c],
-                })
-            }
-            Layer::Concat { inputs, output } => {
-                let parts: Vec<Image> = inputs.iter().map(|n| self.value(n)).collect();
-                let [h, w, _] = parts[0].hwc;
-                if let Some(p) = parts.iter().find(|p| p.hwc[..2] != [h, w]) {
-                    return Err(Error::Plan(format!(
-                        "concat of a {h}x{w} and a {}x{} image",
-                        p.hwc[0], p.hwc[1]
-                    )));
-                }
-                let total: usize = parts.iter().map(|p| p.hwc[2]).sum();
-                let mut copies = Vec::new();
-                let mut at = 0;
-                for p in &parts {
-                    copies.push(CopyPart {
-                        src: p.id,
-                        src_stride: p.hwc[2],
-                        src_offset: 0,
-                        len: p.hwc[2],
-                        dst_offset: at,
-                    });
-                    at += p.hwc[2];
-                }
-                let y = self.temp(output, [h, w, total]);
-                let id = self.graph.push(Concat {
-                    parts: copies,
-                    y,
-                    groups: batch * h * w,
-                    out_width: total,
-                })?;
-                Ok(Image {
-                    id,
-                    hwc: [h, w, total],
-                })
-            }
+            } => self.max_pool(input, output, *kernel, *stride, *pad),
+            Layer::Concat { inputs, output } => self.concat(inputs, output),
             Layer::ResizeBilinear {
                 input,
                 output,
                 size,
-            } => {
-                let x = self.value(input);
-                let [h, w, c] = x.hwc;
-                let y = self.temp(output, [size[0], size[1], c]);
-                let id = self.graph.push(Resize2d {
-                    x: x.id,
-                    y,
-                    batch,
-                    height: h,
-                    width: w,
-                    channels: c,
-                    out: *size,
-                    mode: ResizeMode::Bilinear,
-                })?;
-                Ok(Image {
-                    id,
-                    hwc: [size[0], size[1], c],
-                })
-            }
-            Layer::Add { inputs, output } => {
-                let (a, b) = (self.value(&inputs[0]), self.value(&inputs[1]));
-                if a.hwc != b.hwc {
-                    return Err(Error::Plan(format!(
-                        "add of {} and {}",
-                        shape_str(&a.hwc),
-                        shape_str(&b.hwc)
-                    )));
-                }
-                let y = self.temp(output, a.hwc);
-                let id = self.graph.push(Add {
-                    a: a.id,
-                    b: b.id,
-                    y,
-                    len: batch * a.hwc.iter().product::<usize>(),
-                })?;
-                Ok(Image { id, hwc: a.hwc })
-            }
+            } => self.resize(input, output, *size),
+            Layer::Add { inputs, output } => self.add(inputs, output),
         }
     }
+
+    fn conv(&mut self, c: &ConvLayer<'a>) -> Result<Image> {
+        let x = self.value(c.input);
+        let [h, w, cin] = x.hwc;
+        let [cout, kh, kw] = self.conv_shape(c, cin)?;
+        let (w_id, bias_id) = self.conv_constants(c, [cout, kh, kw, cin / c.groups])?;
+        let mut op = Conv2d {
+            x: x.id,
+            w: w_id,
+            bias: bias_id,
+            y: 0,
+            batch: self.batch,
+            height: h,
+            width: w,
+            cin,
+            cout,
+            kernel: [kh, kw],
+            stride: c.stride,
+            pad: c.pad,
+            groups: c.groups,
+            act: c.act,
+        };
+        crate::ops::OpInfo::check(&op).map_err(Error::Plan)?;
+        let [oh, ow] = op.out_size();
+        op.y = self.temp(c.output, [oh, ow, cout]);
+        let id = self.graph.push(op)?;
+        Ok(Image {
+            id,
+            hwc: [oh, ow, cout],
+        })
+    }
+
+    /// `[cout, kh, kw]` of a convolution's weight, checked against its groups.
+    fn conv_shape(&self, c: &ConvLayer<'a>, cin: usize) -> Result<[usize; 3]> {
+        let t = self
+            .tensors
+            .get(c.weight)
+            .ok_or_else(|| Error::tensor(c.weight, "missing (a [cout, kh, kw, cin] weight)"))?;
+        let [cout, kh, kw] = match t.shape[..] {
+            [co, a, b, _] => [co, a, b],
+            _ => {
+                return Err(Error::tensor(
+                    c.weight,
+                    format!(
+                        "has shape {}; [cout, kh, kw, cin] is expected",
+                        shape_str(&t.shape)
+                    ),
+                ))
+            }
+        };
+        if cin % c.groups != 0 || cout % c.groups != 0 {
+            return Err(Error::Plan(format!(
+                "{cin} input and {cout} output channels do not split into {} groups",
+                c.groups
+            )));
+        }
+        Ok([cout, kh, kw])
+    }
+
+    /// The weight (the input scale folded in where it reads the image) and
+    /// the bias (batch norm folded in where there is one) as constants.
+    fn conv_constants(
+        &mut self,
+        c: &ConvLayer<'a>,
+        shape: [usize; 4],
+    ) -> Result<(ValueId, Option<ValueId>)> {
+        let cout = shape[0];
+        let wt = self.tensor(c.weight, &shape)?;
+        // conv(s·x) = conv_{s·w}(x): the 1/255 scale costs nothing, padding stays zero.
+        let scale = self.cfg.input.scale;
+        let mut data: Vec<f32> = if c.input == self.cfg.input.name && scale != 1.0 {
+            wt.data.iter().map(|v| v * scale).collect()
+        } else {
+            wt.data.clone()
+        };
+        let mut bias = match c.bias {
+            Some(bn) => Some(self.tensor(bn, &[cout])?.data.clone()),
+            None => None,
+        };
+        if let Some(bn) = c.batch_norm {
+            let (w, b) = self.fold_batch_norm(bn, &data, bias.take(), cout)?;
+            data = w;
+            bias = Some(b);
+        }
+        let w_id = self
+            .graph
+            .constant(c.weight, shape.to_vec(), Arc::new(data));
+        let bias_id = bias.map(|b| {
+            let name = c
+                .bias
+                .map_or_else(|| format!("{}.folded_bias", c.output), str::to_string);
+            self.graph.constant(name, vec![cout], Arc::new(b))
+        });
+        Ok((w_id, bias_id))
+    }
+
+    fn max_pool(
+        &mut self,
+        input: &str,
+        output: &str,
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        pad: [usize; 4],
+    ) -> Result<Image> {
+        let x = self.value(input);
+        let [h, w, c] = x.hwc;
+        let mut op = MaxPool2d {
+            x: x.id,
+            y: 0,
+            batch: self.batch,
+            height: h,
+            width: w,
+            channels: c,
+            kernel,
+            stride,
+            pad,
+        };
+        crate::ops::OpInfo::check(&op).map_err(Error::Plan)?;
+        let [oh, ow] = op.out_size();
+        op.y = self.temp(output, [oh, ow, c]);
+        let id = self.graph.push(op)?;
+        Ok(Image {
+            id,
+            hwc: [oh, ow, c],
+        })
+    }
+
+    /// Channels of images of one size, side by side.
+    fn concat(&mut self, inputs: &[String], output: &str) -> Result<Image> {
+        let parts: Vec<Image> = inputs.iter().map(|n| self.value(n)).collect();
+        let [h, w, _] = parts[0].hwc;
+        if let Some(p) = parts.iter().find(|p| p.hwc[..2] != [h, w]) {
+            return Err(Error::Plan(format!(
+                "concat of a {h}x{w} and a {}x{} image",
+                p.hwc[0], p.hwc[1]
+            )));
+        }
+        let total: usize = parts.iter().map(|p| p.hwc[2]).sum();
+        let mut copies = Vec::new();
+        let mut at = 0;
+        for p in &parts {
+            copies.push(CopyPart {
+                src: p.id,
+                src_stride: p.hwc[2],
+                src_offset: 0,
+                len: p.hwc[2],
+                dst_offset: at,
+            });
+            at += p.hwc[2];
+        }
+        let y = self.temp(output, [h, w, total]);
+        let id = self.graph.push(Concat {
+            parts: copies,
+            y,
+            groups: self.batch * h * w,
+            out_width: total,
+        })?;
+        Ok(Image {
+            id,
+            hwc: [h, w, total],
+        })
+    }
+
+    fn resize(&mut self, input: &str, output: &str, size: [usize; 2]) -> Result<Image> {
+        let x = self.value(input);
+        let [h, w, c] = x.hwc;
+        let y = self.temp(output, [size[0], size[1], c]);
+        let id = self.graph.push(Resize2d {
+            x: x.id,
+            y,
+            batch: self.batch,
+            height: h,
+            width: w,
+            channels: c,
+            out: size,
+            mode: ResizeMode::Bilinear,
+        })?;
+        Ok(Image {
+            id,
+            hwc: [size[0], size[1], c],
+        })
+    }
+
+    fn add(&mut self, inputs: &[String], output: &str) -> Result<Image> {
+        let (a, b) = (self.value(&inputs[0]), self.value(&inputs[1]));
+        if a.hwc != b.hwc {
+            return Err(Error::Plan(format!(
+                "add of {} and {}",
+                shape_str(&a.hwc),
+                shape_str(&b.hwc)
+            )));
+        }
+        let y = self.temp(output, a.hwc);
+        let id = self.graph.push(Add {
+            a: a.id,
+            b: b.id,
+            y,
+            len: self.batch * a.hwc.iter().product::<usize>(),
+        })?;
+        Ok(Image { id, hwc: a.hwc })
+    }
+}
+
+/// A convolution layer's fields, as the config gives them.
+struct ConvLayer<'a> {
+    input: &'a str,
+    output: &'a str,
+    weight: &'a str,
+    bias: Option<&'a str>,
+    stride: [usize; 2],
+    pad: [usize; 4],
+    groups: usize,
+    act: ConvActivation,
+    batch_norm: Option<&'a BatchNormSpec>,
 }
