@@ -674,85 +674,92 @@ fn validate_stream(s: &Stream, frames: usize, at: &str) -> Result<()> {
         return Err(err(format!("{at}: `name` is empty")));
     }
     match s {
-        Stream::NonVisual(n) => {
-            check_dims(at, n.d_model, n.heads, n.mlp_dim)?;
-            limit(n.layers, MAX_LAYERS, &format!("{at}: layers"))?;
-            if n.features.is_empty() {
-                return Err(err(format!("{at}: `features` is empty")));
-            }
-            for (i, f) in n.features.iter().enumerate() {
-                if n.features[..i].contains(f) {
-                    return Err(err(format!("{at}: feature {f:?} is listed twice")));
-                }
-            }
-            if n.tokenizer == Tokenizer::Ft && n.cls == Some(false) {
-                return Err(err(format!("{at}: the `ft` tokenizer always has a CLS token; `cls: false` is not allowed with it")));
-            }
-            if n.normalize && frames < 2 {
-                return Err(err(format!("{at}: `normalize` needs at least 2 frames")));
-            }
-            if n.pool == Pool::Cls && !n.cls() {
-                return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
-            }
-            limit(n.tokens(frames), MAX_TOKENS, &format!("{at}: tokens"))?;
-            if n.pool == Pool::Mean && n.tokens(frames) <= usize::from(n.cls()) {
-                return Err(err(format!(
-                    "{at}: `pool: mean` has no token besides the CLS to average"
-                )));
-            }
+        Stream::NonVisual(n) => validate_nonvisual(n, frames, at),
+        Stream::Vivit(v) => validate_vivit(v, frames, at),
+    }
+}
+
+fn validate_nonvisual(n: &NonVisual, frames: usize, at: &str) -> Result<()> {
+    check_dims(at, n.d_model, n.heads, n.mlp_dim)?;
+    limit(n.layers, MAX_LAYERS, &format!("{at}: layers"))?;
+    if n.features.is_empty() {
+        return Err(err(format!("{at}: `features` is empty")));
+    }
+    for (i, f) in n.features.iter().enumerate() {
+        if n.features[..i].contains(f) {
+            return Err(err(format!("{at}: feature {f:?} is listed twice")));
         }
-        Stream::Vivit(v) => {
-            check_dims(at, v.d_model, v.heads, v.mlp_dim)?;
-            limit(v.layers, MAX_LAYERS, &format!("{at}: layers"))?;
-            limit(
-                v.temporal_layers.unwrap_or(0),
-                MAX_LAYERS,
-                &format!("{at}: temporal_layers"),
-            )?;
-            let [kt, kh, kw] = v.tubelet;
-            let [h, w] = v.image_size;
-            limit(h.max(w), MAX_IMAGE_SIDE, &format!("{at}: image_size"))?;
-            if kt == 0 || kh == 0 || kw == 0 || h == 0 || w == 0 {
-                return Err(err(format!(
-                    "{at}: tubelet and image_size must be positive"
-                )));
-            }
-            if !frames.is_multiple_of(kt) || h % kh != 0 || w % kw != 0 {
-                return Err(err(format!(
-                    "{at}: tubelet {:?} does not divide frames × image_size {:?}",
-                    v.tubelet,
-                    [frames, h, w]
-                )));
-            }
-            let [nt, nh, nw] = [frames / kt, h / kh, w / kw];
-            limit(nt * nh * nw, MAX_TOKENS, &format!("{at}: tokens"))?;
-            if v.pos_encoding == PosEncoding::None {
-                return Err(err(format!(
-                    "{at}: `pos_encoding` of a vivit stream is `learned` or `sinusoidal`"
-                )));
-            }
-            if v.pool == Pool::Last {
-                return Err(err(format!(
-                    "{at}: `pool` of a vivit stream is `mean`, `cls` or `none`"
-                )));
-            }
-            if v.pool == Pool::Cls && !v.cls {
-                return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
-            }
-            match (v.arch, v.temporal_layers) {
-                (Arch::Factorised, None) => {
-                    return Err(err(format!(
-                        "{at}: a factorised stream needs `temporal_layers`"
-                    )))
-                }
-                (Arch::Spatiotemporal, Some(_)) => {
-                    return Err(err(format!(
-                        "{at}: `temporal_layers` applies to factorised streams only"
-                    )))
-                }
-                _ => {}
-            }
+    }
+    if n.tokenizer == Tokenizer::Ft && n.cls == Some(false) {
+        return Err(err(format!(
+            "{at}: the `ft` tokenizer always has a CLS token; `cls: false` is not allowed with it"
+        )));
+    }
+    if n.normalize && frames < 2 {
+        return Err(err(format!("{at}: `normalize` needs at least 2 frames")));
+    }
+    if n.pool == Pool::Cls && !n.cls() {
+        return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
+    }
+    limit(n.tokens(frames), MAX_TOKENS, &format!("{at}: tokens"))?;
+    if n.pool == Pool::Mean && n.tokens(frames) <= usize::from(n.cls()) {
+        return Err(err(format!(
+            "{at}: `pool: mean` has no token besides the CLS to average"
+        )));
+    }
+    Ok(())
+}
+
+fn validate_vivit(v: &Vivit, frames: usize, at: &str) -> Result<()> {
+    check_dims(at, v.d_model, v.heads, v.mlp_dim)?;
+    limit(v.layers, MAX_LAYERS, &format!("{at}: layers"))?;
+    limit(
+        v.temporal_layers.unwrap_or(0),
+        MAX_LAYERS,
+        &format!("{at}: temporal_layers"),
+    )?;
+    let [kt, kh, kw] = v.tubelet;
+    let [h, w] = v.image_size;
+    limit(h.max(w), MAX_IMAGE_SIDE, &format!("{at}: image_size"))?;
+    if kt == 0 || kh == 0 || kw == 0 || h == 0 || w == 0 {
+        return Err(err(format!(
+            "{at}: tubelet and image_size must be positive"
+        )));
+    }
+    if !frames.is_multiple_of(kt) || h % kh != 0 || w % kw != 0 {
+        return Err(err(format!(
+            "{at}: tubelet {:?} does not divide frames × image_size {:?}",
+            v.tubelet,
+            [frames, h, w]
+        )));
+    }
+    let [nt, nh, nw] = [frames / kt, h / kh, w / kw];
+    limit(nt * nh * nw, MAX_TOKENS, &format!("{at}: tokens"))?;
+    if v.pos_encoding == PosEncoding::None {
+        return Err(err(format!(
+            "{at}: `pos_encoding` of a vivit stream is `learned` or `sinusoidal`"
+        )));
+    }
+    if v.pool == Pool::Last {
+        return Err(err(format!(
+            "{at}: `pool` of a vivit stream is `mean`, `cls` or `none`"
+        )));
+    }
+    if v.pool == Pool::Cls && !v.cls {
+        return Err(err(format!("{at}: `pool: cls` needs `cls: true`")));
+    }
+    match (v.arch, v.temporal_layers) {
+        (Arch::Factorised, None) => {
+            return Err(err(format!(
+                "{at}: a factorised stream needs `temporal_layers`"
+            )))
         }
+        (Arch::Spatiotemporal, Some(_)) => {
+            return Err(err(format!(
+                "{at}: `temporal_layers` applies to factorised streams only"
+            )))
+        }
+        _ => {}
     }
     Ok(())
 }

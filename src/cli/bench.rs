@@ -11,14 +11,50 @@ use crate::model::Model;
 use crate::plots::Bar;
 use crate::session::Session;
 
-pub struct BenchOptions {
+/// What `vitped bench` times, and how.
+#[derive(clap::Args, Clone, Debug)]
+pub struct BenchArgs {
+    /// A preset by name (repeatable; default: all): bbox-only, nonvisual, small-multimodal, spatiotemporal-224, ensemble-3, or a file stem of --configs
+    #[arg(long = "preset", value_name = "NAME")]
     pub presets: Vec<String>,
+    /// Folder of preset configs (*.json) to time instead of the built-in presets
+    #[arg(long)]
     pub configs: Option<PathBuf>,
+    /// Which backends to time
+    #[arg(long, value_enum, default_value_t = BackendArg::Both)]
+    pub backend: BackendArg,
+    /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
+    #[arg(long, env = "WGPU_ADAPTER_NAME")]
+    pub adapter: Option<String>,
+    /// How plans are made.
+    #[command(flatten)]
+    pub plan: super::PlanArgs,
+    /// Samples per run (repeatable)
+    #[arg(long = "batch", default_values_t = vec![1usize, 8])]
     pub batches: Vec<usize>,
+    /// Timed runs per (preset, backend, batch)
+    #[arg(long, default_value_t = 5)]
     pub runs: usize,
+    /// Untimed runs first
+    #[arg(long, default_value_t = 1)]
     pub warmup: usize,
+    /// Print a JSON array, one object per (preset, backend, batch)
+    #[arg(long)]
     pub json: bool,
+    /// Draw clips/s per preset and backend as a bar chart into this PNG
+    #[arg(long)]
     pub plot: Option<PathBuf>,
+}
+
+impl BenchArgs {
+    /// The device flags among these.
+    pub fn device(&self) -> DeviceArgs {
+        DeviceArgs {
+            backend: self.backend,
+            adapter: self.adapter.clone(),
+            plan: self.plan.clone(),
+        }
+    }
 }
 
 /// One (preset, backend, batch): its timing, or why it could not run.
@@ -48,7 +84,33 @@ fn backends(device: &DeviceArgs) -> Result<Vec<Backend>> {
     Ok(out)
 }
 
-pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
+/// The presets `--preset` names (all without it), refusing unknown names.
+fn selected(opts: &BenchArgs) -> Result<Vec<(String, String)>> {
+    let mut all = presets(opts.configs.as_deref())?;
+    if opts.presets.is_empty() {
+        return Ok(all);
+    }
+    if let Some(p) = opts
+        .presets
+        .iter()
+        .find(|p| !all.iter().any(|(n, _)| n == *p))
+    {
+        let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
+        let place = opts
+            .configs
+            .as_ref()
+            .map_or("the built-in presets".into(), |c| c.display().to_string());
+        return Err(Error::flag(
+            "--preset",
+            format!("no preset `{p}` in {place}; known: {}", names.join(", ")),
+        ));
+    }
+    all.retain(|(n, _)| opts.presets.contains(n));
+    Ok(all)
+}
+
+pub fn bench(opts: &BenchArgs) -> Result<()> {
+    let device = &opts.device();
     for &b in &opts.batches {
         super::device::check_batch(b)?;
     }
@@ -58,25 +120,7 @@ pub fn bench(opts: &BenchOptions, device: &DeviceArgs) -> Result<()> {
     if let Some(p) = &opts.plot {
         crate::io::check_output_path(p)?;
     }
-    let mut all = presets(opts.configs.as_deref())?;
-    if !opts.presets.is_empty() {
-        for p in &opts.presets {
-            if !all.iter().any(|(n, _)| n == p) {
-                let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
-                return Err(Error::flag(
-                    "--preset",
-                    format!(
-                        "no preset `{p}` in {}; known: {}",
-                        opts.configs
-                            .as_ref()
-                            .map_or("the built-in presets".into(), |c| c.display().to_string()),
-                        names.join(", ")
-                    ),
-                ));
-            }
-        }
-        all.retain(|(n, _)| opts.presets.contains(n));
-    }
+    let all = selected(opts)?;
     let backends = backends(device)?;
     let progress = indicatif::ProgressBar::new_spinner();
     let mut rows = Vec::new();

@@ -46,62 +46,14 @@ pub fn run(cli: Cli) -> Result<()> {
             };
             track(&detections, &out, opts)
         }
-        Command::Bench {
-            presets,
-            configs,
-            backend,
-            adapter,
-            plan,
-            batches,
-            runs,
-            warmup,
-            json,
-            plot,
-        } => {
-            let device = DeviceArgs {
-                backend,
-                adapter,
-                plan,
-            };
-            let opts = super::bench::BenchOptions {
-                presets,
-                configs,
-                batches,
-                runs,
-                warmup,
-                json,
-                plot,
-            };
-            super::bench::bench(&opts, &device)
-        }
+        Command::Bench { args } => super::bench::bench(&args),
         Command::Demo {
             jaad,
             weights,
             data,
             out,
             device,
-        } => {
-            if out.exists() && !out.is_dir() {
-                return Err(Error::flag(
-                    "--out",
-                    format!("{} is a file; give a folder", out.display()),
-                ));
-            }
-            // `predict` says which model it runs; the JAAD part runs the same one.
-            let model = match &weights {
-                Some(w) => Model::load(w)?,
-                None => Model::shipped_bbox()?,
-            };
-            let jaad = match jaad {
-                Some(j) => j,
-                None => super::find_data(data.as_deref(), super::jaad::DEMO_JAAD)?,
-            };
-            let frames = super::find_data(data.as_deref(), super::predict::DEMO_FRAMES)?;
-            // One backend for both parts: a GPU that failed in the first is not tried again.
-            let mut backend = device.gpu_or_cpu()?;
-            super::jaad::demo(&jaad, &model, &mut backend)?;
-            super::predict::demo(&frames, weights.as_deref(), &out, &mut backend)
-        }
+        } => demo(jaad, weights.as_deref(), data.as_deref(), &out, &device),
         Command::Dataset {
             data,
             weights,
@@ -135,6 +87,36 @@ pub fn run(cli: Cli) -> Result<()> {
             super::jaad::eval(&data, &weights, &opts, &device.backends()?)
         }
     }
+}
+
+/// `vitped demo`: the JAAD part, then the pixels part, on one backend.
+fn demo(
+    jaad: Option<std::path::PathBuf>,
+    weights: Option<&Path>,
+    data: Option<&Path>,
+    out: &Path,
+    device: &DeviceArgs,
+) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        return Err(Error::flag(
+            "--out",
+            format!("{} is a file; give a folder", out.display()),
+        ));
+    }
+    // `predict` says which model it runs; the JAAD part runs the same one.
+    let model = match weights {
+        Some(w) => Model::load(w)?,
+        None => Model::shipped_bbox()?,
+    };
+    let jaad = match jaad {
+        Some(j) => j,
+        None => super::find_data(data, super::jaad::DEMO_JAAD)?,
+    };
+    let frames = super::find_data(data, super::predict::DEMO_FRAMES)?;
+    // One backend for both parts: a GPU that failed in the first is not tried again.
+    let mut backend = device.gpu_or_cpu()?;
+    super::jaad::demo(&jaad, &model, &mut backend)?;
+    super::predict::demo(&frames, weights, out, &mut backend)
 }
 
 fn track(

@@ -159,20 +159,8 @@ pub fn eval(
     let mut runs = Vec::new();
     for backend in backends {
         let mut session = Session::new(&model, backend, batch.min(ws.len()), &[])?;
-        let probs =
-            predict_with_progress(&mut session, &inputs, ws.len()).map_err(|e| match e {
-                Error::Sample { sample, reason } => {
-                    let w = &ws[sample];
-                    Error::data(
-                        &data.jaad,
-                        format!(
-                            "video {}, pedestrian {}, window from frame {}: {reason}",
-                            w.video, w.pedestrian, w.start_frame
-                        ),
-                    )
-                }
-                e => e,
-            })?;
+        let probs = predict_with_progress(&mut session, &inputs, ws.len())
+            .map_err(|e| name_window(e, &data.jaad, &ws))?;
         runs.push(probs);
     }
     let diff = match &runs[..] {
@@ -184,19 +172,10 @@ pub fn eval(
         _ => None,
     };
     let probs = runs.swap_remove(0);
-    let backend = &backends[0];
     let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
     let m = evaluate(&labels, &probs);
     if let Some(p) = opts.predictions {
-        let mut csv = String::from("video,pedestrian,start_frame,label,probability\n");
-        for (w, pr) in ws.iter().zip(&probs) {
-            let _ = writeln!(
-                csv,
-                "{},{},{},{},{pr}",
-                w.video, w.pedestrian, w.start_frame, w.label
-            );
-        }
-        crate::io::write_atomically(p, csv.as_bytes())?;
+        write_predictions(p, &ws, &probs)?;
     }
     let name = format!("{} {}", subset.name(), data.split.name());
     if let Some(p) = opts.plot {
@@ -209,7 +188,54 @@ pub fn eval(
         crate::plots::roc_pr(p, &title, &curves(&labels, &probs), &m)?;
         eprintln!("wrote {}", p.display());
     }
-    if opts.json {
+    report(data, weights, &backends[0], &m, diff, opts.json);
+    Ok(())
+}
+
+/// A sample's error as the JAAD window it is.
+fn name_window(e: Error, jaad: &Path, ws: &[crate::data::sequences::Window]) -> Error {
+    match e {
+        Error::Sample { sample, reason } => {
+            let w = &ws[sample];
+            Error::data(
+                jaad,
+                format!(
+                    "video {}, pedestrian {}, window from frame {}: {reason}",
+                    w.video, w.pedestrian, w.start_frame
+                ),
+            )
+        }
+        e => e,
+    }
+}
+
+/// `--predictions`: one row per window.
+fn write_predictions(p: &Path, ws: &[crate::data::sequences::Window], probs: &[f32]) -> Result<()> {
+    let mut csv = String::from("video,pedestrian,start_frame,label,probability\n");
+    for (w, pr) in ws.iter().zip(probs) {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{pr}",
+            w.video, w.pedestrian, w.start_frame, w.label
+        );
+    }
+    crate::io::write_atomically(p, csv.as_bytes())
+}
+
+/// The metrics, as a table line or one JSON object.
+fn report(
+    data: &SplitArgs,
+    weights: &Path,
+    backend: &Backend,
+    m: &crate::metrics::Metrics,
+    diff: Option<f32>,
+    json: bool,
+) {
+    let (subset, name) = (
+        data.subset,
+        format!("{} {}", data.subset.name(), data.split.name()),
+    );
+    if json {
         println!(
             "{}",
             serde_json::json!({
@@ -232,9 +258,8 @@ pub fn eval(
         );
     } else {
         println!("{} on {name} ({})", weights.display(), backend.name());
-        println!("{}", metrics_line(&m));
+        println!("{}", metrics_line(m));
     }
-    Ok(())
 }
 
 /// The metrics on one line, with both AUCs named unambiguously.

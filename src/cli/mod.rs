@@ -306,35 +306,8 @@ pub enum Command {
     /// batch: warm-up, then timed runs; median and spread, clips/s, GFLOP/s,
     /// GPU time share, and GPU/CPU throughput with the largest difference
     Bench {
-        /// A preset by name (repeatable; default: all): bbox-only, nonvisual, small-multimodal, spatiotemporal-224, ensemble-3, or a file stem of --configs
-        #[arg(long = "preset", value_name = "NAME")]
-        presets: Vec<String>,
-        /// Folder of preset configs (*.json) to time instead of the built-in presets
-        #[arg(long)]
-        configs: Option<std::path::PathBuf>,
-        /// Which backends to time
-        #[arg(long, value_enum, default_value_t = BackendArg::Both)]
-        backend: BackendArg,
-        /// Pick the adapter whose name contains this (e.g. llvmpipe, nvidia)
-        #[arg(long, env = "WGPU_ADAPTER_NAME")]
-        adapter: Option<String>,
         #[command(flatten)]
-        plan: PlanArgs,
-        /// Samples per run (repeatable)
-        #[arg(long = "batch", default_values_t = vec![1usize, 8])]
-        batches: Vec<usize>,
-        /// Timed runs per (preset, backend, batch)
-        #[arg(long, default_value_t = 5)]
-        runs: usize,
-        /// Untimed runs first
-        #[arg(long, default_value_t = 1)]
-        warmup: usize,
-        /// Print a JSON array, one object per (preset, backend, batch)
-        #[arg(long)]
-        json: bool,
-        /// Draw clips/s per preset and backend as a bar chart into this PNG
-        #[arg(long)]
-        plot: Option<std::path::PathBuf>,
+        args: bench::BenchArgs,
     },
     /// Where a model's time goes: every op run once per profiled run, each
     /// kernel timed apart (GPU: a timed compute pass per dispatch; CPU: the

@@ -153,53 +153,9 @@ fn read_video_with(jaad: &Path, name: &str, context: bool) -> Result<Video> {
     let height = text_of("height")?;
     let mut tracks = Vec::new();
     for t in doc.descendants().filter(|n| n.has_tag_name("track")) {
-        let label = t.attribute("label").unwrap_or("");
-        if label != "pedestrian" && label != "ped" {
-            continue;
+        if let Some(track) = read_track(&path, &doc, t)? {
+            tracks.push(track);
         }
-        let mut track = Track {
-            label: label.to_string(),
-            id: String::new(),
-            frames: Vec::new(),
-            boxes: Vec::new(),
-        };
-        for b in t.children().filter(|n| n.has_tag_name("box")) {
-            if track.id.is_empty() {
-                if let Some(id) = b
-                    .children()
-                    .find(|n| n.has_tag_name("attribute") && n.attribute("name") == Some("id"))
-                {
-                    track.id = id.text().unwrap_or("").trim().to_string();
-                }
-            }
-            if attr::<u32>(&path, &doc, b, "outside")? == 1 {
-                continue;
-            }
-            let frame: u32 = attr(&path, &doc, b, "frame")?;
-            let mut coords = [0f32; 4];
-            for (c, name) in coords.iter_mut().zip(["xtl", "ytl", "xbr", "ybr"]) {
-                *c = attr(&path, &doc, b, name)?;
-            }
-            check_box(&coords).map_err(|why| {
-                Error::data(
-                    &path,
-                    format!(
-                        "pedestrian `{}`, frame {frame} (<box> at {}): {why}",
-                        track.id,
-                        at(&doc, b)
-                    ),
-                )
-            })?;
-            track.frames.push(frame);
-            track.boxes.push(coords);
-        }
-        if track.id.is_empty() {
-            return Err(Error::data(
-                &path,
-                format!("<track> at {} has no id attribute", at(&doc, t)),
-            ));
-        }
-        tracks.push(track);
     }
 
     let vehicle = read_vehicle(jaad, name, frame_count)?;
@@ -219,6 +175,58 @@ fn read_video_with(jaad: &Path, name: &str, context: bool) -> Result<Video> {
         attributes,
         context,
     })
+}
+
+/// A pedestrian's `<track>` (None for other labels): its id and its boxes
+/// inside the picture.
+fn read_track(path: &Path, doc: &roxmltree::Document, t: roxmltree::Node) -> Result<Option<Track>> {
+    let label = t.attribute("label").unwrap_or("");
+    if label != "pedestrian" && label != "ped" {
+        return Ok(None);
+    }
+    let mut track = Track {
+        label: label.to_string(),
+        id: String::new(),
+        frames: Vec::new(),
+        boxes: Vec::new(),
+    };
+    for b in t.children().filter(|n| n.has_tag_name("box")) {
+        if track.id.is_empty() {
+            if let Some(id) = b
+                .children()
+                .find(|n| n.has_tag_name("attribute") && n.attribute("name") == Some("id"))
+            {
+                track.id = id.text().unwrap_or("").trim().to_string();
+            }
+        }
+        if attr::<u32>(path, doc, b, "outside")? == 1 {
+            continue;
+        }
+        let frame: u32 = attr(path, doc, b, "frame")?;
+        let mut coords = [0f32; 4];
+        for (c, name) in coords.iter_mut().zip(["xtl", "ytl", "xbr", "ybr"]) {
+            *c = attr(path, doc, b, name)?;
+        }
+        check_box(&coords).map_err(|why| {
+            Error::data(
+                path,
+                format!(
+                    "pedestrian `{}`, frame {frame} (<box> at {}): {why}",
+                    track.id,
+                    at(doc, b)
+                ),
+            )
+        })?;
+        track.frames.push(frame);
+        track.boxes.push(coords);
+    }
+    if track.id.is_empty() {
+        return Err(Error::data(
+            path,
+            format!("<track> at {} has no id attribute", at(doc, t)),
+        ));
+    }
+    Ok(Some(track))
 }
 
 /// The ego vehicle's action code per frame, from `annotations_vehicle/`.

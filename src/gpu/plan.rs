@@ -129,21 +129,8 @@ impl GpuPlan {
         options: &Resolved,
     ) -> Result<Self> {
         let device = &ctx.device;
-        let max_binding = ctx.limits.max_storage_buffer_binding_size;
         let used = Self::used(graph, reads);
-        for (id, v) in graph.values.iter().enumerate() {
-            let bytes = (v.len() as u64).saturating_mul(4);
-            if used[id] && bytes > max_binding {
-                return Err(Error::Plan(format!(
-                    "tensor `{}` {} needs {} MiB, more than this adapter's largest storage binding ({} MiB); \
-                     use a smaller batch",
-                    v.name,
-                    crate::tensor::shape_str(&v.shape),
-                    bytes >> 20,
-                    max_binding >> 20
-                )));
-            }
-        }
+        Self::check_sizes(ctx, graph, &used)?;
         graph.check_plan_size(&graph.allocate(reads))?;
         let facts = ctx.facts();
         let target = Target::new(
@@ -162,35 +149,16 @@ impl GpuPlan {
 
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let buffer_of = Self::value_buffers(ctx, graph, reads, &half, &used, mapped_inputs);
-        let zeros = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("zeros"),
-            size: 16,
-            usage: wgpu::BufferUsages::STORAGE,
-            mapped_at_creation: false,
-        });
-        let scratch_len = launches
-            .iter()
-            .flat_map(|l| &l.bindings)
-            .filter_map(|(_, b)| match b {
-                Binding::Scratch(n) => Some(*n),
-                _ => None,
+        let storage = |label, len| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: padded_bytes(len),
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: false,
             })
-            .max()
-            .unwrap_or(0);
-        if (scratch_len as u64).saturating_mul(4) > max_binding {
-            return Err(Error::Plan(format!(
-                "an op's scratch needs {} MiB, more than this adapter's largest storage binding \
-                 ({} MiB); use a smaller batch",
-                (scratch_len as u64 * 4) >> 20,
-                max_binding >> 20
-            )));
-        }
-        let scratch = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("scratch"),
-            size: padded_bytes(scratch_len),
-            usage: wgpu::BufferUsages::STORAGE,
-            mapped_at_creation: false,
-        });
+        };
+        let zeros = storage("zeros", 4);
+        let scratch = storage("scratch", Self::scratch_len(ctx, &launches)?);
         let (uniform, offsets) = Self::uniforms(ctx, &launches);
         let fixed = FixedBuffers {
             zeros: &zeros,
@@ -223,6 +191,49 @@ impl GpuPlan {
             timeout: options.gpu_timeout,
             kernels,
         })
+    }
+
+    /// Every value the plan holds fits one storage binding of the adapter.
+    fn check_sizes(ctx: &GpuContext, graph: &Graph, used: &[bool]) -> Result<()> {
+        let max_binding = ctx.limits.max_storage_buffer_binding_size;
+        for (id, v) in graph.values.iter().enumerate() {
+            let bytes = (v.len() as u64).saturating_mul(4);
+            if used[id] && bytes > max_binding {
+                return Err(Error::Plan(format!(
+                    "tensor `{}` {} needs {} MiB, more than this adapter's largest storage binding ({} MiB); \
+                     use a smaller batch",
+                    v.name,
+                    crate::tensor::shape_str(&v.shape),
+                    bytes >> 20,
+                    max_binding >> 20
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The largest scratch any launch asks for, in f32, checked against the
+    /// adapter's binding limit.
+    fn scratch_len(ctx: &GpuContext, launches: &[Launch]) -> Result<usize> {
+        let max_binding = ctx.limits.max_storage_buffer_binding_size;
+        let len = launches
+            .iter()
+            .flat_map(|l| &l.bindings)
+            .filter_map(|(_, b)| match b {
+                Binding::Scratch(n) => Some(*n),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0);
+        if (len as u64).saturating_mul(4) > max_binding {
+            return Err(Error::Plan(format!(
+                "an op's scratch needs {} MiB, more than this adapter's largest storage binding \
+                 ({} MiB); use a smaller batch",
+                (len as u64 * 4) >> 20,
+                max_binding >> 20
+            )));
+        }
+        Ok(len)
     }
 
     /// A bind group per launch: its slice of the uniform buffer, then its buffers.

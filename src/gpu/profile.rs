@@ -45,26 +45,10 @@ impl GpuPlan {
         let period = ctx.queue.get_timestamp_period() as f64 * 1e-9;
         let mut times = Vec::with_capacity(self.dispatches.len());
         for chunk in self.dispatches.chunks(CHUNK) {
-            let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("profile"),
-            });
-            for (j, d) in chunk.iter().enumerate() {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(d.kernel),
-                    timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
-                        query_set: &set,
-                        beginning_of_pass_write_index: Some(2 * j as u32),
-                        end_of_pass_write_index: Some(2 * j as u32 + 1),
-                    }),
-                });
-                pass.set_pipeline(&d.pipeline.pipeline);
-                pass.set_bind_group(0, &d.bind_group, &[]);
-                pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
-            }
             let queries = 2 * chunk.len() as u32;
-            enc.resolve_query_set(&set, 0..queries, &resolve, 0);
-            enc.copy_buffer_to_buffer(&resolve, 0, &staging, 0, Some(8 * queries as u64));
-            let index = ctx.queue.submit([enc.finish()]);
+            let index = ctx
+                .queue
+                .submit([encode_timed(device, chunk, &set, &resolve, &staging)]);
             let slice = staging.slice(..8 * queries as u64);
             let what = "profile readback";
             map_and_wait(
@@ -93,4 +77,35 @@ impl GpuPlan {
         }
         Ok(times)
     }
+}
+
+/// Each dispatch of `chunk` in a compute pass of its own between two
+/// timestamps, then the timestamps resolved and copied into `staging`.
+fn encode_timed(
+    device: &wgpu::Device,
+    chunk: &[super::plan::Dispatch],
+    set: &wgpu::QuerySet,
+    resolve: &wgpu::Buffer,
+    staging: &wgpu::Buffer,
+) -> wgpu::CommandBuffer {
+    let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("profile"),
+    });
+    for (j, d) in chunk.iter().enumerate() {
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(d.kernel),
+            timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                query_set: set,
+                beginning_of_pass_write_index: Some(2 * j as u32),
+                end_of_pass_write_index: Some(2 * j as u32 + 1),
+            }),
+        });
+        pass.set_pipeline(&d.pipeline.pipeline);
+        pass.set_bind_group(0, &d.bind_group, &[]);
+        pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+    }
+    let queries = 2 * chunk.len() as u32;
+    enc.resolve_query_set(set, 0..queries, resolve, 0);
+    enc.copy_buffer_to_buffer(resolve, 0, staging, 0, Some(8 * queries as u64));
+    enc.finish()
 }

@@ -153,41 +153,7 @@ impl StreamingPredictor {
                     .into(),
             ));
         }
-        let mut specs: Vec<FeatureSpec> = Vec::new();
-        let mut visual: Vec<VisualSpec> = Vec::new();
-        for m in members {
-            for s in &m.streams {
-                if let Stream::NonVisual(n) = s {
-                    if let Some(f) = n.features.iter().find(|f| f.is_context()) {
-                        return Err(Error::Unsupported(format!(
-                            "stream `{}` reads `{}`, a JAAD scene or appearance annotation that frames \
-                             and tracks do not give: such models run on JAAD windows (`vitped eval`) only",
-                            n.name,
-                            f.name()
-                        )));
-                    }
-                }
-                match s {
-                    Stream::NonVisual(n) if !specs.iter().any(|o| o.stream == n.name) => {
-                        specs.push(FeatureSpec::of(n))
-                    }
-                    Stream::Vivit(v) if !visual.iter().any(|o| o.stream == v.name) => {
-                        if v.image_size[0] != v.image_size[1] {
-                            return Err(Error::Unsupported(format!(
-                                "stream `{}`: crops are square (docs/FORMAT.md), its image_size is {:?}",
-                                v.name, v.image_size
-                            )));
-                        }
-                        visual.push(VisualSpec {
-                            stream: v.name.clone(),
-                            input: v.input,
-                            size: v.image_size[0],
-                        })
-                    }
-                    _ => {}
-                }
-            }
-        }
+        let (specs, visual) = stream_specs(members)?;
         if opts.max_tracks == 0 {
             return Err(Error::flag("--max-tracks", "must be at least 1"));
         }
@@ -372,6 +338,49 @@ impl StreamingPredictor {
     /// so a caller may skip frames of the source).
     pub fn push(&mut self, frame: &Frame, dets: &[Detection]) -> Result<Vec<TrackProbability>> {
         let crops = self.cut(frame, dets)?;
+        self.observe(dets, &crops);
+        self.run_slices(dets)?;
+        let full: Vec<&String> = dets
+            .iter()
+            .map(|d| &d.track)
+            .filter(|id| self.tracks[*id].boxes.len() == self.window)
+            .collect();
+        if full.is_empty() {
+            return Ok(Vec::new());
+        }
+        let inputs = self.inputs(&full);
+        self.submissions += full.len().div_ceil(self.opts.max_tracks);
+        let b = bucket(full.len(), self.opts.max_tracks);
+        if !self.sessions.contains_key(&b) {
+            let s = session(&self.model, self.cached, &self.backend, b)?;
+            self.sessions.insert(b, s);
+        }
+        let session = self.sessions.get_mut(&b).expect("planned above");
+        let probs = session.predict(&inputs).map_err(|e| match e {
+            Error::Sample { sample, reason } => Error::Sample {
+                sample,
+                reason: format!(
+                    "track `{}` at frame {}: {reason}",
+                    full[sample], frame.index
+                ),
+            },
+            e => e,
+        })?;
+        self.keep_saved(&inputs, frame.index, &full);
+        Ok(full
+            .into_iter()
+            .zip(probs.probability)
+            .map(|(track, probability)| TrackProbability {
+                frame: frame.index,
+                track: track.clone(),
+                probability,
+            })
+            .collect())
+    }
+
+    /// Adds this frame's box (and crops) to every track's window, starting a
+    /// track's window again after a gap, and forgets the tracks not seen.
+    fn observe(&mut self, dets: &[Detection], crops: &[Vec<Vec<f32>>]) {
         let cached = self.slice_meta.len();
         self.step += 1;
         let step = self.step;
@@ -405,54 +414,20 @@ impl StreamingPredictor {
                 }
             }
         }
-        self.run_slices(dets)?;
-        let full: Vec<&String> = dets
-            .iter()
-            .map(|d| &d.track)
-            .filter(|id| self.tracks[*id].boxes.len() == self.window)
-            .collect();
-        if full.is_empty() {
-            return Ok(Vec::new());
+    }
+
+    /// `save_inputs`: this run's inputs, frame and tracks, kept.
+    fn keep_saved(&mut self, inputs: &BTreeMap<String, Tensor>, frame: usize, full: &[&String]) {
+        let Some(s) = &mut self.saved else { return };
+        for (k, t) in inputs {
+            s.inputs
+                .entry(k.clone())
+                .or_default()
+                .extend_from_slice(&t.data);
+            s.shapes.insert(k.clone(), t.shape[1..].to_vec());
         }
-        let inputs = self.inputs(&full);
-        self.submissions += full.len().div_ceil(self.opts.max_tracks);
-        let b = bucket(full.len(), self.opts.max_tracks);
-        if !self.sessions.contains_key(&b) {
-            let s = session(&self.model, self.cached, &self.backend, b)?;
-            self.sessions.insert(b, s);
-        }
-        let session = self.sessions.get_mut(&b).expect("planned above");
-        let probs = session.predict(&inputs).map_err(|e| match e {
-            Error::Sample { sample, reason } => Error::Sample {
-                sample,
-                reason: format!(
-                    "track `{}` at frame {}: {reason}",
-                    full[sample], frame.index
-                ),
-            },
-            e => e,
-        })?;
-        if let Some(s) = &mut self.saved {
-            for (k, t) in &inputs {
-                s.inputs
-                    .entry(k.clone())
-                    .or_default()
-                    .extend_from_slice(&t.data);
-                s.shapes.insert(k.clone(), t.shape[1..].to_vec());
-            }
-            s.frames
-                .extend(std::iter::repeat_n(frame.index, full.len()));
-            s.tracks.extend(full.iter().map(|t| t.to_string()));
-        }
-        Ok(full
-            .into_iter()
-            .zip(probs.probability)
-            .map(|(track, probability)| TrackProbability {
-                frame: frame.index,
-                track: track.clone(),
-                probability,
-            })
-            .collect())
+        s.frames.extend(std::iter::repeat_n(frame, full.len()));
+        s.tracks.extend(full.iter().map(|t| t.to_string()));
     }
 
     /// Runs the newest slice of every track with at least kt crops through
@@ -611,6 +586,50 @@ fn slice_specs(sg: &Graph, visual: &[VisualSpec], batch: usize) -> Result<Vec<Sl
 }
 
 /// The plan of a slice graph for `batch` rows.
+/// The features of every non-visual stream and the crops of every visual
+/// one, each stream once; models that read what frames do not give (JAAD's
+/// scene and appearance annotations) and non-square crops are refused.
+fn stream_specs(
+    members: &[crate::config::ModelConfig],
+) -> Result<(Vec<FeatureSpec>, Vec<VisualSpec>)> {
+    let mut specs: Vec<FeatureSpec> = Vec::new();
+    let mut visual: Vec<VisualSpec> = Vec::new();
+    for m in members {
+        for s in &m.streams {
+            if let Stream::NonVisual(n) = s {
+                if let Some(f) = n.features.iter().find(|f| f.is_context()) {
+                    return Err(Error::Unsupported(format!(
+                        "stream `{}` reads `{}`, a JAAD scene or appearance annotation that frames \
+                         and tracks do not give: such models run on JAAD windows (`vitped eval`) only",
+                        n.name,
+                        f.name()
+                    )));
+                }
+            }
+            match s {
+                Stream::NonVisual(n) if !specs.iter().any(|o| o.stream == n.name) => {
+                    specs.push(FeatureSpec::of(n))
+                }
+                Stream::Vivit(v) if !visual.iter().any(|o| o.stream == v.name) => {
+                    if v.image_size[0] != v.image_size[1] {
+                        return Err(Error::Unsupported(format!(
+                            "stream `{}`: crops are square (docs/FORMAT.md), its image_size is {:?}",
+                            v.name, v.image_size
+                        )));
+                    }
+                    visual.push(VisualSpec {
+                        stream: v.name.clone(),
+                        input: v.input,
+                        size: v.image_size[0],
+                    })
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok((specs, visual))
+}
+
 /// The model's session for `batch` windows, its graph reading cached
 /// slices where `cached` (a CPU batch cut per thread, as `Session::new`).
 fn session(model: &Model, cached: bool, backend: &Backend, batch: usize) -> Result<Session> {

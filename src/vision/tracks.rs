@@ -121,76 +121,10 @@ impl Tracks {
             if line.is_empty() || line.starts_with('#') || (form == Form::Csv && i == 0) {
                 continue;
             }
-            let f: Vec<&str> = line.split(',').map(str::trim).collect();
-            let bad = |field: &str, why: String| {
+            let (frame, det) = parse_row(line, form).map_err(|(field, why)| {
                 Error::data(path, format!("line {}, field `{field}`: {why}", i + 1))
-            };
-            // Both forms start with six fields: frame, id and four box numbers.
-            let need = 6;
-            if f.len() < need {
-                return Err(bad(
-                    "row",
-                    format!(
-                        "has {} fields, a {form:?} row needs at least {need}",
-                        f.len()
-                    ),
-                ));
-            }
-            let num = |k: usize, name: &str| -> Result<f64> {
-                let v: f64 = f[k]
-                    .parse()
-                    .map_err(|_| bad(name, format!("`{}` is not a number", f[k])))?;
-                if !v.is_finite() || v.abs() > MAX_COORDINATE as f64 {
-                    return Err(bad(
-                        name,
-                        format!("{v} is not finite or beyond ±{MAX_COORDINATE}"),
-                    ));
-                }
-                Ok(v)
-            };
-            let frame = num(0, "frame")?;
-            if frame < 1.0 || frame.fract() != 0.0 || frame > MAX_VIDEO_FRAMES as f64 {
-                return Err(bad(
-                    "frame",
-                    format!("{frame} is not a frame number 1..={MAX_VIDEO_FRAMES}"),
-                ));
-            }
-            let track = f[1].to_string();
-            if track.is_empty() {
-                return Err(bad("id", "is empty".into()));
-            }
-            let bbox = match form {
-                Form::Mot => {
-                    let (l, tp, w, h) = (
-                        num(2, "left")?,
-                        num(3, "top")?,
-                        num(4, "width")?,
-                        num(5, "height")?,
-                    );
-                    if w <= 0.0 || h <= 0.0 {
-                        return Err(bad(
-                            "width",
-                            format!("the box is {w}×{h}: sides must be positive"),
-                        ));
-                    }
-                    [l, tp, l + w, tp + h]
-                }
-                Form::Csv => {
-                    let b = [num(2, "x1")?, num(3, "y1")?, num(4, "x2")?, num(5, "y2")?];
-                    if b[2] <= b[0] || b[3] <= b[1] {
-                        return Err(bad("x2", format!("the box {b:?} is empty or inverted")));
-                    }
-                    b
-                }
-            };
-            let score = match form {
-                Form::Mot if f.len() > 6 => f[6].parse().unwrap_or(1.0),
-                _ => 1.0,
-            };
-            t.frames
-                .entry(frame as usize)
-                .or_default()
-                .push(Detection { track, bbox, score });
+            })?;
+            t.frames.entry(frame).or_default().push(det);
         }
         if t.frames.is_empty() {
             return Err(Error::data(path, "holds no rows"));
@@ -231,4 +165,73 @@ impl Tracks {
 enum Form {
     Mot,
     Csv,
+}
+
+/// A row's frame and box, or the field that is wrong and why.
+fn parse_row(
+    line: &str,
+    form: Form,
+) -> std::result::Result<(usize, Detection), (&'static str, String)> {
+    let f: Vec<&str> = line.split(',').map(str::trim).collect();
+    // Both forms start with six fields: frame, id and four box numbers.
+    let need = 6;
+    if f.len() < need {
+        let why = format!(
+            "has {} fields, a {form:?} row needs at least {need}",
+            f.len()
+        );
+        return Err(("row", why));
+    }
+    let num = |k: usize, name: &'static str| -> std::result::Result<f64, (&'static str, String)> {
+        let v: f64 = f[k]
+            .parse()
+            .map_err(|_| (name, format!("`{}` is not a number", f[k])))?;
+        if !v.is_finite() || v.abs() > MAX_COORDINATE as f64 {
+            return Err((
+                name,
+                format!("{v} is not finite or beyond ±{MAX_COORDINATE}"),
+            ));
+        }
+        Ok(v)
+    };
+    let frame = num(0, "frame")?;
+    if frame < 1.0 || frame.fract() != 0.0 || frame > MAX_VIDEO_FRAMES as f64 {
+        return Err((
+            "frame",
+            format!("{frame} is not a frame number 1..={MAX_VIDEO_FRAMES}"),
+        ));
+    }
+    let track = f[1].to_string();
+    if track.is_empty() {
+        return Err(("id", "is empty".into()));
+    }
+    let bbox = match form {
+        Form::Mot => {
+            let (l, tp, w, h) = (
+                num(2, "left")?,
+                num(3, "top")?,
+                num(4, "width")?,
+                num(5, "height")?,
+            );
+            if w <= 0.0 || h <= 0.0 {
+                return Err((
+                    "width",
+                    format!("the box is {w}×{h}: sides must be positive"),
+                ));
+            }
+            [l, tp, l + w, tp + h]
+        }
+        Form::Csv => {
+            let b = [num(2, "x1")?, num(3, "y1")?, num(4, "x2")?, num(5, "y2")?];
+            if b[2] <= b[0] || b[3] <= b[1] {
+                return Err(("x2", format!("the box {b:?} is empty or inverted")));
+            }
+            b
+        }
+    };
+    let score = match form {
+        Form::Mot if f.len() > 6 => f[6].parse().unwrap_or(1.0),
+        _ => 1.0,
+    };
+    Ok((frame as usize, Detection { track, bbox, score }))
 }

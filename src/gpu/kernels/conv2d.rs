@@ -95,47 +95,7 @@ impl GpuOp for Conv2d {
         ];
         let blocked = self.groups == 1 && self.cin.is_multiple_of(4);
         if blocked && target.conv != ConvKernel::Direct {
-            let m = self.batch * oh * ow;
-            let params = Conv2dBlockedParams {
-                m: word(m),
-                height: word(self.height),
-                width: word(self.width),
-                cin: word(self.cin),
-                cout: word(self.cout),
-                oh: word(oh),
-                ow: word(ow),
-                kh: word(kh),
-                kw: word(kw),
-                sh: word(sh),
-                sw: word(sw),
-                pad_top: word(self.pad[0]),
-                pad_left: word(self.pad[1]),
-                has_bias: u32::from(self.bias.is_some()),
-                slope,
-            };
-            // Small layers waste most of a subgroup tile's lanes: blocked there.
-            let subgroup = target.conv == ConvKernel::Subgroup && m >= SUBGROUP_MIN_PIXELS;
-            if subgroup {
-                if !target.subgroup8 {
-                    return Err(Error::Plan(
-                        "the subgroup conv kernel needs 8-lane subgroups (lavapipe); \
-                         use --conv blocked"
-                            .into(),
-                    ));
-                }
-                let groups = [word(self.cout.div_ceil(8)), word(m.div_ceil(128)), 1];
-                return Ok(vec![Launch::new(
-                    &CONV2D_SUBGROUP,
-                    params,
-                    bindings,
-                    groups,
-                )
-                .with_constants(&[("CONV_ACT", code)])]);
-            }
-            // 8×8 invocations of 4×4 outputs: 32 channels × 32 pixels per group.
-            let groups = [word(self.cout.div_ceil(32)), word(m.div_ceil(32)), 1];
-            return Ok(vec![Launch::new(&CONV2D_BLOCKED, params, bindings, groups)
-                .with_constants(&[("CONV_ACT", code)])]);
+            return self.implicit_gemm(target, bindings, code, slope);
         }
         let params = Conv2dParams {
             len: word(len),
@@ -159,5 +119,55 @@ impl GpuOp for Conv2d {
         Ok(vec![
             Launch::new(&CONV2D, params, bindings, grid).with_constants(&[("CONV_ACT", code)])
         ])
+    }
+}
+
+impl Conv2d {
+    /// The implicit-GEMM kernels (ungrouped, cin a multiple of 4): the
+    /// subgroup one where the target asks for it and the layer is large
+    /// enough, else the blocked one.
+    fn implicit_gemm(
+        &self,
+        target: &Target,
+        bindings: Vec<(&'static str, Binding)>,
+        code: f64,
+        slope: f32,
+    ) -> Result<Vec<Launch>> {
+        let [oh, ow] = self.out_size();
+        let m = self.batch * oh * ow;
+        let params = Conv2dBlockedParams {
+            m: word(m),
+            height: word(self.height),
+            width: word(self.width),
+            cin: word(self.cin),
+            cout: word(self.cout),
+            oh: word(oh),
+            ow: word(ow),
+            kh: word(self.kernel[0]),
+            kw: word(self.kernel[1]),
+            sh: word(self.stride[0]),
+            sw: word(self.stride[1]),
+            pad_top: word(self.pad[0]),
+            pad_left: word(self.pad[1]),
+            has_bias: u32::from(self.bias.is_some()),
+            slope,
+        };
+        // Small layers waste most of a subgroup tile's lanes: blocked there.
+        if target.conv == ConvKernel::Subgroup && m >= SUBGROUP_MIN_PIXELS {
+            if !target.subgroup8 {
+                return Err(Error::Plan(
+                    "the subgroup conv kernel needs 8-lane subgroups (lavapipe); \
+                     use --conv blocked"
+                        .into(),
+                ));
+            }
+            let groups = [word(self.cout.div_ceil(8)), word(m.div_ceil(128)), 1];
+            let l = Launch::new(&CONV2D_SUBGROUP, params, bindings, groups);
+            return Ok(vec![l.with_constants(&[("CONV_ACT", code)])]);
+        }
+        // 8×8 invocations of 4×4 outputs: 32 channels × 32 pixels per group.
+        let groups = [word(self.cout.div_ceil(32)), word(m.div_ceil(32)), 1];
+        let l = Launch::new(&CONV2D_BLOCKED, params, bindings, groups);
+        Ok(vec![l.with_constants(&[("CONV_ACT", code)])])
     }
 }

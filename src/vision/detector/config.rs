@@ -216,6 +216,31 @@ impl DetectorConfig {
                 self.kind
             ));
         }
+        self.check_input()?;
+        at_most(self.layers.len(), MAX_DETECTOR_LAYERS, "layers")?;
+        at_most(self.classes.len(), MAX_CLASSES, "classes")?;
+        if !self.center_offset.is_finite() || !(0.0..=1.0).contains(&self.center_offset) {
+            return Err(format!(
+                "center_offset {} must be within 0 to 1",
+                self.center_offset
+            ));
+        }
+        // Every value is written once, before it is read.
+        let mut written: BTreeMap<&str, usize> = BTreeMap::new();
+        written.insert(&self.input.name, usize::MAX);
+        for (k, layer) in self.layers.iter().enumerate() {
+            check_layer(k, layer, &written)?;
+            if written.insert(layer.output(), k).is_some() {
+                return Err(format!(
+                    "layers[{k}] writes `{}`, which is already written",
+                    layer.output()
+                ));
+            }
+        }
+        self.check_heads(&written)
+    }
+
+    fn check_input(&self) -> Result<(), String> {
         let i = &self.input;
         at_most(i.height, MAX_IMAGE_SIDE, "input.height")?;
         at_most(i.width, MAX_IMAGE_SIDE, "input.width")?;
@@ -234,78 +259,10 @@ impl DetectorConfig {
                 i.resize
             ));
         }
-        at_most(self.layers.len(), MAX_DETECTOR_LAYERS, "layers")?;
-        at_most(self.classes.len(), MAX_CLASSES, "classes")?;
-        if !self.center_offset.is_finite() || !(0.0..=1.0).contains(&self.center_offset) {
-            return Err(format!(
-                "center_offset {} must be within 0 to 1",
-                self.center_offset
-            ));
-        }
-        // Every value is written once, before it is read.
-        let mut written: BTreeMap<&str, usize> = BTreeMap::new();
-        written.insert(&i.name, usize::MAX);
-        for (k, layer) in self.layers.iter().enumerate() {
-            let reads: Vec<&String> = match layer {
-                Layer::Conv2d { input, .. }
-                | Layer::MaxPool2d { input, .. }
-                | Layer::ResizeBilinear { input, .. } => vec![input],
-                Layer::Concat { inputs, .. } | Layer::Add { inputs, .. } => inputs.iter().collect(),
-            };
-            for r in reads {
-                if !written.contains_key(r.as_str()) {
-                    return Err(format!(
-                        "layers[{k}] reads `{r}`, which no earlier layer writes"
-                    ));
-                }
-            }
-            if let Layer::Add { inputs, .. } = layer {
-                if inputs.len() != 2 {
-                    return Err(format!(
-                        "layers[{k}]: add takes 2 inputs, not {}",
-                        inputs.len()
-                    ));
-                }
-            }
-            if let Layer::Concat { inputs, .. } = layer {
-                if inputs.is_empty() {
-                    return Err(format!("layers[{k}]: concat of nothing"));
-                }
-            }
-            if let Layer::Conv2d {
-                activation,
-                slope,
-                groups,
-                batch_norm,
-                ..
-            } = layer
-            {
-                if let Some(bn) = batch_norm {
-                    if !(bn.epsilon.is_finite() && bn.epsilon >= 0.0) {
-                        return Err(format!(
-                            "layers[{k}]: batch_norm.epsilon {} must be finite and at least 0",
-                            bn.epsilon
-                        ));
-                    }
-                }
-                if *activation == ActivationName::LeakyRelu && !slope.is_some_and(f32::is_finite) {
-                    return Err(format!("layers[{k}]: leaky_relu needs a finite `slope`"));
-                }
-                if *groups == 0 {
-                    return Err(format!("layers[{k}]: groups must be at least 1"));
-                }
-            }
-            if let Layer::ResizeBilinear { size, .. } = layer {
-                at_most(size[0], MAX_IMAGE_SIDE, "resize height")?;
-                at_most(size[1], MAX_IMAGE_SIDE, "resize width")?;
-            }
-            if written.insert(layer.output(), k).is_some() {
-                return Err(format!(
-                    "layers[{k}] writes `{}`, which is already written",
-                    layer.output()
-                ));
-            }
-        }
+        Ok(())
+    }
+
+    fn check_heads(&self, written: &BTreeMap<&str, usize>) -> Result<(), String> {
         if self.heads.is_empty() {
             return Err("heads: a detector needs at least one head".into());
         }
@@ -335,5 +292,58 @@ impl DetectorConfig {
     /// The index of the class named `name`.
     pub fn class(&self, name: &str) -> Option<usize> {
         self.classes.iter().position(|c| c == name)
+    }
+}
+
+/// Layer `k` reads only values written before it, and its own fields are sound.
+fn check_layer(k: usize, layer: &Layer, written: &BTreeMap<&str, usize>) -> Result<(), String> {
+    let reads: Vec<&String> = match layer {
+        Layer::Conv2d { input, .. }
+        | Layer::MaxPool2d { input, .. }
+        | Layer::ResizeBilinear { input, .. } => vec![input],
+        Layer::Concat { inputs, .. } | Layer::Add { inputs, .. } => inputs.iter().collect(),
+    };
+    if let Some(r) = reads.iter().find(|r| !written.contains_key(r.as_str())) {
+        return Err(format!(
+            "layers[{k}] reads `{r}`, which no earlier layer writes"
+        ));
+    }
+    match layer {
+        Layer::Add { inputs, .. } if inputs.len() != 2 => Err(format!(
+            "layers[{k}]: add takes 2 inputs, not {}",
+            inputs.len()
+        )),
+        Layer::Concat { inputs, .. } if inputs.is_empty() => {
+            Err(format!("layers[{k}]: concat of nothing"))
+        }
+        Layer::Conv2d {
+            activation,
+            slope,
+            groups,
+            batch_norm,
+            ..
+        } => {
+            if let Some(bn) = batch_norm {
+                if !(bn.epsilon.is_finite() && bn.epsilon >= 0.0) {
+                    return Err(format!(
+                        "layers[{k}]: batch_norm.epsilon {} must be finite and at least 0",
+                        bn.epsilon
+                    ));
+                }
+            }
+            if *activation == ActivationName::LeakyRelu && !slope.is_some_and(f32::is_finite) {
+                return Err(format!("layers[{k}]: leaky_relu needs a finite `slope`"));
+            }
+            if *groups == 0 {
+                return Err(format!("layers[{k}]: groups must be at least 1"));
+            }
+            Ok(())
+        }
+        Layer::ResizeBilinear { size, .. } => {
+            at_most(size[0], MAX_IMAGE_SIDE, "resize height")?;
+            at_most(size[1], MAX_IMAGE_SIDE, "resize width")?;
+            Ok(())
+        }
+        _ => Ok(()),
     }
 }

@@ -406,7 +406,7 @@ impl<'a> Build<'a> {
                 ))
             }
         };
-        if cin % c.groups != 0 || cout % c.groups != 0 {
+        if !cin.is_multiple_of(c.groups) || !cout.is_multiple_of(c.groups) {
             return Err(Error::Plan(format!(
                 "{cin} input and {cout} output channels do not split into {} groups",
                 c.groups
