@@ -10,30 +10,10 @@ mod common;
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 
-use common::tmp;
+use common::{tmp, vitped_env};
 use vitped::tensor::Tensor;
 
 const BBOX: &str = "weights/bbox-only-jaad_all.safetensors";
-
-/// Runs `vitped` from the repository root with `env`; (ok, stdout, stderr).
-fn vitped_env(args: &[&str], env: &[(&str, &str)]) -> (bool, String, String) {
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"));
-    cmd.args(args).current_dir(env!("CARGO_MANIFEST_DIR"));
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    let out = cmd.output().expect("run vitped");
-    let err = String::from_utf8_lossy(&out.stderr).to_string();
-    assert!(
-        !err.contains("panicked"),
-        "vitped {args:?} panicked:\n{err}"
-    );
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).to_string(),
-        err,
-    )
-}
 
 /// The stderr of a successful `vitped args --show-plan`.
 fn plans_of(args: &[&str]) -> String {

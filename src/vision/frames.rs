@@ -22,6 +22,26 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// One source, one frame size (detector and crop plans are made for the
+    /// first): `first` is set by the first frame, later ones must match it.
+    ///
+    /// # Errors
+    /// [`Error::Input`] naming this frame's size and the first's.
+    pub fn check_same_size(&self, first: &mut Option<[usize; 2]>) -> Result<()> {
+        let size = [self.height, self.width];
+        let want = *first.get_or_insert(size);
+        if size != want {
+            return Err(Error::input(
+                "frames",
+                format!(
+                    "frame {} is {}x{}, but the first frame is {}x{}: one source, one frame size",
+                    self.index, size[1], size[0], want[1], want[0]
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Decodes an image file (PNG, JPEG, ...) as frame `index`.
     ///
     /// # Errors

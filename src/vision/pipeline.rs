@@ -198,7 +198,7 @@ impl Pipeline {
             let next = source.next_frame()?;
             run.summary.stages.decode += t.elapsed().as_secs_f64();
             let Some(frame) = next else { break };
-            run.check_size(&frame)?;
+            frame.check_same_size(&mut run.size)?;
             let on_stride = self.on_stride(&frame);
             // A frame off the stride waits for its batch, so frames stay in order.
             pending.push(frame);
@@ -359,23 +359,4 @@ struct RunState {
     summary: PipelineSummary,
     latest: BTreeMap<String, f32>,
     size: Option<[usize; 2]>,
-}
-
-impl RunState {
-    /// One source, one frame size: the detector and the crops are planned
-    /// for the first.
-    fn check_size(&mut self, frame: &Frame) -> Result<()> {
-        let size = [frame.height, frame.width];
-        let first = *self.size.get_or_insert(size);
-        if size != first {
-            return Err(Error::input(
-                "frames",
-                format!(
-                    "frame {} is {}x{}, but the first frame is {}x{}: one source, one frame size",
-                    frame.index, size[1], size[0], first[1], first[0]
-                ),
-            ));
-        }
-        Ok(())
-    }
 }

@@ -163,10 +163,17 @@ pub fn jaad_dir() -> std::path::PathBuf {
 
 /// Runs the `vitped` binary: (success, stdout, stderr). A panic is a test failure.
 pub fn vitped(args: &[&str]) -> (bool, String, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .args(args)
-        .output()
-        .expect("run vitped");
+    vitped_env(args, &[])
+}
+
+/// As [`vitped`], from the repository root, with `env` set.
+pub fn vitped_env(args: &[&str], env: &[(&str, &str)]) -> (bool, String, String) {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"));
+    cmd.args(args).current_dir(env!("CARGO_MANIFEST_DIR"));
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().expect("run vitped");
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(
         !stderr.contains("panicked"),

@@ -3,7 +3,7 @@
 
 use super::{DecodeOptions, Detector, DetectorSession};
 use crate::backend::Backend;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::vision::frames::{Frame, FrameSource};
 use crate::vision::tracks::{Detection, Tracks};
 
@@ -43,17 +43,7 @@ pub fn detect_source(
     let mut pending: Vec<Frame> = Vec::with_capacity(batch);
     let mut first: Option<[usize; 2]> = None;
     while let Some(frame) = source.next_frame()? {
-        let size = [frame.height, frame.width];
-        let first = *first.get_or_insert(size);
-        if size != first {
-            return Err(Error::input(
-                "frames",
-                format!(
-                    "frame {} is {}x{}, but the first frame is {}x{}: one source, one frame size",
-                    frame.index, size[1], size[0], first[1], first[0]
-                ),
-            ));
-        }
+        frame.check_same_size(&mut first)?;
         if (frame.index - 1) % opts.stride.max(1) != 0 {
             continue;
         }
