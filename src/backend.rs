@@ -100,8 +100,8 @@ impl Backend {
     /// (the message names the tensor and the sizes), [`crate::Error::Gpu`] when
     /// a kernel does not compile.
     pub fn plan(&self, graph: &Graph, reads: &[ValueId]) -> Result<Box<dyn Plan>> {
-        let graph = self.rewrite(graph);
         let resolved = self.resolved();
+        let graph = crate::passes::apply(graph, &resolved);
         let plan: Box<dyn Plan> = match &self.device {
             Device::Cpu => Box::new(CpuPlan::new(&graph, reads)?),
             Device::Gpu(ctx) => Box::new(GpuPlan::new(ctx, &graph, reads, &resolved)?),

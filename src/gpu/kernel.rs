@@ -54,11 +54,26 @@ pub struct KernelSource {
     pub workgroup: [u32; 3],
     /// Whether the shader calls the shared functions of `shaders/activation.wgsl`.
     pub activation: bool,
+    /// Its bindings as the WGSL declares them, read once ([`KernelSource::declared`]).
+    declared: std::sync::OnceLock<std::result::Result<Vec<Declared>, String>>,
 }
 
 const ACTIVATION: &str = include_str!("../../shaders/activation.wgsl");
 
 impl KernelSource {
+    /// Every binding the module declares ([`declared_bindings`]), read on
+    /// first use and kept: lowering and the pipeline cache both check
+    /// against it.
+    ///
+    /// # Errors
+    /// A declaration the reader does not understand.
+    pub fn declared(&self) -> Result<&[Declared]> {
+        self.declared
+            .get_or_init(|| declared_bindings(&self.wgsl()).map_err(|e| e.to_string()))
+            .as_deref()
+            .map_err(|e| Error::Plan(format!("kernel `{}`: {e}", self.name)))
+    }
+
     /// The whole module: shared functions, workgroup size, `Params`, the body.
     pub fn wgsl(&self) -> String {
         let [x, y, z] = self.workgroup;
@@ -95,6 +110,7 @@ impl<P: Params> Kernel<P> {
                 params: P::WGSL,
                 workgroup,
                 activation,
+                declared: std::sync::OnceLock::new(),
             },
             _params: PhantomData,
         }

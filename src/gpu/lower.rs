@@ -5,7 +5,7 @@
 
 use std::collections::{HashMap, HashSet};
 
-use super::kernel::{declared_bindings, Binding, Launch, Target};
+use super::kernel::{Binding, Launch, Target};
 use super::kernels;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
@@ -119,7 +119,7 @@ fn f16_constants(graph: &Graph, reads: &[ValueId], launches: &[Launch]) -> HashS
 /// unknown, bound twice or bound read-only data for writing.
 pub fn bind_by_name(graph: &Graph, launch: &Launch) -> Result<Vec<(u32, Binding)>> {
     let kernel = launch.kernel.name;
-    let declared = declared_bindings(&launch.kernel.wgsl())?;
+    let declared = launch.kernel.declared()?;
     let bad = |why: String| Error::Plan(format!("kernel `{kernel}`: {why}"));
     for (name, _) in &launch.bindings {
         let n = launch.bindings.iter().filter(|(m, _)| m == name).count();

@@ -3,7 +3,7 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use super::kernel::{declared_bindings, Declared, KernelSource};
+use super::kernel::{Declared, KernelSource};
 use crate::error::{Error, Result};
 
 /// A compiled kernel and its bind group layout.
@@ -33,8 +33,8 @@ impl PipelineCache {
             return Ok(p.clone());
         }
         let name = kernel.name;
+        let declared = kernel.declared()?;
         let wgsl = kernel.wgsl();
-        let declared = declared_bindings(&wgsl)?;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(name),
@@ -42,7 +42,7 @@ impl PipelineCache {
         });
         // The layout the kernel declares, read-only where it only reads: the
         // device checks the shader against it, and bind groups against both.
-        let layout = explicit_layout(device, name, &declared);
+        let layout = explicit_layout(device, name, declared);
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some(name),
             bind_group_layouts: &[Some(&layout)],

@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use super::detector::{DecodeOptions, Detector, DetectorSession};
+use super::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
 use super::frames::{Frame, FrameSource};
 use super::stream::{StreamOptions, StreamingPredictor, TrackProbability};
 use super::tracker::{Tracker, TrackerOptions};
@@ -125,7 +125,9 @@ struct Detecting {
 pub struct Pipeline {
     predictor: StreamingPredictor,
     backend: Backend,
-    tracking: Tracking,
+    /// The tracks, where they are given (or linked from given detections).
+    given: Tracks,
+    /// The detector and tracker, where they find the tracks.
     detecting: Option<Detecting>,
     opts: PipelineOptions,
 }
@@ -146,7 +148,7 @@ impl Pipeline {
             return Err(Error::flag("--stride", "must be at least 1"));
         }
         let predictor = StreamingPredictor::new(model, backend, opts.stream)?;
-        let (tracking, detecting) = match tracking {
+        let (given, detecting) = match tracking {
             Tracking::Detect {
                 detector,
                 decode,
@@ -160,15 +162,15 @@ impl Pipeline {
                     session: None,
                     tracker: Tracker::new(tracker),
                 };
-                (Tracking::Given(Tracks::default()), Some(d))
+                (Tracks::default(), Some(d))
             }
-            Tracking::Detections(dets, o) => (Tracking::Given(link(&dets, o)), None),
-            given => (given, None),
+            Tracking::Detections(dets, o) => (super::tracker::track_all(&dets, o), None),
+            Tracking::Given(t) => (t, None),
         };
         Ok(Pipeline {
             predictor,
             backend: backend.clone(),
-            tracking,
+            given,
             detecting,
             opts,
         })
@@ -294,15 +296,7 @@ impl Pipeline {
         };
         let refs: Vec<&Frame> = picked.iter().map(|&i| &frames[i]).collect();
         for (&i, boxes) in picked.iter().zip(s.detect(&refs, &d.decode)?) {
-            out[i] = boxes
-                .iter()
-                .enumerate()
-                .map(|(k, b)| Detection {
-                    track: format!("det{k}"),
-                    bbox: b.bbox,
-                    score: f64::from(b.score),
-                })
-                .collect();
+            out[i] = as_detections(&boxes);
         }
         stages.detect += t.elapsed().as_secs_f64();
         Ok(out)
@@ -319,10 +313,7 @@ impl Pipeline {
         summary: &mut PipelineSummary,
     ) -> Vec<Detection> {
         let Some(d) = &mut self.detecting else {
-            let Tracking::Given(t) = &self.tracking else {
-                return Vec::new();
-            };
-            return t.at(frame.index).to_vec();
+            return self.given.at(frame.index).to_vec();
         };
         if !on_stride {
             return Vec::new();
@@ -335,22 +326,13 @@ impl Pipeline {
             .tracker
             .update(&input)
             .into_iter()
-            .map(|b| Detection {
-                track: b.id.to_string(),
-                bbox: b.bbox,
-                score: b.score,
-            })
+            .map(super::tracker::TrackedBox::detection)
             .collect();
         if !boxes.is_empty() {
             summary.tracks.frames.insert(frame.index, boxes.clone());
         }
         boxes
     }
-}
-
-/// Detections linked into tracks by the tracker, frame by frame.
-fn link(detections: &Tracks, opts: TrackerOptions) -> Tracks {
-    super::tracker::track_all(detections, opts)
 }
 
 /// What a run carries from frame to frame.

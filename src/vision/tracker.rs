@@ -164,6 +164,17 @@ pub fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     }
 }
 
+impl TrackedBox {
+    /// As a track-file record, the tracker's id as the track's name.
+    pub fn detection(self) -> super::tracks::Detection {
+        super::tracks::Detection {
+            track: self.id.to_string(),
+            bbox: self.bbox,
+            score: self.score,
+        }
+    }
+}
+
 /// The tracker's state across frames.
 #[derive(Clone, Debug)]
 pub struct Tracker {
@@ -261,14 +272,7 @@ pub fn track_all(
         if !boxes.is_empty() {
             out.frames.insert(
                 frame,
-                boxes
-                    .into_iter()
-                    .map(|b| super::tracks::Detection {
-                        track: b.id.to_string(),
-                        bbox: b.bbox,
-                        score: b.score,
-                    })
-                    .collect(),
+                boxes.into_iter().map(TrackedBox::detection).collect(),
             );
         }
     }

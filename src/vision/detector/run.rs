@@ -84,15 +84,7 @@ impl Run<'_> {
         };
         let refs: Vec<&Frame> = frames.iter().collect();
         for (f, boxes) in frames.iter().zip(s.detect(&refs, &self.opts.decode)?) {
-            let dets: Vec<Detection> = boxes
-                .iter()
-                .enumerate()
-                .map(|(i, b)| Detection {
-                    track: format!("det{i}"),
-                    bbox: b.bbox,
-                    score: b.score as f64,
-                })
-                .collect();
+            let dets = as_detections(&boxes);
             on_frame(f, &dets)?;
             if !dets.is_empty() {
                 self.out.frames.insert(f.index, dets);
@@ -100,4 +92,17 @@ impl Run<'_> {
         }
         Ok(())
     }
+}
+
+/// One frame's boxes as track-file records, ids `det0`, `det1`, ... in order.
+pub fn as_detections(boxes: &[super::BoxDetection]) -> Vec<Detection> {
+    boxes
+        .iter()
+        .enumerate()
+        .map(|(i, b)| Detection {
+            track: format!("det{i}"),
+            bbox: b.bbox,
+            score: f64::from(b.score),
+        })
+        .collect()
 }
