@@ -12,7 +12,7 @@ use std::path::Path;
 use vitped::vision::detector::{DecodeOptions, Detector};
 use vitped::vision::frames::FrameSource;
 use vitped::vision::pipeline::{Pipeline, PipelineOptions, Tracking};
-use vitped::vision::stream::StreamOptions;
+use vitped::vision::stream::{crosses, probability_text, StreamOptions};
 use vitped::vision::tracker::TrackerOptions;
 use vitped::{Backend, Model};
 
@@ -41,14 +41,16 @@ fn main() -> vitped::Result<()> {
     let mut pipeline = Pipeline::new(&model, &Backend::cpu(), tracking, opts)?;
     let summary = pipeline.run(&mut frames, |r| {
         for p in r.predictions {
-            let verdict = if p.probability >= 0.5 {
+            let verdict = if crosses(p.probability) {
                 "will cross"
             } else {
                 "will not cross"
             };
             println!(
-                "frame {:>2}  track {:>2}  p = {:.3}  {verdict}",
-                p.frame, p.track, p.probability
+                "frame {:>2}  track {:>2}  p = {}  {verdict}",
+                p.frame,
+                p.track,
+                probability_text(p.probability, 3)
             );
         }
         Ok(())

@@ -47,6 +47,20 @@ pub enum Error {
     /// Something wrong with one sample (counted from 0 in the caller's inputs).
     #[error("sample {sample}: {reason}")]
     Sample { sample: usize, reason: String },
+    /// A plan that does not fit the device: a tensor or scratch over the
+    /// adapter's largest storage binding, or a plan over the size limit.
+    /// `hint` says what to change (a smaller batch, by default).
+    #[error("{what} needs {needs_mib} MiB, more than {limit} ({limit_mib} MiB); {hint}")]
+    Capacity {
+        what: String,
+        needs_mib: u64,
+        limit: String,
+        limit_mib: u64,
+        hint: String,
+    },
+    /// The user pressed Ctrl-C; what was half written is removed.
+    #[error("interrupted (Ctrl-C): stopped, and removed what was half written")]
+    Interrupted,
     /// A file or folder the command needs is not there.
     #[error("{path} does not exist: {hint}")]
     Missing { path: PathBuf, hint: String },

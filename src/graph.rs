@@ -219,12 +219,13 @@ impl Graph {
             .fold(0u64, |a, n| a.saturating_add(n.saturating_mul(4)));
         let max = crate::limits::MAX_PLAN_BYTES;
         if bytes > max {
-            return Err(Error::Plan(format!(
-                "the plan needs {} MiB for its inputs and intermediates, over the limit of {} MiB \
-                 (docs/LIMITS.md); use a smaller batch",
-                bytes >> 20,
-                max >> 20
-            )));
+            return Err(Error::Capacity {
+                what: "the plan's inputs and intermediates".into(),
+                needs_mib: bytes >> 20,
+                limit: "the plan size limit of docs/LIMITS.md".into(),
+                limit_mib: max >> 20,
+                hint: "use a smaller batch".into(),
+            });
         }
         Ok(())
     }

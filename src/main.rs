@@ -9,10 +9,13 @@ fn main() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     quiet_headless_mesa();
+    vitped::cli::interrupt::install();
     let cli = vitped::cli::Cli::parse();
     if let Err(e) = vitped::cli::run(cli) {
         eprintln!("error: {e}");
-        std::process::exit(1);
+        // 130: the shell's code for a command ended by Ctrl-C.
+        let code = if matches!(e, vitped::Error::Interrupted) { 130 } else { 1 };
+        std::process::exit(code);
     }
 }
 

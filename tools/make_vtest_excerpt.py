@@ -140,6 +140,10 @@ def main():
     os.makedirs(os.path.join(OUT, "crops"))
     for i, f in enumerate(frames, start=1):
         cv2.imwrite(os.path.join(OUT, "img1", f"{i:06d}.jpg"), f, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    h, w = frames[0].shape[:2]
+    with open(os.path.join(OUT, "seqinfo.ini"), "w") as ini:
+        ini.write(f"[Sequence]\nname=vtest-excerpt\nimDir=img1\nframeRate=10\n"
+                  f"seqLength={len(frames)}\nimWidth={w}\nimHeight={h}\nimExt=.jpg\n")
     hog = cv2.HOGDescriptor()
     hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
     rows = track([detect(f, hog) for f in frames])

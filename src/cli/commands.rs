@@ -153,6 +153,7 @@ fn info(device: &DeviceArgs) -> Result<()> {
     let req = device.request();
     let (adapters, chosen) = context::describe_adapters(&req)?;
     if adapters.is_empty() {
+        println!("--backend auto runs: the CPU backend (no GPU adapter)");
         return Err(Error::Gpu(context::INSTALL_HINT.into()));
     }
     for (i, a) in adapters.iter().enumerate() {
@@ -179,13 +180,30 @@ fn info(device: &DeviceArgs) -> Result<()> {
         );
         println!("    plans get: {}", options.resolve(&a.facts));
     }
-    if chosen.is_none() {
+    let Some(i) = chosen else {
+        println!("--backend auto runs: the CPU backend (no adapter matches --adapter)");
         return Err(Error::Gpu(format!(
             "no adapter name contains `{}`",
             req.name.unwrap_or_default()
         )));
-    }
+    };
+    println!("{}", auto_runs(device.backend, i, &adapters[i]));
     Ok(())
+}
+
+/// What `--backend auto` (or the backend asked for) will run, as
+/// `DeviceArgs::gpu_or_cpu` decides it.
+fn auto_runs(asked: super::BackendArg, i: usize, a: &context::AdapterInfo) -> String {
+    let on = format!("adapter [{i}] {}", a.name);
+    match asked {
+        super::BackendArg::Cpu => "--backend cpu runs: the CPU backend".into(),
+        super::BackendArg::Auto if a.facts.software => format!(
+            "--backend auto runs: the CPU backend, not {on}: a software rasteriser is slower \
+             (`--backend gpu` runs it)"
+        ),
+        super::BackendArg::Auto => format!("--backend auto runs: {on}"),
+        other => format!("--backend {} runs: {on}", format!("{other:?}").to_lowercase()),
+    }
 }
 
 fn run_model(
@@ -327,6 +345,10 @@ fn human(n: u64) -> String {
 }
 
 fn inspect(path: &Path) -> Result<()> {
+    let file = crate::io::read(path)?;
+    if file.metadata.get("format").map(String::as_str) == Some(crate::vision::detector::FORMAT) {
+        return inspect_detector(path);
+    }
     let model = Model::load(path)?;
     println!(
         "{}: {}",
@@ -383,6 +405,37 @@ fn inspect(path: &Path) -> Result<()> {
     for (name, shape) in model.tensors() {
         let dt = model.dtypes.get(name).map(String::as_str).unwrap_or("F32");
         println!("  {name:<48} {dt:<5} {}", shape_str(shape));
+    }
+    Ok(())
+}
+
+/// `vitped inspect` of a detector file (docs/DETECTOR.md).
+fn inspect_detector(path: &Path) -> Result<()> {
+    let d = crate::vision::detector::Detector::load(path)?;
+    let c = &d.config;
+    println!("{}: detector ({}, {})", path.display(), crate::vision::detector::FORMAT, c.kind);
+    if !c.source.is_empty() {
+        println!("source: {}", c.source);
+    }
+    println!(
+        "input: `{}` {}x{}x{}, pixels x {}, frames resized {}",
+        c.input.name, c.input.height, c.input.width, c.input.channels, c.input.scale, c.input.resize
+    );
+    println!("classes: {} ({})", c.classes.len(), c.classes.join(", "));
+    println!("heads (finest first):");
+    for h in &c.heads {
+        println!(
+            "  `{}`: stride {}, {}x{} cells, {} classes, reg_max {}",
+            h.input, h.stride, h.cells[0], h.cells[1], h.classes, h.reg_max
+        );
+    }
+    println!("layers: {}", c.layers.len());
+    println!("parameters: {} in all", human(d.parameter_count() as u64));
+    let g = d.graph(1, [c.input.height, c.input.width])?;
+    println!("FLOPs per frame: {} ({} ops)", human(g.graph.flops()), g.graph.ops.len());
+    println!("tensors:");
+    for (name, t) in d.tensors() {
+        println!("  {name:<48} {}", shape_str(&t.shape));
     }
     Ok(())
 }

@@ -4,7 +4,9 @@ mod bench;
 mod commands;
 mod detect;
 mod device;
+pub mod interrupt;
 mod jaad;
+mod outputs;
 mod predict;
 mod profile;
 
@@ -170,9 +172,9 @@ pub enum Command {
         #[command(flatten)]
         device: DeviceArgs,
     },
-    /// Show a model's config, parameters per stream, FLOPs per clip and its tensors
+    /// Show a model's or a detector's config, parameters, FLOPs and tensors
     Inspect {
-        /// The model file
+        /// A model file (vitped-1) or a detector file (vitped-detector-1)
         weights: std::path::PathBuf,
     },
     /// Write a model with seeded random weights (PyTorch-like init) from a config

@@ -3,6 +3,9 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
 
 use super::DeviceArgs;
 use crate::backend::Backend;
@@ -10,7 +13,8 @@ use crate::config::{Feature, Stream};
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 use crate::vision::overlay;
-use crate::vision::pipeline::{Pipeline, PipelineOptions, StageTimes, Tracking};
+use crate::vision::frames::FrameSource;
+use crate::vision::pipeline::{why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking};
 use crate::vision::stream::StreamOptions;
 use crate::vision::tracks::Tracks;
 
@@ -27,13 +31,13 @@ pub enum EgoAction {
 /// Everything `vitped predict` is told.
 #[derive(clap::Args, Clone, Debug)]
 pub struct PredictArgs {
-    /// A folder of frames (.jpg/.png, name order, frame k = k-th file)
+    /// A folder of frames (.jpg/.png): frame k is the k-th file in natural name order (frame_2 before frame_10)
     #[arg(long, conflicts_with = "video", required_unless_present = "video")]
     pub frames: Option<std::path::PathBuf>,
     /// A video file, decoded by the `ffmpeg` program
     #[arg(long)]
     pub video: Option<std::path::PathBuf>,
-    /// Tracks: MOTChallenge (.txt), CSV `frame,track,x1,y1,x2,y2` with that header, or JAAD annotations (.xml)
+    /// Tracks: MOTChallenge (.txt), CSV with a header naming frame, track and x1,y1,x2,y2 or left,top,width,height (docs/STREAMING.md), or JAAD annotations (.xml)
     #[arg(long, conflicts_with = "detections")]
     pub tracks: Option<std::path::PathBuf>,
     /// Detections instead of tracks (MOTChallenge `frame,-1,left,top,width,height,score`):
@@ -47,27 +51,33 @@ pub struct PredictArgs {
     /// The model; default: the shipped box model (weights/bbox-only-jaad_all.safetensors, built into vitped)
     #[arg(long)]
     pub weights: Option<std::path::PathBuf>,
-    /// Output folder (made if missing)
+    /// Output folder (made if missing); one that holds files is refused unless --overwrite
     #[arg(long)]
     pub out: std::path::PathBuf,
+    /// Replace an earlier run's outputs in --out (predictions, summary, detections, tracks, overlay frames)
+    #[arg(long)]
+    pub overwrite: bool,
     /// Use every Nth frame of the source (e.g. 2 for a 60 fps source and a 30 fps model)
     #[arg(long, default_value_t = 1)]
     pub stride: usize,
     /// The ego vehicle's action, for models with a `speed` feature
     #[arg(long, value_enum, default_value_t = EgoAction::Stopped)]
     pub ego_action: EgoAction,
-    /// Tracks per model submission
+    /// Tracks per model submission at most (fewer where the device cannot hold that many: said once)
     #[arg(long, default_value_t = 32)]
     pub max_tracks: usize,
-    /// Also write the model inputs of every window (tensors by stream, plus `frame` and `track`)
+    /// Rows as `predictions.csv` and `summary.csv`, or as JSON arrays
+    #[arg(long, value_enum, default_value_t = RowFormat::Csv)]
+    pub format: RowFormat,
+    /// Also write the model inputs of every window (the crops and features the model file declares, plus `frame` and `track`): `vitped run --inputs` gives the same probabilities
     #[arg(long)]
     pub save_inputs: Option<std::path::PathBuf>,
-    /// Also encode the overlay frames into this video with ffmpeg
+    /// Also encode the overlay frames into this video with ffmpeg (written whole, or not at all)
     #[arg(long)]
     pub video_out: Option<std::path::PathBuf>,
-    /// Frame rate of --video-out
-    #[arg(long, default_value_t = 10.0)]
-    pub fps: f64,
+    /// Frame rate of --video-out; default: the source's (a video's, or a frame folder's ../seqinfo.ini), else 30
+    #[arg(long)]
+    pub fps: Option<f64>,
     /// Skip the overlay frames
     #[arg(long)]
     pub no_overlay: bool,
@@ -77,33 +87,119 @@ pub struct PredictArgs {
 pub struct PredictSummary {
     pub frames: usize,
     pub predictions: usize,
+    /// From the command's start to its last file, setup and encoding included.
     pub seconds: f64,
     pub stages: StageTimes,
-    pub csv: PathBuf,
+    pub files: [PathBuf; 2],
     pub overlay: Option<PathBuf>,
+    pub crossing: usize,
+    pub tracks: usize,
 }
 
-fn prepare_out(out: &Path) -> Result<()> {
-    if out.is_file() {
-        return Err(Error::data(
-            out,
-            "is a file; --out names a folder to write into",
-        ));
+/// The rate the shipped models were trained at (JAAD, docs/JAAD.md).
+const MODEL_FPS: f64 = 30.0;
+
+/// Everything checked before the first frame is read.
+struct Setup {
+    model: crate::model::Model,
+    source: FrameSource,
+    size: [usize; 2],
+    tracking: Tracking,
+    /// The tracks as given (to say why nothing was predicted).
+    given: Option<Tracks>,
+    fps: f64,
+}
+
+fn set_up(a: &PredictArgs) -> Result<Setup> {
+    if let Some(f) = a.fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
+        return Err(Error::flag("--fps", format!("must be a positive number, not {f}")));
     }
-    std::fs::create_dir_all(out.join("overlay")).map_err(|e| Error::io(out, e))
-}
-
-pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
-    if !(a.fps.is_finite() && a.fps > 0.0) {
-        return Err(Error::flag("--fps", "must be a positive number"));
+    if a.stride == 0 {
+        return Err(Error::flag("--stride", "must be at least 1"));
     }
     for p in [&a.save_inputs, &a.video_out].into_iter().flatten() {
         crate::io::check_output_path(p)?;
     }
+    if a.video_out.is_some() {
+        super::outputs::check_ffmpeg("--video-out")?;
+    }
     let model = super::load_model(a.weights.as_deref())?;
-    let mut source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref())?;
-    prepare_out(&a.out)?;
-    notice_ego_speed(&model, a.ego_action);
+    let source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref())?;
+    let size = source.frame_size()?;
+    let tracking = tracking(a)?;
+    let given = match &tracking {
+        Tracking::Given(t) => {
+            let path = a.tracks.as_deref().unwrap_or(Path::new("--tracks"));
+            for w in t.check_against(path, size, source.len_hint())? {
+                eprintln!("warning: {w}");
+            }
+            Some(t.clone())
+        }
+        _ => None,
+    };
+    notice_model(&model, a.ego_action);
+    let fps = frame_rate(a, source.fps(), model.config.members()[0].frames);
+    Ok(Setup { model, source, size, tracking, given, fps })
+}
+
+/// `--video-out`'s rate; says once when the source's rate is not the
+/// model's.
+fn frame_rate(a: &PredictArgs, source: Option<f64>, window: usize) -> f64 {
+    let used = source.map(|f| f / a.stride as f64);
+    let r = |f: f64| (f * 1000.0).round() / 1000.0;
+    if let (Some(src), Some(used)) = (source, used) {
+        if (used / MODEL_FPS - 1.0).abs() > 0.1 {
+            let hint = if used > MODEL_FPS {
+                format!("--stride {} brings it near", (src / MODEL_FPS).round().max(1.0))
+            } else {
+                "no stride brings a slower source to it: read the probabilities as a demonstration"
+                    .to_string()
+            };
+            eprintln!(
+                "notice: the source runs at {} fps ({} fps with --stride {}); the model \
+                 was trained at {MODEL_FPS} fps (docs/JAAD.md), so its {window}-frame windows span \
+                 {:.2} s, not {:.2} s; {hint}",
+                r(src),
+                r(used),
+                a.stride,
+                window as f64 / used,
+                window as f64 / MODEL_FPS
+            );
+        }
+    }
+    // Every frame of the source is drawn (off-stride ones with their given
+    // boxes or none), so the video keeps the source's rate.
+    match (a.fps, source) {
+        (Some(f), _) => f,
+        (None, Some(s)) => s,
+        (None, None) => {
+            if a.video_out.is_some() {
+                eprintln!("notice: the source's frame rate is unknown: --video-out at {MODEL_FPS} fps (--fps sets it)");
+            }
+            MODEL_FPS
+        }
+    }
+}
+
+pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
+    let started = Instant::now();
+    let setup = set_up(a)?;
+    let mut out = OutDir::claim(&a.out, a.overwrite)?;
+    let result = run_claimed(a, backend, setup, &mut out, started);
+    if result.is_err() {
+        out.abandon();
+    }
+    result
+}
+
+fn run_claimed(
+    a: &PredictArgs,
+    backend: &Backend,
+    setup: Setup,
+    out: &mut OutDir,
+    started: Instant,
+) -> Result<PredictSummary> {
+    let Setup { model, mut source, size, tracking, given, fps } = setup;
     let opts = PipelineOptions {
         stride: a.stride,
         stream: StreamOptions {
@@ -112,45 +208,104 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
             cache_slices: true,
         },
     };
-    let detecting = a.tracks.is_none() && a.detections.is_none();
-    let mut pipeline = Pipeline::new(&model, backend, tracking(a)?, opts)?;
+    let detecting = matches!(tracking, Tracking::Detect { .. });
+    let mut pipeline = Pipeline::new(&model, backend, tracking, opts)
+        .map_err(|e| name_batch_flag(e, "--max-tracks"))?;
+    let fitted = pipeline.predictor_mut().max_tracks();
+    if fitted < a.max_tracks {
+        eprintln!(
+            "notice: {} tracks per submission do not fit {}: running {fitted} per submission (--max-tracks {fitted})",
+            a.max_tracks,
+            backend.name()
+        );
+    }
     if a.save_inputs.is_some() {
         pipeline.predictor_mut().save_inputs();
     }
-    let mut rows = Rows::new()?;
-    let bar = indicatif::ProgressBar::new_spinner().with_style(
-        indicatif::ProgressStyle::with_template("{spinner} frame {pos} {msg}")
-            .expect("static template"),
-    );
+    let mut video = match &a.video_out {
+        Some(v) => Some(VideoWriter::start(v, size, fps)?),
+        None => None,
+    };
+    let mut rows = Rows::default();
+    let bar = progress(source.len_hint());
     let summary = pipeline.run(&mut source, |r| {
-        rows.add(r.predictions)?;
-        if !a.no_overlay {
-            write_overlay(&a.out, r.frame, r.tracks, r.latest)?;
+        super::interrupt::check()?;
+        rows.add(r.predictions);
+        if !a.no_overlay || video.is_some() {
+            let img = draw_overlay(r.frame, r.tracks, r.latest)?;
+            if !a.no_overlay {
+                write_png(&out.overlay()?, r.frame.index, &img)?;
+            }
+            if let Some(v) = &mut video {
+                v.push(img.as_raw())?;
+            }
         }
         bar.set_position(r.frame.index as u64);
-        bar.set_message(format!("{} predictions", rows.count));
+        bar.set_message(format!("{} predictions", rows.count()));
         Ok(())
     })?;
     bar.finish_and_clear();
     if detecting {
         write_tracks(a, &summary)?;
     }
-    let csv_path = a.out.join("predictions.csv");
-    crate::io::write_atomically(&csv_path, &rows.finish()?)?;
+    let files = rows.write(&out.path, a.format)?;
     if let (Some(p), Some(saved)) = (&a.save_inputs, pipeline.predictor_mut().take_saved()) {
         write_saved(p, saved)?;
     }
-    if let Some(v) = &a.video_out {
-        encode_video(&a.out.join("overlay"), v, a.fps)?;
+    if let (Some(v), Some(path)) = (video, &a.video_out) {
+        let n = v.finish()?;
+        eprintln!("wrote {} ({n} frames at {fps:.3} fps)", path.display());
     }
+    if summary.predictions == 0 {
+        let tracks = given.as_ref().unwrap_or(&summary.tracks);
+        let window = pipeline.predictor_mut().window();
+        eprintln!(
+            "notice: no prediction: {}",
+            why_no_predictions(tracks, summary.frames, a.stride, window)
+        );
+    }
+    let summaries = rows.summaries();
     Ok(PredictSummary {
         frames: summary.frames,
         predictions: summary.predictions,
-        seconds: summary.seconds,
+        seconds: started.elapsed().as_secs_f64(),
         stages: summary.stages,
-        csv: csv_path,
-        overlay: (!a.no_overlay).then(|| a.out.join("overlay")),
+        files,
+        overlay: (!a.no_overlay && summary.frames > 0).then(|| out.path.join("overlay")),
+        crossing: summaries.iter().filter(|s| s.first_crossing_frame.is_some()).count(),
+        tracks: summaries.len(),
     })
+}
+
+/// A bar with the total and the time left where the frame count is known,
+/// a spinner otherwise (shown on a terminal only).
+fn progress(total: Option<usize>) -> indicatif::ProgressBar {
+    match total {
+        Some(n) => indicatif::ProgressBar::new(n as u64).with_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} frame {pos}/{len}, {msg} ({per_sec}, {eta} left)",
+            )
+            .expect("static template"),
+        ),
+        None => indicatif::ProgressBar::new_spinner().with_style(
+            indicatif::ProgressStyle::with_template("{spinner} frame {pos}, {msg} ({per_sec})")
+                .expect("static template"),
+        ),
+    }
+}
+
+/// A plan too large for the device, its hint naming this command's flag.
+fn name_batch_flag(e: Error, flag: &str) -> Error {
+    match e {
+        Error::Capacity { what, needs_mib, limit, limit_mib, hint } => Error::Capacity {
+            what,
+            needs_mib,
+            limit,
+            limit_mib,
+            hint: hint.replace("a smaller batch", &format!("a smaller {flag}")),
+        },
+        e => e,
+    }
 }
 
 /// Where the tracks come from: `--tracks`, `--detections` through the
@@ -172,15 +327,34 @@ fn tracking(a: &PredictArgs) -> Result<Tracking> {
     })
 }
 
-/// Models that read the ego vehicle's speed get `--ego-action` for every
-/// frame: said once.
-fn notice_ego_speed(model: &crate::model::Model, ego: EgoAction) {
-    let uses_speed = model.config.members().iter().any(|m| {
-        m.streams
-            .iter()
-            .any(|s| matches!(s, Stream::NonVisual(n) if n.features.contains(&Feature::Speed)))
-    });
-    if uses_speed {
+/// What the model's predictions rest on that a user should know, said
+/// once: random weights, features filled with zeros, and the ego speed
+/// that frames do not give.
+fn notice_model(model: &crate::model::Model, ego: EgoAction) {
+    if model.is_untrained() {
+        eprintln!(
+            "notice: the weights are untrained (made by `vitped init`, {}): the probabilities are noise",
+            model.metadata[crate::model::INIT_KEY]
+        );
+    }
+    let features: Vec<Feature> = model
+        .config
+        .members()
+        .iter()
+        .flat_map(|m| &m.streams)
+        .filter_map(|s| match s {
+            Stream::NonVisual(n) => Some(n.features.iter().copied()),
+            _ => None,
+        })
+        .flatten()
+        .collect();
+    if features.contains(&Feature::Pose) {
+        eprintln!(
+            "notice: the model reads `pose`, which vitped does not estimate from frames: it is filled \
+             with zeros, so its probabilities are not what the model gives with poses"
+        );
+    }
+    if features.contains(&Feature::Speed) {
         eprintln!(
             "notice: the model reads the ego vehicle's speed, which frames do not give: \
              every frame gets --ego-action {ego:?}"
@@ -214,54 +388,20 @@ fn write_tracks(a: &PredictArgs, s: &crate::vision::pipeline::PipelineSummary) -
     Ok(())
 }
 
-/// `predictions.csv`'s rows as they come.
-struct Rows {
-    csv: csv::Writer<Vec<u8>>,
-    count: usize,
-}
-
-impl Rows {
-    fn new() -> Result<Self> {
-        let mut csv = csv::Writer::from_writer(Vec::new());
-        csv.write_record(["frame", "track", "probability"])
-            .map_err(csv_err)?;
-        Ok(Rows { csv, count: 0 })
-    }
-
-    fn add(&mut self, predictions: &[crate::vision::stream::TrackProbability]) -> Result<()> {
-        for p in predictions {
-            let row = [
-                p.frame.to_string(),
-                p.track.clone(),
-                p.probability.to_string(),
-            ];
-            self.csv.write_record(row).map_err(csv_err)?;
-            self.count += 1;
-        }
-        Ok(())
-    }
-
-    fn finish(self) -> Result<Vec<u8>> {
-        self.csv
-            .into_inner()
-            .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
-    }
-}
-
-fn csv_err(e: csv::Error) -> Error {
-    Error::Unsupported(format!("writing the CSV: {e}"))
-}
-
-/// `OUT/overlay/NNNNNN.png` of one frame, with each track's latest probability.
-fn write_overlay(
-    out: &Path,
+/// One frame with its boxes, each track's latest probability, the frame
+/// number and the legend.
+fn draw_overlay(
     frame: &crate::vision::frames::Frame,
     dets: &[crate::vision::tracks::Detection],
     latest: &BTreeMap<String, f32>,
-) -> Result<()> {
+) -> Result<image::RgbImage> {
     let probs: BTreeMap<&str, f32> = latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-    let img = overlay::draw(frame, dets, &probs)?;
-    let path = out.join("overlay").join(format!("{:06}.png", frame.index));
+    overlay::draw(frame, dets, &probs)
+}
+
+/// `DIR/NNNNNN.png` of frame `index`.
+fn write_png(dir: &Path, index: usize, img: &image::RgbImage) -> Result<()> {
+    let path = dir.join(format!("{index:06}.png"));
     let mut png = std::io::Cursor::new(Vec::new());
     img.write_to(&mut png, image::ImageFormat::Png)
         .map_err(|e| Error::data(&path, format!("cannot encode: {e}")))?;
@@ -308,28 +448,6 @@ fn write_saved(p: &Path, saved: crate::vision::stream::SavedInputs) -> Result<()
     Ok(())
 }
 
-fn encode_video(frames: &Path, out: &Path, fps: f64) -> Result<()> {
-    let status = std::process::Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-framerate", &fps.to_string(), "-i"])
-        .arg(frames.join("%06d.png"))
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
-        .arg(out)
-        .status()
-        .map_err(|e| {
-            Error::Unsupported(format!(
-                "--video-out needs the `ffmpeg` program (Debian/Ubuntu: apt-get install ffmpeg): {e}"
-            ))
-        })?;
-    if !status.success() {
-        return Err(Error::data(
-            out,
-            format!("ffmpeg could not encode the overlay frames ({status})"),
-        ));
-    }
-    eprintln!("wrote {}", out.display());
-    Ok(())
-}
-
 /// The CLI's entry: runs, then says where everything is.
 pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
     let backend = device.gpu_or_cpu()?;
@@ -343,17 +461,37 @@ pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
         backend.name(),
         stage_shares(&s.stages, s.seconds)
     );
-    println!("predictions: {}", s.csv.display());
-    if let Some(o) = s.overlay {
-        println!("overlay frames: {}", o.display());
-    }
+    say_where(&s);
     Ok(())
 }
 
-/// "decode 12 %, detect 70 %, ...": each stage's share of `seconds`.
+fn say_where(s: &PredictSummary) {
+    println!("predictions: {}", s.files[0].display());
+    println!(
+        "per track ({} tracks, {} predicted to cross; first frame of each): {}",
+        s.tracks,
+        s.crossing,
+        s.files[1].display()
+    );
+    if let Some(o) = &s.overlay {
+        println!(
+            "overlay frames (red: will cross, p >= 0.5; green: will not; grey: window filling): {}",
+            o.display()
+        );
+    }
+}
+
+/// "decode 12 %, detect 70 %, ..., setup and files 5 %": each stage's
+/// share of the `seconds` the command took, the rest being loading,
+/// planning and writing.
 pub fn stage_shares(st: &StageTimes, seconds: f64) -> String {
-    st.named()
+    let named = st.named();
+    let staged: f64 = named.iter().map(|(_, t)| t).sum();
+    let rest = (seconds - staged).max(0.0);
+    named
         .iter()
+        .copied()
+        .chain([("setup and files", rest)])
         .filter(|(_, t)| *t > 0.0)
         .map(|(n, t)| format!("{n} {:.0} %", 100.0 * t / seconds.max(1e-9)))
         .collect::<Vec<_>>()
@@ -378,12 +516,15 @@ pub fn demo(
         detector: super::detect::DetectorArgs::default(),
         weights: weights.map(Path::to_path_buf),
         out: out.to_path_buf(),
+        // The demo's folder is its own: each run replaces the last.
+        overwrite: true,
         stride: 1,
         ego_action: EgoAction::Stopped,
         max_tracks: 32,
+        format: RowFormat::Csv,
         save_inputs: None,
         video_out: None,
-        fps: 10.0,
+        fps: None,
         no_overlay: false,
     };
     println!();
@@ -402,12 +543,6 @@ pub fn demo(
         backend.name(),
         stage_shares(&s.stages, s.seconds)
     );
-    println!("predictions (frame,track,probability): {}", s.csv.display());
-    if let Some(o) = s.overlay {
-        println!(
-            "overlay frames (red: will cross, p >= 0.5; green: will not; grey: window filling): {}",
-            o.display()
-        );
-    }
+    say_where(&s);
     Ok(())
 }

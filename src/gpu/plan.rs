@@ -199,14 +199,13 @@ impl GpuPlan {
         for (id, v) in graph.values.iter().enumerate() {
             let bytes = (v.len() as u64).saturating_mul(4);
             if used[id] && bytes > max_binding {
-                return Err(Error::Plan(format!(
-                    "tensor `{}` {} needs {} MiB, more than this adapter's largest storage binding ({} MiB); \
-                     use a smaller batch",
-                    v.name,
-                    crate::tensor::shape_str(&v.shape),
-                    bytes >> 20,
-                    max_binding >> 20
-                )));
+                return Err(Error::Capacity {
+                    what: format!("tensor `{}` {}", v.name, crate::tensor::shape_str(&v.shape)),
+                    needs_mib: bytes >> 20,
+                    limit: "this adapter's largest storage binding".into(),
+                    limit_mib: max_binding >> 20,
+                    hint: "use a smaller batch".into(),
+                });
             }
         }
         Ok(())
@@ -226,12 +225,13 @@ impl GpuPlan {
             .max()
             .unwrap_or(0);
         if (len as u64).saturating_mul(4) > max_binding {
-            return Err(Error::Plan(format!(
-                "an op's scratch needs {} MiB, more than this adapter's largest storage binding \
-                 ({} MiB); use a smaller batch",
-                (len as u64 * 4) >> 20,
-                max_binding >> 20
-            )));
+            return Err(Error::Capacity {
+                what: "an op's scratch".into(),
+                needs_mib: (len as u64 * 4) >> 20,
+                limit: "this adapter's largest storage binding".into(),
+                limit_mib: max_binding >> 20,
+                hint: "use a smaller batch".into(),
+            });
         }
         Ok(len)
     }

@@ -41,6 +41,9 @@ pub struct Model {
 /// The metadata key of the training record the shipped models carry.
 pub const TRAINED_KEY: &str = "vitped.trained";
 
+/// The metadata key [`Model::init`] sets (its seed): random weights.
+pub const INIT_KEY: &str = "vitped.init";
+
 impl Model {
     /// Loads and fully checks a vitped-1 file.
     ///
@@ -121,7 +124,17 @@ impl Model {
         let config = Config::parse(config_json)?;
         let init = RandomInit::new(seed);
         build(&config, &init, 1)?;
-        Self::from_tensors(config_json, init.into_tensors())
+        let mut model = Self::from_tensors(config_json, init.into_tensors())?;
+        model
+            .metadata
+            .insert(INIT_KEY.into(), format!("{{\"seed\": {seed}}}"));
+        Ok(model)
+    }
+
+    /// Whether the weights are [`Model::init`]'s random ones, never trained
+    /// since: their probabilities are noise.
+    pub fn is_untrained(&self) -> bool {
+        self.metadata.contains_key(INIT_KEY) && !self.metadata.contains_key(TRAINED_KEY)
     }
 
     /// The model as a graph for `batch` samples per run.

@@ -335,10 +335,85 @@ impl Pipeline {
     }
 }
 
+/// Why a run over `frames` frames with `stride` gave no prediction, in
+/// words a user can act on: too few frames for a `window`, no track at
+/// all, or no track seen in `window` consecutive used frames. `tracks` are
+/// the tracks the run used (given, or the tracker's).
+pub fn why_no_predictions(tracks: &Tracks, frames: usize, stride: usize, window: usize) -> String {
+    let used = frames.div_ceil(stride.max(1));
+    if used < window {
+        return format!(
+            "with --stride {stride}, {used} of the {frames} frames were used, and a window needs \
+             {window} consecutive ones"
+        );
+    }
+    let mut runs: BTreeMap<&str, (usize, usize, usize)> = BTreeMap::new();
+    for (&f, dets) in tracks.frames.range(1..=frames) {
+        if !(f - 1).is_multiple_of(stride.max(1)) {
+            continue;
+        }
+        for d in dets {
+            let (last, run, best) = runs.entry(&d.track).or_insert((0, 0, 0));
+            *run = if *last + stride == f { *run + 1 } else { 1 };
+            *last = f;
+            *best = (*best).max(*run);
+        }
+    }
+    match runs.values().map(|r| r.2).max() {
+        None if tracks.frames.is_empty() => "no pedestrian was tracked in any frame".into(),
+        None => {
+            let (a, b) = (tracks.frames.keys().next(), tracks.frames.keys().last());
+            format!(
+                "the tracks are at frames {}..={}, outside the source's {frames} frames \
+                 (or off the --stride {stride})",
+                a.unwrap_or(&0),
+                b.unwrap_or(&0)
+            )
+        }
+        Some(best) => format!(
+            "no track was seen in {window} consecutive used frames (the longest run is {best}): \
+             a window needs {window}"
+        ),
+    }
+}
+
 /// What a run carries from frame to frame.
 #[derive(Default)]
 struct RunState {
     summary: PipelineSummary,
     latest: BTreeMap<String, f32>,
     size: Option<[usize; 2]>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::why_no_predictions;
+    use crate::vision::tracks::{Detection, Tracks};
+
+    fn seen(frames: &[usize]) -> Tracks {
+        let mut t = Tracks::default();
+        for &f in frames {
+            t.frames.entry(f).or_default().push(Detection {
+                track: "7".into(),
+                bbox: [0.0, 0.0, 10.0, 20.0],
+                score: 1.0,
+            });
+        }
+        t
+    }
+
+    #[test]
+    fn no_prediction_is_explained() {
+        let all: Vec<usize> = (1..=40).collect();
+        let why = why_no_predictions(&seen(&all), 40, 1_000_000, 16);
+        assert!(why.contains("--stride 1000000") && why.contains("1 of the 40"), "{why}");
+        let late: Vec<usize> = (100..140).collect();
+        let why = why_no_predictions(&seen(&late), 40, 1, 16);
+        assert!(why.contains("100..=139") && why.contains("40 frames"), "{why}");
+        let gappy: Vec<usize> = (1..=40).filter(|f| f % 10 != 0).collect();
+        let why = why_no_predictions(&seen(&gappy), 40, 1, 16);
+        assert!(why.contains("longest run is 9"), "{why}");
+        let why = why_no_predictions(&Tracks::default(), 40, 1, 16);
+        assert!(why.contains("no pedestrian"), "{why}");
+    }
 }

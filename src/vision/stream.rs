@@ -38,6 +38,28 @@ pub struct TrackProbability {
     pub probability: f32,
 }
 
+/// p(crossing) at or above which a pedestrian is said to cross.
+pub const CROSSING_THRESHOLD: f32 = 0.5;
+
+/// Whether `p` says "will cross".
+pub fn crosses(p: f32) -> bool {
+    p >= CROSSING_THRESHOLD
+}
+
+/// `p` with `decimals` digits, never rounded across the threshold (0.4996
+/// is "0.49", not "0.50"), so a number shown agrees with the verdict drawn
+/// or printed beside it.
+pub fn probability_text(p: f32, decimals: usize) -> String {
+    let s = format!("{p:.decimals$}");
+    match s.parse::<f32>() {
+        Ok(shown) if crosses(shown) != crosses(p) => {
+            let below = CROSSING_THRESHOLD - 10f32.powi(-(decimals as i32));
+            format!("{below:.decimals$}")
+        }
+        _ => s,
+    }
+}
+
 /// A visual stream's input: which crop, at which size.
 #[derive(Clone, Debug)]
 struct VisualSpec {
@@ -160,22 +182,36 @@ impl StreamingPredictor {
         let batch =
             crate::limits::at_most(opts.max_tracks, crate::limits::MAX_BATCH, "--max-tracks")
                 .map_err(|m| Error::flag("--max-tracks", m))?;
-        let mut slice_graphs = BTreeMap::new();
         let cached = opts.cache_slices && model.has_factorised_streams();
-        if cached {
-            for b in buckets(batch) {
+        // The largest plans first: the batch halves until they fit the
+        // device, and a model it cannot hold at all fails here.
+        let (batch, (first, first_slices)) = fit_batch(batch, |b| {
+            let s = session(model, cached, backend, b)?;
+            let sp = match model.slice_graph(b)? {
+                Some(sg) if cached => Some((sg.clone(), slice_plan(&sg, &visual, b, backend)?)),
+                _ => None,
+            };
+            Ok((s, sp))
+        })?;
+        let mut slice_graphs = BTreeMap::new();
+        let mut slices = BTreeMap::new();
+        let mut slice_meta = Vec::new();
+        if let Some((sg, sp)) = first_slices {
+            slice_meta = sp
+                .specs
+                .iter()
+                .map(|s| (s.visual, s.kt, s.d, s.input.clone()))
+                .collect();
+            for b in buckets(batch).into_iter().filter(|&b| b != batch) {
                 slice_graphs.insert(b, model.slice_graph(b)?.expect("factorised streams"));
             }
+            slice_graphs.insert(batch, sg);
+            slices.insert(batch, sp);
         }
-        let slice_meta = match slice_graphs.get(&batch) {
-            Some(sg) => slice_specs(sg, &visual, batch)?
-                .into_iter()
-                .map(|s| (s.visual, s.kt, s.d, s.input))
-                .collect(),
-            None => Vec::new(),
+        let opts = StreamOptions {
+            max_tracks: batch,
+            ..opts
         };
-        // The largest plan first: a model the device cannot hold fails here.
-        let first = session(model, cached, backend, batch)?;
         let input_names = first.input_names();
         let sessions = BTreeMap::from([(batch, first)]);
         Ok(StreamingPredictor {
@@ -191,7 +227,7 @@ impl StreamingPredictor {
             opts,
             saved: None,
             step: 0,
-            slices: BTreeMap::new(),
+            slices,
             slice_graphs,
             slice_meta,
             input_names,
@@ -204,6 +240,12 @@ impl StreamingPredictor {
     /// each per `max_tracks` tracks.
     pub fn submissions(&self) -> usize {
         self.submissions
+    }
+
+    /// Tracks per model submission: `max_tracks`, or less where the device
+    /// holds no plan that large (the batch halves until it fits).
+    pub fn max_tracks(&self) -> usize {
+        self.opts.max_tracks
     }
 
     /// Frames per window (the model's `frames`).
@@ -416,18 +458,43 @@ impl StreamingPredictor {
         }
     }
 
-    /// `save_inputs`: this run's inputs, frame and tracks, kept.
+    /// `save_inputs`: this run's inputs as the model file declares them
+    /// (every visual stream's crops, never the cached slices that stand in
+    /// for them), frame and tracks, kept.
     fn keep_saved(&mut self, inputs: &BTreeMap<String, Tensor>, frame: usize, full: &[&String]) {
-        let Some(s) = &mut self.saved else { return };
-        for (k, t) in inputs {
-            s.inputs
-                .entry(k.clone())
-                .or_default()
-                .extend_from_slice(&t.data);
-            s.shapes.insert(k.clone(), t.shape[1..].to_vec());
+        if self.saved.is_none() {
+            return;
+        }
+        let slices: Vec<&String> = self.slice_meta.iter().map(|m| &m.3).collect();
+        let mut keep: Vec<(String, Tensor)> = inputs
+            .iter()
+            .filter(|(k, _)| !slices.contains(k))
+            .map(|(k, t)| (k.clone(), t.clone()))
+            .collect();
+        for (k, v) in self.visual.iter().enumerate() {
+            if !inputs.contains_key(&v.stream) {
+                keep.push((v.stream.clone(), self.crops_of(full, k, v.size)));
+            }
+        }
+        let s = self.saved.as_mut().expect("checked above");
+        for (k, t) in keep {
+            s.inputs.entry(k.clone()).or_default().extend_from_slice(&t.data);
+            s.shapes.insert(k, t.shape[1..].to_vec());
         }
         s.frames.extend(std::iter::repeat_n(frame, full.len()));
         s.tracks.extend(full.iter().map(|t| t.to_string()));
+    }
+
+    /// Visual stream `k`'s window of crops for each of `full`:
+    /// `[N, T, size, size, 3]`.
+    fn crops_of(&self, full: &[&String], k: usize, size: usize) -> Tensor {
+        let mut data = Vec::with_capacity(full.len() * self.window * size * size * 3);
+        for id in full {
+            for c in &self.tracks[*id].crops[k] {
+                data.extend_from_slice(c);
+            }
+        }
+        Tensor::new(vec![full.len(), self.window, size, size, 3], data)
     }
 
     /// Runs the newest slice of every track with at least kt crops through
@@ -516,21 +583,42 @@ impl StreamingPredictor {
             out.insert(input.clone(), Tensor::new(vec![full.len(), nt, *d], data));
         }
         for (k, v) in self.visual.iter().enumerate() {
-            if !self.input_names.contains(&v.stream) {
-                continue;
+            if self.input_names.contains(&v.stream) {
+                out.insert(v.stream.clone(), self.crops_of(full, k, v.size));
             }
-            let mut data = Vec::with_capacity(full.len() * self.window * v.size * v.size * 3);
-            for id in full {
-                for c in &self.tracks[*id].crops[k] {
-                    data.extend_from_slice(c);
-                }
-            }
-            out.insert(
-                v.stream.clone(),
-                Tensor::new(vec![full.len(), self.window, v.size, v.size, 3], data),
-            );
         }
         out
+    }
+}
+
+/// The largest batch up to `max` that `plan` can make, halving it while
+/// the plan does not fit the device ([`Error::Capacity`]); any other error
+/// ends the search. At one track it fails with the CPU backend as the hint.
+pub(crate) fn fit_batch<T>(max: usize, mut plan: impl FnMut(usize) -> Result<T>) -> Result<(usize, T)> {
+    let mut b = max;
+    loop {
+        match plan(b) {
+            Ok(t) => return Ok((b, t)),
+            Err(Error::Capacity { .. }) if b > 1 => b /= 2,
+            Err(Error::Capacity {
+                what,
+                needs_mib,
+                limit,
+                limit_mib,
+                ..
+            }) => {
+                return Err(Error::Capacity {
+                    what,
+                    needs_mib,
+                    limit,
+                    limit_mib,
+                    hint: "even one track per submission does not fit: run the CPU backend \
+                           (--backend cpu)"
+                        .into(),
+                })
+            }
+            Err(e) => return Err(e),
+        }
     }
 }
 
@@ -653,4 +741,53 @@ fn slice_plan(
     let reads: Vec<_> = specs.iter().map(|s| s.out).collect();
     let plan = backend.plan(sg, &reads)?;
     Ok(SlicePlan { plan, specs })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{crosses, probability_text};
+
+    #[test]
+    fn the_batch_halves_until_the_plan_fits() {
+        use crate::error::Error;
+        let too_big = |b: usize| Error::Capacity {
+            what: format!("batch {b}"),
+            needs_mib: b as u64 * 20,
+            limit: "the test's limit".into(),
+            limit_mib: 128,
+            hint: "use a smaller batch".into(),
+        };
+        let mut tried = Vec::new();
+        let (b, got) = super::fit_batch(32, |b| {
+            tried.push(b);
+            if b > 6 { Err(too_big(b)) } else { Ok(b * 10) }
+        })
+        .unwrap();
+        assert_eq!((b, got, tried), (4, 40, vec![32, 16, 8, 4]));
+        let e = super::fit_batch(8, |b| -> crate::error::Result<()> { Err(too_big(b)) })
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--backend cpu") && e.contains("batch 1"), "{e}");
+        let other = super::fit_batch(8, |_| -> crate::error::Result<()> { Err(Error::Plan("x".into())) });
+        assert!(matches!(other, Err(Error::Plan(_))));
+    }
+
+    #[test]
+    fn the_number_shown_agrees_with_the_verdict() {
+        for (p, two, three) in [
+            (0.4976, "0.49", "0.498"),
+            (0.4996, "0.49", "0.499"),
+            (0.5, "0.50", "0.500"),
+            (0.5004, "0.50", "0.500"),
+            (0.12345, "0.12", "0.123"),
+            (0.999, "1.00", "0.999"),
+        ] {
+            assert_eq!(probability_text(p, 2), two, "{p}");
+            assert_eq!(probability_text(p, 3), three, "{p}");
+            for d in [1, 2, 3] {
+                let shown: f32 = probability_text(p, d).parse().unwrap();
+                assert_eq!(crosses(shown), crosses(p), "{p} shown as {shown}");
+            }
+        }
+    }
 }
