@@ -14,7 +14,11 @@ fn main() {
     if let Err(e) = vitped::cli::run(cli) {
         eprintln!("error: {e}");
         // 130: the shell's code for a command ended by Ctrl-C.
-        let code = if matches!(e, vitped::Error::Interrupted) { 130 } else { 1 };
+        let code = if matches!(e, vitped::Error::Interrupted) {
+            130
+        } else {
+            1
+        };
         std::process::exit(code);
     }
 }

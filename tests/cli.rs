@@ -2,7 +2,7 @@
 //! non-zero exit, never a panic. Plus the happy path of init → run → inspect.
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 mod common;
 
@@ -12,7 +12,7 @@ use vitped::Model;
 
 const BBOX: &str = include_str!("../weights/configs/bbox-only.json");
 
-fn inputs_file(name: &str, tensors: &[(&str, Tensor)]) -> PathBuf {
+fn inputs_file(name: &str, tensors: &[(&str, Tensor)]) -> common::Tmp {
     let p = tmp(name);
     let map: BTreeMap<String, Tensor> = tensors
         .iter()

@@ -230,9 +230,10 @@ fn bad_detector_configs_are_refused_by_field() {
 /// frames, id -1, boxes inside the frame, scores above the threshold.
 #[test]
 fn the_detect_command_writes_mot_detections() {
-    let out = common::tmp("detect").join("det.txt");
+    let dir = common::tmp("detect");
+    let out = dir.join("det.txt");
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
-    let overlay = common::tmp("detect").join("overlay");
+    let overlay = dir.join("overlay");
     let (ok, text, err) = common::vitped(&[
         "detect",
         "--frames",
@@ -277,7 +278,8 @@ fn the_detect_command_writes_mot_detections() {
 
 #[test]
 fn the_detect_command_refuses_bad_flags_and_files_by_name() {
-    let out = common::tmp("detect-bad").join("det.txt");
+    let dir = common::tmp("detect-bad");
+    let out = dir.join("det.txt");
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
     let frames = "tests/fixtures/vtest-excerpt/img1";
     common::fails_with(

@@ -3,7 +3,7 @@
 //! a panic, a signal or a wrong answer with exit 0.
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 mod common;
 
@@ -26,7 +26,7 @@ fn fails_with(args: &[&str], needles: &[&str]) -> String {
 }
 
 /// A copy of the JAAD excerpt with `from` replaced by `to` in one file.
-fn jaad_with(tag: &str, file: &str, from: &str, to: &str) -> PathBuf {
+fn jaad_with(tag: &str, file: &str, from: &str, to: &str) -> common::Tmp {
     let dir = tmp(&format!("jaad-{tag}"));
     for sub in [
         "annotations",
@@ -170,7 +170,7 @@ fn folders_and_splits_that_are_not_jaad_say_what_is_expected() {
     );
 }
 
-fn inputs_file(name: &str, n: usize, value: f32) -> PathBuf {
+fn inputs_file(name: &str, n: usize, value: f32) -> common::Tmp {
     let p = tmp(name);
     let t = BTreeMap::from([(
         "bbox".to_string(),
@@ -225,7 +225,7 @@ fn batch_flags_are_bounded_and_plans_fit_the_samples() {
     assert!(out.is_empty(), "bench printed before refusing: {out}");
 }
 
-fn model_with_config(name: &str, config: &str) -> PathBuf {
+fn model_with_config(name: &str, config: &str) -> common::Tmp {
     let p = tmp(name);
     let t = BTreeMap::from([("x".to_string(), Tensor::new(vec![1], vec![0.0]))]);
     let meta = HashMap::from([(vitped::model::CONFIG_KEY.to_string(), config.to_string())]);
@@ -476,12 +476,13 @@ fn failed_writes_leave_nothing_and_keep_existing_outputs() {
         &["dataset", "--jaad", EXCERPT, "--out", s(&dir)],
         &["is a folder"],
     );
-    let missing = tmp("no-such-folder").join("x.safetensors");
+    let scratch = tmp("no-such-folder");
+    let missing = scratch.join("x.safetensors");
     fails_with(
         &["dataset", "--jaad", EXCERPT, "--out", s(&missing)],
         &["no-such-folder", "does not exist"],
     );
-    let leftovers: Vec<_> = std::fs::read_dir(tmp(""))
+    let leftovers: Vec<_> = std::fs::read_dir(dir.parent().unwrap())
         .unwrap()
         .filter_map(|e| e.ok())
         .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))

@@ -70,7 +70,8 @@ fn delta_features_start_from_the_first_box() {
 
 #[test]
 fn malformed_xml_names_the_file() {
-    let dir = std::env::temp_dir().join(format!("vitped-jaad-{}", std::process::id()));
+    let scratch = common::tmp("jaad");
+    let dir = scratch.to_path_buf();
     for sub in [
         "annotations",
         "annotations_vehicle",

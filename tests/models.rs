@@ -447,7 +447,8 @@ fn f16_and_bf16_tensors_are_widened() {
     use safetensors::tensor::{Dtype, TensorView};
     let json = include_str!("../weights/configs/bbox-only.json");
     let m = Model::init(json, 4).unwrap();
-    let dir = std::env::temp_dir().join(format!("vitped-f16-{}", std::process::id()));
+    let scratch = common::tmp("f16");
+    let dir = scratch.to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let f32_path = dir.join("m.safetensors");
     m.save(&f32_path).unwrap();

@@ -8,7 +8,6 @@
 mod common;
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::PathBuf;
 
 use common::{tmp, vitped_env};
 use vitped::tensor::Tensor;
@@ -43,7 +42,7 @@ fn assert_fuses(args: &[&str]) {
     assert!(!err.contains("encoder_block"), "{args:?}:\n{err}");
 }
 
-fn bbox_inputs() -> PathBuf {
+fn bbox_inputs() -> common::Tmp {
     let p = tmp("options-inputs.safetensors");
     let deltas: Vec<f32> = (0..2 * 15 * 4).map(|i| (i % 7) as f32).collect();
     let map = BTreeMap::from([("bbox".to_string(), Tensor::new(vec![2, 15, 4], deltas))]);

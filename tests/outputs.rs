@@ -3,8 +3,6 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use common::{tmp, vitped};
 
 const EXCERPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/jaad-excerpt");
@@ -19,7 +17,7 @@ fn ok(args: &[&str]) -> String {
     out
 }
 
-fn dataset() -> PathBuf {
+fn dataset() -> common::Tmp {
     let p = tmp("excerpt.safetensors");
     ok(&["dataset", "--jaad", EXCERPT, "--out", p.to_str().unwrap()]);
     p

@@ -202,7 +202,10 @@ fn auto_runs(asked: super::BackendArg, i: usize, a: &context::AdapterInfo) -> St
              (`--backend gpu` runs it)"
         ),
         super::BackendArg::Auto => format!("--backend auto runs: {on}"),
-        other => format!("--backend {} runs: {on}", format!("{other:?}").to_lowercase()),
+        other => format!(
+            "--backend {} runs: {on}",
+            format!("{other:?}").to_lowercase()
+        ),
     }
 }
 
@@ -413,13 +416,23 @@ fn inspect(path: &Path) -> Result<()> {
 fn inspect_detector(path: &Path) -> Result<()> {
     let d = crate::vision::detector::Detector::load(path)?;
     let c = &d.config;
-    println!("{}: detector ({}, {})", path.display(), crate::vision::detector::FORMAT, c.kind);
+    println!(
+        "{}: detector ({}, {})",
+        path.display(),
+        crate::vision::detector::FORMAT,
+        c.kind
+    );
     if !c.source.is_empty() {
         println!("source: {}", c.source);
     }
     println!(
         "input: `{}` {}x{}x{}, pixels x {}, frames resized {}",
-        c.input.name, c.input.height, c.input.width, c.input.channels, c.input.scale, c.input.resize
+        c.input.name,
+        c.input.height,
+        c.input.width,
+        c.input.channels,
+        c.input.scale,
+        c.input.resize
     );
     println!("classes: {} ({})", c.classes.len(), c.classes.join(", "));
     println!("heads (finest first):");
@@ -432,7 +445,11 @@ fn inspect_detector(path: &Path) -> Result<()> {
     println!("layers: {}", c.layers.len());
     println!("parameters: {} in all", human(d.parameter_count() as u64));
     let g = d.graph(1, [c.input.height, c.input.width])?;
-    println!("FLOPs per frame: {} ({} ops)", human(g.graph.flops()), g.graph.ops.len());
+    println!(
+        "FLOPs per frame: {} ({} ops)",
+        human(g.graph.flops()),
+        g.graph.ops.len()
+    );
     println!("tensors:");
     for (name, t) in d.tensors() {
         println!("  {name:<48} {}", shape_str(&t.shape));

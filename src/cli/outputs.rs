@@ -35,7 +35,10 @@ impl OutDir {
     /// ([`RUN_FILES`] and `overlay/`'s frames) and leaves anything else.
     pub fn claim(path: &Path, overwrite: bool) -> Result<Self> {
         if path.exists() && !path.is_dir() {
-            return Err(Error::data(path, "is a file; --out names a folder to write into"));
+            return Err(Error::data(
+                path,
+                "is a file; --out names a folder to write into",
+            ));
         }
         let entries: Vec<PathBuf> = match std::fs::read_dir(path) {
             Ok(d) => d.filter_map(|e| e.ok().map(|e| e.path())).collect(),
@@ -132,14 +135,16 @@ impl VideoWriter {
             .filter(|e| e != "mkv")
             .unwrap_or_else(|| "matroska".into());
         let mut cmd = Command::new("ffmpeg");
-        cmd.args(["-v", "error", "-nostdin", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
-            .args(["-s", &format!("{}x{}", size[0], size[1])])
-            .args(["-framerate", &fps.to_string(), "-i", "-"])
-            // yuv420p needs even sides: pad odd ones by a pixel.
-            .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
-            .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-f", &format])
-            .arg(&partial)
-            .stdin(Stdio::piped());
+        cmd.args([
+            "-v", "error", "-nostdin", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
+        ])
+        .args(["-s", &format!("{}x{}", size[0], size[1])])
+        .args(["-framerate", &fps.to_string(), "-i", "-"])
+        // yuv420p needs even sides: pad odd ones by a pixel.
+        .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-f", &format])
+        .arg(&partial)
+        .stdin(Stdio::piped());
         // Its own process group: Ctrl-C reaches vitped, which stops it.
         #[cfg(unix)]
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
@@ -161,9 +166,9 @@ impl VideoWriter {
     /// Appends one frame's RGB bytes.
     pub fn push(&mut self, rgb: &[u8]) -> Result<()> {
         let stdin = self.stdin.as_mut().expect("open until finish");
-        stdin.write_all(rgb).map_err(|e| {
-            Error::data(&self.target, format!("ffmpeg stopped taking frames: {e}"))
-        })?;
+        stdin
+            .write_all(rgb)
+            .map_err(|e| Error::data(&self.target, format!("ffmpeg stopped taking frames: {e}")))?;
         self.frames += 1;
         Ok(())
     }
@@ -278,7 +283,11 @@ impl Rows {
             RowFormat::Csv => (self.rows_csv()?, self.summary_csv()?),
             RowFormat::Json => (self.rows_json(), self.summary_json()),
         };
-        let ext = if format == RowFormat::Csv { "csv" } else { "json" };
+        let ext = if format == RowFormat::Csv {
+            "csv"
+        } else {
+            "json"
+        };
         let paths = [
             dir.join(format!("predictions.{ext}")),
             dir.join(format!("summary.{ext}")),
@@ -290,12 +299,18 @@ impl Rows {
 
     fn rows_csv(&self) -> Result<Vec<u8>> {
         let mut csv = csv::Writer::from_writer(Vec::new());
-        csv.write_record(["frame", "track", "probability"]).map_err(csv_err)?;
+        csv.write_record(["frame", "track", "probability"])
+            .map_err(csv_err)?;
         for p in &self.rows {
-            let row = [p.frame.to_string(), p.track.clone(), p.probability.to_string()];
+            let row = [
+                p.frame.to_string(),
+                p.track.clone(),
+                p.probability.to_string(),
+            ];
             csv.write_record(row).map_err(csv_err)?;
         }
-        csv.into_inner().map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
+        csv.into_inner()
+            .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
     }
 
     fn rows_json(&self) -> Vec<u8> {
@@ -326,7 +341,10 @@ impl Rows {
         ])
         .map_err(csv_err)?;
         for s in self.summaries() {
-            let crossing = s.first_crossing_frame.map(|f| f.to_string()).unwrap_or_default();
+            let crossing = s
+                .first_crossing_frame
+                .map(|f| f.to_string())
+                .unwrap_or_default();
             let row = [
                 s.track.clone(),
                 s.first_frame.to_string(),
@@ -337,7 +355,8 @@ impl Rows {
             ];
             csv.write_record(row).map_err(csv_err)?;
         }
-        csv.into_inner().map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
+        csv.into_inner()
+            .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
     }
 
     fn summary_json(&self) -> Vec<u8> {

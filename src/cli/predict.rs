@@ -12,9 +12,11 @@ use crate::backend::Backend;
 use crate::config::{Feature, Stream};
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
-use crate::vision::overlay;
 use crate::vision::frames::FrameSource;
-use crate::vision::pipeline::{why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking};
+use crate::vision::overlay;
+use crate::vision::pipeline::{
+    why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
+};
 use crate::vision::stream::StreamOptions;
 use crate::vision::tracks::Tracks;
 
@@ -112,7 +114,10 @@ struct Setup {
 
 fn set_up(a: &PredictArgs) -> Result<Setup> {
     if let Some(f) = a.fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
-        return Err(Error::flag("--fps", format!("must be a positive number, not {f}")));
+        return Err(Error::flag(
+            "--fps",
+            format!("must be a positive number, not {f}"),
+        ));
     }
     if a.stride == 0 {
         return Err(Error::flag("--stride", "must be at least 1"));
@@ -139,7 +144,14 @@ fn set_up(a: &PredictArgs) -> Result<Setup> {
     };
     notice_model(&model, a.ego_action);
     let fps = frame_rate(a, source.fps(), model.config.members()[0].frames);
-    Ok(Setup { model, source, size, tracking, given, fps })
+    Ok(Setup {
+        model,
+        source,
+        size,
+        tracking,
+        given,
+        fps,
+    })
 }
 
 /// `--video-out`'s rate; says once when the source's rate is not the
@@ -150,7 +162,10 @@ fn frame_rate(a: &PredictArgs, source: Option<f64>, window: usize) -> f64 {
     if let (Some(src), Some(used)) = (source, used) {
         if (used / MODEL_FPS - 1.0).abs() > 0.1 {
             let hint = if used > MODEL_FPS {
-                format!("--stride {} brings it near", (src / MODEL_FPS).round().max(1.0))
+                format!(
+                    "--stride {} brings it near",
+                    (src / MODEL_FPS).round().max(1.0)
+                )
             } else {
                 "no stride brings a slower source to it: read the probabilities as a demonstration"
                     .to_string()
@@ -199,7 +214,14 @@ fn run_claimed(
     out: &mut OutDir,
     started: Instant,
 ) -> Result<PredictSummary> {
-    let Setup { model, mut source, size, tracking, given, fps } = setup;
+    let Setup {
+        model,
+        mut source,
+        size,
+        tracking,
+        given,
+        fps,
+    } = setup;
     let opts = PipelineOptions {
         stride: a.stride,
         stream: StreamOptions {
@@ -272,7 +294,10 @@ fn run_claimed(
         stages: summary.stages,
         files,
         overlay: (!a.no_overlay && summary.frames > 0).then(|| out.path.join("overlay")),
-        crossing: summaries.iter().filter(|s| s.first_crossing_frame.is_some()).count(),
+        crossing: summaries
+            .iter()
+            .filter(|s| s.first_crossing_frame.is_some())
+            .count(),
         tracks: summaries.len(),
     })
 }
@@ -297,7 +322,13 @@ fn progress(total: Option<usize>) -> indicatif::ProgressBar {
 /// A plan too large for the device, its hint naming this command's flag.
 fn name_batch_flag(e: Error, flag: &str) -> Error {
     match e {
-        Error::Capacity { what, needs_mib, limit, limit_mib, hint } => Error::Capacity {
+        Error::Capacity {
+            what,
+            needs_mib,
+            limit,
+            limit_mib,
+            hint,
+        } => Error::Capacity {
             what,
             needs_mib,
             limit,

@@ -140,7 +140,9 @@ impl FrameSource {
         if files.is_empty() {
             return Err(Error::data(dir, "holds no .jpg, .jpeg or .png frames"));
         }
-        let fps = dir.parent().and_then(|d| seqinfo_rate(&d.join("seqinfo.ini")));
+        let fps = dir
+            .parent()
+            .and_then(|d| seqinfo_rate(&d.join("seqinfo.ini")));
         Ok(FrameSource::Folder {
             files,
             next: 0,
@@ -188,7 +190,11 @@ impl FrameSource {
         }
         let probe = Command::new("ffprobe")
             .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
-            .args(["stream=width,height,avg_frame_rate,nb_frames", "-of", "csv=p=0"])
+            .args([
+                "stream=width,height,avg_frame_rate,nb_frames",
+                "-of",
+                "csv=p=0",
+            ])
             .arg(path)
             .output()
             .map_err(|e| spawn_error("ffprobe", e))?;
@@ -200,7 +206,10 @@ impl FrameSource {
             .filter_map(|s| s.parse().ok())
             .collect();
         let fps = fields.get(2).and_then(|r| frame_rate(r));
-        let frames = fields.get(3).and_then(|n| n.parse().ok()).filter(|&n| n > 0);
+        let frames = fields
+            .get(3)
+            .and_then(|n| n.parse().ok())
+            .filter(|&n| n > 0);
         let [width, height] = dims[..] else {
             return Err(Error::data(
                 path,
@@ -352,10 +361,16 @@ mod tests {
     fn names_with_numbers_sort_as_counted() {
         let mut v = vec!["frame_10.jpg", "frame_2.jpg", "frame_1.jpg", "frame_11.jpg"];
         v.sort_by(|a, b| natural_order(a, b));
-        assert_eq!(v, ["frame_1.jpg", "frame_2.jpg", "frame_10.jpg", "frame_11.jpg"]);
+        assert_eq!(
+            v,
+            ["frame_1.jpg", "frame_2.jpg", "frame_10.jpg", "frame_11.jpg"]
+        );
         let mut w = vec!["000010.jpg", "000002.jpg", "b1.png", "a10.png", "a9.png"];
         w.sort_by(|a, b| natural_order(a, b));
-        assert_eq!(w, ["000002.jpg", "000010.jpg", "a9.png", "a10.png", "b1.png"]);
+        assert_eq!(
+            w,
+            ["000002.jpg", "000010.jpg", "a9.png", "a10.png", "b1.png"]
+        );
         assert!(natural_order("x01", "x1").is_ne());
     }
 }

@@ -55,7 +55,13 @@ pub fn draw(frame: &Frame, dets: &[Detection], probs: &BTreeMap<&str, f32>) -> R
     let mut img = RgbImage::from_raw(frame.width as u32, frame.height as u32, frame.rgb.clone())
         .ok_or_else(|| Error::Unsupported("frame buffer of the wrong size".into()))?;
     let style = Style::of(frame.height);
-    let mut taken = vec![caption(&mut img, &font, &style, &format!("frame {}", frame.index), None)];
+    let mut taken = vec![caption(
+        &mut img,
+        &font,
+        &style,
+        &format!("frame {}", frame.index),
+        None,
+    )];
     taken.push(legend(&mut img, &font, &style));
     let mut labels = Vec::with_capacity(dets.len());
     for d in dets {
@@ -74,8 +80,20 @@ pub fn draw(frame: &Frame, dets: &[Detection], probs: &BTreeMap<&str, f32>) -> R
     let placed = place_labels(&wanted, [frame.width as i32, frame.height as i32], &taken);
     for ((_, _, text, colour), at) in labels.iter().zip(placed) {
         let [x, y, w, h] = at;
-        draw_filled_rect_mut(&mut img, Rect::at(x, y).of_size(w as u32, h as u32), *colour);
-        draw_text_mut(&mut img, WHITE, x + style.pad, y + style.pad, style.text, &font, text);
+        draw_filled_rect_mut(
+            &mut img,
+            Rect::at(x, y).of_size(w as u32, h as u32),
+            *colour,
+        );
+        draw_text_mut(
+            &mut img,
+            WHITE,
+            x + style.pad,
+            y + style.pad,
+            style.text,
+            &font,
+            text,
+        );
     }
     Ok(img)
 }
@@ -95,8 +113,10 @@ fn draw_box(img: &mut RgbImage, bbox: [f64; 4], colour: Rgb<u8>, line: i32) {
     let (x1, y1) = (x1.clamp(0, w - 1), y1.clamp(0, h - 1));
     let (x2, y2) = (x2.clamp(x1 + 1, w), y2.clamp(y1 + 1, h));
     for t in 0..line {
-        let r = Rect::at(x1 + t, y1 + t)
-            .of_size((x2 - x1 - 2 * t).max(1) as u32, (y2 - y1 - 2 * t).max(1) as u32);
+        let r = Rect::at(x1 + t, y1 + t).of_size(
+            (x2 - x1 - 2 * t).max(1) as u32,
+            (y2 - y1 - 2 * t).max(1) as u32,
+        );
         draw_hollow_rect_mut(img, r, colour);
     }
 }
@@ -113,7 +133,15 @@ fn caption(
     let (w, h) = (tw as i32 + 2 * style.pad, th as i32 + 2 * style.pad);
     let [x, y] = at.unwrap_or([0, 0]);
     draw_filled_rect_mut(img, Rect::at(x, y).of_size(w as u32, h as u32), BLACK);
-    draw_text_mut(img, WHITE, x + style.pad, y + style.pad, style.text, font, text);
+    draw_text_mut(
+        img,
+        WHITE,
+        x + style.pad,
+        y + style.pad,
+        style.text,
+        font,
+        text,
+    );
     [x, y, w, h]
 }
 
@@ -126,7 +154,10 @@ fn legend(img: &mut RgbImage, font: &FontRef, style: &Style) -> LabelBox {
         (GREEN, format!("will not cross (p < {t:.2})")),
         (GREY, "window filling".to_string()),
     ];
-    let sizes: Vec<(u32, u32)> = rows.iter().map(|r| text_size(style.text, font, &r.1)).collect();
+    let sizes: Vec<(u32, u32)> = rows
+        .iter()
+        .map(|r| text_size(style.text, font, &r.1))
+        .collect();
     let row_h = sizes.iter().map(|s| s.1).max().unwrap_or(0) as i32 + 2 * style.pad;
     let swatch = row_h;
     let w = sizes.iter().map(|s| s.0).max().unwrap_or(0) as i32 + swatch + 3 * style.pad;
@@ -136,8 +167,20 @@ fn legend(img: &mut RgbImage, font: &FontRef, style: &Style) -> LabelBox {
     for (i, (colour, text)) in rows.iter().enumerate() {
         let y = y0 + i as i32 * row_h;
         let s = (swatch - 2 * style.pad).max(1) as u32;
-        draw_filled_rect_mut(img, Rect::at(style.pad, y + style.pad).of_size(s, s), *colour);
-        draw_text_mut(img, WHITE, swatch + 2 * style.pad, y + style.pad, style.text, font, text);
+        draw_filled_rect_mut(
+            img,
+            Rect::at(style.pad, y + style.pad).of_size(s, s),
+            *colour,
+        );
+        draw_text_mut(
+            img,
+            WHITE,
+            swatch + 2 * style.pad,
+            y + style.pad,
+            style.text,
+            font,
+            text,
+        );
     }
     [0, y0, w, h]
 }
@@ -166,7 +209,11 @@ pub fn place_labels(
         let best = candidates
             .iter()
             .find(|c| used.iter().all(|u| overlap(c, u) == 0))
-            .or_else(|| candidates.iter().min_by_key(|c| used.iter().map(|u| overlap(c, u)).sum::<i64>()))
+            .or_else(|| {
+                candidates
+                    .iter()
+                    .min_by_key(|c| used.iter().map(|u| overlap(c, u)).sum::<i64>())
+            })
             .copied()
             .unwrap_or([x, clamp_y(y1 - h), w, h]);
         used.push(best);
@@ -203,7 +250,10 @@ mod tests {
         let legend = [0, 500, 200, 76];
         let placed = place_labels(&labels, [768, 576], &[legend]);
         for (i, a) in placed.iter().enumerate() {
-            assert!(a[0] >= 0 && a[1] >= 0 && a[0] + a[2] <= 768 && a[1] + a[3] <= 576, "{a:?}");
+            assert!(
+                a[0] >= 0 && a[1] >= 0 && a[0] + a[2] <= 768 && a[1] + a[3] <= 576,
+                "{a:?}"
+            );
             assert_eq!(overlap(a, &legend), 0, "{a:?}");
             for b in &placed[..i] {
                 assert_eq!(overlap(a, b), 0, "{a:?} covers {b:?}");

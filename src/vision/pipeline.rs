@@ -406,10 +406,16 @@ mod tests {
     fn no_prediction_is_explained() {
         let all: Vec<usize> = (1..=40).collect();
         let why = why_no_predictions(&seen(&all), 40, 1_000_000, 16);
-        assert!(why.contains("--stride 1000000") && why.contains("1 of the 40"), "{why}");
+        assert!(
+            why.contains("--stride 1000000") && why.contains("1 of the 40"),
+            "{why}"
+        );
         let late: Vec<usize> = (100..140).collect();
         let why = why_no_predictions(&seen(&late), 40, 1, 16);
-        assert!(why.contains("100..=139") && why.contains("40 frames"), "{why}");
+        assert!(
+            why.contains("100..=139") && why.contains("40 frames"),
+            "{why}"
+        );
         let gappy: Vec<usize> = (1..=40).filter(|f| f % 10 != 0).collect();
         let why = why_no_predictions(&seen(&gappy), 40, 1, 16);
         assert!(why.contains("longest run is 9"), "{why}");

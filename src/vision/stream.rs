@@ -478,7 +478,10 @@ impl StreamingPredictor {
         }
         let s = self.saved.as_mut().expect("checked above");
         for (k, t) in keep {
-            s.inputs.entry(k.clone()).or_default().extend_from_slice(&t.data);
+            s.inputs
+                .entry(k.clone())
+                .or_default()
+                .extend_from_slice(&t.data);
             s.shapes.insert(k, t.shape[1..].to_vec());
         }
         s.frames.extend(std::iter::repeat_n(frame, full.len()));
@@ -594,7 +597,10 @@ impl StreamingPredictor {
 /// The largest batch up to `max` that `plan` can make, halving it while
 /// the plan does not fit the device ([`Error::Capacity`]); any other error
 /// ends the search. At one track it fails with the CPU backend as the hint.
-pub(crate) fn fit_batch<T>(max: usize, mut plan: impl FnMut(usize) -> Result<T>) -> Result<(usize, T)> {
+pub(crate) fn fit_batch<T>(
+    max: usize,
+    mut plan: impl FnMut(usize) -> Result<T>,
+) -> Result<(usize, T)> {
     let mut b = max;
     loop {
         match plan(b) {
@@ -760,7 +766,11 @@ mod tests {
         let mut tried = Vec::new();
         let (b, got) = super::fit_batch(32, |b| {
             tried.push(b);
-            if b > 6 { Err(too_big(b)) } else { Ok(b * 10) }
+            if b > 6 {
+                Err(too_big(b))
+            } else {
+                Ok(b * 10)
+            }
         })
         .unwrap();
         assert_eq!((b, got, tried), (4, 40, vec![32, 16, 8, 4]));
@@ -768,7 +778,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("--backend cpu") && e.contains("batch 1"), "{e}");
-        let other = super::fit_batch(8, |_| -> crate::error::Result<()> { Err(Error::Plan("x".into())) });
+        let other = super::fit_batch(8, |_| -> crate::error::Result<()> {
+            Err(Error::Plan("x".into()))
+        });
         assert!(matches!(other, Err(Error::Plan(_))));
     }
 

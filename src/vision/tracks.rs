@@ -62,7 +62,12 @@ impl Tracks {
     /// the frame (tracks of another video size, e.g. JAAD's 1920×1080).
     /// Returned as warnings: fewer such boxes, boxes crossing the edge,
     /// tracks that run past the last frame.
-    pub fn check_against(&self, path: &Path, size: [usize; 2], frames: Option<usize>) -> Result<Vec<String>> {
+    pub fn check_against(
+        &self,
+        path: &Path,
+        size: [usize; 2],
+        frames: Option<usize>,
+    ) -> Result<Vec<String>> {
         let [w, h] = size.map(|v| v as f64);
         let all: Vec<&Detection> = self.frames.values().flatten().collect();
         let outside = all
@@ -71,9 +76,13 @@ impl Tracks {
             .count();
         let crossing = all
             .iter()
-            .filter(|d| d.bbox[0] < -1.0 || d.bbox[1] < -1.0 || d.bbox[2] > w + 1.0 || d.bbox[3] > h + 1.0)
+            .filter(|d| {
+                d.bbox[0] < -1.0 || d.bbox[1] < -1.0 || d.bbox[2] > w + 1.0 || d.bbox[3] > h + 1.0
+            })
             .count();
-        let reach = all.iter().fold([0f64; 2], |m, d| [m[0].max(d.bbox[2]), m[1].max(d.bbox[3])]);
+        let reach = all
+            .iter()
+            .fold([0f64; 2], |m, d| [m[0].max(d.bbox[2]), m[1].max(d.bbox[3])]);
         let sizes = format!(
             "the frames are {}×{}, the boxes reach x = {:.0}, y = {:.0}",
             size[0], size[1], reach[0], reach[1]
@@ -94,11 +103,16 @@ impl Tracks {
                 all.len()
             ));
         }
-        if let (Some(n), Some(&first), Some(&last)) = (frames, self.frames.keys().next(), self.frames.keys().last()) {
+        if let (Some(n), Some(&first), Some(&last)) =
+            (frames, self.frames.keys().next(), self.frames.keys().last())
+        {
             if first > n {
-                return Err(Error::data(path, format!(
-                    "the tracks start at frame {first}, after the source's last frame ({n})"
-                )));
+                return Err(Error::data(
+                    path,
+                    format!(
+                        "the tracks start at frame {first}, after the source's last frame ({n})"
+                    ),
+                ));
             }
             if last > n {
                 warnings.push(format!(
@@ -125,9 +139,16 @@ impl Tracks {
             return Self::jaad(path);
         }
         let text = crate::io::read_text(path)?;
-        let first = text.lines().map(str::trim).find(|l| !l.is_empty() && !l.starts_with('#'));
+        let first = text
+            .lines()
+            .map(str::trim)
+            .find(|l| !l.is_empty() && !l.starts_with('#'));
         match first {
-            Some(h) if h.split(',').next().is_some_and(|f| f.trim().parse::<f64>().is_err()) => {
+            Some(h)
+                if h.split(',')
+                    .next()
+                    .is_some_and(|f| f.trim().parse::<f64>().is_err()) =>
+            {
                 let layout = Layout::of_header(h).map_err(|why| Error::data(path, why))?;
                 Self::parse(path, &text, &layout)
             }
@@ -261,26 +282,53 @@ impl Layout {
     /// The columns a CSV header names; an unknown, missing or repeated
     /// column is refused, naming it and what is accepted.
     pub fn of_header(header: &str) -> std::result::Result<Layout, String> {
-        let cols: Vec<String> = header.split(',').map(|c| c.trim().to_ascii_lowercase()).collect();
+        let cols: Vec<String> = header
+            .split(',')
+            .map(|c| c.trim().to_ascii_lowercase())
+            .collect();
         let find = |names: &[&str]| -> Vec<usize> {
-            (0..cols.len()).filter(|&i| names.contains(&cols[i].as_str())).collect()
+            (0..cols.len())
+                .filter(|&i| names.contains(&cols[i].as_str()))
+                .collect()
         };
         let known = [
-            "frame", "track", "id", "x1", "y1", "x2", "y2", "left", "top", "width", "height",
-            "score", "conf", "confidence",
+            "frame",
+            "track",
+            "id",
+            "x1",
+            "y1",
+            "x2",
+            "y2",
+            "left",
+            "top",
+            "width",
+            "height",
+            "score",
+            "conf",
+            "confidence",
         ];
         if let Some(c) = cols.iter().find(|c| !known.contains(&c.as_str())) {
-            return Err(format!("header column `{c}` is not one of {CSV_COLUMNS} (header: `{header}`)"));
+            return Err(format!(
+                "header column `{c}` is not one of {CSV_COLUMNS} (header: `{header}`)"
+            ));
         }
         let one = |names: &[&str]| -> std::result::Result<Option<usize>, String> {
             match find(names)[..] {
                 [] => Ok(None),
                 [i] => Ok(Some(i)),
-                _ => Err(format!("header names `{}` twice (header: `{header}`)", names.join("`/`"))),
+                _ => Err(format!(
+                    "header names `{}` twice (header: `{header}`)",
+                    names.join("`/`")
+                )),
             }
         };
         let need = |names: &[&str]| -> std::result::Result<usize, String> {
-            one(names)?.ok_or_else(|| format!("header has no `{}` column: it needs {CSV_COLUMNS} (header: `{header}`)", names[0]))
+            one(names)?.ok_or_else(|| {
+                format!(
+                    "header has no `{}` column: it needs {CSV_COLUMNS} (header: `{header}`)",
+                    names[0]
+                )
+            })
         };
         let (frame, track) = (need(&["frame"])?, need(&["track", "id"])?);
         let corners = find(&["x1", "y1", "x2", "y2"]);
@@ -313,7 +361,11 @@ fn parse_row(
 ) -> std::result::Result<(usize, Detection), (&'static str, String)> {
     let f: Vec<&str> = line.split(',').map(str::trim).collect();
     if f.len() < layout.fields {
-        let why = format!("has {} fields, a row needs at least {}", f.len(), layout.fields);
+        let why = format!(
+            "has {} fields, a row needs at least {}",
+            f.len(),
+            layout.fields
+        );
         return Err(("row", why));
     }
     let num = |k: usize, name: &'static str| -> std::result::Result<f64, (&'static str, String)> {
@@ -347,7 +399,12 @@ fn parse_row(
         }
         b
     } else {
-        let (l, tp, w, h) = (num(a, "left")?, num(b, "top")?, num(c, "width")?, num(d, "height")?);
+        let (l, tp, w, h) = (
+            num(a, "left")?,
+            num(b, "top")?,
+            num(c, "width")?,
+            num(d, "height")?,
+        );
         if w <= 0.0 || h <= 0.0 {
             return Err((
                 "width",

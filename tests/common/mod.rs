@@ -186,11 +186,50 @@ pub fn vitped_env(args: &[&str], env: &[(&str, &str)]) -> (bool, String, String)
     )
 }
 
-/// A path in this test binary's own temporary folder (made on first use).
-pub fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("vitped-test-{}", std::process::id()));
+/// A path `name` in a temporary folder of its own, removed with everything
+/// in it when the `Tmp` is dropped (at the end of the test that made it,
+/// failed or not), so test runs leave nothing behind.
+pub struct Tmp {
+    path: std::path::PathBuf,
+    dir: std::path::PathBuf,
+}
+
+impl std::ops::Deref for Tmp {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.path
+    }
+}
+
+impl AsRef<std::path::Path> for Tmp {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.path
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for Tmp {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.path.as_os_str()
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A fresh [`Tmp`] path (its folder made, `name` itself not).
+pub fn tmp(name: &str) -> Tmp {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static NEXT: AtomicUsize = AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, Ordering::SeqCst);
+    let dir = std::env::temp_dir().join(format!("vitped-test-{}-{n}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    Tmp {
+        path: dir.join(name),
+        dir,
+    }
 }
 
 /// Runs the `vitped` binary, which must fail with every needle in its
@@ -212,15 +251,12 @@ pub fn s(p: &std::path::Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// The bbox-only preset with seed-1 random weights, written once per test
-/// binary (atomically, so parallel tests see a whole file or none).
-pub fn bbox_model() -> std::path::PathBuf {
+/// The bbox-only preset with seed-1 random weights, in a [`Tmp`] of its own.
+pub fn bbox_model() -> Tmp {
     let p = tmp("bbox.safetensors");
-    if !p.exists() {
-        vitped::Model::init(include_str!("../../weights/configs/bbox-only.json"), 1)
-            .unwrap()
-            .save(&p)
-            .unwrap();
-    }
+    vitped::Model::init(include_str!("../../weights/configs/bbox-only.json"), 1)
+        .unwrap()
+        .save(&p)
+        .unwrap();
     p
 }
