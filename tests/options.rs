@@ -87,6 +87,7 @@ fn predict_honours_the_plan_flags() {
         "--out",
         out.to_str().unwrap(),
         "--no-overlay",
+        "--overwrite",
     ]);
 }
 

@@ -147,7 +147,7 @@ fn predict_writes_the_csv_and_an_overlay_per_frame() {
     ]);
     assert!(ok, "{err}");
     assert!(
-        stdout.contains("predictions:") && stdout.contains("overlay frames:"),
+        stdout.contains("predictions:") && stdout.contains("overlay frames"),
         "{stdout}"
     );
     let csv = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
@@ -173,6 +173,15 @@ fn predict_writes_the_csv_and_an_overlay_per_frame() {
         coloured > 300,
         "boxes drawn red or green: {coloured} pixels"
     );
+    // The frame number on a dark plate at the top left, the legend's red
+    // swatch at the bottom left.
+    let dark = |p: &image::Rgb<u8>| p.0 == [20, 20, 20];
+    assert!(dark(img.get_pixel(1, 1)), "{:?}", img.get_pixel(1, 1));
+    let swatch = (0..40)
+        .flat_map(|x| (500..576).map(move |y| (x, y)))
+        .filter(|&(x, y)| img.get_pixel(x, y).0 == [230, 30, 30])
+        .count();
+    assert!(swatch > 20, "legend swatch: {swatch} pixels");
     // The saved inputs run again give the same probabilities.
     let f = vitped::io::read(&saved).unwrap();
     assert_eq!(f.tensors["frame"].shape, [rows.len()]);

@@ -99,7 +99,7 @@ impl DetectorArgs {
 /// Everything `vitped detect` is told.
 #[derive(clap::Args, Clone, Debug)]
 pub struct DetectArgs {
-    /// A folder of frames (.jpg/.png, name order, frame k = k-th file)
+    /// A folder of frames (.jpg/.png): frame k is the k-th file in natural name order (frame_2 before frame_10)
     #[arg(long, conflicts_with = "video", required_unless_present = "video")]
     pub frames: Option<PathBuf>,
     /// A video file, decoded by the `ffmpeg` program
@@ -152,7 +152,7 @@ pub fn detect_with_progress(
                     ..d.clone()
                 })
                 .collect();
-            let img = crate::vision::overlay::draw(f, &labelled, &Default::default())?;
+            let img = crate::vision::overlay::draw_detections(f, &labelled)?;
             let p = dir.join(format!("{:06}.png", f.index));
             img.save(&p)
                 .map_err(|e| Error::data(&p, format!("cannot write the overlay frame: {e}")))?;

@@ -247,7 +247,7 @@ pub enum Command {
         /// checkout beside the executable, INSTALL_ROOT/share/vitped, or the checkout it was built from
         #[arg(long, env = "VITPED_DATA")]
         data: Option<std::path::PathBuf>,
-        /// Where the real-footage part writes its CSV and overlay frames
+        /// Where the real-footage part writes its CSV and overlay frames (each run replaces the last run's)
         #[arg(long, default_value = DEFAULT_DEMO_OUT)]
         out: std::path::PathBuf,
         #[command(flatten)]

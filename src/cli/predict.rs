@@ -222,28 +222,8 @@ fn run_claimed(
         given,
         fps,
     } = setup;
-    let opts = PipelineOptions {
-        stride: a.stride,
-        stream: StreamOptions {
-            max_tracks: a.max_tracks,
-            ego_action: a.ego_action as u8,
-            cache_slices: true,
-        },
-    };
     let detecting = matches!(tracking, Tracking::Detect { .. });
-    let mut pipeline = Pipeline::new(&model, backend, tracking, opts)
-        .map_err(|e| name_batch_flag(e, "--max-tracks"))?;
-    let fitted = pipeline.predictor_mut().max_tracks();
-    if fitted < a.max_tracks {
-        eprintln!(
-            "notice: {} tracks per submission do not fit {}: running {fitted} per submission (--max-tracks {fitted})",
-            a.max_tracks,
-            backend.name()
-        );
-    }
-    if a.save_inputs.is_some() {
-        pipeline.predictor_mut().save_inputs();
-    }
+    let mut pipeline = make_pipeline(a, backend, &model, tracking)?;
     let mut video = match &a.video_out {
         Some(v) => Some(VideoWriter::start(v, size, fps)?),
         None => None,
@@ -300,6 +280,37 @@ fn run_claimed(
             .count(),
         tracks: summaries.len(),
     })
+}
+
+/// The pipeline `a` asks for, its batch fitted to the device (said once).
+fn make_pipeline(
+    a: &PredictArgs,
+    backend: &Backend,
+    model: &crate::model::Model,
+    tracking: Tracking,
+) -> Result<Pipeline> {
+    let opts = PipelineOptions {
+        stride: a.stride,
+        stream: StreamOptions {
+            max_tracks: a.max_tracks,
+            ego_action: a.ego_action as u8,
+            cache_slices: true,
+        },
+    };
+    let mut pipeline = Pipeline::new(model, backend, tracking, opts)
+        .map_err(|e| name_batch_flag(e, "--max-tracks"))?;
+    let fitted = pipeline.predictor_mut().max_tracks();
+    if fitted < a.max_tracks {
+        eprintln!(
+            "notice: {} tracks per submission do not fit {}: running {fitted} per submission (--max-tracks {fitted})",
+            a.max_tracks,
+            backend.name()
+        );
+    }
+    if a.save_inputs.is_some() {
+        pipeline.predictor_mut().save_inputs();
+    }
+    Ok(pipeline)
 }
 
 /// A bar with the total and the time left where the frame count is known,
@@ -499,7 +510,7 @@ pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
 fn say_where(s: &PredictSummary) {
     println!("predictions: {}", s.files[0].display());
     println!(
-        "per track ({} tracks, {} predicted to cross; first frame of each): {}",
+        "per track ({} tracks with predictions, {} of them predicted to cross; the first frame of each): {}",
         s.tracks,
         s.crossing,
         s.files[1].display()

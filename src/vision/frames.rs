@@ -353,6 +353,15 @@ fn seqinfo_rate(ini: &Path) -> Option<f64> {
         .filter(|f: &f64| f.is_finite() && *f > 0.0)
 }
 
+impl Drop for FrameSource {
+    fn drop(&mut self) {
+        if let FrameSource::Video { child, .. } = self {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::natural_order;
@@ -372,14 +381,5 @@ mod tests {
             ["000002.jpg", "000010.jpg", "a9.png", "a10.png", "b1.png"]
         );
         assert!(natural_order("x01", "x1").is_ne());
-    }
-}
-
-impl Drop for FrameSource {
-    fn drop(&mut self) {
-        if let FrameSource::Video { child, .. } = self {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
     }
 }

@@ -50,6 +50,21 @@ impl Style {
 /// The frame with every detection drawn; `probs` holds this frame's
 /// probability of each track that has one.
 pub fn draw(frame: &Frame, dets: &[Detection], probs: &BTreeMap<&str, f32>) -> Result<RgbImage> {
+    draw_with(frame, dets, probs, true)
+}
+
+/// The detector's boxes (grey, labelled as given), the frame number and no
+/// legend: there are no probabilities to explain.
+pub fn draw_detections(frame: &Frame, dets: &[Detection]) -> Result<RgbImage> {
+    draw_with(frame, dets, &BTreeMap::new(), false)
+}
+
+fn draw_with(
+    frame: &Frame,
+    dets: &[Detection],
+    probs: &BTreeMap<&str, f32>,
+    with_legend: bool,
+) -> Result<RgbImage> {
     let font = FontRef::try_from_slice(FONT)
         .map_err(|e| Error::Unsupported(format!("the shipped font does not load: {e}")))?;
     let mut img = RgbImage::from_raw(frame.width as u32, frame.height as u32, frame.rgb.clone())
@@ -62,7 +77,9 @@ pub fn draw(frame: &Frame, dets: &[Detection], probs: &BTreeMap<&str, f32>) -> R
         &format!("frame {}", frame.index),
         None,
     )];
-    taken.push(legend(&mut img, &font, &style));
+    if with_legend {
+        taken.push(legend(&mut img, &font, &style));
+    }
     let mut labels = Vec::with_capacity(dets.len());
     for d in dets {
         let p = probs.get(d.track.as_str()).copied();
