@@ -433,6 +433,64 @@ impl Stream {
     }
 }
 
+/// A config error in the user's terms: one `config:` prefix (nested
+/// parses add their own), the line of an unknown key or value, and the
+/// accepted one nearest to it.
+fn explain(text: &str, msg: &str) -> String {
+    let mut m = msg;
+    while let Some(rest) = m.strip_prefix("config: ") {
+        m = rest;
+    }
+    let quoted = |pre: &str| {
+        let (_, rest) = m.split_once(pre)?;
+        rest.split_once('`').map(|(bad, _)| bad.to_string())
+    };
+    let Some(bad) = quoted("unknown field `").or_else(|| quoted("unknown variant `")) else {
+        return m.to_string();
+    };
+    let expected: Vec<&str> = m
+        .split_once("expected one of ")
+        .or_else(|| m.split_once("expected "))
+        .map(|(_, e)| {
+            e.split([',', ' '])
+                .map(|w| w.trim_matches('`'))
+                .filter(|w| !w.is_empty() && *w != "or")
+                .collect()
+        })
+        .unwrap_or_default();
+    let near = expected
+        .iter()
+        .map(|e| (edit_distance(&bad, e), *e))
+        .min()
+        .filter(|(d, _)| *d <= (bad.len() / 3).max(2));
+    let line = text
+        .lines()
+        .position(|l| l.contains(&format!("\"{bad}\"")))
+        .map(|i| i + 1);
+    let mut out = line.map(|l| format!("line {l}: ")).unwrap_or_default();
+    out.push_str(m);
+    if let Some((_, n)) = near {
+        out.push_str(&format!(" (did you mean `{n}`?)"));
+    }
+    out
+}
+
+/// Levenshtein distance: insertions, deletions and substitutions.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let up = row[j + 1];
+            row[j + 1] = (up + 1).min(row[j] + 1).min(diag + usize::from(ca != *cb));
+            diag = up;
+        }
+    }
+    row[b.len()]
+}
+
 fn err(msg: impl Into<String>) -> Error {
     Error::Config(msg.into())
 }
@@ -488,8 +546,16 @@ impl Config {
         })
     }
 
-    /// Parses and validates a config from its JSON text.
+    /// Parses and validates a config from its JSON text. An unknown key or
+    /// value is named with its line and the nearest accepted one.
     pub fn parse(text: &str) -> Result<Self> {
+        Self::parse_text(text).map_err(|e| match e {
+            Error::Config(m) => Error::Config(explain(text, &m)),
+            e => e,
+        })
+    }
+
+    fn parse_text(text: &str) -> Result<Self> {
         let v: Value =
             serde_json::from_str(text).map_err(|e| err(format!("not valid JSON: {e}")))?;
         let Value::Object(obj) = v else {

@@ -15,7 +15,7 @@ pub enum Error {
         source: std::io::Error,
     },
     /// A file that is not a (complete, vitped-1) safetensors file.
-    #[error("{path}: not a readable safetensors file: {reason}")]
+    #[error("{path}: {reason}")]
     Safetensors { path: PathBuf, reason: String },
     /// A config that does not parse, or asks for something impossible or over the limits.
     #[error("config: {0}")]
@@ -93,10 +93,14 @@ impl Error {
     }
     /// [`Error::Flag`] for `flag`.
     pub fn flag(flag: impl Into<String>, reason: impl Into<String>) -> Self {
-        Error::Flag {
-            flag: flag.into(),
-            reason: reason.into(),
-        }
+        let (flag, reason) = (flag.into(), reason.into());
+        // One prefix: "--batch: 100000000, over the limit", not
+        // "--batch: --batch is 100000000, over the limit".
+        let reason = match reason.strip_prefix(&format!("{flag} is ")) {
+            Some(rest) => rest.to_string(),
+            None => reason,
+        };
+        Error::Flag { flag, reason }
     }
     /// [`Error::Data`] for `path`.
     pub fn data(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {

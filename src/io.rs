@@ -73,7 +73,13 @@ pub fn read_bytes(map: &[u8], path: &Path) -> Result<TensorFile> {
         path: path.to_path_buf(),
         reason,
     };
-    let st = SafeTensors::deserialize(map).map_err(|e| bad(describe(&e, map)))?;
+    // What the file is, where it is not safetensors: only then, since a
+    // header length may begin with any byte.
+    let why = |e: &safetensors::SafeTensorError| match sniff(map) {
+        Some(kind) => format!("is {kind}, not a model or detector file (.safetensors)"),
+        None => describe(e, map),
+    };
+    let st = SafeTensors::deserialize(map).map_err(|e| bad(why(&e)))?;
     let (_, meta) = SafeTensors::read_metadata(map).map_err(|e| bad(describe(&e, map)))?;
     let metadata = meta.metadata().clone().unwrap_or_default();
     let mut tensors = BTreeMap::new();
@@ -88,6 +94,32 @@ pub fn read_bytes(map: &[u8], path: &Path) -> Result<TensorFile> {
         metadata,
         dtypes,
     })
+}
+
+/// What a file is by its first bytes, for the files people mistake for
+/// weights: images, archives (PyTorch's `.pt`), HDF5 (Keras' `.h5`), JSON.
+fn sniff(bytes: &[u8]) -> Option<&'static str> {
+    let kinds: [(&[u8], &str); 6] = [
+        (b"\x89PNG", "a PNG image"),
+        (b"\xFF\xD8\xFF", "a JPEG image"),
+        (b"GIF8", "a GIF image"),
+        (
+            b"PK\x03\x04",
+            "a ZIP archive (a PyTorch .pt file? docs/FORMAT.md says how to convert)",
+        ),
+        (
+            b"\x89HDF",
+            "an HDF5 file (a Keras .h5 model? docs/KERAS.md says how to convert)",
+        ),
+        (
+            b"{",
+            "JSON text (a config? `vitped init --config` makes weights from one)",
+        ),
+    ];
+    kinds
+        .iter()
+        .find(|(magic, _)| bytes.starts_with(magic))
+        .map(|(_, kind)| *kind)
 }
 
 /// A safetensors error in words, with the numbers that explain it.

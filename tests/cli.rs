@@ -80,7 +80,7 @@ fn not_a_safetensors_file() {
     std::fs::write(&p, b"hello, not a model").unwrap();
     fails_with(
         &["inspect", s(&p)],
-        &["junk.safetensors", "not a readable safetensors"],
+        &["junk.safetensors", "not a safetensors file"],
     );
 }
 
@@ -90,10 +90,7 @@ fn truncated_file() {
     let bytes = std::fs::read(&m).unwrap();
     let p = tmp("truncated.safetensors");
     std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
-    fails_with(
-        &["inspect", s(&p)],
-        &["truncated.safetensors", "not a readable safetensors"],
-    );
+    fails_with(&["inspect", s(&p)], &["truncated.safetensors", "truncated"]);
 }
 
 #[test]

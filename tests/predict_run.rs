@@ -539,7 +539,7 @@ fn frame_sources_know_their_length_and_rate() {
         .status()
         .unwrap();
     assert!(st.success());
-    let src = FrameSource::video(&v).unwrap();
+    let src = FrameSource::video(&v, false).unwrap();
     assert_eq!((src.len_hint(), src.fps()), (Some(12), Some(25.0)));
 }
 

@@ -111,15 +111,23 @@ pub struct DetectArgs {
     /// Also draw each frame's boxes (labelled with their scores) into this folder, as NNNNNN.png
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// A video that ffmpeg decodes with errors, or that holds fewer frames than it announces, is an error (default: a warning)
+    #[arg(long)]
+    pub strict: bool,
     #[command(flatten)]
     pub detector: DetectorArgs,
 }
 
-/// Opens `--frames` or `--video`.
-pub fn open_source(frames: Option<&Path>, video: Option<&Path>) -> Result<FrameSource> {
+/// Opens `--frames` or `--video` (`strict`: a damaged or short video is an
+/// error, not a warning).
+pub fn open_source(
+    frames: Option<&Path>,
+    video: Option<&Path>,
+    strict: bool,
+) -> Result<FrameSource> {
     match (frames, video) {
         (Some(d), None) => FrameSource::folder(d),
-        (None, Some(v)) => FrameSource::video(v),
+        (None, Some(v)) => FrameSource::video(v, strict),
         _ => Err(Error::flag("--frames/--video", "give exactly one of them")),
     }
 }
@@ -174,9 +182,12 @@ pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
         }
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    let mut source = open_source(a.frames.as_deref(), a.video.as_deref())?;
+    let mut source = open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
     let (dets, frames, seconds) =
         detect_with_progress(&a.detector, &mut source, 1, &backend, a.overlay.as_deref())?;
+    for w in source.warnings() {
+        eprintln!("warning: {w}");
+    }
     crate::io::write_atomically(&a.out, dets.mot_text(false).as_bytes())?;
     println!(
         "{} person boxes in {frames} frames ({:.1} frames/s on {}): {}",

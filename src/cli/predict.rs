@@ -83,6 +83,9 @@ pub struct PredictArgs {
     /// Skip the overlay frames
     #[arg(long)]
     pub no_overlay: bool,
+    /// A video that ffmpeg decodes with errors, or that holds fewer frames than it announces, is an error (default: a warning)
+    #[arg(long)]
+    pub strict: bool,
 }
 
 /// What one `predict` run did.
@@ -129,7 +132,7 @@ fn set_up(a: &PredictArgs) -> Result<Setup> {
         super::outputs::check_ffmpeg("--video-out")?;
     }
     let model = super::load_model(a.weights.as_deref())?;
-    let source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref())?;
+    let source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
     let size = source.frame_size()?;
     let tracking = tracking(a)?;
     let given = match &tracking {
@@ -247,6 +250,9 @@ fn run_claimed(
         Ok(())
     })?;
     bar.finish_and_clear();
+    for w in source.warnings() {
+        eprintln!("warning: {w}");
+    }
     if detecting {
         write_tracks(a, &summary)?;
     }
@@ -568,6 +574,7 @@ pub fn demo(
         video_out: None,
         fps: None,
         no_overlay: false,
+        strict: false,
     };
     println!();
     println!(

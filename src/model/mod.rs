@@ -79,9 +79,15 @@ impl Model {
 
     fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
         let Some(json) = file.metadata.get(CONFIG_KEY) else {
+            let detector = crate::vision::detector::FORMAT;
+            let reason = if file.metadata.get("format").map(String::as_str) == Some(detector) {
+                format!("is a detector ({detector}), not an intention model: pass it as --detector")
+            } else {
+                format!("no `{CONFIG_KEY}` in the metadata: not a vitped-1 model (docs/FORMAT.md)")
+            };
             return Err(Error::Safetensors {
                 path: path.to_path_buf(),
-                reason: format!("no `{CONFIG_KEY}` in the metadata: not a vitped-1 model"),
+                reason,
             });
         };
         let mut m = Self::from_tensors(json, file.tensors)?;

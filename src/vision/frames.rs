@@ -3,10 +3,9 @@
 //! MOTChallenge's `img1/000001.jpg` and ffmpeg's `%d`), or a video decoded
 //! by the `ffmpeg` program into raw RGB. Frames are decoded one at a time.
 
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, Stdio};
 
+use super::video::Video;
 use crate::error::{Error, Result};
 
 /// One decoded frame: 8-bit RGB, row-major.
@@ -49,16 +48,22 @@ impl Frame {
     /// [`Error::Data`] naming the file when it is not a readable image or
     /// is over [`MAX_FRAME_SIDE`] per side.
     pub fn read(path: &Path, index: usize) -> Result<Frame> {
-        let img = image::open(path)
-            .map_err(|e| Error::data(path, format!("not a readable image: {e}")))?
-            .to_rgb8();
-        let (w, h) = (img.width() as usize, img.height() as usize);
-        if w.max(h) > MAX_FRAME_SIDE {
-            return Err(Error::data(
-                path,
-                format!("{w}×{h} is over {MAX_FRAME_SIDE} per side"),
-            ));
+        let bad = |why: String| Error::data(path, why);
+        // The header first: a size over the limit is refused before the
+        // decoder allocates for it.
+        let (w, h) =
+            image::image_dimensions(path).map_err(|e| bad(format!("not a readable image: {e}")))?;
+        let (w, h) = (w as usize, h as usize);
+        if w.max(h) > MAX_FRAME_SIDE || w == 0 || h == 0 {
+            return Err(bad(format!(
+                "{w}×{h} is outside 1..={MAX_FRAME_SIDE} per side"
+            )));
         }
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        check_whole(&bytes).map_err(|why| bad(why.into()))?;
+        let img = image::load_from_memory(&bytes)
+            .map_err(|e| bad(format!("not a readable image: {e}")))?
+            .to_rgb8();
         Ok(Frame {
             index,
             width: w,
@@ -71,6 +76,19 @@ impl Frame {
     pub fn to_f32(&self) -> Vec<f32> {
         self.rgb.iter().map(|&v| v as f32 / 255.0).collect()
     }
+}
+
+/// A JPEG must end with its end-of-image marker (JPEG decoders fill what a
+/// truncated file lacks with grey, without a word); PNG's decoder finds
+/// truncation itself.
+fn check_whole(bytes: &[u8]) -> std::result::Result<(), &'static str> {
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        let end = bytes.iter().rposition(|&b| b != 0).unwrap_or(0);
+        if end < 1 || bytes[end - 1..=end] != [0xFF, 0xD9] {
+            return Err("is truncated: its JPEG data stops before the end-of-image marker");
+        }
+    }
+    Ok(())
 }
 
 /// The largest frame side accepted (8K video is 7,680).
@@ -88,44 +106,25 @@ pub enum FrameSource {
         /// (MOTChallenge) gives it.
         fps: Option<f64>,
     },
-    /// `ffmpeg` piping raw RGB frames of `width × height`.
-    Video {
-        /// The video file.
-        path: PathBuf,
-        /// The running `ffmpeg`.
-        child: Child,
-        /// Its raw RGB output.
-        stdout: ChildStdout,
-        /// Frame width.
-        width: usize,
-        /// Frame height.
-        height: usize,
-        /// Frames read so far.
-        next: usize,
-        /// Frames per second, as ffprobe reads them.
-        fps: Option<f64>,
-        /// Frames in the file, as its container says.
-        frames: Option<usize>,
-    },
-}
-
-const FFMPEG_HINT: &str = "the `ffmpeg` program is needed to read video files: install it \
-(Debian/Ubuntu: `apt-get install ffmpeg`), or pass a folder of frames with --frames";
-
-fn spawn_error(what: &str, e: std::io::Error) -> Error {
-    if e.kind() == std::io::ErrorKind::NotFound {
-        Error::Unsupported(format!("`{what}` was not found: {FFMPEG_HINT}"))
-    } else {
-        Error::Unsupported(format!("cannot run `{what}`: {e}"))
-    }
+    /// A video probed by `ffprobe` and decoded by `ffmpeg` ([`Video`]).
+    Video(Box<Video>),
 }
 
 impl FrameSource {
     /// Every `.jpg`, `.jpeg` and `.png` of `dir`, in natural name order
     /// ([`natural_order`]).
     pub fn folder(dir: &Path) -> Result<Self> {
+        if !dir.exists() {
+            return Err(Error::Missing {
+                path: dir.to_path_buf(),
+                hint: "--frames names a folder of .jpg/.png frames".into(),
+            });
+        }
         if !dir.is_dir() {
-            return Err(Error::data(dir, "is not a folder of frames"));
+            return Err(Error::data(
+                dir,
+                "is a file, not a folder of frames: pass a video as --video",
+            ));
         }
         let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
             .map_err(|e| Error::io(dir, e))?
@@ -155,14 +154,15 @@ impl FrameSource {
     pub fn len_hint(&self) -> Option<usize> {
         match self {
             FrameSource::Folder { files, .. } => Some(files.len()),
-            FrameSource::Video { frames, .. } => *frames,
+            FrameSource::Video(v) => v.probe.frames,
         }
     }
 
     /// The source's frames per second, where it says.
     pub fn fps(&self) -> Option<f64> {
         match self {
-            FrameSource::Folder { fps, .. } | FrameSource::Video { fps, .. } => *fps,
+            FrameSource::Folder { fps, .. } => *fps,
+            FrameSource::Video(v) => v.probe.fps,
         }
     }
 
@@ -173,7 +173,7 @@ impl FrameSource {
     /// [`Error::Data`] naming the first image when its header is unreadable.
     pub fn frame_size(&self) -> Result<[usize; 2]> {
         match self {
-            FrameSource::Video { width, height, .. } => Ok([*width, *height]),
+            FrameSource::Video(v) => Ok([v.probe.width, v.probe.height]),
             FrameSource::Folder { files, .. } => {
                 let p = &files[0];
                 let (w, h) = image::image_dimensions(p)
@@ -183,67 +183,20 @@ impl FrameSource {
         }
     }
 
-    /// A video file, decoded by `ffmpeg` (its size read by `ffprobe`).
-    pub fn video(path: &Path) -> Result<Self> {
-        if !path.is_file() {
-            return Err(Error::data(path, "is not a video file"));
+    /// A video file, probed by `ffprobe` and decoded by `ffmpeg`
+    /// ([`Video::open`]); with `strict`, decode problems and a short file
+    /// are errors, else [`FrameSource::warnings`].
+    pub fn video(path: &Path, strict: bool) -> Result<Self> {
+        Ok(FrameSource::Video(Box::new(Video::open(path, strict)?)))
+    }
+
+    /// What was wrong with the source, once read to its end (a video's
+    /// decode problems, or fewer frames than it announced).
+    pub fn warnings(&self) -> &[String] {
+        match self {
+            FrameSource::Folder { .. } => &[],
+            FrameSource::Video(v) => v.warnings(),
         }
-        let probe = Command::new("ffprobe")
-            .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
-            .args([
-                "stream=width,height,avg_frame_rate,nb_frames",
-                "-of",
-                "csv=p=0",
-            ])
-            .arg(path)
-            .output()
-            .map_err(|e| spawn_error("ffprobe", e))?;
-        let text = String::from_utf8_lossy(&probe.stdout);
-        let fields: Vec<&str> = text.trim().split(',').map(str::trim).collect();
-        let dims: Vec<usize> = fields
-            .iter()
-            .take(2)
-            .filter_map(|s| s.parse().ok())
-            .collect();
-        let fps = fields.get(2).and_then(|r| frame_rate(r));
-        let frames = fields
-            .get(3)
-            .and_then(|n| n.parse().ok())
-            .filter(|&n| n > 0);
-        let [width, height] = dims[..] else {
-            return Err(Error::data(
-                path,
-                format!(
-                    "ffprobe finds no video stream: {}",
-                    String::from_utf8_lossy(&probe.stderr).trim()
-                ),
-            ));
-        };
-        if width == 0 || height == 0 || width.max(height) > MAX_FRAME_SIDE {
-            return Err(Error::data(
-                path,
-                format!("frames of {width}×{height} are outside 1..={MAX_FRAME_SIDE} per side"),
-            ));
-        }
-        let mut child = Command::new("ffmpeg")
-            .args(["-v", "error", "-nostdin", "-i"])
-            .arg(path)
-            .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .map_err(|e| spawn_error("ffmpeg", e))?;
-        let stdout = child.stdout.take().expect("piped stdout");
-        Ok(FrameSource::Video {
-            path: path.to_path_buf(),
-            child,
-            stdout,
-            width,
-            height,
-            next: 0,
-            fps,
-            frames,
-        })
     }
 
     /// The next frame, or None at the end.
@@ -256,44 +209,7 @@ impl FrameSource {
                 *next += 1;
                 Frame::read(p, *next).map(Some)
             }
-            FrameSource::Video {
-                path,
-                stdout,
-                width,
-                height,
-                next,
-                ..
-            } => {
-                let mut rgb = vec![0u8; *width * *height * 3];
-                let mut got = 0;
-                while got < rgb.len() {
-                    match stdout.read(&mut rgb[got..]) {
-                        Ok(0) => break,
-                        Ok(n) => got += n,
-                        Err(e) => return Err(Error::io(path.clone(), e)),
-                    }
-                }
-                if got == 0 {
-                    return Ok(None);
-                }
-                if got < rgb.len() {
-                    return Err(Error::data(
-                        path.clone(),
-                        format!(
-                            "frame {} ends after {got} of {} bytes",
-                            *next + 1,
-                            rgb.len()
-                        ),
-                    ));
-                }
-                *next += 1;
-                Ok(Some(Frame {
-                    index: *next,
-                    width: *width,
-                    height: *height,
-                    rgb,
-                }))
-            }
+            FrameSource::Video(v) => v.next_frame(),
         }
     }
 }
@@ -335,14 +251,6 @@ pub fn natural_order(a: &str, b: &str) -> std::cmp::Ordering {
     ra.len().cmp(&rb.len()).then_with(|| a.cmp(b))
 }
 
-/// ffprobe's `30000/1001` or `25/1` as frames per second.
-fn frame_rate(r: &str) -> Option<f64> {
-    let (n, d) = r.split_once('/').unwrap_or((r, "1"));
-    let (n, d): (f64, f64) = (n.parse().ok()?, d.parse().ok()?);
-    let fps = n / d;
-    (fps.is_finite() && fps > 0.0).then_some(fps)
-}
-
 /// MOTChallenge's `seqinfo.ini` `frameRate=`, where there is one.
 fn seqinfo_rate(ini: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(ini).ok()?;
@@ -351,15 +259,6 @@ fn seqinfo_rate(ini: &Path) -> Option<f64> {
         .find(|(k, _)| k.trim().eq_ignore_ascii_case("framerate"))
         .and_then(|(_, v)| v.trim().parse().ok())
         .filter(|f: &f64| f.is_finite() && *f > 0.0)
-}
-
-impl Drop for FrameSource {
-    fn drop(&mut self) {
-        if let FrameSource::Video { child, .. } = self {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
-    }
 }
 
 #[cfg(test)]

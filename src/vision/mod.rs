@@ -13,3 +13,4 @@ pub mod pipeline;
 pub mod stream;
 pub mod tracker;
 pub mod tracks;
+pub mod video;
