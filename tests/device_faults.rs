@@ -120,3 +120,48 @@ fn default_backend_prefers_the_cpu_over_a_software_adapter() {
     assert!(!err.contains("software rasteriser"), "{err}");
     assert!(stdout.contains("llvmpipe"), "{stdout}");
 }
+
+/// The device lost half way through a stream: the pipeline's run ends with
+/// an error naming the GPU (no panic, no silent wrong answer), after handing
+/// over the frames before it.
+#[test]
+fn a_device_lost_mid_stream_ends_the_pipeline_with_an_error() {
+    use vitped::vision::frames::FrameSource;
+    use vitped::vision::pipeline::{Pipeline, PipelineOptions, Tracking};
+    use vitped::vision::stream::StreamOptions;
+    use vitped::vision::tracks::Tracks;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ctx = Arc::new(fresh_context());
+    let model = vitped::Model::load(&root.join("weights/bbox-only-jaad_all.safetensors")).unwrap();
+    let tracks = Tracks::read(&root.join("tests/fixtures/vtest-excerpt/tracks.txt")).unwrap();
+    let opts = PipelineOptions {
+        stride: 1,
+        stream: StreamOptions {
+            max_tracks: 8,
+            ego_action: 0,
+            cache_slices: true,
+        },
+    };
+    let mut p = Pipeline::new(
+        &model,
+        &Backend::gpu(ctx.clone()),
+        Tracking::Given(tracks),
+        opts,
+    )
+    .unwrap();
+    let mut src = FrameSource::folder(&root.join("tests/fixtures/vtest-excerpt/img1")).unwrap();
+    let (mut seen, mut predicted) = (0, 0);
+    let e = p
+        .run(&mut src, |r| {
+            seen = r.frame.index;
+            predicted += r.predictions.len();
+            if r.frame.index == 20 {
+                ctx.device.destroy();
+            }
+            Ok(())
+        })
+        .expect_err("a run on a destroyed device must fail");
+    assert!(matches!(e, vitped::Error::Gpu(_)), "{e}");
+    assert_eq!(seen, 20);
+    assert!(predicted > 0);
+}

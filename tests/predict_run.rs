@@ -382,7 +382,8 @@ fn ctrl_c_leaves_no_video_and_stops_ffmpeg() {
         .spawn()
         .unwrap();
     let start = Instant::now();
-    while overlays(&out) < 5 && start.elapsed() < Duration::from_secs(120) {
+    // Past frame 16, where the first windows are full: rows exist to keep.
+    while overlays(&out) < 30 && start.elapsed() < Duration::from_secs(120) {
         std::thread::sleep(Duration::from_millis(50));
     }
     let partial = video.with_file_name(".v.mp4.partial");
@@ -567,4 +568,30 @@ fn temporary_folders_go_with_the_test() {
     let dir = t.parent().unwrap().to_path_buf();
     drop(t);
     assert!(!dir.exists());
+}
+
+#[test]
+fn a_gpu_that_fails_mid_stream_is_an_error_that_leaves_no_video() {
+    let (out, video) = (tmp("o"), tmp("v.mp4"));
+    let (ok, _, err) = common::vitped_env(
+        &[
+            "predict",
+            "--backend",
+            "gpu",
+            "--frames",
+            &frames(),
+            "--tracks",
+            &tracks(),
+            "--out",
+            s(&out),
+            "--video-out",
+            s(&video),
+        ],
+        &[("VITPED_GPU_TIMEOUT_S", "0.000001")],
+    );
+    assert!(!ok, "{err}");
+    assert!(err.contains("gpu:"), "{err}");
+    assert!(!video.exists() && !video.with_file_name(".v.mp4.partial").exists());
+    // The frames before the first full window were drawn, and stay.
+    assert!(overlays(&out) >= 15, "{}", overlays(&out));
 }

@@ -233,8 +233,10 @@ fn run_claimed(
     };
     let mut rows = Rows::default();
     let bar = progress(source.len_hint());
-    let summary = pipeline.run(&mut source, |r| {
+    let mut last = 0;
+    let run = pipeline.run(&mut source, |r| {
         super::interrupt::check()?;
+        last = r.frame.index;
         rows.add(r.predictions);
         if !a.no_overlay || video.is_some() {
             let img = draw_overlay(r.frame, r.tracks, r.latest)?;
@@ -248,8 +250,12 @@ fn run_claimed(
         bar.set_position(r.frame.index as u64);
         bar.set_message(format!("{} predictions", rows.count()));
         Ok(())
-    })?;
+    });
     bar.finish_and_clear();
+    let summary = match run {
+        Ok(s) => s,
+        Err(e) => return Err(keep_rows(e, &rows, out, a.format, last)),
+    };
     for w in source.warnings() {
         eprintln!("warning: {w}");
     }
@@ -286,6 +292,32 @@ fn run_claimed(
             .count(),
         tracks: summaries.len(),
     })
+}
+
+/// A run that stopped part way (a GPU lost or timed out, Ctrl-C, a bad
+/// frame): the rows made before it are written whole, and said where.
+fn keep_rows(e: Error, rows: &Rows, out: &OutDir, format: RowFormat, last: usize) -> Error {
+    if rows.count() == 0 {
+        return e;
+    }
+    match rows.write(&out.path, format) {
+        Ok([p, s]) => {
+            let gpu = matches!(e, Error::Gpu(_))
+                .then_some(" (`--backend cpu` runs the source on the CPU)");
+            eprintln!(
+                "notice: the run stopped after frame {last}{}: the {} predictions made before it are in {} and {}",
+                gpu.unwrap_or(""),
+                rows.count(),
+                p.display(),
+                s.display()
+            );
+            e
+        }
+        Err(w) => {
+            eprintln!("notice: the rows made before the stop could not be written either: {w}");
+            e
+        }
+    }
 }
 
 /// The pipeline `a` asks for, its batch fitted to the device (said once).
