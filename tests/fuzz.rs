@@ -1,6 +1,7 @@
 //! A fuzz harness on stable Rust: a seeded mutator over valid files, fed to
 //! the loaders and readers a user's files reach (safetensors models, configs,
-//! input files, JAAD XML, detections, detector configs). Any panic is a failure; the input that caused it
+//! input files, JAAD XML, detections, detector configs, track files (MOT,
+//! CSV with headers, JAAD XML as tracks), detector files, frame images). Any panic is a failure; the input that caused it
 //! is saved under `tests/fixtures/fuzz/<target>/` and replayed first on every
 //! later run, so each crash ever found stays a regression case.
 //!
@@ -241,6 +242,90 @@ fn detections(bytes: &[u8], scratch: &Path) {
     }
 }
 
+/// A track file by its first byte: 0 MOTChallenge, 1 CSV with a header, 2
+/// JAAD annotations (beside the excerpt's other files of that video); read,
+/// then held against a 768x576 frame of 40 frames.
+fn track_file(bytes: &[u8], scratch: &Path) {
+    let Some((&kind, body)) = bytes.split_first() else {
+        return;
+    };
+    let p = match kind % 3 {
+        0 => scratch.join("tracks.txt"),
+        1 => scratch.join("tracks.csv"),
+        _ => {
+            let dir = scratch.join("jaad");
+            for (sub, suffix) in [
+                ("annotations_attributes", "_attributes"),
+                ("annotations_appearance", "_appearance"),
+                ("annotations_traffic", "_traffic"),
+            ] {
+                let _ = std::fs::create_dir_all(dir.join(sub));
+                let from = Path::new(ROOT).join(format!(
+                    "tests/fixtures/jaad-excerpt/{sub}/video_0092{suffix}.xml"
+                ));
+                let _ = std::fs::copy(from, dir.join(sub).join(format!("video_0092{suffix}.xml")));
+            }
+            let _ = std::fs::create_dir_all(dir.join("annotations"));
+            dir.join("annotations/video_0092.xml")
+        }
+    };
+    std::fs::write(&p, body).unwrap();
+    if let Ok(t) = vitped::vision::tracks::Tracks::read(&p) {
+        let _ = t.check_against(&p, [768, 576], Some(40));
+    }
+}
+
+/// A vitped-detector-1 file through the loader, then its graph at a small frame.
+fn detector_file(bytes: &[u8], scratch: &Path) {
+    let p = scratch.join("detector.safetensors");
+    std::fs::write(&p, bytes).unwrap();
+    if let Ok(d) = vitped::vision::detector::Detector::load(&p) {
+        let _ = d.graph(1, [48, 64]);
+    }
+}
+
+/// An image file as a frame (its extension by its first bytes).
+fn frame_image(bytes: &[u8], scratch: &Path) {
+    let ext = if bytes.starts_with(b"\x89PNG") {
+        "png"
+    } else {
+        "jpg"
+    };
+    let p = scratch.join(format!("frame.{ext}"));
+    std::fs::write(&p, bytes).unwrap();
+    let _ = vitped::vision::frames::Frame::read(&p, 1);
+}
+
+/// Small images of every colour type a camera tool writes, PNG and JPEG,
+/// and a PNG header that claims 100000x100000 pixels.
+fn image_seeds() -> Vec<Vec<u8>> {
+    use image::{DynamicImage, ImageFormat};
+    let rgb = image::RgbImage::from_fn(24, 16, |x, y| image::Rgb([x as u8 * 9, y as u8 * 13, 77]));
+    let base = DynamicImage::ImageRgb8(rgb);
+    let mut out = Vec::new();
+    for img in [
+        base.clone(),
+        DynamicImage::ImageLuma8(base.to_luma8()),
+        DynamicImage::ImageLumaA8(base.to_luma_alpha8()),
+        DynamicImage::ImageRgba8(base.to_rgba8()),
+        DynamicImage::ImageRgb16(base.to_rgb16()),
+    ] {
+        let mut png = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut png, ImageFormat::Png).unwrap();
+        out.push(png.into_inner());
+    }
+    for img in [base.clone(), DynamicImage::ImageLuma8(base.to_luma8())] {
+        let mut jpg = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut jpg, ImageFormat::Jpeg).unwrap();
+        out.push(jpg.into_inner());
+    }
+    let mut huge = out[0].clone();
+    // IHDR's width and height follow the 8-byte signature, length and type.
+    huge[16..24].copy_from_slice(&[0, 1, 0x86, 0xA0, 0, 1, 0x86, 0xA0]);
+    out.push(huge);
+    out
+}
+
 /// The shipped detector, loaded once: mutated configs are built against its tensors.
 fn shipped_detector() -> &'static vitped::vision::detector::Detector {
     static DET: std::sync::OnceLock<vitped::vision::detector::Detector> =
@@ -347,7 +432,35 @@ fn targets() -> Vec<Target> {
             seeds: vec![shipped_detector_config()],
             run: detector_config,
         },
+        Target {
+            name: "track_file",
+            seeds: track_seeds(),
+            run: track_file,
+        },
+        Target {
+            name: "detector_file",
+            seeds: vec![read(vitped::vision::detector::SHIPPED)],
+            run: detector_file,
+        },
+        Target {
+            name: "frame_image",
+            seeds: image_seeds(),
+            run: frame_image,
+        },
     ]
+}
+
+/// MOT tracks, the same as CSV with a header, and JAAD annotations, each
+/// behind its kind byte.
+fn track_seeds() -> Vec<Vec<u8>> {
+    let mot = read("tests/fixtures/vtest-excerpt/tracks.txt");
+    let mut csv = b"frame,id,left,top,width,height,score\n".to_vec();
+    csv.extend(&mot);
+    let xml = read("tests/fixtures/jaad-excerpt/annotations/video_0092.xml");
+    [(0u8, mot), (1, csv), (2, xml)]
+        .into_iter()
+        .map(|(k, b)| std::iter::once(k).chain(b).collect())
+        .collect()
 }
 
 fn shipped_detector_config() -> Vec<u8> {
@@ -464,4 +577,19 @@ fn fuzz_detection_files() {
 #[test]
 fn fuzz_detector_configs() {
     fuzz(&targets().remove(6));
+}
+
+#[test]
+fn fuzz_track_files() {
+    fuzz(&targets().remove(7));
+}
+
+#[test]
+fn fuzz_detector_files() {
+    fuzz(&targets().remove(8));
+}
+
+#[test]
+fn fuzz_frame_images() {
+    fuzz(&targets().remove(9));
 }

@@ -46,7 +46,8 @@ impl Frame {
     ///
     /// # Errors
     /// [`Error::Data`] naming the file when it is not a readable image or
-    /// is over [`MAX_FRAME_SIDE`] per side.
+    /// is outside [`check_frame_size`]'s limits (checked from its header,
+    /// before the pixels are decoded), or is a truncated JPEG.
     pub fn read(path: &Path, index: usize) -> Result<Frame> {
         let bad = |why: String| Error::data(path, why);
         // The header first: a size over the limit is refused before the
@@ -54,11 +55,7 @@ impl Frame {
         let (w, h) =
             image::image_dimensions(path).map_err(|e| bad(format!("not a readable image: {e}")))?;
         let (w, h) = (w as usize, h as usize);
-        if w.max(h) > MAX_FRAME_SIDE || w == 0 || h == 0 {
-            return Err(bad(format!(
-                "{w}×{h} is outside 1..={MAX_FRAME_SIDE} per side"
-            )));
-        }
+        check_frame_size(w, h).map_err(bad)?;
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         check_whole(&bytes).map_err(|why| bad(why.into()))?;
         let img = image::load_from_memory(&bytes)
@@ -93,6 +90,20 @@ fn check_whole(bytes: &[u8]) -> std::result::Result<(), &'static str> {
 
 /// The largest frame side accepted (8K video is 7,680).
 pub const MAX_FRAME_SIDE: usize = 16_384;
+
+/// The most pixels a frame may have (8K UHD has 33.2 million).
+pub const MAX_FRAME_PIXELS: usize = 40_000_000;
+
+/// A frame size within [`MAX_FRAME_SIDE`] and [`MAX_FRAME_PIXELS`], or why not.
+pub fn check_frame_size(w: usize, h: usize) -> std::result::Result<(), String> {
+    if w == 0 || h == 0 || w.max(h) > MAX_FRAME_SIDE || w * h > MAX_FRAME_PIXELS {
+        return Err(format!(
+            "{w}×{h} is outside the frame limits: 1..={MAX_FRAME_SIDE} per side, at most \
+             {MAX_FRAME_PIXELS} pixels (docs/LIMITS.md)"
+        ));
+    }
+    Ok(())
+}
 
 /// Where frames come from.
 pub enum FrameSource {
