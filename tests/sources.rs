@@ -223,3 +223,55 @@ fn first_messages_have_one_prefix_and_a_hint() {
         &["not a detector", "--weights"],
     );
 }
+
+#[test]
+fn outputs_and_tools_are_checked_before_the_work() {
+    let out = tmp("o");
+    let video = tmp("v.mp4");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
+        .args([
+            "predict",
+            "--backend",
+            "cpu",
+            "--frames",
+            s(&fixture("vtest-excerpt/img1")),
+        ])
+        .args([
+            "--tracks",
+            &tracks(),
+            "--out",
+            s(&out),
+            "--video-out",
+            s(&video),
+        ])
+        .env("PATH", "/nonexistent")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--video-out needs the `ffmpeg` program"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing was written before the check");
+    let file = tmp("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let start = std::time::Instant::now();
+    fails_with(
+        &["demo", "--backend", "cpu", "--out", s(&file)],
+        &["is a file"],
+    );
+    assert!(
+        start.elapsed().as_secs_f64() < 5.0,
+        "refused before the demo ran"
+    );
+    fails_with(
+        &[
+            "detect",
+            "--frames",
+            s(&fixture("vtest-excerpt/img1")),
+            "--out",
+            s(&tmp("no/such/dir/d.txt")),
+        ],
+        &["does not exist"],
+    );
+}

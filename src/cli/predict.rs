@@ -278,8 +278,19 @@ fn run_claimed(
             why_no_predictions(tracks, summary.frames, a.stride, window)
         );
     }
+    Ok(predict_summary(a, &summary, &rows, files, out, started))
+}
+
+fn predict_summary(
+    a: &PredictArgs,
+    summary: &crate::vision::pipeline::PipelineSummary,
+    rows: &Rows,
+    files: [PathBuf; 2],
+    out: &OutDir,
+    started: Instant,
+) -> PredictSummary {
     let summaries = rows.summaries();
-    Ok(PredictSummary {
+    PredictSummary {
         frames: summary.frames,
         predictions: summary.predictions,
         seconds: started.elapsed().as_secs_f64(),
@@ -291,7 +302,7 @@ fn run_claimed(
             .filter(|s| s.first_crossing_frame.is_some())
             .count(),
         tracks: summaries.len(),
-    })
+    }
 }
 
 /// A run that stopped part way (a GPU lost or timed out, Ctrl-C, a bad
