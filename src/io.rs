@@ -12,6 +12,10 @@ use safetensors::SafeTensors;
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 
+/// The `format` metadata of a detector file (docs/DETECTOR.md); model
+/// files carry `vitped.config` instead (docs/FORMAT.md).
+pub const DETECTOR_FORMAT: &str = "vitped-detector-1";
+
 /// A safetensors file read whole.
 pub struct TensorFile {
     /// Every tensor, widened to f32, by name.

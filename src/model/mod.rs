@@ -79,7 +79,7 @@ impl Model {
 
     fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
         let Some(json) = file.metadata.get(CONFIG_KEY) else {
-            let detector = crate::vision::detector::FORMAT;
+            let detector = crate::io::DETECTOR_FORMAT;
             let reason = if file.metadata.get("format").map(String::as_str) == Some(detector) {
                 format!("is a detector ({detector}), not an intention model: pass it as --detector")
             } else {

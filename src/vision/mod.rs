@@ -6,6 +6,7 @@
 pub mod assignment;
 pub mod crops;
 pub mod detector;
+pub mod frame;
 pub mod frames;
 #[cfg(feature = "overlay")]
 pub mod overlay;

@@ -10,7 +10,7 @@ use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
-use super::frames::Frame;
+use super::frame::Frame;
 use crate::error::{Error, Result};
 
 const FFMPEG_HINT: &str = "the `ffmpeg` program is needed to read video files: install it \
@@ -105,7 +105,7 @@ pub fn probe(path: &Path) -> Result<Probe> {
             format!("its container (`{format}`) holds no video stream"),
         ));
     };
-    super::frames::check_frame_size(width, height).map_err(|why| Error::data(path, why))?;
+    super::frame::check_frame_size(width, height).map_err(|why| Error::data(path, why))?;
     let frames = s["nb_frames"].as_str().and_then(|n| n.parse().ok());
     if frames == Some(0) {
         return Err(Error::data(path, "its video stream holds no frames"));

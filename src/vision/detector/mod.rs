@@ -23,7 +23,7 @@ use graph::{DetectorGraph, HeadValues};
 pub use run::{as_detections, detect_source, DetectOptions};
 
 /// The `format` metadata of a detector file.
-pub const FORMAT: &str = "vitped-detector-1";
+pub const FORMAT: &str = crate::io::DETECTOR_FORMAT;
 /// The shipped detector.
 pub const SHIPPED: &str = "weights/nanodet-g-416.safetensors";
 
