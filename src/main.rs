@@ -9,7 +9,6 @@ fn main() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     quiet_headless_mesa();
-    vitped::cli::interrupt::install();
     let cli = vitped::cli::Cli::parse();
     if let Err(e) = vitped::cli::run(cli) {
         eprintln!("error: {e}");

@@ -16,7 +16,8 @@ extern "C" fn on_sigint(_: libc::c_int) {
     }
 }
 
-/// Installs the handler; call once, before threads start.
+/// Installs the handler (again is harmless); the commands that check
+/// [`check`] at every step call it, the others keep Ctrl-C's default.
 pub fn install() {
     #[cfg(unix)]
     // SAFETY: the handler only touches an atomic and calls _exit.

@@ -4,7 +4,7 @@ mod bench;
 mod commands;
 mod detect;
 mod device;
-pub mod interrupt;
+mod interrupt;
 mod jaad;
 mod outputs;
 mod predict;

@@ -201,6 +201,9 @@ fn frame_rate(a: &PredictArgs, source: Option<f64>, window: usize) -> f64 {
 
 pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
     let started = Instant::now();
+    // From here Ctrl-C asks the run to stop at the next frame, so that it
+    // can stop ffmpeg and remove what it half wrote.
+    super::interrupt::install();
     let setup = set_up(a)?;
     let mut out = OutDir::claim(&a.out, a.overwrite)?;
     let result = run_claimed(a, backend, setup, &mut out, started);
