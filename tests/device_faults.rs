@@ -75,10 +75,11 @@ fn a_lost_device_is_an_error() {
 
 #[test]
 fn demo_falls_back_to_the_cpu_when_the_gpu_fails() {
+    // Its own output folder: the tests of this file run side by side.
+    let dir = common::tmp("demo-fallback");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
         .args(["demo", "--backend", "gpu", "--out"])
-        // Its own output folder: the tests of this file run side by side.
-        .arg(common::tmp("demo-fallback"))
+        .arg(&*dir)
         .env("VITPED_GPU_TIMEOUT_S", "0.000001")
         .output()
         .unwrap();
@@ -97,10 +98,11 @@ fn demo_falls_back_to_the_cpu_when_the_gpu_fails() {
 #[test]
 fn default_backend_prefers_the_cpu_over_a_software_adapter() {
     let run = |extra: &[&str]| {
+        let dir = common::tmp(&format!("demo-auto{}", extra.len()));
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
             .arg("demo")
             .arg("--out")
-            .arg(common::tmp(&format!("demo-auto{}", extra.len())))
+            .arg(&*dir)
             .args(extra)
             .env("WGPU_ADAPTER_NAME", "llvmpipe")
             .env_remove("VITPED_BACKEND")
