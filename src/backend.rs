@@ -10,7 +10,7 @@ use std::borrow::Cow;
 
 use crate::cpu::CpuPlan;
 use crate::error::Result;
-use crate::gpu::{GpuContext, GpuPlan};
+use crate::gpu::{AdapterRequest, GpuContext, GpuPlan};
 use crate::graph::Graph;
 use crate::ops::{OpInfo, ValueId};
 use crate::options::{AdapterFacts, PlanOptions, PlanReport, Resolved};
@@ -49,6 +49,40 @@ impl Backend {
         Backend {
             device: Device::Gpu(ctx),
             options: PlanOptions::default(),
+        }
+    }
+
+    /// A hardware GPU if `req` finds one, else the CPU backend, both with
+    /// `options`: what `--backend auto` runs, and the bindings' `auto`. A
+    /// software adapter (lavapipe) is passed over because it runs these
+    /// models slower than the CPU backend. The second value says why the
+    /// CPU was chosen, where it was.
+    pub fn auto(req: &AdapterRequest, options: PlanOptions) -> (Self, Option<String>) {
+        Self::gpu_or_cpu(req, options, true)
+    }
+
+    /// The adapter `req` finds (a software one too, unless `pass_software`),
+    /// else the CPU backend with a notice saying why.
+    pub fn gpu_or_cpu(
+        req: &AdapterRequest,
+        options: PlanOptions,
+        pass_software: bool,
+    ) -> (Self, Option<String>) {
+        match GpuContext::new(req) {
+            Ok(c) if pass_software && c.is_software() => {
+                let why = format!(
+                    "the only GPU adapter is {}, a software rasteriser that runs these models \
+                     slower than the CPU backend (`vitped bench`); running the CPU backend \
+                     (`--backend gpu` runs the adapter)",
+                    c.describe()
+                );
+                (Backend::cpu().with_options(options), Some(why))
+            }
+            Ok(c) => (Backend::gpu(Arc::new(c)).with_options(options), None),
+            Err(e) => {
+                let why = format!("{e}\nnotice: running the CPU backend instead");
+                (Backend::cpu().with_options(options), Some(why))
+            }
         }
     }
 

@@ -37,6 +37,7 @@
 pub mod assets;
 pub mod backend;
 pub mod bench;
+pub mod capi;
 #[cfg(feature = "cli")]
 pub mod cli;
 pub mod config;

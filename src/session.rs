@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::ops::ValueId;
 use crate::plan::Plan;
-use crate::tensor::{shape_str, Tensor};
+use crate::tensor::{shape_str, Tensor, TensorView};
 
 /// A model planned once on a backend for a batch size: buffers, kernels and
 /// bind groups exist from here on, and every [`Session::predict`] reuses them.
@@ -183,7 +183,7 @@ impl Session {
     }
 
     /// Checks the inputs: every one present, shapes `[N, ...]` with one N, finite values.
-    fn check(&self, inputs: &BTreeMap<String, Tensor>) -> Result<usize> {
+    fn check(&self, inputs: &BTreeMap<String, TensorView>) -> Result<usize> {
         let mut samples = None;
         for (name, _, shape) in &self.inputs {
             let Some(t) = inputs.get(name) else {
@@ -201,7 +201,7 @@ impl Session {
                     format!(
                         "expected shape [N, {}], found {}",
                         shape_str(shape).trim_matches(|c| c == '[' || c == ']'),
-                        shape_str(&t.shape)
+                        shape_str(t.shape)
                     ),
                 ));
             }
@@ -215,8 +215,8 @@ impl Session {
                 }
                 _ => {}
             }
-            if let Some(i) = crate::tensor::first_non_finite(&t.data) {
-                let per = (t.len() / t.shape[0].max(1)).max(1);
+            if let Some(i) = crate::tensor::first_non_finite(t.data) {
+                let per = (t.data.len() / t.shape[0].max(1)).max(1);
                 return Err(Error::Sample {
                     sample: i / per,
                     reason: format!(
@@ -242,6 +242,16 @@ impl Session {
     /// non-finite probability (naming the sample), [`Error::NoSamples`], and
     /// the backend's errors ([`Error::Gpu`] on a device failure).
     pub fn predict(&mut self, inputs: &BTreeMap<String, Tensor>) -> Result<Prediction> {
+        let views = inputs.iter().map(|(k, t)| (k.clone(), t.view())).collect();
+        self.predict_views(&views)
+    }
+
+    /// [`Session::predict`] on borrowed inputs (the bindings' arrays), read
+    /// without a copy: full batches are handed to the plan in place.
+    ///
+    /// # Errors
+    /// As [`Session::predict`].
+    pub fn predict_views(&mut self, inputs: &BTreeMap<String, TensorView>) -> Result<Prediction> {
         let t0 = Instant::now();
         let n = self.check(inputs)?;
         let mut outs: Vec<Vec<f32>> = vec![Vec::new(); self.reads.len()];

@@ -12,7 +12,46 @@ pub struct Tensor {
     pub data: Vec<f32>,
 }
 
+/// A borrowed tensor: a shape and row-major data someone else owns (a
+/// NumPy array, a C caller's buffer), read without a copy.
+#[derive(Clone, Copy, Debug)]
+pub struct TensorView<'a> {
+    /// Sizes of the axes, outermost first.
+    pub shape: &'a [usize],
+    /// The elements, last axis fastest; as long as the product of `shape`.
+    pub data: &'a [f32],
+}
+
+impl<'a> TensorView<'a> {
+    /// A view of `data` as `shape`.
+    ///
+    /// # Errors
+    /// [`Error::Input`] naming `name` when the lengths disagree.
+    pub fn new(name: &str, shape: &'a [usize], data: &'a [f32]) -> Result<Self> {
+        let want = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        if want != Some(data.len()) {
+            return Err(Error::input(
+                name,
+                format!(
+                    "{} values given for shape {shape:?}, which holds {}",
+                    data.len(),
+                    want.map_or("more than usize::MAX".to_string(), |n| n.to_string())
+                ),
+            ));
+        }
+        Ok(TensorView { shape, data })
+    }
+}
+
 impl Tensor {
+    /// This tensor, borrowed.
+    pub fn view(&self) -> TensorView<'_> {
+        TensorView {
+            shape: &self.shape,
+            data: &self.data,
+        }
+    }
+
     /// A tensor of `shape` holding `data`.
     ///
     /// # Panics

@@ -138,22 +138,12 @@ impl DeviceArgs {
         if self.backend == BackendArg::Cpu {
             return Ok(Backend::cpu().with_options(options));
         }
-        match GpuContext::new(&self.request()) {
-            Ok(c) if self.backend == BackendArg::Auto && c.is_software() => {
-                eprintln!(
-                    "notice: the only GPU adapter is {}, a software rasteriser that runs these \
-                     models slower than the CPU backend (`vitped bench`); running the CPU backend \
-                     (`--backend gpu` runs the adapter)",
-                    c.describe()
-                );
-                Ok(Backend::cpu().with_options(options))
-            }
-            Ok(c) => Ok(Backend::gpu(Arc::new(c)).with_options(options)),
-            Err(e) => {
-                eprintln!("notice: {e}\nnotice: running the CPU backend instead");
-                Ok(Backend::cpu().with_options(options))
-            }
+        let pass_software = self.backend == BackendArg::Auto;
+        let (backend, why) = Backend::gpu_or_cpu(&self.request(), options, pass_software);
+        if let Some(why) = why {
+            eprintln!("notice: {why}");
         }
+        Ok(backend)
     }
 
     /// The backends to run, in order: the GPU first where asked.

@@ -28,6 +28,15 @@ pub enum Subset {
 }
 
 impl Subset {
+    /// `all` / `jaad_all` or `beh` / `jaad_beh` (the bindings' spelling).
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "all" | "jaad_all" => Some(Subset::All),
+            "beh" | "jaad_beh" => Some(Subset::Beh),
+            _ => None,
+        }
+    }
+
     /// `jaad_all` or `jaad_beh`.
     pub fn name(self) -> &'static str {
         match self {
@@ -50,6 +59,13 @@ pub enum Split {
 }
 
 impl Split {
+    /// `train`, `val` or `test`.
+    pub fn parse(s: &str) -> Option<Self> {
+        [Split::Train, Split::Val, Split::Test]
+            .into_iter()
+            .find(|x| x.name() == s)
+    }
+
     /// The list's file stem.
     pub fn name(self) -> &'static str {
         match self {

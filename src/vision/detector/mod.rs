@@ -20,7 +20,7 @@ use crate::vision::frames::Frame;
 pub use config::DetectorConfig;
 pub use decode::{BoxDetection, DecodeOptions};
 use graph::{DetectorGraph, HeadValues};
-pub use run::{as_detections, detect_source, DetectOptions};
+pub use run::{as_detections, detect_source, DetectOptions, FrameDetector};
 
 /// The `format` metadata of a detector file.
 pub const FORMAT: &str = crate::io::DETECTOR_FORMAT;

@@ -106,3 +106,49 @@ pub fn as_detections(boxes: &[super::BoxDetection]) -> Vec<Detection> {
         })
         .collect()
 }
+
+/// The detector on frames handed over one at a time, of any size (the
+/// bindings' `detect`): planned for the first frame's size and planned
+/// again only when the size changes, so a camera's frames reuse one plan.
+pub struct FrameDetector {
+    detector: Detector,
+    backend: Backend,
+    /// Which boxes are kept.
+    pub decode: DecodeOptions,
+    session: Option<DetectorSession>,
+}
+
+impl FrameDetector {
+    /// `detector` on `backend`; nothing is planned until the first frame.
+    pub fn new(detector: Detector, backend: Backend, decode: DecodeOptions) -> Self {
+        FrameDetector {
+            detector,
+            backend,
+            decode,
+            session: None,
+        }
+    }
+
+    /// The detector.
+    pub fn detector(&self) -> &Detector {
+        &self.detector
+    }
+
+    /// The boxes kept in `frame`, best first.
+    ///
+    /// # Errors
+    /// A frame outside `vision::frame::check_frame_size`'s limits, and the
+    /// session's errors.
+    pub fn detect(&mut self, frame: &Frame) -> Result<Vec<super::BoxDetection>> {
+        crate::vision::frame::check_frame_size(frame.width, frame.height)
+            .map_err(|why| crate::Error::input("frame", why))?;
+        let size = [frame.height, frame.width];
+        let s = match &mut self.session {
+            Some(s) if s.frame == size => s,
+            _ => self
+                .session
+                .insert(self.detector.session(&self.backend, 1, size)?),
+        };
+        Ok(s.detect(&[frame], &self.decode)?.remove(0))
+    }
+}

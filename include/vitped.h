@@ -1,0 +1,235 @@
+/* vitped's C API: models, sessions, JAAD inputs and the person detector.
+ * Generated from src/capi/ by cbindgen (cbindgen.toml); do not edit.
+ * Link with -lvitped (target/release/libvitped.so); docs/BINDINGS.md has
+ * the threading and memory rules. */
+
+#ifndef VITPED_H
+#define VITPED_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+// What a call did: `VITPED_STATUS_OK`, or which kind of failure
+// (`vitped_last_error()` has the message).
+typedef enum VitpedStatus {
+  // Success.
+  VITPED_STATUS_OK = 0,
+  // A NULL pointer, a string that is not UTF-8, an unknown name or value.
+  VITPED_STATUS_ARGUMENT = 1,
+  // A file that cannot be read, or is not what it should be.
+  VITPED_STATUS_FILE = 2,
+  // Inputs of the wrong shape, non-finite values, no samples.
+  VITPED_STATUS_INPUT = 3,
+  // No adapter, a lost device, a plan the device cannot hold.
+  VITPED_STATUS_DEVICE = 4,
+  // A bug in vitped (a Rust panic, caught at the boundary).
+  VITPED_STATUS_PANIC = 5,
+} VitpedStatus;
+
+// Where a call should have gone (`VITPED_BACKEND_*`, passed as `int32_t`).
+typedef enum VitpedBackend {
+  // A hardware GPU if there is one, else the CPU backend.
+  VITPED_BACKEND_AUTO = 0,
+  // The CPU backend.
+  VITPED_BACKEND_CPU = 1,
+  // Any wgpu adapter, software ones included; an error when there is none.
+  VITPED_BACKEND_GPU = 2,
+} VitpedBackend;
+
+// A planned detector (opaque): `vitped_detector_load`,
+// `vitped_detector_free`. One thread at a time.
+typedef struct VitpedDetector VitpedDetector;
+
+// A model's inputs for some samples (opaque): `vitped_inputs_jaad`,
+// `vitped_inputs_free`.
+typedef struct VitpedInputs VitpedInputs;
+
+// A loaded model (opaque): `vitped_model_load`, `vitped_model_free`.
+typedef struct VitpedModel VitpedModel;
+
+// A planned model (opaque): `vitped_session_new`, `vitped_session_free`.
+// One thread at a time (docs/BINDINGS.md).
+typedef struct VitpedSession VitpedSession;
+
+// One person box in frame pixels, and its score.
+typedef struct VitpedBox {
+  // Left.
+  float x1;
+  // Top.
+  float y1;
+  // Right.
+  float x2;
+  // Bottom.
+  float y2;
+  // The person score (0..1).
+  float score;
+} VitpedBox;
+
+// One input stream: its name, and `len` floats holding `[N, shape...]`
+// row-major for N samples.
+typedef struct VitpedTensor {
+  // The input's name (`vitped_model_input`).
+  const char *name;
+  // The values, row-major.
+  const float *data;
+  // How many floats `data` holds.
+  size_t len;
+} VitpedTensor;
+
+#ifdef __cplusplus
+extern "C" {
+#endif // __cplusplus
+
+// The message of the last call on this thread that failed ("" when none
+// has). Valid until the next failing call on this thread; do not free it.
+const char *vitped_last_error(void);
+
+// This library's version, e.g. "0.1.0". Static; do not free it.
+const char *vitped_version(void);
+
+// Loads a detector file, or the shipped NanoDet-g when `path` is NULL,
+// on `backend` (`VITPED_BACKEND_*`), with `vitped detect`'s defaults
+// (person score > 0.35, NMS IoU 0.6, at most 100 boxes).
+//
+// # Safety
+// `path` is NULL or a NUL-terminated string; `out` points to storage for
+// a pointer.
+enum VitpedStatus vitped_detector_load(const char *path,
+                                       int32_t backend,
+                                       struct VitpedDetector **out);
+
+// Finds people in one RGB frame (`height` rows of `width · 3` bytes, no
+// padding). Writes up to `capacity` boxes, best first, into `boxes`, and
+// how many were found into `*count` (more than `capacity` means some were
+// left out).
+//
+// # Safety
+// `detector` is a live detector handle; `rgb` holds `width · height · 3`
+// bytes; `boxes` has room for `capacity` boxes (or is NULL with
+// `capacity` 0); `count` points to writable storage.
+enum VitpedStatus vitped_detector_detect(struct VitpedDetector *detector,
+                                         const uint8_t *rgb,
+                                         size_t width,
+                                         size_t height,
+                                         struct VitpedBox *boxes,
+                                         size_t capacity,
+                                         size_t *count);
+
+// Frees a detector (NULL is ignored).
+//
+// # Safety
+// `detector` is NULL or a live detector handle, not used after this call.
+void vitped_detector_free(struct VitpedDetector *detector);
+
+// The windows of a JAAD split (`subset` "all" or "beh", `split` "train",
+// "val" or "test") of the annotations at `jaad`, as `model`'s inputs.
+//
+// # Safety
+// `model` is a live model handle; the strings are NUL-terminated; `out`
+// points to storage for a pointer.
+enum VitpedStatus vitped_inputs_jaad(const struct VitpedModel *model,
+                                     const char *jaad,
+                                     const char *subset,
+                                     const char *split,
+                                     struct VitpedInputs **out);
+
+// How many samples the inputs hold; 0 for NULL.
+//
+// # Safety
+// `inputs` is NULL or a live inputs handle.
+size_t vitped_inputs_samples(const struct VitpedInputs *inputs);
+
+// How many tensors (one per model input) the inputs hold; 0 for NULL.
+//
+// # Safety
+// `inputs` is NULL or a live inputs handle.
+size_t vitped_inputs_count(const struct VitpedInputs *inputs);
+
+// Tensor `index` into `*out`, ready for `vitped_session_predict`; its
+// pointers stay valid while the inputs live.
+//
+// # Safety
+// `inputs` is a live inputs handle; `out` points to a writable tensor.
+enum VitpedStatus vitped_inputs_tensor(const struct VitpedInputs *inputs,
+                                       size_t index,
+                                       struct VitpedTensor *out);
+
+// Frees inputs (NULL is ignored).
+//
+// # Safety
+// `inputs` is NULL or a live inputs handle, not used after this call.
+void vitped_inputs_free(struct VitpedInputs *inputs);
+
+// Loads a vitped-1 model file (docs/FORMAT.md) into `*out`.
+//
+// # Safety
+// `path` is a NUL-terminated string; `out` points to storage for a pointer.
+enum VitpedStatus vitped_model_load(const char *path, struct VitpedModel **out);
+
+// The shipped box model (`weights/bbox-only-jaad_all.safetensors`, built
+// into the library) into `*out`.
+//
+// # Safety
+// `out` points to storage for a pointer.
+enum VitpedStatus vitped_model_shipped(struct VitpedModel **out);
+
+// How many inputs (streams) the model reads; 0 for NULL.
+//
+// # Safety
+// `model` is NULL or a live model handle.
+size_t vitped_model_input_count(const struct VitpedModel *model);
+
+// Input `index`: its name, and its per-sample shape (`rank` sizes; a
+// batch of N samples is `[N, shape...]`). The pointers stay valid while
+// the model lives.
+//
+// # Safety
+// `model` is a live model handle; `name`, `shape` and `rank` point to
+// writable storage.
+enum VitpedStatus vitped_model_input(const struct VitpedModel *model,
+                                     size_t index,
+                                     const char **name,
+                                     const size_t **shape,
+                                     size_t *rank);
+
+// Frees a model (NULL is ignored). Sessions made from it stay usable.
+//
+// # Safety
+// `model` is NULL or a live model handle, not used after this call.
+void vitped_model_free(struct VitpedModel *model);
+
+// Plans `model` for `batch` samples per run on `backend`
+// (`VITPED_BACKEND_*`) into `*out`.
+//
+// # Safety
+// `model` is a live model handle; `out` points to storage for a pointer.
+enum VitpedStatus vitped_session_new(const struct VitpedModel *model,
+                                     int32_t backend,
+                                     size_t batch,
+                                     struct VitpedSession **out);
+
+// The crossing probability of each of `samples` samples into
+// `probabilities` (room for `samples` floats), `batch` samples per run.
+// `inputs` holds `count` tensors, one per model input, in any order.
+//
+// # Safety
+// `session` is a live session handle; `inputs` points to `count` tensors
+// whose `data` hold `len` floats each; `probabilities` has room for
+// `samples` floats.
+enum VitpedStatus vitped_session_predict(struct VitpedSession *session,
+                                         const struct VitpedTensor *inputs,
+                                         size_t count,
+                                         size_t samples,
+                                         float *probabilities);
+
+// Frees a session (NULL is ignored).
+//
+// # Safety
+// `session` is NULL or a live session handle, not used after this call.
+void vitped_session_free(struct VitpedSession *session);
+
+#ifdef __cplusplus
+}  // extern "C"
+#endif  // __cplusplus
+
+#endif  /* VITPED_H */

@@ -1,0 +1,297 @@
+//! The C API: its header is what cbindgen makes of `src/capi/`, and the C
+//! example, compiled with `cc` against `libvitped.so`, prints the same
+//! probabilities as `vitped run` on the shipped box model and the JAAD
+//! excerpt.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+mod common;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn generated_header() -> String {
+    let config = cbindgen::Config::from_file(root().join("cbindgen.toml")).expect("cbindgen.toml");
+    // cbindgen follows mod.rs's `mod` items into the other files.
+    let b = cbindgen::Builder::new()
+        .with_config(config)
+        .with_src(root().join("src/capi/mod.rs"));
+    let mut out = Vec::new();
+    b.generate()
+        .expect("cbindgen reads src/capi")
+        .write(&mut out);
+    String::from_utf8(out).expect("UTF-8 header")
+}
+
+#[test]
+fn the_header_is_what_cbindgen_makes_of_src_capi() {
+    let want = generated_header();
+    let have = std::fs::read_to_string(root().join("include/vitped.h")).unwrap_or_default();
+    if have != want {
+        let fresh = root().join("target/vitped.h.generated");
+        std::fs::write(&fresh, &want).unwrap();
+        panic!(
+            "include/vitped.h differs from the header cbindgen makes of src/capi/: \
+             `cp {} include/vitped.h` after checking the change",
+            fresh.display()
+        );
+    }
+    for f in [
+        "vitped_session_predict",
+        "vitped_last_error",
+        "vitped_detector_detect",
+    ] {
+        assert!(want.contains(f), "{f} is missing from the header");
+    }
+}
+
+/// The folder holding the `libvitped.so` built with this test (cargo
+/// leaves the cdylib beside the test binaries).
+fn library_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let deps = exe.parent().unwrap().to_path_buf();
+    assert!(
+        deps.join("libvitped.so").exists(),
+        "no libvitped.so in {} (the crate's cdylib)",
+        deps.display()
+    );
+    deps
+}
+
+/// Compiles `examples/c/predict.c` as the C API's users would.
+fn compile_example(tmp: &Path) -> PathBuf {
+    let lib = library_dir();
+    std::fs::create_dir_all(tmp).unwrap();
+    let exe = tmp.join("predict");
+    let out = Command::new("cc")
+        .args([
+            "-std=c11",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "examples/c/predict.c",
+            "-Iinclude",
+        ])
+        .arg(format!("-L{}", lib.display()))
+        .arg("-lvitped")
+        .arg(format!("-Wl,-rpath,{}", lib.display()))
+        .arg("-o")
+        .arg(&exe)
+        .current_dir(root())
+        .output()
+        .expect("cc (gcc or clang) must be installed to build the C example");
+    assert!(
+        out.status.success(),
+        "cc failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    exe
+}
+
+fn numbers(stdout: &[u8]) -> Vec<f32> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .map(|l| {
+            l.trim()
+                .parse::<f32>()
+                .unwrap_or_else(|_| panic!("not a number: {l:?}"))
+        })
+        .collect()
+}
+
+#[test]
+fn the_c_example_prints_what_vitped_run_prints() {
+    let tmp = common::tmp("capi-example");
+    let exe = compile_example(&tmp);
+    let c = Command::new(&exe).current_dir(root()).output().unwrap();
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let from_c = numbers(&c.stdout);
+
+    let inputs = tmp.join("x.safetensors");
+    let vitped = env!("CARGO_BIN_EXE_vitped");
+    let jaad = root().join("tests/fixtures/jaad-excerpt");
+    let d = Command::new(vitped)
+        .args(["dataset", "--subset", "all", "--split", "test", "--jaad"])
+        .arg(&jaad)
+        .arg("--out")
+        .arg(&inputs)
+        .output()
+        .unwrap();
+    assert!(d.status.success(), "{}", String::from_utf8_lossy(&d.stderr));
+    let r = Command::new(vitped)
+        .args(["run", "--backend", "cpu", "--weights"])
+        .arg(root().join("weights/bbox-only-jaad_all.safetensors"))
+        .arg("--inputs")
+        .arg(&inputs)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let from_cli = numbers(&r.stdout);
+    assert!(from_c.len() > 100, "{} probabilities", from_c.len());
+    assert_eq!(from_c.len(), from_cli.len());
+    for (i, (a, b)) in from_c.iter().zip(&from_cli).enumerate() {
+        assert_eq!(a, b, "window {i}: C {a}, vitped run {b}");
+    }
+}
+
+#[test]
+fn the_c_example_fails_with_vitpeds_message_and_a_status() {
+    let tmp = common::tmp("capi-example-bad");
+    let exe = compile_example(&tmp);
+    let out = Command::new(&exe)
+        .arg("no/such/model.safetensors")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "VITPED_STATUS_FILE: {err}");
+    assert!(err.contains("no/such/model.safetensors"), "{err}");
+    let bbox = root().join("weights/bbox-only-jaad_all.safetensors");
+    let out = Command::new(&exe)
+        .arg(&bbox)
+        .args(["tests/fixtures/jaad-excerpt", "some"])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "VITPED_STATUS_ARGUMENT: {err}");
+    assert!(err.contains("subset: must be \"all\" or \"beh\""), "{err}");
+}
+
+/// The calls themselves: NULLs, unknown names, wrong lengths and
+/// non-finite values are statuses with vitped's message, never a crash.
+mod calls {
+    use std::ffi::{CStr, CString};
+    use std::ptr::{null, null_mut};
+
+    use vitped::capi::*;
+
+    fn last_error() -> String {
+        unsafe { CStr::from_ptr(vitped_last_error()) }
+            .to_string_lossy()
+            .into_owned()
+    }
+
+    fn shipped() -> *mut VitpedModel {
+        let mut m = null_mut();
+        assert_eq!(unsafe { vitped_model_shipped(&mut m) }, VitpedStatus::Ok);
+        m
+    }
+
+    #[test]
+    fn nulls_are_argument_errors() {
+        let mut m = null_mut();
+        assert_eq!(
+            unsafe { vitped_model_load(null(), &mut m) },
+            VitpedStatus::Argument
+        );
+        assert_eq!(last_error(), "path: is NULL");
+        assert_eq!(
+            unsafe { vitped_model_shipped(null_mut()) },
+            VitpedStatus::Argument
+        );
+        let mut s = null_mut();
+        let st = unsafe { vitped_session_new(null(), VitpedBackend::Cpu as i32, 8, &mut s) };
+        assert_eq!(st, VitpedStatus::Argument);
+        assert!(
+            last_error().starts_with("model: is NULL"),
+            "{}",
+            last_error()
+        );
+        assert_eq!(unsafe { vitped_model_input_count(null()) }, 0);
+        unsafe { vitped_model_free(null_mut()) };
+        unsafe { vitped_session_free(null_mut()) };
+    }
+
+    #[test]
+    fn the_model_names_its_inputs() {
+        let m = shipped();
+        assert_eq!(unsafe { vitped_model_input_count(m) }, 1);
+        let (mut name, mut shape, mut rank) = (null(), null(), 0usize);
+        let st = unsafe { vitped_model_input(m, 0, &mut name, &mut shape, &mut rank) };
+        assert_eq!(st, VitpedStatus::Ok);
+        let dims = unsafe { std::slice::from_raw_parts(shape, rank) };
+        assert_eq!(unsafe { CStr::from_ptr(name) }.to_str().unwrap(), "bbox");
+        assert_eq!(dims, [15, 4]);
+        let st = unsafe { vitped_model_input(m, 1, &mut name, &mut shape, &mut rank) };
+        assert_eq!(st, VitpedStatus::Argument);
+        assert!(
+            last_error().contains("past the model's 1 inputs"),
+            "{}",
+            last_error()
+        );
+        unsafe { vitped_model_free(m) };
+    }
+
+    #[test]
+    fn bad_inputs_are_input_errors_naming_the_tensor() {
+        let m = shipped();
+        let mut s = null_mut();
+        assert_eq!(
+            unsafe { vitped_session_new(m, 7, 8, &mut s) },
+            VitpedStatus::Argument
+        );
+        assert!(
+            last_error().contains("not a VITPED_BACKEND_"),
+            "{}",
+            last_error()
+        );
+        let st = unsafe { vitped_session_new(m, VitpedBackend::Cpu as i32, 8, &mut s) };
+        assert_eq!(st, VitpedStatus::Ok);
+        let bbox = CString::new("bbox").unwrap();
+        let mut data = vec![1.0f32; 3 * 15 * 4];
+        let mut p = [0.0f32; 3];
+        let predict = |data: &[f32], name: &CString, samples: usize, p: &mut [f32]| {
+            let t = VitpedTensor {
+                name: name.as_ptr(),
+                data: data.as_ptr(),
+                len: data.len(),
+            };
+            unsafe { vitped_session_predict(s, &t, 1, samples, p.as_mut_ptr()) }
+        };
+        assert_eq!(predict(&data, &bbox, 3, &mut p), VitpedStatus::Ok);
+        assert!(p.iter().all(|p| (0.0..=1.0).contains(p)), "{p:?}");
+        assert_eq!(predict(&data[1..], &bbox, 3, &mut p), VitpedStatus::Input);
+        assert!(
+            last_error().starts_with("input `bbox`: 179 values given"),
+            "{}",
+            last_error()
+        );
+        let other = CString::new("pose").unwrap();
+        assert_eq!(predict(&data, &other, 3, &mut p), VitpedStatus::Input);
+        assert!(
+            last_error().contains("not an input of this model"),
+            "{}",
+            last_error()
+        );
+        data[70] = f32::NAN;
+        assert_eq!(predict(&data, &bbox, 3, &mut p), VitpedStatus::Input);
+        assert!(last_error().starts_with("sample 1: "), "{}", last_error());
+        assert_eq!(predict(&data[..0], &bbox, 0, &mut p), VitpedStatus::Input);
+        assert_eq!(last_error(), "the inputs hold no samples");
+        unsafe { vitped_session_free(s) };
+        unsafe { vitped_model_free(m) };
+    }
+
+    #[test]
+    fn the_detector_refuses_impossible_frames() {
+        let mut d = null_mut();
+        let st = unsafe { vitped_detector_load(null(), VitpedBackend::Cpu as i32, &mut d) };
+        assert_eq!(st, VitpedStatus::Ok);
+        let rgb = [0u8; 48];
+        let mut n = 99usize;
+        let st = unsafe { vitped_detector_detect(d, rgb.as_ptr(), 0, 16, null_mut(), 0, &mut n) };
+        assert_eq!(st, VitpedStatus::Argument);
+        assert!(
+            last_error().contains("outside the frame limits"),
+            "{}",
+            last_error()
+        );
+        let st = unsafe { vitped_detector_detect(d, rgb.as_ptr(), 4, 4, null_mut(), 0, &mut n) };
+        assert_eq!(st, VitpedStatus::Ok);
+        assert_eq!(n, 0, "a black 4x4 frame holds nobody");
+        unsafe { vitped_detector_free(d) };
+    }
+}
