@@ -66,10 +66,46 @@ pub enum Error {
     Missing { path: PathBuf, hint: String },
 }
 
+/// What kind of failure an [`Error`] is: the C API's status codes and the
+/// Python package's exception classes are chosen from it, in one place.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// A value the caller passed that cannot be taken (a flag, a name).
+    Argument,
+    /// A file or folder that cannot be read, or is not what it should be.
+    File,
+    /// Inputs or frames of the wrong shape, non-finite values, no samples,
+    /// what a model needs and the data cannot give.
+    Input,
+    /// No adapter, a lost device, a plan the device cannot hold.
+    Device,
+    /// Ctrl-C.
+    Interrupted,
+}
+
 /// The crate's result type.
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
+    /// Which kind of failure this is.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Error::Io { .. }
+            | Error::Safetensors { .. }
+            | Error::Config(_)
+            | Error::Tensor { .. }
+            | Error::Data { .. }
+            | Error::Missing { .. } => ErrorKind::File,
+            Error::Gpu(_) | Error::Capacity { .. } | Error::Plan(_) => ErrorKind::Device,
+            Error::Flag { .. } => ErrorKind::Argument,
+            Error::Interrupted => ErrorKind::Interrupted,
+            Error::Input { .. }
+            | Error::Unsupported(_)
+            | Error::NoSamples
+            | Error::Sample { .. } => ErrorKind::Input,
+        }
+    }
+
     /// [`Error::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {

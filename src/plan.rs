@@ -23,7 +23,7 @@ pub struct KernelTime {
 }
 
 /// A graph made executable: every buffer allocated, every kernel chosen.
-pub trait Plan {
+pub trait Plan: Send {
     /// Sets input `id` for the next run; the length must be the input's.
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()>;
     /// Runs every op once (on a GPU: one queue submission).

@@ -17,7 +17,7 @@ use std::cell::RefCell;
 use std::ffi::{c_char, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use crate::error::Error;
+use crate::error::{Error, ErrorKind};
 
 pub use detector::*;
 pub use inputs::*;
@@ -72,16 +72,11 @@ impl Failure {
 
 impl From<Error> for Failure {
     fn from(e: Error) -> Self {
-        let status = match &e {
-            Error::Io { .. }
-            | Error::Safetensors { .. }
-            | Error::Config(_)
-            | Error::Tensor { .. }
-            | Error::Data { .. }
-            | Error::Missing { .. } => VitpedStatus::File,
-            Error::Gpu(_) | Error::Capacity { .. } | Error::Plan(_) => VitpedStatus::Device,
-            Error::Flag { .. } => VitpedStatus::Argument,
-            _ => VitpedStatus::Input,
+        let status = match e.kind() {
+            ErrorKind::File => VitpedStatus::File,
+            ErrorKind::Device => VitpedStatus::Device,
+            ErrorKind::Argument => VitpedStatus::Argument,
+            ErrorKind::Input | ErrorKind::Interrupted => VitpedStatus::Input,
         };
         Failure {
             status,

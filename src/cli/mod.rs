@@ -14,6 +14,34 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 pub use commands::run;
 pub use device::{DeviceArgs, PlanArgs};
+pub use predict::PredictSummary;
+
+/// `vitped predict` from its arguments (`args` after the command's name,
+/// e.g. `["--video", "v.mp4", "--out", "o"]`), for the bindings: parsed,
+/// checked and run exactly as on the command line, with `stop` asked at
+/// every frame instead of a Ctrl-C handler. The backend's name comes with
+/// the summary.
+///
+/// # Errors
+/// [`crate::Error::Flag`] for arguments `vitped predict` refuses (clap's
+/// message), then everything `vitped predict` can fail with.
+pub fn predict_from_args(
+    args: &[String],
+    stop: &dyn Fn() -> crate::Result<()>,
+) -> crate::Result<(PredictSummary, String)> {
+    let argv = ["vitped", "predict"].into_iter().map(String::from);
+    let cli = Cli::try_parse_from(argv.chain(args.iter().cloned()))
+        .map_err(|e| crate::Error::flag("predict", e.render().to_string().trim()))?;
+    let Command::Predict { args, device } = cli.command else {
+        return Err(crate::Error::flag(
+            "predict",
+            "not parsed as `vitped predict`",
+        ));
+    };
+    let backend = device.gpu_or_cpu()?;
+    let summary = predict::predict_with(&args, &backend, stop)?;
+    Ok((summary, backend.name()))
+}
 
 /// `--weights`' model, or the shipped box model (said on stderr).
 ///

@@ -270,6 +270,11 @@ impl Rows {
         self.rows.len()
     }
 
+    /// The rows in the order they were made.
+    pub fn rows(&self) -> &[TrackProbability] {
+        &self.rows
+    }
+
     /// The tracks in natural id order.
     pub fn summaries(&self) -> Vec<&TrackSummary> {
         let mut v: Vec<&TrackSummary> = self.tracks.values().collect();

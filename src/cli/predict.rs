@@ -90,15 +90,24 @@ pub struct PredictArgs {
 
 /// What one `predict` run did.
 pub struct PredictSummary {
+    /// Frames read.
     pub frames: usize,
+    /// Probabilities computed (rows).
     pub predictions: usize,
     /// From the command's start to its last file, setup and encoding included.
     pub seconds: f64,
+    /// Each stage's seconds.
     pub stages: StageTimes,
+    /// `predictions.*` and `summary.*`.
     pub files: [PathBuf; 2],
+    /// The overlay frames' folder, where they were written.
     pub overlay: Option<PathBuf>,
+    /// Tracks predicted to cross at some frame.
     pub crossing: usize,
+    /// Tracks with at least one prediction.
     pub tracks: usize,
+    /// Every row of `predictions.*`, in order.
+    pub rows: Vec<crate::vision::stream::TrackProbability>,
 }
 
 /// The rate the shipped models were trained at (JAAD, docs/JAAD.md).
@@ -200,13 +209,24 @@ fn frame_rate(a: &PredictArgs, source: Option<f64>, window: usize) -> f64 {
 }
 
 pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
-    let started = Instant::now();
     // From here Ctrl-C asks the run to stop at the next frame, so that it
     // can stop ffmpeg and remove what it half wrote.
     super::interrupt::install();
+    predict_with(a, backend, &super::interrupt::check)
+}
+
+/// [`predict`], asking `stop` at every frame whether to stop (with its
+/// error): the bindings pass their host's own Ctrl-C check, and no signal
+/// handler is installed.
+pub fn predict_with(
+    a: &PredictArgs,
+    backend: &Backend,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<PredictSummary> {
+    let started = Instant::now();
     let setup = set_up(a)?;
     let mut out = OutDir::claim(&a.out, a.overwrite)?;
-    let result = run_claimed(a, backend, setup, &mut out, started);
+    let result = run_claimed(a, backend, setup, &mut out, started, stop);
     if result.is_err() {
         out.abandon();
     }
@@ -219,6 +239,7 @@ fn run_claimed(
     setup: Setup,
     out: &mut OutDir,
     started: Instant,
+    stop: &dyn Fn() -> Result<()>,
 ) -> Result<PredictSummary> {
     let Setup {
         model,
@@ -238,7 +259,7 @@ fn run_claimed(
     let bar = progress(source.len_hint());
     let mut last = 0;
     let run = pipeline.run(&mut source, |r| {
-        super::interrupt::check()?;
+        stop()?;
         last = r.frame.index;
         rows.add(r.predictions);
         if !a.no_overlay || video.is_some() {
@@ -305,6 +326,7 @@ fn predict_summary(
             .filter(|s| s.first_crossing_frame.is_some())
             .count(),
         tracks: summaries.len(),
+        rows: rows.rows().to_vec(),
     }
 }
 

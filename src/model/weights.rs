@@ -35,10 +35,21 @@ pub trait WeightSource {
 }
 
 /// Tensors from a file. Tracks which were used, so unexpected ones are reported.
-#[derive(Clone)]
 pub struct Weights {
     tensors: BTreeMap<String, (Vec<usize>, Arc<Vec<f32>>)>,
-    used: RefCell<BTreeSet<String>>,
+    // A mutex, not a RefCell: a loaded model is shared between threads
+    // (the Python package's `Model`).
+    used: std::sync::Mutex<BTreeSet<String>>,
+}
+
+impl Clone for Weights {
+    fn clone(&self) -> Self {
+        let used = self.used.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        Weights {
+            tensors: self.tensors.clone(),
+            used: std::sync::Mutex::new(used),
+        }
+    }
 }
 
 impl Weights {
@@ -49,13 +60,13 @@ impl Weights {
                 .into_iter()
                 .map(|(n, t)| (n, (t.shape, Arc::new(t.data))))
                 .collect(),
-            used: RefCell::new(BTreeSet::new()),
+            used: std::sync::Mutex::new(BTreeSet::new()),
         }
     }
 
     /// The tensors no graph asked for.
     pub fn unused(&self) -> Vec<String> {
-        let used = self.used.borrow();
+        let used = self.used.lock().unwrap_or_else(|e| e.into_inner());
         self.tensors
             .keys()
             .filter(|k| !used.contains(*k))
@@ -96,7 +107,10 @@ impl WeightSource for Weights {
                 ),
             ));
         }
-        self.used.borrow_mut().insert(name.to_string());
+        self.used
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(name.to_string());
         Ok(data.clone())
     }
 }

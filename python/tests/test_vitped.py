@@ -1,0 +1,156 @@
+"""The Python package against the command line it wraps: the same
+probabilities as `vitped run`, the same boxes as `vitped detect`, the same
+rows as `vitped predict`, and vitped's errors as exceptions.
+
+Run from the repository root after `pip install ./python`:
+    python -m pytest python/tests
+VITPED_BIN names the `vitped` binary (default: target/release/vitped).
+"""
+
+import csv
+import json
+import os
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vitped
+
+ROOT = Path(__file__).resolve().parents[2]
+JAAD = ROOT / "tests/fixtures/jaad-excerpt"
+FRAMES = ROOT / "tests/fixtures/vtest-excerpt/img1"
+BIN = Path(os.environ.get("VITPED_BIN", ROOT / "target/release/vitped"))
+MODELS = sorted(p for p in (ROOT / "weights").glob("*.safetensors") if "nanodet" not in p.name)
+
+
+def vitped_cli(*args):
+    assert BIN.exists(), f"{BIN} is missing: cargo build --release (or set VITPED_BIN)"
+    r = subprocess.run([str(BIN), *map(str, args)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
+def read_safetensors(path):
+    """The float32 tensors of a safetensors file (its format is 8 bytes of
+    header length, a JSON header, then the data)."""
+    raw = Path(path).read_bytes()
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8 : 8 + n])
+    out = {}
+    for name, t in header.items():
+        if name == "__metadata__" or t["dtype"] != "F32":
+            continue
+        a, b = t["data_offsets"]
+        out[name] = np.frombuffer(raw[8 + n + a : 8 + n + b], np.float32).reshape(t["shape"])
+    return out
+
+
+@pytest.mark.parametrize("weights", MODELS, ids=lambda p: p.stem)
+def test_probabilities_equal_vitped_run(weights, tmp_path):
+    subset = "beh" if "jaad_beh" in weights.name else "all"
+    x = tmp_path / "x.safetensors"
+    vitped_cli("dataset", "--jaad", JAAD, "--subset", subset, "--split", "test", "--weights", weights, "--out", x)
+    want = np.array(vitped_cli("run", "--backend", "cpu", "--weights", weights, "--inputs", x).split(), np.float32)
+    model = vitped.Model.load(weights)
+    tensors = read_safetensors(x)
+    inputs = {name: tensors[name] for name in model.inputs}
+    got = vitped.Session(model, backend="cpu", batch=32).predict(inputs)
+    assert got.dtype == np.float32 and got.shape == want.shape and len(want) > 20
+    np.testing.assert_array_equal(got, want)
+
+
+def test_any_batch_and_taps():
+    model = vitped.Model.shipped()
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 20, (37, 15, 4)).astype(np.float32)
+    whole = vitped.Session(model, backend="cpu", batch=37).predict({"bbox": x})
+    session = vitped.Session(model, backend="cpu", batch=8, taps=["streams.bbox.pooled"])
+    p, taps = session.predict_with_taps({"bbox": x})
+    np.testing.assert_allclose(p, whole, atol=1e-6)
+    assert taps["streams.bbox.pooled"].shape == (37, 32)
+    # float64 and non-contiguous arrays are converted, not refused.
+    wide = np.asfortranarray(x.astype(np.float64))
+    np.testing.assert_allclose(session.predict({"bbox": wide}), p, atol=1e-6)
+
+
+def test_model_config_and_inputs():
+    model = vitped.Model.load(ROOT / "weights/context-jaad_beh.safetensors")
+    assert isinstance(model.config, dict) and model.config["format"] == "vitped-1"
+    assert all(isinstance(s, tuple) for s in model.inputs.values())
+    assert model.parameters > 0
+
+
+def detect_txt(path):
+    boxes = {}
+    for row in csv.reader(open(path)):
+        f, _, x, y, w, h, s = map(float, row[:7])
+        boxes.setdefault(int(f), []).append([x, y, w, h, s])
+    return boxes
+
+
+def test_detector_boxes_equal_vitped_detect(tmp_path):
+    out = tmp_path / "d.txt"
+    vitped_cli("detect", "--frames", FRAMES, "--out", out, "--backend", "cpu")
+    want = detect_txt(out)
+    detector = vitped.Detector.load(backend="cpu")
+    frames = sorted(FRAMES.glob("*.jpg"))
+    assert len(frames) == 40
+    found = 0
+    for k, path in enumerate(frames, start=1):
+        got = detector.detect(vitped.read_frame(path))
+        assert got.dtype == np.float32 and got.shape[1] == 5
+        w = np.array(want.get(k, []), np.float64).reshape(-1, 5)
+        assert got.shape[0] == w.shape[0], f"frame {k}"
+        # The file holds left, top, width, height to 0.01 px, scores to 1e-4.
+        mot = np.concatenate([got[:, :2], got[:, 2:4] - got[:, :2]], axis=1)
+        np.testing.assert_allclose(mot, w[:, :4], atol=0.006)
+        np.testing.assert_allclose(got[:, 4], w[:, 4], atol=6e-5)
+        found += len(got)
+    assert found > 100
+
+
+def test_predict_video_equals_vitped_predict(tmp_path):
+    cli_out = tmp_path / "cli"
+    vitped_cli("predict", "--frames", FRAMES, "--out", cli_out, "--backend", "cpu", "--no-overlay")
+    with open(cli_out / "predictions.csv") as f:
+        want = [(int(r["frame"]), r["track"], float(r["probability"])) for r in csv.DictReader(f)]
+    rows = vitped.predict_video(FRAMES, backend="cpu")
+    assert len(rows) == len(want) > 30
+    for (f, t, p), (wf, wt, wp) in zip(rows, want):
+        assert (f, t) == (wf, wt) and abs(p - wp) < 1e-4
+    out = tmp_path / "py"
+    arr = vitped.predict_video(FRAMES, out=out, backend="cpu", args=["--no-overlay"], as_array=True)
+    assert arr.dtype.names == ("frame", "track", "probability") and len(arr) == len(want)
+    assert (out / "predictions.csv").exists() and (out / "summary.csv").exists()
+
+
+def test_errors_are_exceptions_with_vitpeds_message(tmp_path):
+    with pytest.raises(vitped.FileError, match="no/such.safetensors"):
+        vitped.Model.load("no/such.safetensors")
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    with pytest.raises(vitped.FileError, match="bad.safetensors"):
+        vitped.Model.load(bad)
+    model = vitped.Model.shipped()
+    with pytest.raises(vitped.ArgumentError, match="backend"):
+        vitped.Session(model, backend="tpu")
+    session = vitped.Session(model, backend="cpu")
+    with pytest.raises(vitped.InputError, match=r"expected shape \[N, 15, 4\]"):
+        session.predict({"bbox": np.zeros((2, 15, 3), np.float32)})
+    x = np.zeros((3, 15, 4), np.float32)
+    x[2, 4, 1] = np.nan
+    with pytest.raises(vitped.InputError, match="sample 2"):
+        session.predict({"bbox": x})
+    with pytest.raises(vitped.InputError, match="missing"):
+        session.predict({})
+    with pytest.raises(vitped.InputError, match="not an input of this model"):
+        session.predict({"bbox": x[:2], "pose": x[:2]})
+    with pytest.raises(vitped.InputError, match="RGB"):
+        vitped.Detector.load(backend="cpu").detect(np.zeros((8, 8, 4), np.uint8))
+    with pytest.raises(vitped.VitpedError, match="nothing/here"):
+        vitped.predict_video(tmp_path / "nothing/here", backend="cpu")
+    with pytest.raises(vitped.ArgumentError, match="--stride"):
+        vitped.predict_video(FRAMES, backend="cpu", args=["--stride", "x"])
