@@ -154,3 +154,16 @@ def test_errors_are_exceptions_with_vitpeds_message(tmp_path):
         vitped.predict_video(tmp_path / "nothing/here", backend="cpu")
     with pytest.raises(vitped.ArgumentError, match="--stride"):
         vitped.predict_video(FRAMES, backend="cpu", args=["--stride", "x"])
+
+
+def test_a_session_shared_by_threads_gives_each_its_own_answer():
+    from concurrent.futures import ThreadPoolExecutor
+
+    session = vitped.Session(vitped.Model.shipped(), backend="cpu", batch=4)
+    rng = np.random.default_rng(1)
+    xs = [rng.normal(0, 20, (9, 15, 4)).astype(np.float32) for _ in range(8)]
+    alone = [session.predict({"bbox": x}) for x in xs]
+    with ThreadPoolExecutor(4) as pool:
+        together = list(pool.map(lambda x: session.predict({"bbox": x}), xs))
+    for a, b in zip(alone, together):
+        np.testing.assert_array_equal(a, b)

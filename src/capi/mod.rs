@@ -190,3 +190,34 @@ pub(crate) fn backend_of(code: i32) -> Result<crate::Backend, Failure> {
         )),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panic_is_a_status_and_a_message_not_an_unwind() {
+        let status = guard(|| panic!("index 3 out of range"));
+        assert_eq!(status, VitpedStatus::Panic);
+        let text = unsafe { CStr::from_ptr(vitped_last_error()) }
+            .to_str()
+            .unwrap();
+        assert!(text.contains("index 3 out of range"), "{text}");
+        assert!(text.starts_with("internal error in vitped"), "{text}");
+    }
+
+    #[test]
+    fn errors_keep_their_kind_and_message() {
+        let status = guard(|| Err(Error::input("bbox", "expected shape [N, 15, 4]").into()));
+        assert_eq!(status, VitpedStatus::Input);
+        let text = unsafe { CStr::from_ptr(vitped_last_error()) }
+            .to_str()
+            .unwrap();
+        assert_eq!(text, "input `bbox`: expected shape [N, 15, 4]");
+        assert_eq!(guard(|| Ok(())), VitpedStatus::Ok);
+        let still = unsafe { CStr::from_ptr(vitped_last_error()) }
+            .to_str()
+            .unwrap();
+        assert_eq!(still, text, "a success leaves the last error as it was");
+    }
+}
