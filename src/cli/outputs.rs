@@ -150,7 +150,8 @@ impl VideoWriter {
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         let mut child = cmd.spawn().map_err(|e| {
             Error::Unsupported(format!(
-                "--video-out needs the `ffmpeg` program (Debian/Ubuntu: apt-get install ffmpeg): {e}"
+                "--video-out needs the `ffmpeg` program ({}): {e}",
+                crate::vision::video::FFMPEG_INSTALL
             ))
         })?;
         let stdin = child.stdin.take();
@@ -211,7 +212,8 @@ pub fn check_ffmpeg(flag: &str) -> Result<()> {
         Ok(())
     } else {
         Err(Error::Unsupported(format!(
-            "{flag} needs the `ffmpeg` program, which was not found (Debian/Ubuntu: apt-get install ffmpeg)"
+            "{flag} needs the `ffmpeg` program, which was not found ({})",
+            crate::vision::video::FFMPEG_INSTALL
         )))
     }
 }

@@ -13,12 +13,15 @@ use std::sync::{Arc, Mutex};
 use super::frame::Frame;
 use crate::error::{Error, Result};
 
-const FFMPEG_HINT: &str = "the `ffmpeg` program is needed to read video files: install it \
-(Debian/Ubuntu: `apt-get install ffmpeg`), or pass a folder of frames with --frames";
+/// How to install ffmpeg, for every message that needs it.
+pub const FFMPEG_INSTALL: &str = "Debian/Ubuntu: `apt-get install ffmpeg`";
 
 fn spawn_error(what: &str, e: std::io::Error) -> Error {
     if e.kind() == std::io::ErrorKind::NotFound {
-        Error::Unsupported(format!("`{what}` was not found: {FFMPEG_HINT}"))
+        Error::Unsupported(format!(
+            "`{what}` was not found: the `ffmpeg` program is needed to read video files: \
+             install it ({FFMPEG_INSTALL}), or pass a folder of frames with --frames"
+        ))
     } else {
         Error::Unsupported(format!("cannot run `{what}`: {e}"))
     }

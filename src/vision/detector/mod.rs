@@ -135,13 +135,8 @@ impl Detector {
         batch: usize,
         frame: [usize; 2],
     ) -> Result<DetectorSession> {
-        let side = crate::vision::frames::MAX_FRAME_SIDE;
-        if frame[0] == 0 || frame[1] == 0 || frame[0] > side || frame[1] > side {
-            return Err(Error::Plan(format!(
-                "frames of {}x{} pixels: each side must be 1 to {side}",
-                frame[1], frame[0]
-            )));
-        }
+        crate::vision::frame::check_frame_size(frame[1], frame[0])
+            .map_err(|why| Error::Plan(format!("frames: {why}")))?;
         crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the detector batch")
             .map_err(Error::Plan)?;
         let batch = batch.max(1);
