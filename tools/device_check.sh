@@ -13,17 +13,20 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 dev=target/device
-tests=(kernels models lowering device_faults detector)
+# The GPU-against-CPU test binaries (with the binary, under the 64 MiB a
+# device call carries).
+tests=(kernels models lowering detector)
 
 prepare() {
     set -e
     cargo build --release --bin vitped
+    rm -rf "$dev"
     mkdir -p "$dev"
     cp target/release/vitped "$dev/vitped"
     cargo test --release --no-run --message-format=json "${tests[@]/#/--test=}" 2>/dev/null \
         | grep -o '"executable":"[^"]*"' | cut -d'"' -f4 | while read -r exe; do
         name=$(basename "$exe" | sed 's/-[0-9a-f]*$//')
-        cp "$exe" "$dev/test-$name"
+        case " ${tests[*]} " in *" $name "*) cp "$exe" "$dev/test-$name" ;; esac
     done
     strip "$dev"/* 2>/dev/null || true
     du -sh "$dev"
