@@ -1,0 +1,146 @@
+"""The CPU peer benchmark against ONNX Runtime: each preset as one seeded
+vitped-1 file (`vitped init`), exported to a standard ONNX graph with the
+same weights (tools/onnx_export.py), checked against `vitped run` on the
+same inputs (probabilities within 1e-4) before anything is timed, then
+timed in interleaved rounds: ORT with its default threads, ORT with
+intra-op threads set to the core count, and `vitped bench --backend cpu`.
+The best of the rounds is kept for each side; prints a Markdown table.
+
+    python3 -m venv tools/.venv-ort
+    tools/.venv-ort/bin/pip install onnx onnxruntime numpy
+    cargo build --release
+    tools/.venv-ort/bin/python tools/bench_ort.py [--preset bbox-only] [--seconds 3] [--rounds 2]
+
+The detector is not part of it yet.
+"""
+
+import argparse
+import glob
+import json
+import os
+import platform
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import onnxruntime as ort
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import onnx_export  # noqa: E402
+
+BATCHES = {"spatiotemporal-224": [1, 4]}
+DEFAULT_BATCHES = [1, 32]
+
+
+def write_safetensors(path, arrays):
+    """float32 arrays as a safetensors file (8-byte header length, JSON, data)."""
+    header, offset, blobs = {}, 0, []
+    for name, a in arrays.items():
+        b = np.ascontiguousarray(a, np.float32).tobytes()
+        header[name] = {"dtype": "F32", "shape": list(a.shape), "data_offsets": [offset, offset + len(b)]}
+        offset += len(b)
+        blobs.append(b)
+    h = json.dumps(header).encode()
+    h += b" " * (-len(h) % 8)
+    with open(path, "wb") as f:
+        f.write(struct.pack("<Q", len(h)) + h + b"".join(blobs))
+
+
+def inputs_for(shapes, batch, seed=0):
+    rng = np.random.default_rng(seed)
+    return {n: rng.random((batch, *s), np.float32) for n, s in shapes}
+
+
+def check(vitped, model, onnx_path, shapes):
+    """The largest |ORT − vitped| over 8 random samples (vitped run, CPU)."""
+    x = inputs_for(shapes, 8)
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "x.safetensors")
+        write_safetensors(path, x)
+        out = subprocess.run([vitped, "run", "--backend", "cpu", "--weights", model, "--inputs", path],
+                             check=True, capture_output=True, text=True).stdout
+    want = np.array(out.split(), np.float32)
+    got = ort.InferenceSession(onnx_path, providers=["CPUExecutionProvider"]).run(None, x)[0]
+    return float(np.max(np.abs(got - want)))
+
+
+def ort_runner(onnx_path, threads):
+    opts = ort.SessionOptions()
+    if threads:
+        opts.intra_op_num_threads = threads
+    sess = ort.InferenceSession(onnx_path, opts, providers=["CPUExecutionProvider"])
+
+    def run(shapes, batch, seconds):
+        x = inputs_for(shapes, batch)
+        sess.run(None, x)
+        times, start = [], time.perf_counter()
+        while time.perf_counter() - start < seconds or len(times) < 3:
+            t = time.perf_counter()
+            sess.run(None, x)
+            times.append(time.perf_counter() - t)
+        return batch / float(np.median(times))
+
+    return run
+
+
+def vitped_bench(vitped, configs, preset, batch, seconds, per_run_s):
+    runs = max(3, min(200, int(seconds / max(per_run_s, 1e-4))))
+    out = subprocess.run([vitped, "bench", "--configs", configs, "--preset", preset, "--batch", str(batch),
+                          "--backend", "cpu", "--json", "--runs", str(runs)],
+                         check=True, capture_output=True, text=True).stdout
+    return json.loads(out)[0]["clips_per_s"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--configs", default=os.path.join(HERE, "..", "weights", "configs"))
+    ap.add_argument("--preset", action="append", help="file stem in --configs (repeatable; default all)")
+    ap.add_argument("--seconds", type=float, default=3.0, help="per side, round, preset and batch")
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--vitped", default=os.path.join(HERE, "..", "target", "release", "vitped"))
+    ap.add_argument("--json", help="also write the rows here")
+    args = ap.parse_args()
+    presets = args.preset or sorted(os.path.splitext(os.path.basename(p))[0]
+                                    for p in glob.glob(os.path.join(args.configs, "*.json")))
+    cache = os.path.join(HERE, ".cache", "bench-ort")
+    os.makedirs(cache, exist_ok=True)
+    cores = os.cpu_count()
+    print(f"ONNX Runtime {ort.__version__}, {cores} CPUs, {platform.processor() or platform.machine()}",
+          file=sys.stderr)
+    print("| preset | batch | ORT default clips/s | ORT {0} threads clips/s | vitped CPU clips/s | "
+          "vitped / best ORT | max abs diff |".format(cores))
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    rows = []
+    for preset in presets:
+        model = os.path.join(cache, f"{preset}.safetensors")
+        onnx_path = os.path.join(cache, f"{preset}.onnx")
+        subprocess.run([args.vitped, "init", "--config", os.path.join(args.configs, f"{preset}.json"),
+                        "--seed", "1", "--out", model], check=True, capture_output=True)
+        shapes = onnx_export.export(model, onnx_path)
+        diff = check(args.vitped, model, onnx_path, shapes)
+        if diff > 1e-4:
+            raise SystemExit(f"{preset}: ORT and vitped differ by {diff:.2e} (> 1e-4): not timed")
+        runners = [ort_runner(onnx_path, 0), ort_runner(onnx_path, cores)]
+        for batch in BATCHES.get(preset, DEFAULT_BATCHES):
+            best = [0.0, 0.0, 0.0]
+            for _ in range(args.rounds):
+                for i, run in enumerate(runners):
+                    best[i] = max(best[i], run(shapes, batch, args.seconds))
+                best[2] = max(best[2], vitped_bench(args.vitped, args.configs, preset, batch, args.seconds,
+                                                    batch / max(best[0], 1e-9)))
+            ratio = best[2] / max(best[0], best[1])
+            rows.append({"preset": preset, "batch": batch, "ort_default": best[0], "ort_threads": best[1],
+                         "vitped_cpu": best[2], "ratio": ratio, "max_abs_diff": diff})
+            print(f"| {preset} | {batch} | {best[0]:,.1f} | {best[1]:,.1f} | {best[2]:,.1f} | "
+                  f"{ratio:.2f}× | {diff:.1e} |", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
