@@ -11,7 +11,11 @@ The best of the rounds is kept for each side; prints a Markdown table.
     cargo build --release
     tools/.venv-ort/bin/python tools/bench_ort.py [--preset bbox-only] [--seconds 3] [--rounds 2]
 
-The detector is not part of it yet.
+`--detector` adds the person detector (tools/onnx_detector.py, its heads
+checked against the TF.js fixture within 1e-3 first): frames/s at batch 1
+and 4 over the 40 vtest frames, ORT's session runs (frames decoded before)
+against the rate `vitped detect --backend cpu --detect-batch B` prints
+(its whole run, JPEG decoding included: vitped's side is charged more).
 """
 
 import argparse
@@ -19,6 +23,7 @@ import glob
 import json
 import os
 import platform
+import re
 import struct
 import subprocess
 import sys
@@ -30,6 +35,7 @@ import onnxruntime as ort
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
+import onnx_detector  # noqa: E402
 import onnx_export  # noqa: E402
 
 BATCHES = {"spatiotemporal-224": [1, 4]}
@@ -95,6 +101,57 @@ def vitped_bench(vitped, configs, preset, batch, seconds, per_run_s):
     return json.loads(out)[0]["clips_per_s"]
 
 
+FRAMES = os.path.join(HERE, "..", "tests", "fixtures", "vtest-excerpt", "img1")
+
+
+def detector_rows(vitped, seconds, rounds, cores):
+    """Frames/s of the detector: ORT (both thread settings) and vitped, interleaved."""
+    cache = os.path.join(HERE, ".cache", "bench-ort", "nanodet-g-416-768x576.onnx")
+    root = os.path.join(HERE, "..")
+    onnx_detector.export(os.path.join(root, "weights", "nanodet-g-416.safetensors"), cache, (768, 576))
+    cwd = os.getcwd()
+    os.chdir(root)
+    try:
+        diff = onnx_detector.check(cache)
+    finally:
+        os.chdir(cwd)
+    if diff > 1e-3:
+        raise SystemExit(f"detector: ORT's heads differ from TF.js by {diff:.2e} (> 1e-3): not timed")
+    frames = np.stack([onnx_detector.read_frame(p, 768, 576)
+                       for p in sorted(glob.glob(os.path.join(FRAMES, "*.jpg")))])
+    sessions = []
+    for threads in (0, cores):
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+        sessions.append(ort.InferenceSession(cache, opts, providers=["CPUExecutionProvider"]))
+    rows = []
+    for batch in (1, 4):
+        best = [0.0, 0.0, 0.0]
+        for _ in range(rounds):
+            for i, sess in enumerate(sessions):
+                sess.run(None, {"frames": frames[:batch]})
+                done, start = 0, time.perf_counter()
+                while time.perf_counter() - start < seconds or done < 2 * batch:
+                    k = done % (len(frames) - batch + 1)
+                    sess.run(None, {"frames": frames[k:k + batch]})
+                    done += batch
+                best[i] = max(best[i], done / (time.perf_counter() - start))
+            with tempfile.TemporaryDirectory() as d:
+                r = subprocess.run([vitped, "detect", "--frames", FRAMES, "--out", os.path.join(d, "d.txt"),
+                                    "--backend", "cpu", "--detect-batch", str(batch)],
+                                   check=True, capture_output=True, text=True)
+            found = re.search(r"\(([\d.]+) frames/s", r.stdout + r.stderr)
+            if not found:
+                raise SystemExit(f"vitped detect printed no rate:\n{r.stdout}{r.stderr}")
+            rate = float(found.group(1))
+            best[2] = max(best[2], rate)
+        rows.append({"preset": "nanodet-g-416 (frames/s)", "batch": batch, "ort_default": best[0],
+                     "ort_threads": best[1], "vitped_cpu": best[2],
+                     "ratio": best[2] / max(best[0], best[1]), "max_abs_diff": diff})
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--configs", default=os.path.join(HERE, "..", "weights", "configs"))
@@ -103,6 +160,7 @@ def main():
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--vitped", default=os.path.join(HERE, "..", "target", "release", "vitped"))
     ap.add_argument("--json", help="also write the rows here")
+    ap.add_argument("--detector", action="store_true", help="also time the person detector")
     args = ap.parse_args()
     presets = args.preset or sorted(os.path.splitext(os.path.basename(p))[0]
                                     for p in glob.glob(os.path.join(args.configs, "*.json")))
@@ -137,6 +195,12 @@ def main():
                          "vitped_cpu": best[2], "ratio": ratio, "max_abs_diff": diff})
             print(f"| {preset} | {batch} | {best[0]:,.1f} | {best[1]:,.1f} | {best[2]:,.1f} | "
                   f"{ratio:.2f}× | {diff:.1e} |", flush=True)
+    if args.detector:
+        for r in detector_rows(args.vitped, args.seconds, args.rounds, cores):
+            rows.append(r)
+            print(f"| {r['preset']} | {r['batch']} | {r['ort_default']:,.2f} | {r['ort_threads']:,.2f} | "
+                  f"{r['vitped_cpu']:,.2f} | {r['ratio']:.2f}× | {r['max_abs_diff']:.1e} (vs TF.js) |",
+                  flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
