@@ -48,7 +48,9 @@ fn the_header_is_what_cbindgen_makes_of_src_capi() {
 }
 
 /// The folder holding the `libvitped.so` built with this test (cargo
-/// leaves the cdylib beside the test binaries).
+/// leaves the cdylib beside the test binaries; a build of other features,
+/// such as CI's `--no-default-features` one, writes the same file, so the
+/// example reads its model from a file rather than the embedded one).
 fn library_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let deps = exe.parent().unwrap().to_path_buf();

@@ -4,9 +4,9 @@
  *   cc examples/c/predict.c -Iinclude -Ltarget/release -lvitped -o predict
  *   LD_LIBRARY_PATH=target/release ./predict [MODEL [JAAD [all|beh [SPLIT]]]]
  *
- * With no arguments, from the repository root: the shipped box model over
- * the test windows of the JAAD excerpt (tests/fixtures/jaad-excerpt), the
- * same numbers as
+ * With no arguments, from the repository root: the shipped box model
+ * (weights/bbox-only-jaad_all.safetensors) over the test windows of the
+ * JAAD excerpt (tests/fixtures/jaad-excerpt), the same numbers as
  *   vitped dataset --jaad tests/fixtures/jaad-excerpt --subset all --split test --out x.safetensors
  *   vitped run --weights weights/bbox-only-jaad_all.safetensors --inputs x.safetensors
  */
@@ -23,6 +23,7 @@ static int fail(const char *call, enum VitpedStatus status) {
 }
 
 int main(int argc, char **argv) {
+    const char *weights = argc > 1 ? argv[1] : "weights/bbox-only-jaad_all.safetensors";
     const char *jaad = argc > 2 ? argv[2] : "tests/fixtures/jaad-excerpt";
     const char *subset = argc > 3 ? argv[3] : "all";
     const char *split = argc > 4 ? argv[4] : "test";
@@ -34,7 +35,7 @@ int main(int argc, char **argv) {
     enum VitpedStatus s;
     int rc = 0;
 
-    s = argc > 1 ? vitped_model_load(argv[1], &model) : vitped_model_shipped(&model);
+    s = vitped_model_load(weights, &model);
     if (s != VITPED_STATUS_OK) return fail("vitped_model_load", s);
     s = vitped_inputs_jaad(model, jaad, subset, split, &inputs);
     if (s != VITPED_STATUS_OK) { rc = fail("vitped_inputs_jaad", s); goto done; }

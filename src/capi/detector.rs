@@ -45,13 +45,27 @@ pub unsafe extern "C" fn vitped_detector_load(
 ) -> VitpedStatus {
     guard(|| {
         let detector = if path.is_null() {
-            Detector::shipped()?
+            shipped()?
         } else {
             Detector::load(Path::new(text(path, "path")?))?
         };
         let detector = FrameDetector::new(detector, backend_of(backend)?, DecodeOptions::default());
         give(out, VitpedDetector { detector })
     })
+}
+
+#[cfg(feature = "shipped")]
+fn shipped() -> crate::Result<Detector> {
+    Detector::shipped()
+}
+
+#[cfg(not(feature = "shipped"))]
+fn shipped() -> crate::Result<Detector> {
+    Err(crate::Error::Unsupported(
+        "this build of vitped has no shipped detector (built without the `shipped` feature): \
+         pass a detector file's path"
+            .into(),
+    ))
 }
 
 /// Finds people in one RGB frame (`height` rows of `width · 3` bytes, no

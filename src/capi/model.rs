@@ -50,7 +50,21 @@ pub unsafe extern "C" fn vitped_model_load(
 /// `out` points to storage for a pointer.
 #[no_mangle]
 pub unsafe extern "C" fn vitped_model_shipped(out: *mut *mut VitpedModel) -> VitpedStatus {
-    guard(|| give(out, VitpedModel::new(Model::shipped_bbox()?)?))
+    guard(|| give(out, VitpedModel::new(shipped()?)?))
+}
+
+#[cfg(feature = "shipped")]
+fn shipped() -> crate::Result<Model> {
+    Model::shipped_bbox()
+}
+
+#[cfg(not(feature = "shipped"))]
+fn shipped() -> crate::Result<Model> {
+    Err(crate::Error::Unsupported(
+        "this build of vitped has no shipped model (built without the `shipped` feature): \
+         load a file with vitped_model_load"
+            .into(),
+    ))
 }
 
 /// How many inputs (streams) the model reads; 0 for NULL.
