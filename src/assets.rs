@@ -1,5 +1,5 @@
 //! Files the build carries, so that an installed binary needs no checkout:
-//! the shipped detector and box model (embedded with feature `shipped`),
+//! the shipped detector, pose estimator and box model (embedded with feature `shipped`),
 //! and the lookup of the demo's footage and annotations, which are found at
 //! run time beside the executable (`docs/STREAMING.md`, "Installed").
 
@@ -10,6 +10,12 @@ use std::path::{Path, PathBuf};
 pub const DETECTOR: &[u8] = include_bytes!("../weights/nanodet-g-416.safetensors");
 /// How the embedded detector is named in messages.
 pub const DETECTOR_NAME: &str = "weights/nanodet-g-416.safetensors (shipped)";
+
+/// `weights/movenet-lightning.safetensors` (MoveNet lightning, Apache-2.0; `weights/LICENSE-movenet`).
+#[cfg(feature = "shipped")]
+pub const POSE: &[u8] = include_bytes!("../weights/movenet-lightning.safetensors");
+/// How the embedded pose estimator is named in messages.
+pub const POSE_NAME: &str = "weights/movenet-lightning.safetensors (shipped)";
 
 /// `weights/bbox-only-jaad_all.safetensors`, the demo's model.
 #[cfg(feature = "shipped")]

@@ -791,7 +791,10 @@ fn conv_graph(
         ..op0
     })
     .unwrap();
-    (g, data(&mut rng, batch * h * w * cin), y)
+    // Large enough inputs that ReLU6's upper clamp is reached.
+    let gain = if act == vitped::ops::ConvActivation::Relu6 { 20.0 } else { 1.0 };
+    let x_data = data(&mut rng, batch * h * w * cin).iter().map(|v| v * gain).collect();
+    (g, x_data, y)
 }
 
 /// Conv2d on the GPU against the CPU reference: kernel 1 and 3, stride 1 and
@@ -813,6 +816,9 @@ fn conv2d_matches_cpu() {
         (1, 33, 19, 12, 33, 3, 1, [1, 1, 1, 1], 1, A::Silu),
         (1, 7, 7, 4, 5, 1, 1, [0, 0, 0, 0], 1, A::Relu),
         (1, 1, 1, 4, 1, 3, 1, [1, 1, 1, 1], 1, A::None),
+        // MoveNet's: depthwise 3×3 stride 2 with SAME padding, and a blocked 1×1, ReLU6.
+        (1, 19, 17, 6, 6, 3, 2, [0, 0, 1, 1], 6, A::Relu6),
+        (2, 11, 9, 8, 12, 1, 1, [0, 0, 0, 0], 1, A::Relu6),
     ] {
         let (g, x, y) = conv_graph(b, h, w, cin, cout, k, s, pad, groups, act);
         let (cpu, gpu) = run_both(&g, &[x], y, None);

@@ -394,6 +394,7 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
         (3, 13, 11, 12, 5, 1, 1, [0, 0, 0, 0], A::Silu),
         (1, 64, 70, 16, 24, 3, 1, [1, 1, 1, 1], A::None),
         (1, 9, 9, 5, 4, 1, 2, [0, 0, 0, 0], A::None),
+        (1, 17, 13, 4, 9, 3, 2, [0, 0, 1, 1], A::Relu6),
     ] {
         let op = Conv2d {
             x: 0,

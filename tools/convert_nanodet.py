@@ -47,8 +47,9 @@ class Unsupported(Exception):
     pass
 
 
-def load(model_dir):
-    graph = json.loads((model_dir / "nanodet.json").read_text())
+def load(model_dir, stem="nanodet"):
+    """The graph of `model_dir/stem.json` and its constants by name."""
+    graph = json.loads((model_dir / f"{stem}.json").read_text())
     manifest = graph["weightsManifest"]
     data = b"".join((model_dir / p).read_bytes() for m in manifest for p in m["paths"])
     consts, off = {}, 0

@@ -18,6 +18,7 @@ pub fn conv_activate(act: ConvActivation, v: f32) -> f32 {
     match act {
         ConvActivation::None => v,
         ConvActivation::Relu => v.max(0.0),
+        ConvActivation::Relu6 => v.clamp(0.0, 6.0),
         ConvActivation::LeakyRelu(slope) => {
             if v >= 0.0 {
                 v

@@ -8,6 +8,8 @@ pub enum ConvActivation {
     None,
     /// max(x, 0).
     Relu,
+    /// min(max(x, 0), 6).
+    Relu6,
     /// x for x ≥ 0, `slope · x` below.
     LeakyRelu(f32),
     /// x · sigmoid(x).

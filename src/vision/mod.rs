@@ -11,6 +11,7 @@ pub mod frames;
 #[cfg(feature = "overlay")]
 pub mod overlay;
 pub mod pipeline;
+pub mod pose;
 pub mod stream;
 pub mod tracker;
 pub mod tracks;

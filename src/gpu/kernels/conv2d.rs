@@ -86,6 +86,7 @@ impl GpuOp for Conv2d {
             ConvActivation::Relu => (1.0, 0.0),
             ConvActivation::LeakyRelu(s) => (2.0, s),
             ConvActivation::Silu => (3.0, 0.0),
+            ConvActivation::Relu6 => (4.0, 0.0),
         };
         let bindings = vec![
             ("x", Binding::Value(self.x)),

@@ -41,6 +41,8 @@ pub enum ActivationName {
     None,
     /// max(x, 0).
     Relu,
+    /// min(max(x, 0), 6) (MobileNet's).
+    Relu6,
     /// x or `slope · x` below zero.
     LeakyRelu,
     /// x · sigmoid(x).
@@ -296,7 +298,7 @@ impl DetectorConfig {
 }
 
 /// Layer `k` reads only values written before it, and its own fields are sound.
-fn check_layer(k: usize, layer: &Layer, written: &BTreeMap<&str, usize>) -> Result<(), String> {
+pub(crate) fn check_layer(k: usize, layer: &Layer, written: &BTreeMap<&str, usize>) -> Result<(), String> {
     let reads: Vec<&String> = match layer {
         Layer::Conv2d { input, .. }
         | Layer::MaxPool2d { input, .. }

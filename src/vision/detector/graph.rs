@@ -6,7 +6,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use super::config::{ActivationName, BatchNormSpec, DetectorConfig, Layer};
+use super::config::{ActivationName, BatchNormSpec, DetectorConfig, InputSpec, Layer};
 use crate::error::{Error, Result};
 use crate::graph::Graph;
 use crate::ops::{
@@ -34,20 +34,25 @@ pub struct DetectorGraph {
     pub heads: Vec<HeadValues>,
 }
 
-/// A channels-last image value: its id and `[height, width, channels]`.
-#[derive(Clone, Copy)]
-struct Image {
-    id: ValueId,
-    hwc: [usize; 3],
-}
-
-struct Build<'a> {
-    cfg: &'a DetectorConfig,
+/// A network's layers as engine ops, over named channels-last values; the
+/// detector and the pose estimator build their own inputs and outputs around it.
+pub(crate) struct Build<'a> {
+    /// The value the first layers read.
+    input_name: &'a str,
+    /// Folded into the convolutions that read the input (1 when there is none).
+    scale: f32,
     tensors: &'a BTreeMap<String, Tensor>,
     used: BTreeSet<&'a str>,
-    graph: Graph,
+    pub(crate) graph: Graph,
     batch: usize,
     values: BTreeMap<String, Image>,
+}
+
+/// A channels-last image value: its id and `[height, width, channels]`.
+#[derive(Clone, Copy)]
+pub(crate) struct Image {
+    pub(crate) id: ValueId,
+    pub(crate) hwc: [usize; 3],
 }
 
 /// Builds the detector graph for `batch` frames of `frame` = `[height, width]`.
@@ -61,36 +66,13 @@ pub fn build(
     batch: usize,
     frame: [usize; 2],
 ) -> Result<DetectorGraph> {
-    let mut b = Build {
-        cfg,
-        tensors,
-        used: BTreeSet::new(),
-        graph: Graph::default(),
-        batch,
-        values: BTreeMap::new(),
-    };
-    let frames = b.input(frame)?;
-    for (k, layer) in cfg.layers.iter().enumerate() {
-        b.check_reads_of_input(k, layer)?;
-        let out = b.layer(layer).map_err(|e| in_layer(k, layer.output(), e))?;
-        b.values.insert(layer.output().to_string(), out);
-    }
+    let mut b = Build::new(&cfg.input.name, cfg.input.scale, tensors, batch);
+    let frames = b.input(&cfg.input, frame)?;
+    b.layers(&cfg.layers)?;
     let heads = (0..cfg.heads.len())
-        .map(|k| b.head(k))
+        .map(|k| b.head(cfg, k))
         .collect::<Result<Vec<_>>>()?;
-    let unused: Vec<&String> = tensors
-        .keys()
-        .filter(|n| !b.used.contains(n.as_str()))
-        .collect();
-    if let Some(n) = unused.first() {
-        return Err(Error::tensor(
-            n.as_str(),
-            format!(
-                "is in the file but no layer reads it ({} unused tensors): the file and its config disagree",
-                unused.len()
-            ),
-        ));
-    }
+    b.check_all_used()?;
     Ok(DetectorGraph {
         graph: b.graph,
         frames,
@@ -98,10 +80,76 @@ pub fn build(
     })
 }
 
-impl Build<'_> {
+impl<'a> Build<'a> {
+    /// An empty graph for `batch` images whose layers read `input_name`,
+    /// `scale` folded into the convolutions that read it.
+    pub(crate) fn new(
+        input_name: &'a str,
+        scale: f32,
+        tensors: &'a BTreeMap<String, Tensor>,
+        batch: usize,
+    ) -> Self {
+        Build {
+            input_name,
+            scale,
+            tensors,
+            used: BTreeSet::new(),
+            graph: Graph::default(),
+            batch,
+            values: BTreeMap::new(),
+        }
+    }
+
+    /// Names `id` (`[batch, h, w, c]`) as the value the first layers read.
+    pub(crate) fn set_input(&mut self, id: ValueId, hwc: [usize; 3]) {
+        self.values
+            .insert(self.input_name.to_string(), Image { id, hwc });
+    }
+
+    /// Every layer, in order; each value is then known by its name.
+    pub(crate) fn layers(&mut self, layers: &'a [Layer]) -> Result<()> {
+        for (k, layer) in layers.iter().enumerate() {
+            self.check_reads_of_input(k, layer)?;
+            let out = self
+                .layer(layer)
+                .map_err(|e| in_layer(k, layer.output(), e))?;
+            self.values.insert(layer.output().to_string(), out);
+        }
+        Ok(())
+    }
+
+    /// The image a layer wrote.
+    pub(crate) fn written(&self, name: &str) -> Image {
+        self.values[name]
+    }
+
+    /// Every tensor of the file was read: a file whose config forgot one is refused.
+    pub(crate) fn check_all_used(&self) -> Result<()> {
+        let unused: Vec<&String> = self
+            .tensors
+            .keys()
+            .filter(|n| !self.used.contains(n.as_str()))
+            .collect();
+        match unused.first() {
+            None => Ok(()),
+            Some(n) => Err(Error::tensor(
+                n.as_str(),
+                format!(
+                    "is in the file but no layer reads it ({} unused tensors): the file and its config disagree",
+                    unused.len()
+                ),
+            )),
+        }
+    }
+
+    /// Marks a tensor read by something other than a layer.
+    pub(crate) fn tensor_for(&mut self, name: &'a str, shape: &[usize]) -> Result<&'a Tensor> {
+        self.tensor(name, shape)
+    }
+
     /// The frames input, resized to the network's input where it differs.
-    fn input(&mut self, frame: [usize; 2]) -> Result<ValueId> {
-        let (inp, batch) = (&self.cfg.input, self.batch);
+    fn input(&mut self, inp: &InputSpec, frame: [usize; 2]) -> Result<ValueId> {
+        let batch = self.batch;
         let frames = self
             .graph
             .input("frames", vec![batch, frame[0], frame[1], 3]);
@@ -122,37 +170,34 @@ impl Build<'_> {
                 mode: ResizeMode::Bilinear,
             })?
         };
-        let hwc = [inp.height, inp.width, 3];
-        self.values
-            .insert(inp.name.clone(), Image { id: image, hwc });
+        self.set_input(image, [inp.height, inp.width, 3]);
         Ok(frames)
     }
 
     /// The input's scale is folded into the convolutions that read it, so
     /// only convolutions may read a scaled input.
     fn check_reads_of_input(&self, k: usize, layer: &Layer) -> Result<()> {
-        let inp = &self.cfg.input;
+        let name = self.input_name;
         let reads_image = match layer {
             Layer::Conv2d { .. } => false,
-            Layer::MaxPool2d { input, .. } | Layer::ResizeBilinear { input, .. } => {
-                *input == inp.name
+            Layer::MaxPool2d { input, .. } | Layer::ResizeBilinear { input, .. } => input == name,
+            Layer::Concat { inputs, .. } | Layer::Add { inputs, .. } => {
+                inputs.iter().any(|i| i == name)
             }
-            Layer::Concat { inputs, .. } | Layer::Add { inputs, .. } => inputs.contains(&inp.name),
         };
-        if reads_image && inp.scale != 1.0 {
+        if reads_image && self.scale != 1.0 {
             return Err(Error::Plan(format!(
-                "layers[{k}] (`{}`) reads the input `{}`: its scale is folded into \
+                "layers[{k}] (`{}`) reads the input `{name}`: its scale is folded into \
                  convolutions, so only convolutions may read it",
                 layer.output(),
-                inp.name
             )));
         }
         Ok(())
     }
 
     /// Head `k`: its class scores (sigmoid) and distance bins (softmax per side).
-    fn head(&mut self, k: usize) -> Result<HeadValues> {
-        let h = &self.cfg.heads[k];
+    fn head(&mut self, cfg: &DetectorConfig, k: usize) -> Result<HeadValues> {
+        let h = &cfg.heads[k];
         let v = self.values[&h.input];
         let want = [h.cells[0], h.cells[1], h.channels()];
         if v.hwc != want {
@@ -335,6 +380,7 @@ impl<'a> Build<'a> {
                 act: match activation {
                     ActivationName::None => ConvActivation::None,
                     ActivationName::Relu => ConvActivation::Relu,
+                    ActivationName::Relu6 => ConvActivation::Relu6,
                     ActivationName::LeakyRelu => ConvActivation::LeakyRelu(slope.unwrap_or(0.01)),
                     ActivationName::Silu => ConvActivation::Silu,
                 },
@@ -425,8 +471,8 @@ impl<'a> Build<'a> {
         let cout = shape[0];
         let wt = self.tensor(c.weight, &shape)?;
         // conv(s·x) = conv_{s·w}(x): the 1/255 scale costs nothing, padding stays zero.
-        let scale = self.cfg.input.scale;
-        let mut data: Vec<f32> = if c.input == self.cfg.input.name && scale != 1.0 {
+        let scale = self.scale;
+        let mut data: Vec<f32> = if c.input == self.input_name && scale != 1.0 {
             wt.data.iter().map(|v| v * scale).collect()
         } else {
             wt.data.clone()

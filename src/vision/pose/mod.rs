@@ -1,0 +1,353 @@
+//! The pose estimator on the engine's own ops: a vitped-pose-1 file
+//! (MoveNet single-pose converted from TF.js by `tools/convert_movenet.py`,
+//! `docs/POSE.md`). Each pedestrian's box becomes a square crop cut from
+//! the frame by `crop_resize` inside the graph, so all the pedestrians of a
+//! frame are one submission; the heads are read back and decoded on the
+//! CPU into 17 COCO keypoints in frame pixels.
+
+pub mod config;
+pub mod decode;
+pub mod graph;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::backend::{Backend, Plan};
+use crate::error::{Error, Result};
+use crate::ops::{CropRow, ValueId, CROP_ROW};
+use crate::tensor::Tensor;
+use crate::vision::frames::Frame;
+pub use config::{PoseConfig, KEYPOINTS};
+use decode::{CropHeads, DecodeConsts};
+
+/// The `format` metadata of a pose file.
+pub const FORMAT: &str = "vitped-pose-1";
+/// The shipped estimator (MoveNet lightning).
+pub const SHIPPED: &str = "weights/movenet-lightning.safetensors";
+/// A crop's side over its box's longer side: the margin MoveNet expects
+/// around a person.
+pub const CROP_MARGIN: f32 = 1.25;
+/// Crops per submission; more pedestrians in a frame take more submissions.
+pub const MAX_CROPS: usize = 32;
+
+/// One keypoint in frame pixels, with the heatmap's score (0–1).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Keypoint {
+    /// Column, pixels.
+    pub x: f32,
+    /// Row, pixels.
+    pub y: f32,
+    /// Confidence.
+    pub score: f32,
+}
+
+/// One person's 17 keypoints, in [`KEYPOINTS`] order.
+pub type Pose = [Keypoint; 17];
+
+/// A loaded pose estimator: config and tensors (f32).
+pub struct PoseEstimator {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// Its config.
+    pub config: PoseConfig,
+    tensors: BTreeMap<String, Tensor>,
+}
+
+impl PoseEstimator {
+    /// Reads and checks a pose file.
+    ///
+    /// # Errors
+    /// The file's errors, naming it: not safetensors, not a pose file, a
+    /// config field that is wrong.
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::from_file(crate::io::read(path)?, path)
+    }
+
+    /// A pose file's bytes in memory; `name` names them in errors.
+    ///
+    /// # Errors
+    /// As [`PoseEstimator::load`].
+    pub fn from_bytes(bytes: &[u8], name: &Path) -> Result<Self> {
+        Self::from_file(crate::io::read_bytes(bytes, name)?, name)
+    }
+
+    /// The shipped MoveNet lightning, embedded in the build.
+    ///
+    /// # Errors
+    /// None in practice: the embedded file is checked by the tests.
+    #[cfg(feature = "shipped")]
+    pub fn shipped() -> Result<Self> {
+        Self::from_bytes(crate::assets::POSE, Path::new(crate::assets::POSE_NAME))
+    }
+
+    fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
+        let bad = |reason: String| Error::data(path, reason);
+        match file.metadata.get("format").map(String::as_str) {
+            Some(FORMAT) => {}
+            Some(other) => {
+                return Err(bad(format!(
+                    "has format `{other}`; a pose file ({FORMAT}) is expected"
+                )))
+            }
+            None => {
+                return Err(bad(format!(
+                    "has no `format` metadata; a {FORMAT} file is expected"
+                )))
+            }
+        }
+        let Some(json) = file.metadata.get("config") else {
+            return Err(bad("has no `config` metadata (the estimator's layers)".into()));
+        };
+        let config = PoseConfig::parse(json).map_err(bad)?;
+        let params: u64 = file.tensors.values().map(|t| t.data.len() as u64).sum();
+        if params > crate::limits::MAX_PARAMETERS {
+            return Err(bad(format!(
+                "holds {params} parameters, over the limit of {} (docs/LIMITS.md)",
+                crate::limits::MAX_PARAMETERS
+            )));
+        }
+        Ok(PoseEstimator {
+            path: path.to_path_buf(),
+            config,
+            tensors: file.tensors,
+        })
+    }
+
+    /// Parameters.
+    pub fn parameter_count(&self) -> usize {
+        self.tensors.values().map(|t| t.data.len()).sum()
+    }
+
+    /// A session planned on `backend` for up to `crops` crops of frames of
+    /// `frame` = `[height, width]`.
+    ///
+    /// # Errors
+    /// Sizes past the limits, and the graph's and the plan's errors.
+    pub fn session(&self, backend: &Backend, crops: usize, frame: [usize; 2]) -> Result<PoseSession> {
+        crate::vision::frame::check_frame_size(frame[1], frame[0])
+            .map_err(|why| Error::Plan(format!("frames: {why}")))?;
+        crate::limits::at_most(crops, MAX_CROPS, "pose crops per submission")
+            .map_err(Error::Plan)?;
+        let crops = crops.max(1);
+        let g = graph::build(&self.config, &self.tensors, crops, frame)?;
+        let plan = backend.plan(&g.graph, &[g.heatmap, g.center, g.regress, g.offset])?;
+        Ok(PoseSession {
+            config: self.config.clone(),
+            plan,
+            ids: [g.frame, g.table, g.heatmap, g.center, g.regress, g.offset],
+            center_weight: g.center_weight,
+            crops,
+            frame,
+            flops: g.graph.flops(),
+            pixels: vec![0.0; frame[0] * frame[1] * 3],
+            table: vec![0.0; crops * CROP_ROW],
+        })
+    }
+}
+
+/// A square crop of the frame around a box, and where its pixels landed in
+/// the network's input.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CropGeometry {
+    /// What the crop table holds.
+    pub row: CropRow,
+    /// The input's side.
+    pub size: usize,
+}
+
+impl CropGeometry {
+    /// The square of side `CROP_MARGIN · max(w, h)` centred on `bbox`
+    /// (`[x1, y1, x2, y2]`), the part inside the frame sampled into the
+    /// matching part of the input (the rest black). `None` when nothing of
+    /// it is inside the frame.
+    pub fn around(bbox: [f32; 4], frame: [usize; 2], size: usize) -> Option<Self> {
+        let [x1, y1, x2, y2] = bbox;
+        let side = ((x2 - x1).max(y2 - y1) * CROP_MARGIN).round().max(2.0);
+        let left = ((x1 + x2) / 2.0 - side / 2.0).round();
+        let top = ((y1 + y2) / 2.0 - side / 2.0).round();
+        let k = size as f32 / side;
+        let axis = |lo: f32, len: usize| -> Option<[usize; 4]> {
+            let (a, b) = (lo.max(0.0), (lo + side).min(len as f32));
+            let (da, db) = (((a - lo) * k).round(), ((b - lo) * k).round());
+            (b > a && db > da).then_some([a as usize, (b - a) as usize, da as usize, (db - da) as usize])
+        };
+        let (x, y) = (axis(left, frame[1])?, axis(top, frame[0])?);
+        Some(CropGeometry {
+            row: CropRow {
+                frame: 0,
+                src: [x[0], y[0], x[1], y[1]],
+                dst: [x[2], y[2], x[3], y[3]],
+                grey: None,
+            },
+            size,
+        })
+    }
+
+    /// The whole frame as the crop (a frame that is the network's input already).
+    pub fn whole(frame: [usize; 2], size: usize) -> Self {
+        CropGeometry {
+            row: CropRow {
+                frame: 0,
+                src: [0, 0, frame[1], frame[0]],
+                dst: [0, 0, size, size],
+                grey: None,
+            },
+            size,
+        }
+    }
+
+    /// A point of the input's unit square (`u` across, `v` down) in frame
+    /// pixels, through the same mapping the crop was sampled with.
+    pub fn to_frame(&self, u: f32, v: f32) -> [f32; 2] {
+        let [sx, sy, sw, sh] = self.row.src.map(|v| v as f32);
+        let [dx, dy, dw, dh] = self.row.dst.map(|v| v as f32);
+        let s = self.size as f32;
+        [sx + (u * s - dx) * sw / dw, sy + (v * s - dy) * sh / dh]
+    }
+}
+
+/// One submission's head outputs, `[crops, cells, cells, channels]` each.
+#[derive(Clone, Debug)]
+pub struct PoseHeadOutputs {
+    /// 17 sigmoid scores per cell.
+    pub heatmap: Vec<f32>,
+    /// 1 sigmoid score per cell.
+    pub center: Vec<f32>,
+    /// 34 per cell.
+    pub regress: Vec<f32>,
+    /// 34 per cell.
+    pub offset: Vec<f32>,
+}
+
+/// A planned pose estimator: a frame and its boxes in, keypoints out.
+pub struct PoseSession {
+    config: PoseConfig,
+    plan: Box<dyn Plan>,
+    /// frame, table, heatmap, center, regress, offset.
+    ids: [ValueId; 6],
+    center_weight: Vec<f32>,
+    crops: usize,
+    frame: [usize; 2],
+    flops: u64,
+    pixels: Vec<f32>,
+    table: Vec<f32>,
+}
+
+impl PoseSession {
+    /// Crops per submission.
+    pub fn capacity(&self) -> usize {
+        self.crops
+    }
+
+    /// The frame size it was planned for, `[height, width]`.
+    pub fn frame_size(&self) -> [usize; 2] {
+        self.frame
+    }
+
+    /// FLOPs per submission (all crops).
+    pub fn flops(&self) -> u64 {
+        self.flops
+    }
+
+    /// The network's input side.
+    pub fn input_size(&self) -> usize {
+        self.config.input.size
+    }
+
+    /// Runs up to `capacity` crops of `frame` in one submission.
+    ///
+    /// # Errors
+    /// [`Error::Input`] for a frame of another size or too many crops, and
+    /// the backend's errors.
+    pub fn run_raw(&mut self, frame: &Frame, crops: &[CropGeometry]) -> Result<PoseHeadOutputs> {
+        if crops.is_empty() || crops.len() > self.crops {
+            return Err(Error::input(
+                "pose crops",
+                format!("{} crops given; 1 to {} per run", crops.len(), self.crops),
+            ));
+        }
+        if [frame.height, frame.width] != self.frame || frame.rgb.len() != self.pixels.len() {
+            return Err(Error::input(
+                "frames",
+                format!(
+                    "frame {} is {}x{}, the pose session was planned for {}x{}",
+                    frame.index, frame.width, frame.height, self.frame[1], self.frame[0]
+                ),
+            ));
+        }
+        for (d, &s) in self.pixels.iter_mut().zip(&frame.rgb) {
+            *d = f32::from(s);
+        }
+        self.table.fill(0.0);
+        for (k, c) in crops.iter().enumerate() {
+            self.table[k * CROP_ROW..(k + 1) * CROP_ROW].copy_from_slice(&c.row.encode());
+        }
+        // Unused rows copy nothing: a 0×0 target rectangle.
+        let [fr, tb] = [self.ids[0], self.ids[1]];
+        self.plan.run_with(&[(fr, &self.pixels), (tb, &self.table)])?;
+        let n = crops.len();
+        let cells = self.config.cells * self.config.cells;
+        let read = |id: ValueId, ch: usize| -> Result<Vec<f32>> {
+            Ok(self.plan.read(id)?[..n * cells * ch].to_vec())
+        };
+        Ok(PoseHeadOutputs {
+            heatmap: read(self.ids[2], 17)?,
+            center: read(self.ids[3], 1)?,
+            regress: read(self.ids[4], 34)?,
+            offset: read(self.ids[5], 34)?,
+        })
+    }
+
+    /// Crop `k`'s keypoints as `[y, x, score]` in the input's unit square.
+    pub fn decode_crop(&self, out: &PoseHeadOutputs, k: usize) -> [[f32; 3]; 17] {
+        let cells = self.config.cells * self.config.cells;
+        fn part(v: &[f32], k: usize, len: usize) -> &[f32] {
+            &v[k * len..(k + 1) * len]
+        }
+        decode::decode(
+            &CropHeads {
+                heatmap: part(&out.heatmap, k, cells * 17),
+                center: part(&out.center, k, cells),
+                regress: part(&out.regress, k, cells * 34),
+                offset: part(&out.offset, k, cells * 34),
+            },
+            &DecodeConsts {
+                cells: self.config.cells,
+                center_weight: &self.center_weight,
+                distance_bias: self.config.distance_bias,
+                output_scale: self.config.output_scale,
+            },
+        )
+    }
+
+    /// The pose of each box (`[x1, y1, x2, y2]` in frame pixels) of
+    /// `frame`, `capacity` boxes per submission; a box with nothing inside
+    /// the frame gets keypoints of score 0.
+    ///
+    /// # Errors
+    /// As [`PoseSession::run_raw`].
+    pub fn estimate(&mut self, frame: &Frame, boxes: &[[f32; 4]]) -> Result<Vec<Pose>> {
+        let size = self.config.input.size;
+        let geo: Vec<Option<CropGeometry>> = boxes
+            .iter()
+            .map(|b| CropGeometry::around(*b, self.frame, size))
+            .collect();
+        let inside: Vec<(usize, CropGeometry)> = geo
+            .iter()
+            .enumerate()
+            .filter_map(|(i, g)| g.map(|g| (i, g)))
+            .collect();
+        let mut poses = vec![[Keypoint::default(); 17]; boxes.len()];
+        for chunk in inside.chunks(self.crops) {
+            let crops: Vec<CropGeometry> = chunk.iter().map(|c| c.1).collect();
+            let out = self.run_raw(frame, &crops)?;
+            for (k, (i, g)) in chunk.iter().enumerate() {
+                for (kp, [v, u, score]) in poses[*i].iter_mut().zip(self.decode_crop(&out, k)) {
+                    let [x, y] = g.to_frame(u, v);
+                    *kp = Keypoint { x, y, score };
+                }
+            }
+        }
+        Ok(poses)
+    }
+}
