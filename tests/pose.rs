@@ -135,3 +135,135 @@ fn pose_matches_tfjs_on_the_cpu() {
 fn pose_matches_tfjs_on_the_gpu() {
     matches_tfjs(Backend::gpu(common::gpu()));
 }
+
+const FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
+const TRACKS: &str = "tests/fixtures/vtest-excerpt/tracks.txt";
+
+/// `predict --pose` over the excerpt with its tracks: one `poses.csv` row
+/// per joint of every tracked box of every frame, in the order the header
+/// and the COCO names say, inside the frame; the predictions are the same
+/// as without --pose (the box model does not read poses).
+#[test]
+fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
+    use common::{s, tmp, vitped};
+    let (with, without) = (tmp("with"), tmp("without"));
+    let run = |out: &std::path::Path, pose: bool| {
+        let mut args = vec![
+            "predict", "--backend", "cpu", "--frames", FRAMES, "--tracks", TRACKS, "--out", s(out),
+            "--no-overlay",
+        ];
+        if pose {
+            args.push("--pose");
+        }
+        let (ok, text, err) = vitped(&args);
+        assert!(ok, "{err}");
+        format!("{text}{err}")
+    };
+    let said = run(&with, true);
+    run(&without, false);
+    // Where the rows are, and the pose stage's share of the time.
+    assert!(said.contains("poses.csv") && said.contains(", pose "), "{said}");
+    let read = |p: std::path::PathBuf| std::fs::read_to_string(p).unwrap();
+    assert_eq!(
+        read(with.join("predictions.csv")),
+        read(without.join("predictions.csv"))
+    );
+    assert!(!without.join("poses.csv").exists());
+    let text = read(with.join("poses.csv"));
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("frame,track,joint,x,y,score"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let tracks = vitped::vision::tracks::Tracks::read(Path::new(TRACKS)).unwrap();
+    let boxes: usize = (1..=40).map(|f| tracks.at(f).len()).sum();
+    assert_eq!(rows.len(), 17 * boxes);
+    let mut confident = 0;
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r[2], vitped::vision::pose::KEYPOINTS[i % 17], "row {i}");
+        let (x, y, score): (f32, f32, f32) =
+            (r[3].parse().unwrap(), r[4].parse().unwrap(), r[5].parse().unwrap());
+        assert!((0.0..=1.0).contains(&score), "row {i}: {r:?}");
+        // A keypoint lies in its box's crop, a square of 1.25 × the longer
+        // side, give or take the rounding of its edges and two of its 48 cells
+        // (an offset may reach past the last).
+        let frame: usize = r[0].parse().unwrap();
+        let b = tracks.at(frame).iter().find(|d| d.track == r[1]).unwrap().bbox;
+        let side = (b[2] - b[0]).max(b[3] - b[1]) as f32 * 1.25;
+        let (cx, cy) = ((b[0] + b[2]) as f32 / 2.0, (b[1] + b[3]) as f32 / 2.0);
+        let reach = side / 2.0 + 1.0 + 2.0 * side / 48.0;
+        assert!(
+            (x - cx).abs() <= reach && (y - cy).abs() <= reach,
+            "row {i}: {r:?} outside the crop of {b:?}"
+        );
+        confident += usize::from(score >= vitped::vision::pose::MIN_SCORE);
+    }
+    // People are in the crops: most keypoints are found.
+    assert!(confident * 2 > rows.len(), "{confident} of {} keypoints seen", rows.len());
+}
+
+/// A model that reads `pose` gets the estimator without --pose, and its
+/// windows carry the keypoints (non-zero `pose` values in the saved inputs).
+#[test]
+fn a_model_reading_pose_gets_poses_from_pixels() {
+    use common::{s, tmp, vitped};
+    let (m, out, saved) = (tmp("m.safetensors"), tmp("out"), tmp("inputs.safetensors"));
+    vitped::Model::init(include_str!("../weights/configs/nonvisual.json"), 1)
+        .unwrap()
+        .save(&m)
+        .unwrap();
+    let (ok, _, err) = vitped(&[
+        "predict", "--backend", "cpu", "--frames", FRAMES, "--tracks", TRACKS, "--weights", s(&m),
+        "--out", s(&out), "--no-overlay", "--save-inputs", s(&saved),
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.join("poses.csv").exists(), "{err}");
+    let file = vitped::io::read(&saved).unwrap();
+    let t = &file.tensors["nonvisual"];
+    // bbox 4, center 2, pose 36, speed 5 per step.
+    let width = *t.shape.last().unwrap();
+    assert_eq!(width, 4 + 2 + 36 + 5);
+    let poses: Vec<f32> = t
+        .data
+        .chunks(width)
+        .flat_map(|step| step[6..42].to_vec())
+        .collect();
+    let nonzero = poses.iter().filter(|v| **v != 0.0).count();
+    assert!(nonzero * 2 > poses.len(), "{nonzero} of {} pose values set", poses.len());
+    assert!(poses.iter().all(|v| (0.0..=1.0).contains(v)));
+}
+
+#[test]
+fn a_detector_file_is_not_a_pose_estimator() {
+    let e = PoseEstimator::load(Path::new("weights/nanodet-g-416.safetensors"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("vitped-detector-1") && e.contains("vitped-pose-1"), "{e}");
+    common::fails_with(
+        &[
+            "predict", "--frames", FRAMES, "--tracks", TRACKS, "--out", "/tmp/vitped-never",
+            "--pose-weights", "weights/nanodet-g-416.safetensors",
+        ],
+        &["nanodet-g-416.safetensors", "vitped-pose-1"],
+    );
+    assert!(!Path::new("/tmp/vitped-never").exists());
+}
+
+/// JAAD annotates the appearance of every behaviour-annotated pedestrian
+/// but of only some others: on jaad_all an orientation model is refused
+/// with the reason, unless the flag says the user knows.
+#[test]
+fn eval_refuses_appearance_models_on_jaad_all_unless_told() {
+    let excerpt = "tests/fixtures/jaad-excerpt";
+    let w = "weights/context-jaad_beh.safetensors";
+    let base = ["eval", "--jaad", excerpt, "--weights", w, "--backend", "cpu"];
+    let mut all = base.to_vec();
+    all.extend(["--subset", "all"]);
+    common::fails_with(&all, &["orientation", "jaad_all", "--allow-appearance-leak", "--subset beh"]);
+    all.push("--allow-appearance-leak");
+    let (ok, _, err) = common::vitped(&all);
+    assert!(ok && err.contains("overstate"), "{err}");
+    let mut beh = base.to_vec();
+    beh.extend(["--subset", "beh"]);
+    let (ok, _, err) = common::vitped(&beh);
+    assert!(ok, "{err}");
+}

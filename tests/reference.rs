@@ -431,6 +431,57 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
     }
 }
 
+/// The depthwise fast path against the reference: 3×3 and 5×5, stride 1
+/// and 2, TF-"SAME" uneven padding, with and without bias, ReLU6 reaching
+/// its clamp, channel counts no vector width divides, a batch large enough
+/// to run in parallel.
+#[test]
+fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
+    use vitped::ops::{Conv2d, ConvActivation as A};
+    let mut rng = vitped::rng::Rng::new(9);
+    for &(b, h, w, c, k, s, pad, bias, act) in &[
+        (1, 1, 1, 2, 1, 1, [0, 0, 0, 0], true, A::None),
+        (2, 7, 5, 3, 3, 1, [1, 1, 1, 1], true, A::Relu6),
+        (1, 33, 19, 13, 3, 2, [0, 0, 1, 1], false, A::None),
+        (3, 24, 24, 96, 3, 1, [1, 1, 1, 1], true, A::Relu6),
+        (1, 13, 11, 17, 5, 2, [1, 2, 2, 1], true, A::LeakyRelu(0.1)),
+    ] {
+        let op = Conv2d {
+            x: 0,
+            w: 1,
+            bias: bias.then_some(2),
+            y: 3,
+            batch: b,
+            height: h,
+            width: w,
+            cin: c,
+            cout: c,
+            kernel: [k, k],
+            stride: [s, s],
+            pad,
+            groups: c,
+            act,
+        };
+        let [oh, ow] = op.out_size();
+        let x = rng.vec_uniform(b * h * w * c, 8.0);
+        let wt = rng.vec_uniform(c * k * k, 1.0);
+        let bv = rng.vec_uniform(c, 0.5);
+        let bias = bias.then_some(bv.as_slice());
+        let (mut want, mut got) = (vec![0.0; b * oh * ow * c], vec![0.0; b * oh * ow * c]);
+        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
+        vitped::cpu::depthwise::depthwise(&op, &x, &wt, bias, &mut got);
+        let e = got
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+            .fold(0f32, f32::max);
+        assert!(e <= 1e-5, "{b}x{h}x{w}x{c} k{k} s{s} {pad:?} {act:?}: {e:e}");
+        if act == A::Relu6 {
+            assert!(want.contains(&6.0), "ReLU6's clamp was not reached");
+        }
+    }
+}
+
 #[test]
 fn pool_and_resize_by_hand() {
     use vitped::backend::Backend;

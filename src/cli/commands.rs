@@ -76,6 +76,7 @@ pub fn run(cli: Cli) -> Result<()> {
             plot,
             json,
             batch,
+            allow_appearance_leak,
             device,
         } => {
             let opts = super::jaad::EvalOptions {
@@ -83,6 +84,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 plot: plot.as_deref(),
                 json,
                 batch,
+                allow_appearance_leak,
             };
             super::jaad::eval(&data, &weights, &opts, &device.backends()?)
         }

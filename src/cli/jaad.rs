@@ -144,6 +144,7 @@ pub fn eval(
     if specs.iter().any(|s| s.features.contains(&Feature::Pose)) {
         eprintln!("notice: pose features are zeros (JAAD pose data is not available)");
     }
+    check_appearance_leak(&specs, subset, weights, opts.allow_appearance_leak)?;
     let ws = windows_with(&data.jaad, subset, data.split, needs_context(&specs))?;
     if ws.is_empty() {
         return Err(Error::data(
@@ -277,6 +278,44 @@ pub struct EvalOptions<'a> {
     pub plot: Option<&'a Path>,
     pub json: bool,
     pub batch: usize,
+    /// Evaluate an appearance-feature model on jaad_all anyway.
+    pub allow_appearance_leak: bool,
+}
+
+/// An appearance-feature model on jaad_all is refused unless `allowed`:
+/// JAAD annotates the appearance of every behaviour-annotated pedestrian but
+/// of only some others, so whether the annotation is there tells the label.
+fn check_appearance_leak(
+    specs: &[crate::data::features::FeatureSpec],
+    subset: Subset,
+    weights: &Path,
+    allowed: bool,
+) -> Result<()> {
+    let reads = |f: Feature| specs.iter().any(|s| s.features.contains(&f));
+    let read: Vec<&str> = [Feature::Orientation, Feature::Carrying]
+        .into_iter()
+        .filter(|&f| reads(f))
+        .map(Feature::name)
+        .collect();
+    if subset != Subset::All || read.is_empty() {
+        return Ok(());
+    }
+    if allowed {
+        eprintln!(
+            "notice: --allow-appearance-leak: the model reads {} on jaad_all, where the presence \
+             of an appearance annotation gives the label away; its metrics overstate it",
+            read.join(" and ")
+        );
+        return Ok(());
+    }
+    Err(Error::Unsupported(format!(
+        "{}: the model reads {}, and on jaad_all JAAD annotates the appearance of every \
+         behaviour-annotated pedestrian but of only some others, so the presence of an \
+         annotation gives the label away (docs/JAAD.md). Evaluate it on --subset beh, or pass \
+         --allow-appearance-leak to evaluate it anyway",
+        weights.display(),
+        read.join(" and ")
+    )))
 }
 
 /// Where `vitped demo` finds its JAAD part, below a data folder.

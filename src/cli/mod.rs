@@ -256,6 +256,12 @@ pub enum Command {
         /// Samples per submission
         #[arg(long, default_value_t = 64)]
         batch: usize,
+        /// Evaluate a model that reads appearance features (`orientation`, `carrying`) on
+        /// jaad_all anyway: JAAD annotates the appearance of every behaviour-annotated
+        /// pedestrian but of only some others, so there the presence of an annotation gives
+        /// the label away (docs/JAAD.md)
+        #[arg(long)]
+        allow_appearance_leak: bool,
         #[command(flatten)]
         device: DeviceArgs,
     },

@@ -13,13 +13,14 @@ use crate::error::{Error, Result};
 use crate::vision::stream::{crosses, TrackProbability};
 
 /// The files a run writes into OUT (besides `overlay/`).
-pub const RUN_FILES: [&str; 6] = [
+pub const RUN_FILES: [&str; 7] = [
     "predictions.csv",
     "predictions.json",
     "summary.csv",
     "summary.json",
     "detections.txt",
     "tracks.txt",
+    "poses.csv",
 ];
 
 /// The output folder of one run.

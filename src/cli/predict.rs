@@ -14,6 +14,7 @@ use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 use crate::vision::frames::FrameSource;
 use crate::vision::overlay;
+use crate::vision::pose::PoseEstimator;
 use crate::vision::pipeline::{
     why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
 };
@@ -83,6 +84,15 @@ pub struct PredictArgs {
     /// Skip the overlay frames
     #[arg(long)]
     pub no_overlay: bool,
+    /// Estimate every tracked pedestrian's pose (MoveNet, docs/POSE.md): OUT/poses.csv
+    /// (`frame,track,joint,x,y,score`, frame pixels) and skeletons in the overlays. On by
+    /// itself when the model reads `pose`, which it then fills
+    #[arg(long)]
+    pub pose: bool,
+    /// The pose estimator (a vitped-pose-1 file, docs/POSE.md); implies --pose. Default: the
+    /// shipped MoveNet lightning (weights/movenet-lightning.safetensors, built into vitped)
+    #[arg(long)]
+    pub pose_weights: Option<std::path::PathBuf>,
     /// A video that ffmpeg decodes with errors, or that holds fewer frames than it announces, is an error (default: a warning)
     #[arg(long)]
     pub strict: bool,
@@ -108,6 +118,8 @@ pub struct PredictSummary {
     pub tracks: usize,
     /// Every row of `predictions.*`, in order.
     pub rows: Vec<crate::vision::stream::TrackProbability>,
+    /// `poses.csv`, where the pose estimator ran.
+    pub poses: Option<PathBuf>,
 }
 
 /// The rate the shipped models were trained at (JAAD, docs/JAAD.md).
@@ -122,6 +134,8 @@ struct Setup {
     /// The tracks as given (to say why nothing was predicted).
     given: Option<Tracks>,
     fps: f64,
+    /// The pose estimator, where it runs.
+    pose: Option<PoseEstimator>,
 }
 
 fn set_up(a: &PredictArgs) -> Result<Setup> {
@@ -156,6 +170,12 @@ fn set_up(a: &PredictArgs) -> Result<Setup> {
     };
     notice_model(&model, a.ego_action);
     let fps = frame_rate(a, source.fps(), model.config.members()[0].frames);
+    let wants_pose = a.pose || a.pose_weights.is_some() || model_features(&model).contains(&Feature::Pose);
+    let pose = match (&a.pose_weights, wants_pose) {
+        (Some(p), _) => Some(PoseEstimator::load(p)?),
+        (None, true) => Some(PoseEstimator::shipped()?),
+        (None, false) => None,
+    };
     Ok(Setup {
         model,
         source,
@@ -163,6 +183,7 @@ fn set_up(a: &PredictArgs) -> Result<Setup> {
         tracking,
         given,
         fps,
+        pose,
     })
 }
 
@@ -248,9 +269,14 @@ fn run_claimed(
         tracking,
         given,
         fps,
+        pose,
     } = setup;
     let detecting = matches!(tracking, Tracking::Detect { .. });
     let mut pipeline = make_pipeline(a, backend, &model, tracking)?;
+    if let Some(p) = pose {
+        pipeline = pipeline.with_pose(p);
+    }
+    let mut pose_rows = pipeline.estimates_poses().then(PoseRows::default);
     let mut video = match &a.video_out {
         Some(v) => Some(VideoWriter::start(v, size, fps)?),
         None => None,
@@ -262,8 +288,11 @@ fn run_claimed(
         stop()?;
         last = r.frame.index;
         rows.add(r.predictions);
+        if let Some(p) = &mut pose_rows {
+            p.add(r.frame.index, r.tracks, r.poses);
+        }
         if !a.no_overlay || video.is_some() {
-            let img = draw_overlay(r.frame, r.tracks, r.latest)?;
+            let img = draw_overlay(r.frame, r.tracks, r.poses, r.latest)?;
             if !a.no_overlay {
                 write_png(&out.overlay()?, r.frame.index, &img)?;
             }
@@ -287,6 +316,10 @@ fn run_claimed(
         write_tracks(a, &summary)?;
     }
     let files = rows.write(&out.path, a.format)?;
+    let poses = match pose_rows {
+        Some(p) => Some(p.write(&out.path)?),
+        None => None,
+    };
     if let (Some(p), Some(saved)) = (&a.save_inputs, pipeline.predictor_mut().take_saved()) {
         write_saved(p, saved)?;
     }
@@ -302,7 +335,64 @@ fn run_claimed(
             why_no_predictions(tracks, summary.frames, a.stride, window)
         );
     }
-    Ok(predict_summary(a, &summary, &rows, files, out, started))
+    let mut s = predict_summary(a, &summary, &rows, files, out, started);
+    s.poses = poses;
+    Ok(s)
+}
+
+/// `poses.csv`: one row per joint of every tracked pedestrian in every
+/// frame the estimator ran on, frames numbered as in `predictions.csv`.
+struct PoseRows {
+    csv: csv::Writer<Vec<u8>>,
+    people: usize,
+}
+
+impl Default for PoseRows {
+    fn default() -> Self {
+        let mut csv = csv::Writer::from_writer(Vec::new());
+        // Writing into memory cannot fail.
+        let _ = csv.write_record(["frame", "track", "joint", "x", "y", "score"]);
+        PoseRows { csv, people: 0 }
+    }
+}
+
+impl PoseRows {
+    fn add(
+        &mut self,
+        frame: usize,
+        tracks: &[crate::vision::tracks::Detection],
+        poses: &[crate::vision::pose::Pose],
+    ) {
+        let frame = frame.to_string();
+        for (d, p) in tracks.iter().zip(poses) {
+            self.people += 1;
+            for (name, k) in crate::vision::pose::KEYPOINTS.iter().zip(p) {
+                let _ = self.csv.write_record([
+                    frame.as_str(),
+                    d.track.as_str(),
+                    name,
+                    &format!("{:.2}", k.x),
+                    &format!("{:.2}", k.y),
+                    &format!("{:.4}", k.score),
+                ]);
+            }
+        }
+    }
+
+    fn write(self, dir: &Path) -> Result<PathBuf> {
+        let path = dir.join("poses.csv");
+        let people = self.people;
+        let bytes = self
+            .csv
+            .into_inner()
+            .map_err(|e| Error::data(&path, format!("cannot write: {e}")))?;
+        crate::io::write_atomically(&path, &bytes)?;
+        eprintln!(
+            "estimated {people} poses (17 keypoints each): {}",
+            path.display()
+        );
+        Ok(path)
+    }
 }
 
 fn predict_summary(
@@ -327,6 +417,7 @@ fn predict_summary(
             .count(),
         tracks: summaries.len(),
         rows: rows.rows().to_vec(),
+        poses: None,
     }
 }
 
@@ -453,7 +544,18 @@ fn notice_model(model: &crate::model::Model, ego: EgoAction) {
             model.metadata[crate::model::INIT_KEY]
         );
     }
-    let features: Vec<Feature> = model
+    let features = model_features(model);
+    if features.contains(&Feature::Speed) {
+        eprintln!(
+            "notice: the model reads the ego vehicle's speed, which frames do not give: \
+             every frame gets --ego-action {ego:?}"
+        );
+    }
+}
+
+/// Every non-visual feature the model (each ensemble member) reads.
+fn model_features(model: &crate::model::Model) -> Vec<Feature> {
+    model
         .config
         .members()
         .iter()
@@ -463,19 +565,7 @@ fn notice_model(model: &crate::model::Model, ego: EgoAction) {
             _ => None,
         })
         .flatten()
-        .collect();
-    if features.contains(&Feature::Pose) {
-        eprintln!(
-            "notice: the model reads `pose`, which vitped does not estimate from frames: it is filled \
-             with zeros, so its probabilities are not what the model gives with poses"
-        );
-    }
-    if features.contains(&Feature::Speed) {
-        eprintln!(
-            "notice: the model reads the ego vehicle's speed, which frames do not give: \
-             every frame gets --ego-action {ego:?}"
-        );
-    }
+        .collect()
 }
 
 /// `OUT/detections.txt` and `OUT/tracks.txt` of a run whose detector found
@@ -509,10 +599,11 @@ fn write_tracks(a: &PredictArgs, s: &crate::vision::pipeline::PipelineSummary) -
 fn draw_overlay(
     frame: &crate::vision::frames::Frame,
     dets: &[crate::vision::tracks::Detection],
+    poses: &[crate::vision::pose::Pose],
     latest: &BTreeMap<String, f32>,
 ) -> Result<image::RgbImage> {
     let probs: BTreeMap<&str, f32> = latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-    overlay::draw(frame, dets, &probs)
+    overlay::draw_posed(frame, dets, poses, &probs)
 }
 
 /// `DIR/NNNNNN.png` of frame `index`.
@@ -643,6 +734,8 @@ pub fn demo(
         fps: None,
         no_overlay: false,
         strict: false,
+        pose: true,
+        pose_weights: None,
     };
     println!();
     println!(

@@ -36,6 +36,8 @@ impl CpuOp for Conv2d {
         let bias = self.bias.map(|b| v.get(b));
         if self.groups == 1 {
             conv2d_gemm(self, x, w, bias, y);
+        } else if super::depthwise::is_depthwise(self) {
+            super::depthwise::depthwise(self, x, w, bias, y);
         } else {
             conv2d_reference(self, x, w, bias, y);
         }

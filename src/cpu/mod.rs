@@ -34,6 +34,7 @@ pub mod attention;
 pub mod concat;
 pub mod conv2d;
 pub mod crop_resize;
+pub mod depthwise;
 pub mod encoder_block;
 pub mod feature_tokens;
 pub mod layer_norm;

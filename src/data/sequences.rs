@@ -94,6 +94,9 @@ pub struct Window {
     /// OBSERVE scene and appearance records; empty where the video's
     /// context was not read (then the context features cannot be made).
     pub context: Vec<FrameContext>,
+    /// OBSERVE `pose` vectors (18 joints, x then y, in [0, 1]); empty where
+    /// no pose was estimated (JAAD has no pose data): then `pose` is zeros.
+    pub poses: Vec<[f32; 36]>,
 }
 
 impl Window {
@@ -170,6 +173,7 @@ pub fn video_windows(v: &Video, subset: Subset) -> Vec<Window> {
                 context: v.context.as_ref().map_or_else(Vec::new, |vc| {
                     frames.iter().map(|&f| vc.at(&c.id, f)).collect()
                 }),
+                poses: Vec::new(),
             });
             i += STEP;
         }
@@ -208,7 +212,8 @@ pub fn windows_with(
 
 /// One window's features in the order of `features`, `[steps, F]` flattened
 /// (steps: the window's length, less one with `normalize`).
-/// `pose` is all zeros: JAAD's pose data is not available here. The context
+/// `pose` is zeros where the window has no poses (JAAD's pose data is not
+/// available here; `predict` estimates them from frames). The context
 /// features are zeros where `w.context` is empty: check
 /// [`Window::has_context`] first (`FeatureSpec::stack` does).
 pub fn features(
@@ -236,7 +241,7 @@ pub fn features(
                         out.push(c[k] - if normalize { c0[k] } else { 0.0 });
                     }
                 }
-                Feature::Pose => out.extend([0.0; 36]),
+                Feature::Pose => out.extend(w.poses.get(t).copied().unwrap_or([0.0; 36])),
                 Feature::PedCrossing => out.push(f32::from(u8::from(ctx(t).scene.ped_crossing))),
                 Feature::PedSign => out.push(f32::from(u8::from(ctx(t).scene.ped_sign))),
                 Feature::StopSign => out.push(f32::from(u8::from(ctx(t).scene.stop_sign))),

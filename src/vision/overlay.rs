@@ -10,10 +10,14 @@ use std::collections::BTreeMap;
 
 use ab_glyph::{FontRef, PxScale};
 use image::{Rgb, RgbImage};
-use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut, draw_text_mut, text_size};
+use imageproc::drawing::{
+    draw_filled_circle_mut, draw_filled_rect_mut, draw_hollow_rect_mut, draw_line_segment_mut,
+    draw_text_mut, text_size,
+};
 use imageproc::rect::Rect;
 
 use super::frames::Frame;
+use super::pose::{Pose, MIN_SCORE, SKELETON};
 use super::stream::{crosses, probability_text, CROSSING_THRESHOLD};
 use super::tracks::Detection;
 use crate::error::{Error, Result};
@@ -24,6 +28,8 @@ const GREEN: Rgb<u8> = Rgb([30, 200, 60]);
 const GREY: Rgb<u8> = Rgb([170, 170, 170]);
 const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
 const BLACK: Rgb<u8> = Rgb([20, 20, 20]);
+const BONE: Rgb<u8> = Rgb([255, 200, 0]);
+const JOINT: Rgb<u8> = Rgb([0, 200, 255]);
 
 /// A label's rectangle: left, top, width, height in pixels.
 pub type LabelBox = [i32; 4];
@@ -50,18 +56,31 @@ impl Style {
 /// The frame with every detection drawn; `probs` holds this frame's
 /// probability of each track that has one.
 pub fn draw(frame: &Frame, dets: &[Detection], probs: &BTreeMap<&str, f32>) -> Result<RgbImage> {
-    draw_with(frame, dets, probs, true)
+    draw_with(frame, dets, &[], probs, true)
+}
+
+/// [`draw`] with each detection's skeleton (`poses` in `dets` order, or
+/// empty): bones between the keypoints seen (score ≥ `pose::MIN_SCORE`),
+/// under the boxes and labels.
+pub fn draw_posed(
+    frame: &Frame,
+    dets: &[Detection],
+    poses: &[Pose],
+    probs: &BTreeMap<&str, f32>,
+) -> Result<RgbImage> {
+    draw_with(frame, dets, poses, probs, true)
 }
 
 /// The detector's boxes (grey, labelled as given), the frame number and no
 /// legend: there are no probabilities to explain.
 pub fn draw_detections(frame: &Frame, dets: &[Detection]) -> Result<RgbImage> {
-    draw_with(frame, dets, &BTreeMap::new(), false)
+    draw_with(frame, dets, &[], &BTreeMap::new(), false)
 }
 
 fn draw_with(
     frame: &Frame,
     dets: &[Detection],
+    poses: &[Pose],
     probs: &BTreeMap<&str, f32>,
     with_legend: bool,
 ) -> Result<RgbImage> {
@@ -70,6 +89,9 @@ fn draw_with(
     let mut img = RgbImage::from_raw(frame.width as u32, frame.height as u32, frame.rgb.clone())
         .ok_or_else(|| Error::Unsupported("frame buffer of the wrong size".into()))?;
     let style = Style::of(frame.height);
+    for p in poses {
+        draw_skeleton(&mut img, p, style.line);
+    }
     let mut taken = vec![caption(
         &mut img,
         &font,
@@ -113,6 +135,30 @@ fn draw_with(
         );
     }
     Ok(img)
+}
+
+/// One skeleton: `line`-thick bones and a dot per joint seen.
+fn draw_skeleton(img: &mut RgbImage, pose: &Pose, line: i32) {
+    let seen = |i: usize| pose[i].score >= MIN_SCORE;
+    for &(a, b) in &SKELETON {
+        if !(seen(a) && seen(b)) {
+            continue;
+        }
+        // Thickness as parallel 1 px segments.
+        for o in -(line / 2)..=(line - 1) / 2 {
+            for (dx, dy) in [(o, 0), (0, o)] {
+                draw_line_segment_mut(
+                    img,
+                    (pose[a].x + dx as f32, pose[a].y + dy as f32),
+                    (pose[b].x + dx as f32, pose[b].y + dy as f32),
+                    BONE,
+                );
+            }
+        }
+    }
+    for k in pose.iter().filter(|k| k.score >= MIN_SCORE) {
+        draw_filled_circle_mut(img, (k.x.round() as i32, k.y.round() as i32), line + 1, JOINT);
+    }
 }
 
 fn colour_of(p: Option<f32>) -> Rgb<u8> {

@@ -15,6 +15,7 @@ use std::time::Instant;
 
 use super::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
 use super::frames::{Frame, FrameSource};
+use super::pose::{Pose, PoseEstimator, PoseSession};
 use super::stream::{StreamOptions, StreamingPredictor, TrackProbability};
 use super::tracker::{Tracker, TrackerOptions};
 use super::tracks::{Detection, Tracks};
@@ -60,6 +61,9 @@ pub struct FrameResult<'a> {
     pub tracks: &'a [Detection],
     /// The detector's boxes at this frame, when the detector runs.
     pub detections: &'a [Detection],
+    /// Each tracked box's pose, in `tracks` order, when the pose estimator
+    /// runs (empty otherwise, and off the stride).
+    pub poses: &'a [Pose],
     /// The probabilities computed at this frame (tracks whose window is full).
     pub predictions: &'a [TrackProbability],
     /// Each visible track's latest probability, for drawing.
@@ -75,6 +79,8 @@ pub struct StageTimes {
     pub detect: f64,
     /// The tracker.
     pub track: f64,
+    /// The pose estimator.
+    pub pose: f64,
     /// Crops, windows and the model.
     pub predict: f64,
     /// The caller's handling of each frame (overlays, rows, progress).
@@ -83,11 +89,12 @@ pub struct StageTimes {
 
 impl StageTimes {
     /// Every stage's seconds with its name, in pipeline order.
-    pub fn named(&self) -> [(&'static str, f64); 5] {
+    pub fn named(&self) -> [(&'static str, f64); 6] {
         [
             ("decode", self.decode),
             ("detect", self.detect),
             ("track", self.track),
+            ("pose", self.pose),
             ("predict", self.predict),
             ("output", self.sink),
         ]
@@ -121,8 +128,36 @@ struct Detecting {
     tracker: Tracker,
 }
 
+/// The pose estimator's state across a run: sessions by crop-count bucket
+/// (powers of two), planned for the first frame's size on first use.
+struct Posing {
+    estimator: PoseEstimator,
+    sessions: BTreeMap<usize, PoseSession>,
+}
+
+impl Posing {
+    /// Every box's pose, all of them in one submission (up to `MAX_CROPS`).
+    fn estimate(&mut self, backend: &Backend, frame: &Frame, tracks: &[Detection]) -> Result<Vec<Pose>> {
+        if tracks.is_empty() {
+            return Ok(Vec::new());
+        }
+        let max = super::pose::MAX_CROPS;
+        let rows = tracks.len().min(max).next_power_of_two().min(max);
+        let s = match self.sessions.entry(rows) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => {
+                e.insert(self.estimator.session(backend, rows, [frame.height, frame.width])?)
+            }
+        };
+        let boxes: Vec<[f32; 4]> = tracks.iter().map(|d| d.bbox.map(|v| v as f32)).collect();
+        s.estimate(frame, &boxes)
+    }
+}
+
 /// A model and its tracks, ready to run over a frame source.
 pub struct Pipeline {
+    /// The pose estimator, where it runs.
+    posing: Option<Posing>,
     predictor: StreamingPredictor,
     backend: Backend,
     /// The tracks, where they are given (or linked from given detections).
@@ -168,12 +203,30 @@ impl Pipeline {
             Tracking::Given(t) => (t, None),
         };
         Ok(Pipeline {
+            posing: None,
             predictor,
             backend: backend.clone(),
             given,
             detecting,
             opts,
         })
+    }
+
+    /// Runs `estimator` on every tracked pedestrian of every used frame: the
+    /// poses are handed over with each frame and fill the model's `pose`
+    /// feature (without it, `pose` is zeros).
+    #[must_use]
+    pub fn with_pose(mut self, estimator: PoseEstimator) -> Self {
+        self.posing = Some(Posing {
+            estimator,
+            sessions: BTreeMap::new(),
+        });
+        self
+    }
+
+    /// Whether the pose estimator runs.
+    pub fn estimates_poses(&self) -> bool {
+        self.posing.is_some()
     }
 
     /// The streaming predictor (e.g. to keep every window's inputs).
@@ -243,8 +296,20 @@ impl Pipeline {
             let tracks = self.tracks_at(&frame, &dets, on_stride, &mut run.summary);
             run.summary.stages.track += t.elapsed().as_secs_f64();
             let t = Instant::now();
+            let poses = match &mut self.posing {
+                Some(p) if on_stride => p.estimate(&self.backend, &frame, &tracks)?,
+                _ => Vec::new(),
+            };
+            run.summary.stages.pose += t.elapsed().as_secs_f64();
+            let t = Instant::now();
             let predictions = if on_stride {
-                let out = self.predictor.push(&frame, &tracks)?;
+                let features: Option<Vec<[f32; 36]>> = self.posing.as_ref().map(|_| {
+                    let size = [frame.height, frame.width];
+                    poses.iter().map(|p| super::pose::pose_feature(p, size)).collect()
+                });
+                let out = self
+                    .predictor
+                    .push_posed(&frame, &tracks, features.as_deref())?;
                 run.latest
                     .retain(|k, _| tracks.iter().any(|d| &d.track == k));
                 for p in &out {
@@ -262,6 +327,7 @@ impl Pipeline {
                 frame: &frame,
                 tracks: &tracks,
                 detections: &dets,
+                poses: &poses,
                 predictions: &predictions,
                 latest: &run.latest,
             })?;

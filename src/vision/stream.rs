@@ -70,6 +70,8 @@ struct VisualSpec {
 
 struct TrackState {
     boxes: VecDeque<[f64; 4]>,
+    /// The `pose` vector of each observation (zeros where none was given).
+    poses: VecDeque<[f32; 36]>,
     /// One queue of `[S, S, 3]` crops per visual stream.
     crops: Vec<VecDeque<Vec<f32>>>,
     /// One queue of slice vectors `[d]` per cached factorised stream: entry i
@@ -379,8 +381,29 @@ impl StreamingPredictor {
     /// consecutive in the order they are pushed (`frame.index` is reported,
     /// so a caller may skip frames of the source).
     pub fn push(&mut self, frame: &Frame, dets: &[Detection]) -> Result<Vec<TrackProbability>> {
+        self.push_posed(frame, dets, None)
+    }
+
+    /// [`StreamingPredictor::push`] with each detection's `pose` vector
+    /// (`vision::pose::pose_feature`), in detection order; without them a
+    /// model's `pose` feature is zeros.
+    ///
+    /// # Errors
+    /// As `push`, and [`Error::Input`] when `poses` and `dets` differ in length.
+    pub fn push_posed(
+        &mut self,
+        frame: &Frame,
+        dets: &[Detection],
+        poses: Option<&[[f32; 36]]>,
+    ) -> Result<Vec<TrackProbability>> {
+        if let Some(p) = poses.filter(|p| p.len() != dets.len()) {
+            return Err(Error::input(
+                "poses",
+                format!("{} poses for {} boxes at frame {}", p.len(), dets.len(), frame.index),
+            ));
+        }
         let crops = self.cut(frame, dets)?;
-        self.observe(dets, &crops);
+        self.observe(dets, &crops, poses);
         self.run_slices(dets)?;
         let full: Vec<&String> = dets
             .iter()
@@ -422,7 +445,7 @@ impl StreamingPredictor {
 
     /// Adds this frame's box (and crops) to every track's window, starting a
     /// track's window again after a gap, and forgets the tracks not seen.
-    fn observe(&mut self, dets: &[Detection], crops: &[Vec<Vec<f32>>]) {
+    fn observe(&mut self, dets: &[Detection], crops: &[Vec<Vec<f32>>], poses: Option<&[[f32; 36]]>) {
         let cached = self.slice_meta.len();
         self.step += 1;
         let step = self.step;
@@ -434,6 +457,7 @@ impl StreamingPredictor {
                 .entry(d.track.clone())
                 .or_insert_with(|| TrackState {
                     boxes: VecDeque::new(),
+                    poses: VecDeque::new(),
                     crops: vec![VecDeque::new(); self.visual.len()],
                     slices: vec![VecDeque::new(); cached],
                     last: step,
@@ -441,13 +465,17 @@ impl StreamingPredictor {
             if st.last + 1 < step {
                 // A gap: the window must be consecutive observations.
                 st.boxes.clear();
+                st.poses.clear();
                 st.crops.iter_mut().for_each(VecDeque::clear);
                 st.slices.iter_mut().for_each(VecDeque::clear);
             }
             st.last = step;
             st.boxes.push_back(d.bbox);
+            st.poses
+                .push_back(poses.map_or([0.0; 36], |p| p[i]));
             if st.boxes.len() > self.window {
                 st.boxes.pop_front();
+                st.poses.pop_front();
             }
             for (q, c) in st.crops.iter_mut().zip(crops.get(i).into_iter().flatten()) {
                 q.push_back(c.clone());
@@ -565,6 +593,7 @@ impl StreamingPredictor {
                     boxes: st.boxes.iter().map(|b| b.map(|v| v as f32)).collect(),
                     actions: vec![self.opts.ego_action; self.window],
                     context: Vec::new(),
+                    poses: st.poses.iter().copied().collect(),
                 }
             })
             .collect();

@@ -351,3 +351,111 @@ impl PoseSession {
         Ok(poses)
     }
 }
+
+/// A keypoint below this score is missing: zeros in the `pose` feature, not
+/// drawn (MoveNet's own demos use 0.3).
+pub const MIN_SCORE: f32 = 0.3;
+
+/// The skeleton's bones as [`KEYPOINTS`] index pairs (MoveNet's drawing).
+pub const SKELETON: [(usize, usize); 16] = [
+    (0, 1),
+    (0, 2),
+    (1, 3),
+    (2, 4),
+    (5, 6),
+    (5, 7),
+    (7, 9),
+    (6, 8),
+    (8, 10),
+    (5, 11),
+    (6, 12),
+    (11, 12),
+    (11, 13),
+    (13, 15),
+    (12, 14),
+    (14, 16),
+];
+
+/// The 18 OpenPose (COCO-18) joints of the `pose` feature as COCO-17
+/// indices; `None` is the neck, the shoulders' midpoint.
+const OPENPOSE_18: [Option<usize>; 18] = [
+    Some(0),  // nose
+    None,     // neck
+    Some(6),  // right shoulder
+    Some(8),  // right elbow
+    Some(10), // right wrist
+    Some(5),  // left shoulder
+    Some(7),  // left elbow
+    Some(9),  // left wrist
+    Some(12), // right hip
+    Some(14), // right knee
+    Some(16), // right ankle
+    Some(11), // left hip
+    Some(13), // left knee
+    Some(15), // left ankle
+    Some(2),  // right eye
+    Some(1),  // left eye
+    Some(4),  // right ear
+    Some(3),  // left ear
+];
+
+/// The `pose` feature of one pose (`docs/FORMAT.md`): 18 OpenPose joints,
+/// x then y each, divided by the frame's width and height; a joint below
+/// [`MIN_SCORE`] (the neck: either shoulder) is zeros.
+pub fn pose_feature(pose: &Pose, frame: [usize; 2]) -> [f32; 36] {
+    let (w, h) = (frame[1] as f32, frame[0] as f32);
+    let seen = |k: &Keypoint| k.score >= MIN_SCORE;
+    let mut out = [0f32; 36];
+    for (j, src) in OPENPOSE_18.iter().enumerate() {
+        let point = match src {
+            Some(i) => seen(&pose[*i]).then(|| [pose[*i].x, pose[*i].y]),
+            None => (seen(&pose[5]) && seen(&pose[6])).then(|| {
+                [(pose[5].x + pose[6].x) / 2.0, (pose[5].y + pose[6].y) / 2.0]
+            }),
+        };
+        if let Some([x, y]) = point {
+            out[2 * j] = (x / w).clamp(0.0, 1.0);
+            out[2 * j + 1] = (y / h).clamp(0.0, 1.0);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pose_feature_maps_coco_to_openpose_with_the_neck_between_the_shoulders() {
+        let mut pose = [Keypoint::default(); 17];
+        for (i, k) in pose.iter_mut().enumerate() {
+            *k = Keypoint {
+                x: 10.0 * i as f32,
+                y: 5.0 * i as f32,
+                score: 0.9,
+            };
+        }
+        pose[16].score = 0.1; // right ankle unseen
+        let f = pose_feature(&pose, [100, 200]);
+        assert_eq!([f[0], f[1]], [0.0, 0.0]); // the nose is at the origin
+        assert_eq!([f[2], f[3]], [55.0 / 200.0, 27.5 / 100.0]); // neck: (5+6)/2
+        assert_eq!([f[4], f[5]], [60.0 / 200.0, 30.0 / 100.0]); // right shoulder = COCO 6
+        assert_eq!([f[20], f[21]], [0.0, 0.0]); // right ankle: missing
+        assert_eq!([f[34], f[35]], [30.0 / 200.0, 15.0 / 100.0]); // left ear = COCO 3
+        pose[5].score = 0.0;
+        let f = pose_feature(&pose, [100, 200]);
+        assert_eq!([f[2], f[3], f[10], f[11]], [0.0; 4]); // no left shoulder, no neck
+    }
+
+    #[test]
+    fn a_crop_maps_back_onto_the_frame_and_clips_at_its_edges() {
+        // A box at the left edge: its square leaves the frame, the rest is black.
+        let g = CropGeometry::around([0.0, 100.0, 40.0, 180.0], [576, 768], 192).unwrap();
+        assert_eq!(g.row.src[0], 0);
+        assert!(g.row.dst[0] > 0 && g.row.dst[2] < 192);
+        // The crop's centre is the box's centre.
+        let [x, y] = g.to_frame(0.5, 0.5);
+        assert!((x - 20.0).abs() < 1.0 && (y - 140.0).abs() < 1.0, "{x} {y}");
+        assert!(CropGeometry::around([900.0, 0.0, 950.0, 50.0], [576, 768], 192).is_none());
+    }
+}
