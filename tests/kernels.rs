@@ -792,8 +792,15 @@ fn conv_graph(
     })
     .unwrap();
     // Large enough inputs that ReLU6's upper clamp is reached.
-    let gain = if act == vitped::ops::ConvActivation::Relu6 { 20.0 } else { 1.0 };
-    let x_data = data(&mut rng, batch * h * w * cin).iter().map(|v| v * gain).collect();
+    let gain = if act == vitped::ops::ConvActivation::Relu6 {
+        20.0
+    } else {
+        1.0
+    };
+    let x_data = data(&mut rng, batch * h * w * cin)
+        .iter()
+        .map(|v| v * gain)
+        .collect();
     (g, x_data, y)
 }
 

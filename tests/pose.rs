@@ -19,8 +19,7 @@ const RAW_TOL: f32 = 1e-3;
 const PX_TOL: f32 = 0.5;
 
 fn fixture() -> Value {
-    let text =
-        std::fs::read_to_string("tests/fixtures/pose/movenet-lightning-tfjs.json").unwrap();
+    let text = std::fs::read_to_string("tests/fixtures/pose/movenet-lightning-tfjs.json").unwrap();
     serde_json::from_str(&text).unwrap()
 }
 
@@ -95,7 +94,11 @@ fn matches_tfjs(backend: Backend) {
     for (k, w) in want.iter().enumerate() {
         let part = |v: &[f32], ch: usize| v[k * cells * ch..(k + 1) * cells * ch].to_vec();
         let what = format!("crop {k} ({})", w["file"]);
-        raw = raw.max(max_diff(&part(&out.center, 1), &floats(&w["center"]), &what));
+        raw = raw.max(max_diff(
+            &part(&out.center, 1),
+            &floats(&w["center"]),
+            &what,
+        ));
         for (name, v, ch) in [
             ("heatmap", &out.heatmap, 17),
             ("regress", &out.regress, 34),
@@ -116,14 +119,25 @@ fn matches_tfjs(backend: Backend) {
         }
         // The geometry maps the unit square back onto the crop's own pixels.
         let [fx0, fy0] = geo[k].to_frame(tf[1], tf[0]);
-        assert!((fx0 - (k * s) as f32 - tf[1] * s as f32).abs() < 1e-3 && (fy0 - tf[0] * s as f32).abs() < 1e-3);
+        assert!(
+            (fx0 - (k * s) as f32 - tf[1] * s as f32).abs() < 1e-3
+                && (fy0 - tf[0] * s as f32).abs() < 1e-3
+        );
     }
     eprintln!(
         "{}: heads within {raw:e} of TF.js, keypoints within {px} px",
         backend.name()
     );
-    assert!(raw <= RAW_TOL, "{}: heads differ from TF.js by {raw:e}", backend.name());
-    assert!(px <= PX_TOL, "{}: keypoints differ from TF.js by {px} px", backend.name());
+    assert!(
+        raw <= RAW_TOL,
+        "{}: heads differ from TF.js by {raw:e}",
+        backend.name()
+    );
+    assert!(
+        px <= PX_TOL,
+        "{}: keypoints differ from TF.js by {px} px",
+        backend.name()
+    );
 }
 
 #[test]
@@ -149,7 +163,15 @@ fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
     let (with, without) = (tmp("with"), tmp("without"));
     let run = |out: &std::path::Path, pose: bool| {
         let mut args = vec![
-            "predict", "--backend", "cpu", "--frames", FRAMES, "--tracks", TRACKS, "--out", s(out),
+            "predict",
+            "--backend",
+            "cpu",
+            "--frames",
+            FRAMES,
+            "--tracks",
+            TRACKS,
+            "--out",
+            s(out),
             "--no-overlay",
         ];
         if pose {
@@ -162,7 +184,10 @@ fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
     let said = run(&with, true);
     run(&without, false);
     // Where the rows are, and the pose stage's share of the time.
-    assert!(said.contains("poses.csv") && said.contains(", pose "), "{said}");
+    assert!(
+        said.contains("poses.csv") && said.contains(", pose "),
+        "{said}"
+    );
     let read = |p: std::path::PathBuf| std::fs::read_to_string(p).unwrap();
     assert_eq!(
         read(with.join("predictions.csv")),
@@ -179,14 +204,22 @@ fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
     let mut confident = 0;
     for (i, r) in rows.iter().enumerate() {
         assert_eq!(r[2], vitped::vision::pose::KEYPOINTS[i % 17], "row {i}");
-        let (x, y, score): (f32, f32, f32) =
-            (r[3].parse().unwrap(), r[4].parse().unwrap(), r[5].parse().unwrap());
+        let (x, y, score): (f32, f32, f32) = (
+            r[3].parse().unwrap(),
+            r[4].parse().unwrap(),
+            r[5].parse().unwrap(),
+        );
         assert!((0.0..=1.0).contains(&score), "row {i}: {r:?}");
         // A keypoint lies in its box's crop, a square of 1.25 × the longer
         // side, give or take the rounding of its edges and two of its 48 cells
         // (an offset may reach past the last).
         let frame: usize = r[0].parse().unwrap();
-        let b = tracks.at(frame).iter().find(|d| d.track == r[1]).unwrap().bbox;
+        let b = tracks
+            .at(frame)
+            .iter()
+            .find(|d| d.track == r[1])
+            .unwrap()
+            .bbox;
         let side = (b[2] - b[0]).max(b[3] - b[1]) as f32 * 1.25;
         let (cx, cy) = ((b[0] + b[2]) as f32 / 2.0, (b[1] + b[3]) as f32 / 2.0);
         let reach = side / 2.0 + 1.0 + 2.0 * side / 48.0;
@@ -197,7 +230,11 @@ fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
         confident += usize::from(score >= vitped::vision::pose::MIN_SCORE);
     }
     // People are in the crops: most keypoints are found.
-    assert!(confident * 2 > rows.len(), "{confident} of {} keypoints seen", rows.len());
+    assert!(
+        confident * 2 > rows.len(),
+        "{confident} of {} keypoints seen",
+        rows.len()
+    );
 }
 
 /// A model that reads `pose` gets the estimator without --pose, and its
@@ -211,8 +248,20 @@ fn a_model_reading_pose_gets_poses_from_pixels() {
         .save(&m)
         .unwrap();
     let (ok, _, err) = vitped(&[
-        "predict", "--backend", "cpu", "--frames", FRAMES, "--tracks", TRACKS, "--weights", s(&m),
-        "--out", s(&out), "--no-overlay", "--save-inputs", s(&saved),
+        "predict",
+        "--backend",
+        "cpu",
+        "--frames",
+        FRAMES,
+        "--tracks",
+        TRACKS,
+        "--weights",
+        s(&m),
+        "--out",
+        s(&out),
+        "--no-overlay",
+        "--save-inputs",
+        s(&saved),
     ]);
     assert!(ok, "{err}");
     assert!(out.join("poses.csv").exists(), "{err}");
@@ -227,7 +276,11 @@ fn a_model_reading_pose_gets_poses_from_pixels() {
         .flat_map(|step| step[6..42].to_vec())
         .collect();
     let nonzero = poses.iter().filter(|v| **v != 0.0).count();
-    assert!(nonzero * 2 > poses.len(), "{nonzero} of {} pose values set", poses.len());
+    assert!(
+        nonzero * 2 > poses.len(),
+        "{nonzero} of {} pose values set",
+        poses.len()
+    );
     assert!(poses.iter().all(|v| (0.0..=1.0).contains(v)));
 }
 
@@ -237,11 +290,21 @@ fn a_detector_file_is_not_a_pose_estimator() {
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("vitped-detector-1") && e.contains("vitped-pose-1"), "{e}");
+    assert!(
+        e.contains("vitped-detector-1") && e.contains("vitped-pose-1"),
+        "{e}"
+    );
     common::fails_with(
         &[
-            "predict", "--frames", FRAMES, "--tracks", TRACKS, "--out", "/tmp/vitped-never",
-            "--pose-weights", "weights/nanodet-g-416.safetensors",
+            "predict",
+            "--frames",
+            FRAMES,
+            "--tracks",
+            TRACKS,
+            "--out",
+            "/tmp/vitped-never",
+            "--pose-weights",
+            "weights/nanodet-g-416.safetensors",
         ],
         &["nanodet-g-416.safetensors", "vitped-pose-1"],
     );
@@ -255,10 +318,26 @@ fn a_detector_file_is_not_a_pose_estimator() {
 fn eval_refuses_appearance_models_on_jaad_all_unless_told() {
     let excerpt = "tests/fixtures/jaad-excerpt";
     let w = "weights/context-jaad_beh.safetensors";
-    let base = ["eval", "--jaad", excerpt, "--weights", w, "--backend", "cpu"];
+    let base = [
+        "eval",
+        "--jaad",
+        excerpt,
+        "--weights",
+        w,
+        "--backend",
+        "cpu",
+    ];
     let mut all = base.to_vec();
     all.extend(["--subset", "all"]);
-    common::fails_with(&all, &["orientation", "jaad_all", "--allow-appearance-leak", "--subset beh"]);
+    common::fails_with(
+        &all,
+        &[
+            "orientation",
+            "jaad_all",
+            "--allow-appearance-leak",
+            "--subset beh",
+        ],
+    );
     all.push("--allow-appearance-leak");
     let (ok, _, err) = common::vitped(&all);
     assert!(ok && err.contains("overstate"), "{err}");
@@ -266,4 +345,22 @@ fn eval_refuses_appearance_models_on_jaad_all_unless_told() {
     beh.extend(["--subset", "beh"]);
     let (ok, _, err) = common::vitped(&beh);
     assert!(ok, "{err}");
+}
+
+/// The largest submission plans within the GPU's dispatch limits (a grid
+/// past 65,535 workgroups per dimension is refused at plan time).
+#[test]
+fn the_largest_pose_submission_plans_on_the_gpu() {
+    let est = PoseEstimator::load(Path::new(SHIPPED)).unwrap();
+    let gpu = Backend::gpu(common::gpu());
+    let s = est
+        .session(&gpu, vitped::vision::pose::MAX_CROPS, [576, 768])
+        .unwrap();
+    assert_eq!(s.capacity(), vitped::vision::pose::MAX_CROPS);
+    let e = est
+        .session(&gpu, vitped::vision::pose::MAX_CROPS + 1, [576, 768])
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("pose crops per submission"), "{e}");
 }

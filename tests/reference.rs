@@ -475,7 +475,10 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
             .zip(&want)
             .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
             .fold(0f32, f32::max);
-        assert!(e <= 1e-5, "{b}x{h}x{w}x{c} k{k} s{s} {pad:?} {act:?}: {e:e}");
+        assert!(
+            e <= 1e-5,
+            "{b}x{h}x{w}x{c} k{k} s{s} {pad:?} {act:?}: {e:e}"
+        );
         if act == A::Relu6 {
             assert!(want.contains(&6.0), "ReLU6's clamp was not reached");
         }

@@ -14,10 +14,10 @@ use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 use crate::vision::frames::FrameSource;
 use crate::vision::overlay;
-use crate::vision::pose::PoseEstimator;
 use crate::vision::pipeline::{
     why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
 };
+use crate::vision::pose::PoseEstimator;
 use crate::vision::stream::StreamOptions;
 use crate::vision::tracks::Tracks;
 
@@ -170,7 +170,8 @@ fn set_up(a: &PredictArgs) -> Result<Setup> {
     };
     notice_model(&model, a.ego_action);
     let fps = frame_rate(a, source.fps(), model.config.members()[0].frames);
-    let wants_pose = a.pose || a.pose_weights.is_some() || model_features(&model).contains(&Feature::Pose);
+    let wants_pose =
+        a.pose || a.pose_weights.is_some() || model_features(&model).contains(&Feature::Pose);
     let pose = match (&a.pose_weights, wants_pose) {
         (Some(p), _) => Some(PoseEstimator::load(p)?),
         (None, true) => Some(PoseEstimator::shipped()?),

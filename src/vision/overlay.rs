@@ -157,7 +157,12 @@ fn draw_skeleton(img: &mut RgbImage, pose: &Pose, line: i32) {
         }
     }
     for k in pose.iter().filter(|k| k.score >= MIN_SCORE) {
-        draw_filled_circle_mut(img, (k.x.round() as i32, k.y.round() as i32), line + 1, JOINT);
+        draw_filled_circle_mut(
+            img,
+            (k.x.round() as i32, k.y.round() as i32),
+            line + 1,
+            JOINT,
+        );
     }
 }
 

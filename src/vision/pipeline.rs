@@ -137,7 +137,12 @@ struct Posing {
 
 impl Posing {
     /// Every box's pose, all of them in one submission (up to `MAX_CROPS`).
-    fn estimate(&mut self, backend: &Backend, frame: &Frame, tracks: &[Detection]) -> Result<Vec<Pose>> {
+    fn estimate(
+        &mut self,
+        backend: &Backend,
+        frame: &Frame,
+        tracks: &[Detection],
+    ) -> Result<Vec<Pose>> {
         if tracks.is_empty() {
             return Ok(Vec::new());
         }
@@ -145,9 +150,11 @@ impl Posing {
         let rows = tracks.len().min(max).next_power_of_two().min(max);
         let s = match self.sessions.entry(rows) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::btree_map::Entry::Vacant(e) => {
-                e.insert(self.estimator.session(backend, rows, [frame.height, frame.width])?)
-            }
+            std::collections::btree_map::Entry::Vacant(e) => e.insert(self.estimator.session(
+                backend,
+                rows,
+                [frame.height, frame.width],
+            )?),
         };
         let boxes: Vec<[f32; 4]> = tracks.iter().map(|d| d.bbox.map(|v| v as f32)).collect();
         s.estimate(frame, &boxes)
@@ -305,7 +312,10 @@ impl Pipeline {
             let predictions = if on_stride {
                 let features: Option<Vec<[f32; 36]>> = self.posing.as_ref().map(|_| {
                     let size = [frame.height, frame.width];
-                    poses.iter().map(|p| super::pose::pose_feature(p, size)).collect()
+                    poses
+                        .iter()
+                        .map(|p| super::pose::pose_feature(p, size))
+                        .collect()
                 });
                 let out = self
                     .predictor

@@ -399,7 +399,12 @@ impl StreamingPredictor {
         if let Some(p) = poses.filter(|p| p.len() != dets.len()) {
             return Err(Error::input(
                 "poses",
-                format!("{} poses for {} boxes at frame {}", p.len(), dets.len(), frame.index),
+                format!(
+                    "{} poses for {} boxes at frame {}",
+                    p.len(),
+                    dets.len(),
+                    frame.index
+                ),
             ));
         }
         let crops = self.cut(frame, dets)?;
@@ -445,7 +450,12 @@ impl StreamingPredictor {
 
     /// Adds this frame's box (and crops) to every track's window, starting a
     /// track's window again after a gap, and forgets the tracks not seen.
-    fn observe(&mut self, dets: &[Detection], crops: &[Vec<Vec<f32>>], poses: Option<&[[f32; 36]]>) {
+    fn observe(
+        &mut self,
+        dets: &[Detection],
+        crops: &[Vec<Vec<f32>>],
+        poses: Option<&[[f32; 36]]>,
+    ) {
         let cached = self.slice_meta.len();
         self.step += 1;
         let step = self.step;
@@ -471,8 +481,7 @@ impl StreamingPredictor {
             }
             st.last = step;
             st.boxes.push_back(d.bbox);
-            st.poses
-                .push_back(poses.map_or([0.0; 36], |p| p[i]));
+            st.poses.push_back(poses.map_or([0.0; 36], |p| p[i]));
             if st.boxes.len() > self.window {
                 st.boxes.pop_front();
                 st.poses.pop_front();

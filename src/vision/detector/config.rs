@@ -298,7 +298,11 @@ impl DetectorConfig {
 }
 
 /// Layer `k` reads only values written before it, and its own fields are sound.
-pub(crate) fn check_layer(k: usize, layer: &Layer, written: &BTreeMap<&str, usize>) -> Result<(), String> {
+pub(crate) fn check_layer(
+    k: usize,
+    layer: &Layer,
+    written: &BTreeMap<&str, usize>,
+) -> Result<(), String> {
     let reads: Vec<&String> = match layer {
         Layer::Conv2d { input, .. }
         | Layer::MaxPool2d { input, .. }

@@ -113,7 +113,9 @@ impl PoseConfig {
             return Err("input.size must be at least 1".into());
         }
         if let Some(v) = i.scale.iter().chain(&i.offset).find(|v| !v.is_finite()) {
-            return Err(format!("input.scale and input.offset must be finite, not {v}"));
+            return Err(format!(
+                "input.scale and input.offset must be finite, not {v}"
+            ));
         }
         if self.keypoints != KEYPOINTS {
             return Err(format!(

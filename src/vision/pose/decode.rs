@@ -46,12 +46,7 @@ fn argmax(values: impl Iterator<Item = f32>) -> usize {
 /// TF.js graph's output rows).
 pub fn decode(h: &CropHeads<'_>, c: &DecodeConsts<'_>) -> [[f32; 3]; 17] {
     let n = c.cells;
-    let at = argmax(
-        h.center
-            .iter()
-            .zip(c.center_weight)
-            .map(|(&s, &w)| s * w),
-    );
+    let at = argmax(h.center.iter().zip(c.center_weight).map(|(&s, &w)| s * w));
     let (cy, cx) = (at / n, at % n);
     let mut out = [[0f32; 3]; 17];
     for (j, row) in out.iter_mut().enumerate() {

@@ -1,7 +1,9 @@
 //! A pose config and its tensors → an engine graph for one frame size and a
 //! number of crops: the frame `[1, H, W, 3]` (0–255) and a crop table in,
-//! the crops cut and resized by `crop_resize`, normalised by a 3 → 3 linear
-//! op (the input's per-channel scale and offset), the layers, and the four
+//! the crops cut and resized by `crop_resize`, normalised by a 1×1
+//! convolution per channel (groups 3: the input's per-channel scale and
+//! offset; its grid folds past the per-dimension limit at any crop count),
+//! the layers, and the four
 //! heads out (heatmap and centre through a sigmoid, as the TF.js graph has
 //! them). Every crop of a frame is one submission.
 
@@ -11,7 +13,7 @@ use std::sync::Arc;
 use super::config::PoseConfig;
 use crate::error::{Error, Result};
 use crate::graph::Graph;
-use crate::ops::{Activation, CropResize, Linear, Unary, UnaryFn, ValueId, CROP_ROW};
+use crate::ops::{Conv2d, ConvActivation, CropResize, Unary, UnaryFn, ValueId, CROP_ROW};
 use crate::tensor::{shape_str, Tensor};
 use crate::vision::detector::graph::Build;
 
@@ -63,9 +65,10 @@ pub fn build(
             return Ok(v.id);
         }
         let len = crops * cells * cells * channels;
-        let y = b
-            .graph
-            .temp(format!("{name}.sigmoid"), vec![crops, cells, cells, channels]);
+        let y = b.graph.temp(
+            format!("{name}.sigmoid"),
+            vec![crops, cells, cells, channels],
+        );
         b.graph.push(Unary {
             x: v.id,
             y,
@@ -125,26 +128,30 @@ fn input(
     })?;
     // Normalised after the cut, so the zero border of a crop that leaves the
     // frame is black, as TF.js sees a zero-padded crop.
-    let mut w = vec![0.0; 9];
-    for c in 0..3 {
-        w[c * 3 + c] = cfg.input.scale[c];
-    }
-    let w = b.graph.constant("input.scale", vec![3, 3], Arc::new(w));
+    let w = b.graph.constant(
+        "input.scale",
+        vec![3, 1, 1, 1],
+        Arc::new(cfg.input.scale.to_vec()),
+    );
     let bias = b
         .graph
         .constant("input.offset", vec![3], Arc::new(cfg.input.offset.to_vec()));
     let image = b.graph.temp("image", vec![crops, s, s, 3]);
-    b.graph.push(Linear {
+    b.graph.push(Conv2d {
         x: cut,
         w,
         bias: Some(bias),
         y: image,
-        m: crops * s * s,
-        k: 3,
-        n: 3,
-        act: Activation::None,
-        residual: None,
-        norm: None,
+        batch: crops,
+        height: s,
+        width: s,
+        cin: 3,
+        cout: 3,
+        kernel: [1, 1],
+        stride: [1, 1],
+        pad: [0; 4],
+        groups: 3,
+        act: ConvActivation::None,
     })?;
     b.set_input(image, [s, s, 3]);
     Ok((frame_id, table))

@@ -96,7 +96,9 @@ impl PoseEstimator {
             }
         }
         let Some(json) = file.metadata.get("config") else {
-            return Err(bad("has no `config` metadata (the estimator's layers)".into()));
+            return Err(bad(
+                "has no `config` metadata (the estimator's layers)".into()
+            ));
         };
         let config = PoseConfig::parse(json).map_err(bad)?;
         let params: u64 = file.tensors.values().map(|t| t.data.len() as u64).sum();
@@ -123,7 +125,12 @@ impl PoseEstimator {
     ///
     /// # Errors
     /// Sizes past the limits, and the graph's and the plan's errors.
-    pub fn session(&self, backend: &Backend, crops: usize, frame: [usize; 2]) -> Result<PoseSession> {
+    pub fn session(
+        &self,
+        backend: &Backend,
+        crops: usize,
+        frame: [usize; 2],
+    ) -> Result<PoseSession> {
         crate::vision::frame::check_frame_size(frame[1], frame[0])
             .map_err(|why| Error::Plan(format!("frames: {why}")))?;
         crate::limits::at_most(crops, MAX_CROPS, "pose crops per submission")
@@ -169,7 +176,12 @@ impl CropGeometry {
         let axis = |lo: f32, len: usize| -> Option<[usize; 4]> {
             let (a, b) = (lo.max(0.0), (lo + side).min(len as f32));
             let (da, db) = (((a - lo) * k).round(), ((b - lo) * k).round());
-            (b > a && db > da).then_some([a as usize, (b - a) as usize, da as usize, (db - da) as usize])
+            (b > a && db > da).then_some([
+                a as usize,
+                (b - a) as usize,
+                da as usize,
+                (db - da) as usize,
+            ])
         };
         let (x, y) = (axis(left, frame[1])?, axis(top, frame[0])?);
         Some(CropGeometry {
@@ -284,7 +296,8 @@ impl PoseSession {
         }
         // Unused rows copy nothing: a 0×0 target rectangle.
         let [fr, tb] = [self.ids[0], self.ids[1]];
-        self.plan.run_with(&[(fr, &self.pixels), (tb, &self.table)])?;
+        self.plan
+            .run_with(&[(fr, &self.pixels), (tb, &self.table)])?;
         let n = crops.len();
         let cells = self.config.cells * self.config.cells;
         let read = |id: ValueId, ch: usize| -> Result<Vec<f32>> {
@@ -409,9 +422,8 @@ pub fn pose_feature(pose: &Pose, frame: [usize; 2]) -> [f32; 36] {
     for (j, src) in OPENPOSE_18.iter().enumerate() {
         let point = match src {
             Some(i) => seen(&pose[*i]).then(|| [pose[*i].x, pose[*i].y]),
-            None => (seen(&pose[5]) && seen(&pose[6])).then(|| {
-                [(pose[5].x + pose[6].x) / 2.0, (pose[5].y + pose[6].y) / 2.0]
-            }),
+            None => (seen(&pose[5]) && seen(&pose[6]))
+                .then(|| [(pose[5].x + pose[6].x) / 2.0, (pose[5].y + pose[6].y) / 2.0]),
         };
         if let Some([x, y]) = point {
             out[2 * j] = (x / w).clamp(0.0, 1.0);

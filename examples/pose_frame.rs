@@ -1,0 +1,60 @@
+//! The pose estimator as a library: the shipped MoveNet lightning planned
+//! once per crop count for one frame's size, every box of the frame in one
+//! submission; prints the first pose's keypoints and, per crop count, the
+//! warm rate in crops (pedestrians) per second.
+//! `cargo run --release --example pose_frame -- [cpu|gpu]`.
+
+use std::path::Path;
+
+use vitped::backend::Backend;
+use vitped::vision::frames::Frame;
+use vitped::vision::pose::{PoseEstimator, KEYPOINTS, SHIPPED};
+use vitped::vision::tracks::Tracks;
+
+fn main() -> vitped::Result<()> {
+    let backend = match std::env::args().nth(1).as_deref() {
+        Some("gpu") => Backend::gpu(std::sync::Arc::new(vitped::gpu::GpuContext::new(
+            &vitped::gpu::AdapterRequest::default(),
+        )?)),
+        _ => Backend::cpu(),
+    };
+    let frame = Frame::read(
+        Path::new("tests/fixtures/vtest-excerpt/crops/frame000025.png"),
+        25,
+    )?;
+    let tracks = Tracks::read(Path::new("tests/fixtures/vtest-excerpt/tracks.txt"))?;
+    let boxes: Vec<[f32; 4]> = tracks
+        .at(25)
+        .iter()
+        .map(|d| d.bbox.map(|v| v as f32))
+        .collect();
+    let est = PoseEstimator::load(Path::new(SHIPPED))?;
+    println!("{} on {}", est.path.display(), backend.name());
+    for n in [1, 4, 16] {
+        // The frame's boxes, repeated to n pedestrians.
+        let some: Vec<[f32; 4]> = boxes.iter().cycle().take(n).copied().collect();
+        let mut s = est.session(&backend, n, [frame.height, frame.width])?;
+        let poses = s.estimate(&frame, &some)?;
+        if n == 1 {
+            for (name, k) in KEYPOINTS.iter().zip(&poses[0]) {
+                println!(
+                    "  {name:<14} x {:7.1}  y {:7.1}  score {:.2}",
+                    k.x, k.y, k.score
+                );
+            }
+        }
+        let runs = 3;
+        let t = std::time::Instant::now();
+        for _ in 0..runs {
+            s.estimate(&frame, &some)?;
+        }
+        let dt = t.elapsed().as_secs_f64() / runs as f64;
+        println!(
+            "{n:>2} pedestrians in one submission: {:.3} s, {:.1} pedestrians/s ({:.1} GFLOP/s)",
+            dt,
+            n as f64 / dt,
+            s.flops() as f64 / dt / 1e9
+        );
+    }
+    Ok(())
+}
