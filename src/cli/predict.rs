@@ -273,10 +273,7 @@ fn run_claimed(
         pose,
     } = setup;
     let detecting = matches!(tracking, Tracking::Detect { .. });
-    let mut pipeline = make_pipeline(a, backend, &model, tracking)?;
-    if let Some(p) = pose {
-        pipeline = pipeline.with_pose(p);
-    }
+    let mut pipeline = make_pipeline(a, backend, &model, tracking, pose)?;
     let mut pose_rows = pipeline.estimates_poses().then(PoseRows::default);
     let mut video = match &a.video_out {
         Some(v) => Some(VideoWriter::start(v, size, fps)?),
@@ -292,15 +289,7 @@ fn run_claimed(
         if let Some(p) = &mut pose_rows {
             p.add(r.frame.index, r.tracks, r.poses);
         }
-        if !a.no_overlay || video.is_some() {
-            let img = draw_overlay(r.frame, r.tracks, r.poses, r.latest)?;
-            if !a.no_overlay {
-                write_png(&out.overlay()?, r.frame.index, &img)?;
-            }
-            if let Some(v) = &mut video {
-                v.push(img.as_raw())?;
-            }
-        }
+        overlay_frame(a, out, video.as_mut(), r)?;
         bar.set_position(r.frame.index as u64);
         bar.set_message(format!("{} predictions", rows.count()));
         Ok(())
@@ -317,10 +306,7 @@ fn run_claimed(
         write_tracks(a, &summary)?;
     }
     let files = rows.write(&out.path, a.format)?;
-    let poses = match pose_rows {
-        Some(p) => Some(p.write(&out.path)?),
-        None => None,
-    };
+    let poses = pose_rows.map(|p| p.write(&out.path)).transpose()?;
     if let (Some(p), Some(saved)) = (&a.save_inputs, pipeline.predictor_mut().take_saved()) {
         write_saved(p, saved)?;
     }
@@ -336,9 +322,35 @@ fn run_claimed(
             why_no_predictions(tracks, summary.frames, a.stride, window)
         );
     }
-    let mut s = predict_summary(a, &summary, &rows, files, out, started);
-    s.poses = poses;
-    Ok(s)
+    Ok(predict_summary(
+        a,
+        &summary,
+        &rows,
+        (files, poses),
+        out,
+        started,
+    ))
+}
+
+/// The frame's overlay, written as `overlay/NNNNNN.png` and piped to
+/// `--video-out` where they are asked for.
+fn overlay_frame(
+    a: &PredictArgs,
+    out: &mut OutDir,
+    video: Option<&mut VideoWriter>,
+    r: &crate::vision::pipeline::FrameResult,
+) -> Result<()> {
+    if a.no_overlay && video.is_none() {
+        return Ok(());
+    }
+    let img = draw_overlay(r.frame, r.tracks, r.poses, r.latest)?;
+    if !a.no_overlay {
+        write_png(&out.overlay()?, r.frame.index, &img)?;
+    }
+    if let Some(v) = video {
+        v.push(img.as_raw())?;
+    }
+    Ok(())
 }
 
 /// `poses.csv`: one row per joint of every tracked pedestrian in every
@@ -400,7 +412,7 @@ fn predict_summary(
     a: &PredictArgs,
     summary: &crate::vision::pipeline::PipelineSummary,
     rows: &Rows,
-    files: [PathBuf; 2],
+    (files, poses): ([PathBuf; 2], Option<PathBuf>),
     out: &OutDir,
     started: Instant,
 ) -> PredictSummary {
@@ -418,7 +430,7 @@ fn predict_summary(
             .count(),
         tracks: summaries.len(),
         rows: rows.rows().to_vec(),
-        poses: None,
+        poses,
     }
 }
 
@@ -454,6 +466,7 @@ fn make_pipeline(
     backend: &Backend,
     model: &crate::model::Model,
     tracking: Tracking,
+    pose: Option<PoseEstimator>,
 ) -> Result<Pipeline> {
     let opts = PipelineOptions {
         stride: a.stride,
@@ -465,6 +478,9 @@ fn make_pipeline(
     };
     let mut pipeline = Pipeline::new(model, backend, tracking, opts)
         .map_err(|e| name_batch_flag(e, "--max-tracks"))?;
+    if let Some(p) = pose {
+        pipeline = pipeline.with_pose(p);
+    }
     let fitted = pipeline.predictor_mut().max_tracks();
     if fitted < a.max_tracks {
         eprintln!(
