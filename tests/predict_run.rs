@@ -495,7 +495,7 @@ fn json_rows_a_track_summary_and_the_notices_a_user_needs() {
         );
     }
     assert!(text.contains("summary.json"), "{text}");
-    // Random weights, and a pose feature that frames do not give.
+    // Random weights, and a pose feature the estimator fills from the frames.
     let cfg = include_str!("../weights/configs/bbox-only.json")
         .replace(r#"["bbox"]"#, r#"["bbox", "pose"]"#);
     assert!(cfg.contains("pose"));
@@ -520,7 +520,8 @@ fn json_rows_a_track_summary_and_the_notices_a_user_needs() {
         err.contains("untrained") && err.contains("vitped init"),
         "{err}"
     );
-    assert!(err.contains("`pose`") && err.contains("zeros"), "{err}");
+    assert!(err.contains("estimated") && err.contains("poses.csv"), "{err}");
+    assert!(!err.contains("zeros"), "{err}");
 }
 
 #[test]
