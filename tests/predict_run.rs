@@ -520,7 +520,10 @@ fn json_rows_a_track_summary_and_the_notices_a_user_needs() {
         err.contains("untrained") && err.contains("vitped init"),
         "{err}"
     );
-    assert!(err.contains("estimated") && err.contains("poses.csv"), "{err}");
+    assert!(
+        err.contains("estimated") && err.contains("poses.csv"),
+        "{err}"
+    );
     assert!(!err.contains("zeros"), "{err}");
 }
 
