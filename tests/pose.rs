@@ -309,6 +309,11 @@ fn a_detector_file_is_not_a_pose_estimator() {
         &["nanodet-g-416.safetensors", "vitped-pose-1"],
     );
     assert!(!Path::new("/tmp/vitped-never").exists());
+    // And the other way round: a pose file is not a model.
+    common::fails_with(
+        &["inspect", "weights/movenet-lightning.safetensors"],
+        &["pose estimator", "--pose-weights"],
+    );
 }
 
 /// JAAD annotates the appearance of every behaviour-annotated pedestrian

@@ -23,7 +23,9 @@ ROOT = Path(__file__).resolve().parents[2]
 JAAD = ROOT / "tests/fixtures/jaad-excerpt"
 FRAMES = ROOT / "tests/fixtures/vtest-excerpt/img1"
 BIN = Path(os.environ.get("VITPED_BIN", ROOT / "target/release/vitped"))
-MODELS = sorted(p for p in (ROOT / "weights").glob("*.safetensors") if "nanodet" not in p.name)
+# The shipped intention models: each has its config beside it (the detector and
+# the pose estimator are other formats).
+MODELS = sorted(p for p in (ROOT / "weights").glob("*.safetensors") if p.with_suffix(".json").exists())
 
 
 def vitped_cli(*args):

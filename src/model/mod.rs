@@ -80,8 +80,12 @@ impl Model {
     fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
         let Some(json) = file.metadata.get(CONFIG_KEY) else {
             let detector = crate::io::DETECTOR_FORMAT;
-            let reason = if file.metadata.get("format").map(String::as_str) == Some(detector) {
+            let pose = crate::vision::pose::FORMAT;
+            let format = file.metadata.get("format").map(String::as_str);
+            let reason = if format == Some(detector) {
                 format!("is a detector ({detector}), not an intention model: pass it as --detector")
+            } else if format == Some(pose) {
+                format!("is a pose estimator ({pose}), not an intention model: pass it as --pose-weights")
             } else {
                 format!("no `{CONFIG_KEY}` in the metadata: not a vitped-1 model (docs/FORMAT.md)")
             };
