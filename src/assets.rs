@@ -1,5 +1,5 @@
 //! Files the build carries, so that an installed binary needs no checkout:
-//! the shipped detector, pose estimator and box model (embedded with feature `shipped`),
+//! the shipped detector, pose estimator, box model and pixel-path model (embedded with feature `shipped`),
 //! and the lookup of the demo's footage and annotations, which are found at
 //! run time beside the executable (`docs/STREAMING.md`, "Installed").
 
@@ -22,6 +22,12 @@ pub const POSE_NAME: &str = "weights/movenet-lightning.safetensors (shipped)";
 pub const BBOX_MODEL: &[u8] = include_bytes!("../weights/bbox-only-jaad_all.safetensors");
 /// How the embedded box model is named in messages.
 pub const BBOX_MODEL_NAME: &str = "weights/bbox-only-jaad_all.safetensors (shipped)";
+
+/// `weights/pixel-jaad_beh.safetensors`, the demo's model: what a camera gives.
+#[cfg(feature = "shipped")]
+pub const PIXEL_MODEL: &[u8] = include_bytes!("../weights/pixel-jaad_beh.safetensors");
+/// How the embedded pixel-path model is named in messages.
+pub const PIXEL_MODEL_NAME: &str = "weights/pixel-jaad_beh.safetensors (shipped)";
 
 /// Where data files are looked for, in order: `explicit` (a data folder the
 /// caller names), the folders holding `exe` and its three parents (a

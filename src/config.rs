@@ -68,6 +68,19 @@ impl Feature {
         }
     }
 
+    /// Where the feature comes from when frames are all there is
+    /// (`docs/STREAMING.md`).
+    pub fn camera_source(self) -> CameraSource {
+        match self {
+            Feature::Bbox | Feature::Center | Feature::Speed => CameraSource::Track,
+            Feature::Pose | Feature::Orientation => CameraSource::Pose,
+            Feature::StopSign | Feature::TrafficLight => CameraSource::Detector,
+            Feature::PedCrossing | Feature::PedSign | Feature::RoadType | Feature::Carrying => {
+                CameraSource::Annotation
+            }
+        }
+    }
+
     /// Whether the feature comes from JAAD's scene (`annotations_traffic/`)
     /// or appearance (`annotations_appearance/`) annotations, which a
     /// stream of frames does not give.
@@ -77,6 +90,20 @@ impl Feature {
             Feature::Bbox | Feature::Center | Feature::Pose | Feature::Speed
         )
     }
+}
+
+/// What a feature is made from when a camera is all there is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraSource {
+    /// The track's boxes (and the ego action the caller gives for `speed`).
+    Track,
+    /// The pose estimator's keypoints (and, for `orientation`, the track's motion).
+    Pose,
+    /// The detector's other COCO classes (`stop sign`, `traffic light`).
+    Detector,
+    /// Only a person annotating the scene knows it (zebra crossing,
+    /// pedestrian-crossing sign, road type, what is carried).
+    Annotation,
 }
 
 /// How `speed` reaches the model.
@@ -616,6 +643,20 @@ impl Config {
             Config::Single(m) => std::slice::from_ref(m),
             Config::Ensemble { members, .. } => members,
         }
+    }
+
+    /// Every feature a non-visual stream of any member reads, in stream
+    /// order (a feature read twice appears twice).
+    pub fn nonvisual_features(&self) -> Vec<Feature> {
+        self.members()
+            .iter()
+            .flat_map(|m| &m.streams)
+            .filter_map(|s| match s {
+                Stream::NonVisual(n) => Some(n.features.iter().copied()),
+                Stream::Vivit(_) => None,
+            })
+            .flatten()
+            .collect()
     }
 
     /// The file's `name`.

@@ -13,13 +13,14 @@ use vitped::data::features::{model_specs, needs_context};
 use vitped::data::sequences::{features, windows_with, Split, Subset};
 use vitped::{Backend, Model, Session};
 
-const SHIPPED: [&str; 8] = [
+const SHIPPED: [&str; 9] = [
     "bbox-only-jaad_all",
     "bbox-only-jaad_beh",
     "nonvisual-jaad_all",
     "nonvisual-jaad_beh",
     "scene-jaad_all",
     "context-jaad_beh",
+    "pixel-jaad_beh",
     "ours7-jaad_all",
     "ours7-jaad_beh",
 ];
@@ -161,7 +162,7 @@ fn demo_runs_the_shipped_model_over_the_excerpt() {
     let out = common::tmp("demo");
     let text = vitped_ok(&["demo", "--backend", "gpu", "--out", out.to_str().unwrap()]);
     assert!(
-        text.contains("windows 242  positives 88"),
+        text.contains("windows 99  positives 88"),
         "demo output:\n{text}"
     );
     assert!(text.contains("video_0178"), "demo output:\n{text}");

@@ -49,9 +49,12 @@ weights/context-jaad_beh.safetensors  weights/context-jaad_beh.json  beh  3e-4  
 $MEMBERS/context-jaad_beh-lr3e-5.safetensors  weights/tuning/configs/context.json  beh  3e-5  $MEMBERS/context-jaad_all.safetensors  balanced  no
 $MEMBERS/context-speedcode-jaad_beh-lr3e-5.safetensors  weights/tuning/configs/context-speedcode.json  beh  3e-5  $MEMBERS/context-speedcode-jaad_all.safetensors  balanced  no
 $MEMBERS/context-speedcode-jaad_beh.safetensors  weights/tuning/configs/context-speedcode.json  beh  3e-4  $MEMBERS/context-speedcode-jaad_all.safetensors  balanced  no
+$MEMBERS/pixel-scene-jaad_all.safetensors  weights/tuning/configs/pixel-scene.json  all  3e-4  -  balanced  no
+weights/pixel-jaad_beh.safetensors  weights/pixel-jaad_beh.json  beh  3e-4  $MEMBERS/pixel-scene-jaad_all.safetensors  balanced  yes
 TABLE
 
 # The paper's Ours 7: frozen members, the combine sigmoid fitted on train.
+if [ -n "${ONLY:-}" ] && ! [[ ours7 =~ $ONLY ]]; then exit 0; fi
 "$PY" tools/train_ensemble.py --jaad "$JAAD" --subset all --name "ours-7 (scene models), jaad_all" \
   --members weights/scene-jaad_all.safetensors "$MEMBERS/scene-causal-jaad_all.safetensors" \
   "$MEMBERS/scene-noweights-jaad_all.safetensors" \

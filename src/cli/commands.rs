@@ -105,10 +105,10 @@ fn demo(
             format!("{} is a file; give a folder", out.display()),
         ));
     }
-    // `predict` says which model it runs; the JAAD part runs the same one.
+    // Both parts run the same model: the shipped pixel-path one unless told.
     let model = match weights {
         Some(w) => Model::load(w)?,
-        None => Model::shipped_bbox()?,
+        None => Model::shipped_pixel()?,
     };
     let jaad = match jaad {
         Some(j) => j,
@@ -118,7 +118,7 @@ fn demo(
     // One backend for both parts: a GPU that failed in the first is not tried again.
     let mut backend = device.gpu_or_cpu()?;
     super::jaad::demo(&jaad, &model, &mut backend)?;
-    super::predict::demo(&frames, weights, out, &mut backend)
+    super::predict::demo(&frames, &model, out, &mut backend)
 }
 
 fn track(

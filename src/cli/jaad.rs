@@ -331,7 +331,9 @@ pub fn demo(jaad: &Path, model: &Model, backend: &mut Backend) -> Result<()> {
         });
     }
     let specs = model_specs(&model.config)?;
-    let ws = windows_with(jaad, Subset::All, Split::Test, needs_context(&specs))?;
+    // jaad_beh: its pedestrians all carry appearance records, so a model
+    // reading orientation learns nothing from their presence (docs/JAAD.md).
+    let ws = windows_with(jaad, Subset::Beh, Split::Test, needs_context(&specs))?;
     if ws.is_empty() {
         return Err(Error::data(jaad, "no benchmark windows in the test split"));
     }
@@ -346,7 +348,7 @@ pub fn demo(jaad: &Path, model: &Model, backend: &mut Backend) -> Result<()> {
     let backend = &*backend;
 
     println!(
-        "{} ({} parameters) on {} windows of JAAD test videos in {}",
+        "{} ({} parameters) on {} jaad_beh windows of JAAD test videos in {}",
         model.config.name().unwrap_or("model"),
         model.parameter_count(),
         ws.len(),

@@ -265,16 +265,17 @@ pub enum Command {
         #[command(flatten)]
         device: DeviceArgs,
     },
-    /// The main job: the shipped bbox-only model over real footage (the vtest
-    /// excerpt: frames and tracks → a probability per pedestrian and frame,
-    /// drawn on overlay frames), then over the JAAD excerpt with the metrics
-    /// (a hardware GPU if there is one, else the CPU backend; `--backend gpu`
-    /// takes lavapipe too)
+    /// The main job: the shipped pixel-path model over real footage (the vtest
+    /// excerpt: the detector, the tracker, the pose estimator and each
+    /// pedestrian's orientation → a probability per pedestrian and frame,
+    /// drawn on overlay frames), then over the JAAD excerpt's jaad_beh windows
+    /// with the metrics (a hardware GPU if there is one, else the CPU backend;
+    /// `--backend gpu` takes lavapipe too)
     Demo {
         /// A JAAD folder (default: the excerpt, tests/fixtures/jaad-excerpt of the data folder)
         #[arg(long)]
         jaad: Option<std::path::PathBuf>,
-        /// The model (default: the shipped weights/bbox-only-jaad_all.safetensors, built into vitped)
+        /// The model (default: the shipped weights/pixel-jaad_beh.safetensors, built into vitped)
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
         /// The folder holding tests/fixtures/ (the demo's footage and JAAD excerpt); default: the

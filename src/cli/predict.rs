@@ -9,7 +9,7 @@ use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
 
 use super::DeviceArgs;
 use crate::backend::Backend;
-use crate::config::{Feature, Stream};
+use crate::config::{CameraSource, Feature};
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 use crate::vision::frames::FrameSource;
@@ -86,7 +86,8 @@ pub struct PredictArgs {
     pub no_overlay: bool,
     /// Estimate every tracked pedestrian's pose (MoveNet, docs/POSE.md): OUT/poses.csv
     /// (`frame,track,joint,x,y,score`, frame pixels) and skeletons in the overlays. On by
-    /// itself when the model reads `pose`, which it then fills
+    /// itself when the model reads `pose` or `orientation`, which it then fills (docs/STREAMING.md,
+    /// "What a camera gives")
     #[arg(long)]
     pub pose: bool,
     /// The pose estimator (a vitped-pose-1 file, docs/POSE.md); implies --pose. Default: the
@@ -138,7 +139,7 @@ struct Setup {
     pose: Option<PoseEstimator>,
 }
 
-fn set_up(a: &PredictArgs) -> Result<Setup> {
+fn set_up(a: &PredictArgs, model: Option<&crate::model::Model>) -> Result<Setup> {
     if let Some(f) = a.fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
         return Err(Error::flag(
             "--fps",
@@ -154,7 +155,10 @@ fn set_up(a: &PredictArgs) -> Result<Setup> {
     if a.video_out.is_some() {
         super::outputs::check_ffmpeg("--video-out")?;
     }
-    let model = super::load_model(a.weights.as_deref())?;
+    let model = match model {
+        Some(m) => m.clone(),
+        None => super::load_model(a.weights.as_deref())?,
+    };
     let source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
     let size = source.frame_size()?;
     let tracking = tracking(a)?;
@@ -170,8 +174,13 @@ fn set_up(a: &PredictArgs) -> Result<Setup> {
     };
     notice_model(&model, a.ego_action);
     let fps = frame_rate(a, source.fps(), model.config.members()[0].frames);
-    let wants_pose =
-        a.pose || a.pose_weights.is_some() || model_features(&model).contains(&Feature::Pose);
+    let wants_pose = a.pose
+        || a.pose_weights.is_some()
+        || model
+            .config
+            .nonvisual_features()
+            .iter()
+            .any(|f| f.camera_source() == CameraSource::Pose);
     let pose = match (&a.pose_weights, wants_pose) {
         (Some(p), _) => Some(PoseEstimator::load(p)?),
         (None, true) => Some(PoseEstimator::shipped()?),
@@ -245,8 +254,18 @@ pub fn predict_with(
     backend: &Backend,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<PredictSummary> {
+    predict_model(a, None, backend, stop)
+}
+
+/// [`predict_with`] with `model` in place of `--weights` (`None`: load them).
+fn predict_model(
+    a: &PredictArgs,
+    model: Option<&crate::model::Model>,
+    backend: &Backend,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<PredictSummary> {
     let started = Instant::now();
-    let setup = set_up(a)?;
+    let setup = set_up(a, model)?;
     let mut out = OutDir::claim(&a.out, a.overwrite)?;
     let result = run_claimed(a, backend, setup, &mut out, started, stop);
     if result.is_err() {
@@ -343,7 +362,8 @@ fn overlay_frame(
     if a.no_overlay && video.is_none() {
         return Ok(());
     }
-    let img = draw_overlay(r.frame, r.tracks, r.poses, r.latest)?;
+    let probs: BTreeMap<&str, f32> = r.latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+    let img = overlay::draw_posed(r.frame, r.tracks, r.poses, r.orientations, &probs)?;
     if !a.no_overlay {
         write_png(&out.overlay()?, r.frame.index, &img)?;
     }
@@ -561,28 +581,13 @@ fn notice_model(model: &crate::model::Model, ego: EgoAction) {
             model.metadata[crate::model::INIT_KEY]
         );
     }
-    let features = model_features(model);
+    let features = model.config.nonvisual_features();
     if features.contains(&Feature::Speed) {
         eprintln!(
             "notice: the model reads the ego vehicle's speed, which frames do not give: \
              every frame gets --ego-action {ego:?}"
         );
     }
-}
-
-/// Every non-visual feature the model (each ensemble member) reads.
-fn model_features(model: &crate::model::Model) -> Vec<Feature> {
-    model
-        .config
-        .members()
-        .iter()
-        .flat_map(|m| &m.streams)
-        .filter_map(|s| match s {
-            Stream::NonVisual(n) => Some(n.features.iter().copied()),
-            _ => None,
-        })
-        .flatten()
-        .collect()
 }
 
 /// `OUT/detections.txt` and `OUT/tracks.txt` of a run whose detector found
@@ -609,18 +614,6 @@ fn write_tracks(a: &PredictArgs, s: &crate::vision::pipeline::PipelineSummary) -
         tpath.display()
     );
     Ok(())
-}
-
-/// One frame with its boxes, each track's latest probability, the frame
-/// number and the legend.
-fn draw_overlay(
-    frame: &crate::vision::frames::Frame,
-    dets: &[crate::vision::tracks::Detection],
-    poses: &[crate::vision::pose::Pose],
-    latest: &BTreeMap<String, f32>,
-) -> Result<image::RgbImage> {
-    let probs: BTreeMap<&str, f32> = latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-    overlay::draw_posed(frame, dets, poses, &probs)
 }
 
 /// `DIR/NNNNNN.png` of frame `index`.
@@ -728,7 +721,7 @@ pub const DEMO_FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
 /// The demo's pixels part: `frames` through `predict`.
 pub fn demo(
     frames: &Path,
-    weights: Option<&Path>,
+    model: &crate::model::Model,
     out: &Path,
     backend: &mut Backend,
 ) -> Result<()> {
@@ -738,7 +731,7 @@ pub fn demo(
         tracks: None,
         detections: None,
         detector: super::detect::DetectorArgs::default(),
-        weights: weights.map(Path::to_path_buf),
+        weights: None,
         out: out.to_path_buf(),
         // The demo's folder is its own: each run replaces the last.
         overwrite: true,
@@ -760,7 +753,10 @@ pub fn demo(
          finds the pedestrians, its tracker (SORT) links them, the model predicts",
         std::fs::read_dir(frames).map(|d| d.count()).unwrap_or(0)
     );
-    let s = super::device::with_cpu_fallback(backend, |b| predict(&args, b))?;
+    super::interrupt::install();
+    let stop = &super::interrupt::check;
+    let s =
+        super::device::with_cpu_fallback(backend, |b| predict_model(&args, Some(model), b, stop))?;
     println!(
         "{} frames, {} probabilities (one per tracked pedestrian and frame with a full window) \
          in {:.2} s end to end on {}; {}",

@@ -77,6 +77,20 @@ impl Model {
         )
     }
 
+    /// The shipped pixel-path model (`weights/pixel-jaad_beh.safetensors`:
+    /// boxes, orientation, stop signs and traffic lights, all from a
+    /// camera), embedded in the build.
+    ///
+    /// # Errors
+    /// None in practice: the embedded file is checked by the tests.
+    #[cfg(feature = "shipped")]
+    pub fn shipped_pixel() -> Result<Self> {
+        Self::from_bytes(
+            crate::assets::PIXEL_MODEL,
+            Path::new(crate::assets::PIXEL_MODEL_NAME),
+        )
+    }
+
     fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
         let Some(json) = file.metadata.get(CONFIG_KEY) else {
             let detector = crate::io::DETECTOR_FORMAT;

@@ -9,9 +9,11 @@ pub mod detector;
 pub mod frame;
 pub mod frames;
 #[cfg(feature = "overlay")]
+pub mod orientation;
 pub mod overlay;
 pub mod pipeline;
 pub mod pose;
+pub mod scene;
 pub mod stream;
 pub mod tracker;
 pub mod tracks;

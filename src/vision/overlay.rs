@@ -17,6 +17,7 @@ use imageproc::drawing::{
 use imageproc::rect::Rect;
 
 use super::frames::Frame;
+use super::orientation::Orientation;
 use super::pose::{Pose, MIN_SCORE, SKELETON};
 use super::stream::{crosses, probability_text, CROSSING_THRESHOLD};
 use super::tracks::Detection;
@@ -56,31 +57,53 @@ impl Style {
 /// The frame with every detection drawn; `probs` holds this frame's
 /// probability of each track that has one.
 pub fn draw(frame: &Frame, dets: &[Detection], probs: &BTreeMap<&str, f32>) -> Result<RgbImage> {
-    draw_with(frame, dets, &[], probs, true)
+    draw_with(frame, dets, &Drawn::default(), probs, true)
 }
 
 /// [`draw`] with each detection's skeleton (`poses` in `dets` order, or
 /// empty): bones between the keypoints seen (score ≥ `pose::MIN_SCORE`),
-/// under the boxes and labels.
+/// under the boxes and labels; and each detection's orientation (`facing`
+/// in `dets` order, or empty) after its label.
 pub fn draw_posed(
     frame: &Frame,
     dets: &[Detection],
     poses: &[Pose],
+    facing: &[Option<Orientation>],
     probs: &BTreeMap<&str, f32>,
 ) -> Result<RgbImage> {
-    draw_with(frame, dets, poses, probs, true)
+    let notes: Vec<&str> = facing
+        .iter()
+        .map(|f| f.map_or("", |o| &o.name()[5..]))
+        .collect();
+    draw_with(
+        frame,
+        dets,
+        &Drawn {
+            poses,
+            notes: &notes,
+        },
+        probs,
+        true,
+    )
+}
+
+/// What is drawn besides boxes: skeletons, and a note after each label.
+#[derive(Default)]
+struct Drawn<'a> {
+    poses: &'a [Pose],
+    notes: &'a [&'a str],
 }
 
 /// The detector's boxes (grey, labelled as given), the frame number and no
 /// legend: there are no probabilities to explain.
 pub fn draw_detections(frame: &Frame, dets: &[Detection]) -> Result<RgbImage> {
-    draw_with(frame, dets, &[], &BTreeMap::new(), false)
+    draw_with(frame, dets, &Drawn::default(), &BTreeMap::new(), false)
 }
 
 fn draw_with(
     frame: &Frame,
     dets: &[Detection],
-    poses: &[Pose],
+    drawn: &Drawn,
     probs: &BTreeMap<&str, f32>,
     with_legend: bool,
 ) -> Result<RgbImage> {
@@ -89,7 +112,7 @@ fn draw_with(
     let mut img = RgbImage::from_raw(frame.width as u32, frame.height as u32, frame.rgb.clone())
         .ok_or_else(|| Error::Unsupported("frame buffer of the wrong size".into()))?;
     let style = Style::of(frame.height);
-    for p in poses {
+    for p in drawn.poses {
         draw_skeleton(&mut img, p, style.line);
     }
     let mut taken = vec![caption(
@@ -103,14 +126,17 @@ fn draw_with(
         taken.push(legend(&mut img, &font, &style));
     }
     let mut labels = Vec::with_capacity(dets.len());
-    for d in dets {
+    for (i, d) in dets.iter().enumerate() {
         let p = probs.get(d.track.as_str()).copied();
         let colour = colour_of(p);
         draw_box(&mut img, d.bbox, colour, style.line);
-        let text = match p {
+        let mut text = match p {
             Some(p) => format!("{} {}", d.track, probability_text(p, 2)),
             None => d.track.clone(),
         };
+        if let Some(note) = drawn.notes.get(i).filter(|n| !n.is_empty()) {
+            text = format!("{text} {note}");
+        }
         let (tw, th) = text_size(style.text, &font, &text);
         let size = [tw as i32 + 2 * style.pad, th as i32 + 2 * style.pad];
         labels.push((d.bbox, size, text, colour));

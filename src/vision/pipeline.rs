@@ -15,11 +15,15 @@ use std::time::Instant;
 
 use super::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
 use super::frames::{Frame, FrameSource};
+use super::orientation::{orientation, Motion, Orientation};
 use super::pose::{Pose, PoseEstimator, PoseSession};
-use super::stream::{StreamOptions, StreamingPredictor, TrackProbability};
+use super::scene::{scene, SceneClasses};
+use super::stream::{Observations, StreamOptions, StreamingPredictor, TrackProbability};
 use super::tracker::{Tracker, TrackerOptions};
 use super::tracks::{Detection, Tracks};
 use crate::backend::Backend;
+use crate::config::Feature;
+use crate::data::context::{FrameContext, Scene};
 use crate::error::{Error, Result};
 use crate::model::Model;
 
@@ -64,6 +68,10 @@ pub struct FrameResult<'a> {
     /// Each tracked box's pose, in `tracks` order, when the pose estimator
     /// runs (empty otherwise, and off the stride).
     pub poses: &'a [Pose],
+    /// Each tracked box's orientation, in `tracks` order, where the model
+    /// reads it (empty otherwise, and off the stride); `None` where neither
+    /// keypoints nor motion say.
+    pub orientations: &'a [Option<Orientation>],
     /// The probabilities computed at this frame (tracks whose window is full).
     pub predictions: &'a [TrackProbability],
     /// Each visible track's latest probability, for drawing.
@@ -126,6 +134,60 @@ struct Detecting {
     batch: usize,
     session: Option<DetectorSession>,
     tracker: Tracker,
+    /// The scene's classes, where the model reads `stop_sign` or `traffic_light`.
+    scene: Option<SceneClasses>,
+}
+
+/// What the model reads that the camera makes beyond boxes and poses: each
+/// track's orientation (from its keypoints and motion) and the frame's scene
+/// (from the detector's other classes).
+struct Seeing {
+    orientation: bool,
+    motion: Motion,
+}
+
+impl Seeing {
+    /// Each track's orientation (where the model reads it) and context at
+    /// this frame, in `tracks` order.
+    fn context(
+        &mut self,
+        tracks: &[Detection],
+        poses: &[Pose],
+        scene: Scene,
+    ) -> (Vec<Option<Orientation>>, Vec<FrameContext>) {
+        let motion = self.motion.update(tracks);
+        let facing: Vec<Option<Orientation>> = if self.orientation {
+            tracks
+                .iter()
+                .zip(poses)
+                .zip(&motion)
+                .map(|((d, p), &m)| orientation(p, (d.bbox[3] - d.bbox[1]) as f32, m))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let context = (0..tracks.len())
+            .map(|i| FrameContext {
+                scene,
+                appearance: facing
+                    .get(i)
+                    .copied()
+                    .flatten()
+                    .map_or(0, |o| 1 << o.appearance_bit()),
+                ..FrameContext::default()
+            })
+            .collect();
+        (facing, context)
+    }
+}
+
+/// The first of `features` that a non-visual stream of `model` reads.
+fn reads(model: &Model, features: &[Feature]) -> Option<Feature> {
+    model
+        .config
+        .nonvisual_features()
+        .into_iter()
+        .find(|f| features.contains(f))
 }
 
 /// The pose estimator's state across a run: sessions by crop-count bucket
@@ -171,6 +233,8 @@ pub struct Pipeline {
     given: Tracks,
     /// The detector and tracker, where they find the tracks.
     detecting: Option<Detecting>,
+    /// Where the model reads orientation or the scene.
+    seeing: Option<Seeing>,
     opts: PipelineOptions,
 }
 
@@ -190,6 +254,7 @@ impl Pipeline {
             return Err(Error::flag("--stride", "must be at least 1"));
         }
         let predictor = StreamingPredictor::new(model, backend, opts.stream)?;
+        let scene_feature = reads(model, &[Feature::StopSign, Feature::TrafficLight]);
         let (given, detecting) = match tracking {
             Tracking::Detect {
                 detector,
@@ -197,24 +262,42 @@ impl Pipeline {
                 batch,
                 tracker,
             } => {
+                let scene = match scene_feature {
+                    Some(_) => Some(SceneClasses::of(&detector.config)?),
+                    None => None,
+                };
                 let d = Detecting {
                     detector,
                     decode,
                     batch: batch.max(1),
                     session: None,
                     tracker: Tracker::new(tracker),
+                    scene,
                 };
                 (Tracks::default(), Some(d))
+            }
+            _ if scene_feature.is_some() => {
+                return Err(Error::Unsupported(format!(
+                    "the model reads `{}`, which comes from the detector's COCO classes: let the \
+                     detector find the pedestrians (not given tracks or detections)",
+                    scene_feature.map_or("", Feature::name)
+                )))
             }
             Tracking::Detections(dets, o) => (super::tracker::track_all(&dets, o), None),
             Tracking::Given(t) => (t, None),
         };
+        let orientation = reads(model, &[Feature::Orientation]).is_some();
+        let seeing = (orientation || scene_feature.is_some()).then(|| Seeing {
+            orientation,
+            motion: Motion::default(),
+        });
         Ok(Pipeline {
             posing: None,
             predictor,
             backend: backend.clone(),
             given,
             detecting,
+            seeing,
             opts,
         })
     }
@@ -251,6 +334,13 @@ impl Pipeline {
         source: &mut FrameSource,
         mut sink: impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<PipelineSummary> {
+        if self.seeing.as_ref().is_some_and(|s| s.orientation) && self.posing.is_none() {
+            return Err(Error::Unsupported(
+                "the model reads `orientation`, made from keypoints: add the pose estimator \
+                 (Pipeline::with_pose)"
+                    .into(),
+            ));
+        }
         let t0 = Instant::now();
         let mut run = RunState::default();
         let batch = self.detecting.as_ref().map_or(1, |d| d.batch);
@@ -297,7 +387,7 @@ impl Pipeline {
         sink: &mut impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<()> {
         let detected = self.detect(pending, &mut run.summary.stages)?;
-        for (frame, dets) in pending.drain(..).zip(detected) {
+        for (frame, (dets, scene)) in pending.drain(..).zip(detected) {
             let on_stride = self.on_stride(&frame);
             let t = Instant::now();
             let tracks = self.tracks_at(&frame, &dets, on_stride, &mut run.summary);
@@ -306,6 +396,13 @@ impl Pipeline {
             let poses = match &mut self.posing {
                 Some(p) if on_stride => p.estimate(&self.backend, &frame, &tracks)?,
                 _ => Vec::new(),
+            };
+            let (facing, context) = match &mut self.seeing {
+                Some(s) if on_stride => {
+                    let (f, c) = s.context(&tracks, &poses, scene);
+                    (f, Some(c))
+                }
+                _ => (Vec::new(), None),
             };
             run.summary.stages.pose += t.elapsed().as_secs_f64();
             let t = Instant::now();
@@ -317,9 +414,11 @@ impl Pipeline {
                         .map(|p| super::pose::pose_feature(p, size))
                         .collect()
                 });
-                let out = self
-                    .predictor
-                    .push_posed(&frame, &tracks, features.as_deref())?;
+                let obs = Observations {
+                    poses: features.as_deref(),
+                    context: context.as_deref(),
+                };
+                let out = self.predictor.push_observed(&frame, &tracks, obs)?;
                 run.latest
                     .retain(|k, _| tracks.iter().any(|d| &d.track == k));
                 for p in &out {
@@ -338,6 +437,7 @@ impl Pipeline {
                 tracks: &tracks,
                 detections: &dets,
                 poses: &poses,
+                orientations: &facing,
                 predictions: &predictions,
                 latest: &run.latest,
             })?;
@@ -346,10 +446,14 @@ impl Pipeline {
         Ok(())
     }
 
-    /// The detector's boxes for each frame of `frames` (none off the stride,
-    /// or without a detector).
-    fn detect(&mut self, frames: &[Frame], stages: &mut StageTimes) -> Result<Vec<Vec<Detection>>> {
-        let mut out = vec![Vec::new(); frames.len()];
+    /// The detector's boxes and the scene it sees for each frame of
+    /// `frames` (none off the stride, or without a detector).
+    fn detect(
+        &mut self,
+        frames: &[Frame],
+        stages: &mut StageTimes,
+    ) -> Result<Vec<(Vec<Detection>, Scene)>> {
+        let mut out = vec![(Vec::new(), Scene::default()); frames.len()];
         let Some(d) = &mut self.detecting else {
             return Ok(out);
         };
@@ -371,8 +475,19 @@ impl Pipeline {
             )?),
         };
         let refs: Vec<&Frame> = picked.iter().map(|&i| &frames[i]).collect();
-        for (&i, boxes) in picked.iter().zip(s.detect(&refs, &d.decode)?) {
-            out[i] = as_detections(&boxes);
+        let mut classes = vec![d.decode.class];
+        if let Some(c) = d.scene {
+            classes.extend([c.stop_sign, c.traffic_light]);
+        }
+        for (&i, found) in picked
+            .iter()
+            .zip(s.detect_classes(&refs, &d.decode, &classes)?)
+        {
+            let seen = match found.get(1..) {
+                Some([stops, lights]) => scene(&frames[i], stops, lights),
+                _ => Scene::default(),
+            };
+            out[i] = (as_detections(&found[0]), seen);
         }
         stages.detect += t.elapsed().as_secs_f64();
         Ok(out)

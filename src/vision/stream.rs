@@ -17,7 +17,8 @@ use super::crops::crop_row;
 use super::frames::Frame;
 use super::tracks::Detection;
 use crate::backend::{Backend, Plan};
-use crate::config::{Stream, VisualInput};
+use crate::config::{CameraSource, Feature, Stream, VisualInput};
+use crate::data::context::FrameContext;
 use crate::data::features::FeatureSpec;
 use crate::data::sequences::Window;
 use crate::error::{Error, Result};
@@ -72,6 +73,8 @@ struct TrackState {
     boxes: VecDeque<[f64; 4]>,
     /// The `pose` vector of each observation (zeros where none was given).
     poses: VecDeque<[f32; 36]>,
+    /// What the camera made of each observation's scene and orientation.
+    context: VecDeque<FrameContext>,
     /// One queue of `[S, S, 3]` crops per visual stream.
     crops: Vec<VecDeque<Vec<f32>>>,
     /// One queue of slice vectors `[d]` per cached factorised stream: entry i
@@ -121,6 +124,19 @@ pub struct StreamOptions {
     pub cache_slices: bool,
 }
 
+/// What the camera gave about each detection of a frame beyond its box, in
+/// detection order.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Observations<'a> {
+    /// Each detection's `pose` vector (`vision::pose::pose_feature`); without
+    /// them a model's `pose` feature is zeros.
+    pub poses: Option<&'a [[f32; 36]]>,
+    /// Each detection's orientation and the frame's detected scene
+    /// (`vision::scene`): required by a model that reads `orientation`,
+    /// `stop_sign` or `traffic_light`.
+    pub context: Option<&'a [FrameContext]>,
+}
+
 /// The inputs of every window run so far (for `--save-inputs`).
 #[derive(Default)]
 pub struct SavedInputs {
@@ -164,6 +180,8 @@ pub struct StreamingPredictor {
     input_names: Vec<String>,
     /// Queue submissions so far (crops, slices, model).
     submissions: usize,
+    /// The first feature read that the camera makes beyond boxes and poses.
+    camera_context: Option<Feature>,
 }
 
 impl StreamingPredictor {
@@ -234,6 +252,11 @@ impl StreamingPredictor {
             slice_meta,
             input_names,
             submissions: 0,
+            camera_context: model
+                .config
+                .nonvisual_features()
+                .into_iter()
+                .find(|f| f.is_context() && f.camera_source() != CameraSource::Annotation),
         })
     }
 
@@ -396,19 +419,29 @@ impl StreamingPredictor {
         dets: &[Detection],
         poses: Option<&[[f32; 36]]>,
     ) -> Result<Vec<TrackProbability>> {
-        if let Some(p) = poses.filter(|p| p.len() != dets.len()) {
-            return Err(Error::input(
-                "poses",
-                format!(
-                    "{} poses for {} boxes at frame {}",
-                    p.len(),
-                    dets.len(),
-                    frame.index
-                ),
-            ));
-        }
+        let obs = Observations {
+            poses,
+            context: None,
+        };
+        self.push_observed(frame, dets, obs)
+    }
+
+    /// [`StreamingPredictor::push`] with what the camera made of each
+    /// detection ([`Observations`]).
+    ///
+    /// # Errors
+    /// As `push`; [`Error::Input`] when a list and `dets` differ in length,
+    /// or when the model reads a feature made from the scene or orientation
+    /// and `obs.context` is missing.
+    pub fn push_observed(
+        &mut self,
+        frame: &Frame,
+        dets: &[Detection],
+        obs: Observations,
+    ) -> Result<Vec<TrackProbability>> {
+        self.check_observations(frame, dets, &obs)?;
         let crops = self.cut(frame, dets)?;
-        self.observe(dets, &crops, poses);
+        self.observe(dets, &crops, obs);
         self.run_slices(dets)?;
         let full: Vec<&String> = dets
             .iter()
@@ -448,14 +481,45 @@ impl StreamingPredictor {
             .collect())
     }
 
+    fn check_observations(
+        &self,
+        frame: &Frame,
+        dets: &[Detection],
+        obs: &Observations,
+    ) -> Result<()> {
+        let lens = [
+            ("poses", obs.poses.map(<[_]>::len)),
+            ("context", obs.context.map(<[_]>::len)),
+        ];
+        for (name, len) in lens {
+            if let Some(n) = len.filter(|&n| n != dets.len()) {
+                return Err(Error::input(
+                    name,
+                    format!(
+                        "{n} entries for {} boxes at frame {}",
+                        dets.len(),
+                        frame.index
+                    ),
+                ));
+            }
+        }
+        match self.camera_context {
+            Some(f) if obs.context.is_none() => Err(Error::input(
+                "context",
+                format!(
+                    "the model reads `{}`, made from the camera's scene and keypoints: push each \
+                     detection's context (vision::pipeline::Pipeline does, with a detector and a \
+                     pose estimator)",
+                    f.name()
+                ),
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// Adds this frame's box (and crops) to every track's window, starting a
     /// track's window again after a gap, and forgets the tracks not seen.
-    fn observe(
-        &mut self,
-        dets: &[Detection],
-        crops: &[Vec<Vec<f32>>],
-        poses: Option<&[[f32; 36]]>,
-    ) {
+    fn observe(&mut self, dets: &[Detection], crops: &[Vec<Vec<f32>>], obs: Observations) {
         let cached = self.slice_meta.len();
         self.step += 1;
         let step = self.step;
@@ -468,6 +532,7 @@ impl StreamingPredictor {
                 .or_insert_with(|| TrackState {
                     boxes: VecDeque::new(),
                     poses: VecDeque::new(),
+                    context: VecDeque::new(),
                     crops: vec![VecDeque::new(); self.visual.len()],
                     slices: vec![VecDeque::new(); cached],
                     last: step,
@@ -476,15 +541,19 @@ impl StreamingPredictor {
                 // A gap: the window must be consecutive observations.
                 st.boxes.clear();
                 st.poses.clear();
+                st.context.clear();
                 st.crops.iter_mut().for_each(VecDeque::clear);
                 st.slices.iter_mut().for_each(VecDeque::clear);
             }
             st.last = step;
             st.boxes.push_back(d.bbox);
-            st.poses.push_back(poses.map_or([0.0; 36], |p| p[i]));
+            st.poses.push_back(obs.poses.map_or([0.0; 36], |p| p[i]));
+            st.context
+                .push_back(obs.context.map_or_else(FrameContext::default, |c| c[i]));
             if st.boxes.len() > self.window {
                 st.boxes.pop_front();
                 st.poses.pop_front();
+                st.context.pop_front();
             }
             for (q, c) in st.crops.iter_mut().zip(crops.get(i).into_iter().flatten()) {
                 q.push_back(c.clone());
@@ -601,14 +670,14 @@ impl StreamingPredictor {
                     label: 0,
                     boxes: st.boxes.iter().map(|b| b.map(|v| v as f32)).collect(),
                     actions: vec![self.opts.ego_action; self.window],
-                    context: Vec::new(),
+                    context: st.context.iter().copied().collect(),
                     poses: st.poses.iter().copied().collect(),
                 }
             })
             .collect();
         for s in &self.specs {
-            // `new` refuses context features, the one way `stack` fails.
-            let t = s.stack(&windows).expect("no context features in a stream");
+            // Every window carries a context per observation, so `stack` cannot fail.
+            let t = s.stack(&windows).expect("a context per observation");
             out.insert(s.stream.clone(), t);
         }
         for (si, (_, kt, d, input)) in self.slice_meta.iter().enumerate() {
@@ -720,7 +789,8 @@ fn slice_specs(sg: &Graph, visual: &[VisualSpec], batch: usize) -> Result<Vec<Sl
 /// The plan of a slice graph for `batch` rows.
 /// The features of every non-visual stream and the crops of every visual
 /// one, each stream once; models that read what frames do not give (JAAD's
-/// scene and appearance annotations) and non-square crops are refused.
+/// annotations of the road, crossings, signs and what is carried) and
+/// non-square crops are refused.
 fn stream_specs(
     members: &[crate::config::ModelConfig],
 ) -> Result<(Vec<FeatureSpec>, Vec<VisualSpec>)> {
@@ -729,10 +799,15 @@ fn stream_specs(
     for m in members {
         for s in &m.streams {
             if let Stream::NonVisual(n) = s {
-                if let Some(f) = n.features.iter().find(|f| f.is_context()) {
+                let annotated = n
+                    .features
+                    .iter()
+                    .find(|f| f.camera_source() == CameraSource::Annotation);
+                if let Some(f) = annotated {
                     return Err(Error::Unsupported(format!(
-                        "stream `{}` reads `{}`, a JAAD scene or appearance annotation that frames \
-                         and tracks do not give: such models run on JAAD windows (`vitped eval`) only",
+                        "stream `{}` reads `{}`, which only a person annotating the scene knows \
+                         (a camera gives boxes, poses, orientation, stop signs and traffic lights: \
+                         docs/STREAMING.md): such models run on JAAD windows (`vitped eval`) only",
                         n.name,
                         f.name()
                     )));

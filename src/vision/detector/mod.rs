@@ -242,6 +242,21 @@ impl DetectorSession {
         frames: &[&Frame],
         opts: &DecodeOptions,
     ) -> Result<Vec<Vec<BoxDetection>>> {
+        let per_class = self.detect_classes(frames, opts, &[opts.class])?;
+        Ok(per_class.into_iter().map(|mut c| c.remove(0)).collect())
+    }
+
+    /// [`DetectorSession::detect`] for several classes from one run: per
+    /// frame, per class of `classes` (which replace `opts.class`), the boxes kept.
+    ///
+    /// # Errors
+    /// As [`DetectorSession::run_raw`].
+    pub fn detect_classes(
+        &mut self,
+        frames: &[&Frame],
+        opts: &DecodeOptions,
+        classes: &[usize],
+    ) -> Result<Vec<Vec<Vec<BoxDetection>>>> {
         let raw = self.run_raw(frames)?;
         Ok((0..frames.len())
             .map(|b| {
@@ -257,7 +272,13 @@ impl DetectorSession {
                         }
                     })
                     .collect();
-                decode::decode(&self.config, &slices, self.frame, opts)
+                classes
+                    .iter()
+                    .map(|&class| {
+                        let o = DecodeOptions { class, ..*opts };
+                        decode::decode(&self.config, &slices, self.frame, &o)
+                    })
+                    .collect()
             })
             .collect())
     }

@@ -1,0 +1,138 @@
+//! The context features a camera gives: orientation from keypoints (on real
+//! vtest crops whose orientation was read by eye), the shipped pixel-path
+//! model run from pixels with those features filled, and the features only
+//! an annotator knows refused with the reason.
+
+mod common;
+
+use std::path::Path;
+
+use common::{s, tmp, vitped};
+use vitped::backend::Backend;
+use vitped::vision::frames::Frame;
+use vitped::vision::orientation::{orientation, Orientation};
+use vitped::vision::pose::{PoseEstimator, SHIPPED};
+
+const FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
+const TRACKS: &str = "tests/fixtures/vtest-excerpt/tracks.txt";
+const PIXEL: &str = "weights/pixel-jaad_beh.safetensors";
+
+/// Two fixture crops seen by eye: `f1_t1` walks towards the camera,
+/// `f1_t5` walks side-on towards the image's left; `f1_t2` and `f25_t7`
+/// walk away. Each crop is a whole frame around a box 1/1.25 of its side,
+/// so the estimator sees exactly the crop's pixels.
+#[test]
+fn orientation_of_real_pedestrians_from_the_engines_keypoints() {
+    let est = PoseEstimator::load(Path::new(SHIPPED)).unwrap();
+    let cases = [
+        ("f1_t1", Orientation::Front),
+        ("f1_t5", Orientation::Left),
+        ("f1_t2", Orientation::Back),
+    ];
+    for (name, want) in cases {
+        let crop = Frame::read(Path::new(&format!("tests/fixtures/pose/{name}.png")), 1).unwrap();
+        let side = crop.width as f32 / 1.25;
+        let m = (crop.width as f32 - side) / 2.0;
+        let bbox = [m, m, m + side, m + side];
+        let mut session = est
+            .session(&Backend::cpu(), 1, [crop.height, crop.width])
+            .unwrap();
+        let pose = session.estimate(&crop, &[bbox]).unwrap().remove(0);
+        assert_eq!(
+            orientation(&pose, side, 0.0),
+            Some(want),
+            "{name}: keypoints {pose:?}"
+        );
+    }
+}
+
+/// The shipped pixel-path model from frames: the detector finds the
+/// pedestrians, and every saved window step carries at most one orientation
+/// flag, most of them one (keypoints or motion said), and 0/1 scene flags.
+#[test]
+fn the_pixel_model_runs_from_pixels_with_orientation_filled() {
+    let (out, saved) = (tmp("out"), tmp("inputs.safetensors"));
+    let (ok, _, err) = vitped(&[
+        "predict",
+        "--backend",
+        "cpu",
+        "--frames",
+        FRAMES,
+        "--weights",
+        PIXEL,
+        "--out",
+        s(&out),
+        "--no-overlay",
+        "--save-inputs",
+        s(&saved),
+    ]);
+    assert!(ok, "{err}");
+    let rows = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
+    assert!(rows.lines().count() > 10, "{rows}");
+    let file = vitped::io::read(&saved).unwrap();
+    let t = &file.tensors["nonvisual"];
+    // bbox 4, center 2, orientation 4, stop_sign 1, traffic_light 2 per step.
+    let width = *t.shape.last().unwrap();
+    assert_eq!(width, 13);
+    let steps: Vec<&[f32]> = t.data.chunks(width).collect();
+    let flagged = steps
+        .iter()
+        .filter(|step| {
+            let facing: f32 = step[6..10].iter().sum();
+            assert!(
+                step[6..13].iter().all(|v| *v == 0.0 || *v == 1.0),
+                "{step:?}"
+            );
+            assert!(facing <= 1.0, "{step:?}");
+            facing == 1.0
+        })
+        .count();
+    assert!(
+        flagged * 2 > steps.len(),
+        "{flagged} of {} steps have an orientation",
+        steps.len()
+    );
+}
+
+/// Scene features come from the detector: given tracks cannot give them.
+#[test]
+fn the_pixel_model_needs_the_detector() {
+    let out = tmp("out");
+    common::fails_with(
+        &[
+            "predict",
+            "--backend",
+            "cpu",
+            "--frames",
+            FRAMES,
+            "--tracks",
+            TRACKS,
+            "--weights",
+            PIXEL,
+            "--out",
+            s(&out),
+        ],
+        &["stop_sign", "detector"],
+    );
+    assert!(!out.exists(), "a refused run leaves no folder");
+}
+
+/// A model reading what only an annotator knows is refused, naming it.
+#[test]
+fn predict_refuses_features_a_camera_cannot_give() {
+    let out = tmp("out");
+    common::fails_with(
+        &[
+            "predict",
+            "--backend",
+            "cpu",
+            "--frames",
+            FRAMES,
+            "--weights",
+            "weights/context-jaad_beh.safetensors",
+            "--out",
+            s(&out),
+        ],
+        &["ped_crossing", "only a person annotating", "vitped eval"],
+    );
+}
