@@ -65,7 +65,7 @@ pub struct Timing {
     pub gpu_time_share: Option<f64>,
     /// Compute dispatches per run (GPU).
     pub dispatches: Option<usize>,
-    /// Parts the batch is cut into, one per thread (CPU; 1: whole).
+    /// Parts the batch is cut into (CPU; 1: whole).
     pub parts: usize,
 }
 

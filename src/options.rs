@@ -77,8 +77,12 @@ pub struct PlanOptions {
     /// separate kernels (`docs/PERFORMANCE.md`), and no hardware GPU has
     /// measured it yet.
     pub fused_blocks: bool,
-    /// Cut a CPU batch into one whole plan per thread (`cpu::split`).
+    /// Cut a CPU batch into parts, each a whole plan (`cpu::split`).
     pub cpu_split: bool,
+    /// Parts per thread when a CPU batch is cut (at least 1): idle threads
+    /// take the parts a busy one has not started, so a core that another
+    /// process holds costs about its share. 1 is one fixed part per thread.
+    pub cpu_parts_per_thread: usize,
     /// Called with a report of every plan made.
     pub on_plan: Option<PlanHook>,
 }
@@ -94,6 +98,7 @@ impl Default for PlanOptions {
             fold_norms: true,
             fused_blocks: false,
             cpu_split: true,
+            cpu_parts_per_thread: 4,
             on_plan: None,
         }
     }
@@ -110,6 +115,7 @@ impl std::fmt::Debug for PlanOptions {
             .field("fold_norms", &self.fold_norms)
             .field("fused_blocks", &self.fused_blocks)
             .field("cpu_split", &self.cpu_split)
+            .field("cpu_parts_per_thread", &self.cpu_parts_per_thread)
             .field("on_plan", &self.on_plan.is_some())
             .finish()
     }
@@ -173,8 +179,10 @@ pub struct Resolved {
     pub fold_norms: bool,
     /// Small encoder blocks fused.
     pub fused_blocks: bool,
-    /// CPU batches cut per thread.
+    /// CPU batches cut into parts.
     pub cpu_split: bool,
+    /// Parts per thread of a cut batch (at least 1).
+    pub cpu_parts_per_thread: usize,
 }
 
 impl PlanOptions {
@@ -203,6 +211,7 @@ impl PlanOptions {
             fold_norms: self.fold_norms,
             fused_blocks: self.fused_blocks,
             cpu_split: self.cpu_split,
+            cpu_parts_per_thread: self.cpu_parts_per_thread.max(1),
         }
     }
 }
@@ -213,7 +222,7 @@ impl std::fmt::Display for Resolved {
         write!(
             f,
             "kernels {}, conv {}, f16 weights {}, mapped inputs {}, GPU timeout {} s, \
-             fold norms {}, fused blocks {}, CPU split {}",
+             fold norms {}, fused blocks {}, CPU split {} ({} parts per thread)",
             format!("{:?}", self.kernels).to_lowercase(),
             format!("{:?}", self.conv).to_lowercase(),
             on(self.f16_weights),
@@ -222,6 +231,7 @@ impl std::fmt::Display for Resolved {
             on(self.fold_norms),
             on(self.fused_blocks),
             on(self.cpu_split),
+            self.cpu_parts_per_thread,
         )
     }
 }

@@ -56,6 +56,29 @@ pub struct Prediction {
     pub taps: BTreeMap<String, Tensor>,
 }
 
+/// Samples a part holds at least when there are more parts than threads,
+/// and work: below it, each op's fixed cost (tens of microseconds for a
+/// hand-off and a small GEMM's set-up, times some 25 ops) costs more than
+/// the balance wins (bbox-only at batch 32, 2.1 MFLOP a sample, ran 9,700
+/// clips/s as 2 parts and 6,700 as 8 on 2 cores).
+const MIN_PART_SAMPLES: usize = 4;
+const MIN_PART_FLOPS: u64 = 20_000_000;
+
+/// How many parts a CPU batch is cut into: `per_thread` per thread while
+/// each keeps [`MIN_PART_SAMPLES`] and [`MIN_PART_FLOPS`] (`flops` is the
+/// whole batch's), a multiple of the threads so that idle threads finish
+/// together, never fewer than one per thread, never more than the samples.
+fn split_parts(batch: usize, threads: usize, per_thread: usize, flops: u64) -> usize {
+    let per_sample = (flops / batch.max(1) as u64).max(1);
+    let min_samples = MIN_PART_FLOPS.div_ceil(per_sample) as usize;
+    let fit = batch / min_samples.max(MIN_PART_SAMPLES);
+    let parts = (threads * per_thread.max(1)).min(fit);
+    if parts <= threads {
+        return threads.min(batch);
+    }
+    parts / threads * threads
+}
+
 impl Session {
     /// Plans `model` for `batch` samples per run; `taps` names intermediates
     /// to read back (see `vitped inspect` or `Graph::outputs` for the names).
@@ -81,8 +104,10 @@ impl Session {
         taps: &[&str],
     ) -> Result<Self> {
         let graph = graph_for(batch)?;
-        let parts = rayon::current_num_threads().min(batch);
-        let split = !backend.is_gpu() && backend.resolved().cpu_split && parts >= 2;
+        let resolved = backend.resolved();
+        let threads = rayon::current_num_threads();
+        let parts = split_parts(batch, threads, resolved.cpu_parts_per_thread, graph.flops());
+        let split = !backend.is_gpu() && resolved.cpu_split && parts >= 2;
         if !split {
             return Self::assemble(&graph, batch, taps, |ids| backend.plan(&graph, ids));
         }
@@ -175,9 +200,9 @@ impl Session {
         self.plan.dispatches()
     }
 
-    /// How many parts a run cuts the batch into, one per thread, each planned
-    /// whole (the CPU backend, batches of two or more: `cpu::split`); 1 when
-    /// the batch runs as one plan.
+    /// How many parts a run cuts the batch into, each planned whole and
+    /// taken by whichever thread is free (the CPU backend, batches of two or
+    /// more: `cpu::split`); 1 when the batch runs as one plan.
     pub fn parts(&self) -> usize {
         self.parts
     }
@@ -321,5 +346,31 @@ impl Session {
             })
             .collect();
         Ok(Prediction { probability, taps })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_parts;
+
+    #[test]
+    fn parts_keep_their_samples_and_work_and_one_per_thread() {
+        let big = 32 * 100_000_000; // 100 MFLOP a sample
+                                    // 2 threads, 4 parts each: 32 samples in 8 parts of 4.
+        assert_eq!(split_parts(32, 2, 4, big), 8);
+        // 16 samples: 4 parts of 4, not 8 of 2.
+        assert_eq!(split_parts(16, 2, 4, big / 2), 4);
+        // 2 MFLOP a sample: parts of at least 10, so 3, rounded to 2 threads' 2.
+        assert_eq!(split_parts(32, 2, 4, 32 * 2_000_000), 2);
+        // 20 samples of 100 MFLOP on 2 threads: 5 parts of 4 round down to 4.
+        assert_eq!(split_parts(20, 2, 4, 20 * 100_000_000), 4);
+        // Small batches still get a part per thread, never more than the samples.
+        assert_eq!(split_parts(7, 2, 4, 7), 2);
+        assert_eq!(split_parts(2, 2, 4, big), 2);
+        assert_eq!(split_parts(1, 2, 4, big), 1);
+        assert_eq!(split_parts(3, 4, 4, big), 3);
+        // One per thread, as before the parts were shared out.
+        assert_eq!(split_parts(32, 2, 1, big), 2);
+        assert_eq!(split_parts(32, 2, 0, big), 2);
     }
 }

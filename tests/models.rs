@@ -184,7 +184,8 @@ fn gpu_and_cpu_agree_on_every_option() {
     }
 }
 
-/// The CPU session cuts a batch into one part per thread (`cpu::split`):
+/// The CPU session cuts a batch into parts (`cpu::split`), one per thread
+/// for these small models:
 /// every option's probabilities and taps equal the batch planned whole.
 #[test]
 fn a_batch_cut_into_parts_equals_the_whole() {
@@ -194,11 +195,17 @@ fn a_batch_cut_into_parts_equals_the_whole() {
     );
     for (what, json) in cases() {
         let m = Model::init(&json, 5).unwrap();
-        for batch in [2, 7] {
+        // These models are too small for more parts than threads.
+        let t = rayon::current_num_threads();
+        for batch in [2, 7, 33] {
             let inputs = synthetic_inputs(&m, batch, 13);
             let taps = ["logit"];
             let mut split = Session::new(&m, &Backend::cpu(), batch, &taps).unwrap();
-            assert_eq!(split.parts(), 2, "{what}, batch {batch}: not cut");
+            assert_eq!(
+                split.parts(),
+                t.min(batch),
+                "{what}, batch {batch}: not cut so"
+            );
             let parts = split.predict(&inputs).unwrap();
             let whole =
                 Session::from_graph(&m.graph(batch).unwrap(), &Backend::cpu(), batch, &taps)
@@ -219,6 +226,31 @@ fn a_batch_cut_into_parts_equals_the_whole() {
             );
         }
     }
+}
+
+/// A model with enough work per sample (small-multimodal, 0.27 GFLOP) is
+/// cut into more parts than threads, four samples each, and still equals
+/// the batch planned whole.
+#[test]
+fn a_heavy_batch_cut_into_more_parts_than_threads_equals_the_whole() {
+    let m = Model::init(include_str!("../weights/configs/small-multimodal.json"), 2).unwrap();
+    let batch = 16;
+    let inputs = synthetic_inputs(&m, batch, 5);
+    let mut split = Session::new(&m, &Backend::cpu(), batch, &[]).unwrap();
+    if rayon::current_num_threads() == 2 {
+        assert_eq!(split.parts(), 4);
+    }
+    let parts = split.predict(&inputs).unwrap();
+    let whole = Session::from_graph(&m.graph(batch).unwrap(), &Backend::cpu(), batch, &[])
+        .unwrap()
+        .predict(&inputs)
+        .unwrap();
+    assert_close(
+        &parts.probability,
+        &whole.probability,
+        1e-6,
+        "small-multimodal, 4 parts",
+    );
 }
 
 #[test]

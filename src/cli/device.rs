@@ -60,10 +60,15 @@ pub struct PlanArgs {
     #[arg(long, env = "VITPED_FUSED_BLOCKS", num_args = 0..=1, default_value = "false",
           default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
     pub fused_blocks: bool,
-    /// Cut a CPU batch into one plan per thread
+    /// Cut a CPU batch into parts, each planned whole, that the threads share out
     #[arg(long, env = "VITPED_CPU_SPLIT", num_args = 0..=1, default_value = "true",
           default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
     pub cpu_split: bool,
+    /// Parts per thread of a cut CPU batch (each at least 4 samples and 20 MFLOP): more let idle threads take
+    /// a busy one's share; 1 is one fixed part per thread
+    #[arg(long, env = "VITPED_CPU_PARTS", default_value_t = 4, value_name = "N",
+          value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub cpu_parts_per_thread: u16,
     /// Print every plan made (backend, options, each op's kernels) to stderr
     #[arg(long)]
     pub show_plan: bool,
@@ -96,6 +101,7 @@ impl PlanArgs {
             fold_norms: self.fold_norms,
             fused_blocks: self.fused_blocks,
             cpu_split: self.cpu_split,
+            cpu_parts_per_thread: usize::from(self.cpu_parts_per_thread),
             on_plan,
         })
     }

@@ -1,5 +1,6 @@
-//! A batch cut into parts, one per thread, each part a whole [`CpuPlan`] of
-//! its own, the parts run side by side. For models whose ops are small this
+//! A batch cut into parts, each a whole [`CpuPlan`] of its own, run side by
+//! side: rayon hands the parts out, so a thread whose core is busy with
+//! another process takes fewer of them (`PlanOptions::cpu_parts_per_thread`). For models whose ops are small this
 //! beats spreading every op across the threads: one hand-off per run instead
 //! of one per op (rayon's costs tens of microseconds, and a batch-32 run of
 //! the bbox-only preset is 25 ops of 20-150 µs).
