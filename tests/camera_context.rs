@@ -94,45 +94,37 @@ fn the_pixel_model_runs_from_pixels_with_orientation_filled() {
     );
 }
 
+/// `predict` over the excerpt's frames with `weights` and `extra` flags
+/// fails naming each of `needles`, and leaves no output folder.
+fn refused(weights: &str, extra: &[&str], needles: &[&str]) {
+    let out = tmp("out");
+    let mut args = vec![
+        "predict",
+        "--backend",
+        "cpu",
+        "--frames",
+        FRAMES,
+        "--weights",
+        weights,
+    ];
+    args.extend(extra);
+    args.extend(["--out", s(&out)]);
+    common::fails_with(&args, needles);
+    assert!(!out.exists(), "a refused run leaves no folder");
+}
+
 /// Scene features come from the detector: given tracks cannot give them.
 #[test]
 fn the_pixel_model_needs_the_detector() {
-    let out = tmp("out");
-    common::fails_with(
-        &[
-            "predict",
-            "--backend",
-            "cpu",
-            "--frames",
-            FRAMES,
-            "--tracks",
-            TRACKS,
-            "--weights",
-            PIXEL,
-            "--out",
-            s(&out),
-        ],
-        &["stop_sign", "detector"],
-    );
-    assert!(!out.exists(), "a refused run leaves no folder");
+    refused(PIXEL, &["--tracks", TRACKS], &["stop_sign", "detector"]);
 }
 
 /// A model reading what only an annotator knows is refused, naming it.
 #[test]
 fn predict_refuses_features_a_camera_cannot_give() {
-    let out = tmp("out");
-    common::fails_with(
-        &[
-            "predict",
-            "--backend",
-            "cpu",
-            "--frames",
-            FRAMES,
-            "--weights",
-            "weights/context-jaad_beh.safetensors",
-            "--out",
-            s(&out),
-        ],
+    refused(
+        "weights/context-jaad_beh.safetensors",
+        &[],
         &["ped_crossing", "only a person annotating", "vitped eval"],
     );
 }
