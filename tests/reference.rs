@@ -564,3 +564,63 @@ fn softmax_by_hand() {
         close(*g, w, "softmax");
     }
 }
+
+/// The row-wise max-pool and resize against their references, exactly:
+/// windows that pad on every side (one all padding), strides past the
+/// kernel, channel counts no vector width divides, up- and down-sampling in
+/// both modes, and images large enough to run in parallel.
+#[test]
+fn the_pooling_and_resize_fast_paths_equal_the_references() {
+    use vitped::cpu::{pool_fast, pool_resize};
+    use vitped::ops::{MaxPool2d, Resize2d, ResizeMode};
+    let mut rng = vitped::rng::Rng::new(11);
+    for &(b, h, w, c, k, s, pad) in &[
+        (1, 1, 1, 1, 1, 1, [0, 0, 0, 0]),
+        (2, 7, 5, 3, 3, 2, [1, 1, 1, 1]),
+        (1, 3, 4, 5, 2, 3, [2, 0, 0, 2]),
+        (3, 52, 52, 96, 3, 2, [0, 0, 1, 1]),
+    ] {
+        let op = MaxPool2d {
+            x: 0,
+            y: 1,
+            batch: b,
+            height: h,
+            width: w,
+            channels: c,
+            kernel: [k, k],
+            stride: [s, s],
+            pad,
+        };
+        let [oh, ow] = op.out_size();
+        let x = rng.vec_uniform(b * h * w * c, 8.0);
+        let (mut want, mut got) = (vec![0.0; b * oh * ow * c], vec![1.0; b * oh * ow * c]);
+        pool_resize::max_pool_reference(&op, &x, &mut want);
+        pool_fast::max_pool(&op, &x, &mut got);
+        assert_eq!(got, want, "max-pool {b}x{h}x{w}x{c} k{k} s{s} {pad:?}");
+    }
+    for &(b, h, w, c, out) in &[
+        (1, 1, 1, 3, [2, 3]),
+        (2, 13, 11, 7, [26, 22]),
+        (1, 52, 52, 96, [26, 26]),
+        (2, 9, 17, 5, [4, 33]),
+    ] {
+        for mode in [ResizeMode::Nearest, ResizeMode::Bilinear] {
+            let op = Resize2d {
+                x: 0,
+                y: 1,
+                batch: b,
+                height: h,
+                width: w,
+                channels: c,
+                out,
+                mode,
+            };
+            let x = rng.vec_uniform(b * h * w * c, 8.0);
+            let len = b * out[0] * out[1] * c;
+            let (mut want, mut got) = (vec![0.0; len], vec![1.0; len]);
+            pool_resize::resize_reference(&op, &x, &mut want);
+            pool_fast::resize(&op, &x, &mut got);
+            assert_eq!(got, want, "resize {b}x{h}x{w}x{c} to {out:?} {mode:?}");
+        }
+    }
+}

@@ -43,6 +43,7 @@ pub mod lstm_recurrent;
 pub mod mean_pool;
 pub mod patch_embed;
 pub mod patchify;
+pub mod pool_fast;
 pub mod pool_resize;
 pub mod softmax;
 pub mod split;
