@@ -49,14 +49,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             s[6] += a3;
             s[7] += a3 * a3;
         }
-        let b0 = load_w(w0 + kk);
-        let b1 = load_w(w1 + kk);
-        let b2 = load_w(w2 + kk);
-        let b3 = load_w(w3 + kk);
-        c0 += vec4<f32>(dot(a0, b0), dot(a0, b1), dot(a0, b2), dot(a0, b3));
-        c1 += vec4<f32>(dot(a1, b0), dot(a1, b1), dot(a1, b2), dot(a1, b3));
-        c2 += vec4<f32>(dot(a2, b0), dot(a2, b1), dot(a2, b2), dot(a2, b3));
-        c3 += vec4<f32>(dot(a3, b0), dot(a3, b1), dot(a3, b2), dot(a3, b3));
+        let b0 = vec4<Arith>(load_w(w0 + kk));
+        let b1 = vec4<Arith>(load_w(w1 + kk));
+        let b2 = vec4<Arith>(load_w(w2 + kk));
+        let b3 = vec4<Arith>(load_w(w3 + kk));
+        c0 += dots4(vec4<Arith>(a0), b0, b1, b2, b3);
+        c1 += dots4(vec4<Arith>(a1), b0, b1, b2, b3);
+        c2 += dots4(vec4<Arith>(a2), b0, b1, b2, b3);
+        c3 += dots4(vec4<Arith>(a3), b0, b1, b2, b3);
     }
     if (NORM) {
         c0 = norm_apply4(c0, norm_stats(s[0], s[1]), n0);

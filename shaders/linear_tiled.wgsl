@@ -6,8 +6,9 @@
 // (Bindings, load_w and store: linear_common.wgsl.)
 
 // 64 rows × 4 vec4 (16 floats of K) each.
-var<workgroup> xs: array<vec4<f32>, 256>;
-var<workgroup> ws: array<vec4<f32>, 256>;
+// In Arith: f16 halves the workgroup memory and its traffic.
+var<workgroup> xs: array<vec4<Arith>, 256>;
+var<workgroup> ws: array<vec4<Arith>, 256>;
 
 // K is a multiple of 4 (vec4 rows); the K tail of the last slice reads zeros.
 @compute @workgroup_size(WG_X, WG_Y, WG_Z)
@@ -30,19 +31,20 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
             xv = x[xrow * k4 + kk];
             wv = load_w(wrow * k4 + kk);
         }
-        xs[li] = xv;
-        ws[li] = wv;
+        xs[li] = vec4<Arith>(xv);
+        ws[li] = vec4<Arith>(wv);
         workgroupBarrier();
         for (var q = 0u; q < 4u; q++) {
-            var a: array<vec4<f32>, 4>;
-            var b: array<vec4<f32>, 4>;
+            var a: array<vec4<Arith>, 4>;
+            var b: array<vec4<Arith>, 4>;
             for (var i = 0u; i < 4u; i++) {
                 a[i] = xs[(lid.y + 16u * i) * 4u + q];
                 b[i] = ws[(lid.x + 16u * i) * 4u + q];
             }
             for (var i = 0u; i < 4u; i++) {
+                let d = dots4(a[i], b[0], b[1], b[2], b[3]);
                 for (var j = 0u; j < 4u; j++) {
-                    acc[i][j] += dot(a[i], b[j]);
+                    acc[i][j] += d[j];
                 }
             }
         }

@@ -13,19 +13,22 @@ struct Acc2x8 {
 // One step: rows `u` and `v` against the subgroup's 8 weight vec4 (`own` is
 // this lane's, column n0 + lane).
 fn step_2x8(acc: Acc2x8, u: vec4<f32>, v: vec4<f32>, own: vec4<f32>) -> Acc2x8 {
-    let w0 = subgroupBroadcast(own, 0u);
-    let w1 = subgroupBroadcast(own, 1u);
-    let w2 = subgroupBroadcast(own, 2u);
-    let w3 = subgroupBroadcast(own, 3u);
-    let w4 = subgroupBroadcast(own, 4u);
-    let w5 = subgroupBroadcast(own, 5u);
-    let w6 = subgroupBroadcast(own, 6u);
-    let w7 = subgroupBroadcast(own, 7u);
+    // Broadcast in f32, multiply in Arith (gpu::kernel).
+    let w0 = vec4<Arith>(subgroupBroadcast(own, 0u));
+    let w1 = vec4<Arith>(subgroupBroadcast(own, 1u));
+    let w2 = vec4<Arith>(subgroupBroadcast(own, 2u));
+    let w3 = vec4<Arith>(subgroupBroadcast(own, 3u));
+    let w4 = vec4<Arith>(subgroupBroadcast(own, 4u));
+    let w5 = vec4<Arith>(subgroupBroadcast(own, 5u));
+    let w6 = vec4<Arith>(subgroupBroadcast(own, 6u));
+    let w7 = vec4<Arith>(subgroupBroadcast(own, 7u));
+    let a = vec4<Arith>(u);
+    let b = vec4<Arith>(v);
     return Acc2x8(
-        acc.a0 + vec4<f32>(dot(u, w0), dot(u, w1), dot(u, w2), dot(u, w3)),
-        acc.a1 + vec4<f32>(dot(u, w4), dot(u, w5), dot(u, w6), dot(u, w7)),
-        acc.b0 + vec4<f32>(dot(v, w0), dot(v, w1), dot(v, w2), dot(v, w3)),
-        acc.b1 + vec4<f32>(dot(v, w4), dot(v, w5), dot(v, w6), dot(v, w7)),
+        acc.a0 + dots4(a, w0, w1, w2, w3),
+        acc.a1 + dots4(a, w4, w5, w6, w7),
+        acc.b0 + dots4(b, w0, w1, w2, w3),
+        acc.b1 + dots4(b, w4, w5, w6, w7),
     );
 }
 

@@ -64,6 +64,10 @@ pub struct PlanOptions {
     /// Store linear-layer weights as f16 on the GPU (arithmetic stays f32).
     /// Off by default: unmeasured on hardware, no gain on lavapipe.
     pub f16_weights: bool,
+    /// Multiply in f16 in the GPU's linear layers (`SHADER_F16`): operands
+    /// rounded to f16, each vec4 dot product summed in f16, accumulated in
+    /// f32 (`docs/DECISIONS.md`). Off by default: unmeasured on hardware.
+    pub f16_arithmetic: bool,
     /// Write inputs through mappings of their own buffers where the device
     /// has unified memory (one copy instead of two); on by default.
     pub mapped_inputs: bool,
@@ -93,6 +97,7 @@ impl Default for PlanOptions {
             kernels: None,
             conv: None,
             f16_weights: false,
+            f16_arithmetic: false,
             mapped_inputs: true,
             gpu_timeout: Duration::from_secs(120),
             fold_norms: true,
@@ -110,6 +115,7 @@ impl std::fmt::Debug for PlanOptions {
             .field("kernels", &self.kernels)
             .field("conv", &self.conv)
             .field("f16_weights", &self.f16_weights)
+            .field("f16_arithmetic", &self.f16_arithmetic)
             .field("mapped_inputs", &self.mapped_inputs)
             .field("gpu_timeout", &self.gpu_timeout)
             .field("fold_norms", &self.fold_norms)
@@ -130,6 +136,8 @@ pub struct AdapterFacts {
     pub subgroup8: bool,
     /// Memory the host and device share, with `MAPPABLE_PRIMARY_BUFFERS`.
     pub mappable: bool,
+    /// f16 arithmetic in shaders (`SHADER_F16`).
+    pub f16: bool,
 }
 
 impl AdapterFacts {
@@ -138,6 +146,7 @@ impl AdapterFacts {
         software: false,
         subgroup8: false,
         mappable: false,
+        f16: false,
     };
 
     /// Memory the host and device share (lavapipe, integrated GPUs): the
@@ -158,6 +167,7 @@ impl AdapterFacts {
                 && info.subgroup_max_size == 8,
             mappable: features.contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
                 && Self::unified(info.device_type),
+            f16: features.contains(wgpu::Features::SHADER_F16),
         }
     }
 }
@@ -171,6 +181,8 @@ pub struct Resolved {
     pub conv: ConvKernel,
     /// f16 weight storage.
     pub f16_weights: bool,
+    /// f16 arithmetic in linear layers.
+    pub f16_arithmetic: bool,
     /// Inputs written through mappings.
     pub mapped_inputs: bool,
     /// GPU run timeout.
@@ -206,6 +218,7 @@ impl PlanOptions {
             kernels: self.kernels.unwrap_or(by_adapter),
             conv: self.conv.unwrap_or(conv),
             f16_weights: self.f16_weights,
+            f16_arithmetic: self.f16_arithmetic,
             mapped_inputs: self.mapped_inputs && facts.mappable,
             gpu_timeout: self.gpu_timeout,
             fold_norms: self.fold_norms,
@@ -221,11 +234,12 @@ impl std::fmt::Display for Resolved {
         let on = |b: bool| if b { "on" } else { "off" };
         write!(
             f,
-            "kernels {}, conv {}, f16 weights {}, mapped inputs {}, GPU timeout {} s, \
+            "kernels {}, conv {}, f16 weights {}, f16 arithmetic {}, mapped inputs {}, GPU timeout {} s, \
              fold norms {}, fused blocks {}, CPU split {} ({} parts per thread)",
             format!("{:?}", self.kernels).to_lowercase(),
             format!("{:?}", self.conv).to_lowercase(),
             on(self.f16_weights),
+            on(self.f16_arithmetic),
             on(self.mapped_inputs),
             self.gpu_timeout.as_secs_f64(),
             on(self.fold_norms),
@@ -244,11 +258,13 @@ mod tests {
         software: true,
         subgroup8: true,
         mappable: true,
+        f16: true,
     };
     const DISCRETE: AdapterFacts = AdapterFacts {
         software: false,
         subgroup8: false,
         mappable: false,
+        f16: true,
     };
 
     #[test]

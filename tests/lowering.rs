@@ -11,11 +11,13 @@ const LAVAPIPE: AdapterFacts = AdapterFacts {
     software: true,
     subgroup8: true,
     mappable: true,
+    f16: true,
 };
 const DISCRETE: AdapterFacts = AdapterFacts {
     software: false,
     subgroup8: false,
     mappable: false,
+    f16: true,
 };
 
 /// The kernels of every op of `config` at `batch` on `facts` with `options`.
@@ -237,4 +239,39 @@ fn the_detector_lowers_everywhere() {
         };
         assert!(k.iter().flatten().any(|n| *n == conv), "{k:?}");
     }
+}
+
+/// f16 arithmetic runs every linear layer whose K allows vec4 loads in its
+/// family's f16 twin, and nothing else; a device without `SHADER_F16` is
+/// refused with the reason instead of compiling shaders it cannot run.
+#[test]
+fn f16_arithmetic_runs_the_linear_twins_where_the_device_has_shader_f16() {
+    let opts = || PlanOptions {
+        f16_arithmetic: true,
+        ..PlanOptions::default()
+    };
+    for facts in [LAVAPIPE, DISCRETE] {
+        let plain = kernels(SMALL, 2, &facts, PlanOptions::default());
+        let half = kernels(SMALL, 2, &facts, opts());
+        assert_eq!(plain.len(), half.len());
+        for (p, h) in plain.iter().zip(&half) {
+            let twin = p.starts_with("linear_") && p != "linear_small";
+            let want = if twin { format!("{p}_f16") } else { p.clone() };
+            assert_eq!(*h, want, "{facts:?}");
+        }
+        assert!(half.iter().any(|k| k.ends_with("_f16")), "{half:?}");
+    }
+    let m = Model::init(SMALL, 1).unwrap();
+    let no_f16 = AdapterFacts {
+        f16: false,
+        ..DISCRETE
+    };
+    let resolved = opts().resolve(&no_f16);
+    let graph = m.graph(1).unwrap();
+    let prob = graph.outputs["probability"];
+    let target = Target::new(&no_f16, &resolved, 65_535);
+    let Err(err) = lower(&graph, &[prob], &target, false) else {
+        panic!("lowered without SHADER_F16");
+    };
+    assert!(err.to_string().contains("SHADER_F16"), "{err}");
 }

@@ -694,43 +694,114 @@ fn folded_norms_equal_the_unfolded_ops() {
     assert!(folded_cases >= 4, "only {folded_cases} cases fold norms");
 }
 
-/// Linear weights stored as f16 on the GPU (`PlanOptions::f16_weights`;
-/// arithmetic stays f32): every preset's probabilities within 1e-3 of the
-/// CPU's f32, and the weights really are stored as f16.
+/// Linear weights stored as f16 (`PlanOptions::f16_weights`) and linear
+/// layers multiplying in f16 (`PlanOptions::f16_arithmetic`, in each kernel
+/// family: lavapipe has `SHADER_F16`): every preset's probabilities within
+/// 1e-3 of the CPU's f32, and the plan really stores or multiplies in f16.
 #[test]
-fn f16_weights_stay_within_1e_3_of_f32() {
-    use vitped::backend::Plan;
+fn f16_weights_and_arithmetic_stay_within_1e_3_of_f32() {
+    use vitped::options::KernelFamily;
     let ctx = gpu();
+    assert!(ctx.facts().f16, "this adapter lacks SHADER_F16");
+    let base = Backend::gpu(ctx.clone()).resolved();
+    let weights = vitped::options::Resolved {
+        f16_weights: true,
+        ..base
+    };
+    let arith = |kernels| vitped::options::Resolved {
+        f16_arithmetic: true,
+        kernels,
+        ..base
+    };
+    let cases = [
+        ("f16 weights", weights),
+        ("f16 arithmetic, subgroup", arith(KernelFamily::Subgroup)),
+        ("f16 arithmetic, blocked", arith(KernelFamily::Blocked)),
+        ("f16 arithmetic, tiled", arith(KernelFamily::Tiled)),
+        (
+            "both",
+            vitped::options::Resolved {
+                f16_weights: true,
+                ..arith(KernelFamily::Subgroup)
+            },
+        ),
+    ];
     for (name, json) in vitped::model::presets::PRESETS {
         let n = if *name == "spatiotemporal-224" { 1 } else { 2 };
         let m = Model::init(json, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
         let graph = m.graph(n).unwrap();
-        let prob = graph.outputs["probability"];
         let inputs = synthetic_inputs(&m, n, 2);
-        let options = vitped::options::Resolved {
-            f16_weights: true,
-            ..Backend::gpu(ctx.clone()).resolved()
-        };
-        let mut f16 = vitped::gpu::GpuPlan::new(&ctx, &graph, &[prob], &options)
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
-        assert!(f16.f16_values() > 0, "{name}: no weight stored as f16");
-        let mut cpu = Backend::cpu().plan(&graph, &[prob]).unwrap();
-        for (input, id) in &graph.inputs {
-            f16.write_input(*id, &inputs[input].data).unwrap();
-            cpu.write_input(*id, &inputs[input].data).unwrap();
-        }
-        f16.run().unwrap();
-        cpu.run().unwrap();
-        let (a, b) = (f16.read(prob).unwrap(), cpu.read(prob).unwrap());
-        let worst = a
-            .iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0f32, f32::max);
-        assert!(
-            worst <= 1e-3,
-            "{name}: f16 weights differ from f32 by {worst:e}"
+        let want = run_plan(
+            Backend::cpu()
+                .plan(&graph, &[graph.outputs["probability"]])
+                .unwrap(),
+            &graph,
+            &inputs,
         );
-        eprintln!("{name}: f16 weights, largest probability difference {worst:e}");
+        // The large preset in lavapipe's own family only (each case costs
+        // seconds there); the others in every family.
+        let cases = if *name == "spatiotemporal-224" {
+            &cases[..2]
+        } else {
+            &cases[..]
+        };
+        for (what, options) in cases {
+            let got = f16_plan_run(&ctx, &graph, &inputs, options, &format!("{name}, {what}"));
+            let worst = got
+                .iter()
+                .zip(&want)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            assert!(
+                worst <= 1e-3,
+                "{name}, {what}: differs from f32 by {worst:e}"
+            );
+            eprintln!("{name}, {what}: largest probability difference {worst:e}");
+        }
     }
+}
+
+/// Writes `inputs`, runs `plan` once and reads the probabilities.
+fn run_plan(
+    mut plan: Box<dyn vitped::backend::Plan>,
+    graph: &vitped::graph::Graph,
+    inputs: &BTreeMap<String, Tensor>,
+) -> Vec<f32> {
+    for (input, id) in &graph.inputs {
+        plan.write_input(*id, &inputs[input].data).unwrap();
+    }
+    plan.run().unwrap();
+    plan.read(graph.outputs["probability"]).unwrap().to_vec()
+}
+
+/// The probabilities of a GPU plan made with `options`, which must store
+/// some weight as f16 or run some kernel in f16, as they ask.
+fn f16_plan_run(
+    ctx: &std::sync::Arc<vitped::gpu::GpuContext>,
+    graph: &vitped::graph::Graph,
+    inputs: &BTreeMap<String, Tensor>,
+    options: &vitped::options::Resolved,
+    what: &str,
+) -> Vec<f32> {
+    let prob = graph.outputs["probability"];
+    let plan = vitped::gpu::GpuPlan::new(ctx, graph, &[prob], options)
+        .unwrap_or_else(|e| panic!("{what}: {e}"));
+    assert_eq!(
+        plan.f16_values() > 0,
+        options.f16_weights,
+        "{what}: f16 storage"
+    );
+    use vitped::backend::Plan;
+    let f16_kernels = plan
+        .kernels()
+        .iter()
+        .flatten()
+        .filter(|k| k.ends_with("_f16"))
+        .count();
+    assert_eq!(
+        f16_kernels > 0,
+        options.f16_arithmetic,
+        "{what}: f16 kernels"
+    );
+    run_plan(Box::new(plan), graph, inputs)
 }

@@ -70,6 +70,7 @@ run() {
     for f in true false; do
         step "bench-fused-$f" 15 "$v" bench --backend gpu --fused-blocks "$f" --batch 1 --batch 32 --runs 5 --json
         step "bench-f16-weights-$f" 15 "$v" bench --backend gpu --f16-weights "$f" --batch 1 --batch 32 --runs 5 --json
+        step "bench-f16-arithmetic-$f" 15 "$v" bench --backend both --f16-arithmetic "$f" --batch 1 --batch 32 --runs 5 --json
     done
     {
         printf '{"steps": {'

@@ -40,6 +40,10 @@ pub struct PlanArgs {
     #[arg(long, env = "VITPED_F16_WEIGHTS", num_args = 0..=1, default_value = "false",
           default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
     pub f16_weights: bool,
+    /// Multiply in f16 in the GPU's linear layers (needs SHADER_F16; sums stay f32; see docs/DECISIONS.md)
+    #[arg(long, env = "VITPED_F16_ARITHMETIC", num_args = 0..=1, default_value = "false",
+          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
+    pub f16_arithmetic: bool,
     /// Write inputs through mappings where the GPU shares host memory
     #[arg(long, env = "VITPED_MAPPED_INPUTS", num_args = 0..=1, default_value = "true",
           default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
@@ -96,6 +100,7 @@ impl PlanArgs {
             kernels: self.kernels,
             conv: self.conv,
             f16_weights: self.f16_weights,
+            f16_arithmetic: self.f16_arithmetic,
             mapped_inputs: self.mapped_inputs,
             gpu_timeout: Duration::from_secs_f64(self.gpu_timeout),
             fold_norms: self.fold_norms,

@@ -168,7 +168,8 @@ impl GpuContext {
         // Where GPU memory is host memory (lavapipe, integrated GPUs), input
         // buffers are written in place through a mapping (gpu::plan).
         let unified = AdapterFacts::unified(info.device_type);
-        let mut wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP;
+        let mut wanted =
+            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP | wgpu::Features::SHADER_F16;
         if unified {
             wanted |= wgpu::Features::MAPPABLE_PRIMARY_BUFFERS;
         }

@@ -54,11 +54,15 @@ pub struct KernelSource {
     pub workgroup: [u32; 3],
     /// Whether the shader calls the shared functions of `shaders/activation.wgsl`.
     pub activation: bool,
+    /// Whether the shader's `Arith` is f16 (`enable f16`, `SHADER_F16`)
+    /// rather than f32: the type its multiplications run in.
+    pub f16: bool,
     /// Its bindings as the WGSL declares them, read once ([`KernelSource::declared`]).
     declared: std::sync::OnceLock<std::result::Result<Vec<Declared>, String>>,
 }
 
 const ACTIVATION: &str = include_str!("../../shaders/activation.wgsl");
+const ARITH: &str = include_str!("../../shaders/arith.wgsl");
 
 impl KernelSource {
     /// Every binding the module declares ([`declared_bindings`]), read on
@@ -74,11 +78,17 @@ impl KernelSource {
             .map_err(|e| Error::Plan(format!("kernel `{}`: {e}", self.name)))
     }
 
-    /// The whole module: shared functions, workgroup size, `Params`, the body.
+    /// The whole module: the arithmetic type, shared functions, workgroup
+    /// size, `Params`, the body.
     pub fn wgsl(&self) -> String {
         let [x, y, z] = self.workgroup;
+        let arith = if self.f16 {
+            "enable f16;\nalias Arith = f16;\n"
+        } else {
+            "alias Arith = f32;\n"
+        };
         format!(
-            "{}const WG_X: u32 = {x}u;\nconst WG_Y: u32 = {y}u;\nconst WG_Z: u32 = {z}u;\n{}\n{}",
+            "{arith}{ARITH}{}const WG_X: u32 = {x}u;\nconst WG_Y: u32 = {y}u;\nconst WG_Z: u32 = {z}u;\n{}\n{}",
             if self.activation { ACTIVATION } else { "" },
             self.params,
             self.body
@@ -110,10 +120,17 @@ impl<P: Params> Kernel<P> {
                 params: P::WGSL,
                 workgroup,
                 activation,
+                f16: false,
                 declared: std::sync::OnceLock::new(),
             },
             _params: PhantomData,
         }
+    }
+
+    /// The same kernel with `Arith` = f16 (it needs `SHADER_F16`).
+    pub const fn in_f16(mut self) -> Self {
+        self.src.f16 = true;
+        self
     }
 }
 
@@ -266,6 +283,10 @@ pub struct Target {
     pub conv: ConvKernel,
     /// Subgroups are on and always 8 lanes wide (llvmpipe on 256-bit SIMD).
     pub subgroup8: bool,
+    /// Linear layers multiply in f16 ([`crate::options::PlanOptions::f16_arithmetic`]).
+    pub f16_arithmetic: bool,
+    /// The device has `SHADER_F16`.
+    pub shader_f16: bool,
 }
 
 impl Target {
@@ -278,6 +299,8 @@ impl Target {
             max_workgroups_per_dim,
             conv: options.conv,
             subgroup8: facts.subgroup8,
+            f16_arithmetic: options.f16_arithmetic,
+            shader_f16: facts.f16,
         }
     }
 

@@ -45,13 +45,21 @@ impl Lowered {
 ///
 /// # Errors
 /// [`Error::Plan`] where an op has no kernel for the target, or needs more
-/// workgroups than a dispatch dimension allows.
+/// workgroups than a dispatch dimension allows, or f16 arithmetic is asked
+/// of a device without `SHADER_F16`.
 pub fn lower(
     graph: &Graph,
     reads: &[ValueId],
     target: &Target,
     f16_weights: bool,
 ) -> Result<Lowered> {
+    if target.f16_arithmetic && !target.shader_f16 {
+        return Err(Error::Plan(
+            "f16 arithmetic needs an adapter with SHADER_F16 (`vitped info` lists it as \"f16\"); \
+             leave --f16-arithmetic off here"
+                .into(),
+        ));
+    }
     let mut launches = Vec::new();
     let mut op_of = Vec::new();
     for (i, op) in graph.ops.iter().enumerate() {

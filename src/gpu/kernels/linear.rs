@@ -8,35 +8,43 @@ crate::wgsl_params! {
     pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32, has_residual: u32, eps: f32 }
 }
 
+/// A kernel and its twin that multiplies in f16 (`Arith`, shaders/arith.wgsl),
+/// indexed by [`precision`].
+macro_rules! twins {
+    ($name:literal, $body:expr, $workgroup:expr) => {
+        [
+            Kernel::new($name, $body, "main", $workgroup, true),
+            Kernel::new(concat!($name, "_f16"), $body, "main", $workgroup, true).in_f16(),
+        ]
+    };
+}
+type Twins = [Kernel<LinearParams>; 2];
+
 /// 4×4 outputs per invocation from storage, no workgroup memory: software adapters.
-static BLOCKED: Kernel<LinearParams> = Kernel::new(
+static BLOCKED: Twins = twins!(
     "linear_blocked",
     concat!(
         include_str!("../../../shaders/linear_common.wgsl"),
         include_str!("../../../shaders/linear_norm.wgsl"),
         include_str!("../../../shaders/linear_blocked.wgsl")
     ),
-    "main",
-    [8, 8, 1],
-    true,
+    [8, 8, 1]
 );
 /// 64×64 tiles in workgroup memory: hardware GPUs.
-static TILED: Kernel<LinearParams> = Kernel::new(
+static TILED: Twins = twins!(
     "linear_tiled",
     concat!(
         include_str!("../../../shaders/linear_common.wgsl"),
         include_str!("../../../shaders/linear_tiled.wgsl")
     ),
-    "main",
-    [16, 16, 1],
-    true,
+    [16, 16, 1]
 );
 /// 2 rows × 8 columns per lane, w rows shared by subgroupBroadcast: 8-lane
 /// subgroups. A workgroup covers 8 columns × twice its width in rows; the
 /// narrower ones waste fewer rows on small batches ([`subgroup_rows`]).
 macro_rules! subgroup_kernel {
     ($name:ident, $key:literal, $width:literal) => {
-        static $name: Kernel<LinearParams> = Kernel::new(
+        static $name: Twins = twins!(
             $key,
             concat!(
                 include_str!("../../../shaders/linear_common.wgsl"),
@@ -44,15 +52,18 @@ macro_rules! subgroup_kernel {
                 include_str!("../../../shaders/subgroup_2x8.wgsl"),
                 include_str!("../../../shaders/linear_subgroup.wgsl")
             ),
-            "main",
-            [$width, 1, 1],
-            true,
+            [$width, 1, 1]
         );
     };
 }
 subgroup_kernel!(SUBGROUP, "linear_subgroup", 64);
 subgroup_kernel!(SUBGROUP_32, "linear_subgroup_32", 32);
 subgroup_kernel!(SUBGROUP_16, "linear_subgroup_16", 16);
+
+/// The index of [`Twins`] a target runs: 1 where it multiplies in f16.
+fn precision(target: &Target) -> usize {
+    usize::from(target.f16_arithmetic)
+}
 
 /// The rows a subgroup-kernel workgroup covers for `m` rows: of 128, 64 and
 /// 32 (workgroups of 64, 32 and 16 invocations), the one that pads `m` the
@@ -87,14 +98,13 @@ pub fn activation_constants(act: Activation) -> &'static [(&'static str, f64)] {
 
 impl GpuOp for Linear {
     fn kernels() -> Vec<&'static KernelSource> {
-        vec![
-            &BLOCKED.src,
-            &TILED.src,
-            &SMALL.src,
-            &SUBGROUP.src,
-            &SUBGROUP_32.src,
-            &SUBGROUP_16.src,
-        ]
+        let twins = [&BLOCKED, &TILED, &SUBGROUP, &SUBGROUP_32, &SUBGROUP_16];
+        let mut all: Vec<&'static KernelSource> = twins
+            .iter()
+            .flat_map(|t| t.iter().map(|k| &k.src))
+            .collect();
+        all.push(&SMALL.src);
+        all
     }
 
     fn launches(&self, target: &Target) -> Result<Vec<Launch>> {
@@ -108,22 +118,24 @@ impl GpuOp for Linear {
         // Outputs per workgroup along n and m, and whether the kernel folds
         // a LayerNorm in (and binds its colsum): the blocked and subgroup
         // ones; elsewhere the LayerNorm runs first, into scratch.
+        // Where K is not a multiple of 4 the scalar kernel runs, in f32.
+        let f = precision(target);
         let (kernel, tile, folds) = if !self.k.is_multiple_of(4) {
             (&SMALL, [8, 8], false)
         } else {
             match target.kernels {
-                KernelFamily::Blocked => (&BLOCKED, [32, 32], true),
-                KernelFamily::Tiled => (&TILED, [64, 64], false),
+                KernelFamily::Blocked => (&BLOCKED[f], [32, 32], true),
+                KernelFamily::Tiled => (&TILED[f], [64, 64], false),
                 // 8 columns × 2 rows per invocation. Below 64 rows most of
                 // its lanes would idle: the blocked kernel.
                 KernelFamily::Subgroup if self.m >= SUBGROUP_MIN_ROWS => {
                     match subgroup_rows(self.m) {
-                        32 => (&SUBGROUP_16, [8, 32], true),
-                        64 => (&SUBGROUP_32, [8, 64], true),
-                        _ => (&SUBGROUP, [8, 128], true),
+                        32 => (&SUBGROUP_16[f], [8, 32], true),
+                        64 => (&SUBGROUP_32[f], [8, 64], true),
+                        _ => (&SUBGROUP[f], [8, 128], true),
                     }
                 }
-                KernelFamily::Subgroup => (&BLOCKED, [32, 32], true),
+                KernelFamily::Subgroup => (&BLOCKED[f], [32, 32], true),
             }
         };
         if let (Some(norm), false) = (self.norm, folds) {
