@@ -624,3 +624,77 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
         }
     }
 }
+
+/// The indirect-GEMM convolution against the reference, on every
+/// instruction set this CPU runs: output channels that fill no panel or
+/// leave a tail, pixel counts no tile divides, 3 and 17 input channels,
+/// square and oblong kernels, strides, TF-"SAME" uneven padding (windows
+/// all padding included), a strided 1×1, no bias, each activation.
+#[test]
+fn the_indirect_conv_matches_the_reference_at_odd_shapes() {
+    use vitped::cpu::conv_indirect::{conv2d_indirect, Isa};
+    use vitped::ops::{Conv2d, ConvActivation as A};
+    let mut rng = vitped::rng::Rng::new(12);
+    let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2, Isa::Portable]
+        .into_iter()
+        .filter(|i| i.available())
+        .collect();
+    assert!(isas.contains(&Isa::detect()));
+    for &(b, h, w, cin, cout, k, s, pad, bias, act) in &[
+        (1, 1, 1, 3, 5, [3, 3], 1, [1, 1, 1, 1], true, A::None),
+        (
+            2,
+            7,
+            9,
+            3,
+            33,
+            [3, 3],
+            2,
+            [0, 0, 1, 1],
+            true,
+            A::LeakyRelu(0.1),
+        ),
+        (1, 13, 11, 17, 124, [5, 3], 1, [2, 1, 2, 1], false, A::Relu6),
+        (1, 10, 10, 16, 32, [1, 1], 2, [0, 0, 0, 0], true, A::Relu),
+        (3, 5, 4, 8, 17, [3, 3], 1, [3, 3, 3, 3], true, A::Silu),
+    ] {
+        let op = Conv2d {
+            x: 0,
+            w: 1,
+            bias: bias.then_some(2),
+            y: 3,
+            batch: b,
+            height: h,
+            width: w,
+            cin,
+            cout,
+            kernel: k,
+            stride: [s, s],
+            pad,
+            groups: 1,
+            act,
+        };
+        let [oh, ow] = op.out_size();
+        let x = rng.vec_uniform(b * h * w * cin, 4.0);
+        let wt = rng.vec_uniform(cout * k[0] * k[1] * cin, 1.0);
+        let bv = rng.vec_uniform(cout, 0.5);
+        let bias = bias.then_some(bv.as_slice());
+        let mut want = vec![0.0; b * oh * ow * cout];
+        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
+        for &isa in &isas {
+            let mut got = vec![f32::NAN; want.len()];
+            conv2d_indirect(&op, &x, &wt, bias, &mut got, isa);
+            let e = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+                .fold(0f32, f32::max);
+            // Up to 255 products of up to 4 summed in another order than
+            // the reference's (panels, FMA): rounding alone reaches 2e-5.
+            assert!(
+                e <= 1e-4,
+                "{isa:?} {b}x{h}x{w}x{cin}->{cout} k{k:?} s{s} {pad:?} {act:?}: {e:e}"
+            );
+        }
+    }
+}

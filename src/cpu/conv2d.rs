@@ -1,9 +1,12 @@
-//! 2-D convolution on the CPU, twice: the reference (one output at a time,
+//! 2-D convolution on the CPU: the reference (one output at a time,
 //! straight from the formula of `ops::Conv2d`, out-of-image pixels read as
-//! zero) and the fast path the plans run for ungrouped convolutions:
-//! im2col over blocks of output pixels, each block one GEMM against the
-//! `[cout, kh·kw·cin]` weight (already its layout), blocks in parallel.
-//! `tests/reference.rs` holds the fast path to the reference.
+//! zero) and the im2col fast path: blocks of output pixels, each block one
+//! GEMM against the `[cout, kh·kw·cin]` weight (already its layout), blocks
+//! in parallel. The plans run 1×1 convolutions as one GEMM over pixels, the
+//! other ungrouped ones as an indirect GEMM (`cpu::conv_indirect`: no
+//! im2col copy, about twice as fast), and depthwise ones on
+//! `cpu::depthwise`. `tests/reference.rs` holds every fast path to the
+//! reference.
 
 use std::cell::RefCell;
 
@@ -34,7 +37,10 @@ impl CpuOp for Conv2d {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let (x, w) = (v.get(self.x), v.get(self.w));
         let bias = self.bias.map(|b| v.get(b));
-        if self.groups == 1 {
+        let indirect = super::conv_indirect::Isa::for_op(self);
+        if let (Some(isa), false) = (indirect, is_pointwise(self)) {
+            super::conv_indirect::conv2d_indirect(self, x, w, bias, y, isa);
+        } else if self.groups == 1 {
             conv2d_gemm(self, x, w, bias, y);
         } else if super::depthwise::is_depthwise(self) {
             super::depthwise::depthwise(self, x, w, bias, y);
@@ -42,6 +48,11 @@ impl CpuOp for Conv2d {
             conv2d_reference(self, x, w, bias, y);
         }
     }
+}
+
+/// A 1×1 convolution without stride or padding: a linear layer over pixels.
+fn is_pointwise(op: &Conv2d) -> bool {
+    op.kernel == [1, 1] && op.stride == [1, 1] && op.pad == [0; 4]
 }
 
 /// Output pixels per im2col block: about 256 KiB of patches, so a block
@@ -66,8 +77,7 @@ pub fn conv2d_gemm(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &
     let (cin, cout) = (op.cin, op.cout);
     let k = kh * kw * cin;
     let m = op.batch * oh * ow;
-    let pointwise = kh == 1 && kw == 1 && op.stride == [1, 1] && op.pad == [0; 4];
-    if pointwise {
+    if is_pointwise(op) {
         // A 1×1 convolution is a linear layer over pixels.
         linear_gemm_on(
             x,

@@ -33,6 +33,7 @@ pub mod add_positions;
 pub mod attention;
 pub mod concat;
 pub mod conv2d;
+pub mod conv_indirect;
 pub mod crop_resize;
 pub mod depthwise;
 pub mod encoder_block;
