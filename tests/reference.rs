@@ -236,11 +236,7 @@ fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
             let (mut want, mut got) = (vec![0.0; m * n], vec![0.0; m * n]);
             vitped::cpu::linear::linear(&x, &w, Some(&b), &mut want, k, n, act);
             vitped::cpu::linear::linear_gemm(&x, &w, Some(&b), &mut got, m, k, n, act);
-            let e = got
-                .iter()
-                .zip(&want)
-                .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
-                .fold(0f32, f32::max);
+            let e = common::max_rel_err(&got, &want);
             assert!(e <= 1e-5, "{m}x{k}->{n} {act:?}: {e:e}");
         }
     }
@@ -265,11 +261,7 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
             );
             attention::attention(&qkv, &mut want, tokens, heads, dh, causal);
             attention::attention_gemm(&qkv, &mut got, groups, tokens, heads, dh, causal);
-            let e = got
-                .iter()
-                .zip(&want)
-                .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
-                .fold(0f32, f32::max);
+            let e = common::max_rel_err(&got, &want);
             assert!(
                 e <= 1e-5,
                 "g{groups} n{tokens} h{heads} dh{dh} causal={causal}: {e:e}"
@@ -419,11 +411,7 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
         let (mut want, mut got) = (vec![0.0; b * oh * ow * cout], vec![0.0; b * oh * ow * cout]);
         vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, Some(&bias), &mut want);
         vitped::cpu::conv2d::conv2d_gemm(&op, &x, &wt, Some(&bias), &mut got);
-        let e = got
-            .iter()
-            .zip(&want)
-            .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
-            .fold(0f32, f32::max);
+        let e = common::max_rel_err(&got, &want);
         assert!(
             e <= 1e-5,
             "{b}x{h}x{w}x{cin}->{cout} k{k} s{s} {pad:?} {act:?}: {e:e}"
@@ -470,11 +458,7 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         let (mut want, mut got) = (vec![0.0; b * oh * ow * c], vec![0.0; b * oh * ow * c]);
         vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
         vitped::cpu::depthwise::depthwise(&op, &x, &wt, bias, &mut got);
-        let e = got
-            .iter()
-            .zip(&want)
-            .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
-            .fold(0f32, f32::max);
+        let e = common::max_rel_err(&got, &want);
         assert!(
             e <= 1e-5,
             "{b}x{h}x{w}x{c} k{k} s{s} {pad:?} {act:?}: {e:e}"
@@ -684,11 +668,7 @@ fn the_indirect_conv_matches_the_reference_at_odd_shapes() {
         for &isa in &isas {
             let mut got = vec![f32::NAN; want.len()];
             conv2d_indirect(&op, &x, &wt, bias, &mut got, isa);
-            let e = got
-                .iter()
-                .zip(&want)
-                .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
-                .fold(0f32, f32::max);
+            let e = common::max_rel_err(&got, &want);
             // Up to 255 products of up to 4 summed in another order than
             // the reference's (panels, FMA): rounding alone reaches 2e-5.
             assert!(
