@@ -5,8 +5,6 @@
 //! (vectorised by the compiler); output rows are spread over the cores.
 //! `tests/reference.rs` holds it to the reference.
 
-use rayon::prelude::*;
-
 use super::conv2d::conv_activate;
 use crate::ops::Conv2d;
 
@@ -33,19 +31,10 @@ pub fn depthwise(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mu
         }
     }
     let row = ow * c;
-    let parallel = op.batch * oh * row * kh * kw >= 1 << 16;
-    let work = |(r, yr): (usize, &mut [f32])| output_row(op, x, &taps, bias, r / oh, r % oh, yr);
-    if parallel {
-        y[..op.batch * oh * row]
-            .par_chunks_mut(row)
-            .enumerate()
-            .for_each(work);
-    } else {
-        y[..op.batch * oh * row]
-            .chunks_mut(row)
-            .enumerate()
-            .for_each(work);
-    }
+    let work = op.batch * oh * row * kh * kw;
+    super::for_rows(&mut y[..op.batch * oh * row], row, work, |r, yr| {
+        output_row(op, x, &taps, bias, r / oh, r % oh, yr);
+    });
 }
 
 /// Output row `oy` of image `b`.

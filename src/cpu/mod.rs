@@ -28,6 +28,33 @@ macro_rules! wide_fn {
 }
 pub(crate) use wide_fn;
 
+/// Work (values read) below which one thread does the whole op: a rayon
+/// hand-off costs more than a small image.
+const PARALLEL_WORK: usize = 1 << 16;
+
+/// Runs `row(r, out)` for each `width`-long output row of `y`, on every core
+/// where there is enough `work`.
+pub(crate) fn for_rows(
+    y: &mut [f32],
+    width: usize,
+    work: usize,
+    row: impl Fn(usize, &mut [f32]) + Sync,
+) {
+    if width == 0 {
+        return;
+    }
+    if work >= PARALLEL_WORK {
+        use rayon::prelude::*;
+        y.par_chunks_mut(width)
+            .enumerate()
+            .for_each(|(r, out)| row(r, out));
+    } else {
+        y.chunks_mut(width)
+            .enumerate()
+            .for_each(|(r, out)| row(r, out));
+    }
+}
+
 pub mod add;
 pub mod add_positions;
 pub mod attention;

@@ -5,31 +5,9 @@
 //! output is computed with the reference's operations in the reference's
 //! order, so the two agree exactly (`tests/reference.rs`).
 
-use rayon::prelude::*;
-
+use super::for_rows;
 use super::pool_resize::{bilinear_taps, nearest_tap};
 use crate::ops::{MaxPool2d, Resize2d, ResizeMode};
-
-/// Work (values read) below which one thread does the whole op: a rayon
-/// hand-off costs more than a small image.
-const PARALLEL_WORK: usize = 1 << 16;
-
-/// Runs `row(r, out)` for each `width`-long output row of `y`, on every core
-/// where there is enough `work`.
-fn for_rows(y: &mut [f32], width: usize, work: usize, row: impl Fn(usize, &mut [f32]) + Sync) {
-    if width == 0 {
-        return;
-    }
-    if work >= PARALLEL_WORK {
-        y.par_chunks_mut(width)
-            .enumerate()
-            .for_each(|(r, out)| row(r, out));
-    } else {
-        y.chunks_mut(width)
-            .enumerate()
-            .for_each(|(r, out)| row(r, out));
-    }
-}
 
 /// The input index of window position `i` after `pad`, if inside `len`.
 fn tap(i: usize, pad: usize, len: usize) -> Option<usize> {
