@@ -162,12 +162,16 @@ fn patch_embed_fast_path_matches_reference() {
         let mut want = vec![0.0; op.rows() * d];
         let mut got = vec![0.0; op.rows() * d];
         patch_embed_reference(&op, &x, &w, Some(&bias), &mut want);
-        patch_embed(&op, &x, &w, Some(&bias), &mut got);
-        for (i, (a, b)) in got.iter().zip(&want).enumerate() {
-            assert!(
-                (a - b).abs() <= 1e-4,
-                "{dims:?} {tubelet:?} d{d}: [{i}] {a} vs {b}"
-            );
+        let packed = packings(&w, d, op.cols());
+        for wf in weight_forms(&w, &packed) {
+            got.fill(f32::NAN);
+            patch_embed(&op, &x, wf, Some(&bias), &mut got);
+            for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-4,
+                    "{dims:?} {tubelet:?} d{d} {wf:?}: [{i}] {a} vs {b}"
+                );
+            }
         }
     }
 }
@@ -217,6 +221,28 @@ fn linear_by_hand() {
     assert_eq!(y, [1.5, 8.0, 2.0]);
 }
 
+/// Weight `[n, k]` packed for every micro-kernel this CPU runs
+/// (`cpu::gemm`), to run each fast path on its rows and on each packing.
+fn packings(w: &[f32], n: usize, k: usize) -> Vec<(vitped::cpu::gemm::Isa, Vec<f32>)> {
+    use vitped::cpu::gemm::{pack, Isa};
+    let isas = [Isa::Avx512, Isa::Avx2, Isa::Portable];
+    assert!(isas.contains(&Isa::detect()));
+    isas.into_iter()
+        .filter(|i| i.available())
+        .map(|i| (i, pack(w, n, k, i.tile().1)))
+        .collect()
+}
+
+/// The rows of `w`, then each of its `packings`.
+fn weight_forms<'a>(
+    w: &'a [f32],
+    packed: &'a [(vitped::cpu::gemm::Isa, Vec<f32>)],
+) -> Vec<vitped::cpu::linear::Weight<'a>> {
+    use vitped::cpu::linear::Weight;
+    let panels = packed.iter().map(|(i, p)| Weight::Panels(*i, p));
+    std::iter::once(Weight::Rows(w)).chain(panels).collect()
+}
+
 #[test]
 fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
     use vitped::ops::Activation;
@@ -238,6 +264,18 @@ fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
             vitped::cpu::linear::linear_gemm(&x, &w, Some(&b), &mut got, m, k, n, act);
             let e = common::max_rel_err(&got, &want);
             assert!(e <= 1e-5, "{m}x{k}->{n} {act:?}: {e:e}");
+            let packed = packings(&w, n, k);
+            for wf in weight_forms(&w, &packed) {
+                for parallel in [false, true] {
+                    got.fill(f32::NAN);
+                    let b = Some(&b[..]);
+                    vitped::cpu::linear::linear_gemm_on(
+                        &x, wf, b, &mut got, m, k, n, act, parallel,
+                    );
+                    let e = common::max_rel_err(&got, &want);
+                    assert!(e <= 1e-5, "{m}x{k}->{n} {act:?} {wf:?}: {e:e}");
+                }
+            }
         }
     }
 }
@@ -410,12 +448,16 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
         let bias = rng.vec_uniform(cout, 0.5);
         let (mut want, mut got) = (vec![0.0; b * oh * ow * cout], vec![0.0; b * oh * ow * cout]);
         vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, Some(&bias), &mut want);
-        vitped::cpu::conv2d::conv2d_gemm(&op, &x, &wt, Some(&bias), &mut got);
-        let e = common::max_rel_err(&got, &want);
-        assert!(
-            e <= 1e-5,
-            "{b}x{h}x{w}x{cin}->{cout} k{k} s{s} {pad:?} {act:?}: {e:e}"
-        );
+        let packed = packings(&wt, cout, k * k * cin);
+        for wf in weight_forms(&wt, &packed) {
+            got.fill(f32::NAN);
+            vitped::cpu::conv2d::conv2d_gemm(&op, &x, wf, Some(&bias), &mut got);
+            let e = common::max_rel_err(&got, &want);
+            assert!(
+                e <= 1e-5,
+                "{b}x{h}x{w}x{cin}->{cout} k{k} s{s} {pad:?} {act:?} {wf:?}: {e:e}"
+            );
+        }
     }
 }
 

@@ -12,8 +12,8 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::linear::linear_gemm_on;
-use super::{CpuOp, Values};
+use super::linear::{linear_gemm_on, Weight};
+use super::{CpuOp, PackedWeight, Values};
 use crate::ops::{Activation, Conv2d, ConvActivation};
 
 /// The fused activation.
@@ -35,18 +35,33 @@ pub fn conv_activate(act: ConvActivation, v: f32) -> f32 {
 
 impl CpuOp for Conv2d {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
-        let (x, w) = (v.get(self.x), v.get(self.w));
+        use super::conv_indirect::{conv2d_indirect, conv2d_indirect_packed, isa_for};
+        let x = v.get(self.x);
         let bias = self.bias.map(|b| v.get(b));
-        let indirect = super::conv_indirect::Isa::for_op(self);
-        if let (Some(isa), false) = (indirect, is_pointwise(self)) {
-            super::conv_indirect::conv2d_indirect(self, x, w, bias, y, isa);
-        } else if self.groups == 1 {
-            conv2d_gemm(self, x, w, bias, y);
-        } else if super::depthwise::is_depthwise(self) {
-            super::depthwise::depthwise(self, x, w, bias, y);
-        } else {
-            conv2d_reference(self, x, w, bias, y);
+        if self.groups != 1 {
+            let w = v.get(self.w);
+            if super::depthwise::is_depthwise(self) {
+                super::depthwise::depthwise(self, x, w, bias, y);
+            } else {
+                conv2d_reference(self, x, w, bias, y);
+            }
+            return;
         }
+        let w = v.weight(self.w);
+        match (isa_for(self), is_pointwise(self), w) {
+            (Some(_), false, Weight::Panels(isa, p)) => {
+                conv2d_indirect_packed(self, x, (isa, p), bias, y)
+            }
+            (Some(isa), false, Weight::Rows(w)) => conv2d_indirect(self, x, w, bias, y, isa),
+            _ => conv2d_gemm(self, x, w, bias, y),
+        }
+    }
+
+    fn packed_weight(&self) -> Option<PackedWeight> {
+        let k = self.kernel[0] * self.kernel[1] * self.cin;
+        (self.groups == 1)
+            .then(|| PackedWeight::new(self.w, self.cout, k))
+            .flatten()
     }
 }
 
@@ -70,7 +85,7 @@ thread_local! {
 /// # Panics
 /// When a slice is shorter than the op's shapes say (the graph checks
 /// every operand's length when the op is pushed), or for grouped convolutions.
-pub fn conv2d_gemm(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+pub fn conv2d_gemm(op: &Conv2d, x: &[f32], w: Weight, bias: Option<&[f32]>, y: &mut [f32]) {
     assert_eq!(op.groups, 1, "conv2d_gemm computes ungrouped convolutions");
     let [oh, ow] = op.out_size();
     let [kh, kw] = op.kernel;

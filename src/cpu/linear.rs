@@ -6,9 +6,10 @@
 
 use rayon::prelude::*;
 
+use super::gemm::{gemm_packed, Isa};
 use super::unary::{activate, bias_activate_rows};
 use super::vector::dot;
-use super::{CpuOp, Values};
+use super::{CpuOp, PackedWeight, Values};
 use crate::ops::{Activation, Linear};
 
 /// `y[m, n] = act(Σ_k x[m, k] · w[n, k] + bias[n])`.
@@ -86,7 +87,28 @@ pub fn linear_gemm(
     n: usize,
     act: Activation,
 ) {
-    linear_gemm_on(x, w, bias, y, m, k, n, act, m * n * k >= PARALLEL_WORK);
+    let parallel = m * n * k >= PARALLEL_WORK;
+    linear_gemm_on(x, Weight::Rows(w), bias, y, m, k, n, act, parallel);
+}
+
+/// A weight `[n, k]` as the GEMM reads it.
+#[derive(Clone, Copy)]
+pub enum Weight<'a> {
+    /// PyTorch's layout, row by row (through `matrixmultiply`).
+    Rows(&'a [f32]),
+    /// Packed into panels for the micro-kernels of `isa` (`cpu::gemm::pack`,
+    /// done once when the plan is made).
+    Panels(Isa, &'a [f32]),
+}
+
+impl std::fmt::Debug for Weight<'_> {
+    /// The form, not the values.
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            Weight::Rows(w) => write!(f, "Rows({} values)", w.len()),
+            Weight::Panels(isa, w) => write!(f, "Panels({isa:?}, {} values)", w.len()),
+        }
+    }
 }
 
 /// As [`linear_gemm`], on all threads or on the calling one (for callers
@@ -97,7 +119,7 @@ pub fn linear_gemm(
 #[allow(clippy::too_many_arguments)]
 pub fn linear_gemm_on(
     x: &[f32],
-    w: &[f32],
+    w: Weight,
     bias: Option<&[f32]>,
     y: &mut [f32],
     m: usize,
@@ -106,8 +128,21 @@ pub fn linear_gemm_on(
     act: Activation,
     parallel: bool,
 ) {
-    assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
     assert!(bias.is_none_or(|b| b.len() >= n));
+    match w {
+        Weight::Rows(w) => rows_gemm(x, w, y, [m, k, n], parallel),
+        Weight::Panels(isa, w) => gemm_packed(isa, x, w, y, [m, k, n], parallel),
+    }
+    if bias.is_none() && act == Activation::None {
+        return;
+    }
+    bias_activate_rows(&mut y[..m * n], n, bias.map(|b| &b[..n]), act);
+}
+
+/// `y = x · wᵀ` through `matrixmultiply`, row blocks on every thread when
+/// `parallel`.
+fn rows_gemm(x: &[f32], w: &[f32], y: &mut [f32], [m, k, n]: [usize; 3], parallel: bool) {
+    assert!(x.len() >= m * k && w.len() >= n * k && y.len() >= m * n);
     let threads = rayon::current_num_threads();
     if parallel && threads > 1 && m >= 2 * ROW_BLOCK {
         // Row blocks on every thread, each its own single-threaded GEMM
@@ -120,10 +155,6 @@ pub fn linear_gemm_on(
     } else {
         sgemm_nt(x, w, y, m, k, n);
     }
-    if bias.is_none() && act == Activation::None {
-        return;
-    }
-    bias_activate_rows(&mut y[..m * n], n, bias.map(|b| &b[..n]), act);
 }
 
 super::wide_fn! {
@@ -134,9 +165,13 @@ super::wide_fn! {
 }
 
 impl CpuOp for Linear {
+    fn packed_weight(&self) -> Option<PackedWeight> {
+        PackedWeight::new(self.w, self.n, self.k)
+    }
+
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let bias = self.bias.map(|b| v.get(b));
-        let (x, w) = (v.get(self.x), v.get(self.w));
+        let x = v.get(self.x);
         let standard;
         let x = match self.norm {
             Some(norm) => {
@@ -147,7 +182,9 @@ impl CpuOp for Linear {
             }
             None => x,
         };
-        linear_gemm(x, w, bias, y, self.m, self.k, self.n, self.act);
+        let w = v.weight(self.w);
+        let parallel = self.m * self.n * self.k >= PARALLEL_WORK;
+        linear_gemm_on(x, w, bias, y, self.m, self.k, self.n, self.act, parallel);
         if let Some(r) = self.residual {
             add_in_place(y, v.get(r));
         }

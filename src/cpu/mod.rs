@@ -65,6 +65,7 @@ pub mod crop_resize;
 pub mod depthwise;
 pub mod encoder_block;
 pub mod feature_tokens;
+pub mod gemm;
 pub mod layer_norm;
 pub mod linear;
 pub mod lstm_recurrent;
@@ -93,6 +94,12 @@ pub(crate) const PARALLEL_ELEMENTS: usize = 1 << 15;
 pub trait CpuOp {
     /// Writes the op's output into `y` (already sized, see `OpInfo::output`).
     fn run_cpu(&self, v: &Values, y: &mut [f32]);
+
+    /// The weight the op multiplies through the GEMM micro-kernels, if any:
+    /// where it is a constant, the plan packs it once (`Values::weight`).
+    fn packed_weight(&self) -> Option<PackedWeight> {
+        None
+    }
 }
 
 macro_rules! cpu_dispatch {
@@ -101,8 +108,35 @@ macro_rules! cpu_dispatch {
             fn run_cpu(&self, v: &Values, y: &mut [f32]) {
                 match self { $(Op::$variant(o) => o.run_cpu(v, y)),* }
             }
+
+            fn packed_weight(&self) -> Option<PackedWeight> {
+                match self { $(Op::$variant(o) => o.packed_weight()),* }
+            }
         }
     };
+}
+
+/// A weight `[n, k]` (PyTorch's layout) an op reads through the
+/// micro-kernels of `cpu::gemm`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PackedWeight {
+    /// The weight's value.
+    pub w: ValueId,
+    /// Output columns.
+    pub n: usize,
+    /// The reduction length.
+    pub k: usize,
+}
+
+impl PackedWeight {
+    /// Fewer output columns than this leave most of a tile empty: such
+    /// weights stay in rows, for `matrixmultiply`.
+    pub const MIN_WIDTH: usize = 8;
+
+    /// The packing of `w`, or None where it is too narrow to pay.
+    pub fn new(w: ValueId, n: usize, k: usize) -> Option<Self> {
+        (n >= Self::MIN_WIDTH).then_some(PackedWeight { w, n, k })
+    }
 }
 crate::for_each_op!(cpu_dispatch);
 
@@ -121,6 +155,15 @@ impl Values<'_> {
             None => self.plan.get(id),
         }
     }
+
+    /// Weight `id` as the GEMM reads it: the panels packed when the plan
+    /// was made, or its rows where it was not packed.
+    pub fn weight(&self, id: ValueId) -> linear::Weight<'_> {
+        match self.plan.panels.get(&id) {
+            Some((isa, panels)) => linear::Weight::Panels(*isa, panels),
+            None => linear::Weight::Rows(self.get(id)),
+        }
+    }
 }
 
 /// A graph made ready for the CPU: every intermediate has a slot, allocated once.
@@ -130,6 +173,8 @@ pub struct CpuPlan {
     slots: Vec<Vec<f32>>,
     inputs: BTreeMap<ValueId, Vec<f32>>,
     reads: Vec<ValueId>,
+    /// Constant weights packed for the micro-kernels (`CpuOp::packed_weight`).
+    panels: BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>,
 }
 
 impl CpuPlan {
@@ -147,6 +192,7 @@ impl CpuPlan {
             slots,
             inputs,
             reads: reads.to_vec(),
+            panels: pack_weights(graph),
         })
     }
 
@@ -158,6 +204,20 @@ impl CpuPlan {
             ValueKind::Temp => &self.slots[self.slot_of[id].expect("unallocated value")][..len],
         }
     }
+}
+
+/// Every constant weight an op asks for, packed for the tile its width takes.
+fn pack_weights(graph: &Graph) -> BTreeMap<ValueId, (gemm::Isa, Vec<f32>)> {
+    let mut panels = BTreeMap::new();
+    for p in graph.ops.iter().filter_map(|op| op.packed_weight()) {
+        if let ValueKind::Const(d) = &graph.values[p.w].kind {
+            let isa = gemm::Isa::for_width(p.n);
+            panels
+                .entry(p.w)
+                .or_insert_with(|| (isa, gemm::pack(d, p.n, p.k, isa.tile().1)));
+        }
+    }
+    panels
 }
 
 impl CpuPlan {

@@ -6,9 +6,9 @@
 
 use rayon::prelude::*;
 
-use super::linear::{linear, linear_gemm_on};
+use super::linear::{linear, linear_gemm_on, Weight};
 use super::patchify::{patchify, slab_rows};
-use super::{CpuOp, Values};
+use super::{CpuOp, PackedWeight, Values};
 use crate::ops::{Activation, PatchEmbed};
 
 /// Patchify, then `y = patches · wᵀ + bias` with the reference linear layer.
@@ -26,7 +26,7 @@ pub fn patch_embed_reference(
 }
 
 /// The fast path: slabs in parallel, each patched and multiplied on its thread.
-pub fn patch_embed(op: &PatchEmbed, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+pub fn patch_embed(op: &PatchEmbed, x: &[f32], w: Weight, bias: Option<&[f32]>, y: &mut [f32]) {
     let [kt, kh, kw] = op.tubelet;
     let nt = op.frames / kt;
     let tokens = (op.height / kh) * (op.width / kw);
@@ -49,6 +49,10 @@ pub fn patch_embed(op: &PatchEmbed, x: &[f32], w: &[f32], bias: Option<&[f32]>, 
 impl CpuOp for PatchEmbed {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let bias = self.bias.map(|b| v.get(b));
-        patch_embed(self, v.get(self.x), v.get(self.w), bias, y);
+        patch_embed(self, v.get(self.x), v.weight(self.w), bias, y);
+    }
+
+    fn packed_weight(&self) -> Option<PackedWeight> {
+        PackedWeight::new(self.w, self.d, self.cols())
     }
 }

@@ -1,0 +1,265 @@
+//! The register-tiled GEMM micro-kernels the CPU fast paths share: a tile
+//! of `MR` rows × `NR` columns whose accumulators stay in vector registers
+//! (8 × 32 with AVX-512, 6 × 16 with AVX2 + FMA, a portable 6 × 16
+//! elsewhere; chosen at run time). The left operand is read through one
+//! pointer per row and step (so a convolution's rows can be patches read
+//! where they lie, `cpu::conv_indirect`), the right one from panels of `NR`
+//! columns packed k-major ([`pack`]), so one step of k is `NR` contiguous
+//! values against `MR` broadcast ones. `tests/reference.rs` holds every
+//! instruction set to the references.
+
+use rayon::prelude::*;
+
+/// The instruction sets the kernel is compiled for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// 8 rows × 32 channels (16 zmm accumulators).
+    Avx512,
+    /// 6 rows × 16 channels (12 ymm accumulators).
+    Avx2,
+    /// The same tile as AVX2, compiled for the baseline target.
+    Portable,
+}
+
+impl Isa {
+    /// The widest this CPU runs.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Portable
+    }
+
+    /// Whether this CPU runs it.
+    pub fn available(self) -> bool {
+        match self {
+            Isa::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => std::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => {
+                std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The tile for `n` output columns on this CPU: at most 16 take the
+    /// 16-wide tile even with AVX-512, which would leave half of each
+    /// 32-wide one empty.
+    pub fn for_width(n: usize) -> Isa {
+        match Isa::detect() {
+            Isa::Avx512 if n <= 16 => Isa::Avx2,
+            isa => isa,
+        }
+    }
+
+    /// `(MR, NR)`: output pixels × output channels per tile.
+    pub fn tile(self) -> (usize, usize) {
+        match self {
+            Isa::Avx512 => (8, 32),
+            Isa::Avx2 | Isa::Portable => (6, 16),
+        }
+    }
+}
+
+/// `[n, k]` (PyTorch's weight layout) → panels of `nr` columns, each
+/// `[k, nr]`, the columns past `n` zero.
+pub fn pack(w: &[f32], n: usize, k: usize, nr: usize) -> Vec<f32> {
+    let panels = n.div_ceil(nr);
+    let mut out = vec![0f32; panels * k * nr];
+    for co in 0..n {
+        let (p, j) = (co / nr, co % nr);
+        for (kk, &v) in w[co * k..(co + 1) * k].iter().enumerate() {
+            out[(p * k + kk) * nr + j] = v;
+        }
+    }
+    out
+}
+
+/// One tile's sums into `acc` (`MR` rows of `NR`): `rows[t·MR + r]` is
+/// where row r's `cin` inputs at tap t start, `w` the panel, `[taps·cin, NR]`.
+///
+/// # Safety
+/// Each pointer in `rows` starts `cin` readable values.
+///
+/// # Panics
+/// When this CPU lacks `isa`, or `w` is not `taps · cin · NR` long.
+pub(crate) unsafe fn tile(
+    isa: Isa,
+    rows: &[*const f32],
+    w: &[f32],
+    cin: usize,
+    acc: &mut [f32; 256],
+) {
+    let (mr, nr) = isa.tile();
+    assert!(isa.available(), "this CPU lacks {isa:?}");
+    assert_eq!(w.len(), rows.len() / mr * cin * nr);
+    let patches = rows;
+    match isa {
+        // SAFETY: the CPU has the features (asserted), every row pointer
+        // starts `cin` readable values (the caller's promise), and `w` holds
+        // `taps · cin · NR` values (asserted).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { x86::tile_avx512(patches, w.as_ptr(), cin, acc) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { x86::tile_avx2(patches, w.as_ptr(), cin, acc) },
+        _ => tile_portable(patches, w, cin, acc),
+    }
+}
+
+/// The portable tile, 6 × 16, for CPUs without AVX2.
+fn tile_portable(patches: &[*const f32], w: &[f32], cin: usize, acc: &mut [f32; 256]) {
+    acc.fill(0.0);
+    for (t, rows) in patches.chunks_exact(6).enumerate() {
+        for c in 0..cin {
+            let wc = &w[(t * cin + c) * 16..][..16];
+            for (r, &row) in rows.iter().enumerate() {
+                // SAFETY: each row pointer starts `cin` values (`tile`'s contract).
+                let v = unsafe { *row.add(c) };
+                for j in 0..16 {
+                    acc[r * 16 + j] = v.mul_add(wc[j], acc[r * 16 + j]);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    /// 8 rows × 32 channels: 16 zmm accumulators, 2 weight loads and 8
+    /// broadcasts per 16 FMAs.
+    ///
+    /// # Safety
+    /// AVX-512F; each patch pointer starts `cin` readable values; `w` holds
+    /// `patches.len() / 8 · cin · 32` values.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn tile_avx512(
+        patches: &[*const f32],
+        w: *const f32,
+        cin: usize,
+        out: &mut [f32; 256],
+    ) {
+        let mut acc = [_mm512_setzero_ps(); 16];
+        let mut w = w;
+        for rows in patches.chunks_exact(8) {
+            for c in 0..cin {
+                let (w0, w1) = (_mm512_loadu_ps(w), _mm512_loadu_ps(w.add(16)));
+                w = w.add(32);
+                for r in 0..8 {
+                    let v = _mm512_set1_ps(*rows[r].add(c));
+                    acc[2 * r] = _mm512_fmadd_ps(v, w0, acc[2 * r]);
+                    acc[2 * r + 1] = _mm512_fmadd_ps(v, w1, acc[2 * r + 1]);
+                }
+            }
+        }
+        for (i, a) in acc.iter().enumerate() {
+            _mm512_storeu_ps(out.as_mut_ptr().add(16 * i), *a);
+        }
+    }
+
+    /// 6 rows × 16 channels: 12 ymm accumulators, 2 weight loads and 6
+    /// broadcasts per 12 FMAs.
+    ///
+    /// # Safety
+    /// AVX2 and FMA; each patch pointer starts `cin` readable values; `w`
+    /// holds `patches.len() / 6 · cin · 16` values.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn tile_avx2(
+        patches: &[*const f32],
+        w: *const f32,
+        cin: usize,
+        out: &mut [f32; 256],
+    ) {
+        let mut acc = [_mm256_setzero_ps(); 12];
+        let mut w = w;
+        for rows in patches.chunks_exact(6) {
+            for c in 0..cin {
+                let (w0, w1) = (_mm256_loadu_ps(w), _mm256_loadu_ps(w.add(8)));
+                w = w.add(16);
+                for r in 0..6 {
+                    let v = _mm256_set1_ps(*rows[r].add(c));
+                    acc[2 * r] = _mm256_fmadd_ps(v, w0, acc[2 * r]);
+                    acc[2 * r + 1] = _mm256_fmadd_ps(v, w1, acc[2 * r + 1]);
+                }
+            }
+        }
+        for (i, a) in acc.iter().enumerate() {
+            _mm256_storeu_ps(out.as_mut_ptr().add(8 * i), *a);
+        }
+    }
+}
+
+/// Rows per block: a pass of the block's tiles over each panel in turn, so
+/// a panel stays in the cache while it is used; blocks are what the cores
+/// share. A multiple of every `MR`.
+pub const BLOCK_ROWS: usize = 48;
+
+/// `y[m, n] = x[m, k] · wᵀ`, `w` packed by [`pack`] for `isa`'s `NR`; row
+/// blocks on every core when `parallel`.
+///
+/// # Panics
+/// When this CPU lacks `isa` or a slice is shorter than its shape says.
+pub fn gemm_packed(
+    isa: Isa,
+    x: &[f32],
+    w: &[f32],
+    y: &mut [f32],
+    [m, k, n]: [usize; 3],
+    parallel: bool,
+) {
+    let (_, nr) = isa.tile();
+    assert!(x.len() >= m * k && y.len() >= m * n);
+    assert_eq!(
+        w.len(),
+        n.div_ceil(nr) * k * nr,
+        "w is not packed for {isa:?}"
+    );
+    if m == 0 || n == 0 {
+        return;
+    }
+    let block = |(b, yb): (usize, &mut [f32])| {
+        let rows = yb.len() / n;
+        gemm_block(isa, &x[b * BLOCK_ROWS * k..][..rows * k], w, yb, k, n);
+    };
+    let y = &mut y[..m * n];
+    if parallel {
+        y.par_chunks_mut(BLOCK_ROWS * n).enumerate().for_each(block);
+    } else {
+        y.chunks_mut(BLOCK_ROWS * n).enumerate().for_each(block);
+    }
+}
+
+/// At most [`BLOCK_ROWS`] rows of `y`: panels outside, tiles inside; the
+/// rows past the block's end repeat its last row (and are not stored).
+fn gemm_block(isa: Isa, x: &[f32], w: &[f32], y: &mut [f32], k: usize, n: usize) {
+    let (mr, nr) = isa.tile();
+    let rows = y.len() / n;
+    let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
+    let tiles = rows.div_ceil(mr);
+    for (r, p) in ptrs[..tiles * mr].iter_mut().enumerate() {
+        *p = x[r.min(rows - 1) * k..].as_ptr();
+    }
+    let mut acc = [0f32; 256];
+    for panel in 0..n.div_ceil(nr) {
+        let wp = &w[panel * k * nr..(panel + 1) * k * nr];
+        let (c0, width) = (panel * nr, nr.min(n - panel * nr));
+        for (t, rows_t) in ptrs[..tiles * mr].chunks_exact(mr).enumerate() {
+            // SAFETY: each pointer starts a row of x, `k` values.
+            unsafe { tile(isa, rows_t, wp, k, &mut acc) };
+            for r in 0..mr.min(rows - t * mr) {
+                let at = (t * mr + r) * n + c0;
+                y[at..at + width].copy_from_slice(&acc[r * nr..r * nr + width]);
+            }
+        }
+    }
+}
