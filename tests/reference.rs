@@ -224,13 +224,16 @@ fn linear_by_hand() {
 /// Weight `[n, k]` packed for every micro-kernel this CPU runs
 /// (`cpu::gemm`), to run each fast path on its rows and on each packing.
 fn packings(w: &[f32], n: usize, k: usize) -> Vec<(vitped::cpu::gemm::Isa, Vec<f32>)> {
-    use vitped::cpu::gemm::{pack, Isa};
+    let pack = |i: vitped::cpu::gemm::Isa| (i, vitped::cpu::gemm::pack(w, n, k, i.tile().1));
+    isas().into_iter().map(pack).collect()
+}
+
+/// Every micro-kernel instruction set this CPU runs, the one it picks among them.
+fn isas() -> Vec<vitped::cpu::gemm::Isa> {
+    use vitped::cpu::gemm::Isa;
     let isas = [Isa::Avx512, Isa::Avx2, Isa::Portable];
     assert!(isas.contains(&Isa::detect()));
-    isas.into_iter()
-        .filter(|i| i.available())
-        .map(|i| (i, pack(w, n, k, i.tile().1)))
-        .collect()
+    isas.into_iter().filter(|i| i.available()).collect()
 }
 
 /// The rows of `w`, then each of its `packings`.
@@ -289,6 +292,7 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
         (3, 33, 4, 16),
         (1, 197, 3, 32),
         (2, 65, 1, 7),
+        (1, 100, 2, 40),
     ] {
         for causal in [false, true] {
             let d = heads * dh;
@@ -304,6 +308,16 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
                 e <= 1e-5,
                 "g{groups} n{tokens} h{heads} dh{dh} causal={causal}: {e:e}"
             );
+            for isa in isas() {
+                got.fill(f32::NAN);
+                let shape = [groups, tokens, heads, dh];
+                attention::attention_on([isa; 2], &qkv, &mut got, shape, causal);
+                let e = common::max_rel_err(&got, &want);
+                assert!(
+                    e <= 1e-5,
+                    "{isa:?} g{groups} n{tokens} h{heads} dh{dh} causal={causal}: {e:e}"
+                );
+            }
         }
     }
 }
@@ -658,14 +672,10 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
 /// all padding included), a strided 1×1, no bias, each activation.
 #[test]
 fn the_indirect_conv_matches_the_reference_at_odd_shapes() {
-    use vitped::cpu::conv_indirect::{conv2d_indirect, Isa};
+    use vitped::cpu::conv_indirect::conv2d_indirect;
     use vitped::ops::{Conv2d, ConvActivation as A};
     let mut rng = vitped::rng::Rng::new(12);
-    let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2, Isa::Portable]
-        .into_iter()
-        .filter(|i| i.available())
-        .collect();
-    assert!(isas.contains(&Isa::detect()));
+    let isas = isas();
     for &(b, h, w, cin, cout, k, s, pad, bias, act) in &[
         (1, 1, 1, 3, 5, [3, 3], 1, [1, 1, 1, 1], true, A::None),
         (

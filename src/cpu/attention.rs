@@ -3,6 +3,7 @@
 
 use rayon::prelude::*;
 
+use super::gemm::{gemm_rows, pack_rows_into, pack_steps_into, Isa, BLOCK_ROWS};
 use super::unary::exp_fast;
 use super::{CpuOp, Values};
 use crate::ops::Attention;
@@ -49,11 +50,12 @@ pub fn attention(
     });
 }
 
-/// The fast path: per (group, head), S = Q·Kᵀ·scale and O = softmax(S)·V as
-/// two GEMMs (`matrixmultiply`) reading Q, K and V in place at the 3d row stride,
-/// the softmax in a loop the compiler vectorises. Heads run in parallel when
-/// the op is big enough to pay for rayon's hand-off, one after the other
-/// (with one pair of scratch buffers) below that.
+/// The fast path: per (group, head), K and V packed into panels, then for
+/// each block of queries S = Q·Kᵀ and O = softmax(S·scale)·V on the
+/// micro-kernels of `cpu::gemm` (Q read in place at the 3d row stride), so
+/// only a block's scores are ever in memory (they stay in the cache at
+/// every token count). Heads run in parallel when the op is big enough to
+/// pay for rayon's hand-off, one after the other below that.
 ///
 /// # Panics
 /// When `qkv` or `y` is shorter than the shape says.
@@ -67,115 +69,123 @@ pub fn attention_gemm(
     head_dim: usize,
     causal: bool,
 ) {
+    let isa = [Isa::for_width(tokens), Isa::for_width(head_dim)];
+    attention_on(isa, qkv, y, [groups, tokens, heads, head_dim], causal);
+}
+
+/// As [`attention_gemm`], with the micro-kernels `[for S, for O]` (which
+/// this CPU must run).
+///
+/// # Panics
+/// As [`attention_gemm`], or for an instruction set this CPU lacks.
+pub fn attention_on(
+    isa: [Isa; 2],
+    qkv: &[f32],
+    y: &mut [f32],
+    [groups, n, heads, head_dim]: [usize; 4],
+    causal: bool,
+) {
     let d = heads * head_dim;
-    let n = tokens;
     assert!(qkv.len() >= groups * n * 3 * d && y.len() >= groups * n * d);
-    let head = |gh: usize, scores: &mut [f32], out: &mut [f32]| {
-        one_head(qkv, gh, n, heads, head_dim, causal, scores, out)
+    let shape = Head {
+        isa,
+        n,
+        heads,
+        head_dim,
+        causal,
     };
-    let place = |y: &mut [f32], gh: usize, out: &[f32]| {
+    let run = |scratch: &mut Scratch, gh: usize| {
+        let mut out = vec![0f32; n * head_dim];
+        shape.run(qkv, gh, scratch, &mut out);
+        out
+    };
+    let outs: Vec<Vec<f32>> =
+        if groups * heads * n * n * head_dim < PARALLEL_WORK || groups * heads == 1 {
+            let mut scratch = Scratch::default();
+            (0..groups * heads)
+                .map(|gh| run(&mut scratch, gh))
+                .collect()
+        } else {
+            (0..groups * heads)
+                .into_par_iter()
+                .map_init(Scratch::default, run)
+                .collect()
+        };
+    for (gh, out) in outs.iter().enumerate() {
         let (g, h) = (gh / heads, gh % heads);
         for (t, row) in out.chunks(head_dim).enumerate() {
             let at = (g * n + t) * d + h * head_dim;
             y[at..at + head_dim].copy_from_slice(row);
         }
-    };
-    if groups * heads * n * n * head_dim < PARALLEL_WORK || groups * heads == 1 {
-        let (mut scores, mut out) = (vec![0f32; n * n], vec![0f32; n * head_dim]);
-        for gh in 0..groups * heads {
-            head(gh, &mut scores, &mut out);
-            place(y, gh, &out);
-        }
-        return;
-    }
-    let outs: Vec<Vec<f32>> = (0..groups * heads)
-        .into_par_iter()
-        .map_init(
-            || vec![0f32; n * n],
-            |scores, gh| {
-                let mut out = vec![0f32; n * head_dim];
-                head(gh, scores, &mut out);
-                out
-            },
-        )
-        .collect();
-    for (gh, out) in outs.iter().enumerate() {
-        place(y, gh, out);
     }
 }
 
 /// Below this many score multiply-adds in all, heads run on one thread.
 const PARALLEL_WORK: usize = 1 << 17;
 
-/// One (group, head): `out [n, head_dim]` from the 3d-strided Q, K, V.
-#[allow(clippy::too_many_arguments)]
-fn one_head(
-    qkv: &[f32],
-    gh: usize,
+/// One thread's buffers, reused from head to head.
+#[derive(Default)]
+struct Scratch {
+    keys: Vec<f32>,
+    values: Vec<f32>,
+    scores: Vec<f32>,
+}
+
+/// The shape every head shares.
+struct Head {
+    isa: [Isa; 2],
     n: usize,
     heads: usize,
     head_dim: usize,
     causal: bool,
-    scores: &mut [f32],
-    out: &mut [f32],
-) {
-    let d = heads * head_dim;
-    let (g, h) = (gh / heads, gh % heads);
-    let base = g * n * 3 * d + h * head_dim;
-    let scale = 1.0 / (head_dim as f32).sqrt();
-    // SAFETY (both calls): the caller checked qkv holds groups·n rows of 3d;
-    // Q, K and V of this head start at base, base + d, base + 2d and span n
-    // rows of stride 3d and head_dim columns; scores is n×n, out n×head_dim.
-    unsafe {
-        matrixmultiply::sgemm(
-            n,
-            head_dim,
-            n,
-            scale,
-            qkv.as_ptr().add(base),
-            (3 * d) as isize,
-            1,
-            qkv.as_ptr().add(base + d),
-            1,
-            (3 * d) as isize,
-            0.0,
-            scores.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
-    softmax_rows(&mut scores[..n * n], n, causal);
-    unsafe {
-        matrixmultiply::sgemm(
-            n,
-            n,
-            head_dim,
-            1.0,
-            scores.as_ptr(),
-            n as isize,
-            1,
-            qkv.as_ptr().add(base + 2 * d),
-            (3 * d) as isize,
-            1,
-            0.0,
-            out.as_mut_ptr(),
-            head_dim as isize,
-            1,
-        );
+}
+
+impl Head {
+    /// One (group, head): `out [n, head_dim]` from the 3d-strided Q, K, V.
+    fn run(&self, qkv: &[f32], gh: usize, s: &mut Scratch, out: &mut [f32]) {
+        let (n, dh) = (self.n, self.head_dim);
+        let d = self.heads * dh;
+        let (g, h) = (gh / self.heads, gh % self.heads);
+        let base = g * n * 3 * d + h * dh;
+        let [nr_s, nr_o] = self.isa.map(|i| i.tile().1);
+        s.keys.resize(n.div_ceil(nr_s) * dh * nr_s, 0.0);
+        s.values.resize(dh.div_ceil(nr_o) * n * nr_o, 0.0);
+        s.scores.resize(BLOCK_ROWS * n, 0.0);
+        // K [n, dh] is S's weight; V [n, dh] is O's, read step by step.
+        pack_rows_into(&qkv[base + d..], [n, dh, 3 * d], nr_s, &mut s.keys);
+        pack_steps_into(&qkv[base + 2 * d..], [dh, n, 3 * d], nr_o, &mut s.values);
+        let scale = 1.0 / (dh as f32).sqrt();
+        for q0 in (0..n).step_by(BLOCK_ROWS) {
+            let rows = BLOCK_ROWS.min(n - q0);
+            let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
+            for (r, p) in ptrs[..rows].iter_mut().enumerate() {
+                *p = qkv[base + (q0 + r) * 3 * d..][..dh].as_ptr();
+            }
+            let scores = &mut s.scores[..rows * n];
+            // SAFETY: each pointer starts a query row, `dh` values.
+            unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, &s.keys, n, scores, n) };
+            softmax_rows(scores, n, scale, if self.causal { Some(q0) } else { None });
+            for (r, p) in ptrs[..rows].iter_mut().enumerate() {
+                *p = scores[r * n..].as_ptr();
+            }
+            let o = &mut out[q0 * dh..(q0 + rows) * dh];
+            // SAFETY: each pointer starts a row of scores, `n` values.
+            unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, &s.values, dh, o, dh) };
+        }
     }
 }
 
 super::wide_fn! {
-    /// Each row of `n` scores → its softmax; causal rows keep keys 0..=i.
-    fn softmax_rows(scores: &mut [f32], n: usize, causal: bool) {
-        for (i, row) in scores.chunks_mut(n).enumerate() {
-            if causal {
-                row[i + 1..].fill(f32::NEG_INFINITY);
+    /// Each row of `n` scores → the softmax of the scores times `scale`;
+    /// with `causal: Some(q0)`, the rows are queries q0.. and query i keeps
+    /// keys 0..=i.
+    fn softmax_rows(scores: &mut [f32], n: usize, scale: f32, causal: Option<usize>) {
+        for (r, row) in scores.chunks_mut(n).enumerate() {
+            row.iter_mut().for_each(|s| *s *= scale);
+            if let Some(q0) = causal {
+                row[q0 + r + 1..].fill(f32::NEG_INFINITY);
             }
-            // A compare-and-select max vectorises; f32::max (NaN rules) does not.
-            let max = row
-                .iter()
-                .fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+            let max = super::vector::max(row);
             // Three loops: the exp one vectorises only without the running sum.
             row.iter_mut().for_each(|s| *s = exp_fast(*s - max));
             let inv = 1.0 / super::vector::sum(row);

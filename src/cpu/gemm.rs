@@ -73,15 +73,33 @@ impl Isa {
 /// `[n, k]` (PyTorch's weight layout) → panels of `nr` columns, each
 /// `[k, nr]`, the columns past `n` zero.
 pub fn pack(w: &[f32], n: usize, k: usize, nr: usize) -> Vec<f32> {
-    let panels = n.div_ceil(nr);
-    let mut out = vec![0f32; panels * k * nr];
+    let mut out = vec![0f32; n.div_ceil(nr) * k * nr];
+    pack_rows_into(w, [n, k, k], nr, &mut out);
+    out
+}
+
+/// As [`pack`], column `j`'s `k` values starting at `w[j · stride]`, into `out`.
+pub(crate) fn pack_rows_into(w: &[f32], [n, k, stride]: [usize; 3], nr: usize, out: &mut [f32]) {
+    out.fill(0.0);
     for co in 0..n {
         let (p, j) = (co / nr, co % nr);
-        for (kk, &v) in w[co * k..(co + 1) * k].iter().enumerate() {
+        for (kk, &v) in w[co * stride..co * stride + k].iter().enumerate() {
             out[(p * k + kk) * nr + j] = v;
         }
     }
-    out
+}
+
+/// Panels of `nr` columns from a k-major source: step `kk`'s `n` values
+/// start at `w[kk · stride]` (so each panel row is one copy).
+pub(crate) fn pack_steps_into(w: &[f32], [n, k, stride]: [usize; 3], nr: usize, out: &mut [f32]) {
+    for p in 0..n.div_ceil(nr) {
+        let width = nr.min(n - p * nr);
+        for kk in 0..k {
+            let dst = &mut out[(p * k + kk) * nr..(p * k + kk + 1) * nr];
+            dst[..width].copy_from_slice(&w[kk * stride + p * nr..][..width]);
+            dst[width..].fill(0.0);
+        }
+    }
 }
 
 /// One tile's sums into `acc` (`MR` rows of `NR`): `rows[t·MR + r]` is
@@ -242,22 +260,49 @@ pub fn gemm_packed(
 /// At most [`BLOCK_ROWS`] rows of `y`: panels outside, tiles inside; the
 /// rows past the block's end repeat its last row (and are not stored).
 fn gemm_block(isa: Isa, x: &[f32], w: &[f32], y: &mut [f32], k: usize, n: usize) {
-    let (mr, nr) = isa.tile();
     let rows = y.len() / n;
     let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
-    let tiles = rows.div_ceil(mr);
+    for (r, p) in ptrs[..rows].iter_mut().enumerate() {
+        *p = x[r * k..].as_ptr();
+    }
+    // SAFETY: each pointer starts a row of x, `k` values.
+    unsafe { gemm_rows(isa, &ptrs[..rows], k, w, n, y, n) }
+}
+
+/// `y[r, ..n] = row_r · wᵀ` for the rows `rows` points at (at most
+/// [`BLOCK_ROWS`]), row `r` of `y` at `y[r · ldy]`.
+///
+/// # Safety
+/// Each pointer in `rows` starts `k` readable values.
+///
+/// # Panics
+/// When `y` or `w` is shorter than the shapes say.
+pub(crate) unsafe fn gemm_rows(
+    isa: Isa,
+    rows: &[*const f32],
+    k: usize,
+    w: &[f32],
+    n: usize,
+    y: &mut [f32],
+    ldy: usize,
+) {
+    let (mr, nr) = isa.tile();
+    let m = rows.len();
+    assert!(m <= BLOCK_ROWS && (m == 0 || y.len() >= (m - 1) * ldy + n));
+    let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
+    let tiles = m.div_ceil(mr);
     for (r, p) in ptrs[..tiles * mr].iter_mut().enumerate() {
-        *p = x[r.min(rows - 1) * k..].as_ptr();
+        *p = rows[r.min(m.saturating_sub(1))];
     }
     let mut acc = [0f32; 256];
     for panel in 0..n.div_ceil(nr) {
         let wp = &w[panel * k * nr..(panel + 1) * k * nr];
         let (c0, width) = (panel * nr, nr.min(n - panel * nr));
         for (t, rows_t) in ptrs[..tiles * mr].chunks_exact(mr).enumerate() {
-            // SAFETY: each pointer starts a row of x, `k` values.
+            // SAFETY: each pointer starts `k` values (the caller's promise).
             unsafe { tile(isa, rows_t, wp, k, &mut acc) };
-            for r in 0..mr.min(rows - t * mr) {
-                let at = (t * mr + r) * n + c0;
+            for r in 0..mr.min(m - t * mr) {
+                let at = (t * mr + r) * ldy + c0;
                 y[at..at + width].copy_from_slice(&acc[r * nr..r * nr + width]);
             }
         }

@@ -2,9 +2,9 @@
 //! (rows in parallel with rayon), one file per op, and a plan that runs a
 //! graph with them.
 
-/// Defines a function whose body is compiled twice, for baseline x86-64
-/// (SSE2, 4 lanes: what the build targets) and for AVX2 + FMA (8 lanes),
-/// and runs the second where the CPU has those features. For the hot
+/// Defines a function whose body is compiled three times, for baseline
+/// x86-64 (SSE2, 4 lanes: what the build targets), for AVX2 + FMA (8 lanes)
+/// and for AVX-512 (16 lanes), and runs the widest the CPU has. For the hot
 /// elementwise loops; the body must be safe code.
 macro_rules! wide_fn {
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
@@ -13,6 +13,14 @@ macro_rules! wide_fn {
             fn body($($arg: $ty),*) $body
             #[cfg(target_arch = "x86_64")]
             {
+                #[target_feature(enable = "avx512f,avx2,fma")]
+                unsafe fn avx512($($arg: $ty),*) {
+                    body($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has the features `avx512` is compiled for.
+                    return unsafe { avx512($($arg),*) };
+                }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn avx2($($arg: $ty),*) {
                     body($($arg),*)

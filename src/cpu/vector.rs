@@ -19,6 +19,25 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
+/// The largest value (NaNs ignored; -∞ for none), with eight running
+/// maxima so the compiler can vectorise it: one running maximum is a chain
+/// of dependent compares it must keep in order.
+#[inline(always)]
+pub fn max(a: &[f32]) -> f32 {
+    let pick = |a: f32, b: f32| if b > a { b } else { a };
+    let mut acc = [f32::NEG_INFINITY; 8];
+    let c = a.chunks_exact(8);
+    let rest = c.remainder();
+    for x in c {
+        for i in 0..8 {
+            acc[i] = pick(acc[i], x[i]);
+        }
+    }
+    acc.into_iter()
+        .chain(rest.iter().copied())
+        .fold(f32::NEG_INFINITY, pick)
+}
+
 /// Sum with eight partial sums, so the compiler can vectorise it.
 #[inline(always)]
 pub fn sum(a: &[f32]) -> f32 {
