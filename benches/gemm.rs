@@ -1,11 +1,12 @@
 //! Which CPU matmul the linear layer should run on, measured on the models'
 //! own shapes in vitped's layout (`y [m, n] = x [m, k] · w [n, k]ᵀ`), one
-//! thread each, interleaved round by round: the `gemm` crate, `matrixmultiply`'s
-//! sgemm (the fastest: what `cpu::linear::linear_gemm` calls), and a
-//! tinyBLAS-style kernel written here (4 × 4 outputs per step from 8 AVX2
-//! loads, dot-product form, which suits this layout: both operands are
-//! contiguous along k). Each result is checked against the reference
-//! linear layer first. `cargo bench --bench gemm` (`VITPED_ROUNDS`).
+//! thread each, interleaved round by round: the `gemm` crate,
+//! `matrixmultiply`'s sgemm (what weights the plan does not pack go
+//! through), a tinyBLAS-style kernel written here (4 × 4 outputs per step
+//! from 8 AVX2 loads, dot-product form), and `cpu::gemm`'s micro-kernels
+//! on a weight packed beforehand, as a plan packs it (what the plans run).
+//! Each result is checked against the reference linear layer first.
+//! `cargo bench --bench gemm` (`VITPED_ROUNDS`).
 
 mod common;
 
@@ -122,6 +123,7 @@ fn main() {
         ("matrixmultiply", sgemm_nt),
         ("tinyblas-style", tiny),
     ];
+    let names = [kernels[0].0, kernels[1].0, kernels[2].0, "vitped packed"];
     // (what, m, k, n): batch-1 and batch-32 shapes of the presets.
     let shapes = [
         ("bbox-only b1 qkv", 15, 32, 96),
@@ -134,8 +136,8 @@ fn main() {
     ];
     println!("one thread each; GFLOP/s, best of 5 runs, {rounds} rounds interleaved");
     println!(
-        "{:<34} {:>16} {:>16} {:>16}",
-        "shape (m × k → n)", kernels[0].0, kernels[1].0, kernels[2].0
+        "{:<34} {:>16} {:>16} {:>16} {:>16}",
+        "shape (m × k → n)", names[0], names[1], names[2], names[3]
     );
     let mut rng = Rng::new(4);
     for (what, m, k, n) in shapes {
@@ -144,9 +146,18 @@ fn main() {
         let mut want = vec![0.0; m * n];
         linear(&x, &w, None, &mut want, k, n, Activation::None);
         let mut y = vec![0.0; m * n];
-        let mut best = [Vec::new(), Vec::new(), Vec::new()];
+        let isa = vitped::cpu::gemm::Isa::for_width(n);
+        let packed = vitped::cpu::gemm::pack(&w, n, k, isa.tile().1);
+        let run_packed = |x: &[f32], _: &[f32], y: &mut [f32], m, k, n| {
+            vitped::cpu::gemm::gemm_packed(isa, x, &packed, y, [m, k, n], false)
+        };
+        let mut best = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         for _ in 0..rounds {
-            for (i, (name, f)) in kernels.iter().enumerate() {
+            let all = kernels
+                .iter()
+                .map(|(name, f)| (*name, f as &dyn Fn(_, _, _, _, _, _)));
+            let all = all.chain([("vitped packed", &run_packed as &dyn Fn(_, _, _, _, _, _))]);
+            for (i, (name, f)) in all.enumerate() {
                 let mut t_best = f64::INFINITY;
                 for _ in 0..5 {
                     let t = Instant::now();
@@ -169,11 +180,12 @@ fn main() {
                 .join(" / ")
         };
         println!(
-            "{:<34} {:>16} {:>16} {:>16}",
+            "{:<34} {:>16} {:>16} {:>16} {:>16}",
             format!("{what} {m}×{k}→{n}"),
             cell(&best[0]),
             cell(&best[1]),
-            cell(&best[2])
+            cell(&best[2]),
+            cell(&best[3])
         );
     }
 }

@@ -106,15 +106,39 @@ pub fn activate(act: Activation, x: f32) -> f32 {
     }
 }
 
+/// [`sigmoid`] with [`exp_fast`]: the fast path's sigmoid.
+#[inline(always)]
+pub fn sigmoid_fast(x: f32) -> f32 {
+    1.0 / (1.0 + exp_fast(-x))
+}
+
+/// The reference: `y = f(x)` one value at a time through libm.
+pub fn unary_reference(f: UnaryFn, x: &[f32], y: &mut [f32]) {
+    let f = match f {
+        UnaryFn::GeluErf => gelu_erf,
+        UnaryFn::GeluTanh => gelu_tanh,
+        UnaryFn::Sigmoid => sigmoid,
+    };
+    for (o, &x) in y.iter_mut().zip(x) {
+        *o = f(x);
+    }
+}
+
+super::wide_fn! {
+    /// The fast path: `y = f(x)` in loops that vectorise (`exp_fast`); the
+    /// tanh GELU stays on libm's tanh.
+    pub fn unary_fast(f: UnaryFn, x: &[f32], y: &mut [f32]) {
+        let pairs = y.iter_mut().zip(x);
+        match f {
+            UnaryFn::Sigmoid => pairs.for_each(|(o, &x)| *o = sigmoid_fast(x)),
+            UnaryFn::GeluErf => pairs.for_each(|(o, &x)| *o = gelu_erf_fast(x)),
+            UnaryFn::GeluTanh => pairs.for_each(|(o, &x)| *o = gelu_tanh(x)),
+        }
+    }
+}
+
 impl CpuOp for Unary {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
-        let f = match self.f {
-            UnaryFn::GeluErf => gelu_erf,
-            UnaryFn::GeluTanh => gelu_tanh,
-            UnaryFn::Sigmoid => sigmoid,
-        };
-        for (o, &x) in y.iter_mut().zip(v.get(self.x)) {
-            *o = f(x);
-        }
+        unary_fast(self.f, v.get(self.x), y);
     }
 }
