@@ -116,6 +116,10 @@ fn tiny(x: &[f32], w: &[f32], y: &mut [f32], m: usize, k: usize, n: usize) {
 
 type Kernel = fn(&[f32], &[f32], &mut [f32], usize, usize, usize);
 
+/// A kernel or a closure over a packed weight.
+trait KernelFn: Fn(&[f32], &[f32], &mut [f32], usize, usize, usize) {}
+impl<F: Fn(&[f32], &[f32], &mut [f32], usize, usize, usize)> KernelFn for F {}
+
 fn main() {
     let rounds = common::rounds(3);
     let kernels: [(&str, Kernel); 3] = [
@@ -148,15 +152,13 @@ fn main() {
         let mut y = vec![0.0; m * n];
         let isa = vitped::cpu::gemm::Isa::for_width(n);
         let packed = vitped::cpu::gemm::pack(&w, n, k, isa.tile().1);
-        let run_packed = |x: &[f32], _: &[f32], y: &mut [f32], m, k, n| {
+        let run_packed = |x: &[f32], _: &[f32], y: &mut [f32], m: usize, k: usize, n: usize| {
             vitped::cpu::gemm::gemm_packed(isa, x, &packed, y, [m, k, n], false)
         };
         let mut best = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         for _ in 0..rounds {
-            let all = kernels
-                .iter()
-                .map(|(name, f)| (*name, f as &dyn Fn(_, _, _, _, _, _)));
-            let all = all.chain([("vitped packed", &run_packed as &dyn Fn(_, _, _, _, _, _))]);
+            let all = kernels.iter().map(|(name, f)| (*name, f as &dyn KernelFn));
+            let all = all.chain([("vitped packed", &run_packed as &dyn KernelFn)]);
             for (i, (name, f)) in all.enumerate() {
                 let mut t_best = f64::INFINITY;
                 for _ in 0..5 {

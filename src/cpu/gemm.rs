@@ -222,6 +222,10 @@ mod x86 {
 /// share. A multiple of every `MR`.
 pub const BLOCK_ROWS: usize = 48;
 
+/// Steps of k per pass of a block's tiles: a panel's share (`K_BLOCK · NR`
+/// values, 32 KiB at NR = 32) stays in the L1 cache while the tiles use it.
+const K_BLOCK: usize = 256;
+
 /// `y[m, n] = x[m, k] · wᵀ`, `w` packed by [`pack`] for `isa`'s `NR`; row
 /// blocks on every core when `parallel`.
 ///
@@ -295,15 +299,29 @@ pub(crate) unsafe fn gemm_rows(
         *p = rows[r.min(m.saturating_sub(1))];
     }
     let mut acc = [0f32; 256];
+    let mut shifted = [std::ptr::null::<f32>(); BLOCK_ROWS];
     for panel in 0..n.div_ceil(nr) {
         let wp = &w[panel * k * nr..(panel + 1) * k * nr];
         let (c0, width) = (panel * nr, nr.min(n - panel * nr));
-        for (t, rows_t) in ptrs[..tiles * mr].chunks_exact(mr).enumerate() {
-            // SAFETY: each pointer starts `k` values (the caller's promise).
-            unsafe { tile(isa, rows_t, wp, k, &mut acc) };
-            for r in 0..mr.min(m - t * mr) {
-                let at = (t * mr + r) * ldy + c0;
-                y[at..at + width].copy_from_slice(&acc[r * nr..r * nr + width]);
+        for k0 in (0..k.max(1)).step_by(K_BLOCK) {
+            let kc = K_BLOCK.min(k - k0);
+            for (s, p) in shifted.iter_mut().zip(&ptrs[..tiles * mr]) {
+                *s = p.wrapping_add(k0);
+            }
+            let wk = &wp[k0 * nr..(k0 + kc) * nr];
+            for (t, rows_t) in shifted[..tiles * mr].chunks_exact(mr).enumerate() {
+                // SAFETY: each pointer starts `k` values (the caller's
+                // promise), so `k0 + kc` of them from its start.
+                unsafe { tile(isa, rows_t, wk, kc, &mut acc) };
+                for r in 0..mr.min(m - t * mr) {
+                    let at = (t * mr + r) * ldy + c0;
+                    let (out, sums) = (&mut y[at..at + width], &acc[r * nr..r * nr + width]);
+                    if k0 == 0 {
+                        out.copy_from_slice(sums);
+                    } else {
+                        out.iter_mut().zip(sums).for_each(|(o, s)| *o += s);
+                    }
+                }
             }
         }
     }
