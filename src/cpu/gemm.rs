@@ -15,6 +15,8 @@ use rayon::prelude::*;
 pub enum Isa {
     /// 8 rows × 32 channels (16 zmm accumulators).
     Avx512,
+    /// 8 rows × 16 channels (8 zmm accumulators), for at most 16 columns.
+    Avx512Half,
     /// 6 rows × 16 channels (12 ymm accumulators).
     Avx2,
     /// The same tile as AVX2, compiled for the baseline target.
@@ -41,7 +43,7 @@ impl Isa {
         match self {
             Isa::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => std::is_x86_feature_detected!("avx512f"),
+            Isa::Avx512 | Isa::Avx512Half => std::is_x86_feature_detected!("avx512f"),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => {
                 std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
@@ -51,12 +53,11 @@ impl Isa {
         }
     }
 
-    /// The tile for `n` output columns on this CPU: at most 16 take the
-    /// 16-wide tile even with AVX-512, which would leave half of each
-    /// 32-wide one empty.
+    /// The tile for `n` output columns on this CPU: at most 16 take a
+    /// 16-wide tile, since they would leave half of each 32-wide one empty.
     pub fn for_width(n: usize) -> Isa {
         match Isa::detect() {
-            Isa::Avx512 if n <= 16 => Isa::Avx2,
+            Isa::Avx512 if n <= 16 => Isa::Avx512Half,
             isa => isa,
         }
     }
@@ -65,6 +66,7 @@ impl Isa {
     pub fn tile(self) -> (usize, usize) {
         match self {
             Isa::Avx512 => (8, 32),
+            Isa::Avx512Half => (8, 16),
             Isa::Avx2 | Isa::Portable => (6, 16),
         }
     }
@@ -128,6 +130,8 @@ pub(crate) unsafe fn tile(
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { x86::tile_avx512(patches, w.as_ptr(), cin, acc) },
         #[cfg(target_arch = "x86_64")]
+        Isa::Avx512Half => unsafe { x86::tile_avx512_half(patches, w.as_ptr(), cin, acc) },
+        #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => unsafe { x86::tile_avx2(patches, w.as_ptr(), cin, acc) },
         _ => tile_portable(patches, w, cin, acc),
     }
@@ -177,6 +181,36 @@ mod x86 {
                     let v = _mm512_set1_ps(*rows[r].add(c));
                     acc[2 * r] = _mm512_fmadd_ps(v, w0, acc[2 * r]);
                     acc[2 * r + 1] = _mm512_fmadd_ps(v, w1, acc[2 * r + 1]);
+                }
+            }
+        }
+        for (i, a) in acc.iter().enumerate() {
+            _mm512_storeu_ps(out.as_mut_ptr().add(16 * i), *a);
+        }
+    }
+
+    /// 8 rows × 16 channels: 8 zmm accumulators, 1 weight load and 8
+    /// broadcasts per 8 FMAs (enough chains in flight for two FMA ports).
+    ///
+    /// # Safety
+    /// AVX-512F; each patch pointer starts `cin` readable values; `w` holds
+    /// `patches.len() / 8 · cin · 16` values.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn tile_avx512_half(
+        patches: &[*const f32],
+        w: *const f32,
+        cin: usize,
+        out: &mut [f32; 256],
+    ) {
+        let mut acc = [_mm512_setzero_ps(); 8];
+        let mut w = w;
+        for rows in patches.chunks_exact(8) {
+            for c in 0..cin {
+                let w0 = _mm512_loadu_ps(w);
+                w = w.add(16);
+                for r in 0..8 {
+                    let v = _mm512_set1_ps(*rows[r].add(c));
+                    acc[r] = _mm512_fmadd_ps(v, w0, acc[r]);
                 }
             }
         }
