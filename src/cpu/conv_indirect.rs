@@ -36,10 +36,6 @@ pub fn conv2d_indirect(
     y: &mut [f32],
     isa: Isa,
 ) {
-    assert_eq!(
-        op.groups, 1,
-        "conv2d_indirect computes ungrouped convolutions"
-    );
     let k = op.kernel[0] * op.kernel[1] * op.cin;
     let packed = pack(w, op.cout, k, isa.tile().1);
     conv2d_indirect_packed(op, x, (isa, &packed), bias, y);

@@ -122,18 +122,17 @@ pub(crate) unsafe fn tile(
     let (mr, nr) = isa.tile();
     assert!(isa.available(), "this CPU lacks {isa:?}");
     assert_eq!(w.len(), rows.len() / mr * cin * nr);
-    let patches = rows;
     match isa {
         // SAFETY: the CPU has the features (asserted), every row pointer
         // starts `cin` readable values (the caller's promise), and `w` holds
         // `taps · cin · NR` values (asserted).
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { x86::tile_avx512(patches, w.as_ptr(), cin, acc) },
+        Isa::Avx512 => unsafe { x86::tile_avx512(rows, w.as_ptr(), cin, acc) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512Half => unsafe { x86::tile_avx512_half(patches, w.as_ptr(), cin, acc) },
+        Isa::Avx512Half => unsafe { x86::tile_avx512_half(rows, w.as_ptr(), cin, acc) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::tile_avx2(patches, w.as_ptr(), cin, acc) },
-        _ => tile_portable(patches, w, cin, acc),
+        Isa::Avx2 => unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, acc) },
+        _ => tile_portable(rows, w, cin, acc),
     }
 }
 
