@@ -7,6 +7,7 @@ mod device;
 mod interrupt;
 mod jaad;
 mod outputs;
+mod overlays;
 mod predict;
 mod profile;
 

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
+use super::overlays::{OverlayWriter, Targets};
 
 use super::DeviceArgs;
 use crate::backend::Backend;
@@ -13,7 +14,6 @@ use crate::config::{CameraSource, Feature};
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 use crate::vision::frames::FrameSource;
-use crate::vision::overlay;
 use crate::vision::pipeline::{
     why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
 };
@@ -294,10 +294,12 @@ fn run_claimed(
     let detecting = matches!(tracking, Tracking::Detect { .. });
     let mut pipeline = make_pipeline(a, backend, &model, tracking, pose)?;
     let mut pose_rows = pipeline.estimates_poses().then(PoseRows::default);
-    let mut video = match &a.video_out {
+    let video = match &a.video_out {
         Some(v) => Some(VideoWriter::start(v, size, fps)?),
         None => None,
     };
+    let pngs = (!a.no_overlay).then(|| out.overlay()).transpose()?;
+    let mut overlays = OverlayWriter::start(Targets { pngs, video })?;
     let mut rows = Rows::default();
     let bar = progress(source.len_hint());
     let mut last = 0;
@@ -308,15 +310,18 @@ fn run_claimed(
         if let Some(p) = &mut pose_rows {
             p.add(r.frame.index, r.tracks, r.poses);
         }
-        overlay_frame(a, out, video.as_mut(), r)?;
+        if let Some(w) = &mut overlays {
+            w.push(r)?;
+        }
         bar.set_position(r.frame.index as u64);
         bar.set_message(format!("{} predictions", rows.count()));
         Ok(())
     });
+    let written = overlays.map(OverlayWriter::finish).transpose();
     bar.finish_and_clear();
-    let summary = match run {
-        Ok(s) => s,
-        Err(e) => return Err(keep_rows(e, &rows, out, a.format, last)),
+    let (summary, video) = match (run, written) {
+        (Ok(s), Ok(v)) => (s, v.flatten()),
+        (Err(e), _) | (_, Err(e)) => return Err(keep_rows(e, &rows, out, a.format, last)),
     };
     for w in source.warnings() {
         eprintln!("warning: {w}");
@@ -349,28 +354,6 @@ fn run_claimed(
         out,
         started,
     ))
-}
-
-/// The frame's overlay, written as `overlay/NNNNNN.png` and piped to
-/// `--video-out` where they are asked for.
-fn overlay_frame(
-    a: &PredictArgs,
-    out: &mut OutDir,
-    video: Option<&mut VideoWriter>,
-    r: &crate::vision::pipeline::FrameResult,
-) -> Result<()> {
-    if a.no_overlay && video.is_none() {
-        return Ok(());
-    }
-    let probs: BTreeMap<&str, f32> = r.latest.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-    let img = overlay::draw_posed(r.frame, r.tracks, r.poses, r.orientations, &probs)?;
-    if !a.no_overlay {
-        write_png(&out.overlay()?, r.frame.index, &img)?;
-    }
-    if let Some(v) = video {
-        v.push(img.as_raw())?;
-    }
-    Ok(())
 }
 
 /// `poses.csv`: one row per joint of every tracked pedestrian in every
@@ -614,15 +597,6 @@ fn write_tracks(a: &PredictArgs, s: &crate::vision::pipeline::PipelineSummary) -
         tpath.display()
     );
     Ok(())
-}
-
-/// `DIR/NNNNNN.png` of frame `index`.
-fn write_png(dir: &Path, index: usize, img: &image::RgbImage) -> Result<()> {
-    let path = dir.join(format!("{index:06}.png"));
-    let mut png = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut png, image::ImageFormat::Png)
-        .map_err(|e| Error::data(&path, format!("cannot encode: {e}")))?;
-    crate::io::write_atomically(&path, png.get_ref())
 }
 
 /// `--save-inputs`: every window's inputs, `frame` and `track`, and the ids.

@@ -6,11 +6,13 @@
 //! progress), and each stage's time is counted. `vitped predict` and `vitped
 //! demo` are this plus their flags and files.
 //!
-//! One pass over the source: frames are read in detector batches, and each
-//! is tracked, predicted on and handed over in order, so no frame is held
-//! past its batch.
+//! One pass over the source: a thread of its own reads (decodes) frames a
+//! little ahead, the pipeline takes them in detector batches, and each is
+//! tracked, predicted on and handed over in order, so no frame is held
+//! long past its batch.
 
 use std::collections::BTreeMap;
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::time::Instant;
 
 use super::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
@@ -342,23 +344,14 @@ impl Pipeline {
             ));
         }
         let t0 = Instant::now();
-        let mut run = RunState::default();
         let batch = self.detecting.as_ref().map_or(1, |d| d.batch);
-        let mut pending: Vec<Frame> = Vec::with_capacity(batch);
-        loop {
-            let t = Instant::now();
-            let next = source.next_frame()?;
-            run.summary.stages.decode += t.elapsed().as_secs_f64();
-            let Some(frame) = next else { break };
-            frame.check_same_size(&mut run.size)?;
-            let on_stride = self.on_stride(&frame);
-            // A frame off the stride waits for its batch, so frames stay in order.
-            pending.push(frame);
-            if on_stride && self.batch_ready(&pending, batch) {
-                self.flush(&mut pending, &mut run, &mut sink)?;
-            }
-        }
-        self.flush(&mut pending, &mut run, &mut sink)?;
+        let mut run = std::thread::scope(|scope| {
+            // Made in here, so a run that fails drops its end of the
+            // queue, and the reader stops, before the scope waits for it.
+            let (to_pipeline, frames) = sync_channel(batch + READ_AHEAD);
+            scope.spawn(move || read_ahead(source, to_pipeline));
+            self.run_frames(&frames, batch, &mut sink)
+        })?;
         if run.summary.frames == 0 {
             return Err(Error::Unsupported(
                 "the frame source holds no frames".into(),
@@ -366,6 +359,34 @@ impl Pipeline {
         }
         run.summary.seconds = t0.elapsed().as_secs_f64();
         Ok(run.summary)
+    }
+
+    /// The run over the frames `read_ahead` sends: each kept until its
+    /// detector batch is whole, then handed over in order.
+    fn run_frames(
+        &mut self,
+        frames: &Receiver<Result<Option<Frame>>>,
+        batch: usize,
+        sink: &mut impl FnMut(&FrameResult) -> Result<()>,
+    ) -> Result<RunState> {
+        let mut run = RunState::default();
+        let mut pending: Vec<Frame> = Vec::with_capacity(batch);
+        loop {
+            let t = Instant::now();
+            // The reader ends its sends with the end or an error.
+            let next = frames.recv().unwrap_or(Ok(None))?;
+            run.summary.stages.decode += t.elapsed().as_secs_f64();
+            let Some(frame) = next else { break };
+            frame.check_same_size(&mut run.size)?;
+            let on_stride = self.on_stride(&frame);
+            // A frame off the stride waits for its batch, so frames stay in order.
+            pending.push(frame);
+            if on_stride && self.batch_ready(&pending, batch) {
+                self.flush(&mut pending, &mut run, sink)?;
+            }
+        }
+        self.flush(&mut pending, &mut run, sink)?;
+        Ok(run)
     }
 
     /// Whether `pending` holds a whole detector batch of stride frames.
@@ -569,6 +590,23 @@ pub fn why_no_predictions(tracks: &Tracks, frames: usize, stride: usize, window:
 }
 
 /// What a run carries from frame to frame.
+/// Frames decoded ahead of the detector's batch at most: decoding (a
+/// video's pipe, a folder's JPEG or PNG files) overlaps detection, and
+/// memory stays flat.
+const READ_AHEAD: usize = 2;
+
+/// Reads `source` to its end or first error on its own thread, sending each
+/// frame as it comes; stops when the pipeline stops listening.
+fn read_ahead(source: &mut FrameSource, to_pipeline: SyncSender<Result<Option<Frame>>>) {
+    loop {
+        let next = source.next_frame();
+        let more = matches!(next, Ok(Some(_)));
+        if to_pipeline.send(next).is_err() || !more {
+            return;
+        }
+    }
+}
+
 #[derive(Default)]
 struct RunState {
     summary: PipelineSummary,
