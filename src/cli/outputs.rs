@@ -143,7 +143,10 @@ impl VideoWriter {
         .args(["-framerate", &fps.to_string(), "-i", "-"])
         // yuv420p needs even sides: pad odd ones by a pixel.
         .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-f", &format])
+        // veryfast: a third of the default preset's CPU time, so the
+        // encoder keeps pace with the detector on two cores (docs/DECISIONS.md).
+        .args(["-c:v", "libx264", "-preset", "veryfast"])
+        .args(["-pix_fmt", "yuv420p", "-f", &format])
         .arg(&partial)
         .stdin(Stdio::piped());
         // Its own process group: Ctrl-C reaches vitped, which stops it.
