@@ -159,9 +159,15 @@ fn im2col_row(op: &Conv2d, x: &[f32], p: usize, [oh, ow]: [usize; 2], out: &mut 
     }
 }
 
+/// `act` over `y`, matched once so the common activations' loops vectorise.
 fn activate_all(act: ConvActivation, y: &mut [f32]) {
-    if act != ConvActivation::None {
-        y.iter_mut().for_each(|v| *v = conv_activate(act, *v));
+    match act {
+        ConvActivation::None => {}
+        ConvActivation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+        ConvActivation::LeakyRelu(slope) => y.iter_mut().for_each(|v| {
+            *v = if *v >= 0.0 { *v } else { slope * *v };
+        }),
+        _ => y.iter_mut().for_each(|v| *v = conv_activate(act, *v)),
     }
 }
 

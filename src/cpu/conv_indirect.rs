@@ -79,6 +79,9 @@ pub fn conv2d_indirect_packed(
         bias: &padded_bias,
         zeros: &zeros,
         size: [oh, ow],
+        taps: (0..op.kernel[0] * op.kernel[1])
+            .map(|t| ((t / op.kernel[1]) * op.width + t % op.kernel[1]) * op.cin)
+            .collect(),
     };
     y[..m * op.cout]
         .par_chunks_mut(BLOCK_ROWS * op.cout)
@@ -95,6 +98,8 @@ struct Job<'a> {
     bias: &'a [f32],
     zeros: &'a [f32],
     size: [usize; 2],
+    /// Each kernel tap's offset from its window's start, for interior pixels.
+    taps: Vec<usize>,
 }
 
 impl Job<'_> {
@@ -116,6 +121,17 @@ impl Job<'_> {
                 }
             }
         }
+    }
+
+    /// Where output pixel `[b, oy, ox]`'s window starts, when the whole
+    /// window lies inside the image (most pixels): each tap's inputs are
+    /// then a fixed offset from it ([`Job::taps`]), with no bounds to check.
+    fn interior(&self, [b, oy, ox]: [usize; 3]) -> Option<*const f32> {
+        let op = self.op;
+        let iy = (oy * op.stride[0]).checked_sub(op.pad[0])?;
+        let ix = (ox * op.stride[1]).checked_sub(op.pad[1])?;
+        let inside = iy + op.kernel[0] <= op.height && ix + op.kernel[1] <= op.width;
+        inside.then(|| self.x[((b * op.height + iy) * op.width + ix) * op.cin..].as_ptr())
     }
 
     /// The `cin` inputs output pixel `[b, oy, ox]` reads at kernel tap
@@ -147,11 +163,19 @@ fn run_block(isa: Isa, job: &Job, first: usize, y: &mut [f32]) {
     let tiles = rows.div_ceil(mr);
     let mut pixels = [[0usize; 3]; BLOCK_ROWS];
     job.pixels(first, &mut pixels[..rows]);
-    let mut patches: Vec<*const f32> = Vec::with_capacity(tiles * taps * mr);
+    let mut patches = vec![std::ptr::null::<f32>(); tiles * taps * mr];
     for tile in 0..tiles {
-        let tile_px = |r: usize| pixels[(tile * mr + r).min(rows - 1)];
-        for t in 0..taps {
-            patches.extend((0..mr).map(|r| job.patch(tile_px(r), [t / kw, t % kw])));
+        for r in 0..mr {
+            let px = pixels[(tile * mr + r).min(rows - 1)];
+            let at = |t: usize| tile * taps * mr + t * mr + r;
+            match job.interior(px) {
+                Some(first) => {
+                    for (t, off) in job.taps.iter().enumerate() {
+                        patches[at(t)] = first.wrapping_add(*off);
+                    }
+                }
+                None => (0..taps).for_each(|t| patches[at(t)] = job.patch(px, [t / kw, t % kw])),
+            }
         }
     }
     let mut acc = [0f32; 8 * 32];
