@@ -138,22 +138,36 @@ pub fn conv2d_gemm(op: &Conv2d, x: &[f32], w: Weight, bias: Option<&[f32]>, y: &
 }
 
 /// The patch of output pixel `p` (batch-major, then row, then column):
-/// `[kh, kw, cin]`, zeros where the window leaves the image.
+/// `[kh, kw, cin]`, zeros where the window leaves the image. Channels are
+/// innermost, so a window row inside the image is `kw · cin` contiguous
+/// values: one copy, not one per tap (with 3 channels, 12-byte copies
+/// were most of the first layer's im2col).
 fn im2col_row(op: &Conv2d, x: &[f32], p: usize, [oh, ow]: [usize; 2], out: &mut [f32]) {
     let (b, rest) = (p / (oh * ow), p % (oh * ow));
     let (oy, ox) = (rest / ow, rest % ow);
     let [kh, kw] = op.kernel;
-    let cin = op.cin;
+    let (cin, width) = (op.cin, op.width);
+    let span = kw * cin;
+    let ix0 = (ox * op.stride[1]) as isize - op.pad[1] as isize;
+    let inside = ix0 >= 0 && ix0 as usize + kw <= width;
     for ky in 0..kh {
+        let dst = &mut out[ky * span..(ky + 1) * span];
         let iy = (oy * op.stride[0] + ky) as isize - op.pad[0] as isize;
-        for kx in 0..kw {
-            let dst = &mut out[(ky * kw + kx) * cin..(ky * kw + kx + 1) * cin];
-            let ix = (ox * op.stride[1] + kx) as isize - op.pad[1] as isize;
-            if iy < 0 || iy >= op.height as isize || ix < 0 || ix >= op.width as isize {
-                dst.fill(0.0);
+        if iy < 0 || iy >= op.height as isize {
+            dst.fill(0.0);
+            continue;
+        }
+        let row = &x[(b * op.height + iy as usize) * width * cin..][..width * cin];
+        if inside {
+            dst.copy_from_slice(&row[ix0 as usize * cin..][..span]);
+            continue;
+        }
+        for (kx, tap) in dst.chunks_exact_mut(cin).enumerate() {
+            let ix = ix0 + kx as isize;
+            if ix < 0 || ix >= width as isize {
+                tap.fill(0.0);
             } else {
-                let at = ((b * op.height + iy as usize) * op.width + ix as usize) * cin;
-                dst.copy_from_slice(&x[at..at + cin]);
+                tap.copy_from_slice(&row[ix as usize * cin..][..cin]);
             }
         }
     }

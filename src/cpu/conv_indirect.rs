@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::conv2d::conv_activate;
 pub use super::gemm::Isa;
-use super::gemm::{pack, tile, BLOCK_ROWS};
+use super::gemm::{block_rows, pack, tile, BLOCK_ROWS};
 use crate::ops::{Conv2d, ConvActivation};
 
 /// The kernel for `op` on this CPU, or None where the im2col path is
@@ -72,6 +72,7 @@ pub fn conv2d_indirect_packed(
         padded_bias[..op.cout].copy_from_slice(&b[..op.cout]);
     }
     let zeros = vec![0f32; op.cin];
+    let rows = block_rows(m, isa.tile().0);
     let job = Job {
         op,
         x,
@@ -84,9 +85,9 @@ pub fn conv2d_indirect_packed(
             .collect(),
     };
     y[..m * op.cout]
-        .par_chunks_mut(BLOCK_ROWS * op.cout)
+        .par_chunks_mut(rows * op.cout)
         .enumerate()
-        .for_each(|(b, yb)| run_block(isa, &job, b * BLOCK_ROWS, yb));
+        .for_each(|(b, yb)| run_block(isa, &job, b * rows, yb));
 }
 
 /// What every block reads.

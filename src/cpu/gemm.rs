@@ -255,6 +255,17 @@ mod x86 {
 /// share. A multiple of every `MR`.
 pub const BLOCK_ROWS: usize = 48;
 
+/// Rows per block for `m` rows in tiles of `mr`, when the blocks are shared
+/// out over the cores: [`BLOCK_ROWS`] while that gives every core several
+/// blocks, fewer (whole tiles) where it would not, so that a small `m`
+/// (a 13 × 13 feature map is 169 rows: 3½ blocks of 48) still splits
+/// evenly instead of leaving one core a block behind.
+pub fn block_rows(m: usize, mr: usize) -> usize {
+    let parts = 4 * rayon::current_num_threads();
+    let tiles = m.div_ceil(mr).div_ceil(parts).max(1);
+    (tiles * mr).min(BLOCK_ROWS)
+}
+
 /// Steps of k per pass of a block's tiles: a panel's share (`K_BLOCK · NR`
 /// values, 32 KiB at NR = 32) stays in the L1 cache while the tiles use it.
 const K_BLOCK: usize = 256;
@@ -282,15 +293,16 @@ pub fn gemm_packed(
     if m == 0 || n == 0 {
         return;
     }
-    let block = |(b, yb): (usize, &mut [f32])| {
-        let rows = yb.len() / n;
-        gemm_block(isa, &x[b * BLOCK_ROWS * k..][..rows * k], w, yb, k, n);
-    };
     let y = &mut y[..m * n];
     if parallel {
-        y.par_chunks_mut(BLOCK_ROWS * n).enumerate().for_each(block);
+        let rows = block_rows(m, isa.tile().0);
+        y.par_chunks_mut(rows * n)
+            .enumerate()
+            .for_each(|(b, yb)| gemm_block(isa, &x[b * rows * k..], w, yb, k, n));
     } else {
-        y.chunks_mut(BLOCK_ROWS * n).enumerate().for_each(block);
+        y.chunks_mut(BLOCK_ROWS * n)
+            .enumerate()
+            .for_each(|(b, yb)| gemm_block(isa, &x[b * BLOCK_ROWS * k..], w, yb, k, n));
     }
 }
 
@@ -298,6 +310,7 @@ pub fn gemm_packed(
 /// rows past the block's end repeat its last row (and are not stored).
 fn gemm_block(isa: Isa, x: &[f32], w: &[f32], y: &mut [f32], k: usize, n: usize) {
     let rows = y.len() / n;
+    let x = &x[..rows * k];
     let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
     for (r, p) in ptrs[..rows].iter_mut().enumerate() {
         *p = x[r * k..].as_ptr();
