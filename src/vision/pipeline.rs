@@ -83,7 +83,7 @@ pub struct FrameResult<'a> {
 /// Seconds spent in each stage of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StageTimes {
-    /// Reading and decoding frames.
+    /// Waiting for the next frame (read and decoded on a thread of its own).
     pub decode: f64,
     /// The detector.
     pub detect: f64,
@@ -93,7 +93,8 @@ pub struct StageTimes {
     pub pose: f64,
     /// Crops, windows and the model.
     pub predict: f64,
-    /// The caller's handling of each frame (overlays, rows, progress).
+    /// The caller's handling of each frame (rows, progress, handing over
+    /// overlays).
     pub sink: f64,
 }
 
