@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::conv2d::conv_activate;
 pub use super::gemm::Isa;
-use super::gemm::{block_rows, pack, tile, BLOCK_ROWS};
+use super::gemm::{pack, tile, BLOCK_ROWS};
 use crate::ops::{Conv2d, ConvActivation};
 
 /// The kernel for `op` on this CPU, or None where the im2col path is
@@ -71,8 +71,10 @@ pub fn conv2d_indirect_packed(
     if let Some(b) = bias {
         padded_bias[..op.cout].copy_from_slice(&b[..op.cout]);
     }
+    if m == 0 || op.cout == 0 {
+        return;
+    }
     let zeros = vec![0f32; op.cin];
-    let rows = block_rows(m, isa.tile().0);
     let job = Job {
         op,
         x,
@@ -84,10 +86,58 @@ pub fn conv2d_indirect_packed(
             .map(|t| ((t / op.kernel[1]) * op.width + t % op.kernel[1]) * op.cin)
             .collect(),
     };
-    y[..m * op.cout]
-        .par_chunks_mut(rows * op.cout)
-        .enumerate()
-        .for_each(|(b, yb)| run_block(isa, &job, b * rows, yb));
+    let out = Output {
+        ptr: y[..m * op.cout].as_mut_ptr(),
+        len: m * op.cout,
+    };
+    let [groups, per_group] = panel_groups(m, op.cout.div_ceil(nr));
+    let blocks = m.div_ceil(BLOCK_ROWS);
+    // Group-major, so the halves rayon first splits into hold equal work.
+    (0..groups * blocks).into_par_iter().for_each(|j| {
+        let (g, b) = (j / blocks, j % blocks);
+        let rows = BLOCK_ROWS.min(m - b * BLOCK_ROWS);
+        let panels = g * per_group..((g + 1) * per_group).min(op.cout.div_ceil(nr));
+        // SAFETY: job j writes only its block's rows in its group's
+        // panels, which no other job writes (`Output`).
+        unsafe { run_block(isa, &job, [b * BLOCK_ROWS, rows], panels, out) };
+    });
+}
+
+/// `[groups, panels per group]`: the weight's panels cut into groups when
+/// the output has too few row blocks to give every core several (a 13 × 13
+/// map is 169 pixels, 3½ blocks), so the jobs (a block's rows in one
+/// group's panels) split evenly over the cores.
+fn panel_groups(m: usize, panels: usize) -> [usize; 2] {
+    let wanted = 4 * rayon::current_num_threads();
+    let groups = wanted.div_ceil(m.div_ceil(BLOCK_ROWS)).clamp(1, panels.max(1));
+    let per_group = panels.div_ceil(groups).max(1);
+    [panels.div_ceil(per_group).max(1), per_group]
+}
+
+/// The output, shared by the jobs: each writes only its own rows' channels
+/// in its own panels, through [`Output::cells`], so no two jobs' slices meet.
+#[derive(Clone, Copy)]
+struct Output {
+    ptr: *mut f32,
+    len: usize,
+}
+
+// SAFETY: the jobs write disjoint cells of one live buffer (see `Output`).
+unsafe impl Send for Output {}
+// SAFETY: as above.
+unsafe impl Sync for Output {}
+
+impl Output {
+    /// Output pixel `r`'s channels `c0..c0 + width`.
+    ///
+    /// # Safety
+    /// No other live slice covers them.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn cells(&self, r: usize, cout: usize, c0: usize, width: usize) -> &mut [f32] {
+        assert!(r * cout + c0 + width <= self.len);
+        // SAFETY: in bounds (asserted); unaliased (the caller's promise).
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(r * cout + c0), width) }
+    }
 }
 
 /// What every block reads.
@@ -124,6 +174,32 @@ impl Job<'_> {
         }
     }
 
+    /// The block's patch pointers, tile by tile, tap by tap, row by row
+    /// (`cpu::gemm::tile`'s order).
+    fn patches(&self, isa: Isa, [first, rows]: [usize; 2]) -> Vec<*const f32> {
+        let mr = isa.tile().0;
+        let [kh, kw] = self.op.kernel;
+        let (taps, tiles) = (kh * kw, rows.div_ceil(mr));
+        let mut pixels = [[0usize; 3]; BLOCK_ROWS];
+        self.pixels(first, &mut pixels[..rows]);
+        let mut patches = vec![std::ptr::null::<f32>(); tiles * taps * mr];
+        for tile in 0..tiles {
+            for r in 0..mr {
+                let px = pixels[(tile * mr + r).min(rows - 1)];
+                let at = |t: usize| tile * taps * mr + t * mr + r;
+                match self.interior(px) {
+                    Some(first) => {
+                        for (t, off) in self.taps.iter().enumerate() {
+                            patches[at(t)] = first.wrapping_add(*off);
+                        }
+                    }
+                    None => (0..taps).for_each(|t| patches[at(t)] = self.patch(px, [t / kw, t % kw])),
+                }
+            }
+        }
+        patches
+    }
+
     /// Where output pixel `[b, oy, ox]`'s window starts, when the whole
     /// window lies inside the image (most pixels): each tap's inputs are
     /// then a fixed offset from it ([`Job::taps`]), with no bounds to check.
@@ -150,81 +226,54 @@ impl Job<'_> {
     }
 }
 
-/// The block of output pixels from `first` into `y`, on `isa`: every
-/// `MR × NR` tile, rows past the block's end repeating its last pixel (and
-/// not stored). Panels outside, tiles inside: one panel of the weight
-/// (`taps · cin · NR` values) stays in the cache while the block's tiles
-/// pass over it.
-fn run_block(isa: Isa, job: &Job, first: usize, y: &mut [f32]) {
+/// The block of `rows` output pixels from `first`, in the weight's
+/// `panels`, on `isa`: every `MR × NR` tile, rows past the block's end
+/// repeating its last pixel (and not stored). Panels outside, tiles
+/// inside: one panel of the weight (`taps · cin · NR` values) stays in the
+/// cache while the block's tiles pass over it.
+///
+/// # Safety
+/// No other live slice covers those rows' channels in those panels of `out`.
+unsafe fn run_block(
+    isa: Isa,
+    job: &Job,
+    [first, rows]: [usize; 2],
+    panels: std::ops::Range<usize>,
+    out: Output,
+) {
     let (mr, nr) = isa.tile();
     let (cin, cout) = (job.op.cin, job.op.cout);
-    let [kh, kw] = job.op.kernel;
-    let taps = kh * kw;
-    let rows = y.len() / cout;
-    let tiles = rows.div_ceil(mr);
-    let mut pixels = [[0usize; 3]; BLOCK_ROWS];
-    job.pixels(first, &mut pixels[..rows]);
-    let mut patches = vec![std::ptr::null::<f32>(); tiles * taps * mr];
-    for tile in 0..tiles {
-        for r in 0..mr {
-            let px = pixels[(tile * mr + r).min(rows - 1)];
-            let at = |t: usize| tile * taps * mr + t * mr + r;
-            match job.interior(px) {
-                Some(first) => {
-                    for (t, off) in job.taps.iter().enumerate() {
-                        patches[at(t)] = first.wrapping_add(*off);
-                    }
-                }
-                None => (0..taps).for_each(|t| patches[at(t)] = job.patch(px, [t / kw, t % kw])),
-            }
-        }
-    }
+    let taps = job.op.kernel[0] * job.op.kernel[1];
+    let patches = job.patches(isa, [first, rows]);
     let mut acc = [0f32; 8 * 32];
-    for panel in 0..cout.div_ceil(nr) {
+    for panel in panels {
         let w = &job.w[panel * taps * cin * nr..(panel + 1) * taps * cin * nr];
         let bias = &job.bias[panel * nr..(panel + 1) * nr];
+        let width = nr.min(cout - panel * nr);
         for (tile_i, ptrs) in patches.chunks_exact(taps * mr).enumerate() {
             // SAFETY: every pointer starts `cin` readable values (`Job::patch`).
             unsafe { tile(isa, ptrs, w, cin, &mut acc) };
-            let n = mr.min(rows - tile_i * mr);
-            let out = &mut y[tile_i * mr * cout..];
-            store(
-                job.op.act,
-                &acc[..mr * nr],
-                bias,
-                out,
-                n,
-                [panel * nr, cout],
-            );
+            for (r, sums) in acc.chunks_exact(nr).take(mr.min(rows - tile_i * mr)).enumerate() {
+                let at = first + tile_i * mr + r;
+                // SAFETY: this job's row and panel (the caller's promise).
+                let cells = unsafe { out.cells(at, cout, panel * nr, width) };
+                store(job.op.act, &sums[..width], &bias[..width], cells);
+            }
         }
     }
 }
 
-/// The tile's first `n` rows (`acc`, rows of `NR`) into the channels
-/// `c0..` that exist, with the bias and activation: one match per row so
-/// the loops inside vectorise.
-fn store(
-    act: ConvActivation,
-    acc: &[f32],
-    bias: &[f32],
-    y: &mut [f32],
-    n: usize,
-    [c0, cout]: [usize; 2],
-) {
-    let nr = bias.len();
-    let width = nr.min(cout - c0);
-    let bias = &bias[..width];
-    for (r, row) in acc.chunks_exact(nr).enumerate().take(n) {
-        let out = &mut y[r * cout + c0..r * cout + c0 + width];
-        let sums = out.iter_mut().zip(&row[..width]).zip(bias);
-        match act {
-            ConvActivation::None => sums.for_each(|((o, a), b)| *o = a + b),
-            ConvActivation::Relu => sums.for_each(|((o, a), b)| *o = (a + b).max(0.0)),
-            ConvActivation::LeakyRelu(slope) => sums.for_each(|((o, a), b)| {
-                let v = a + b;
-                *o = if v >= 0.0 { v } else { slope * v };
-            }),
-            _ => sums.for_each(|((o, a), b)| *o = conv_activate(act, a + b)),
-        }
+/// One output pixel's sums into its channels, with the bias and the
+/// activation: one match per row so the loops inside vectorise.
+fn store(act: ConvActivation, sums: &[f32], bias: &[f32], out: &mut [f32]) {
+    let sums = out.iter_mut().zip(sums).zip(bias);
+    match act {
+        ConvActivation::None => sums.for_each(|((o, a), b)| *o = a + b),
+        ConvActivation::Relu => sums.for_each(|((o, a), b)| *o = (a + b).max(0.0)),
+        ConvActivation::LeakyRelu(slope) => sums.for_each(|((o, a), b)| {
+            let v = a + b;
+            *o = if v >= 0.0 { v } else { slope * v };
+        }),
+        _ => sums.for_each(|((o, a), b)| *o = conv_activate(act, a + b)),
     }
 }
