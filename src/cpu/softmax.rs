@@ -32,8 +32,17 @@ super::wide_fn! {
     }
 }
 
+/// Rows per share of the cores: the detector's rows are 8 values, 14,196
+/// of them a frame, too short to hand over one at a time.
+const ROWS_PER_SHARE: usize = 64;
+
 impl CpuOp for Softmax {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
-        softmax_fast(v.get(self.x), y, self.width);
+        let x = v.get(self.x);
+        let share = self.width * ROWS_PER_SHARE;
+        // Each row's exp is a dozen flops a value.
+        super::for_rows(&mut y[..x.len()], share, 12 * x.len(), |i, out| {
+            softmax_fast(&x[i * share..][..out.len()], out, self.width);
+        });
     }
 }
