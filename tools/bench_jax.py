@@ -1,9 +1,16 @@
 """Peer benchmark: each preset as one vitped-1 file (seeded random weights from
-`vitped init`), run by the Keras reference jitted on JAX (XLA, CPU) and by
-`vitped bench --backend cpu` on the same machine, interleaved (JAX, vitped,
-JAX, vitped) so that both see the same load. Prints clips/s per preset and
-batch and the vitped/JAX ratio, as a Markdown table (the README's).
+`vitped init`), run on JAX (XLA, CPU) two ways and by `vitped bench
+--backend cpu` on the same machine, interleaved (Keras, plain JAX, vitped,
+Keras, ...) so that all see the same load:
+- the Keras reference (tools/vitped_keras), jitted through
+  `stateless_call`;
+- plain JAX, no Keras: the standard-op graph of tools/onnx_export.py as one
+  jax.numpy function (tools/jax_onnx.py), checked against `vitped run`
+  (probabilities within 1e-4) before it is timed.
+Prints clips/s per preset and batch and vitped's ratio to the faster JAX,
+as a Markdown table.
 
+    tools/.venv/bin/pip install -r tools/requirements.txt
     KERAS_BACKEND=jax tools/.venv/bin/python tools/bench_jax.py [--seconds 3] [--rounds 2]
 
 Inputs are uniform random of each stream's shape: the models' cost does not
@@ -31,6 +38,9 @@ sys.path.insert(0, HERE)
 from vitped_keras import build, load  # noqa: E402
 from vitped_keras import config as C  # noqa: E402
 from vitped_keras.load_weights import load_weights  # noqa: E402
+import jax_onnx  # noqa: E402
+import onnx_export  # noqa: E402
+from peer_inputs import inputs_for, vitped_probabilities  # noqa: E402
 
 # The batches the performance issue asks for; spatiotemporal-224 is too big for 32.
 BATCHES = {"spatiotemporal-224": [1, 4]}
@@ -62,6 +72,30 @@ def jax_runner(path):
         return batch / float(np.median(times))
 
     return run
+
+
+def plain_jax_runner(vitped, model, onnx_path):
+    """Plain JAX of `model` (its ONNX export as jax.numpy), checked against
+    vitped; a function of the batch size giving clips/s, and the check's diff."""
+    shapes = onnx_export.export(model, onnx_path)
+    fn = jax_onnx.jax_function(onnx_path)
+    x = inputs_for(shapes, 8)
+    diff = float(np.max(np.abs(np.asarray(fn(x)) - vitped_probabilities(vitped, model, x))))
+    if diff > 1e-4:
+        raise SystemExit(f"{model}: plain JAX and vitped differ by {diff:.2e} (> 1e-4): not timed")
+
+    def run(batch, seconds):
+        x = {k: jax.numpy.asarray(v) for k, v in inputs_for(shapes, batch).items()}
+        fn(x).block_until_ready()  # compile and warm up
+        times = []
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds or len(times) < 3:
+            t = time.perf_counter()
+            fn(x).block_until_ready()
+            times.append(time.perf_counter() - t)
+        return batch / float(np.median(times))
+
+    return run, diff
 
 
 def open_config(path):
@@ -106,28 +140,33 @@ def main():
         if args.gpu:
             sides.insert(1, ("before GPU", args.before, "gpu"))
     head = " | ".join(f"{name} clips/s" for name, _, _ in sides)
-    print(f"| preset | batch | JAX/XLA clips/s | {head} | vitped CPU / JAX |")
-    print("| --- | --- | --- |" + " --- |" * len(sides) + " --- |")
+    print(f"| preset | batch | Keras on JAX clips/s | plain JAX clips/s | {head} | vitped CPU / best JAX |")
+    print("| --- | --- | --- | --- |" + " --- |" * len(sides) + " --- |")
     for preset in presets:
         path = os.path.join(cache, f"{preset}.safetensors")
         subprocess.run([args.vitped, "init", "--config", os.path.join(args.configs, f"{preset}.json"),
                         "--seed", "1", "--out", path], check=True, capture_output=True)
         run = jax_runner(path)
+        plain, diff = plain_jax_runner(args.vitped, path, os.path.join(cache, f"{preset}.onnx"))
         for batch in BATCHES.get(preset, DEFAULT_BATCHES):
-            best_jax, best = 0.0, [0.0] * len(sides)
+            best_keras, best_plain, best = 0.0, 0.0, [0.0] * len(sides)
             for _ in range(args.rounds):
-                j = run(batch, args.seconds)
-                best_jax = max(best_jax, j)
+                best_keras = max(best_keras, run(batch, args.seconds))
+                best_plain = max(best_plain, plain(batch, args.seconds))
+                j = max(best_keras, best_plain)
                 for i, (_, binary, backend) in enumerate(sides):
                     # GPU runs are slow on software adapters: fewer of them.
                     secs = args.seconds if backend == "cpu" else args.seconds / 2
                     v = vitped_run(binary, preset, batch, secs, batch / max(j, 1e-9), backend, args.configs)
                     best[i] = max(best[i], v)
             cpu = best[[n for n, _, _ in sides].index("vitped CPU")]
-            rows.append({"preset": preset, "batch": batch, "jax_clips_per_s": best_jax,
+            best_jax = max(best_keras, best_plain)
+            rows.append({"preset": preset, "batch": batch, "keras_clips_per_s": best_keras,
+                         "plain_jax_clips_per_s": best_plain, "plain_jax_max_abs_diff": diff,
                          **{name: v for (name, _, _), v in zip(sides, best)}, "ratio": cpu / best_jax})
             cells = " | ".join(f"{v:,.1f}" for v in best)
-            print(f"| {preset} | {batch} | {best_jax:,.1f} | {cells} | {cpu / best_jax:.2f}× |", flush=True)
+            print(f"| {preset} | {batch} | {best_keras:,.1f} | {best_plain:,.1f} | {cells} | "
+                  f"{cpu / best_jax:.2f}× |", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)

@@ -24,7 +24,6 @@ import json
 import os
 import platform
 import re
-import struct
 import subprocess
 import sys
 import tempfile
@@ -37,39 +36,16 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import onnx_detector  # noqa: E402
 import onnx_export  # noqa: E402
+from peer_inputs import inputs_for, vitped_probabilities  # noqa: E402
 
 BATCHES = {"spatiotemporal-224": [1, 4]}
 DEFAULT_BATCHES = [1, 32]
 
 
-def write_safetensors(path, arrays):
-    """float32 arrays as a safetensors file (8-byte header length, JSON, data)."""
-    header, offset, blobs = {}, 0, []
-    for name, a in arrays.items():
-        b = np.ascontiguousarray(a, np.float32).tobytes()
-        header[name] = {"dtype": "F32", "shape": list(a.shape), "data_offsets": [offset, offset + len(b)]}
-        offset += len(b)
-        blobs.append(b)
-    h = json.dumps(header).encode()
-    h += b" " * (-len(h) % 8)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(h)) + h + b"".join(blobs))
-
-
-def inputs_for(shapes, batch, seed=0):
-    rng = np.random.default_rng(seed)
-    return {n: rng.random((batch, *s), np.float32) for n, s in shapes}
-
-
 def check(vitped, model, onnx_path, shapes):
     """The largest |ORT − vitped| over 8 random samples (vitped run, CPU)."""
     x = inputs_for(shapes, 8)
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "x.safetensors")
-        write_safetensors(path, x)
-        out = subprocess.run([vitped, "run", "--backend", "cpu", "--weights", model, "--inputs", path],
-                             check=True, capture_output=True, text=True).stdout
-    want = np.array(out.split(), np.float32)
+    want = vitped_probabilities(vitped, model, x)
     got = ort.InferenceSession(onnx_path, providers=["CPUExecutionProvider"]).run(None, x)[0]
     return float(np.max(np.abs(got - want)))
 
