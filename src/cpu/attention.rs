@@ -164,32 +164,45 @@ impl Head {
             let scores = &mut s.scores[..rows * n];
             // SAFETY: each pointer starts a query row, `dh` values.
             unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, &s.keys, n, scores, n) };
-            softmax_rows(scores, n, scale, if self.causal { Some(q0) } else { None });
+            let mut sums = [0f32; BLOCK_ROWS];
+            let causal = self.causal.then_some(q0);
+            softmax_rows(scores, n, scale, causal, &mut sums[..rows]);
             for (r, p) in ptrs[..rows].iter_mut().enumerate() {
                 *p = scores[r * n..].as_ptr();
             }
             let o = &mut out[q0 * dh..(q0 + rows) * dh];
             // SAFETY: each pointer starts a row of scores, `n` values.
             unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, &s.values, dh, o, dh) };
+            // The softmax's division, done on the dh outputs, not the n weights.
+            for (row, sum) in o.chunks_exact_mut(dh).zip(&sums) {
+                let inv = 1.0 / sum;
+                row.iter_mut().for_each(|v| *v *= inv);
+            }
         }
     }
 }
 
 super::wide_fn! {
-    /// Each row of `n` scores → the softmax of the scores times `scale`;
-    /// with `causal: Some(q0)`, the rows are queries q0.. and query i keeps
-    /// keys 0..=i.
-    fn softmax_rows(scores: &mut [f32], n: usize, scale: f32, causal: Option<usize>) {
-        for (r, row) in scores.chunks_mut(n).enumerate() {
-            row.iter_mut().for_each(|s| *s *= scale);
-            if let Some(q0) = causal {
-                row[q0 + r + 1..].fill(f32::NEG_INFINITY);
-            }
+    /// Each row of `n` scores → `exp(scale · (s − max))`, unnormalised, its
+    /// sum in `sums` (the caller divides the outputs by it); with `causal:
+    /// Some(q0)`, the rows are queries q0.. and query i keeps keys 0..=i
+    /// (the others weigh 0). `scale` is positive, so the max of the scaled
+    /// scores is the scaled max: one pass fewer, and no pass to normalise.
+    fn softmax_rows(
+        scores: &mut [f32],
+        n: usize,
+        scale: f32,
+        causal: Option<usize>,
+        sums: &mut [f32],
+    ) {
+        for (r, (row, sum)) in scores.chunks_mut(n).zip(sums).enumerate() {
+            let kept = causal.map_or(n, |q0| (q0 + r + 1).min(n));
+            let (row, masked) = row.split_at_mut(kept);
+            masked.fill(0.0);
             let max = super::vector::max(row);
-            // Three loops: the exp one vectorises only without the running sum.
-            row.iter_mut().for_each(|s| *s = exp_fast(*s - max));
-            let inv = 1.0 / super::vector::sum(row);
-            row.iter_mut().for_each(|s| *s *= inv);
+            // The exp loop vectorises only without the running sum.
+            row.iter_mut().for_each(|s| *s = exp_fast((*s - max) * scale));
+            *sum = super::vector::sum(row);
         }
     }
 }

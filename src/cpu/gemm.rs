@@ -361,14 +361,29 @@ pub(crate) unsafe fn gemm_rows(
                 unsafe { tile(isa, rows_t, wk, kc, &mut acc) };
                 for r in 0..mr.min(m - t * mr) {
                     let at = (t * mr + r) * ldy + c0;
-                    let (out, sums) = (&mut y[at..at + width], &acc[r * nr..r * nr + width]);
-                    if k0 == 0 {
-                        out.copy_from_slice(sums);
-                    } else {
-                        out.iter_mut().zip(sums).for_each(|(o, s)| *o += s);
-                    }
+                    put_row(&mut y[at..at + width], &acc[r * nr..r * nr + width], k0 > 0);
                 }
             }
         }
+    }
+}
+
+/// `out = sums`, or `out += sums` with `add`, eight at a time: a tile's row
+/// is 16 or 32 values, and a `memcpy` call for each (what a copy of a
+/// slice of unknown length becomes) cost attention a tenth of its time.
+#[inline(always)]
+fn put_row(out: &mut [f32], sums: &[f32], add: bool) {
+    let mut outs = out.chunks_exact_mut(8);
+    let mut ins = sums.chunks_exact(8);
+    for (o, s) in (&mut outs).zip(&mut ins) {
+        let (o, s): (&mut [f32; 8], &[f32; 8]) = (o.try_into().unwrap(), s.try_into().unwrap());
+        if add {
+            o.iter_mut().zip(s).for_each(|(o, s)| *o += s);
+        } else {
+            *o = *s;
+        }
+    }
+    for (o, s) in outs.into_remainder().iter_mut().zip(ins.remainder()) {
+        *o = if add { *o + s } else { *s };
     }
 }
