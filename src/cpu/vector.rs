@@ -19,17 +19,23 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-/// The largest value (NaNs ignored; -∞ for none), with eight running
+/// Independent running values `max` and `sum` keep: four 256-bit registers
+/// (two 512-bit ones), so consecutive adds or compares do not wait for each
+/// other's results (one register of them is a chain bound by the add's
+/// latency).
+const LANES: usize = 32;
+
+/// The largest value (NaNs ignored; -∞ for none), with [`LANES`] running
 /// maxima so the compiler can vectorise it: one running maximum is a chain
 /// of dependent compares it must keep in order.
 #[inline(always)]
 pub fn max(a: &[f32]) -> f32 {
     let pick = |a: f32, b: f32| if b > a { b } else { a };
-    let mut acc = [f32::NEG_INFINITY; 8];
-    let c = a.chunks_exact(8);
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let c = a.chunks_exact(LANES);
     let rest = c.remainder();
     for x in c {
-        for i in 0..8 {
+        for i in 0..LANES {
             acc[i] = pick(acc[i], x[i]);
         }
     }
@@ -38,14 +44,14 @@ pub fn max(a: &[f32]) -> f32 {
         .fold(f32::NEG_INFINITY, pick)
 }
 
-/// Sum with eight partial sums, so the compiler can vectorise it.
+/// Sum with [`LANES`] partial sums, so the compiler can vectorise it.
 #[inline(always)]
 pub fn sum(a: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let c = a.chunks_exact(8);
+    let mut acc = [0.0f32; LANES];
+    let c = a.chunks_exact(LANES);
     let rest = c.remainder();
     for x in c {
-        for i in 0..8 {
+        for i in 0..LANES {
             acc[i] += x[i];
         }
     }
