@@ -166,7 +166,7 @@ impl Head {
             unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, &s.keys, n, scores, n) };
             let mut sums = [0f32; BLOCK_ROWS];
             let causal = self.causal.then_some(q0);
-            softmax_rows(scores, n, scale, causal, &mut sums[..rows]);
+            softmax_block(self.isa[0], scores, n, scale, causal, &mut sums[..rows]);
             for (r, p) in ptrs[..rows].iter_mut().enumerate() {
                 *p = scores[r * n..].as_ptr();
             }
@@ -203,6 +203,99 @@ super::wide_fn! {
             // The exp loop vectorises only without the running sum.
             row.iter_mut().for_each(|s| *s = exp_fast((*s - max) * scale));
             *sum = super::vector::sum(row);
+        }
+    }
+}
+
+/// [`softmax_rows`] with explicit FMA lanes on x86 tiles (the compiler
+/// fuses no multiply into an add by itself, and the exp's polynomial is
+/// seven of them), the portable loops on the portable tile; both are held
+/// to the reference through `attention_on` (`tests/reference.rs`).
+fn softmax_block(
+    isa: Isa,
+    scores: &mut [f32],
+    n: usize,
+    scale: f32,
+    causal: Option<usize>,
+    sums: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable
+        && std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        return unsafe { fma::softmax_rows(scores, n, scale, causal, sums) };
+    }
+    softmax_rows(scores, n, scale, causal, sums);
+}
+
+#[cfg(target_arch = "x86_64")]
+mod fma {
+    use std::arch::x86_64::*;
+
+    /// `exp_fast` on eight lanes, its steps fused: clamp (NaN kept), n =
+    /// round(x · log2 e), r = x − n · ln 2 in two parts, the degree-7
+    /// polynomial by Horner, 2ⁿ from the exponent bits.
+    #[target_feature(enable = "avx2,fma")]
+    fn exp8(x: __m256) -> __m256 {
+        const SHIFT: f32 = 12_582_912.0;
+        // The constant first: maxps and minps return their second operand
+        // when either is NaN, so a NaN score stays NaN.
+        let x = _mm256_min_ps(_mm256_set1_ps(88.0), _mm256_max_ps(_mm256_set1_ps(-87.3), x));
+        let shift = _mm256_set1_ps(SHIFT);
+        let t = _mm256_fmadd_ps(x, _mm256_set1_ps(std::f32::consts::LOG2_E), shift);
+        let n = _mm256_sub_ps(t, shift);
+        let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693_145_75), x);
+        let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428_606_8e-6), r);
+        let mut p = _mm256_set1_ps(1.0 / 5040.0);
+        for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
+        }
+        let bits = _mm256_sub_epi32(_mm256_castps_si256(t), _mm256_set1_epi32(SHIFT.to_bits() as i32));
+        let two_n = _mm256_slli_epi32(_mm256_add_epi32(bits, _mm256_set1_epi32(127)), 23);
+        _mm256_mul_ps(p, _mm256_castsi256_ps(two_n))
+    }
+
+    /// `super::softmax_rows`, sixteen lanes a step, the sum kept beside
+    /// the exps in the same pass.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn softmax_rows(
+        scores: &mut [f32],
+        n: usize,
+        scale: f32,
+        causal: Option<usize>,
+        sums: &mut [f32],
+    ) {
+        for (r, (row, sum)) in scores.chunks_mut(n).zip(sums).enumerate() {
+            let kept = causal.map_or(n, |q0| (q0 + r + 1).min(n));
+            let (row, masked) = row.split_at_mut(kept);
+            masked.fill(0.0);
+            let max = super::super::vector::max(row);
+            let (m, s) = (_mm256_set1_ps(max), _mm256_set1_ps(scale));
+            let mut acc = [_mm256_setzero_ps(); 2];
+            let mut steps = row.chunks_exact_mut(16);
+            for step in &mut steps {
+                for (h, a) in acc.iter_mut().enumerate() {
+                    let at = step[8 * h..].as_mut_ptr();
+                    // SAFETY: `at` starts eight of the step's sixteen values.
+                    let x = unsafe { _mm256_loadu_ps(at) };
+                    let e = exp8(_mm256_mul_ps(_mm256_sub_ps(x, m), s));
+                    // SAFETY: as above.
+                    unsafe { _mm256_storeu_ps(at, e) };
+                    *a = _mm256_add_ps(*a, e);
+                }
+            }
+            let mut lanes = [0f32; 8];
+            // SAFETY: `lanes` holds eight values.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), _mm256_add_ps(acc[0], acc[1])) };
+            let tail = steps.into_remainder();
+            tail.iter_mut()
+                .for_each(|v| *v = super::exp_fast((*v - max) * scale));
+            *sum = lanes.iter().sum::<f32>() + tail.iter().sum::<f32>();
         }
     }
 }
