@@ -280,8 +280,27 @@ pub fn gemm_packed(
     x: &[f32],
     w: &[f32],
     y: &mut [f32],
+    shape: [usize; 3],
+    parallel: bool,
+) {
+    gemm_packed_then(isa, x, w, y, shape, parallel, |_| {});
+}
+
+/// [`gemm_packed`], then `then` on each block of whole rows of `y` as soon
+/// as it is done, while it is still in the cache (a linear layer's bias
+/// and activation: a pass over all of `y` afterwards reads it back from
+/// memory).
+///
+/// # Panics
+/// As [`gemm_packed`].
+pub fn gemm_packed_then(
+    isa: Isa,
+    x: &[f32],
+    w: &[f32],
+    y: &mut [f32],
     [m, k, n]: [usize; 3],
     parallel: bool,
+    then: impl Fn(&mut [f32]) + Sync,
 ) {
     let (_, nr) = isa.tile();
     assert!(x.len() >= m * k && y.len() >= m * n);
@@ -294,15 +313,15 @@ pub fn gemm_packed(
         return;
     }
     let y = &mut y[..m * n];
+    let rows = if parallel { block_rows(m, isa.tile().0) } else { BLOCK_ROWS };
+    let block = |(b, yb): (usize, &mut [f32])| {
+        gemm_block(isa, &x[b * rows * k..], w, yb, k, n);
+        then(yb);
+    };
     if parallel {
-        let rows = block_rows(m, isa.tile().0);
-        y.par_chunks_mut(rows * n)
-            .enumerate()
-            .for_each(|(b, yb)| gemm_block(isa, &x[b * rows * k..], w, yb, k, n));
+        y.par_chunks_mut(rows * n).enumerate().for_each(block);
     } else {
-        y.chunks_mut(BLOCK_ROWS * n)
-            .enumerate()
-            .for_each(|(b, yb)| gemm_block(isa, &x[b * BLOCK_ROWS * k..], w, yb, k, n));
+        y.chunks_mut(rows * n).enumerate().for_each(block);
     }
 }
 

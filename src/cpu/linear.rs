@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::gemm::{gemm_packed, Isa};
+use super::gemm::{gemm_packed_then, Isa};
 use super::unary::{activate, bias_activate_rows};
 use super::vector::dot;
 use super::{CpuOp, PackedWeight, Values};
@@ -129,14 +129,21 @@ pub fn linear_gemm_on(
     parallel: bool,
 ) {
     assert!(bias.is_none_or(|b| b.len() >= n));
+    let bias = bias.map(|b| &b[..n]);
+    let plain = bias.is_none() && act == Activation::None;
     match w {
-        Weight::Rows(w) => rows_gemm(x, w, y, [m, k, n], parallel),
-        Weight::Panels(isa, w) => gemm_packed(isa, x, w, y, [m, k, n], parallel),
+        Weight::Rows(w) => {
+            rows_gemm(x, w, y, [m, k, n], parallel);
+            if !plain {
+                bias_activate_rows(&mut y[..m * n], n, bias, act);
+            }
+        }
+        Weight::Panels(isa, w) => gemm_packed_then(isa, x, w, y, [m, k, n], parallel, |yb| {
+            if !plain {
+                bias_activate_rows(yb, n, bias, act);
+            }
+        }),
     }
-    if bias.is_none() && act == Activation::None {
-        return;
-    }
-    bias_activate_rows(&mut y[..m * n], n, bias.map(|b| &b[..n]), act);
 }
 
 /// `y = x · wᵀ` through `matrixmultiply`, row blocks on every thread when
