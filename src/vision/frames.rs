@@ -1,9 +1,12 @@
 //! Frame sources: a folder of images (frame k is the k-th file in natural
 //! name order, 1-based: `frame_2.jpg` before `frame_10.jpg`, as
 //! MOTChallenge's `img1/000001.jpg` and ffmpeg's `%d`), or a video decoded
-//! by the `ffmpeg` program into raw RGB. Frames are decoded one at a time.
+//! by the `ffmpeg` program into raw RGB. Frames are decoded one at a time,
+//! on the caller's thread or a few ahead on one of their own
+//! ([`FrameSource::read_ahead`]).
 
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver};
 
 pub use super::frame::{check_frame_size, Frame, MAX_FRAME_PIXELS, MAX_FRAME_SIDE};
 use super::video::Video;
@@ -126,6 +129,47 @@ impl FrameSource {
             }
             FrameSource::Video(v) => v.next_frame(),
         }
+    }
+}
+
+/// A [`FrameSource`] being read on a thread of its own
+/// ([`FrameSource::read_ahead`]): the frames in order, then the end or the
+/// first error.
+pub struct Ahead {
+    frames: Receiver<Result<Option<Frame>>>,
+}
+
+impl Ahead {
+    /// What [`FrameSource::next_frame`] gives, decoded already where the
+    /// reader is ahead.
+    ///
+    /// # Errors
+    /// The source's.
+    pub fn next_frame(&mut self) -> Result<Option<Frame>> {
+        // The reader ends its sends with the end or an error.
+        self.frames.recv().unwrap_or(Ok(None))
+    }
+}
+
+impl FrameSource {
+    /// Runs `body` with the frames read (decoded) on a thread of its own,
+    /// at most `ahead` before `body` takes them: decoding overlaps whatever
+    /// `body` does with each frame, and memory stays bounded. The reader
+    /// stops when `body` returns, at its next frame.
+    pub fn read_ahead<R>(&mut self, ahead: usize, body: impl FnOnce(&mut Ahead) -> R) -> R {
+        std::thread::scope(|scope| {
+            // Made in here, so `body`'s end drops the queue's far end, and
+            // the reader stops, before the scope waits for it.
+            let (to_body, frames) = sync_channel(ahead.max(1));
+            scope.spawn(move || loop {
+                let next = self.next_frame();
+                let more = matches!(next, Ok(Some(_)));
+                if to_body.send(next).is_err() || !more {
+                    return;
+                }
+            });
+            body(&mut Ahead { frames })
+        })
     }
 }
 

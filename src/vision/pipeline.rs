@@ -12,11 +12,10 @@
 //! long past its batch.
 
 use std::collections::BTreeMap;
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::time::Instant;
 
 use super::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
-use super::frames::{Frame, FrameSource};
+use super::frames::{Ahead, Frame, FrameSource};
 use super::orientation::{orientation, Motion, Orientation};
 use super::pose::{Pose, PoseEstimator, PoseSession};
 use super::scene::{scene, SceneClasses};
@@ -346,13 +345,8 @@ impl Pipeline {
         }
         let t0 = Instant::now();
         let batch = self.detecting.as_ref().map_or(1, |d| d.batch);
-        let mut run = std::thread::scope(|scope| {
-            // Made in here, so a run that fails drops its end of the
-            // queue, and the reader stops, before the scope waits for it.
-            let (to_pipeline, frames) = sync_channel(batch + READ_AHEAD);
-            scope.spawn(move || read_ahead(source, to_pipeline));
-            self.run_frames(&frames, batch, &mut sink)
-        })?;
+        let mut run =
+            source.read_ahead(batch + READ_AHEAD, |frames| self.run_frames(frames, batch, &mut sink))?;
         if run.summary.frames == 0 {
             return Err(Error::Unsupported(
                 "the frame source holds no frames".into(),
@@ -362,11 +356,11 @@ impl Pipeline {
         Ok(run.summary)
     }
 
-    /// The run over the frames `read_ahead` sends: each kept until its
-    /// detector batch is whole, then handed over in order.
+    /// The run over the frames read ahead: each kept until its detector
+    /// batch is whole, then handed over in order.
     fn run_frames(
         &mut self,
-        frames: &Receiver<Result<Option<Frame>>>,
+        frames: &mut Ahead,
         batch: usize,
         sink: &mut impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<RunState> {
@@ -374,8 +368,7 @@ impl Pipeline {
         let mut pending: Vec<Frame> = Vec::with_capacity(batch);
         loop {
             let t = Instant::now();
-            // The reader ends its sends with the end or an error.
-            let next = frames.recv().unwrap_or(Ok(None))?;
+            let next = frames.next_frame()?;
             run.summary.stages.decode += t.elapsed().as_secs_f64();
             let Some(frame) = next else { break };
             frame.check_same_size(&mut run.size)?;
@@ -595,18 +588,6 @@ pub fn why_no_predictions(tracks: &Tracks, frames: usize, stride: usize, window:
 /// video's pipe, a folder's JPEG or PNG files) overlaps detection, and
 /// memory stays flat.
 const READ_AHEAD: usize = 2;
-
-/// Reads `source` to its end or first error on its own thread, sending each
-/// frame as it comes; stops when the pipeline stops listening.
-fn read_ahead(source: &mut FrameSource, to_pipeline: SyncSender<Result<Option<Frame>>>) {
-    loop {
-        let next = source.next_frame();
-        let more = matches!(next, Ok(Some(_)));
-        if to_pipeline.send(next).is_err() || !more {
-            return;
-        }
-    }
-}
 
 #[derive(Default)]
 struct RunState {

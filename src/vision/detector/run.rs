@@ -40,23 +40,26 @@ pub fn detect_source(
         out: Tracks::default(),
     };
     let batch = opts.batch.max(1);
-    let mut pending: Vec<Frame> = Vec::with_capacity(batch);
-    let mut first: Option<[usize; 2]> = None;
-    while let Some(frame) = source.next_frame()? {
-        frame.check_same_size(&mut first)?;
-        if (frame.index - 1) % opts.stride.max(1) != 0 {
-            continue;
+    // Decoding (a folder's JPEG files, a video's pipe) overlaps detection.
+    source.read_ahead(batch + 2, |frames| {
+        let mut pending: Vec<Frame> = Vec::with_capacity(batch);
+        let mut first: Option<[usize; 2]> = None;
+        while let Some(frame) = frames.next_frame()? {
+            frame.check_same_size(&mut first)?;
+            if (frame.index - 1) % opts.stride.max(1) != 0 {
+                continue;
+            }
+            pending.push(frame);
+            if pending.len() == batch {
+                run.batch(&pending, &mut on_frame)?;
+                pending.clear();
+            }
         }
-        pending.push(frame);
-        if pending.len() == batch {
+        if !pending.is_empty() {
             run.batch(&pending, &mut on_frame)?;
-            pending.clear();
         }
-    }
-    if !pending.is_empty() {
-        run.batch(&pending, &mut on_frame)?;
-    }
-    Ok(run.out)
+        Ok(run.out)
+    })
 }
 
 /// The session (planned for the first frame's size) and what it found.
