@@ -16,6 +16,8 @@ checked against the TF.js fixture within 1e-3 first): frames/s at batch 1
 and 4 over the 40 vtest frames, ORT's session runs (frames decoded before)
 against the rate `vitped detect --backend cpu --detect-batch B` prints
 (its whole run, JPEG decoding included: vitped's side is charged more).
+`--before OLD_VITPED` also times an older vitped binary in the same rounds
+(a before/after table).
 """
 
 import argparse
@@ -80,8 +82,8 @@ def vitped_bench(vitped, configs, preset, batch, seconds, per_run_s):
 FRAMES = os.path.join(HERE, "..", "tests", "fixtures", "vtest-excerpt", "img1")
 
 
-def detector_rows(vitped, seconds, rounds, cores):
-    """Frames/s of the detector: ORT (both thread settings) and vitped, interleaved."""
+def detector_rows(binaries, seconds, rounds, cores):
+    """Frames/s of the detector: ORT (both thread settings) and each vitped binary, interleaved."""
     cache = os.path.join(HERE, ".cache", "bench-ort", "nanodet-g-416-768x576.onnx")
     root = os.path.join(HERE, "..")
     onnx_detector.export(os.path.join(root, "weights", "nanodet-g-416.safetensors"), cache, (768, 576))
@@ -103,7 +105,7 @@ def detector_rows(vitped, seconds, rounds, cores):
         sessions.append(ort.InferenceSession(cache, opts, providers=["CPUExecutionProvider"]))
     rows = []
     for batch in (1, 4):
-        best = [0.0, 0.0, 0.0]
+        best = [0.0] * (2 + len(binaries))
         for _ in range(rounds):
             for i, sess in enumerate(sessions):
                 sess.run(None, {"frames": frames[:batch]})
@@ -113,19 +115,34 @@ def detector_rows(vitped, seconds, rounds, cores):
                     sess.run(None, {"frames": frames[k:k + batch]})
                     done += batch
                 best[i] = max(best[i], done / (time.perf_counter() - start))
-            with tempfile.TemporaryDirectory() as d:
-                r = subprocess.run([vitped, "detect", "--frames", FRAMES, "--out", os.path.join(d, "d.txt"),
-                                    "--backend", "cpu", "--detect-batch", str(batch)],
-                                   check=True, capture_output=True, text=True)
-            found = re.search(r"\(([\d.]+) frames/s", r.stdout + r.stderr)
-            if not found:
-                raise SystemExit(f"vitped detect printed no rate:\n{r.stdout}{r.stderr}")
-            rate = float(found.group(1))
-            best[2] = max(best[2], rate)
+            for i, binary in enumerate(binaries):
+                best[2 + i] = max(best[2 + i], detect_rate(binary, batch))
         rows.append({"preset": "nanodet-g-416 (frames/s)", "batch": batch, "ort_default": best[0],
                      "ort_threads": best[1], "vitped_cpu": best[2],
-                     "ratio": best[2] / max(best[0], best[1]), "max_abs_diff": diff})
+                     "ratio": best[2] / max(best[0], best[1]), "max_abs_diff": diff,
+                     **({"before_cpu": best[3]} if len(binaries) > 1 else {})})
     return rows
+
+
+def detect_rate(vitped, batch):
+    """The frames/s `vitped detect --backend cpu` prints over the vtest frames."""
+    with tempfile.TemporaryDirectory() as d:
+        r = subprocess.run([vitped, "detect", "--frames", FRAMES, "--out", os.path.join(d, "d.txt"),
+                            "--backend", "cpu", "--detect-batch", str(batch)],
+                           check=True, capture_output=True, text=True)
+    found = re.search(r"\(([\d.]+) frames/s", r.stdout + r.stderr)
+    if not found:
+        raise SystemExit(f"vitped detect printed no rate:\n{r.stdout}{r.stderr}")
+    return float(found.group(1))
+
+
+def print_row(r, fmt, diff):
+    ort_best = max(r["ort_default"], r["ort_threads"])
+    cells = [r["preset"], r["batch"], format(r["ort_default"], f",{fmt}"), format(r["ort_threads"], f",{fmt}"),
+             format(r["vitped_cpu"], f",{fmt}"), f"{r['ratio']:.2f}×"]
+    if "before_cpu" in r:
+        cells += [format(r["before_cpu"], f",{fmt}"), f"{r['before_cpu'] / ort_best:.2f}×"]
+    print("| " + " | ".join(str(c) for c in cells + [diff]) + " |", flush=True)
 
 
 def main():
@@ -137,7 +154,9 @@ def main():
     ap.add_argument("--vitped", default=os.path.join(HERE, "..", "target", "release", "vitped"))
     ap.add_argument("--json", help="also write the rows here")
     ap.add_argument("--detector", action="store_true", help="also time the person detector")
+    ap.add_argument("--before", help="an older vitped binary to time in the same rounds (a before column)")
     args = ap.parse_args()
+    binaries = [args.vitped] + ([args.before] if args.before else [])
     presets = args.preset or sorted(os.path.splitext(os.path.basename(p))[0]
                                     for p in glob.glob(os.path.join(args.configs, "*.json")))
     cache = os.path.join(HERE, ".cache", "bench-ort")
@@ -145,9 +164,10 @@ def main():
     cores = os.cpu_count()
     print(f"ONNX Runtime {ort.__version__}, {cores} CPUs, {platform.processor() or platform.machine()}",
           file=sys.stderr)
+    before = " before clips/s | before / best ORT |" if args.before else ""
     print("| preset | batch | ORT default clips/s | ORT {0} threads clips/s | vitped CPU clips/s | "
-          "vitped / best ORT | max abs diff |".format(cores))
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+          "vitped / best ORT |{1} max abs diff |".format(cores, before))
+    print("| --- | --- | --- | --- | --- | --- |" + " --- | --- |" * bool(args.before) + " --- |")
     rows = []
     for preset in presets:
         model = os.path.join(cache, f"{preset}.safetensors")
@@ -160,23 +180,21 @@ def main():
             raise SystemExit(f"{preset}: ORT and vitped differ by {diff:.2e} (> 1e-4): not timed")
         runners = [ort_runner(onnx_path, 0), ort_runner(onnx_path, cores)]
         for batch in BATCHES.get(preset, DEFAULT_BATCHES):
-            best = [0.0, 0.0, 0.0]
+            best = [0.0] * (2 + len(binaries))
             for _ in range(args.rounds):
                 for i, run in enumerate(runners):
                     best[i] = max(best[i], run(shapes, batch, args.seconds))
-                best[2] = max(best[2], vitped_bench(args.vitped, args.configs, preset, batch, args.seconds,
-                                                    batch / max(best[0], 1e-9)))
-            ratio = best[2] / max(best[0], best[1])
+                for i, binary in enumerate(binaries):
+                    best[2 + i] = max(best[2 + i], vitped_bench(binary, args.configs, preset, batch,
+                                                                args.seconds, batch / max(best[0], 1e-9)))
             rows.append({"preset": preset, "batch": batch, "ort_default": best[0], "ort_threads": best[1],
-                         "vitped_cpu": best[2], "ratio": ratio, "max_abs_diff": diff})
-            print(f"| {preset} | {batch} | {best[0]:,.1f} | {best[1]:,.1f} | {best[2]:,.1f} | "
-                  f"{ratio:.2f}× | {diff:.1e} |", flush=True)
+                         "vitped_cpu": best[2], "ratio": best[2] / max(best[0], best[1]), "max_abs_diff": diff,
+                         **({"before_cpu": best[3]} if args.before else {})})
+            print_row(rows[-1], ".1f", f"{diff:.1e}")
     if args.detector:
-        for r in detector_rows(args.vitped, args.seconds, args.rounds, cores):
+        for r in detector_rows(binaries, args.seconds, args.rounds, cores):
             rows.append(r)
-            print(f"| {r['preset']} | {r['batch']} | {r['ort_default']:,.2f} | {r['ort_threads']:,.2f} | "
-                  f"{r['vitped_cpu']:,.2f} | {r['ratio']:.2f}× | {r['max_abs_diff']:.1e} (vs TF.js) |",
-                  flush=True)
+            print_row(r, ".2f", f"{r['max_abs_diff']:.1e} (vs TF.js)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
