@@ -4,8 +4,8 @@
 //! GEMM against the `[cout, kh·kw·cin]` weight (already its layout), blocks
 //! in parallel. The plans run 1×1 convolutions as one GEMM over pixels, the
 //! other ungrouped ones as an indirect GEMM (`cpu::conv_indirect`: no
-//! im2col copy, about twice as fast), and depthwise ones on
-//! `cpu::depthwise`. `tests/reference.rs` holds every fast path to the
+//! im2col copy, about twice as fast; im2col only for single-column kernels
+//! under 16 channels), and depthwise ones on `cpu::depthwise`. `tests/reference.rs` holds every fast path to the
 //! reference.
 
 use std::cell::RefCell;

@@ -4,7 +4,11 @@
 //! kernel tap is `cin` contiguous input values, read where they lie (or
 //! from a row of zeros where the window leaves the image), by the
 //! register-tiled micro-kernels of `cpu::gemm` against the weight packed
-//! into panels. `tests/reference.rs` holds every instruction set to
+//! into panels. Under 16 channels a tap is too short to pay for its
+//! pointer, so there a tap is a whole window row instead, `kw · cin`
+//! contiguous values (the detector's 3-channel first layer: 9 a row),
+//! copied beside the block with its zeros where the row leaves the image.
+//! `tests/reference.rs` holds every instruction set to
 //! `conv2d::conv2d_reference`.
 
 use rayon::prelude::*;
@@ -14,13 +18,16 @@ pub use super::gemm::Isa;
 use super::gemm::{pack, tile, BLOCK_ROWS};
 use crate::ops::{Conv2d, ConvActivation};
 
-/// The kernel for `op` on this CPU, or None where the im2col path is
-/// faster: under 16 input channels a tap is too short to pay for its
-/// pointers (the detector's first layer, 3 channels: 16 ms here against
-/// 6.7 through im2col).
+/// The kernel for `op` on this CPU, or None where im2col is the better
+/// path (ungrouped, under 16 channels, one column wide: its taps are short
+/// and cannot be window rows).
 pub fn isa_for(op: &Conv2d) -> Option<Isa> {
-    (op.groups == 1 && op.cin >= 16).then(|| Isa::for_width(op.cout))
+    let taps_pay = op.cin >= ROW_TAPS_BELOW || op.kernel[1] > 1;
+    (op.groups == 1 && taps_pay).then(|| Isa::for_width(op.cout))
 }
+
+/// Input channels below which a tap is a window row (see the module's doc).
+const ROW_TAPS_BELOW: usize = 16;
 
 /// `y = act(conv(x, w) + bias)` for `groups == 1` on `isa` (which must be
 /// [`Isa::available`]; the best one is [`isa_for`]).
@@ -74,7 +81,9 @@ pub fn conv2d_indirect_packed(
     if m == 0 || op.cout == 0 {
         return;
     }
-    let zeros = vec![0f32; op.cin];
+    let zeros = vec![0f32; op.kernel[1] * op.cin];
+    let rows_as_taps = op.cin < ROW_TAPS_BELOW && op.kernel[1] > 1;
+    let [kh, kw] = op.kernel;
     let job = Job {
         op,
         x,
@@ -82,9 +91,12 @@ pub fn conv2d_indirect_packed(
         bias: &padded_bias,
         zeros: &zeros,
         size: [oh, ow],
-        taps: (0..op.kernel[0] * op.kernel[1])
-            .map(|t| ((t / op.kernel[1]) * op.width + t % op.kernel[1]) * op.cin)
-            .collect(),
+        taps: if rows_as_taps {
+            (0..kh).map(|ky| ky * op.width * op.cin).collect()
+        } else {
+            (0..kh * kw).map(|t| ((t / kw) * op.width + t % kw) * op.cin).collect()
+        },
+        rows_as_taps,
     };
     let out = Output {
         ptr: y[..m * op.cout].as_mut_ptr(),
@@ -149,8 +161,10 @@ struct Job<'a> {
     bias: &'a [f32],
     zeros: &'a [f32],
     size: [usize; 2],
-    /// Each kernel tap's offset from its window's start, for interior pixels.
+    /// Each tap's offset from its window's start, for interior pixels.
     taps: Vec<usize>,
+    /// Whether a tap is a window row (`kw · cin` values), not one position.
+    rows_as_taps: bool,
 }
 
 impl Job<'_> {
@@ -174,30 +188,67 @@ impl Job<'_> {
         }
     }
 
-    /// The block's patch pointers, tile by tile, tap by tap, row by row
-    /// (`cpu::gemm::tile`'s order).
-    fn patches(&self, isa: Isa, [first, rows]: [usize; 2]) -> Vec<*const f32> {
-        let mr = isa.tile().0;
+    /// Taps per window and values per tap.
+    fn tap_shape(&self) -> [usize; 2] {
         let [kh, kw] = self.op.kernel;
-        let (taps, tiles) = (kh * kw, rows.div_ceil(mr));
+        if self.rows_as_taps {
+            [kh, kw * self.op.cin]
+        } else {
+            [kh * kw, self.op.cin]
+        }
+    }
+
+    /// The block's patch pointers, tile by tile, tap by tap, row by row
+    /// (`cpu::gemm::tile`'s order). Window rows that leave the image are
+    /// copied into `edges` (one slot of a tap's values per pixel and row).
+    fn patches(&self, isa: Isa, [first, rows]: [usize; 2], edges: &mut Vec<f32>) -> Vec<*const f32> {
+        let mr = isa.tile().0;
+        let [taps, span] = self.tap_shape();
+        let tiles = rows.div_ceil(mr);
         let mut pixels = [[0usize; 3]; BLOCK_ROWS];
         self.pixels(first, &mut pixels[..rows]);
+        let px = |tile: usize, r: usize| pixels[(tile * mr + r).min(rows - 1)];
+        if self.rows_as_taps {
+            edges.clear();
+            edges.resize(tiles * mr * taps * span, 0.0);
+            for (slot, edge) in edges.chunks_exact_mut(taps * span).enumerate() {
+                if self.interior(px(slot / mr, slot % mr)).is_none() {
+                    self.window_rows(px(slot / mr, slot % mr), edge);
+                }
+            }
+        }
         let mut patches = vec![std::ptr::null::<f32>(); tiles * taps * mr];
         for tile in 0..tiles {
             for r in 0..mr {
-                let px = pixels[(tile * mr + r).min(rows - 1)];
                 let at = |t: usize| tile * taps * mr + t * mr + r;
-                match self.interior(px) {
-                    Some(first) => {
+                match (self.interior(px(tile, r)), self.rows_as_taps) {
+                    (Some(first), _) => {
                         for (t, off) in self.taps.iter().enumerate() {
                             patches[at(t)] = first.wrapping_add(*off);
                         }
                     }
-                    None => (0..taps).for_each(|t| patches[at(t)] = self.patch(px, [t / kw, t % kw])),
+                    (None, true) => {
+                        let edge = &edges[(tile * mr + r) * taps * span..][..taps * span];
+                        (0..taps).for_each(|t| patches[at(t)] = edge[t * span..].as_ptr());
+                    }
+                    (None, false) => {
+                        let kw = self.op.kernel[1];
+                        (0..taps).for_each(|t| patches[at(t)] = self.patch(px(tile, r), [t / kw, t % kw]));
+                    }
                 }
             }
         }
         patches
+    }
+
+    /// Output pixel `[b, oy, ox]`'s window, row by row, into `out`
+    /// (`kh · kw · cin`), zeros where it leaves the image.
+    fn window_rows(&self, px: [usize; 3], out: &mut [f32]) {
+        let [kh, kw] = self.op.kernel;
+        let cin = self.op.cin;
+        for t in 0..kh * kw {
+            out[t * cin..(t + 1) * cin].copy_from_slice(self.patch_values(px, [t / kw, t % kw]));
+        }
     }
 
     /// Where output pixel `[b, oy, ox]`'s window starts, when the whole
@@ -213,15 +264,20 @@ impl Job<'_> {
 
     /// The `cin` inputs output pixel `[b, oy, ox]` reads at kernel tap
     /// `[ky, kx]`: where they lie, or zeros where the window leaves the image.
-    fn patch(&self, [b, oy, ox]: [usize; 3], [ky, kx]: [usize; 2]) -> *const f32 {
+    fn patch(&self, px: [usize; 3], tap: [usize; 2]) -> *const f32 {
+        self.patch_values(px, tap).as_ptr()
+    }
+
+    /// The values [`Job::patch`] points at.
+    fn patch_values(&self, [b, oy, ox]: [usize; 3], [ky, kx]: [usize; 2]) -> &[f32] {
         let op = self.op;
         let iy = (oy * op.stride[0] + ky).checked_sub(op.pad[0]);
         let ix = (ox * op.stride[1] + kx).checked_sub(op.pad[1]);
         match (iy, ix) {
             (Some(iy), Some(ix)) if iy < op.height && ix < op.width => {
-                self.x[((b * op.height + iy) * op.width + ix) * op.cin..][..op.cin].as_ptr()
+                &self.x[((b * op.height + iy) * op.width + ix) * op.cin..][..op.cin]
             }
-            _ => self.zeros.as_ptr(),
+            _ => &self.zeros[..op.cin],
         }
     }
 }
@@ -242,16 +298,17 @@ unsafe fn run_block(
     out: Output,
 ) {
     let (mr, nr) = isa.tile();
-    let (cin, cout) = (job.op.cin, job.op.cout);
-    let taps = job.op.kernel[0] * job.op.kernel[1];
-    let patches = job.patches(isa, [first, rows]);
+    let cout = job.op.cout;
+    let [taps, cin] = job.tap_shape();
+    let mut edges = Vec::new();
+    let patches = job.patches(isa, [first, rows], &mut edges);
     let mut acc = [0f32; 8 * 32];
     for panel in panels {
         let w = &job.w[panel * taps * cin * nr..(panel + 1) * taps * cin * nr];
         let bias = &job.bias[panel * nr..(panel + 1) * nr];
         let width = nr.min(cout - panel * nr);
         for (tile_i, ptrs) in patches.chunks_exact(taps * mr).enumerate() {
-            // SAFETY: every pointer starts `cin` readable values (`Job::patch`).
+            // SAFETY: every pointer starts a tap's `cin` values (`Job::patches`).
             unsafe { tile(isa, ptrs, w, cin, &mut acc) };
             for (r, sums) in acc.chunks_exact(nr).take(mr.min(rows - tile_i * mr)).enumerate() {
                 let at = first + tile_i * mr + r;
