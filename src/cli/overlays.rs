@@ -83,12 +83,12 @@ impl OverlayWriter {
             facing: r.orientations.to_vec(),
             probs: r.latest.clone(),
         };
-        let sent = self.queue.as_ref().map(|q| q.send(job));
-        match sent {
-            Some(Ok(())) => Ok(()),
-            // The writer has ended, which it does early only on an error.
-            _ => Err(self.join().err().unwrap_or_else(stopped)),
+        let sent = self.queue.as_ref().is_some_and(|q| q.send(job).is_ok());
+        if sent {
+            return Ok(());
         }
+        // The writer has ended, which it does early only on an error.
+        Err(self.join().err().unwrap_or_else(stopped))
     }
 
     /// Waits for every queued frame; returns the video writer, for

@@ -242,17 +242,31 @@ mod fma {
         const SHIFT: f32 = 12_582_912.0;
         // The constant first: maxps and minps return their second operand
         // when either is NaN, so a NaN score stays NaN.
-        let x = _mm256_min_ps(_mm256_set1_ps(88.0), _mm256_max_ps(_mm256_set1_ps(-87.3), x));
+        let x = _mm256_min_ps(
+            _mm256_set1_ps(88.0),
+            _mm256_max_ps(_mm256_set1_ps(-87.3), x),
+        );
         let shift = _mm256_set1_ps(SHIFT);
         let t = _mm256_fmadd_ps(x, _mm256_set1_ps(std::f32::consts::LOG2_E), shift);
         let n = _mm256_sub_ps(t, shift);
         let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693_145_75), x);
         let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428_606_8e-6), r);
         let mut p = _mm256_set1_ps(1.0 / 5040.0);
-        for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        for c in [
+            1.0 / 720.0,
+            1.0 / 120.0,
+            1.0 / 24.0,
+            1.0 / 6.0,
+            0.5,
+            1.0,
+            1.0,
+        ] {
             p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
         }
-        let bits = _mm256_sub_epi32(_mm256_castps_si256(t), _mm256_set1_epi32(SHIFT.to_bits() as i32));
+        let bits = _mm256_sub_epi32(
+            _mm256_castps_si256(t),
+            _mm256_set1_epi32(SHIFT.to_bits() as i32),
+        );
         let two_n = _mm256_slli_epi32(_mm256_add_epi32(bits, _mm256_set1_epi32(127)), 23);
         _mm256_mul_ps(p, _mm256_castsi256_ps(two_n))
     }

@@ -94,7 +94,9 @@ pub fn conv2d_indirect_packed(
         taps: if rows_as_taps {
             (0..kh).map(|ky| ky * op.width * op.cin).collect()
         } else {
-            (0..kh * kw).map(|t| ((t / kw) * op.width + t % kw) * op.cin).collect()
+            (0..kh * kw)
+                .map(|t| ((t / kw) * op.width + t % kw) * op.cin)
+                .collect()
         },
         rows_as_taps,
     };
@@ -121,7 +123,9 @@ pub fn conv2d_indirect_packed(
 /// group's panels) split evenly over the cores.
 fn panel_groups(m: usize, panels: usize) -> [usize; 2] {
     let wanted = 4 * rayon::current_num_threads();
-    let groups = wanted.div_ceil(m.div_ceil(BLOCK_ROWS)).clamp(1, panels.max(1));
+    let groups = wanted
+        .div_ceil(m.div_ceil(BLOCK_ROWS))
+        .clamp(1, panels.max(1));
     let per_group = panels.div_ceil(groups).max(1);
     [panels.div_ceil(per_group).max(1), per_group]
 }
@@ -201,7 +205,12 @@ impl Job<'_> {
     /// The block's patch pointers, tile by tile, tap by tap, row by row
     /// (`cpu::gemm::tile`'s order). Window rows that leave the image are
     /// copied into `edges` (one slot of a tap's values per pixel and row).
-    fn patches(&self, isa: Isa, [first, rows]: [usize; 2], edges: &mut Vec<f32>) -> Vec<*const f32> {
+    fn patches(
+        &self,
+        isa: Isa,
+        [first, rows]: [usize; 2],
+        edges: &mut Vec<f32>,
+    ) -> Vec<*const f32> {
         let mr = isa.tile().0;
         let [taps, span] = self.tap_shape();
         let tiles = rows.div_ceil(mr);
@@ -233,7 +242,9 @@ impl Job<'_> {
                     }
                     (None, false) => {
                         let kw = self.op.kernel[1];
-                        (0..taps).for_each(|t| patches[at(t)] = self.patch(px(tile, r), [t / kw, t % kw]));
+                        (0..taps).for_each(|t| {
+                            patches[at(t)] = self.patch(px(tile, r), [t / kw, t % kw])
+                        });
                     }
                 }
             }
@@ -310,7 +321,11 @@ unsafe fn run_block(
         for (tile_i, ptrs) in patches.chunks_exact(taps * mr).enumerate() {
             // SAFETY: every pointer starts a tap's `cin` values (`Job::patches`).
             unsafe { tile(isa, ptrs, w, cin, &mut acc) };
-            for (r, sums) in acc.chunks_exact(nr).take(mr.min(rows - tile_i * mr)).enumerate() {
+            for (r, sums) in acc
+                .chunks_exact(nr)
+                .take(mr.min(rows - tile_i * mr))
+                .enumerate()
+            {
                 let at = first + tile_i * mr + r;
                 // SAFETY: this job's row and panel (the caller's promise).
                 let cells = unsafe { out.cells(at, cout, panel * nr, width) };

@@ -313,7 +313,11 @@ pub fn gemm_packed_then(
         return;
     }
     let y = &mut y[..m * n];
-    let rows = if parallel { block_rows(m, isa.tile().0) } else { BLOCK_ROWS };
+    let rows = if parallel {
+        block_rows(m, isa.tile().0)
+    } else {
+        BLOCK_ROWS
+    };
     let block = |(b, yb): (usize, &mut [f32])| {
         gemm_block(isa, &x[b * rows * k..], w, yb, k, n);
         then(yb);

@@ -345,8 +345,9 @@ impl Pipeline {
         }
         let t0 = Instant::now();
         let batch = self.detecting.as_ref().map_or(1, |d| d.batch);
-        let mut run =
-            source.read_ahead(batch + READ_AHEAD, |frames| self.run_frames(frames, batch, &mut sink))?;
+        let mut run = source.read_ahead(batch + READ_AHEAD, |frames| {
+            self.run_frames(frames, batch, &mut sink)
+        })?;
         if run.summary.frames == 0 {
             return Err(Error::Unsupported(
                 "the frame source holds no frames".into(),
