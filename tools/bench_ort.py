@@ -15,7 +15,8 @@ The best of the rounds is kept for each side; prints a Markdown table.
 checked against the TF.js fixture within 1e-3 first): frames/s at batch 1
 and 4 over the 40 vtest frames, ORT's session runs (frames decoded before)
 against the rate `vitped detect --backend cpu --detect-batch B` prints
-(its whole run, JPEG decoding included: vitped's side is charged more).
+after planning its session (JPEG decoding included, overlapped with
+detection: vitped's side is charged more).
 `--before OLD_VITPED` also times an older vitped binary in the same rounds
 (a before/after table).
 """
@@ -125,12 +126,15 @@ def detector_rows(binaries, seconds, rounds, cores):
 
 
 def detect_rate(vitped, batch):
-    """The frames/s `vitped detect --backend cpu` prints over the vtest frames."""
+    """The frames/s `vitped detect --backend cpu` prints over the vtest frames:
+    its rate after planning where it prints one (ORT's session is made
+    before its timing starts), else the whole run's."""
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([vitped, "detect", "--frames", FRAMES, "--out", os.path.join(d, "d.txt"),
                             "--backend", "cpu", "--detect-batch", str(batch)],
                            check=True, capture_output=True, text=True)
-    found = re.search(r"\(([\d.]+) frames/s", r.stdout + r.stderr)
+    found = (re.search(r"; ([\d.]+) after planning", r.stdout + r.stderr)
+             or re.search(r"\(([\d.]+) frames/s", r.stdout + r.stderr))
     if not found:
         raise SystemExit(f"vitped detect printed no rate:\n{r.stdout}{r.stderr}")
     return float(found.group(1))

@@ -132,6 +132,17 @@ pub fn open_source(
     }
 }
 
+/// How long a detection run took.
+pub struct DetectTiming {
+    /// Frames detected in.
+    pub frames: usize,
+    /// Seconds of the whole run, planning the session included.
+    pub seconds: f64,
+    /// Frames/s after the first batch (the session then planned), where
+    /// more than one batch ran: the rate a long video runs at.
+    pub planned_rate: Option<f64>,
+}
+
 /// Runs the detector over a source with a progress line, drawing overlay
 /// frames into `overlay` if given; the detections.
 pub fn detect_with_progress(
@@ -140,7 +151,7 @@ pub fn detect_with_progress(
     stride: usize,
     backend: &Backend,
     overlay: Option<&Path>,
-) -> Result<(Tracks, usize, f64)> {
+) -> Result<(Tracks, DetectTiming)> {
     let opts = det_args.options(stride)?;
     let det = det_args.load()?;
     let bar = indicatif::ProgressBar::new_spinner().with_style(
@@ -149,8 +160,11 @@ pub fn detect_with_progress(
     );
     let t0 = Instant::now();
     let mut frames = 0usize;
+    // When the first batch was handed over: planning is behind it.
+    let mut planned: Option<Instant> = None;
     let dets = crate::vision::detector::detect_source(&det, backend, source, &opts, |f, dets| {
         frames += 1;
+        planned.get_or_insert_with(Instant::now);
         bar.set_position(f.index as u64);
         if let Some(dir) = overlay {
             let labelled: Vec<_> = dets
@@ -168,7 +182,16 @@ pub fn detect_with_progress(
         Ok(())
     })?;
     bar.finish_and_clear();
-    Ok((dets, frames, t0.elapsed().as_secs_f64()))
+    let after = frames.saturating_sub(opts.batch.max(1));
+    let planned_rate = planned
+        .filter(|_| after > 0)
+        .map(|t| after as f64 / t.elapsed().as_secs_f64().max(1e-9));
+    let timing = DetectTiming {
+        frames,
+        seconds: t0.elapsed().as_secs_f64(),
+        planned_rate,
+    };
+    Ok((dets, timing))
 }
 
 /// `vitped detect`.
@@ -183,16 +206,20 @@ pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     let mut source = open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
-    let (dets, frames, seconds) =
+    let (dets, t) =
         detect_with_progress(&a.detector, &mut source, 1, &backend, a.overlay.as_deref())?;
     for w in source.warnings() {
         eprintln!("warning: {w}");
     }
     crate::io::write_atomically(&a.out, dets.mot_text(false).as_bytes())?;
+    let planned = t
+        .planned_rate
+        .map_or(String::new(), |r| format!("; {r:.1} after planning"));
     println!(
-        "{} person boxes in {frames} frames ({:.1} frames/s on {}): {}",
+        "{} person boxes in {} frames ({:.1} frames/s on {}{planned}): {}",
         dets.boxes(),
-        frames as f64 / seconds.max(1e-9),
+        t.frames,
+        t.frames as f64 / t.seconds.max(1e-9),
         backend.name(),
         a.out.display()
     );
