@@ -599,3 +599,29 @@ fn a_gpu_that_fails_mid_stream_is_an_error_that_leaves_no_video() {
     // The frames before the first full window were drawn, and stay.
     assert!(overlays(&out) >= 15, "{}", overlays(&out));
 }
+
+/// The overlays are written on a thread of their own: an encoder that stops
+/// (here ffmpeg refusing a container it does not know) still ends the run
+/// with its error, and no video, partial or whole, is left.
+#[test]
+fn an_encoder_that_stops_ends_the_run_with_its_error() {
+    let (out, video) = (tmp("enc"), tmp("v.notacontainer"));
+    let (ok, _, err) = predict(
+        &out,
+        &[
+            "--frames",
+            &frames(),
+            "--tracks",
+            &tracks(),
+            "--video-out",
+            s(&video),
+        ],
+    );
+    assert!(!ok, "{err}");
+    assert!(
+        err.contains("ffmpeg stopped taking frames") || err.contains("could not encode"),
+        "{err}"
+    );
+    let partial = video.with_file_name(".v.notacontainer.partial");
+    assert!(!video.exists() && !partial.exists());
+}

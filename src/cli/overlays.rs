@@ -57,6 +57,7 @@ impl OverlayWriter {
         let worker = std::thread::Builder::new()
             .name("vitped-overlay".into())
             .spawn(move || {
+                block_sigpipe();
                 let Targets { pngs, mut video } = targets;
                 for job in jobs {
                     write(&job, pngs.as_deref(), video.as_mut())?;
@@ -115,6 +116,24 @@ impl Drop for OverlayWriter {
     /// a video writer left unfinished removes its partial file.
     fn drop(&mut self) {
         let _ = self.join();
+    }
+}
+
+/// A write into a pipe whose reader has gone (an `ffmpeg` that stopped)
+/// raises SIGPIPE, whose default, which `vitped` restores so that `vitped
+/// … | head` ends quietly, ends the whole process without a word. Blocked
+/// on the writer's thread, the write fails with EPIPE instead, which
+/// becomes an error naming the video (the signal stays pending on a thread
+/// that soon ends).
+fn block_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: the set is initialised before use, and only this thread's
+    // signal mask changes.
+    unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGPIPE);
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
     }
 }
 
