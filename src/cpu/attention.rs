@@ -195,15 +195,32 @@ super::wide_fn! {
         causal: Option<usize>,
         sums: &mut [f32],
     ) {
-        for (r, (row, sum)) in scores.chunks_mut(n).zip(sums).enumerate() {
-            let kept = causal.map_or(n, |q0| (q0 + r + 1).min(n));
-            let (row, masked) = row.split_at_mut(kept);
-            masked.fill(0.0);
-            let max = super::vector::max(row);
+        masked_rows(scores, n, causal, sums, |row, max| {
             // The exp loop vectorises only without the running sum.
             row.iter_mut().for_each(|s| *s = exp_fast((*s - max) * scale));
-            *sum = super::vector::sum(row);
-        }
+            super::vector::sum(row)
+        });
+    }
+}
+
+/// What both softmaxes do around their exps: each row of `n` scores with
+/// the causal mask's zeros written (see [`softmax_rows`]), `exps(kept,
+/// max)` on the scores it keeps, its result the row's sum in `sums`.
+/// Inlined, so it runs with the caller's instruction set.
+#[inline(always)]
+fn masked_rows(
+    scores: &mut [f32],
+    n: usize,
+    causal: Option<usize>,
+    sums: &mut [f32],
+    mut exps: impl FnMut(&mut [f32], f32) -> f32,
+) {
+    for (r, (row, sum)) in scores.chunks_mut(n).zip(sums).enumerate() {
+        let kept = causal.map_or(n, |q0| (q0 + r + 1).min(n));
+        let (row, masked) = row.split_at_mut(kept);
+        masked.fill(0.0);
+        let max = super::vector::max(row);
+        *sum = exps(row, max);
     }
 }
 
@@ -284,11 +301,7 @@ mod fma {
         causal: Option<usize>,
         sums: &mut [f32],
     ) {
-        for (r, (row, sum)) in scores.chunks_mut(n).zip(sums).enumerate() {
-            let kept = causal.map_or(n, |q0| (q0 + r + 1).min(n));
-            let (row, masked) = row.split_at_mut(kept);
-            masked.fill(0.0);
-            let max = super::super::vector::max(row);
+        super::masked_rows(scores, n, causal, sums, |row, max| {
             let (m, s) = (_mm256_set1_ps(max), _mm256_set1_ps(scale));
             let mut acc = [_mm256_setzero_ps(); 2];
             let mut steps = row.chunks_exact_mut(16);
@@ -309,8 +322,8 @@ mod fma {
             let tail = steps.into_remainder();
             tail.iter_mut()
                 .for_each(|v| *v = super::exp_fast((*v - max) * scale));
-            *sum = lanes.iter().sum::<f32>() + tail.iter().sum::<f32>();
-        }
+            lanes.iter().sum::<f32>() + tail.iter().sum::<f32>()
+        });
     }
 }
 

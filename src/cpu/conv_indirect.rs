@@ -81,7 +81,7 @@ pub fn conv2d_indirect_packed(
     if m == 0 || op.cout == 0 {
         return;
     }
-    let zeros = vec![0f32; op.kernel[1] * op.cin];
+    let zeros = vec![0f32; op.cin];
     let rows_as_taps = op.cin < ROW_TAPS_BELOW && op.kernel[1] > 1;
     let [kh, kw] = op.kernel;
     let job = Job {

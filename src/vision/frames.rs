@@ -132,6 +132,11 @@ impl FrameSource {
     }
 }
 
+/// Frames decoded past what the reader's caller holds, at most, by
+/// [`FrameSource::read_ahead`]'s users: enough that decoding overlaps the
+/// detector, few enough that memory stays flat.
+pub const READ_AHEAD: usize = 2;
+
 /// A [`FrameSource`] being read on a thread of its own
 /// ([`FrameSource::read_ahead`]): the frames in order, then the end or the
 /// first error.

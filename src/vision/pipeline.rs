@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use super::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
-use super::frames::{Ahead, Frame, FrameSource};
+use super::frames::{Ahead, Frame, FrameSource, READ_AHEAD};
 use super::orientation::{orientation, Motion, Orientation};
 use super::pose::{Pose, PoseEstimator, PoseSession};
 use super::scene::{scene, SceneClasses};
@@ -585,11 +585,6 @@ pub fn why_no_predictions(tracks: &Tracks, frames: usize, stride: usize, window:
 }
 
 /// What a run carries from frame to frame.
-/// Frames decoded ahead of the detector's batch at most: decoding (a
-/// video's pipe, a folder's JPEG or PNG files) overlaps detection, and
-/// memory stays flat.
-const READ_AHEAD: usize = 2;
-
 #[derive(Default)]
 struct RunState {
     summary: PipelineSummary,

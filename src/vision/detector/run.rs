@@ -4,7 +4,7 @@
 use super::{DecodeOptions, Detector, DetectorSession};
 use crate::backend::Backend;
 use crate::error::Result;
-use crate::vision::frames::{Frame, FrameSource};
+use crate::vision::frames::{Frame, FrameSource, READ_AHEAD};
 use crate::vision::tracks::{Detection, Tracks};
 
 /// What [`detect_source`] is told.
@@ -41,7 +41,7 @@ pub fn detect_source(
     };
     let batch = opts.batch.max(1);
     // Decoding (a folder's JPEG files, a video's pipe) overlaps detection.
-    source.read_ahead(batch + 2, |frames| {
+    source.read_ahead(batch + READ_AHEAD, |frames| {
         let mut pending: Vec<Frame> = Vec::with_capacity(batch);
         let mut first: Option<[usize; 2]> = None;
         while let Some(frame) = frames.next_frame()? {
