@@ -5,11 +5,18 @@ use crate::ops::{Concat, CopyPart};
 
 /// One part of a `Concat`: see [`CopyPart`].
 pub fn copy_part(src: &[f32], part: &CopyPart, y: &mut [f32], groups: usize, out_width: usize) {
-    for g in 0..groups {
-        let s = g * part.src_stride + part.src_offset;
-        let d = g * out_width + part.dst_offset;
-        y[d..d + part.len].copy_from_slice(&src[s..s + part.len]);
+    if out_width == 0 {
+        return;
     }
+    for (g, out) in y.chunks_mut(out_width).take(groups).enumerate() {
+        copy_group(src, part, g, out);
+    }
+}
+
+/// Group `g` of `part` into its output row `out` (`out_width` values).
+fn copy_group(src: &[f32], part: &CopyPart, g: usize, out: &mut [f32]) {
+    let s = g * part.src_stride + part.src_offset;
+    out[part.dst_offset..part.dst_offset + part.len].copy_from_slice(&src[s..s + part.len]);
 }
 
 impl CpuOp for Concat {
@@ -20,8 +27,7 @@ impl CpuOp for Concat {
         let srcs: Vec<&[f32]> = self.parts.iter().map(|p| v.get(p.src)).collect();
         super::for_rows(y, self.out_width, y.len(), |g, out| {
             for (p, src) in self.parts.iter().zip(&srcs) {
-                let s = g * p.src_stride + p.src_offset;
-                out[p.dst_offset..p.dst_offset + p.len].copy_from_slice(&src[s..s + p.len]);
+                copy_group(src, p, g, out);
             }
         });
     }
