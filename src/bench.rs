@@ -88,24 +88,42 @@ pub fn measure(
     flop_per_clip: u64,
     warmup: usize,
     runs: usize,
+    on_run: impl FnMut(usize),
+) -> Result<Timing> {
+    let batch = session.batch();
+    let mut t = measure_runs([batch, warmup, runs], flop_per_clip, on_run, || {
+        session.predict(inputs)?;
+        Ok((session.last_wall_seconds, session.last_kernel_seconds))
+    })?;
+    t.dispatches = session.dispatches();
+    t.parts = session.parts();
+    Ok(t)
+}
+
+/// The timing of `runs` calls of `run` after `warmup` untimed ones, `batch`
+/// samples a call; `run` returns its wall seconds and, where the device
+/// timed it, its kernel seconds. The [`Timing`]'s plan fields are left for
+/// the caller (no dispatch count, one part).
+pub fn measure_runs(
+    [batch, warmup, runs]: [usize; 3],
+    flop_per_clip: u64,
     mut on_run: impl FnMut(usize),
+    mut run: impl FnMut() -> Result<(f64, Option<f64>)>,
 ) -> Result<Timing> {
     for _ in 0..warmup {
-        session.predict(inputs)?;
+        run()?;
     }
     let runs = runs.max(1);
     let mut wall = Vec::with_capacity(runs);
     let mut share = Vec::new();
     for i in 0..runs {
         on_run(i);
-        session.predict(inputs)?;
-        let w = session.last_wall_seconds;
+        let (w, kernel) = run()?;
         wall.push(w);
-        if let Some(k) = session.last_kernel_seconds {
+        if let Some(k) = kernel {
             share.push((k / w).min(1.0));
         }
     }
-    let batch = session.batch();
     let (ms_min, ms_max) = wall
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(a, b), &w| (a.min(w), b.max(w)));
@@ -119,8 +137,8 @@ pub fn measure(
         clips_per_s: batch as f64 / med,
         gflops: flop_per_clip as f64 * batch as f64 / med / 1e9,
         gpu_time_share: (!share.is_empty()).then(|| median(&mut share)),
-        dispatches: session.dispatches(),
-        parts: session.parts(),
+        dispatches: None,
+        parts: 1,
     })
 }
 

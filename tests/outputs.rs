@@ -1,5 +1,6 @@
 //! What the commands give a script or a person: `run --format`, `eval --json`
-//! and `--plot`, `bench --json` and `--plot`, `inspect`'s training record.
+//! and `--plot`, `bench --json` (presets and the detector) and `--plot`,
+//! `inspect`'s training record.
 
 mod common;
 
@@ -173,6 +174,45 @@ fn bench_json_has_one_object_per_preset_backend_and_batch() {
         !ok && err.contains("no preset `nope`") && err.contains("bbox-only"),
         "{err}"
     );
+}
+
+#[test]
+fn bench_times_the_detector_on_frames_made_before() {
+    let det = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/weights/nanodet-g-416.safetensors"
+    );
+    let out = ok(&[
+        "bench",
+        "--detector",
+        det,
+        "--frame-size",
+        "96x64",
+        "--batch",
+        "1",
+        "--runs",
+        "1",
+        "--warmup",
+        "0",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 2, "a GPU row and a CPU row: {v}");
+    for r in rows {
+        assert_eq!(r["preset"], "nanodet-g-416 96x64", "{r}");
+        assert!(r["clips_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        // The network runs at 416 × 416 whatever the frame: 4.2 GFLOP.
+        let gflop = r["gflop_per_clip"].as_f64().unwrap();
+        assert!((4.0..4.5).contains(&gflop), "{r}");
+        if r["backend"] == "gpu" {
+            assert!(r["max_gpu_cpu_difference"].as_f64().unwrap() < 1e-3, "{r}");
+        }
+    }
+    let (ok, _, err) = vitped(&["bench", "--frame-size", "96x64"]);
+    assert!(!ok && err.contains("--detector"), "{err}");
+    let (ok, _, err) = vitped(&["bench", "--detector", "no-such.safetensors"]);
+    assert!(!ok && err.contains("no-such.safetensors"), "{err}");
 }
 
 #[test]

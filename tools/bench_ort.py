@@ -13,10 +13,12 @@ The best of the rounds is kept for each side; prints a Markdown table.
 
 `--detector` adds the person detector (tools/onnx_detector.py, its heads
 checked against the TF.js fixture within 1e-3 first): frames/s at batch 1
-and 4 over the 40 vtest frames, ORT's session runs (frames decoded before)
-against the rate `vitped detect --backend cpu --detect-batch B` prints
-after planning its session (JPEG decoding included, overlapped with
-detection: vitped's side is charged more).
+and 4 at the median run, ORT's session runs over the 40 vtest frames
+(decoded before) against `vitped bench --detector` (the network on frames
+made before timing starts: the ratio). A last column gives the rate
+`vitped detect --backend cpu --detect-batch B` prints after planning its
+session over the same 40 JPEG files: decoding them and decoding the boxes
+included, on the same two cores.
 `--before OLD_VITPED` also times an older vitped binary in the same rounds
 (a before/after table).
 """
@@ -106,23 +108,44 @@ def detector_rows(binaries, seconds, rounds, cores):
         sessions.append(ort.InferenceSession(cache, opts, providers=["CPUExecutionProvider"]))
     rows = []
     for batch in (1, 4):
-        best = [0.0] * (2 + len(binaries))
+        best = [0.0] * (2 + 2 * len(binaries))
         for _ in range(rounds):
             for i, sess in enumerate(sessions):
-                sess.run(None, {"frames": frames[:batch]})
-                done, start = 0, time.perf_counter()
-                while time.perf_counter() - start < seconds or done < 2 * batch:
-                    k = done % (len(frames) - batch + 1)
-                    sess.run(None, {"frames": frames[k:k + batch]})
-                    done += batch
-                best[i] = max(best[i], done / (time.perf_counter() - start))
+                best[i] = max(best[i], ort_frames_per_s(sess, frames, batch, seconds))
             for i, binary in enumerate(binaries):
-                best[2 + i] = max(best[2 + i], detect_rate(binary, batch))
-        rows.append({"preset": "nanodet-g-416 (frames/s)", "batch": batch, "ort_default": best[0],
-                     "ort_threads": best[1], "vitped_cpu": best[2],
-                     "ratio": best[2] / max(best[0], best[1]), "max_abs_diff": diff,
-                     **({"before_cpu": best[3]} if len(binaries) > 1 else {})})
+                best[2 + 2 * i] = max(best[2 + 2 * i], vitped_detector_bench(binary, batch, seconds, best[0]))
+                best[3 + 2 * i] = max(best[3 + 2 * i], detect_rate(binary, batch))
+        ort_best = max(best[0], best[1])
+        rows.append({"preset": "nanodet-g-416", "batch": batch, "ort_default": best[0],
+                     "ort_threads": best[1], "vitped_cpu": best[2], "vitped_detect": best[3],
+                     "ratio": best[2] / ort_best, "max_abs_diff": diff,
+                     **({"before_cpu": best[4], "before_detect": best[5]} if len(binaries) > 1 else {})})
     return rows
+
+
+def ort_frames_per_s(sess, frames, batch, seconds):
+    """Frames/s at the median run, as for the presets: `batch` frames a run,
+    cycling through the decoded frames."""
+    sess.run(None, {"frames": frames[:batch]})
+    times, start = [], time.perf_counter()
+    while time.perf_counter() - start < seconds or len(times) < 3:
+        k = len(times) * batch % (len(frames) - batch + 1)
+        t = time.perf_counter()
+        sess.run(None, {"frames": frames[k:k + batch]})
+        times.append(time.perf_counter() - t)
+    return batch / float(np.median(times))
+
+
+def vitped_detector_bench(vitped, batch, seconds, ort_rate):
+    """Frames/s at the median run of `vitped bench --detector`: the network on
+    frames made before timing starts, as ORT is timed."""
+    runs = max(3, min(200, int(seconds * max(ort_rate, 1.0) / batch)))
+    det = os.path.join(HERE, "..", "weights", "nanodet-g-416.safetensors")
+    r = subprocess.run([vitped, "bench", "--detector", det, "--frame-size", "768x576", "--batch", str(batch),
+                        "--backend", "cpu", "--json", "--runs", str(runs)], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise SystemExit(f"{vitped} bench --detector failed (a build from before `bench --detector`?):\n{r.stderr}")
+    return json.loads(r.stdout)[0]["clips_per_s"]
 
 
 def detect_rate(vitped, batch):
@@ -147,6 +170,15 @@ def print_row(r, fmt, diff):
     if "before_cpu" in r:
         cells += [format(r["before_cpu"], f",{fmt}"), f"{r['before_cpu'] / ort_best:.2f}×"]
     print("| " + " | ".join(str(c) for c in cells + [diff]) + " |", flush=True)
+
+
+def print_detector_row(r):
+    ort_best = max(r["ort_default"], r["ort_threads"])
+    cells = ["nanodet-g-416", r["batch"]] + [f"{r[k]:.2f}" for k in ("ort_default", "ort_threads", "vitped_cpu")]
+    cells += [f"{r['ratio']:.2f}×", f"{r['vitped_detect']:.2f}"]
+    if "before_cpu" in r:
+        cells += [f"{r['before_cpu']:.2f}", f"{r['before_cpu'] / ort_best:.2f}×", f"{r['before_detect']:.2f}"]
+    print("| " + " | ".join(str(c) for c in cells + [f"{r['max_abs_diff']:.1e} (vs TF.js)"]) + " |", flush=True)
 
 
 def main():
@@ -196,9 +228,13 @@ def main():
                          **({"before_cpu": best[3]} if args.before else {})})
             print_row(rows[-1], ".1f", f"{diff:.1e}")
     if args.detector:
+        print("\n| detector | batch | ORT default frames/s | ORT {0} threads frames/s | vitped CPU frames/s | "
+              "vitped / best ORT | vitped detect, JPEG files |{1} max abs diff |".format(
+                  cores, " before frames/s | before / best ORT | before detect |" if args.before else ""))
+        print("| --- | --- | --- | --- | --- | --- | --- |" + " --- | --- | --- |" * bool(args.before) + " --- |")
         for r in detector_rows(binaries, args.seconds, args.rounds, cores):
             rows.append(r)
-            print_row(r, ".2f", f"{r['max_abs_diff']:.1e} (vs TF.js)")
+            print_detector_row(r)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)

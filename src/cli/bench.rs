@@ -1,15 +1,21 @@
 //! `vitped bench`: presets × backends × batches, timed by `crate::bench`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::ProgressBar;
 
 use super::{BackendArg, DeviceArgs};
 use crate::backend::{max_abs_diff, Backend};
-use crate::bench::{measure, presets, Timing};
+use crate::bench::{measure, measure_runs, presets, Timing};
 use crate::error::{Error, Result};
 use crate::model::presets::synthetic_inputs;
 use crate::model::Model;
 use crate::plots::Bar;
+use crate::rng::Rng;
 use crate::session::Session;
+use crate::vision::detector::Detector;
+use crate::vision::frame::Frame;
 
 /// What `vitped bench` times, and how.
 #[derive(clap::Args, Clone, Debug)]
@@ -20,6 +26,12 @@ pub struct BenchArgs {
     /// Folder of preset configs (*.json) to time instead of the built-in presets
     #[arg(long)]
     pub configs: Option<PathBuf>,
+    /// Time this detector file (vitped-detector-1, e.g. weights/nanodet-g-416.safetensors) instead of presets: frames/s over frames of random pixels made before timing starts (a clip is a frame; see `vitped detect` for decoding and box decoding included)
+    #[arg(long, conflicts_with_all = ["presets", "configs"])]
+    pub detector: Option<PathBuf>,
+    /// Frame size the detector is fed, WIDTHxHEIGHT (with --detector)
+    #[arg(long, default_value = "768x576", value_parser = super::profile::parse_size, requires = "detector")]
+    pub frame_size: [usize; 2],
     /// Which backends to time
     #[arg(long, value_enum, default_value_t = BackendArg::Both)]
     pub backend: BackendArg,
@@ -109,6 +121,14 @@ fn selected(opts: &BenchArgs) -> Result<Vec<(String, String)>> {
     Ok(all)
 }
 
+/// What one `vitped bench` times.
+enum Target<'a> {
+    /// (name, config JSON) of each preset.
+    Presets(Vec<(String, String)>),
+    /// A detector and the file it came from.
+    Detector(Box<Detector>, &'a Path),
+}
+
 pub fn bench(opts: &BenchArgs) -> Result<()> {
     let device = &opts.device();
     for &b in &opts.batches {
@@ -120,43 +140,17 @@ pub fn bench(opts: &BenchArgs) -> Result<()> {
     if let Some(p) = &opts.plot {
         crate::io::check_output_path(p)?;
     }
-    let all = selected(opts)?;
+    // What to time is read (and refused) before any adapter is opened.
+    let target = match &opts.detector {
+        Some(path) => Target::Detector(Box::new(Detector::load(path)?), path),
+        None => Target::Presets(selected(opts)?),
+    };
     let backends = backends(device)?;
-    let progress = indicatif::ProgressBar::new_spinner();
-    let mut rows = Vec::new();
-    for (name, json) in &all {
-        let model = Model::init(json, 0)?;
-        let flop = model.graph(1)?.flops();
-        for &batch in &opts.batches {
-            let inputs = synthetic_inputs(&model, batch, 1);
-            for backend in &backends {
-                let label = if backend.is_gpu() { "gpu" } else { "cpu" }.to_string();
-                let mut probs = Vec::new();
-                let result = Session::new(&model, backend, batch, &[])
-                    .and_then(|mut s| {
-                        let t = measure(&mut s, &inputs, flop, opts.warmup, opts.runs, |i| {
-                            progress.set_message(format!(
-                                "{name} batch {batch} on {label}: run {}/{}",
-                                i + 1,
-                                opts.runs
-                            ));
-                            progress.tick();
-                        })?;
-                        probs = s.predict(&inputs)?.probability;
-                        Ok(t)
-                    })
-                    .map_err(|e| e.to_string());
-                rows.push(Row {
-                    preset: name.clone(),
-                    backend: label,
-                    batch,
-                    gflop_per_clip: flop as f64 / 1e9,
-                    result,
-                    probs,
-                });
-            }
-        }
-    }
+    let progress = ProgressBar::new_spinner();
+    let rows = match target {
+        Target::Presets(all) => preset_rows(&all, opts, &backends, &progress)?,
+        Target::Detector(det, path) => detector_rows(&det, path, opts, &backends, &progress),
+    };
     progress.finish_and_clear();
     let adapter = backends
         .iter()
@@ -167,7 +161,7 @@ pub fn bench(opts: &BenchArgs) -> Result<()> {
         if let Some(a) = &adapter {
             println!("gpu: {a}");
         }
-        print_table(&rows);
+        print_table(&rows, opts.detector.is_some());
     }
     if let Some(p) = &opts.plot {
         let bars: Vec<Bar> = rows
@@ -190,6 +184,120 @@ pub fn bench(opts: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// Every (preset, batch, backend) of `all`, timed.
+fn preset_rows(
+    all: &[(String, String)],
+    opts: &BenchArgs,
+    backends: &[Backend],
+    progress: &ProgressBar,
+) -> Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for (name, json) in all {
+        let model = Model::init(json, 0)?;
+        let flop = model.graph(1)?.flops();
+        for &batch in &opts.batches {
+            let inputs = synthetic_inputs(&model, batch, 1);
+            for backend in backends {
+                let label = backend_label(backend);
+                let mut probs = Vec::new();
+                let result = Session::new(&model, backend, batch, &[])
+                    .and_then(|mut s| {
+                        let t = measure(&mut s, &inputs, flop, opts.warmup, opts.runs, |i| {
+                            tick(progress, name, batch, &label, i, opts.runs)
+                        })?;
+                        probs = s.predict(&inputs)?.probability;
+                        Ok(t)
+                    })
+                    .map_err(|e| e.to_string());
+                rows.push(Row {
+                    preset: name.clone(),
+                    backend: label,
+                    batch,
+                    gflop_per_clip: flop as f64 / 1e9,
+                    result,
+                    probs,
+                });
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// The detector at every (batch, backend): `run_raw` on frames made before
+/// the timing starts (so the rate is the network's, as a runtime peer times
+/// it), its first head's scores kept for the GPU/CPU difference.
+fn detector_rows(
+    det: &Detector,
+    path: &Path,
+    opts: &BenchArgs,
+    backends: &[Backend],
+    progress: &ProgressBar,
+) -> Vec<Row> {
+    let [h, w] = opts.frame_size;
+    let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+    let name = format!("{stem} {w}x{h}");
+    let mut rows = Vec::new();
+    for &batch in &opts.batches {
+        for backend in backends {
+            let label = backend_label(backend);
+            let mut probs = Vec::new();
+            let mut flop = 0;
+            let result = det
+                .session(backend, batch, [h, w])
+                .and_then(|mut s| {
+                    flop = s.flops() / batch as u64;
+                    let frames = random_frames(batch, [h, w]);
+                    let refs: Vec<&Frame> = frames.iter().collect();
+                    let run = [batch, opts.warmup, opts.runs];
+                    let tick = |i| tick(progress, &name, batch, &label, i, opts.runs);
+                    let mut t = measure_runs(run, flop, tick, || {
+                        let t0 = Instant::now();
+                        s.run_raw(&refs)?;
+                        Ok((t0.elapsed().as_secs_f64(), s.last_kernel_seconds))
+                    })?;
+                    t.dispatches = s.dispatches();
+                    probs = s.run_raw(&refs)?.swap_remove(0).scores;
+                    Ok(t)
+                })
+                .map_err(|e| e.to_string());
+            rows.push(Row {
+                preset: name.clone(),
+                backend: label,
+                batch,
+                gflop_per_clip: flop as f64 / 1e9,
+                result,
+                probs,
+            });
+        }
+    }
+    rows
+}
+
+/// `batch` frames of random pixels (seeded), `[height, width]` each.
+fn random_frames(batch: usize, [h, w]: [usize; 2]) -> Vec<Frame> {
+    let mut rng = Rng::new(1);
+    (0..batch)
+        .map(|k| Frame {
+            index: k + 1,
+            width: w,
+            height: h,
+            rgb: (0..h * w * 3).map(|_| (255.0 * rng.unit()) as u8).collect(),
+        })
+        .collect()
+}
+
+fn backend_label(backend: &Backend) -> String {
+    if backend.is_gpu() { "gpu" } else { "cpu" }.to_string()
+}
+
+fn tick(progress: &ProgressBar, name: &str, batch: usize, label: &str, i: usize, runs: usize) {
+    progress.set_message(format!(
+        "{name} batch {batch} on {label}: run {}/{runs}",
+        i + 1
+    ));
+    progress.tick();
+}
+
 /// GPU/CPU throughput and the largest probability difference of a row's
 /// (preset, batch), where both backends ran.
 fn versus_cpu(rows: &[Row], r: &Row) -> Option<(f64, f32)> {
@@ -206,9 +314,9 @@ fn versus_cpu(rows: &[Row], r: &Row) -> Option<(f64, f32)> {
     ))
 }
 
-fn print_table(rows: &[Row]) {
+fn print_table(rows: &[Row], detector: bool) {
     println!(
-        "{:<20} {:<7} {:>5} {:>10} {:>22} {:>10} {:>9} {:>8} {:>9} {:>9} {:>10}",
+        "{:<22} {:<7} {:>5} {:>10} {:>22} {:>10} {:>9} {:>8} {:>9} {:>9} {:>10}",
         "preset",
         "backend",
         "batch",
@@ -236,7 +344,7 @@ fn print_table(rows: &[Row]) {
                     None => format!("{} part{}", t.parts, if t.parts == 1 { "" } else { "s" }),
                 };
                 println!(
-                    "{:<20} {:<7} {:>5} {:>10.4} {:>22} {:>10.1} {:>9.2} {:>8} {:>9} {:>9} {:>10}",
+                    "{:<22} {:<7} {:>5} {:>10.4} {:>22} {:>10.1} {:>9.2} {:>8} {:>9} {:>9} {:>10}",
                     r.preset,
                     r.backend,
                     r.batch,
@@ -251,14 +359,19 @@ fn print_table(rows: &[Row]) {
                 );
             }
             Err(e) => println!(
-                "{:<20} {:<7} {:>5}  not run: {e}",
+                "{:<22} {:<7} {:>5}  not run: {e}",
                 r.preset, r.backend, r.batch
             ),
         }
     }
+    let what = if detector {
+        "frames of random pixels, a clip a frame"
+    } else {
+        "seeded random weights, synthetic inputs"
+    };
     println!(
-        "(seeded random weights, synthetic inputs; GPU/CPU = GPU throughput over CPU throughput; \
-         plan: compute dispatches per run on the GPU, batch parts run side by side on the CPU)"
+        "({what}; GPU/CPU = GPU throughput over CPU throughput; \
+         plan: compute dispatches per run on the GPU, batch parts run side by side on the CPU)",
     );
 }
 

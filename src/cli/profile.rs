@@ -45,7 +45,7 @@ pub struct ProfileArgs {
     pub json: bool,
 }
 
-fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
+pub(super) fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
     let (w, h) = s
         .split_once('x')
         .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT"))?;

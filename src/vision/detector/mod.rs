@@ -152,6 +152,7 @@ impl Detector {
             frame,
             flops: g.graph.flops(),
             input: vec![0.0; batch * frame[0] * frame[1] * 3],
+            last_kernel_seconds: None,
         })
     }
 }
@@ -166,6 +167,9 @@ pub struct DetectorSession {
     frame: [usize; 2],
     flops: u64,
     input: Vec<f32>,
+    /// Device seconds of the last run's compute pass, where the adapter
+    /// has timestamps.
+    pub last_kernel_seconds: Option<f64>,
 }
 
 /// One head's outputs for a run, all frames of the batch.
@@ -221,7 +225,10 @@ impl DetectorSession {
             }
         }
         self.input[frames.len() * per..].fill(0.0);
-        self.plan.run_with(&[(self.frames, &self.input)])?;
+        self.last_kernel_seconds = self
+            .plan
+            .run_with(&[(self.frames, &self.input)])?
+            .kernel_seconds;
         let n = frames.len();
         let mut out = Vec::new();
         for (h, spec) in self.heads.iter().zip(&self.config.heads) {
