@@ -3,9 +3,7 @@
 
 use rayon::prelude::*;
 
-use super::gemm::{gemm_rows, pack_rows_into, pack_steps_into, Isa};
-
-const BLOCK_ROWS: usize = 24;
+use super::gemm::{gemm_rows, pack_rows_into, pack_steps_into, Isa, BLOCK_ROWS};
 use super::unary::exp_fast;
 use super::{CpuOp, Values};
 use crate::ops::Attention;
