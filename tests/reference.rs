@@ -671,6 +671,8 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
         (2, 13, 11, 7, [26, 22]),
         (1, 52, 52, 96, [26, 26]),
         (2, 9, 17, 5, [4, 33]),
+        // RGB frames down to a detector's input (the unrolled 3-channel rows).
+        (2, 23, 31, 3, [13, 17]),
     ] {
         for mode in [ResizeMode::Nearest, ResizeMode::Bilinear] {
             let op = Resize2d {

@@ -72,17 +72,55 @@ pub fn resize(op: &Resize2d, x: &[f32], y: &mut [f32]) {
             let cols: Vec<(usize, usize, f32)> = (0..ow).map(|o| bilinear_taps(o, ow, w)).collect();
             for_rows(&mut y[..rows * ow * c], ow * c, work, |r, out| {
                 let (y0, y1, fy) = bilinear_taps(r % oh, oh, h);
-                let (top, bottom) = (image(r, y0), image(r, y1));
-                for (o, &(x0, x1, fx)) in out.chunks_exact_mut(c).zip(&cols) {
-                    let taps = (&top[x0 * c..][..c], &top[x1 * c..][..c]);
-                    let lower = (&bottom[x0 * c..][..c], &bottom[x1 * c..][..c]);
-                    for (ch, v) in o.iter_mut().enumerate() {
-                        let t = taps.0[ch] * (1.0 - fx) + taps.1[ch] * fx;
-                        let u = lower.0[ch] * (1.0 - fx) + lower.1[ch] * fx;
-                        *v = t * (1.0 - fy) + u * fy;
-                    }
+                let lines = [image(r, y0), image(r, y1)];
+                match c {
+                    // An RGB frame: three channels a pixel, unrolled.
+                    3 => bilinear_row(lines, &cols, fy, out, [0; 3]),
+                    _ => bilinear_row(lines, &cols, fy, out, c),
                 }
             });
+        }
+    }
+}
+
+/// The pixels of a `C`-channel layout: a fixed count (loops unrolled, no
+/// bounds checks) or one known at run time.
+trait Pixel: Copy {
+    fn channels(self) -> usize;
+}
+
+impl Pixel for usize {
+    #[inline(always)]
+    fn channels(self) -> usize {
+        self
+    }
+}
+
+impl<const C: usize> Pixel for [u8; C] {
+    #[inline(always)]
+    fn channels(self) -> usize {
+        C
+    }
+}
+
+/// One bilinear output row from its two input lines, the reference's
+/// operations in its order.
+#[inline(always)]
+fn bilinear_row(
+    [top, bottom]: [&[f32]; 2],
+    cols: &[(usize, usize, f32)],
+    fy: f32,
+    out: &mut [f32],
+    px: impl Pixel,
+) {
+    let c = px.channels();
+    for (o, &(x0, x1, fx)) in out.chunks_exact_mut(c).zip(cols) {
+        let taps = (&top[x0 * c..][..c], &top[x1 * c..][..c]);
+        let lower = (&bottom[x0 * c..][..c], &bottom[x1 * c..][..c]);
+        for (ch, v) in o.iter_mut().enumerate() {
+            let t = taps.0[ch] * (1.0 - fx) + taps.1[ch] * fx;
+            let u = lower.0[ch] * (1.0 - fx) + lower.1[ch] * fx;
+            *v = t * (1.0 - fy) + u * fy;
         }
     }
 }
