@@ -251,40 +251,7 @@ fn softmax_block(
 mod fma {
     use std::arch::x86_64::*;
 
-    /// 2^y on eight lanes: clamp (NaN kept), n = round(y), f = y − n in
-    /// [−½, ½], 2^f by its degree-6 Taylor polynomial in f · ln 2 (relative
-    /// error below 2e-7), 2ⁿ from the exponent bits. The softmax feeds it
-    /// y = (s − max) · scale · log2 e from one FMA, so the exp costs 8
-    /// multiply-adds where e^x with a two-part ln 2 reduction costs 12;
-    /// base e's reduction guards large |x|, and here a large |y| only
-    /// weighs a score that rounds to nothing beside the row's largest.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn exp2_8(y: __m256) -> __m256 {
-        const SHIFT: f32 = 12_582_912.0;
-        // The constant first: maxps and minps return their second operand
-        // when either is NaN, so a NaN score stays NaN.
-        let y = _mm256_min_ps(
-            _mm256_set1_ps(127.0),
-            _mm256_max_ps(_mm256_set1_ps(-126.0), y),
-        );
-        let shift = _mm256_set1_ps(SHIFT);
-        let t = _mm256_add_ps(y, shift);
-        let n = _mm256_sub_ps(t, shift);
-        let f = _mm256_sub_ps(y, n);
-        let ln2 = std::f64::consts::LN_2;
-        // c_k = ln2^k / k!, highest first.
-        let mut p = _mm256_set1_ps((ln2.powi(6) / 720.0) as f32);
-        for k in (0..6).rev() {
-            let c = ln2.powi(k) / (1..=k).product::<i32>() as f64;
-            p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(c as f32));
-        }
-        let bits = _mm256_sub_epi32(
-            _mm256_castps_si256(t),
-            _mm256_set1_epi32(SHIFT.to_bits() as i32),
-        );
-        let two_n = _mm256_slli_epi32(_mm256_add_epi32(bits, _mm256_set1_epi32(127)), 23);
-        _mm256_mul_ps(p, _mm256_castsi256_ps(two_n))
-    }
+    use crate::cpu::unary::fma::exp2_8;
 
     /// `super::softmax_rows`, sixteen lanes a step, the sum kept beside
     /// the exps in the same pass.
@@ -338,38 +305,5 @@ impl CpuOp for Attention {
             self.head_dim,
             self.causal,
         );
-    }
-}
-
-#[cfg(all(test, target_arch = "x86_64"))]
-mod tests {
-    #[test]
-    fn the_softmax_exp2_is_within_2e_7_of_f64_and_keeps_nan() {
-        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
-            return; // no lanes to test; the portable softmax runs instead
-        }
-        let ys: Vec<f32> = (-1260..=1270).map(|i| i as f32 * 0.1 + 0.037).collect();
-        for chunk in ys.chunks_exact(8) {
-            let mut out = [0f32; 8];
-            // SAFETY: the CPU has AVX2 and FMA (checked above); 8 values each side.
-            unsafe {
-                use std::arch::x86_64::*;
-                let y = _mm256_loadu_ps(chunk.as_ptr());
-                _mm256_storeu_ps(out.as_mut_ptr(), super::fma::exp2_8(y));
-            }
-            for (&y, &got) in chunk.iter().zip(&out) {
-                let want = 2f64.powf(y as f64);
-                let err = ((got as f64 - want) / want).abs();
-                assert!(err < 2e-7, "2^{y}: {got} against {want} ({err:e})");
-            }
-        }
-        let mut out = [0f32; 8];
-        // SAFETY: as above.
-        unsafe {
-            use std::arch::x86_64::*;
-            let y = _mm256_set1_ps(f32::NAN);
-            _mm256_storeu_ps(out.as_mut_ptr(), super::fma::exp2_8(y));
-        }
-        assert!(out.iter().all(|v| v.is_nan()), "{out:?}");
     }
 }

@@ -88,11 +88,121 @@ pub fn bias_activate(row: &mut [f32], bias: Option<&[f32]>, act: Activation) {
     }
 }
 
+/// [`bias_activate`] on every row of `n` values of `y`; the erf GELU on
+/// explicit FMA lanes where the CPU has them (`fma::bias_gelu_rows`: the
+/// compiler fuses no multiply into an add by itself).
+pub fn bias_activate_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>, act: Activation) {
+    #[cfg(target_arch = "x86_64")]
+    if act == Activation::GeluErf
+        && std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        return unsafe { fma::bias_gelu_rows(y, n, bias) };
+    }
+    wide_rows(y, n, bias, act);
+}
+
 super::wide_fn! {
-    /// [`bias_activate`] on every row of `n` values of `y`.
-    pub fn bias_activate_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>, act: Activation) {
+    /// [`bias_activate`] on every row, in the widest vectors the compiler may use.
+    pub fn wide_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>, act: Activation) {
         for row in y.chunks_mut(n) {
             bias_activate(row, bias, act);
+        }
+    }
+}
+
+/// Explicit AVX2 + FMA lanes for the fast paths' exps and GELU.
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod fma {
+    use std::arch::x86_64::*;
+
+    /// 2^y on eight lanes: clamp (NaN kept), n = round(y), f = y − n in
+    /// [−½, ½], 2^f by its degree-6 Taylor polynomial in f · ln 2 (relative
+    /// error below 2e-7), 2ⁿ from the exponent bits. Callers fold their
+    /// scale and log2 e into the multiply that makes y, so an exp costs 8
+    /// multiply-adds where e^x with a two-part ln 2 reduction costs 12.
+    /// Base e's reduction guards large |x|; the softmax's large |y| only
+    /// weighs a score that rounds to nothing beside the row's largest, and
+    /// the GELU's only scales a tail that 1 − erf has already left.
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn exp2_8(y: __m256) -> __m256 {
+        const SHIFT: f32 = 12_582_912.0;
+        // The constant first: maxps and minps return their second operand
+        // when either is NaN, so a NaN score stays NaN.
+        let y = _mm256_min_ps(
+            _mm256_set1_ps(127.0),
+            _mm256_max_ps(_mm256_set1_ps(-126.0), y),
+        );
+        let shift = _mm256_set1_ps(SHIFT);
+        let t = _mm256_add_ps(y, shift);
+        let n = _mm256_sub_ps(t, shift);
+        let f = _mm256_sub_ps(y, n);
+        let ln2 = std::f64::consts::LN_2;
+        // c_k = ln2^k / k!, highest first.
+        let mut p = _mm256_set1_ps((ln2.powi(6) / 720.0) as f32);
+        for k in (0..6).rev() {
+            let c = ln2.powi(k) / (1..=k).product::<i32>() as f64;
+            p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(c as f32));
+        }
+        let bits = _mm256_sub_epi32(
+            _mm256_castps_si256(t),
+            _mm256_set1_epi32(SHIFT.to_bits() as i32),
+        );
+        let two_n = _mm256_slli_epi32(_mm256_add_epi32(bits, _mm256_set1_epi32(127)), 23);
+        _mm256_mul_ps(p, _mm256_castsi256_ps(two_n))
+    }
+
+    /// [`super::gelu_erf_fast`] on eight lanes: the same erf formula, its
+    /// division by one reciprocal step (12 bits, then 23 after a Newton
+    /// step), its exp from [`exp2_8`].
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn gelu_erf8(x: __m256) -> __m256 {
+        let sign = _mm256_set1_ps(-0.0);
+        let z = _mm256_mul_ps(x, _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
+        let a = _mm256_andnot_ps(sign, z);
+        let one = _mm256_set1_ps(1.0);
+        let d = _mm256_fmadd_ps(_mm256_set1_ps(0.327_591_1), a, one);
+        let r = _mm256_rcp_ps(d);
+        let t = _mm256_mul_ps(r, _mm256_fnmadd_ps(d, r, _mm256_set1_ps(2.0)));
+        let mut p = _mm256_set1_ps(1.061_405_4);
+        for c in [-1.453_152_1, 1.421_413_7, -0.284_496_74, 0.254_829_6] {
+            p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(c));
+        }
+        p = _mm256_mul_ps(p, t);
+        let e = exp2_8(_mm256_mul_ps(
+            _mm256_mul_ps(a, a),
+            _mm256_set1_ps(-std::f32::consts::LOG2_E),
+        ));
+        let erf = _mm256_or_ps(_mm256_fnmadd_ps(p, e, one), _mm256_and_ps(z, sign));
+        let half = _mm256_mul_ps(x, _mm256_set1_ps(0.5));
+        _mm256_fmadd_ps(half, erf, half)
+    }
+
+    /// `y = gelu_erf(y + bias)` on every row of `n`, eight lanes a step.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn bias_gelu_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>) {
+        for row in y.chunks_mut(n) {
+            let mut steps = row.chunks_exact_mut(8);
+            for (j, v) in (&mut steps).enumerate() {
+                // SAFETY: `v` holds eight values, and so does the bias's
+                // step j (the bias is `n` long).
+                unsafe {
+                    let mut x = _mm256_loadu_ps(v.as_ptr());
+                    if let Some(b) = bias {
+                        x = _mm256_add_ps(x, _mm256_loadu_ps(b[8 * j..][..8].as_ptr()));
+                    }
+                    _mm256_storeu_ps(v.as_mut_ptr(), gelu_erf8(x));
+                }
+            }
+            let tail = steps.into_remainder();
+            let at = n - tail.len();
+            for (j, v) in tail.iter_mut().enumerate() {
+                *v = super::gelu_erf_fast(*v + bias.map_or(0.0, |b| b[at + j]));
+            }
         }
     }
 }
@@ -140,5 +250,65 @@ super::wide_fn! {
 impl CpuOp for Unary {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         unary_fast(self.f, v.get(self.x), y);
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    #[test]
+    fn the_exp2_lanes_are_within_2e_7_of_f64_and_keep_nan() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return; // no lanes to test: the compiled loops run instead
+        }
+        let ys: Vec<f32> = (-1260..=1270).map(|i| i as f32 * 0.1 + 0.037).collect();
+        for chunk in ys.chunks_exact(8) {
+            let mut out = [0f32; 8];
+            // SAFETY: the CPU has AVX2 and FMA (checked above); 8 values each side.
+            unsafe {
+                use std::arch::x86_64::*;
+                let y = _mm256_loadu_ps(chunk.as_ptr());
+                _mm256_storeu_ps(out.as_mut_ptr(), super::fma::exp2_8(y));
+            }
+            for (&y, &got) in chunk.iter().zip(&out) {
+                let want = 2f64.powf(y as f64);
+                let err = ((got as f64 - want) / want).abs();
+                assert!(err < 2e-7, "2^{y}: {got} against {want} ({err:e})");
+            }
+        }
+        let mut out = [0f32; 8];
+        // SAFETY: as above.
+        unsafe {
+            use std::arch::x86_64::*;
+            let y = _mm256_set1_ps(f32::NAN);
+            _mm256_storeu_ps(out.as_mut_ptr(), super::fma::exp2_8(y));
+        }
+        assert!(out.iter().all(|v| v.is_nan()), "{out:?}");
+    }
+
+    #[test]
+    fn the_fma_gelu_is_within_2e_7_of_the_reference_and_keeps_nan() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return; // no lanes to test; the compiled loops run instead
+        }
+        let mut xs: Vec<f32> = (-1200..=1200).map(|i| i as f32 * 0.01 + 0.003).collect();
+        xs.extend([-100.0, -30.0, 30.0, 100.0, f32::NAN, 0.0, -0.0, 5e-6]);
+        xs.resize(xs.len().div_ceil(8) * 8, 1.0);
+        let bias: Vec<f32> = (0..xs.len()).map(|j| (j % 3) as f32 * 0.25).collect();
+        for b in [None, Some(&bias[..])] {
+            let mut got = xs.clone();
+            // SAFETY: the CPU has AVX2 and FMA (checked above).
+            unsafe { super::fma::bias_gelu_rows(&mut got, xs.len(), b) };
+            for (j, (&x, &g)) in xs.iter().zip(&got).enumerate() {
+                let want = super::gelu_erf(x + b.map_or(0.0, |b| b[j]));
+                if want.is_nan() {
+                    assert!(g.is_nan(), "gelu({x}) = {g}");
+                } else {
+                    assert!(
+                        (g - want).abs() <= 2e-7 * want.abs().max(1.0),
+                        "gelu({x}): {g} against {want}"
+                    );
+                }
+            }
+        }
     }
 }
