@@ -324,15 +324,23 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
 
 #[test]
 fn the_fast_unary_ops_and_softmax_match_their_references() {
-    use vitped::cpu::softmax::{softmax_fast, softmax_reference};
+    use vitped::cpu::softmax::{softmax_reference, softmax_rows};
     use vitped::ops::UnaryFn;
     let mut rng = vitped::rng::Rng::new(21);
     // Up to ±100: the sigmoid's saturation and exp_fast's clamp on both sides.
     let x = rng.vec_uniform(4099, 100.0);
-    for f in [UnaryFn::Sigmoid, UnaryFn::GeluErf, UnaryFn::GeluTanh] {
+    for (f, fast) in [
+        (
+            UnaryFn::Sigmoid,
+            unary::unary_fast as fn(UnaryFn, &[f32], &mut [f32]),
+        ),
+        (UnaryFn::Sigmoid, unary::unary_wide),
+        (UnaryFn::GeluErf, unary::unary_fast),
+        (UnaryFn::GeluTanh, unary::unary_fast),
+    ] {
         let (mut want, mut got) = (vec![0.0; x.len()], vec![f32::NAN; x.len()]);
         unary::unary_reference(f, &x, &mut want);
-        unary::unary_fast(f, &x, &mut got);
+        fast(f, &x, &mut got);
         let worst = got
             .iter()
             .zip(&want)
@@ -340,11 +348,11 @@ fn the_fast_unary_ops_and_softmax_match_their_references() {
         let worst = worst.fold(0f32, f32::max);
         assert!(worst <= 1e-6, "{f:?}: {worst:e}");
     }
-    for width in [1, 7, 17, 33, 100] {
+    for width in [1, 7, 8, 17, 33, 100] {
         let x = rng.vec_uniform(width * 13, 20.0);
         let (mut want, mut got) = (vec![0.0; x.len()], vec![f32::NAN; x.len()]);
         softmax_reference(&x, &mut want, width);
-        softmax_fast(&x, &mut got, width);
+        softmax_rows(&x, &mut got, width);
         let e = common::max_rel_err(&got, &want);
         assert!(e <= 1e-5, "softmax over {width}: {e:e}");
     }

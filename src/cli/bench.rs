@@ -223,9 +223,10 @@ fn preset_rows(
     Ok(rows)
 }
 
-/// The detector at every (batch, backend): `run_raw` on frames made before
-/// the timing starts (so the rate is the network's, as a runtime peer times
-/// it), its first head's scores kept for the GPU/CPU difference.
+/// The detector at every (batch, backend): a run and its heads' outputs
+/// (read in place, as detection reads them) on frames made before the
+/// timing starts, so the rate is the network's, as a runtime peer times
+/// it; its first head's scores kept for the GPU/CPU difference.
 fn detector_rows(
     det: &Detector,
     path: &Path,
@@ -252,7 +253,8 @@ fn detector_rows(
                     let tick = |i| tick(progress, &name, batch, &label, i, opts.runs);
                     let mut t = measure_runs(run, flop, tick, || {
                         let t0 = Instant::now();
-                        s.run_raw(&refs)?;
+                        let n = s.run_frames(&refs)?;
+                        s.head_slices(n)?;
                         Ok((t0.elapsed().as_secs_f64(), s.last_kernel_seconds))
                     })?;
                     t.dispatches = s.dispatches();

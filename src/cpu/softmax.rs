@@ -32,6 +32,53 @@ super::wide_fn! {
     }
 }
 
+/// [`softmax_fast`], with rows of eight values (the detector's box bins) in
+/// one AVX2 register each where the CPU has FMA: the loops around eight
+/// values cost more than their exps.
+pub fn softmax_rows(x: &[f32], y: &mut [f32], width: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if width == 8 && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        return unsafe { fma::softmax_rows8(x, y) };
+    }
+    softmax_fast(x, y, width);
+}
+
+#[cfg(target_arch = "x86_64")]
+mod fma {
+    use std::arch::x86_64::*;
+
+    use crate::cpu::unary::fma::exp2_8;
+
+    /// Every value of the register `v`'s eight lanes set to `f` of them all.
+    #[target_feature(enable = "avx2,fma")]
+    fn across(v: __m256, f: impl Fn(__m256, __m256) -> __m256) -> __m256 {
+        let v = f(v, _mm256_permute2f128_ps(v, v, 1));
+        let v = f(v, _mm256_shuffle_ps(v, v, 0b01_00_11_10));
+        f(v, _mm256_shuffle_ps(v, v, 0b10_11_00_01))
+    }
+
+    /// [`super::softmax_fast`] on rows of eight values, a row a register.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn softmax_rows8(x: &[f32], y: &mut [f32]) {
+        let log2e = _mm256_set1_ps(std::f32::consts::LOG2_E);
+        for (yr, xr) in y.chunks_exact_mut(8).zip(x.chunks_exact(8)) {
+            // SAFETY: each row holds eight values.
+            unsafe {
+                let v = _mm256_loadu_ps(xr.as_ptr());
+                let max = across(v, |a, b| _mm256_max_ps(a, b));
+                // (x − max) · log2 e in one FMA, as the attention softmax.
+                let e = exp2_8(_mm256_fmsub_ps(v, log2e, _mm256_mul_ps(max, log2e)));
+                let sum = across(e, |a, b| _mm256_add_ps(a, b));
+                _mm256_storeu_ps(yr.as_mut_ptr(), _mm256_div_ps(e, sum));
+            }
+        }
+    }
+}
+
 /// Rows per share of the cores: the detector's rows are 8 values, 14,196
 /// of them a frame, too short to hand over one at a time.
 const ROWS_PER_SHARE: usize = 64;
@@ -42,7 +89,7 @@ impl CpuOp for Softmax {
         let share = self.width * ROWS_PER_SHARE;
         // Each row's exp is a dozen flops a value.
         super::for_rows(&mut y[..x.len()], share, 12 * x.len(), |i, out| {
-            softmax_fast(&x[i * share..][..out.len()], out, self.width);
+            softmax_rows(&x[i * share..][..out.len()], out, self.width);
         });
     }
 }

@@ -179,6 +179,30 @@ pub(crate) mod fma {
         _mm256_fmadd_ps(half, erf, half)
     }
 
+    /// `y = 1 / (1 + e^−x)`, eight lanes a step (the detector's class scores).
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn sigmoid_lanes(x: &[f32], y: &mut [f32]) {
+        let (one, c) = (
+            _mm256_set1_ps(1.0),
+            _mm256_set1_ps(-std::f32::consts::LOG2_E),
+        );
+        let mut outs = y.chunks_exact_mut(8);
+        let mut ins = x.chunks_exact(8);
+        for (o, v) in (&mut outs).zip(&mut ins) {
+            // SAFETY: `o` and `v` hold eight values each.
+            unsafe {
+                let e = exp2_8(_mm256_mul_ps(_mm256_loadu_ps(v.as_ptr()), c));
+                _mm256_storeu_ps(o.as_mut_ptr(), _mm256_div_ps(one, _mm256_add_ps(one, e)));
+            }
+        }
+        for (o, &v) in outs.into_remainder().iter_mut().zip(ins.remainder()) {
+            *o = super::sigmoid_fast(v);
+        }
+    }
+
     /// `y = gelu_erf(y + bias)` on every row of `n`, eight lanes a step.
     ///
     /// # Safety
@@ -234,10 +258,24 @@ pub fn unary_reference(f: UnaryFn, x: &[f32], y: &mut [f32]) {
     }
 }
 
+/// The fast path: the sigmoid on explicit FMA lanes where the CPU has them
+/// (`fma::sigmoid_lanes`), else [`unary_wide`].
+pub fn unary_fast(f: UnaryFn, x: &[f32], y: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if f == UnaryFn::Sigmoid
+        && std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        return unsafe { fma::sigmoid_lanes(x, y) };
+    }
+    unary_wide(f, x, y);
+}
+
 super::wide_fn! {
-    /// The fast path: `y = f(x)` in loops that vectorise (`exp_fast`); the
-    /// tanh GELU stays on libm's tanh.
-    pub fn unary_fast(f: UnaryFn, x: &[f32], y: &mut [f32]) {
+    /// `y = f(x)` in loops that vectorise (`exp_fast`); the tanh GELU stays
+    /// on libm's tanh.
+    pub fn unary_wide(f: UnaryFn, x: &[f32], y: &mut [f32]) {
         let pairs = y.iter_mut().zip(x);
         match f {
             UnaryFn::Sigmoid => pairs.for_each(|(o, &x)| *o = sigmoid_fast(x)),

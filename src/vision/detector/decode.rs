@@ -44,7 +44,8 @@ pub struct BoxDetection {
     pub cell: usize,
 }
 
-/// One frame's slices of one head's outputs.
+/// One head's outputs where the plan holds them: one frame's for
+/// [`decode`], or a run's (`DetectorSession::head_slices`).
 #[derive(Clone, Copy, Debug)]
 pub struct HeadSlices<'a> {
     /// `[cells, classes]` scores.

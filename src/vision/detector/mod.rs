@@ -203,6 +203,23 @@ impl DetectorSession {
     /// [`Error::Input`] for too many frames or a frame of another size, and
     /// the backend's errors.
     pub fn run_raw(&mut self, frames: &[&Frame]) -> Result<Vec<HeadOutputs>> {
+        let n = self.run_frames(frames)?;
+        Ok(self
+            .head_slices(n)?
+            .into_iter()
+            .map(|h| HeadOutputs {
+                scores: h.scores.to_vec(),
+                bins: h.bins.to_vec(),
+            })
+            .collect())
+    }
+
+    /// Runs up to `batch` frames, leaving their head outputs in the plan
+    /// ([`DetectorSession::head_slices`]); how many frames ran.
+    ///
+    /// # Errors
+    /// As [`DetectorSession::run_raw`].
+    pub fn run_frames(&mut self, frames: &[&Frame]) -> Result<usize> {
         if frames.is_empty() || frames.len() > self.batch {
             return Err(Error::input(
                 "frames",
@@ -229,13 +246,24 @@ impl DetectorSession {
             .plan
             .run_with(&[(self.frames, &self.input)])?
             .kernel_seconds;
-        let n = frames.len();
+        Ok(frames.len())
+    }
+
+    /// Each head's outputs for the first `n` frames of the last run, read
+    /// where the plan holds them: no copy (a frame's heads are megabytes, and
+    /// fresh buffers for them fault in their pages on every run).
+    ///
+    /// # Errors
+    /// The backend's read errors.
+    pub fn head_slices(&self, n: usize) -> Result<Vec<decode::HeadSlices<'_>>> {
+        let n = n.min(self.batch);
         let mut out = Vec::new();
         for (h, spec) in self.heads.iter().zip(&self.config.heads) {
             let cells = spec.cells[0] * spec.cells[1];
-            let scores = self.plan.read(h.scores)?[..n * cells * spec.classes].to_vec();
-            let bins = self.plan.read(h.bins)?[..n * cells * 4 * (spec.reg_max + 1)].to_vec();
-            out.push(HeadOutputs { scores, bins });
+            out.push(decode::HeadSlices {
+                scores: &self.plan.read(h.scores)?[..n * cells * spec.classes],
+                bins: &self.plan.read(h.bins)?[..n * cells * 4 * (spec.reg_max + 1)],
+            });
         }
         Ok(out)
     }
@@ -264,8 +292,9 @@ impl DetectorSession {
         opts: &DecodeOptions,
         classes: &[usize],
     ) -> Result<Vec<Vec<Vec<BoxDetection>>>> {
-        let raw = self.run_raw(frames)?;
-        Ok((0..frames.len())
+        let n = self.run_frames(frames)?;
+        let raw = self.head_slices(n)?;
+        Ok((0..n)
             .map(|b| {
                 let slices: Vec<decode::HeadSlices> = raw
                     .iter()
