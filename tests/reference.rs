@@ -348,7 +348,7 @@ fn the_fast_unary_ops_and_softmax_match_their_references() {
         let worst = worst.fold(0f32, f32::max);
         assert!(worst <= 1e-6, "{f:?}: {worst:e}");
     }
-    for width in [1, 7, 8, 17, 33, 100] {
+    for width in [1, 7, 8, 11, 16, 17, 33, 100] {
         let x = rng.vec_uniform(width * 13, 20.0);
         let (mut want, mut got) = (vec![0.0; x.len()], vec![f32::NAN; x.len()]);
         softmax_reference(&x, &mut want, width);
