@@ -25,24 +25,27 @@ pub fn max_pool(op: &MaxPool2d, x: &[f32], y: &mut [f32]) {
     });
 }
 
-/// Output row `oy` of image `b`: the running maximum over the window's
-/// taps, in the reference's order (ky, then kx).
-fn pool_row(op: &MaxPool2d, x: &[f32], b: usize, oy: usize, y: &mut [f32]) {
-    let c = op.channels;
-    let line = op.width * c;
-    y.fill(f32::NEG_INFINITY);
-    for ky in 0..op.kernel[0] {
-        let Some(iy) = tap(oy * op.stride[0] + ky, op.pad[0], op.height) else {
-            continue;
-        };
-        let src = &x[(b * op.height + iy) * line..][..line];
-        for (ox, out) in y.chunks_exact_mut(c).enumerate() {
-            for kx in 0..op.kernel[1] {
-                let Some(ix) = tap(ox * op.stride[1] + kx, op.pad[1], op.width) else {
-                    continue;
-                };
-                for (o, &v) in out.iter_mut().zip(&src[ix * c..][..c]) {
-                    *o = o.max(v);
+super::wide_fn! {
+    /// Output row `oy` of image `b`: the running maximum over the window's
+    /// taps, in the reference's order (ky, then kx), in the widest vectors
+    /// this CPU has.
+    fn pool_row(op: &MaxPool2d, x: &[f32], b: usize, oy: usize, y: &mut [f32]) {
+        let c = op.channels;
+        let line = op.width * c;
+        y.fill(f32::NEG_INFINITY);
+        for ky in 0..op.kernel[0] {
+            let Some(iy) = tap(oy * op.stride[0] + ky, op.pad[0], op.height) else {
+                continue;
+            };
+            let src = &x[(b * op.height + iy) * line..][..line];
+            for (ox, out) in y.chunks_exact_mut(c).enumerate() {
+                for kx in 0..op.kernel[1] {
+                    let Some(ix) = tap(ox * op.stride[1] + kx, op.pad[1], op.width) else {
+                        continue;
+                    };
+                    for (o, &v) in out.iter_mut().zip(&src[ix * c..][..c]) {
+                        *o = o.max(v);
+                    }
                 }
             }
         }
