@@ -1,4 +1,5 @@
-//! `vitped bench`: presets × backends × batches, timed by `crate::bench`.
+//! `vitped bench`: presets (or the detector) × backends × batches, timed
+//! by `crate::bench`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -26,7 +27,7 @@ pub struct BenchArgs {
     /// Folder of preset configs (*.json) to time instead of the built-in presets
     #[arg(long)]
     pub configs: Option<PathBuf>,
-    /// Time this detector file (vitped-detector-1, e.g. weights/nanodet-g-416.safetensors) instead of presets: frames/s over frames of random pixels made before timing starts (a clip is a frame; see `vitped detect` for decoding and box decoding included)
+    /// Time this detector file (vitped-detector-1, e.g. weights/nanodet-g-416.safetensors) instead of presets: frames/s on frames of random pixels made before timing starts, the network and its heads' outputs (a clip is a frame; `vitped detect` also times decoding the frames and the boxes)
     #[arg(long, conflicts_with_all = ["presets", "configs"])]
     pub detector: Option<PathBuf>,
     /// Frame size the detector is fed, WIDTHxHEIGHT (with --detector)
