@@ -1,7 +1,8 @@
-//! Softmax along rows, twice: the reference (max subtracted first, as
-//! PyTorch; libm's exp) and the fast path the plans run (the same steps in
-//! loops that vectorise: `vector::max`, `exp_fast`, one multiply by the
-//! sum's inverse), which `tests/reference.rs` holds to the reference.
+//! Softmax along rows: the reference (max subtracted first, as PyTorch;
+//! libm's exp) and the fast paths the plans run, which `tests/reference.rs`
+//! holds to it: the same steps in loops that vectorise (`vector::max`,
+//! `exp_fast`, one multiply by the sum's inverse), and rows of at most 16
+//! values in two FMA registers (`softmax_rows`).
 
 use super::unary::exp_fast;
 use super::{CpuOp, Values};

@@ -1,5 +1,6 @@
 //! Elementwise functions: GELU (both forms) and the sigmoid, also used by the
-//! kernels that fuse them.
+//! kernels that fuse them; their fast paths, and the base-2 exp lanes the
+//! softmaxes share (`fma`).
 
 use super::{CpuOp, Values};
 use crate::ops::{Activation, Unary, UnaryFn};
