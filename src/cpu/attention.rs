@@ -237,10 +237,7 @@ fn softmax_block(
     sums: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if isa != Isa::Portable
-        && std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
-    {
+    if isa != Isa::Portable && super::unary::fma::available() {
         // SAFETY: the CPU has AVX2 and FMA (checked above).
         return unsafe { fma::softmax_rows(scores, n, scale, causal, sums) };
     }

@@ -38,10 +38,7 @@ super::wide_fn! {
 /// loops around a dozen values cost more than their exps.
 pub fn softmax_rows(x: &[f32], y: &mut [f32], width: usize) {
     #[cfg(target_arch = "x86_64")]
-    if (1..=16).contains(&width)
-        && std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
-    {
+    if (1..=16).contains(&width) && super::unary::fma::available() {
         // SAFETY: the CPU has AVX2 and FMA (checked above); 1 ≤ width ≤ 16.
         return unsafe { fma::softmax_short_rows(x, y, width) };
     }

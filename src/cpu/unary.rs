@@ -94,10 +94,7 @@ pub fn bias_activate(row: &mut [f32], bias: Option<&[f32]>, act: Activation) {
 /// compiler fuses no multiply into an add by itself).
 pub fn bias_activate_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>, act: Activation) {
     #[cfg(target_arch = "x86_64")]
-    if act == Activation::GeluErf
-        && std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
-    {
+    if act == Activation::GeluErf && fma::available() {
         // SAFETY: the CPU has AVX2 and FMA (checked above).
         return unsafe { fma::bias_gelu_rows(y, n, bias) };
     }
@@ -117,6 +114,11 @@ super::wide_fn! {
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod fma {
     use std::arch::x86_64::*;
+
+    /// Whether this CPU runs these lanes: AVX2 and FMA.
+    pub(crate) fn available() -> bool {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
 
     /// 2^y on eight lanes: clamp (NaN kept), n = round(y), f = y − n in
     /// [−½, ½], 2^f by its degree-6 Taylor polynomial in f · ln 2 (relative
@@ -263,10 +265,7 @@ pub fn unary_reference(f: UnaryFn, x: &[f32], y: &mut [f32]) {
 /// (`fma::sigmoid_lanes`), else [`unary_wide`].
 pub fn unary_fast(f: UnaryFn, x: &[f32], y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if f == UnaryFn::Sigmoid
-        && std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
-    {
+    if f == UnaryFn::Sigmoid && fma::available() {
         // SAFETY: the CPU has AVX2 and FMA (checked above).
         return unsafe { fma::sigmoid_lanes(x, y) };
     }
@@ -296,7 +295,7 @@ impl CpuOp for Unary {
 mod tests {
     #[test]
     fn the_exp2_lanes_are_within_2e_7_of_f64_and_keep_nan() {
-        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+        if !super::fma::available() {
             return; // no lanes to test: the compiled loops run instead
         }
         let ys: Vec<f32> = (-1260..=1270).map(|i| i as f32 * 0.1 + 0.037).collect();
@@ -326,7 +325,7 @@ mod tests {
 
     #[test]
     fn the_fma_gelu_is_within_2e_7_of_the_reference_and_keeps_nan() {
-        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+        if !super::fma::available() {
             return; // no lanes to test; the compiled loops run instead
         }
         let mut xs: Vec<f32> = (-1200..=1200).map(|i| i as f32 * 0.01 + 0.003).collect();
