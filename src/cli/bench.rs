@@ -80,6 +80,31 @@ struct Row {
     probs: Vec<f32>,
 }
 
+impl Row {
+    /// A row from one timed (preset, backend, batch): its timing and
+    /// outputs, or why it could not run.
+    fn new(
+        preset: &str,
+        backend: String,
+        batch: usize,
+        flop_per_clip: u64,
+        run: Result<(Timing, Vec<f32>)>,
+    ) -> Row {
+        let (result, probs) = match run {
+            Ok((t, probs)) => (Ok(t), probs),
+            Err(e) => (Err(e.to_string()), Vec::new()),
+        };
+        Row {
+            preset: preset.to_string(),
+            backend,
+            batch,
+            gflop_per_clip: flop_per_clip as f64 / 1e9,
+            result,
+            probs,
+        }
+    }
+}
+
 fn backends(device: &DeviceArgs) -> Result<Vec<Backend>> {
     let mut out = Vec::new();
     if device.backend != BackendArg::Cpu {
@@ -200,24 +225,13 @@ fn preset_rows(
             let inputs = synthetic_inputs(&model, batch, 1);
             for backend in backends {
                 let label = backend_label(backend);
-                let mut probs = Vec::new();
-                let result = Session::new(&model, backend, batch, &[])
-                    .and_then(|mut s| {
-                        let t = measure(&mut s, &inputs, flop, opts.warmup, opts.runs, |i| {
-                            tick(progress, name, batch, &label, i, opts.runs)
-                        })?;
-                        probs = s.predict(&inputs)?.probability;
-                        Ok(t)
-                    })
-                    .map_err(|e| e.to_string());
-                rows.push(Row {
-                    preset: name.clone(),
-                    backend: label,
-                    batch,
-                    gflop_per_clip: flop as f64 / 1e9,
-                    result,
-                    probs,
+                let run = Session::new(&model, backend, batch, &[]).and_then(|mut s| {
+                    let t = measure(&mut s, &inputs, flop, opts.warmup, opts.runs, |i| {
+                        tick(progress, name, batch, &label, i, opts.runs)
+                    })?;
+                    Ok((t, s.predict(&inputs)?.probability))
                 });
+                rows.push(Row::new(name, label, batch, flop, run));
             }
         }
     }
@@ -242,35 +256,23 @@ fn detector_rows(
     for &batch in &opts.batches {
         for backend in backends {
             let label = backend_label(backend);
-            let mut probs = Vec::new();
             let mut flop = 0;
-            let result = det
-                .session(backend, batch, [h, w])
-                .and_then(|mut s| {
-                    flop = s.flops() / batch as u64;
-                    let frames = random_frames(batch, [h, w]);
-                    let refs: Vec<&Frame> = frames.iter().collect();
-                    let run = [batch, opts.warmup, opts.runs];
-                    let tick = |i| tick(progress, &name, batch, &label, i, opts.runs);
-                    let mut t = measure_runs(run, flop, tick, || {
-                        let t0 = Instant::now();
-                        let n = s.run_frames(&refs)?;
-                        s.head_slices(n)?;
-                        Ok((t0.elapsed().as_secs_f64(), s.last_kernel_seconds))
-                    })?;
-                    t.dispatches = s.dispatches();
-                    probs = s.run_raw(&refs)?.swap_remove(0).scores;
-                    Ok(t)
-                })
-                .map_err(|e| e.to_string());
-            rows.push(Row {
-                preset: name.clone(),
-                backend: label,
-                batch,
-                gflop_per_clip: flop as f64 / 1e9,
-                result,
-                probs,
+            let run = det.session(backend, batch, [h, w]).and_then(|mut s| {
+                flop = s.flops() / batch as u64;
+                let frames = random_frames(batch, [h, w]);
+                let refs: Vec<&Frame> = frames.iter().collect();
+                let runs = [batch, opts.warmup, opts.runs];
+                let tick = |i| tick(progress, &name, batch, &label, i, opts.runs);
+                let mut t = measure_runs(runs, flop, tick, || {
+                    let t0 = Instant::now();
+                    let n = s.run_frames(&refs)?;
+                    s.head_slices(n)?;
+                    Ok((t0.elapsed().as_secs_f64(), s.last_kernel_seconds))
+                })?;
+                t.dispatches = s.dispatches();
+                Ok((t, s.run_raw(&refs)?.swap_remove(0).scores))
             });
+            rows.push(Row::new(&name, label, batch, flop, run));
         }
     }
     rows
