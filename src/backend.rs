@@ -137,7 +137,7 @@ impl Backend {
         let resolved = self.resolved();
         let graph = crate::passes::apply(graph, &resolved);
         let plan: Box<dyn Plan> = match &self.device {
-            Device::Cpu => Box::new(CpuPlan::new(&graph, reads)?),
+            Device::Cpu => Box::new(CpuPlan::new(&graph, reads, &resolved)?),
             Device::Gpu(ctx) => Box::new(GpuPlan::new(ctx, &graph, reads, &resolved)?),
         };
         self.report(&graph, plan.kernels());

@@ -83,6 +83,10 @@ pub struct PlanOptions {
     pub fused_blocks: bool,
     /// Cut a CPU batch into parts, each a whole plan (`cpu::split`).
     pub cpu_split: bool,
+    /// Run 3 × 3 stride-1 convolutions on the CPU by Winograd's F(2×2, 3×3)
+    /// (`cpu::winograd`): 2.25 times fewer multiplies, results within
+    /// rounding of the direct sum; on by default.
+    pub cpu_winograd: bool,
     /// Parts per thread when a CPU batch is cut (at least 1): idle threads
     /// take the parts a busy one has not started, so a core that another
     /// process holds costs about its share. 1 is one fixed part per thread.
@@ -103,6 +107,7 @@ impl Default for PlanOptions {
             fold_norms: true,
             fused_blocks: false,
             cpu_split: true,
+            cpu_winograd: true,
             cpu_parts_per_thread: 4,
             on_plan: None,
         }
@@ -121,6 +126,7 @@ impl std::fmt::Debug for PlanOptions {
             .field("fold_norms", &self.fold_norms)
             .field("fused_blocks", &self.fused_blocks)
             .field("cpu_split", &self.cpu_split)
+            .field("cpu_winograd", &self.cpu_winograd)
             .field("cpu_parts_per_thread", &self.cpu_parts_per_thread)
             .field("on_plan", &self.on_plan.is_some())
             .finish()
@@ -193,6 +199,8 @@ pub struct Resolved {
     pub fused_blocks: bool,
     /// CPU batches cut into parts.
     pub cpu_split: bool,
+    /// 3 × 3 convolutions by Winograd on the CPU.
+    pub cpu_winograd: bool,
     /// Parts per thread of a cut batch (at least 1).
     pub cpu_parts_per_thread: usize,
 }
@@ -224,6 +232,7 @@ impl PlanOptions {
             fold_norms: self.fold_norms,
             fused_blocks: self.fused_blocks,
             cpu_split: self.cpu_split,
+            cpu_winograd: self.cpu_winograd,
             cpu_parts_per_thread: self.cpu_parts_per_thread.max(1),
         }
     }
@@ -235,7 +244,7 @@ impl std::fmt::Display for Resolved {
         write!(
             f,
             "kernels {}, conv {}, f16 weights {}, f16 arithmetic {}, mapped inputs {}, GPU timeout {} s, \
-             fold norms {}, fused blocks {}, CPU split {} ({} parts per thread)",
+             fold norms {}, fused blocks {}, CPU split {} ({} parts per thread), CPU Winograd {}",
             format!("{:?}", self.kernels).to_lowercase(),
             format!("{:?}", self.conv).to_lowercase(),
             on(self.f16_weights),
@@ -246,6 +255,7 @@ impl std::fmt::Display for Resolved {
             on(self.fused_blocks),
             on(self.cpu_split),
             self.cpu_parts_per_thread,
+            on(self.cpu_winograd),
         )
     }
 }

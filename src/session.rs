@@ -118,7 +118,7 @@ impl Session {
             .collect::<Result<Vec<_>>>()?;
         let mut cut = 1;
         let mut s = Self::assemble(&graph, batch, taps, |ids| {
-            match SplitPlan::new(&graph, graphs, ids)? {
+            match SplitPlan::new(&graph, graphs, ids, &resolved)? {
                 Some(p) => {
                     cut = p.parts();
                     backend.report(&backend.rewrite(&graph), p.kernels());

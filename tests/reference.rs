@@ -703,6 +703,65 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
     }
 }
 
+/// The Winograd F(2×2, 3×3) convolution against the reference, on every
+/// instruction set this CPU runs: odd output sizes (tiles half outside the
+/// map), maps smaller than one tile, padding on one side only and none,
+/// channels that fill no panel or lane group (8, 13, 17, 33), more tiles
+/// than one block and fewer than one micro-kernel tile, no bias, each
+/// activation.
+#[test]
+fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
+    use vitped::cpu::winograd::{applies, conv2d_winograd};
+    use vitped::ops::{Conv2d, ConvActivation as A};
+    let mut rng = vitped::rng::Rng::new(13);
+    let isas = isas();
+    for &(b, h, w, cin, cout, pad, bias, act) in &[
+        (1, 1, 1, 8, 8, [1, 1, 1, 1], true, A::None),
+        (2, 7, 9, 13, 33, [1, 1, 1, 1], true, A::LeakyRelu(0.1)),
+        (1, 5, 6, 17, 16, [0, 0, 0, 0], false, A::Relu6),
+        (1, 23, 21, 33, 17, [0, 1, 2, 1], true, A::Relu),
+        (3, 4, 3, 8, 40, [2, 0, 1, 2], true, A::Silu),
+        (1, 30, 28, 64, 24, [1, 1, 1, 1], true, A::LeakyRelu(0.1)),
+    ] {
+        let op = Conv2d {
+            x: 0,
+            w: 1,
+            bias: bias.then_some(2),
+            y: 3,
+            batch: b,
+            height: h,
+            width: w,
+            cin,
+            cout,
+            kernel: [3, 3],
+            stride: [1, 1],
+            pad,
+            groups: 1,
+            act,
+        };
+        assert!(applies(&op));
+        let [oh, ow] = op.out_size();
+        let x = rng.vec_uniform(b * h * w * cin, 4.0);
+        let wt = rng.vec_uniform(cout * 9 * cin, 1.0);
+        let bv = rng.vec_uniform(cout, 0.5);
+        let bias = bias.then_some(bv.as_slice());
+        let mut want = vec![0.0; b * oh * ow * cout];
+        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
+        for &isa in &isas {
+            let mut got = vec![f32::NAN; want.len()];
+            conv2d_winograd(&op, &x, &wt, bias, &mut got, isa);
+            let e = common::max_rel_err(&got, &want);
+            // The transforms add up to 4 inputs and halve the weights
+            // twice before up to 576 products are summed: a few more
+            // roundings than the direct sum's.
+            assert!(
+                e <= 1e-4,
+                "{isa:?} {b}x{h}x{w}x{cin}->{cout} {pad:?} {act:?}: {e:e}"
+            );
+        }
+    }
+}
+
 /// The indirect-GEMM convolution against the reference, on every
 /// instruction set this CPU runs: output channels that fill no panel or
 /// leave a tail, pixel counts no tile divides, 3 and 17 input channels,

@@ -68,6 +68,11 @@ pub struct PlanArgs {
     #[arg(long, env = "VITPED_CPU_SPLIT", num_args = 0..=1, default_value = "true",
           default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
     pub cpu_split: bool,
+    /// Run 3×3 stride-1 convolutions on the CPU by Winograd's F(2×2, 3×3): 2.25× fewer multiplies, results
+    /// within rounding of the direct sum (docs/DETECTOR.md)
+    #[arg(long, env = "VITPED_CPU_WINOGRAD", num_args = 0..=1, default_value = "true",
+          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
+    pub cpu_winograd: bool,
     /// Parts per thread of a cut CPU batch (each at least 4 samples and 20 MFLOP): more let idle threads take
     /// a busy one's share; 1 is one fixed part per thread
     #[arg(long, env = "VITPED_CPU_PARTS", default_value_t = 4, value_name = "N",
@@ -106,6 +111,7 @@ impl PlanArgs {
             fold_norms: self.fold_norms,
             fused_blocks: self.fused_blocks,
             cpu_split: self.cpu_split,
+            cpu_winograd: self.cpu_winograd,
             cpu_parts_per_thread: usize::from(self.cpu_parts_per_thread),
             on_plan,
         })

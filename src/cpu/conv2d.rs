@@ -47,6 +47,10 @@ impl CpuOp for Conv2d {
             }
             return;
         }
+        if let Some(u) = v.winograd(self.w) {
+            super::winograd::conv2d_winograd_packed(self, x, u, bias, y);
+            return;
+        }
         let w = v.weight(self.w);
         match (isa_for(self), is_pointwise(self), w) {
             (Some(_), false, Weight::Panels(isa, p)) => {
@@ -59,9 +63,13 @@ impl CpuOp for Conv2d {
 
     fn packed_weight(&self) -> Option<PackedWeight> {
         let k = self.kernel[0] * self.kernel[1] * self.cin;
-        (self.groups == 1)
+        let packed = (self.groups == 1)
             .then(|| PackedWeight::new(self.w, self.cout, k))
-            .flatten()
+            .flatten();
+        packed.map(|p| PackedWeight {
+            winograd: super::winograd::pays(self),
+            ..p
+        })
     }
 }
 

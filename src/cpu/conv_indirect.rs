@@ -100,12 +100,9 @@ pub fn conv2d_indirect_packed(
         },
         rows_as_taps,
     };
-    let out = Output {
-        ptr: y[..m * op.cout].as_mut_ptr(),
-        len: m * op.cout,
-    };
-    let [groups, per_group] = panel_groups(m, op.cout.div_ceil(nr));
+    let out = Output::new(&mut y[..m * op.cout]);
     let blocks = m.div_ceil(BLOCK_ROWS);
+    let [groups, per_group] = panel_groups(blocks, op.cout.div_ceil(nr));
     // Group-major, so the halves rayon first splits into hold equal work.
     (0..groups * blocks).into_par_iter().for_each(|j| {
         let (g, b) = (j / blocks, j % blocks);
@@ -118,14 +115,12 @@ pub fn conv2d_indirect_packed(
 }
 
 /// `[groups, panels per group]`: the weight's panels cut into groups when
-/// the output has too few row blocks to give every core several (a 13 × 13
-/// map is 169 pixels, 3½ blocks), so the jobs (a block's rows in one
+/// the output has too few `blocks` to give every core several (a 13 × 13
+/// map is 169 pixels, 3½ blocks of rows), so the jobs (a block in one
 /// group's panels) split evenly over the cores.
-fn panel_groups(m: usize, panels: usize) -> [usize; 2] {
+pub(super) fn panel_groups(blocks: usize, panels: usize) -> [usize; 2] {
     let wanted = 4 * rayon::current_num_threads();
-    let groups = wanted
-        .div_ceil(m.div_ceil(BLOCK_ROWS))
-        .clamp(1, panels.max(1));
+    let groups = wanted.div_ceil(blocks.max(1)).clamp(1, panels.max(1));
     let per_group = panels.div_ceil(groups).max(1);
     [panels.div_ceil(per_group).max(1), per_group]
 }
@@ -133,7 +128,7 @@ fn panel_groups(m: usize, panels: usize) -> [usize; 2] {
 /// The output, shared by the jobs: each writes only its own rows' channels
 /// in its own panels, through [`Output::cells`], so no two jobs' slices meet.
 #[derive(Clone, Copy)]
-struct Output {
+pub(super) struct Output {
     ptr: *mut f32,
     len: usize,
 }
@@ -144,12 +139,20 @@ unsafe impl Send for Output {}
 unsafe impl Sync for Output {}
 
 impl Output {
+    /// The jobs' view of `y`, which must outlive every use of it.
+    pub(super) fn new(y: &mut [f32]) -> Output {
+        Output {
+            ptr: y.as_mut_ptr(),
+            len: y.len(),
+        }
+    }
+
     /// Output pixel `r`'s channels `c0..c0 + width`.
     ///
     /// # Safety
     /// No other live slice covers them.
     #[allow(clippy::mut_from_ref)]
-    unsafe fn cells(&self, r: usize, cout: usize, c0: usize, width: usize) -> &mut [f32] {
+    pub(super) unsafe fn cells(&self, r: usize, cout: usize, c0: usize, width: usize) -> &mut [f32] {
         assert!(r * cout + c0 + width <= self.len);
         // SAFETY: in bounds (asserted); unaliased (the caller's promise).
         unsafe { std::slice::from_raw_parts_mut(self.ptr.add(r * cout + c0), width) }

@@ -86,12 +86,14 @@ pub mod softmax;
 pub mod split;
 pub mod unary;
 pub mod vector;
+pub mod winograd;
 
 use std::collections::BTreeMap;
 
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::*;
+use crate::options::Resolved;
 use crate::plan::{KernelTime, Plan, RunStats};
 
 /// Elementwise ops over fewer values than this run on one thread: rayon's
@@ -134,6 +136,9 @@ pub struct PackedWeight {
     pub n: usize,
     /// The reduction length.
     pub k: usize,
+    /// A 3 × 3 convolution's weight (`[n, 9 · cin]`) that the plan may
+    /// transform for `cpu::winograd` instead (`PlanOptions::cpu_winograd`).
+    pub winograd: bool,
 }
 
 impl PackedWeight {
@@ -143,7 +148,12 @@ impl PackedWeight {
 
     /// The packing of `w`, or None where it is too narrow to pay.
     pub fn new(w: ValueId, n: usize, k: usize) -> Option<Self> {
-        (n >= Self::MIN_WIDTH).then_some(PackedWeight { w, n, k })
+        (n >= Self::MIN_WIDTH).then_some(PackedWeight {
+            w,
+            n,
+            k,
+            winograd: false,
+        })
     }
 }
 crate::for_each_op!(cpu_dispatch);
@@ -162,6 +172,12 @@ impl Values<'_> {
             Some((_, d)) => d,
             None => self.plan.get(id),
         }
+    }
+
+    /// Weight `id` transformed for `cpu::winograd` when the plan was made,
+    /// if it was.
+    pub fn winograd(&self, id: ValueId) -> Option<(gemm::Isa, &[f32])> {
+        self.plan.winograd.get(&id).map(|(isa, u)| (*isa, u.as_slice()))
     }
 
     /// Weight `id` as the GEMM reads it: the panels packed when the plan
@@ -183,24 +199,29 @@ pub struct CpuPlan {
     reads: Vec<ValueId>,
     /// Constant weights packed for the micro-kernels (`CpuOp::packed_weight`).
     panels: BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>,
+    /// Constant 3 × 3 weights transformed for `cpu::winograd`.
+    winograd: BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>,
 }
 
 impl CpuPlan {
-    /// Plans `graph`; `reads` are the values `read` may return after a run.
-    pub fn new(graph: &Graph, reads: &[ValueId]) -> Result<Self> {
+    /// Plans `graph`; `reads` are the values `read` may return after a run;
+    /// `options` choose among the CPU's kernels (`Resolved::cpu_winograd`).
+    pub fn new(graph: &Graph, reads: &[ValueId], options: &Resolved) -> Result<Self> {
         let alloc = graph.allocate(reads);
         graph.check_plan_size(&alloc)?;
         let slots = alloc.slot_len.iter().map(|&n| vec![0.0; n]).collect();
         // Input buffers are made on the first write_input: runs through
         // run_with read the caller's memory and need none.
         let inputs = BTreeMap::new();
+        let (panels, winograd) = pack_weights(graph, options.cpu_winograd);
         Ok(CpuPlan {
             graph: graph.clone(),
             slot_of: alloc.slot_of,
             slots,
             inputs,
             reads: reads.to_vec(),
-            panels: pack_weights(graph),
+            panels,
+            winograd,
         })
     }
 
@@ -214,18 +235,29 @@ impl CpuPlan {
     }
 }
 
-/// Every constant weight an op asks for, packed for the tile its width takes.
-fn pack_weights(graph: &Graph) -> BTreeMap<ValueId, (gemm::Isa, Vec<f32>)> {
-    let mut panels = BTreeMap::new();
+/// Constant weights by value, as one kind of kernel reads them.
+type Packed = BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>;
+
+/// Every constant weight an op asks for, packed for the tile its width
+/// takes: `(panels, winograd)`, 3 × 3 weights transformed for
+/// `cpu::winograd` into the second when `winograd` is on.
+fn pack_weights(graph: &Graph, winograd: bool) -> (Packed, Packed) {
+    let (mut panels, mut transformed) = (BTreeMap::new(), BTreeMap::new());
     for p in graph.ops.iter().filter_map(|op| op.packed_weight()) {
         if let ValueKind::Const(d) = &graph.values[p.w].kind {
             let isa = gemm::Isa::for_width(p.n);
-            panels
-                .entry(p.w)
-                .or_insert_with(|| (isa, gemm::pack(d, p.n, p.k, isa.tile().1)));
+            if p.winograd && winograd {
+                transformed.entry(p.w).or_insert_with(|| {
+                    (isa, winograd::transform_weight(d, p.n, p.k / 9, isa))
+                });
+            } else {
+                panels
+                    .entry(p.w)
+                    .or_insert_with(|| (isa, gemm::pack(d, p.n, p.k, isa.tile().1)));
+            }
         }
     }
-    panels
+    (panels, transformed)
 }
 
 impl CpuPlan {

@@ -10,6 +10,7 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 
 use super::CpuPlan;
+use crate::options::Resolved;
 use crate::error::{Error, Result};
 use crate::graph::Graph;
 use crate::ops::ValueId;
@@ -43,6 +44,7 @@ impl SplitPlan {
         whole: &Graph,
         parts: Vec<(Graph, usize)>,
         reads: &[ValueId],
+        options: &Resolved,
     ) -> Result<Option<Self>> {
         let batch: usize = parts.iter().map(|p| p.1).sum();
         if batch == 0 {
@@ -72,7 +74,7 @@ impl SplitPlan {
             }
             let ids: Vec<ValueId> = part_reads.values().copied().collect();
             out.push(Part {
-                plan: CpuPlan::new(&g, &ids)?,
+                plan: CpuPlan::new(&g, &ids, options)?,
                 samples,
                 inputs,
                 reads: part_reads,
