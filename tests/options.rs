@@ -151,6 +151,55 @@ fn detect_honours_the_conv_flag() {
     );
 }
 
+/// The detector on the CPU: its 3×3 convolutions run by Winograd by
+/// default (F(4×4) on the large maps, F(2×2) on the small ones), and
+/// `--cpu-winograd false` runs them all on the indirect GEMM; the two
+/// write the same boxes, to the rounding of the file's two decimals.
+#[test]
+fn detect_honours_the_winograd_flag() {
+    let frames = tmp("options-winograd-frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    std::fs::copy(
+        "tests/fixtures/detector/frame000040.png",
+        frames.join("000001.png"),
+    )
+    .unwrap();
+    let run = |winograd: &str| {
+        let out = tmp(&format!("options-winograd-{winograd}.txt"));
+        let args = [
+            "detect",
+            "--frames",
+            frames.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--cpu-winograd",
+            winograd,
+        ];
+        let err = plans_of(&args);
+        let text = std::fs::read_to_string(&out).unwrap();
+        (err, text)
+    };
+    let (err, on) = run("true");
+    assert!(err.contains("CPU Winograd on"), "{err}");
+    assert!(err.contains("conv2d_winograd_f4"), "{err}");
+    assert!(err.contains("conv2d_winograd_f2"), "{err}");
+    let (err, off) = run("false");
+    assert!(err.contains("CPU Winograd off"), "{err}");
+    assert!(!err.contains("winograd_f"), "{err}");
+    let fields = |t: &str| -> Vec<f64> {
+        t.lines()
+            .flat_map(|l| l.split(',').map(|f| f.trim().parse::<f64>().unwrap()))
+            .collect()
+    };
+    let (a, b) = (fields(&on), fields(&off));
+    assert!(!a.is_empty() && a.len() == b.len(), "{on}\n---\n{off}");
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() <= 0.011, "{on}\n---\n{off}");
+    }
+}
+
 /// `--kernels` (and its old name `--linear`) picks the GPU's linear kernels.
 #[test]
 fn the_kernel_family_reaches_the_gpu_plan() {

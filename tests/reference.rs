@@ -711,7 +711,7 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
 /// activation.
 #[test]
 fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
-    use vitped::cpu::winograd::{applies, conv2d_winograd};
+    use vitped::cpu::winograd::{applies, conv2d_winograd, Tiling};
     use vitped::ops::{Conv2d, ConvActivation as A};
     let mut rng = vitped::rng::Rng::new(13);
     let isas = isas();
@@ -747,16 +747,20 @@ fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
         let bias = bias.then_some(bv.as_slice());
         let mut want = vec![0.0; b * oh * ow * cout];
         vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
-        for &isa in &isas {
+        let runs = [Tiling::F2, Tiling::F4]
+            .into_iter()
+            .flat_map(|t| isas.iter().map(move |i| (t, *i)));
+        for (tiling, isa) in runs {
             let mut got = vec![f32::NAN; want.len()];
-            conv2d_winograd(&op, &x, &wt, bias, &mut got, isa);
-            let e = common::max_rel_err(&got, &want);
-            // The transforms add up to 4 inputs and halve the weights
-            // twice before up to 576 products are summed: a few more
-            // roundings than the direct sum's.
+            conv2d_winograd(&op, &x, &wt, bias, &mut got, (tiling, isa));
+            // Against the largest output: F(4×4)'s transforms scale by up
+            // to 8 and 1/24, so its rounding reaches about 5e-6 of it
+            // (F(2×2)'s 1e-6); one tap wrong is off by about 1e-2.
+            let scale = want.iter().fold(1f32, |m, v| m.max(v.abs()));
+            let e = common::max_abs_err(&got, &want) / scale;
             assert!(
-                e <= 1e-4,
-                "{isa:?} {b}x{h}x{w}x{cin}->{cout} {pad:?} {act:?}: {e:e}"
+                e <= 2e-5,
+                "{tiling:?} {isa:?} {b}x{h}x{w}x{cin}->{cout} {pad:?} {act:?}: {e:e}"
             );
         }
     }

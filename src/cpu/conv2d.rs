@@ -67,7 +67,7 @@ impl CpuOp for Conv2d {
             .then(|| PackedWeight::new(self.w, self.cout, k))
             .flatten();
         packed.map(|p| PackedWeight {
-            winograd: super::winograd::pays(self),
+            winograd: super::winograd::choose(self),
             ..p
         })
     }

@@ -152,7 +152,13 @@ impl Output {
     /// # Safety
     /// No other live slice covers them.
     #[allow(clippy::mut_from_ref)]
-    pub(super) unsafe fn cells(&self, r: usize, cout: usize, c0: usize, width: usize) -> &mut [f32] {
+    pub(super) unsafe fn cells(
+        &self,
+        r: usize,
+        cout: usize,
+        c0: usize,
+        width: usize,
+    ) -> &mut [f32] {
         assert!(r * cout + c0 + width <= self.len);
         // SAFETY: in bounds (asserted); unaliased (the caller's promise).
         unsafe { std::slice::from_raw_parts_mut(self.ptr.add(r * cout + c0), width) }

@@ -137,8 +137,9 @@ pub struct PackedWeight {
     /// The reduction length.
     pub k: usize,
     /// A 3 × 3 convolution's weight (`[n, 9 · cin]`) that the plan may
-    /// transform for `cpu::winograd` instead (`PlanOptions::cpu_winograd`).
-    pub winograd: bool,
+    /// transform for `cpu::winograd` instead (`PlanOptions::cpu_winograd`),
+    /// and the tiling it would take.
+    pub winograd: Option<winograd::Tiling>,
 }
 
 impl PackedWeight {
@@ -152,7 +153,7 @@ impl PackedWeight {
             w,
             n,
             k,
-            winograd: false,
+            winograd: None,
         })
     }
 }
@@ -176,8 +177,9 @@ impl Values<'_> {
 
     /// Weight `id` transformed for `cpu::winograd` when the plan was made,
     /// if it was.
-    pub fn winograd(&self, id: ValueId) -> Option<(gemm::Isa, &[f32])> {
-        self.plan.winograd.get(&id).map(|(isa, u)| (*isa, u.as_slice()))
+    pub fn winograd(&self, id: ValueId) -> Option<(winograd::Tiling, gemm::Isa, &[f32])> {
+        let (tiling, (isa, u)) = self.plan.winograd.get(&id)?;
+        Some((*tiling, *isa, u.as_slice()))
     }
 
     /// Weight `id` as the GEMM reads it: the panels packed when the plan
@@ -200,7 +202,7 @@ pub struct CpuPlan {
     /// Constant weights packed for the micro-kernels (`CpuOp::packed_weight`).
     panels: BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>,
     /// Constant 3 × 3 weights transformed for `cpu::winograd`.
-    winograd: BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>,
+    winograd: BTreeMap<ValueId, (winograd::Tiling, Packing)>,
 }
 
 impl CpuPlan {
@@ -235,20 +237,28 @@ impl CpuPlan {
     }
 }
 
-/// Constant weights by value, as one kind of kernel reads them.
-type Packed = BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>;
+/// A weight as a kernel reads it, and the tile it is packed for.
+type Packing = (gemm::Isa, Vec<f32>);
 
 /// Every constant weight an op asks for, packed for the tile its width
 /// takes: `(panels, winograd)`, 3 × 3 weights transformed for
 /// `cpu::winograd` into the second when `winograd` is on.
-fn pack_weights(graph: &Graph, winograd: bool) -> (Packed, Packed) {
+#[allow(clippy::type_complexity)]
+fn pack_weights(
+    graph: &Graph,
+    winograd: bool,
+) -> (
+    BTreeMap<ValueId, Packing>,
+    BTreeMap<ValueId, (winograd::Tiling, Packing)>,
+) {
     let (mut panels, mut transformed) = (BTreeMap::new(), BTreeMap::new());
     for p in graph.ops.iter().filter_map(|op| op.packed_weight()) {
         if let ValueKind::Const(d) = &graph.values[p.w].kind {
             let isa = gemm::Isa::for_width(p.n);
-            if p.winograd && winograd {
+            if let Some(tiling) = p.winograd.filter(|_| winograd) {
                 transformed.entry(p.w).or_insert_with(|| {
-                    (isa, winograd::transform_weight(d, p.n, p.k / 9, isa))
+                    let u = winograd::transform_weight(d, [p.n, p.k / 9], tiling, isa);
+                    (tiling, (isa, u))
                 });
             } else {
                 panels
@@ -261,6 +271,19 @@ fn pack_weights(graph: &Graph, winograd: bool) -> (Packed, Packed) {
 }
 
 impl CpuPlan {
+    /// The kernel op `op` runs: its own name, but for the convolutions
+    /// that run by Winograd (`--show-plan` and `vitped profile` say which).
+    fn kernel(&self, op: &Op) -> &'static str {
+        match op {
+            Op::Conv2d(c) => match self.winograd.get(&c.w) {
+                Some((winograd::Tiling::F2, _)) => "conv2d_winograd_f2",
+                Some((winograd::Tiling::F4, _)) => "conv2d_winograd_f4",
+                None => op.name(),
+            },
+            _ => op.name(),
+        }
+    }
+
     /// Every op once, inputs in `borrowed` read in place, the rest from the plan.
     fn execute(&mut self, borrowed: &[(ValueId, &[f32])]) {
         for i in 0..self.graph.ops.len() {
@@ -286,7 +309,11 @@ impl CpuPlan {
 
 impl Plan for CpuPlan {
     fn kernels(&self) -> Vec<Vec<&'static str>> {
-        self.graph.ops.iter().map(|op| vec![op.name()]).collect()
+        self.graph
+            .ops
+            .iter()
+            .map(|op| vec![self.kernel(op)])
+            .collect()
     }
 
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
@@ -356,7 +383,7 @@ impl Plan for CpuPlan {
             self.run_op(i, &[]);
             times.push(KernelTime {
                 op: i,
-                kernel: self.graph.ops[i].name(),
+                kernel: self.kernel(&self.graph.ops[i]),
                 seconds: t0.elapsed().as_secs_f64(),
             });
         }

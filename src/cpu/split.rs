@@ -10,10 +10,10 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 
 use super::CpuPlan;
-use crate::options::Resolved;
 use crate::error::{Error, Result};
 use crate::graph::Graph;
 use crate::ops::ValueId;
+use crate::options::Resolved;
 use crate::plan::{Plan, RunStats};
 
 /// One part: its plan, its samples, and its ids of the whole plan's values.

@@ -1,16 +1,16 @@
-//! 3×3 stride-1 convolutions by Winograd's minimal filtering F(2×2, 3×3)
+//! 3×3 stride-1 convolutions by Winograd's minimal filtering F(m×m, 3×3)
 //! (Lavin & Gray, 2016), a third fast path beside `cpu::conv_indirect`.
-//! Each 2×2 block of outputs ("tile") reads a 4×4 window of the input;
-//! transformed (`Bᵀ d B`), the window's 16 values meet the transformed
-//! weight (`G g Gᵀ`, once per plan) in 16 elementwise products summed over
-//! the input channels, that is 16 GEMMs of tiles × cin by cin × cout on the
-//! register-tiled micro-kernels of `cpu::gemm`. The output transform
-//! (`Aᵀ m A`) then gives the 4 outputs. That is 16 multiplies for 4
-//! outputs instead of 36, each channel pair: 2.25 times fewer. The
-//! transforms only add and halve, so the results differ from the direct
-//! sum by rounding (`tests/reference.rs` holds every instruction set to
-//! `conv2d::conv2d_reference`). Whether a plan takes this path is
-//! `PlanOptions::cpu_winograd`.
+//! Each m × m block of outputs ("tile") reads an n × n window of the input
+//! (n = m + 2); transformed (`Bᵀ d B`), the window's n² values meet the
+//! transformed weight (`G g Gᵀ`, once per plan) in n² elementwise products
+//! summed over the input channels, that is n² GEMMs of tiles × cin by
+//! cin × cout on the register-tiled micro-kernels of `cpu::gemm`. The
+//! output transform (`Aᵀ M A`) then gives the m² outputs. F(2×2) takes 16
+//! multiplies for 4 outputs (2.25 times fewer than the direct sum's 36),
+//! F(4×4) 36 for 16 (4 times fewer), at the price of larger constants in
+//! its transforms, hence more rounding. `tests/reference.rs` holds both, on
+//! every instruction set, to `conv2d::conv2d_reference`. Whether a plan
+//! takes this path is `PlanOptions::cpu_winograd`; which tiling, [`choose`].
 
 use std::cell::RefCell;
 use std::ops::Range;
@@ -22,46 +22,83 @@ use super::conv_indirect::{panel_groups, Output};
 use super::gemm::{pack, tile, Isa};
 use crate::ops::{Conv2d, ConvActivation};
 
+/// F(m × m, 3 × 3): outputs per tile side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tiling {
+    /// 2 × 2 outputs from 4 × 4 inputs; transforms that only add.
+    F2,
+    /// 4 × 4 outputs from 6 × 6 inputs.
+    F4,
+}
+
+impl Tiling {
+    /// The window's side, n.
+    fn window(self) -> usize {
+        match self {
+            Tiling::F2 => 4,
+            Tiling::F4 => 6,
+        }
+    }
+
+    /// `G`, row by row: a 3-tap filter to its n transformed taps.
+    fn g(self) -> &'static [[f64; 3]] {
+        match self {
+            Tiling::F2 => &<F2 as Points<2, 4>>::G,
+            Tiling::F4 => &<F4 as Points<4, 6>>::G,
+        }
+    }
+}
+
 /// Whether `op` can run here: ungrouped, 3 × 3, stride 1, at least 8
 /// channels in and out (any padding).
 pub fn applies(op: &Conv2d) -> bool {
     op.groups == 1 && op.kernel == [3, 3] && op.stride == [1, 1] && op.cin >= 8 && op.cout >= 8
 }
 
-/// Whether `op` is faster here than on `cpu::conv_indirect`: the
+/// The tiling that is faster here than `cpu::conv_indirect`, if any
+/// (measured layer by layer on the detector, `docs/PERFORMANCE.md`). The
 /// transforms cost in proportion to the channels in and out, the products
-/// to the two multiplied, so they pay from 64 in and 32 out (measured on
-/// the detector, `docs/PERFORMANCE.md`: 32 → 32 ran 15 % slower).
-pub fn pays(op: &Conv2d) -> bool {
-    applies(op) && op.cin >= 64 && op.cout >= 32
+/// to the two multiplied, so the transforms must be cheap beside the
+/// products: F(4×4), whose transforms cost least per output, pays from
+/// 32 channels in and out (16 → 16 ran 25 % slower), but wastes the part
+/// of its last tiles past the map's edge, so it needs maps of at least
+/// 24 × 24; below that F(2×2) pays from 64 in.
+pub fn choose(op: &Conv2d) -> Option<Tiling> {
+    let [oh, ow] = op.out_size();
+    if !applies(op) || op.cout < 32 {
+        return None;
+    }
+    match (oh.min(ow) >= 24, op.cin) {
+        (true, 32..) => Some(Tiling::F4),
+        (false, 64..) => Some(Tiling::F2),
+        _ => None,
+    }
 }
 
-/// `G`: a 3-tap filter to its 4 transformed taps.
-const G: [[f64; 3]; 4] = [
-    [1.0, 0.0, 0.0],
-    [0.5, 0.5, 0.5],
-    [0.5, -0.5, 0.5],
-    [0.0, 0.0, 1.0],
-];
-
 /// The weight `[cout, 3, 3, cin]` transformed (`G g Gᵀ`, summed in f64)
-/// into 16 matrices `[cout, cin]`, each packed into panels for `isa`
+/// into n² matrices `[cout, cin]`, each packed into panels for `isa`
 /// (`cpu::gemm::pack`), one after another.
-pub fn transform_weight(w: &[f32], cout: usize, cin: usize, isa: Isa) -> Vec<f32> {
-    assert_eq!(w.len(), cout * 9 * cin, "a 3×3 weight is cout · 9 · cin long");
-    let mut u = vec![0f32; 16 * cout * cin];
+pub fn transform_weight(w: &[f32], [cout, cin]: [usize; 2], tiling: Tiling, isa: Isa) -> Vec<f32> {
+    assert_eq!(
+        w.len(),
+        cout * 9 * cin,
+        "a 3×3 weight is cout · 9 · cin long"
+    );
+    let g = tiling.g();
+    let n = g.len();
+    let mut u = vec![0f32; n * n * cout * cin];
     for co in 0..cout {
         for ci in 0..cin {
-            let g = |ky: usize, kx: usize| f64::from(w[((co * 3 + ky) * 3 + kx) * cin + ci]);
-            for (a, ga) in G.iter().enumerate() {
-                for (b, gb) in G.iter().enumerate() {
+            let tap = |ky: usize, kx: usize| f64::from(w[((co * 3 + ky) * 3 + kx) * cin + ci]);
+            for (a, ga) in g.iter().enumerate() {
+                for (b, gb) in g.iter().enumerate() {
                     let mut s = 0f64;
                     for (ky, wa) in ga.iter().enumerate() {
                         for (kx, wb) in gb.iter().enumerate() {
-                            s += wa * wb * g(ky, kx);
+                            s += wa * wb * tap(ky, kx);
                         }
                     }
-                    u[((a * 4 + b) * cout + co) * cin + ci] = s as f32;
+                    u[((a * n + b) * cout + co) * cin + ci] = s as f32;
                 }
             }
         }
@@ -84,10 +121,10 @@ pub fn conv2d_winograd(
     w: &[f32],
     bias: Option<&[f32]>,
     y: &mut [f32],
-    isa: Isa,
+    (tiling, isa): (Tiling, Isa),
 ) {
-    let u = transform_weight(w, op.cout, op.cin, isa);
-    conv2d_winograd_packed(op, x, (isa, &u), bias, y);
+    let u = transform_weight(w, [op.cout, op.cin], tiling, isa);
+    conv2d_winograd_packed(op, x, (tiling, isa, &u), bias, y);
 }
 
 thread_local! {
@@ -95,15 +132,15 @@ thread_local! {
     static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
-/// As [`conv2d_winograd`], `u` the weight transformed for `isa`.
+/// As [`conv2d_winograd`], `u` the weight transformed for `tiling` and `isa`.
 ///
 /// # Panics
 /// When `op` does not [`applies`], this CPU lacks `isa`, `u` is not
-/// transformed for it, or a slice is shorter than the op's shapes say.
+/// transformed for them, or a slice is shorter than the op's shapes say.
 pub fn conv2d_winograd_packed(
     op: &Conv2d,
     x: &[f32],
-    (isa, u): (Isa, &[f32]),
+    (tiling, isa, u): (Tiling, Isa, &[f32]),
     bias: Option<&[f32]>,
     y: &mut [f32],
 ) {
@@ -111,9 +148,15 @@ pub fn conv2d_winograd_packed(
     assert!(isa.available(), "this CPU lacks {isa:?}");
     let (mr, nr) = isa.tile();
     let panels = op.cout.div_ceil(nr);
-    assert_eq!(u.len(), 16 * panels * op.cin * nr, "u is not for {isa:?}");
+    let n = tiling.window();
+    assert_eq!(
+        u.len(),
+        n * n * panels * op.cin * nr,
+        "u is not for {tiling:?} {isa:?}"
+    );
     let [oh, ow] = op.out_size();
-    let grid = [oh.div_ceil(2), ow.div_ceil(2)];
+    let side = n - 2;
+    let grid = [oh.div_ceil(side), ow.div_ceil(side)];
     let tiles = op.batch * grid[0] * grid[1];
     assert!(x.len() >= op.batch * op.height * op.width * op.cin);
     if tiles == 0 {
@@ -131,9 +174,10 @@ pub fn conv2d_winograd_packed(
         zeros: vec![0f32; op.cin],
         size: [oh, ow],
         grid,
+        side,
     };
     let out = Output::new(&mut y[..op.batch * oh * ow * op.cout]);
-    let block = block_tiles(op.cin, mr);
+    let block = block_tiles(n * n * op.cin, mr);
     let blocks = tiles.div_ceil(block);
     let [groups, per_group] = panel_groups(blocks, panels);
     (0..groups * blocks).into_par_iter().for_each(|j| {
@@ -141,19 +185,24 @@ pub fn conv2d_winograd_packed(
         let count = block.min(tiles - b * block);
         let panels = g * per_group..((g + 1) * per_group).min(panels);
         SCRATCH.with(|cell| {
-            let (v, m) = &mut *cell.borrow_mut();
+            let scratch = &mut *cell.borrow_mut();
+            let work = Block {
+                first: b * block,
+                count,
+                panels,
+            };
             // SAFETY: job j writes only its tiles' pixels in its group's
             // panels, which no other job writes.
-            unsafe { run_block(isa, &job, [b * block, count], panels, out, (v, m)) };
+            unsafe { run_block(tiling, isa, &job, work, out, scratch) };
         });
     });
 }
 
-/// Tiles per block: the block's transformed inputs (16 · tiles · cin
-/// values) stay within 256 KiB, in the L2 cache while every panel of the
+/// Tiles per block: the block's transformed inputs (`per_tile` values a
+/// tile) stay within 256 KiB, in the L2 cache while every panel of the
 /// weight passes over them; whole micro-kernel tiles, at most 16.
-fn block_tiles(cin: usize, mr: usize) -> usize {
-    ((4096 / cin.max(1)) / mr * mr).clamp(mr, 16 * mr)
+fn block_tiles(per_tile: usize, mr: usize) -> usize {
+    ((65536 / per_tile.max(1)) / mr * mr).clamp(mr, 16 * mr)
 }
 
 /// What every block reads.
@@ -167,13 +216,16 @@ struct Job<'a> {
     size: [usize; 2],
     /// Tiles down and across one image.
     grid: [usize; 2],
+    /// Outputs per tile side, m.
+    side: usize,
 }
 
 impl Job<'_> {
     /// Tile `t`'s (image, first output row, first output column).
     fn tile_origin(&self, t: usize) -> [usize; 3] {
         let [th, tw] = self.grid;
-        [t / (th * tw), 2 * (t % (th * tw) / tw), 2 * (t % tw)]
+        let m = self.side;
+        [t / (th * tw), m * (t % (th * tw) / tw), m * (t % tw)]
     }
 
     /// The `cin` inputs at `(iy, ix)` of image `b`, zeros outside it.
@@ -187,43 +239,129 @@ impl Job<'_> {
         &self.x[at..at + op.cin]
     }
 
-    /// Tile `t`'s 4 × 4 input window, row-major.
-    fn window(&self, t: usize) -> [&[f32]; 16] {
+    /// Tile `t`'s N × N input window, row by row.
+    fn window<const N: usize>(&self, t: usize) -> [[&[f32]; N]; N] {
         let [b, oy, ox] = self.tile_origin(t);
         let iy = oy as isize - self.op.pad[0] as isize;
         let ix = ox as isize - self.op.pad[1] as isize;
-        std::array::from_fn(|k| self.pixel(b, iy + (k / 4) as isize, ix + (k % 4) as isize))
+        std::array::from_fn(|i| {
+            std::array::from_fn(|j| self.pixel(b, iy + i as isize, ix + j as isize))
+        })
     }
 }
 
-/// The block of `count` tiles from `first`, in the weight's `panels`:
-/// the inputs transformed into `v`; then each of the 16 products, panel by
-/// panel, over all the block's tiles (so that the panel of the weight
-/// stays in the L1 cache while they pass), its sums kept in `m`; then the
-/// output transform, tile by tile.
+/// One job's share: `count` tiles from `first`, in the weight's `panels`.
+struct Block {
+    first: usize,
+    count: usize,
+    panels: Range<usize>,
+}
+
+/// [`block`] for `tiling`, compiled for the widest vectors `isa` implies.
+///
+/// # Safety
+/// As [`block`].
+unsafe fn run_block(
+    tiling: Tiling,
+    isa: Isa,
+    job: &Job,
+    work: Block,
+    out: Output,
+    scratch: &mut (Vec<f32>, Vec<f32>),
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn avx512(
+            t: Tiling,
+            i: Isa,
+            j: &Job,
+            w: Block,
+            o: Output,
+            s: &mut (Vec<f32>, Vec<f32>),
+        ) {
+            // SAFETY: the caller's promise.
+            unsafe { by_tiling(t, i, j, w, o, s) }
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2(
+            t: Tiling,
+            i: Isa,
+            j: &Job,
+            w: Block,
+            o: Output,
+            s: &mut (Vec<f32>, Vec<f32>),
+        ) {
+            // SAFETY: the caller's promise.
+            unsafe { by_tiling(t, i, j, w, o, s) }
+        }
+        match isa {
+            // SAFETY: `isa` is available (asserted by the caller), so the
+            // CPU has these features; the rest is the caller's promise.
+            Isa::Avx512 | Isa::Avx512Half => {
+                return unsafe { avx512(tiling, isa, job, work, out, scratch) }
+            }
+            Isa::Avx2 => return unsafe { avx2(tiling, isa, job, work, out, scratch) },
+            Isa::Portable => {}
+        }
+    }
+    // SAFETY: the caller's promise.
+    unsafe { by_tiling(tiling, isa, job, work, out, scratch) }
+}
+
+/// [`block`] at the tiling's sizes.
+///
+/// # Safety
+/// As [`block`].
+#[inline(always)]
+unsafe fn by_tiling(
+    tiling: Tiling,
+    isa: Isa,
+    job: &Job,
+    work: Block,
+    out: Output,
+    scratch: &mut (Vec<f32>, Vec<f32>),
+) {
+    // SAFETY: the caller's promise.
+    unsafe {
+        match tiling {
+            Tiling::F2 => block::<2, 4, F2>(isa, job, work, out, scratch),
+            Tiling::F4 => block::<4, 6, F4>(isa, job, work, out, scratch),
+        }
+    }
+}
+
+/// The block's inputs transformed into `v` (`[N²][count][cin]`); then
+/// each of the N² products, panel by panel, over all the block's tiles
+/// (the panel of the weight stays in the L1 cache while they pass), its
+/// sums kept in `m` (`[N²][count][panels · NR]`); then the output
+/// transform, tile by tile.
 ///
 /// # Safety
 /// No other live slice covers those tiles' pixels in those panels of `out`.
-unsafe fn run_block(
+#[inline(always)]
+unsafe fn block<const M: usize, const N: usize, P: Points<M, N>>(
     isa: Isa,
     job: &Job,
-    [first, count]: [usize; 2],
-    panels: Range<usize>,
+    Block {
+        first,
+        count,
+        panels,
+    }: Block,
     out: Output,
-    (v, m): (&mut Vec<f32>, &mut Vec<f32>),
+    (v, m): &mut (Vec<f32>, Vec<f32>),
 ) {
     let (mr, nr) = isa.tile();
     let cin = job.op.cin;
-    v.resize(16 * count * cin, 0.0);
+    v.resize(N * N * count * cin, 0.0);
     for r in 0..count {
-        transform_input(&job.window(first + r), v, [r, count, cin]);
+        transform_input::<M, N, P>(&job.window::<N>(first + r), v, [r, count, cin]);
     }
     let slab = job.op.cout.div_ceil(nr) * cin * nr;
-    // `m`: `[16][count][panels · NR]`.
     let width = panels.len() * nr;
-    m.resize(16 * count * width, 0.0);
+    m.resize(N * N * count * width, 0.0);
     let mut acc = [0f32; 256];
-    for xi in 0..16 {
+    for xi in 0..N * N {
         for (pi, panel) in panels.clone().enumerate() {
             let w = &job.u[xi * slab + panel * cin * nr..][..cin * nr];
             for g0 in (0..count).step_by(mr) {
@@ -244,74 +382,157 @@ unsafe fn run_block(
         for (pi, panel) in panels.clone().enumerate() {
             let at = [r * width + pi * nr, count * width];
             // SAFETY: this job's tiles and panels (the caller's promise).
-            unsafe { store_tile(job, m, at, [first + r, panel], nr, out) };
+            unsafe { store_tile::<M, N, P>(job, m, at, [first + r, panel], nr, out) };
         }
     }
 }
 
-super::wide_fn! {
-    /// `Bᵀ d B` of one window (16 slices of `cin`) into row `r` of each of
-    /// the 16 matrices `[rows][cin]` of `v`.
-    fn transform_input(d: &[&[f32]; 16], v: &mut [f32], shape: [usize; 3]) {
-        let [r, rows, cin] = shape;
-        let mut c = 0;
-        while c + 8 <= cin {
-            transform_lanes::<8>(d, v, [r, rows, cin], c);
-            c += 8;
+/// A tiling's transforms, one dimension at a time (the 2-D ones apply
+/// them down the columns, then across the rows).
+trait Points<const M: usize, const N: usize> {
+    /// `G`: a 3-tap filter to its N transformed taps.
+    const G: [[f64; 3]; N];
+    /// `Bᵀ d` for `L` lanes.
+    fn input<const L: usize>(d: &[[f32; L]; N]) -> [[f32; L]; N];
+    /// `Aᵀ m` for `L` lanes.
+    fn output<const L: usize>(m: &[[f32; L]; N]) -> [[f32; L]; M];
+}
+
+/// F(2, 3) at the points 0, ±1 and ∞.
+struct F2;
+
+impl Points<2, 4> for F2 {
+    const G: [[f64; 3]; 4] = [
+        [1.0, 0.0, 0.0],
+        [0.5, 0.5, 0.5],
+        [0.5, -0.5, 0.5],
+        [0.0, 0.0, 1.0],
+    ];
+
+    #[inline(always)]
+    fn input<const L: usize>(d: &[[f32; L]; 4]) -> [[f32; L]; 4] {
+        let mut t = [[0f32; L]; 4];
+        for l in 0..L {
+            t[0][l] = d[0][l] - d[2][l];
+            t[1][l] = d[1][l] + d[2][l];
+            t[2][l] = d[2][l] - d[1][l];
+            t[3][l] = d[1][l] - d[3][l];
         }
-        while c < cin {
-            transform_lanes::<1>(d, v, [r, rows, cin], c);
-            c += 1;
+        t
+    }
+
+    #[inline(always)]
+    fn output<const L: usize>(m: &[[f32; L]; 4]) -> [[f32; L]; 2] {
+        let mut y = [[0f32; L]; 2];
+        for l in 0..L {
+            y[0][l] = m[0][l] + m[1][l] + m[2][l];
+            y[1][l] = m[1][l] - m[2][l] - m[3][l];
         }
+        y
     }
 }
 
-/// [`transform_input`] for channels `c..c + L`: plain loops over fixed
-/// lanes, which the compiler turns into vector adds.
+/// F(4, 3) at the points 0, ±1, ±2 and ∞.
+struct F4;
+
+impl Points<4, 6> for F4 {
+    const G: [[f64; 3]; 6] = [
+        [1.0 / 4.0, 0.0, 0.0],
+        [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+        [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+        [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+        [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+        [0.0, 0.0, 1.0],
+    ];
+
+    #[inline(always)]
+    fn input<const L: usize>(d: &[[f32; L]; 6]) -> [[f32; L]; 6] {
+        let mut t = [[0f32; L]; 6];
+        for l in 0..L {
+            let [d0, d1, d2, d3, d4, d5] = [d[0][l], d[1][l], d[2][l], d[3][l], d[4][l], d[5][l]];
+            t[0][l] = 4.0 * d0 - 5.0 * d2 + d4;
+            t[1][l] = (d3 + d4) - 4.0 * (d1 + d2);
+            t[2][l] = (d4 - d3) + 4.0 * (d1 - d2);
+            t[3][l] = (d4 - d2) + 2.0 * (d3 - d1);
+            t[4][l] = (d4 - d2) - 2.0 * (d3 - d1);
+            t[5][l] = 4.0 * d1 - 5.0 * d3 + d5;
+        }
+        t
+    }
+
+    #[inline(always)]
+    fn output<const L: usize>(m: &[[f32; L]; 6]) -> [[f32; L]; 4] {
+        let mut y = [[0f32; L]; 4];
+        for l in 0..L {
+            let [m0, m1, m2, m3, m4, m5] = [m[0][l], m[1][l], m[2][l], m[3][l], m[4][l], m[5][l]];
+            let (a, b) = (m1 + m2, m1 - m2);
+            let (c, d) = (m3 + m4, m3 - m4);
+            y[0][l] = m0 + a + c;
+            y[1][l] = b + 2.0 * d;
+            y[2][l] = a + 4.0 * c;
+            y[3][l] = b + 8.0 * d + m5;
+        }
+        y
+    }
+}
+
+/// `Bᵀ d B` of one window (N × N slices of `cin`) into row `r` of each of
+/// the N² matrices `[rows][cin]` of `v`.
 #[inline(always)]
-fn transform_lanes<const L: usize>(
-    d: &[&[f32]; 16],
+fn transform_input<const M: usize, const N: usize, P: Points<M, N>>(
+    d: &[[&[f32]; N]; N],
+    v: &mut [f32],
+    shape: [usize; 3],
+) {
+    let cin = shape[2];
+    let mut c = 0;
+    while c + 8 <= cin {
+        input_lanes::<M, N, P, 8>(d, v, shape, c);
+        c += 8;
+    }
+    while c < cin {
+        input_lanes::<M, N, P, 1>(d, v, shape, c);
+        c += 1;
+    }
+}
+
+/// [`transform_input`] for channels `c..c + L`: loops over fixed lanes,
+/// which the compiler turns into vector arithmetic.
+#[inline(always)]
+fn input_lanes<const M: usize, const N: usize, P: Points<M, N>, const L: usize>(
+    d: &[[&[f32]; N]; N],
     v: &mut [f32],
     [r, rows, cin]: [usize; 3],
     c: usize,
 ) {
-    let mut x = [[0f32; L]; 16];
-    for (k, lanes) in x.iter_mut().enumerate() {
-        lanes.copy_from_slice(&d[k][c..c + L]);
-    }
-    // Down the columns first (Bᵀ d), then across the rows (· B).
-    let mut e = [[0f32; L]; 16];
-    for j in 0..4 {
-        for l in 0..L {
-            let (d0, d1, d2, d3) = (x[j][l], x[4 + j][l], x[8 + j][l], x[12 + j][l]);
-            e[j][l] = d0 - d2;
-            e[4 + j][l] = d1 + d2;
-            e[8 + j][l] = d2 - d1;
-            e[12 + j][l] = d1 - d3;
+    // Down the columns (Bᵀ d) ...
+    let mut e = [[[0f32; L]; N]; N];
+    for j in 0..N {
+        let mut column = [[0f32; L]; N];
+        for (i, lanes) in column.iter_mut().enumerate() {
+            lanes.copy_from_slice(&d[i][j][c..c + L]);
+        }
+        for (i, lanes) in P::input(&column).iter().enumerate() {
+            e[i][j] = *lanes;
         }
     }
-    for i in (0..16).step_by(4) {
-        for l in 0..L {
-            let (e0, e1, e2, e3) = (e[i][l], e[i + 1][l], e[i + 2][l], e[i + 3][l]);
-            x[i][l] = e0 - e2;
-            x[i + 1][l] = e1 + e2;
-            x[i + 2][l] = e2 - e1;
-            x[i + 3][l] = e1 - e3;
+    // ... then across the rows (· B).
+    for (i, row) in e.iter().enumerate() {
+        for (j, lanes) in P::input(row).iter().enumerate() {
+            let at = (((i * N + j) * rows) + r) * cin + c;
+            v[at..at + L].copy_from_slice(lanes);
         }
-    }
-    for (xi, lanes) in x.iter().enumerate() {
-        let at = (xi * rows + r) * cin + c;
-        v[at..at + L].copy_from_slice(lanes);
     }
 }
 
-/// `Aᵀ m A` of the 16 sums of tile `t` in `panel` (`NR` lanes each, the
+/// `Aᵀ M A` of the N² sums of tile `t` in `panel` (`NR` lanes each, the
 /// first at `at`, `stride` apart in `m`), plus the bias and the
-/// activation, into its outputs: 2 × 2 pixels, fewer at the map's far edges.
+/// activation, into its outputs: M × M pixels, fewer at the map's far edges.
 ///
 /// # Safety
 /// No other live slice covers those pixels' channels in `panel`.
-unsafe fn store_tile(
+#[inline(always)]
+unsafe fn store_tile<const M: usize, const N: usize, P: Points<M, N>>(
     job: &Job,
     m: &[f32],
     [at, stride]: [usize; 2],
@@ -323,58 +544,61 @@ unsafe fn store_tile(
     let [oh, ow] = job.size;
     let [b, oy, ox] = job.tile_origin(t);
     let width = nr.min(cout - panel * nr);
-    let mut y = [[0f32; 32]; 4];
-    output_transform(m, [at, stride], &mut y, nr);
     let bias = &job.bias[panel * nr..panel * nr + width];
-    for (k, lanes) in y.iter().enumerate() {
-        let (py, px) = (oy + k / 2, ox + k % 2);
-        if py < oh && px < ow {
-            // SAFETY: this job's pixel and panel (the caller's promise).
-            let cells = unsafe { out.cells((b * oh + py) * ow + px, cout, panel * nr, width) };
-            store(job.op.act, &lanes[..width], bias, cells);
-        }
+    let first = (b * oh + oy) * ow + ox;
+    let (rows, cols) = (M.min(oh - oy), M.min(ow - ox));
+    // One branch per lane count, each inlined whole (a closure would not
+    // be compiled for the caller's vector width).
+    macro_rules! put {
+        ($l:literal) => {{
+            let y = output_lanes::<M, N, P, $l>(m, [at, stride]);
+            for (i, row) in y.iter().enumerate().take(rows) {
+                for lanes in row.iter().take(cols).enumerate() {
+                    // SAFETY: this job's pixel and panel (the caller's promise).
+                    let cells =
+                        unsafe { out.cells(first + i * ow + lanes.0, cout, panel * nr, width) };
+                    store(job.op.act, &lanes.1[..width], bias, cells);
+                }
+            }
+        }};
+    }
+    if nr == 16 {
+        put!(16)
+    } else {
+        put!(32)
     }
 }
 
-super::wide_fn! {
-    /// The 2 × 2 outputs (`Aᵀ m A`) of 16 sums of `nr` (16 or 32) lanes,
-    /// the first at `at`, `stride` apart in `m`.
-    fn output_transform(m: &[f32], at: [usize; 2], y: &mut [[f32; 32]; 4], nr: usize) {
-        if nr == 16 {
-            output_lanes::<16>(m, at, y);
-        } else {
-            output_lanes::<32>(m, at, y);
-        }
-    }
-}
-
-/// [`output_transform`] for `L` lanes.
+/// The M × M outputs (`Aᵀ M A`) of N² sums of `L` lanes, the first at
+/// `at`, `stride` apart in `m`.
 #[inline(always)]
-fn output_lanes<const L: usize>(m: &[f32], [at, stride]: [usize; 2], y: &mut [[f32; 32]; 4]) {
-    let mut t = [[0f32; L]; 16];
-    for (xi, lanes) in t.iter_mut().enumerate() {
-        lanes.copy_from_slice(&m[at + xi * stride..at + xi * stride + L]);
-    }
-    // Down the columns first (Aᵀ m), then across the rows (· A).
-    let mut s = [[0f32; L]; 8];
-    for j in 0..4 {
-        for l in 0..L {
-            let (m0, m1, m2, m3) = (t[j][l], t[4 + j][l], t[8 + j][l], t[12 + j][l]);
-            s[j][l] = m0 + m1 + m2;
-            s[4 + j][l] = m1 - m2 - m3;
+fn output_lanes<const M: usize, const N: usize, P: Points<M, N>, const L: usize>(
+    m: &[f32],
+    [at, stride]: [usize; 2],
+) -> [[[f32; L]; M]; M] {
+    // Down the columns (Aᵀ M) ...
+    let mut s = [[[0f32; L]; N]; M];
+    for j in 0..N {
+        let mut column = [[0f32; L]; N];
+        for (i, lanes) in column.iter_mut().enumerate() {
+            let from = at + (i * N + j) * stride;
+            lanes.copy_from_slice(&m[from..from + L]);
+        }
+        for (i, lanes) in P::output(&column).iter().enumerate() {
+            s[i][j] = *lanes;
         }
     }
-    for (i, row) in [0, 4].into_iter().enumerate() {
-        for l in 0..L {
-            let (s0, s1, s2, s3) = (s[row][l], s[row + 1][l], s[row + 2][l], s[row + 3][l]);
-            y[2 * i][l] = s0 + s1 + s2;
-            y[2 * i + 1][l] = s1 - s2 - s3;
-        }
+    // ... then across the rows (· A).
+    let mut y = [[[0f32; L]; M]; M];
+    for (i, row) in s.iter().enumerate() {
+        y[i] = P::output(row);
     }
+    y
 }
 
 /// One pixel's channels with the bias and the activation, one match per
 /// pixel so the loops inside vectorise.
+#[inline(always)]
 fn store(act: ConvActivation, sums: &[f32], bias: &[f32], out: &mut [f32]) {
     let sums = out.iter_mut().zip(sums).zip(bias);
     match act {

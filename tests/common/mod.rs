@@ -124,7 +124,23 @@ pub fn lstm(
     y
 }
 
-/// max |a - b| / max(1, |b|): the error measure every tolerance here uses.
+/// The largest absolute difference, infinite where one side is NaN and
+/// the other is not.
+pub fn max_abs_err(got: &[f32], want: &[f32]) -> f32 {
+    assert_eq!(got.len(), want.len(), "length mismatch");
+    got.iter()
+        .zip(want)
+        .map(|(g, w)| {
+            if g.is_nan() != w.is_nan() {
+                f32::INFINITY
+            } else {
+                (g - w).abs()
+            }
+        })
+        .fold(0.0, f32::max)
+}
+
+/// max |a - b| / max(1, |b|): the error measure most tolerances here use.
 pub fn max_rel_err(got: &[f32], want: &[f32]) -> f32 {
     assert_eq!(got.len(), want.len(), "length mismatch");
     got.iter()
