@@ -578,6 +578,7 @@ fn output_lanes<const M: usize, const N: usize, P: Points<M, N>, const L: usize>
 ) -> [[[f32; L]; M]; M] {
     // Down the columns (Aᵀ M) ...
     let mut s = [[[0f32; L]; N]; M];
+    #[allow(clippy::needless_range_loop)] // j picks a column of m and of s
     for j in 0..N {
         let mut column = [[0f32; L]; N];
         for (i, lanes) in column.iter_mut().enumerate() {
