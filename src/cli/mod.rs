@@ -350,7 +350,9 @@ pub enum Command {
     /// Where a model's time goes: every op run once per profiled run, each
     /// kernel timed apart (GPU: a timed compute pass per dispatch; CPU: the
     /// op's wall time, the batch as one plan). Prints the time per op kind,
-    /// per kernel, and the slowest ops; medians over --runs
+    /// per kernel, and the slowest ops; medians over --runs. GFLOP/s counts
+    /// each op's direct arithmetic, so a convolution that runs by Winograd
+    /// (fewer multiplies) can read above the CPU's peak
     Profile {
         #[command(flatten)]
         args: profile::ProfileArgs,
