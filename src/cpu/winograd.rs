@@ -199,10 +199,12 @@ pub fn conv2d_winograd_packed(
 }
 
 /// Tiles per block: the block's transformed inputs (`per_tile` values a
-/// tile) stay within 256 KiB, in the L2 cache while every panel of the
-/// weight passes over them; whole micro-kernel tiles, at most 16.
+/// tile) within 128 KiB, so that they, the block's sums and a panel of the
+/// weight stay in the L2 cache while every panel passes over them (on the
+/// detector 128 KiB ran 15 % faster than 256, and 64 no faster); whole
+/// micro-kernel tiles, at least one and at most 16.
 fn block_tiles(per_tile: usize, mr: usize) -> usize {
-    ((65536 / per_tile.max(1)) / mr * mr).clamp(mr, 16 * mr)
+    ((32768 / per_tile.max(1)) / mr * mr).clamp(mr, 16 * mr)
 }
 
 /// What every block reads.
