@@ -345,8 +345,10 @@ unsafe fn run_block(
 }
 
 /// One output pixel's sums into its channels, with the bias and the
-/// activation: one match per row so the loops inside vectorise.
-fn store(act: ConvActivation, sums: &[f32], bias: &[f32], out: &mut [f32]) {
+/// activation: one match per row so the loops inside vectorise (inlined,
+/// so that they take the vector width of the caller's code).
+#[inline(always)]
+pub(super) fn store(act: ConvActivation, sums: &[f32], bias: &[f32], out: &mut [f32]) {
     let sums = out.iter_mut().zip(sums).zip(bias);
     match act {
         ConvActivation::None => sums.for_each(|((o, a), b)| *o = a + b),

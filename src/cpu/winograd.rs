@@ -17,10 +17,9 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use super::conv2d::conv_activate;
-use super::conv_indirect::{panel_groups, Output};
+use super::conv_indirect::{panel_groups, store, Output};
 use super::gemm::{pack, tile, Isa};
-use crate::ops::{Conv2d, ConvActivation};
+use crate::ops::Conv2d;
 
 /// F(m × m, 3 × 3): outputs per tile side.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -597,20 +596,4 @@ fn output_lanes<const M: usize, const N: usize, P: Points<M, N>, const L: usize>
         y[i] = P::output(row);
     }
     y
-}
-
-/// One pixel's channels with the bias and the activation, one match per
-/// pixel so the loops inside vectorise.
-#[inline(always)]
-fn store(act: ConvActivation, sums: &[f32], bias: &[f32], out: &mut [f32]) {
-    let sums = out.iter_mut().zip(sums).zip(bias);
-    match act {
-        ConvActivation::None => sums.for_each(|((o, a), b)| *o = a + b),
-        ConvActivation::Relu => sums.for_each(|((o, a), b)| *o = (a + b).max(0.0)),
-        ConvActivation::LeakyRelu(slope) => sums.for_each(|((o, a), b)| {
-            let v = a + b;
-            *o = if v >= 0.0 { v } else { slope * v };
-        }),
-        _ => sums.for_each(|((o, a), b)| *o = conv_activate(act, a + b)),
-    }
 }
