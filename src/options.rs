@@ -83,9 +83,10 @@ pub struct PlanOptions {
     pub fused_blocks: bool,
     /// Cut a CPU batch into parts, each a whole plan (`cpu::split`).
     pub cpu_split: bool,
-    /// Run 3 × 3 stride-1 convolutions on the CPU by Winograd's F(2×2, 3×3)
-    /// (`cpu::winograd`): 2.25 times fewer multiplies, results within
-    /// rounding of the direct sum; on by default.
+    /// Run 3 × 3 stride-1 convolutions on the CPU by Winograd's minimal
+    /// filtering where it is faster (`cpu::winograd::choose`: F(4×4, 3×3)
+    /// or F(2×2, 3×3) per layer, 4 or 2.25 times fewer multiplies), results
+    /// within rounding of the direct sum (`docs/DECISIONS.md`); on by default.
     pub cpu_winograd: bool,
     /// Parts per thread when a CPU batch is cut (at least 1): idle threads
     /// take the parts a busy one has not started, so a core that another

@@ -68,8 +68,8 @@ pub struct PlanArgs {
     #[arg(long, env = "VITPED_CPU_SPLIT", num_args = 0..=1, default_value = "true",
           default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
     pub cpu_split: bool,
-    /// Run 3×3 stride-1 convolutions on the CPU by Winograd's F(2×2, 3×3): 2.25× fewer multiplies, results
-    /// within rounding of the direct sum (docs/DETECTOR.md)
+    /// Run 3×3 stride-1 convolutions on the CPU by Winograd where it is faster (F(4×4, 3×3) or F(2×2, 3×3) per
+    /// layer: 4× or 2.25× fewer multiplies), results within rounding of the direct sum (docs/DECISIONS.md)
     #[arg(long, env = "VITPED_CPU_WINOGRAD", num_args = 0..=1, default_value = "true",
           default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
     pub cpu_winograd: bool,

@@ -202,7 +202,7 @@ pub struct CpuPlan {
     /// Constant weights packed for the micro-kernels (`CpuOp::packed_weight`).
     panels: BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>,
     /// Constant 3 × 3 weights transformed for `cpu::winograd`.
-    winograd: BTreeMap<ValueId, (winograd::Tiling, Packing)>,
+    winograd: BTreeMap<ValueId, Transformed>,
 }
 
 impl CpuPlan {
@@ -240,17 +240,16 @@ impl CpuPlan {
 /// A weight as a kernel reads it, and the tile it is packed for.
 type Packing = (gemm::Isa, Vec<f32>);
 
+/// A 3 × 3 weight transformed for `cpu::winograd`, and its tiling.
+type Transformed = (winograd::Tiling, Packing);
+
 /// Every constant weight an op asks for, packed for the tile its width
 /// takes: `(panels, winograd)`, 3 × 3 weights transformed for
 /// `cpu::winograd` into the second when `winograd` is on.
-#[allow(clippy::type_complexity)]
 fn pack_weights(
     graph: &Graph,
     winograd: bool,
-) -> (
-    BTreeMap<ValueId, Packing>,
-    BTreeMap<ValueId, (winograd::Tiling, Packing)>,
-) {
+) -> (BTreeMap<ValueId, Packing>, BTreeMap<ValueId, Transformed>) {
     let (mut panels, mut transformed) = (BTreeMap::new(), BTreeMap::new());
     for p in graph.ops.iter().filter_map(|op| op.packed_weight()) {
         if let ValueKind::Const(d) = &graph.values[p.w].kind {
