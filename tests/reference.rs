@@ -465,7 +465,7 @@ fn conv2d_by_hand() {
 /// blocks that do not divide the output.
 #[test]
 fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
-    use vitped::ops::{Conv2d, ConvActivation as A};
+    use vitped::ops::ConvActivation as A;
     let mut rng = vitped::rng::Rng::new(5);
     for &(b, h, w, cin, cout, k, s, pad, act) in &[
         (1, 1, 1, 1, 1, 1, 1, [0, 0, 0, 0], A::None),
@@ -476,22 +476,7 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
         (1, 9, 9, 5, 4, 1, 2, [0, 0, 0, 0], A::None),
         (1, 17, 13, 4, 9, 3, 2, [0, 0, 1, 1], A::Relu6),
     ] {
-        let op = Conv2d {
-            x: 0,
-            w: 1,
-            bias: Some(2),
-            y: 3,
-            batch: b,
-            height: h,
-            width: w,
-            cin,
-            cout,
-            kernel: [k, k],
-            stride: [s, s],
-            pad,
-            groups: 1,
-            act,
-        };
+        let op = common::conv_op([b, h, w, cin, cout], [k, k], s, pad, 1, true, act);
         let [oh, ow] = op.out_size();
         let x = rng.vec_uniform(b * h * w * cin, 1.0);
         let wt = rng.vec_uniform(cout * k * k * cin, 0.5);
@@ -517,7 +502,7 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
 /// to run in parallel.
 #[test]
 fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
-    use vitped::ops::{Conv2d, ConvActivation as A};
+    use vitped::ops::ConvActivation as A;
     let mut rng = vitped::rng::Rng::new(9);
     for &(b, h, w, c, k, s, pad, bias, act) in &[
         (1, 1, 1, 2, 1, 1, [0, 0, 0, 0], true, A::None),
@@ -526,22 +511,7 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         (3, 24, 24, 96, 3, 1, [1, 1, 1, 1], true, A::Relu6),
         (1, 13, 11, 17, 5, 2, [1, 2, 2, 1], true, A::LeakyRelu(0.1)),
     ] {
-        let op = Conv2d {
-            x: 0,
-            w: 1,
-            bias: bias.then_some(2),
-            y: 3,
-            batch: b,
-            height: h,
-            width: w,
-            cin: c,
-            cout: c,
-            kernel: [k, k],
-            stride: [s, s],
-            pad,
-            groups: c,
-            act,
-        };
+        let op = common::conv_op([b, h, w, c, c], [k, k], s, pad, c, bias, act);
         let [oh, ow] = op.out_size();
         let x = rng.vec_uniform(b * h * w * c, 8.0);
         let wt = rng.vec_uniform(c * k * k, 1.0);
@@ -712,7 +682,7 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
 #[test]
 fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
     use vitped::cpu::winograd::{applies, conv2d_winograd, Tiling};
-    use vitped::ops::{Conv2d, ConvActivation as A};
+    use vitped::ops::ConvActivation as A;
     let mut rng = vitped::rng::Rng::new(13);
     let isas = isas();
     for &(b, h, w, cin, cout, pad, bias, act) in &[
@@ -723,22 +693,7 @@ fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
         (3, 4, 3, 8, 40, [2, 0, 1, 2], true, A::Silu),
         (1, 30, 28, 64, 24, [1, 1, 1, 1], true, A::LeakyRelu(0.1)),
     ] {
-        let op = Conv2d {
-            x: 0,
-            w: 1,
-            bias: bias.then_some(2),
-            y: 3,
-            batch: b,
-            height: h,
-            width: w,
-            cin,
-            cout,
-            kernel: [3, 3],
-            stride: [1, 1],
-            pad,
-            groups: 1,
-            act,
-        };
+        let op = common::conv_op([b, h, w, cin, cout], [3, 3], 1, pad, 1, bias, act);
         assert!(applies(&op));
         let [oh, ow] = op.out_size();
         let x = rng.vec_uniform(b * h * w * cin, 4.0);
@@ -774,7 +729,7 @@ fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
 #[test]
 fn the_indirect_conv_matches_the_reference_at_odd_shapes() {
     use vitped::cpu::conv_indirect::conv2d_indirect;
-    use vitped::ops::{Conv2d, ConvActivation as A};
+    use vitped::ops::ConvActivation as A;
     let mut rng = vitped::rng::Rng::new(12);
     let isas = isas();
     for &(b, h, w, cin, cout, k, s, pad, bias, act) in &[
@@ -795,22 +750,7 @@ fn the_indirect_conv_matches_the_reference_at_odd_shapes() {
         (1, 10, 10, 16, 32, [1, 1], 2, [0, 0, 0, 0], true, A::Relu),
         (3, 5, 4, 8, 17, [3, 3], 1, [3, 3, 3, 3], true, A::Silu),
     ] {
-        let op = Conv2d {
-            x: 0,
-            w: 1,
-            bias: bias.then_some(2),
-            y: 3,
-            batch: b,
-            height: h,
-            width: w,
-            cin,
-            cout,
-            kernel: k,
-            stride: [s, s],
-            pad,
-            groups: 1,
-            act,
-        };
+        let op = common::conv_op([b, h, w, cin, cout], k, s, pad, 1, bias, act);
         let [oh, ow] = op.out_size();
         let x = rng.vec_uniform(b * h * w * cin, 4.0);
         let wt = rng.vec_uniform(cout * k[0] * k[1] * cin, 1.0);

@@ -5,8 +5,40 @@
 /// Defines a function whose body is compiled three times, for baseline
 /// x86-64 (SSE2, 4 lanes: what the build targets), for AVX2 + FMA (8 lanes)
 /// and for AVX-512 (16 lanes), and runs the widest the CPU has. For the hot
-/// elementwise loops; the body must be safe code.
+/// elementwise loops. An `unsafe fn` stays unsafe, with the caller's
+/// promise its `# Safety` states.
 macro_rules! wide_fn {
+    ($(#[$m:meta])* $vis:vis unsafe fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$m])* $vis unsafe fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            unsafe fn body($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx2,fma")]
+                unsafe fn avx512($($arg: $ty),*) {
+                    // SAFETY: the caller's promise.
+                    unsafe { body($($arg),*) }
+                }
+                if std::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has the features `avx512` is compiled
+                    // for; the rest is the caller's promise.
+                    return unsafe { avx512($($arg),*) };
+                }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    // SAFETY: the caller's promise.
+                    unsafe { body($($arg),*) }
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    // SAFETY: the CPU has the features `avx2` is compiled
+                    // for; the rest is the caller's promise.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            // SAFETY: the caller's promise.
+            unsafe { body($($arg),*) }
+        }
+    };
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
         $(#[$m])* $vis fn $name($($arg: $ty),*) {
             #[inline(always)]

@@ -258,76 +258,26 @@ struct Block {
     panels: Range<usize>,
 }
 
-/// [`block`] for `tiling`, compiled for the widest vectors `isa` implies.
-///
-/// # Safety
-/// As [`block`].
-unsafe fn run_block(
-    tiling: Tiling,
-    isa: Isa,
-    job: &Job,
-    work: Block,
-    out: Output,
-    scratch: &mut (Vec<f32>, Vec<f32>),
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn avx512(
-            t: Tiling,
-            i: Isa,
-            j: &Job,
-            w: Block,
-            o: Output,
-            s: &mut (Vec<f32>, Vec<f32>),
-        ) {
-            // SAFETY: the caller's promise.
-            unsafe { by_tiling(t, i, j, w, o, s) }
-        }
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2(
-            t: Tiling,
-            i: Isa,
-            j: &Job,
-            w: Block,
-            o: Output,
-            s: &mut (Vec<f32>, Vec<f32>),
-        ) {
-            // SAFETY: the caller's promise.
-            unsafe { by_tiling(t, i, j, w, o, s) }
-        }
-        match isa {
-            // SAFETY: `isa` is available (asserted by the caller), so the
-            // CPU has these features; the rest is the caller's promise.
-            Isa::Avx512 | Isa::Avx512Half => {
-                return unsafe { avx512(tiling, isa, job, work, out, scratch) }
+super::wide_fn! {
+    /// [`block`] at `tiling`'s sizes, compiled for the widest vectors
+    /// this CPU has.
+    ///
+    /// # Safety
+    /// As [`block`].
+    unsafe fn run_block(
+        tiling: Tiling,
+        isa: Isa,
+        job: &Job,
+        work: Block,
+        out: Output,
+        scratch: &mut (Vec<f32>, Vec<f32>),
+    ) {
+        // SAFETY: the caller's promise.
+        unsafe {
+            match tiling {
+                Tiling::F2 => block::<2, 4, F2>(isa, job, work, out, scratch),
+                Tiling::F4 => block::<4, 6, F4>(isa, job, work, out, scratch),
             }
-            Isa::Avx2 => return unsafe { avx2(tiling, isa, job, work, out, scratch) },
-            Isa::Portable => {}
-        }
-    }
-    // SAFETY: the caller's promise.
-    unsafe { by_tiling(tiling, isa, job, work, out, scratch) }
-}
-
-/// [`block`] at the tiling's sizes.
-///
-/// # Safety
-/// As [`block`].
-#[inline(always)]
-unsafe fn by_tiling(
-    tiling: Tiling,
-    isa: Isa,
-    job: &Job,
-    work: Block,
-    out: Output,
-    scratch: &mut (Vec<f32>, Vec<f32>),
-) {
-    // SAFETY: the caller's promise.
-    unsafe {
-        match tiling {
-            Tiling::F2 => block::<2, 4, F2>(isa, job, work, out, scratch),
-            Tiling::F4 => block::<4, 6, F4>(isa, job, work, out, scratch),
         }
     }
 }

@@ -124,24 +124,49 @@ pub fn lstm(
     y
 }
 
+/// A convolution reading value 0 through weight 1 (bias 2 where `bias`)
+/// into value 3: `[batch, height, width, cin, cout]`, a square stride.
+pub fn conv_op(
+    [batch, height, width, cin, cout]: [usize; 5],
+    kernel: [usize; 2],
+    stride: usize,
+    pad: [usize; 4],
+    groups: usize,
+    bias: bool,
+    act: vitped::ops::ConvActivation,
+) -> vitped::ops::Conv2d {
+    vitped::ops::Conv2d {
+        x: 0,
+        w: 1,
+        bias: bias.then_some(2),
+        y: 3,
+        batch,
+        height,
+        width,
+        cin,
+        cout,
+        kernel,
+        stride: [stride, stride],
+        pad,
+        groups,
+        act,
+    }
+}
+
 /// The largest absolute difference, infinite where one side is NaN and
 /// the other is not.
 pub fn max_abs_err(got: &[f32], want: &[f32]) -> f32 {
-    assert_eq!(got.len(), want.len(), "length mismatch");
-    got.iter()
-        .zip(want)
-        .map(|(g, w)| {
-            if g.is_nan() != w.is_nan() {
-                f32::INFINITY
-            } else {
-                (g - w).abs()
-            }
-        })
-        .fold(0.0, f32::max)
+    max_err_over(got, want, |_| 1.0)
 }
 
 /// max |a - b| / max(1, |b|): the error measure most tolerances here use.
 pub fn max_rel_err(got: &[f32], want: &[f32]) -> f32 {
+    max_err_over(got, want, |w| w.abs().max(1.0))
+}
+
+/// The largest |a - b| / `scale(b)`, infinite where one side is NaN and
+/// the other is not.
+fn max_err_over(got: &[f32], want: &[f32], scale: impl Fn(f32) -> f32) -> f32 {
     assert_eq!(got.len(), want.len(), "length mismatch");
     got.iter()
         .zip(want)
@@ -149,7 +174,7 @@ pub fn max_rel_err(got: &[f32], want: &[f32]) -> f32 {
             if g.is_nan() != w.is_nan() {
                 f32::INFINITY
             } else {
-                (g - w).abs() / w.abs().max(1.0)
+                (g - w).abs() / scale(*w)
             }
         })
         .fold(0.0, f32::max)
