@@ -284,6 +284,48 @@ fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
 }
 
 #[test]
+fn the_fused_layer_norm_and_residual_match_the_unfused_ops() {
+    use vitped::cpu::linear::{linear, linear_gemm_around, Around};
+    use vitped::ops::Activation;
+    let mut rng = vitped::rng::Rng::new(13);
+    for &(m, k, n) in &[(1, 4, 3), (50, 36, 17), (197, 192, 96), (61, 300, 33)] {
+        let x = rng.vec_uniform(m * k, 3.0);
+        let w = rng.vec_uniform(n * k, 0.3);
+        let b = rng.vec_uniform(n, 1.0);
+        let r = rng.vec_uniform(m * n, 1.0);
+        let eps = 1e-5;
+        let mut standard = vec![0.0; m * k];
+        vitped::cpu::layer_norm::standardise(&x, &mut standard, k, eps);
+        let mut want = vec![0.0; m * n];
+        linear(
+            &standard,
+            &w,
+            Some(&b),
+            &mut want,
+            k,
+            n,
+            Activation::GeluErf,
+        );
+        want.iter_mut().zip(&r).for_each(|(y, r)| *y += r);
+        let around = Around {
+            standardise: Some(eps),
+            residual: Some(&r),
+        };
+        let packed = packings(&w, n, k);
+        for wf in weight_forms(&w, &packed) {
+            for parallel in [false, true] {
+                let mut got = vec![f32::NAN; m * n];
+                let act = Activation::GeluErf;
+                let (b, shape) = (Some(&b[..]), [m, k, n]);
+                linear_gemm_around(&x, wf, b, &mut got, shape, act, parallel, around);
+                let e = common::max_rel_err(&got, &want);
+                assert!(e <= 1e-5, "{m}x{k}->{n} {wf:?} parallel={parallel}: {e:e}");
+            }
+        }
+    }
+}
+
+#[test]
 fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
     let mut rng = vitped::rng::Rng::new(5);
     for &(groups, tokens, heads, dh) in &[
@@ -293,6 +335,9 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
         (1, 197, 3, 32),
         (2, 65, 1, 7),
         (1, 100, 2, 40),
+        // More keys than one pass of the micro-kernels takes (256): O is
+        // summed in y over several passes; 4 blocks of queries and a part.
+        (1, 300, 2, 24),
     ] {
         for causal in [false, true] {
             let d = heads * dh;

@@ -51,11 +51,12 @@ pub fn attention(
 }
 
 /// The fast path: per (group, head), K and V packed into panels, then for
-/// each block of queries S = Q·Kᵀ and O = softmax(S·scale)·V on the
-/// micro-kernels of `cpu::gemm` (Q read in place at the 3d row stride), so
-/// only a block's scores are ever in memory (they stay in the cache at
-/// every token count). Heads run in parallel when the op is big enough to
-/// pay for rayon's hand-off, one after the other below that.
+/// each block of queries, head by head, S = Q·Kᵀ and O = softmax(S·scale)·V
+/// on the micro-kernels of `cpu::gemm` (Q read in place at the 3d row
+/// stride, O written in place at the d row stride), so only a block's
+/// scores are ever in memory (they stay in the cache at every token
+/// count). The packing and the query blocks run in parallel when the op is
+/// big enough to pay for rayon's hand-off, one after the other below that.
 ///
 /// # Panics
 /// When `qkv` or `y` is shorter than the shape says.
@@ -87,6 +88,9 @@ pub fn attention_on(
 ) {
     let d = heads * head_dim;
     assert!(qkv.len() >= groups * n * 3 * d && y.len() >= groups * n * d);
+    if groups * n * d == 0 {
+        return;
+    }
     let shape = Head {
         isa,
         n,
@@ -94,41 +98,40 @@ pub fn attention_on(
         head_dim,
         causal,
     };
-    let run = |scratch: &mut Scratch, gh: usize| {
-        let mut out = vec![0f32; n * head_dim];
-        shape.run(qkv, gh, scratch, &mut out);
-        out
+    let parallel = groups * heads * n * n * head_dim >= PARALLEL_WORK;
+    let pack = |gh| shape.pack(qkv, gh);
+    let kv: Vec<Packed> = if parallel {
+        (0..groups * heads).into_par_iter().map(pack).collect()
+    } else {
+        (0..groups * heads).map(pack).collect()
     };
-    let outs: Vec<Vec<f32>> =
-        if groups * heads * n * n * head_dim < PARALLEL_WORK || groups * heads == 1 {
-            let mut scratch = Scratch::default();
-            (0..groups * heads)
-                .map(|gh| run(&mut scratch, gh))
-                .collect()
-        } else {
-            (0..groups * heads)
-                .into_par_iter()
-                .map_init(Scratch::default, run)
-                .collect()
-        };
-    for (gh, out) in outs.iter().enumerate() {
-        let (g, h) = (gh / heads, gh % heads);
-        for (t, row) in out.chunks(head_dim).enumerate() {
-            let at = (g * n + t) * d + h * head_dim;
-            y[at..at + head_dim].copy_from_slice(row);
-        }
+    // (group, first query, its block of y): whole rows, so blocks are apart.
+    let blocks = y[..groups * n * d]
+        .chunks_mut(n * d)
+        .enumerate()
+        .flat_map(|(g, yg)| {
+            let rows = yg.chunks_mut(BLOCK_ROWS * d).enumerate();
+            rows.map(move |(b, yb)| (g, b * BLOCK_ROWS, yb))
+        });
+    let run = |scores: &mut Vec<f32>, (g, q0, yb): (usize, usize, &mut [f32])| {
+        shape.block(qkv, &kv[g * heads..][..heads], [g, q0], scores, yb);
+    };
+    if parallel {
+        let blocks: Vec<_> = blocks.collect();
+        blocks.into_par_iter().for_each_init(Vec::new, run);
+    } else {
+        let mut scores = Vec::new();
+        blocks.for_each(|b| run(&mut scores, b));
     }
 }
 
-/// Below this many score multiply-adds in all, heads run on one thread.
+/// Below this many score multiply-adds in all, attention runs on one thread.
 const PARALLEL_WORK: usize = 1 << 17;
 
-/// One thread's buffers, reused from head to head.
-#[derive(Default)]
-struct Scratch {
+/// One (group, head)'s K and V, packed as the micro-kernels read them.
+struct Packed {
     keys: Vec<f32>,
     values: Vec<f32>,
-    scores: Vec<f32>,
 }
 
 /// The shape every head shares.
@@ -141,42 +144,61 @@ struct Head {
 }
 
 impl Head {
-    /// One (group, head): `out [n, head_dim]` from the 3d-strided Q, K, V.
-    fn run(&self, qkv: &[f32], gh: usize, s: &mut Scratch, out: &mut [f32]) {
+    /// Where (group, head) `gh`'s Q starts in qkv; K is d later, V 2d.
+    fn base(&self, gh: usize) -> usize {
+        let (g, h) = (gh / self.heads, gh % self.heads);
+        g * self.n * 3 * self.heads * self.head_dim + h * self.head_dim
+    }
+
+    /// K [n, dh] is S's weight (packed by key); V [n, dh] is O's, read step
+    /// by step (packed by value column).
+    fn pack(&self, qkv: &[f32], gh: usize) -> Packed {
+        let (n, dh, d) = (self.n, self.head_dim, self.heads * self.head_dim);
+        let [nr_s, nr_o] = self.isa.map(|i| i.tile().1);
+        let base = self.base(gh);
+        let mut keys = vec![0.0; n.div_ceil(nr_s) * dh * nr_s];
+        let mut values = vec![0.0; dh.div_ceil(nr_o) * n * nr_o];
+        pack_rows_into(&qkv[base + d..], [n, dh, 3 * d], nr_s, &mut keys);
+        pack_steps_into(&qkv[base + 2 * d..], [dh, n, 3 * d], nr_o, &mut values);
+        Packed { keys, values }
+    }
+
+    /// Queries q0.. of group g, every head: `yb` is their rows of y.
+    fn block(
+        &self,
+        qkv: &[f32],
+        kv: &[Packed],
+        [g, q0]: [usize; 2],
+        scores: &mut Vec<f32>,
+        yb: &mut [f32],
+    ) {
         let (n, dh) = (self.n, self.head_dim);
         let d = self.heads * dh;
-        let (g, h) = (gh / self.heads, gh % self.heads);
-        let base = g * n * 3 * d + h * dh;
-        let [nr_s, nr_o] = self.isa.map(|i| i.tile().1);
-        s.keys.resize(n.div_ceil(nr_s) * dh * nr_s, 0.0);
-        s.values.resize(dh.div_ceil(nr_o) * n * nr_o, 0.0);
-        s.scores.resize(BLOCK_ROWS * n, 0.0);
-        // K [n, dh] is S's weight; V [n, dh] is O's, read step by step.
-        pack_rows_into(&qkv[base + d..], [n, dh, 3 * d], nr_s, &mut s.keys);
-        pack_steps_into(&qkv[base + 2 * d..], [dh, n, 3 * d], nr_o, &mut s.values);
+        let rows = yb.len() / d;
+        scores.resize(BLOCK_ROWS * n, 0.0);
+        let scores = &mut scores[..rows * n];
         let scale = 1.0 / (dh as f32).sqrt();
-        for q0 in (0..n).step_by(BLOCK_ROWS) {
-            let rows = BLOCK_ROWS.min(n - q0);
+        for (h, kvh) in kv.iter().enumerate() {
+            let base = self.base(g * self.heads + h);
             let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
             for (r, p) in ptrs[..rows].iter_mut().enumerate() {
                 *p = qkv[base + (q0 + r) * 3 * d..][..dh].as_ptr();
             }
-            let scores = &mut s.scores[..rows * n];
             // SAFETY: each pointer starts a query row, `dh` values.
-            unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, &s.keys, n, scores, n) };
+            unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, &kvh.keys, n, scores, n) };
             let mut sums = [0f32; BLOCK_ROWS];
             let causal = self.causal.then_some(q0);
             softmax_block(self.isa[0], scores, n, scale, causal, &mut sums[..rows]);
             for (r, p) in ptrs[..rows].iter_mut().enumerate() {
                 *p = scores[r * n..].as_ptr();
             }
-            let o = &mut out[q0 * dh..(q0 + rows) * dh];
+            let o = &mut yb[h * dh..];
             // SAFETY: each pointer starts a row of scores, `n` values.
-            unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, &s.values, dh, o, dh) };
+            unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, &kvh.values, dh, o, d) };
             // The softmax's division, done on the dh outputs, not the n weights.
-            for (row, sum) in o.chunks_exact_mut(dh).zip(&sums) {
+            for (row, sum) in o.chunks_mut(d).zip(&sums[..rows]) {
                 let inv = 1.0 / sum;
-                row.iter_mut().for_each(|v| *v *= inv);
+                row[..dh].iter_mut().for_each(|v| *v *= inv);
             }
         }
     }

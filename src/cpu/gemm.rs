@@ -81,12 +81,18 @@ pub fn pack(w: &[f32], n: usize, k: usize, nr: usize) -> Vec<f32> {
 }
 
 /// As [`pack`], column `j`'s `k` values starting at `w[j · stride]`, into `out`.
+/// Written in order, each panel row once (attention packs its keys so on
+/// every call).
 pub(crate) fn pack_rows_into(w: &[f32], [n, k, stride]: [usize; 3], nr: usize, out: &mut [f32]) {
-    out.fill(0.0);
-    for co in 0..n {
-        let (p, j) = (co / nr, co % nr);
-        for (kk, &v) in w[co * stride..co * stride + k].iter().enumerate() {
-            out[(p * k + kk) * nr + j] = v;
+    for p in 0..n.div_ceil(nr) {
+        let width = nr.min(n - p * nr);
+        let cols = &w[p * nr * stride..];
+        for kk in 0..k {
+            let dst = &mut out[(p * k + kk) * nr..(p * k + kk + 1) * nr];
+            for (j, o) in dst[..width].iter_mut().enumerate() {
+                *o = cols[j * stride + kk];
+            }
+            dst[width..].fill(0.0);
         }
     }
 }
@@ -131,8 +137,65 @@ pub(crate) unsafe fn tile(
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512Half => unsafe { x86::tile_avx512_half(rows, w.as_ptr(), cin, acc) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, acc) },
+        Isa::Avx2 => unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, Out::tile(acc, 16)) },
         _ => tile_portable(rows, w, cin, acc),
+    }
+}
+
+/// Where a tile's sums go: its first `rows` rows, each `NR` values, `ld`
+/// apart from `ptr`; added to what is there with `add`.
+#[derive(Clone, Copy)]
+pub(crate) struct Out {
+    ptr: *mut f32,
+    ld: usize,
+    rows: usize,
+    add: bool,
+}
+
+impl Out {
+    /// A whole tile into `acc`, rows `nr` apart.
+    fn tile(acc: &mut [f32; 256], nr: usize) -> Out {
+        Out {
+            ptr: acc.as_mut_ptr(),
+            ld: nr,
+            rows: 256 / nr,
+            add: false,
+        }
+    }
+}
+
+/// [`tile`], its first `out.rows` rows (`width` of their `NR` values) stored
+/// or added where `out` says. The AVX2 tile, the one most CPUs take,
+/// writes a full-width tile there itself: a round trip through `acc` cost
+/// short reductions (attention's scores, k = 48) a tenth of their time.
+///
+/// # Safety
+/// As [`tile`]; and each of `out`'s rows holds `width` writable values.
+unsafe fn tile_into(
+    isa: Isa,
+    rows: &[*const f32],
+    w: &[f32],
+    cin: usize,
+    out: Out,
+    width: usize,
+    acc: &mut [f32; 256],
+) {
+    let (mr, nr) = isa.tile();
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2 && width == nr {
+        assert!(isa.available(), "this CPU lacks {isa:?}");
+        assert!(rows.len() == mr && w.len() == cin * nr && out.rows <= mr);
+        // SAFETY: the CPU has AVX2 and FMA (asserted), the rows and `w` are
+        // as `tile` needs (the caller's promise and the assert), and `out`'s
+        // rows are writable (the caller's promise).
+        return unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, out) };
+    }
+    // SAFETY: the caller's promise.
+    unsafe { tile(isa, rows, w, cin, acc) };
+    for r in 0..out.rows.min(mr) {
+        // SAFETY: row r of `out` holds `width` writable values.
+        let row = unsafe { std::slice::from_raw_parts_mut(out.ptr.add(r * out.ld), width) };
+        put_row(row, &acc[r * nr..r * nr + width], out.add);
     }
 }
 
@@ -219,18 +282,15 @@ mod x86 {
     }
 
     /// 6 rows × 16 channels: 12 ymm accumulators, 2 weight loads and 6
-    /// broadcasts per 12 FMAs.
+    /// broadcasts per 12 FMAs; the first `out.rows` rows stored (or added)
+    /// where `out` says.
     ///
     /// # Safety
     /// AVX2 and FMA; each patch pointer starts `cin` readable values; `w`
-    /// holds `patches.len() / 6 · cin · 16` values.
+    /// holds `patches.len() / 6 · cin · 16` values; each of `out`'s rows
+    /// holds 16 writable values.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn tile_avx2(
-        patches: &[*const f32],
-        w: *const f32,
-        cin: usize,
-        out: &mut [f32; 256],
-    ) {
+    pub unsafe fn tile_avx2(patches: &[*const f32], w: *const f32, cin: usize, out: super::Out) {
         let mut acc = [_mm256_setzero_ps(); 12];
         let mut w = w;
         for rows in patches.chunks_exact(6) {
@@ -244,8 +304,17 @@ mod x86 {
                 }
             }
         }
-        for (i, a) in acc.iter().enumerate() {
-            _mm256_storeu_ps(out.as_mut_ptr().add(8 * i), *a);
+        for r in 0..6 {
+            if r < out.rows {
+                let at = out.ptr.add(r * out.ld);
+                let (mut a0, mut a1) = (acc[2 * r], acc[2 * r + 1]);
+                if out.add {
+                    a0 = _mm256_add_ps(a0, _mm256_loadu_ps(at));
+                    a1 = _mm256_add_ps(a1, _mm256_loadu_ps(at.add(8)));
+                }
+                _mm256_storeu_ps(at, a0);
+                _mm256_storeu_ps(at.add(8), a1);
+            }
         }
     }
 }
@@ -283,13 +352,13 @@ pub fn gemm_packed(
     shape: [usize; 3],
     parallel: bool,
 ) {
-    gemm_packed_then(isa, x, w, y, shape, parallel, |_| {});
+    gemm_packed_then(isa, x, w, y, shape, parallel, |_, _| {});
 }
 
-/// [`gemm_packed`], then `then` on each block of whole rows of `y` as soon
-/// as it is done, while it is still in the cache (a linear layer's bias
-/// and activation: a pass over all of `y` afterwards reads it back from
-/// memory).
+/// [`gemm_packed`], then `then(first_row, rows)` on each block of whole
+/// rows of `y` as soon as it is done, while it is still in the cache (a
+/// linear layer's bias, activation and residual: a pass over all of `y`
+/// afterwards reads it back from memory).
 ///
 /// # Panics
 /// As [`gemm_packed`].
@@ -298,9 +367,32 @@ pub fn gemm_packed_then(
     x: &[f32],
     w: &[f32],
     y: &mut [f32],
+    shape: [usize; 3],
+    parallel: bool,
+    then: impl Fn(usize, &mut [f32]) + Sync,
+) {
+    gemm_packed_around(isa, x, w, y, shape, parallel, None, then);
+}
+
+/// A block's rows of x (`[rows, k]`) → the rows the GEMM reads, as many.
+pub type Prep<'a> = &'a (dyn Fn(&[f32], &mut [f32]) + Sync);
+
+/// [`gemm_packed_then`], each block's rows of x first through `prep` into
+/// a buffer of the thread's (a layer norm: its rows are read from the
+/// cache, and no normalised copy of all of x is ever made).
+///
+/// # Panics
+/// As [`gemm_packed`].
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_packed_around(
+    isa: Isa,
+    x: &[f32],
+    w: &[f32],
+    y: &mut [f32],
     [m, k, n]: [usize; 3],
     parallel: bool,
-    then: impl Fn(&mut [f32]) + Sync,
+    prep: Option<Prep>,
+    then: impl Fn(usize, &mut [f32]) + Sync,
 ) {
     let (_, nr) = isa.tile();
     assert!(x.len() >= m * k && y.len() >= m * n);
@@ -319,14 +411,27 @@ pub fn gemm_packed_then(
         BLOCK_ROWS
     };
     let block = |(b, yb): (usize, &mut [f32])| {
-        gemm_block(isa, &x[b * rows * k..], w, yb, k, n);
-        then(yb);
+        let xb = &x[b * rows * k..][..yb.len() / n * k];
+        match prep {
+            Some(prep) => PREPPED.with_borrow_mut(|buf| {
+                buf.resize(xb.len(), 0.0);
+                prep(xb, buf);
+                gemm_block(isa, buf, w, yb, k, n);
+            }),
+            None => gemm_block(isa, xb, w, yb, k, n),
+        }
+        then(b * rows, yb);
     };
     if parallel {
         y.par_chunks_mut(rows * n).enumerate().for_each(block);
     } else {
         y.chunks_mut(rows * n).enumerate().for_each(block);
     }
+}
+
+thread_local! {
+    /// A block's rows of x after `prep` (at most [`BLOCK_ROWS`] · k values).
+    static PREPPED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// At most [`BLOCK_ROWS`] rows of `y`: panels outside, tiles inside; the
@@ -379,13 +484,16 @@ pub(crate) unsafe fn gemm_rows(
             }
             let wk = &wp[k0 * nr..(k0 + kc) * nr];
             for (t, rows_t) in shifted[..tiles * mr].chunks_exact(mr).enumerate() {
+                let out = Out {
+                    ptr: y[t * mr * ldy + c0..].as_mut_ptr(),
+                    ld: ldy,
+                    rows: mr.min(m - t * mr),
+                    add: k0 > 0,
+                };
                 // SAFETY: each pointer starts `k` values (the caller's
-                // promise), so `k0 + kc` of them from its start.
-                unsafe { tile(isa, rows_t, wk, kc, &mut acc) };
-                for r in 0..mr.min(m - t * mr) {
-                    let at = (t * mr + r) * ldy + c0;
-                    put_row(&mut y[at..at + width], &acc[r * nr..r * nr + width], k0 > 0);
-                }
+                // promise), so `k0 + kc` of them from its start; the tile's
+                // rows of y hold `width` values from c0 (asserted above).
+                unsafe { tile_into(isa, rows_t, wk, kc, out, width, &mut acc) };
             }
         }
     }

@@ -17,6 +17,12 @@ pub fn standardise(x: &[f32], y: &mut [f32], width: usize, eps: f32) {
     norm_rows(x, None, y, width, eps);
 }
 
+/// [`standardise`] on this thread (for a caller that already runs blocks
+/// of rows in parallel).
+pub(crate) fn standardise_rows(x: &[f32], y: &mut [f32], width: usize, eps: f32) {
+    rows(x, None, y, width, eps);
+}
+
 /// (gamma, beta), or none.
 type Affine<'a> = Option<(&'a [f32], &'a [f32])>;
 

@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::gemm::{gemm_packed_then, Isa};
+use super::gemm::{gemm_packed_around, Isa};
 use super::unary::{activate, bias_activate_rows};
 use super::vector::dot;
 use super::{CpuOp, PackedWeight, Values};
@@ -128,21 +128,71 @@ pub fn linear_gemm_on(
     act: Activation,
     parallel: bool,
 ) {
+    let shape = [m, k, n];
+    linear_gemm_around(x, w, bias, y, shape, act, parallel, Around::default());
+}
+
+/// What a linear layer does besides its GEMM, its bias and its activation
+/// (`Linear`'s fused layer norm and residual).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Around<'a> {
+    /// Each row of x standardised first (a layer norm whose affine is
+    /// folded into the weight), with this epsilon.
+    pub standardise: Option<f32>,
+    /// `[m, n]`, added to y after the activation.
+    pub residual: Option<&'a [f32]>,
+}
+
+/// `y = act(x' · wᵀ + bias) + residual`, x' = x or x standardised (see
+/// [`Around`]). On packed weights each block of rows is standardised,
+/// multiplied and finished while it is in the cache; on `Weight::Rows`
+/// each step is a pass over the whole.
+///
+/// # Panics
+/// As [`linear_gemm`].
+#[allow(clippy::too_many_arguments)]
+pub fn linear_gemm_around(
+    x: &[f32],
+    w: Weight,
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+    [m, k, n]: [usize; 3],
+    act: Activation,
+    parallel: bool,
+    around: Around,
+) {
     assert!(bias.is_none_or(|b| b.len() >= n));
+    assert!(around.residual.is_none_or(|r| r.len() >= m * n));
     let bias = bias.map(|b| &b[..n]);
     let plain = bias.is_none() && act == Activation::None;
+    let finish = |row: usize, yb: &mut [f32]| {
+        if !plain {
+            bias_activate_rows(yb, n, bias, act);
+        }
+        if let Some(r) = around.residual {
+            add_in_place(yb, &r[row * n..][..yb.len()]);
+        }
+    };
+    let x = &x[..m * k];
     match w {
         Weight::Rows(w) => {
-            rows_gemm(x, w, y, [m, k, n], parallel);
-            if !plain {
-                bias_activate_rows(&mut y[..m * n], n, bias, act);
-            }
+            let standard = around.standardise.map(|eps| {
+                let mut s = vec![0.0; m * k];
+                super::layer_norm::standardise(x, &mut s, k, eps);
+                s
+            });
+            rows_gemm(standard.as_deref().unwrap_or(x), w, y, [m, k, n], parallel);
+            finish(0, &mut y[..m * n]);
         }
-        Weight::Panels(isa, w) => gemm_packed_then(isa, x, w, y, [m, k, n], parallel, |yb| {
-            if !plain {
-                bias_activate_rows(yb, n, bias, act);
-            }
-        }),
+        Weight::Panels(isa, w) => {
+            let standardise = around.standardise.map(|eps| {
+                move |xb: &[f32], out: &mut [f32]| {
+                    super::layer_norm::standardise_rows(xb, out, k, eps)
+                }
+            });
+            let prep = standardise.as_ref().map(|f| f as super::gemm::Prep);
+            gemm_packed_around(isa, x, w, y, [m, k, n], parallel, prep, finish);
+        }
     }
 }
 
@@ -178,22 +228,14 @@ impl CpuOp for Linear {
 
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
         let bias = self.bias.map(|b| v.get(b));
-        let x = v.get(self.x);
-        let standard;
-        let x = match self.norm {
-            Some(norm) => {
-                let mut s = vec![0.0; self.m * self.k];
-                super::layer_norm::standardise(&x[..self.m * self.k], &mut s, self.k, norm.eps);
-                standard = s;
-                &standard[..]
-            }
-            None => x,
+        let around = Around {
+            standardise: self.norm.map(|norm| norm.eps),
+            residual: self.residual.map(|r| v.get(r)),
         };
         let w = v.weight(self.w);
         let parallel = self.m * self.n * self.k >= PARALLEL_WORK;
-        linear_gemm_on(x, w, bias, y, self.m, self.k, self.n, self.act, parallel);
-        if let Some(r) = self.residual {
-            add_in_place(y, v.get(r));
-        }
+        let shape = [self.m, self.k, self.n];
+        let x = v.get(self.x);
+        linear_gemm_around(x, w, bias, y, shape, self.act, parallel, around);
     }
 }

@@ -120,40 +120,44 @@ pub(crate) mod fma {
         std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
     }
 
-    /// 2^y on eight lanes: clamp (NaN kept), n = round(y), f = y − n in
-    /// [−½, ½], 2^f by its degree-6 Taylor polynomial in f · ln 2 (relative
-    /// error below 2e-7), 2ⁿ from the exponent bits. Callers fold their
-    /// scale and log2 e into the multiply that makes y, so an exp costs 8
-    /// multiply-adds where e^x with a two-part ln 2 reduction costs 12.
-    /// Base e's reduction guards large |x|; the softmax's large |y| only
-    /// weighs a score that rounds to nothing beside the row's largest, and
-    /// the GELU's only scales a tail that 1 − erf has already left.
+    /// 2^y on eight lanes: clamp to [−125, 127] (NaN kept), n = round(y),
+    /// f = y − n in [−½, ½], 2^f by its degree-6 Taylor polynomial in
+    /// f · ln 2 (relative error below 2e-7), 2ⁿ added to its exponent bits.
+    /// Callers fold their scale and log2 e into the multiply that makes y,
+    /// so an exp costs 8 multiply-adds where e^x with a two-part ln 2
+    /// reduction costs 12. Base e's reduction guards large |y|; the
+    /// softmax's large |y| only weighs a score that rounds to nothing
+    /// beside the row's largest, and the GELU's only scales a tail that
+    /// 1 − erf has already left (below −125 it gives about 2^−125).
+    ///
+    /// The polynomial runs in Estrin's form, and 2ⁿ is an integer add, not
+    /// a multiply: a softmax row waits on each exp's chain of dependent
+    /// steps, not on the FMA ports, and these halve it (42 → 24 cycles).
     #[target_feature(enable = "avx2,fma")]
     pub(crate) fn exp2_8(y: __m256) -> __m256 {
-        const SHIFT: f32 = 12_582_912.0;
         // The constant first: maxps and minps return their second operand
-        // when either is NaN, so a NaN score stays NaN.
+        // when either is NaN, so a NaN score stays NaN. From −125, 2ⁿ's
+        // exponent added to 2^f's (f ≥ −½) stays a normal number.
         let y = _mm256_min_ps(
             _mm256_set1_ps(127.0),
-            _mm256_max_ps(_mm256_set1_ps(-126.0), y),
+            _mm256_max_ps(_mm256_set1_ps(-125.0), y),
         );
-        let shift = _mm256_set1_ps(SHIFT);
-        let t = _mm256_add_ps(y, shift);
-        let n = _mm256_sub_ps(t, shift);
+        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(y);
         let f = _mm256_sub_ps(y, n);
         let ln2 = std::f64::consts::LN_2;
-        // c_k = ln2^k / k!, highest first.
-        let mut p = _mm256_set1_ps((ln2.powi(6) / 720.0) as f32);
-        for k in (0..6).rev() {
-            let c = ln2.powi(k) / (1..=k).product::<i32>() as f64;
-            p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(c as f32));
-        }
-        let bits = _mm256_sub_epi32(
-            _mm256_castps_si256(t),
-            _mm256_set1_epi32(SHIFT.to_bits() as i32),
+        // c_k = ln2^k / k!.
+        let c = |k: i32| _mm256_set1_ps((ln2.powi(k) / (1..=k).product::<i32>() as f64) as f32);
+        let f2 = _mm256_mul_ps(f, f);
+        let f4 = _mm256_mul_ps(f2, f2);
+        let low = _mm256_fmadd_ps(
+            _mm256_fmadd_ps(c(3), f, c(2)),
+            f2,
+            _mm256_fmadd_ps(c(1), f, c(0)),
         );
-        let two_n = _mm256_slli_epi32(_mm256_add_epi32(bits, _mm256_set1_epi32(127)), 23);
-        _mm256_mul_ps(p, _mm256_castsi256_ps(two_n))
+        let high = _mm256_fmadd_ps(_mm256_fmadd_ps(c(6), f, c(5)), f, c(4));
+        let p = _mm256_fmadd_ps(high, f4, low);
+        let two_n = _mm256_slli_epi32::<23>(_mm256_cvtps_epi32(n));
+        _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), two_n))
     }
 
     /// [`super::gelu_erf_fast`] on eight lanes: the same erf formula, its
@@ -298,7 +302,7 @@ mod tests {
         if !super::fma::available() {
             return; // no lanes to test: the compiled loops run instead
         }
-        let ys: Vec<f32> = (-1260..=1270).map(|i| i as f32 * 0.1 + 0.037).collect();
+        let ys: Vec<f32> = (-1250..=1270).map(|i| i as f32 * 0.1 + 0.037).collect();
         for chunk in ys.chunks_exact(8) {
             let mut out = [0f32; 8];
             // SAFETY: the CPU has AVX2 and FMA (checked above); 8 values each side.
