@@ -133,8 +133,9 @@ fn patchify_rows_in_pixel_order() {
     assert_eq!(y, want);
 }
 
-/// The CPU's slab-by-slab patch embedding against patchify + the reference
-/// linear layer: several clips and tubelet frames, a width that fills no block.
+/// The CPU's patch embeddings (indirect and slab by slab) against patchify
+/// + the reference linear layer: several clips and tubelet frames, a width
+/// that fills no block.
 #[test]
 fn patch_embed_fast_path_matches_reference() {
     use vitped::cpu::patch_embed::{patch_embed, patch_embed_reference};
@@ -143,6 +144,8 @@ fn patch_embed_fast_path_matches_reference() {
         (1, [2, 4, 4], [1, 2, 2], 3),
         (3, [4, 12, 8], [2, 4, 4], 37),
         (2, [16, 32, 32], [2, 16, 16], 64),
+        // More weight panels than the indirect GEMM takes: the slab path.
+        (1, [2, 32, 48], [2, 16, 16], 150),
     ] {
         let op = PatchEmbed {
             x: 0,
