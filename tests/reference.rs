@@ -134,8 +134,8 @@ fn patchify_rows_in_pixel_order() {
 }
 
 /// The CPU's patch embeddings (indirect and slab by slab) against patchify
-/// + the reference linear layer: several clips and tubelet frames, a width
-/// that fills no block.
+/// and the reference linear layer: several clips and tubelet frames, a
+/// width that fills no block.
 #[test]
 fn patch_embed_fast_path_matches_reference() {
     use vitped::cpu::patch_embed::{patch_embed, patch_embed_reference};
