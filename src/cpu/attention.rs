@@ -99,11 +99,26 @@ pub fn attention_on(
         causal,
     };
     let parallel = groups * heads * n * n * head_dim >= PARALLEL_WORK;
-    let pack = |gh| shape.pack(qkv, gh);
-    let kv: Vec<Packed> = if parallel {
-        (0..groups * heads).into_par_iter().map(pack).collect()
+    let [keys_len, values_len] = shape.packed_lens();
+    // Taken, not borrowed: a rayon worker waiting inside this op may run
+    // another attention, which then packs into buffers of its own.
+    let (mut keys, mut values) = PACKED.take();
+    keys.resize(groups * heads * keys_len, 0.0);
+    values.resize(groups * heads * values_len, 0.0);
+    let pack = |(gh, (k, v)): (usize, (&mut [f32], &mut [f32]))| shape.pack(qkv, gh, k, v);
+    if parallel {
+        let per_head = keys
+            .par_chunks_mut(keys_len)
+            .zip(values.par_chunks_mut(values_len));
+        per_head.enumerate().for_each(pack);
     } else {
-        (0..groups * heads).map(pack).collect()
+        let per_head = keys.chunks_mut(keys_len).zip(values.chunks_mut(values_len));
+        per_head.enumerate().for_each(pack);
+    }
+    let kv = Packed {
+        keys: &keys,
+        values: &values,
+        lens: [keys_len, values_len],
     };
     // (group, first query, its block of y): whole rows, so blocks are apart.
     let blocks = y[..groups * n * d]
@@ -114,7 +129,7 @@ pub fn attention_on(
             rows.map(move |(b, yb)| (g, b * BLOCK_ROWS, yb))
         });
     let run = |scores: &mut Vec<f32>, (g, q0, yb): (usize, usize, &mut [f32])| {
-        shape.block(qkv, &kv[g * heads..][..heads], [g, q0], scores, yb);
+        shape.block(qkv, &kv, [g, q0], scores, yb);
     };
     if parallel {
         let blocks: Vec<_> = blocks.collect();
@@ -123,15 +138,34 @@ pub fn attention_on(
         let mut scores = Vec::new();
         blocks.for_each(|b| run(&mut scores, b));
     }
+    PACKED.set((keys, values));
+}
+
+thread_local! {
+    /// The packed keys and values of the last attention this thread ran,
+    /// kept for the next (every value is written before it is read): a
+    /// fresh buffer past 128 KiB is new pages from the kernel, whose faults
+    /// cost a small attention (16 tokens, batch 32) a third of its time.
+    static PACKED: std::cell::Cell<(Vec<f32>, Vec<f32>)> = const { std::cell::Cell::new((Vec::new(), Vec::new())) };
 }
 
 /// Below this many score multiply-adds in all, attention runs on one thread.
 const PARALLEL_WORK: usize = 1 << 17;
 
-/// One (group, head)'s K and V, packed as the micro-kernels read them.
-struct Packed {
-    keys: Vec<f32>,
-    values: Vec<f32>,
+/// Every (group, head)'s K and V, packed as the micro-kernels read them,
+/// head after head (`lens` values each).
+struct Packed<'a> {
+    keys: &'a [f32],
+    values: &'a [f32],
+    lens: [usize; 2],
+}
+
+impl Packed<'_> {
+    /// (group, head) `gh`'s keys and values.
+    fn head(&self, gh: usize) -> [&[f32]; 2] {
+        let [k, v] = self.lens;
+        [&self.keys[gh * k..][..k], &self.values[gh * v..][..v]]
+    }
 }
 
 /// The shape every head shares.
@@ -150,24 +184,28 @@ impl Head {
         g * self.n * 3 * self.heads * self.head_dim + h * self.head_dim
     }
 
+    /// Values per head of packed keys and of packed values.
+    fn packed_lens(&self) -> [usize; 2] {
+        let [nr_s, nr_o] = self.isa.map(|i| i.tile().1);
+        let (n, dh) = (self.n, self.head_dim);
+        [n.div_ceil(nr_s) * dh * nr_s, dh.div_ceil(nr_o) * n * nr_o]
+    }
+
     /// K [n, dh] is S's weight (packed by key); V [n, dh] is O's, read step
-    /// by step (packed by value column).
-    fn pack(&self, qkv: &[f32], gh: usize) -> Packed {
+    /// by step (packed by value column); into `keys` and `values`.
+    fn pack(&self, qkv: &[f32], gh: usize, keys: &mut [f32], values: &mut [f32]) {
         let (n, dh, d) = (self.n, self.head_dim, self.heads * self.head_dim);
         let [nr_s, nr_o] = self.isa.map(|i| i.tile().1);
         let base = self.base(gh);
-        let mut keys = vec![0.0; n.div_ceil(nr_s) * dh * nr_s];
-        let mut values = vec![0.0; dh.div_ceil(nr_o) * n * nr_o];
-        pack_rows_into(&qkv[base + d..], [n, dh, 3 * d], nr_s, &mut keys);
-        pack_steps_into(&qkv[base + 2 * d..], [dh, n, 3 * d], nr_o, &mut values);
-        Packed { keys, values }
+        pack_rows_into(&qkv[base + d..], [n, dh, 3 * d], nr_s, keys);
+        pack_steps_into(&qkv[base + 2 * d..], [dh, n, 3 * d], nr_o, values);
     }
 
     /// Queries q0.. of group g, every head: `yb` is their rows of y.
     fn block(
         &self,
         qkv: &[f32],
-        kv: &[Packed],
+        kv: &Packed,
         [g, q0]: [usize; 2],
         scores: &mut Vec<f32>,
         yb: &mut [f32],
@@ -178,14 +216,15 @@ impl Head {
         scores.resize(BLOCK_ROWS * n, 0.0);
         let scores = &mut scores[..rows * n];
         let scale = 1.0 / (dh as f32).sqrt();
-        for (h, kvh) in kv.iter().enumerate() {
+        for h in 0..self.heads {
+            let [keys, values] = kv.head(g * self.heads + h);
             let base = self.base(g * self.heads + h);
             let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
             for (r, p) in ptrs[..rows].iter_mut().enumerate() {
                 *p = qkv[base + (q0 + r) * 3 * d..][..dh].as_ptr();
             }
             // SAFETY: each pointer starts a query row, `dh` values.
-            unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, &kvh.keys, n, scores, n) };
+            unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, keys, n, scores, n) };
             let mut sums = [0f32; BLOCK_ROWS];
             let causal = self.causal.then_some(q0);
             softmax_block(self.isa[0], scores, n, scale, causal, &mut sums[..rows]);
@@ -194,7 +233,7 @@ impl Head {
             }
             let o = &mut yb[h * dh..];
             // SAFETY: each pointer starts a row of scores, `n` values.
-            unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, &kvh.values, dh, o, d) };
+            unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, values, dh, o, d) };
             // The softmax's division, done on the dh outputs, not the n weights.
             for (row, sum) in o.chunks_mut(d).zip(&sums[..rows]) {
                 let inv = 1.0 / sum;

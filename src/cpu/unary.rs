@@ -133,8 +133,14 @@ pub(crate) mod fma {
     /// The polynomial runs in Estrin's form, and 2ⁿ is an integer add, not
     /// a multiply: a softmax row waits on each exp's chain of dependent
     /// steps, not on the FMA ports, and these halve it (42 → 24 cycles).
-    #[target_feature(enable = "avx2,fma")]
-    pub(crate) fn exp2_8(y: __m256) -> __m256 {
+    ///
+    /// Inlined into its callers (all compiled for AVX2 and FMA): a call
+    /// spills the loop's constants, and a softmax row then costs 8 % more.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[inline(always)]
+    pub(crate) unsafe fn exp2_8(y: __m256) -> __m256 {
         // The constant first: maxps and minps return their second operand
         // when either is NaN, so a NaN score stays NaN. From −125, 2ⁿ's
         // exponent added to 2^f's (f ≥ −½) stays a normal number.
@@ -177,10 +183,12 @@ pub(crate) mod fma {
             p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(c));
         }
         p = _mm256_mul_ps(p, t);
-        let e = exp2_8(_mm256_mul_ps(
+        let y = _mm256_mul_ps(
             _mm256_mul_ps(a, a),
             _mm256_set1_ps(-std::f32::consts::LOG2_E),
-        ));
+        );
+        // SAFETY: this function runs only where the CPU has AVX2 and FMA.
+        let e = unsafe { exp2_8(y) };
         let erf = _mm256_or_ps(_mm256_fnmadd_ps(p, e, one), _mm256_and_ps(z, sign));
         let half = _mm256_mul_ps(x, _mm256_set1_ps(0.5));
         _mm256_fmadd_ps(half, erf, half)
@@ -199,7 +207,8 @@ pub(crate) mod fma {
         let mut outs = y.chunks_exact_mut(8);
         let mut ins = x.chunks_exact(8);
         for (o, v) in (&mut outs).zip(&mut ins) {
-            // SAFETY: `o` and `v` hold eight values each.
+            // SAFETY: `o` and `v` hold eight values each; the CPU has AVX2
+            // and FMA (the caller's promise).
             unsafe {
                 let e = exp2_8(_mm256_mul_ps(_mm256_loadu_ps(v.as_ptr()), c));
                 _mm256_storeu_ps(o.as_mut_ptr(), _mm256_div_ps(one, _mm256_add_ps(one, e)));
