@@ -135,7 +135,7 @@ pub(crate) mod fma {
     /// steps, not on the FMA ports, and these halve it (42 → 24 cycles).
     ///
     /// Inlined into its callers (all compiled for AVX2 and FMA): a call
-    /// spills the loop's constants, and a softmax row then costs 8 % more.
+    /// spills the loop's constants, and attention then took 9 % longer.
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
