@@ -1,8 +1,10 @@
 //! The linear layer on the CPU, twice: the reference (one dot product per
 //! output, rows in parallel, simple enough to trust by reading) and the fast
-//! path the plans run (a blocked, vectorised GEMM from the `matrixmultiply`
-//! crate, row blocks on every thread for large layers, then the bias and the
-//! activation per row), which `tests/reference.rs` holds to the reference.
+//! path the plans run (the packed micro-kernels of `cpu::gemm` on a weight
+//! the plan packed, else `matrixmultiply`; row blocks on every thread for
+//! large layers, each block's fused layer norm, bias, activation and
+//! residual done while it is cached), which `tests/reference.rs` holds to
+//! the reference.
 
 use rayon::prelude::*;
 
