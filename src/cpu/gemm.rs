@@ -167,7 +167,7 @@ impl Out {
 /// [`tile`], its first `out.rows` rows (`width` of their `NR` values) stored
 /// or added where `out` says. The AVX2 tile, the one most CPUs take,
 /// writes a full-width tile there itself: a round trip through `acc` cost
-/// short reductions (attention's scores, k = 48) a tenth of their time.
+/// attention (whose scores sum over only k = 48) 5 % of its time.
 ///
 /// # Safety
 /// As [`tile`]; and each of `out`'s rows holds `width` writable values.

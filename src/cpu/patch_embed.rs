@@ -98,14 +98,19 @@ fn patch_embed_indirect(
     let blocks = m.div_ceil(rows);
     let panels = d.div_ceil(nr);
     let [groups, per_group] = panel_groups(blocks, panels);
-    (0..groups * blocks).into_par_iter().for_each(|j| {
+    let job = |j: usize| {
         let (g, b) = (j / blocks, j % blocks);
         let span = [b * rows, rows.min(m - b * rows)];
         let panels = g * per_group..((g + 1) * per_group).min(panels);
         // SAFETY: job j writes only its block's rows in its group's
         // panels, which no other job writes (`Output`).
         unsafe { tubelet_block(op, x, (isa, w), &padded_bias, span, panels, out) };
-    });
+    };
+    if m * cols * d >= super::linear::PARALLEL_WORK {
+        (0..groups * blocks).into_par_iter().for_each(job);
+    } else {
+        (0..groups * blocks).for_each(job);
+    }
 }
 
 /// Tokens `first..first + count` (over all slabs) in the weight's
