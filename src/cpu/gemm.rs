@@ -352,34 +352,19 @@ pub fn gemm_packed(
     shape: [usize; 3],
     parallel: bool,
 ) {
-    gemm_packed_then(isa, x, w, y, shape, parallel, |_, _| {});
-}
-
-/// [`gemm_packed`], then `then(first_row, rows)` on each block of whole
-/// rows of `y` as soon as it is done, while it is still in the cache (a
-/// linear layer's bias, activation and residual: a pass over all of `y`
-/// afterwards reads it back from memory).
-///
-/// # Panics
-/// As [`gemm_packed`].
-pub fn gemm_packed_then(
-    isa: Isa,
-    x: &[f32],
-    w: &[f32],
-    y: &mut [f32],
-    shape: [usize; 3],
-    parallel: bool,
-    then: impl Fn(usize, &mut [f32]) + Sync,
-) {
-    gemm_packed_around(isa, x, w, y, shape, parallel, None, then);
+    gemm_packed_around(isa, x, w, y, shape, parallel, None, |_, _| {});
 }
 
 /// A block's rows of x (`[rows, k]`) → the rows the GEMM reads, as many.
 pub type Prep<'a> = &'a (dyn Fn(&[f32], &mut [f32]) + Sync);
 
-/// [`gemm_packed_then`], each block's rows of x first through `prep` into
-/// a buffer of the thread's (a layer norm: its rows are read from the
-/// cache, and no normalised copy of all of x is ever made).
+/// [`gemm_packed`], each block's rows of x first through `prep` (when
+/// given) into a buffer of the thread's (a layer norm: its rows are read
+/// from the cache, and no normalised copy of all of x is ever made), then
+/// `then(first_row, rows)` on each block of whole rows of `y` as soon as
+/// it is done, while it is still in the cache (a linear layer's bias,
+/// activation and residual: a pass over all of `y` afterwards reads it
+/// back from memory).
 ///
 /// # Panics
 /// As [`gemm_packed`].
