@@ -31,7 +31,9 @@ pub fn patch_embed_reference(
     linear(&patches, w, bias, y, op.cols(), op.d, Activation::None);
 }
 
-/// The fast path: slabs in parallel, each patched and multiplied on its thread.
+/// The fast paths (see the module's doc): on a packed weight of at most
+/// `INDIRECT_PANELS` panels the indirect GEMM, else slabs in parallel,
+/// each patched and multiplied on its thread.
 pub fn patch_embed(op: &PatchEmbed, x: &[f32], w: Weight, bias: Option<&[f32]>, y: &mut [f32]) {
     if let Weight::Panels(isa, w) = w {
         if op.d.div_ceil(isa.tile().1) <= INDIRECT_PANELS {
