@@ -74,10 +74,7 @@ pub fn conv2d_indirect_packed(
         op.cout.div_ceil(nr) * k * nr,
         "w is not packed for {isa:?}"
     );
-    let mut padded_bias = vec![0f32; op.cout.div_ceil(nr) * nr];
-    if let Some(b) = bias {
-        padded_bias[..op.cout].copy_from_slice(&b[..op.cout]);
-    }
+    let padded_bias = padded_bias(bias, op.cout, nr);
     if m == 0 || op.cout == 0 {
         return;
     }
@@ -342,6 +339,16 @@ unsafe fn run_block(
             }
         }
     }
+}
+
+/// The first `n` values of `bias` (zeros without one), zero past them up
+/// to whole panels of `nr`: what a tile's columns add.
+pub(super) fn padded_bias(bias: Option<&[f32]>, n: usize, nr: usize) -> Vec<f32> {
+    let mut padded = vec![0f32; n.div_ceil(nr) * nr];
+    if let Some(b) = bias {
+        padded[..n].copy_from_slice(&b[..n]);
+    }
+    padded
 }
 
 /// One output pixel's sums into its channels, with the bias and the

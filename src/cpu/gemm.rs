@@ -137,7 +137,7 @@ pub(crate) unsafe fn tile(
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512Half => unsafe { x86::tile_avx512_half(rows, w.as_ptr(), cin, acc) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, Out::tile(acc, 16)) },
+        Isa::Avx2 => unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, Out::acc(acc, isa)) },
         _ => tile_portable(rows, w, cin, acc),
     }
 }
@@ -153,12 +153,13 @@ pub(crate) struct Out {
 }
 
 impl Out {
-    /// A whole tile into `acc`, rows `nr` apart.
-    fn tile(acc: &mut [f32; 256], nr: usize) -> Out {
+    /// A whole tile of `isa` into `acc`, its rows `NR` apart.
+    fn acc(acc: &mut [f32; 256], isa: Isa) -> Out {
+        let (mr, nr) = isa.tile();
         Out {
             ptr: acc.as_mut_ptr(),
             ld: nr,
-            rows: 256 / nr,
+            rows: mr,
             add: false,
         }
     }

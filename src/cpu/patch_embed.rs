@@ -10,12 +10,12 @@
 
 use rayon::prelude::*;
 
-use super::conv_indirect::{panel_groups, Output};
+use super::conv_indirect::{padded_bias, panel_groups, store, Output};
 use super::gemm::{block_rows, tile, Isa};
 use super::linear::{linear, linear_gemm_on, Weight};
 use super::patchify::{patchify, slab_rows};
 use super::{CpuOp, PackedWeight, Values};
-use crate::ops::{Activation, PatchEmbed};
+use crate::ops::{Activation, ConvActivation, PatchEmbed};
 
 /// Patchify, then `y = patches · wᵀ + bias` with the reference linear layer.
 pub fn patch_embed_reference(
@@ -91,10 +91,7 @@ fn patch_embed_indirect(
     if m == 0 || d == 0 {
         return;
     }
-    let mut padded_bias = vec![0f32; d.div_ceil(nr) * nr];
-    if let Some(b) = bias {
-        padded_bias[..d].copy_from_slice(&b[..d]);
-    }
+    let padded_bias = padded_bias(bias, d, nr);
     let out = Output::new(&mut y[..m * d]);
     let rows = block_rows(m, mr);
     let blocks = m.div_ceil(rows);
@@ -152,13 +149,8 @@ unsafe fn tubelet_block(
             for r in 0..mr.min(count - t * mr) {
                 // SAFETY: this job's row and panel (the caller's promise).
                 let cells = unsafe { out.cells(first + t * mr + r, d, c0, width) };
-                let sums = acc[r * nr..r * nr + width]
-                    .iter()
-                    .zip(&bias[c0..c0 + width]);
-                cells
-                    .iter_mut()
-                    .zip(sums)
-                    .for_each(|(o, (a, b))| *o = a + b);
+                let sums = &acc[r * nr..r * nr + width];
+                store(ConvActivation::None, sums, &bias[c0..c0 + width], cells);
             }
         }
     }

@@ -17,7 +17,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use super::conv_indirect::{panel_groups, store, Output};
+use super::conv_indirect::{padded_bias, panel_groups, store, Output};
 use super::gemm::{pack, tile, Isa};
 use crate::ops::Conv2d;
 
@@ -161,10 +161,7 @@ pub fn conv2d_winograd_packed(
     if tiles == 0 {
         return;
     }
-    let mut padded_bias = vec![0f32; panels * nr];
-    if let Some(b) = bias {
-        padded_bias[..op.cout].copy_from_slice(&b[..op.cout]);
-    }
+    let padded_bias = padded_bias(bias, op.cout, nr);
     let job = Job {
         op,
         x,
