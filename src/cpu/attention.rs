@@ -309,10 +309,11 @@ fn softmax_block(
 mod fma {
     use std::arch::x86_64::*;
 
-    use crate::cpu::unary::fma::exp2_8;
+    use crate::cpu::unary::fma::exp2_8_nonpositive;
 
-    /// `super::softmax_rows`, sixteen lanes a step, the sum kept beside
-    /// the exps in the same pass.
+    /// `super::softmax_rows`, sixteen lanes a step, then eight, the sum
+    /// kept beside the exps in the same pass. (Four exps apart in a step
+    /// ran no faster: their constants no longer fit in the registers.)
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
@@ -328,23 +329,32 @@ mod fma {
             // y = (x − max) · scale · log2 e = x · c − max · c, one FMA.
             let c = scale * std::f32::consts::LOG2_E;
             let (c, b) = (_mm256_set1_ps(c), _mm256_set1_ps(-max * c));
+            // y ≤ 0, as x ≤ max.
+            let exp = |at: *mut f32| {
+                // SAFETY: `at` starts eight values of the row (each caller's
+                // step); the CPU has AVX2 and FMA (this function's promise).
+                unsafe {
+                    let e = exp2_8_nonpositive(_mm256_fmadd_ps(_mm256_loadu_ps(at), c, b));
+                    _mm256_storeu_ps(at, e);
+                    e
+                }
+            };
             let mut acc = [_mm256_setzero_ps(); 2];
             let mut steps = row.chunks_exact_mut(16);
             for step in &mut steps {
                 for (h, a) in acc.iter_mut().enumerate() {
-                    let at = step[8 * h..].as_mut_ptr();
-                    // SAFETY: `at` starts eight of the step's sixteen values.
-                    let x = unsafe { _mm256_loadu_ps(at) };
-                    let e = exp2_8(_mm256_fmadd_ps(x, c, b));
-                    // SAFETY: as above.
-                    unsafe { _mm256_storeu_ps(at, e) };
-                    *a = _mm256_add_ps(*a, e);
+                    *a = _mm256_add_ps(*a, exp(step[8 * h..].as_mut_ptr()));
                 }
             }
+            let mut eights = steps.into_remainder().chunks_exact_mut(8);
+            for step in &mut eights {
+                acc[0] = _mm256_add_ps(acc[0], exp(step.as_mut_ptr()));
+            }
             let mut lanes = [0f32; 8];
+            let sum = _mm256_add_ps(acc[0], acc[1]);
             // SAFETY: `lanes` holds eight values.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), _mm256_add_ps(acc[0], acc[1])) };
-            let tail = steps.into_remainder();
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), sum) };
+            let tail = eights.into_remainder();
             tail.iter_mut()
                 .for_each(|v| *v = super::exp_fast((*v - max) * scale));
             lanes.iter().sum::<f32>() + tail.iter().sum::<f32>()

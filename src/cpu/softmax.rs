@@ -49,7 +49,7 @@ pub fn softmax_rows(x: &[f32], y: &mut [f32], width: usize) {
 mod fma {
     use std::arch::x86_64::*;
 
-    use crate::cpu::unary::fma::exp2_8;
+    use crate::cpu::unary::fma::exp2_8_nonpositive;
 
     /// Every lane of `v` set to `f` folded over its eight lanes.
     #[target_feature(enable = "avx2,fma")]
@@ -82,8 +82,12 @@ mod fma {
             let max = across(_mm256_max_ps(kept[0], kept[1]), |a, b| _mm256_max_ps(a, b));
             // (x − max) · log2 e in one FMA, as the attention softmax.
             let shift = _mm256_mul_ps(max, log2e);
-            let e =
-                [0, 1].map(|h| _mm256_and_ps(exp2_8(_mm256_fmsub_ps(v[h], log2e, shift)), keep[h]));
+            let e = [0, 1].map(|h| {
+                _mm256_and_ps(
+                    exp2_8_nonpositive(_mm256_fmsub_ps(v[h], log2e, shift)),
+                    keep[h],
+                )
+            });
             let sum = across(_mm256_add_ps(e[0], e[1]), |a, b| _mm256_add_ps(a, b));
             let out = [yr.as_mut_ptr(), yr.as_mut_ptr().wrapping_add(8)];
             for h in 0..2 {

@@ -120,19 +120,50 @@ pub(crate) mod fma {
         std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
     }
 
-    /// 2^y on eight lanes: clamp to [−125, 127] (NaN kept), n = round(y),
-    /// f = y − n in [−½, ½], 2^f by its degree-6 Taylor polynomial in
-    /// f · ln 2 (relative error below 2e-7), 2ⁿ added to its exponent bits.
-    /// Callers fold their scale and log2 e into the multiply that makes y,
-    /// so an exp costs 8 multiply-adds where e^x with a two-part ln 2
-    /// reduction costs 12. Base e's reduction guards large |y|; the
-    /// softmax's large |y| only weighs a score that rounds to nothing
-    /// beside the row's largest, and the GELU's only scales a tail that
-    /// 1 − erf has already left (below −125 it gives about 2^−125).
+    /// 2^y on eight lanes: clamp to [−125, 127] (NaN kept), then
+    /// [`exp2_8_clamped`].
     ///
-    /// The polynomial runs in Estrin's form, and 2ⁿ is an integer add, not
-    /// a multiply: each exp's chain of dependent steps is about half as
-    /// long (24 cycles, not 42), and the attention softmax runs 11 % faster.
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[inline(always)]
+    pub(crate) unsafe fn exp2_8(y: __m256) -> __m256 {
+        // The constant first: minps returns its second operand when either
+        // is NaN, so a NaN stays NaN.
+        let y = _mm256_min_ps(_mm256_set1_ps(127.0), y);
+        // SAFETY: the caller's promise.
+        unsafe { exp2_8_nonpositive(y) }
+    }
+
+    /// [`exp2_8`] for the y ≤ 0 of every softmax and of the GELU's e^−x²
+    /// (exact for any y ≤ 127): without the upper clamp, which would be
+    /// one more step in each of their lanes and change nothing.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[inline(always)]
+    pub(crate) unsafe fn exp2_8_nonpositive(y: __m256) -> __m256 {
+        // As in `exp2_8`, a NaN passes maxps. From −125, 2ⁿ's exponent
+        // added to 2^f's (f ≥ −½) stays a normal number.
+        // SAFETY: the caller's promise.
+        unsafe { exp2_8_clamped(_mm256_max_ps(_mm256_set1_ps(-125.0), y)) }
+    }
+
+    /// 2^y for y in [−125, 127] (or NaN): n = round(y), f = y − n in
+    /// [−½, ½], 2^f by a degree-5 polynomial fitted to it (relative error
+    /// 1.1e-7, 1.9e-7 as evaluated in f32; its constant term is exactly 1,
+    /// so 2⁰ = 1), 2ⁿ added to its exponent bits. Callers fold their scale
+    /// and log2 e into the multiply that makes y, so an exp costs 7
+    /// multiply-adds where e^x with a two-part ln 2 reduction costs 12.
+    /// Base e's reduction guards large |y|; the softmax's large |y| only
+    /// weighs a score that rounds to nothing beside the row's largest, and
+    /// the GELU's only scales a tail that 1 − erf has already left (below
+    /// −125 it gives about 2^−125).
+    ///
+    /// The polynomial runs in Estrin's form, n comes from adding and
+    /// subtracting 1.5 · 2²³ (two adds, on the pipes the multiply-adds
+    /// leave free, in place of a rounding), and 2ⁿ is an integer add, not a
+    /// multiply. Against a degree-6 Taylor polynomial, a rounding and both
+    /// clamps, the attention softmax's exps run about a sixth faster.
     ///
     /// Inlined into its callers (all compiled for AVX2 and FMA): a call
     /// spills the loop's constants, and attention then took 9 % longer.
@@ -140,31 +171,39 @@ pub(crate) mod fma {
     /// # Safety
     /// The CPU has AVX2 and FMA.
     #[inline(always)]
-    pub(crate) unsafe fn exp2_8(y: __m256) -> __m256 {
-        // The constant first: maxps and minps return their second operand
-        // when either is NaN, so a NaN score stays NaN. From −125, 2ⁿ's
-        // exponent added to 2^f's (f ≥ −½) stays a normal number.
-        let y = _mm256_min_ps(
-            _mm256_set1_ps(127.0),
-            _mm256_max_ps(_mm256_set1_ps(-125.0), y),
-        );
-        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(y);
-        let f = _mm256_sub_ps(y, n);
-        let ln2 = std::f64::consts::LN_2;
-        // c_k = ln2^k / k!.
-        let c = |k: i32| _mm256_set1_ps((ln2.powi(k) / (1..=k).product::<i32>() as f64) as f32);
-        let f2 = _mm256_mul_ps(f, f);
-        let f4 = _mm256_mul_ps(f2, f2);
-        let low = _mm256_fmadd_ps(
-            _mm256_fmadd_ps(c(3), f, c(2)),
-            f2,
-            _mm256_fmadd_ps(c(1), f, c(0)),
-        );
-        let high = _mm256_fmadd_ps(_mm256_fmadd_ps(c(6), f, c(5)), f, c(4));
-        let p = _mm256_fmadd_ps(high, f4, low);
-        let two_n = _mm256_slli_epi32::<23>(_mm256_cvtps_epi32(n));
-        _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), two_n))
+    unsafe fn exp2_8_clamped(y: __m256) -> __m256 {
+        // SAFETY: the caller's promise; no memory is touched.
+        unsafe {
+            let shift = _mm256_set1_ps(12_582_912.0);
+            let n = _mm256_sub_ps(_mm256_add_ps(y, shift), shift);
+            let f = _mm256_sub_ps(y, n);
+            let c = |k: usize| _mm256_set1_ps(EXP2_POLY[k]);
+            let f2 = _mm256_mul_ps(f, f);
+            let low = _mm256_fmadd_ps(c(1), f, c(0));
+            let mid = _mm256_fmadd_ps(c(3), f, c(2));
+            let high = _mm256_fmadd_ps(c(5), f, c(4));
+            let p = _mm256_fmadd_ps(_mm256_fmadd_ps(high, f2, mid), f2, low);
+            // cvtps of a NaN is 0x8000_0000, whose shift is 0: NaN kept.
+            let two_n = _mm256_slli_epi32::<23>(_mm256_cvtps_epi32(n));
+            _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), two_n))
+        }
     }
+
+    /// 2^f ≈ Σ c_k f^k on [−½, ½]: c₀ held at 1, the others fitted to the
+    /// relative error at 4,000 Chebyshev points by least squares, each
+    /// point's weight raised by its error for 80 rounds (a discrete
+    /// minimax); the f32 coefficients' largest relative error over 200,001
+    /// points is 1.08e-7. (c₁ is the fit's, one unit in the last place
+    /// below ln 2 in f32.)
+    #[allow(clippy::approx_constant)]
+    const EXP2_POLY: [f32; 6] = [
+        1.0,
+        0.693_147,
+        0.240_222_42,
+        0.055_507_336,
+        0.009_671_513,
+        0.001_326_472_8,
+    ];
 
     /// [`super::gelu_erf_fast`] on eight lanes: the same erf formula, its
     /// division by one reciprocal step (12 bits, then 23 after a Newton
@@ -188,60 +227,100 @@ pub(crate) mod fma {
             _mm256_set1_ps(-std::f32::consts::LOG2_E),
         );
         // SAFETY: this function runs only where the CPU has AVX2 and FMA.
-        let e = unsafe { exp2_8(y) };
+        let e = unsafe { exp2_8_nonpositive(y) };
         let erf = _mm256_or_ps(_mm256_fnmadd_ps(p, e, one), _mm256_and_ps(z, sign));
         let half = _mm256_mul_ps(x, _mm256_set1_ps(0.5));
         _mm256_fmadd_ps(half, erf, half)
     }
 
-    /// `y = 1 / (1 + e^−x)`, eight lanes a step (the detector's class scores).
+    /// `y = 1 / (1 + e^−x)`, eight lanes a step (the detector's class
+    /// scores, the models' probabilities), the last few values too, padded
+    /// to eight: a value's result does not depend on where it lies in the
+    /// batch (a window scored alone reads the same as in a batch).
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn sigmoid_lanes(x: &[f32], y: &mut [f32]) {
-        let (one, c) = (
-            _mm256_set1_ps(1.0),
-            _mm256_set1_ps(-std::f32::consts::LOG2_E),
-        );
         let mut outs = y.chunks_exact_mut(8);
         let mut ins = x.chunks_exact(8);
         for (o, v) in (&mut outs).zip(&mut ins) {
-            // SAFETY: `o` and `v` hold eight values each; the CPU has AVX2
-            // and FMA (the caller's promise).
-            unsafe {
-                let e = exp2_8(_mm256_mul_ps(_mm256_loadu_ps(v.as_ptr()), c));
-                _mm256_storeu_ps(o.as_mut_ptr(), _mm256_div_ps(one, _mm256_add_ps(one, e)));
-            }
+            let v: &[f32; 8] = v.try_into().unwrap();
+            o.copy_from_slice(&sigmoid8(v));
         }
-        for (o, &v) in outs.into_remainder().iter_mut().zip(ins.remainder()) {
-            *o = super::sigmoid_fast(v);
+        let (tail, rest) = (ins.remainder(), outs.into_remainder());
+        if !tail.is_empty() {
+            let mut lanes = [0f32; 8];
+            lanes[..tail.len()].copy_from_slice(tail);
+            rest.copy_from_slice(&sigmoid8(&lanes)[..tail.len()]);
         }
     }
 
-    /// `y = gelu_erf(y + bias)` on every row of `n`, eight lanes a step.
+    /// [`sigmoid_lanes`] on eight values.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn sigmoid8(x: &[f32; 8]) -> [f32; 8] {
+        let one = _mm256_set1_ps(1.0);
+        let mut y = [0f32; 8];
+        // SAFETY: `x` and `y` hold eight values each; this function runs
+        // only where the CPU has AVX2 and FMA.
+        unsafe {
+            let v = _mm256_mul_ps(
+                _mm256_loadu_ps(x.as_ptr()),
+                _mm256_set1_ps(-std::f32::consts::LOG2_E),
+            );
+            let s = _mm256_div_ps(one, _mm256_add_ps(one, exp2_8(v)));
+            _mm256_storeu_ps(y.as_mut_ptr(), s);
+        }
+        y
+    }
+
+    /// `y = gelu_erf(y + bias)` on every row of `n`: 32 lanes a step, then
+    /// eight. A GELU's steps depend on each other some sixty cycles deep,
+    /// so four of them apart in each step keep the pipes busy where one
+    /// left them waiting.
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn bias_gelu_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>) {
+        let bias = bias.map(|b| &b[..n]);
         for row in y.chunks_mut(n) {
-            let mut steps = row.chunks_exact_mut(8);
-            for (j, v) in (&mut steps).enumerate() {
-                // SAFETY: `v` holds eight values, and so does the bias's
-                // step j (the bias is `n` long).
-                unsafe {
-                    let mut x = _mm256_loadu_ps(v.as_ptr());
-                    if let Some(b) = bias {
-                        x = _mm256_add_ps(x, _mm256_loadu_ps(b[8 * j..][..8].as_ptr()));
-                    }
-                    _mm256_storeu_ps(v.as_mut_ptr(), gelu_erf8(x));
-                }
+            let mut fours = row.chunks_exact_mut(32);
+            for (j, v) in (&mut fours).enumerate() {
+                let b = bias.map(|b| &b[32 * j..][..32]);
+                let x: [__m256; 4] = std::array::from_fn(|h| load_biased(&v[8 * h..], b, 8 * h));
+                let g = x.map(|x| gelu_erf8(x));
+                // SAFETY: `v` holds 32 values.
+                (0..4).for_each(|h| unsafe { _mm256_storeu_ps(v[8 * h..].as_mut_ptr(), g[h]) });
             }
-            let tail = steps.into_remainder();
+            let done = n - fours.into_remainder().len();
+            let rest = &mut row[done..];
+            let mut eights = rest.chunks_exact_mut(8);
+            for (j, v) in (&mut eights).enumerate() {
+                let g = gelu_erf8(load_biased(v, bias, done + 8 * j));
+                // SAFETY: `v` holds eight values.
+                unsafe { _mm256_storeu_ps(v.as_mut_ptr(), g) };
+            }
+            let tail = eights.into_remainder();
             let at = n - tail.len();
             for (j, v) in tail.iter_mut().enumerate() {
                 *v = super::gelu_erf_fast(*v + bias.map_or(0.0, |b| b[at + j]));
+            }
+        }
+    }
+
+    /// The first eight values of `v`, plus `bias[at..at + 8]` when given.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn load_biased(v: &[f32], bias: Option<&[f32]>, at: usize) -> __m256 {
+        let v = &v[..8];
+        // SAFETY: `v` holds eight values, and so does the bias slice.
+        unsafe {
+            let x = _mm256_loadu_ps(v.as_ptr());
+            match bias {
+                Some(b) => _mm256_add_ps(x, _mm256_loadu_ps(b[at..][..8].as_ptr())),
+                None => x,
             }
         }
     }
@@ -308,32 +387,59 @@ impl CpuOp for Unary {
 mod tests {
     #[test]
     fn the_exp2_lanes_are_within_2e_7_of_f64_and_keep_nan() {
+        use std::arch::x86_64::*;
         if !super::fma::available() {
             return; // no lanes to test: the compiled loops run instead
         }
-        let ys: Vec<f32> = (-1250..=1270).map(|i| i as f32 * 0.1 + 0.037).collect();
-        for chunk in ys.chunks_exact(8) {
+        // Both entries; the one without the upper clamp on y ≤ 0 only.
+        type Exp2 = unsafe fn(__m256) -> __m256;
+        let lanes: [(Exp2, i32); 2] = [
+            (super::fma::exp2_8, 1269),
+            (super::fma::exp2_8_nonpositive, 0),
+        ];
+        for (exp2, top) in lanes {
+            let ys: Vec<f32> = (-1250..=top).map(|i| i as f32 * 0.1 + 0.037).collect();
+            for chunk in ys.chunks(8) {
+                let mut y = [0f32; 8];
+                y[..chunk.len()].copy_from_slice(chunk);
+                let mut out = [0f32; 8];
+                // SAFETY: the CPU has AVX2 and FMA (checked above); 8 values each side.
+                unsafe { _mm256_storeu_ps(out.as_mut_ptr(), exp2(_mm256_loadu_ps(y.as_ptr()))) };
+                for (&y, &got) in y.iter().zip(&out) {
+                    let want = 2f64.powf(y as f64);
+                    let err = ((got as f64 - want) / want).abs();
+                    assert!(err < 2e-7, "2^{y}: {got} against {want} ({err:e})");
+                }
+            }
             let mut out = [0f32; 8];
-            // SAFETY: the CPU has AVX2 and FMA (checked above); 8 values each side.
-            unsafe {
-                use std::arch::x86_64::*;
-                let y = _mm256_loadu_ps(chunk.as_ptr());
-                _mm256_storeu_ps(out.as_mut_ptr(), super::fma::exp2_8(y));
-            }
-            for (&y, &got) in chunk.iter().zip(&out) {
-                let want = 2f64.powf(y as f64);
-                let err = ((got as f64 - want) / want).abs();
-                assert!(err < 2e-7, "2^{y}: {got} against {want} ({err:e})");
-            }
+            // SAFETY: as above.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), exp2(_mm256_set1_ps(f32::NAN))) };
+            assert!(out.iter().all(|v| v.is_nan()), "{out:?}");
         }
-        let mut out = [0f32; 8];
-        // SAFETY: as above.
-        unsafe {
-            use std::arch::x86_64::*;
-            let y = _mm256_set1_ps(f32::NAN);
-            _mm256_storeu_ps(out.as_mut_ptr(), super::fma::exp2_8(y));
+    }
+
+    #[test]
+    fn the_sigmoid_lanes_give_a_value_the_same_result_wherever_it_lies() {
+        if !super::fma::available() {
+            return; // no lanes to test; the compiled loops run instead
         }
-        assert!(out.iter().all(|v| v.is_nan()), "{out:?}");
+        let xs: Vec<f32> = (0..2001).map(|i| i as f32 * 0.011 - 11.0).collect();
+        let run = |x: &[f32]| {
+            let mut y = vec![0f32; x.len()];
+            // SAFETY: the CPU has AVX2 and FMA (checked above).
+            unsafe { super::fma::sigmoid_lanes(x, &mut y) };
+            y
+        };
+        let whole = run(&xs);
+        for (x, y) in xs.iter().zip(&whole) {
+            assert!((y - super::sigmoid(*x)).abs() <= 2e-7, "sigmoid({x}) = {y}");
+        }
+        for skip in 1..8 {
+            assert_eq!(run(&xs[skip..]), whole[skip..], "from value {skip}");
+        }
+        for (x, y) in xs.iter().zip(&whole) {
+            assert_eq!(run(&[*x])[0], *y, "sigmoid({x}) alone");
+        }
     }
 
     #[test]
@@ -343,20 +449,25 @@ mod tests {
         }
         let mut xs: Vec<f32> = (-1200..=1200).map(|i| i as f32 * 0.01 + 0.003).collect();
         xs.extend([-100.0, -30.0, 30.0, 100.0, f32::NAN, 0.0, -0.0, 5e-6]);
-        xs.resize(xs.len().div_ceil(8) * 8, 1.0);
+        // Rows of 43: a step of 32 lanes, one of 8 and 3 alone in each.
+        xs.resize(43 * 57, 1.0);
         let bias: Vec<f32> = (0..xs.len()).map(|j| (j % 3) as f32 * 0.25).collect();
-        for b in [None, Some(&bias[..])] {
+        for (n, b) in [
+            (xs.len(), None),
+            (xs.len(), Some(&bias[..])),
+            (43, Some(&bias[..43])),
+        ] {
             let mut got = xs.clone();
             // SAFETY: the CPU has AVX2 and FMA (checked above).
-            unsafe { super::fma::bias_gelu_rows(&mut got, xs.len(), b) };
+            unsafe { super::fma::bias_gelu_rows(&mut got, n, b) };
             for (j, (&x, &g)) in xs.iter().zip(&got).enumerate() {
-                let want = super::gelu_erf(x + b.map_or(0.0, |b| b[j]));
+                let want = super::gelu_erf(x + b.map_or(0.0, |b| b[j % n]));
                 if want.is_nan() {
                     assert!(g.is_nan(), "gelu({x}) = {g}");
                 } else {
                     assert!(
                         (g - want).abs() <= 2e-7 * want.abs().max(1.0),
-                        "gelu({x}): {g} against {want}"
+                        "gelu({x}), row length {n}: {g} against {want}"
                     );
                 }
             }
