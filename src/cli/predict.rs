@@ -341,19 +341,11 @@ fn run_claimed(
     if summary.predictions == 0 {
         let tracks = given.as_ref().unwrap_or(&summary.tracks);
         let window = pipeline.predictor_mut().window();
-        eprintln!(
-            "notice: no prediction: {}",
-            why_no_predictions(tracks, summary.frames, a.stride, window)
-        );
+        let why = why_no_predictions(tracks, summary.frames, a.stride, window);
+        eprintln!("notice: no prediction: {why}");
     }
-    Ok(predict_summary(
-        a,
-        &summary,
-        &rows,
-        (files, poses),
-        out,
-        started,
-    ))
+    let files = (files, poses);
+    Ok(predict_summary(a, &summary, &rows, files, out, started))
 }
 
 /// `poses.csv`: one row per joint of every tracked pedestrian in every
