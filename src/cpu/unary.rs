@@ -163,7 +163,8 @@ pub(crate) mod fma {
     /// subtracting 1.5 · 2²³ (two adds, on the pipes the multiply-adds
     /// leave free, in place of a rounding), and 2ⁿ is an integer add, not a
     /// multiply. Against a degree-6 Taylor polynomial, a rounding and both
-    /// clamps, the attention softmax's exps run about a sixth faster.
+    /// clamps, an exp over a block of scores took 0.244 ns, not 0.284 (in
+    /// a micro-benchmark; attention as a whole gained under 1 %).
     ///
     /// Inlined into its callers (all compiled for AVX2 and FMA): a call
     /// spills the loop's constants, and attention then took 9 % longer.
