@@ -128,15 +128,16 @@ pub fn attention_on(
             let rows = yg.chunks_mut(BLOCK_ROWS * d).enumerate();
             rows.map(move |(b, yb)| (g, b * BLOCK_ROWS, yb))
         });
-    let run = |scores: &mut Vec<f32>, (g, q0, yb): (usize, usize, &mut [f32])| {
-        shape.block(qkv, &kv, [g, q0], scores, yb);
+    let run = |(g, q0, yb): (usize, usize, &mut [f32])| {
+        let mut scores = SCORES.take();
+        shape.block(qkv, &kv, [g, q0], &mut scores, yb);
+        SCORES.set(scores);
     };
     if parallel {
         let blocks: Vec<_> = blocks.collect();
-        blocks.into_par_iter().for_each_init(Vec::new, run);
+        blocks.into_par_iter().for_each(run);
     } else {
-        let mut scores = Vec::new();
-        blocks.for_each(|b| run(&mut scores, b));
+        blocks.for_each(run);
     }
     PACKED.set((keys, values));
 }
@@ -147,6 +148,13 @@ thread_local! {
     /// fresh buffer past 128 KiB is new pages from the kernel, whose faults
     /// cost a small attention (16 tokens, batch 32) a third of its time.
     static PACKED: std::cell::Cell<(Vec<f32>, Vec<f32>)> = const { std::cell::Cell::new((Vec::new(), Vec::new())) };
+}
+
+thread_local! {
+    /// A block's scores (`BLOCK_ROWS` · n values), kept for the thread's
+    /// next block and next attention for the same reason as [`PACKED`]: a
+    /// fresh buffer for each of rayon's jobs was zeroed new pages each time.
+    static SCORES: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// Below this many score multiply-adds in all, attention runs on one thread.
