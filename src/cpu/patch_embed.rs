@@ -47,16 +47,24 @@ pub fn patch_embed(op: &PatchEmbed, x: &[f32], w: Weight, bias: Option<&[f32]>, 
     let dims = [op.frames, op.height, op.width];
     let slabs = op.batch * nt;
     // One slab: its GEMM may use every thread; more: one slab per thread.
-    let slab = |buf: &mut Vec<f32>, (i, ys): (usize, &mut [f32])| {
+    let slab = |(i, ys): (usize, &mut [f32])| {
         let (b, tp) = (i / nt, i % nt);
-        slab_rows(x, buf, b * op.frames + tp * kt, dims, op.tubelet);
+        let mut buf = SLAB.take();
+        buf.resize(tokens * cols, 0.0);
+        slab_rows(x, &mut buf, b * op.frames + tp * kt, dims, op.tubelet);
         let par = slabs == 1 && tokens * cols * d >= super::linear::PARALLEL_WORK;
-        linear_gemm_on(buf, w, bias, ys, tokens, cols, d, Activation::None, par);
+        linear_gemm_on(&buf, w, bias, ys, tokens, cols, d, Activation::None, par);
+        SLAB.set(buf);
     };
-    let new_buf = || vec![0.0; tokens * cols];
-    y.par_chunks_mut(tokens * d)
-        .enumerate()
-        .for_each_init(new_buf, slab);
+    y.par_chunks_mut(tokens * d).enumerate().for_each(slab);
+}
+
+thread_local! {
+    /// A slab's patches (tokens · cols values, every one written before it
+    /// is read), kept for the thread's next slab and next call, as
+    /// attention keeps its buffers: a fresh one for each of rayon's jobs
+    /// was zeroed new pages each time (1.2 MB on spatiotemporal-224).
+    static SLAB: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// Weight panels (`NR` outputs each) up to which the indirect GEMM runs.
