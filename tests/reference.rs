@@ -234,7 +234,7 @@ fn packings(w: &[f32], n: usize, k: usize) -> Vec<(vitped::cpu::gemm::Isa, Vec<f
 /// Every micro-kernel instruction set this CPU runs, the one it picks among them.
 fn isas() -> Vec<vitped::cpu::gemm::Isa> {
     use vitped::cpu::gemm::Isa;
-    let isas = [Isa::Avx512, Isa::Avx512Half, Isa::Avx2, Isa::Portable];
+    let isas = Isa::ALL;
     assert!(isas.contains(&Isa::detect()));
     isas.into_iter().filter(|i| i.available()).collect()
 }

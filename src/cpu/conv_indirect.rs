@@ -319,7 +319,7 @@ unsafe fn run_block(
     let [taps, cin] = job.tap_shape();
     let mut edges = Vec::new();
     let patches = job.patches(isa, [first, rows], &mut edges);
-    let mut acc = [0f32; 8 * 32];
+    let mut acc = [0f32; super::gemm::ACC];
     for panel in panels {
         let w = &job.w[panel * taps * cin * nr..(panel + 1) * taps * cin * nr];
         let bias = &job.bias[panel * nr..(panel + 1) * nr];

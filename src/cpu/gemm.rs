@@ -1,7 +1,7 @@
 //! The register-tiled GEMM micro-kernels the CPU fast paths share: a tile
 //! of `MR` rows × `NR` columns whose accumulators stay in vector registers
-//! (8 × 32 with AVX-512, 6 × 16 with AVX2 + FMA, a portable 6 × 16
-//! elsewhere; chosen at run time). The left operand is read through one
+//! (8 × 16, 8 × 32 or 8 × 48 with AVX-512, 6 × 16 with AVX2 + FMA, a
+//! portable 6 × 16 elsewhere; chosen at run time). The left operand is read through one
 //! pointer per row and step (so a convolution's rows can be patches read
 //! where they lie, `cpu::conv_indirect`), the right one from panels of `NR`
 //! columns packed k-major ([`pack`]), so one step of k is `NR` contiguous
@@ -17,6 +17,9 @@ pub enum Isa {
     Avx512,
     /// 8 rows × 16 channels (8 zmm accumulators), for at most 16 columns.
     Avx512Half,
+    /// 8 rows × 48 channels (24 zmm accumulators), for widths that fill
+    /// 48-wide panels better than 32-wide ones (an attention head of 48).
+    Avx512Wide,
     /// 6 rows × 16 channels (12 ymm accumulators).
     Avx2,
     /// The same tile as AVX2, compiled for the baseline target.
@@ -24,6 +27,15 @@ pub enum Isa {
 }
 
 impl Isa {
+    /// Every instruction set there is a kernel for.
+    pub const ALL: [Isa; 5] = [
+        Isa::Avx512,
+        Isa::Avx512Half,
+        Isa::Avx512Wide,
+        Isa::Avx2,
+        Isa::Portable,
+    ];
+
     /// The widest this CPU runs.
     pub fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
@@ -43,7 +55,9 @@ impl Isa {
         match self {
             Isa::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 | Isa::Avx512Half => std::is_x86_feature_detected!("avx512f"),
+            Isa::Avx512 | Isa::Avx512Half | Isa::Avx512Wide => {
+                std::is_x86_feature_detected!("avx512f")
+            }
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => {
                 std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
@@ -53,11 +67,14 @@ impl Isa {
         }
     }
 
-    /// The tile for `n` output columns on this CPU: at most 16 take a
-    /// 16-wide tile, since they would leave half of each 32-wide one empty.
+    /// The tile for `n` output columns on this CPU: with AVX-512, the
+    /// width whose panels leave the fewest columns empty (at most 16 would
+    /// leave half of each 32-wide panel empty; 48 leaves a third of two
+    /// 32-wide panels empty), 32 where 48 is no better.
     pub fn for_width(n: usize) -> Isa {
         match Isa::detect() {
             Isa::Avx512 if n <= 16 => Isa::Avx512Half,
+            Isa::Avx512 if n.next_multiple_of(48) < n.next_multiple_of(32) => Isa::Avx512Wide,
             isa => isa,
         }
     }
@@ -67,6 +84,7 @@ impl Isa {
         match self {
             Isa::Avx512 => (8, 32),
             Isa::Avx512Half => (8, 16),
+            Isa::Avx512Wide => (8, 48),
             Isa::Avx2 | Isa::Portable => (6, 16),
         }
     }
@@ -110,6 +128,12 @@ pub(crate) fn pack_steps_into(w: &[f32], [n, k, stride]: [usize; 3], nr: usize, 
     }
 }
 
+/// Room for the largest tile's sums, `MR · NR` values.
+pub(crate) const ACC: usize = 8 * 48;
+
+/// One tile's sums, `MR` rows of `NR`.
+pub(crate) type Acc = [f32; ACC];
+
 /// One tile's sums into `acc` (`MR` rows of `NR`): `rows[t·MR + r]` is
 /// where row r's `cin` inputs at tap t start, `w` the panel, `[taps·cin, NR]`.
 ///
@@ -118,13 +142,7 @@ pub(crate) fn pack_steps_into(w: &[f32], [n, k, stride]: [usize; 3], nr: usize, 
 ///
 /// # Panics
 /// When this CPU lacks `isa`, or `w` is not `taps · cin · NR` long.
-pub(crate) unsafe fn tile(
-    isa: Isa,
-    rows: &[*const f32],
-    w: &[f32],
-    cin: usize,
-    acc: &mut [f32; 256],
-) {
+pub(crate) unsafe fn tile(isa: Isa, rows: &[*const f32], w: &[f32], cin: usize, acc: &mut Acc) {
     let (mr, nr) = isa.tile();
     assert!(isa.available(), "this CPU lacks {isa:?}");
     assert_eq!(w.len(), rows.len() / mr * cin * nr);
@@ -133,9 +151,9 @@ pub(crate) unsafe fn tile(
         // starts `cin` readable values (the caller's promise), and `w` holds
         // `taps · cin · NR` values (asserted).
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { x86::tile_avx512(rows, w.as_ptr(), cin, acc) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512Half => unsafe { x86::tile_avx512_half(rows, w.as_ptr(), cin, acc) },
+        Isa::Avx512 | Isa::Avx512Half | Isa::Avx512Wide => unsafe {
+            x86::tile_avx512(isa, rows, w.as_ptr(), cin, Out::acc(acc, isa), nr)
+        },
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, Out::acc(acc, isa)) },
         _ => tile_portable(rows, w, cin, acc),
@@ -154,7 +172,7 @@ pub(crate) struct Out {
 
 impl Out {
     /// A whole tile of `isa` into `acc`, its rows `NR` apart.
-    fn acc(acc: &mut [f32; 256], isa: Isa) -> Out {
+    fn acc(acc: &mut Acc, isa: Isa) -> Out {
         let (mr, nr) = isa.tile();
         Out {
             ptr: acc.as_mut_ptr(),
@@ -166,9 +184,10 @@ impl Out {
 }
 
 /// [`tile`], its first `out.rows` rows (`width` of their `NR` values) stored
-/// or added where `out` says. The AVX2 tile, the one most CPUs take,
-/// writes a full-width tile there itself: a round trip through `acc` cost
-/// attention (whose scores sum over only k = 48) 5 % of its time.
+/// or added where `out` says. The AVX-512 tiles write there themselves
+/// (masked stores at any width), and so does the AVX2 tile at full width:
+/// a round trip through `acc` cost attention (whose scores sum over only
+/// k = 48) 5 % of its time.
 ///
 /// # Safety
 /// As [`tile`]; and each of `out`'s rows holds `width` writable values.
@@ -179,17 +198,25 @@ unsafe fn tile_into(
     cin: usize,
     out: Out,
     width: usize,
-    acc: &mut [f32; 256],
+    acc: &mut Acc,
 ) {
     let (mr, nr) = isa.tile();
     #[cfg(target_arch = "x86_64")]
-    if isa == Isa::Avx2 && width == nr {
+    if matches!(isa, Isa::Avx512 | Isa::Avx512Half | Isa::Avx512Wide)
+        || (isa == Isa::Avx2 && width == nr)
+    {
         assert!(isa.available(), "this CPU lacks {isa:?}");
-        assert!(rows.len() == mr && w.len() == cin * nr && out.rows <= mr);
-        // SAFETY: the CPU has AVX2 and FMA (asserted), the rows and `w` are
+        assert!(rows.len() == mr && w.len() == cin * nr && out.rows <= mr && width <= nr);
+        // SAFETY: the CPU has the features (asserted), the rows and `w` are
         // as `tile` needs (the caller's promise and the assert), and `out`'s
-        // rows are writable (the caller's promise).
-        return unsafe { x86::tile_avx2(rows, w.as_ptr(), cin, out) };
+        // rows hold `width` writable values (the caller's promise).
+        return unsafe {
+            if isa == Isa::Avx2 {
+                x86::tile_avx2(rows, w.as_ptr(), cin, out)
+            } else {
+                x86::tile_avx512(isa, rows, w.as_ptr(), cin, out, width)
+            }
+        };
     }
     // SAFETY: the caller's promise.
     unsafe { tile(isa, rows, w, cin, acc) };
@@ -201,7 +228,7 @@ unsafe fn tile_into(
 }
 
 /// The portable tile, 6 × 16, for CPUs without AVX2.
-fn tile_portable(patches: &[*const f32], w: &[f32], cin: usize, acc: &mut [f32; 256]) {
+fn tile_portable(patches: &[*const f32], w: &[f32], cin: usize, acc: &mut Acc) {
     acc.fill(0.0);
     for (t, rows) in patches.chunks_exact(6).enumerate() {
         for c in 0..cin {
@@ -221,64 +248,76 @@ fn tile_portable(patches: &[*const f32], w: &[f32], cin: usize, acc: &mut [f32; 
 mod x86 {
     use std::arch::x86_64::*;
 
-    /// 8 rows × 32 channels: 16 zmm accumulators, 2 weight loads and 8
-    /// broadcasts per 16 FMAs.
+    /// The AVX-512 tile of `isa` (8 rows × 16, 32 or 48 channels): its
+    /// first `out.rows` rows, `width` values each, stored (or added) where
+    /// `out` says.
     ///
     /// # Safety
-    /// AVX-512F; each patch pointer starts `cin` readable values; `w` holds
-    /// `patches.len() / 8 · cin · 32` values.
+    /// AVX-512F; `isa` is an AVX-512 tile; each patch pointer starts `cin`
+    /// readable values; `w` holds `patches.len() / 8 · cin · NR` values;
+    /// each of `out`'s rows holds `width` (≤ NR) writable values.
     #[target_feature(enable = "avx512f")]
     pub unsafe fn tile_avx512(
+        isa: super::Isa,
         patches: &[*const f32],
         w: *const f32,
         cin: usize,
-        out: &mut [f32; 256],
+        out: super::Out,
+        width: usize,
     ) {
-        let mut acc = [_mm512_setzero_ps(); 16];
-        let mut w = w;
-        for rows in patches.chunks_exact(8) {
-            for c in 0..cin {
-                let (w0, w1) = (_mm512_loadu_ps(w), _mm512_loadu_ps(w.add(16)));
-                w = w.add(32);
-                for r in 0..8 {
-                    let v = _mm512_set1_ps(*rows[r].add(c));
-                    acc[2 * r] = _mm512_fmadd_ps(v, w0, acc[2 * r]);
-                    acc[2 * r + 1] = _mm512_fmadd_ps(v, w1, acc[2 * r + 1]);
-                }
-            }
-        }
-        for (i, a) in acc.iter().enumerate() {
-            _mm512_storeu_ps(out.as_mut_ptr().add(16 * i), *a);
+        match isa {
+            super::Isa::Avx512Half => tile_zmm::<1>(patches, w, cin, out, width),
+            super::Isa::Avx512 => tile_zmm::<2>(patches, w, cin, out, width),
+            _ => tile_zmm::<3>(patches, w, cin, out, width),
         }
     }
 
-    /// 8 rows × 16 channels: 8 zmm accumulators, 1 weight load and 8
-    /// broadcasts per 8 FMAs (enough chains in flight for two FMA ports).
+    /// 8 rows × 16·`V` channels: 8·`V` zmm accumulators, `V` weight loads
+    /// and 8 broadcasts per 8·`V` FMAs (with `V` = 1, still enough chains
+    /// in flight for two FMA ports).
     ///
     /// # Safety
-    /// AVX-512F; each patch pointer starts `cin` readable values; `w` holds
-    /// `patches.len() / 8 · cin · 16` values.
+    /// As [`tile_avx512`], with NR = 16·`V`.
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn tile_avx512_half(
+    unsafe fn tile_zmm<const V: usize>(
         patches: &[*const f32],
         w: *const f32,
         cin: usize,
-        out: &mut [f32; 256],
+        out: super::Out,
+        width: usize,
     ) {
-        let mut acc = [_mm512_setzero_ps(); 8];
+        let mut acc = [[_mm512_setzero_ps(); V]; 8];
         let mut w = w;
         for rows in patches.chunks_exact(8) {
             for c in 0..cin {
-                let w0 = _mm512_loadu_ps(w);
-                w = w.add(16);
-                for r in 0..8 {
-                    let v = _mm512_set1_ps(*rows[r].add(c));
-                    acc[r] = _mm512_fmadd_ps(v, w0, acc[r]);
+                let mut wv = [_mm512_setzero_ps(); V];
+                for (v, wv) in wv.iter_mut().enumerate() {
+                    *wv = _mm512_loadu_ps(w.add(16 * v));
+                }
+                w = w.add(16 * V);
+                for (row, acc) in rows.iter().zip(&mut acc) {
+                    let x = _mm512_set1_ps(*row.add(c));
+                    for (a, wv) in acc.iter_mut().zip(&wv) {
+                        *a = _mm512_fmadd_ps(x, *wv, *a);
+                    }
                 }
             }
         }
-        for (i, a) in acc.iter().enumerate() {
-            _mm512_storeu_ps(out.as_mut_ptr().add(16 * i), *a);
+        for (r, acc) in acc.iter().enumerate().take(out.rows) {
+            let at = out.ptr.add(r * out.ld);
+            for (v, a) in acc.iter().enumerate() {
+                let left = width.saturating_sub(16 * v).min(16);
+                if left == 0 {
+                    break;
+                }
+                // Masked-off lanes are neither read nor written (nor fault).
+                let mask = ((1u32 << left) - 1) as __mmask16;
+                let mut a = *a;
+                if out.add {
+                    a = _mm512_add_ps(a, _mm512_maskz_loadu_ps(mask, at.add(16 * v)));
+                }
+                _mm512_mask_storeu_ps(at.add(16 * v), mask, a);
+            }
         }
     }
 
@@ -458,7 +497,7 @@ pub(crate) unsafe fn gemm_rows(
     for (r, p) in ptrs[..tiles * mr].iter_mut().enumerate() {
         *p = rows[r.min(m.saturating_sub(1))];
     }
-    let mut acc = [0f32; 256];
+    let mut acc = [0f32; ACC];
     let mut shifted = [std::ptr::null::<f32>(); BLOCK_ROWS];
     for panel in 0..n.div_ceil(nr) {
         let wp = &w[panel * k * nr..(panel + 1) * k * nr];

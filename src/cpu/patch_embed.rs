@@ -147,7 +147,7 @@ unsafe fn tubelet_block(
             ptrs[(slot / mr) * taps * mr + t * mr + slot % mr] = x[at..at + run].as_ptr();
         }
     }
-    let mut acc = [0f32; 256];
+    let mut acc = [0f32; super::gemm::ACC];
     for panel in panels {
         let wp = &w[panel * taps * run * nr..(panel + 1) * taps * run * nr];
         let (c0, width) = (panel * nr, nr.min(d - panel * nr));

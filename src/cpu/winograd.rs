@@ -308,7 +308,7 @@ unsafe fn block<const M: usize, const N: usize, P: Points<M, N>>(
     let slab = job.op.cout.div_ceil(nr) * cin * nr;
     let width = panels.len() * nr;
     m.resize(N * N * count * width, 0.0);
-    let mut acc = [0f32; 256];
+    let mut acc = [0f32; super::gemm::ACC];
     for xi in 0..N * N {
         for (pi, panel) in panels.clone().enumerate() {
             let w = &job.u[xi * slab + panel * cin * nr..][..cin * nr];
@@ -510,10 +510,10 @@ unsafe fn store_tile<const M: usize, const N: usize, P: Points<M, N>>(
             }
         }};
     }
-    if nr == 16 {
-        put!(16)
-    } else {
-        put!(32)
+    match nr {
+        16 => put!(16),
+        32 => put!(32),
+        _ => put!(48),
     }
 }
 
