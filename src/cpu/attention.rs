@@ -315,17 +315,14 @@ fn softmax_block(
 
 #[cfg(target_arch = "x86_64")]
 mod fma {
-    use std::arch::x86_64::*;
+    use crate::cpu::lanes::{F32x16, F32x8, Lanes};
+    use crate::cpu::unary::fma::exp2_nonpositive;
 
-    use crate::cpu::unary::fma::exp2_8_nonpositive;
-
-    /// `super::softmax_rows`, sixteen lanes a step, then eight, the sum
-    /// kept beside the exps in the same pass. (Four exps apart in a step
-    /// ran no faster: their constants no longer fit in the registers.)
+    /// `super::softmax_rows` on explicit lanes, 16 wide with AVX-512, 8
+    /// with AVX2.
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
-    #[target_feature(enable = "avx2,fma")]
     pub unsafe fn softmax_rows(
         scores: &mut [f32],
         n: usize,
@@ -333,40 +330,95 @@ mod fma {
         causal: Option<usize>,
         sums: &mut [f32],
     ) {
+        if F32x16::available() {
+            // SAFETY: the CPU has AVX-512F (checked), AVX2 and FMA.
+            return unsafe { softmax_rows_avx512(scores, n, scale, causal, sums) };
+        }
+        // SAFETY: the caller's promise.
+        unsafe { softmax_rows_avx2(scores, n, scale, causal, sums) }
+    }
+
+    /// [`softmax_rows`] on 16 lanes.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F, AVX2 and FMA.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn softmax_rows_avx512(
+        scores: &mut [f32],
+        n: usize,
+        scale: f32,
+        causal: Option<usize>,
+        sums: &mut [f32],
+    ) {
         super::masked_rows(scores, n, causal, sums, |row, max| {
-            // y = (x − max) · scale · log2 e = x · c − max · c, one FMA.
-            let c = scale * std::f32::consts::LOG2_E;
-            let (c, b) = (_mm256_set1_ps(c), _mm256_set1_ps(-max * c));
-            // y ≤ 0, as x ≤ max.
-            let exp = |at: *mut f32| {
-                // SAFETY: `at` starts eight values of the row (each caller's
-                // step); the CPU has AVX2 and FMA (this function's promise).
-                unsafe {
-                    let e = exp2_8_nonpositive(_mm256_fmadd_ps(_mm256_loadu_ps(at), c, b));
-                    _mm256_storeu_ps(at, e);
-                    e
-                }
-            };
-            let mut acc = [_mm256_setzero_ps(); 2];
-            let mut steps = row.chunks_exact_mut(16);
-            for step in &mut steps {
-                for (h, a) in acc.iter_mut().enumerate() {
-                    *a = _mm256_add_ps(*a, exp(step[8 * h..].as_mut_ptr()));
-                }
-            }
-            let mut eights = steps.into_remainder().chunks_exact_mut(8);
-            for step in &mut eights {
-                acc[0] = _mm256_add_ps(acc[0], exp(step.as_mut_ptr()));
-            }
-            let mut lanes = [0f32; 8];
-            let sum = _mm256_add_ps(acc[0], acc[1]);
-            // SAFETY: `lanes` holds eight values.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), sum) };
-            let tail = eights.into_remainder();
-            tail.iter_mut()
-                .for_each(|v| *v = super::exp_fast((*v - max) * scale));
-            lanes.iter().sum::<f32>() + tail.iter().sum::<f32>()
+            // SAFETY: this function's promise.
+            unsafe { row_exps::<F32x16>(row, max, scale) }
         });
+    }
+
+    /// [`softmax_rows`] on 8 lanes.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn softmax_rows_avx2(
+        scores: &mut [f32],
+        n: usize,
+        scale: f32,
+        causal: Option<usize>,
+        sums: &mut [f32],
+    ) {
+        super::masked_rows(scores, n, causal, sums, |row, max| {
+            // SAFETY: this function's promise.
+            unsafe { row_exps::<F32x8>(row, max, scale) }
+        });
+    }
+
+    /// `row → exp(scale · (row − max))`, returning its sum: two vectors a
+    /// step, then one, then one value at a time, the sum kept beside the
+    /// exps in the same pass. (Four exps apart in a step ran no faster on 8
+    /// lanes: their constants no longer fit in the registers.)
+    ///
+    /// # Safety
+    /// The CPU has `L`'s instruction set.
+    #[inline(always)]
+    unsafe fn row_exps<L: Lanes>(row: &mut [f32], max: f32, scale: f32) -> f32 {
+        // y = (x − max) · scale · log2 e = x · c − max · c, one FMA; y ≤ 0,
+        // as x ≤ max.
+        let c = scale * std::f32::consts::LOG2_E;
+        // SAFETY (every block below): the caller's promise, and each
+        // pointer starts N values of the row (its step's).
+        let (c, b) = unsafe { (L::splat(c), L::splat(-max * c)) };
+        let mut acc = unsafe { [L::splat(0.0); 2] };
+        let mut steps = row.chunks_exact_mut(2 * L::N);
+        for step in &mut steps {
+            for (h, a) in acc.iter_mut().enumerate() {
+                *a = unsafe { a.add(exp_in_place(step[L::N * h..].as_mut_ptr(), c, b)) };
+            }
+        }
+        let mut ones = steps.into_remainder().chunks_exact_mut(L::N);
+        for step in &mut ones {
+            acc[0] = unsafe { acc[0].add(exp_in_place(step.as_mut_ptr(), c, b)) };
+        }
+        let sum = unsafe { acc[0].add(acc[1]).sum() };
+        let tail = ones.into_remainder();
+        tail.iter_mut()
+            .for_each(|v| *v = super::exp_fast((*v - max) * scale));
+        sum + tail.iter().sum::<f32>()
+    }
+
+    /// The N values at `at` → `2^(x · c + b)`, also returned.
+    ///
+    /// # Safety
+    /// The CPU has `L`'s instruction set; `at` starts N writable values.
+    #[inline(always)]
+    unsafe fn exp_in_place<L: Lanes>(at: *mut f32, c: L, b: L) -> L {
+        // SAFETY: the caller's promise.
+        unsafe {
+            let e = exp2_nonpositive(L::load(at).mul_add(c, b));
+            e.store(at);
+            e
+        }
     }
 }
 

@@ -106,6 +106,8 @@ pub mod depthwise;
 pub mod encoder_block;
 pub mod feature_tokens;
 pub mod gemm;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod lanes;
 pub mod layer_norm;
 pub mod linear;
 pub mod lstm_recurrent;

@@ -49,7 +49,8 @@ pub fn softmax_rows(x: &[f32], y: &mut [f32], width: usize) {
 mod fma {
     use std::arch::x86_64::*;
 
-    use crate::cpu::unary::fma::exp2_8_nonpositive;
+    use crate::cpu::lanes::F32x8;
+    use crate::cpu::unary::fma::exp2_nonpositive;
 
     /// Every lane of `v` set to `f` folded over its eight lanes.
     #[target_feature(enable = "avx2,fma")]
@@ -83,10 +84,9 @@ mod fma {
             // (x − max) · log2 e in one FMA, as the attention softmax.
             let shift = _mm256_mul_ps(max, log2e);
             let e = [0, 1].map(|h| {
-                _mm256_and_ps(
-                    exp2_8_nonpositive(_mm256_fmsub_ps(v[h], log2e, shift)),
-                    keep[h],
-                )
+                // SAFETY: this function runs only where the CPU has AVX2 and FMA.
+                let e = unsafe { exp2_nonpositive(F32x8(_mm256_fmsub_ps(v[h], log2e, shift))) };
+                _mm256_and_ps(e.0, keep[h])
             });
             let sum = across(_mm256_add_ps(e[0], e[1]), |a, b| _mm256_add_ps(a, b));
             let out = [yr.as_mut_ptr(), yr.as_mut_ptr().wrapping_add(8)];

@@ -110,42 +110,42 @@ super::wide_fn! {
     }
 }
 
-/// Explicit AVX2 + FMA lanes for the fast paths' exps and GELU.
+/// Explicit lanes for the fast paths' exps and GELU, written once over
+/// [`Lanes`](super::lanes::Lanes) and run 16 lanes wide with AVX-512, 8
+/// with AVX2 + FMA.
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod fma {
-    use std::arch::x86_64::*;
+    use super::super::lanes::{F32x16, F32x8, Lanes};
 
-    /// Whether this CPU runs these lanes: AVX2 and FMA.
+    /// Whether this CPU runs these lanes: AVX2 and FMA (every CPU with
+    /// AVX-512 has them).
     pub(crate) fn available() -> bool {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+        F32x8::available()
     }
 
-    /// 2^y on eight lanes: clamp to [−125, 127] (NaN kept), then
-    /// [`exp2_8_clamped`].
+    /// 2^y: clamp to [−125, 127] (NaN kept), then [`exp2_clamped`].
     ///
     /// # Safety
-    /// The CPU has AVX2 and FMA.
+    /// The CPU has `L`'s instruction set.
     #[inline(always)]
-    pub(crate) unsafe fn exp2_8(y: __m256) -> __m256 {
-        // The constant first: minps returns its second operand when either
-        // is NaN, so a NaN stays NaN.
-        let y = _mm256_min_ps(_mm256_set1_ps(127.0), y);
-        // SAFETY: the caller's promise.
-        unsafe { exp2_8_nonpositive(y) }
+    pub(crate) unsafe fn exp2<L: Lanes>(y: L) -> L {
+        // SAFETY: the caller's promise. The constant first: minps returns
+        // its second operand when either is NaN, so a NaN stays NaN.
+        unsafe { exp2_nonpositive(L::splat(127.0).min(y)) }
     }
 
-    /// [`exp2_8`] for the y ≤ 0 of every softmax and of the GELU's e^−x²
+    /// [`exp2`] for the y ≤ 0 of every softmax and of the GELU's e^−x²
     /// (exact for any y ≤ 127): without the upper clamp, which would be
     /// one more step in each of their lanes and change nothing.
     ///
     /// # Safety
-    /// The CPU has AVX2 and FMA.
+    /// The CPU has `L`'s instruction set.
     #[inline(always)]
-    pub(crate) unsafe fn exp2_8_nonpositive(y: __m256) -> __m256 {
-        // As in `exp2_8`, a NaN passes maxps. From −125, 2ⁿ's exponent
-        // added to 2^f's (f ≥ −½) stays a normal number.
-        // SAFETY: the caller's promise.
-        unsafe { exp2_8_clamped(_mm256_max_ps(_mm256_set1_ps(-125.0), y)) }
+    pub(crate) unsafe fn exp2_nonpositive<L: Lanes>(y: L) -> L {
+        // SAFETY: the caller's promise. As in `exp2`, a NaN passes maxps.
+        // From −125, 2ⁿ's exponent added to 2^f's (f ≥ −½) stays a normal
+        // number.
+        unsafe { exp2_clamped(L::splat(-125.0).max(y)) }
     }
 
     /// 2^y for y in [−125, 127] (or NaN): n = round(y), f = y − n in
@@ -164,29 +164,25 @@ pub(crate) mod fma {
     /// leave free, in place of a rounding), and 2ⁿ is an integer add, not a
     /// multiply. Against a degree-6 Taylor polynomial, a rounding and both
     /// clamps, an exp over a block of scores took 0.244 ns, not 0.284 (in
-    /// a micro-benchmark; attention as a whole gained under 1 %).
+    /// a micro-benchmark on 8 lanes; attention as a whole gained under 1 %).
     ///
-    /// Inlined into its callers (all compiled for AVX2 and FMA): a call
+    /// Inlined into its callers (each compiled for its lanes): a call
     /// spills the loop's constants, and attention then took 9 % longer.
     ///
     /// # Safety
-    /// The CPU has AVX2 and FMA.
+    /// The CPU has `L`'s instruction set.
     #[inline(always)]
-    unsafe fn exp2_8_clamped(y: __m256) -> __m256 {
+    unsafe fn exp2_clamped<L: Lanes>(y: L) -> L {
         // SAFETY: the caller's promise; no memory is touched.
         unsafe {
-            let shift = _mm256_set1_ps(12_582_912.0);
-            let n = _mm256_sub_ps(_mm256_add_ps(y, shift), shift);
-            let f = _mm256_sub_ps(y, n);
-            let c = |k: usize| _mm256_set1_ps(EXP2_POLY[k]);
-            let f2 = _mm256_mul_ps(f, f);
-            let low = _mm256_fmadd_ps(c(1), f, c(0));
-            let mid = _mm256_fmadd_ps(c(3), f, c(2));
-            let high = _mm256_fmadd_ps(c(5), f, c(4));
-            let p = _mm256_fmadd_ps(_mm256_fmadd_ps(high, f2, mid), f2, low);
-            // cvtps of a NaN is 0x8000_0000, whose shift is 0: NaN kept.
-            let two_n = _mm256_slli_epi32::<23>(_mm256_cvtps_epi32(n));
-            _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), two_n))
+            let shift = L::splat(12_582_912.0);
+            let n = y.add(shift).sub(shift);
+            let f = y.sub(n);
+            let f2 = f.mul(f);
+            let low = L::splat(EXP2_POLY[1]).mul_add(f, L::splat(EXP2_POLY[0]));
+            let mid = L::splat(EXP2_POLY[3]).mul_add(f, L::splat(EXP2_POLY[2]));
+            let high = L::splat(EXP2_POLY[5]).mul_add(f, L::splat(EXP2_POLY[4]));
+            high.mul_add(f2, mid).mul_add(f2, low).times_pow2(n)
         }
     }
 
@@ -206,38 +202,39 @@ pub(crate) mod fma {
         0.001_326_472_8,
     ];
 
-    /// [`super::gelu_erf_fast`] on eight lanes: the same erf formula, its
-    /// division by one reciprocal step (12 bits, then 23 after a Newton
-    /// step), its exp from [`exp2_8`].
-    #[target_feature(enable = "avx2,fma")]
-    pub(crate) fn gelu_erf8(x: __m256) -> __m256 {
-        let sign = _mm256_set1_ps(-0.0);
-        let z = _mm256_mul_ps(x, _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
-        let a = _mm256_andnot_ps(sign, z);
-        let one = _mm256_set1_ps(1.0);
-        let d = _mm256_fmadd_ps(_mm256_set1_ps(0.327_591_1), a, one);
-        let r = _mm256_rcp_ps(d);
-        let t = _mm256_mul_ps(r, _mm256_fnmadd_ps(d, r, _mm256_set1_ps(2.0)));
-        let mut p = _mm256_set1_ps(1.061_405_4);
-        for c in [-1.453_152_1, 1.421_413_7, -0.284_496_74, 0.254_829_6] {
-            p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(c));
+    /// [`super::gelu_erf_fast`] on `L`'s lanes: the same erf formula, its
+    /// division by one approximate reciprocal (12 bits with AVX2, 14 with
+    /// AVX-512) and a Newton step, its exp from [`exp2_nonpositive`].
+    ///
+    /// # Safety
+    /// The CPU has `L`'s instruction set.
+    #[inline(always)]
+    unsafe fn gelu_erf<L: Lanes>(x: L) -> L {
+        // SAFETY: the caller's promise; no memory is touched.
+        unsafe {
+            let z = x.mul(L::splat(std::f32::consts::FRAC_1_SQRT_2));
+            let a = z.abs();
+            let one = L::splat(1.0);
+            let d = L::splat(0.327_591_1).mul_add(a, one);
+            let r = d.recip_approx();
+            let t = r.mul(d.neg_mul_add(r, L::splat(2.0)));
+            let mut p = L::splat(1.061_405_4);
+            for c in [-1.453_152_1, 1.421_413_7, -0.284_496_74, 0.254_829_6] {
+                p = p.mul_add(t, L::splat(c));
+            }
+            p = p.mul(t);
+            let y = a.mul(a).mul(L::splat(-std::f32::consts::LOG2_E));
+            let erf = p.neg_mul_add(exp2_nonpositive(y), one).with_sign_of(z);
+            let half = x.mul(L::splat(0.5));
+            half.mul_add(erf, half)
         }
-        p = _mm256_mul_ps(p, t);
-        let y = _mm256_mul_ps(
-            _mm256_mul_ps(a, a),
-            _mm256_set1_ps(-std::f32::consts::LOG2_E),
-        );
-        // SAFETY: this function runs only where the CPU has AVX2 and FMA.
-        let e = unsafe { exp2_8_nonpositive(y) };
-        let erf = _mm256_or_ps(_mm256_fnmadd_ps(p, e, one), _mm256_and_ps(z, sign));
-        let half = _mm256_mul_ps(x, _mm256_set1_ps(0.5));
-        _mm256_fmadd_ps(half, erf, half)
     }
 
     /// `y = 1 / (1 + e^−x)`, eight lanes a step (the detector's class
-    /// scores, the models' probabilities), the last few values too, padded
-    /// to eight: a value's result does not depend on where it lies in the
-    /// batch (a window scored alone reads the same as in a batch).
+    /// scores, the models' probabilities: too few values for wider lanes
+    /// to matter), the last few values too, padded to eight: a value's
+    /// result does not depend on where it lies in the batch (a window
+    /// scored alone reads the same as in a batch).
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
@@ -261,51 +258,88 @@ pub(crate) mod fma {
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     fn sigmoid8(x: &[f32; 8]) -> [f32; 8] {
-        let one = _mm256_set1_ps(1.0);
         let mut y = [0f32; 8];
         // SAFETY: `x` and `y` hold eight values each; this function runs
         // only where the CPU has AVX2 and FMA.
         unsafe {
-            let v = _mm256_mul_ps(
-                _mm256_loadu_ps(x.as_ptr()),
-                _mm256_set1_ps(-std::f32::consts::LOG2_E),
-            );
-            let s = _mm256_div_ps(one, _mm256_add_ps(one, exp2_8(v)));
-            _mm256_storeu_ps(y.as_mut_ptr(), s);
+            let v = F32x8::load(x.as_ptr()).mul(F32x8::splat(-std::f32::consts::LOG2_E));
+            let one = F32x8::splat(1.0);
+            let s = one.div(one.add(exp2(v)));
+            s.store(y.as_mut_ptr());
         }
         y
     }
 
-    /// `y = gelu_erf(y + bias)` on every row of `n`: 32 lanes a step, then
-    /// eight. A GELU is one long chain of dependent steps (a reciprocal, a
+    /// `y = gelu_erf(y + bias)` on every row of `n`: four vectors a step
+    /// (64 lanes with AVX-512, 32 with AVX2), then one, then one value at a
+    /// time. A GELU is one long chain of dependent steps (a reciprocal, a
     /// polynomial, an exp), so four of them apart in each step keep the
     /// pipes busy where one left them waiting (spatiotemporal-224's fc1
-    /// layers, GELU included, took 2 % less time).
+    /// layers, GELU included, took 2 % less time on 8 lanes).
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    pub unsafe fn bias_gelu_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>) {
+        if F32x16::available() {
+            // SAFETY: the CPU has AVX-512F (checked), AVX2 and FMA.
+            return unsafe { bias_gelu_rows_avx512(y, n, bias) };
+        }
+        // SAFETY: the caller's promise.
+        unsafe { bias_gelu_rows_avx2(y, n, bias) }
+    }
+
+    /// [`bias_gelu_rows`] on 16 lanes.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F, AVX2 and FMA.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(crate) unsafe fn bias_gelu_rows_avx512(y: &mut [f32], n: usize, bias: Option<&[f32]>) {
+        // SAFETY: this function's promise.
+        unsafe { gelu_rows::<F32x16>(y, n, bias) }
+    }
+
+    /// [`bias_gelu_rows`] on 8 lanes.
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn bias_gelu_rows(y: &mut [f32], n: usize, bias: Option<&[f32]>) {
+    pub(crate) unsafe fn bias_gelu_rows_avx2(y: &mut [f32], n: usize, bias: Option<&[f32]>) {
+        // SAFETY: this function's promise.
+        unsafe { gelu_rows::<F32x8>(y, n, bias) }
+    }
+
+    /// [`bias_gelu_rows`] on `L`'s lanes (no closure holds a vector: one
+    /// would not be compiled for the caller's instruction set).
+    ///
+    /// # Safety
+    /// The CPU has `L`'s instruction set.
+    #[inline(always)]
+    unsafe fn gelu_rows<L: Lanes>(y: &mut [f32], n: usize, bias: Option<&[f32]>) {
         let bias = bias.map(|b| &b[..n]);
+        let w = L::N;
         for row in y.chunks_mut(n) {
             let len = row.len();
-            let mut fours = row.chunks_exact_mut(32);
+            let mut fours = row.chunks_exact_mut(4 * w);
             for (j, v) in (&mut fours).enumerate() {
-                let b = bias.map(|b| &b[32 * j..][..32]);
-                let x: [__m256; 4] = std::array::from_fn(|h| load_biased(&v[8 * h..], b, 8 * h));
-                let g = x.map(|x| gelu_erf8(x));
-                // SAFETY: `v` holds 32 values.
-                (0..4).for_each(|h| unsafe { _mm256_storeu_ps(v[8 * h..].as_mut_ptr(), g[h]) });
+                let mut g = [L::splat(0.0); 4];
+                for (h, g) in g.iter_mut().enumerate() {
+                    // SAFETY: the caller's promise; `v` holds 4 · N values.
+                    *g =
+                        unsafe { gelu_erf(load_biased::<L>(&v[w * h..], bias, 4 * w * j + w * h)) };
+                }
+                for (h, g) in g.iter().enumerate() {
+                    // SAFETY: as above.
+                    unsafe { g.store(v[w * h..].as_mut_ptr()) };
+                }
             }
             let done = len - fours.into_remainder().len();
             let rest = &mut row[done..];
-            let mut eights = rest.chunks_exact_mut(8);
-            for (j, v) in (&mut eights).enumerate() {
-                let g = gelu_erf8(load_biased(v, bias, done + 8 * j));
-                // SAFETY: `v` holds eight values.
-                unsafe { _mm256_storeu_ps(v.as_mut_ptr(), g) };
+            let mut ones = rest.chunks_exact_mut(w);
+            for (j, v) in (&mut ones).enumerate() {
+                // SAFETY: the caller's promise; `v` holds N values.
+                unsafe { gelu_erf(load_biased::<L>(v, bias, done + w * j)).store(v.as_mut_ptr()) };
             }
-            let tail = eights.into_remainder();
+            let tail = ones.into_remainder();
             let at = len - tail.len();
             for (j, v) in tail.iter_mut().enumerate() {
                 *v = super::gelu_erf_fast(*v + bias.map_or(0.0, |b| b[at + j]));
@@ -313,16 +347,19 @@ pub(crate) mod fma {
         }
     }
 
-    /// The first eight values of `v`, plus `bias[at..at + 8]` when given.
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    fn load_biased(v: &[f32], bias: Option<&[f32]>, at: usize) -> __m256 {
-        let v = &v[..8];
-        // SAFETY: `v` holds eight values, and so does the bias slice.
+    /// The first `N` values of `v`, plus `bias[at..at + N]` when given.
+    ///
+    /// # Safety
+    /// The CPU has `L`'s instruction set.
+    #[inline(always)]
+    unsafe fn load_biased<L: Lanes>(v: &[f32], bias: Option<&[f32]>, at: usize) -> L {
+        let v = &v[..L::N];
+        // SAFETY: `v` holds N values, and so does the bias slice; the
+        // caller's promise.
         unsafe {
-            let x = _mm256_loadu_ps(v.as_ptr());
+            let x = L::load(v.as_ptr());
             match bias {
-                Some(b) => _mm256_add_ps(x, _mm256_loadu_ps(b[at..][..8].as_ptr())),
+                Some(b) => x.add(L::load(b[at..][..L::N].as_ptr())),
                 None => x,
             }
         }
@@ -388,36 +425,84 @@ impl CpuOp for Unary {
 
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
+    use crate::cpu::lanes::{F32x16, F32x8, Lanes};
+
+    /// `2^y` of each of `ys` on `L`'s lanes, through [`super::fma::exp2`]
+    /// or, with `nonpositive`, [`super::fma::exp2_nonpositive`]; the last
+    /// chunk padded with zeros.
+    ///
+    /// # Safety
+    /// The CPU has `L`'s instruction set.
+    #[inline(always)]
+    unsafe fn exp2_all<L: Lanes>(ys: &[f32], nonpositive: bool) -> Vec<f32> {
+        let mut out = vec![0f32; ys.len().next_multiple_of(L::N)];
+        for (chunk, o) in ys.chunks(L::N).zip(out.chunks_mut(L::N)) {
+            let mut y = [0f32; 16];
+            y[..chunk.len()].copy_from_slice(chunk);
+            // SAFETY: the caller's promise; `y` and `o` hold N values.
+            unsafe {
+                let y = L::load(y.as_ptr());
+                let e = match nonpositive {
+                    true => super::fma::exp2_nonpositive(y),
+                    false => super::fma::exp2(y),
+                };
+                e.store(o.as_mut_ptr());
+            }
+        }
+        out.truncate(ys.len());
+        out
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn exp2_8(ys: &[f32], nonpositive: bool) -> Vec<f32> {
+        // SAFETY: this function's promise.
+        unsafe { exp2_all::<F32x8>(ys, nonpositive) }
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn exp2_16(ys: &[f32], nonpositive: bool) -> Vec<f32> {
+        // SAFETY: this function's promise.
+        unsafe { exp2_all::<F32x16>(ys, nonpositive) }
+    }
+
+    /// `exp2_8` or `exp2_16`.
+    type Exp2 = unsafe fn(&[f32], bool) -> Vec<f32>;
+
+    /// The lane widths this CPU runs, each with its exps.
+    fn exp2_widths() -> Vec<(usize, Exp2)> {
+        let mut widths: Vec<(usize, Exp2)> = Vec::new();
+        if F32x8::available() {
+            widths.push((8, exp2_8));
+        }
+        if F32x16::available() {
+            widths.push((16, exp2_16));
+        }
+        widths
+    }
+
     #[test]
     fn the_exp2_lanes_are_within_2e_7_of_f64_and_keep_nan() {
-        use std::arch::x86_64::*;
         if !super::fma::available() {
             return; // no lanes to test: the compiled loops run instead
         }
-        // Both entries; the one without the upper clamp on y ≤ 0 only.
-        type Exp2 = unsafe fn(__m256) -> __m256;
-        let lanes: [(Exp2, i32); 2] = [
-            (super::fma::exp2_8, 1269),
-            (super::fma::exp2_8_nonpositive, 0),
-        ];
-        for (exp2, top) in lanes {
-            let ys: Vec<f32> = (-1250..=top).map(|i| i as f32 * 0.1 + 0.037).collect();
-            for chunk in ys.chunks(8) {
-                let mut y = [0f32; 8];
-                y[..chunk.len()].copy_from_slice(chunk);
-                let mut out = [0f32; 8];
-                // SAFETY: the CPU has AVX2 and FMA (checked above); 8 values each side.
-                unsafe { _mm256_storeu_ps(out.as_mut_ptr(), exp2(_mm256_loadu_ps(y.as_ptr()))) };
-                for (&y, &got) in y.iter().zip(&out) {
+        for (width, exp2) in exp2_widths() {
+            // Both entries; the one without the upper clamp on y ≤ 0 only.
+            for (nonpositive, top) in [(false, 1269), (true, 0)] {
+                let ys: Vec<f32> = (-1250..=top).map(|i| i as f32 * 0.1 + 0.037).collect();
+                // SAFETY: the CPU runs this width (`exp2_widths`).
+                let got = unsafe { exp2(&ys, nonpositive) };
+                for (&y, &got) in ys.iter().zip(&got) {
                     let want = 2f64.powf(y as f64);
                     let err = ((got as f64 - want) / want).abs();
-                    assert!(err < 2e-7, "2^{y}: {got} against {want} ({err:e})");
+                    assert!(
+                        err < 2e-7,
+                        "{width} lanes, 2^{y}: {got} against {want} ({err:e})"
+                    );
                 }
+                // SAFETY: as above.
+                let nan = unsafe { exp2(&[f32::NAN; 16], nonpositive) };
+                assert!(nan.iter().all(|v| v.is_nan()), "{width} lanes: {nan:?}");
             }
-            let mut out = [0f32; 8];
-            // SAFETY: as above.
-            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), exp2(_mm256_set1_ps(f32::NAN))) };
-            assert!(out.iter().all(|v| v.is_nan()), "{out:?}");
         }
     }
 
@@ -452,26 +537,34 @@ mod tests {
         }
         let mut xs: Vec<f32> = (-1200..=1200).map(|i| i as f32 * 0.01 + 0.003).collect();
         xs.extend([-100.0, -30.0, 30.0, 100.0, f32::NAN, 0.0, -0.0, 5e-6]);
-        // Rows of 43: a step of 32 lanes, one of 8 and 3 alone in each.
-        xs.resize(43 * 57, 1.0);
+        // Rows of 91: with 8 lanes two steps of 32, three of 8 and 3 alone;
+        // with 16 lanes a step of 64, one of 16 and 11 alone.
+        xs.resize(91 * 27, 1.0);
         let bias: Vec<f32> = (0..xs.len()).map(|j| (j % 3) as f32 * 0.25).collect();
-        for (n, b) in [
-            (xs.len(), None),
-            (xs.len(), Some(&bias[..])),
-            (43, Some(&bias[..43])),
-        ] {
-            let mut got = xs.clone();
-            // SAFETY: the CPU has AVX2 and FMA (checked above).
-            unsafe { super::fma::bias_gelu_rows(&mut got, n, b) };
-            for (j, (&x, &g)) in xs.iter().zip(&got).enumerate() {
-                let want = super::gelu_erf(x + b.map_or(0.0, |b| b[j % n]));
-                if want.is_nan() {
-                    assert!(g.is_nan(), "gelu({x}) = {g}");
-                } else {
-                    assert!(
-                        (g - want).abs() <= 2e-7 * want.abs().max(1.0),
-                        "gelu({x}), row length {n}: {g} against {want}"
-                    );
+        type Rows = unsafe fn(&mut [f32], usize, Option<&[f32]>);
+        let mut widths: Vec<(usize, Rows)> = vec![(8, super::fma::bias_gelu_rows_avx2)];
+        if F32x16::available() {
+            widths.push((16, super::fma::bias_gelu_rows_avx512));
+        }
+        for (width, rows) in widths {
+            for (n, b) in [
+                (xs.len(), None),
+                (xs.len(), Some(&bias[..])),
+                (91, Some(&bias[..91])),
+            ] {
+                let mut got = xs.clone();
+                // SAFETY: the CPU runs this width (checked above).
+                unsafe { rows(&mut got, n, b) };
+                for (j, (&x, &g)) in xs.iter().zip(&got).enumerate() {
+                    let want = super::gelu_erf(x + b.map_or(0.0, |b| b[j % n]));
+                    if want.is_nan() {
+                        assert!(g.is_nan(), "{width} lanes: gelu({x}) = {g}");
+                    } else {
+                        assert!(
+                            (g - want).abs() <= 2e-7 * want.abs().max(1.0),
+                            "{width} lanes: gelu({x}), row length {n}: {g} against {want}"
+                        );
+                    }
                 }
             }
         }
