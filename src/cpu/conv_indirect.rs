@@ -15,7 +15,7 @@ use rayon::prelude::*;
 
 use super::conv2d::conv_activate;
 pub use super::gemm::Isa;
-use super::gemm::{pack, tile, BLOCK_ROWS};
+use super::gemm::{pack, tile, tile_into, Clamp, Out, BLOCK_ROWS};
 use crate::ops::{Conv2d, ConvActivation};
 
 /// The kernel for `op` on this CPU, or None where im2col is the better
@@ -144,6 +144,24 @@ impl Output {
         }
     }
 
+    /// Where output pixel `r0`'s channel `c0` lies, the first of `rows`
+    /// pixels' channels `c0..c0 + width` (`cout` apart).
+    ///
+    /// # Safety
+    /// No other live slice covers them.
+    pub(super) unsafe fn tile(
+        &self,
+        r0: usize,
+        rows: usize,
+        cout: usize,
+        c0: usize,
+        width: usize,
+    ) -> *mut f32 {
+        assert!(rows > 0 && (r0 + rows - 1) * cout + c0 + width <= self.len);
+        // SAFETY: in bounds (asserted).
+        unsafe { self.ptr.add(r0 * cout + c0) }
+    }
+
     /// Output pixel `r`'s channels `c0..c0 + width`.
     ///
     /// # Safety
@@ -208,54 +226,59 @@ impl Job<'_> {
         }
     }
 
-    /// The block's patch pointers, tile by tile, tap by tap, row by row
-    /// (`cpu::gemm::tile`'s order). Window rows that leave the image are
-    /// copied into `edges` (one slot of a tap's values per pixel and row).
+    /// The block's patch pointers into `patches`, tile by tile, tap by
+    /// tap, row by row (`cpu::gemm::tile`'s order). The windows of pixels
+    /// at the image's edges, where taps are window rows, are copied into
+    /// `edges` (one slot of `taps · span` values per such pixel); only
+    /// those are written, and both buffers are the thread's own, kept from
+    /// block to block: zeroing a slot for every pixel and two fresh buffers
+    /// per block took the first layer of the detector a third of its time.
     fn patches(
         &self,
         isa: Isa,
         [first, rows]: [usize; 2],
-        edges: &mut Vec<f32>,
-    ) -> Vec<*const f32> {
+        (edges, patches): &mut (Vec<f32>, Vec<*const f32>),
+    ) {
         let mr = isa.tile().0;
         let [taps, span] = self.tap_shape();
-        let tiles = rows.div_ceil(mr);
+        let slots = rows.div_ceil(mr) * mr;
         let mut pixels = [[0usize; 3]; BLOCK_ROWS];
         self.pixels(first, &mut pixels[..rows]);
-        let px = |tile: usize, r: usize| pixels[(tile * mr + r).min(rows - 1)];
+        let px = |slot: usize| pixels[slot.min(rows - 1)];
+        let mut starts = [None; BLOCK_ROWS];
+        for (slot, start) in starts[..slots].iter_mut().enumerate() {
+            *start = self.interior(px(slot));
+        }
+        edges.clear();
         if self.rows_as_taps {
-            edges.clear();
-            edges.resize(tiles * mr * taps * span, 0.0);
-            for (slot, edge) in edges.chunks_exact_mut(taps * span).enumerate() {
-                if self.interior(px(slot / mr, slot % mr)).is_none() {
-                    self.window_rows(px(slot / mr, slot % mr), edge);
+            let border = starts[..slots].iter().filter(|s| s.is_none()).count();
+            edges.resize(border * taps * span, 0.0);
+            let mut slots_at_edges = edges.chunks_exact_mut(taps * span);
+            for slot in (0..slots).filter(|&s| starts[s].is_none()) {
+                self.window_rows(px(slot), slots_at_edges.next().unwrap());
+            }
+        }
+        patches.clear();
+        patches.resize(slots * taps, std::ptr::null());
+        let mut at_edges = edges.chunks_exact(taps * span);
+        for (slot, start) in starts[..slots].iter().enumerate() {
+            let at = |t: usize| (slot / mr) * taps * mr + t * mr + slot % mr;
+            match (start, self.rows_as_taps) {
+                (Some(start), _) => {
+                    for (t, off) in self.taps.iter().enumerate() {
+                        patches[at(t)] = start.wrapping_add(*off);
+                    }
+                }
+                (None, true) => {
+                    let edge = at_edges.next().unwrap();
+                    (0..taps).for_each(|t| patches[at(t)] = edge[t * span..].as_ptr());
+                }
+                (None, false) => {
+                    let kw = self.op.kernel[1];
+                    (0..taps).for_each(|t| patches[at(t)] = self.patch(px(slot), [t / kw, t % kw]));
                 }
             }
         }
-        let mut patches = vec![std::ptr::null::<f32>(); tiles * taps * mr];
-        for tile in 0..tiles {
-            for r in 0..mr {
-                let at = |t: usize| tile * taps * mr + t * mr + r;
-                match (self.interior(px(tile, r)), self.rows_as_taps) {
-                    (Some(first), _) => {
-                        for (t, off) in self.taps.iter().enumerate() {
-                            patches[at(t)] = first.wrapping_add(*off);
-                        }
-                    }
-                    (None, true) => {
-                        let edge = &edges[(tile * mr + r) * taps * span..][..taps * span];
-                        (0..taps).for_each(|t| patches[at(t)] = edge[t * span..].as_ptr());
-                    }
-                    (None, false) => {
-                        let kw = self.op.kernel[1];
-                        (0..taps).for_each(|t| {
-                            patches[at(t)] = self.patch(px(tile, r), [t / kw, t % kw])
-                        });
-                    }
-                }
-            }
-        }
-        patches
     }
 
     /// Output pixel `[b, oy, ox]`'s window, row by row, into `out`
@@ -317,14 +340,26 @@ unsafe fn run_block(
     let (mr, nr) = isa.tile();
     let cout = job.op.cout;
     let [taps, cin] = job.tap_shape();
-    let mut edges = Vec::new();
-    let patches = job.patches(isa, [first, rows], &mut edges);
+    let mut buffers = BUFFERS.take();
+    job.patches(isa, [first, rows], &mut buffers);
+    let patches = &buffers.1;
     let mut acc = [0f32; super::gemm::ACC];
+    let clamp = Clamp::of(job.op.act);
     for panel in panels {
         let w = &job.w[panel * taps * cin * nr..(panel + 1) * taps * cin * nr];
         let bias = &job.bias[panel * nr..(panel + 1) * nr];
         let width = nr.min(cout - panel * nr);
         for (tile_i, ptrs) in patches.chunks_exact(taps * mr).enumerate() {
+            let (r0, taken) = (first + tile_i * mr, mr.min(rows - tile_i * mr));
+            if let Some(clamp) = clamp {
+                // SAFETY: this job's rows and panel (the caller's promise).
+                let at = unsafe { out.tile(r0, taken, cout, panel * nr, width) };
+                let to = Out::rows(at, cout, taken).with_bias(bias, clamp);
+                // SAFETY: every pointer starts a tap's `cin` values
+                // (`Job::patches`); the tile's rows hold `width` values.
+                unsafe { tile_into(isa, ptrs, w, cin, to, width, &mut acc) };
+                continue;
+            }
             // SAFETY: every pointer starts a tap's `cin` values (`Job::patches`).
             unsafe { tile(isa, ptrs, w, cin, &mut acc) };
             for (r, sums) in acc
@@ -339,6 +374,13 @@ unsafe fn run_block(
             }
         }
     }
+    BUFFERS.set(buffers);
+}
+
+thread_local! {
+    /// A block's window copies at the image's edges and its patch
+    /// pointers ([`Job::patches`]), kept for the thread's next block.
+    static BUFFERS: std::cell::Cell<(Vec<f32>, Vec<*const f32>)> = const { std::cell::Cell::new((Vec::new(), Vec::new())) };
 }
 
 /// The first `n` values of `bias` (zeros without one), zero past them up

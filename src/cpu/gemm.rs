@@ -161,37 +161,99 @@ pub(crate) unsafe fn tile(isa: Isa, rows: &[*const f32], w: &[f32], cin: usize, 
 }
 
 /// Where a tile's sums go: its first `rows` rows, each `NR` values, `ld`
-/// apart from `ptr`; added to what is there with `add`.
+/// apart from `ptr`; added to what is there with `add`; then, where `bias`
+/// is not null, the bias added (`bias` starts the tile's first column's,
+/// `NR` readable values) and `clamp` applied.
 #[derive(Clone, Copy)]
 pub(crate) struct Out {
     ptr: *mut f32,
     ld: usize,
     rows: usize,
     add: bool,
+    bias: *const f32,
+    clamp: Clamp,
 }
 
-impl Out {
-    /// A whole tile of `isa` into `acc`, its rows `NR` apart.
-    fn acc(acc: &mut Acc, isa: Isa) -> Out {
-        let (mr, nr) = isa.tile();
-        Out {
-            ptr: acc.as_mut_ptr(),
-            ld: nr,
-            rows: mr,
-            add: false,
+/// The activation a tile applies to its sums, after the bias, as it
+/// stores them (a convolution's: one pass over its output fewer).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Clamp {
+    /// None.
+    None,
+    /// `v.max(0)` (a NaN gives 0, as `f32::max`).
+    Relu,
+    /// v for v ≥ 0, `slope · v` below, for a slope in [0, 1] (where it
+    /// equals `max(v, slope · v)`, which is what the lanes compute).
+    Leaky(f32),
+}
+
+impl Clamp {
+    /// The activation for a bias and `act` done by the tile, or None for
+    /// the activations it does not do.
+    pub(crate) fn of(act: crate::ops::ConvActivation) -> Option<Clamp> {
+        use crate::ops::ConvActivation as A;
+        match act {
+            A::None => Some(Clamp::None),
+            A::Relu => Some(Clamp::Relu),
+            A::LeakyRelu(s) if (0.0..=1.0).contains(&s) => Some(Clamp::Leaky(s)),
+            _ => None,
+        }
+    }
+
+    #[inline(always)]
+    fn apply(self, v: f32) -> f32 {
+        match self {
+            Clamp::None => v,
+            Clamp::Relu => v.max(0.0),
+            Clamp::Leaky(s) => {
+                if v >= 0.0 {
+                    v
+                } else {
+                    s * v
+                }
+            }
         }
     }
 }
 
+impl Out {
+    /// `rows` rows of sums stored from `ptr`, `ld` values apart.
+    pub(crate) fn rows(ptr: *mut f32, ld: usize, rows: usize) -> Out {
+        Out {
+            ptr,
+            ld,
+            rows,
+            add: false,
+            bias: std::ptr::null(),
+            clamp: Clamp::None,
+        }
+    }
+
+    /// These rows, `bias` added and `clamp` applied (see [`Out`]).
+    pub(crate) fn with_bias(self, bias: &[f32], clamp: Clamp) -> Out {
+        Out {
+            bias: bias.as_ptr(),
+            clamp,
+            ..self
+        }
+    }
+
+    /// A whole tile of `isa` into `acc`, its rows `NR` apart.
+    fn acc(acc: &mut Acc, isa: Isa) -> Out {
+        let (mr, nr) = isa.tile();
+        Out::rows(acc.as_mut_ptr(), nr, mr)
+    }
+}
+
 /// [`tile`], its first `out.rows` rows (`width` of their `NR` values) stored
-/// or added where `out` says. The AVX-512 tiles write there themselves
+/// or added where `out` says, with its bias and activation. The AVX-512 tiles write there themselves
 /// (masked stores at any width), and so does the AVX2 tile at full width:
 /// a round trip through `acc` cost attention (whose scores sum over only
 /// k = 48) 5 % of its time.
 ///
 /// # Safety
 /// As [`tile`]; and each of `out`'s rows holds `width` writable values.
-unsafe fn tile_into(
+pub(crate) unsafe fn tile_into(
     isa: Isa,
     rows: &[*const f32],
     w: &[f32],
@@ -206,7 +268,9 @@ unsafe fn tile_into(
         || (isa == Isa::Avx2 && width == nr)
     {
         assert!(isa.available(), "this CPU lacks {isa:?}");
-        assert!(rows.len() == mr && w.len() == cin * nr && out.rows <= mr && width <= nr);
+        let taps = rows.len() / mr;
+        assert!(rows.len() == taps * mr && w.len() == taps * cin * nr);
+        assert!(out.rows <= mr && width <= nr);
         // SAFETY: the CPU has the features (asserted), the rows and `w` are
         // as `tile` needs (the caller's promise and the assert), and `out`'s
         // rows hold `width` writable values (the caller's promise).
@@ -223,7 +287,18 @@ unsafe fn tile_into(
     for r in 0..out.rows.min(mr) {
         // SAFETY: row r of `out` holds `width` writable values.
         let row = unsafe { std::slice::from_raw_parts_mut(out.ptr.add(r * out.ld), width) };
-        put_row(row, &acc[r * nr..r * nr + width], out.add);
+        let sums = &mut acc[r * nr..r * nr + width];
+        if !out.bias.is_null() {
+            // SAFETY: `bias` starts `NR` readable values (`Out`'s contract).
+            let bias = unsafe { std::slice::from_raw_parts(out.bias, width) };
+            for (j, s) in sums.iter_mut().enumerate() {
+                let v = if out.add { *s + row[j] } else { *s };
+                *s = out.clamp.apply(v + bias[j]);
+            }
+            row.copy_from_slice(sums);
+        } else {
+            put_row(row, sums, out.add);
+        }
     }
 }
 
@@ -316,6 +391,18 @@ mod x86 {
                 if out.add {
                     a = _mm512_add_ps(a, _mm512_maskz_loadu_ps(mask, at.add(16 * v)));
                 }
+                if !out.bias.is_null() {
+                    a = _mm512_add_ps(a, _mm512_maskz_loadu_ps(mask, out.bias.add(16 * v)));
+                    a = match out.clamp {
+                        super::Clamp::None => a,
+                        // The sum first: maxps returns its second operand
+                        // for a NaN, 0 as `f32::max` does.
+                        super::Clamp::Relu => _mm512_max_ps(a, _mm512_setzero_ps()),
+                        super::Clamp::Leaky(s) => {
+                            _mm512_max_ps(a, _mm512_mul_ps(a, _mm512_set1_ps(s)))
+                        }
+                    };
+                }
                 _mm512_mask_storeu_ps(at.add(16 * v), mask, a);
             }
         }
@@ -347,13 +434,24 @@ mod x86 {
         for r in 0..6 {
             if r < out.rows {
                 let at = out.ptr.add(r * out.ld);
-                let (mut a0, mut a1) = (acc[2 * r], acc[2 * r + 1]);
-                if out.add {
-                    a0 = _mm256_add_ps(a0, _mm256_loadu_ps(at));
-                    a1 = _mm256_add_ps(a1, _mm256_loadu_ps(at.add(8)));
+                let mut a = [acc[2 * r], acc[2 * r + 1]];
+                for (h, a) in a.iter_mut().enumerate() {
+                    if out.add {
+                        *a = _mm256_add_ps(*a, _mm256_loadu_ps(at.add(8 * h)));
+                    }
+                    if !out.bias.is_null() {
+                        *a = _mm256_add_ps(*a, _mm256_loadu_ps(out.bias.add(8 * h)));
+                        *a = match out.clamp {
+                            super::Clamp::None => *a,
+                            // As in the AVX-512 tile.
+                            super::Clamp::Relu => _mm256_max_ps(*a, _mm256_setzero_ps()),
+                            super::Clamp::Leaky(s) => {
+                                _mm256_max_ps(*a, _mm256_mul_ps(*a, _mm256_set1_ps(s)))
+                            }
+                        };
+                    }
+                    _mm256_storeu_ps(at.add(8 * h), *a);
                 }
-                _mm256_storeu_ps(at, a0);
-                _mm256_storeu_ps(at.add(8), a1);
             }
         }
     }
@@ -509,11 +607,10 @@ pub(crate) unsafe fn gemm_rows(
             }
             let wk = &wp[k0 * nr..(k0 + kc) * nr];
             for (t, rows_t) in shifted[..tiles * mr].chunks_exact(mr).enumerate() {
+                let at = y[t * mr * ldy + c0..].as_mut_ptr();
                 let out = Out {
-                    ptr: y[t * mr * ldy + c0..].as_mut_ptr(),
-                    ld: ldy,
-                    rows: mr.min(m - t * mr),
                     add: k0 > 0,
+                    ..Out::rows(at, ldy, mr.min(m - t * mr))
                 };
                 // SAFETY: each pointer starts `k` values (the caller's
                 // promise), so `k0 + kc` of them from its start; the tile's

@@ -18,7 +18,7 @@ use std::ops::Range;
 use rayon::prelude::*;
 
 use super::conv_indirect::{padded_bias, panel_groups, store, Output};
-use super::gemm::{pack, tile, Isa};
+use super::gemm::{pack, tile_into, Isa, Out};
 use crate::ops::Conv2d;
 
 /// F(m × m, 3 × 3): outputs per tile side.
@@ -317,12 +317,13 @@ unsafe fn block<const M: usize, const N: usize, P: Points<M, N>>(
                 for (r, p) in rows[..mr].iter_mut().enumerate() {
                     *p = v[(xi * count + (g0 + r).min(count - 1)) * cin..].as_ptr();
                 }
-                // SAFETY: every row pointer starts `cin` values of `v`.
-                unsafe { tile(isa, &rows[..mr], w, cin, &mut acc) };
-                for (r, sums) in acc.chunks_exact(nr).take(mr.min(count - g0)).enumerate() {
-                    let at = (xi * count + g0 + r) * width + pi * nr;
-                    m[at..at + nr].copy_from_slice(sums);
-                }
+                let at = &mut m[(xi * count + g0) * width + pi * nr..];
+                let taken = mr.min(count - g0);
+                assert!(at.len() >= (taken - 1) * width + nr);
+                let out = Out::rows(at.as_mut_ptr(), width, taken);
+                // SAFETY: every row pointer starts `cin` values of `v`; the
+                // tile's rows of `m` hold `nr` values each (asserted).
+                unsafe { tile_into(isa, &rows[..mr], w, cin, out, nr, &mut acc) };
             }
         }
     }
