@@ -740,6 +740,8 @@ fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
         (1, 23, 21, 33, 17, [0, 1, 2, 1], true, A::Relu),
         (3, 4, 3, 8, 40, [2, 0, 1, 2], true, A::Silu),
         (1, 30, 28, 64, 24, [1, 1, 1, 1], true, A::LeakyRelu(0.1)),
+        // 57 channels: a step of 32 lanes, one of 16, one of 8 and one alone.
+        (1, 9, 10, 57, 20, [1, 1, 1, 1], true, A::Relu),
     ] {
         let op = common::conv_op([b, h, w, cin, cout], [3, 3], 1, pad, 1, bias, act);
         assert!(applies(&op));
