@@ -261,21 +261,25 @@ impl Job<'_> {
         patches.clear();
         patches.resize(slots * taps, std::ptr::null());
         let mut at_edges = edges.chunks_exact(taps * span);
-        for (slot, start) in starts[..slots].iter().enumerate() {
-            let at = |t: usize| (slot / mr) * taps * mr + t * mr + slot % mr;
-            match (start, self.rows_as_taps) {
-                (Some(start), _) => {
-                    for (t, off) in self.taps.iter().enumerate() {
-                        patches[at(t)] = start.wrapping_add(*off);
+        let tiles = patches
+            .chunks_exact_mut(taps * mr)
+            .zip(starts.chunks_exact(mr));
+        for (t0, (tile, starts)) in tiles.enumerate() {
+            for (r, start) in starts.iter().enumerate() {
+                match (start, self.rows_as_taps) {
+                    (Some(start), _) => {
+                        for (t, off) in self.taps.iter().enumerate() {
+                            tile[t * mr + r] = start.wrapping_add(*off);
+                        }
                     }
-                }
-                (None, true) => {
-                    let edge = at_edges.next().unwrap();
-                    (0..taps).for_each(|t| patches[at(t)] = edge[t * span..].as_ptr());
-                }
-                (None, false) => {
-                    let kw = self.op.kernel[1];
-                    (0..taps).for_each(|t| patches[at(t)] = self.patch(px(slot), [t / kw, t % kw]));
+                    (None, true) => {
+                        let edge = at_edges.next().unwrap();
+                        (0..taps).for_each(|t| tile[t * mr + r] = edge[t * span..].as_ptr());
+                    }
+                    (None, false) => {
+                        let (kw, px) = (self.op.kernel[1], px(t0 * mr + r));
+                        (0..taps).for_each(|t| tile[t * mr + r] = self.patch(px, [t / kw, t % kw]));
+                    }
                 }
             }
         }
