@@ -88,6 +88,7 @@ pub fn attention_on(
 ) {
     let d = heads * head_dim;
     assert!(qkv.len() >= groups * n * 3 * d && y.len() >= groups * n * d);
+    assert!(isa.iter().all(|i| i.available()), "this CPU lacks {isa:?}");
     if groups * n * d == 0 {
         return;
     }
@@ -293,10 +294,11 @@ fn masked_rows(
     }
 }
 
-/// [`softmax_rows`] with explicit FMA lanes on x86 tiles (the compiler
-/// fuses no multiply into an add by itself, and the exp's polynomial is
-/// seven of them), the portable loops on the portable tile; both are held
-/// to the reference through `attention_on` (`tests/reference.rs`).
+/// [`softmax_rows`] with explicit lanes on x86 tiles (the compiler fuses
+/// no multiply into an add by itself, and the exp's polynomial is seven
+/// of them): 16 wide on the AVX-512 tiles, 8 on the AVX2 one, the portable
+/// loops on the portable tile, so that `attention_on` holds each of them to
+/// the reference on any CPU that runs its tile (`tests/reference.rs`).
 fn softmax_block(
     isa: Isa,
     scores: &mut [f32],
@@ -306,9 +308,17 @@ fn softmax_block(
     sums: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if isa != Isa::Portable && super::unary::fma::available() {
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        return unsafe { fma::softmax_rows(scores, n, scale, causal, sums) };
+    {
+        use super::lanes::{F32x16, F32x8, Lanes};
+        let wide = matches!(isa, Isa::Avx512 | Isa::Avx512Half | Isa::Avx512Wide);
+        if wide && F32x16::available() {
+            // SAFETY: the CPU has AVX-512F, AVX2 and FMA (checked).
+            return unsafe { fma::softmax_rows_avx512(scores, n, scale, causal, sums) };
+        }
+        if isa == Isa::Avx2 && F32x8::available() {
+            // SAFETY: the CPU has AVX2 and FMA (checked).
+            return unsafe { fma::softmax_rows_avx2(scores, n, scale, causal, sums) };
+        }
     }
     softmax_rows(scores, n, scale, causal, sums);
 }
@@ -318,32 +328,12 @@ mod fma {
     use crate::cpu::lanes::{F32x16, F32x8, Lanes};
     use crate::cpu::unary::fma::exp2_nonpositive;
 
-    /// `super::softmax_rows` on explicit lanes, 16 wide with AVX-512, 8
-    /// with AVX2.
-    ///
-    /// # Safety
-    /// The CPU has AVX2 and FMA.
-    pub unsafe fn softmax_rows(
-        scores: &mut [f32],
-        n: usize,
-        scale: f32,
-        causal: Option<usize>,
-        sums: &mut [f32],
-    ) {
-        if F32x16::available() {
-            // SAFETY: the CPU has AVX-512F (checked), AVX2 and FMA.
-            return unsafe { softmax_rows_avx512(scores, n, scale, causal, sums) };
-        }
-        // SAFETY: the caller's promise.
-        unsafe { softmax_rows_avx2(scores, n, scale, causal, sums) }
-    }
-
-    /// [`softmax_rows`] on 16 lanes.
+    /// `super::softmax_rows` on 16 lanes.
     ///
     /// # Safety
     /// The CPU has AVX-512F, AVX2 and FMA.
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn softmax_rows_avx512(
+    pub unsafe fn softmax_rows_avx512(
         scores: &mut [f32],
         n: usize,
         scale: f32,
@@ -356,12 +346,12 @@ mod fma {
         });
     }
 
-    /// [`softmax_rows`] on 8 lanes.
+    /// `super::softmax_rows` on 8 lanes.
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn softmax_rows_avx2(
+    pub unsafe fn softmax_rows_avx2(
         scores: &mut [f32],
         n: usize,
         scale: f32,

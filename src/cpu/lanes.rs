@@ -145,8 +145,10 @@ unsafe impl Lanes for F32x8 {
 // contract) only where the CPU has them.
 unsafe impl Lanes for F32x16 {
     const N: usize = 16;
+    /// AVX-512F, with the AVX2 and FMA every such CPU has (the kernels
+    /// on these lanes are compiled for all three).
     fn available() -> bool {
-        std::is_x86_feature_detected!("avx512f")
+        std::is_x86_feature_detected!("avx512f") && F32x8::available()
     }
     #[inline(always)]
     unsafe fn splat(v: f32) -> Self {
