@@ -366,8 +366,9 @@ mod fma {
 
     /// `row → exp(scale · (row − max))`, returning its sum: two vectors a
     /// step, then one, then one value at a time, the sum kept beside the
-    /// exps in the same pass. (Four exps apart in a step ran no faster on 8
-    /// lanes: their constants no longer fit in the registers.)
+    /// exps in the same pass. (Four vectors a step ran no faster: on 8
+    /// lanes their constants no longer fit in the registers, and on 16
+    /// spatiotemporal-224's attention took the same time.)
     ///
     /// # Safety
     /// The CPU has `L`'s instruction set.

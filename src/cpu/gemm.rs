@@ -1,11 +1,11 @@
 //! The register-tiled GEMM micro-kernels the CPU fast paths share: a tile
 //! of `MR` rows × `NR` columns whose accumulators stay in vector registers
 //! (8 × 16, 8 × 32 or 8 × 48 with AVX-512, 6 × 16 with AVX2 + FMA, a
-//! portable 6 × 16 elsewhere; chosen at run time). The left operand is read through one
-//! pointer per row and step (so a convolution's rows can be patches read
-//! where they lie, `cpu::conv_indirect`), the right one from panels of `NR`
-//! columns packed k-major ([`pack`]), so one step of k is `NR` contiguous
-//! values against `MR` broadcast ones. `tests/reference.rs` holds every
+//! portable 6 × 16 elsewhere; chosen at run time). The left operand is
+//! read through one pointer per row and step (so a convolution's rows can
+//! be patches read where they lie, `cpu::conv_indirect`), the right one
+//! from panels of `NR` columns packed k-major ([`pack`]), so one step of k
+//! is `NR` contiguous values against `MR` broadcast ones. `tests/reference.rs` holds every
 //! instruction set to the references.
 
 use rayon::prelude::*;
@@ -188,8 +188,8 @@ pub(crate) enum Clamp {
 }
 
 impl Clamp {
-    /// The activation for a bias and `act` done by the tile, or None for
-    /// the activations it does not do.
+    /// The tile's form of a convolution's `act`, or None where the tile
+    /// does not apply it (ReLU6, SiLU, a leaky slope outside [0, 1]).
     pub(crate) fn of(act: crate::ops::ConvActivation) -> Option<Clamp> {
         use crate::ops::ConvActivation as A;
         match act {
@@ -246,10 +246,10 @@ impl Out {
 }
 
 /// [`tile`], its first `out.rows` rows (`width` of their `NR` values) stored
-/// or added where `out` says, with its bias and activation. The AVX-512 tiles write there themselves
-/// (masked stores at any width), and so does the AVX2 tile at full width:
-/// a round trip through `acc` cost attention (whose scores sum over only
-/// k = 48) 5 % of its time.
+/// or added where `out` says, with its bias and activation. The AVX-512
+/// tiles write there themselves (masked stores at any width), and so does
+/// the AVX2 tile at full width: a round trip through `acc` cost attention
+/// (whose scores sum over only k = 48) 5 % of its time.
 ///
 /// # Safety
 /// As [`tile`]; and each of `out`'s rows holds `width` writable values.
@@ -343,7 +343,8 @@ mod x86 {
         match isa {
             super::Isa::Avx512Half => tile_zmm::<1>(patches, w, cin, out, width),
             super::Isa::Avx512 => tile_zmm::<2>(patches, w, cin, out, width),
-            _ => tile_zmm::<3>(patches, w, cin, out, width),
+            super::Isa::Avx512Wide => tile_zmm::<3>(patches, w, cin, out, width),
+            _ => unreachable!("{isa:?} is not an AVX-512 tile"),
         }
     }
 
