@@ -545,8 +545,8 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
 }
 
 /// The depthwise fast path against the reference: 3×3 and 5×5, stride 1
-/// and 2, TF-"SAME" uneven padding, with and without bias, ReLU6 reaching
-/// its clamp, channel counts no vector width divides, a batch large enough
+/// and 2, TF-"SAME" uneven padding, with and without bias, every
+/// activation, ReLU6 reaching its clamp, channel counts no vector width divides, a batch large enough
 /// to run in parallel.
 #[test]
 fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
@@ -558,6 +558,8 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         (1, 33, 19, 13, 3, 2, [0, 0, 1, 1], false, A::None),
         (3, 24, 24, 96, 3, 1, [1, 1, 1, 1], true, A::Relu6),
         (1, 13, 11, 17, 5, 2, [1, 2, 2, 1], true, A::LeakyRelu(0.1)),
+        (1, 9, 8, 40, 3, 1, [1, 1, 1, 1], true, A::Relu),
+        (2, 6, 5, 7, 3, 2, [0, 1, 1, 0], false, A::Silu),
     ] {
         let op = common::conv_op([b, h, w, c, c], [k, k], s, pad, c, bias, act);
         let [oh, ow] = op.out_size();
