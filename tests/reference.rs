@@ -560,6 +560,8 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         (1, 13, 11, 17, 5, 2, [1, 2, 2, 1], true, A::LeakyRelu(0.1)),
         (1, 9, 8, 40, 3, 1, [1, 1, 1, 1], true, A::Relu),
         (2, 6, 5, 7, 3, 2, [0, 1, 1, 0], false, A::Silu),
+        // 113 channels: a block of 64 lanes, one of 32, one of 16, one alone.
+        (1, 5, 6, 113, 3, 1, [1, 1, 1, 1], true, A::None),
     ] {
         let op = common::conv_op([b, h, w, c, c], [k, k], s, pad, c, bias, act);
         let [oh, ow] = op.out_size();
