@@ -41,10 +41,9 @@ pub fn depthwise(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mu
 
 super::wide_fn! {
     /// Output row `oy` of image `b`, compiled for the widest vectors this
-    /// CPU has: each pixel's channels in blocks of 16 whose sums stay in
-    /// registers over every tap (one AVX-512 vector; the block's loads
-    /// are the only memory traffic), the activation applied to each block
-    /// as it is stored.
+    /// CPU has: each pixel's channels in blocks of 64, 32 or 16 whose sums
+    /// stay in registers over every tap (the blocks' loads are the only
+    /// memory traffic), then the activation over the pixel's channels.
     fn output_row(
         op: &Conv2d,
         x: &[f32],
@@ -68,7 +67,8 @@ super::wide_fn! {
         let iy0 = (oy * sh) as isize - op.pad[0] as isize;
         for (ox, out) in y.chunks_mut(c).enumerate() {
             let ix0 = (ox * sw) as isize - op.pad[1] as isize;
-            let (base, inside) = if iy0 >= 0 && ix0 >= 0 && iy0 + kh as isize <= h && ix0 + kw as isize <= w {
+            let interior = iy0 >= 0 && ix0 >= 0 && iy0 + kh as isize <= h && ix0 + kw as isize <= w;
+            let (base, inside) = if interior {
                 (((b * op.height + iy0 as usize) * op.width + ix0 as usize) * c, &whole[..])
             } else {
                 edge.clear();
