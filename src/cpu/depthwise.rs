@@ -32,10 +32,15 @@ pub fn depthwise(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mu
             taps[t * c + ch] = w[ch * kh * kw + t];
         }
     }
+    // Every tap's (input, weight) offset in a window wholly inside the
+    // image, from the window's first input: the same for every row.
+    let whole: Vec<(usize, usize)> = (0..kh * kw)
+        .map(|t| (((t / kw) * op.width + t % kw) * c, t * c))
+        .collect();
     let row = ow * c;
     let work = op.batch * oh * row * kh * kw;
     super::for_rows(&mut y[..op.batch * oh * row], row, work, |r, yr| {
-        output_row(op, x, &taps, bias, r / oh, r % oh, yr);
+        output_row(op, x, (&taps, &whole), bias, r / oh, r % oh, yr);
     });
 }
 
@@ -47,21 +52,18 @@ super::wide_fn! {
     fn output_row(
         op: &Conv2d,
         x: &[f32],
-        taps: &[f32],
+        weights: (&[f32], &[(usize, usize)]),
         bias: Option<&[f32]>,
         b: usize,
         oy: usize,
         y: &mut [f32],
     ) {
+        // The transposed weight, and every tap's offsets in an interior window.
+        let (taps, whole) = weights;
         let [kh, kw] = op.kernel;
         let [sh, sw] = op.stride;
         let c = op.cin;
         let (h, w) = (op.height as isize, op.width as isize);
-        // Every tap's (input, weight) offset in a window wholly inside the
-        // image, from the window's first input.
-        let whole: Vec<(usize, usize)> = (0..kh * kw)
-            .map(|t| (((t / kw) * op.width + t % kw) * c, t * c))
-            .collect();
         let mut edge = Vec::with_capacity(kh * kw);
         // Signed: the padding reaches before the image.
         let iy0 = (oy * sh) as isize - op.pad[0] as isize;
@@ -69,7 +71,7 @@ super::wide_fn! {
             let ix0 = (ox * sw) as isize - op.pad[1] as isize;
             let interior = iy0 >= 0 && ix0 >= 0 && iy0 + kh as isize <= h && ix0 + kw as isize <= w;
             let (base, inside) = if interior {
-                (((b * op.height + iy0 as usize) * op.width + ix0 as usize) * c, &whole[..])
+                (((b * op.height + iy0 as usize) * op.width + ix0 as usize) * c, whole)
             } else {
                 edge.clear();
                 for (t, &(_, wt)) in whole.iter().enumerate() {
