@@ -12,8 +12,9 @@ mod common;
 
 use std::time::Instant;
 
-use vitped::cpu::linear::{linear, sgemm_nt};
+use vitped::cpu::linear::sgemm_nt;
 use vitped::ops::Activation;
+use vitped::reference::linear::linear;
 use vitped::rng::Rng;
 
 /// `y = x · wᵀ` with the `gemm` crate on one thread (wᵀ read through strides).

@@ -72,15 +72,15 @@ fn gpu_and_cpu_crops_match_opencv_on_real_frames() {
             size,
         })
         .unwrap();
-        let (cpu, gpu) = run_both(&g, &[frame], y, None);
+        let (reference, gpu) = run_both(&g, &[frame], y, None);
         let (_, _, want) = rgb(&Path::new(DIR).join(c["file"].as_str().unwrap()));
         let what = c["file"].as_str().unwrap();
-        let e_cv = cpu
+        let e_cv = reference
             .iter()
             .zip(&want)
             .map(|(a, b)| (a - b).abs())
             .fold(0f32, f32::max);
-        let e_gpu = cpu
+        let e_gpu = reference
             .iter()
             .zip(&gpu)
             .map(|(a, b)| (a - b).abs())

@@ -410,7 +410,7 @@ fn batch_norm_is_folded_into_the_convolution() {
     };
     let x: Vec<f32> = rgb.iter().map(|&v| v as f32).collect();
     let mut z = vec![0.0; h * w * cout];
-    vitped::cpu::conv2d::conv2d_reference(&op, &x, &weight, Some(&bias), &mut z);
+    vitped::reference::conv2d::conv2d(&op, &x, &weight, Some(&bias), &mut z);
     for (i, v) in z.iter_mut().enumerate() {
         let c = i % cout;
         *v = (*v - mean[c]) / (var[c] + eps).sqrt() * gamma[c] + beta[c];

@@ -1,6 +1,7 @@
-//! Every WGSL kernel against its CPU twin on seeded random data, at shapes
-//! that fit no tile (1, 7, 33, 197, 393, 1568 tokens; widths 4..192).
-//! Tolerance: max |gpu - cpu| ≤ TOL · max(1, |cpu|).
+//! Every WGSL kernel and every fast CPU kernel against the reference
+//! backend on seeded random data, at shapes that fit no tile (1, 7, 33,
+//! 197, 393, 1568 tokens; widths 4..192). Tolerance: max |gpu - reference|
+//! ≤ TOL · max(1, |reference|); `run_both` holds the fast CPU to it too.
 
 mod common;
 
@@ -41,10 +42,10 @@ fn linear_case(m: usize, k: usize, n: usize, act: Activation, variant: KernelFam
         norm: None,
     })
     .unwrap();
-    let (cpu, gpu) = run_both(&g, &[data(&mut rng, m * k)], y, Some(variant));
+    let (reference, gpu) = run_both(&g, &[data(&mut rng, m * k)], y, Some(variant));
     assert_close(
         &gpu,
-        &cpu,
+        &reference,
         TOL,
         &format!("linear {m}x{k}->{n} {act:?} {variant:?}"),
     );
@@ -135,11 +136,19 @@ fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
         })
         .unwrap();
         let mut want = vec![0.0; m * n];
-        vitped::cpu::linear::linear(&xd, &wd, Some(&bd), &mut want, k, n, Activation::GeluErf);
+        vitped::reference::linear::linear(
+            &xd,
+            &wd,
+            Some(&bd),
+            &mut want,
+            k,
+            n,
+            Activation::GeluErf,
+        );
         want.iter_mut().zip(&rd).for_each(|(a, b)| *a += b);
-        let (cpu, gpu) = run_both(&g, &[xd, rd], y, Some(variant));
+        let (reference, gpu) = run_both(&g, &[xd, rd], y, Some(variant));
         let what = format!("linear+residual {m}x{k}->{n} {variant:?}");
-        assert_close(&cpu, &want, TOL, &format!("cpu {what}"));
+        assert_close(&reference, &want, TOL, &format!("reference {what}"));
         assert_close(&gpu, &want, TOL, &format!("gpu {what}"));
     }
 }
@@ -151,8 +160,8 @@ fn linear_with_a_residual_matches_the_reference_plus_the_sum() {
 /// that fill no tile, rows with a mean far from zero.
 #[test]
 fn linear_with_folded_layernorm_matches_layernorm_then_linear() {
-    use vitped::cpu::{layer_norm::layernorm, linear::linear};
     use vitped::ops::RowNorm;
+    use vitped::reference::{layer_norm::layernorm, linear::linear};
     for &(m, k, n, offset) in &[
         (1, 4, 1, 0.0),
         (7, 36, 5, 0.0),
@@ -198,9 +207,9 @@ fn linear_with_folded_layernorm_matches_layernorm_then_linear() {
             KernelFamily::Subgroup,
             KernelFamily::Tiled,
         ] {
-            let (cpu, gpu) = run_both(&g, std::slice::from_ref(&x), y, Some(variant));
+            let (reference, gpu) = run_both(&g, std::slice::from_ref(&x), y, Some(variant));
             let what = format!("folded norm {m}x{k}->{n} offset {offset} {variant:?}");
-            assert_close(&cpu, &want, TOL, &format!("cpu {what}"));
+            assert_close(&reference, &want, TOL, &format!("reference {what}"));
             assert_close(&gpu, &want, TOL, &format!("gpu {what}"));
         }
     }
@@ -232,10 +241,10 @@ fn attention_case(
     let input: Vec<f32> = (0..groups * tokens * 3 * d)
         .map(|_| rng.uniform(2.0))
         .collect();
-    let (cpu, gpu) = run_both(&g, &[input], y, Some(variant));
+    let (reference, gpu) = run_both(&g, &[input], y, Some(variant));
     assert_close(
         &gpu,
-        &cpu,
+        &reference,
         TOL,
         &format!("attention g{groups} n{tokens} h{heads} dh{head_dim} causal={causal} {variant:?}"),
     );
@@ -314,10 +323,10 @@ fn layernorm_matches_cpu() {
             .collect();
         // Blocked runs the per-row kernel, Tiled the workgroup-per-row one.
         for variant in [KernelFamily::Blocked, KernelFamily::Tiled] {
-            let (cpu, gpu) = run_both(&g, std::slice::from_ref(&input), y, Some(variant));
+            let (reference, gpu) = run_both(&g, std::slice::from_ref(&input), y, Some(variant));
             assert_close(
                 &gpu,
-                &cpu,
+                &reference,
                 TOL,
                 &format!("layernorm {rows}x{width} {variant:?}"),
             );
@@ -342,10 +351,10 @@ fn elementwise_matches_cpu() {
                 None => g.push(Add { a: x, b: z, y, len }),
             }
             .unwrap();
-            let (cpu, gpu) = run_both(&g, &[a.clone(), b.clone()], y, None);
+            let (reference, gpu) = run_both(&g, &[a.clone(), b.clone()], y, None);
             assert_close(
                 &gpu,
-                &cpu,
+                &reference,
                 TOL,
                 &format!("elementwise kind {kind} len {len}"),
             );
@@ -384,12 +393,13 @@ fn positions_match_cpu() {
                 width,
             })
             .unwrap();
-            let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
+            let (reference, gpu) =
+                run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
             // sin/cos of angles up to 1567 rad: f32 argument rounding alone is ~1e-4.
             let tol = if learned { TOL } else { 5e-4 };
             assert_close(
                 &gpu,
-                &cpu,
+                &reference,
                 tol,
                 &format!("positions {groups}x{tokens}x{width} learned={learned}"),
             );
@@ -478,9 +488,14 @@ fn tubelet_embedding_matches_direct_convolution() {
             norm: None,
         })
         .unwrap();
-        let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, None);
+        let (reference, gpu) = run_both(&g, std::slice::from_ref(&frames), y, None);
         let direct = common::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
-        assert_close(&cpu, &direct, TOL, "cpu patchify+linear vs direct conv");
+        assert_close(
+            &reference,
+            &direct,
+            TOL,
+            "reference patchify+linear vs direct conv",
+        );
         assert_close(
             &gpu,
             &direct,
@@ -535,9 +550,9 @@ fn patch_embed_matches_direct_convolution() {
         .unwrap();
         let direct = common::tubelet_conv(&frames, &weight, &bias, batch, dims, tubelet);
         for variant in [KernelFamily::Blocked, KernelFamily::Subgroup] {
-            let (cpu, gpu) = run_both(&g, std::slice::from_ref(&frames), y, Some(variant));
+            let (reference, gpu) = run_both(&g, std::slice::from_ref(&frames), y, Some(variant));
             let what = format!("patch embed {batch}x{dims:?} {tubelet:?} d{d} {variant:?}");
-            assert_close(&cpu, &direct, TOL, &format!("cpu {what}"));
+            assert_close(&reference, &direct, TOL, &format!("reference {what}"));
             assert_close(&gpu, &direct, TOL, &format!("gpu {what}"));
         }
     }
@@ -570,10 +585,10 @@ fn feature_tokens_match_cpu() {
             width,
         })
         .unwrap();
-        let (cpu, gpu) = run_both(&g, &[data(&mut rng, rows * features)], y, None);
+        let (reference, gpu) = run_both(&g, &[data(&mut rng, rows * features)], y, None);
         assert_close(
             &gpu,
-            &cpu,
+            &reference,
             TOL,
             &format!("feature tokens {rows}x{features}x{width}"),
         );
@@ -606,10 +621,11 @@ fn mean_pool_matches_cpu() {
                 skip_first,
             })
             .unwrap();
-            let (cpu, gpu) = run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
+            let (reference, gpu) =
+                run_both(&g, &[data(&mut rng, groups * tokens * width)], y, None);
             assert_close(
                 &gpu,
-                &cpu,
+                &reference,
                 TOL,
                 &format!("mean pool {groups}x{tokens}x{width}"),
             );
@@ -659,9 +675,9 @@ fn concat_matches_cpu() {
     .unwrap();
     let av = data(&mut rng, groups * 7 * width);
     let bv = data(&mut rng, groups * 33 * width);
-    let (cpu, gpu) = run_both(&g, &[av.clone(), bv], y, None);
-    assert_eq!(gpu, cpu, "concat must copy exactly");
-    assert_eq!(&cpu[width..8 * width], &av[..7 * width]);
+    let (reference, gpu) = run_both(&g, &[av.clone(), bv], y, None);
+    assert_eq!(gpu, reference, "concat must copy exactly");
+    assert_eq!(&reference[width..8 * width], &av[..7 * width]);
 }
 
 #[test]
@@ -685,10 +701,10 @@ fn lstm_matches_cpu() {
             hidden,
         })
         .unwrap();
-        let (cpu, gpu) = run_both(&g, &[data(&mut rng, batch * steps * 4 * hidden)], y, None);
+        let (reference, gpu) = run_both(&g, &[data(&mut rng, batch * steps * 4 * hidden)], y, None);
         assert_close(
             &gpu,
-            &cpu,
+            &reference,
             TOL,
             &format!("lstm b{batch} t{steps} h{hidden}"),
         );
@@ -828,10 +844,10 @@ fn conv2d_matches_cpu() {
         (2, 11, 9, 8, 12, 1, 1, [0, 0, 0, 0], 1, A::Relu6),
     ] {
         let (g, x, y) = conv_graph(b, h, w, cin, cout, k, s, pad, groups, act);
-        let (cpu, gpu) = run_both(&g, &[x], y, None);
+        let (reference, gpu) = run_both(&g, &[x], y, None);
         assert_close(
             &gpu,
-            &cpu,
+            &reference,
             TOL,
             &format!("conv2d {h}x{w}x{cin}->{cout} k{k} s{s} {pad:?} g{groups} {act:?}"),
         );
@@ -898,8 +914,8 @@ fn pool_and_resize_match_cpu() {
         let x = g.input("x", vec![b, h, w, c]);
         let y = g.temp("y", vec![b, oh, ow, c]);
         g.push(MaxPool2d { x, y, ..op0 }).unwrap();
-        let (cpu, gpu) = run_both(&g, &[data(&mut rng, b * h * w * c)], y, None);
-        assert_eq!(gpu, cpu, "max_pool2d {h}x{w}x{c} k{k} s{s}");
+        let (reference, gpu) = run_both(&g, &[data(&mut rng, b * h * w * c)], y, None);
+        assert_eq!(gpu, reference, "max_pool2d {h}x{w}x{c} k{k} s{s}");
     }
     for &(b, h, w, c, out) in &[
         (1, 7, 5, 3, [13, 10]),
@@ -922,10 +938,10 @@ fn pool_and_resize_match_cpu() {
                 mode,
             })
             .unwrap();
-            let (cpu, gpu) = run_both(&g, &[data(&mut rng, b * h * w * c)], y, None);
+            let (reference, gpu) = run_both(&g, &[data(&mut rng, b * h * w * c)], y, None);
             assert_close(
                 &gpu,
-                &cpu,
+                &reference,
                 1e-6,
                 &format!("resize {h}x{w} -> {out:?} {mode:?}"),
             );
@@ -945,9 +961,9 @@ fn softmax_matches_cpu() {
             .iter()
             .map(|v| 10.0 * v)
             .collect();
-        let (cpu, gpu) = run_both(&g, &[input], y, None);
-        assert_close(&gpu, &cpu, TOL, &format!("softmax {rows}x{width}"));
-        for row in cpu.chunks(width) {
+        let (reference, gpu) = run_both(&g, &[input], y, None);
+        assert_close(&gpu, &reference, TOL, &format!("softmax {rows}x{width}"));
+        for row in reference.chunks(width) {
             assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-5);
         }
     }
@@ -988,10 +1004,10 @@ fn encoder_block_matches_cpu() {
         })
         .unwrap();
         let input = rng.vec_uniform(groups * tokens * d, 1.0);
-        let (cpu, gpu) = run_both(&g, &[input], y, None);
+        let (reference, gpu) = run_both(&g, &[input], y, None);
         assert_close(
             &gpu,
-            &cpu,
+            &reference,
             TOL,
             &format!("encoder_block g{groups} t{tokens} d{d} h{heads} m{mlp} causal {causal}"),
         );

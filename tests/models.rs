@@ -153,33 +153,40 @@ fn predict(
         .expect("predict")
 }
 
+/// `got`'s probabilities and logits against the reference's.
+fn assert_agrees(what: &str, got: &vitped::Prediction, reference: &vitped::Prediction) {
+    assert_close(
+        &got.probability,
+        &reference.probability,
+        1e-4,
+        &format!("{what}: probability"),
+    );
+    let (gl, rl) = (&got.taps["logit"].data, &reference.taps["logit"].data);
+    for (a, b) in gl.iter().zip(rl) {
+        assert!(
+            (a - b).abs() <= 1e-3 * b.abs().max(1e-2),
+            "{what}: logit {a}, reference {b}"
+        );
+    }
+}
+
 #[test]
-fn gpu_and_cpu_agree_on_every_option() {
+fn gpu_and_fast_cpu_agree_with_the_reference_on_every_option() {
     let g = Backend::gpu(gpu());
     for (i, (what, json)) in cases().into_iter().enumerate() {
         let m = Model::init(&json, i as u64).unwrap_or_else(|e| panic!("{what}: {e}"));
         let inputs = synthetic_inputs(&m, 3, 7);
+        let r = predict(&m, &Backend::reference(), 3, &inputs, &["logit"]);
         let c = predict(&m, &Backend::cpu(), 3, &inputs, &["logit"]);
         let p = predict(&m, &g, 3, &inputs, &["logit"]);
-        assert_close(
-            &p.probability,
-            &c.probability,
-            1e-4,
-            &format!("{what}: probability"),
-        );
-        let (pl, cl) = (&p.taps["logit"].data, &c.taps["logit"].data);
-        for (a, b) in pl.iter().zip(cl) {
-            assert!(
-                (a - b).abs() <= 1e-3 * b.abs().max(1e-2),
-                "{what}: logit gpu {a} cpu {b}"
-            );
-        }
+        assert_agrees(&format!("{what} (fast CPU)"), &c, &r);
+        assert_agrees(&format!("{what} (GPU)"), &p, &r);
         assert!(
-            c.probability
+            r.probability
                 .iter()
                 .all(|p| p.is_finite() && *p > 0.0 && *p < 1.0),
             "{what}: {:?}",
-            c.probability
+            r.probability
         );
     }
 }

@@ -1,10 +1,10 @@
-//! The CPU reference kernels against cases computed by hand (values from
+//! The reference backend's kernels against cases computed by hand (values from
 //! the formulas, evaluated in f64 with Python's math module).
 
 mod common;
 
-use vitped::cpu::{add_positions, attention, layer_norm, patchify, unary};
 use vitped::ops::{PatchEmbed, Patchify};
+use vitped::reference::{add_positions, attention, layer_norm, patchify, unary};
 
 fn close(got: f32, want: f64, what: &str) {
     assert!(
@@ -61,7 +61,11 @@ fn gelu_at_known_points() {
         (2.0, 1.954_499_736_103_642, 1.954_597_694_087_775),
         (-3.0, -0.004_049_694_095_729_3, -0.003_637_392_031_786_26),
     ] {
-        close(unary::gelu_erf(x as f32), erf, &format!("gelu erf({x})"));
+        close(
+            vitped::reference::unary::gelu_erf(x as f32),
+            erf,
+            &format!("gelu erf({x})"),
+        );
         close(unary::gelu_tanh(x as f32), tanh, &format!("gelu tanh({x})"));
     }
     close(unary::sigmoid(0.0), 0.5, "sigmoid(0)");
@@ -138,7 +142,8 @@ fn patchify_rows_in_pixel_order() {
 /// width that fills no block.
 #[test]
 fn patch_embed_fast_path_matches_reference() {
-    use vitped::cpu::patch_embed::{patch_embed, patch_embed_reference};
+    use vitped::cpu::patch_embed::patch_embed;
+    use vitped::reference::patch_embed::patch_embed as patch_embed_reference;
     let mut rng = vitped::rng::Rng::new(5);
     for &(batch, dims, tubelet, d) in &[
         (1, [2, 4, 4], [1, 2, 2], 3),
@@ -195,24 +200,20 @@ fn lstm_steps() {
 #[test]
 fn sinusoidal_positions_at_known_points() {
     // width 4: PE[p, 0] = sin(p), PE[p, 1] = cos(p), PE[p, 2] = sin(p/100), PE[p, 3] = cos(p/100).
-    close(add_positions::sinusoidal(0, 0, 4), 0.0, "PE[0,0]");
-    close(add_positions::sinusoidal(0, 1, 4), 1.0, "PE[0,1]");
-    close(add_positions::sinusoidal(1, 0, 4), 1f64.sin(), "PE[1,0]");
-    close(add_positions::sinusoidal(1, 1, 4), 1f64.cos(), "PE[1,1]");
-    close(add_positions::sinusoidal(1, 2, 4), 0.01f64.sin(), "PE[1,2]");
-    close(add_positions::sinusoidal(5, 3, 4), 0.05f64.cos(), "PE[5,3]");
-    close(
-        add_positions::sinusoidal(15, 2, 4),
-        0.15f64.sin(),
-        "PE[15,2]",
-    );
+    close(vitped::ops::sinusoidal(0, 0, 4), 0.0, "PE[0,0]");
+    close(vitped::ops::sinusoidal(0, 1, 4), 1.0, "PE[0,1]");
+    close(vitped::ops::sinusoidal(1, 0, 4), 1f64.sin(), "PE[1,0]");
+    close(vitped::ops::sinusoidal(1, 1, 4), 1f64.cos(), "PE[1,1]");
+    close(vitped::ops::sinusoidal(1, 2, 4), 0.01f64.sin(), "PE[1,2]");
+    close(vitped::ops::sinusoidal(5, 3, 4), 0.05f64.cos(), "PE[5,3]");
+    close(vitped::ops::sinusoidal(15, 2, 4), 0.15f64.sin(), "PE[15,2]");
 }
 
 #[test]
 fn linear_by_hand() {
     // x = [1, 2], w = [[1, 0], [2, 3], [-1, 1]], bias = [0.5, 0, 1].
     let mut y = [0.0f32; 3];
-    vitped::cpu::linear::linear(
+    vitped::reference::linear::linear(
         &[1.0, 2.0],
         &[1.0, 0.0, 2.0, 3.0, -1.0, 1.0],
         Some(&[0.5, 0.0, 1.0]),
@@ -266,7 +267,7 @@ fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
             let w = rng.vec_uniform(n * k, 0.3);
             let b = rng.vec_uniform(n, 1.0);
             let (mut want, mut got) = (vec![0.0; m * n], vec![0.0; m * n]);
-            vitped::cpu::linear::linear(&x, &w, Some(&b), &mut want, k, n, act);
+            vitped::reference::linear::linear(&x, &w, Some(&b), &mut want, k, n, act);
             vitped::cpu::linear::linear_gemm(&x, &w, Some(&b), &mut got, m, k, n, act);
             let e = common::max_rel_err(&got, &want);
             assert!(e <= 1e-5, "{m}x{k}->{n} {act:?}: {e:e}");
@@ -288,8 +289,9 @@ fn the_gemm_linear_matches_the_reference_at_odd_shapes() {
 
 #[test]
 fn the_fused_layer_norm_and_residual_match_the_unfused_ops() {
-    use vitped::cpu::linear::{linear, linear_gemm_around, Around};
+    use vitped::cpu::linear::{linear_gemm_around, Around};
     use vitped::ops::Activation;
+    use vitped::reference::linear::linear;
     let mut rng = vitped::rng::Rng::new(13);
     for &(m, k, n) in &[(1, 4, 3), (50, 36, 17), (197, 192, 96), (61, 300, 33)] {
         let x = rng.vec_uniform(m * k, 3.0);
@@ -350,7 +352,9 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
                 vec![0.0; groups * tokens * d],
             );
             attention::attention(&qkv, &mut want, tokens, heads, dh, causal);
-            attention::attention_gemm(&qkv, &mut got, groups, tokens, heads, dh, causal);
+            vitped::cpu::attention::attention_gemm(
+                &qkv, &mut got, groups, tokens, heads, dh, causal,
+            );
             let e = common::max_rel_err(&got, &want);
             assert!(
                 e <= 1e-5,
@@ -359,7 +363,7 @@ fn the_gemm_attention_matches_the_reference_at_odd_shapes() {
             for isa in isas() {
                 got.fill(f32::NAN);
                 let shape = [groups, tokens, heads, dh];
-                attention::attention_on([isa; 2], &qkv, &mut got, shape, causal);
+                vitped::cpu::attention::attention_on([isa; 2], &qkv, &mut got, shape, causal);
                 let e = common::max_rel_err(&got, &want);
                 assert!(
                     e <= 1e-5,
@@ -380,14 +384,14 @@ fn the_fast_unary_ops_and_softmax_match_their_references() {
     for (f, fast) in [
         (
             UnaryFn::Sigmoid,
-            unary::unary_fast as fn(UnaryFn, &[f32], &mut [f32]),
+            vitped::cpu::unary::unary_fast as fn(UnaryFn, &[f32], &mut [f32]),
         ),
-        (UnaryFn::Sigmoid, unary::unary_wide),
-        (UnaryFn::GeluErf, unary::unary_fast),
-        (UnaryFn::GeluTanh, unary::unary_fast),
+        (UnaryFn::Sigmoid, vitped::cpu::unary::unary_wide),
+        (UnaryFn::GeluErf, vitped::cpu::unary::unary_fast),
+        (UnaryFn::GeluTanh, vitped::cpu::unary::unary_fast),
     ] {
         let (mut want, mut got) = (vec![0.0; x.len()], vec![f32::NAN; x.len()]);
-        unary::unary_reference(f, &x, &mut want);
+        vitped::reference::unary::unary(f, &x, &mut want);
         fast(f, &x, &mut got);
         let worst = got
             .iter()
@@ -413,21 +417,29 @@ fn the_fast_exp_and_gelu_match_libm_and_the_reference() {
     for i in 0..=200_000 {
         let x = -87.0 + 175.0 * i as f32 / 200_000.0;
         let want = (x as f64).exp();
-        let got = unary::exp_fast(x) as f64;
+        let got = vitped::cpu::unary::exp_fast(x) as f64;
         worst_exp = worst_exp.max((got - want).abs() / want);
         let g = -10.0 + 20.0 * i as f32 / 200_000.0;
-        worst_gelu = worst_gelu.max((unary::gelu_erf_fast(g) - unary::gelu_erf(g)).abs());
+        worst_gelu = worst_gelu.max(
+            (vitped::cpu::unary::gelu_erf_fast(g) - vitped::reference::unary::gelu_erf(g)).abs(),
+        );
     }
     assert!(worst_exp <= 3e-7, "exp_fast: relative error {worst_exp:e}");
     assert!(
         worst_gelu <= 1e-6,
         "gelu_erf_fast: {worst_gelu:e} from the reference"
     );
-    assert_eq!(unary::exp_fast(-200.0), unary::exp_fast(-87.3));
-    assert!(unary::exp_fast(200.0).is_finite());
+    assert_eq!(
+        vitped::cpu::unary::exp_fast(-200.0),
+        vitped::cpu::unary::exp_fast(-87.3)
+    );
+    assert!(vitped::cpu::unary::exp_fast(200.0).is_finite());
     // 0 at 0, and GELU(x) − x/2 = (x/2)·erf(x/√2) is even.
-    assert_eq!(unary::gelu_erf_fast(0.0), 0.0);
-    let (a, b) = (unary::gelu_erf_fast(1.3), unary::gelu_erf_fast(-1.3));
+    assert_eq!(vitped::cpu::unary::gelu_erf_fast(0.0), 0.0);
+    let (a, b) = (
+        vitped::cpu::unary::gelu_erf_fast(1.3),
+        vitped::cpu::unary::gelu_erf_fast(-1.3),
+    );
     assert!(((a - 0.65) - (b + 0.65)).abs() < 1e-6);
 }
 
@@ -439,8 +451,8 @@ fn the_fast_positions_match_the_reference() {
         let table = rng.vec_uniform(tokens * width, 1.0);
         for t in [None, Some(&table[..])] {
             let (mut want, mut got) = (vec![0.0; x.len()], vec![0.0; x.len()]);
-            add_positions::add_positions(&x, t, &mut want, tokens, width);
-            add_positions::add_positions_fast(&x, t, &mut got, tokens, width);
+            add_positions::add_positions(&x, t, &mut want, [groups, tokens, width]);
+            vitped::cpu::add_positions::add_positions_fast(&x, t, &mut got, tokens, width);
             assert_eq!(
                 got,
                 want,
@@ -504,7 +516,7 @@ fn conv2d_by_hand() {
         unreachable!()
     };
     let mut got = [0.0; 9];
-    vitped::cpu::conv2d::conv2d_reference(op, &image, &[1.0; 4], Some(&[0.5]), &mut got);
+    vitped::reference::conv2d::conv2d(op, &image, &[1.0; 4], Some(&[0.5]), &mut got);
     assert_eq!(got, want);
 }
 
@@ -530,7 +542,7 @@ fn the_im2col_conv_matches_the_reference_at_odd_shapes() {
         let wt = rng.vec_uniform(cout * k * k * cin, 0.5);
         let bias = rng.vec_uniform(cout, 0.5);
         let (mut want, mut got) = (vec![0.0; b * oh * ow * cout], vec![0.0; b * oh * ow * cout]);
-        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, Some(&bias), &mut want);
+        vitped::reference::conv2d::conv2d(&op, &x, &wt, Some(&bias), &mut want);
         let packed = packings(&wt, cout, k * k * cin);
         for wf in weight_forms(&wt, &packed) {
             got.fill(f32::NAN);
@@ -570,7 +582,7 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         let bv = rng.vec_uniform(c, 0.5);
         let bias = bias.then_some(bv.as_slice());
         let (mut want, mut got) = (vec![0.0; b * oh * ow * c], vec![0.0; b * oh * ow * c]);
-        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
+        vitped::reference::conv2d::conv2d(&op, &x, &wt, bias, &mut want);
         vitped::cpu::depthwise::depthwise(&op, &x, &wt, bias, &mut got);
         let e = common::max_rel_err(&got, &want);
         assert!(
@@ -669,7 +681,7 @@ fn softmax_by_hand() {
 /// both modes, and images large enough to run in parallel.
 #[test]
 fn the_pooling_and_resize_fast_paths_equal_the_references() {
-    use vitped::cpu::{pool_fast, pool_resize};
+    use vitped::cpu::pool_fast;
     use vitped::ops::{MaxPool2d, Resize2d, ResizeMode};
     let mut rng = vitped::rng::Rng::new(11);
     for &(b, h, w, c, k, s, pad) in &[
@@ -692,7 +704,7 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
         let [oh, ow] = op.out_size();
         let x = rng.vec_uniform(b * h * w * c, 8.0);
         let (mut want, mut got) = (vec![0.0; b * oh * ow * c], vec![1.0; b * oh * ow * c]);
-        pool_resize::max_pool_reference(&op, &x, &mut want);
+        vitped::reference::pool_resize::max_pool(&op, &x, &mut want);
         pool_fast::max_pool(&op, &x, &mut got);
         assert_eq!(got, want, "max-pool {b}x{h}x{w}x{c} k{k} s{s} {pad:?}");
     }
@@ -718,7 +730,7 @@ fn the_pooling_and_resize_fast_paths_equal_the_references() {
             let x = rng.vec_uniform(b * h * w * c, 8.0);
             let len = b * out[0] * out[1] * c;
             let (mut want, mut got) = (vec![0.0; len], vec![1.0; len]);
-            pool_resize::resize_reference(&op, &x, &mut want);
+            vitped::reference::pool_resize::resize(&op, &x, &mut want);
             pool_fast::resize(&op, &x, &mut got);
             assert_eq!(got, want, "resize {b}x{h}x{w}x{c} to {out:?} {mode:?}");
         }
@@ -755,7 +767,7 @@ fn the_winograd_conv_matches_the_reference_at_odd_shapes() {
         let bv = rng.vec_uniform(cout, 0.5);
         let bias = bias.then_some(bv.as_slice());
         let mut want = vec![0.0; b * oh * ow * cout];
-        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
+        vitped::reference::conv2d::conv2d(&op, &x, &wt, bias, &mut want);
         let runs = [Tiling::F2, Tiling::F4]
             .into_iter()
             .flat_map(|t| isas.iter().map(move |i| (t, *i)));
@@ -811,7 +823,7 @@ fn the_indirect_conv_matches_the_reference_at_odd_shapes() {
         let bv = rng.vec_uniform(cout, 0.5);
         let bias = bias.then_some(bv.as_slice());
         let mut want = vec![0.0; b * oh * ow * cout];
-        vitped::cpu::conv2d::conv2d_reference(&op, &x, &wt, bias, &mut want);
+        vitped::reference::conv2d::conv2d(&op, &x, &wt, bias, &mut want);
         for &isa in &isas {
             let mut got = vec![f32::NAN; want.len()];
             conv2d_indirect(&op, &x, &wt, bias, &mut got, isa);

@@ -77,6 +77,11 @@ fn cpu_reproduces_keras_predictions() {
 }
 
 #[test]
+fn the_reference_reproduces_keras_predictions() {
+    matches_keras(&Backend::reference());
+}
+
+#[test]
 fn gpu_reproduces_keras_predictions() {
     matches_keras(&Backend::gpu(gpu()));
 }

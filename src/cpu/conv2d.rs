@@ -1,37 +1,20 @@
-//! 2-D convolution on the CPU: the reference (one output at a time,
-//! straight from the formula of `ops::Conv2d`, out-of-image pixels read as
-//! zero) and the im2col fast path: blocks of output pixels, each block one
+//! 2-D convolution on the fast CPU backend: the im2col path: blocks of output pixels, each block one
 //! GEMM against the `[cout, kh·kw·cin]` weight (already its layout), blocks
 //! in parallel. The plans run 1×1 convolutions as one GEMM over pixels, the
 //! other ungrouped ones as an indirect GEMM (`cpu::conv_indirect`: no
 //! im2col copy, about twice as fast; im2col only for single-column kernels
-//! under 16 channels), and depthwise ones on `cpu::depthwise`. `tests/reference.rs` holds every fast path to the
-//! reference.
+//! under 16 channels), and depthwise ones on `cpu::depthwise`; grouped convolutions that are not depthwise
+//! have no fast path and run `reference::conv2d`. `tests/reference.rs`
+//! holds every fast path to the reference.
 
 use std::cell::RefCell;
 
 use rayon::prelude::*;
 
 use super::linear::{linear_gemm_on, Weight};
+use super::unary::conv_activate;
 use super::{CpuOp, PackedWeight, Values};
 use crate::ops::{Activation, Conv2d, ConvActivation};
-
-/// The fused activation.
-pub fn conv_activate(act: ConvActivation, v: f32) -> f32 {
-    match act {
-        ConvActivation::None => v,
-        ConvActivation::Relu => v.max(0.0),
-        ConvActivation::Relu6 => v.clamp(0.0, 6.0),
-        ConvActivation::LeakyRelu(slope) => {
-            if v >= 0.0 {
-                v
-            } else {
-                slope * v
-            }
-        }
-        ConvActivation::Silu => v * super::unary::sigmoid(v),
-    }
-}
 
 impl CpuOp for Conv2d {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
@@ -43,7 +26,8 @@ impl CpuOp for Conv2d {
             if super::depthwise::is_depthwise(self) {
                 super::depthwise::depthwise(self, x, w, bias, y);
             } else {
-                conv2d_reference(self, x, w, bias, y);
+                // No fast path: the reference backend's convolution.
+                crate::reference::conv2d::conv2d(self, x, w, bias, y);
             }
             return;
         }
@@ -190,47 +174,5 @@ fn activate_all(act: ConvActivation, y: &mut [f32]) {
             *v = if *v >= 0.0 { *v } else { slope * *v };
         }),
         _ => y.iter_mut().for_each(|v| *v = conv_activate(act, *v)),
-    }
-}
-
-/// The reference: every output from the formula.
-pub fn conv2d_reference(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
-    let [oh, ow] = op.out_size();
-    let [kh, kw] = op.kernel;
-    let [sh, sw] = op.stride;
-    let (gin, gout) = (op.group_cin(), op.cout / op.groups);
-    let mut out = y.iter_mut();
-    for b in 0..op.batch {
-        for oy in 0..oh {
-            for ox in 0..ow {
-                for co in 0..op.cout {
-                    let g = co / gout;
-                    let mut acc = bias.map_or(0.0, |b| b[co]);
-                    for ky in 0..kh {
-                        // Signed: the padding reaches before the image.
-                        let iy = (oy * sh + ky) as isize - op.pad[0] as isize;
-                        if iy < 0 || iy >= op.height as isize {
-                            continue;
-                        }
-                        for kx in 0..kw {
-                            let ix = (ox * sw + kx) as isize - op.pad[1] as isize;
-                            if ix < 0 || ix >= op.width as isize {
-                                continue;
-                            }
-                            let px = ((b * op.height + iy as usize) * op.width + ix as usize)
-                                * op.cin
-                                + g * gin;
-                            let wk = ((co * kh + ky) * kw + kx) * gin;
-                            for ci in 0..gin {
-                                acc += x[px + ci] * w[wk + ci];
-                            }
-                        }
-                    }
-                    if let Some(o) = out.next() {
-                        *o = conv_activate(op.act, acc);
-                    }
-                }
-            }
-        }
     }
 }

@@ -13,9 +13,9 @@
 
 use rayon::prelude::*;
 
-use super::conv2d::conv_activate;
 pub use super::gemm::Isa;
 use super::gemm::{pack, tile, tile_into, Clamp, Out, BLOCK_ROWS};
+use super::unary::conv_activate;
 use crate::ops::{Conv2d, ConvActivation};
 
 /// The kernel for `op` on this CPU, or None where im2col is the better

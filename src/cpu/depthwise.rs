@@ -7,7 +7,7 @@
 //! pixels their taps inside the image; output rows are spread over the
 //! cores. `tests/reference.rs` holds it to the reference.
 
-use super::conv2d::conv_activate;
+use super::unary::conv_activate;
 use crate::ops::{Conv2d, ConvActivation};
 
 /// Whether [`depthwise`] computes `op`.

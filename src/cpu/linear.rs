@@ -1,38 +1,16 @@
-//! The linear layer on the CPU, twice: the reference (one dot product per
-//! output, rows in parallel, simple enough to trust by reading) and the fast
-//! path the plans run (the packed micro-kernels of `cpu::gemm` on a weight
+//! The linear layer on the fast CPU backend (`reference::linear` is the
+//! plain one): the packed micro-kernels of `cpu::gemm` on a weight
 //! the plan packed, else `matrixmultiply`; row blocks on every thread for
 //! large layers, each block's fused layer norm, bias, activation and
-//! residual done while it is cached), which `tests/reference.rs` holds to
-//! the reference.
+//! residual done while it is cached). `tests/reference.rs` holds it to the
+//! reference.
 
 use rayon::prelude::*;
 
 use super::gemm::{gemm_packed_around, Isa};
-use super::unary::{activate, bias_activate_rows};
-use super::vector::dot;
+use super::unary::bias_activate_rows;
 use super::{CpuOp, PackedWeight, Values};
 use crate::ops::{Activation, Linear};
-
-/// `y[m, n] = act(Σ_k x[m, k] · w[n, k] + bias[n])`.
-pub fn linear(
-    x: &[f32],
-    w: &[f32],
-    bias: Option<&[f32]>,
-    y: &mut [f32],
-    k: usize,
-    n: usize,
-    act: Activation,
-) {
-    y.par_chunks_mut(n)
-        .zip(x.par_chunks(k))
-        .for_each(|(yr, xr)| {
-            for (j, out) in yr.iter_mut().enumerate() {
-                let b = bias.map_or(0.0, |b| b[j]);
-                *out = activate(act, dot(xr, &w[j * k..(j + 1) * k]) + b);
-            }
-        });
-}
 
 /// Below this many multiply-adds one thread is faster than a parallel GEMM
 /// (rayon's start-up costs tens of microseconds).

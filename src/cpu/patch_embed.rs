@@ -1,5 +1,5 @@
-//! The tubelet embedding on the CPU, twice: the reference (all patches,
-//! then the reference linear layer) and the fast paths. On a weight the
+//! The tubelet embedding on the fast CPU backend (the reference is
+//! `reference::patch_embed`). On a weight the
 //! plan packed for a few outputs, an indirect GEMM (as
 //! `cpu::conv_indirect`): a tubelet's row is kt · kh runs of 3 · kw
 //! contiguous values of the clip, which the micro-kernels read where they
@@ -12,24 +12,10 @@ use rayon::prelude::*;
 
 use super::conv_indirect::{padded_bias, panel_groups, store, Output};
 use super::gemm::{block_rows, tile, Isa};
-use super::linear::{linear, linear_gemm_on, Weight};
-use super::patchify::{patchify, slab_rows};
+use super::linear::{linear_gemm_on, Weight};
+use super::patchify::slab_rows;
 use super::{CpuOp, PackedWeight, Values};
 use crate::ops::{Activation, ConvActivation, PatchEmbed};
-
-/// Patchify, then `y = patches · wᵀ + bias` with the reference linear layer.
-pub fn patch_embed_reference(
-    op: &PatchEmbed,
-    x: &[f32],
-    w: &[f32],
-    bias: Option<&[f32]>,
-    y: &mut [f32],
-) {
-    let mut patches = vec![0.0; op.rows() * op.cols()];
-    let dims = [op.frames, op.height, op.width];
-    patchify(x, &mut patches, op.batch, dims, op.tubelet);
-    linear(&patches, w, bias, y, op.cols(), op.d, Activation::None);
-}
 
 /// The fast paths (see the module's doc): on a packed weight of at most
 /// `INDIRECT_PANELS` panels the indirect GEMM, else slabs in parallel,

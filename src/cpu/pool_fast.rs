@@ -1,13 +1,12 @@
-//! Max-pooling and resizing one output row at a time: the fast paths beside
-//! the references of `cpu::pool_resize`. Channels are innermost, so every
+//! Max-pooling and resizing one output row at a time: the fast paths of
+//! `reference::pool_resize`. Channels are innermost, so every
 //! window tap or resize tap is one contiguous run of `channels` values
 //! (vectorised by the compiler), and rows are spread over the cores. Each
 //! output is computed with the reference's operations in the reference's
 //! order, so the two agree exactly (`tests/reference.rs`).
 
 use super::for_rows;
-use super::pool_resize::{bilinear_taps, nearest_tap};
-use crate::ops::{MaxPool2d, Resize2d, ResizeMode};
+use crate::ops::{bilinear_taps, nearest_tap, MaxPool2d, Resize2d, ResizeMode};
 
 /// The input index of window position `i` after `pad`, if inside `len`.
 fn tap(i: usize, pad: usize, len: usize) -> Option<usize> {

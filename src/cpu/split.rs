@@ -16,6 +16,55 @@ use crate::ops::ValueId;
 use crate::options::Resolved;
 use crate::plan::{Plan, RunStats};
 
+/// Samples a part holds at least when there are more parts than threads,
+/// and work: below it, each op's fixed cost (tens of microseconds for a
+/// hand-off and a small GEMM's set-up, times some 25 ops) costs more than
+/// the balance wins (bbox-only at batch 32, 2.1 MFLOP a sample, ran 9,700
+/// clips/s as 2 parts and 6,700 as 8 on 2 cores).
+const MIN_PART_SAMPLES: usize = 4;
+const MIN_PART_FLOPS: u64 = 20_000_000;
+
+/// How many parts a CPU batch is cut into: `per_thread` per thread while
+/// each keeps [`MIN_PART_SAMPLES`] and [`MIN_PART_FLOPS`] (`flops` is the
+/// whole batch's), a multiple of the threads so that idle threads finish
+/// together, never fewer than one per thread, never more than the samples.
+pub fn split_parts(batch: usize, threads: usize, per_thread: usize, flops: u64) -> usize {
+    let per_sample = (flops / batch.max(1) as u64).max(1);
+    let min_samples = MIN_PART_FLOPS.div_ceil(per_sample) as usize;
+    let fit = batch / min_samples.max(MIN_PART_SAMPLES);
+    let parts = (threads * per_thread.max(1)).min(fit);
+    if parts <= threads {
+        return threads.min(batch);
+    }
+    parts / threads * threads
+}
+
+/// The split plan of `whole` (built for `batch` samples) where the options
+/// and the threads call for one: parts of equal size, the first ones one
+/// sample larger where it does not divide, each graph made by `part_graph`
+/// (the builder, with the backend's passes applied). None: plan it whole.
+///
+/// # Errors
+/// `part_graph`'s, and a part's plan's.
+pub fn cut(
+    whole: &Graph,
+    batch: usize,
+    reads: &[ValueId],
+    options: &Resolved,
+    part_graph: impl Fn(usize) -> Result<Graph>,
+) -> Result<Option<SplitPlan>> {
+    let threads = rayon::current_num_threads();
+    let parts = split_parts(batch, threads, options.cpu_parts_per_thread, whole.flops());
+    if !options.cpu_split || parts < 2 {
+        return Ok(None);
+    }
+    let graphs = (0..parts)
+        .map(|i| batch / parts + usize::from(i < batch % parts))
+        .map(|b| Ok((part_graph(b)?, b)))
+        .collect::<Result<Vec<_>>>()?;
+    SplitPlan::new(whole, graphs, reads, options)
+}
+
 /// One part: its plan, its samples, and its ids of the whole plan's values.
 struct Part {
     plan: CpuPlan,
@@ -92,12 +141,16 @@ impl SplitPlan {
     }
 
     /// How many parts run side by side.
-    pub fn parts(&self) -> usize {
+    pub fn part_count(&self) -> usize {
         self.parts.len()
     }
 }
 
 impl Plan for SplitPlan {
+    fn parts(&self) -> usize {
+        self.parts.len()
+    }
+
     fn kernels(&self) -> Vec<Vec<&'static str>> {
         self.parts
             .first()
@@ -182,5 +235,31 @@ impl SplitPlan {
             }
         }
         Ok(RunStats::default())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_parts;
+
+    #[test]
+    fn parts_keep_their_samples_and_work_and_one_per_thread() {
+        let big = 32 * 100_000_000; // 100 MFLOP a sample
+                                    // 2 threads, 4 parts each: 32 samples in 8 parts of 4.
+        assert_eq!(split_parts(32, 2, 4, big), 8);
+        // 16 samples: 4 parts of 4, not 8 of 2.
+        assert_eq!(split_parts(16, 2, 4, big / 2), 4);
+        // 2 MFLOP a sample: parts of at least 10, so 3, rounded to 2 threads' 2.
+        assert_eq!(split_parts(32, 2, 4, 32 * 2_000_000), 2);
+        // 20 samples of 100 MFLOP on 2 threads: 5 parts of 4 round down to 4.
+        assert_eq!(split_parts(20, 2, 4, 20 * 100_000_000), 4);
+        // Small batches still get a part per thread, never more than the samples.
+        assert_eq!(split_parts(7, 2, 4, 7), 2);
+        assert_eq!(split_parts(2, 2, 4, big), 2);
+        assert_eq!(split_parts(1, 2, 4, big), 1);
+        assert_eq!(split_parts(3, 4, 4, big), 3);
+        // One per thread, as before the parts were shared out.
+        assert_eq!(split_parts(32, 2, 1, big), 2);
+        assert_eq!(split_parts(32, 2, 0, big), 2);
     }
 }

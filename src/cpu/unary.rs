@@ -1,18 +1,14 @@
-//! Elementwise functions: GELU (both forms) and the sigmoid, also used by the
-//! kernels that fuse them; their fast paths, and the base-2 exp lanes the
-//! softmaxes share (`fma`).
+//! Elementwise functions on the fast CPU backend: the fast paths of
+//! `reference::unary` (GELU in both forms, the sigmoid) and the scalar
+//! activations the fast kernels fuse (a linear layer's, a convolution's),
+//! and the base-2 exp lanes the softmaxes share (`fma`).
 
 use super::{CpuOp, Values};
-use crate::ops::{Activation, Unary, UnaryFn};
+use crate::ops::{Activation, ConvActivation, Unary, UnaryFn};
 
-/// erf by Abramowitz & Stegun 7.1.26 (|error| ≤ 1.5e-7); the WGSL kernels use
-/// the same formula, WGSL having no erf.
-pub fn erf(x: f32) -> f32 {
-    erf_with(x, f32::exp)
-}
-
-/// The formula of [`erf`] with the given `exp` (libm's for the reference,
-/// [`exp_fast`] for the fast path).
+/// erf by Abramowitz & Stegun 7.1.26 with the given `exp` (the fast path
+/// passes [`exp_fast`]); `reference::unary::erf` is the same formula with
+/// libm's exp, and the WGSL kernels use it too, WGSL having no erf.
 #[inline(always)]
 fn erf_with(x: f32, exp: impl Fn(f32) -> f32) -> f32 {
     let a = x.abs();
@@ -23,20 +19,34 @@ fn erf_with(x: f32, exp: impl Fn(f32) -> f32) -> f32 {
     (1.0 - poly * exp(-a * a)).copysign(x)
 }
 
-/// x·Φ(x).
-pub fn gelu_erf(x: f32) -> f32 {
-    0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
-}
-
-/// The tanh approximation of GELU.
+/// The tanh approximation of GELU (libm's tanh: the fast path has no
+/// vectorised tanh).
 pub fn gelu_tanh(x: f32) -> f32 {
     const C: f32 = 0.797_884_6; // sqrt(2/π)
     0.5 * x * (1.0 + (C * (x + 0.044_715 * x * x * x)).tanh())
 }
 
-/// 1 / (1 + e^−x).
+/// 1 / (1 + e^−x) with libm's exp (a convolution's SiLU).
 pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
+}
+
+/// A convolution's fused activation, on one value (the fast convolutions'
+/// epilogues fall back on it for ReLU6 and SiLU).
+pub fn conv_activate(act: ConvActivation, v: f32) -> f32 {
+    match act {
+        ConvActivation::None => v,
+        ConvActivation::Relu => v.max(0.0),
+        ConvActivation::Relu6 => v.clamp(0.0, 6.0),
+        ConvActivation::LeakyRelu(slope) => {
+            if v >= 0.0 {
+                v
+            } else {
+                slope * v
+            }
+        }
+        ConvActivation::Silu => v * sigmoid(v),
+    }
 }
 
 /// e^x (saturating above x = 88) without a libm call, so that loops over it vectorise: x = n·ln2 + r,
@@ -63,7 +73,7 @@ pub fn exp_fast(x: f32) -> f32 {
     p * f32::from_bits(biased << 23)
 }
 
-/// [`gelu_erf`] with [`exp_fast`]: the fast path's GELU.
+/// `reference::unary::gelu_erf` with [`exp_fast`]: the fast path's GELU.
 #[inline(always)]
 pub fn gelu_erf_fast(x: f32) -> f32 {
     0.5 * x * (1.0 + erf_with(x * std::f32::consts::FRAC_1_SQRT_2, exp_fast))
@@ -366,31 +376,10 @@ pub(crate) mod fma {
     }
 }
 
-/// The activation a linear layer fuses.
-pub fn activate(act: Activation, x: f32) -> f32 {
-    match act {
-        Activation::None => x,
-        Activation::GeluErf => gelu_erf(x),
-        Activation::GeluTanh => gelu_tanh(x),
-    }
-}
-
 /// [`sigmoid`] with [`exp_fast`]: the fast path's sigmoid.
 #[inline(always)]
 pub fn sigmoid_fast(x: f32) -> f32 {
     1.0 / (1.0 + exp_fast(-x))
-}
-
-/// The reference: `y = f(x)` one value at a time through libm.
-pub fn unary_reference(f: UnaryFn, x: &[f32], y: &mut [f32]) {
-    let f = match f {
-        UnaryFn::GeluErf => gelu_erf,
-        UnaryFn::GeluTanh => gelu_tanh,
-        UnaryFn::Sigmoid => sigmoid,
-    };
-    for (o, &x) in y.iter_mut().zip(x) {
-        *o = f(x);
-    }
 }
 
 /// The fast path: the sigmoid on explicit FMA lanes where the CPU has them
@@ -520,7 +509,10 @@ mod tests {
         };
         let whole = run(&xs);
         for (x, y) in xs.iter().zip(&whole) {
-            assert!((y - super::sigmoid(*x)).abs() <= 2e-7, "sigmoid({x}) = {y}");
+            assert!(
+                (y - crate::reference::unary::sigmoid(*x)).abs() <= 2e-7,
+                "sigmoid({x}) = {y}"
+            );
         }
         for skip in 1..8 {
             assert_eq!(run(&xs[skip..]), whole[skip..], "from value {skip}");
@@ -556,7 +548,7 @@ mod tests {
                 // SAFETY: the CPU runs this width (checked above).
                 unsafe { rows(&mut got, n, b) };
                 for (j, (&x, &g)) in xs.iter().zip(&got).enumerate() {
-                    let want = super::gelu_erf(x + b.map_or(0.0, |b| b[j % n]));
+                    let want = crate::reference::unary::gelu_erf(x + b.map_or(0.0, |b| b[j % n]));
                     if want.is_nan() {
                         assert!(g.is_nan(), "{width} lanes: gelu({x}) = {g}");
                     } else {

@@ -1,7 +1,8 @@
 //! The op set: one struct per op, plain data over value ids. Every op is
 //! listed once, in [`for_each_op!`](crate::for_each_op); the enum [`Op`], the CPU backend's
 //! dispatch (`crate::cpu`) and the GPU backend's (`crate::gpu::kernels`) are
-//! all generated from that list, so a new op cannot be missing from one of them.
+//! all generated from that list, as is the reference backend's
+//! (`crate::reference`), so a new op cannot be missing from one of them.
 
 mod add;
 mod add_positions;
@@ -35,7 +36,7 @@ pub use lstm_recurrent::LstmRecurrent;
 pub use mean_pool::MeanPool;
 pub use patch_embed::PatchEmbed;
 pub use patchify::Patchify;
-pub use pool_resize::{MaxPool2d, Resize2d, ResizeMode};
+pub use pool_resize::{bilinear_taps, nearest_tap, MaxPool2d, Resize2d, ResizeMode};
 pub use softmax::Softmax;
 pub use unary::{Unary, UnaryFn};
 

@@ -85,6 +85,24 @@ pub enum ResizeMode {
     Bilinear,
 }
 
+/// The two source indices along an axis and the weight of the second, for
+/// output `o` of `out` samples over `len` ([`ResizeMode::Bilinear`]'s
+/// geometry: half-pixel centres, edges clamped). Both backends' CPU code
+/// take their taps from here.
+pub fn bilinear_taps(o: usize, out: usize, len: usize) -> (usize, usize, f32) {
+    let src = (o as f32 + 0.5) * len as f32 / out as f32 - 0.5;
+    let f = src.floor();
+    let lo = (f.max(0.0) as usize).min(len - 1);
+    let hi = ((f + 1.0).max(0.0) as usize).min(len - 1);
+    (lo, hi, src - f)
+}
+
+/// The source index of output `o` of `out` samples over `len`
+/// ([`ResizeMode::Nearest`]'s geometry: half-pixel centres).
+pub fn nearest_tap(o: usize, out: usize, len: usize) -> usize {
+    (((o as f32 + 0.5) * len as f32 / out as f32).floor() as usize).min(len - 1)
+}
+
 /// Channels-last images resized to `[out_height, out_width]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Resize2d {

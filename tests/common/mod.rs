@@ -1,5 +1,6 @@
 //! Shared by the test files: the GPU context (a missing adapter fails the
-//! test with the install hint; it never skips) and GPU-vs-CPU comparison.
+//! test with the install hint; it never skips) and the comparison of the
+//! GPU and the fast CPU backend with the reference backend.
 #![allow(dead_code)]
 
 use std::sync::{Arc, OnceLock};
@@ -28,26 +29,47 @@ pub fn as_written(backend: Backend, kernels: Option<KernelFamily>) -> Backend {
     })
 }
 
-/// Runs the graph's inputs (in declaration order) through both backends and
-/// returns (cpu, gpu) values of `out`.
+/// Runs the graph's inputs (in declaration order) on `backend` planned as
+/// written, and returns the values of `out`.
+pub fn run_on(
+    backend: Backend,
+    graph: &Graph,
+    inputs: &[Vec<f32>],
+    out: ValueId,
+    variant: Option<KernelFamily>,
+) -> Vec<f32> {
+    let mut plan = as_written(backend, variant)
+        .plan(graph, &[out])
+        .expect("plan");
+    for ((_, id), data) in graph.inputs.iter().zip(inputs) {
+        plan.write_input(*id, data).expect("write input");
+    }
+    plan.run().expect("run");
+    plan.read(out).expect("read").to_vec()
+}
+
+/// How far the fast CPU backend may stray from the reference in
+/// `run_both` (max |a - b| / max(1, |b|)).
+pub const FAST_CPU_TOL: f32 = 1e-4;
+
+/// Runs the graph on the reference, fast CPU and GPU backends; holds the
+/// fast CPU to the reference (`FAST_CPU_TOL`) and returns (reference, gpu)
+/// values of `out` for the caller to hold the GPU to the reference.
 pub fn run_both(
     graph: &Graph,
     inputs: &[Vec<f32>],
     out: ValueId,
     variant: Option<KernelFamily>,
 ) -> (Vec<f32>, Vec<f32>) {
-    let mut results = [Backend::cpu(), Backend::gpu(gpu())].map(|backend| {
-        let mut plan = as_written(backend, variant)
-            .plan(graph, &[out])
-            .expect("plan");
-        for ((_, id), data) in graph.inputs.iter().zip(inputs) {
-            plan.write_input(*id, data).expect("write input");
-        }
-        plan.run().expect("run");
-        plan.read(out).expect("read").to_vec()
-    });
-    let gpu = std::mem::take(&mut results[1]);
-    (std::mem::take(&mut results[0]), gpu)
+    let reference = run_on(Backend::reference(), graph, inputs, out, None);
+    let cpu = run_on(Backend::cpu(), graph, inputs, out, None);
+    let e = max_rel_err(&cpu, &reference);
+    assert!(
+        e <= FAST_CPU_TOL,
+        "the fast CPU backend strays {e:e} from the reference (tolerance {FAST_CPU_TOL:e})"
+    );
+    let gpu = run_on(Backend::gpu(gpu()), graph, inputs, out, variant);
+    (reference, gpu)
 }
 
 /// The tubelet embedding written as the spec writes it, a 3-D convolution with
@@ -110,7 +132,7 @@ pub fn lstm(
 ) -> Vec<f32> {
     let input = x.len() / (batch * steps);
     let mut xproj = vec![0.0; batch * steps * 4 * hidden];
-    vitped::cpu::linear::linear(
+    vitped::reference::linear::linear(
         x,
         w_ih,
         Some(bias),
