@@ -34,6 +34,8 @@ typedef enum VitpedBackend {
   VITPED_BACKEND_CPU = 1,
   // Any wgpu adapter, software ones included; an error when there is none.
   VITPED_BACKEND_GPU = 2,
+  // The reference backend: plain scalar loops, for checking a result.
+  VITPED_BACKEND_REFERENCE = 3,
 } VitpedBackend;
 
 // A planned detector (opaque): `vitped_detector_load`,
@@ -46,6 +48,9 @@ typedef struct VitpedInputs VitpedInputs;
 
 // A loaded model (opaque): `vitped_model_load`, `vitped_model_free`.
 typedef struct VitpedModel VitpedModel;
+
+// How plans are made: every field of `PlanOptions`, set by name.
+typedef struct VitpedOptions VitpedOptions;
 
 // A planned model (opaque): `vitped_session_new`, `vitped_session_free`.
 // One thread at a time (docs/BINDINGS.md).
@@ -97,6 +102,15 @@ const char *vitped_version(void);
 enum VitpedStatus vitped_detector_load(const char *path,
                                        int32_t backend,
                                        struct VitpedDetector **out);
+
+// `vitped_detector_load` with plan `options` (NULL: the defaults).
+//
+// # Safety
+// As `vitped_detector_load`; `options` is NULL or a live options handle.
+enum VitpedStatus vitped_detector_load_with(const char *path,
+                                            int32_t backend,
+                                            const struct VitpedOptions *options,
+                                            struct VitpedDetector **out);
 
 // Finds people in one RGB frame (`height` rows of `width · 3` bytes, no
 // padding). Writes up to `capacity` boxes, best first, into `boxes`, and
@@ -198,6 +212,30 @@ enum VitpedStatus vitped_model_input(const struct VitpedModel *model,
 // `model` is NULL or a live model handle, not used after this call.
 void vitped_model_free(struct VitpedModel *model);
 
+// The default options into `*out`.
+//
+// # Safety
+// `out` points to storage for a pointer.
+enum VitpedStatus vitped_options_new(struct VitpedOptions **out);
+
+// Sets option `name` (a `PlanOptions` field, e.g. "kernels",
+// "cpu_parts_per_thread") to `value` as text ("tiled", "2", "true",
+// "auto"); an unknown name or a value it cannot take is
+// `VITPED_STATUS_ARGUMENT`, naming the option.
+//
+// # Safety
+// `options` is a live handle; `name` and `value` are NUL-terminated.
+enum VitpedStatus vitped_options_set(struct VitpedOptions *options,
+                                     const char *name,
+                                     const char *value);
+
+// Frees options made by `vitped_options_new`; NULL is ignored. Sessions
+// and detectors made with them keep their own copy.
+//
+// # Safety
+// `options` is NULL or a live handle, not used again after.
+void vitped_options_free(struct VitpedOptions *options);
+
 // Plans `model` for `batch` samples per run on `backend`
 // (`VITPED_BACKEND_*`) into `*out`.
 //
@@ -207,6 +245,16 @@ enum VitpedStatus vitped_session_new(const struct VitpedModel *model,
                                      int32_t backend,
                                      size_t batch,
                                      struct VitpedSession **out);
+
+// `vitped_session_new` with plan `options` (NULL: the defaults).
+//
+// # Safety
+// As `vitped_session_new`; `options` is NULL or a live options handle.
+enum VitpedStatus vitped_session_new_with(const struct VitpedModel *model,
+                                          int32_t backend,
+                                          size_t batch,
+                                          const struct VitpedOptions *options,
+                                          struct VitpedSession **out);
 
 // The crossing probability of each of `samples` samples into
 // `probabilities` (room for `samples` floats), `batch` samples per run.

@@ -8,19 +8,36 @@ use std::sync::Arc;
 
 use std::borrow::Cow;
 
-use crate::cpu::CpuPlan;
+use crate::cpu::{split, CpuPlan};
 use crate::error::Result;
-use crate::gpu::{AdapterRequest, GpuContext, GpuPlan};
+use crate::gpu::{AdapterRequest, GpuContext, GpuPlan, WgpuBackend};
 use crate::graph::Graph;
 use crate::ops::{OpInfo, ValueId};
 use crate::options::{AdapterFacts, PlanOptions, PlanReport, Resolved};
 pub use crate::plan::{KernelTime, Plan, RunStats};
+use crate::reference::ReferencePlan;
+
+/// The names [`Backend::named`] takes.
+pub const BACKEND_NAMES: &[&str] = &[
+    "auto",
+    "gpu",
+    "cpu",
+    "reference",
+    "vulkan",
+    "metal",
+    "dx12",
+    "gl",
+];
 
 /// The device a graph runs on.
 #[derive(Clone)]
 pub enum Device {
-    /// The CPU reference backend.
+    /// The fast CPU backend (`crate::cpu`): SIMD, packed and tiled kernels
+    /// on every thread.
     Cpu,
+    /// The reference backend (`crate::reference`): plain scalar loops on
+    /// one thread, the spec's graph as written, for checking a result.
+    Reference,
     /// A wgpu adapter.
     Gpu(Arc<GpuContext>),
 }
@@ -40,6 +57,16 @@ impl Backend {
     pub fn cpu() -> Self {
         Backend {
             device: Device::Cpu,
+            options: PlanOptions::default(),
+        }
+    }
+
+    /// The reference backend with default options: it runs the spec's
+    /// graph as built, without the passes the options turn on, so that it
+    /// checks them too.
+    pub fn reference() -> Self {
+        Backend {
+            device: Device::Reference,
             options: PlanOptions::default(),
         }
     }
@@ -73,7 +100,7 @@ impl Backend {
                 let why = format!(
                     "the only GPU adapter is {}, a software rasteriser that runs these models \
                      slower than the CPU backend (`vitped bench`); running the CPU backend \
-                     (`--backend gpu` runs the adapter)",
+                     (`Backend::gpu` runs the adapter)",
                     c.describe()
                 );
                 (Backend::cpu().with_options(options), Some(why))
@@ -83,6 +110,50 @@ impl Backend {
                 let why = format!("{e}\nnotice: running the CPU backend instead");
                 (Backend::cpu().with_options(options), Some(why))
             }
+        }
+    }
+
+    /// The backend a name asks for, mapped here once for the command line,
+    /// Python and C: `auto` (a hardware GPU, else the CPU backend with the
+    /// notice saying why), `gpu` (any adapter, software ones too), `cpu`,
+    /// `vulkan`, `metal`, `dx12` or `gl` (that wgpu backend only); `adapter`
+    /// picks the first adapter whose name contains it.
+    ///
+    /// # Errors
+    /// [`crate::Error::Field`] (`backend`) for another name, listing
+    /// [`BACKEND_NAMES`]; [`crate::Error::Gpu`] when a GPU was asked for and
+    /// none is found.
+    pub fn named(
+        name: &str,
+        adapter: Option<&str>,
+        options: PlanOptions,
+    ) -> Result<(Self, Option<String>)> {
+        let req = |backend| AdapterRequest {
+            backend,
+            name: adapter.map(String::from),
+        };
+        let gpu = |backend| -> Result<(Self, Option<String>)> {
+            let ctx = GpuContext::new(&req(backend))?;
+            Ok((
+                Backend::gpu(Arc::new(ctx)).with_options(options.clone()),
+                None,
+            ))
+        };
+        match name.to_ascii_lowercase().as_str() {
+            "auto" => Ok(Self::auto(&req(None), options)),
+            "cpu" => Ok((Backend::cpu().with_options(options), None)),
+            "reference" => Ok((Backend::reference().with_options(options), None)),
+            "gpu" => gpu(None),
+            other => match WgpuBackend::parse(other) {
+                Some(b) => gpu(Some(b)),
+                None => Err(crate::Error::field(
+                    "backend",
+                    format!(
+                        "{name:?} is not a backend; the backends are {}",
+                        BACKEND_NAMES.join(", ")
+                    ),
+                )),
+            },
         }
     }
 
@@ -96,6 +167,7 @@ impl Backend {
     pub fn name(&self) -> String {
         match &self.device {
             Device::Cpu => "cpu".into(),
+            Device::Reference => "reference".into(),
             Device::Gpu(c) => format!("gpu: {}", c.describe()),
         }
     }
@@ -109,43 +181,89 @@ impl Backend {
     pub fn gpu_context(&self) -> Option<&Arc<GpuContext>> {
         match &self.device {
             Device::Gpu(c) => Some(c),
-            Device::Cpu => None,
+            Device::Cpu | Device::Reference => None,
         }
     }
 
     /// The choices this backend's plans are made with.
     pub fn resolved(&self) -> Resolved {
         match &self.device {
-            Device::Cpu => self.options.resolve(&AdapterFacts::CPU),
+            Device::Cpu | Device::Reference => self.options.resolve(&AdapterFacts::CPU),
             Device::Gpu(c) => self.options.resolve(&c.facts()),
         }
     }
 
     /// `graph` as this backend runs it: the spec's graph rewritten by the
-    /// passes its options turn on (`passes`). Inputs and outputs keep their ids.
+    /// passes its options turn on (`passes`), or as built on the reference
+    /// backend. Inputs and outputs keep their ids.
     pub fn rewrite<'g>(&self, graph: &'g Graph) -> Cow<'g, Graph> {
-        crate::passes::apply(graph, &self.resolved())
+        match self.device {
+            Device::Reference => Cow::Borrowed(graph),
+            _ => crate::passes::apply(graph, &self.resolved()),
+        }
     }
 
-    /// Plans `graph` here; `reads` are the values `Plan::read` may return.
+    /// Plans `graph` here, whole; `reads` are the values `Plan::read` may return.
     ///
     /// # Errors
     /// [`crate::Error::Plan`] when the plan is over the limits or the device's
     /// (the message names the tensor and the sizes), [`crate::Error::Gpu`] when
     /// a kernel does not compile.
     pub fn plan(&self, graph: &Graph, reads: &[ValueId]) -> Result<Box<dyn Plan>> {
+        self.plan_route(graph, None, reads)
+    }
+
+    /// Plans `graph`, which `graph_for` built for `batch` samples: the one
+    /// place a CPU batch is cut into parts (`cpu::split`, by
+    /// `PlanOptions::cpu_split` and the threads), each `graph_for(part)`
+    /// planned whole; other backends plan `graph` whole.
+    ///
+    /// # Errors
+    /// As [`Backend::plan`], and `graph_for`'s.
+    pub fn plan_batch(
+        &self,
+        graph: &Graph,
+        graph_for: &dyn Fn(usize) -> Result<Graph>,
+        batch: usize,
+        reads: &[ValueId],
+    ) -> Result<Box<dyn Plan>> {
+        self.plan_route(graph, Some((graph_for, batch)), reads)
+    }
+
+    /// The one planning route: the passes, then the device's plan.
+    fn plan_route(
+        &self,
+        graph: &Graph,
+        cut: Option<(&dyn Fn(usize) -> Result<Graph>, usize)>,
+        reads: &[ValueId],
+    ) -> Result<Box<dyn Plan>> {
         let resolved = self.resolved();
-        let graph = crate::passes::apply(graph, &resolved);
+        let rewritten = self.rewrite(graph);
         let plan: Box<dyn Plan> = match &self.device {
-            Device::Cpu => Box::new(CpuPlan::new(&graph, reads, &resolved)?),
-            Device::Gpu(ctx) => Box::new(GpuPlan::new(ctx, &graph, reads, &resolved)?),
+            Device::Cpu => {
+                let part_graph = |f: &dyn Fn(usize) -> Result<Graph>, b| -> Result<Graph> {
+                    Ok(crate::passes::apply(&f(b)?, &resolved).into_owned())
+                };
+                let split = match cut {
+                    Some((f, batch)) => {
+                        split::cut(graph, batch, reads, &resolved, |b| part_graph(f, b))?
+                    }
+                    None => None,
+                };
+                match split {
+                    Some(p) => Box::new(p),
+                    None => Box::new(CpuPlan::new(&rewritten, reads, &resolved)?),
+                }
+            }
+            Device::Reference => Box::new(ReferencePlan::new(graph, reads)?),
+            Device::Gpu(ctx) => Box::new(GpuPlan::new(ctx, &rewritten, reads, &resolved)?),
         };
-        self.report(&graph, plan.kernels());
+        self.report(&rewritten, plan.kernels());
         Ok(plan)
     }
 
     /// Hands a plan's report to [`PlanOptions::on_plan`], where set.
-    pub(crate) fn report(&self, graph: &Graph, kernels: Vec<Vec<&'static str>>) {
+    fn report(&self, graph: &Graph, kernels: Vec<Vec<&'static str>>) {
         let Some(hook) = &self.options.on_plan else {
             return;
         };

@@ -35,9 +35,12 @@ pub enum Error {
     /// A data file (JAAD XML, an output path) with something wrong in it.
     #[error("{path}: {reason}")]
     Data { path: PathBuf, reason: String },
-    /// A command-line flag with a value it cannot take.
-    #[error("{flag}: {reason}")]
-    Flag { flag: String, reason: String },
+    /// An option or argument with a value it cannot take: the library names
+    /// its own field (`PlanOptions::kernels`, `PipelineOptions::stride`),
+    /// the command line its flag (`--batch`), mapping the library's names
+    /// to its flags where it prints them.
+    #[error("{field}: {reason}")]
+    Field { field: String, reason: String },
     /// The model asks for something this build or this data cannot give.
     #[error("{0}")]
     Unsupported(String),
@@ -97,7 +100,7 @@ impl Error {
             | Error::Data { .. }
             | Error::Missing { .. } => ErrorKind::File,
             Error::Gpu(_) | Error::Capacity { .. } | Error::Plan(_) => ErrorKind::Device,
-            Error::Flag { .. } => ErrorKind::Argument,
+            Error::Field { .. } => ErrorKind::Argument,
             Error::Interrupted => ErrorKind::Interrupted,
             Error::Input { .. }
             | Error::Unsupported(_)
@@ -127,16 +130,16 @@ impl Error {
             reason: reason.into(),
         }
     }
-    /// [`Error::Flag`] for `flag`.
-    pub fn flag(flag: impl Into<String>, reason: impl Into<String>) -> Self {
-        let (flag, reason) = (flag.into(), reason.into());
+    /// [`Error::Field`] for `field` (an option's name or a flag).
+    pub fn field(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        let (field, reason) = (field.into(), reason.into());
         // One prefix: "--batch: 100000000, over the limit", not
         // "--batch: --batch is 100000000, over the limit".
-        let reason = match reason.strip_prefix(&format!("{flag} is ")) {
+        let reason = match reason.strip_prefix(&format!("{field} is ")) {
             Some(rest) => rest.to_string(),
             None => reason,
         };
-        Error::Flag { flag, reason }
+        Error::Field { field, reason }
     }
     /// [`Error::Data`] for `path`.
     pub fn data(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {

@@ -2,7 +2,8 @@
 //! vitped: an inference engine for the VIT-Ped pedestrian crossing-intention
 //! models (a transformer over box / pose / speed tracks, and video vision
 //! transformers over image crops), on any wgpu adapter through hand-written
-//! WGSL kernels, with a CPU reference backend that computes the same op set.
+//! WGSL kernels, with a fast CPU backend that computes the same op set and a plain
+//! reference backend that both are checked against.
 //!
 //! # How the pieces fit
 //!
@@ -38,8 +39,6 @@ pub mod assets;
 pub mod backend;
 pub mod bench;
 pub mod capi;
-#[cfg(feature = "cli")]
-pub mod cli;
 pub mod config;
 pub mod cpu;
 pub mod data;
@@ -56,6 +55,7 @@ pub mod passes;
 pub mod plan;
 #[cfg(feature = "plots")]
 pub mod plots;
+pub mod reference;
 pub mod rng;
 pub mod session;
 pub mod tensor;

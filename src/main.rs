@@ -1,4 +1,10 @@
+//! The `vitped` command line: a program over the library. Its modules
+//! (`cli/`) are this binary's alone; the library exports no clap type and
+//! never imports them.
+
 use clap::Parser;
+
+mod cli;
 
 fn main() {
     // `vitped ... | head` should end quietly, as other command-line tools do,
@@ -9,9 +15,9 @@ fn main() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     quiet_headless_mesa();
-    let cli = vitped::cli::Cli::parse();
-    if let Err(e) = vitped::cli::run(cli) {
-        eprintln!("error: {e}");
+    let cli = cli::Cli::parse();
+    if let Err(e) = cli::run(cli) {
+        eprintln!("error: {}", cli::flags::in_flags(&e.to_string()));
         // 130: the shell's code for a command ended by Ctrl-C.
         let code = if matches!(e, vitped::Error::Interrupted) {
             130

@@ -8,9 +8,10 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::error::{Error, Result};
+
 /// Which kernels compute linear layers, LayerNorms and attention on a GPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum KernelFamily {
     /// 4×4 outputs per invocation, no workgroup memory, one invocation per
     /// LayerNorm row (software adapters: their barriers are costly).
@@ -27,7 +28,6 @@ pub enum KernelFamily {
 /// Which kernel computes ungrouped convolutions whose input channels are a
 /// multiple of 4 (`docs/DETECTOR.md`); the others always run the direct one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum ConvKernel {
     /// Implicit GEMM, 4 pixels × 4 channels per invocation, vec4 loads.
     Blocked,
@@ -53,84 +53,376 @@ pub struct PlanReport {
 /// Called with every plan a backend makes (e.g. `--show-plan` prints it).
 pub type PlanHook = Arc<dyn Fn(&PlanReport) + Send + Sync>;
 
-/// What a caller asks of a plan. `None` and the defaults leave a choice to
-/// the adapter ([`PlanOptions::resolve`]).
-#[derive(Clone)]
-pub struct PlanOptions {
-    /// GPU kernel family; None: by adapter.
-    pub kernels: Option<KernelFamily>,
-    /// GPU convolution kernel; None: by adapter.
-    pub conv: Option<ConvKernel>,
+/// A value an option takes, read from and written as text, so the command
+/// line, Python's keywords and the C API share one parser.
+pub trait OptionValue: Sized {
+    /// The values accepted, for help text and messages.
+    const ACCEPTS: &'static str;
+    /// `text` as a value, or what is wrong with it.
+    fn parse_text(text: &str) -> std::result::Result<Self, String>;
+    /// The value as `parse_text` reads it back.
+    fn text(&self) -> String;
+}
+
+impl OptionValue for bool {
+    const ACCEPTS: &'static str = "true|false";
+    fn parse_text(text: &str) -> std::result::Result<Self, String> {
+        match text.to_ascii_lowercase().as_str() {
+            "true" | "1" | "yes" | "on" | "y" => Ok(true),
+            "false" | "0" | "no" | "off" | "n" => Ok(false),
+            _ => Err(format!("{text:?} is not true or false")),
+        }
+    }
+    fn text(&self) -> String {
+        if *self { "true" } else { "false" }.into()
+    }
+}
+
+impl OptionValue for usize {
+    const ACCEPTS: &'static str = "a whole number";
+    fn parse_text(text: &str) -> std::result::Result<Self, String> {
+        text.trim()
+            .parse()
+            .map_err(|_| format!("{text:?} is not a whole number"))
+    }
+    fn text(&self) -> String {
+        self.to_string()
+    }
+}
+
+/// Durations are written in seconds.
+impl OptionValue for Duration {
+    const ACCEPTS: &'static str = "seconds";
+    fn parse_text(text: &str) -> std::result::Result<Self, String> {
+        match text.trim().parse::<f64>() {
+            Ok(s) if s.is_finite() && s > 0.0 && s < 1e9 => Ok(Duration::from_secs_f64(s)),
+            _ => Err(format!(
+                "must be a positive number of seconds, not {text:?}"
+            )),
+        }
+    }
+    fn text(&self) -> String {
+        self.as_secs_f64().to_string()
+    }
+}
+
+/// `auto` leaves the choice to the adapter.
+impl<T: OptionValue> OptionValue for Option<T> {
+    const ACCEPTS: &'static str = T::ACCEPTS;
+    fn parse_text(text: &str) -> std::result::Result<Self, String> {
+        match text {
+            "auto" => Ok(None),
+            t => T::parse_text(t).map(Some),
+        }
+    }
+    fn text(&self) -> String {
+        self.as_ref().map_or("auto".into(), T::text)
+    }
+}
+
+/// `OptionValue` for an enum of unit variants, named in lower case.
+macro_rules! named_choices {
+    ($ty:ident, $accepts:literal, $($variant:ident = $text:literal),+) => {
+        impl OptionValue for $ty {
+            const ACCEPTS: &'static str = $accepts;
+            fn parse_text(text: &str) -> std::result::Result<Self, String> {
+                match text.to_ascii_lowercase().as_str() {
+                    $($text => Ok($ty::$variant),)+
+                    _ => Err(format!("{text:?} is not one of {}", Self::ACCEPTS)),
+                }
+            }
+            fn text(&self) -> String {
+                match self { $($ty::$variant => $text.into()),+ }
+            }
+        }
+    };
+}
+named_choices!(
+    KernelFamily,
+    "blocked|tiled|subgroup",
+    Blocked = "blocked",
+    Tiled = "tiled",
+    Subgroup = "subgroup"
+);
+named_choices!(
+    ConvKernel,
+    "blocked|subgroup|direct",
+    Blocked = "blocked",
+    Subgroup = "subgroup",
+    Direct = "direct"
+);
+
+/// One plan option as every front end sees it: the command line makes its
+/// flag from this, Python its keyword, the C API its name.
+#[derive(Clone, Copy, Debug)]
+pub struct OptionInfo {
+    /// The field of [`PlanOptions`] (Python's keyword, the C API's name).
+    pub name: &'static str,
+    /// The command line's flag.
+    pub flag: &'static str,
+    /// Another name the flag answers to.
+    pub alias: Option<&'static str>,
+    /// The environment variable the command line reads for it.
+    pub env: &'static str,
+    /// The flag's value placeholder.
+    pub value_name: &'static str,
+    /// The values accepted.
+    pub accepts: &'static str,
+    /// Whether `--flag` alone means true.
+    pub switch: bool,
+    /// One line for `--help`.
+    pub help: &'static str,
+}
+
+/// Declares every plan option once: the fields of [`PlanOptions`] and
+/// [`Resolved`], their defaults, their resolution, the printout and the
+/// table the command line, Python and C are made from.
+macro_rules! plan_options {
+    ($(
+        $(#[doc = $doc:literal])+
+        $name:ident: $ty:ty = $default:expr =>
+            $rty:ty = |$v:ident, $facts:ident| $resolve:expr;
+            flag $flag:literal $(alias $alias:literal)?, env $env:literal, value $vname:literal,
+            shown $label:literal, help $help:literal;
+    )*) => {
+        /// What a caller asks of a plan. `None` and the defaults leave a
+        /// choice to the adapter ([`PlanOptions::resolve`]). Every field is
+        /// declared once, in `options.rs`'s table.
+        #[derive(Clone)]
+        pub struct PlanOptions {
+            $($(#[doc = $doc])+ pub $name: $ty,)*
+            /// Called with a report of every plan made.
+            pub on_plan: Option<PlanHook>,
+        }
+
+        impl Default for PlanOptions {
+            fn default() -> Self {
+                PlanOptions { $($name: $default,)* on_plan: None }
+            }
+        }
+
+        impl std::fmt::Debug for PlanOptions {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.debug_struct("PlanOptions")
+                    $(.field(stringify!($name), &self.$name))*
+                    .field("on_plan", &self.on_plan.is_some())
+                    .finish()
+            }
+        }
+
+        /// The choices a plan is made with, every one decided.
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        pub struct Resolved {
+            $($(#[doc = $doc])+ pub $name: $rty,)*
+        }
+
+        impl PlanOptions {
+            /// Every option, in declaration order.
+            pub const OPTIONS: &'static [OptionInfo] = &[$(OptionInfo {
+                name: stringify!($name),
+                flag: $flag,
+                alias: plan_options!(@alias $($alias)?),
+                env: $env,
+                value_name: $vname,
+                accepts: <$ty as OptionValue>::ACCEPTS,
+                switch: plan_options!(@switch $vname),
+                help: $help,
+            }),*];
+
+            /// The one place defaults are chosen per adapter (see each
+            /// option's resolution in the table).
+            pub fn resolve(&self, facts: &AdapterFacts) -> Resolved {
+                Resolved {$($name: {
+                    let ($v, $facts) = (&self.$name, facts);
+                    $resolve
+                },)*}
+            }
+
+            /// Sets option `name` (a field's name) from text.
+            ///
+            /// # Errors
+            /// [`Error::Field`] naming the option, for an unknown name (listing
+            /// the known ones) or a value it cannot take.
+            pub fn set(&mut self, name: &str, value: &str) -> Result<()> {
+                let field = |m: String| Error::field(format!("PlanOptions::{name}"), m);
+                // Set on a copy: a value the checks refuse leaves `self` as it was.
+                let mut next = self.clone();
+                match name {
+                    $(stringify!($name) => {
+                        next.$name = <$ty as OptionValue>::parse_text(value).map_err(field)?;
+                    })*
+                    _ => return Err(Error::field("PlanOptions", format!(
+                        "{name:?} is not an option; the options are {}",
+                        Self::OPTIONS.iter().map(|o| o.name).collect::<Vec<_>>().join(", ")
+                    ))),
+                }
+                next.check()?;
+                *self = next;
+                Ok(())
+            }
+
+            /// Option `name`'s value as text `set` reads back.
+            pub fn get(&self, name: &str) -> Option<String> {
+                match name {
+                    $(stringify!($name) => Some(OptionValue::text(&self.$name)),)*
+                    _ => None,
+                }
+            }
+        }
+
+        impl std::fmt::Display for Resolved {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                let parts = [$(format!("{} {}", $label, Shown(&self.$name))),*];
+                f.write_str(&parts.join(", "))
+            }
+        }
+    };
+    (@alias $alias:literal) => { Some($alias) };
+    (@alias) => { None };
+    (@switch "BOOL") => { true };
+    (@switch $other:literal) => { false };
+}
+
+plan_options! {
+    /// GPU kernel family for linear layers, LayerNorms and attention; None:
+    /// by adapter (subgroup on software adapters with 8-lane subgroups such
+    /// as lavapipe, blocked on other software adapters, tiled on hardware GPUs).
+    kernels: Option<KernelFamily> = None => KernelFamily = |v, facts| v.unwrap_or(kernels_for(facts));
+        flag "--kernels" alias "linear", env "VITPED_KERNELS", value "FAMILY", shown "kernels",
+        help "GPU kernel family for linear layers, LayerNorms and attention; default by adapter (subgroup on software adapters with 8-lane subgroups such as lavapipe, blocked on other software adapters, tiled on hardware GPUs)";
+    /// GPU convolution kernel; None: by adapter (subgroup on lavapipe,
+    /// blocked elsewhere).
+    conv: Option<ConvKernel> = None => ConvKernel = |v, facts| v.unwrap_or(conv_for(facts));
+        flag "--conv", env "VITPED_CONV", value "KERNEL", shown "conv",
+        help "GPU convolution kernel; default by adapter (subgroup on lavapipe, blocked elsewhere)";
     /// Store linear-layer weights as f16 on the GPU (arithmetic stays f32).
     /// Off by default: unmeasured on hardware, no gain on lavapipe.
-    pub f16_weights: bool,
+    f16_weights: bool = false => bool = |v, _f| *v;
+        flag "--f16-weights", env "VITPED_F16_WEIGHTS", value "BOOL", shown "f16 weights",
+        help "Store linear-layer weights as f16 on the GPU (arithmetic stays f32)";
     /// Multiply in f16 in the GPU's linear layers (`SHADER_F16`): operands
     /// rounded to f16, each vec4 dot product summed in f16, accumulated in
     /// f32 (`docs/DECISIONS.md`). Off by default: unmeasured on hardware.
-    pub f16_arithmetic: bool,
+    f16_arithmetic: bool = false => bool = |v, _f| *v;
+        flag "--f16-arithmetic", env "VITPED_F16_ARITHMETIC", value "BOOL", shown "f16 arithmetic",
+        help "Multiply in f16 in the GPU's linear layers (needs SHADER_F16; sums stay f32; see docs/DECISIONS.md)";
     /// Write inputs through mappings of their own buffers where the device
-    /// has unified memory (one copy instead of two); on by default.
-    pub mapped_inputs: bool,
+    /// has unified memory (one copy instead of two); on by default, and
+    /// only where memory is shared.
+    mapped_inputs: bool = true => bool = |v, facts| *v && facts.mappable;
+        flag "--mapped-inputs", env "VITPED_MAPPED_INPUTS", value "BOOL", shown "mapped inputs",
+        help "Write inputs through mappings where the GPU shares host memory";
     /// How long one GPU run may take before it is an error.
-    pub gpu_timeout: Duration,
+    gpu_timeout: Duration = Duration::from_secs(120) => Duration = |v, _f| *v;
+        flag "--gpu-timeout", env "VITPED_GPU_TIMEOUT_S", value "SECONDS", shown "GPU timeout",
+        help "Seconds one GPU run may take before it is an error";
     /// Fold each LayerNorm that feeds one linear layer into that layer
     /// (`passes::fold_norms`): two dispatches fewer per encoder block.
-    pub fold_norms: bool,
+    fold_norms: bool = true => bool = |v, _f| *v;
+        flag "--fold-norms", env "VITPED_FOLD_NORMS", value "BOOL", shown "fold norms",
+        help "Fold each LayerNorm into the linear layer it feeds";
     /// Fuse small encoder blocks into one op (`passes::fuse_blocks`). Off by
     /// default: on lavapipe the fused kernel is slower than the block's
     /// separate kernels (`docs/PERFORMANCE.md`), and no hardware GPU has
     /// measured it yet.
-    pub fused_blocks: bool,
+    fused_blocks: bool = false => bool = |v, _f| *v;
+        flag "--fused-blocks", env "VITPED_FUSED_BLOCKS", value "BOOL", shown "fused blocks",
+        help "Fuse small encoder blocks into one op each (slower on lavapipe)";
     /// Cut a CPU batch into parts, each a whole plan (`cpu::split`).
-    pub cpu_split: bool,
+    cpu_split: bool = true => bool = |v, _f| *v;
+        flag "--cpu-split", env "VITPED_CPU_SPLIT", value "BOOL", shown "CPU split",
+        help "Cut a CPU batch into parts, each planned whole, that the threads share out";
     /// Run 3 × 3 stride-1 convolutions on the CPU by Winograd's minimal
     /// filtering where it is faster (`cpu::winograd::choose`: F(4×4, 3×3)
     /// or F(2×2, 3×3) per layer, 4 or 2.25 times fewer multiplies), results
     /// within rounding of the direct sum (`docs/DECISIONS.md`); on by default.
-    pub cpu_winograd: bool,
-    /// Parts per thread when a CPU batch is cut (at least 1): idle threads
+    cpu_winograd: bool = true => bool = |v, _f| *v;
+        flag "--cpu-winograd", env "VITPED_CPU_WINOGRAD", value "BOOL", shown "CPU Winograd",
+        help "Run 3×3 stride-1 convolutions on the CPU by Winograd where it is faster (F(4×4, 3×3) or F(2×2, 3×3) per layer: 4× or 2.25× fewer multiplies), results within rounding of the direct sum (docs/DECISIONS.md)";
+    /// Parts per thread when a CPU batch is cut (1 to 64): idle threads
     /// take the parts a busy one has not started, so a core that another
     /// process holds costs about its share. 1 is one fixed part per thread.
-    pub cpu_parts_per_thread: usize,
-    /// Called with a report of every plan made.
-    pub on_plan: Option<PlanHook>,
+    cpu_parts_per_thread: usize = 4 => usize = |v, _f| (*v).clamp(1, MAX_PARTS_PER_THREAD);
+        flag "--cpu-parts-per-thread", env "VITPED_CPU_PARTS", value "N", shown "CPU parts per thread",
+        help "Parts per thread of a cut CPU batch, 1 to 64 (each at least 4 samples and 20 MFLOP): more let idle threads take a busy one's share; 1 is one fixed part per thread";
 }
 
-impl Default for PlanOptions {
-    fn default() -> Self {
-        PlanOptions {
-            kernels: None,
-            conv: None,
-            f16_weights: false,
-            f16_arithmetic: false,
-            mapped_inputs: true,
-            gpu_timeout: Duration::from_secs(120),
-            fold_norms: true,
-            fused_blocks: false,
-            cpu_split: true,
-            cpu_winograd: true,
-            cpu_parts_per_thread: 4,
-            on_plan: None,
+/// The most parts per thread a CPU batch is cut into.
+pub const MAX_PARTS_PER_THREAD: usize = 64;
+
+impl PlanOptions {
+    /// What is wrong with these options together, if anything.
+    ///
+    /// # Errors
+    /// [`Error::Field`] naming the option out of its range.
+    pub fn check(&self) -> Result<()> {
+        if !(1..=MAX_PARTS_PER_THREAD).contains(&self.cpu_parts_per_thread) {
+            return Err(Error::field(
+                "PlanOptions::cpu_parts_per_thread",
+                format!(
+                    "must be 1 to {MAX_PARTS_PER_THREAD}, not {}",
+                    self.cpu_parts_per_thread
+                ),
+            ));
         }
+        let t = self.gpu_timeout.as_secs_f64();
+        if !(t > 0.0 && t < 1e9) {
+            return Err(Error::field(
+                "PlanOptions::gpu_timeout",
+                "must be a positive number of seconds",
+            ));
+        }
+        Ok(())
     }
 }
 
-impl std::fmt::Debug for PlanOptions {
+/// GPU kernels by adapter: software adapters with 8-lane subgroups get the
+/// subgroup kernels (weights shared by `subgroupBroadcast`: 3 gathers per
+/// 16 dot products instead of 8), other software adapters the
+/// register-blocked ones, hardware GPUs the workgroup-tiled ones.
+fn kernels_for(facts: &AdapterFacts) -> KernelFamily {
+    match (facts.software, facts.subgroup8) {
+        (true, true) => KernelFamily::Subgroup,
+        (true, false) => KernelFamily::Blocked,
+        (false, _) => KernelFamily::Tiled,
+    }
+}
+
+/// The convolution kernel by adapter.
+fn conv_for(facts: &AdapterFacts) -> ConvKernel {
+    if facts.software && facts.subgroup8 {
+        ConvKernel::Subgroup
+    } else {
+        ConvKernel::Blocked
+    }
+}
+
+/// A resolved value as `Resolved`'s printout shows it.
+struct Shown<'a, T>(&'a T);
+
+impl std::fmt::Display for Shown<'_, bool> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PlanOptions")
-            .field("kernels", &self.kernels)
-            .field("conv", &self.conv)
-            .field("f16_weights", &self.f16_weights)
-            .field("f16_arithmetic", &self.f16_arithmetic)
-            .field("mapped_inputs", &self.mapped_inputs)
-            .field("gpu_timeout", &self.gpu_timeout)
-            .field("fold_norms", &self.fold_norms)
-            .field("fused_blocks", &self.fused_blocks)
-            .field("cpu_split", &self.cpu_split)
-            .field("cpu_winograd", &self.cpu_winograd)
-            .field("cpu_parts_per_thread", &self.cpu_parts_per_thread)
-            .field("on_plan", &self.on_plan.is_some())
-            .finish()
+        f.write_str(if *self.0 { "on" } else { "off" })
+    }
+}
+impl std::fmt::Display for Shown<'_, usize> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+impl std::fmt::Display for Shown<'_, Duration> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} s", self.0.as_secs_f64())
+    }
+}
+impl std::fmt::Display for Shown<'_, KernelFamily> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0.text())
+    }
+}
+impl std::fmt::Display for Shown<'_, ConvKernel> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0.text())
     }
 }
 
@@ -179,88 +471,6 @@ impl AdapterFacts {
     }
 }
 
-/// The choices a plan is made with, every one decided.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Resolved {
-    /// GPU kernel family.
-    pub kernels: KernelFamily,
-    /// GPU convolution kernel.
-    pub conv: ConvKernel,
-    /// f16 weight storage.
-    pub f16_weights: bool,
-    /// f16 arithmetic in linear layers.
-    pub f16_arithmetic: bool,
-    /// Inputs written through mappings.
-    pub mapped_inputs: bool,
-    /// GPU run timeout.
-    pub gpu_timeout: Duration,
-    /// LayerNorms folded into linear layers.
-    pub fold_norms: bool,
-    /// Small encoder blocks fused.
-    pub fused_blocks: bool,
-    /// CPU batches cut into parts.
-    pub cpu_split: bool,
-    /// 3 × 3 convolutions by Winograd on the CPU.
-    pub cpu_winograd: bool,
-    /// Parts per thread of a cut batch (at least 1).
-    pub cpu_parts_per_thread: usize,
-}
-
-impl PlanOptions {
-    /// The one place defaults are chosen per adapter. Software adapters with
-    /// 8-lane subgroups get the subgroup kernels (weights shared by
-    /// `subgroupBroadcast`: 3 gathers per 16 dot products instead of 8),
-    /// other software adapters the register-blocked ones, hardware GPUs the
-    /// workgroup-tiled ones; inputs are mapped only where memory is shared.
-    pub fn resolve(&self, facts: &AdapterFacts) -> Resolved {
-        let by_adapter = match (facts.software, facts.subgroup8) {
-            (true, true) => KernelFamily::Subgroup,
-            (true, false) => KernelFamily::Blocked,
-            (false, _) => KernelFamily::Tiled,
-        };
-        let conv = if facts.software && facts.subgroup8 {
-            ConvKernel::Subgroup
-        } else {
-            ConvKernel::Blocked
-        };
-        Resolved {
-            kernels: self.kernels.unwrap_or(by_adapter),
-            conv: self.conv.unwrap_or(conv),
-            f16_weights: self.f16_weights,
-            f16_arithmetic: self.f16_arithmetic,
-            mapped_inputs: self.mapped_inputs && facts.mappable,
-            gpu_timeout: self.gpu_timeout,
-            fold_norms: self.fold_norms,
-            fused_blocks: self.fused_blocks,
-            cpu_split: self.cpu_split,
-            cpu_winograd: self.cpu_winograd,
-            cpu_parts_per_thread: self.cpu_parts_per_thread.max(1),
-        }
-    }
-}
-
-impl std::fmt::Display for Resolved {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let on = |b: bool| if b { "on" } else { "off" };
-        write!(
-            f,
-            "kernels {}, conv {}, f16 weights {}, f16 arithmetic {}, mapped inputs {}, GPU timeout {} s, \
-             fold norms {}, fused blocks {}, CPU split {} ({} parts per thread), CPU Winograd {}",
-            format!("{:?}", self.kernels).to_lowercase(),
-            format!("{:?}", self.conv).to_lowercase(),
-            on(self.f16_weights),
-            on(self.f16_arithmetic),
-            on(self.mapped_inputs),
-            self.gpu_timeout.as_secs_f64(),
-            on(self.fold_norms),
-            on(self.fused_blocks),
-            on(self.cpu_split),
-            self.cpu_parts_per_thread,
-            on(self.cpu_winograd),
-        )
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -277,6 +487,68 @@ mod tests {
         mappable: false,
         f16: true,
     };
+
+    #[test]
+    fn every_option_reads_back_what_it_was_set_to() {
+        let mut o = PlanOptions::default();
+        for (name, value) in [
+            ("kernels", "tiled"),
+            ("conv", "direct"),
+            ("f16_weights", "true"),
+            ("gpu_timeout", "2.5"),
+            ("cpu_parts_per_thread", "7"),
+        ] {
+            o.set(name, value).unwrap();
+            assert_eq!(o.get(name).as_deref(), Some(value), "{name}");
+        }
+        assert_eq!(o.kernels, Some(KernelFamily::Tiled));
+        assert_eq!(o.gpu_timeout, Duration::from_millis(2500));
+        o.set("kernels", "auto").unwrap();
+        assert_eq!(o.kernels, None);
+        for info in PlanOptions::OPTIONS {
+            let text = o.get(info.name).expect("every option reads back");
+            o.set(info.name, &text).unwrap();
+            assert!(
+                info.flag.starts_with("--") && !info.help.is_empty(),
+                "{}",
+                info.name
+            );
+        }
+    }
+
+    #[test]
+    fn a_refused_value_names_the_option_and_changes_nothing() {
+        let mut o = PlanOptions::default();
+        let e = o.set("cpu_parts_per_thread", "0").unwrap_err().to_string();
+        assert!(
+            e.starts_with("PlanOptions::cpu_parts_per_thread: must be 1 to 64"),
+            "{e}"
+        );
+        assert_eq!(o.cpu_parts_per_thread, 4);
+        let e = o.set("conv", "winograd").unwrap_err().to_string();
+        assert!(
+            e.contains("PlanOptions::conv") && e.contains("blocked|subgroup|direct"),
+            "{e}"
+        );
+        let e = o.set("kernel", "tiled").unwrap_err().to_string();
+        assert!(
+            e.contains("\"kernel\" is not an option") && e.contains("kernels"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_printout_names_every_choice() {
+        let text = PlanOptions::default().resolve(&LAVAPIPE).to_string();
+        assert!(
+            text.starts_with("kernels subgroup, conv subgroup, f16 weights off"),
+            "{text}"
+        );
+        assert!(
+            text.contains("GPU timeout 120 s") && text.ends_with("CPU parts per thread 4"),
+            "{text}"
+        );
+    }
 
     #[test]
     fn defaults_follow_the_adapter() {

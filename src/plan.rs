@@ -46,6 +46,11 @@ pub trait Plan: Send {
     /// The kernels each op of the planned graph runs, in op order (GPU:
     /// pipeline names; CPU: the op's name).
     fn kernels(&self) -> Vec<Vec<&'static str>>;
+    /// How many parts a run cuts the batch into, each planned whole and
+    /// taken by whichever thread is free (`cpu::split`); 1 for one plan.
+    fn parts(&self) -> usize {
+        1
+    }
     /// Runs every op once on the inputs last written, timing each kernel
     /// apart (a GPU plan puts each dispatch in its own timed pass, so the
     /// total is a little above a plain run's). For finding what to speed up;

@@ -6,7 +6,6 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 pub use crate::backend::Backend;
-use crate::cpu::split::SplitPlan;
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::ops::ValueId;
@@ -56,29 +55,6 @@ pub struct Prediction {
     pub taps: BTreeMap<String, Tensor>,
 }
 
-/// Samples a part holds at least when there are more parts than threads,
-/// and work: below it, each op's fixed cost (tens of microseconds for a
-/// hand-off and a small GEMM's set-up, times some 25 ops) costs more than
-/// the balance wins (bbox-only at batch 32, 2.1 MFLOP a sample, ran 9,700
-/// clips/s as 2 parts and 6,700 as 8 on 2 cores).
-const MIN_PART_SAMPLES: usize = 4;
-const MIN_PART_FLOPS: u64 = 20_000_000;
-
-/// How many parts a CPU batch is cut into: `per_thread` per thread while
-/// each keeps [`MIN_PART_SAMPLES`] and [`MIN_PART_FLOPS`] (`flops` is the
-/// whole batch's), a multiple of the threads so that idle threads finish
-/// together, never fewer than one per thread, never more than the samples.
-fn split_parts(batch: usize, threads: usize, per_thread: usize, flops: u64) -> usize {
-    let per_sample = (flops / batch.max(1) as u64).max(1);
-    let min_samples = MIN_PART_FLOPS.div_ceil(per_sample) as usize;
-    let fit = batch / min_samples.max(MIN_PART_SAMPLES);
-    let parts = (threads * per_thread.max(1)).min(fit);
-    if parts <= threads {
-        return threads.min(batch);
-    }
-    parts / threads * threads
-}
-
 impl Session {
     /// Plans `model` for `batch` samples per run; `taps` names intermediates
     /// to read back (see `vitped inspect` or `Graph::outputs` for the names).
@@ -104,30 +80,10 @@ impl Session {
         taps: &[&str],
     ) -> Result<Self> {
         let graph = graph_for(batch)?;
-        let resolved = backend.resolved();
-        let threads = rayon::current_num_threads();
-        let parts = split_parts(batch, threads, resolved.cpu_parts_per_thread, graph.flops());
-        let split = !backend.is_gpu() && resolved.cpu_split && parts >= 2;
-        if !split {
-            return Self::assemble(&graph, batch, taps, |ids| backend.plan(&graph, ids));
-        }
-        // Equal parts, the first ones one sample larger where it does not divide.
-        let sizes = (0..parts).map(|i| batch / parts + usize::from(i < batch % parts));
-        let graphs = sizes
-            .map(|b| Ok((backend.rewrite(&graph_for(b)?).into_owned(), b)))
-            .collect::<Result<Vec<_>>>()?;
-        let mut cut = 1;
         let mut s = Self::assemble(&graph, batch, taps, |ids| {
-            match SplitPlan::new(&graph, graphs, ids, &resolved)? {
-                Some(p) => {
-                    cut = p.parts();
-                    backend.report(&backend.rewrite(&graph), p.kernels());
-                    Ok(Box::new(p))
-                }
-                None => backend.plan(&graph, ids),
-            }
+            backend.plan_batch(&graph, &graph_for, batch, ids)
         })?;
-        s.parts = cut;
+        s.parts = s.plan.parts();
         Ok(s)
     }
 
@@ -346,31 +302,5 @@ impl Session {
             })
             .collect();
         Ok(Prediction { probability, taps })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::split_parts;
-
-    #[test]
-    fn parts_keep_their_samples_and_work_and_one_per_thread() {
-        let big = 32 * 100_000_000; // 100 MFLOP a sample
-                                    // 2 threads, 4 parts each: 32 samples in 8 parts of 4.
-        assert_eq!(split_parts(32, 2, 4, big), 8);
-        // 16 samples: 4 parts of 4, not 8 of 2.
-        assert_eq!(split_parts(16, 2, 4, big / 2), 4);
-        // 2 MFLOP a sample: parts of at least 10, so 3, rounded to 2 threads' 2.
-        assert_eq!(split_parts(32, 2, 4, 32 * 2_000_000), 2);
-        // 20 samples of 100 MFLOP on 2 threads: 5 parts of 4 round down to 4.
-        assert_eq!(split_parts(20, 2, 4, 20 * 100_000_000), 4);
-        // Small batches still get a part per thread, never more than the samples.
-        assert_eq!(split_parts(7, 2, 4, 7), 2);
-        assert_eq!(split_parts(2, 2, 4, big), 2);
-        assert_eq!(split_parts(1, 2, 4, big), 1);
-        assert_eq!(split_parts(3, 4, 4, big), 3);
-        // One per thread, as before the parts were shared out.
-        assert_eq!(split_parts(32, 2, 1, big), 2);
-        assert_eq!(split_parts(32, 2, 0, big), 2);
     }
 }

@@ -254,7 +254,10 @@ mod calls {
             unsafe { vitped_session_predict(s, &t, 1, samples, p.as_mut_ptr()) }
         };
         assert_eq!(predict(&data, &bbox, 3, &mut p), VitpedStatus::Ok);
-        assert!(p.iter().all(|p| (0.0..=1.0).contains(p)), "{p:?}");
+        assert_eq!(
+            p.to_vec(),
+            session_probabilities(&data, 3, vitped::Backend::cpu())
+        );
         assert_eq!(predict(&data[1..], &bbox, 3, &mut p), VitpedStatus::Input);
         assert!(
             last_error().starts_with("input `bbox`: 179 values given"),
@@ -275,6 +278,110 @@ mod calls {
         assert_eq!(last_error(), "the inputs hold no samples");
         unsafe { vitped_session_free(s) };
         unsafe { vitped_model_free(m) };
+    }
+
+    /// What the library's `Session` gives for `samples` box tracks.
+    fn session_probabilities(data: &[f32], samples: usize, backend: vitped::Backend) -> Vec<f32> {
+        let model = vitped::Model::shipped_bbox().unwrap();
+        let mut s = vitped::Session::new(&model, &backend, 8, &[]).unwrap();
+        let t = vitped::tensor::Tensor::new(vec![samples, 15, 4], data.to_vec());
+        let inputs = std::collections::BTreeMap::from([("bbox".to_string(), t)]);
+        s.predict(&inputs).unwrap().probability
+    }
+
+    /// C's probabilities on `backend` with `options` set by name.
+    fn c_probabilities(
+        data: &[f32],
+        samples: usize,
+        backend: VitpedBackend,
+        options: &[(&str, &str)],
+    ) -> Vec<f32> {
+        let (m, mut o, mut s) = (shipped(), null_mut(), null_mut());
+        assert_eq!(unsafe { vitped_options_new(&mut o) }, VitpedStatus::Ok);
+        for (name, value) in options {
+            let (n, v) = (CString::new(*name).unwrap(), CString::new(*value).unwrap());
+            let st = unsafe { vitped_options_set(o, n.as_ptr(), v.as_ptr()) };
+            assert_eq!(st, VitpedStatus::Ok, "{name}: {}", last_error());
+        }
+        let st = unsafe { vitped_session_new_with(m, backend as i32, 8, o, &mut s) };
+        assert_eq!(st, VitpedStatus::Ok, "{}", last_error());
+        unsafe { vitped_options_free(o) };
+        let bbox = CString::new("bbox").unwrap();
+        let t = VitpedTensor {
+            name: bbox.as_ptr(),
+            data: data.as_ptr(),
+            len: data.len(),
+        };
+        let mut p = vec![0.0f32; samples];
+        let st = unsafe { vitped_session_predict(s, &t, 1, samples, p.as_mut_ptr()) };
+        assert_eq!(st, VitpedStatus::Ok, "{}", last_error());
+        unsafe { vitped_session_free(s) };
+        unsafe { vitped_model_free(m) };
+        p
+    }
+
+    #[test]
+    fn c_probabilities_are_the_sessions_with_every_option() {
+        let mut rng = vitped::rng::Rng::new(4);
+        let data = rng.vec_uniform(11 * 15 * 4, 30.0);
+        let fast = session_probabilities(&data, 11, vitped::Backend::cpu());
+        assert_eq!(c_probabilities(&data, 11, VitpedBackend::Cpu, &[]), fast);
+        let options = [
+            ("cpu_parts_per_thread", "1"),
+            ("cpu_winograd", "false"),
+            ("fold_norms", "false"),
+        ];
+        let mut plan = vitped::PlanOptions::default();
+        for (n, v) in options {
+            plan.set(n, v).unwrap();
+        }
+        let asked = session_probabilities(&data, 11, vitped::Backend::cpu().with_options(plan));
+        assert_eq!(
+            c_probabilities(&data, 11, VitpedBackend::Cpu, &options),
+            asked
+        );
+        let reference = c_probabilities(&data, 11, VitpedBackend::Reference, &[]);
+        assert_eq!(
+            reference,
+            session_probabilities(&data, 11, vitped::Backend::reference())
+        );
+        let off = reference
+            .iter()
+            .zip(&fast)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(off <= 1e-5, "the fast CPU is {off} from the reference");
+    }
+
+    #[test]
+    fn an_unknown_option_is_an_argument_error_naming_it() {
+        let mut o = null_mut();
+        assert_eq!(unsafe { vitped_options_new(&mut o) }, VitpedStatus::Ok);
+        let (n, v) = (
+            CString::new("cpu_parts").unwrap(),
+            CString::new("2").unwrap(),
+        );
+        assert_eq!(
+            unsafe { vitped_options_set(o, n.as_ptr(), v.as_ptr()) },
+            VitpedStatus::Argument
+        );
+        assert!(
+            last_error().contains("\"cpu_parts\" is not an option"),
+            "{}",
+            last_error()
+        );
+        let n = CString::new("cpu_parts_per_thread").unwrap();
+        let v = CString::new("0").unwrap();
+        assert_eq!(
+            unsafe { vitped_options_set(o, n.as_ptr(), v.as_ptr()) },
+            VitpedStatus::Argument
+        );
+        assert!(
+            last_error().contains("cpu_parts_per_thread"),
+            "{}",
+            last_error()
+        );
+        unsafe { vitped_options_free(o) };
     }
 
     #[test]

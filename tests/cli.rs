@@ -256,7 +256,7 @@ fn bad_inputs() {
         "quantum",
         &[
             "invalid value 'quantum' for '--backend",
-            "possible values: auto, gpu, cpu, both, vulkan",
+            "possible values: auto, gpu, cpu, reference, both, vulkan",
         ],
     );
 }

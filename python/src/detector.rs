@@ -14,7 +14,7 @@ use crate::{InputError, OrPy};
 
 /// The person detector (NanoDet-g, docs/DETECTOR.md) on the engine's kernels.
 ///
-/// ``Detector.load(path=None, backend="auto")``: a detector file, or the
+/// ``Detector.load(path=None, backend="auto", options=None)``: a detector file, or the
 /// shipped NanoDet-g when ``path`` is None, keeping what ``vitped detect``
 /// keeps (person score > 0.35, NMS IoU 0.6, at most 100 boxes). It is
 /// planned for the first frame's size, and again only when the size changes.
@@ -26,14 +26,18 @@ pub struct Detector {
 #[pymethods]
 impl Detector {
     #[staticmethod]
-    #[pyo3(signature = (path = None, backend = "auto"))]
-    fn load(path: Option<PathBuf>, backend: &str) -> PyResult<Self> {
+    #[pyo3(signature = (path = None, backend = "auto", options = None))]
+    fn load(
+        path: Option<PathBuf>,
+        backend: &str,
+        options: Option<&Bound<'_, pyo3::types::PyDict>>,
+    ) -> PyResult<Self> {
         let d = match &path {
             Some(p) => vitped::vision::detector::Detector::load(p),
             None => vitped::vision::detector::Detector::shipped(),
         }
         .or_py()?;
-        let b = crate::backend(backend)?;
+        let b = crate::backend(backend, options)?;
         Ok(Detector {
             detector: Mutex::new(FrameDetector::new(d, b, DecodeOptions::default())),
         })

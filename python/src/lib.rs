@@ -68,21 +68,32 @@ impl<T> OrPy<T> for vitped::Result<T> {
     }
 }
 
-/// `"auto"`, `"cpu"` or `"gpu"` as a backend.
-pub(crate) fn backend(name: &str) -> PyResult<vitped::Backend> {
-    let options = vitped::PlanOptions::default();
-    let req = vitped::gpu::AdapterRequest::default();
-    match name {
-        "auto" => Ok(vitped::Backend::auto(&req, options).0),
-        "cpu" => Ok(vitped::Backend::cpu().with_options(options)),
-        "gpu" => {
-            let ctx = vitped::gpu::GpuContext::new(&req).or_py()?;
-            Ok(vitped::Backend::gpu(std::sync::Arc::new(ctx)).with_options(options))
-        }
-        other => Err(ArgumentError::new_err(format!(
-            "backend: {other:?} is not one of \"auto\", \"cpu\", \"gpu\""
-        ))),
+/// The backend `name` (`Backend::named`: auto, cpu, gpu, reference, vulkan,
+/// ...) with `options` as plan options: each key a `PlanOptions` field
+/// (`vitped.PLAN_OPTIONS`), each value its text (`str(value)`).
+pub(crate) fn backend(
+    name: &str,
+    options: Option<&Bound<'_, pyo3::types::PyDict>>,
+) -> PyResult<vitped::Backend> {
+    let mut plan = vitped::PlanOptions::default();
+    for (key, value) in options.into_iter().flatten() {
+        let key: String = key.extract()?;
+        let text = match value.extract::<bool>() {
+            Ok(b) => b.to_string(),
+            Err(_) => value.str()?.to_string(),
+        };
+        plan.set(&key, &text).or_py()?;
     }
+    Ok(vitped::Backend::named(name, None, plan).or_py()?.0)
+}
+
+/// Every plan option: ``(name, accepted values, help)``.
+#[pyfunction]
+fn plan_options() -> Vec<(&'static str, &'static str, &'static str)> {
+    vitped::PlanOptions::OPTIONS
+        .iter()
+        .map(|o| (o.name, o.accepts, o.help))
+        .collect()
 }
 
 #[pymodule]
@@ -99,5 +110,6 @@ fn _vitped(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<detector::Detector>()?;
     m.add_function(wrap_pyfunction!(pipeline::predict_video, m)?)?;
     m.add_function(wrap_pyfunction!(detector::read_frame, m)?)?;
+    m.add_function(wrap_pyfunction!(plan_options, m)?)?;
     Ok(())
 }

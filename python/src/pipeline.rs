@@ -1,87 +1,118 @@
-//! `vitped.predict_video`: `vitped predict` from Python.
+//! `vitped.predict_video`: the library's `Pipeline` over a video or a
+//! folder of frames, from Python.
 
 use std::path::PathBuf;
 
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use vitped::config::CameraSource;
+use vitped::vision::detector::{DecodeOptions, Detector};
+use vitped::vision::frames::FrameSource;
+use vitped::vision::pipeline::{Pipeline, PipelineOptions, Tracking};
+use vitped::vision::pose::PoseEstimator;
+use vitped::vision::stream::StreamOptions;
+use vitped::vision::tracker::TrackerOptions;
+use vitped::vision::tracks::Tracks;
 
 use crate::OrPy;
 
-/// A temporary output folder for a run whose files the caller does not
-/// want; removed when dropped.
-struct Scratch(PathBuf);
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+/// What `predict_video` is asked, beyond its source.
+struct Asked {
+    weights: Option<PathBuf>,
+    tracks: Option<PathBuf>,
+    stride: usize,
+    max_tracks: usize,
+    pose: bool,
 }
 
-/// Runs ``vitped predict`` (docs/STREAMING.md) and returns its rows as a
-/// list of ``(frame, track, probability)`` tuples.
-///
-/// ``source`` is a video file or a folder of frames; ``weights`` a model
-/// file (default: the shipped box model); ``tracks`` a track file (default:
-/// the detector and tracker find them); ``out`` a folder for
-/// ``predictions.csv``, ``summary.csv`` and the overlay frames (default:
-/// none is kept). ``args`` are further ``vitped predict`` flags, e.g.
-/// ``["--stride", "2", "--video-out", "o.mp4"]``. Ctrl-C raises
-/// KeyboardInterrupt after the run removed what it half wrote.
+/// The tracks given, or the shipped detector and the tracker to find them.
+fn tracking(tracks: Option<&PathBuf>) -> vitped::Result<Tracking> {
+    Ok(match tracks {
+        Some(t) => Tracking::Given(Tracks::read(t)?),
+        None => Tracking::Detect {
+            detector: Box::new(Detector::shipped()?),
+            decode: DecodeOptions::default(),
+            batch: 4,
+            tracker: TrackerOptions::default(),
+        },
+    })
+}
+
+/// Every prediction of the run over `source`, as `vitped predict` makes them.
+fn run(
+    source: &std::path::Path,
+    a: &Asked,
+    backend: &vitped::Backend,
+    stop: &dyn Fn() -> vitped::Result<()>,
+) -> vitped::Result<Vec<(usize, String, f32)>> {
+    let mut frames = match source.is_dir() {
+        true => FrameSource::folder(source)?,
+        false => FrameSource::video(source, false)?,
+    };
+    let model = match &a.weights {
+        Some(w) => vitped::Model::load(w)?,
+        None => vitped::Model::shipped_bbox()?,
+    };
+    let reads_pose = model
+        .config
+        .nonvisual_features()
+        .iter()
+        .any(|f| f.camera_source() == CameraSource::Pose);
+    let opts = PipelineOptions {
+        stride: a.stride,
+        stream: StreamOptions {
+            max_tracks: a.max_tracks,
+            ego_action: 0,
+            cache_slices: true,
+        },
+    };
+    let mut pipeline = Pipeline::new(&model, backend, tracking(a.tracks.as_ref())?, opts)?;
+    if a.pose || reads_pose {
+        pipeline = pipeline.with_pose(PoseEstimator::shipped()?);
+    }
+    let mut rows = Vec::new();
+    pipeline.run(&mut frames, |r| {
+        stop()?;
+        rows.extend(
+            r.predictions
+                .iter()
+                .map(|p| (p.frame, p.track.clone(), p.probability)),
+        );
+        Ok(())
+    })?;
+    Ok(rows)
+}
+
+/// The rows ``(frame, track, probability)`` of the library's pipeline over
+/// ``source`` (a video file or a folder of frames): the tracks of
+/// ``tracks`` (a track file), else those the shipped detector and tracker
+/// find; ``weights`` a model file (default: the shipped box model);
+/// ``stride`` uses every Nth frame; ``max_tracks`` tracks per model run;
+/// ``pose`` runs the shipped pose estimator (on by itself for a model that
+/// reads poses); ``options`` plan options as for ``Session``. Ctrl-C
+/// raises KeyboardInterrupt at the next frame.
 #[pyfunction]
-#[pyo3(signature = (source, weights = None, tracks = None, out = None, backend = "auto", args = Vec::new()))]
+#[pyo3(signature = (source, weights = None, tracks = None, backend = "auto", stride = 1, max_tracks = 32, pose = false, options = None))]
+#[allow(clippy::too_many_arguments)] // Python's keywords
 pub fn predict_video(
     py: Python<'_>,
     source: PathBuf,
     weights: Option<PathBuf>,
     tracks: Option<PathBuf>,
-    out: Option<PathBuf>,
     backend: &str,
-    args: Vec<String>,
+    stride: usize,
+    max_tracks: usize,
+    pose: bool,
+    options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Vec<(usize, String, f32)>> {
-    let mut argv: Vec<String> = Vec::new();
-    let flag = |argv: &mut Vec<String>, f: &str, p: &PathBuf| {
-        argv.push(f.into());
-        argv.push(p.to_string_lossy().into_owned());
+    let backend = crate::backend(backend, options)?;
+    let asked = Asked {
+        weights,
+        tracks,
+        stride,
+        max_tracks,
+        pose,
     };
-    flag(
-        &mut argv,
-        if source.is_dir() {
-            "--frames"
-        } else {
-            "--video"
-        },
-        &source,
-    );
-    if let Some(w) = &weights {
-        flag(&mut argv, "--weights", w);
-    }
-    if let Some(t) = &tracks {
-        flag(&mut argv, "--tracks", t);
-    }
-    let _scratch = match &out {
-        Some(o) => {
-            flag(&mut argv, "--out", o);
-            None
-        }
-        None => {
-            let nanos = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_nanos());
-            let dir =
-                std::env::temp_dir().join(format!("vitped-predict-{}-{nanos}", std::process::id()));
-            flag(&mut argv, "--out", &dir);
-            argv.push("--no-overlay".into());
-            Some(Scratch(dir))
-        }
-    };
-    argv.extend(["--backend".to_string(), backend.to_string()]);
-    argv.extend(args);
     let stop = || Python::attach(|py| py.check_signals()).map_err(|_| vitped::Error::Interrupted);
-    let (summary, _) = py
-        .detach(|| vitped::cli::predict_from_args(&argv, &stop))
-        .or_py()?;
-    Ok(summary
-        .rows
-        .into_iter()
-        .map(|r| (r.frame, r.track, r.probability))
-        .collect())
+    py.detach(|| run(&source, &asked, &backend, &stop)).or_py()
 }

@@ -14,9 +14,12 @@ use crate::{InputError, OrPy};
 /// A model planned on a backend: buffers, pipelines and bind groups are made
 /// once, here, and every ``predict`` reuses them.
 ///
-/// ``Session(model, backend="auto", batch=32, taps=[])``: ``backend`` is
-/// ``"auto"`` (a hardware GPU if there is one, else the CPU backend),
-/// ``"cpu"`` or ``"gpu"`` (any adapter, lavapipe included); ``batch`` is the
+/// ``Session(model, backend="auto", batch=32, taps=[], options=None)``:
+/// ``backend`` is ``"auto"`` (a hardware GPU if there is one, else the CPU
+/// backend), ``"cpu"``, ``"reference"`` (plain scalar loops, for checking),
+/// ``"gpu"`` (any adapter, lavapipe included) or a wgpu backend's name;
+/// ``options`` maps plan options (``vitped.plan_options()``) to values,
+/// e.g. ``{"kernels": "tiled", "f16_weights": True}``; ``batch`` is the
 /// samples per run (any number of samples can be given: they are fed
 /// ``batch`` at a time); ``taps`` are intermediate values to read back
 /// (``vitped inspect`` lists their names).
@@ -32,13 +35,19 @@ pub struct Session {
 #[pymethods]
 impl Session {
     #[new]
-    #[pyo3(signature = (model, backend = "auto", batch = 32, taps = Vec::new()))]
-    #[pyo3(text_signature = "(model, backend='auto', batch=32, taps=())")]
-    fn new(model: &Model, backend: &str, batch: usize, taps: Vec<String>) -> PyResult<Self> {
+    #[pyo3(signature = (model, backend = "auto", batch = 32, taps = Vec::new(), options = None))]
+    #[pyo3(text_signature = "(model, backend='auto', batch=32, taps=(), options=None)")]
+    fn new(
+        model: &Model,
+        backend: &str,
+        batch: usize,
+        taps: Vec<String>,
+        options: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
         if batch == 0 {
             return Err(crate::ArgumentError::new_err("batch: must be at least 1"));
         }
-        let b = crate::backend(backend)?;
+        let b = crate::backend(backend, options)?;
         let names: Vec<&str> = taps.iter().map(String::as_str).collect();
         let session = vitped::Session::new(&model.model, &b, batch, &names).or_py()?;
         Ok(Session {

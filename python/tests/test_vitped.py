@@ -124,9 +124,9 @@ def test_predict_video_equals_vitped_predict(tmp_path):
     for (f, t, p), (wf, wt, wp) in zip(rows, want):
         assert (f, t) == (wf, wt) and abs(p - wp) < 1e-4
     out = tmp_path / "py"
-    arr = vitped.predict_video(FRAMES, out=out, backend="cpu", args=["--no-overlay"], as_array=True)
+    arr = vitped.predict_video(FRAMES, out=out, backend="cpu", as_array=True)
     assert arr.dtype.names == ("frame", "track", "probability") and len(arr) == len(want)
-    assert (out / "predictions.csv").exists() and (out / "summary.csv").exists()
+    assert (out / "predictions.csv").read_text() == (cli_out / "predictions.csv").read_text()
 
 
 def test_errors_are_exceptions_with_vitpeds_message(tmp_path):
@@ -154,8 +154,12 @@ def test_errors_are_exceptions_with_vitpeds_message(tmp_path):
         vitped.Detector.load(backend="cpu").detect(np.zeros((8, 8, 4), np.uint8))
     with pytest.raises(vitped.VitpedError, match="nothing/here"):
         vitped.predict_video(tmp_path / "nothing/here", backend="cpu")
-    with pytest.raises(vitped.ArgumentError, match="--stride"):
-        vitped.predict_video(FRAMES, backend="cpu", args=["--stride", "x"])
+    with pytest.raises(vitped.ArgumentError, match="stride"):
+        vitped.predict_video(FRAMES, backend="cpu", stride=0)
+    with pytest.raises(vitped.ArgumentError, match="cpu_parts_per_thread"):
+        vitped.Session(model, backend="cpu", options={"cpu_parts_per_thread": 0})
+    with pytest.raises(vitped.ArgumentError, match="not an option"):
+        vitped.Session(model, backend="cpu", options={"kernel": "tiled"})
 
 
 def test_a_session_shared_by_threads_gives_each_its_own_answer():
@@ -169,3 +173,18 @@ def test_a_session_shared_by_threads_gives_each_its_own_answer():
         together = list(pool.map(lambda x: session.predict({"bbox": x}), xs))
     for a, b in zip(alone, together):
         np.testing.assert_array_equal(a, b)
+
+
+def test_every_plan_option_is_settable_and_the_reference_agrees():
+    model = vitped.Model.shipped()
+    x = np.random.default_rng(3).normal(0, 20, (5, 15, 4)).astype(np.float32)
+    fast = vitped.Session(model, backend="cpu").predict({"bbox": x})
+    given = {"kernels": "tiled", "conv": "direct", "gpu_timeout": 30, "cpu_parts_per_thread": 2}
+    options = {}
+    for name, accepts, _help in vitped.plan_options():
+        options[name] = False if accepts == "true|false" else given[name]
+    assert len(options) >= 11
+    changed = vitped.Session(model, backend="cpu", options=options).predict({"bbox": x})
+    np.testing.assert_allclose(changed, fast, atol=1e-5)
+    reference = vitped.Session(model, backend="reference").predict({"bbox": x})
+    np.testing.assert_allclose(reference, fast, atol=1e-5)

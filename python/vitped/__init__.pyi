@@ -1,7 +1,7 @@
 """Type stubs of the vitped package."""
 
 from os import PathLike
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import List, Mapping, Optional, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -16,6 +16,7 @@ from ._vitped import (
     Session as Session,
     VitpedError as VitpedError,
     __version__ as __version__,
+    plan_options as plan_options,
     read_frame as read_frame,
 )
 
@@ -28,7 +29,11 @@ def predict_video(
     out: Optional[_Path] = None,
     *,
     backend: str = "auto",
-    args: Sequence[str] = (),
+    stride: int = 1,
+    max_tracks: int = 32,
+    pose: bool = False,
+    options: Optional[Mapping[str, object]] = None,
     as_array: bool = False,
 ) -> Union[List[Tuple[int, str, float]], npt.NDArray[np.void]]:
-    """Runs `vitped predict`; the rows of predictions.csv."""
+    """The library's pipeline over a video or a frame folder: its rows
+    (frame, track, probability); `out` gets predictions.csv."""

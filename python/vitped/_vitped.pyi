@@ -53,6 +53,7 @@ class Session:
         backend: str = "auto",
         batch: int = 32,
         taps: Sequence[str] = ...,
+        options: Optional[Dict[str, object]] = None,
     ) -> None: ...
     @property
     def backend(self) -> str:
@@ -71,7 +72,11 @@ class Detector:
     """The person detector (NanoDet-g) on the engine's kernels."""
 
     @staticmethod
-    def load(path: Optional[_Path] = None, backend: str = "auto") -> Detector:
+    def load(
+        path: Optional[_Path] = None,
+        backend: str = "auto",
+        options: Optional[Dict[str, object]] = None,
+    ) -> Detector:
         """A detector file, or the shipped NanoDet-g when path is None."""
     def detect(self, frame: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
         """People in an RGB frame (H, W, 3): (n, 5) rows x1, y1, x2, y2, score."""
@@ -81,9 +86,13 @@ def read_frame(path: _Path) -> npt.NDArray[np.uint8]:
 
 def predict_video(
     source: str,
-    weights: Optional[str],
-    tracks: Optional[str],
-    out: Optional[str],
-    backend: str,
-    args: List[str],
+    weights: Optional[str] = None,
+    tracks: Optional[str] = None,
+    backend: str = "auto",
+    stride: int = 1,
+    max_tracks: int = 32,
+    pose: bool = False,
+    options: Optional[Dict[str, object]] = None,
 ) -> List[Tuple[int, str, float]]: ...
+def plan_options() -> List[Tuple[str, str, str]]:
+    """Every plan option: (name, accepted values, help)."""

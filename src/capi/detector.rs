@@ -4,6 +4,7 @@
 use std::ffi::c_char;
 use std::path::Path;
 
+use super::options::{options_of, VitpedOptions};
 use super::{backend_of, give, guard, handle, take, text, Failure, VitpedStatus};
 use crate::vision::detector::{DecodeOptions, Detector, FrameDetector};
 use crate::vision::frame::Frame;
@@ -43,13 +44,31 @@ pub unsafe extern "C" fn vitped_detector_load(
     backend: i32,
     out: *mut *mut VitpedDetector,
 ) -> VitpedStatus {
+    vitped_detector_load_with(path, backend, std::ptr::null(), out)
+}
+
+/// `vitped_detector_load` with plan `options` (NULL: the defaults).
+///
+/// # Safety
+/// As `vitped_detector_load`; `options` is NULL or a live options handle.
+#[no_mangle]
+pub unsafe extern "C" fn vitped_detector_load_with(
+    path: *const c_char,
+    backend: i32,
+    options: *const VitpedOptions,
+    out: *mut *mut VitpedDetector,
+) -> VitpedStatus {
     guard(|| {
         let detector = if path.is_null() {
             shipped()?
         } else {
             Detector::load(Path::new(text(path, "path")?))?
         };
-        let detector = FrameDetector::new(detector, backend_of(backend)?, DecodeOptions::default());
+        let detector = FrameDetector::new(
+            detector,
+            backend_of(backend, options_of(options))?,
+            DecodeOptions::default(),
+        );
         give(out, VitpedDetector { detector })
     })
 }

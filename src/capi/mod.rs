@@ -11,6 +11,7 @@
 mod detector;
 mod inputs;
 mod model;
+mod options;
 mod session;
 
 use std::cell::RefCell;
@@ -22,6 +23,7 @@ use crate::error::{Error, ErrorKind};
 pub use detector::*;
 pub use inputs::*;
 pub use model::*;
+pub use options::*;
 pub use session::*;
 
 /// What a call did: `VITPED_STATUS_OK`, or which kind of failure
@@ -53,6 +55,8 @@ pub enum VitpedBackend {
     Cpu = 1,
     /// Any wgpu adapter, software ones included; an error when there is none.
     Gpu = 2,
+    /// The reference backend: plain scalar loops, for checking a result.
+    Reference = 3,
 }
 
 /// A failed call: its status and message.
@@ -173,22 +177,26 @@ pub extern "C" fn vitped_version() -> *const c_char {
     concat!(env!("CARGO_PKG_VERSION"), "\0").as_ptr().cast()
 }
 
-/// The backend a `VITPED_BACKEND_*` value asks for.
-pub(crate) fn backend_of(code: i32) -> Result<crate::Backend, Failure> {
-    let options = crate::PlanOptions::default();
-    let req = crate::gpu::AdapterRequest::default();
-    match code {
-        c if c == VitpedBackend::Auto as i32 => Ok(crate::Backend::auto(&req, options).0),
-        c if c == VitpedBackend::Cpu as i32 => Ok(crate::Backend::cpu().with_options(options)),
-        c if c == VitpedBackend::Gpu as i32 => {
-            let ctx = crate::gpu::GpuContext::new(&req)?;
-            Ok(crate::Backend::gpu(std::sync::Arc::new(ctx)).with_options(options))
-        }
-        other => Err(Failure::argument(
-            "backend",
-            format!("{other} is not a VITPED_BACKEND_* value (0 auto, 1 cpu, 2 gpu)"),
-        )),
-    }
+/// The backend a `VITPED_BACKEND_*` value asks for, with `options`: the
+/// code named, then mapped by `Backend::named`.
+pub(crate) fn backend_of(
+    code: i32,
+    options: crate::PlanOptions,
+) -> Result<crate::Backend, Failure> {
+    let name =
+        match code {
+            c if c == VitpedBackend::Auto as i32 => "auto",
+            c if c == VitpedBackend::Cpu as i32 => "cpu",
+            c if c == VitpedBackend::Gpu as i32 => "gpu",
+            c if c == VitpedBackend::Reference as i32 => "reference",
+            other => return Err(Failure::argument(
+                "backend",
+                format!(
+                    "{other} is not a VITPED_BACKEND_* value (0 auto, 1 cpu, 2 gpu, 3 reference)"
+                ),
+            )),
+        };
+    Ok(crate::Backend::named(name, None, options)?.0)
 }
 
 #[cfg(test)]

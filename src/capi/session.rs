@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::ffi::c_char;
 
+use super::options::{options_of, VitpedOptions};
 use super::{backend_of, give, guard, handle, take, text, Failure, VitpedModel, VitpedStatus};
 use crate::session::Session;
 use crate::tensor::TensorView;
@@ -40,6 +41,21 @@ pub unsafe extern "C" fn vitped_session_new(
     batch: usize,
     out: *mut *mut VitpedSession,
 ) -> VitpedStatus {
+    vitped_session_new_with(model, backend, batch, std::ptr::null(), out)
+}
+
+/// `vitped_session_new` with plan `options` (NULL: the defaults).
+///
+/// # Safety
+/// As `vitped_session_new`; `options` is NULL or a live options handle.
+#[no_mangle]
+pub unsafe extern "C" fn vitped_session_new_with(
+    model: *const VitpedModel,
+    backend: i32,
+    batch: usize,
+    options: *const VitpedOptions,
+    out: *mut *mut VitpedSession,
+) -> VitpedStatus {
     guard(|| {
         let m = handle(model.cast_mut(), "model")?;
         if batch == 0 {
@@ -47,7 +63,7 @@ pub unsafe extern "C" fn vitped_session_new(
         }
         crate::limits::at_most(batch, crate::limits::MAX_BATCH, "batch")
             .map_err(|why| Failure::argument("batch", why))?;
-        let b = backend_of(backend)?;
+        let b = backend_of(backend, options_of(options))?;
         let session = Session::new(&m.model, &b, batch, &[])?;
         give(
             out,

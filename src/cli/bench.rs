@@ -1,5 +1,5 @@
 //! `vitped bench`: presets (or the detector) × backends × batches, timed
-//! by `crate::bench`.
+//! by `vitped::bench`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -7,16 +7,16 @@ use std::time::Instant;
 use indicatif::ProgressBar;
 
 use super::{BackendArg, DeviceArgs};
-use crate::backend::{max_abs_diff, Backend};
-use crate::bench::{measure, measure_runs, presets, Timing};
-use crate::error::{Error, Result};
-use crate::model::presets::synthetic_inputs;
-use crate::model::Model;
-use crate::plots::Bar;
-use crate::rng::Rng;
-use crate::session::Session;
-use crate::vision::detector::Detector;
-use crate::vision::frame::Frame;
+use vitped::backend::{max_abs_diff, Backend};
+use vitped::bench::{measure, measure_runs, presets, Timing};
+use vitped::error::{Error, Result};
+use vitped::model::presets::synthetic_inputs;
+use vitped::model::Model;
+use vitped::plots::Bar;
+use vitped::rng::Rng;
+use vitped::session::Session;
+use vitped::vision::detector::Detector;
+use vitped::vision::frame::Frame;
 
 /// What `vitped bench` times, and how.
 #[derive(clap::Args, Clone, Debug)]
@@ -106,20 +106,19 @@ impl Row {
 }
 
 fn backends(device: &DeviceArgs) -> Result<Vec<Backend>> {
-    let mut out = Vec::new();
-    if device.backend != BackendArg::Cpu {
-        match device.gpu() {
-            Ok(g) => out.push(g),
-            Err(e) if device.backend == BackendArg::Both => {
-                eprintln!("notice: {e}\nnotice: timing the CPU backend only");
+    match device.backend {
+        BackendArg::Both => {
+            let mut out = Vec::new();
+            match device.gpu() {
+                Ok(g) => out.push(g),
+                Err(e) => eprintln!("notice: {e}\nnotice: timing the CPU backend only"),
             }
-            Err(e) => return Err(e),
+            out.push(device.cpu()?);
+            Ok(out)
         }
+        BackendArg::Cpu | BackendArg::Reference => device.backends(),
+        _ => Ok(vec![device.gpu()?]),
     }
-    if matches!(device.backend, BackendArg::Cpu | BackendArg::Both) {
-        out.push(device.cpu()?);
-    }
-    Ok(out)
 }
 
 /// The presets `--preset` names (all without it), refusing unknown names.
@@ -138,7 +137,7 @@ fn selected(opts: &BenchArgs) -> Result<Vec<(String, String)>> {
             .configs
             .as_ref()
             .map_or("the built-in presets".into(), |c| c.display().to_string());
-        return Err(Error::flag(
+        return Err(Error::field(
             "--preset",
             format!("no preset `{p}` in {place}; known: {}", names.join(", ")),
         ));
@@ -161,10 +160,10 @@ pub fn bench(opts: &BenchArgs) -> Result<()> {
         super::device::check_batch(b)?;
     }
     if opts.runs == 0 {
-        return Err(Error::flag("--runs", "must be at least 1"));
+        return Err(Error::field("--runs", "must be at least 1"));
     }
     if let Some(p) = &opts.plot {
-        crate::io::check_output_path(p)?;
+        vitped::io::check_output_path(p)?;
     }
     // What to time is read (and refused) before any adapter is opened.
     let target = match &opts.detector {
@@ -204,7 +203,7 @@ pub fn bench(opts: &BenchArgs) -> Result<()> {
             Some(a) => format!("vitped bench: clips per second (log scale); gpu = {a}"),
             None => "vitped bench: clips per second (log scale)".into(),
         };
-        crate::plots::bars(p, &title, "clips / s", &bars)?;
+        vitped::plots::bars(p, &title, "clips / s", &bars)?;
         eprintln!("wrote {}", p.display());
     }
     Ok(())

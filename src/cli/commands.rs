@@ -6,12 +6,12 @@ use std::path::Path;
 use super::device::check_batch;
 use super::OutputFormat;
 use super::{Cli, Command, DeviceArgs};
-use crate::backend::max_abs_diff;
-use crate::error::{Error, Result};
-use crate::gpu::context;
-use crate::model::Model;
-use crate::session::Session;
-use crate::tensor::{shape_str, Tensor};
+use vitped::backend::max_abs_diff;
+use vitped::error::{Error, Result};
+use vitped::gpu::context;
+use vitped::model::Model;
+use vitped::session::Session;
+use vitped::tensor::{shape_str, Tensor};
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -38,7 +38,7 @@ pub fn run(cli: Cli) -> Result<()> {
             iou,
             min_score,
         } => {
-            let opts = crate::vision::tracker::TrackerOptions {
+            let opts = vitped::vision::tracker::TrackerOptions {
                 max_age,
                 min_hits,
                 iou,
@@ -100,7 +100,7 @@ fn demo(
     device: &DeviceArgs,
 ) -> Result<()> {
     if out.exists() && !out.is_dir() {
-        return Err(Error::flag(
+        return Err(Error::field(
             "--out",
             format!("{} is a file; give a folder", out.display()),
         ));
@@ -124,23 +124,23 @@ fn demo(
 fn track(
     detections: &Path,
     out: &Path,
-    opts: crate::vision::tracker::TrackerOptions,
+    opts: vitped::vision::tracker::TrackerOptions,
 ) -> Result<()> {
     if !(0.0..=1.0).contains(&opts.iou) {
-        return Err(Error::flag("--iou", "must be within 0 and 1"));
+        return Err(Error::field("--iou", "must be within 0 and 1"));
     }
     if opts.min_hits == 0 {
-        return Err(Error::flag("--min-hits", "must be at least 1"));
+        return Err(Error::field("--min-hits", "must be at least 1"));
     }
-    crate::io::check_output_path(out)?;
-    let dets = crate::vision::tracks::Tracks::read_detections(detections)?;
+    vitped::io::check_output_path(out)?;
+    let dets = vitped::vision::tracks::Tracks::read_detections(detections)?;
     let last = dets.frames.keys().next_back().copied().unwrap_or(0);
-    let tracks = crate::vision::tracker::track_all(&dets, opts);
+    let tracks = vitped::vision::tracker::track_all(&dets, opts);
     let text = tracks.mot_text(true);
     let rows = tracks.boxes();
     let ids: std::collections::BTreeSet<&String> =
         tracks.frames.values().flatten().map(|b| &b.track).collect();
-    crate::io::write_atomically(out, text.as_bytes())?;
+    vitped::io::write_atomically(out, text.as_bytes())?;
     println!(
         "{} detections in {last} frames -> {} tracks, {rows} boxes: {}",
         dets.frames.values().map(Vec::len).sum::<usize>(),
@@ -199,6 +199,7 @@ fn auto_runs(asked: super::BackendArg, i: usize, a: &context::AdapterInfo) -> St
     let on = format!("adapter [{i}] {}", a.name);
     match asked {
         super::BackendArg::Cpu => "--backend cpu runs: the CPU backend".into(),
+        super::BackendArg::Reference => "--backend reference runs: the reference backend".into(),
         super::BackendArg::Auto if a.facts.software => format!(
             "--backend auto runs: the CPU backend, not {on}: a software rasteriser is slower \
              (`--backend gpu` runs it)"
@@ -221,10 +222,10 @@ fn run_model(
 ) -> Result<()> {
     let batch = check_batch(batch)?;
     if let Some(o) = out {
-        crate::io::check_output_path(o)?;
+        vitped::io::check_output_path(o)?;
     }
     let model = Model::load(weights)?;
-    let file = crate::io::read(inputs)?;
+    let file = vitped::io::read(inputs)?;
     let samples = file
         .tensors
         .values()
@@ -264,7 +265,7 @@ fn run_model(
                 "probability".to_string(),
                 Tensor::new(vec![probs.len()], probs.clone()),
             )]);
-            crate::io::write(path, &t, HashMap::new())?;
+            vitped::io::write(path, &t, HashMap::new())?;
             eprintln!("wrote {}", path.display());
         }
         None => print_probabilities(probs, &file, format)?,
@@ -274,7 +275,7 @@ fn run_model(
 
 /// The ids of each sample where the inputs carry them (`vitped dataset`
 /// writes `vitped.samples` and `start_frame`).
-fn sample_ids(file: &crate::io::TensorFile, n: usize) -> (Option<Vec<String>>, Option<Vec<f32>>) {
+fn sample_ids(file: &vitped::io::TensorFile, n: usize) -> (Option<Vec<String>>, Option<Vec<f32>>) {
     let ids = file
         .metadata
         .get("vitped.samples")
@@ -290,7 +291,7 @@ fn sample_ids(file: &crate::io::TensorFile, n: usize) -> (Option<Vec<String>>, O
 
 fn print_probabilities(
     probs: &[f32],
-    file: &crate::io::TensorFile,
+    file: &vitped::io::TensorFile,
     format: OutputFormat,
 ) -> Result<()> {
     let (ids, starts) = sample_ids(file, probs.len());
@@ -350,8 +351,8 @@ fn human(n: u64) -> String {
 }
 
 fn inspect(path: &Path) -> Result<()> {
-    let file = crate::io::read(path)?;
-    if file.metadata.get("format").map(String::as_str) == Some(crate::vision::detector::FORMAT) {
+    let file = vitped::io::read(path)?;
+    if file.metadata.get("format").map(String::as_str) == Some(vitped::vision::detector::FORMAT) {
         return inspect_detector(path);
     }
     let model = Model::load(path)?;
@@ -392,17 +393,20 @@ fn inspect(path: &Path) -> Result<()> {
     }
     let g = model.graph(1)?;
     println!("FLOPs per clip: {} ({} ops)", human(g.flops()), g.ops.len());
-    match model.metadata.get(crate::model::TRAINED_KEY) {
+    match model.metadata.get(vitped::model::TRAINED_KEY) {
         Some(t) => {
             let pretty = serde_json::from_str::<serde_json::Value>(t)
                 .and_then(|v| serde_json::to_string_pretty(&v))
                 .unwrap_or_else(|_| t.clone());
-            println!("training record ({}):\n{pretty}", crate::model::TRAINED_KEY);
+            println!(
+                "training record ({}):\n{pretty}",
+                vitped::model::TRAINED_KEY
+            );
         }
         None => println!("training record: none (random or externally made weights)"),
     }
     for (k, v) in &model.metadata {
-        if k != crate::model::TRAINED_KEY {
+        if k != vitped::model::TRAINED_KEY {
             println!("metadata {k}: {v}");
         }
     }
@@ -416,12 +420,12 @@ fn inspect(path: &Path) -> Result<()> {
 
 /// `vitped inspect` of a detector file (docs/DETECTOR.md).
 fn inspect_detector(path: &Path) -> Result<()> {
-    let d = crate::vision::detector::Detector::load(path)?;
+    let d = vitped::vision::detector::Detector::load(path)?;
     let c = &d.config;
     println!(
         "{}: detector ({}, {})",
         path.display(),
-        crate::vision::detector::FORMAT,
+        vitped::vision::detector::FORMAT,
         c.kind
     );
     if !c.source.is_empty() {
@@ -460,8 +464,8 @@ fn inspect_detector(path: &Path) -> Result<()> {
 }
 
 fn init(config: &Path, seed: u64, out: &Path) -> Result<()> {
-    crate::io::check_output_path(out)?;
-    let text = crate::io::read_text(config)?;
+    vitped::io::check_output_path(out)?;
+    let text = vitped::io::read_text(config)?;
     let model = Model::init(&text, seed).map_err(|e| match e {
         Error::Config(m) => Error::Config(format!("{}: {m}", config.display())),
         e => e,

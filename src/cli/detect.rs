@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::DeviceArgs;
-use crate::backend::Backend;
-use crate::error::{Error, Result};
-use crate::vision::detector::{DecodeOptions, DetectOptions, Detector};
-use crate::vision::frames::FrameSource;
-use crate::vision::tracks::Tracks;
+use vitped::backend::Backend;
+use vitped::error::{Error, Result};
+use vitped::vision::detector::{DecodeOptions, DetectOptions, Detector};
+use vitped::vision::frames::FrameSource;
+use vitped::vision::tracks::Tracks;
 
 /// How the detector is run and which boxes it keeps (shared by `detect` and `predict`).
 #[derive(clap::Args, Clone, Debug)]
@@ -61,27 +61,30 @@ impl DetectorArgs {
     pub fn name(&self) -> String {
         match &self.detector {
             Some(p) => p.display().to_string(),
-            None => crate::assets::DETECTOR_NAME.to_string(),
+            None => vitped::assets::DETECTOR_NAME.to_string(),
         }
     }
 
     /// The options, checked.
     pub fn options(&self, stride: usize) -> Result<DetectOptions> {
         if !(self.min_score.is_finite() && (0.0..1.0).contains(&self.min_score)) {
-            return Err(Error::flag("--min-score", "must be at least 0 and below 1"));
+            return Err(Error::field(
+                "--min-score",
+                "must be at least 0 and below 1",
+            ));
         }
         if !(self.nms_iou.is_finite() && self.nms_iou > 0.0 && self.nms_iou <= 1.0) {
-            return Err(Error::flag("--nms-iou", "must be above 0 and at most 1"));
+            return Err(Error::field("--nms-iou", "must be above 0 and at most 1"));
         }
-        let max = crate::limits::MAX_DETECTIONS_PER_FRAME;
+        let max = vitped::limits::MAX_DETECTIONS_PER_FRAME;
         if self.max_per_frame == 0 || self.max_per_frame > max {
-            return Err(Error::flag(
+            return Err(Error::field(
                 "--max-per-frame",
                 format!("must be 1 to {max} (docs/LIMITS.md)"),
             ));
         }
         if self.detect_batch == 0 || self.detect_batch > 64 {
-            return Err(Error::flag("--detect-batch", "must be 1 to 64"));
+            return Err(Error::field("--detect-batch", "must be 1 to 64"));
         }
         Ok(DetectOptions {
             batch: self.detect_batch,
@@ -128,7 +131,7 @@ pub fn open_source(
     match (frames, video) {
         (Some(d), None) => FrameSource::folder(d),
         (None, Some(v)) => FrameSource::video(v, strict),
-        _ => Err(Error::flag("--frames/--video", "give exactly one of them")),
+        _ => Err(Error::field("--frames/--video", "give exactly one of them")),
     }
 }
 
@@ -162,19 +165,19 @@ pub fn detect_with_progress(
     let mut frames = 0usize;
     // When the first batch was handed over: planning is behind it.
     let mut planned: Option<Instant> = None;
-    let dets = crate::vision::detector::detect_source(&det, backend, source, &opts, |f, dets| {
+    let dets = vitped::vision::detector::detect_source(&det, backend, source, &opts, |f, dets| {
         frames += 1;
         planned.get_or_insert_with(Instant::now);
         bar.set_position(f.index as u64);
         if let Some(dir) = overlay {
             let labelled: Vec<_> = dets
                 .iter()
-                .map(|d| crate::vision::tracks::Detection {
+                .map(|d| vitped::vision::tracks::Detection {
                     track: format!("person {:.2}", d.score),
                     ..d.clone()
                 })
                 .collect();
-            let img = crate::vision::overlay::draw_detections(f, &labelled)?;
+            let img = vitped::vision::overlay::draw_detections(f, &labelled)?;
             let p = dir.join(format!("{:06}.png", f.index));
             img.save(&p)
                 .map_err(|e| Error::data(&p, format!("cannot write the overlay frame: {e}")))?;
@@ -196,7 +199,7 @@ pub fn detect_with_progress(
 
 /// `vitped detect`.
 pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
-    crate::io::check_output_path(&a.out)?;
+    vitped::io::check_output_path(&a.out)?;
     a.detector.options(1)?;
     let backend = device.gpu_or_cpu()?;
     if let Some(dir) = &a.overlay {
@@ -211,7 +214,7 @@ pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
     for w in source.warnings() {
         eprintln!("warning: {w}");
     }
-    crate::io::write_atomically(&a.out, dets.mot_text(false).as_bytes())?;
+    vitped::io::write_atomically(&a.out, dets.mot_text(false).as_bytes())?;
     let planned = t
         .planned_rate
         .map_or(String::new(), |r| format!("; {r:.1} after planning"));

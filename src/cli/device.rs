@@ -3,15 +3,16 @@
 //! [`PlanOptions`].
 
 use std::sync::Arc;
-use std::time::Duration;
 
-use clap::builder::BoolishValueParser;
+use clap::builder::{BoolishValueParser, PossibleValuesParser, TypedValueParser};
+use clap::error::ErrorKind;
+use clap::{Arg, ArgAction, ArgMatches};
 
 use super::BackendArg;
-use crate::backend::Backend;
-use crate::error::{Error, Result};
-use crate::gpu::{AdapterRequest, GpuContext};
-use crate::options::{ConvKernel, KernelFamily, PlanOptions, PlanReport};
+use vitped::backend::Backend;
+use vitped::error::{Error, Result};
+use vitped::gpu::AdapterRequest;
+use vitped::options::{OptionInfo, PlanOptions, PlanReport};
 
 /// Adapter selection and plan options, shared by every command that runs a model.
 #[derive(clap::Args, Clone, Debug)]
@@ -27,94 +28,101 @@ pub struct DeviceArgs {
     pub plan: PlanArgs,
 }
 
-/// How plans are made (`vitped info` prints what each adapter gets).
-#[derive(clap::Args, Clone, Debug)]
+/// How plans are made (`vitped info` prints what each adapter gets): one
+/// flag per entry of [`PlanOptions::OPTIONS`], made from that table, so an
+/// option declared in `options.rs` is a flag here with no edit.
+#[derive(Clone, Debug, Default)]
 pub struct PlanArgs {
-    /// GPU kernel family for linear layers, LayerNorms and attention; default by adapter (subgroup on software adapters with 8-lane subgroups such as lavapipe, blocked on other software adapters, tiled on hardware GPUs)
-    #[arg(long, visible_alias = "linear", env = "VITPED_KERNELS", value_enum)]
-    pub kernels: Option<KernelFamily>,
-    /// GPU convolution kernel; default by adapter (subgroup on lavapipe, blocked elsewhere)
-    #[arg(long, env = "VITPED_CONV", value_enum)]
-    pub conv: Option<ConvKernel>,
-    /// Store linear-layer weights as f16 on the GPU (arithmetic stays f32)
-    #[arg(long, env = "VITPED_F16_WEIGHTS", num_args = 0..=1, default_value = "false",
-          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
-    pub f16_weights: bool,
-    /// Multiply in f16 in the GPU's linear layers (needs SHADER_F16; sums stay f32; see docs/DECISIONS.md)
-    #[arg(long, env = "VITPED_F16_ARITHMETIC", num_args = 0..=1, default_value = "false",
-          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
-    pub f16_arithmetic: bool,
-    /// Write inputs through mappings where the GPU shares host memory
-    #[arg(long, env = "VITPED_MAPPED_INPUTS", num_args = 0..=1, default_value = "true",
-          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
-    pub mapped_inputs: bool,
-    /// Seconds one GPU run may take before it is an error
-    #[arg(
-        long,
-        env = "VITPED_GPU_TIMEOUT_S",
-        default_value_t = 120.0,
-        value_name = "SECONDS"
-    )]
-    pub gpu_timeout: f64,
-    /// Fold each LayerNorm into the linear layer it feeds
-    #[arg(long, env = "VITPED_FOLD_NORMS", num_args = 0..=1, default_value = "true",
-          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
-    pub fold_norms: bool,
-    /// Fuse small encoder blocks into one op each (slower on lavapipe)
-    #[arg(long, env = "VITPED_FUSED_BLOCKS", num_args = 0..=1, default_value = "false",
-          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
-    pub fused_blocks: bool,
-    /// Cut a CPU batch into parts, each planned whole, that the threads share out
-    #[arg(long, env = "VITPED_CPU_SPLIT", num_args = 0..=1, default_value = "true",
-          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
-    pub cpu_split: bool,
-    /// Run 3×3 stride-1 convolutions on the CPU by Winograd where it is faster (F(4×4, 3×3) or F(2×2, 3×3) per
-    /// layer: 4× or 2.25× fewer multiplies), results within rounding of the direct sum (docs/DECISIONS.md)
-    #[arg(long, env = "VITPED_CPU_WINOGRAD", num_args = 0..=1, default_value = "true",
-          default_missing_value = "true", value_parser = BoolishValueParser::new(), value_name = "BOOL")]
-    pub cpu_winograd: bool,
-    /// Parts per thread of a cut CPU batch (each at least 4 samples and 20 MFLOP): more let idle threads take
-    /// a busy one's share; 1 is one fixed part per thread
-    #[arg(long, env = "VITPED_CPU_PARTS", default_value_t = 4, value_name = "N",
-          value_parser = clap::value_parser!(u16).range(1..=64))]
-    pub cpu_parts_per_thread: u16,
-    /// Print every plan made (backend, options, each op's kernels) to stderr
-    #[arg(long)]
+    /// The options the flags (and their `VITPED_*` variables) ask for.
+    pub options: PlanOptions,
+    /// Print every plan made (backend, options, each op's kernels) to stderr.
     pub show_plan: bool,
 }
 
 impl PlanArgs {
-    /// The options these flags ask for.
+    /// The options these flags ask for, `--show-plan`'s printer included.
     ///
     /// # Errors
-    /// [`Error::Flag`] for a timeout that is not a positive number of seconds.
+    /// None today; kept a `Result` for options checked together.
     pub fn options(&self) -> Result<PlanOptions> {
-        if !(self.gpu_timeout.is_finite() && self.gpu_timeout > 0.0 && self.gpu_timeout < 1e9) {
-            return Err(Error::flag(
-                "--gpu-timeout",
-                format!(
-                    "must be a positive number of seconds, not {}",
-                    self.gpu_timeout
-                ),
-            ));
+        let mut options = self.options.clone();
+        options.check()?;
+        if self.show_plan {
+            options.on_plan = Some(Arc::new(print_plan) as vitped::options::PlanHook);
         }
-        let on_plan: Option<crate::options::PlanHook> = self
-            .show_plan
-            .then(|| Arc::new(print_plan) as crate::options::PlanHook);
-        Ok(PlanOptions {
-            kernels: self.kernels,
-            conv: self.conv,
-            f16_weights: self.f16_weights,
-            f16_arithmetic: self.f16_arithmetic,
-            mapped_inputs: self.mapped_inputs,
-            gpu_timeout: Duration::from_secs_f64(self.gpu_timeout),
-            fold_norms: self.fold_norms,
-            fused_blocks: self.fused_blocks,
-            cpu_split: self.cpu_split,
-            cpu_winograd: self.cpu_winograd,
-            cpu_parts_per_thread: usize::from(self.cpu_parts_per_thread),
-            on_plan,
-        })
+        Ok(options)
+    }
+}
+
+/// The flag for one option of the table.
+fn option_arg(o: &'static OptionInfo) -> Arg {
+    let defaults = PlanOptions::default();
+    let default = defaults.get(o.name).unwrap_or_default();
+    let mut arg = Arg::new(o.name)
+        .long(o.flag.trim_start_matches("--"))
+        .env(o.env)
+        .value_name(o.value_name)
+        .help(o.help);
+    if let Some(alias) = o.alias {
+        arg = arg.visible_alias(alias);
+    }
+    if default != "auto" {
+        // Once per flag when the command line is built: clap keeps &'static.
+        arg = arg.default_value(&*Box::leak(default.into_boxed_str()));
+    }
+    let name = o.name;
+    let check = move |text: &str| -> std::result::Result<String, String> {
+        let mut probe = PlanOptions::default();
+        probe.set(name, text).map_err(|e| e.to_string())?;
+        Ok(text.to_string())
+    };
+    if o.switch {
+        arg.num_args(0..=1)
+            .default_missing_value("true")
+            .value_parser(BoolishValueParser::new().map(|b| b.to_string()))
+    } else if o.accepts.contains('|') {
+        let choices: Vec<&'static str> = o.accepts.split('|').collect();
+        arg.value_parser(PossibleValuesParser::new(choices))
+    } else {
+        arg.value_parser(check)
+    }
+}
+
+impl clap::Args for PlanArgs {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        let cmd = PlanOptions::OPTIONS
+            .iter()
+            .fold(cmd, |c, o| c.arg(option_arg(o)));
+        cmd.arg(
+            Arg::new("show_plan")
+                .long("show-plan")
+                .action(ArgAction::SetTrue)
+                .help("Print every plan made (backend, options, each op's kernels) to stderr"),
+        )
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
+}
+
+impl clap::FromArgMatches for PlanArgs {
+    fn from_arg_matches(m: &ArgMatches) -> std::result::Result<Self, clap::Error> {
+        let mut args = PlanArgs::default();
+        args.update_from_arg_matches(m)?;
+        Ok(args)
+    }
+
+    fn update_from_arg_matches(&mut self, m: &ArgMatches) -> std::result::Result<(), clap::Error> {
+        for o in PlanOptions::OPTIONS {
+            if let Some(text) = m.get_one::<String>(o.name) {
+                self.options.set(o.name, text).map_err(|e| {
+                    clap::Error::raw(ErrorKind::ValueValidation, format!("{}: {e}\n", o.flag))
+                })?;
+            }
+        }
+        self.show_plan = m.get_flag("show_plan");
+        Ok(())
     }
 }
 
@@ -136,40 +144,63 @@ impl DeviceArgs {
         }
     }
 
-    /// The CPU backend with these options.
-    pub(super) fn cpu(&self) -> Result<Backend> {
-        Ok(Backend::cpu().with_options(self.plan.options()?))
+    /// The backend's name as `Backend::named` takes it.
+    fn name(&self) -> String {
+        use clap::ValueEnum;
+        self.backend
+            .to_possible_value()
+            .map_or_else(|| "auto".into(), |v| v.get_name().to_string())
     }
 
-    /// A GPU backend on the requested adapter with these options.
-    pub(super) fn gpu(&self) -> Result<Backend> {
-        let ctx = GpuContext::new(&self.request())?;
-        Ok(Backend::gpu(Arc::new(ctx)).with_options(self.plan.options()?))
-    }
-
-    /// The GPU unless `--backend cpu`; with no adapter, the CPU backend and a
-    /// notice on stderr. With `auto` (the default), a software adapter is
-    /// passed over for the CPU backend, with a notice.
-    pub(super) fn gpu_or_cpu(&self) -> Result<Backend> {
+    /// The backend `name` with these options and adapter, its notice (why
+    /// `auto` chose the CPU) said on stderr.
+    fn named(&self, name: &str) -> Result<Backend> {
         let options = self.plan.options()?;
-        if self.backend == BackendArg::Cpu {
-            return Ok(Backend::cpu().with_options(options));
-        }
-        let pass_software = self.backend == BackendArg::Auto;
-        let (backend, why) = Backend::gpu_or_cpu(&self.request(), options, pass_software);
+        let (backend, why) = Backend::named(name, self.adapter.as_deref(), options)?;
         if let Some(why) = why {
             eprintln!("notice: {why}");
         }
         Ok(backend)
     }
 
+    /// The fast CPU backend with these options.
+    pub(super) fn cpu(&self) -> Result<Backend> {
+        self.named("cpu")
+    }
+
+    /// A GPU backend on the requested adapter with these options.
+    pub(super) fn gpu(&self) -> Result<Backend> {
+        match self.backend {
+            BackendArg::Vulkan | BackendArg::Metal | BackendArg::Dx12 | BackendArg::Gl => {
+                self.named(&self.name())
+            }
+            _ => self.named("gpu"),
+        }
+    }
+
+    /// The backend asked for; where a GPU is asked for and none opens, the
+    /// CPU backend and a notice on stderr. With `auto` (the default), a
+    /// software adapter is passed over for the CPU backend, with a notice.
+    pub(super) fn gpu_or_cpu(&self) -> Result<Backend> {
+        match self.backend {
+            BackendArg::Cpu | BackendArg::Reference | BackendArg::Auto => self.named(&self.name()),
+            _ => {
+                let options = self.plan.options()?;
+                let (backend, why) = Backend::gpu_or_cpu(&self.request(), options, false);
+                if let Some(why) = why {
+                    eprintln!("notice: {why}");
+                }
+                Ok(backend)
+            }
+        }
+    }
+
     /// The backends to run, in order: the GPU first where asked.
     pub(super) fn backends(&self) -> Result<Vec<Backend>> {
         Ok(match self.backend {
-            BackendArg::Cpu => vec![self.cpu()?],
-            BackendArg::Auto => vec![self.gpu_or_cpu()?],
             BackendArg::Both => vec![self.gpu()?, self.cpu()?],
-            _ => vec![self.gpu()?],
+            BackendArg::Gpu => vec![self.gpu()?],
+            _ => vec![self.named(&self.name())?],
         })
     }
 }
@@ -194,8 +225,8 @@ pub(super) fn with_cpu_fallback<T>(
 /// `--batch` between 1 and `limits::MAX_BATCH`.
 pub(super) fn check_batch(batch: usize) -> Result<usize> {
     if batch == 0 {
-        return Err(Error::flag("--batch", "must be at least 1"));
+        return Err(Error::field("--batch", "must be at least 1"));
     }
-    crate::limits::at_most(batch, crate::limits::MAX_BATCH, "--batch")
-        .map_err(|m| Error::flag("--batch", m))
+    vitped::limits::at_most(batch, vitped::limits::MAX_BATCH, "--batch")
+        .map_err(|m| Error::field("--batch", m))
 }

@@ -4,7 +4,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::error::{Error, Result};
+use vitped::error::{Error, Result};
 
 static REQUESTED: AtomicBool = AtomicBool::new(false);
 

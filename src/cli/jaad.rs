@@ -5,15 +5,15 @@ use std::fmt::Write;
 use std::path::Path;
 
 use super::SplitArgs;
-use crate::backend::{max_abs_diff, Backend};
-use crate::config::{Config, Feature};
-use crate::data::features::{default_specs, model_specs, needs_context, stream_inputs};
-use crate::data::sequences::{windows_with, Split, Subset, OBSERVE};
-use crate::error::{Error, Result};
-use crate::metrics::{curves, evaluate};
-use crate::model::Model;
-use crate::session::Session;
-use crate::tensor::Tensor;
+use vitped::backend::{max_abs_diff, Backend};
+use vitped::config::{Config, Feature};
+use vitped::data::features::{default_specs, model_specs, needs_context, stream_inputs};
+use vitped::data::sequences::{windows_with, Split, Subset, OBSERVE};
+use vitped::error::{Error, Result};
+use vitped::metrics::{curves, evaluate};
+use vitped::model::Model;
+use vitped::session::Session;
+use vitped::tensor::Tensor;
 
 /// Where `vitped dataset` takes its feature list from.
 pub enum FeatureSource<'a> {
@@ -38,7 +38,7 @@ fn check_frames(config: &Config, what: &Path) -> Result<()> {
 }
 
 pub fn dataset(data: &SplitArgs, source: FeatureSource, out: &Path) -> Result<()> {
-    crate::io::check_output_path(out)?;
+    vitped::io::check_output_path(out)?;
     let specs = match source {
         FeatureSource::Weights(p) => {
             let c = Model::load(p)?.config;
@@ -78,7 +78,7 @@ pub fn dataset(data: &SplitArgs, source: FeatureSource, out: &Path) -> Result<()
             "pose features are zeros: JAAD pose data is not available".to_string(),
         ),
     ]);
-    crate::io::write(out, &t, meta)?;
+    vitped::io::write(out, &t, meta)?;
     eprintln!(
         "wrote {} windows ({} positive) to {}",
         n,
@@ -136,7 +136,7 @@ pub fn eval(
     let subset = data.subset;
     let batch = super::device::check_batch(opts.batch)?;
     for p in [opts.predictions, opts.plot].into_iter().flatten() {
-        crate::io::check_output_path(p)?;
+        vitped::io::check_output_path(p)?;
     }
     let model = Model::load(weights)?;
     check_frames(&model.config, weights)?;
@@ -186,7 +186,7 @@ pub fn eval(
             m.samples,
             m.positives
         );
-        crate::plots::roc_pr(p, &title, &curves(&labels, &probs), &m)?;
+        vitped::plots::roc_pr(p, &title, &curves(&labels, &probs), &m)?;
         eprintln!("wrote {}", p.display());
     }
     report(data, weights, &backends[0], &m, diff, opts.json);
@@ -194,7 +194,7 @@ pub fn eval(
 }
 
 /// A sample's error as the JAAD window it is.
-fn name_window(e: Error, jaad: &Path, ws: &[crate::data::sequences::Window]) -> Error {
+fn name_window(e: Error, jaad: &Path, ws: &[vitped::data::sequences::Window]) -> Error {
     match e {
         Error::Sample { sample, reason } => {
             let w = &ws[sample];
@@ -211,7 +211,11 @@ fn name_window(e: Error, jaad: &Path, ws: &[crate::data::sequences::Window]) -> 
 }
 
 /// `--predictions`: one row per window.
-fn write_predictions(p: &Path, ws: &[crate::data::sequences::Window], probs: &[f32]) -> Result<()> {
+fn write_predictions(
+    p: &Path,
+    ws: &[vitped::data::sequences::Window],
+    probs: &[f32],
+) -> Result<()> {
     let mut csv = String::from("video,pedestrian,start_frame,label,probability\n");
     for (w, pr) in ws.iter().zip(probs) {
         let _ = writeln!(
@@ -220,7 +224,7 @@ fn write_predictions(p: &Path, ws: &[crate::data::sequences::Window], probs: &[f
             w.video, w.pedestrian, w.start_frame, w.label
         );
     }
-    crate::io::write_atomically(p, csv.as_bytes())
+    vitped::io::write_atomically(p, csv.as_bytes())
 }
 
 /// The metrics, as a table line or one JSON object.
@@ -228,7 +232,7 @@ fn report(
     data: &SplitArgs,
     weights: &Path,
     backend: &Backend,
-    m: &crate::metrics::Metrics,
+    m: &vitped::metrics::Metrics,
     diff: Option<f32>,
     json: bool,
 ) {
@@ -264,7 +268,7 @@ fn report(
 }
 
 /// The metrics on one line, with both AUCs named unambiguously.
-fn metrics_line(m: &crate::metrics::Metrics) -> String {
+fn metrics_line(m: &vitped::metrics::Metrics) -> String {
     format!(
         "windows {}  positives {}  accuracy {:.3}  balanced accuracy (paper \"AUC\") {:.3}  ROC AUC {:.3}  \
          F1 {:.3}  precision {:.3}  recall {:.3}",
@@ -286,7 +290,7 @@ pub struct EvalOptions<'a> {
 /// JAAD annotates the appearance of every behaviour-annotated pedestrian but
 /// of only some others, so whether the annotation is there tells the label.
 fn check_appearance_leak(
-    specs: &[crate::data::features::FeatureSpec],
+    specs: &[vitped::data::features::FeatureSpec],
     subset: Subset,
     weights: &Path,
     allowed: bool,

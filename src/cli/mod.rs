@@ -4,6 +4,7 @@ mod bench;
 mod commands;
 mod detect;
 mod device;
+pub mod flags;
 mod interrupt;
 mod jaad;
 mod outputs;
@@ -15,48 +16,20 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 pub use commands::run;
 pub use device::{DeviceArgs, PlanArgs};
-pub use predict::PredictSummary;
-
-/// `vitped predict` from its arguments (`args` after the command's name,
-/// e.g. `["--video", "v.mp4", "--out", "o"]`), for the bindings: parsed,
-/// checked and run exactly as on the command line, with `stop` asked at
-/// every frame instead of a Ctrl-C handler. The backend's name comes with
-/// the summary.
-///
-/// # Errors
-/// [`crate::Error::Flag`] for arguments `vitped predict` refuses (clap's
-/// message), then everything `vitped predict` can fail with.
-pub fn predict_from_args(
-    args: &[String],
-    stop: &dyn Fn() -> crate::Result<()>,
-) -> crate::Result<(PredictSummary, String)> {
-    let argv = ["vitped", "predict"].into_iter().map(String::from);
-    let cli = Cli::try_parse_from(argv.chain(args.iter().cloned()))
-        .map_err(|e| crate::Error::flag("predict", e.render().to_string().trim()))?;
-    let Command::Predict { args, device } = cli.command else {
-        return Err(crate::Error::flag(
-            "predict",
-            "not parsed as `vitped predict`",
-        ));
-    };
-    let backend = device.gpu_or_cpu()?;
-    let summary = predict::predict_with(&args, &backend, stop)?;
-    Ok((summary, backend.name()))
-}
 
 /// `--weights`' model, or the shipped box model (said on stderr).
 ///
 /// # Errors
 /// The file's errors, naming it.
-pub fn load_model(weights: Option<&std::path::Path>) -> crate::Result<crate::Model> {
+pub fn load_model(weights: Option<&std::path::Path>) -> vitped::Result<vitped::Model> {
     match weights {
-        Some(w) => crate::Model::load(w),
+        Some(w) => vitped::Model::load(w),
         None => {
             eprintln!(
                 "notice: no --weights given: using the shipped box model, {}",
-                crate::assets::BBOX_MODEL_NAME
+                vitped::assets::BBOX_MODEL_NAME
             );
-            crate::Model::shipped_bbox()
+            vitped::Model::shipped_bbox()
         }
     }
 }
@@ -65,18 +38,18 @@ pub fn load_model(weights: Option<&std::path::Path>) -> crate::Result<crate::Mod
 /// install root's share/vitped, or the checkout this binary was built from.
 ///
 /// # Errors
-/// [`crate::Error::Missing`] naming every place it looked.
+/// [`vitped::Error::Missing`] naming every place it looked.
 pub fn find_data(
     explicit: Option<&std::path::Path>,
     rel: &str,
-) -> crate::Result<std::path::PathBuf> {
+) -> vitped::Result<std::path::PathBuf> {
     let exe = std::env::current_exe().ok();
-    let dirs = crate::assets::search_path(
+    let dirs = vitped::assets::search_path(
         explicit,
         exe.as_deref(),
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")),
     );
-    crate::assets::find(&dirs, rel).map_err(|tried| crate::Error::Missing {
+    vitped::assets::find(&dirs, rel).map_err(|tried| vitped::Error::Missing {
         path: std::path::PathBuf::from(rel),
         hint: format!(
             "looked in {}; pass --data DIR (or VITPED_DATA) naming a folder that holds it",
@@ -89,8 +62,8 @@ pub fn find_data(
     })
 }
 
-use crate::data::sequences::{Split, Subset};
-use crate::gpu::WgpuBackend;
+use vitped::data::sequences::{Split, Subset};
+use vitped::gpu::WgpuBackend;
 
 /// Where `demo` writes unless told, relative to the working directory.
 pub const DEFAULT_DEMO_OUT: &str = "target/demo";
@@ -119,8 +92,11 @@ pub enum BackendArg {
     Auto,
     /// Any wgpu adapter (the best one found, software ones included)
     Gpu,
-    /// The CPU reference backend (needs no adapter)
+    /// The fast CPU backend (SIMD kernels on every core; needs no adapter)
     Cpu,
+    /// The reference backend: plain scalar loops on one thread, the spec's
+    /// graph as written; slow, for checking a result
+    Reference,
     /// The GPU, then the CPU, and the largest difference between them
     Both,
     /// A Vulkan adapter only
@@ -141,7 +117,7 @@ impl BackendArg {
             BackendArg::Metal => Some(WgpuBackend::Metal),
             BackendArg::Dx12 => Some(WgpuBackend::Dx12),
             BackendArg::Gl => Some(WgpuBackend::Gl),
-            BackendArg::Auto | BackendArg::Gpu | BackendArg::Cpu | BackendArg::Both => None,
+            _ => None,
         }
     }
 }
@@ -164,11 +140,25 @@ pub struct SplitArgs {
     #[arg(long)]
     pub jaad: std::path::PathBuf,
     /// all (jaad_all) or beh (jaad_beh)
-    #[arg(long, value_enum, default_value_t = Subset::All)]
+    #[arg(long, default_value = "all", value_parser = subset_parser())]
     pub subset: Subset,
     /// Which split list of split_ids/default/
-    #[arg(long, value_enum, default_value_t = Split::Test)]
+    #[arg(long, default_value = "test", value_parser = split_parser())]
     pub split: Split,
+}
+
+/// `--subset`: the library's names, listed in `--help`.
+fn subset_parser() -> impl clap::builder::TypedValueParser<Value = Subset> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(["all", "beh"])
+        .map(|s| Subset::parse(&s).unwrap_or(Subset::All))
+}
+
+/// `--split`: the library's names, listed in `--help`.
+fn split_parser() -> impl clap::builder::TypedValueParser<Value = Split> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(["train", "val", "test"])
+        .map(|s| Split::parse(&s).unwrap_or(Split::Test))
 }
 
 /// The subcommands; each one's doc comment is its `--help`.

@@ -9,8 +9,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 
-use crate::error::{Error, Result};
-use crate::vision::stream::{crosses, TrackProbability};
+use vitped::error::{Error, Result};
+use vitped::vision::stream::{crosses, TrackProbability};
 
 /// The files a run writes into OUT (besides `overlay/`).
 pub const RUN_FILES: [&str; 7] = [
@@ -155,7 +155,7 @@ impl VideoWriter {
         let mut child = cmd.spawn().map_err(|e| {
             Error::Unsupported(format!(
                 "--video-out needs the `ffmpeg` program ({}): {e}",
-                crate::vision::video::FFMPEG_INSTALL
+                vitped::vision::video::FFMPEG_INSTALL
             ))
         })?;
         let stdin = child.stdin.take();
@@ -217,7 +217,7 @@ pub fn check_ffmpeg(flag: &str) -> Result<()> {
     } else {
         Err(Error::Unsupported(format!(
             "{flag} needs the `ffmpeg` program, which was not found ({})",
-            crate::vision::video::FFMPEG_INSTALL
+            vitped::vision::video::FFMPEG_INSTALL
         )))
     }
 }
@@ -276,15 +276,10 @@ impl Rows {
         self.rows.len()
     }
 
-    /// The rows in the order they were made.
-    pub fn rows(&self) -> &[TrackProbability] {
-        &self.rows
-    }
-
     /// The tracks in natural id order.
     pub fn summaries(&self) -> Vec<&TrackSummary> {
         let mut v: Vec<&TrackSummary> = self.tracks.values().collect();
-        v.sort_by(|a, b| crate::vision::frames::natural_order(&a.track, &b.track));
+        v.sort_by(|a, b| vitped::vision::frames::natural_order(&a.track, &b.track));
         v
     }
 
@@ -303,8 +298,8 @@ impl Rows {
             dir.join(format!("predictions.{ext}")),
             dir.join(format!("summary.{ext}")),
         ];
-        crate::io::write_atomically(&paths[0], &rows)?;
-        crate::io::write_atomically(&paths[1], &summary)?;
+        vitped::io::write_atomically(&paths[0], &rows)?;
+        vitped::io::write_atomically(&paths[1], &summary)?;
         Ok(paths)
     }
 

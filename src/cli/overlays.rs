@@ -10,13 +10,13 @@ use std::sync::mpsc::{sync_channel, SyncSender};
 use std::thread::JoinHandle;
 
 use super::outputs::VideoWriter;
-use crate::error::{Error, Result};
-use crate::vision::frame::Frame;
-use crate::vision::orientation::Orientation;
-use crate::vision::overlay;
-use crate::vision::pipeline::FrameResult;
-use crate::vision::pose::Pose;
-use crate::vision::tracks::Detection;
+use vitped::error::{Error, Result};
+use vitped::vision::frame::Frame;
+use vitped::vision::orientation::Orientation;
+use vitped::vision::overlay;
+use vitped::vision::pipeline::FrameResult;
+use vitped::vision::pose::Pose;
+use vitped::vision::tracks::Detection;
 
 /// Frames queued for the writer at most (each one frame's RGB and boxes).
 const QUEUED: usize = 4;
@@ -161,5 +161,5 @@ pub fn write_png(dir: &Path, index: usize, img: &image::RgbImage) -> Result<()> 
     let mut png = std::io::Cursor::new(Vec::new());
     img.write_to(&mut png, image::ImageFormat::Png)
         .map_err(|e| Error::data(&path, format!("cannot encode: {e}")))?;
-    crate::io::write_atomically(&path, png.get_ref())
+    vitped::io::write_atomically(&path, png.get_ref())
 }

@@ -9,17 +9,17 @@ use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
 use super::overlays::{OverlayWriter, Targets};
 
 use super::DeviceArgs;
-use crate::backend::Backend;
-use crate::config::{CameraSource, Feature};
-use crate::error::{Error, Result};
-use crate::tensor::Tensor;
-use crate::vision::frames::FrameSource;
-use crate::vision::pipeline::{
+use vitped::backend::Backend;
+use vitped::config::{CameraSource, Feature};
+use vitped::error::{Error, Result};
+use vitped::tensor::Tensor;
+use vitped::vision::frames::FrameSource;
+use vitped::vision::pipeline::{
     why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
 };
-use crate::vision::pose::PoseEstimator;
-use crate::vision::stream::StreamOptions;
-use crate::vision::tracks::Tracks;
+use vitped::vision::pose::PoseEstimator;
+use vitped::vision::stream::StreamOptions;
+use vitped::vision::tracks::Tracks;
 
 /// The ego vehicle's action, for models with a `speed` feature.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -117,8 +117,6 @@ pub struct PredictSummary {
     pub crossing: usize,
     /// Tracks with at least one prediction.
     pub tracks: usize,
-    /// Every row of `predictions.*`, in order.
-    pub rows: Vec<crate::vision::stream::TrackProbability>,
     /// `poses.csv`, where the pose estimator ran.
     pub poses: Option<PathBuf>,
 }
@@ -128,7 +126,7 @@ const MODEL_FPS: f64 = 30.0;
 
 /// Everything checked before the first frame is read.
 struct Setup {
-    model: crate::model::Model,
+    model: vitped::model::Model,
     source: FrameSource,
     size: [usize; 2],
     tracking: Tracking,
@@ -139,18 +137,18 @@ struct Setup {
     pose: Option<PoseEstimator>,
 }
 
-fn set_up(a: &PredictArgs, model: Option<&crate::model::Model>) -> Result<Setup> {
+fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup> {
     if let Some(f) = a.fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
-        return Err(Error::flag(
+        return Err(Error::field(
             "--fps",
             format!("must be a positive number, not {f}"),
         ));
     }
     if a.stride == 0 {
-        return Err(Error::flag("--stride", "must be at least 1"));
+        return Err(Error::field("--stride", "must be at least 1"));
     }
     for p in [&a.save_inputs, &a.video_out].into_iter().flatten() {
-        crate::io::check_output_path(p)?;
+        vitped::io::check_output_path(p)?;
     }
     if a.video_out.is_some() {
         super::outputs::check_ffmpeg("--video-out")?;
@@ -243,24 +241,14 @@ pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
     // From here Ctrl-C asks the run to stop at the next frame, so that it
     // can stop ffmpeg and remove what it half wrote.
     super::interrupt::install();
-    predict_with(a, backend, &super::interrupt::check)
+    predict_model(a, None, backend, &super::interrupt::check)
 }
 
-/// [`predict`], asking `stop` at every frame whether to stop (with its
-/// error): the bindings pass their host's own Ctrl-C check, and no signal
-/// handler is installed.
-pub fn predict_with(
-    a: &PredictArgs,
-    backend: &Backend,
-    stop: &dyn Fn() -> Result<()>,
-) -> Result<PredictSummary> {
-    predict_model(a, None, backend, stop)
-}
-
-/// [`predict_with`] with `model` in place of `--weights` (`None`: load them).
+/// `vitped predict` with `model` in place of `--weights` (`None`: load
+/// them), asking `stop` at every frame whether to stop (with its error).
 fn predict_model(
     a: &PredictArgs,
-    model: Option<&crate::model::Model>,
+    model: Option<&vitped::model::Model>,
     backend: &Backend,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<PredictSummary> {
@@ -368,13 +356,13 @@ impl PoseRows {
     fn add(
         &mut self,
         frame: usize,
-        tracks: &[crate::vision::tracks::Detection],
-        poses: &[crate::vision::pose::Pose],
+        tracks: &[vitped::vision::tracks::Detection],
+        poses: &[vitped::vision::pose::Pose],
     ) {
         let frame = frame.to_string();
         for (d, p) in tracks.iter().zip(poses) {
             self.people += 1;
-            for (name, k) in crate::vision::pose::KEYPOINTS.iter().zip(p) {
+            for (name, k) in vitped::vision::pose::KEYPOINTS.iter().zip(p) {
                 let _ = self.csv.write_record([
                     frame.as_str(),
                     d.track.as_str(),
@@ -394,7 +382,7 @@ impl PoseRows {
             .csv
             .into_inner()
             .map_err(|e| Error::data(&path, format!("cannot write: {e}")))?;
-        crate::io::write_atomically(&path, &bytes)?;
+        vitped::io::write_atomically(&path, &bytes)?;
         eprintln!(
             "estimated {people} poses (17 keypoints each): {}",
             path.display()
@@ -405,7 +393,7 @@ impl PoseRows {
 
 fn predict_summary(
     a: &PredictArgs,
-    summary: &crate::vision::pipeline::PipelineSummary,
+    summary: &vitped::vision::pipeline::PipelineSummary,
     rows: &Rows,
     (files, poses): ([PathBuf; 2], Option<PathBuf>),
     out: &OutDir,
@@ -424,7 +412,6 @@ fn predict_summary(
             .filter(|s| s.first_crossing_frame.is_some())
             .count(),
         tracks: summaries.len(),
-        rows: rows.rows().to_vec(),
         poses,
     }
 }
@@ -459,7 +446,7 @@ fn keep_rows(e: Error, rows: &Rows, out: &OutDir, format: RowFormat, last: usize
 fn make_pipeline(
     a: &PredictArgs,
     backend: &Backend,
-    model: &crate::model::Model,
+    model: &vitped::model::Model,
     tracking: Tracking,
     pose: Option<PoseEstimator>,
 ) -> Result<Pipeline> {
@@ -530,7 +517,7 @@ fn name_batch_flag(e: Error, flag: &str) -> Error {
 /// Where the tracks come from: `--tracks`, `--detections` through the
 /// tracker, or the detector and the tracker.
 fn tracking(a: &PredictArgs) -> Result<Tracking> {
-    let tracker = crate::vision::tracker::TrackerOptions::default();
+    let tracker = vitped::vision::tracker::TrackerOptions::default();
     Ok(match (&a.tracks, &a.detections) {
         (Some(t), _) => Tracking::Given(Tracks::read(t)?),
         (None, Some(d)) => Tracking::Detections(Tracks::read_detections(d)?, tracker),
@@ -549,11 +536,11 @@ fn tracking(a: &PredictArgs) -> Result<Tracking> {
 /// What the model's predictions rest on that a user should know, said
 /// once: random weights, features filled with zeros, and the ego speed
 /// that frames do not give.
-fn notice_model(model: &crate::model::Model, ego: EgoAction) {
+fn notice_model(model: &vitped::model::Model, ego: EgoAction) {
     if model.is_untrained() {
         eprintln!(
             "notice: the weights are untrained (made by `vitped init`, {}): the probabilities are noise",
-            model.metadata[crate::model::INIT_KEY]
+            model.metadata[vitped::model::INIT_KEY]
         );
     }
     let features = model.config.nonvisual_features();
@@ -567,10 +554,10 @@ fn notice_model(model: &crate::model::Model, ego: EgoAction) {
 
 /// `OUT/detections.txt` and `OUT/tracks.txt` of a run whose detector found
 /// the pedestrians.
-fn write_tracks(a: &PredictArgs, s: &crate::vision::pipeline::PipelineSummary) -> Result<()> {
+fn write_tracks(a: &PredictArgs, s: &vitped::vision::pipeline::PipelineSummary) -> Result<()> {
     let (dpath, tpath) = (a.out.join("detections.txt"), a.out.join("tracks.txt"));
-    crate::io::write_atomically(&dpath, s.detections.mot_text(false).as_bytes())?;
-    crate::io::write_atomically(&tpath, s.tracks.mot_text(true).as_bytes())?;
+    vitped::io::write_atomically(&dpath, s.detections.mot_text(false).as_bytes())?;
+    vitped::io::write_atomically(&tpath, s.tracks.mot_text(true).as_bytes())?;
     let ids: std::collections::BTreeSet<&String> = s
         .tracks
         .frames
@@ -592,7 +579,7 @@ fn write_tracks(a: &PredictArgs, s: &crate::vision::pipeline::PipelineSummary) -
 }
 
 /// `--save-inputs`: every window's inputs, `frame` and `track`, and the ids.
-fn write_saved(p: &Path, saved: crate::vision::stream::SavedInputs) -> Result<()> {
+fn write_saved(p: &Path, saved: vitped::vision::stream::SavedInputs) -> Result<()> {
     let n = saved.frames.len();
     let mut t: BTreeMap<String, Tensor> = BTreeMap::new();
     for (k, data) in saved.inputs {
@@ -626,7 +613,7 @@ fn write_saved(p: &Path, saved: crate::vision::stream::SavedInputs) -> Result<()
             "model inputs of every window of `vitped predict`, sample ids frame/track".to_string(),
         ),
     ]);
-    crate::io::write(p, &t, meta)?;
+    vitped::io::write(p, &t, meta)?;
     eprintln!("wrote the inputs of {n} windows to {}", p.display());
     Ok(())
 }
@@ -656,6 +643,9 @@ fn say_where(s: &PredictSummary) {
         s.crossing,
         s.files[1].display()
     );
+    if let Some(p) = &s.poses {
+        println!("poses (frame, track, joint, x, y, score): {}", p.display());
+    }
     if let Some(o) = &s.overlay {
         println!(
             "overlay frames (red: will cross, p >= 0.5; green: will not; grey: window filling): {}",
@@ -687,7 +677,7 @@ pub const DEMO_FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
 /// The demo's pixels part: `frames` through `predict`.
 pub fn demo(
     frames: &Path,
-    model: &crate::model::Model,
+    model: &vitped::model::Model,
     out: &Path,
     backend: &mut Backend,
 ) -> Result<()> {

@@ -4,14 +4,14 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use super::DeviceArgs;
-use crate::backend::Backend;
-use crate::bench::{presets, profile, OpProfile};
-use crate::error::{Error, Result};
-use crate::graph::Graph;
-use crate::model::presets::synthetic_inputs;
-use crate::model::Model;
-use crate::rng::Rng;
-use crate::tensor::Tensor;
+use vitped::backend::Backend;
+use vitped::bench::{presets, profile, OpProfile};
+use vitped::error::{Error, Result};
+use vitped::graph::Graph;
+use vitped::model::presets::synthetic_inputs;
+use vitped::model::Model;
+use vitped::rng::Rng;
+use vitped::tensor::Tensor;
 
 /// What `vitped profile` times.
 #[derive(clap::Args, Clone, Debug)]
@@ -51,7 +51,7 @@ pub(super) fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
         .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT"))?;
     let dim = |v: &str| -> std::result::Result<usize, String> {
         let n: usize = v.parse().map_err(|_| format!("`{v}` is not a size"))?;
-        crate::limits::at_most(n, crate::vision::frames::MAX_FRAME_SIDE, "frame side")?;
+        vitped::limits::at_most(n, vitped::vision::frames::MAX_FRAME_SIDE, "frame side")?;
         if n == 0 {
             return Err("a frame side must be at least 1".into());
         }
@@ -64,7 +64,7 @@ pub(super) fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
 fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> {
     let batch = super::device::check_batch(a.batch)?;
     if let Some(path) = &a.detector {
-        let det = crate::vision::detector::Detector::load(path)?;
+        let det = vitped::vision::detector::Detector::load(path)?;
         let g = det.graph(batch, a.frame_size)?.graph;
         // Frames of random pixels in the detector's 0..255 range.
         let mut rng = Rng::new(1);
@@ -85,7 +85,7 @@ fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> 
             let all = presets(a.configs.as_deref())?;
             let Some((_, json)) = all.iter().find(|(n, _)| n == p) else {
                 let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
-                return Err(Error::flag(
+                return Err(Error::field(
                     "--preset",
                     format!("no preset `{p}`; known: {}", names.join(", ")),
                 ));
@@ -94,7 +94,7 @@ fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> 
         }
         (None, Some(m)) => (Model::load(m)?, m.display().to_string()),
         (None, None) => {
-            return Err(Error::flag(
+            return Err(Error::field(
                 "--preset/--model/--detector",
                 "give one of them",
             ))
@@ -106,7 +106,7 @@ fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> 
 
 pub fn run(a: &ProfileArgs, device: &DeviceArgs) -> Result<()> {
     if a.runs == 0 {
-        return Err(Error::flag("--runs", "must be at least 1"));
+        return Err(Error::field("--runs", "must be at least 1"));
     }
     let (graph, inputs, label) = target(a)?;
     for backend in device.backends()? {

@@ -19,7 +19,6 @@ pub const STEP: usize = 3;
 
 /// JAAD.md's two benchmark subsets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Subset {
     /// jaad_all: every pedestrian track.
     All,
@@ -48,7 +47,6 @@ impl Subset {
 
 /// The default split lists of `split_ids/default/`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Split {
     /// `train.txt`.
     Train,

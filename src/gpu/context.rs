@@ -8,7 +8,7 @@ use crate::options::AdapterFacts;
 /// The hint printed whenever no GPU adapter can be found.
 pub const INSTALL_HINT: &str = "no GPU adapter found. Install a Vulkan driver (on Debian/Ubuntu: \
 `apt-get install mesa-vulkan-drivers libvulkan1` gives the lavapipe software adapter), \
-or run with `--backend cpu`, which needs no GPU";
+or run on the CPU backend (`Backend::cpu`), which needs no GPU";
 
 /// A wgpu backend a user may name (`--backend vulkan`, ...).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -74,7 +74,7 @@ impl AdapterRequest {
         match self.backend {
             None => Ok(wgpu::Backends::all()),
             Some(b) if !b.compiled_in() => Err(Error::Gpu(format!(
-                "the {b:?} backend does not exist on this platform ({}); use vulkan or gl here, or --backend cpu",
+                "the {b:?} backend does not exist on this platform ({}); use vulkan or gl here, or the CPU backend (`Backend::cpu`)",
                 std::env::consts::OS
             ))),
             Some(b) => Ok(b.bits()),

@@ -321,7 +321,7 @@ impl Target {
             return Err(Error::Plan(format!(
                 "kernel `{kernel}` would run {trips} loop iterations per invocation; software adapters \
                  such as lavapipe stop at {SOFTWARE_LOOP_LIMIT} and return wrong results. Use {hint}, \
-                 a hardware GPU, or --backend cpu"
+                 a hardware GPU, or the CPU backend (`Backend::cpu`)"
             )));
         }
         Ok(())

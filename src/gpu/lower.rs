@@ -56,7 +56,7 @@ pub fn lower(
     if target.f16_arithmetic && !target.shader_f16 {
         return Err(Error::Plan(
             "f16 arithmetic needs an adapter with SHADER_F16 (`vitped info` lists it as \"f16\"); \
-             leave --f16-arithmetic off here"
+             leave PlanOptions::f16_arithmetic off here"
                 .into(),
         ));
     }

@@ -97,9 +97,9 @@ impl Model {
             let pose = crate::vision::pose::FORMAT;
             let format = file.metadata.get("format").map(String::as_str);
             let reason = if format == Some(detector) {
-                format!("is a detector ({detector}), not an intention model: pass it as --detector")
+                format!("is a detector ({detector}), not an intention model: load it with `Detector::load`")
             } else if format == Some(pose) {
-                format!("is a pose estimator ({pose}), not an intention model: pass it as --pose-weights")
+                format!("is a pose estimator ({pose}), not an intention model: load it with `PoseEstimator::load`")
             } else {
                 format!("no `{CONFIG_KEY}` in the metadata: not a vitped-1 model (docs/FORMAT.md)")
             };

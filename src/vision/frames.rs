@@ -35,13 +35,13 @@ impl FrameSource {
         if !dir.exists() {
             return Err(Error::Missing {
                 path: dir.to_path_buf(),
-                hint: "--frames names a folder of .jpg/.png frames".into(),
+                hint: "`FrameSource::folder` reads a folder of .jpg/.png frames".into(),
             });
         }
         if !dir.is_dir() {
             return Err(Error::data(
                 dir,
-                "is a file, not a folder of frames: pass a video as --video",
+                "is a file, not a folder of frames: read a video with `FrameSource::video`",
             ));
         }
         let mut files: Vec<PathBuf> = std::fs::read_dir(dir)

@@ -253,7 +253,10 @@ impl Pipeline {
         opts: PipelineOptions,
     ) -> Result<Self> {
         if opts.stride == 0 {
-            return Err(Error::flag("--stride", "must be at least 1"));
+            return Err(Error::field(
+                "PipelineOptions::stride",
+                "must be at least 1",
+            ));
         }
         let predictor = StreamingPredictor::new(model, backend, opts.stream)?;
         let scene_feature = reads(model, &[Feature::StopSign, Feature::TrafficLight]);
@@ -550,7 +553,7 @@ pub fn why_no_predictions(tracks: &Tracks, frames: usize, stride: usize, window:
     let used = frames.div_ceil(stride.max(1));
     if used < window {
         return format!(
-            "with --stride {stride}, {used} of the {frames} frames were used, and a window needs \
+            "with PipelineOptions::stride {stride}, {used} of the {frames} frames were used, and a window needs \
              {window} consecutive ones"
         );
     }
@@ -572,7 +575,7 @@ pub fn why_no_predictions(tracks: &Tracks, frames: usize, stride: usize, window:
             let (a, b) = (tracks.frames.keys().next(), tracks.frames.keys().last());
             format!(
                 "the tracks are at frames {}..={}, outside the source's {frames} frames \
-                 (or off the --stride {stride})",
+                 (or off PipelineOptions::stride {stride})",
                 a.unwrap_or(&0),
                 b.unwrap_or(&0)
             )
@@ -614,7 +617,7 @@ mod tests {
         let all: Vec<usize> = (1..=40).collect();
         let why = why_no_predictions(&seen(&all), 40, 1_000_000, 16);
         assert!(
-            why.contains("--stride 1000000") && why.contains("1 of the 40"),
+            why.contains("PipelineOptions::stride 1000000") && why.contains("1 of the 40"),
             "{why}"
         );
         let late: Vec<usize> = (100..140).collect();

@@ -197,11 +197,17 @@ impl StreamingPredictor {
         }
         let (specs, visual) = stream_specs(members)?;
         if opts.max_tracks == 0 {
-            return Err(Error::flag("--max-tracks", "must be at least 1"));
+            return Err(Error::field(
+                "StreamOptions::max_tracks",
+                "must be at least 1",
+            ));
         }
-        let batch =
-            crate::limits::at_most(opts.max_tracks, crate::limits::MAX_BATCH, "--max-tracks")
-                .map_err(|m| Error::flag("--max-tracks", m))?;
+        let batch = crate::limits::at_most(
+            opts.max_tracks,
+            crate::limits::MAX_BATCH,
+            "StreamOptions::max_tracks",
+        )
+        .map_err(|m| Error::field("StreamOptions::max_tracks", m))?;
         let cached = opts.cache_slices && model.has_factorised_streams();
         // The largest plans first: the batch halves until they fit the
         // device, and a model it cannot hold at all fails here.
@@ -726,7 +732,7 @@ pub(crate) fn fit_batch<T>(
                     limit,
                     limit_mib,
                     hint: "even one track per submission does not fit: run the CPU backend \
-                           (--backend cpu)"
+                           (`Backend::cpu`)"
                         .into(),
                 })
             }
@@ -890,7 +896,7 @@ mod tests {
         let e = super::fit_batch(8, |b| -> crate::error::Result<()> { Err(too_big(b)) })
             .unwrap_err()
             .to_string();
-        assert!(e.contains("--backend cpu") && e.contains("batch 1"), "{e}");
+        assert!(e.contains("`Backend::cpu`") && e.contains("batch 1"), "{e}");
         let other = super::fit_batch(8, |_| -> crate::error::Result<()> {
             Err(Error::Plan("x".into()))
         });

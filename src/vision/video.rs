@@ -20,7 +20,7 @@ fn spawn_error(what: &str, e: std::io::Error) -> Error {
     if e.kind() == std::io::ErrorKind::NotFound {
         Error::Unsupported(format!(
             "`{what}` was not found: the `ffmpeg` program is needed to read video files: \
-             install it ({FFMPEG_INSTALL}), or pass a folder of frames with --frames"
+             install it ({FFMPEG_INSTALL}), or read a folder of frames (`FrameSource::folder`)"
         ))
     } else {
         Error::Unsupported(format!("cannot run `{what}`: {e}"))
@@ -58,11 +58,14 @@ pub fn probe(path: &Path) -> Result<Probe> {
     if !path.exists() {
         return Err(Error::Missing {
             path: path.to_path_buf(),
-            hint: "--video names a video file".into(),
+            hint: "`FrameSource::video` reads a video file".into(),
         });
     }
     if path.is_dir() {
-        return Err(Error::data(path, "is a folder: pass it as --frames"));
+        return Err(Error::data(
+            path,
+            "is a folder: read it as a folder of frames (`FrameSource::folder`)",
+        ));
     }
     let out = Command::new("ffprobe")
         .args([
@@ -96,7 +99,7 @@ pub fn probe(path: &Path) -> Result<Probe> {
             path,
             format!(
                 "is read by ffmpeg as `{format}` (text or a still image), not as a video: pass a \
-                 video file, or a folder of frames with --frames"
+                 video file, or a folder of frames (`FrameSource::folder`)"
             ),
         ));
     }

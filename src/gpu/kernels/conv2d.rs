@@ -158,7 +158,7 @@ impl Conv2d {
             if !target.subgroup8 {
                 return Err(Error::Plan(
                     "the subgroup conv kernel needs 8-lane subgroups (lavapipe); \
-                     use --conv blocked"
+                     set PlanOptions::conv to blocked"
                         .into(),
                 ));
             }

@@ -111,7 +111,7 @@ impl GpuOp for Linear {
         if target.kernels == KernelFamily::Subgroup && !target.subgroup8 {
             return Err(Error::Plan(
                 "the subgroup linear kernel needs an adapter whose subgroups are exactly 8 lanes \
-                 wide (lavapipe); use --kernels blocked or tiled"
+                 wide (lavapipe); set PlanOptions::kernels to blocked or tiled"
                     .into(),
             ));
         }

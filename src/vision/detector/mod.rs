@@ -78,7 +78,7 @@ impl Detector {
             }
             None if file.metadata.contains_key(crate::model::CONFIG_KEY) => {
                 return Err(bad(format!(
-                    "is a vitped-1 intention model, not a detector ({FORMAT}); pass it as --weights"
+                    "is a vitped-1 intention model, not a detector ({FORMAT}); load it with `Model::load`"
                 )))
             }
             None => {
