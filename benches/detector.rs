@@ -9,8 +9,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use vitped::gpu::{AdapterRequest, GpuContext};
-use vitped::vision::detector::{DecodeOptions, Detector, SHIPPED};
-use vitped::vision::frames::{Frame, FrameSource};
+use vitped::media::frames::{Frame, FrameSource};
+use vitped::perception::detector::{DecodeOptions, Detector, SHIPPED};
 use vitped::Backend;
 
 fn main() {

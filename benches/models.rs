@@ -1,10 +1,10 @@
 //! Each preset at batch 1 and 32 on the GPU and the CPU backend, timed by
-//! `vitped::bench::measure` (as `vitped bench` is): GPU/CPU throughput and
+//! `vitped::metrics::timing::measure` (as `vitped bench` is): GPU/CPU throughput and
 //! the share of GPU wall time spent in kernels. `cargo bench --bench models`.
 
 mod common;
 
-use vitped::bench::measure;
+use vitped::metrics::timing::measure;
 use vitped::model::presets::{synthetic_inputs, PRESETS};
 use vitped::{Backend, Model, Session};
 

@@ -8,9 +8,9 @@ mod common;
 
 use std::time::Instant;
 
-use vitped::vision::frames::{Frame, FrameSource};
-use vitped::vision::stream::{StreamOptions, StreamingPredictor};
-use vitped::vision::tracks::Detection;
+use vitped::media::frames::{Frame, FrameSource};
+use vitped::perception::tracks::Detection;
+use vitped::runtime::stream::{StreamOptions, StreamingPredictor};
 use vitped::{Backend, Model};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");

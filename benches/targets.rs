@@ -11,7 +11,7 @@ mod common;
 
 use std::time::Instant;
 
-use vitped::bench::{measure, profile};
+use vitped::metrics::timing::{measure, profile};
 use vitped::model::presets::{synthetic_inputs, PRESETS};
 
 use vitped::rng::Rng;

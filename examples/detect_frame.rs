@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
-use vitped::backend::Backend;
-use vitped::vision::detector::{DecodeOptions, Detector, SHIPPED};
-use vitped::vision::frames::Frame;
+use vitped::media::frames::Frame;
+use vitped::perception::detector::{DecodeOptions, Detector, SHIPPED};
+use vitped::runtime::backend::Backend;
 
 fn main() -> vitped::Result<()> {
     let args: Vec<String> = std::env::args().collect();

@@ -6,10 +6,10 @@
 
 use std::path::Path;
 
-use vitped::backend::Backend;
-use vitped::vision::frames::Frame;
-use vitped::vision::pose::{PoseEstimator, KEYPOINTS, SHIPPED};
-use vitped::vision::tracks::Tracks;
+use vitped::media::frames::Frame;
+use vitped::perception::pose::{PoseEstimator, KEYPOINTS, SHIPPED};
+use vitped::perception::tracks::Tracks;
+use vitped::runtime::backend::Backend;
 
 fn main() -> vitped::Result<()> {
     let backend = match std::env::args().nth(1).as_deref() {

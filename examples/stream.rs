@@ -9,11 +9,11 @@
 
 use std::path::Path;
 
-use vitped::vision::detector::{DecodeOptions, Detector};
-use vitped::vision::frames::FrameSource;
-use vitped::vision::pipeline::{Pipeline, PipelineOptions, Tracking};
-use vitped::vision::stream::{crosses, probability_text, StreamOptions};
-use vitped::vision::tracker::TrackerOptions;
+use vitped::media::frames::FrameSource;
+use vitped::perception::detector::{DecodeOptions, Detector};
+use vitped::perception::tracker::TrackerOptions;
+use vitped::runtime::pipeline::{Pipeline, PipelineOptions, Tracking};
+use vitped::runtime::stream::{crosses, probability_text, StreamOptions};
 use vitped::{Backend, Model};
 
 fn main() -> vitped::Result<()> {

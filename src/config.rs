@@ -4,7 +4,7 @@
 use serde::Deserialize;
 use serde_json::Value;
 
-use crate::limits::{
+use crate::io::limits::{
     MAX_FRAMES, MAX_HEADS, MAX_IMAGE_SIDE, MAX_LAYERS, MAX_MEMBERS, MAX_TOKENS, MAX_WIDTH,
 };
 
@@ -756,7 +756,7 @@ fn positive(v: usize, what: &str) -> Result<()> {
 }
 
 fn limit(v: usize, max: usize, what: &str) -> Result<()> {
-    crate::limits::at_most(v, max, what)
+    crate::io::limits::at_most(v, max, what)
         .map(|_| ())
         .map_err(err)
 }

@@ -117,7 +117,7 @@ impl Graph {
                     "op `{}` {role} `{}` {} ({} elements) but needs {need}",
                     op.name(),
                     v.name,
-                    crate::tensor::shape_str(&v.shape),
+                    crate::io::tensor::shape_str(&v.shape),
                     v.len()
                 )))
             }
@@ -217,7 +217,7 @@ impl Graph {
         let bytes = inputs
             .chain(slots)
             .fold(0u64, |a, n| a.saturating_add(n.saturating_mul(4)));
-        let max = crate::limits::MAX_PLAN_BYTES;
+        let max = crate::io::limits::MAX_PLAN_BYTES;
         if bytes > max {
             return Err(Error::Capacity {
                 what: "the plan's inputs and intermediates".into(),

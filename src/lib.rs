@@ -16,7 +16,7 @@
 //!
 //! ```
 //! use std::collections::BTreeMap;
-//! use vitped::{tensor::Tensor, Backend, Model, Session};
+//! use vitped::{io::tensor::Tensor, Backend, Model, Session};
 //!
 //! let model = Model::load("weights/bbox-only-jaad_all.safetensors".as_ref())?;
 //! assert_eq!(model.inputs(), [("bbox".to_string(), vec![15, 4])]);
@@ -35,9 +35,6 @@
 //! `docs/ARCHITECTURE.md` maps the folders; `docs/LIMITS.md` lists the sizes
 //! every loader accepts.
 
-pub mod assets;
-pub mod backend;
-pub mod bench;
 pub mod capi;
 pub mod config;
 pub mod cpu;
@@ -46,26 +43,21 @@ pub mod error;
 pub mod gpu;
 pub mod graph;
 pub mod io;
-pub mod limits;
+pub mod media;
 pub mod metrics;
 pub mod model;
 pub mod ops;
-pub mod options;
 pub mod passes;
-pub mod plan;
-#[cfg(feature = "plots")]
-pub mod plots;
+pub mod perception;
 pub mod reference;
 pub mod rng;
-pub mod session;
-pub mod tensor;
-pub mod vision;
+pub mod runtime;
 
-pub use backend::{Backend, Device, Plan};
 pub use error::{Error, Result};
 pub use model::Model;
-pub use options::PlanOptions;
-pub use session::{Prediction, Session};
+pub use runtime::backend::{Backend, Device, Plan};
+pub use runtime::options::PlanOptions;
+pub use runtime::session::{Prediction, Session};
 
 /// The README's code blocks, compiled and run as doctests.
 #[doc = include_str!("../README.md")]

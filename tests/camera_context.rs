@@ -8,10 +8,10 @@ mod common;
 use std::path::Path;
 
 use common::{s, tmp, vitped};
-use vitped::backend::Backend;
-use vitped::vision::frames::Frame;
-use vitped::vision::orientation::{orientation, Orientation};
-use vitped::vision::pose::{PoseEstimator, SHIPPED};
+use vitped::media::frames::Frame;
+use vitped::perception::orientation::{orientation, Orientation};
+use vitped::perception::pose::{PoseEstimator, SHIPPED};
+use vitped::runtime::backend::Backend;
 
 const FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
 const TRACKS: &str = "tests/fixtures/vtest-excerpt/tracks.txt";

@@ -284,7 +284,7 @@ mod calls {
     fn session_probabilities(data: &[f32], samples: usize, backend: vitped::Backend) -> Vec<f32> {
         let model = vitped::Model::shipped_bbox().unwrap();
         let mut s = vitped::Session::new(&model, &backend, 8, &[]).unwrap();
-        let t = vitped::tensor::Tensor::new(vec![samples, 15, 4], data.to_vec());
+        let t = vitped::io::tensor::Tensor::new(vec![samples, 15, 4], data.to_vec());
         let inputs = std::collections::BTreeMap::from([("bbox".to_string(), t)]);
         s.predict(&inputs).unwrap().probability
     }

@@ -7,7 +7,7 @@ use std::path::Path;
 mod common;
 
 use common::{bbox_model, fails_with, s, tmp, vitped};
-use vitped::tensor::Tensor;
+use vitped::io::tensor::Tensor;
 use vitped::Model;
 
 const BBOX: &str = include_str!("../weights/configs/bbox-only.json");

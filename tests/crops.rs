@@ -14,7 +14,7 @@ use common::run_both;
 use vitped::config::VisualInput;
 use vitped::graph::Graph;
 use vitped::ops::{CropResize, CROP_ROW};
-use vitped::vision::crops::crop_row;
+use vitped::perception::crops::crop_row;
 
 const DIR: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -102,7 +102,7 @@ fn gpu_and_cpu_crops_match_opencv_on_real_frames() {
 
 #[test]
 fn crop_geometry_follows_the_benchmark() {
-    use vitped::vision::crops::{crop_box, pad_resize};
+    use vitped::perception::crops::{crop_box, pad_resize};
     // 20×40 box: c = 30, each side moves 15; squarify widens to 70×70.
     assert_eq!(
         crop_box([100.0, 100.0, 120.0, 140.0], 768, 576),

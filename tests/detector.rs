@@ -7,12 +7,15 @@
 
 mod common;
 
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use serde_json::Value;
-use vitped::backend::Backend;
-use vitped::vision::detector::{DecodeOptions, Detector, HeadOutputs, SHIPPED};
-use vitped::vision::frames::Frame;
+use vitped::io::tensor::Tensor;
+use vitped::media::frames::Frame;
+use vitped::ops::{Conv2d, ConvActivation};
+use vitped::perception::detector::{BoxDetection, DecodeOptions, Detector, HeadOutputs, SHIPPED};
+use vitped::runtime::backend::Backend;
 
 const RAW_TOL: f32 = 1e-3;
 const BOX_TOL: f64 = 0.5;
@@ -51,6 +54,88 @@ fn max_diff(got: &[f32], want: &[f32], what: &str) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// The decode options the fixture's maker gave TF.js.
+fn decode_options(d: &Value) -> DecodeOptions {
+    DecodeOptions {
+        class: d["class"].as_u64().unwrap() as usize,
+        score_threshold: d["score_threshold"].as_f64().unwrap() as f32,
+        iou_threshold: d["iou_threshold"].as_f64().unwrap() as f32,
+        max_detections: d["max_detections"].as_u64().unwrap() as usize,
+    }
+}
+
+/// The largest difference of frame `b`'s raw head outputs (person scores of
+/// every cell, all scores and bins of the sampled cells) from the fixture's `f`.
+fn head_diff(f: &Value, b: usize, raw: &[HeadOutputs], det: &Detector, class: usize) -> f32 {
+    let mut worst = 0f32;
+    for (k, (h, spec)) in f["heads"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(&det.config.heads)
+        .enumerate()
+    {
+        let cells = spec.cells[0] * spec.cells[1];
+        let (nc, nb) = (spec.classes, 4 * (spec.reg_max + 1));
+        let scores = &raw[k].scores[b * cells * nc..(b + 1) * cells * nc];
+        let bins = &raw[k].bins[b * cells * nb..(b + 1) * cells * nb];
+        let person: Vec<f32> = (0..cells).map(|c| scores[c * nc + class]).collect();
+        let what = format!("frame {b} head {k}");
+        worst = worst.max(max_diff(&person, &floats(&h["person"]), &what));
+        let sampled: Vec<usize> = h["sampled_cells"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap() as usize)
+            .collect();
+        assert!(!sampled.is_empty(), "{what}: no sampled cells");
+        let got_s: Vec<f32> = sampled
+            .iter()
+            .flat_map(|&c| scores[c * nc..(c + 1) * nc].to_vec())
+            .collect();
+        let got_b: Vec<f32> = sampled
+            .iter()
+            .flat_map(|&c| bins[c * nb..(c + 1) * nb].to_vec())
+            .collect();
+        worst = worst.max(max_diff(&got_s, &floats(&h["sampled_scores"]), &what));
+        worst = worst.max(max_diff(&got_b, &floats(&h["sampled_bins"]), &what));
+    }
+    worst
+}
+
+/// Frame `b`'s boxes after NMS against the fixture's `f`: the same cells in
+/// the same order, coordinates within `BOX_TOL`, scores within `RAW_TOL`.
+fn check_boxes(f: &Value, b: usize, got: &[BoxDetection]) {
+    let want = f["boxes"].as_array().unwrap();
+    assert!(!want.is_empty(), "frame {b}: the fixture has no boxes");
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "frame {b}: {} boxes, TF.js kept {}: {got:?}",
+        got.len(),
+        want.len()
+    );
+    for (g, w) in got.iter().zip(want) {
+        assert_eq!(
+            (g.head, g.cell),
+            (
+                w["head"].as_u64().unwrap() as usize,
+                w["cell"].as_u64().unwrap() as usize
+            ),
+            "frame {b}: box order"
+        );
+        for (a, e) in g.bbox.iter().zip(floats(&w["bbox"])) {
+            assert!(
+                (a - e as f64).abs() <= BOX_TOL,
+                "frame {b}: box {:?} against TF.js {:?}",
+                g.bbox,
+                w["bbox"]
+            );
+        }
+        assert!((g.score - w["score"].as_f64().unwrap() as f32).abs() <= RAW_TOL);
+    }
+}
+
 /// Runs both frames as one batch on `backend` and checks every fixture value.
 fn matches_tfjs(backend: Backend) {
     let fx = fixture();
@@ -61,77 +146,12 @@ fn matches_tfjs(backend: Backend) {
         .unwrap();
     let refs: Vec<&Frame> = frames.iter().collect();
     let raw: Vec<HeadOutputs> = s.run_raw(&refs).unwrap();
-    let d = &fx["decode"];
-    let opts = DecodeOptions {
-        class: d["class"].as_u64().unwrap() as usize,
-        score_threshold: d["score_threshold"].as_f64().unwrap() as f32,
-        iou_threshold: d["iou_threshold"].as_f64().unwrap() as f32,
-        max_detections: d["max_detections"].as_u64().unwrap() as usize,
-    };
+    let opts = decode_options(&fx["decode"]);
     let boxes = s.detect(&refs, &opts).unwrap();
     let mut worst = 0f32;
     for (b, f) in fx["frames"].as_array().unwrap().iter().enumerate() {
-        for (k, (h, spec)) in f["heads"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .zip(&det.config.heads)
-            .enumerate()
-        {
-            let cells = spec.cells[0] * spec.cells[1];
-            let (nc, nb) = (spec.classes, 4 * (spec.reg_max + 1));
-            let scores = &raw[k].scores[b * cells * nc..(b + 1) * cells * nc];
-            let bins = &raw[k].bins[b * cells * nb..(b + 1) * cells * nb];
-            let person: Vec<f32> = (0..cells).map(|c| scores[c * nc + opts.class]).collect();
-            let what = format!("frame {b} head {k}");
-            worst = worst.max(max_diff(&person, &floats(&h["person"]), &what));
-            let sampled: Vec<usize> = h["sampled_cells"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|c| c.as_u64().unwrap() as usize)
-                .collect();
-            assert!(!sampled.is_empty(), "{what}: no sampled cells");
-            let got_s: Vec<f32> = sampled
-                .iter()
-                .flat_map(|&c| scores[c * nc..(c + 1) * nc].to_vec())
-                .collect();
-            let got_b: Vec<f32> = sampled
-                .iter()
-                .flat_map(|&c| bins[c * nb..(c + 1) * nb].to_vec())
-                .collect();
-            worst = worst.max(max_diff(&got_s, &floats(&h["sampled_scores"]), &what));
-            worst = worst.max(max_diff(&got_b, &floats(&h["sampled_bins"]), &what));
-        }
-        let want = f["boxes"].as_array().unwrap();
-        let got = &boxes[b];
-        assert!(!want.is_empty(), "frame {b}: the fixture has no boxes");
-        assert_eq!(
-            got.len(),
-            want.len(),
-            "frame {b}: {} boxes, TF.js kept {}: {got:?}",
-            got.len(),
-            want.len()
-        );
-        for (g, w) in got.iter().zip(want) {
-            assert_eq!(
-                (g.head, g.cell),
-                (
-                    w["head"].as_u64().unwrap() as usize,
-                    w["cell"].as_u64().unwrap() as usize
-                ),
-                "frame {b}: box order"
-            );
-            for (a, e) in g.bbox.iter().zip(floats(&w["bbox"])) {
-                assert!(
-                    (a - e as f64).abs() <= BOX_TOL,
-                    "frame {b}: box {:?} against TF.js {:?}",
-                    g.bbox,
-                    w["bbox"]
-                );
-            }
-            assert!((g.score - w["score"].as_f64().unwrap() as f32).abs() <= RAW_TOL);
-        }
+        worst = worst.max(head_diff(f, b, &raw, &det, opts.class));
+        check_boxes(f, b, &boxes[b]);
     }
     assert!(
         worst <= RAW_TOL,
@@ -159,9 +179,10 @@ fn detector_matches_tfjs_on_the_gpu() {
 /// has a HOG box around the pair at x ≈ 660–730; a NanoDet box overlaps it.
 #[test]
 fn detector_finds_the_pedestrians_the_excerpt_tracks_hold() {
-    let tracks =
-        vitped::vision::tracks::Tracks::read(Path::new("tests/fixtures/vtest-excerpt/tracks.txt"))
-            .unwrap();
+    let tracks = vitped::perception::tracks::Tracks::read(Path::new(
+        "tests/fixtures/vtest-excerpt/tracks.txt",
+    ))
+    .unwrap();
     let frame = Frame::read(
         Path::new("tests/fixtures/vtest-excerpt/crops/frame000025.png"),
         25,
@@ -179,7 +200,7 @@ fn detector_finds_the_pedestrians_the_excerpt_tracks_hold() {
         .filter(|t| {
             boxes
                 .iter()
-                .any(|b| vitped::vision::detector::decode::iou(&b.bbox, &t.bbox) > 0.3)
+                .any(|b| vitped::perception::detector::decode::iou(&b.bbox, &t.bbox) > 0.3)
         })
         .count();
     assert!(
@@ -202,7 +223,7 @@ fn a_model_file_is_not_a_detector() {
 
 #[test]
 fn bad_detector_configs_are_refused_by_field() {
-    use vitped::vision::detector::DetectorConfig;
+    use vitped::perception::detector::DetectorConfig;
     let good = {
         let f = vitped::io::read(Path::new(SHIPPED)).unwrap();
         f.metadata["config"].clone()
@@ -272,7 +293,7 @@ fn the_detect_command_writes_mot_detections() {
     assert_eq!((first.width(), first.height()), (768, 576));
     assert_eq!(std::fs::read_dir(&overlay).unwrap().count(), 40);
     // What `vitped track` reads.
-    let dets = vitped::vision::tracks::Tracks::read_detections(&out).unwrap();
+    let dets = vitped::perception::tracks::Tracks::read_detections(&out).unwrap();
     assert_eq!(dets.boxes(), rows.lines().count());
 }
 
@@ -331,58 +352,153 @@ fn the_detect_command_refuses_bad_flags_and_files_by_name() {
     );
 }
 
+/// The seeded weights of the batch-norm test's one convolution and its BN.
+struct BnConv {
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    mean: Vec<f32>,
+    var: Vec<f32>,
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    eps: f32,
+}
+
+impl BnConv {
+    /// Draws every parameter from one seeded stream, in a fixed order.
+    fn seeded(cin: usize, cout: usize) -> Self {
+        let mut rng = vitped::rng::Rng::new(3);
+        let weight = rng.vec_uniform(cout * 3 * 3 * cin, 0.5);
+        let bias = rng.vec_uniform(cout, 0.5);
+        let mean = rng.vec_uniform(cout, 0.5);
+        let var: Vec<f32> = rng
+            .vec_uniform(cout, 0.5)
+            .iter()
+            .map(|v| v.abs() + 0.1)
+            .collect();
+        let gamma = rng.vec_uniform(cout, 1.0);
+        let beta = rng.vec_uniform(cout, 0.5);
+        let eps = 1e-3f32;
+        BnConv {
+            weight,
+            bias,
+            mean,
+            var,
+            gamma,
+            beta,
+            eps,
+        }
+    }
+
+    /// A one-layer detector of `h` × `w` frames: this conv with its BN, read as the only head.
+    fn config(&self, h: usize, w: usize) -> Value {
+        let eps = self.eps;
+        serde_json::json!({
+            "kind": "nanodet-gfl",
+            "input": {"name": "image", "height": h, "width": w, "channels": 3, "scale": 1.0,
+                      "resize": "bilinear-half-pixel"},
+            "layers": [{"op": "conv2d", "input": "image", "output": "c", "weight": "c.w", "bias": "c.b",
+                        "stride": [1, 1], "pad": [1, 1, 1, 1], "groups": 1, "activation": "none",
+                        "batch_norm": {"mean": "bn.m", "variance": "bn.v", "scale": "bn.g",
+                                       "offset": "bn.b", "epsilon": eps}}],
+            "heads": [{"input": "c", "stride": 1, "cells": [h, w], "classes": 1, "reg_max": 1}],
+            "classes": ["person"],
+            "center_offset": 0.5
+        })
+    }
+
+    /// The detector file's tensors, under the names `config` gives them.
+    fn tensors(&self, cin: usize, cout: usize) -> BTreeMap<String, Tensor> {
+        let mut tensors = BTreeMap::new();
+        tensors.insert(
+            "c.w".to_string(),
+            Tensor::new(vec![cout, 3, 3, cin], self.weight.clone()),
+        );
+        for (n, v) in [
+            ("c.b", &self.bias),
+            ("bn.m", &self.mean),
+            ("bn.v", &self.var),
+            ("bn.g", &self.gamma),
+            ("bn.b", &self.beta),
+        ] {
+            tensors.insert(n.to_string(), Tensor::new(vec![cout], v.clone()));
+        }
+        tensors
+    }
+
+    /// The expectation: the conv by the reference loop over `rgb`, then BN apart.
+    fn expected(&self, rgb: &[u8], [h, w, cin, cout]: [usize; 4]) -> Vec<f32> {
+        let op = Conv2d {
+            x: 0,
+            w: 0,
+            bias: None,
+            y: 0,
+            batch: 1,
+            height: h,
+            width: w,
+            cin,
+            cout,
+            kernel: [3, 3],
+            stride: [1, 1],
+            pad: [1, 1, 1, 1],
+            groups: 1,
+            act: ConvActivation::None,
+        };
+        let x: Vec<f32> = rgb.iter().map(|&v| v as f32).collect();
+        let mut z = vec![0.0; h * w * cout];
+        vitped::reference::conv2d::conv2d(&op, &x, &self.weight, Some(&self.bias), &mut z);
+        for (i, v) in z.iter_mut().enumerate() {
+            let c = i % cout;
+            *v = (*v - self.mean[c]) / (self.var[c] + self.eps).sqrt() * self.gamma[c]
+                + self.beta[c];
+        }
+        z
+    }
+}
+
+/// Writes `tensors` as a detector file whose config is `config`.
+fn write_detector(path: &Path, tensors: &BTreeMap<String, Tensor>, config: &Value) {
+    let mut meta = HashMap::new();
+    meta.insert("format".to_string(), "vitped-detector-1".to_string());
+    meta.insert("config".to_string(), config.to_string());
+    vitped::io::write(path, tensors, meta).unwrap();
+}
+
+/// Every cell's score and each side's first bin from `raw` against the
+/// sigmoid and two-bin softmax of the expected conv output `z`.
+fn check_bn_head(backend: &Backend, raw: &HeadOutputs, z: &[f32], cells: usize, cout: usize) {
+    for cell in 0..cells {
+        let zc = &z[cell * cout..(cell + 1) * cout];
+        let score = 1.0 / (1.0 + (-zc[0]).exp());
+        let got = raw.scores[cell];
+        assert!(
+            (got - score).abs() <= 1e-4 * score.max(1.0),
+            "{} cell {cell}: {got} vs {score}",
+            backend.name()
+        );
+        for side in 0..4 {
+            let (a, b) = (zc[1 + 2 * side], zc[2 + 2 * side]);
+            let p0 = 1.0 / (1.0 + (b - a).exp());
+            let g = raw.bins[cell * 8 + side * 2];
+            assert!(
+                (g - p0).abs() <= 1e-4,
+                "{} cell {cell} side {side}: {g} vs {p0}",
+                backend.name()
+            );
+        }
+    }
+}
+
 /// Batch norm after a convolution is folded into its weight and bias when
 /// the graph is built: a one-layer detector with BN gives, on both
 /// backends, what the conv (the reference loop) then BN computed apart give.
 #[test]
 fn batch_norm_is_folded_into_the_convolution() {
-    use std::collections::{BTreeMap, HashMap};
-    use vitped::ops::{Conv2d, ConvActivation};
-    use vitped::tensor::Tensor;
     let (h, w, cin, cout) = (7usize, 9usize, 3usize, 9usize); // 1 class + 4 × 2 bins
-    let mut rng = vitped::rng::Rng::new(3);
-    let weight = rng.vec_uniform(cout * 3 * 3 * cin, 0.5);
-    let bias = rng.vec_uniform(cout, 0.5);
-    let mean = rng.vec_uniform(cout, 0.5);
-    let var: Vec<f32> = rng
-        .vec_uniform(cout, 0.5)
-        .iter()
-        .map(|v| v.abs() + 0.1)
-        .collect();
-    let gamma = rng.vec_uniform(cout, 1.0);
-    let beta = rng.vec_uniform(cout, 0.5);
-    let eps = 1e-3f32;
-    let config = serde_json::json!({
-        "kind": "nanodet-gfl",
-        "input": {"name": "image", "height": h, "width": w, "channels": 3, "scale": 1.0,
-                  "resize": "bilinear-half-pixel"},
-        "layers": [{"op": "conv2d", "input": "image", "output": "c", "weight": "c.w", "bias": "c.b",
-                    "stride": [1, 1], "pad": [1, 1, 1, 1], "groups": 1, "activation": "none",
-                    "batch_norm": {"mean": "bn.m", "variance": "bn.v", "scale": "bn.g",
-                                   "offset": "bn.b", "epsilon": eps}}],
-        "heads": [{"input": "c", "stride": 1, "cells": [h, w], "classes": 1, "reg_max": 1}],
-        "classes": ["person"],
-        "center_offset": 0.5
-    });
-    let mut tensors = BTreeMap::new();
-    tensors.insert(
-        "c.w".to_string(),
-        Tensor::new(vec![cout, 3, 3, cin], weight.clone()),
-    );
-    for (n, v) in [
-        ("c.b", &bias),
-        ("bn.m", &mean),
-        ("bn.v", &var),
-        ("bn.g", &gamma),
-        ("bn.b", &beta),
-    ] {
-        tensors.insert(n.to_string(), Tensor::new(vec![cout], v.clone()));
-    }
+    let bn = BnConv::seeded(cin, cout);
+    let config = bn.config(h, w);
+    let mut tensors = bn.tensors(cin, cout);
     let path = common::tmp("bn-detector.safetensors");
-    let mut meta = HashMap::new();
-    meta.insert("format".to_string(), "vitped-detector-1".to_string());
-    meta.insert("config".to_string(), config.to_string());
-    vitped::io::write(&path, &tensors, meta).unwrap();
+    write_detector(&path, &tensors, &config);
     let det = Detector::load(&path).unwrap();
     let rgb: Vec<u8> = (0..h * w * 3).map(|i| (i * 37 % 251) as u8).collect();
     let frame = Frame {
@@ -392,62 +508,18 @@ fn batch_norm_is_folded_into_the_convolution() {
         rgb: rgb.clone(),
     };
     // The expectation: the conv by the reference loop, then BN, sigmoid and softmax.
-    let op = Conv2d {
-        x: 0,
-        w: 0,
-        bias: None,
-        y: 0,
-        batch: 1,
-        height: h,
-        width: w,
-        cin,
-        cout,
-        kernel: [3, 3],
-        stride: [1, 1],
-        pad: [1, 1, 1, 1],
-        groups: 1,
-        act: ConvActivation::None,
-    };
-    let x: Vec<f32> = rgb.iter().map(|&v| v as f32).collect();
-    let mut z = vec![0.0; h * w * cout];
-    vitped::reference::conv2d::conv2d(&op, &x, &weight, Some(&bias), &mut z);
-    for (i, v) in z.iter_mut().enumerate() {
-        let c = i % cout;
-        *v = (*v - mean[c]) / (var[c] + eps).sqrt() * gamma[c] + beta[c];
-    }
+    let z = bn.expected(&rgb, [h, w, cin, cout]);
     for backend in [Backend::cpu(), Backend::gpu(common::gpu())] {
         let mut s = det.session(&backend, 1, [h, w]).unwrap();
         let raw = s.run_raw(&[&frame]).unwrap();
-        for cell in 0..h * w {
-            let zc = &z[cell * cout..(cell + 1) * cout];
-            let score = 1.0 / (1.0 + (-zc[0]).exp());
-            let got = raw[0].scores[cell];
-            assert!(
-                (got - score).abs() <= 1e-4 * score.max(1.0),
-                "{} cell {cell}: {got} vs {score}",
-                backend.name()
-            );
-            for side in 0..4 {
-                let (a, b) = (zc[1 + 2 * side], zc[2 + 2 * side]);
-                let p0 = 1.0 / (1.0 + (b - a).exp());
-                let g = raw[0].bins[cell * 8 + side * 2];
-                assert!(
-                    (g - p0).abs() <= 1e-4,
-                    "{} cell {cell} side {side}: {g} vs {p0}",
-                    backend.name()
-                );
-            }
-        }
+        check_bn_head(&backend, &raw[0], &z, h * w, cout);
     }
     // A non-positive variance + epsilon is refused, naming the tensor.
     tensors.insert(
         "bn.v".to_string(),
         Tensor::new(vec![cout], vec![-1.0; cout]),
     );
-    let mut meta = HashMap::new();
-    meta.insert("format".to_string(), "vitped-detector-1".to_string());
-    meta.insert("config".to_string(), config.to_string());
-    vitped::io::write(&path, &tensors, meta).unwrap();
+    write_detector(&path, &tensors, &config);
     let e = Detector::load(&path)
         .unwrap()
         .session(&Backend::cpu(), 1, [h, w])

@@ -128,10 +128,10 @@ fn default_backend_prefers_the_cpu_over_a_software_adapter() {
 /// over the frames before it.
 #[test]
 fn a_device_lost_mid_stream_ends_the_pipeline_with_an_error() {
-    use vitped::vision::frames::FrameSource;
-    use vitped::vision::pipeline::{Pipeline, PipelineOptions, Tracking};
-    use vitped::vision::stream::StreamOptions;
-    use vitped::vision::tracks::Tracks;
+    use vitped::media::frames::FrameSource;
+    use vitped::perception::tracks::Tracks;
+    use vitped::runtime::pipeline::{Pipeline, PipelineOptions, Tracking};
+    use vitped::runtime::stream::StreamOptions;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let ctx = Arc::new(fresh_context());
     let model = vitped::Model::load(&root.join("weights/bbox-only-jaad_all.safetensors")).unwrap();

@@ -237,8 +237,8 @@ fn context_xml(bytes: &[u8], scratch: &Path) {
 fn detections(bytes: &[u8], scratch: &Path) {
     let p = scratch.join("det.txt");
     std::fs::write(&p, bytes).unwrap();
-    if let Ok(d) = vitped::vision::tracks::Tracks::read_detections(&p) {
-        let _ = vitped::vision::tracker::track_all(&d, Default::default());
+    if let Ok(d) = vitped::perception::tracks::Tracks::read_detections(&p) {
+        let _ = vitped::perception::tracker::track_all(&d, Default::default());
     }
 }
 
@@ -270,7 +270,7 @@ fn track_file(bytes: &[u8], scratch: &Path) {
         }
     };
     std::fs::write(&p, body).unwrap();
-    if let Ok(t) = vitped::vision::tracks::Tracks::read(&p) {
+    if let Ok(t) = vitped::perception::tracks::Tracks::read(&p) {
         let _ = t.check_against(&p, [768, 576], Some(40));
     }
 }
@@ -279,7 +279,7 @@ fn track_file(bytes: &[u8], scratch: &Path) {
 fn detector_file(bytes: &[u8], scratch: &Path) {
     let p = scratch.join("detector.safetensors");
     std::fs::write(&p, bytes).unwrap();
-    if let Ok(d) = vitped::vision::detector::Detector::load(&p) {
+    if let Ok(d) = vitped::perception::detector::Detector::load(&p) {
         let _ = d.graph(1, [48, 64]);
     }
 }
@@ -293,7 +293,7 @@ fn frame_image(bytes: &[u8], scratch: &Path) {
     };
     let p = scratch.join(format!("frame.{ext}"));
     std::fs::write(&p, bytes).unwrap();
-    let _ = vitped::vision::frames::Frame::read(&p, 1);
+    let _ = vitped::media::frames::Frame::read(&p, 1);
 }
 
 /// Small images of every colour type a camera tool writes, PNG and JPEG,
@@ -327,12 +327,12 @@ fn image_seeds() -> Vec<Vec<u8>> {
 }
 
 /// The shipped detector, loaded once: mutated configs are built against its tensors.
-fn shipped_detector() -> &'static vitped::vision::detector::Detector {
-    static DET: std::sync::OnceLock<vitped::vision::detector::Detector> =
+fn shipped_detector() -> &'static vitped::perception::detector::Detector {
+    static DET: std::sync::OnceLock<vitped::perception::detector::Detector> =
         std::sync::OnceLock::new();
     DET.get_or_init(|| {
-        vitped::vision::detector::Detector::load(
-            &Path::new(ROOT).join(vitped::vision::detector::SHIPPED),
+        vitped::perception::detector::Detector::load(
+            &Path::new(ROOT).join(vitped::perception::detector::SHIPPED),
         )
         .unwrap()
     })
@@ -343,9 +343,9 @@ fn detector_config(bytes: &[u8], _: &Path) {
     let Ok(text) = std::str::from_utf8(bytes) else {
         return;
     };
-    if let Ok(cfg) = vitped::vision::detector::DetectorConfig::parse(text) {
+    if let Ok(cfg) = vitped::perception::detector::DetectorConfig::parse(text) {
         let det = shipped_detector();
-        let _ = vitped::vision::detector::graph::build(&cfg, det.tensors(), 1, [48, 64]);
+        let _ = vitped::perception::detector::graph::build(&cfg, det.tensors(), 1, [48, 64]);
     }
 }
 
@@ -353,11 +353,15 @@ fn read(p: impl AsRef<Path>) -> Vec<u8> {
     std::fs::read(Path::new(ROOT).join(p)).unwrap()
 }
 
-fn targets() -> Vec<Target> {
+/// A small valid inputs file, written to a scratch path and read back as bytes.
+fn inputs_seed() -> Vec<u8> {
     let mut inputs_seed = BTreeMap::new();
     inputs_seed.insert(
         "nonvisual".to_string(),
-        vitped::tensor::Tensor::new(vec![2, 15, 11], (0..330).map(|i| i as f32 * 0.01).collect()),
+        vitped::io::tensor::Tensor::new(
+            vec![2, 15, 11],
+            (0..330).map(|i| i as f32 * 0.01).collect(),
+        ),
     );
     let inputs_path = std::env::temp_dir().join(format!(
         "vitped-fuzz-seed-{}-{:?}.safetensors",
@@ -367,11 +371,20 @@ fn targets() -> Vec<Target> {
     vitped::io::write(&inputs_path, &inputs_seed, Default::default()).unwrap();
     let inputs_bytes = std::fs::read(&inputs_path).unwrap();
     let _ = std::fs::remove_file(&inputs_path);
-    let configs = std::fs::read_dir(Path::new(ROOT).join("weights/configs"))
+    inputs_bytes
+}
+
+/// Every shipped model config, as bytes.
+fn config_seeds() -> Vec<Vec<u8>> {
+    std::fs::read_dir(Path::new(ROOT).join("weights/configs"))
         .unwrap()
         .map(|e| std::fs::read(e.unwrap().path()).unwrap())
-        .collect();
-    let xml = JAAD_FILES
+        .collect()
+}
+
+/// The excerpt's JAAD `files`, each behind its index as the kind byte.
+fn excerpt_seeds(files: &[&str]) -> Vec<Vec<u8>> {
+    files
         .iter()
         .enumerate()
         .map(|(i, f)| {
@@ -379,7 +392,13 @@ fn targets() -> Vec<Target> {
             b.extend(read(Path::new("tests/fixtures/jaad-excerpt").join(f)));
             b
         })
-        .collect();
+        .collect()
+}
+
+fn targets() -> Vec<Target> {
+    let inputs_bytes = inputs_seed();
+    let configs = config_seeds();
+    let xml = excerpt_seeds(&JAAD_FILES);
     vec![
         Target {
             name: "model_file",
@@ -408,15 +427,7 @@ fn targets() -> Vec<Target> {
         },
         Target {
             name: "context_xml",
-            seeds: CONTEXT_FILES
-                .iter()
-                .enumerate()
-                .map(|(i, f)| {
-                    let mut b = vec![i as u8];
-                    b.extend(read(Path::new("tests/fixtures/jaad-excerpt").join(f)));
-                    b
-                })
-                .collect(),
+            seeds: excerpt_seeds(&CONTEXT_FILES),
             run: context_xml,
         },
         Target {
@@ -439,7 +450,7 @@ fn targets() -> Vec<Target> {
         },
         Target {
             name: "detector_file",
-            seeds: vec![read(vitped::vision::detector::SHIPPED)],
+            seeds: vec![read(vitped::perception::detector::SHIPPED)],
             run: detector_file,
         },
         Target {
@@ -464,7 +475,7 @@ fn track_seeds() -> Vec<Vec<u8>> {
 }
 
 fn shipped_detector_config() -> Vec<u8> {
-    let f = vitped::io::read(&Path::new(ROOT).join(vitped::vision::detector::SHIPPED)).unwrap();
+    let f = vitped::io::read(&Path::new(ROOT).join(vitped::perception::detector::SHIPPED)).unwrap();
     f.metadata["config"].clone().into_bytes()
 }
 

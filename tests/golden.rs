@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use common::{gpu, max_rel_err};
-use vitped::tensor::Tensor;
+use vitped::io::tensor::Tensor;
 use vitped::{Backend, Model, Session};
 
 struct Case {
@@ -89,7 +89,7 @@ fn check(backend: &Backend) {
             .predict(&c.inputs)
             .unwrap_or_else(|e| panic!("{}: {e}", c.name));
         let want = &c.outputs["probability"].data;
-        let perr = vitped::backend::max_abs_diff(&got.probability, want);
+        let perr = vitped::runtime::backend::max_abs_diff(&got.probability, want);
         assert_eq!(
             got.probability.len(),
             want.len(),

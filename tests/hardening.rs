@@ -8,7 +8,7 @@ use std::path::Path;
 mod common;
 
 use common::{bbox_model, s, tmp, vitped};
-use vitped::tensor::Tensor;
+use vitped::io::tensor::Tensor;
 use vitped::Model;
 
 const BBOX: &str = include_str!("../weights/configs/bbox-only.json");
@@ -233,8 +233,9 @@ fn model_with_config(name: &str, config: &str) -> common::Tmp {
     p
 }
 
-#[test]
-fn huge_configs_are_refused_before_allocating() {
+/// Frame counts and a d_model too large to allocate, refused by `init`,
+/// `inspect` and `run` alike.
+fn huge_frames_and_d_model_are_refused() {
     let cases = [
         (
             "frames",
@@ -267,6 +268,10 @@ fn huge_configs_are_refused_before_allocating() {
         let x = inputs_file("one.safetensors", 1, 1.0);
         fails_with(&["run", "--weights", s(&m), "--inputs", s(&x)], &[needle]);
     }
+}
+
+/// An mlp_dim or a layer count too large to allocate, refused by `init`.
+fn huge_mlp_and_layers_are_refused() {
     for (from, to, needle) in [
         (
             "\"mlp_dim\": 128",
@@ -299,6 +304,10 @@ fn huge_configs_are_refused_before_allocating() {
             &[needle],
         );
     }
+}
+
+/// A ViViT image size too large to allocate, refused by `init`.
+fn huge_image_size_is_refused() {
     let vivit = include_str!("../weights/configs/spatiotemporal-224.json").replacen(
         "[224, 224]",
         "[65536, 65536]",
@@ -316,6 +325,13 @@ fn huge_configs_are_refused_before_allocating() {
         ],
         &["image_size is 65536"],
     );
+}
+
+#[test]
+fn huge_configs_are_refused_before_allocating() {
+    huge_frames_and_d_model_are_refused();
+    huge_mlp_and_layers_are_refused();
+    huge_image_size_is_refused();
 }
 
 #[test]

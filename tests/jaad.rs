@@ -2,7 +2,7 @@
 //! `VITPED_JAAD` names (default ../shared/jaad). Without the folder these tests
 //! fail loudly with how to get it: they never pass silently.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use vitped::config::{Feature, SpeedEncoding};
@@ -99,6 +99,89 @@ fn malformed_xml_names_the_file() {
     assert!(e.contains("video_0002.xml"), "{e}");
 }
 
+/// The features the context check compares: 8 traffic then 10 appearance values.
+const CONTEXT: [Feature; 7] = [
+    Feature::PedCrossing,
+    Feature::PedSign,
+    Feature::StopSign,
+    Feature::TrafficLight,
+    Feature::RoadType,
+    Feature::Orientation,
+    Feature::Carrying,
+];
+
+/// A video's traffic and appearance XML, read whole from `dir`.
+fn context_files(dir: &Path, video: &str) -> (String, String) {
+    let read = |sub: &str, tail: &str| {
+        std::fs::read_to_string(dir.join(sub).join(format!("{video}_{tail}.xml"))).unwrap()
+    };
+    (
+        read("annotations_traffic", "traffic"),
+        read("annotations_appearance", "appearance"),
+    )
+}
+
+/// The 8 traffic values of `frame` (crossing, signs, light, road type) from
+/// a parse of the traffic file of its own.
+fn traffic_context(traffic: &str, frame: &str) -> Vec<f32> {
+    let t = roxmltree::Document::parse(traffic).unwrap();
+    let f = t
+        .descendants()
+        .find(|n| n.has_tag_name("frame") && n.attribute("id") == Some(frame))
+        .unwrap();
+    let road = t
+        .descendants()
+        .find(|n| n.has_tag_name("road_type"))
+        .unwrap()
+        .text()
+        .unwrap();
+    let bit = |name: &str| {
+        if f.attribute(name) == Some("1") {
+            1.0
+        } else {
+            0.0
+        }
+    };
+    let light = f.attribute("traffic_light").unwrap();
+    vec![
+        bit("ped_crossing"),
+        bit("ped_sign"),
+        bit("stop_sign"),
+        f32::from(u8::from(light == "red")),
+        f32::from(u8::from(light == "green")),
+        f32::from(u8::from(road == "street")),
+        f32::from(u8::from(road == "parking_lot")),
+        f32::from(u8::from(road == "garage")),
+    ]
+}
+
+/// The 10 appearance values (orientation, then what is carried) of
+/// `pedestrian` at `frame` from a parse of the appearance file of its own;
+/// all 0 where the file has no box for that frame.
+fn appearance_context(appearance: &str, pedestrian: &str, frame: &str) -> Vec<f32> {
+    let a = roxmltree::Document::parse(appearance).unwrap();
+    let b = a
+        .descendants()
+        .filter(|n| n.has_tag_name("track") && n.attribute("id") == Some(pedestrian))
+        .flat_map(|t| t.children())
+        .find(|n| n.has_tag_name("box") && n.attribute("frame") == Some(frame));
+    [
+        "pose_front",
+        "pose_back",
+        "pose_left",
+        "pose_right",
+        "phone",
+        "umbrella",
+        "stroller_cart",
+        "bicycle_motorcycle",
+        "baby",
+        "object",
+    ]
+    .into_iter()
+    .map(|name| b.map_or(0.0, |b| f32::from(u8::from(b.attribute(name) == Some("1")))))
+    .collect()
+}
+
 /// The context features of a window's first frame, read back from the XML by
 /// a parse of its own (roxmltree over the raw files, not the engine's reader).
 #[test]
@@ -112,77 +195,14 @@ fn context_features_follow_the_traffic_and_appearance_files() {
     assert!(ws.iter().all(|w| w.has_context()));
     let mut files: HashMap<String, (String, String)> = HashMap::new();
     let (mut crossings, mut oriented, mut checked) = (0, 0, 0);
-    let feats = [
-        Feature::PedCrossing,
-        Feature::PedSign,
-        Feature::StopSign,
-        Feature::TrafficLight,
-        Feature::RoadType,
-        Feature::Orientation,
-        Feature::Carrying,
-    ];
     for w in ws.iter().step_by(7) {
-        let (traffic, appearance) = files.entry(w.video.clone()).or_insert_with(|| {
-            let read = |sub: &str, tail: &str| {
-                std::fs::read_to_string(dir.join(sub).join(format!("{}_{tail}.xml", w.video)))
-                    .unwrap()
-            };
-            (
-                read("annotations_traffic", "traffic"),
-                read("annotations_appearance", "appearance"),
-            )
-        });
-        let t = roxmltree::Document::parse(traffic).unwrap();
+        let (traffic, appearance) = files
+            .entry(w.video.clone())
+            .or_insert_with(|| context_files(&dir, &w.video));
         let frame = w.start_frame.to_string();
-        let f = t
-            .descendants()
-            .find(|n| n.has_tag_name("frame") && n.attribute("id") == Some(frame.as_str()))
-            .unwrap();
-        let road = t
-            .descendants()
-            .find(|n| n.has_tag_name("road_type"))
-            .unwrap()
-            .text()
-            .unwrap();
-        let bit = |name: &str| {
-            if f.attribute(name) == Some("1") {
-                1.0
-            } else {
-                0.0
-            }
-        };
-        let light = f.attribute("traffic_light").unwrap();
-        let mut want = vec![
-            bit("ped_crossing"),
-            bit("ped_sign"),
-            bit("stop_sign"),
-            f32::from(u8::from(light == "red")),
-            f32::from(u8::from(light == "green")),
-            f32::from(u8::from(road == "street")),
-            f32::from(u8::from(road == "parking_lot")),
-            f32::from(u8::from(road == "garage")),
-        ];
-        let a = roxmltree::Document::parse(appearance).unwrap();
-        let b = a
-            .descendants()
-            .filter(|n| n.has_tag_name("track") && n.attribute("id") == Some(w.pedestrian.as_str()))
-            .flat_map(|t| t.children())
-            .find(|n| n.has_tag_name("box") && n.attribute("frame") == Some(frame.as_str()));
-        for name in [
-            "pose_front",
-            "pose_back",
-            "pose_left",
-            "pose_right",
-            "phone",
-            "umbrella",
-            "stroller_cart",
-            "bicycle_motorcycle",
-            "baby",
-            "object",
-        ] {
-            want.push(b.map_or(0.0, |b| f32::from(u8::from(b.attribute(name) == Some("1")))));
-        }
-        let got = features(w, &feats, false, SpeedEncoding::Code);
+        let mut want = traffic_context(traffic, &frame);
+        want.extend(appearance_context(appearance, &w.pedestrian, &frame));
+        let got = features(w, &CONTEXT, false, SpeedEncoding::Code);
         assert_eq!(got.len(), 16 * 18);
         assert_eq!(
             &got[..18],

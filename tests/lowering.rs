@@ -4,7 +4,7 @@
 
 use vitped::gpu::kernel::Target;
 use vitped::gpu::lower::lower;
-use vitped::options::{AdapterFacts, KernelFamily, PlanOptions};
+use vitped::runtime::options::{AdapterFacts, KernelFamily, PlanOptions};
 use vitped::Model;
 
 const LAVAPIPE: AdapterFacts = AdapterFacts {
@@ -225,7 +225,7 @@ fn clone(l: &vitped::gpu::kernel::Launch) -> vitped::gpu::kernel::Launch {
 #[test]
 fn the_detector_lowers_everywhere() {
     let det =
-        vitped::vision::detector::Detector::load("weights/nanodet-g-416.safetensors".as_ref())
+        vitped::perception::detector::Detector::load("weights/nanodet-g-416.safetensors".as_ref())
             .unwrap();
     let g = det.graph(1, [576, 768]).unwrap().graph;
     for facts in [LAVAPIPE, DISCRETE] {

@@ -7,8 +7,8 @@ mod common;
 use std::collections::BTreeMap;
 
 use common::{assert_close, gpu};
+use vitped::io::tensor::Tensor;
 use vitped::model::presets::synthetic_inputs;
-use vitped::tensor::Tensor;
 use vitped::{Backend, Model, Session};
 
 fn nv(name: &str, extra: &str) -> String {
@@ -32,10 +32,18 @@ fn model(streams: &[String], fusion: &str, top: &str) -> String {
 
 const GAP: &str = r#"{ "kind": "gap" }"#;
 
+/// The ViViT streams' spatio-temporal architecture.
+const ST: &str = r#", "arch": "spatiotemporal""#;
+/// The ViViT streams' factorised architecture, with one temporal layer.
+const FA: &str = r#", "arch": "factorised", "temporal_layers": 1"#;
+
 /// Every option of MODEL.md, each at least once.
 fn cases() -> Vec<(&'static str, String)> {
-    let st = r#", "arch": "spatiotemporal""#;
-    let fa = r#", "arch": "factorised", "temporal_layers": 1"#;
+    [nonvisual_cases(), vivit_cases(), fusion_cases()].concat()
+}
+
+/// The one-stream non-visual cases: tokenizers, pooling, positions, causality.
+fn nonvisual_cases() -> Vec<(&'static str, String)> {
     vec![
         ("nv linear sinusoidal mean", model(&[nv("a", "")], GAP, "")),
         (
@@ -64,9 +72,15 @@ fn cases() -> Vec<(&'static str, String)> {
             "nv cls mean causal",
             model(&[nv("a", r#", "cls": true, "causal": true"#)], GAP, ""),
         ),
+    ]
+}
+
+/// The one-stream ViViT cases: both architectures, with and without a CLS token.
+fn vivit_cases() -> Vec<(&'static str, String)> {
+    vec![
         (
             "vivit spatiotemporal learned",
-            model(&[vv("v", st)], GAP, ""),
+            model(&[vv("v", ST)], GAP, ""),
         ),
         (
             "vivit spatiotemporal cls sinusoidal gelu_both",
@@ -74,43 +88,49 @@ fn cases() -> Vec<(&'static str, String)> {
                 &[vv(
                     "v",
                     &format!(
-                        r#"{st}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal", "mlp": "gelu_both""#
+                        r#"{ST}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal", "mlp": "gelu_both""#
                     ),
                 )],
                 GAP.replace("gap", "concat_ffn").as_str(),
                 "",
             ),
         ),
-        ("vivit factorised mean", model(&[vv("v", fa)], GAP, "")),
+        ("vivit factorised mean", model(&[vv("v", FA)], GAP, "")),
         (
             "vivit factorised cls sinusoidal",
             model(
                 &[vv(
                     "v",
-                    &format!(r#"{fa}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal""#),
+                    &format!(r#"{FA}, "cls": true, "pool": "cls", "pos_encoding": "sinusoidal""#),
                 )],
                 r#"{ "kind": "concat_ffn", "hidden": [12, 6] }"#,
                 "",
             ),
         ),
+    ]
+}
+
+/// The two-stream cases, one per fusion kind, and an ensemble.
+fn fusion_cases() -> Vec<(&'static str, String)> {
+    vec![
         (
             "concat_ffn two streams",
             model(
-                &[nv("a", ""), vv("v", fa)],
+                &[nv("a", ""), vv("v", FA)],
                 r#"{ "kind": "concat_ffn", "hidden": [16, 8] }"#,
                 "",
             ),
         ),
         (
             "gap two streams",
-            model(&[nv("a", ""), vv("v", st)], GAP, ""),
+            model(&[nv("a", ""), vv("v", ST)], GAP, ""),
         ),
         (
             "transformer fusion",
             model(
                 &[
                     nv("a", r#", "pool": "none", "cls": true"#),
-                    vv("v", &format!(r#"{fa}, "pool": "none""#)),
+                    vv("v", &format!(r#"{FA}, "pool": "none""#)),
                 ],
                 r#"{ "kind": "transformer", "d_model": 12, "heads": 3, "layers": 2, "mlp_dim": 16 }"#,
                 "",
@@ -121,7 +141,7 @@ fn cases() -> Vec<(&'static str, String)> {
             model(
                 &[
                     nv("a", r#", "pool": "none""#),
-                    vv("v", &format!(r#"{st}, "pool": "none""#)),
+                    vv("v", &format!(r#"{ST}, "pool": "none""#)),
                 ],
                 r#"{ "kind": "lstm", "proj_dim": 10, "hidden_size": 9 }"#,
                 "",
@@ -134,7 +154,7 @@ fn cases() -> Vec<(&'static str, String)> {
                 nv("a", ""),
                 nv("a", r#", "cls": true, "pool": "cls", "d_model": 8"#),
                 nv("a", ""),
-                vv("v", st)
+                vv("v", ST)
             ),
         ),
     ]
@@ -338,14 +358,8 @@ fn causal_tokens_do_not_see_later_frames() {
     }
 }
 
-/// d_model 2, one head, one block, one feature over 2 frames, every weight
-/// chosen by hand; the expected output is computed here in f64 from the
-/// formulas of MODEL.md section 4, independently of the engine's kernels.
-#[test]
-fn hand_built_model() {
-    let json = r#"{ "format": "vitped-1", "frames": 2, "norm_eps": 1e-6, "streams": [
-        { "kind": "nonvisual", "name": "s", "features": ["speed"], "normalize": false, "pos_encoding": "none",
-          "d_model": 2, "heads": 1, "layers": 1, "mlp_dim": 2 } ], "fusion": { "kind": "gap" } }"#;
+/// Every weight of the hand-built model, chosen by hand.
+fn hand_built_weights() -> BTreeMap<String, Tensor> {
     let t =
         |shape: Vec<usize>, d: &[f64]| Tensor::new(shape, d.iter().map(|&v| v as f32).collect());
     let p = "streams.s.";
@@ -383,34 +397,45 @@ fn hand_built_model() {
     put("norm.bias", vec![2], &[0.0, 0.0]);
     w.insert("head.weight".into(), t(vec![1, 2], &[2.0, -1.0]));
     w.insert("head.bias".into(), t(vec![1], &[0.1]));
-    let m = Model::from_tensors(json, w).unwrap();
+    w
+}
 
-    // The same forward pass by hand, in f64.
-    let x = [1.0f64, 3.0]; // speed codes of the two frames
-    let lin = |v: [f64; 2], w: [f64; 4], b: [f64; 2]| {
-        [
-            w[0] * v[0] + w[1] * v[1] + b[0],
-            w[2] * v[0] + w[3] * v[1] + b[1],
-        ]
-    };
-    let ln = |v: [f64; 2], g: [f64; 2], b: [f64; 2]| {
-        let m = (v[0] + v[1]) / 2.0;
-        let var = ((v[0] - m).powi(2) + (v[1] - m).powi(2)) / 2.0;
-        let s = (var + 1e-6).sqrt();
-        [(v[0] - m) / s * g[0] + b[0], (v[1] - m) / s * g[1] + b[1]]
-    };
-    let erf = |x: f64| {
-        // Abramowitz-Stegun 7.1.26 is not used here: a 30-term Taylor series is exact enough for |x| < 3.
-        let mut sum = 0.0;
-        let mut term = x;
-        for n in 0..60 {
-            sum += term / (2 * n + 1) as f64;
-            term *= -x * x / (n + 1) as f64;
-        }
-        sum * 2.0 / std::f64::consts::PI.sqrt()
-    };
-    let gelu = |v: f64| 0.5 * v * (1.0 + erf(v / 2f64.sqrt()));
-    let mut tok: Vec<[f64; 2]> = x.iter().map(|&v| [v * 1.0 + 0.5, -v]).collect();
+/// `w v + b` for a 2 × 2 row-major `w`, in f64.
+fn lin(v: [f64; 2], w: [f64; 4], b: [f64; 2]) -> [f64; 2] {
+    [
+        w[0] * v[0] + w[1] * v[1] + b[0],
+        w[2] * v[0] + w[3] * v[1] + b[1],
+    ]
+}
+
+/// Layer norm of a 2-vector with the model's epsilon 1e-6, in f64.
+fn ln(v: [f64; 2], g: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    let m = (v[0] + v[1]) / 2.0;
+    let var = ((v[0] - m).powi(2) + (v[1] - m).powi(2)) / 2.0;
+    let s = (var + 1e-6).sqrt();
+    [(v[0] - m) / s * g[0] + b[0], (v[1] - m) / s * g[1] + b[1]]
+}
+
+/// The error function by its Taylor series, exact enough for |x| < 3.
+fn erf(x: f64) -> f64 {
+    // Abramowitz-Stegun 7.1.26 is not used here: a 30-term Taylor series is exact enough for |x| < 3.
+    let mut sum = 0.0;
+    let mut term = x;
+    for n in 0..60 {
+        sum += term / (2 * n + 1) as f64;
+        term *= -x * x / (n + 1) as f64;
+    }
+    sum * 2.0 / std::f64::consts::PI.sqrt()
+}
+
+/// The exact (erf) GELU, in f64.
+fn gelu(v: f64) -> f64 {
+    0.5 * v * (1.0 + erf(v / 2f64.sqrt()))
+}
+
+/// The hand-built block's attention by hand: norm1, one head over both
+/// tokens, the output projection, added to `tok` in place.
+fn attention_by_hand(tok: &mut [[f64; 2]]) {
     let h: Vec<[f64; 2]> = tok.iter().map(|&t| ln(t, [1.0, 2.0], [0.0, 0.5])).collect();
     let q: Vec<[f64; 2]> = h
         .iter()
@@ -438,6 +463,14 @@ fn hand_built_model() {
         let o = lin(a, [0.5, 0.0, 0.25, 1.0], [0.0, 0.1]);
         tok[i] = [tok[i][0] + o[0], tok[i][1] + o[1]];
     }
+}
+
+/// The hand-built model's probability for speed codes 1 and 3, computed in
+/// f64 from the formulas of MODEL.md section 4.
+fn hand_built_probability() -> f64 {
+    let x = [1.0f64, 3.0]; // speed codes of the two frames
+    let mut tok: Vec<[f64; 2]> = x.iter().map(|&v| [v * 1.0 + 0.5, -v]).collect();
+    attention_by_hand(&mut tok);
     // Rows are independent from here on; attention read the pre-residual h of both tokens above.
     for t in tok.iter_mut() {
         let h2 = ln(*t, [1.0, 1.0], [0.0, 0.0]);
@@ -448,7 +481,21 @@ fn hand_built_model() {
     }
     let pooled = [(tok[0][0] + tok[1][0]) / 2.0, (tok[0][1] + tok[1][1]) / 2.0];
     let logit = 2.0 * pooled[0] - pooled[1] + 0.1;
-    let want = 1.0 / (1.0 + (-logit).exp());
+    1.0 / (1.0 + (-logit).exp())
+}
+
+/// d_model 2, one head, one block, one feature over 2 frames, every weight
+/// chosen by hand; the expected output is computed here in f64 from the
+/// formulas of MODEL.md section 4, independently of the engine's kernels.
+#[test]
+fn hand_built_model() {
+    let json = r#"{ "format": "vitped-1", "frames": 2, "norm_eps": 1e-6, "streams": [
+        { "kind": "nonvisual", "name": "s", "features": ["speed"], "normalize": false, "pos_encoding": "none",
+          "d_model": 2, "heads": 1, "layers": 1, "mlp_dim": 2 } ], "fusion": { "kind": "gap" } }"#;
+    let m = Model::from_tensors(json, hand_built_weights()).unwrap();
+
+    // The same forward pass by hand, in f64.
+    let want = hand_built_probability();
 
     let inputs = BTreeMap::from([("s".to_string(), Tensor::new(vec![1, 2, 1], vec![1.0, 3.0]))]);
     for backend in [Backend::cpu(), Backend::gpu(gpu())] {
@@ -640,8 +687,8 @@ fn fused_blocks_equal_the_unfused_ops() {
 /// with new inputs each time.
 #[test]
 fn mapped_and_staged_inputs_agree() {
-    use vitped::backend::Plan;
     use vitped::gpu::GpuPlan;
+    use vitped::runtime::backend::Plan;
     let ctx = gpu();
     let m = Model::init(include_str!("../weights/configs/small-multimodal.json"), 3).unwrap();
     let graph = m.graph(2).unwrap();
@@ -707,15 +754,15 @@ fn folded_norms_equal_the_unfolded_ops() {
 /// 1e-3 of the CPU's f32, and the plan really stores or multiplies in f16.
 #[test]
 fn f16_weights_and_arithmetic_stay_within_1e_3_of_f32() {
-    use vitped::options::KernelFamily;
+    use vitped::runtime::options::KernelFamily;
     let ctx = gpu();
     assert!(ctx.facts().f16, "this adapter lacks SHADER_F16");
     let base = Backend::gpu(ctx.clone()).resolved();
-    let weights = vitped::options::Resolved {
+    let weights = vitped::runtime::options::Resolved {
         f16_weights: true,
         ..base
     };
-    let arith = |kernels| vitped::options::Resolved {
+    let arith = |kernels| vitped::runtime::options::Resolved {
         f16_arithmetic: true,
         kernels,
         ..base
@@ -727,7 +774,7 @@ fn f16_weights_and_arithmetic_stay_within_1e_3_of_f32() {
         ("f16 arithmetic, tiled", arith(KernelFamily::Tiled)),
         (
             "both",
-            vitped::options::Resolved {
+            vitped::runtime::options::Resolved {
                 f16_weights: true,
                 ..arith(KernelFamily::Subgroup)
             },
@@ -770,7 +817,7 @@ fn f16_weights_and_arithmetic_stay_within_1e_3_of_f32() {
 
 /// Writes `inputs`, runs `plan` once and reads the probabilities.
 fn run_plan(
-    mut plan: Box<dyn vitped::backend::Plan>,
+    mut plan: Box<dyn vitped::runtime::backend::Plan>,
     graph: &vitped::graph::Graph,
     inputs: &BTreeMap<String, Tensor>,
 ) -> Vec<f32> {
@@ -787,7 +834,7 @@ fn f16_plan_run(
     ctx: &std::sync::Arc<vitped::gpu::GpuContext>,
     graph: &vitped::graph::Graph,
     inputs: &BTreeMap<String, Tensor>,
-    options: &vitped::options::Resolved,
+    options: &vitped::runtime::options::Resolved,
     what: &str,
 ) -> Vec<f32> {
     let prob = graph.outputs["probability"];
@@ -798,7 +845,7 @@ fn f16_plan_run(
         options.f16_weights,
         "{what}: f16 storage"
     );
-    use vitped::backend::Plan;
+    use vitped::runtime::backend::Plan;
     let f16_kernels = plan
         .kernels()
         .iter()

@@ -10,7 +10,7 @@ mod common;
 use std::collections::{BTreeMap, HashMap};
 
 use common::{tmp, vitped_env};
-use vitped::tensor::Tensor;
+use vitped::io::tensor::Tensor;
 
 const BBOX: &str = "weights/bbox-only-jaad_all.safetensors";
 

@@ -11,9 +11,9 @@ mod common;
 use std::path::Path;
 
 use serde_json::Value;
-use vitped::backend::Backend;
-use vitped::vision::frames::Frame;
-use vitped::vision::pose::{CropGeometry, PoseEstimator, SHIPPED};
+use vitped::media::frames::Frame;
+use vitped::perception::pose::{CropGeometry, PoseEstimator, SHIPPED};
+use vitped::runtime::backend::Backend;
 
 const RAW_TOL: f32 = 1e-3;
 const PX_TOL: f32 = 0.5;
@@ -198,12 +198,12 @@ fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("frame,track,joint,x,y,score"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    let tracks = vitped::vision::tracks::Tracks::read(Path::new(TRACKS)).unwrap();
+    let tracks = vitped::perception::tracks::Tracks::read(Path::new(TRACKS)).unwrap();
     let boxes: usize = (1..=40).map(|f| tracks.at(f).len()).sum();
     assert_eq!(rows.len(), 17 * boxes);
     let mut confident = 0;
     for (i, r) in rows.iter().enumerate() {
-        assert_eq!(r[2], vitped::vision::pose::KEYPOINTS[i % 17], "row {i}");
+        assert_eq!(r[2], vitped::perception::pose::KEYPOINTS[i % 17], "row {i}");
         let (x, y, score): (f32, f32, f32) = (
             r[3].parse().unwrap(),
             r[4].parse().unwrap(),
@@ -227,7 +227,7 @@ fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
             (x - cx).abs() <= reach && (y - cy).abs() <= reach,
             "row {i}: {r:?} outside the crop of {b:?}"
         );
-        confident += usize::from(score >= vitped::vision::pose::MIN_SCORE);
+        confident += usize::from(score >= vitped::perception::pose::MIN_SCORE);
     }
     // People are in the crops: most keypoints are found.
     assert!(
@@ -359,11 +359,11 @@ fn the_largest_pose_submission_plans_on_the_gpu() {
     let est = PoseEstimator::load(Path::new(SHIPPED)).unwrap();
     let gpu = Backend::gpu(common::gpu());
     let s = est
-        .session(&gpu, vitped::vision::pose::MAX_CROPS, [576, 768])
+        .session(&gpu, vitped::perception::pose::MAX_CROPS, [576, 768])
         .unwrap();
-    assert_eq!(s.capacity(), vitped::vision::pose::MAX_CROPS);
+    assert_eq!(s.capacity(), vitped::perception::pose::MAX_CROPS);
     let e = est
-        .session(&gpu, vitped::vision::pose::MAX_CROPS + 1, [576, 768])
+        .session(&gpu, vitped::perception::pose::MAX_CROPS + 1, [576, 768])
         .err()
         .unwrap()
         .to_string();

@@ -11,12 +11,12 @@ use std::sync::Arc;
 use common::{gpu, tmp, vitped};
 use vitped::config::VisualInput;
 use vitped::graph::Graph;
+use vitped::io::tensor::Tensor;
+use vitped::media::frames::FrameSource;
 use vitped::ops::{CropResize, CROP_ROW};
-use vitped::tensor::Tensor;
-use vitped::vision::crops::crop_row;
-use vitped::vision::frames::FrameSource;
-use vitped::vision::stream::{StreamOptions, StreamingPredictor};
-use vitped::vision::tracks::Tracks;
+use vitped::perception::crops::crop_row;
+use vitped::perception::tracks::Tracks;
+use vitped::runtime::stream::{StreamOptions, StreamingPredictor};
 use vitped::{Backend, Model, Session};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
@@ -218,13 +218,13 @@ fn visual_model() -> Model {
     Model::init(&cfg, 3).unwrap()
 }
 
-fn frames() -> Vec<vitped::vision::frames::Frame> {
+fn frames() -> Vec<vitped::media::frames::Frame> {
     let mut src = FrameSource::folder(&fixture("vtest-excerpt/img1")).unwrap();
     std::iter::from_fn(|| src.next_frame().unwrap()).collect()
 }
 
 /// One crop cut on the CPU from scratch.
-fn crop(frame: &vitped::vision::frames::Frame, input: VisualInput, b: [f64; 4]) -> Vec<f32> {
+fn crop(frame: &vitped::media::frames::Frame, input: VisualInput, b: [f64; 4]) -> Vec<f32> {
     let row = crop_row(input, b, 0, frame.width, frame.height, 32);
     let mut g = Graph::default();
     let f = g.input("f", vec![1, frame.height, frame.width, 3]);

@@ -529,7 +529,7 @@ fn json_rows_a_track_summary_and_the_notices_a_user_needs() {
 
 #[test]
 fn frame_sources_know_their_length_and_rate() {
-    use vitped::vision::frames::FrameSource;
+    use vitped::media::frames::FrameSource;
     let f = FrameSource::folder(&fixture("vtest-excerpt/img1")).unwrap();
     assert_eq!(
         (f.len_hint(), f.fps(), f.frame_size().unwrap()),

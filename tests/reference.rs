@@ -466,9 +466,9 @@ fn the_fast_positions_match_the_reference() {
 #[test]
 fn conv2d_by_hand() {
     use std::sync::Arc;
-    use vitped::backend::Backend;
     use vitped::graph::Graph;
     use vitped::ops::{Conv2d, ConvActivation};
+    use vitped::runtime::backend::Backend;
     // One 3x3 single-channel image, a 2x2 kernel of ones with stride 1, one
     // zero row and column of padding on top and left: each output is the sum
     // of the 2x2 window ending at it.
@@ -597,9 +597,9 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
 
 #[test]
 fn pool_and_resize_by_hand() {
-    use vitped::backend::Backend;
     use vitped::graph::Graph;
     use vitped::ops::{MaxPool2d, Resize2d, ResizeMode};
+    use vitped::runtime::backend::Backend;
     let run = |g: &Graph, x: usize, input: &[f32], y: usize| {
         let mut plan = Backend::cpu().plan(g, &[y]).unwrap();
         plan.write_input(x, input).unwrap();
@@ -652,8 +652,8 @@ fn pool_and_resize_by_hand() {
 
 #[test]
 fn softmax_by_hand() {
-    use vitped::backend::Backend;
     use vitped::graph::Graph;
+    use vitped::runtime::backend::Backend;
     let mut g = Graph::default();
     let x = g.input("x", vec![2, 2]);
     let y = g.temp("y", vec![2, 2]);

@@ -57,7 +57,7 @@ fn matches_keras(backend: &Backend) {
         );
         let mut s = Session::new(&model, backend, 64, &[]).unwrap();
         let got = s.predict(&inputs).unwrap().probability;
-        let err = vitped::backend::max_abs_diff(&got, want);
+        let err = vitped::runtime::backend::max_abs_diff(&got, want);
         eprintln!(
             "{name} on {}: {} samples within {err:.1e} of Keras",
             backend.name(),

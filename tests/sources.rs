@@ -157,7 +157,7 @@ fn a_header_over_the_size_limit_is_refused_before_decoding() {
     let dir = tmp("huge");
     std::fs::create_dir_all(&*dir).unwrap();
     std::fs::write(dir.join("000001.png"), png).unwrap();
-    let e = vitped::vision::frames::Frame::read(&dir.join("000001.png"), 1)
+    let e = vitped::media::frames::Frame::read(&dir.join("000001.png"), 1)
         .unwrap_err()
         .to_string();
     assert!(

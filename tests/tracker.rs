@@ -177,12 +177,12 @@ fn predict_from_detections_tracks_them_first() {
     ]);
     assert!(ok, "{err}");
     assert!(err.contains("detected") && err.contains("tracks"), "{err}");
-    let tracks = vitped::vision::tracks::Tracks::read(&out.join("tracks.txt")).unwrap();
+    let tracks = vitped::perception::tracks::Tracks::read(&out.join("tracks.txt")).unwrap();
     let ids: std::collections::BTreeSet<&String> =
         tracks.frames.values().flatten().map(|d| &d.track).collect();
     assert!(ids.len() >= 3, "{} tracks", ids.len());
     let dets =
-        vitped::vision::tracks::Tracks::read_detections(&out.join("detections.txt")).unwrap();
+        vitped::perception::tracks::Tracks::read_detections(&out.join("detections.txt")).unwrap();
     assert!(
         dets.boxes() >= 100,
         "{} detections in 40 frames",

@@ -7,8 +7,8 @@ use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
-use vitped::vision::detector::{DecodeOptions, FrameDetector};
-use vitped::vision::frame::Frame;
+use vitped::media::frame::Frame;
+use vitped::perception::detector::{DecodeOptions, FrameDetector};
 
 use crate::{InputError, OrPy};
 
@@ -33,8 +33,8 @@ impl Detector {
         options: Option<&Bound<'_, pyo3::types::PyDict>>,
     ) -> PyResult<Self> {
         let d = match &path {
-            Some(p) => vitped::vision::detector::Detector::load(p),
-            None => vitped::vision::detector::Detector::shipped(),
+            Some(p) => vitped::perception::detector::Detector::load(p),
+            None => vitped::perception::detector::Detector::shipped(),
         }
         .or_py()?;
         let b = crate::backend(backend, options)?;

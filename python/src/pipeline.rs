@@ -6,13 +6,13 @@ use std::path::PathBuf;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use vitped::config::CameraSource;
-use vitped::vision::detector::{DecodeOptions, Detector};
-use vitped::vision::frames::FrameSource;
-use vitped::vision::pipeline::{Pipeline, PipelineOptions, Tracking};
-use vitped::vision::pose::PoseEstimator;
-use vitped::vision::stream::StreamOptions;
-use vitped::vision::tracker::TrackerOptions;
-use vitped::vision::tracks::Tracks;
+use vitped::media::frames::FrameSource;
+use vitped::perception::detector::{DecodeOptions, Detector};
+use vitped::perception::pose::PoseEstimator;
+use vitped::perception::tracker::TrackerOptions;
+use vitped::perception::tracks::Tracks;
+use vitped::runtime::pipeline::{Pipeline, PipelineOptions, Tracking};
+use vitped::runtime::stream::StreamOptions;
 
 use crate::OrPy;
 

@@ -6,7 +6,7 @@ use std::sync::Mutex;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
-use vitped::tensor::TensorView;
+use vitped::io::tensor::TensorView;
 
 use crate::model::Model;
 use crate::{InputError, OrPy};

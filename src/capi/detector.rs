@@ -6,8 +6,8 @@ use std::path::Path;
 
 use super::options::{options_of, VitpedOptions};
 use super::{backend_of, give, guard, handle, take, text, Failure, VitpedStatus};
-use crate::vision::detector::{DecodeOptions, Detector, FrameDetector};
-use crate::vision::frame::Frame;
+use crate::media::frame::Frame;
+use crate::perception::detector::{DecodeOptions, Detector, FrameDetector};
 
 /// A planned detector (opaque): `vitped_detector_load`,
 /// `vitped_detector_free`. One thread at a time.
@@ -111,7 +111,7 @@ pub unsafe extern "C" fn vitped_detector_detect(
         if rgb.is_null() || count.is_null() || (boxes.is_null() && capacity > 0) {
             return Err(Failure::argument("rgb, boxes, count", "NULL"));
         }
-        crate::vision::frame::check_frame_size(width, height)
+        crate::media::frame::check_frame_size(width, height)
             .map_err(|why| Failure::argument("width, height", why))?;
         let pixels = std::slice::from_raw_parts(rgb, width * height * 3);
         let frame = Frame {

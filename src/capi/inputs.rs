@@ -8,7 +8,7 @@ use std::path::Path;
 use super::{give, guard, handle, take, text, Failure, VitpedModel, VitpedStatus, VitpedTensor};
 use crate::data::features::{model_specs, stream_inputs};
 use crate::data::sequences::{windows, Split, Subset};
-use crate::tensor::Tensor;
+use crate::io::tensor::Tensor;
 
 /// A model's inputs for some samples (opaque): `vitped_inputs_jaad`,
 /// `vitped_inputs_free`.

@@ -183,19 +183,20 @@ pub(crate) fn backend_of(
     code: i32,
     options: crate::PlanOptions,
 ) -> Result<crate::Backend, Failure> {
-    let name =
-        match code {
-            c if c == VitpedBackend::Auto as i32 => "auto",
-            c if c == VitpedBackend::Cpu as i32 => "cpu",
-            c if c == VitpedBackend::Gpu as i32 => "gpu",
-            c if c == VitpedBackend::Reference as i32 => "reference",
-            other => return Err(Failure::argument(
+    let name = match code {
+        c if c == VitpedBackend::Auto as i32 => "auto",
+        c if c == VitpedBackend::Cpu as i32 => "cpu",
+        c if c == VitpedBackend::Gpu as i32 => "gpu",
+        c if c == VitpedBackend::Reference as i32 => "reference",
+        other => {
+            return Err(Failure::argument(
                 "backend",
                 format!(
                     "{other} is not a VITPED_BACKEND_* value (0 auto, 1 cpu, 2 gpu, 3 reference)"
                 ),
-            )),
-        };
+            ))
+        }
+    };
     Ok(crate::Backend::named(name, None, options)?.0)
 }
 

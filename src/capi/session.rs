@@ -6,8 +6,8 @@ use std::ffi::c_char;
 
 use super::options::{options_of, VitpedOptions};
 use super::{backend_of, give, guard, handle, take, text, Failure, VitpedModel, VitpedStatus};
-use crate::session::Session;
-use crate::tensor::TensorView;
+use crate::io::tensor::TensorView;
+use crate::runtime::session::Session;
 
 /// A planned model (opaque): `vitped_session_new`, `vitped_session_free`.
 /// One thread at a time (docs/BINDINGS.md).
@@ -61,7 +61,7 @@ pub unsafe extern "C" fn vitped_session_new_with(
         if batch == 0 {
             return Err(Failure::argument("batch", "must be at least 1"));
         }
-        crate::limits::at_most(batch, crate::limits::MAX_BATCH, "batch")
+        crate::io::limits::at_most(batch, crate::io::limits::MAX_BATCH, "batch")
             .map_err(|why| Failure::argument("batch", why))?;
         let b = backend_of(backend, options_of(options))?;
         let session = Session::new(&m.model, &b, batch, &[])?;

@@ -7,16 +7,16 @@ use std::time::Instant;
 use indicatif::ProgressBar;
 
 use super::{BackendArg, DeviceArgs};
-use vitped::backend::{max_abs_diff, Backend};
-use vitped::bench::{measure, measure_runs, presets, Timing};
 use vitped::error::{Error, Result};
+use vitped::media::frame::Frame;
+use vitped::metrics::plots::Bar;
+use vitped::metrics::timing::{measure, measure_runs, presets, Timing};
 use vitped::model::presets::synthetic_inputs;
 use vitped::model::Model;
-use vitped::plots::Bar;
+use vitped::perception::detector::Detector;
 use vitped::rng::Rng;
-use vitped::session::Session;
-use vitped::vision::detector::Detector;
-use vitped::vision::frame::Frame;
+use vitped::runtime::backend::{max_abs_diff, Backend};
+use vitped::runtime::session::Session;
 
 /// What `vitped bench` times, and how.
 #[derive(clap::Args, Clone, Debug)]
@@ -111,7 +111,10 @@ fn backends(device: &DeviceArgs) -> Result<Vec<Backend>> {
             let mut out = Vec::new();
             match device.gpu() {
                 Ok(g) => out.push(g),
-                Err(e) => eprintln!("notice: {e}\nnotice: timing the CPU backend only"),
+                Err(e) => eprintln!(
+                    "notice: {}\nnotice: timing the CPU backend only",
+                    super::flags::in_flags(&e.to_string())
+                ),
             }
             out.push(device.cpu()?);
             Ok(out)
@@ -203,7 +206,7 @@ pub fn bench(opts: &BenchArgs) -> Result<()> {
             Some(a) => format!("vitped bench: clips per second (log scale); gpu = {a}"),
             None => "vitped bench: clips per second (log scale)".into(),
         };
-        vitped::plots::bars(p, &title, "clips / s", &bars)?;
+        vitped::metrics::plots::bars(p, &title, "clips / s", &bars)?;
         eprintln!("wrote {}", p.display());
     }
     Ok(())

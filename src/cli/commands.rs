@@ -6,12 +6,12 @@ use std::path::Path;
 use super::device::check_batch;
 use super::OutputFormat;
 use super::{Cli, Command, DeviceArgs};
-use vitped::backend::max_abs_diff;
 use vitped::error::{Error, Result};
 use vitped::gpu::context;
+use vitped::io::tensor::{shape_str, Tensor};
 use vitped::model::Model;
-use vitped::session::Session;
-use vitped::tensor::{shape_str, Tensor};
+use vitped::runtime::backend::max_abs_diff;
+use vitped::runtime::session::Session;
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -38,7 +38,7 @@ pub fn run(cli: Cli) -> Result<()> {
             iou,
             min_score,
         } => {
-            let opts = vitped::vision::tracker::TrackerOptions {
+            let opts = vitped::perception::tracker::TrackerOptions {
                 max_age,
                 min_hits,
                 iou,
@@ -124,7 +124,7 @@ fn demo(
 fn track(
     detections: &Path,
     out: &Path,
-    opts: vitped::vision::tracker::TrackerOptions,
+    opts: vitped::perception::tracker::TrackerOptions,
 ) -> Result<()> {
     if !(0.0..=1.0).contains(&opts.iou) {
         return Err(Error::field("--iou", "must be within 0 and 1"));
@@ -133,9 +133,9 @@ fn track(
         return Err(Error::field("--min-hits", "must be at least 1"));
     }
     vitped::io::check_output_path(out)?;
-    let dets = vitped::vision::tracks::Tracks::read_detections(detections)?;
+    let dets = vitped::perception::tracks::Tracks::read_detections(detections)?;
     let last = dets.frames.keys().next_back().copied().unwrap_or(0);
-    let tracks = vitped::vision::tracker::track_all(&dets, opts);
+    let tracks = vitped::perception::tracker::track_all(&dets, opts);
     let text = tracks.mot_text(true);
     let rows = tracks.boxes();
     let ids: std::collections::BTreeSet<&String> =
@@ -352,7 +352,8 @@ fn human(n: u64) -> String {
 
 fn inspect(path: &Path) -> Result<()> {
     let file = vitped::io::read(path)?;
-    if file.metadata.get("format").map(String::as_str) == Some(vitped::vision::detector::FORMAT) {
+    if file.metadata.get("format").map(String::as_str) == Some(vitped::perception::detector::FORMAT)
+    {
         return inspect_detector(path);
     }
     let model = Model::load(path)?;
@@ -420,12 +421,12 @@ fn inspect(path: &Path) -> Result<()> {
 
 /// `vitped inspect` of a detector file (docs/DETECTOR.md).
 fn inspect_detector(path: &Path) -> Result<()> {
-    let d = vitped::vision::detector::Detector::load(path)?;
+    let d = vitped::perception::detector::Detector::load(path)?;
     let c = &d.config;
     println!(
         "{}: detector ({}, {})",
         path.display(),
-        vitped::vision::detector::FORMAT,
+        vitped::perception::detector::FORMAT,
         c.kind
     );
     if !c.source.is_empty() {

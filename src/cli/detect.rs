@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::DeviceArgs;
-use vitped::backend::Backend;
 use vitped::error::{Error, Result};
-use vitped::vision::detector::{DecodeOptions, DetectOptions, Detector};
-use vitped::vision::frames::FrameSource;
-use vitped::vision::tracks::Tracks;
+use vitped::media::frames::FrameSource;
+use vitped::perception::detector::{DecodeOptions, DetectOptions, Detector};
+use vitped::perception::tracks::Tracks;
+use vitped::runtime::backend::Backend;
 
 /// How the detector is run and which boxes it keeps (shared by `detect` and `predict`).
 #[derive(clap::Args, Clone, Debug)]
@@ -61,7 +61,7 @@ impl DetectorArgs {
     pub fn name(&self) -> String {
         match &self.detector {
             Some(p) => p.display().to_string(),
-            None => vitped::assets::DETECTOR_NAME.to_string(),
+            None => vitped::io::assets::DETECTOR_NAME.to_string(),
         }
     }
 
@@ -76,7 +76,7 @@ impl DetectorArgs {
         if !(self.nms_iou.is_finite() && self.nms_iou > 0.0 && self.nms_iou <= 1.0) {
             return Err(Error::field("--nms-iou", "must be above 0 and at most 1"));
         }
-        let max = vitped::limits::MAX_DETECTIONS_PER_FRAME;
+        let max = vitped::io::limits::MAX_DETECTIONS_PER_FRAME;
         if self.max_per_frame == 0 || self.max_per_frame > max {
             return Err(Error::field(
                 "--max-per-frame",
@@ -165,25 +165,26 @@ pub fn detect_with_progress(
     let mut frames = 0usize;
     // When the first batch was handed over: planning is behind it.
     let mut planned: Option<Instant> = None;
-    let dets = vitped::vision::detector::detect_source(&det, backend, source, &opts, |f, dets| {
-        frames += 1;
-        planned.get_or_insert_with(Instant::now);
-        bar.set_position(f.index as u64);
-        if let Some(dir) = overlay {
-            let labelled: Vec<_> = dets
-                .iter()
-                .map(|d| vitped::vision::tracks::Detection {
-                    track: format!("person {:.2}", d.score),
-                    ..d.clone()
-                })
-                .collect();
-            let img = vitped::vision::overlay::draw_detections(f, &labelled)?;
-            let p = dir.join(format!("{:06}.png", f.index));
-            img.save(&p)
-                .map_err(|e| Error::data(&p, format!("cannot write the overlay frame: {e}")))?;
-        }
-        Ok(())
-    })?;
+    let dets =
+        vitped::perception::detector::detect_source(&det, backend, source, &opts, |f, dets| {
+            frames += 1;
+            planned.get_or_insert_with(Instant::now);
+            bar.set_position(f.index as u64);
+            if let Some(dir) = overlay {
+                let labelled: Vec<_> = dets
+                    .iter()
+                    .map(|d| vitped::perception::tracks::Detection {
+                        track: format!("person {:.2}", d.score),
+                        ..d.clone()
+                    })
+                    .collect();
+                let img = vitped::media::overlay::draw_detections(f, &labelled)?;
+                let p = dir.join(format!("{:06}.png", f.index));
+                img.save(&p)
+                    .map_err(|e| Error::data(&p, format!("cannot write the overlay frame: {e}")))?;
+            }
+            Ok(())
+        })?;
     bar.finish_and_clear();
     let after = frames.saturating_sub(opts.batch.max(1));
     let planned_rate = planned
@@ -212,7 +213,7 @@ pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
     let (dets, t) =
         detect_with_progress(&a.detector, &mut source, 1, &backend, a.overlay.as_deref())?;
     for w in source.warnings() {
-        eprintln!("warning: {w}");
+        eprintln!("warning: {}", super::flags::in_flags(&w.to_string()));
     }
     vitped::io::write_atomically(&a.out, dets.mot_text(false).as_bytes())?;
     let planned = t

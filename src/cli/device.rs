@@ -9,10 +9,10 @@ use clap::error::ErrorKind;
 use clap::{Arg, ArgAction, ArgMatches};
 
 use super::BackendArg;
-use vitped::backend::Backend;
 use vitped::error::{Error, Result};
 use vitped::gpu::AdapterRequest;
-use vitped::options::{OptionInfo, PlanOptions, PlanReport};
+use vitped::runtime::backend::Backend;
+use vitped::runtime::options::{OptionInfo, PlanOptions, PlanReport};
 
 /// Adapter selection and plan options, shared by every command that runs a model.
 #[derive(clap::Args, Clone, Debug)]
@@ -48,7 +48,7 @@ impl PlanArgs {
         let mut options = self.options.clone();
         options.check()?;
         if self.show_plan {
-            options.on_plan = Some(Arc::new(print_plan) as vitped::options::PlanHook);
+            options.on_plan = Some(Arc::new(print_plan) as vitped::runtime::options::PlanHook);
         }
         Ok(options)
     }
@@ -158,7 +158,7 @@ impl DeviceArgs {
         let options = self.plan.options()?;
         let (backend, why) = Backend::named(name, self.adapter.as_deref(), options)?;
         if let Some(why) = why {
-            eprintln!("notice: {why}");
+            eprintln!("notice: {}", super::flags::in_flags(&why.to_string()));
         }
         Ok(backend)
     }
@@ -188,7 +188,7 @@ impl DeviceArgs {
                 let options = self.plan.options()?;
                 let (backend, why) = Backend::gpu_or_cpu(&self.request(), options, false);
                 if let Some(why) = why {
-                    eprintln!("notice: {why}");
+                    eprintln!("notice: {}", super::flags::in_flags(&why.to_string()));
                 }
                 Ok(backend)
             }
@@ -227,6 +227,6 @@ pub(super) fn check_batch(batch: usize) -> Result<usize> {
     if batch == 0 {
         return Err(Error::field("--batch", "must be at least 1"));
     }
-    vitped::limits::at_most(batch, vitped::limits::MAX_BATCH, "--batch")
+    vitped::io::limits::at_most(batch, vitped::io::limits::MAX_BATCH, "--batch")
         .map_err(|m| Error::field("--batch", m))
 }

@@ -3,7 +3,7 @@
 //! `` `Backend::cpu` ``), since a Python or C caller has no flags; here
 //! each name becomes the flag that sets it, so `vitped` says `--kernels`.
 
-use vitped::options::PlanOptions;
+use vitped::runtime::options::PlanOptions;
 
 /// Whole phrases first, where a word-for-word swap would read badly.
 const PHRASES: &[(&str, &str)] = &[

@@ -5,15 +5,15 @@ use std::fmt::Write;
 use std::path::Path;
 
 use super::SplitArgs;
-use vitped::backend::{max_abs_diff, Backend};
 use vitped::config::{Config, Feature};
 use vitped::data::features::{default_specs, model_specs, needs_context, stream_inputs};
 use vitped::data::sequences::{windows_with, Split, Subset, OBSERVE};
 use vitped::error::{Error, Result};
+use vitped::io::tensor::Tensor;
 use vitped::metrics::{curves, evaluate};
 use vitped::model::Model;
-use vitped::session::Session;
-use vitped::tensor::Tensor;
+use vitped::runtime::backend::{max_abs_diff, Backend};
+use vitped::runtime::session::Session;
 
 /// Where `vitped dataset` takes its feature list from.
 pub enum FeatureSource<'a> {
@@ -186,7 +186,7 @@ pub fn eval(
             m.samples,
             m.positives
         );
-        vitped::plots::roc_pr(p, &title, &curves(&labels, &probs), &m)?;
+        vitped::metrics::plots::roc_pr(p, &title, &curves(&labels, &probs), &m)?;
         eprintln!("wrote {}", p.display());
     }
     report(data, weights, &backends[0], &m, diff, opts.json);

@@ -27,7 +27,7 @@ pub fn load_model(weights: Option<&std::path::Path>) -> vitped::Result<vitped::M
         None => {
             eprintln!(
                 "notice: no --weights given: using the shipped box model, {}",
-                vitped::assets::BBOX_MODEL_NAME
+                vitped::io::assets::BBOX_MODEL_NAME
             );
             vitped::Model::shipped_bbox()
         }
@@ -44,12 +44,12 @@ pub fn find_data(
     rel: &str,
 ) -> vitped::Result<std::path::PathBuf> {
     let exe = std::env::current_exe().ok();
-    let dirs = vitped::assets::search_path(
+    let dirs = vitped::io::assets::search_path(
         explicit,
         exe.as_deref(),
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")),
     );
-    vitped::assets::find(&dirs, rel).map_err(|tried| vitped::Error::Missing {
+    vitped::io::assets::find(&dirs, rel).map_err(|tried| vitped::Error::Missing {
         path: std::path::PathBuf::from(rel),
         hint: format!(
             "looked in {}; pass --data DIR (or VITPED_DATA) naming a folder that holds it",

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 
 use vitped::error::{Error, Result};
-use vitped::vision::stream::{crosses, TrackProbability};
+use vitped::runtime::stream::{crosses, TrackProbability};
 
 /// The files a run writes into OUT (besides `overlay/`).
 pub const RUN_FILES: [&str; 7] = [
@@ -155,7 +155,7 @@ impl VideoWriter {
         let mut child = cmd.spawn().map_err(|e| {
             Error::Unsupported(format!(
                 "--video-out needs the `ffmpeg` program ({}): {e}",
-                vitped::vision::video::FFMPEG_INSTALL
+                vitped::media::video::FFMPEG_INSTALL
             ))
         })?;
         let stdin = child.stdin.take();
@@ -217,7 +217,7 @@ pub fn check_ffmpeg(flag: &str) -> Result<()> {
     } else {
         Err(Error::Unsupported(format!(
             "{flag} needs the `ffmpeg` program, which was not found ({})",
-            vitped::vision::video::FFMPEG_INSTALL
+            vitped::media::video::FFMPEG_INSTALL
         )))
     }
 }
@@ -279,7 +279,7 @@ impl Rows {
     /// The tracks in natural id order.
     pub fn summaries(&self) -> Vec<&TrackSummary> {
         let mut v: Vec<&TrackSummary> = self.tracks.values().collect();
-        v.sort_by(|a, b| vitped::vision::frames::natural_order(&a.track, &b.track));
+        v.sort_by(|a, b| vitped::media::frames::natural_order(&a.track, &b.track));
         v
     }
 

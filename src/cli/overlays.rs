@@ -11,12 +11,12 @@ use std::thread::JoinHandle;
 
 use super::outputs::VideoWriter;
 use vitped::error::{Error, Result};
-use vitped::vision::frame::Frame;
-use vitped::vision::orientation::Orientation;
-use vitped::vision::overlay;
-use vitped::vision::pipeline::FrameResult;
-use vitped::vision::pose::Pose;
-use vitped::vision::tracks::Detection;
+use vitped::media::frame::Frame;
+use vitped::media::overlay;
+use vitped::perception::orientation::Orientation;
+use vitped::perception::pose::Pose;
+use vitped::perception::tracks::Detection;
+use vitped::runtime::pipeline::FrameResult;
 
 /// Frames queued for the writer at most (each one frame's RGB and boxes).
 const QUEUED: usize = 4;

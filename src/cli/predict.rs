@@ -9,17 +9,17 @@ use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
 use super::overlays::{OverlayWriter, Targets};
 
 use super::DeviceArgs;
-use vitped::backend::Backend;
 use vitped::config::{CameraSource, Feature};
 use vitped::error::{Error, Result};
-use vitped::tensor::Tensor;
-use vitped::vision::frames::FrameSource;
-use vitped::vision::pipeline::{
+use vitped::io::tensor::Tensor;
+use vitped::media::frames::FrameSource;
+use vitped::perception::pose::PoseEstimator;
+use vitped::perception::tracks::Tracks;
+use vitped::runtime::backend::Backend;
+use vitped::runtime::pipeline::{
     why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
 };
-use vitped::vision::pose::PoseEstimator;
-use vitped::vision::stream::StreamOptions;
-use vitped::vision::tracks::Tracks;
+use vitped::runtime::stream::StreamOptions;
 
 /// The ego vehicle's action, for models with a `speed` feature.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -164,7 +164,7 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
         Tracking::Given(t) => {
             let path = a.tracks.as_deref().unwrap_or(Path::new("--tracks"));
             for w in t.check_against(path, size, source.len_hint())? {
-                eprintln!("warning: {w}");
+                eprintln!("warning: {}", super::flags::in_flags(&w.to_string()));
             }
             Some(t.clone())
         }
@@ -312,7 +312,7 @@ fn run_claimed(
         (Err(e), _) | (_, Err(e)) => return Err(keep_rows(e, &rows, out, a.format, last)),
     };
     for w in source.warnings() {
-        eprintln!("warning: {w}");
+        eprintln!("warning: {}", super::flags::in_flags(&w.to_string()));
     }
     if detecting {
         write_tracks(a, &summary)?;
@@ -330,7 +330,7 @@ fn run_claimed(
         let tracks = given.as_ref().unwrap_or(&summary.tracks);
         let window = pipeline.predictor_mut().window();
         let why = why_no_predictions(tracks, summary.frames, a.stride, window);
-        eprintln!("notice: no prediction: {why}");
+        eprintln!("notice: no prediction: {}", super::flags::in_flags(&why));
     }
     let files = (files, poses);
     Ok(predict_summary(a, &summary, &rows, files, out, started))
@@ -356,13 +356,13 @@ impl PoseRows {
     fn add(
         &mut self,
         frame: usize,
-        tracks: &[vitped::vision::tracks::Detection],
-        poses: &[vitped::vision::pose::Pose],
+        tracks: &[vitped::perception::tracks::Detection],
+        poses: &[vitped::perception::pose::Pose],
     ) {
         let frame = frame.to_string();
         for (d, p) in tracks.iter().zip(poses) {
             self.people += 1;
-            for (name, k) in vitped::vision::pose::KEYPOINTS.iter().zip(p) {
+            for (name, k) in vitped::perception::pose::KEYPOINTS.iter().zip(p) {
                 let _ = self.csv.write_record([
                     frame.as_str(),
                     d.track.as_str(),
@@ -393,7 +393,7 @@ impl PoseRows {
 
 fn predict_summary(
     a: &PredictArgs,
-    summary: &vitped::vision::pipeline::PipelineSummary,
+    summary: &vitped::runtime::pipeline::PipelineSummary,
     rows: &Rows,
     (files, poses): ([PathBuf; 2], Option<PathBuf>),
     out: &OutDir,
@@ -517,7 +517,7 @@ fn name_batch_flag(e: Error, flag: &str) -> Error {
 /// Where the tracks come from: `--tracks`, `--detections` through the
 /// tracker, or the detector and the tracker.
 fn tracking(a: &PredictArgs) -> Result<Tracking> {
-    let tracker = vitped::vision::tracker::TrackerOptions::default();
+    let tracker = vitped::perception::tracker::TrackerOptions::default();
     Ok(match (&a.tracks, &a.detections) {
         (Some(t), _) => Tracking::Given(Tracks::read(t)?),
         (None, Some(d)) => Tracking::Detections(Tracks::read_detections(d)?, tracker),
@@ -554,7 +554,7 @@ fn notice_model(model: &vitped::model::Model, ego: EgoAction) {
 
 /// `OUT/detections.txt` and `OUT/tracks.txt` of a run whose detector found
 /// the pedestrians.
-fn write_tracks(a: &PredictArgs, s: &vitped::vision::pipeline::PipelineSummary) -> Result<()> {
+fn write_tracks(a: &PredictArgs, s: &vitped::runtime::pipeline::PipelineSummary) -> Result<()> {
     let (dpath, tpath) = (a.out.join("detections.txt"), a.out.join("tracks.txt"));
     vitped::io::write_atomically(&dpath, s.detections.mot_text(false).as_bytes())?;
     vitped::io::write_atomically(&tpath, s.tracks.mot_text(true).as_bytes())?;
@@ -579,7 +579,7 @@ fn write_tracks(a: &PredictArgs, s: &vitped::vision::pipeline::PipelineSummary) 
 }
 
 /// `--save-inputs`: every window's inputs, `frame` and `track`, and the ids.
-fn write_saved(p: &Path, saved: vitped::vision::stream::SavedInputs) -> Result<()> {
+fn write_saved(p: &Path, saved: vitped::runtime::stream::SavedInputs) -> Result<()> {
     let n = saved.frames.len();
     let mut t: BTreeMap<String, Tensor> = BTreeMap::new();
     for (k, data) in saved.inputs {

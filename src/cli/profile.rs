@@ -4,14 +4,14 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use super::DeviceArgs;
-use vitped::backend::Backend;
-use vitped::bench::{presets, profile, OpProfile};
 use vitped::error::{Error, Result};
 use vitped::graph::Graph;
+use vitped::io::tensor::Tensor;
+use vitped::metrics::timing::{presets, profile, OpProfile};
 use vitped::model::presets::synthetic_inputs;
 use vitped::model::Model;
 use vitped::rng::Rng;
-use vitped::tensor::Tensor;
+use vitped::runtime::backend::Backend;
 
 /// What `vitped profile` times.
 #[derive(clap::Args, Clone, Debug)]
@@ -51,7 +51,7 @@ pub(super) fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
         .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT"))?;
     let dim = |v: &str| -> std::result::Result<usize, String> {
         let n: usize = v.parse().map_err(|_| format!("`{v}` is not a size"))?;
-        vitped::limits::at_most(n, vitped::vision::frames::MAX_FRAME_SIDE, "frame side")?;
+        vitped::io::limits::at_most(n, vitped::media::frames::MAX_FRAME_SIDE, "frame side")?;
         if n == 0 {
             return Err("a frame side must be at least 1".into());
         }
@@ -64,7 +64,7 @@ pub(super) fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
 fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> {
     let batch = super::device::check_batch(a.batch)?;
     if let Some(path) = &a.detector {
-        let det = vitped::vision::detector::Detector::load(path)?;
+        let det = vitped::perception::detector::Detector::load(path)?;
         let g = det.graph(batch, a.frame_size)?.graph;
         // Frames of random pixels in the detector's 0..255 range.
         let mut rng = Rng::new(1);

@@ -1,6 +1,10 @@
-//! The CPU backend: reference kernels simple enough to trust by reading
-//! (rows in parallel with rayon), one file per op, and a plan that runs a
-//! graph with them.
+//! The fast CPU backend: one file per op, its kernels built for speed
+//! (register-tiled GEMM micro-kernels for AVX-512, AVX2 and the baseline
+//! chosen at run time, packed weights, Winograd and indirect convolution,
+//! explicit SIMD lanes, rayon threads), and the plans that run a graph
+//! with them (`CpuPlan`, `SplitPlan`). It is tested against the reference
+//! backend (`crate::reference`), whose function it runs for an op without
+//! a fast path.
 
 /// Defines a function whose body is compiled three times, for baseline
 /// x86-64 (SSE2, 4 lanes: what the build targets), for AVX2 + FMA (8 lanes)
@@ -127,8 +131,8 @@ use std::collections::BTreeMap;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::*;
-use crate::options::Resolved;
-use crate::plan::{KernelTime, Plan, RunStats};
+use crate::runtime::options::Resolved;
+use crate::runtime::plan::{KernelTime, Plan, RunStats};
 
 /// Elementwise ops over fewer values than this run on one thread: rayon's
 /// hand-off (tens of microseconds) costs more than the work.

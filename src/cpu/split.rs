@@ -13,8 +13,8 @@ use super::CpuPlan;
 use crate::error::{Error, Result};
 use crate::graph::Graph;
 use crate::ops::ValueId;
-use crate::options::Resolved;
-use crate::plan::{Plan, RunStats};
+use crate::runtime::options::Resolved;
+use crate::runtime::plan::{Plan, RunStats};
 
 /// Samples a part holds at least when there are more parts than threads,
 /// and work: below it, each op's fixed cost (tens of microseconds for a

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use super::xml::{at, attr, parse, read_xml};
 use crate::error::{Error, Result};
-use crate::limits::MAX_VIDEO_FRAMES;
+use crate::io::limits::MAX_VIDEO_FRAMES;
 
 /// The traffic light facing the vehicle.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

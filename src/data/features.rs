@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use super::sequences::{features, Window, OBSERVE};
 use crate::config::{Config, Feature, NonVisual, SpeedEncoding, Stream};
 use crate::error::{Error, Result};
-use crate::tensor::Tensor;
+use crate::io::tensor::Tensor;
 
 /// What one non-visual stream is fed (MODEL.md section 5).
 #[derive(Clone, Debug, PartialEq)]

@@ -51,7 +51,7 @@ pub struct Video {
 }
 
 use super::xml::{at, attr, number, parse, read_xml};
-use crate::limits::{MAX_COORDINATE, MAX_VIDEO_FRAMES};
+use crate::io::limits::{MAX_COORDINATE, MAX_VIDEO_FRAMES};
 
 /// Says what a JAAD folder must hold when `jaad` does not hold it.
 pub fn check_folder(jaad: &Path) -> Result<()> {

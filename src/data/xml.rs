@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::limits::MAX_XML_DEPTH;
+use crate::io::limits::MAX_XML_DEPTH;
 
 /// The text of an XML file, as UTF-8.
 pub(crate) fn read_xml(path: &Path) -> Result<String> {

@@ -3,7 +3,7 @@
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
-use crate::options::AdapterFacts;
+use crate::runtime::options::AdapterFacts;
 
 /// The hint printed whenever no GPU adapter can be found.
 pub const INSTALL_HINT: &str = "no GPU adapter found. Install a Vulkan driver (on Debian/Ubuntu: \

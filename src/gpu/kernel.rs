@@ -6,7 +6,7 @@ use std::marker::PhantomData;
 
 use crate::error::{Error, Result};
 use crate::ops::ValueId;
-use crate::options::{AdapterFacts, ConvKernel, KernelFamily, Resolved};
+use crate::runtime::options::{AdapterFacts, ConvKernel, KernelFamily, Resolved};
 
 /// A `#[repr(C)]` parameter block that is also the WGSL `struct Params` the
 /// kernel reads at `@group(0) @binding(0)`. Made by [`wgsl_params!`](crate::wgsl_params), which
@@ -283,7 +283,7 @@ pub struct Target {
     pub conv: ConvKernel,
     /// Subgroups are on and always 8 lanes wide (llvmpipe on 256-bit SIMD).
     pub subgroup8: bool,
-    /// Linear layers multiply in f16 ([`crate::options::PlanOptions::f16_arithmetic`]).
+    /// Linear layers multiply in f16 ([`crate::runtime::options::PlanOptions::f16_arithmetic`]).
     pub f16_arithmetic: bool,
     /// The device has `SHADER_F16`.
     pub shader_f16: bool,

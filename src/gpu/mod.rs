@@ -10,6 +10,6 @@ pub mod pipelines;
 pub mod plan;
 mod profile;
 
-pub use crate::options::{ConvKernel, KernelFamily};
+pub use crate::runtime::options::{ConvKernel, KernelFamily};
 pub use context::{AdapterInfo, AdapterRequest, GpuContext, WgpuBackend, INSTALL_HINT};
 pub use plan::GpuPlan;

@@ -16,8 +16,8 @@ use super::pipelines::Pipeline;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::ValueId;
-use crate::options::Resolved;
-use crate::plan::{KernelTime, Plan, RunStats};
+use crate::runtime::options::Resolved;
+use crate::runtime::plan::{KernelTime, Plan, RunStats};
 
 pub(super) struct Dispatch {
     pub(super) pipeline: Arc<Pipeline>,
@@ -200,7 +200,11 @@ impl GpuPlan {
             let bytes = (v.len() as u64).saturating_mul(4);
             if used[id] && bytes > max_binding {
                 return Err(Error::Capacity {
-                    what: format!("tensor `{}` {}", v.name, crate::tensor::shape_str(&v.shape)),
+                    what: format!(
+                        "tensor `{}` {}",
+                        v.name,
+                        crate::io::tensor::shape_str(&v.shape)
+                    ),
                     needs_mib: bytes >> 20,
                     limit: "this adapter's largest storage binding".into(),
                     limit_mib: max_binding >> 20,
@@ -564,7 +568,7 @@ impl GpuPlan {
         self.mapped_inputs = false;
     }
 
-    /// How many constants the plan stores as f16 ([`crate::options::PlanOptions::f16_weights`]).
+    /// How many constants the plan stores as f16 ([`crate::runtime::options::PlanOptions::f16_weights`]).
     pub fn f16_values(&self) -> usize {
         self.f16_values
     }

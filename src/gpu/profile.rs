@@ -5,7 +5,7 @@
 
 use super::plan::{map_and_wait, GpuPlan};
 use crate::error::{Error, Result};
-use crate::plan::KernelTime;
+use crate::runtime::plan::KernelTime;
 
 /// Dispatches per submission: two queries each, under wgpu's 4,096 per set.
 const CHUNK: usize = 1024;

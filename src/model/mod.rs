@@ -2,6 +2,7 @@
 //! size. Nothing here touches wgpu.
 
 pub mod builder;
+pub mod cnn;
 pub mod fusion;
 pub mod presets;
 pub mod streams;
@@ -16,11 +17,11 @@ use weights::{Param, RandomInit, WeightSource, Weights};
 use crate::config::{Config, Gelu, ModelConfig, Stream};
 use crate::error::{Error, Result};
 use crate::graph::Graph;
+use crate::io::tensor::Tensor;
 use crate::ops::{Activation, CopyPart, ValueId};
-use crate::tensor::Tensor;
 
 /// The metadata key that holds a model file's config (docs/FORMAT.md).
-pub const CONFIG_KEY: &str = "vitped.config";
+pub const CONFIG_KEY: &str = crate::io::formats::MODEL_CONFIG_KEY;
 
 /// A vitped-1 model: its config and its tensors, checked against each other.
 /// [`Model::graph`] builds it for a batch size; a [`crate::Session`] runs it.
@@ -44,6 +45,13 @@ pub const TRAINED_KEY: &str = "vitped.trained";
 /// The metadata key [`Model::init`] sets (its seed): random weights.
 pub const INIT_KEY: &str = "vitped.init";
 
+impl crate::io::formats::VitpedFile for Model {
+    const KIND: crate::io::formats::FileKind = crate::io::formats::FileKind::Model;
+    fn from_checked(file: crate::io::TensorFile, _path: &Path) -> Result<Self> {
+        Self::from_file(file)
+    }
+}
+
 impl Model {
     /// Loads and fully checks a vitped-1 file.
     ///
@@ -52,16 +60,16 @@ impl Model {
     /// [`Error::Config`], [`Error::Tensor`] (missing, extra, mis-shaped or
     /// non-finite tensors, by name).
     pub fn load(path: &Path) -> Result<Self> {
-        Self::from_file(crate::io::read(path)?, path)
+        crate::io::formats::load(path)
     }
 
-    /// A model file's bytes in memory (e.g. [`crate::assets::BBOX_MODEL`]);
+    /// A model file's bytes in memory (e.g. [`crate::io::assets::BBOX_MODEL`]);
     /// `name` names them in errors.
     ///
     /// # Errors
     /// As [`Model::load`].
     pub fn from_bytes(bytes: &[u8], name: &Path) -> Result<Self> {
-        Self::from_file(crate::io::read_bytes(bytes, name)?, name)
+        crate::io::formats::from_bytes(bytes, name)
     }
 
     /// The shipped box model (`weights/bbox-only-jaad_all.safetensors`),
@@ -72,8 +80,8 @@ impl Model {
     #[cfg(feature = "shipped")]
     pub fn shipped_bbox() -> Result<Self> {
         Self::from_bytes(
-            crate::assets::BBOX_MODEL,
-            Path::new(crate::assets::BBOX_MODEL_NAME),
+            crate::io::assets::BBOX_MODEL,
+            Path::new(crate::io::assets::BBOX_MODEL_NAME),
         )
     }
 
@@ -86,29 +94,15 @@ impl Model {
     #[cfg(feature = "shipped")]
     pub fn shipped_pixel() -> Result<Self> {
         Self::from_bytes(
-            crate::assets::PIXEL_MODEL,
-            Path::new(crate::assets::PIXEL_MODEL_NAME),
+            crate::io::assets::PIXEL_MODEL,
+            Path::new(crate::io::assets::PIXEL_MODEL_NAME),
         )
     }
 
-    fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
-        let Some(json) = file.metadata.get(CONFIG_KEY) else {
-            let detector = crate::io::DETECTOR_FORMAT;
-            let pose = crate::vision::pose::FORMAT;
-            let format = file.metadata.get("format").map(String::as_str);
-            let reason = if format == Some(detector) {
-                format!("is a detector ({detector}), not an intention model: load it with `Detector::load`")
-            } else if format == Some(pose) {
-                format!("is a pose estimator ({pose}), not an intention model: load it with `PoseEstimator::load`")
-            } else {
-                format!("no `{CONFIG_KEY}` in the metadata: not a vitped-1 model (docs/FORMAT.md)")
-            };
-            return Err(Error::Safetensors {
-                path: path.to_path_buf(),
-                reason,
-            });
-        };
-        let mut m = Self::from_tensors(json, file.tensors)?;
+    fn from_file(file: crate::io::TensorFile) -> Result<Self> {
+        // `io::formats` checked the kind: the key is there.
+        let json = file.metadata.get(CONFIG_KEY).cloned().unwrap_or_default();
+        let mut m = Self::from_tensors(&json, file.tensors)?;
         m.dtypes = file.dtypes;
         m.metadata = file
             .metadata
@@ -251,7 +245,7 @@ fn check_batch(batch: usize) -> Result<()> {
     if batch == 0 {
         return Err(Error::Plan("batch size must be at least 1".into()));
     }
-    crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the batch size")
+    crate::io::limits::at_most(batch, crate::io::limits::MAX_BATCH, "the batch size")
         .map(|_| ())
         .map_err(Error::Plan)
 }

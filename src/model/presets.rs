@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 
 use super::Model;
+use crate::io::tensor::Tensor;
 use crate::rng::Rng;
-use crate::tensor::Tensor;
 
 /// The presets shipped in weights/configs/.
 pub const PRESETS: &[(&str, &str)] = &[

@@ -6,8 +6,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
+use crate::io::tensor::{shape_str, Tensor};
 use crate::rng::Rng;
-use crate::tensor::{shape_str, Tensor};
 
 /// What a parameter is, so random init can follow PyTorch's defaults.
 #[derive(Clone, Copy, Debug)]
@@ -145,10 +145,10 @@ impl WeightSource for RandomInit {
         }
         let n: usize = shape.iter().product();
         let total = *self.count.borrow() + n as u64;
-        if total > crate::limits::MAX_PARAMETERS {
+        if total > crate::io::limits::MAX_PARAMETERS {
             return Err(Error::Config(format!(
                 "the model needs more than {} parameters (at `{name}`), over the limit (docs/LIMITS.md)",
-                crate::limits::MAX_PARAMETERS
+                crate::io::limits::MAX_PARAMETERS
             )));
         }
         *self.count.borrow_mut() = total;

@@ -16,7 +16,7 @@ pub use fuse_blocks::fuse_blocks;
 
 use crate::graph::{Graph, ValueKind};
 use crate::ops::ValueId;
-use crate::options::Resolved;
+use crate::runtime::options::Resolved;
 
 /// `graph` with the passes `options` turn on, in order: block fusion first
 /// (it consumes whole blocks, LayerNorms included), then norm folding.

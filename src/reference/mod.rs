@@ -38,7 +38,7 @@ use std::collections::BTreeMap;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
 use crate::ops::*;
-use crate::plan::{KernelTime, Plan, RunStats};
+use crate::runtime::plan::{KernelTime, Plan, RunStats};
 
 /// What each op implements in the reference backend.
 pub trait ReferenceOp {

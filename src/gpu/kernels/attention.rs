@@ -2,7 +2,7 @@ use super::GpuOp;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::Attention;
-use crate::options::KernelFamily;
+use crate::runtime::options::KernelFamily;
 
 crate::wgsl_params! {
     pub struct AttentionParams { tokens: u32, heads: u32, head_dim: u32, causal: u32, scale: f32 }

@@ -2,7 +2,7 @@ use super::GpuOp;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::{Conv2d, ConvActivation};
-use crate::options::ConvKernel;
+use crate::runtime::options::ConvKernel;
 
 crate::wgsl_params! {
     pub struct Conv2dParams {

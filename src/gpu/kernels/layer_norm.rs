@@ -2,7 +2,7 @@ use super::GpuOp;
 use crate::error::Result;
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::LayerNorm;
-use crate::options::KernelFamily;
+use crate::runtime::options::KernelFamily;
 
 crate::wgsl_params! {
     pub struct LayerNormParams { rows: u32, width: u32, eps: f32 }

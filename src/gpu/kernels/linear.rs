@@ -2,7 +2,7 @@ use super::GpuOp;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::{Activation, Linear};
-use crate::options::KernelFamily;
+use crate::runtime::options::KernelFamily;
 
 crate::wgsl_params! {
     pub struct LinearParams { m: u32, k: u32, n: u32, has_bias: u32, has_residual: u32, eps: f32 }

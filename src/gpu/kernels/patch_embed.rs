@@ -2,7 +2,7 @@ use super::GpuOp;
 use crate::error::Result;
 use crate::gpu::kernel::{word, Binding, Kernel, KernelSource, Launch, Target};
 use crate::ops::{Activation, Linear, PatchEmbed};
-use crate::options::KernelFamily;
+use crate::runtime::options::KernelFamily;
 
 crate::wgsl_params! {
     /// LinearParams' fields first (linear_common.wgsl's store reads them), then the clip.

@@ -1,6 +1,6 @@
 #![warn(missing_docs)]
 //! Where a graph runs: a device and the options its plans are made with.
-//! A graph is planned once on a backend ([`crate::plan::Plan`]), then its
+//! A graph is planned once on a backend ([`crate::runtime::plan::Plan`]), then its
 //! inputs are written, it is run and its outputs are read, as often as the
 //! caller likes.
 
@@ -13,9 +13,9 @@ use crate::error::Result;
 use crate::gpu::{AdapterRequest, GpuContext, GpuPlan, WgpuBackend};
 use crate::graph::Graph;
 use crate::ops::{OpInfo, ValueId};
-use crate::options::{AdapterFacts, PlanOptions, PlanReport, Resolved};
-pub use crate::plan::{KernelTime, Plan, RunStats};
 use crate::reference::ReferencePlan;
+use crate::runtime::options::{AdapterFacts, PlanOptions, PlanReport, Resolved};
+pub use crate::runtime::plan::{KernelTime, Plan, RunStats};
 
 /// The names [`Backend::named`] takes.
 pub const BACKEND_NAMES: &[&str] = &[

@@ -2,10 +2,10 @@
 //! boxes as MOTChallenge-style detections by 1-based frame.
 
 use super::{DecodeOptions, Detector, DetectorSession};
-use crate::backend::Backend;
 use crate::error::Result;
-use crate::vision::frames::{Frame, FrameSource, READ_AHEAD};
-use crate::vision::tracks::{Detection, Tracks};
+use crate::media::frames::{Frame, FrameSource, READ_AHEAD};
+use crate::perception::tracks::{Detection, Tracks};
+use crate::runtime::backend::Backend;
 
 /// What [`detect_source`] is told.
 #[derive(Clone, Copy, Debug)]
@@ -140,10 +140,10 @@ impl FrameDetector {
     /// The boxes kept in `frame`, best first.
     ///
     /// # Errors
-    /// A frame outside `vision::frame::check_frame_size`'s limits, and the
+    /// A frame outside `media::frame::check_frame_size`'s limits, and the
     /// session's errors.
     pub fn detect(&mut self, frame: &Frame) -> Result<Vec<super::BoxDetection>> {
-        crate::vision::frame::check_frame_size(frame.width, frame.height)
+        crate::media::frame::check_frame_size(frame.width, frame.height)
             .map_err(|why| crate::Error::input("frame", why))?;
         let size = [frame.height, frame.width];
         let s = match &mut self.session {

@@ -2,10 +2,10 @@
 //! view, from the detector's own COCO classes, and the light's colour from
 //! its pixels (`docs/STREAMING.md`, "What a camera gives").
 
-use super::detector::{BoxDetection, DetectorConfig};
-use super::frames::Frame;
 use crate::data::context::{Light, Scene};
 use crate::error::{Error, Result};
+use crate::media::frames::Frame;
+use crate::perception::detector::{BoxDetection, DetectorConfig};
 
 /// The detector's classes the scene is read from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use serde::Deserialize;
 
-use crate::limits::{at_most, MAX_IMAGE_SIDE};
-use crate::vision::detector::config::{check_layer, Layer, MAX_DETECTOR_LAYERS};
+use crate::io::limits::{at_most, MAX_IMAGE_SIDE};
+use crate::perception::detector::config::{check_layer, Layer, MAX_DETECTOR_LAYERS};
 
 /// The COCO-17 keypoints, in MoveNet's order.
 pub const KEYPOINTS: [&str; 17] = [

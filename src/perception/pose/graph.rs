@@ -13,9 +13,9 @@ use std::sync::Arc;
 use super::config::PoseConfig;
 use crate::error::{Error, Result};
 use crate::graph::Graph;
+use crate::io::tensor::{shape_str, Tensor};
+use crate::model::cnn::Build;
 use crate::ops::{Conv2d, ConvActivation, CropResize, Unary, UnaryFn, ValueId, CROP_ROW};
-use crate::tensor::{shape_str, Tensor};
-use crate::vision::detector::graph::Build;
 
 /// The graph and where its ends are.
 pub struct PoseGraph {

@@ -13,17 +13,17 @@ mod run;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::backend::{Backend, Plan};
 use crate::error::{Error, Result};
-use crate::tensor::Tensor;
-use crate::vision::frames::Frame;
+use crate::io::tensor::Tensor;
+use crate::media::frames::Frame;
+use crate::runtime::backend::{Backend, Plan};
 pub use config::DetectorConfig;
 pub use decode::{BoxDetection, DecodeOptions};
 use graph::{DetectorGraph, HeadValues};
 pub use run::{as_detections, detect_source, DetectOptions, FrameDetector};
 
 /// The `format` metadata of a detector file.
-pub const FORMAT: &str = crate::io::DETECTOR_FORMAT;
+pub const FORMAT: &str = crate::io::formats::DETECTOR_FORMAT;
 /// The shipped detector.
 pub const SHIPPED: &str = "weights/nanodet-g-416.safetensors";
 
@@ -36,6 +36,13 @@ pub struct Detector {
     tensors: BTreeMap<String, Tensor>,
 }
 
+impl crate::io::formats::VitpedFile for Detector {
+    const KIND: crate::io::formats::FileKind = crate::io::formats::FileKind::Detector;
+    fn from_checked(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
+        Self::from_file(file, path)
+    }
+}
+
 impl Detector {
     /// Reads and checks a detector file.
     ///
@@ -43,16 +50,16 @@ impl Detector {
     /// The file's errors, naming it: not safetensors, not a detector file,
     /// a config field that is wrong.
     pub fn load(path: &Path) -> Result<Self> {
-        Self::from_file(crate::io::read(path)?, path)
+        crate::io::formats::load(path)
     }
 
-    /// A detector file's bytes in memory (e.g. [`crate::assets::DETECTOR`]);
+    /// A detector file's bytes in memory (e.g. [`crate::io::assets::DETECTOR`]);
     /// `name` names them in errors.
     ///
     /// # Errors
     /// As [`Detector::load`].
     pub fn from_bytes(bytes: &[u8], name: &Path) -> Result<Self> {
-        Self::from_file(crate::io::read_bytes(bytes, name)?, name)
+        crate::io::formats::from_bytes(bytes, name)
     }
 
     /// The shipped NanoDet-g, embedded in the build (`docs/DETECTOR.md`).
@@ -62,44 +69,14 @@ impl Detector {
     #[cfg(feature = "shipped")]
     pub fn shipped() -> Result<Self> {
         Self::from_bytes(
-            crate::assets::DETECTOR,
-            Path::new(crate::assets::DETECTOR_NAME),
+            crate::io::assets::DETECTOR,
+            Path::new(crate::io::assets::DETECTOR_NAME),
         )
     }
 
     fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
-        let bad = |reason: String| Error::data(path, reason);
-        match file.metadata.get("format").map(String::as_str) {
-            Some(FORMAT) => {}
-            Some(other) => {
-                return Err(bad(format!(
-                    "has format `{other}`; a detector file ({FORMAT}) is expected"
-                )))
-            }
-            None if file.metadata.contains_key(crate::model::CONFIG_KEY) => {
-                return Err(bad(format!(
-                    "is a vitped-1 intention model, not a detector ({FORMAT}); load it with `Model::load`"
-                )))
-            }
-            None => {
-                return Err(bad(format!(
-                    "has no `format` metadata; a {FORMAT} file is expected"
-                )))
-            }
-        }
-        let Some(json) = file.metadata.get("config") else {
-            return Err(bad(
-                "has no `config` metadata (the detector's layers)".into()
-            ));
-        };
-        let config = DetectorConfig::parse(json).map_err(bad)?;
-        let params: u64 = file.tensors.values().map(|t| t.data.len() as u64).sum();
-        if params > crate::limits::MAX_PARAMETERS {
-            return Err(bad(format!(
-                "holds {params} parameters, over the limit of {} (docs/LIMITS.md)",
-                crate::limits::MAX_PARAMETERS
-            )));
-        }
+        let json = crate::io::formats::network_config(&file, path, "the detector's layers")?;
+        let config = DetectorConfig::parse(json).map_err(|reason| Error::data(path, reason))?;
         Ok(Detector {
             path: path.to_path_buf(),
             config,
@@ -135,9 +112,9 @@ impl Detector {
         batch: usize,
         frame: [usize; 2],
     ) -> Result<DetectorSession> {
-        crate::vision::frame::check_frame_size(frame[1], frame[0])
+        crate::media::frame::check_frame_size(frame[1], frame[0])
             .map_err(|why| Error::Plan(format!("frames: {why}")))?;
-        crate::limits::at_most(batch, crate::limits::MAX_BATCH, "the detector batch")
+        crate::io::limits::at_most(batch, crate::io::limits::MAX_BATCH, "the detector batch")
             .map_err(Error::Plan)?;
         let batch = batch.max(1);
         let g = self.graph(batch, frame)?;

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::limits::{MAX_COORDINATE, MAX_DETECTIONS_PER_FRAME, MAX_VIDEO_FRAMES};
+use crate::io::limits::{MAX_COORDINATE, MAX_DETECTIONS_PER_FRAME, MAX_VIDEO_FRAMES};
 
 /// One tracked box in one frame.
 #[derive(Clone, Debug, PartialEq)]

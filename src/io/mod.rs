@@ -1,7 +1,14 @@
-//! Reading and writing `.safetensors` files as f32 tensors plus string
-//! metadata, text files, and outputs that are never left half-written.
+//! Files: reading and writing `.safetensors` files as f32 tensors plus
+//! string metadata, text files, and outputs that are never left
+//! half-written; a plain [`tensor`], the documented size [`limits`] every
+//! loader checks, and the shipped [`assets`].
 
 #![warn(missing_docs)]
+
+pub mod assets;
+pub mod formats;
+pub mod limits;
+pub mod tensor;
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -10,11 +17,7 @@ use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
 
 use crate::error::{Error, Result};
-use crate::tensor::Tensor;
-
-/// The `format` metadata of a detector file (docs/DETECTOR.md); model
-/// files carry `vitped.config` instead (docs/FORMAT.md).
-pub const DETECTOR_FORMAT: &str = "vitped-detector-1";
+use crate::io::tensor::Tensor;
 
 /// A safetensors file read whole.
 pub struct TensorFile {
@@ -39,7 +42,7 @@ pub fn open_file(path: &Path) -> Result<std::fs::File> {
 pub fn read_text(path: &Path) -> Result<String> {
     use std::io::Read;
     let file = open_file(path)?;
-    let max = crate::limits::MAX_TEXT_FILE_BYTES;
+    let max = crate::io::limits::MAX_TEXT_FILE_BYTES;
     let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     if len > max {
         return Err(Error::data(

@@ -12,16 +12,16 @@ pub mod graph;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::backend::{Backend, Plan};
 use crate::error::{Error, Result};
+use crate::io::tensor::Tensor;
+use crate::media::frames::Frame;
 use crate::ops::{CropRow, ValueId, CROP_ROW};
-use crate::tensor::Tensor;
-use crate::vision::frames::Frame;
+use crate::runtime::backend::{Backend, Plan};
 pub use config::{PoseConfig, KEYPOINTS};
 use decode::{CropHeads, DecodeConsts};
 
 /// The `format` metadata of a pose file.
-pub const FORMAT: &str = "vitped-pose-1";
+pub const FORMAT: &str = crate::io::formats::POSE_FORMAT;
 /// The shipped estimator (MoveNet lightning).
 pub const SHIPPED: &str = "weights/movenet-lightning.safetensors";
 /// A crop's side over its box's longer side: the margin MoveNet expects
@@ -53,6 +53,13 @@ pub struct PoseEstimator {
     tensors: BTreeMap<String, Tensor>,
 }
 
+impl crate::io::formats::VitpedFile for PoseEstimator {
+    const KIND: crate::io::formats::FileKind = crate::io::formats::FileKind::Pose;
+    fn from_checked(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
+        Self::from_file(file, path)
+    }
+}
+
 impl PoseEstimator {
     /// Reads and checks a pose file.
     ///
@@ -60,7 +67,7 @@ impl PoseEstimator {
     /// The file's errors, naming it: not safetensors, not a pose file, a
     /// config field that is wrong.
     pub fn load(path: &Path) -> Result<Self> {
-        Self::from_file(crate::io::read(path)?, path)
+        crate::io::formats::load(path)
     }
 
     /// A pose file's bytes in memory; `name` names them in errors.
@@ -68,7 +75,7 @@ impl PoseEstimator {
     /// # Errors
     /// As [`PoseEstimator::load`].
     pub fn from_bytes(bytes: &[u8], name: &Path) -> Result<Self> {
-        Self::from_file(crate::io::read_bytes(bytes, name)?, name)
+        crate::io::formats::from_bytes(bytes, name)
     }
 
     /// The shipped MoveNet lightning, embedded in the build.
@@ -77,37 +84,15 @@ impl PoseEstimator {
     /// None in practice: the embedded file is checked by the tests.
     #[cfg(feature = "shipped")]
     pub fn shipped() -> Result<Self> {
-        Self::from_bytes(crate::assets::POSE, Path::new(crate::assets::POSE_NAME))
+        Self::from_bytes(
+            crate::io::assets::POSE,
+            Path::new(crate::io::assets::POSE_NAME),
+        )
     }
 
     fn from_file(file: crate::io::TensorFile, path: &Path) -> Result<Self> {
-        let bad = |reason: String| Error::data(path, reason);
-        match file.metadata.get("format").map(String::as_str) {
-            Some(FORMAT) => {}
-            Some(other) => {
-                return Err(bad(format!(
-                    "has format `{other}`; a pose file ({FORMAT}) is expected"
-                )))
-            }
-            None => {
-                return Err(bad(format!(
-                    "has no `format` metadata; a {FORMAT} file is expected"
-                )))
-            }
-        }
-        let Some(json) = file.metadata.get("config") else {
-            return Err(bad(
-                "has no `config` metadata (the estimator's layers)".into()
-            ));
-        };
-        let config = PoseConfig::parse(json).map_err(bad)?;
-        let params: u64 = file.tensors.values().map(|t| t.data.len() as u64).sum();
-        if params > crate::limits::MAX_PARAMETERS {
-            return Err(bad(format!(
-                "holds {params} parameters, over the limit of {} (docs/LIMITS.md)",
-                crate::limits::MAX_PARAMETERS
-            )));
-        }
+        let json = crate::io::formats::network_config(&file, path, "the estimator's layers")?;
+        let config = PoseConfig::parse(json).map_err(|reason| Error::data(path, reason))?;
         Ok(PoseEstimator {
             path: path.to_path_buf(),
             config,
@@ -131,9 +116,9 @@ impl PoseEstimator {
         crops: usize,
         frame: [usize; 2],
     ) -> Result<PoseSession> {
-        crate::vision::frame::check_frame_size(frame[1], frame[0])
+        crate::media::frame::check_frame_size(frame[1], frame[0])
             .map_err(|why| Error::Plan(format!("frames: {why}")))?;
-        crate::limits::at_most(crops, MAX_CROPS, "pose crops per submission")
+        crate::io::limits::at_most(crops, MAX_CROPS, "pose crops per submission")
             .map_err(Error::Plan)?;
         let crops = crops.max(1);
         let g = graph::build(&self.config, &self.tensors, crops, frame)?;

@@ -13,20 +13,20 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use super::crops::crop_row;
-use super::frames::Frame;
-use super::tracks::Detection;
-use crate::backend::{Backend, Plan};
 use crate::config::{CameraSource, Feature, Stream, VisualInput};
 use crate::data::context::FrameContext;
 use crate::data::features::FeatureSpec;
 use crate::data::sequences::Window;
 use crate::error::{Error, Result};
 use crate::graph::Graph;
+use crate::io::tensor::Tensor;
+use crate::media::frames::Frame;
 use crate::model::Model;
 use crate::ops::{CropResize, CROP_ROW};
-use crate::session::Session;
-use crate::tensor::Tensor;
+use crate::perception::crops::crop_row;
+use crate::perception::tracks::Detection;
+use crate::runtime::backend::{Backend, Plan};
+use crate::runtime::session::Session;
 
 /// One probability of one track at one frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -128,11 +128,11 @@ pub struct StreamOptions {
 /// detection order.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Observations<'a> {
-    /// Each detection's `pose` vector (`vision::pose::pose_feature`); without
+    /// Each detection's `pose` vector (`perception::pose::pose_feature`); without
     /// them a model's `pose` feature is zeros.
     pub poses: Option<&'a [[f32; 36]]>,
     /// Each detection's orientation and the frame's detected scene
-    /// (`vision::scene`): required by a model that reads `orientation`,
+    /// (`perception::scene`): required by a model that reads `orientation`,
     /// `stop_sign` or `traffic_light`.
     pub context: Option<&'a [FrameContext]>,
 }
@@ -202,9 +202,9 @@ impl StreamingPredictor {
                 "must be at least 1",
             ));
         }
-        let batch = crate::limits::at_most(
+        let batch = crate::io::limits::at_most(
             opts.max_tracks,
-            crate::limits::MAX_BATCH,
+            crate::io::limits::MAX_BATCH,
             "StreamOptions::max_tracks",
         )
         .map_err(|m| Error::field("StreamOptions::max_tracks", m))?;
@@ -414,7 +414,7 @@ impl StreamingPredictor {
     }
 
     /// [`StreamingPredictor::push`] with each detection's `pose` vector
-    /// (`vision::pose::pose_feature`), in detection order; without them a
+    /// (`perception::pose::pose_feature`), in detection order; without them a
     /// model's `pose` feature is zeros.
     ///
     /// # Errors
@@ -514,7 +514,7 @@ impl StreamingPredictor {
                 "context",
                 format!(
                     "the model reads `{}`, made from the camera's scene and keypoints: push each \
-                     detection's context (vision::pipeline::Pipeline does, with a detector and a \
+                     detection's context (runtime::pipeline::Pipeline does, with a detector and a \
                      pose estimator)",
                     f.name()
                 ),

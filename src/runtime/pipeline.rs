@@ -14,19 +14,19 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use super::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
-use super::frames::{Ahead, Frame, FrameSource, READ_AHEAD};
-use super::orientation::{orientation, Motion, Orientation};
-use super::pose::{Pose, PoseEstimator, PoseSession};
-use super::scene::{scene, SceneClasses};
-use super::stream::{Observations, StreamOptions, StreamingPredictor, TrackProbability};
-use super::tracker::{Tracker, TrackerOptions};
-use super::tracks::{Detection, Tracks};
-use crate::backend::Backend;
 use crate::config::Feature;
 use crate::data::context::{FrameContext, Scene};
 use crate::error::{Error, Result};
+use crate::media::frames::{Ahead, Frame, FrameSource, READ_AHEAD};
 use crate::model::Model;
+use crate::perception::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
+use crate::perception::orientation::{orientation, Motion, Orientation};
+use crate::perception::pose::{Pose, PoseEstimator, PoseSession};
+use crate::perception::scene::{scene, SceneClasses};
+use crate::perception::tracker::{Tracker, TrackerOptions};
+use crate::perception::tracks::{Detection, Tracks};
+use crate::runtime::backend::Backend;
+use crate::runtime::stream::{Observations, StreamOptions, StreamingPredictor, TrackProbability};
 
 /// Where the pedestrians' tracks come from.
 pub enum Tracking {
@@ -210,7 +210,7 @@ impl Posing {
         if tracks.is_empty() {
             return Ok(Vec::new());
         }
-        let max = super::pose::MAX_CROPS;
+        let max = crate::perception::pose::MAX_CROPS;
         let rows = tracks.len().min(max).next_power_of_two().min(max);
         let s = match self.sessions.entry(rows) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
@@ -288,7 +288,9 @@ impl Pipeline {
                     scene_feature.map_or("", Feature::name)
                 )))
             }
-            Tracking::Detections(dets, o) => (super::tracker::track_all(&dets, o), None),
+            Tracking::Detections(dets, o) => {
+                (crate::perception::tracker::track_all(&dets, o), None)
+            }
             Tracking::Given(t) => (t, None),
         };
         let orientation = reads(model, &[Feature::Orientation]).is_some();
@@ -430,7 +432,7 @@ impl Pipeline {
                     let size = [frame.height, frame.width];
                     poses
                         .iter()
-                        .map(|p| super::pose::pose_feature(p, size))
+                        .map(|p| crate::perception::pose::pose_feature(p, size))
                         .collect()
                 });
                 let obs = Observations {
@@ -536,7 +538,7 @@ impl Pipeline {
             .tracker
             .update(&input)
             .into_iter()
-            .map(super::tracker::TrackedBox::detection)
+            .map(crate::perception::tracker::TrackedBox::detection)
             .collect();
         if !boxes.is_empty() {
             summary.tracks.frames.insert(frame.index, boxes.clone());
@@ -598,7 +600,7 @@ struct RunState {
 #[cfg(test)]
 mod tests {
     use super::why_no_predictions;
-    use crate::vision::tracks::{Detection, Tracks};
+    use crate::perception::tracks::{Detection, Tracks};
 
     fn seen(frames: &[usize]) -> Tracks {
         let mut t = Tracks::default();

@@ -16,12 +16,12 @@ use imageproc::drawing::{
 };
 use imageproc::rect::Rect;
 
-use super::frames::Frame;
-use super::orientation::Orientation;
-use super::pose::{Pose, MIN_SCORE, SKELETON};
-use super::stream::{crosses, probability_text, CROSSING_THRESHOLD};
-use super::tracks::Detection;
 use crate::error::{Error, Result};
+use crate::media::frames::Frame;
+use crate::perception::orientation::Orientation;
+use crate::perception::pose::{Pose, MIN_SCORE, SKELETON};
+use crate::perception::tracks::Detection;
+use crate::runtime::stream::{crosses, probability_text, CROSSING_THRESHOLD};
 
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 const RED: Rgb<u8> = Rgb([230, 30, 30]);

@@ -8,9 +8,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::io::tensor::Tensor;
 use crate::ops::OpInfo;
-use crate::session::Session;
-use crate::tensor::Tensor;
+use crate::runtime::session::Session;
 
 /// The presets of a folder of configs, read at run time, or without one
 /// those built in ([`crate::model::presets::PRESETS`], `weights/configs/`);
@@ -165,7 +165,7 @@ impl OpProfile {
 }
 
 /// Times every op of `graph` on `backend`, kernel by kernel
-/// ([`crate::backend::Plan::profile`]), after `warmup` plain runs; each
+/// ([`crate::runtime::backend::Plan::profile`]), after `warmup` plain runs; each
 /// kernel's time is its median over `runs` profiled runs. On the CPU the
 /// graph runs as one plan (a batch is not cut into parts), so the figures
 /// are per op, not the throughput of `bench`.
@@ -175,7 +175,7 @@ impl OpProfile {
 /// cannot time kernels (a GPU without timestamp queries).
 pub fn profile(
     graph: &crate::graph::Graph,
-    backend: &crate::backend::Backend,
+    backend: &crate::runtime::backend::Backend,
     inputs: &BTreeMap<String, Tensor>,
     warmup: usize,
     runs: usize,

@@ -1,7 +1,12 @@
-//! Binary classification metrics of JAAD.md: accuracy, F1, precision and
-//! recall at 0.5; ROC AUC on the probabilities; balanced accuracy (what the
-//! benchmark's code reports as "AUC").
+//! Measuring: the binary classification metrics of JAAD.md (accuracy, F1,
+//! precision and recall at 0.5; ROC AUC on the probabilities; balanced
+//! accuracy, what the benchmark's code reports as "AUC"), the [`timing`]
+//! harness every benchmark uses, and PNG charts ([`plots`], feature `plots`).
 #![warn(missing_docs)]
+
+#[cfg(feature = "plots")]
+pub mod plots;
+pub mod timing;
 
 /// The metrics of one evaluation. Thresholded ones use p ≥ 0.5 as positive.
 #[derive(Clone, Debug, PartialEq)]

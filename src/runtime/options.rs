@@ -58,14 +58,21 @@ pub type PlanHook = Arc<dyn Fn(&PlanReport) + Send + Sync>;
 pub trait OptionValue: Sized {
     /// The values accepted, for help text and messages.
     const ACCEPTS: &'static str;
+    /// Whether a flag alone (`--fused-blocks`) sets it, to true.
+    const SWITCH: bool = false;
     /// `text` as a value, or what is wrong with it.
     fn parse_text(text: &str) -> std::result::Result<Self, String>;
     /// The value as `parse_text` reads it back.
     fn text(&self) -> String;
+    /// The value as `vitped info` and `--show-plan` print it.
+    fn shown(&self) -> String {
+        self.text()
+    }
 }
 
 impl OptionValue for bool {
     const ACCEPTS: &'static str = "true|false";
+    const SWITCH: bool = true;
     fn parse_text(text: &str) -> std::result::Result<Self, String> {
         match text.to_ascii_lowercase().as_str() {
             "true" | "1" | "yes" | "on" | "y" => Ok(true),
@@ -75,6 +82,9 @@ impl OptionValue for bool {
     }
     fn text(&self) -> String {
         if *self { "true" } else { "false" }.into()
+    }
+    fn shown(&self) -> String {
+        if *self { "on" } else { "off" }.into()
     }
 }
 
@@ -103,6 +113,9 @@ impl OptionValue for Duration {
     }
     fn text(&self) -> String {
         self.as_secs_f64().to_string()
+    }
+    fn shown(&self) -> String {
+        format!("{} s", self.as_secs_f64())
     }
 }
 
@@ -225,7 +238,7 @@ macro_rules! plan_options {
                 env: $env,
                 value_name: $vname,
                 accepts: <$ty as OptionValue>::ACCEPTS,
-                switch: plan_options!(@switch $vname),
+                switch: <$ty as OptionValue>::SWITCH,
                 help: $help,
             }),*];
 
@@ -272,15 +285,13 @@ macro_rules! plan_options {
 
         impl std::fmt::Display for Resolved {
             fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                let parts = [$(format!("{} {}", $label, Shown(&self.$name))),*];
+                let parts = [$(format!("{} {}", $label, OptionValue::shown(&self.$name))),*];
                 f.write_str(&parts.join(", "))
             }
         }
     };
     (@alias $alias:literal) => { Some($alias) };
     (@alias) => { None };
-    (@switch "BOOL") => { true };
-    (@switch $other:literal) => { false };
 }
 
 plan_options! {
@@ -397,35 +408,6 @@ fn conv_for(facts: &AdapterFacts) -> ConvKernel {
     }
 }
 
-/// A resolved value as `Resolved`'s printout shows it.
-struct Shown<'a, T>(&'a T);
-
-impl std::fmt::Display for Shown<'_, bool> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(if *self.0 { "on" } else { "off" })
-    }
-}
-impl std::fmt::Display for Shown<'_, usize> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.0)
-    }
-}
-impl std::fmt::Display for Shown<'_, Duration> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} s", self.0.as_secs_f64())
-    }
-}
-impl std::fmt::Display for Shown<'_, KernelFamily> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0.text())
-    }
-}
-impl std::fmt::Display for Shown<'_, ConvKernel> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0.text())
-    }
-}
-
 /// The facts about a device that the choices depend on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct AdapterFacts {
@@ -502,6 +484,15 @@ mod tests {
             assert_eq!(o.get(name).as_deref(), Some(value), "{name}");
         }
         assert_eq!(o.kernels, Some(KernelFamily::Tiled));
+        let switches: Vec<_> = PlanOptions::OPTIONS
+            .iter()
+            .filter(|o| o.switch)
+            .map(|o| o.name)
+            .collect();
+        assert!(
+            switches.contains(&"fused_blocks") && !switches.contains(&"kernels"),
+            "{switches:?}"
+        );
         assert_eq!(o.gpu_timeout, Duration::from_millis(2500));
         o.set("kernels", "auto").unwrap();
         assert_eq!(o.kernels, None);

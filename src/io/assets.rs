@@ -7,25 +7,25 @@ use std::path::{Path, PathBuf};
 
 /// `weights/nanodet-g-416.safetensors` (NanoDet-g, Apache-2.0; `weights/LICENSE-nanodet`).
 #[cfg(feature = "shipped")]
-pub const DETECTOR: &[u8] = include_bytes!("../weights/nanodet-g-416.safetensors");
+pub const DETECTOR: &[u8] = include_bytes!("../../weights/nanodet-g-416.safetensors");
 /// How the embedded detector is named in messages.
 pub const DETECTOR_NAME: &str = "weights/nanodet-g-416.safetensors (shipped)";
 
 /// `weights/movenet-lightning.safetensors` (MoveNet lightning, Apache-2.0; `weights/LICENSE-movenet`).
 #[cfg(feature = "shipped")]
-pub const POSE: &[u8] = include_bytes!("../weights/movenet-lightning.safetensors");
+pub const POSE: &[u8] = include_bytes!("../../weights/movenet-lightning.safetensors");
 /// How the embedded pose estimator is named in messages.
 pub const POSE_NAME: &str = "weights/movenet-lightning.safetensors (shipped)";
 
 /// `weights/bbox-only-jaad_all.safetensors`, the demo's model.
 #[cfg(feature = "shipped")]
-pub const BBOX_MODEL: &[u8] = include_bytes!("../weights/bbox-only-jaad_all.safetensors");
+pub const BBOX_MODEL: &[u8] = include_bytes!("../../weights/bbox-only-jaad_all.safetensors");
 /// How the embedded box model is named in messages.
 pub const BBOX_MODEL_NAME: &str = "weights/bbox-only-jaad_all.safetensors (shipped)";
 
 /// `weights/pixel-jaad_beh.safetensors`, the demo's model: what a camera gives.
 #[cfg(feature = "shipped")]
-pub const PIXEL_MODEL: &[u8] = include_bytes!("../weights/pixel-jaad_beh.safetensors");
+pub const PIXEL_MODEL: &[u8] = include_bytes!("../../weights/pixel-jaad_beh.safetensors");
 /// How the embedded pixel-path model is named in messages.
 pub const PIXEL_MODEL_NAME: &str = "weights/pixel-jaad_beh.safetensors (shipped)";
 

@@ -5,12 +5,12 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-pub use crate::backend::Backend;
 use crate::error::{Error, Result};
+use crate::io::tensor::{shape_str, Tensor, TensorView};
 use crate::model::Model;
 use crate::ops::ValueId;
-use crate::plan::Plan;
-use crate::tensor::{shape_str, Tensor, TensorView};
+pub use crate::runtime::backend::Backend;
+use crate::runtime::plan::Plan;
 
 /// A model planned once on a backend for a batch size: buffers, kernels and
 /// bind groups exist from here on, and every [`Session::predict`] reuses them.
@@ -19,7 +19,7 @@ use crate::tensor::{shape_str, Tensor, TensorView};
 ///
 /// ```
 /// use std::collections::BTreeMap;
-/// use vitped::{tensor::Tensor, Backend, Model, Session};
+/// use vitped::{io::tensor::Tensor, Backend, Model, Session};
 ///
 /// let model = Model::load("weights/bbox-only-jaad_all.safetensors".as_ref())?;
 /// let mut session = Session::new(&model, &Backend::cpu(), 4, &["streams.bbox.pooled"])?;
@@ -196,7 +196,7 @@ impl Session {
                 }
                 _ => {}
             }
-            if let Some(i) = crate::tensor::first_non_finite(t.data) {
+            if let Some(i) = crate::io::tensor::first_non_finite(t.data) {
                 let per = (t.data.len() / t.shape[0].max(1)).max(1);
                 return Err(Error::Sample {
                     sample: i / per,

@@ -10,7 +10,7 @@ use plotters::prelude::*;
 use crate::error::{Error, Result};
 use crate::metrics::{Curves, Metrics};
 
-const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();

@@ -1,38 +1,17 @@
-//! A detector config and its tensors → an engine graph for one batch size
-//! and frame size: frames `[batch, H, W, 3]` (0–255) resized to the
-//! network's input, the layers, and per head the class scores (sigmoid) and
-//! the distance-bin probabilities (softmax per side) as outputs.
+//! A network's layers (`cnn::layers`) as engine ops over named
+//! channels-last values: the one builder the detector and the pose
+//! estimator share; each builds its own inputs and outputs around it.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use super::config::{ActivationName, BatchNormSpec, DetectorConfig, InputSpec, Layer};
+use super::layers::{ActivationName, BatchNormSpec, Layer};
 use crate::error::{Error, Result};
 use crate::graph::Graph;
+use crate::io::tensor::{shape_str, Tensor};
 use crate::ops::{
-    Add, Concat, Conv2d, ConvActivation, CopyPart, MaxPool2d, Resize2d, ResizeMode, Softmax, Unary,
-    UnaryFn, ValueId,
+    Add, Concat, Conv2d, ConvActivation, CopyPart, MaxPool2d, Resize2d, ResizeMode, ValueId,
 };
-use crate::tensor::{shape_str, Tensor};
-
-/// One head's outputs in the graph.
-#[derive(Clone, Copy, Debug)]
-pub struct HeadValues {
-    /// `[batch · cells, classes]` sigmoid scores.
-    pub scores: ValueId,
-    /// `[batch · cells · 4, reg_max + 1]` bin probabilities (left, top, right, bottom).
-    pub bins: ValueId,
-}
-
-/// The graph and where its ends are.
-pub struct DetectorGraph {
-    /// The ops.
-    pub graph: Graph,
-    /// The frames input.
-    pub frames: ValueId,
-    /// Per head, in the config's order.
-    pub heads: Vec<HeadValues>,
-}
 
 /// A network's layers as engine ops, over named channels-last values; the
 /// detector and the pose estimator build their own inputs and outputs around it.
@@ -53,31 +32,6 @@ pub(crate) struct Build<'a> {
 pub(crate) struct Image {
     pub(crate) id: ValueId,
     pub(crate) hwc: [usize; 3],
-}
-
-/// Builds the detector graph for `batch` frames of `frame` = `[height, width]`.
-///
-/// # Errors
-/// [`Error::Tensor`] for a missing or mis-shaped tensor (naming it),
-/// [`Error::Plan`] for layers whose shapes do not fit (naming the layer).
-pub fn build(
-    cfg: &DetectorConfig,
-    tensors: &BTreeMap<String, Tensor>,
-    batch: usize,
-    frame: [usize; 2],
-) -> Result<DetectorGraph> {
-    let mut b = Build::new(&cfg.input.name, cfg.input.scale, tensors, batch);
-    let frames = b.input(&cfg.input, frame)?;
-    b.layers(&cfg.layers)?;
-    let heads = (0..cfg.heads.len())
-        .map(|k| b.head(cfg, k))
-        .collect::<Result<Vec<_>>>()?;
-    b.check_all_used()?;
-    Ok(DetectorGraph {
-        graph: b.graph,
-        frames,
-        heads,
-    })
 }
 
 impl<'a> Build<'a> {
@@ -118,6 +72,11 @@ impl<'a> Build<'a> {
         Ok(())
     }
 
+    /// Images per run.
+    pub(crate) fn batch(&self) -> usize {
+        self.batch
+    }
+
     /// The image a layer wrote.
     pub(crate) fn written(&self, name: &str) -> Image {
         self.values[name]
@@ -147,33 +106,6 @@ impl<'a> Build<'a> {
         self.tensor(name, shape)
     }
 
-    /// The frames input, resized to the network's input where it differs.
-    fn input(&mut self, inp: &InputSpec, frame: [usize; 2]) -> Result<ValueId> {
-        let batch = self.batch;
-        let frames = self
-            .graph
-            .input("frames", vec![batch, frame[0], frame[1], 3]);
-        let image = if frame == [inp.height, inp.width] {
-            frames
-        } else {
-            let y = self
-                .graph
-                .temp("image", vec![batch, inp.height, inp.width, 3]);
-            self.graph.push(Resize2d {
-                x: frames,
-                y,
-                batch,
-                height: frame[0],
-                width: frame[1],
-                channels: 3,
-                out: [inp.height, inp.width],
-                mode: ResizeMode::Bilinear,
-            })?
-        };
-        self.set_input(image, [inp.height, inp.width, 3]);
-        Ok(frames)
-    }
-
     /// The input's scale is folded into the convolutions that read it, so
     /// only convolutions may read a scaled input.
     fn check_reads_of_input(&self, k: usize, layer: &Layer) -> Result<()> {
@@ -193,80 +125,6 @@ impl<'a> Build<'a> {
             )));
         }
         Ok(())
-    }
-
-    /// Head `k`: its class scores (sigmoid) and distance bins (softmax per side).
-    fn head(&mut self, cfg: &DetectorConfig, k: usize) -> Result<HeadValues> {
-        let h = &cfg.heads[k];
-        let v = self.values[&h.input];
-        let want = [h.cells[0], h.cells[1], h.channels()];
-        if v.hwc != want {
-            return Err(Error::Plan(format!(
-                "heads[{k}] reads `{}` of {}, but its cells and classes need {}",
-                h.input,
-                shape_str(&v.hwc),
-                shape_str(&want)
-            )));
-        }
-        let rows = self.batch * h.cells[0] * h.cells[1];
-        let nb = h.reg_max + 1;
-        let logits = self.head_part(
-            v,
-            h.channels(),
-            [0, h.classes],
-            rows,
-            &format!("head{k}.logits"),
-        )?;
-        let scores = self
-            .graph
-            .temp(format!("head{k}.scores"), vec![rows, h.classes]);
-        self.graph.push(Unary {
-            x: logits,
-            y: scores,
-            len: rows * h.classes,
-            f: UnaryFn::Sigmoid,
-        })?;
-        let raw = self.head_part(
-            v,
-            h.channels(),
-            [h.classes, 4 * nb],
-            rows,
-            &format!("head{k}.distance_logits"),
-        )?;
-        let bins = self.graph.temp(format!("head{k}.bins"), vec![rows * 4, nb]);
-        self.graph.push(Softmax {
-            x: raw,
-            y: bins,
-            rows: rows * 4,
-            width: nb,
-        })?;
-        self.graph.mark_output(format!("head{k}.scores"), scores);
-        self.graph.mark_output(format!("head{k}.bins"), bins);
-        Ok(HeadValues { scores, bins })
-    }
-
-    /// Channels `[offset, offset + len)` of every cell of `v` as `[rows, len]`.
-    fn head_part(
-        &mut self,
-        v: Image,
-        channels: usize,
-        [offset, len]: [usize; 2],
-        rows: usize,
-        name: &str,
-    ) -> Result<ValueId> {
-        let y = self.graph.temp(name, vec![rows, len]);
-        self.graph.push(Concat {
-            parts: vec![CopyPart {
-                src: v.id,
-                src_stride: channels,
-                src_offset: offset,
-                len,
-                dst_offset: 0,
-            }],
-            y,
-            groups: rows,
-            out_width: len,
-        })
     }
 }
 

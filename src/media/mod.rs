@@ -1,0 +1,9 @@
+//! Pixels in and out: a frame and its limits ([`frame`]), frame sources
+//! ([`frames`]: folders of images, and [`video`] through ffmpeg), and
+//! overlays drawn on frames ([`overlay`], feature `overlay`).
+
+pub mod frame;
+pub mod frames;
+#[cfg(feature = "overlay")]
+pub mod overlay;
+pub mod video;
