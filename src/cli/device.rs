@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use clap::builder::{BoolishValueParser, PossibleValuesParser, TypedValueParser};
+use clap::builder::{BoolishValueParser, PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::error::ErrorKind;
 use clap::{Arg, ArgAction, ArgMatches};
 
@@ -80,8 +80,11 @@ fn option_arg(o: &'static OptionInfo) -> Arg {
         arg.num_args(0..=1)
             .default_missing_value("true")
             .value_parser(BoolishValueParser::new().map(|b| b.to_string()))
-    } else if o.accepts.contains('|') {
-        let choices: Vec<&'static str> = o.accepts.split('|').collect();
+    } else if !o.choices.is_empty() {
+        let choices = o
+            .choices
+            .iter()
+            .map(|(name, help)| PossibleValue::new(*name).help(*help));
         arg.value_parser(PossibleValuesParser::new(choices))
     } else {
         arg.value_parser(check)

@@ -149,16 +149,26 @@ pub struct SplitArgs {
 
 /// `--subset`: the library's names, listed in `--help`.
 fn subset_parser() -> impl clap::builder::TypedValueParser<Value = Subset> {
+    use clap::builder::PossibleValue;
     use clap::builder::TypedValueParser;
-    clap::builder::PossibleValuesParser::new(["all", "beh"])
-        .map(|s| Subset::parse(&s).unwrap_or(Subset::All))
+    clap::builder::PossibleValuesParser::new([
+        PossibleValue::new("all").help("jaad_all: every pedestrian track"),
+        PossibleValue::new("beh")
+            .help("jaad_beh: tracks with behaviour annotations (ids ending in `b`)"),
+    ])
+    .map(|s| Subset::parse(&s).unwrap_or(Subset::All))
 }
 
 /// `--split`: the library's names, listed in `--help`.
 fn split_parser() -> impl clap::builder::TypedValueParser<Value = Split> {
+    use clap::builder::PossibleValue;
     use clap::builder::TypedValueParser;
-    clap::builder::PossibleValuesParser::new(["train", "val", "test"])
-        .map(|s| Split::parse(&s).unwrap_or(Split::Test))
+    clap::builder::PossibleValuesParser::new([
+        PossibleValue::new("train").help("`train.txt`"),
+        PossibleValue::new("val").help("`val.txt`"),
+        PossibleValue::new("test").help("`test.txt`"),
+    ])
+    .map(|s| Split::parse(&s).unwrap_or(Split::Test))
 }
 
 /// The subcommands; each one's doc comment is its `--help`.

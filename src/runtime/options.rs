@@ -60,6 +60,8 @@ pub trait OptionValue: Sized {
     const ACCEPTS: &'static str;
     /// Whether a flag alone (`--fused-blocks`) sets it, to true.
     const SWITCH: bool = false;
+    /// The named values and what each means, for a choice among names.
+    const CHOICES: &'static [(&'static str, &'static str)] = &[];
     /// `text` as a value, or what is wrong with it.
     fn parse_text(text: &str) -> std::result::Result<Self, String>;
     /// The value as `parse_text` reads it back.
@@ -122,6 +124,7 @@ impl OptionValue for Duration {
 /// `auto` leaves the choice to the adapter.
 impl<T: OptionValue> OptionValue for Option<T> {
     const ACCEPTS: &'static str = T::ACCEPTS;
+    const CHOICES: &'static [(&'static str, &'static str)] = T::CHOICES;
     fn parse_text(text: &str) -> std::result::Result<Self, String> {
         match text {
             "auto" => Ok(None),
@@ -133,11 +136,13 @@ impl<T: OptionValue> OptionValue for Option<T> {
     }
 }
 
-/// `OptionValue` for an enum of unit variants, named in lower case.
+/// `OptionValue` for an enum of unit variants, named in lower case, each
+/// with the line `--help` gives it.
 macro_rules! named_choices {
-    ($ty:ident, $accepts:literal, $($variant:ident = $text:literal),+) => {
+    ($ty:ident, $accepts:literal, $($variant:ident = $text:literal: $help:literal),+ $(,)?) => {
         impl OptionValue for $ty {
             const ACCEPTS: &'static str = $accepts;
+            const CHOICES: &'static [(&'static str, &'static str)] = &[$(($text, $help)),+];
             fn parse_text(text: &str) -> std::result::Result<Self, String> {
                 match text.to_ascii_lowercase().as_str() {
                     $($text => Ok($ty::$variant),)+
@@ -150,19 +155,15 @@ macro_rules! named_choices {
         }
     };
 }
-named_choices!(
-    KernelFamily,
-    "blocked|tiled|subgroup",
-    Blocked = "blocked",
-    Tiled = "tiled",
-    Subgroup = "subgroup"
+named_choices!(KernelFamily, "blocked|tiled|subgroup",
+    Blocked = "blocked": "4×4 outputs per invocation, no workgroup memory, one invocation per LayerNorm row (software adapters: their barriers are costly)",
+    Tiled = "tiled": "64×64 tiles in workgroup memory, a workgroup per LayerNorm row (hardware GPUs)",
+    Subgroup = "subgroup": "2×8 outputs per invocation with weights, keys and values handed across an 8-lane subgroup (software adapters with 8-lane subgroups: lavapipe on 256-bit SIMD, where every per-lane load is a gather)",
 );
-named_choices!(
-    ConvKernel,
-    "blocked|subgroup|direct",
-    Blocked = "blocked",
-    Subgroup = "subgroup",
-    Direct = "direct"
+named_choices!(ConvKernel, "blocked|subgroup|direct",
+    Blocked = "blocked": "Implicit GEMM, 4 pixels × 4 channels per invocation, vec4 loads",
+    Subgroup = "subgroup": "2 pixels × 8 channels per invocation, filters shared across an 8-lane subgroup (lavapipe); small layers still take the blocked one",
+    Direct = "direct": "One output per invocation",
 );
 
 /// One plan option as every front end sees it: the command line makes its
@@ -181,6 +182,8 @@ pub struct OptionInfo {
     pub value_name: &'static str,
     /// The values accepted.
     pub accepts: &'static str,
+    /// For a choice among names: each name and what it means.
+    pub choices: &'static [(&'static str, &'static str)],
     /// Whether `--flag` alone means true.
     pub switch: bool,
     /// One line for `--help`.
@@ -238,6 +241,7 @@ macro_rules! plan_options {
                 env: $env,
                 value_name: $vname,
                 accepts: <$ty as OptionValue>::ACCEPTS,
+                choices: <$ty as OptionValue>::CHOICES,
                 switch: <$ty as OptionValue>::SWITCH,
                 help: $help,
             }),*];
@@ -299,12 +303,12 @@ plan_options! {
     /// by adapter (subgroup on software adapters with 8-lane subgroups such
     /// as lavapipe, blocked on other software adapters, tiled on hardware GPUs).
     kernels: Option<KernelFamily> = None => KernelFamily = |v, facts| v.unwrap_or(kernels_for(facts));
-        flag "--kernels" alias "linear", env "VITPED_KERNELS", value "FAMILY", shown "kernels",
+        flag "--kernels" alias "linear", env "VITPED_KERNELS", value "KERNELS", shown "kernels",
         help "GPU kernel family for linear layers, LayerNorms and attention; default by adapter (subgroup on software adapters with 8-lane subgroups such as lavapipe, blocked on other software adapters, tiled on hardware GPUs)";
     /// GPU convolution kernel; None: by adapter (subgroup on lavapipe,
     /// blocked elsewhere).
     conv: Option<ConvKernel> = None => ConvKernel = |v, facts| v.unwrap_or(conv_for(facts));
-        flag "--conv", env "VITPED_CONV", value "KERNEL", shown "conv",
+        flag "--conv", env "VITPED_CONV", value "CONV", shown "conv",
         help "GPU convolution kernel; default by adapter (subgroup on lavapipe, blocked elsewhere)";
     /// Store linear-layer weights as f16 on the GPU (arithmetic stays f32).
     /// Off by default: unmeasured on hardware, no gain on lavapipe.
