@@ -52,6 +52,9 @@ typedef struct VitpedModel VitpedModel;
 // How plans are made: every field of `PlanOptions`, set by name.
 typedef struct VitpedOptions VitpedOptions;
 
+// A pipeline and the pedestrians of the last frame pushed.
+typedef struct VitpedPipeline VitpedPipeline;
+
 // A planned model (opaque): `vitped_session_new`, `vitped_session_free`.
 // One thread at a time (docs/BINDINGS.md).
 typedef struct VitpedSession VitpedSession;
@@ -80,6 +83,24 @@ typedef struct VitpedTensor {
   // How many floats `data` holds.
   size_t len;
 } VitpedTensor;
+
+// One tracked pedestrian of the last frame pushed.
+typedef struct VitpedPedestrian {
+  // The track's id, NUL-terminated; valid until the next push.
+  const char *track;
+  // Left, frame pixels.
+  float x1;
+  // Top.
+  float y1;
+  // Right.
+  float x2;
+  // Bottom.
+  float y2;
+  // p(crossing), where `has_probability` is 1.
+  float probability;
+  // 0 while the track's window is filling.
+  int32_t has_probability;
+} VitpedPedestrian;
 
 #ifdef __cplusplus
 extern "C" {
@@ -235,6 +256,46 @@ enum VitpedStatus vitped_options_set(struct VitpedOptions *options,
 // # Safety
 // `options` is NULL or a live handle, not used again after.
 void vitped_options_free(struct VitpedOptions *options);
+
+// Makes a pipeline for a live camera over `model` (NULL: the shipped
+// pixel model) on `backend` (`VITPED_BACKEND_*`) with plan `options`
+// (NULL: the defaults): the shipped detector and tracker, and the pose
+// estimator where the model reads pose or orientation.
+//
+// # Safety
+// `model` and `options` are NULL or live handles; `out` points to
+// storage for a pointer.
+enum VitpedStatus vitped_pipeline_new(const struct VitpedModel *model,
+                                      int32_t backend,
+                                      const struct VitpedOptions *options,
+                                      struct VitpedPipeline **out);
+
+// Runs one frame, `width × height` RGB bytes row by row (`rgb` holds
+// `width · height · 3`), through every stage; `*count` is then the number
+// of tracked pedestrians, read with `vitped_pipeline_pedestrian`.
+//
+// # Safety
+// `pipeline` is a live handle; `rgb` holds `width · height · 3` bytes;
+// `count` points to a `size_t`.
+enum VitpedStatus vitped_pipeline_push(struct VitpedPipeline *pipeline,
+                                       const uint8_t *rgb,
+                                       size_t width,
+                                       size_t height,
+                                       size_t *count);
+
+// Pedestrian `index` of the last frame pushed into `*out`.
+//
+// # Safety
+// `pipeline` is a live handle; `out` points to a `VitpedPedestrian`.
+enum VitpedStatus vitped_pipeline_pedestrian(const struct VitpedPipeline *pipeline,
+                                             size_t index,
+                                             struct VitpedPedestrian *out);
+
+// Frees a pipeline; NULL is ignored.
+//
+// # Safety
+// `pipeline` is NULL or a live handle, not used again after.
+void vitped_pipeline_free(struct VitpedPipeline *pipeline);
 
 // Plans `model` for `batch` samples per run on `backend`
 // (`VITPED_BACKEND_*`) into `*out`.

@@ -64,16 +64,21 @@ fn library_dir() -> PathBuf {
 
 /// Compiles `examples/c/predict.c` as the C API's users would.
 fn compile_example(tmp: &Path) -> PathBuf {
+    compile_c(tmp, "predict")
+}
+
+/// Compiles `examples/c/NAME.c` against `libvitped.so`, warnings as errors.
+fn compile_c(tmp: &Path, name: &str) -> PathBuf {
     let lib = library_dir();
     std::fs::create_dir_all(tmp).unwrap();
-    let exe = tmp.join("predict");
+    let exe = tmp.join(name);
     let out = Command::new("cc")
         .args([
             "-std=c11",
             "-Wall",
             "-Wextra",
             "-Werror",
-            "examples/c/predict.c",
+            &format!("examples/c/{name}.c"),
             "-Iinclude",
         ])
         .arg(format!("-L{}", lib.display()))
@@ -136,6 +141,77 @@ fn the_c_example_prints_what_vitped_run_prints() {
     for (i, (a, b)) in from_c.iter().zip(&from_cli).enumerate() {
         assert_eq!(a, b, "window {i}: C {a}, vitped run {b}");
     }
+}
+
+/// `frame,track,probability` of every prediction Rust's `Pipeline::push`
+/// makes over the excerpt (the shipped pixel model, on the CPU).
+fn rust_push_rows() -> Vec<String> {
+    use vitped::media::frames::FrameSource;
+    use vitped::runtime::pipeline::{Pipeline, PipelineOptions};
+    use vitped::runtime::stream::StreamOptions;
+    let model = vitped::Model::shipped_pixel().unwrap();
+    let stream = StreamOptions {
+        max_tracks: 32,
+        ego_action: 0,
+        cache_slices: true,
+    };
+    let opts = PipelineOptions { stride: 1, stream };
+    let mut p = Pipeline::live(&model, &vitped::Backend::cpu(), opts, None).unwrap();
+    let mut src = FrameSource::folder(&root().join("tests/fixtures/vtest-excerpt/img1")).unwrap();
+    let mut rows = Vec::new();
+    while let Some(f) = src.next_frame().unwrap() {
+        let out = p.push(f).unwrap();
+        for d in out.pedestrians.iter().filter(|d| d.probability.is_some()) {
+            rows.push(format!(
+                "{},{},{:.9}",
+                out.frame,
+                d.track,
+                d.probability.unwrap_or_default()
+            ));
+        }
+    }
+    rows
+}
+
+#[test]
+fn the_live_c_example_over_raw_frames_gives_what_rust_push_gives() {
+    let tmp = common::tmp("capi-live");
+    let exe = compile_c(&tmp, "live");
+    // The frames as vitped decodes them, raw: another JPEG decoder (ffmpeg's)
+    // may round a pixel otherwise, and the test compares bits.
+    let raw = tmp.join("frames.rgb");
+    let mut src = vitped::media::frames::FrameSource::folder(
+        &root().join("tests/fixtures/vtest-excerpt/img1"),
+    )
+    .unwrap();
+    let mut bytes = Vec::new();
+    while let Some(f) = src.next_frame().unwrap() {
+        bytes.extend_from_slice(&f.rgb);
+    }
+    std::fs::write(&raw, bytes).unwrap();
+    let c = Command::new(&exe)
+        .args(["768", "576", "cpu"])
+        .stdin(std::fs::File::open(&raw).unwrap())
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let text = String::from_utf8_lossy(&c.stdout);
+    let from_c: Vec<String> = text
+        .lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let p: f32 = f.get(6)?.parse().ok()?;
+            Some(format!("{},{},{p:.9}", f[0], f[1]))
+        })
+        .collect();
+    let want = rust_push_rows();
+    assert!(want.len() > 30, "{} predictions", want.len());
+    assert_eq!(from_c, want);
+    assert!(
+        text.lines().any(|l| l.ends_with(',')),
+        "a filling window prints no probability"
+    );
 }
 
 #[test]

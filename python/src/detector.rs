@@ -49,24 +49,9 @@ impl Detector {
     fn detect<'py>(
         &self,
         py: Python<'py>,
-        frame: PyReadonlyArray3<'py, u8>,
+        frame: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let shape = frame.shape().to_vec();
-        if shape[2] != 3 {
-            return Err(InputError::new_err(format!(
-                "frame: shape {shape:?}, expected (height, width, 3) RGB"
-            )));
-        }
-        let rgb = match frame.as_slice() {
-            Ok(s) => s.to_vec(),
-            Err(_) => frame.as_array().iter().copied().collect(),
-        };
-        let f = Frame {
-            index: 1,
-            width: shape[1],
-            height: shape[0],
-            rgb,
-        };
+        let f = crate::live::frame_of(frame)?;
         let boxes = py.detach(|| self.lock().detect(&f)).or_py()?;
         let flat: Vec<f32> = boxes
             .iter()

@@ -5,6 +5,7 @@
 //! turns one into `PanicException`).
 
 mod detector;
+mod live;
 mod model;
 mod pipeline;
 mod session;
@@ -108,6 +109,7 @@ fn _vitped(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::Model>()?;
     m.add_class::<session::Session>()?;
     m.add_class::<detector::Detector>()?;
+    m.add_class::<live::Pipeline>()?;
     m.add_function(wrap_pyfunction!(pipeline::predict_video, m)?)?;
     m.add_function(wrap_pyfunction!(detector::read_frame, m)?)?;
     m.add_function(wrap_pyfunction!(plan_options, m)?)?;

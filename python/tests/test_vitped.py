@@ -12,6 +12,7 @@ import json
 import os
 import struct
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -188,3 +189,47 @@ def test_every_plan_option_is_settable_and_the_reference_agrees():
     np.testing.assert_allclose(changed, fast, atol=1e-5)
     reference = vitped.Session(model, backend="reference").predict({"bbox": x})
     np.testing.assert_allclose(reference, fast, atol=1e-5)
+
+
+def test_pushing_frames_equals_vitped_predict(tmp_path):
+    cli_out = tmp_path / "cli"
+    pixel = ROOT / "weights/pixel-jaad_beh.safetensors"
+    vitped_cli("predict", "--frames", FRAMES, "--weights", pixel, "--out", cli_out, "--backend", "cpu", "--no-overlay")
+    with open(cli_out / "predictions.csv") as f:
+        want = [(int(r["frame"]), r["track"], float(r["probability"])) for r in csv.DictReader(f)]
+    pipeline = vitped.Pipeline(backend="cpu")  # the shipped pixel model, pose on by itself
+    got, posed = [], 0
+    for k, path in enumerate(sorted(FRAMES.glob("*.jpg")), start=1):
+        for p in pipeline.push(vitped.read_frame(path)):
+            assert set(p) == {"track", "box", "probability", "keypoints", "orientation"}
+            posed += p["keypoints"] is not None
+            if p["probability"] is not None:
+                got.append((k, p["track"], p["probability"]))
+    assert len(got) == len(want) > 30 and posed > 100
+    for (f, t, p), (wf, wt, wp) in zip(got, want):
+        assert (f, t) == (wf, wt) and abs(p - wp) < 1e-5
+
+
+def test_wrong_frames_are_input_errors_naming_dtype_and_shape():
+    pipeline = vitped.Pipeline(backend="cpu")
+    wrong = {
+        "grey": np.zeros((16, 16), np.uint8),
+        "float": np.zeros((16, 16, 3), np.float32),
+        "complex": np.zeros((16, 16, 3), np.complex64),
+        "four channels": np.zeros((16, 16, 4), np.uint8),
+        "non-contiguous": np.zeros((16, 32, 3), np.uint8)[:, ::2],
+    }
+    for what, frame in wrong.items():
+        with pytest.raises(vitped.InputError, match=r"dtype \w+, shape \(16, 16"):
+            pipeline.push(frame)
+    with pytest.raises(vitped.InputError, match="C-contiguous"):
+        pipeline.push(wrong["non-contiguous"])
+    assert pipeline.push(np.zeros((16, 16, 3), np.uint8)) == []
+
+
+def test_auto_prints_no_adapter_noise_on_a_headless_machine():
+    env = {k: v for k, v in os.environ.items() if k not in ("XDG_RUNTIME_DIR", "NODEVICE_SELECT")}
+    code = "import vitped; vitped.Session(vitped.Model.shipped(), backend='auto')"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "XDG_RUNTIME_DIR" not in r.stderr, r.stderr

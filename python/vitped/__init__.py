@@ -21,13 +21,21 @@ from typing import Mapping, Optional, Union
 
 import numpy as np
 
-from ._vitped import (
+# Mesa's device-select Vulkan layer asks Wayland for a display and prints
+# "XDG_RUNTIME_DIR is invalid" on a headless machine each time an adapter
+# is looked for; vitped orders the adapters itself. Set before the native
+# module loads, as the command line does at its start.
+if "XDG_RUNTIME_DIR" not in os.environ:
+    os.environ.setdefault("NODEVICE_SELECT", "1")
+
+from ._vitped import (  # noqa: E402
     ArgumentError,
     DeviceError,
     Detector,
     FileError,
     InputError,
     Model,
+    Pipeline,
     Session,
     VitpedError,
     __version__,
@@ -43,6 +51,7 @@ __all__ = [
     "FileError",
     "InputError",
     "Model",
+    "Pipeline",
     "Session",
     "VitpedError",
     "plan_options",

@@ -13,6 +13,7 @@ from ._vitped import (
     FileError as FileError,
     InputError as InputError,
     Model as Model,
+    Pipeline as Pipeline,
     Session as Session,
     VitpedError as VitpedError,
     __version__ as __version__,

@@ -84,6 +84,24 @@ class Detector:
 def read_frame(path: _Path) -> npt.NDArray[np.uint8]:
     """An image file as RGB (H, W, 3), decoded as `vitped predict` decodes frames."""
 
+class Pipeline:
+    """The pipeline one frame at a time: detector, tracker, pose where the
+    model needs it, and the model (default: the shipped pixel model)."""
+
+    def __init__(
+        self,
+        model: Optional[Model] = None,
+        backend: str = "auto",
+        pose: Optional[bool] = None,
+        stride: int = 1,
+        max_tracks: int = 32,
+        options: Optional[Dict[str, object]] = None,
+    ) -> None: ...
+    def push(self, frame: npt.NDArray[np.uint8]) -> List[Dict[str, Any]]:
+        """One RGB frame (H, W, 3) uint8: a dict per tracked pedestrian with
+        track, box, probability (None while its window fills), keypoints
+        and orientation."""
+
 def predict_video(
     source: str,
     weights: Optional[str] = None,

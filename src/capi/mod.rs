@@ -12,6 +12,7 @@ mod detector;
 mod inputs;
 mod model;
 mod options;
+mod pipeline;
 mod session;
 
 use std::cell::RefCell;
@@ -24,6 +25,7 @@ pub use detector::*;
 pub use inputs::*;
 pub use model::*;
 pub use options::*;
+pub use pipeline::*;
 pub use session::*;
 
 /// What a call did: `VITPED_STATUS_OK`, or which kind of failure

@@ -28,7 +28,7 @@ pub fn linear(
     n: usize,
     act: Activation,
 ) {
-    let m = if n == 0 { 0 } else { y.len() / n };
+    let m = y.len().checked_div(n).unwrap_or(0);
     for i in 0..m {
         let row = &x[i * k..(i + 1) * k];
         for j in 0..n {

@@ -17,6 +17,9 @@ use crate::reference::ReferencePlan;
 use crate::runtime::options::{AdapterFacts, PlanOptions, PlanReport, Resolved};
 pub use crate::runtime::plan::{KernelTime, Plan, RunStats};
 
+/// Builds a model's graph for a batch of that many samples.
+pub type GraphFor<'a> = &'a dyn Fn(usize) -> Result<Graph>;
+
 /// The names [`Backend::named`] takes.
 pub const BACKEND_NAMES: &[&str] = &[
     "auto",
@@ -223,7 +226,7 @@ impl Backend {
     pub fn plan_batch(
         &self,
         graph: &Graph,
-        graph_for: &dyn Fn(usize) -> Result<Graph>,
+        graph_for: GraphFor<'_>,
         batch: usize,
         reads: &[ValueId],
     ) -> Result<Box<dyn Plan>> {
@@ -234,14 +237,14 @@ impl Backend {
     fn plan_route(
         &self,
         graph: &Graph,
-        cut: Option<(&dyn Fn(usize) -> Result<Graph>, usize)>,
+        cut: Option<(GraphFor<'_>, usize)>,
         reads: &[ValueId],
     ) -> Result<Box<dyn Plan>> {
         let resolved = self.resolved();
         let rewritten = self.rewrite(graph);
         let plan: Box<dyn Plan> = match &self.device {
             Device::Cpu => {
-                let part_graph = |f: &dyn Fn(usize) -> Result<Graph>, b| -> Result<Graph> {
+                let part_graph = |f: GraphFor<'_>, b| -> Result<Graph> {
                     Ok(crate::passes::apply(&f(b)?, &resolved).into_owned())
                 };
                 let split = match cut {

@@ -28,6 +28,9 @@ use crate::perception::tracks::{Detection, Tracks};
 use crate::runtime::backend::Backend;
 use crate::runtime::stream::{Observations, StreamOptions, StreamingPredictor, TrackProbability};
 
+mod push;
+pub use push::{FrameOutput, Pedestrian};
+
 /// Where the pedestrians' tracks come from.
 pub enum Tracking {
     /// Tracks from a file, boxes by 1-based frame.
@@ -238,6 +241,8 @@ pub struct Pipeline {
     /// Where the model reads orientation or the scene.
     seeing: Option<Seeing>,
     opts: PipelineOptions,
+    /// What the frames given to `push` did so far.
+    pushed: RunState,
 }
 
 impl Pipeline {
@@ -306,6 +311,7 @@ impl Pipeline {
             detecting,
             seeing,
             opts,
+            pushed: RunState::default(),
         })
     }
 
@@ -341,13 +347,7 @@ impl Pipeline {
         source: &mut FrameSource,
         mut sink: impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<PipelineSummary> {
-        if self.seeing.as_ref().is_some_and(|s| s.orientation) && self.posing.is_none() {
-            return Err(Error::Unsupported(
-                "the model reads `orientation`, made from keypoints: add the pose estimator \
-                 (Pipeline::with_pose)"
-                    .into(),
-            ));
-        }
+        self.check_stages()?;
         let t0 = Instant::now();
         let batch = self.detecting.as_ref().map_or(1, |d| d.batch);
         let mut run = source.read_ahead(batch + READ_AHEAD, |frames| {
@@ -360,6 +360,18 @@ impl Pipeline {
         }
         run.summary.seconds = t0.elapsed().as_secs_f64();
         Ok(run.summary)
+    }
+
+    /// The stages the model needs are there: orientation needs keypoints.
+    fn check_stages(&self) -> Result<()> {
+        if self.seeing.as_ref().is_some_and(|s| s.orientation) && self.posing.is_none() {
+            return Err(Error::Unsupported(
+                "the model reads `orientation`, made from keypoints: add the pose estimator \
+                 (Pipeline::with_pose)"
+                    .into(),
+            ));
+        }
+        Ok(())
     }
 
     /// The run over the frames read ahead: each kept until its detector

@@ -1,0 +1,143 @@
+//! The pipeline one frame at a time, for a caller with its own loop (a
+//! live camera, a robot's frame callback): [`Pipeline::push`] takes a frame
+//! and gives back its results, owned; [`Pipeline::finish`] the summary.
+//! It runs the same stages as [`Pipeline::run`], frame by frame, so the
+//! two give the same probabilities.
+
+use std::time::Instant;
+
+use super::{FrameResult, Pipeline, PipelineSummary};
+use crate::error::{Error, Result};
+use crate::media::frames::Frame;
+use crate::perception::orientation::Orientation;
+use crate::perception::pose::Pose;
+use crate::perception::tracks::Detection;
+
+/// One tracked pedestrian at one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pedestrian {
+    /// The track's id.
+    pub track: String,
+    /// `[x1, y1, x2, y2]` in frame pixels.
+    pub bbox: [f64; 4],
+    /// Its 17 keypoints, where the pose estimator runs.
+    pub pose: Option<Pose>,
+    /// Which way it faces, where the model reads orientation and the
+    /// keypoints or the motion say.
+    pub orientation: Option<Orientation>,
+    /// p(crossing) at this frame; `None` while its window is filling (or on
+    /// a frame off the stride).
+    pub probability: Option<f32>,
+}
+
+/// What [`Pipeline::push`] gives back for one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameOutput {
+    /// The frame's 1-based number, in push order.
+    pub frame: usize,
+    /// Every tracked pedestrian at this frame.
+    pub pedestrians: Vec<Pedestrian>,
+    /// The detector's boxes at this frame, where it runs.
+    pub detections: Vec<Detection>,
+    /// Seconds from the call to its results.
+    pub latency: f64,
+}
+
+impl FrameOutput {
+    /// The owned results of one frame the pipeline handed over.
+    fn of(r: &FrameResult) -> Self {
+        let pedestrians = r
+            .tracks
+            .iter()
+            .enumerate()
+            .map(|(i, d)| Pedestrian {
+                track: d.track.clone(),
+                bbox: d.bbox,
+                pose: r.poses.get(i).copied(),
+                orientation: r.orientations.get(i).copied().flatten(),
+                probability: r
+                    .predictions
+                    .iter()
+                    .find(|p| p.track == d.track)
+                    .map(|p| p.probability),
+            })
+            .collect();
+        FrameOutput {
+            frame: r.frame.index,
+            pedestrians,
+            detections: r.detections.to_vec(),
+            latency: 0.0,
+        }
+    }
+}
+
+impl Pipeline {
+    /// Runs one frame through every stage and returns its results. Frames
+    /// are numbered from 1 in push order (`frame.index` is set here), and
+    /// each must be the size of the first.
+    ///
+    /// # Errors
+    /// A frame of another size; a model that reads orientation without the
+    /// pose estimator; the detector's, the pose estimator's and the
+    /// predictor's errors. After an error the pipeline may take further
+    /// frames.
+    pub fn push(&mut self, mut frame: Frame) -> Result<FrameOutput> {
+        let t0 = Instant::now();
+        self.check_stages()?;
+        let mut state = std::mem::take(&mut self.pushed);
+        frame.index = state.summary.frames + 1;
+        let mut out = None;
+        let done = match frame.check_same_size(&mut state.size) {
+            Ok(()) => self.flush(&mut vec![frame], &mut state, &mut |r: &FrameResult| {
+                out = Some(FrameOutput::of(r));
+                Ok(())
+            }),
+            Err(e) => Err(e),
+        };
+        state.summary.seconds += t0.elapsed().as_secs_f64();
+        self.pushed = state;
+        done?;
+        let mut out = out.ok_or_else(|| Error::Plan("the pipeline handed no frame back".into()))?;
+        out.latency = t0.elapsed().as_secs_f64();
+        Ok(out)
+    }
+
+    /// `model`'s pipeline for a live camera: the shipped detector (one
+    /// frame per run) and tracker find the pedestrians, and the shipped pose
+    /// estimator runs where the model reads pose or orientation (`pose`
+    /// `Some` asks for it or not).
+    ///
+    /// # Errors
+    /// As [`Pipeline::new`].
+    #[cfg(feature = "shipped")]
+    pub fn live(
+        model: &crate::Model,
+        backend: &crate::Backend,
+        opts: super::PipelineOptions,
+        pose: Option<bool>,
+    ) -> Result<Self> {
+        use crate::config::CameraSource;
+        let tracking = super::Tracking::Detect {
+            detector: Box::new(crate::perception::detector::Detector::shipped()?),
+            decode: crate::perception::detector::DecodeOptions::default(),
+            batch: 1,
+            tracker: crate::perception::tracker::TrackerOptions::default(),
+        };
+        let reads_pose = model
+            .config
+            .nonvisual_features()
+            .iter()
+            .any(|f| f.camera_source() == CameraSource::Pose);
+        let pipeline = Pipeline::new(model, backend, tracking, opts)?;
+        Ok(match pose.unwrap_or(reads_pose) {
+            true => pipeline.with_pose(crate::perception::pose::PoseEstimator::shipped()?),
+            false => pipeline,
+        })
+    }
+
+    /// What the pushed frames did (frames, predictions, stage times, the
+    /// detector's boxes and tracks); the next push starts a new count.
+    pub fn finish(&mut self) -> PipelineSummary {
+        std::mem::take(&mut self.pushed).summary
+    }
+}
