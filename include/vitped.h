@@ -259,13 +259,17 @@ void vitped_options_free(struct VitpedOptions *options);
 
 // Makes a pipeline for a live camera over `model` (NULL: the shipped
 // pixel model) on `backend` (`VITPED_BACKEND_*`) with plan `options`
-// (NULL: the defaults): the shipped detector and tracker, and the pose
-// estimator where the model reads pose or orientation.
+// (NULL: the defaults): the detector file `detector` (NULL: the shipped
+// NanoDet-g) and the tracker find the pedestrians, and the pose file
+// `pose` (NULL: the shipped MoveNet) runs where the model reads pose or
+// orientation.
 //
 // # Safety
-// `model` and `options` are NULL or live handles; `out` points to
-// storage for a pointer.
+// `model` and `options` are NULL or live handles; `detector` and `pose`
+// NULL or NUL-terminated paths; `out` points to storage for a pointer.
 enum VitpedStatus vitped_pipeline_new(const struct VitpedModel *model,
+                                      const char *detector,
+                                      const char *pose,
                                       int32_t backend,
                                       const struct VitpedOptions *options,
                                       struct VitpedPipeline **out);

@@ -190,7 +190,13 @@ fn the_live_c_example_over_raw_frames_gives_what_rust_push_gives() {
     }
     std::fs::write(&raw, bytes).unwrap();
     let c = Command::new(&exe)
-        .args(["768", "576", "cpu"])
+        // Files, not the shipped assets: CI's `--no-default-features` build
+        // writes the same libvitped.so.
+        .args(["768", "576", "cpu", "weights/pixel-jaad_beh.safetensors"])
+        .args([
+            "weights/nanodet-g-416.safetensors",
+            "weights/movenet-lightning.safetensors",
+        ])
         .stdin(std::fs::File::open(&raw).unwrap())
         .current_dir(root())
         .output()

@@ -353,3 +353,38 @@ fn profile_times_every_op_and_kernel() {
         &["--runs"],
     );
 }
+
+/// `vitped run --backend reference`, how a user checks a result: the
+/// reference's probabilities on the JAAD excerpt's windows, within 1e-5 of
+/// the fast CPU backend's.
+#[test]
+fn run_on_the_reference_backend_agrees_with_the_cpu() {
+    let data = common::tmp("reference-inputs.safetensors");
+    let (ok, _, err) = common::vitped(&[
+        "dataset",
+        "--jaad",
+        "tests/fixtures/jaad-excerpt",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let run = |backend: &str| -> Vec<f32> {
+        let args = ["run", "--weights", "weights/bbox-only-jaad_all.safetensors"];
+        let mut all = args.to_vec();
+        all.extend(["--inputs", data.to_str().unwrap(), "--backend", backend]);
+        let (ok, out, err) = common::vitped(&all);
+        assert!(ok, "{backend}: {err}");
+        out.lines().map(|l| l.trim().parse().unwrap()).collect()
+    };
+    let (reference, cpu) = (run("reference"), run("cpu"));
+    assert!(reference.len() > 100, "{} windows", reference.len());
+    let off = reference
+        .iter()
+        .zip(&cpu)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    assert!(
+        reference.len() == cpu.len() && off <= 1e-5,
+        "the reference is {off} from the CPU"
+    );
+}

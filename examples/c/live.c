@@ -4,13 +4,14 @@
  *   cargo build --release --lib
  *   cc examples/c/live.c -Iinclude -Ltarget/release -lvitped -o live
  *   ffmpeg -loglevel error -i INPUT -f rawvideo -pix_fmt rgb24 - \
- *       | LD_LIBRARY_PATH=target/release ./live WIDTH HEIGHT [cpu|gpu|auto]
+ *       | LD_LIBRARY_PATH=target/release ./live WIDTH HEIGHT [cpu|gpu|auto [MODEL DETECTOR POSE]]
  *
  * INPUT is a video file, a camera (-f v4l2 -i /dev/video0) or a stream
  * (udp://127.0.0.1:23000). One line per pedestrian and frame:
  * `frame,track,x1,y1,x2,y2,probability`, the probability empty while the
- * track's window fills. The shipped pixel model, detector, tracker and
- * pose estimator run on the CPU backend unless told.
+ * track's window fills. The shipped pixel model, detector and pose
+ * estimator (or the three files given) and the tracker run on the CPU
+ * backend unless told.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -45,7 +46,7 @@ static int print_frame(VitpedPipeline *p, size_t frame, size_t count) {
 
 int main(int argc, char **argv) {
     if (argc < 3) {
-        fprintf(stderr, "usage: live WIDTH HEIGHT [cpu|gpu|auto] < raw rgb24 frames\n");
+        fprintf(stderr, "usage: live WIDTH HEIGHT [cpu|gpu|auto [MODEL DETECTOR POSE]] < raw rgb24 frames\n");
         return 2;
     }
     size_t width = strtoul(argv[1], NULL, 10), height = strtoul(argv[2], NULL, 10);
@@ -58,8 +59,15 @@ int main(int argc, char **argv) {
     unsigned char *rgb = malloc(bytes);
     if (!rgb) { fprintf(stderr, "live: out of memory\n"); return 1; }
     VitpedPipeline *p = NULL;
-    enum VitpedStatus s = vitped_pipeline_new(NULL, backend, NULL, &p);
+    VitpedModel *model = NULL;
+    enum VitpedStatus s;
     int rc = 0;
+    const char *detector = argc > 6 ? argv[5] : NULL, *pose = argc > 6 ? argv[6] : NULL;
+    if (argc > 6) {
+        s = vitped_model_load(argv[4], &model);
+        if (s != VITPED_STATUS_OK) { rc = fail("vitped_model_load", s); goto done; }
+    }
+    s = vitped_pipeline_new(model, detector, pose, backend, NULL, &p);
     if (s != VITPED_STATUS_OK) { rc = fail("vitped_pipeline_new", s); goto done; }
     for (size_t frame = 1; fread(rgb, 1, bytes, stdin) == bytes; frame++) {
         size_t count = 0;
@@ -69,6 +77,7 @@ int main(int argc, char **argv) {
     }
 done:
     vitped_pipeline_free(p);
+    vitped_model_free(model);
     free(rgb);
     return rc;
 }

@@ -2,11 +2,14 @@
 //! once, push each RGB frame, read each tracked pedestrian of that frame.
 
 use std::ffi::{c_char, CString};
+use std::path::Path;
 
 use super::options::{options_of, VitpedOptions};
-use super::{backend_of, give, guard, handle, take, Failure, VitpedModel, VitpedStatus};
+use super::{backend_of, give, guard, handle, take, text, Failure, VitpedModel, VitpedStatus};
 use crate::media::frames::Frame;
-use crate::runtime::pipeline::{Pipeline, PipelineOptions};
+use crate::perception::detector::Detector;
+use crate::perception::pose::PoseEstimator;
+use crate::runtime::pipeline::{reads_pose, Pipeline, PipelineOptions};
 use crate::runtime::stream::StreamOptions;
 
 /// A pipeline and the pedestrians of the last frame pushed.
@@ -38,15 +41,19 @@ pub struct VitpedPedestrian {
 
 /// Makes a pipeline for a live camera over `model` (NULL: the shipped
 /// pixel model) on `backend` (`VITPED_BACKEND_*`) with plan `options`
-/// (NULL: the defaults): the shipped detector and tracker, and the pose
-/// estimator where the model reads pose or orientation.
+/// (NULL: the defaults): the detector file `detector` (NULL: the shipped
+/// NanoDet-g) and the tracker find the pedestrians, and the pose file
+/// `pose` (NULL: the shipped MoveNet) runs where the model reads pose or
+/// orientation.
 ///
 /// # Safety
-/// `model` and `options` are NULL or live handles; `out` points to
-/// storage for a pointer.
+/// `model` and `options` are NULL or live handles; `detector` and `pose`
+/// NULL or NUL-terminated paths; `out` points to storage for a pointer.
 #[no_mangle]
 pub unsafe extern "C" fn vitped_pipeline_new(
     model: *const VitpedModel,
+    detector: *const c_char,
+    pose: *const c_char,
     backend: i32,
     options: *const VitpedOptions,
     out: *mut *mut VitpedPipeline,
@@ -61,6 +68,15 @@ pub unsafe extern "C" fn vitped_pipeline_new(
                 &shipped
             }
         };
+        let detector = match detector.is_null() {
+            true => shipped_detector()?,
+            false => Detector::load(Path::new(text(detector, "detector")?))?,
+        };
+        let estimator = match (reads_pose(model), pose.is_null()) {
+            (false, _) => None,
+            (true, true) => Some(shipped_pose()?),
+            (true, false) => Some(PoseEstimator::load(Path::new(text(pose, "pose")?))?),
+        };
         let opts = PipelineOptions {
             stride: 1,
             stream: StreamOptions {
@@ -69,7 +85,7 @@ pub unsafe extern "C" fn vitped_pipeline_new(
                 cache_slices: true,
             },
         };
-        let pipeline = live(model, &b, opts)?;
+        let pipeline = Pipeline::live_with(model, &b, opts, detector, estimator)?;
         give(
             out,
             VitpedPipeline {
@@ -183,27 +199,33 @@ fn shipped_pixel() -> crate::Result<crate::Model> {
 }
 
 #[cfg(feature = "shipped")]
-fn live(
-    model: &crate::Model,
-    b: &crate::Backend,
-    opts: PipelineOptions,
-) -> crate::Result<Pipeline> {
-    Pipeline::live(model, b, opts, None)
+fn shipped_detector() -> crate::Result<Detector> {
+    Detector::shipped()
+}
+
+#[cfg(feature = "shipped")]
+fn shipped_pose() -> crate::Result<PoseEstimator> {
+    PoseEstimator::shipped()
 }
 
 #[cfg(not(feature = "shipped"))]
 fn shipped_pixel() -> crate::Result<crate::Model> {
-    Err(no_shipped())
+    Err(no_shipped("model"))
 }
 
 #[cfg(not(feature = "shipped"))]
-fn live(_: &crate::Model, _: &crate::Backend, _: PipelineOptions) -> crate::Result<Pipeline> {
-    Err(no_shipped())
+fn shipped_detector() -> crate::Result<Detector> {
+    Err(no_shipped("detector"))
 }
 
 #[cfg(not(feature = "shipped"))]
-fn no_shipped() -> crate::Error {
-    crate::Error::Unsupported(
-        "this build of vitped has no shipped detector (built without the `shipped` feature)".into(),
-    )
+fn shipped_pose() -> crate::Result<PoseEstimator> {
+    Err(no_shipped("pose estimator"))
+}
+
+#[cfg(not(feature = "shipped"))]
+fn no_shipped(what: &str) -> crate::Error {
+    crate::Error::Unsupported(format!(
+        "this build of vitped has no shipped {what} (built without the `shipped` feature): pass a file"
+    ))
 }

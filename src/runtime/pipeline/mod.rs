@@ -29,7 +29,7 @@ use crate::runtime::backend::Backend;
 use crate::runtime::stream::{Observations, StreamOptions, StreamingPredictor, TrackProbability};
 
 mod push;
-pub use push::{FrameOutput, Pedestrian};
+pub use push::{reads_pose, FrameOutput, Pedestrian};
 
 /// Where the pedestrians' tracks come from.
 pub enum Tracking {

@@ -102,10 +102,35 @@ impl Pipeline {
         Ok(out)
     }
 
-    /// `model`'s pipeline for a live camera: the shipped detector (one
-    /// frame per run) and tracker find the pedestrians, and the shipped pose
-    /// estimator runs where the model reads pose or orientation (`pose`
-    /// `Some` asks for it or not).
+    /// `model`'s pipeline for a live camera: `detector` (one frame per
+    /// run) and the tracker find the pedestrians, and `estimator`, where
+    /// given, estimates their poses (see [`reads_pose`]).
+    ///
+    /// # Errors
+    /// As [`Pipeline::new`].
+    pub fn live_with(
+        model: &crate::Model,
+        backend: &crate::Backend,
+        opts: super::PipelineOptions,
+        detector: crate::perception::detector::Detector,
+        estimator: Option<crate::perception::pose::PoseEstimator>,
+    ) -> Result<Self> {
+        let tracking = super::Tracking::Detect {
+            detector: Box::new(detector),
+            decode: crate::perception::detector::DecodeOptions::default(),
+            batch: 1,
+            tracker: crate::perception::tracker::TrackerOptions::default(),
+        };
+        let pipeline = Pipeline::new(model, backend, tracking, opts)?;
+        Ok(match estimator {
+            Some(e) => pipeline.with_pose(e),
+            None => pipeline,
+        })
+    }
+
+    /// [`Pipeline::live_with`] the shipped detector, and the shipped pose
+    /// estimator where the model reads pose or orientation (`pose` `Some`
+    /// asks for it or not).
     ///
     /// # Errors
     /// As [`Pipeline::new`].
@@ -116,23 +141,13 @@ impl Pipeline {
         opts: super::PipelineOptions,
         pose: Option<bool>,
     ) -> Result<Self> {
-        use crate::config::CameraSource;
-        let tracking = super::Tracking::Detect {
-            detector: Box::new(crate::perception::detector::Detector::shipped()?),
-            decode: crate::perception::detector::DecodeOptions::default(),
-            batch: 1,
-            tracker: crate::perception::tracker::TrackerOptions::default(),
+        use crate::perception::pose::PoseEstimator;
+        let estimator = match pose.unwrap_or(reads_pose(model)) {
+            true => Some(PoseEstimator::shipped()?),
+            false => None,
         };
-        let reads_pose = model
-            .config
-            .nonvisual_features()
-            .iter()
-            .any(|f| f.camera_source() == CameraSource::Pose);
-        let pipeline = Pipeline::new(model, backend, tracking, opts)?;
-        Ok(match pose.unwrap_or(reads_pose) {
-            true => pipeline.with_pose(crate::perception::pose::PoseEstimator::shipped()?),
-            false => pipeline,
-        })
+        let detector = crate::perception::detector::Detector::shipped()?;
+        Self::live_with(model, backend, opts, detector, estimator)
     }
 
     /// What the pushed frames did (frames, predictions, stage times, the
@@ -140,4 +155,15 @@ impl Pipeline {
     pub fn finish(&mut self) -> PipelineSummary {
         std::mem::take(&mut self.pushed).summary
     }
+}
+
+/// Whether `model` reads a feature made from keypoints (pose or
+/// orientation), so that its pipeline needs the pose estimator.
+pub fn reads_pose(model: &crate::Model) -> bool {
+    use crate::config::CameraSource;
+    model
+        .config
+        .nonvisual_features()
+        .iter()
+        .any(|f| f.camera_source() == CameraSource::Pose)
 }
