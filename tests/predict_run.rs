@@ -625,3 +625,30 @@ fn an_encoder_that_stops_ends_the_run_with_its_error() {
     let partial = video.with_file_name(".v.notacontainer.partial");
     assert!(!video.exists() && !partial.exists());
 }
+
+/// `OUT/run.json` says what the run read and did, with each frame's
+/// latency as percentiles, and the last line gives them too.
+#[test]
+fn run_json_holds_the_frames_and_the_latency() {
+    let out = tmp("run-json");
+    let (ok, stdout, err) = predict(&out, &["--frames", &frames(), "--tracks", &tracks()]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("latency p50 "), "{stdout}");
+    let text = std::fs::read_to_string(out.join("run.json")).unwrap();
+    let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(j["frames_read"], 40, "{text}");
+    assert_eq!(j["frames_processed"], 40, "{text}");
+    assert_eq!(j["frames_dropped"], 0, "{text}");
+    assert_eq!(
+        j["predictions"].as_u64(),
+        Some(rows(&out).len() as u64),
+        "{text}"
+    );
+    let l = &j["latency_ms"];
+    let q: Vec<f64> = ["p50", "p95", "p99", "max"]
+        .iter()
+        .map(|k| l[k].as_f64().unwrap())
+        .collect();
+    assert!(q[0] > 0.0 && q.windows(2).all(|w| w[0] <= w[1]), "{text}");
+    assert!(j["stage_seconds"]["predict"].as_f64().is_some(), "{text}");
+}

@@ -83,6 +83,7 @@ fn pushing_frames_gives_what_a_run_gives() {
     assert!(posed > 100, "{posed} pedestrians with keypoints");
     let summary = p.finish();
     assert_eq!((summary.frames, summary.predictions), (40, want.len()));
+    assert_eq!(summary.latencies.len(), 40, "a latency per frame");
 }
 
 #[test]

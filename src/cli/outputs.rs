@@ -13,7 +13,7 @@ use vitped::error::{Error, Result};
 use vitped::runtime::stream::{crosses, TrackProbability};
 
 /// The files a run writes into OUT (besides `overlay/`).
-pub const RUN_FILES: [&str; 7] = [
+pub const RUN_FILES: [&str; 8] = [
     "predictions.csv",
     "predictions.json",
     "summary.csv",
@@ -21,6 +21,7 @@ pub const RUN_FILES: [&str; 7] = [
     "detections.txt",
     "tracks.txt",
     "poses.csv",
+    "run.json",
 ];
 
 /// The output folder of one run.
@@ -372,4 +373,13 @@ impl Rows {
 
 fn csv_err(e: csv::Error) -> Error {
     Error::Unsupported(format!("writing the CSV: {e}"))
+}
+
+/// p50, p95, p99 and the largest of `seconds`, in milliseconds (nearest
+/// rank); `None` for none.
+pub fn latency_ms(seconds: &[f32]) -> Option<[f64; 4]> {
+    let mut v: Vec<f64> = seconds.iter().map(|s| f64::from(*s) * 1e3).collect();
+    v.sort_by(f64::total_cmp);
+    let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    (!v.is_empty()).then(|| [rank(0.50), rank(0.95), rank(0.99), v[v.len() - 1]])
 }

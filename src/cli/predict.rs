@@ -119,6 +119,8 @@ pub struct PredictSummary {
     pub tracks: usize,
     /// `poses.csv`, where the pose estimator ran.
     pub poses: Option<PathBuf>,
+    /// Per-frame latency p50, p95, p99 and max, milliseconds.
+    pub latency_ms: Option<[f64; 4]>,
 }
 
 /// The rate the shipped models were trained at (JAAD, docs/JAAD.md).
@@ -333,7 +335,9 @@ fn run_claimed(
         eprintln!("notice: no prediction: {}", super::flags::in_flags(&why));
     }
     let files = (files, poses);
-    Ok(predict_summary(a, &summary, &rows, files, out, started))
+    let s = predict_summary(a, &summary, &rows, files, out, started);
+    write_run_json(&out.path, model_label(a, &model), backend, &s)?;
+    Ok(s)
 }
 
 /// `poses.csv`: one row per joint of every tracked pedestrian in every
@@ -413,6 +417,7 @@ fn predict_summary(
             .count(),
         tracks: summaries.len(),
         poses,
+        latency_ms: super::outputs::latency_ms(&summary.latencies),
     }
 }
 
@@ -618,12 +623,50 @@ fn write_saved(p: &Path, saved: vitped::runtime::stream::SavedInputs) -> Result<
     Ok(())
 }
 
+/// The model as `run.json` names it: its file, else its config's name.
+fn model_label(a: &PredictArgs, model: &vitped::model::Model) -> String {
+    let label = a.weights.as_ref().map(|w| w.display().to_string());
+    let label = label.or_else(|| model.config.name().map(String::from));
+    label.unwrap_or_else(|| "the shipped box model".into())
+}
+
+/// `OUT/run.json`: what the run read and did, its latency and its stages,
+/// for a program to read.
+fn write_run_json(dir: &Path, model: String, backend: &Backend, s: &PredictSummary) -> Result<()> {
+    let stages: serde_json::Map<String, serde_json::Value> = s
+        .stages
+        .named()
+        .iter()
+        .map(|(n, t)| (n.to_string(), serde_json::json!(t)))
+        .collect();
+    let latency = s.latency_ms.map(
+        |[p50, p95, p99, max]| serde_json::json!({"p50": p50, "p95": p95, "p99": p99, "max": max}),
+    );
+    let json = serde_json::json!({
+        "frames_read": s.frames,
+        "frames_processed": s.frames,
+        "frames_dropped": 0,
+        "predictions": s.predictions,
+        "seconds": s.seconds,
+        "fps": s.frames as f64 / s.seconds.max(1e-9),
+        "latency_ms": latency,
+        "stage_seconds": stages,
+        "backend": backend.name(),
+        "model": model,
+    });
+    let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
+    vitped::io::write_atomically(&dir.join("run.json"), text.as_bytes())
+}
+
 /// The CLI's entry: runs, then says where everything is.
 pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
     let backend = device.gpu_or_cpu()?;
     let s = predict(a, &backend)?;
+    let latency = s.latency_ms.map_or(String::new(), |[p50, p95, p99, max]| {
+        format!("; latency p50 {p50:.1} ms, p95 {p95:.1}, p99 {p99:.1}, max {max:.1}")
+    });
     println!(
-        "{} frames, {} predictions in {:.2} s end to end ({:.1} frames/s) on {}; {}",
+        "{} frames, {} predictions in {:.2} s end to end ({:.1} frames/s) on {}; {}{latency}",
         s.frames,
         s.predictions,
         s.seconds,

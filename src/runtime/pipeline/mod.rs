@@ -129,6 +129,10 @@ pub struct PipelineSummary {
     pub detections: Tracks,
     /// The tracker's tracks by frame (empty unless the detector ran).
     pub tracks: Tracks,
+    /// Each frame's latency in seconds, in frame order: from the moment the
+    /// pipeline took it (from its reader, or from `push`) to its results
+    /// handed over, waiting for its detector batch included.
+    pub latencies: Vec<f32>,
 }
 
 /// The detector's state across a run: the session, planned for the first
@@ -393,6 +397,7 @@ impl Pipeline {
             let on_stride = self.on_stride(&frame);
             // A frame off the stride waits for its batch, so frames stay in order.
             pending.push(frame);
+            run.arrivals.push_back(Instant::now());
             if on_stride && self.batch_ready(&pending, batch) {
                 self.flush(&mut pending, &mut run, sink)?;
             }
@@ -475,6 +480,9 @@ impl Pipeline {
                 latest: &run.latest,
             })?;
             run.summary.stages.sink += t.elapsed().as_secs_f64();
+            if let Some(arrived) = run.arrivals.pop_front() {
+                run.summary.latencies.push(arrived.elapsed().as_secs_f32());
+            }
         }
         Ok(())
     }
@@ -607,6 +615,8 @@ struct RunState {
     summary: PipelineSummary,
     latest: BTreeMap<String, f32>,
     size: Option<[usize; 2]>,
+    /// When each frame waiting in a batch was taken, oldest first.
+    arrivals: std::collections::VecDeque<Instant>,
 }
 
 #[cfg(test)]

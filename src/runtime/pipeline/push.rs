@@ -88,12 +88,18 @@ impl Pipeline {
         frame.index = state.summary.frames + 1;
         let mut out = None;
         let done = match frame.check_same_size(&mut state.size) {
-            Ok(()) => self.flush(&mut vec![frame], &mut state, &mut |r: &FrameResult| {
-                out = Some(FrameOutput::of(r));
-                Ok(())
-            }),
+            Ok(()) => {
+                state.arrivals.push_back(t0);
+                self.flush(&mut vec![frame], &mut state, &mut |r: &FrameResult| {
+                    out = Some(FrameOutput::of(r));
+                    Ok(())
+                })
+            }
             Err(e) => Err(e),
         };
+        if done.is_err() {
+            state.arrivals.clear();
+        }
         state.summary.seconds += t0.elapsed().as_secs_f64();
         self.pushed = state;
         done?;
