@@ -35,10 +35,9 @@ pub enum Error {
     /// A data file (JAAD XML, an output path) with something wrong in it.
     #[error("{path}: {reason}")]
     Data { path: PathBuf, reason: String },
-    /// An option or argument with a value it cannot take: the library names
-    /// its own field (`PlanOptions::kernels`, `PipelineOptions::stride`),
-    /// the command line its flag (`--batch`), mapping the library's names
-    /// to its flags where it prints them.
+    /// An option or argument with a value it cannot take, named by its
+    /// field (`PlanOptions::kernels`, `PipelineOptions::stride`); a front
+    /// end may name it in its own words where it prints it.
     #[error("{field}: {reason}")]
     Field { field: String, reason: String },
     /// The model asks for something this build or this data cannot give.
@@ -130,11 +129,11 @@ impl Error {
             reason: reason.into(),
         }
     }
-    /// [`Error::Field`] for `field` (an option's name or a flag).
+    /// [`Error::Field`] for `field` (an option's or argument's name).
     pub fn field(field: impl Into<String>, reason: impl Into<String>) -> Self {
         let (field, reason) = (field.into(), reason.into());
-        // One prefix: "--batch: 100000000, over the limit", not
-        // "--batch: --batch is 100000000, over the limit".
+        // One prefix: "batch: 100000000, over the limit", not
+        // "batch: batch is 100000000, over the limit".
         let reason = match reason.strip_prefix(&format!("{field} is ")) {
             Some(rest) => rest.to_string(),
             None => reason,

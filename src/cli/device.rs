@@ -54,21 +54,37 @@ impl PlanArgs {
     }
 }
 
-/// The flag for one option of the table.
+/// A string clap keeps for the whole run (flags are made once, at start).
+fn kept(text: String) -> &'static str {
+    Box::leak(text.into_boxed_str())
+}
+
+/// The flag's value placeholder, from what the option takes.
+fn value_name(o: &OptionInfo) -> &'static str {
+    match o.accepts {
+        _ if o.switch => "BOOL",
+        "seconds" => "SECONDS",
+        "a whole number" => "N",
+        _ => kept(o.name.to_uppercase()),
+    }
+}
+
+/// The flag for one option of the table: `--` and its name, its
+/// `VITPED_*` variable (`flags::option_env`).
 fn option_arg(o: &'static OptionInfo) -> Arg {
     let defaults = PlanOptions::default();
     let default = defaults.get(o.name).unwrap_or_default();
+    let flag = super::flags::option_flag(o.name);
     let mut arg = Arg::new(o.name)
-        .long(o.flag.trim_start_matches("--"))
-        .env(o.env)
-        .value_name(o.value_name)
+        .long(kept(flag.trim_start_matches("--").to_string()))
+        .env(kept(super::flags::option_env(o.name)))
+        .value_name(value_name(o))
         .help(o.help);
-    if let Some(alias) = o.alias {
+    if let Some(alias) = super::flags::option_alias(o.name) {
         arg = arg.visible_alias(alias);
     }
     if default != "auto" {
-        // Once per flag when the command line is built: clap keeps &'static.
-        arg = arg.default_value(&*Box::leak(default.into_boxed_str()));
+        arg = arg.default_value(kept(default));
     }
     let name = o.name;
     let check = move |text: &str| -> std::result::Result<String, String> {
@@ -120,7 +136,10 @@ impl clap::FromArgMatches for PlanArgs {
         for o in PlanOptions::OPTIONS {
             if let Some(text) = m.get_one::<String>(o.name) {
                 self.options.set(o.name, text).map_err(|e| {
-                    clap::Error::raw(ErrorKind::ValueValidation, format!("{}: {e}\n", o.flag))
+                    clap::Error::raw(
+                        ErrorKind::ValueValidation,
+                        format!("{}: {e}\n", super::flags::option_flag(o.name)),
+                    )
                 })?;
             }
         }

@@ -18,6 +18,11 @@ const PHRASES: &[(&str, &str)] = &[
         "(`Backend::gpu` runs the adapter)",
         "(`--backend gpu` runs it)",
     ),
+    (
+        "`Model::init` makes weights",
+        "`vitped init --config` makes weights",
+    ),
+    ("(a strict source)", "(--strict)"),
 ];
 
 /// The library's names and the flags that set them.
@@ -30,6 +35,30 @@ const NAMES: &[(&str, &str)] = &[
     ("`Backend::gpu`", "`--backend gpu`"),
 ];
 
+/// The flag of plan option `name`: `cpu_split` is `--cpu-split`.
+pub fn option_flag(name: &str) -> String {
+    format!("--{}", name.replace('_', "-"))
+}
+
+/// Variables older than the rule `VITPED_` + the option's name.
+const OPTION_ENV: &[(&str, &str)] = &[
+    ("gpu_timeout", "VITPED_GPU_TIMEOUT_S"),
+    ("cpu_parts_per_thread", "VITPED_CPU_PARTS"),
+];
+
+/// The environment variable the command line reads for plan option `name`.
+pub fn option_env(name: &str) -> String {
+    OPTION_ENV.iter().find(|(n, _)| *n == name).map_or_else(
+        || format!("VITPED_{}", name.to_uppercase()),
+        |(_, e)| e.to_string(),
+    )
+}
+
+/// Other names a plan option's flag answers to.
+pub fn option_alias(name: &str) -> Option<&'static str> {
+    (name == "kernels").then_some("linear")
+}
+
 /// `message` with every library name it holds replaced by its flag.
 pub fn in_flags(message: &str) -> String {
     let mut text = message.to_string();
@@ -41,7 +70,7 @@ pub fn in_flags(message: &str) -> String {
     let mut options: Vec<_> = PlanOptions::OPTIONS.iter().collect();
     options.sort_by_key(|o| std::cmp::Reverse(o.name.len()));
     for o in options {
-        text = text.replace(&format!("PlanOptions::{}", o.name), o.flag);
+        text = text.replace(&format!("PlanOptions::{}", o.name), &option_flag(o.name));
     }
     text
 }

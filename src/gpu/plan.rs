@@ -52,7 +52,7 @@ pub(super) fn map_and_wait(
     if let Err(e) = waited {
         let why = match e {
             wgpu::PollError::Timeout => format!(
-                "the device did not finish a run within {:.3} s (--gpu-timeout sets the limit)",
+                "the device did not finish a run within {:.3} s (PlanOptions::gpu_timeout sets the limit)",
                 timeout.as_secs_f64()
             ),
             wgpu::PollError::WrongSubmissionIndex(..) => match ctx.take_error() {

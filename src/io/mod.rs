@@ -120,7 +120,7 @@ fn sniff(bytes: &[u8]) -> Option<&'static str> {
         ),
         (
             b"{",
-            "JSON text (a config? `vitped init --config` makes weights from one)",
+            "JSON text (a config? `Model::init` makes weights from one)",
         ),
     ];
     kinds

@@ -281,7 +281,7 @@ impl Video {
         if self.strict && !problems.is_empty() {
             return Err(Error::data(
                 &self.path,
-                format!("{} (--strict)", problems.join("; ")),
+                format!("{} (a strict source)", problems.join("; ")),
             ));
         }
         let path = self.path.display().to_string();

@@ -3,7 +3,8 @@
 //! the one function that turns it and an adapter's [`AdapterFacts`] into the
 //! [`Resolved`] choices a plan is made with. `vitped info` prints the same
 //! resolution, so what it says is what a plan gets. The library reads no
-//! environment variable: the command line maps `VITPED_*` onto these fields.
+//! environment variable: the command line maps its flags and variables
+//! onto these fields.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -58,7 +59,7 @@ pub type PlanHook = Arc<dyn Fn(&PlanReport) + Send + Sync>;
 pub trait OptionValue: Sized {
     /// The values accepted, for help text and messages.
     const ACCEPTS: &'static str;
-    /// Whether a flag alone (`--fused-blocks`) sets it, to true.
+    /// Whether the option named alone, with no value, means true.
     const SWITCH: bool = false;
     /// The named values and what each means, for a choice among names.
     const CHOICES: &'static [(&'static str, &'static str)] = &[];
@@ -137,7 +138,7 @@ impl<T: OptionValue> OptionValue for Option<T> {
 }
 
 /// `OptionValue` for an enum of unit variants, named in lower case, each
-/// with the line `--help` gives it.
+/// with a line of help.
 macro_rules! named_choices {
     ($ty:ident, $accepts:literal, $($variant:ident = $text:literal: $help:literal),+ $(,)?) => {
         impl OptionValue for $ty {
@@ -172,21 +173,13 @@ named_choices!(ConvKernel, "blocked|subgroup|direct",
 pub struct OptionInfo {
     /// The field of [`PlanOptions`] (Python's keyword, the C API's name).
     pub name: &'static str,
-    /// The command line's flag.
-    pub flag: &'static str,
-    /// Another name the flag answers to.
-    pub alias: Option<&'static str>,
-    /// The environment variable the command line reads for it.
-    pub env: &'static str,
-    /// The flag's value placeholder.
-    pub value_name: &'static str,
     /// The values accepted.
     pub accepts: &'static str,
     /// For a choice among names: each name and what it means.
     pub choices: &'static [(&'static str, &'static str)],
-    /// Whether `--flag` alone means true.
+    /// Whether naming the option alone means true (a boolean).
     pub switch: bool,
-    /// One line for `--help`.
+    /// One line of help.
     pub help: &'static str,
 }
 
@@ -198,7 +191,6 @@ macro_rules! plan_options {
         $(#[doc = $doc:literal])+
         $name:ident: $ty:ty = $default:expr =>
             $rty:ty = |$v:ident, $facts:ident| $resolve:expr;
-            flag $flag:literal $(alias $alias:literal)?, env $env:literal, value $vname:literal,
             shown $label:literal, help $help:literal;
     )*) => {
         /// What a caller asks of a plan. `None` and the defaults leave a
@@ -236,10 +228,6 @@ macro_rules! plan_options {
             /// Every option, in declaration order.
             pub const OPTIONS: &'static [OptionInfo] = &[$(OptionInfo {
                 name: stringify!($name),
-                flag: $flag,
-                alias: plan_options!(@alias $($alias)?),
-                env: $env,
-                value_name: $vname,
                 accepts: <$ty as OptionValue>::ACCEPTS,
                 choices: <$ty as OptionValue>::CHOICES,
                 switch: <$ty as OptionValue>::SWITCH,
@@ -294,8 +282,6 @@ macro_rules! plan_options {
             }
         }
     };
-    (@alias $alias:literal) => { Some($alias) };
-    (@alias) => { None };
 }
 
 plan_options! {
@@ -303,62 +289,62 @@ plan_options! {
     /// by adapter (subgroup on software adapters with 8-lane subgroups such
     /// as lavapipe, blocked on other software adapters, tiled on hardware GPUs).
     kernels: Option<KernelFamily> = None => KernelFamily = |v, facts| v.unwrap_or(kernels_for(facts));
-        flag "--kernels" alias "linear", env "VITPED_KERNELS", value "KERNELS", shown "kernels",
+        shown "kernels",
         help "GPU kernel family for linear layers, LayerNorms and attention; default by adapter (subgroup on software adapters with 8-lane subgroups such as lavapipe, blocked on other software adapters, tiled on hardware GPUs)";
     /// GPU convolution kernel; None: by adapter (subgroup on lavapipe,
     /// blocked elsewhere).
     conv: Option<ConvKernel> = None => ConvKernel = |v, facts| v.unwrap_or(conv_for(facts));
-        flag "--conv", env "VITPED_CONV", value "CONV", shown "conv",
+        shown "conv",
         help "GPU convolution kernel; default by adapter (subgroup on lavapipe, blocked elsewhere)";
     /// Store linear-layer weights as f16 on the GPU (arithmetic stays f32).
     /// Off by default: unmeasured on hardware, no gain on lavapipe.
     f16_weights: bool = false => bool = |v, _f| *v;
-        flag "--f16-weights", env "VITPED_F16_WEIGHTS", value "BOOL", shown "f16 weights",
+        shown "f16 weights",
         help "Store linear-layer weights as f16 on the GPU (arithmetic stays f32)";
     /// Multiply in f16 in the GPU's linear layers (`SHADER_F16`): operands
     /// rounded to f16, each vec4 dot product summed in f16, accumulated in
     /// f32 (`docs/DECISIONS.md`). Off by default: unmeasured on hardware.
     f16_arithmetic: bool = false => bool = |v, _f| *v;
-        flag "--f16-arithmetic", env "VITPED_F16_ARITHMETIC", value "BOOL", shown "f16 arithmetic",
+        shown "f16 arithmetic",
         help "Multiply in f16 in the GPU's linear layers (needs SHADER_F16; sums stay f32; see docs/DECISIONS.md)";
     /// Write inputs through mappings of their own buffers where the device
     /// has unified memory (one copy instead of two); on by default, and
     /// only where memory is shared.
     mapped_inputs: bool = true => bool = |v, facts| *v && facts.mappable;
-        flag "--mapped-inputs", env "VITPED_MAPPED_INPUTS", value "BOOL", shown "mapped inputs",
+        shown "mapped inputs",
         help "Write inputs through mappings where the GPU shares host memory";
     /// How long one GPU run may take before it is an error.
     gpu_timeout: Duration = Duration::from_secs(120) => Duration = |v, _f| *v;
-        flag "--gpu-timeout", env "VITPED_GPU_TIMEOUT_S", value "SECONDS", shown "GPU timeout",
+        shown "GPU timeout",
         help "Seconds one GPU run may take before it is an error";
     /// Fold each LayerNorm that feeds one linear layer into that layer
     /// (`passes::fold_norms`): two dispatches fewer per encoder block.
     fold_norms: bool = true => bool = |v, _f| *v;
-        flag "--fold-norms", env "VITPED_FOLD_NORMS", value "BOOL", shown "fold norms",
+        shown "fold norms",
         help "Fold each LayerNorm into the linear layer it feeds";
     /// Fuse small encoder blocks into one op (`passes::fuse_blocks`). Off by
     /// default: on lavapipe the fused kernel is slower than the block's
     /// separate kernels (`docs/PERFORMANCE.md`), and no hardware GPU has
     /// measured it yet.
     fused_blocks: bool = false => bool = |v, _f| *v;
-        flag "--fused-blocks", env "VITPED_FUSED_BLOCKS", value "BOOL", shown "fused blocks",
+        shown "fused blocks",
         help "Fuse small encoder blocks into one op each (slower on lavapipe)";
     /// Cut a CPU batch into parts, each a whole plan (`cpu::split`).
     cpu_split: bool = true => bool = |v, _f| *v;
-        flag "--cpu-split", env "VITPED_CPU_SPLIT", value "BOOL", shown "CPU split",
+        shown "CPU split",
         help "Cut a CPU batch into parts, each planned whole, that the threads share out";
     /// Run 3 × 3 stride-1 convolutions on the CPU by Winograd's minimal
     /// filtering where it is faster (`cpu::winograd::choose`: F(4×4, 3×3)
     /// or F(2×2, 3×3) per layer, 4 or 2.25 times fewer multiplies), results
     /// within rounding of the direct sum (`docs/DECISIONS.md`); on by default.
     cpu_winograd: bool = true => bool = |v, _f| *v;
-        flag "--cpu-winograd", env "VITPED_CPU_WINOGRAD", value "BOOL", shown "CPU Winograd",
+        shown "CPU Winograd",
         help "Run 3×3 stride-1 convolutions on the CPU by Winograd where it is faster (F(4×4, 3×3) or F(2×2, 3×3) per layer: 4× or 2.25× fewer multiplies), results within rounding of the direct sum (docs/DECISIONS.md)";
     /// Parts per thread when a CPU batch is cut (1 to 64): idle threads
     /// take the parts a busy one has not started, so a core that another
     /// process holds costs about its share. 1 is one fixed part per thread.
     cpu_parts_per_thread: usize = 4 => usize = |v, _f| (*v).clamp(1, MAX_PARTS_PER_THREAD);
-        flag "--cpu-parts-per-thread", env "VITPED_CPU_PARTS", value "N", shown "CPU parts per thread",
+        shown "CPU parts per thread",
         help "Parts per thread of a cut CPU batch, 1 to 64 (each at least 4 samples and 20 MFLOP): more let idle threads take a busy one's share; 1 is one fixed part per thread";
 }
 
@@ -504,7 +490,7 @@ mod tests {
             let text = o.get(info.name).expect("every option reads back");
             o.set(info.name, &text).unwrap();
             assert!(
-                info.flag.starts_with("--") && !info.help.is_empty(),
+                !info.help.is_empty() && !info.accepts.is_empty(),
                 "{}",
                 info.name
             );
