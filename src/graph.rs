@@ -55,6 +55,39 @@ pub struct Graph {
 }
 
 impl Graph {
+    /// The error for `given` values written to value `id`, if it is not
+    /// one of this graph's inputs or holds another number of values (what
+    /// every CPU plan checks before it takes an input).
+    ///
+    /// # Errors
+    /// [`Error::Plan`] for a value that is not an input, [`Error::Input`]
+    /// naming it for a wrong length.
+    pub fn check_input(&self, id: ValueId, given: usize) -> Result<()> {
+        let Some(v) = self.values.get(id) else {
+            return Err(Error::Plan(format!("value {id} is not an input")));
+        };
+        if !self.inputs.iter().any(|(_, i)| *i == id) {
+            let name = &v.name;
+            return Err(Error::Plan(format!(
+                "value {id} (`{name}`) is not an input"
+            )));
+        }
+        if v.len() != given {
+            let why = format!("the plan holds {} values, {given} were given", v.len());
+            return Err(Error::input(v.name.as_str(), why));
+        }
+        Ok(())
+    }
+
+    /// Zeros for every input `written` lacks: an input never written reads
+    /// as zeros, as in a fresh plan.
+    pub fn zero_unwritten_inputs(&self, written: &mut BTreeMap<ValueId, Vec<f32>>) {
+        for (_, id) in &self.inputs {
+            let len = self.values[*id].len();
+            written.entry(*id).or_insert_with(|| vec![0.0; len]);
+        }
+    }
+
     /// Adds a value.
     pub fn add_value(
         &mut self,

@@ -148,14 +148,8 @@ fn the_c_example_prints_what_vitped_run_prints() {
 fn rust_push_rows() -> Vec<String> {
     use vitped::media::frames::FrameSource;
     use vitped::runtime::pipeline::{Pipeline, PipelineOptions};
-    use vitped::runtime::stream::StreamOptions;
     let model = vitped::Model::shipped_pixel().unwrap();
-    let stream = StreamOptions {
-        max_tracks: 32,
-        ego_action: 0,
-        cache_slices: true,
-    };
-    let opts = PipelineOptions { stride: 1, stream };
+    let opts = PipelineOptions::default();
     let mut p = Pipeline::live(&model, &vitped::Backend::cpu(), opts, None).unwrap();
     let mut src = FrameSource::folder(&root().join("tests/fixtures/vtest-excerpt/img1")).unwrap();
     let mut rows = Vec::new();

@@ -10,7 +10,6 @@ use vitped::perception::detector::{DecodeOptions, Detector};
 use vitped::perception::pose::PoseEstimator;
 use vitped::perception::tracker::TrackerOptions;
 use vitped::runtime::pipeline::{Pipeline, PipelineOptions, Tracking};
-use vitped::runtime::stream::StreamOptions;
 use vitped::{Backend, Model};
 
 fn root() -> &'static Path {
@@ -27,17 +26,14 @@ fn pipeline() -> Pipeline {
         batch: 4,
         tracker: TrackerOptions::default(),
     };
-    let opts = PipelineOptions {
-        stride: 1,
-        stream: StreamOptions {
-            max_tracks: 32,
-            ego_action: 0,
-            cache_slices: true,
-        },
-    };
-    Pipeline::new(&model, &Backend::cpu(), tracking, opts)
-        .unwrap()
-        .with_pose(PoseEstimator::shipped().unwrap())
+    Pipeline::new(
+        &model,
+        &Backend::cpu(),
+        tracking,
+        PipelineOptions::default(),
+    )
+    .unwrap()
+    .with_pose(PoseEstimator::shipped().unwrap())
 }
 
 fn source() -> FrameSource {

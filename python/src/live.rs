@@ -109,8 +109,7 @@ impl Pipeline {
         };
         let stream = StreamOptions {
             max_tracks,
-            ego_action: 0,
-            cache_slices: true,
+            ..StreamOptions::default()
         };
         let inner =
             Inner::live(model, &backend, PipelineOptions { stride, stream }, pose).or_py()?;

@@ -5,13 +5,12 @@ use std::path::PathBuf;
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use vitped::config::CameraSource;
 use vitped::media::frames::FrameSource;
 use vitped::perception::detector::{DecodeOptions, Detector};
 use vitped::perception::pose::PoseEstimator;
 use vitped::perception::tracker::TrackerOptions;
 use vitped::perception::tracks::Tracks;
-use vitped::runtime::pipeline::{Pipeline, PipelineOptions, Tracking};
+use vitped::runtime::pipeline::{reads_pose, Pipeline, PipelineOptions, Tracking};
 use vitped::runtime::stream::StreamOptions;
 
 use crate::OrPy;
@@ -53,21 +52,16 @@ fn run(
         Some(w) => vitped::Model::load(w)?,
         None => vitped::Model::shipped_bbox()?,
     };
-    let reads_pose = model
-        .config
-        .nonvisual_features()
-        .iter()
-        .any(|f| f.camera_source() == CameraSource::Pose);
+    let stream = StreamOptions {
+        max_tracks: a.max_tracks,
+        ..StreamOptions::default()
+    };
     let opts = PipelineOptions {
         stride: a.stride,
-        stream: StreamOptions {
-            max_tracks: a.max_tracks,
-            ego_action: 0,
-            cache_slices: true,
-        },
+        stream,
     };
     let mut pipeline = Pipeline::new(&model, backend, tracking(a.tracks.as_ref())?, opts)?;
-    if a.pose || reads_pose {
+    if a.pose || reads_pose(&model) {
         pipeline = pipeline.with_pose(PoseEstimator::shipped()?);
     }
     let mut rows = Vec::new();

@@ -10,7 +10,6 @@ use crate::media::frames::Frame;
 use crate::perception::detector::Detector;
 use crate::perception::pose::PoseEstimator;
 use crate::runtime::pipeline::{reads_pose, Pipeline, PipelineOptions};
-use crate::runtime::stream::StreamOptions;
 
 /// A pipeline and the pedestrians of the last frame pushed.
 pub struct VitpedPipeline {
@@ -77,14 +76,7 @@ pub unsafe extern "C" fn vitped_pipeline_new(
             (true, true) => Some(shipped_pose()?),
             (true, false) => Some(PoseEstimator::load(Path::new(text(pose, "pose")?))?),
         };
-        let opts = PipelineOptions {
-            stride: 1,
-            stream: StreamOptions {
-                max_tracks: 32,
-                ego_action: 0,
-                cache_slices: true,
-            },
-        };
+        let opts = PipelineOptions::default();
         let pipeline = Pipeline::live_with(model, &b, opts, detector, estimator)?;
         give(
             out,

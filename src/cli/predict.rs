@@ -9,7 +9,7 @@ use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
 use super::overlays::{OverlayWriter, Targets};
 
 use super::DeviceArgs;
-use vitped::config::{CameraSource, Feature};
+use vitped::config::Feature;
 use vitped::error::{Error, Result};
 use vitped::io::tensor::Tensor;
 use vitped::media::frames::FrameSource;
@@ -17,7 +17,7 @@ use vitped::perception::pose::PoseEstimator;
 use vitped::perception::tracks::Tracks;
 use vitped::runtime::backend::Backend;
 use vitped::runtime::pipeline::{
-    why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
+    reads_pose, why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
 };
 use vitped::runtime::stream::StreamOptions;
 
@@ -174,13 +174,7 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
     };
     notice_model(&model, a.ego_action);
     let fps = frame_rate(a, source.fps(), model.config.members()[0].frames);
-    let wants_pose = a.pose
-        || a.pose_weights.is_some()
-        || model
-            .config
-            .nonvisual_features()
-            .iter()
-            .any(|f| f.camera_source() == CameraSource::Pose);
+    let wants_pose = a.pose || a.pose_weights.is_some() || reads_pose(&model);
     let pose = match (&a.pose_weights, wants_pose) {
         (Some(p), _) => Some(PoseEstimator::load(p)?),
         (None, true) => Some(PoseEstimator::shipped()?),

@@ -1,61 +1,15 @@
-//! Crops and bilinear resizes, as OpenCV's INTER_LINEAR computes them.
+//! Crops and bilinear resizes, as OpenCV's INTER_LINEAR computes them: the
+//! CPU has no faster path than the reference's (`reference::crop_resize`),
+//! which it runs.
 
 use super::{CpuOp, Values};
-use crate::ops::{CropResize, CROP_ROW};
-
-/// Where output pixel `d` of a `dst`-wide target samples a `src`-wide source:
-/// the left tap and the weight of the right one. Half-pixel centres; a tap
-/// left of 0 or at the last pixel clamps with weight 0 (OpenCV's rule).
-pub fn tap(d: usize, src: usize, dst: usize) -> (usize, f32) {
-    let f = (d as f32 + 0.5) * (src as f32 / dst as f32) - 0.5;
-    let s = f.floor();
-    let (mut s, mut a) = (s as i64, f - s);
-    if s < 0 {
-        s = 0;
-        a = 0.0;
-    }
-    if s >= src as i64 - 1 {
-        s = src as i64 - 1;
-        a = 0.0;
-    }
-    (s as usize, a)
-}
+use crate::ops::CropResize;
 
 impl CpuOp for CropResize {
     fn run_cpu(&self, v: &Values, y: &mut [f32]) {
+        // The reference writes only each crop's target rectangle.
+        y.fill(0.0);
         let (frames, table) = (v.get(self.frames), v.get(self.table));
-        let (h, w, s) = (self.height, self.width, self.size);
-        for (c, out) in y.chunks_mut(s * s * 3).enumerate() {
-            let r = &table[c * CROP_ROW..(c + 1) * CROP_ROW];
-            let u = |i: usize| r[i] as usize;
-            let frame = &frames[u(0) * h * w * 3..(u(0) + 1) * h * w * 3];
-            let [sx, sy, sw, sh] = [u(1), u(2), u(3), u(4)];
-            let [ox, oy, rw, rh] = [u(5), u(6), u(7), u(8)];
-            let [gx0, gy0, gx1, gy1] = [u(9), u(10), u(11), u(12)];
-            let px = |x: usize, y: usize, ch: usize| {
-                if x >= gx0 && x < gx1 && y >= gy0 && y < gy1 {
-                    128.0 / 255.0
-                } else {
-                    frame[(y * w + x) * 3 + ch]
-                }
-            };
-            out.fill(0.0);
-            for dy in 0..rh {
-                let (y0, ay) = tap(dy, sh, rh);
-                let y1 = (y0 + 1).min(sh - 1);
-                for dx in 0..rw {
-                    let (x0, ax) = tap(dx, sw, rw);
-                    let x1 = (x0 + 1).min(sw - 1);
-                    let o = ((oy + dy) * s + ox + dx) * 3;
-                    for ch in 0..3 {
-                        let top =
-                            px(sx + x0, sy + y0, ch) * (1.0 - ax) + px(sx + x1, sy + y0, ch) * ax;
-                        let bottom =
-                            px(sx + x0, sy + y1, ch) * (1.0 - ax) + px(sx + x1, sy + y1, ch) * ax;
-                        out[o + ch] = top * (1.0 - ay) + bottom * ay;
-                    }
-                }
-            }
-        }
+        crate::reference::crop_resize::crop_resize(self, frames, table, y);
     }
 }

@@ -354,66 +354,31 @@ impl Plan for CpuPlan {
     }
 
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
-        let name = &self.graph.values.get(id).map_or("?", |v| v.name.as_str());
-        if !self.graph.inputs.iter().any(|(_, i)| *i == id) {
-            return Err(Error::Plan(format!(
-                "value {id} (`{name}`) is not an input"
-            )));
-        }
-        let len = self.graph.values[id].len();
-        let buf = self.inputs.entry(id).or_insert_with(|| vec![0.0; len]);
-        if buf.len() != data.len() {
-            return Err(Error::input(
-                *name,
-                format!(
-                    "the plan holds {} values, {} were given",
-                    buf.len(),
-                    data.len()
-                ),
-            ));
-        }
+        self.graph.check_input(id, data.len())?;
+        let buf = self
+            .inputs
+            .entry(id)
+            .or_insert_with(|| vec![0.0; data.len()]);
         buf.copy_from_slice(data);
         Ok(())
     }
 
     fn run(&mut self) -> Result<RunStats> {
-        // Inputs never written read as zeros, as a fresh plan's always did.
-        for (_, id) in &self.graph.inputs {
-            let len = self.graph.values[*id].len();
-            self.inputs.entry(*id).or_insert_with(|| vec![0.0; len]);
-        }
+        self.graph.zero_unwritten_inputs(&mut self.inputs);
         self.execute(&[]);
         Ok(RunStats::default())
     }
 
     fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
         for (id, data) in inputs {
-            let v = self.graph.values.get(*id);
-            let want = v.map(|v| v.len());
-            match v.map(|v| &v.kind) {
-                Some(ValueKind::Input) if want == Some(data.len()) => {}
-                Some(ValueKind::Input) => {
-                    return Err(Error::input(
-                        v.map_or("?", |v| v.name.as_str()),
-                        format!(
-                            "the plan holds {} values, {} were given",
-                            want.unwrap_or(0),
-                            data.len()
-                        ),
-                    ))
-                }
-                _ => return Err(Error::Plan(format!("value {id} is not an input"))),
-            }
+            self.graph.check_input(*id, data.len())?;
         }
         self.execute(inputs);
         Ok(RunStats::default())
     }
 
     fn profile(&mut self) -> Result<Vec<KernelTime>> {
-        for (_, id) in &self.graph.inputs {
-            let len = self.graph.values[*id].len();
-            self.inputs.entry(*id).or_insert_with(|| vec![0.0; len]);
-        }
+        self.graph.zero_unwritten_inputs(&mut self.inputs);
         let mut times = Vec::with_capacity(self.graph.ops.len());
         for i in 0..self.graph.ops.len() {
             let t0 = std::time::Instant::now();

@@ -4,7 +4,7 @@
 //! and the base-2 exp lanes the softmaxes share (`fma`).
 
 use super::{CpuOp, Values};
-use crate::ops::{Activation, ConvActivation, Unary, UnaryFn};
+use crate::ops::{Activation, Unary, UnaryFn};
 
 /// erf by Abramowitz & Stegun 7.1.26 with the given `exp` (the fast path
 /// passes [`exp_fast`]); `reference::unary::erf` is the same formula with
@@ -19,35 +19,11 @@ fn erf_with(x: f32, exp: impl Fn(f32) -> f32) -> f32 {
     (1.0 - poly * exp(-a * a)).copysign(x)
 }
 
-/// The tanh approximation of GELU (libm's tanh: the fast path has no
-/// vectorised tanh).
-pub fn gelu_tanh(x: f32) -> f32 {
-    const C: f32 = 0.797_884_6; // sqrt(2/π)
-    0.5 * x * (1.0 + (C * (x + 0.044_715 * x * x * x)).tanh())
-}
-
-/// 1 / (1 + e^−x) with libm's exp (a convolution's SiLU).
-pub fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
-}
-
-/// A convolution's fused activation, on one value (the fast convolutions'
-/// epilogues fall back on it for ReLU6 and SiLU).
-pub fn conv_activate(act: ConvActivation, v: f32) -> f32 {
-    match act {
-        ConvActivation::None => v,
-        ConvActivation::Relu => v.max(0.0),
-        ConvActivation::Relu6 => v.clamp(0.0, 6.0),
-        ConvActivation::LeakyRelu(slope) => {
-            if v >= 0.0 {
-                v
-            } else {
-                slope * v
-            }
-        }
-        ConvActivation::Silu => v * sigmoid(v),
-    }
-}
+// The scalar forms the fast kernels fall back on are the reference's
+// (libm's tanh and exp: the fast paths have no vectorised tanh; the fast
+// convolutions' epilogues take ReLU6 and SiLU one value at a time).
+pub use crate::reference::conv2d::conv_activate;
+pub use crate::reference::unary::{gelu_tanh, sigmoid};
 
 /// e^x (saturating above x = 88) without a libm call, so that loops over it vectorise: x = n·ln2 + r,
 /// |r| ≤ ln2/2, e^r by its degree-7 Taylor polynomial (relative error below

@@ -112,14 +112,6 @@ impl ReferencePlan {
         }
     }
 
-    /// Inputs never written read as zeros, as in the CPU's plan.
-    fn zero_unwritten_inputs(&mut self) {
-        for (_, id) in &self.graph.inputs {
-            let len = self.graph.values[*id].len();
-            self.inputs.entry(*id).or_insert_with(|| vec![0.0; len]);
-        }
-    }
-
     /// Op `i` into its output slot. The output is zeroed first, so a value
     /// left over in a reused slot never shows through.
     fn run_op(&mut self, i: usize, borrowed: &[(ValueId, &[f32])]) {
@@ -142,24 +134,6 @@ impl ReferencePlan {
             self.run_op(i, borrowed);
         }
     }
-
-    /// The error for data of `given` values for input `id`, if it is wrong.
-    fn check_input(&self, id: ValueId, given: usize) -> Result<()> {
-        let Some(v) = self.graph.values.get(id) else {
-            return Err(Error::Plan(format!("value {id} is not an input")));
-        };
-        if !self.graph.inputs.iter().any(|(_, i)| *i == id) {
-            let name = &v.name;
-            return Err(Error::Plan(format!(
-                "value {id} (`{name}`) is not an input"
-            )));
-        }
-        if v.len() != given {
-            let why = format!("the plan holds {} values, {given} were given", v.len());
-            return Err(Error::input(v.name.as_str(), why));
-        }
-        Ok(())
-    }
 }
 
 impl Plan for ReferencePlan {
@@ -168,28 +142,28 @@ impl Plan for ReferencePlan {
     }
 
     fn write_input(&mut self, id: ValueId, data: &[f32]) -> Result<()> {
-        self.check_input(id, data.len())?;
+        self.graph.check_input(id, data.len())?;
         self.inputs.insert(id, data.to_vec());
         Ok(())
     }
 
     fn run(&mut self) -> Result<RunStats> {
-        self.zero_unwritten_inputs();
+        self.graph.zero_unwritten_inputs(&mut self.inputs);
         self.execute(&[]);
         Ok(RunStats::default())
     }
 
     fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
         for (id, data) in inputs {
-            self.check_input(*id, data.len())?;
+            self.graph.check_input(*id, data.len())?;
         }
-        self.zero_unwritten_inputs();
+        self.graph.zero_unwritten_inputs(&mut self.inputs);
         self.execute(inputs);
         Ok(RunStats::default())
     }
 
     fn profile(&mut self) -> Result<Vec<KernelTime>> {
-        self.zero_unwritten_inputs();
+        self.graph.zero_unwritten_inputs(&mut self.inputs);
         let mut times = Vec::with_capacity(self.graph.ops.len());
         for i in 0..self.graph.ops.len() {
             let t0 = std::time::Instant::now();

@@ -124,6 +124,18 @@ pub struct StreamOptions {
     pub cache_slices: bool,
 }
 
+impl Default for StreamOptions {
+    /// `vitped predict`'s: 32 tracks per submission, a stopped vehicle,
+    /// slices cached.
+    fn default() -> Self {
+        StreamOptions {
+            max_tracks: 32,
+            ego_action: 0,
+            cache_slices: true,
+        }
+    }
+}
+
 /// What the camera gave about each detection of a frame beyond its box, in
 /// detection order.
 #[derive(Clone, Copy, Debug, Default)]

@@ -51,7 +51,8 @@ pub enum Tracking {
     },
 }
 
-/// What a pipeline is told besides its tracks.
+/// What a pipeline is told besides its tracks; the default uses every
+/// frame with the streaming predictor's defaults.
 #[derive(Clone, Copy, Debug)]
 pub struct PipelineOptions {
     /// Use every Nth frame of the source (the others are handed over with
@@ -59,6 +60,15 @@ pub struct PipelineOptions {
     pub stride: usize,
     /// The streaming predictor's options.
     pub stream: StreamOptions,
+}
+
+impl Default for PipelineOptions {
+    fn default() -> Self {
+        PipelineOptions {
+            stride: 1,
+            stream: StreamOptions::default(),
+        }
+    }
 }
 
 /// One frame as the pipeline hands it over.
