@@ -37,6 +37,7 @@ fn per_frame(model: &Model, backend: &Backend, n: usize, cache: bool, frames: &[
         max_tracks: 16,
         ego_action: 0,
         cache_slices: cache,
+        ..StreamOptions::default()
     };
     let mut s = StreamingPredictor::new(model, backend, opts).expect("plan");
     let warm = s.window();

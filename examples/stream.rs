@@ -35,6 +35,7 @@ fn main() -> vitped::Result<()> {
             max_tracks: 32,
             ego_action: 0, // a fixed camera: the "vehicle" is stopped
             cache_slices: true,
+            ..StreamOptions::default()
         },
     };
     // The CPU backend needs no adapter; Backend::gpu(...) runs the same on a GPU.

@@ -330,6 +330,9 @@ pub struct ModelConfig {
     pub name: Option<String>,
     /// Frames per window (T).
     pub frames: usize,
+    /// The frame rate the model was trained at: a window's T frames are
+    /// sampled `1/fps` s apart, whatever the camera's rate (docs/STREAMING.md).
+    pub fps: f64,
     /// Every LayerNorm's epsilon.
     pub norm_eps: f32,
     /// GELU form.
@@ -536,6 +539,8 @@ struct ModelKeys {
     name: Option<String>,
     #[serde(default = "default_frames")]
     frames: usize,
+    #[serde(default = "default_fps")]
+    fps: f64,
     #[serde(default = "default_norm_eps")]
     norm_eps: f32,
     #[serde(default = "default_gelu")]
@@ -555,6 +560,10 @@ enum StreamKeys {
 
 fn default_frames() -> usize {
     16
+}
+/// JAAD's videos, which every shipped model was trained on (docs/JAAD.md).
+fn default_fps() -> f64 {
+    30.0
 }
 fn default_norm_eps() -> f32 {
     1e-6
@@ -708,6 +717,12 @@ fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelCo
         return Err(err(format!("{at}.frames must be at least 1")));
     }
     limit(keys.frames, MAX_FRAMES, &format!("{at}.frames"))?;
+    if !(keys.fps.is_finite() && (1.0..=1000.0).contains(&keys.fps)) {
+        return Err(err(format!(
+            "{at}.fps must be a frame rate from 1 to 1000, found {}",
+            keys.fps
+        )));
+    }
     if !(keys.norm_eps > 0.0 && keys.norm_eps.is_finite()) {
         return Err(err(format!(
             "{at}.norm_eps must be a positive number, found {}",
@@ -741,6 +756,7 @@ fn parse_model(obj: &serde_json::Map<String, Value>, at: &str) -> Result<ModelCo
     Ok(ModelConfig {
         name: keys.name,
         frames: keys.frames,
+        fps: keys.fps,
         norm_eps: keys.norm_eps,
         gelu: keys.gelu,
         streams,

@@ -154,7 +154,7 @@ fn rust_push_rows() -> Vec<String> {
     let mut src = FrameSource::folder(&root().join("tests/fixtures/vtest-excerpt/img1")).unwrap();
     let mut rows = Vec::new();
     while let Some(f) = src.next_frame().unwrap() {
-        let out = p.push(f).unwrap();
+        let out = p.push(f, None).unwrap();
         for d in out.pedestrians.iter().filter(|d| d.probability.is_some()) {
             rows.push(format!(
                 "{},{},{:.9}",
@@ -186,7 +186,13 @@ fn the_live_c_example_over_raw_frames_gives_what_rust_push_gives() {
     let c = Command::new(&exe)
         // Files, not the shipped assets: CI's `--no-default-features` build
         // writes the same libvitped.so.
-        .args(["768", "576", "cpu", "weights/pixel-jaad_beh.safetensors"])
+        .args([
+            "768",
+            "576",
+            "10",
+            "cpu",
+            "weights/pixel-jaad_beh.safetensors",
+        ])
         .args([
             "weights/nanodet-g-416.safetensors",
             "weights/movenet-lightning.safetensors",

@@ -501,12 +501,7 @@ fn batch_norm_is_folded_into_the_convolution() {
     write_detector(&path, &tensors, &config);
     let det = Detector::load(&path).unwrap();
     let rgb: Vec<u8> = (0..h * w * 3).map(|i| (i * 37 % 251) as u8).collect();
-    let frame = Frame {
-        index: 1,
-        width: w,
-        height: h,
-        rgb: rgb.clone(),
-    };
+    let frame = Frame::new(1, w, h, rgb.clone());
     // The expectation: the conv by the reference loop, then BN, sigmoid and softmax.
     let z = bn.expected(&rgb, [h, w, cin, cout]);
     for backend in [Backend::cpu(), Backend::gpu(common::gpu())] {

@@ -142,6 +142,7 @@ fn a_device_lost_mid_stream_ends_the_pipeline_with_an_error() {
             max_tracks: 8,
             ego_action: 0,
             cache_slices: true,
+            ..StreamOptions::default()
         },
     };
     let mut p = Pipeline::new(

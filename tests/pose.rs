@@ -59,12 +59,7 @@ fn strip(crops: &[Frame]) -> Frame {
             rgb[dst..dst + s * 3].copy_from_slice(&c.rgb[y * s * 3..(y + 1) * s * 3]);
         }
     }
-    Frame {
-        index: 1,
-        width: w,
-        height: s,
-        rgb,
-    }
+    Frame::new(1, w, s, rgb)
 }
 
 fn matches_tfjs(backend: Backend) {

@@ -218,9 +218,56 @@ fn visual_model() -> Model {
     Model::init(&cfg, 3).unwrap()
 }
 
+/// The excerpt's frames untimed: taken at the model's rate, so a window is
+/// the last T frames (as the recomputation below builds it).
 fn frames() -> Vec<vitped::media::frames::Frame> {
+    timed_frames()
+        .into_iter()
+        .map(|mut f| {
+            f.time = None;
+            f
+        })
+        .collect()
+}
+
+/// The excerpt's frames at their 10 fps.
+fn timed_frames() -> Vec<vitped::media::frames::Frame> {
     let mut src = FrameSource::folder(&fixture("vtest-excerpt/img1")).unwrap();
     std::iter::from_fn(|| src.next_frame().unwrap()).collect()
+}
+
+#[test]
+fn cached_slices_equal_whole_windows_at_a_camera_rate_that_is_not_the_models() {
+    // At 10 fps a 30 fps window samples each frame's crops up to three
+    // times, and its slices fall on other frames from push to push: the
+    // cache must still give what recomputing every window gives.
+    let model = visual_model();
+    let tracks = Tracks::read(&fixture("vtest-excerpt/tracks.txt")).unwrap();
+    let frames = timed_frames();
+    assert_eq!(frames[1].time, Some(0.1));
+    let mut runs = Vec::new();
+    for cache_slices in [true, false] {
+        let opts = StreamOptions {
+            max_tracks: 3,
+            cache_slices,
+            ..StreamOptions::default()
+        };
+        let mut s = StreamingPredictor::new(&model, &Backend::cpu(), opts).unwrap();
+        let mut got = Vec::new();
+        for f in &frames {
+            got.extend(s.push(f, tracks.at(f.index)).unwrap());
+        }
+        runs.push(got);
+    }
+    assert!(runs[0].len() > 40, "{} predictions", runs[0].len());
+    assert_eq!(runs[0].len(), runs[1].len());
+    for (a, b) in runs[0].iter().zip(&runs[1]) {
+        assert_eq!((a.frame, &a.track), (b.frame, &b.track));
+        assert!(
+            (a.probability - b.probability).abs() < 1e-5,
+            "{a:?} vs {b:?}"
+        );
+    }
 }
 
 /// One crop cut on the CPU from scratch.
@@ -263,6 +310,7 @@ fn streaming_equals_recomputing_every_window_from_scratch() {
             max_tracks: 3,
             ego_action: 2,
             cache_slices,
+            ..StreamOptions::default()
         };
         let mut s = StreamingPredictor::new(&model, &backend, opts).unwrap();
         let mut got = Vec::new();
@@ -337,6 +385,7 @@ fn a_frame_costs_one_model_submission() {
         max_tracks: 32,
         ego_action: 0,
         cache_slices: true,
+        ..StreamOptions::default()
     };
     let mut s = StreamingPredictor::new(&model, &Backend::gpu(gpu()), opts).unwrap();
     let mut frames_with_windows = 0;

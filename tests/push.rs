@@ -65,7 +65,7 @@ fn pushing_frames_gives_what_a_run_gives() {
     let mut posed = 0;
     while let Some(frame) = src.next_frame().unwrap() {
         let index = frame.index;
-        let out = p.push(frame).unwrap();
+        let out = p.push(frame, None).unwrap();
         assert_eq!(out.frame, index, "frames are numbered in push order");
         assert!(out.latency > 0.0);
         for ped in &out.pedestrians {
@@ -87,18 +87,13 @@ fn a_frame_of_another_size_is_refused_and_the_next_is_taken() {
     let mut p = pipeline();
     let mut src = source();
     let first = src.next_frame().unwrap().unwrap();
-    p.push(first.clone()).unwrap();
-    let small = Frame {
-        index: 2,
-        width: 8,
-        height: 8,
-        rgb: vec![0; 8 * 8 * 3],
-    };
-    let e = p.push(small).unwrap_err().to_string();
+    p.push(first.clone(), None).unwrap();
+    let small = Frame::new(2, 8, 8, vec![0; 8 * 8 * 3]);
+    let e = p.push(small, None).unwrap_err().to_string();
     assert!(
         e.contains("8") && e.contains(&first.width.to_string()),
         "{e}"
     );
-    let out = p.push(first).unwrap();
+    let out = p.push(first.at(1.0), None).unwrap();
     assert_eq!(out.frame, 2, "the refused frame is not counted");
 }

@@ -4,15 +4,18 @@
  *   cargo build --release --lib
  *   cc examples/c/live.c -Iinclude -Ltarget/release -lvitped -o live
  *   ffmpeg -loglevel error -i INPUT -f rawvideo -pix_fmt rgb24 - \
- *       | LD_LIBRARY_PATH=target/release ./live WIDTH HEIGHT [cpu|gpu|auto [MODEL DETECTOR POSE]]
+ *       | LD_LIBRARY_PATH=target/release ./live WIDTH HEIGHT FPS [cpu|gpu|auto [MODEL DETECTOR POSE]]
  *
  * INPUT is a video file, a camera (-f v4l2 -i /dev/video0) or a stream
- * (udp://127.0.0.1:23000). One line per pedestrian and frame:
+ * (udp://127.0.0.1:23000). FPS times the frames (frame k at k/FPS s); 0:
+ * each frame is timed when it arrives (a live camera). One line per
+ * pedestrian and frame:
  * `frame,track,x1,y1,x2,y2,probability`, the probability empty while the
  * track's window fills. The shipped pixel model, detector and pose
  * estimator (or the three files given) and the tracker run on the CPU
  * backend unless told.
  */
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -45,12 +48,17 @@ static int print_frame(VitpedPipeline *p, size_t frame, size_t count) {
 }
 
 int main(int argc, char **argv) {
-    if (argc < 3) {
-        fprintf(stderr, "usage: live WIDTH HEIGHT [cpu|gpu|auto [MODEL DETECTOR POSE]] < raw rgb24 frames\n");
+    if (argc < 4) {
+        fprintf(stderr, "usage: live WIDTH HEIGHT FPS [cpu|gpu|auto [MODEL DETECTOR POSE]] < raw rgb24 frames\n");
         return 2;
     }
     size_t width = strtoul(argv[1], NULL, 10), height = strtoul(argv[2], NULL, 10);
-    int backend = backend_named(argc > 3 ? argv[3] : "cpu");
+    double fps = strtod(argv[3], NULL);
+    int backend = backend_named(argc > 4 ? argv[4] : "cpu");
+    if (!(fps >= 0.0 && fps <= 1000.0)) {
+        fprintf(stderr, "live: FPS must be 0 (time frames as they arrive) to 1000\n");
+        return 2;
+    }
     if (width == 0 || height == 0 || width > 16384 || height > 16384) {
         fprintf(stderr, "live: WIDTH and HEIGHT must be 1 to 16384\n");
         return 2;
@@ -62,16 +70,17 @@ int main(int argc, char **argv) {
     VitpedModel *model = NULL;
     enum VitpedStatus s;
     int rc = 0;
-    const char *detector = argc > 6 ? argv[5] : NULL, *pose = argc > 6 ? argv[6] : NULL;
-    if (argc > 6) {
-        s = vitped_model_load(argv[4], &model);
+    const char *detector = argc > 7 ? argv[6] : NULL, *pose = argc > 7 ? argv[7] : NULL;
+    if (argc > 7) {
+        s = vitped_model_load(argv[5], &model);
         if (s != VITPED_STATUS_OK) { rc = fail("vitped_model_load", s); goto done; }
     }
     s = vitped_pipeline_new(model, detector, pose, backend, NULL, &p);
     if (s != VITPED_STATUS_OK) { rc = fail("vitped_pipeline_new", s); goto done; }
     for (size_t frame = 1; fread(rgb, 1, bytes, stdin) == bytes; frame++) {
         size_t count = 0;
-        s = vitped_pipeline_push(p, rgb, width, height, &count);
+        double t = fps > 0.0 ? (double)(frame - 1) / fps : NAN;
+        s = vitped_pipeline_push(p, rgb, width, height, t, &count);
         if (s != VITPED_STATUS_OK) { rc = fail("vitped_pipeline_push", s); goto done; }
         if ((rc = print_frame(p, frame, count)) != 0) goto done;
     }

@@ -46,12 +46,7 @@ pub(crate) fn frame_of(frame: &Bound<'_, PyAny>) -> PyResult<Frame> {
             "not C-contiguous: pass numpy.ascontiguousarray(frame)",
         ));
     };
-    Ok(Frame {
-        index: 1,
-        width: shape[1],
-        height: shape[0],
-        rgb: rgb.to_vec(),
-    })
+    Ok(Frame::new(1, shape[1], shape[0], rgb.to_vec()))
 }
 
 /// The pipeline over a live camera, one frame at a time: the shipped
@@ -118,17 +113,20 @@ impl Pipeline {
         })
     }
 
-    /// Runs one RGB frame ``(height, width, 3)`` uint8 through every stage:
-    /// a list with a dict per tracked pedestrian, ``track``, ``box``
+    /// Runs one RGB frame ``(height, width, 3)`` uint8, taken at ``t``
+    /// seconds (the camera's timestamp; None: when the call came), through
+    /// every stage: a list with a dict per tracked pedestrian, ``track``, ``box``
     /// ``(x1, y1, x2, y2)``, ``probability`` (None while its window fills),
     /// ``keypoints`` (17 ``(x, y, score)`` or None) and ``orientation``.
+    #[pyo3(signature = (frame, t=None))]
     fn push<'py>(
         &self,
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
+        t: Option<f64>,
     ) -> PyResult<Bound<'py, PyList>> {
         let f = frame_of(frame)?;
-        let out = py.detach(|| self.lock().push(f)).or_py()?;
+        let out = py.detach(|| self.lock().push(f, t)).or_py()?;
         let records = out
             .pedestrians
             .iter()

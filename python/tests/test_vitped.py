@@ -200,7 +200,7 @@ def test_pushing_frames_equals_vitped_predict(tmp_path):
     pipeline = vitped.Pipeline(backend="cpu")  # the shipped pixel model, pose on by itself
     got, posed = [], 0
     for k, path in enumerate(sorted(FRAMES.glob("*.jpg")), start=1):
-        for p in pipeline.push(vitped.read_frame(path)):
+        for p in pipeline.push(vitped.read_frame(path), t=(k - 1) / 10):  # vtest: 10 fps
             assert set(p) == {"track", "box", "probability", "keypoints", "orientation"}
             posed += p["keypoints"] is not None
             if p["probability"] is not None:

@@ -97,8 +97,9 @@ class Pipeline:
         max_tracks: int = 32,
         options: Optional[Dict[str, object]] = None,
     ) -> None: ...
-    def push(self, frame: npt.NDArray[np.uint8]) -> List[Dict[str, Any]]:
-        """One RGB frame (H, W, 3) uint8: a dict per tracked pedestrian with
+    def push(self, frame: npt.NDArray[np.uint8], t: Optional[float] = None) -> List[Dict[str, Any]]:
+        """One RGB frame (H, W, 3) uint8 taken at t seconds (None: when the
+        call came; times must grow): a dict per tracked pedestrian with
         track, box, probability (None while its window fills), keypoints
         and orientation."""
 

@@ -114,12 +114,7 @@ pub unsafe extern "C" fn vitped_detector_detect(
         crate::media::frame::check_frame_size(width, height)
             .map_err(|why| Failure::argument("width, height", why))?;
         let pixels = std::slice::from_raw_parts(rgb, width * height * 3);
-        let frame = Frame {
-            index: 1,
-            width,
-            height,
-            rgb: pixels.to_vec(),
-        };
+        let frame = Frame::new(1, width, height, pixels.to_vec());
         let found = d.detector.detect(&frame)?;
         *count = found.len();
         for (slot, b) in (0..capacity).zip(&found) {

@@ -90,8 +90,10 @@ pub unsafe extern "C" fn vitped_pipeline_new(
 }
 
 /// Runs one frame, `width × height` RGB bytes row by row (`rgb` holds
-/// `width · height · 3`), through every stage; `*count` is then the number
-/// of tracked pedestrians, read with `vitped_pipeline_pedestrian`.
+/// `width · height · 3`), taken at `time` seconds (the camera's timestamp;
+/// NaN: when this call came), through every stage; `*count` is then the
+/// number of tracked pedestrians, read with `vitped_pipeline_pedestrian`.
+/// Times must grow from frame to frame.
 ///
 /// # Safety
 /// `pipeline` is a live handle; `rgb` holds `width · height · 3` bytes;
@@ -102,13 +104,14 @@ pub unsafe extern "C" fn vitped_pipeline_push(
     rgb: *const u8,
     width: usize,
     height: usize,
+    time: f64,
     count: *mut usize,
 ) -> VitpedStatus {
     guard(|| {
         let p = handle(pipeline, "pipeline")?;
         let count = handle(count, "count")?;
         let frame = frame_of(rgb, width, height)?;
-        let out = p.pipeline.push(frame)?;
+        let out = p.pipeline.push(frame, (!time.is_nan()).then_some(time))?;
         p.tracks = out
             .pedestrians
             .iter()
@@ -177,12 +180,7 @@ unsafe fn frame_of(rgb: *const u8, width: usize, height: usize) -> Result<Frame,
     crate::media::frame::check_frame_size(width, height)
         .map_err(|why| Failure::argument("width/height", why))?;
     let bytes = std::slice::from_raw_parts(rgb, width * height * 3);
-    Ok(Frame {
-        index: 1,
-        width,
-        height,
-        rgb: bytes.to_vec(),
-    })
+    Ok(Frame::new(1, width, height, bytes.to_vec()))
 }
 
 #[cfg(feature = "shipped")]

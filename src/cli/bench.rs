@@ -284,11 +284,13 @@ fn detector_rows(
 fn random_frames(batch: usize, [h, w]: [usize; 2]) -> Vec<Frame> {
     let mut rng = Rng::new(1);
     (0..batch)
-        .map(|k| Frame {
-            index: k + 1,
-            width: w,
-            height: h,
-            rgb: (0..h * w * 3).map(|_| (255.0 * rng.unit()) as u8).collect(),
+        .map(|k| {
+            Frame::new(
+                k + 1,
+                w,
+                h,
+                (0..h * w * 3).map(|_| (255.0 * rng.unit()) as u8).collect(),
+            )
         })
         .collect()
 }

@@ -153,6 +153,7 @@ impl VideoWriter {
         // Its own process group: Ctrl-C reaches vitped, which stops it.
         #[cfg(unix)]
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+        vitped::media::video::kill_with_parent(&mut cmd);
         let mut child = cmd.spawn().map_err(|e| {
             Error::Unsupported(format!(
                 "--video-out needs the `ffmpeg` program ({}): {e}",

@@ -60,7 +60,7 @@ pub struct PredictArgs {
     /// Replace an earlier run's outputs in --out (predictions, summary, detections, tracks, overlay frames)
     #[arg(long)]
     pub overwrite: bool,
-    /// Use every Nth frame of the source (e.g. 2 for a 60 fps source and a 30 fps model)
+    /// Detect and predict on every Nth frame only (the others are drawn with no boxes): less work; windows still span the model's time, sampled from the frames used
     #[arg(long, default_value_t = 1)]
     pub stride: usize,
     /// The ego vehicle's action, for models with a `speed` feature
@@ -78,7 +78,7 @@ pub struct PredictArgs {
     /// Also encode the overlay frames into this video with ffmpeg (written whole, or not at all)
     #[arg(long)]
     pub video_out: Option<std::path::PathBuf>,
-    /// Frame rate of --video-out; default: the source's (a video's, or a frame folder's ../seqinfo.ini), else 30
+    /// The source's frame rate: times its frames (each window spans the model's 16 frames at 30 fps, interpolated from the frames seen: docs/STREAMING.md) and --video-out. Default: a video's, a frame folder's ../seqinfo.ini, else the model's
     #[arg(long)]
     pub fps: Option<f64>,
     /// Skip the overlay frames
@@ -123,9 +123,6 @@ pub struct PredictSummary {
     pub latency_ms: Option<[f64; 4]>,
 }
 
-/// The rate the shipped models were trained at (JAAD, docs/JAAD.md).
-const MODEL_FPS: f64 = 30.0;
-
 /// Everything checked before the first frame is read.
 struct Setup {
     model: vitped::model::Model,
@@ -159,7 +156,7 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
         Some(m) => m.clone(),
         None => super::load_model(a.weights.as_deref())?,
     };
-    let source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
+    let mut source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
     let size = source.frame_size()?;
     let tracking = tracking(a)?;
     let given = match &tracking {
@@ -173,7 +170,7 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
         _ => None,
     };
     notice_model(&model, a.ego_action);
-    let fps = frame_rate(a, source.fps(), model.config.members()[0].frames);
+    let fps = frame_rate(a, &mut source, &model);
     let wants_pose = a.pose || a.pose_weights.is_some() || reads_pose(&model);
     let pose = match (&a.pose_weights, wants_pose) {
         (Some(p), _) => Some(PoseEstimator::load(p)?),
@@ -191,46 +188,31 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
     })
 }
 
-/// `--video-out`'s rate; says once when the source's rate is not the
-/// model's.
-fn frame_rate(a: &PredictArgs, source: Option<f64>, window: usize) -> f64 {
-    let used = source.map(|f| f / a.stride as f64);
-    let r = |f: f64| (f * 1000.0).round() / 1000.0;
-    if let (Some(src), Some(used)) = (source, used) {
-        if (used / MODEL_FPS - 1.0).abs() > 0.1 {
-            let hint = if used > MODEL_FPS {
-                format!(
-                    "--stride {} brings it near",
-                    (src / MODEL_FPS).round().max(1.0)
-                )
-            } else {
-                "no stride brings a slower source to it: read the probabilities as a demonstration"
-                    .to_string()
-            };
-            eprintln!(
-                "notice: the source runs at {} fps ({} fps with --stride {}); the model \
-                 was trained at {MODEL_FPS} fps (docs/JAAD.md), so its {window}-frame windows span \
-                 {:.2} s, not {:.2} s; {hint}",
-                r(src),
-                r(used),
-                a.stride,
-                window as f64 / used,
-                window as f64 / MODEL_FPS
-            );
-        }
+/// The source's rate (`--fps`, else what it says), which times its frames
+/// and `--video-out`; says once when it is unknown, or too slow for any
+/// window to be bridged.
+fn frame_rate(a: &PredictArgs, source: &mut FrameSource, model: &vitped::model::Model) -> f64 {
+    let trained = model.config.members()[0].fps;
+    if let Some(f) = a.fps {
+        source.set_fps(f);
     }
-    // Every frame of the source is drawn (off-stride ones with their given
-    // boxes or none), so the video keeps the source's rate.
-    match (a.fps, source) {
-        (Some(f), _) => f,
-        (None, Some(s)) => s,
-        (None, None) => {
-            if a.video_out.is_some() {
-                eprintln!("notice: the source's frame rate is unknown: --video-out at {MODEL_FPS} fps (--fps sets it)");
-            }
-            MODEL_FPS
-        }
+    let Some(fps) = source.fps() else {
+        eprintln!(
+            "notice: the source's frame rate is unknown: its frames are taken as {trained} fps \
+             apart, the model's rate (--fps sets it)"
+        );
+        return trained;
+    };
+    let gap = a.stride as f64 / fps;
+    let max_gap = StreamOptions::default().max_gap;
+    if gap > max_gap {
+        eprintln!(
+            "notice: at {fps} fps with --stride {}, the frames used are {gap:.2} s apart: a \
+             window bridges at most {max_gap} s between two frames, so no prediction can be made",
+            a.stride
+        );
     }
+    fps
 }
 
 pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
@@ -455,6 +437,7 @@ fn make_pipeline(
             max_tracks: a.max_tracks,
             ego_action: a.ego_action as u8,
             cache_slices: true,
+            ..StreamOptions::default()
         },
     };
     let mut pipeline = Pipeline::new(model, backend, tracking, opts)

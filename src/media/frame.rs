@@ -17,9 +17,34 @@ pub struct Frame {
     pub height: usize,
     /// `height · width · 3` bytes.
     pub rgb: Vec<u8>,
+    /// When it was taken, in seconds from the source's first frame (a
+    /// video's frame rate, a folder's, a live frame's arrival); `None`:
+    /// frames are taken as `1/fps` of the model apart (docs/STREAMING.md).
+    pub time: Option<f64>,
+    /// When a live source's reader got it: latency is counted from here.
+    pub arrived: Option<std::time::Instant>,
 }
 
 impl Frame {
+    /// Frame `index` of `width`×`height` RGB bytes, untimed.
+    pub fn new(index: usize, width: usize, height: usize, rgb: Vec<u8>) -> Frame {
+        Frame {
+            index,
+            width,
+            height,
+            rgb,
+            time: None,
+            arrived: None,
+        }
+    }
+
+    /// The frame taken at `time` seconds.
+    #[must_use]
+    pub fn at(mut self, time: f64) -> Frame {
+        self.time = Some(time);
+        self
+    }
+
     /// One source, one frame size (detector and crop plans are made for the
     /// first): `first` is set by the first frame, later ones must match it.
     ///
@@ -59,12 +84,7 @@ impl Frame {
         let img = image::load_from_memory(&bytes)
             .map_err(|e| bad(format!("not a readable image: {e}")))?
             .to_rgb8();
-        Ok(Frame {
-            index,
-            width: w,
-            height: h,
-            rgb: img.into_raw(),
-        })
+        Ok(Frame::new(index, w, h, img.into_raw()))
     }
 
     /// The pixels as `[H, W, 3]` f32 in [0, 1].

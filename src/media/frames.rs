@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver};
 
 pub use super::frame::{check_frame_size, Frame, MAX_FRAME_PIXELS, MAX_FRAME_SIDE};
+use super::live::{Live, LiveOptions};
 use super::video::Video;
 use crate::error::{Error, Result};
 
@@ -26,6 +27,8 @@ pub enum FrameSource {
     },
     /// A video probed by `ffprobe` and decoded by `ffmpeg` ([`Video`]).
     Video(Box<Video>),
+    /// A stream, a camera or a pipe read live by `ffmpeg` ([`Live`]).
+    Live(Box<Live>),
 }
 
 impl FrameSource {
@@ -73,6 +76,30 @@ impl FrameSource {
         match self {
             FrameSource::Folder { files, .. } => Some(files.len()),
             FrameSource::Video(v) => v.probe.frames,
+            FrameSource::Live(_) => None,
+        }
+    }
+
+    /// A live source ([`Live::open`]): a URL, `-` for standard input, a
+    /// V4L2 camera, a named pipe, or a file read at its own rate.
+    pub fn live(name: &str, opts: LiveOptions) -> Result<Self> {
+        Ok(FrameSource::Live(Box::new(Live::open(name, opts)?)))
+    }
+
+    /// The live source, where this is one.
+    pub fn as_live(&mut self) -> Option<&mut Live> {
+        match self {
+            FrameSource::Live(l) => Some(l),
+            _ => None,
+        }
+    }
+
+    /// Frames a live source dropped because the caller was behind (0 for
+    /// the others).
+    pub fn dropped(&self) -> usize {
+        match self {
+            FrameSource::Live(l) => l.dropped(),
+            _ => 0,
         }
     }
 
@@ -81,6 +108,7 @@ impl FrameSource {
         match self {
             FrameSource::Folder { fps, .. } => *fps,
             FrameSource::Video(v) => v.probe.fps,
+            FrameSource::Live(l) => l.fps,
         }
     }
 
@@ -92,6 +120,7 @@ impl FrameSource {
     pub fn frame_size(&self) -> Result<[usize; 2]> {
         match self {
             FrameSource::Video(v) => Ok([v.probe.width, v.probe.height]),
+            FrameSource::Live(l) => Ok([l.width, l.height]),
             FrameSource::Folder { files, .. } => {
                 let p = &files[0];
                 let (w, h) = image::image_dimensions(p)
@@ -112,23 +141,46 @@ impl FrameSource {
     /// decode problems, or fewer frames than it announced).
     pub fn warnings(&self) -> &[String] {
         match self {
-            FrameSource::Folder { .. } => &[],
+            FrameSource::Folder { .. } | FrameSource::Live(_) => &[],
             FrameSource::Video(v) => v.warnings(),
         }
     }
 
-    /// The next frame, or None at the end.
-    pub fn next_frame(&mut self) -> Result<Option<Frame>> {
+    /// Times the frames at `fps` instead of the rate the source says.
+    pub fn set_fps(&mut self, rate: f64) {
         match self {
+            FrameSource::Folder { fps, .. } => *fps = Some(rate),
+            FrameSource::Video(v) => v.probe.fps = Some(rate),
+            FrameSource::Live(l) => l.fps = Some(rate),
+        }
+    }
+
+    /// The next frame, or None at the end; timed at the source's rate
+    /// where it says one (ffmpeg hands a video's frames over at a constant
+    /// rate), untimed otherwise.
+    pub fn next_frame(&mut self) -> Result<Option<Frame>> {
+        let fps = self.fps();
+        let frame = match self {
             FrameSource::Folder { files, next, .. } => {
                 let Some(p) = files.get(*next) else {
                     return Ok(None);
                 };
                 *next += 1;
-                Frame::read(p, *next).map(Some)
+                Frame::read(p, *next)?
             }
-            FrameSource::Video(v) => v.next_frame(),
-        }
+            FrameSource::Video(v) => match v.next_frame()? {
+                Some(f) => f,
+                None => return Ok(None),
+            },
+            FrameSource::Live(l) => return l.next_frame(),
+        };
+        Ok(Some(match (frame.time, fps) {
+            (None, Some(f)) => {
+                let t = (frame.index - 1) as f64 / f;
+                frame.at(t)
+            }
+            _ => frame,
+        }))
     }
 }
 
@@ -140,19 +192,29 @@ pub const READ_AHEAD: usize = 2;
 /// A [`FrameSource`] being read on a thread of its own
 /// ([`FrameSource::read_ahead`]): the frames in order, then the end or the
 /// first error.
-pub struct Ahead {
-    frames: Receiver<Result<Option<Frame>>>,
+pub struct Ahead<'a> {
+    from: AheadFrom<'a>,
 }
 
-impl Ahead {
+enum AheadFrom<'a> {
+    Thread(Receiver<Result<Option<Frame>>>),
+    /// A live source reads on a thread of its own, and drops what waits
+    /// too long: read from it directly.
+    Live(&'a mut Live),
+}
+
+impl Ahead<'_> {
     /// What [`FrameSource::next_frame`] gives, decoded already where the
     /// reader is ahead.
     ///
     /// # Errors
     /// The source's.
     pub fn next_frame(&mut self) -> Result<Option<Frame>> {
-        // The reader ends its sends with the end or an error.
-        self.frames.recv().unwrap_or(Ok(None))
+        match &mut self.from {
+            // The reader ends its sends with the end or an error.
+            AheadFrom::Thread(frames) => frames.recv().unwrap_or(Ok(None)),
+            AheadFrom::Live(l) => l.next_frame(),
+        }
     }
 }
 
@@ -162,6 +224,11 @@ impl FrameSource {
     /// `body` does with each frame, and memory stays bounded. The reader
     /// stops when `body` returns, at its next frame.
     pub fn read_ahead<R>(&mut self, ahead: usize, body: impl FnOnce(&mut Ahead) -> R) -> R {
+        if let FrameSource::Live(l) = self {
+            return body(&mut Ahead {
+                from: AheadFrom::Live(l),
+            });
+        }
         std::thread::scope(|scope| {
             // Made in here, so `body`'s end drops the queue's far end, and
             // the reader stops, before the scope waits for it.
@@ -173,7 +240,9 @@ impl FrameSource {
                     return;
                 }
             });
-            body(&mut Ahead { frames })
+            body(&mut Ahead {
+                from: AheadFrom::Thread(frames),
+            })
         })
     }
 }

@@ -16,7 +16,28 @@ use crate::error::{Error, Result};
 /// How to install ffmpeg, for every message that needs it.
 pub const FFMPEG_INSTALL: &str = "Debian/Ubuntu: `apt-get install ffmpeg`";
 
-fn spawn_error(what: &str, e: std::io::Error) -> Error {
+/// Asks the kernel to kill the child when the thread that starts it ends
+/// (Linux's `PR_SET_PDEATHSIG`), so that no ffmpeg outlives a process that
+/// is killed; start children from a thread that lives as long as they do.
+pub fn kill_with_parent(cmd: &mut Command) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: prctl is async-signal-safe and touches no memory of ours.
+        unsafe {
+            cmd.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = cmd;
+}
+
+pub(crate) fn spawn_error(what: &str, e: std::io::Error) -> Error {
     if e.kind() == std::io::ErrorKind::NotFound {
         Error::Unsupported(format!(
             "`{what}` was not found: the `ffmpeg` program is needed to read video files: \
@@ -165,10 +186,12 @@ impl Video {
     /// short file is an error at its end instead of a warning.
     pub fn open(path: &Path, strict: bool) -> Result<Video> {
         let probe = probe(path)?;
-        let mut child = Command::new("ffmpeg")
-            .args(["-v", "error", "-nostdin", "-i"])
+        let mut cmd = Command::new("ffmpeg");
+        cmd.args(["-v", "error", "-nostdin", "-i"])
             .arg(path)
-            .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
+            .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
+        kill_with_parent(&mut cmd);
+        let mut child = cmd
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -233,12 +256,7 @@ impl Video {
         }
         self.next += 1;
         self.decoded.store(self.next, Ordering::SeqCst);
-        Ok(Some(Frame {
-            index: self.next,
-            width: w,
-            height: h,
-            rgb,
-        }))
+        Ok(Some(Frame::new(self.next, w, h, rgb)))
     }
 
     /// At the end of the pipe: ffmpeg's status and messages, and the frames

@@ -100,12 +100,7 @@ mod tests {
                 rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&lamp);
             }
         }
-        Frame {
-            index: 1,
-            width: w,
-            height: h,
-            rgb,
-        }
+        Frame::new(1, w, h, rgb)
     }
 
     fn det(bbox: [f64; 4]) -> BoxDetection {

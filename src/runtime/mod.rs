@@ -9,5 +9,6 @@ pub mod backend;
 pub mod options;
 pub mod pipeline;
 pub mod plan;
+mod resample;
 pub mod session;
 pub mod stream;

@@ -7,9 +7,10 @@
 //! `max_tracks` take another per `max_tracks`) and, for models with visual
 //! streams, one before it that uploads the frame once and cuts every
 //! pedestrian's crops of every visual stream in one `crop_resize` dispatch
-//! per crop size. A track that misses a frame starts its window again (as
-//! JAAD's tracks, windows are T consecutive observations); a track that is
-//! not in the current frame is dropped.
+//! per crop size. A window is T samples `1/fps` of the model apart, ending
+//! at the newest frame, blended from the frames the track was seen in
+//! (`resample`); a track unseen for longer than `max_gap` starts its
+//! window again, and a track that is not in the current frame is dropped.
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -26,6 +27,7 @@ use crate::ops::{CropResize, CROP_ROW};
 use crate::perception::crops::crop_row;
 use crate::perception::tracks::Detection;
 use crate::runtime::backend::{Backend, Plan};
+use crate::runtime::resample::{place, Sample};
 use crate::runtime::session::Session;
 
 /// One probability of one track at one frame.
@@ -69,18 +71,33 @@ struct VisualSpec {
     size: usize,
 }
 
+/// One observation of a track: what one frame showed of it.
+struct Observation {
+    /// Seconds (the frame's time).
+    time: f64,
+    /// The push it came from: crops and slices made from it are known by it.
+    step: usize,
+    bbox: [f64; 4],
+    /// The `pose` vector (zeros where none was given).
+    pose: [f32; 36],
+    /// What the camera made of its scene and orientation.
+    context: FrameContext,
+    /// One `[S, S, 3]` crop per visual stream.
+    crops: Vec<Vec<f32>>,
+}
+
 struct TrackState {
-    boxes: VecDeque<[f64; 4]>,
-    /// The `pose` vector of each observation (zeros where none was given).
-    poses: VecDeque<[f32; 36]>,
-    /// What the camera made of each observation's scene and orientation.
-    context: VecDeque<FrameContext>,
-    /// One queue of `[S, S, 3]` crops per visual stream.
-    crops: Vec<VecDeque<Vec<f32>>>,
-    /// One queue of slice vectors `[d]` per cached factorised stream: entry i
-    /// is the slice of the kt frames that ended at that observation.
-    slices: Vec<VecDeque<Vec<f32>>>,
-    last: usize,
+    /// Oldest first, reaching back just past the window's first sample.
+    seen: VecDeque<Observation>,
+    /// Per cached factorised stream: slice vectors `[d]` by the steps of
+    /// the kt observations whose crops made them.
+    slices: Vec<Vec<(Vec<usize>, Vec<f32>)>>,
+}
+
+impl TrackState {
+    fn times(&self) -> Vec<f64> {
+        self.seen.iter().map(|o| o.time).collect()
+    }
 }
 
 /// A factorised ViViT stream whose spatial half runs once per slice.
@@ -122,16 +139,21 @@ pub struct StreamOptions {
     /// encoder once, when its last frame arrives, and keep the result; off:
     /// every window is recomputed whole.
     pub cache_slices: bool,
+    /// Seconds a track may go unseen between two frames it is in before
+    /// its window starts again: a longer gap is not bridged by
+    /// interpolation (docs/STREAMING.md, "Time").
+    pub max_gap: f64,
 }
 
 impl Default for StreamOptions {
     /// `vitped predict`'s: 32 tracks per submission, a stopped vehicle,
-    /// slices cached.
+    /// slices cached, gaps up to 0.4 s bridged.
     fn default() -> Self {
         StreamOptions {
             max_tracks: 32,
             ego_action: 0,
             cache_slices: true,
+            max_gap: 0.4,
         }
     }
 }
@@ -179,8 +201,12 @@ pub struct StreamingPredictor {
     tracks: BTreeMap<String, TrackState>,
     opts: StreamOptions,
     saved: Option<SavedInputs>,
-    /// Frames pushed so far: what "consecutive" means for a window.
+    /// Frames pushed so far.
     step: usize,
+    /// The rate the model was trained at: a window's samples are `1/fps` apart.
+    fps: f64,
+    /// The last pushed frame's time.
+    last_time: Option<f64>,
     /// Slice plans by rows bucket, planned on first use.
     slices: BTreeMap<usize, SlicePlan>,
     slice_graphs: BTreeMap<usize, Graph>,
@@ -200,11 +226,18 @@ impl StreamingPredictor {
     /// A predictor for `model` on `backend`. Ensembles must agree on `frames`.
     pub fn new(model: &Model, backend: &Backend, opts: StreamOptions) -> Result<Self> {
         let members = model.config.members();
-        let window = members[0].frames;
-        if members.iter().any(|m| m.frames != window) {
+        let (window, fps) = (members[0].frames, members[0].fps);
+        if members.iter().any(|m| m.frames != window || m.fps != fps) {
             return Err(Error::Unsupported(
-                "ensemble members with different `frames` cannot share one stream of windows"
+                "ensemble members with different `frames` or `fps` cannot share one stream of \
+                 windows"
                     .into(),
+            ));
+        }
+        if !(opts.max_gap.is_finite() && opts.max_gap > 0.0) {
+            return Err(Error::field(
+                "StreamOptions::max_gap",
+                format!("must be a positive number of seconds, not {}", opts.max_gap),
             ));
         }
         let (specs, visual) = stream_specs(members)?;
@@ -265,6 +298,8 @@ impl StreamingPredictor {
             opts,
             saved: None,
             step: 0,
+            fps,
+            last_time: None,
             slices,
             slice_graphs,
             slice_meta,
@@ -418,9 +453,10 @@ impl StreamingPredictor {
     }
 
     /// Takes the next frame and its detections; returns a probability for
-    /// every track whose window is full at this frame. Frames count as
-    /// consecutive in the order they are pushed (`frame.index` is reported,
-    /// so a caller may skip frames of the source).
+    /// every track whose window is full at this frame. A frame's `time`
+    /// places it (without one, frames are `1/fps` of the model apart, in
+    /// push order); `frame.index` is reported, so a caller may skip frames
+    /// of the source.
     pub fn push(&mut self, frame: &Frame, dets: &[Detection]) -> Result<Vec<TrackProbability>> {
         self.push_posed(frame, dets, None)
     }
@@ -449,8 +485,9 @@ impl StreamingPredictor {
     ///
     /// # Errors
     /// As `push`; [`Error::Input`] when a list and `dets` differ in length,
-    /// or when the model reads a feature made from the scene or orientation
-    /// and `obs.context` is missing.
+    /// when the model reads a feature made from the scene or orientation
+    /// and `obs.context` is missing, or when the frame's time is not after
+    /// the last frame's.
     pub fn push_observed(
         &mut self,
         frame: &Frame,
@@ -458,14 +495,17 @@ impl StreamingPredictor {
         obs: Observations,
     ) -> Result<Vec<TrackProbability>> {
         self.check_observations(frame, dets, &obs)?;
+        let now = self.clock(frame)?;
         let crops = self.cut(frame, dets)?;
-        self.observe(dets, &crops, obs);
-        self.run_slices(dets)?;
-        let full: Vec<&String> = dets
+        self.observe(dets, crops, obs, now);
+        let full: Vec<(String, Vec<Sample>)> = dets
             .iter()
-            .map(|d| &d.track)
-            .filter(|id| self.tracks[*id].boxes.len() == self.window)
+            .filter_map(|d| {
+                let times = self.tracks[&d.track].times();
+                place(&times, now, self.window, self.fps).map(|s| (d.track.clone(), s))
+            })
             .collect();
+        self.run_slices(dets, now, &full)?;
         if full.is_empty() {
             return Ok(Vec::new());
         }
@@ -482,7 +522,7 @@ impl StreamingPredictor {
                 sample,
                 reason: format!(
                     "track `{}` at frame {}: {reason}",
-                    full[sample], frame.index
+                    full[sample].0, frame.index
                 ),
             },
             e => e,
@@ -491,12 +531,31 @@ impl StreamingPredictor {
         Ok(full
             .into_iter()
             .zip(probs.probability)
-            .map(|(track, probability)| TrackProbability {
+            .map(|((track, _), probability)| TrackProbability {
                 frame: frame.index,
-                track: track.clone(),
+                track,
                 probability,
             })
             .collect())
+    }
+
+    /// The frame's time: its own, or `1/fps` after the last untimed one;
+    /// times must grow from frame to frame.
+    fn clock(&mut self, frame: &Frame) -> Result<f64> {
+        let now = frame.time.unwrap_or(self.step as f64 / self.fps);
+        if !now.is_finite() || self.last_time.is_some_and(|t| now <= t) {
+            return Err(Error::input(
+                "time",
+                format!(
+                    "frame {} is at {now} s, not after the last frame's {} s: a stream's times \
+                     must grow",
+                    frame.index,
+                    self.last_time.unwrap_or(0.0)
+                ),
+            ));
+        }
+        self.last_time = Some(now);
+        Ok(now)
     }
 
     fn check_observations(
@@ -535,49 +594,50 @@ impl StreamingPredictor {
         }
     }
 
-    /// Adds this frame's box (and crops) to every track's window, starting a
-    /// track's window again after a gap, and forgets the tracks not seen.
-    fn observe(&mut self, dets: &[Detection], crops: &[Vec<Vec<f32>>], obs: Observations) {
+    /// Adds this frame's observation of every detected track, starting a
+    /// track's window again after a gap longer than `max_gap`, forgets the
+    /// tracks not seen, and lets go of what no window reaches any more.
+    fn observe(
+        &mut self,
+        dets: &[Detection],
+        crops: Vec<Vec<Vec<f32>>>,
+        obs: Observations,
+        now: f64,
+    ) {
         let cached = self.slice_meta.len();
         self.step += 1;
         let step = self.step;
+        let span = (self.window - 1) as f64 / self.fps;
+        let (max_gap, snap) = (self.opts.max_gap, 1e-3 / self.fps);
         self.tracks
             .retain(|id, _| dets.iter().any(|d| &d.track == id));
+        let mut crops = crops.into_iter();
         for (i, d) in dets.iter().enumerate() {
             let st = self
                 .tracks
                 .entry(d.track.clone())
                 .or_insert_with(|| TrackState {
-                    boxes: VecDeque::new(),
-                    poses: VecDeque::new(),
-                    context: VecDeque::new(),
-                    crops: vec![VecDeque::new(); self.visual.len()],
-                    slices: vec![VecDeque::new(); cached],
-                    last: step,
+                    seen: VecDeque::new(),
+                    slices: vec![Vec::new(); cached],
                 });
-            if st.last + 1 < step {
-                // A gap: the window must be consecutive observations.
-                st.boxes.clear();
-                st.poses.clear();
-                st.context.clear();
-                st.crops.iter_mut().for_each(VecDeque::clear);
-                st.slices.iter_mut().for_each(VecDeque::clear);
+            if st.seen.back().is_some_and(|o| now - o.time > max_gap) {
+                st.seen.clear();
             }
-            st.last = step;
-            st.boxes.push_back(d.bbox);
-            st.poses.push_back(obs.poses.map_or([0.0; 36], |p| p[i]));
-            st.context
-                .push_back(obs.context.map_or_else(FrameContext::default, |c| c[i]));
-            if st.boxes.len() > self.window {
-                st.boxes.pop_front();
-                st.poses.pop_front();
-                st.context.pop_front();
+            st.seen.push_back(Observation {
+                time: now,
+                step,
+                bbox: d.bbox,
+                pose: obs.poses.map_or([0.0; 36], |p| p[i]),
+                context: obs.context.map_or_else(FrameContext::default, |c| c[i]),
+                crops: crops.next().unwrap_or_default(),
+            });
+            // The second oldest reaching the first sample: the oldest is not needed.
+            while st.seen.len() > 1 && st.seen[1].time <= now - span + snap {
+                st.seen.pop_front();
             }
-            for (q, c) in st.crops.iter_mut().zip(crops.get(i).into_iter().flatten()) {
-                q.push_back(c.clone());
-                if q.len() > self.window {
-                    q.pop_front();
-                }
+            let oldest = st.seen[0].step;
+            for q in &mut st.slices {
+                q.retain(|(steps, _)| steps[0] >= oldest);
             }
         }
     }
@@ -585,7 +645,12 @@ impl StreamingPredictor {
     /// `save_inputs`: this run's inputs as the model file declares them
     /// (every visual stream's crops, never the cached slices that stand in
     /// for them), frame and tracks, kept.
-    fn keep_saved(&mut self, inputs: &BTreeMap<String, Tensor>, frame: usize, full: &[&String]) {
+    fn keep_saved(
+        &mut self,
+        inputs: &BTreeMap<String, Tensor>,
+        frame: usize,
+        full: &[(String, Vec<Sample>)],
+    ) {
         if self.saved.is_none() {
             return;
         }
@@ -609,38 +674,84 @@ impl StreamingPredictor {
             s.shapes.insert(k, t.shape[1..].to_vec());
         }
         s.frames.extend(std::iter::repeat_n(frame, full.len()));
-        s.tracks.extend(full.iter().map(|t| t.to_string()));
+        s.tracks.extend(full.iter().map(|t| t.0.clone()));
     }
 
-    /// Visual stream `k`'s window of crops for each of `full`:
-    /// `[N, T, size, size, 3]`.
-    fn crops_of(&self, full: &[&String], k: usize, size: usize) -> Tensor {
+    /// Visual stream `k`'s window of crops for each of `full` (each sample's
+    /// nearest observation's): `[N, T, size, size, 3]`.
+    fn crops_of(&self, full: &[(String, Vec<Sample>)], k: usize, size: usize) -> Tensor {
         let mut data = Vec::with_capacity(full.len() * self.window * size * size * 3);
-        for id in full {
-            for c in &self.tracks[*id].crops[k] {
-                data.extend_from_slice(c);
+        for (id, samples) in full {
+            let seen = &self.tracks[id].seen;
+            for s in samples {
+                data.extend_from_slice(&seen[s.nearest()].crops[k]);
             }
         }
         Tensor::new(vec![full.len(), self.window, size, size, 3], data)
     }
 
-    /// Runs the newest slice of every track with at least kt crops through
-    /// the cached streams' spatial encoders, and keeps the results.
-    fn run_slices(&mut self, dets: &[Detection]) -> Result<()> {
+    /// The slices each cached stream needs and has not made yet: the newest
+    /// (the kt samples ending now) of every track that reaches back that
+    /// far, and every slice of the full tracks' windows.
+    fn slices_needed(
+        &self,
+        si: usize,
+        dets: &[Detection],
+        now: f64,
+        full: &[(String, Vec<Sample>)],
+    ) -> Vec<SliceWork> {
+        let (vi, kt, _, _) = self.slice_meta[si];
+        let global = self.visual[vi].input == VisualInput::GlobalContext;
+        let mut work: Vec<SliceWork> = Vec::new();
+        let mut want = |id: &String, samples: &[Sample]| {
+            let st = &self.tracks[id];
+            let steps: Vec<usize> = samples.iter().map(|s| st.seen[s.nearest()].step).collect();
+            if st.slices[si].iter().any(|(k, _)| *k == steps) {
+                return;
+            }
+            // Every track's global-context slice of the same frames is one.
+            match work
+                .iter_mut()
+                .find(|w| (w.tracks[0] == *id || global) && w.steps == steps)
+            {
+                Some(w) if !w.tracks.contains(id) => w.tracks.push(id.clone()),
+                Some(_) => {}
+                None => work.push(SliceWork {
+                    steps,
+                    tracks: vec![id.clone()],
+                }),
+            }
+        };
+        for d in dets {
+            let times = self.tracks[&d.track].times();
+            if let Some(s) = place(&times, now, kt, self.fps) {
+                want(&d.track, &s);
+            }
+        }
+        for (id, samples) in full {
+            for slice in samples.chunks(kt) {
+                want(id, slice);
+            }
+        }
+        work
+    }
+
+    /// Runs every needed slice through its cached stream's spatial encoder
+    /// (`max_tracks` slices per submission) and keeps the results.
+    fn run_slices(
+        &mut self,
+        dets: &[Detection],
+        now: f64,
+        full: &[(String, Vec<Sample>)],
+    ) -> Result<()> {
         let m = self.opts.max_tracks;
         for si in 0..self.slice_meta.len() {
             let (vi, kt, d, _) = self.slice_meta[si].clone();
-            let ready: Vec<String> = dets
-                .iter()
-                .map(|d| d.track.clone())
-                .filter(|id| self.tracks[id].crops[vi].len() >= kt)
-                .collect();
+            let work = self.slices_needed(si, dets, now, full);
             let size = self.visual[vi].size;
             let per_clip = kt * size * size * 3;
-            // Every track's global-context slice is the same frames'.
-            let global = self.visual[vi].input == VisualInput::GlobalContext;
-            for chunk in ready.chunks(m) {
-                let rows = bucket(if global { 1 } else { chunk.len() }, m);
+            for chunk in work.chunks(m) {
+                let rows = bucket(chunk.len(), m);
                 if !self.slices.contains_key(&rows) {
                     let sg = &self.slice_graphs[&rows];
                     let plan = slice_plan(sg, &self.visual, rows, &self.backend)?;
@@ -649,24 +760,22 @@ impl StreamingPredictor {
                 let sp = self.slices.get_mut(&rows).expect("planned above");
                 let spec = &sp.specs[si];
                 let mut clip = vec![0f32; rows * per_clip];
-                let cut = if global { &chunk[..1] } else { chunk };
-                for (i, id) in cut.iter().enumerate() {
-                    let q = &self.tracks[id].crops[vi];
-                    for (j, c) in q.iter().skip(q.len() - kt).enumerate() {
+                for (i, w) in chunk.iter().enumerate() {
+                    let seen = &self.tracks[&w.tracks[0]].seen;
+                    for (j, step) in w.steps.iter().enumerate() {
+                        let o = seen.iter().find(|o| o.step == *step).expect("a kept step");
                         let at = i * per_clip + j * size * size * 3;
-                        clip[at..at + c.len()].copy_from_slice(c);
+                        clip[at..at + o.crops[vi].len()].copy_from_slice(&o.crops[vi]);
                     }
                 }
                 sp.plan.write_input(spec.clip, &clip)?;
                 sp.plan.run()?;
                 self.submissions += 1;
                 let out = sp.plan.read(spec.out)?.to_vec();
-                for (i, id) in chunk.iter().enumerate() {
-                    let q = &mut self.tracks.get_mut(id).expect("a tracked id").slices[si];
-                    let i = if global { 0 } else { i };
-                    q.push_back(out[i * d..(i + 1) * d].to_vec());
-                    if q.len() > self.window - kt + 1 {
-                        q.pop_front();
+                for (i, w) in chunk.iter().enumerate() {
+                    for id in &w.tracks {
+                        let q = &mut self.tracks.get_mut(id).expect("a tracked id").slices[si];
+                        q.push((w.steps.clone(), out[i * d..(i + 1) * d].to_vec()));
                     }
                 }
             }
@@ -674,25 +783,51 @@ impl StreamingPredictor {
         Ok(())
     }
 
-    /// The model inputs of the given full tracks, keyed by stream name.
-    pub(crate) fn inputs(&self, full: &[&String]) -> BTreeMap<String, Tensor> {
-        let mut out = BTreeMap::new();
-        let windows: Vec<Window> = full
+    /// The window of one full track: its samples blended from the
+    /// observations around them (boxes and seen keypoints linearly, the
+    /// scene and orientation from the nearest).
+    fn window_of(&self, id: &str, samples: &[Sample]) -> Window {
+        let seen = &self.tracks[id].seen;
+        let blend = |s: &Sample, a: f32, b: f32| s.blend(a as f64, b as f64) as f32;
+        let boxes = samples
             .iter()
-            .map(|id| {
-                let st = &self.tracks[*id];
-                Window {
-                    video: String::new(),
-                    pedestrian: id.to_string(),
-                    start_frame: 0,
-                    label: 0,
-                    boxes: st.boxes.iter().map(|b| b.map(|v| v as f32)).collect(),
-                    actions: vec![self.opts.ego_action; self.window],
-                    context: st.context.iter().copied().collect(),
-                    poses: st.poses.iter().copied().collect(),
-                }
+            .map(|s| {
+                let (a, b) = (seen[s.before].bbox, seen[s.after].bbox);
+                std::array::from_fn(|k| s.blend(a[k], b[k]) as f32)
             })
             .collect();
+        let poses = samples
+            .iter()
+            .map(|s| {
+                let (a, b) = (&seen[s.before].pose, &seen[s.after].pose);
+                let near = &seen[s.nearest()].pose;
+                let mut p = [0f32; 36];
+                for j in 0..18 {
+                    // A keypoint missing on either side is not blended with (0, 0).
+                    let both = a[2 * j..2 * j + 2] != [0.0; 2] && b[2 * j..2 * j + 2] != [0.0; 2];
+                    for c in [2 * j, 2 * j + 1] {
+                        p[c] = if both { blend(s, a[c], b[c]) } else { near[c] };
+                    }
+                }
+                p
+            })
+            .collect();
+        Window {
+            video: String::new(),
+            pedestrian: id.to_string(),
+            start_frame: 0,
+            label: 0,
+            boxes,
+            actions: vec![self.opts.ego_action; self.window],
+            context: samples.iter().map(|s| seen[s.nearest()].context).collect(),
+            poses,
+        }
+    }
+
+    /// The model inputs of the given full tracks, keyed by stream name.
+    fn inputs(&self, full: &[(String, Vec<Sample>)]) -> BTreeMap<String, Tensor> {
+        let mut out = BTreeMap::new();
+        let windows: Vec<Window> = full.iter().map(|(id, s)| self.window_of(id, s)).collect();
         for s in &self.specs {
             // Every window carries a context per observation, so `stack` cannot fail.
             let t = s.stack(&windows).expect("a context per observation");
@@ -701,11 +836,16 @@ impl StreamingPredictor {
         for (si, (_, kt, d, input)) in self.slice_meta.iter().enumerate() {
             let nt = self.window / kt;
             let mut data = Vec::with_capacity(full.len() * nt * d);
-            for id in full {
-                let q = &self.tracks[*id].slices[si];
-                // The slices that end at this frame, kt, 2·kt, ... frames ago, oldest first.
-                for j in 0..nt {
-                    data.extend_from_slice(&q[q.len() - 1 - (nt - 1 - j) * kt]);
+            for (id, samples) in full {
+                let st = &self.tracks[id];
+                for slice in samples.chunks(*kt) {
+                    let steps: Vec<usize> =
+                        slice.iter().map(|s| st.seen[s.nearest()].step).collect();
+                    let (_, v) = st.slices[si]
+                        .iter()
+                        .find(|(k, _)| *k == steps)
+                        .expect("run_slices made every slice of a full window");
+                    data.extend_from_slice(v);
                 }
             }
             out.insert(input.clone(), Tensor::new(vec![full.len(), nt, *d], data));
@@ -717,6 +857,13 @@ impl StreamingPredictor {
         }
         out
     }
+}
+
+/// One slice to make: the steps of its kt crops, and the tracks it is for
+/// (several only for a global-context stream, whose crops are the frame's).
+struct SliceWork {
+    steps: Vec<usize>,
+    tracks: Vec<String>,
 }
 
 /// The largest batch up to `max` that `plan` can make, halving it while

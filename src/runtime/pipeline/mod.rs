@@ -406,8 +406,9 @@ impl Pipeline {
             frame.check_same_size(&mut run.size)?;
             let on_stride = self.on_stride(&frame);
             // A frame off the stride waits for its batch, so frames stay in order.
+            run.arrivals
+                .push_back(frame.arrived.unwrap_or_else(Instant::now));
             pending.push(frame);
-            run.arrivals.push_back(Instant::now());
             if on_stride && self.batch_ready(&pending, batch) {
                 self.flush(&mut pending, &mut run, sink)?;
             }
@@ -627,6 +628,8 @@ struct RunState {
     size: Option<[usize; 2]>,
     /// When each frame waiting in a batch was taken, oldest first.
     arrivals: std::collections::VecDeque<Instant>,
+    /// When the first frame was pushed: untimed pushes are timed from it.
+    first_push: Option<Instant>,
 }
 
 #[cfg(test)]

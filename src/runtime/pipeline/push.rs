@@ -74,18 +74,26 @@ impl FrameOutput {
 impl Pipeline {
     /// Runs one frame through every stage and returns its results. Frames
     /// are numbered from 1 in push order (`frame.index` is set here), and
-    /// each must be the size of the first.
+    /// each must be the size of the first. `time` is when it was taken, in
+    /// seconds (a camera's timestamp); `None`: the frame's own `time`, else
+    /// when this call came, from the first push. Windows are sampled in
+    /// time ([`crate::runtime::stream`]), so the camera's rate need not be
+    /// the model's.
     ///
     /// # Errors
     /// A frame of another size; a model that reads orientation without the
-    /// pose estimator; the detector's, the pose estimator's and the
-    /// predictor's errors. After an error the pipeline may take further
-    /// frames.
-    pub fn push(&mut self, mut frame: Frame) -> Result<FrameOutput> {
-        let t0 = Instant::now();
+    /// pose estimator; a time not after the last frame's; the detector's,
+    /// the pose estimator's and the predictor's errors. After an error the
+    /// pipeline may take further frames.
+    pub fn push(&mut self, mut frame: Frame, time: Option<f64>) -> Result<FrameOutput> {
+        let t0 = frame.arrived.unwrap_or_else(Instant::now);
         self.check_stages()?;
         let mut state = std::mem::take(&mut self.pushed);
         frame.index = state.summary.frames + 1;
+        let first = *state.first_push.get_or_insert(t0);
+        frame.time = time
+            .or(frame.time)
+            .or_else(|| Some(t0.duration_since(first).as_secs_f64()));
         let mut out = None;
         let done = match frame.check_same_size(&mut state.size) {
             Ok(()) => {

@@ -1,0 +1,410 @@
+//! Live sources through the `ffmpeg` program: a stream URL (`udp://`,
+//! `tcp://`, `rtp://`, `rtsp://`, `http://`, ...), standard input (`-`:
+//! MPEG-TS, MJPEG or y4m, as ffmpeg probes it), a V4L2 camera
+//! (`/dev/videoN`) or a named pipe. Nothing is probed ahead (a stream
+//! cannot be read twice): the frame size comes from ffmpeg's own report of
+//! its output. A reader thread takes every frame as it comes, so the camera
+//! is never blocked; when the caller falls behind, the oldest waiting frames
+//! are dropped and counted (`realtime`). A source that sends nothing for
+//! the stall timeout ends.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, Read};
+use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::{mpsc, Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use super::frame::Frame;
+use super::video::{kill_with_parent, spawn_error};
+use crate::error::{Error, Result};
+
+/// How a live source is read.
+#[derive(Clone, Copy, Debug)]
+pub struct LiveOptions {
+    /// Never block the source: when the caller falls behind, the oldest
+    /// waiting frames are dropped (counted), and frames are timed as they
+    /// arrive. Off: the reader waits for the caller, and frames are timed
+    /// at the stream's rate (a recording sent through a pipe).
+    pub realtime: bool,
+    /// A source that sends no frame for this long ends.
+    pub stall_timeout: Duration,
+    /// Frames waiting for the caller at most.
+    pub queue: usize,
+}
+
+impl Default for LiveOptions {
+    /// Realtime, a 5 s stall timeout, 2 frames waiting at most.
+    fn default() -> Self {
+        LiveOptions {
+            realtime: true,
+            stall_timeout: Duration::from_secs(5),
+            queue: 2,
+        }
+    }
+}
+
+/// Whether `name` names a live source rather than a file: a URL, `-`, a
+/// character device (a camera) or a named pipe.
+pub fn is_live(name: &str) -> bool {
+    if name == "-" || (name.contains("://") && !name.starts_with("file://")) {
+        return true;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if let Ok(m) = std::fs::metadata(name) {
+            let t = m.file_type();
+            return t.is_fifo() || t.is_char_device();
+        }
+    }
+    false
+}
+
+/// The frames waiting for the caller, and how the reader ended.
+#[derive(Default)]
+struct Queue {
+    frames: VecDeque<Frame>,
+    /// Frames read from the source so far.
+    read: usize,
+    /// Frames dropped because the caller was behind.
+    dropped: usize,
+    /// The reader's end: `Some(None)` at the source's end, `Some(Some(why))`
+    /// on an error.
+    ended: Option<Option<String>>,
+}
+
+type Shared = Arc<(Mutex<Queue>, Condvar)>;
+
+/// What ffmpeg reports before the first frame.
+struct Header {
+    width: usize,
+    height: usize,
+    fps: Option<f64>,
+}
+
+/// A live source being read ([`Live::open`]).
+pub struct Live {
+    name: String,
+    child: Child,
+    shared: Shared,
+    opts: LiveOptions,
+    /// Frames per second, where the stream says.
+    pub fps: Option<f64>,
+    /// Pixels per row.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// ffmpeg's last messages.
+    said: Arc<Mutex<VecDeque<String>>>,
+    last_frame: Instant,
+    stalled: bool,
+    cancel: Option<Box<dyn Fn() -> bool + Send>>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+/// Waits up to this much longer than the stall timeout for the first
+/// frame: ffmpeg probes a stream before it decodes it.
+const PROBE_GRACE: Duration = Duration::from_secs(10);
+
+impl Live {
+    /// Starts ffmpeg on `name` (see [`is_live`]; a file is read at its own
+    /// rate, as a camera would send it) and waits for its first frame.
+    ///
+    /// # Errors
+    /// No `ffmpeg`; a source ffmpeg cannot open (its message); nothing
+    /// within the stall timeout (and the probe's grace); frames outside the
+    /// size limit.
+    pub fn open(name: &str, opts: LiveOptions) -> Result<Live> {
+        if opts.queue == 0 {
+            return Err(Error::field("LiveOptions::queue", "must be at least 1"));
+        }
+        let mut cmd = Command::new("ffmpeg");
+        cmd.args(["-hide_banner", "-nostats", "-loglevel", "info"]);
+        if name == "-" {
+            cmd.args(["-i", "pipe:0"]).stdin(Stdio::inherit());
+        } else {
+            cmd.arg("-nostdin").stdin(Stdio::null());
+            if name.starts_with("/dev/video") {
+                cmd.args(["-f", "v4l2"]);
+            } else if !is_live(name) {
+                cmd.arg("-re");
+            }
+            cmd.args(["-i", name]);
+        }
+        cmd.args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
+        kill_with_parent(&mut cmd);
+        let mut child = cmd
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| spawn_error("ffmpeg", e))?;
+        let stdout = child.stdout.take().expect("piped stdout");
+        let stderr = child.stderr.take().expect("piped stderr");
+        let said = Arc::new(Mutex::new(VecDeque::new()));
+        let (to_open, header) = mpsc::channel();
+        let log = std::thread::spawn({
+            let said = said.clone();
+            move || read_log(stderr, to_open, said)
+        });
+        let mut live = Live {
+            name: name.to_string(),
+            child,
+            shared: Arc::new((Mutex::new(Queue::default()), Condvar::new())),
+            opts,
+            fps: None,
+            width: 0,
+            height: 0,
+            said,
+            last_frame: Instant::now(),
+            stalled: false,
+            cancel: None,
+            threads: vec![log],
+        };
+        let h = live.header(header)?;
+        (live.width, live.height, live.fps) = (h.width, h.height, h.fps);
+        let shared = live.shared.clone();
+        let frame = (h.width, h.height, h.fps);
+        live.threads.push(std::thread::spawn(move || {
+            read_frames(stdout, frame, opts, shared)
+        }));
+        Ok(live)
+    }
+
+    /// ffmpeg's report of its output, or why it gave none.
+    fn header(&mut self, header: mpsc::Receiver<Header>) -> Result<Header> {
+        let wait = self.opts.stall_timeout + PROBE_GRACE;
+        match header.recv_timeout(wait) {
+            Ok(h) => {
+                super::frame::check_frame_size(h.width, h.height)
+                    .map_err(|why| Error::data(&self.name, why))?;
+                Ok(h)
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => Err(Error::data(
+                &self.name,
+                format!(
+                    "sent no frame within {:.0} s (the stall timeout and {} s for ffmpeg to probe \
+                     the stream)",
+                    wait.as_secs_f64(),
+                    PROBE_GRACE.as_secs()
+                ),
+            )),
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                let _ = self.child.wait();
+                Err(Error::data(
+                    &self.name,
+                    format!("ffmpeg could not read it: {}", self.last_said()),
+                ))
+            }
+        }
+    }
+
+    fn last_said(&self) -> String {
+        let said = self.said.lock().unwrap_or_else(|p| p.into_inner());
+        said.back()
+            .cloned()
+            .unwrap_or_else(|| "(no message)".into())
+    }
+
+    /// Asked every tenth of a second while waiting for a frame: `true` ends
+    /// the source (e.g. on Ctrl-C).
+    pub fn set_cancel(&mut self, cancel: Box<dyn Fn() -> bool + Send>) {
+        self.cancel = Some(cancel);
+    }
+
+    /// Frames dropped so far because the caller was behind.
+    pub fn dropped(&self) -> usize {
+        self.lock().dropped
+    }
+
+    /// Whether the source ended by sending nothing for the stall timeout.
+    pub fn stalled(&self) -> bool {
+        self.stalled
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Queue> {
+        self.shared.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The oldest waiting frame; `None` at the source's end, when it
+    /// stalled, or when cancelled.
+    ///
+    /// # Errors
+    /// The reader's: a frame cut short, a read error.
+    pub fn next_frame(&mut self) -> Result<Option<Frame>> {
+        let (lock, ready) = &*self.shared;
+        let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            if let Some(f) = q.frames.pop_front() {
+                ready.notify_all();
+                self.last_frame = Instant::now();
+                return Ok(Some(f));
+            }
+            match &q.ended {
+                Some(None) => return Ok(None),
+                Some(Some(why)) => return Err(Error::data(&self.name, why.clone())),
+                None => {}
+            }
+            if self.cancel.as_ref().is_some_and(|c| c()) {
+                return Ok(None);
+            }
+            if self.last_frame.elapsed() >= self.opts.stall_timeout {
+                self.stalled = true;
+                return Ok(None);
+            }
+            let tick = Duration::from_millis(100);
+            q = ready
+                .wait_timeout(q, tick)
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
+        }
+    }
+
+    /// The source's name, as opened.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        // The reader may wait for room in the queue: let it see the end.
+        self.lock().ended.get_or_insert(None);
+        self.shared.1.notify_all();
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Reads ffmpeg's messages: the output's size (and the input's rate) is
+/// sent once, the rest kept as the last few lines.
+fn read_log(
+    stderr: std::process::ChildStderr,
+    to_open: mpsc::Sender<Header>,
+    said: Arc<Mutex<VecDeque<String>>>,
+) {
+    let (mut fps, mut output, mut sent) = (None, false, false);
+    for line in std::io::BufReader::new(stderr)
+        .lines()
+        .map_while(|l| l.ok())
+    {
+        output |= line.starts_with("Output #0");
+        if line.contains("Video:") && !sent {
+            if !output {
+                fps = fps.or_else(|| rate_in(&line));
+            } else if let Some((width, height)) = size_in(&line) {
+                let _ = to_open.send(Header { width, height, fps });
+                sent = true;
+            }
+        }
+        let mut s = said.lock().unwrap_or_else(|p| p.into_inner());
+        s.push_back(line);
+        if s.len() > 8 {
+            s.pop_front();
+        }
+    }
+}
+
+/// The `WxH` of an ffmpeg stream line (`..., rgb24(pc), 768x576 [SAR ...`).
+fn size_in(line: &str) -> Option<(usize, usize)> {
+    line.split([',', ' '])
+        .filter_map(|w| w.split_once('x'))
+        .filter(|(a, _)| !a.starts_with('0'))
+        .find_map(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)))
+        .filter(|&(a, b): &(usize, usize)| a > 0 && b > 0)
+}
+
+/// The `N fps` of an ffmpeg stream line.
+fn rate_in(line: &str) -> Option<f64> {
+    let words: Vec<&str> = line.split([',', ' ']).filter(|w| !w.is_empty()).collect();
+    words
+        .windows(2)
+        .find(|w| w[1] == "fps")
+        .and_then(|w| w[0].parse().ok())
+        .filter(|f: &f64| f.is_finite() && *f > 0.0)
+}
+
+/// The reader thread: every frame from ffmpeg into the queue, timed as it
+/// arrives (realtime) or at the stream's rate.
+fn read_frames(
+    mut stdout: ChildStdout,
+    (w, h, fps): (usize, usize, Option<f64>),
+    opts: LiveOptions,
+    shared: Shared,
+) {
+    let (lock, ready) = &*shared;
+    let mut first = None;
+    let end = loop {
+        let mut rgb = vec![0u8; w * h * 3];
+        match read_whole(&mut stdout, &mut rgb) {
+            Ok(0) => break None,
+            Ok(n) if n < rgb.len() => {
+                break Some(format!(
+                    "the stream ended inside a frame ({n} of {} bytes)",
+                    rgb.len()
+                ))
+            }
+            Ok(_) => {}
+            Err(e) => break Some(format!("reading ffmpeg's frames: {e}")),
+        }
+        let arrived = Instant::now();
+        let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
+        q.read += 1;
+        let mut f = Frame::new(q.read, w, h, rgb);
+        let t0 = *first.get_or_insert(arrived);
+        f.time = Some(match (opts.realtime, fps) {
+            (false, Some(r)) => (q.read - 1) as f64 / r,
+            _ => arrived.duration_since(t0).as_secs_f64(),
+        });
+        f.arrived = Some(arrived);
+        while q.frames.len() >= opts.queue && q.ended.is_none() {
+            if opts.realtime {
+                q.frames.pop_front();
+                q.dropped += 1;
+            } else {
+                q = ready.wait(q).unwrap_or_else(|p| p.into_inner());
+            }
+        }
+        if q.ended.is_some() {
+            return;
+        }
+        q.frames.push_back(f);
+        ready.notify_all();
+    };
+    let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
+    q.ended.get_or_insert(end);
+    ready.notify_all();
+}
+
+/// Reads until `buf` is full or the stream ends: the bytes read.
+fn read_whole(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn ffmpeg_stream_lines_give_size_and_rate() {
+        let out = "  Stream #0:0: Video: rawvideo (RGB[24] / 0x18424752), rgb24(pc, gbr/unknown/unknown, \
+                   progressive), 768x576 [SAR 1:1 DAR 4:3], q=2-31, 106168 kb/s, 10 fps, 10 tbn";
+        assert_eq!(super::size_in(out), Some((768, 576)));
+        let inp =
+            "  Stream #0:0[0x100]: Video: mpeg2video (Main), yuv420p(tv, progressive), 768x576 \
+                   [SAR 1:1 DAR 4:3], 29.97 fps, 29.97 tbr, 90k tbn";
+        assert_eq!(super::rate_in(inp), Some(29.97));
+        assert_eq!(super::size_in("Video: h264 0x31637661"), None);
+        assert!(super::is_live("udp://127.0.0.1:23000") && super::is_live("-"));
+        assert!(!super::is_live("tests/fixtures") && !super::is_live("file:///x.mp4"));
+    }
+}
