@@ -18,9 +18,9 @@ fn main() {
     let cli = cli::Cli::parse();
     if let Err(e) = cli::run(cli) {
         eprintln!("error: {}", cli::flags::in_flags(&e.to_string()));
-        // 130: the shell's code for a command ended by Ctrl-C.
+        // 130 (143): the shell's code for a command ended by Ctrl-C (SIGTERM).
         let code = if matches!(e, vitped::Error::Interrupted) {
-            130
+            cli::interrupt::exit_code()
         } else {
             1
         };

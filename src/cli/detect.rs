@@ -7,6 +7,7 @@ use std::time::Instant;
 use super::DeviceArgs;
 use vitped::error::{Error, Result};
 use vitped::media::frames::FrameSource;
+use vitped::media::live::{is_live, LiveOptions};
 use vitped::perception::detector::{DecodeOptions, DetectOptions, Detector};
 use vitped::perception::tracks::Tracks;
 use vitped::runtime::backend::Backend;
@@ -26,9 +27,9 @@ pub struct DetectorArgs {
     /// At most this many boxes per frame
     #[arg(long, default_value_t = DecodeOptions::default().max_detections)]
     pub max_per_frame: usize,
-    /// Frames per detector run
-    #[arg(long, default_value_t = 4)]
-    pub detect_batch: usize,
+    /// Frames per detector run (default 4; 1 for a live source, whose frames cannot wait for the next ones)
+    #[arg(long)]
+    pub detect_batch: Option<usize>,
 }
 
 impl Default for DetectorArgs {
@@ -40,7 +41,7 @@ impl Default for DetectorArgs {
             min_score: d.score_threshold,
             nms_iou: d.iou_threshold,
             max_per_frame: d.max_detections,
-            detect_batch: 4,
+            detect_batch: None,
         }
     }
 }
@@ -83,11 +84,12 @@ impl DetectorArgs {
                 format!("must be 1 to {max} (docs/LIMITS.md)"),
             ));
         }
-        if self.detect_batch == 0 || self.detect_batch > 64 {
+        let batch = self.detect_batch.unwrap_or(4);
+        if batch == 0 || batch > 64 {
             return Err(Error::field("--detect-batch", "must be 1 to 64"));
         }
         Ok(DetectOptions {
-            batch: self.detect_batch,
+            batch,
             decode: DecodeOptions {
                 score_threshold: self.min_score,
                 iou_threshold: self.nms_iou,
@@ -105,7 +107,7 @@ pub struct DetectArgs {
     /// A folder of frames (.jpg/.png): frame k is the k-th file in natural name order (frame_2 before frame_10)
     #[arg(long, conflicts_with = "video", required_unless_present = "video")]
     pub frames: Option<PathBuf>,
-    /// A video file, decoded by the `ffmpeg` program
+    /// A video file, decoded by the `ffmpeg` program, or a live source: a stream URL (udp://, tcp://, rtp://, rtsp://, http://), - for standard input (MPEG-TS, MJPEG or y4m), a camera (/dev/videoN) or a named pipe
     #[arg(long)]
     pub video: Option<PathBuf>,
     /// Where the detections go (MOTChallenge text)
@@ -122,15 +124,28 @@ pub struct DetectArgs {
 }
 
 /// Opens `--frames` or `--video` (`strict`: a damaged or short video is an
-/// error, not a warning).
+/// error, not a warning): a live source (a URL, `-`, a camera, a named
+/// pipe) with `live`'s options, as is a file when `live.realtime` is asked
+/// for (`force_live`). Ctrl-C ends a live source's wait for its next frame.
 pub fn open_source(
     frames: Option<&Path>,
     video: Option<&Path>,
     strict: bool,
+    (live, force_live): (LiveOptions, bool),
 ) -> Result<FrameSource> {
     match (frames, video) {
         (Some(d), None) => FrameSource::folder(d),
-        (None, Some(v)) => FrameSource::video(v, strict),
+        (None, Some(v)) => {
+            let name = v.to_string_lossy();
+            if !(is_live(&name) || force_live) {
+                return FrameSource::video(v, strict);
+            }
+            let mut source = FrameSource::live(&name, live)?;
+            if let Some(l) = source.as_live() {
+                l.set_cancel(Box::new(super::interrupt::requested));
+            }
+            Ok(source)
+        }
         _ => Err(Error::field("--frames/--video", "give exactly one of them")),
     }
 }
@@ -209,7 +224,8 @@ pub fn run(a: &DetectArgs, device: &DeviceArgs) -> Result<()> {
         }
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    let mut source = open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
+    let live = (LiveOptions::default(), false);
+    let mut source = open_source(a.frames.as_deref(), a.video.as_deref(), a.strict, live)?;
     let (dets, t) =
         detect_with_progress(&a.detector, &mut source, 1, &backend, a.overlay.as_deref())?;
     for w in source.warnings() {

@@ -5,12 +5,14 @@ mod commands;
 mod detect;
 mod device;
 pub mod flags;
-mod interrupt;
+pub mod interrupt;
 mod jaad;
+mod jsonl;
 mod outputs;
 mod overlays;
 mod predict;
 mod profile;
+mod sinks;
 
 use clap::{Parser, Subcommand, ValueEnum};
 

@@ -13,9 +13,10 @@ use vitped::error::{Error, Result};
 use vitped::runtime::stream::{crosses, TrackProbability};
 
 /// The files a run writes into OUT (besides `overlay/`).
-pub const RUN_FILES: [&str; 8] = [
+pub const RUN_FILES: [&str; 9] = [
     "predictions.csv",
     "predictions.json",
+    "predictions.jsonl",
     "summary.csv",
     "summary.json",
     "detections.txt",
@@ -29,6 +30,8 @@ pub struct OutDir {
     pub path: PathBuf,
     made: bool,
     overlay_made: bool,
+    /// `false` for `--out -`: the lines go to standard output, no file is written.
+    files: bool,
 }
 
 impl OutDir {
@@ -65,7 +68,23 @@ impl OutDir {
             path: path.to_path_buf(),
             made,
             overlay_made: false,
+            files: true,
         })
+    }
+
+    /// `--out -`: nothing is written but standard output's lines.
+    pub fn stdout() -> Self {
+        OutDir {
+            path: PathBuf::from("-"),
+            made: false,
+            overlay_made: false,
+            files: false,
+        }
+    }
+
+    /// Whether this run writes files (not `--out -`).
+    pub fn writes_files(&self) -> bool {
+        self.files
     }
 
     /// `OUT/overlay/`, made on first use.
@@ -81,6 +100,9 @@ impl OutDir {
     /// After a failure: removes `overlay/` and OUT where this run made them
     /// and they stayed empty.
     pub fn abandon(&self) {
+        if !self.files {
+            return;
+        }
         let _ = std::fs::remove_dir(self.path.join("overlay"));
         if self.made {
             let _ = std::fs::remove_dir(&self.path);
@@ -231,6 +253,28 @@ pub enum RowFormat {
     Csv,
     /// `predictions.json` and `summary.json` (arrays of objects)
     Json,
+    /// `predictions.jsonl` (one object per frame, flushed as it is done;
+    /// standard output with `--out -`) and `summary.json`
+    Jsonl,
+}
+
+impl RowFormat {
+    /// The predictions' file name.
+    pub fn rows_file(self) -> &'static str {
+        match self {
+            RowFormat::Csv => "predictions.csv",
+            RowFormat::Json => "predictions.json",
+            RowFormat::Jsonl => "predictions.jsonl",
+        }
+    }
+
+    /// The per-track summary's file name.
+    pub fn summary_file(self) -> &'static str {
+        match self {
+            RowFormat::Csv => "summary.csv",
+            RowFormat::Json | RowFormat::Jsonl => "summary.json",
+        }
+    }
 }
 
 /// Every prediction, and per track what a reader asks first: when it is
@@ -285,22 +329,21 @@ impl Rows {
         v
     }
 
-    /// Writes `predictions.*` and `summary.*` into `dir`; their paths.
+    /// Writes `predictions.*` and `summary.*` into `dir`; their paths. The
+    /// JSON lines were written as the frames came: only the summary is.
     pub fn write(&self, dir: &Path, format: RowFormat) -> Result<[PathBuf; 2]> {
-        let (rows, summary) = match format {
-            RowFormat::Csv => (self.rows_csv()?, self.summary_csv()?),
-            RowFormat::Json => (self.rows_json(), self.summary_json()),
-        };
-        let ext = if format == RowFormat::Csv {
-            "csv"
-        } else {
-            "json"
-        };
         let paths = [
-            dir.join(format!("predictions.{ext}")),
-            dir.join(format!("summary.{ext}")),
+            dir.join(format.rows_file()),
+            dir.join(format.summary_file()),
         ];
-        vitped::io::write_atomically(&paths[0], &rows)?;
+        let (rows, summary) = match format {
+            RowFormat::Csv => (Some(self.rows_csv()?), self.summary_csv()?),
+            RowFormat::Json => (Some(self.rows_json()), self.summary_json()),
+            RowFormat::Jsonl => (None, self.summary_json()),
+        };
+        if let Some(rows) = rows {
+            vitped::io::write_atomically(&paths[0], &rows)?;
+        }
         vitped::io::write_atomically(&paths[1], &summary)?;
         Ok(paths)
     }

@@ -3,16 +3,17 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
-use super::overlays::{OverlayWriter, Targets};
+use super::outputs::{OutDir, RowFormat, VideoWriter};
+use super::sinks::Sinks;
 
 use super::DeviceArgs;
 use vitped::config::Feature;
 use vitped::error::{Error, Result};
 use vitped::io::tensor::Tensor;
 use vitped::media::frames::FrameSource;
+use vitped::media::live::LiveOptions;
 use vitped::perception::pose::PoseEstimator;
 use vitped::perception::tracks::Tracks;
 use vitped::runtime::backend::Backend;
@@ -37,9 +38,18 @@ pub struct PredictArgs {
     /// A folder of frames (.jpg/.png): frame k is the k-th file in natural name order (frame_2 before frame_10)
     #[arg(long, conflicts_with = "video", required_unless_present = "video")]
     pub frames: Option<std::path::PathBuf>,
-    /// A video file, decoded by the `ffmpeg` program
+    /// A video file, decoded by the `ffmpeg` program, or a live source read as it comes: a stream URL (udp://, tcp://, rtp://, rtsp://, http://), - for standard input (MPEG-TS, MJPEG or y4m, probed), a camera (/dev/videoN) or a named pipe (docs/STREAMING.md, "Live sources")
     #[arg(long)]
     pub video: Option<std::path::PathBuf>,
+    /// Read --video as a live camera: frames timed as they arrive, and the oldest waiting ones dropped (counted in OUT/run.json) when the pipeline falls behind. The default for live sources; a file is then sent at its own frame rate, as a camera would
+    #[arg(long, conflicts_with = "no_realtime")]
+    pub realtime: bool,
+    /// A live source's reader waits for the pipeline instead of dropping frames, and frames are timed at the stream's rate (a recording piped in)
+    #[arg(long)]
+    pub no_realtime: bool,
+    /// A live source that sends no frame for this many seconds ends the run, its outputs written whole
+    #[arg(long, default_value_t = 5.0)]
+    pub stall_timeout: f64,
     /// Tracks: MOTChallenge (.txt), CSV with a header naming frame, track and x1,y1,x2,y2 or left,top,width,height (docs/STREAMING.md), or JAAD annotations (.xml)
     #[arg(long, conflicts_with = "detections")]
     pub tracks: Option<std::path::PathBuf>,
@@ -54,7 +64,7 @@ pub struct PredictArgs {
     /// The model; default: the shipped box model (weights/bbox-only-jaad_all.safetensors, built into vitped)
     #[arg(long)]
     pub weights: Option<std::path::PathBuf>,
-    /// Output folder (made if missing); one that holds files is refused unless --overwrite
+    /// Output folder (made if missing); one that holds files is refused unless --overwrite. With --format jsonl, - writes the frames' lines to standard output and no file
     #[arg(long)]
     pub out: std::path::PathBuf,
     /// Replace an earlier run's outputs in --out (predictions, summary, detections, tracks, overlay frames)
@@ -69,7 +79,7 @@ pub struct PredictArgs {
     /// Tracks per model submission at most (fewer where the device cannot hold that many: said once)
     #[arg(long, default_value_t = 32)]
     pub max_tracks: usize,
-    /// Rows as `predictions.csv` and `summary.csv`, or as JSON arrays
+    /// Rows as `predictions.csv` and `summary.csv`, as JSON arrays, or as one JSON line per frame, flushed as it is done (`predictions.jsonl`, or standard output with --out -; docs/STREAMING.md)
     #[arg(long, value_enum, default_value_t = RowFormat::Csv)]
     pub format: RowFormat,
     /// Also write the model inputs of every window (the crops and features the model file declares, plus `frame` and `track`): `vitped run --inputs` gives the same probabilities
@@ -109,8 +119,8 @@ pub struct PredictSummary {
     pub seconds: f64,
     /// Each stage's seconds.
     pub stages: StageTimes,
-    /// `predictions.*` and `summary.*`.
-    pub files: [PathBuf; 2],
+    /// `predictions.*` and `summary.*` (none with `--out -`).
+    pub files: Option<[PathBuf; 2]>,
     /// The overlay frames' folder, where they were written.
     pub overlay: Option<PathBuf>,
     /// Tracks predicted to cross at some frame.
@@ -121,6 +131,8 @@ pub struct PredictSummary {
     pub poses: Option<PathBuf>,
     /// Per-frame latency p50, p95, p99 and max, milliseconds.
     pub latency_ms: Option<[f64; 4]>,
+    /// What the source sent and how it ended.
+    pub stream: StreamEnd,
 }
 
 /// Everything checked before the first frame is read.
@@ -137,28 +149,20 @@ struct Setup {
 }
 
 fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup> {
-    if let Some(f) = a.fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
-        return Err(Error::field(
-            "--fps",
-            format!("must be a positive number, not {f}"),
-        ));
-    }
-    if a.stride == 0 {
-        return Err(Error::field("--stride", "must be at least 1"));
-    }
-    for p in [&a.save_inputs, &a.video_out].into_iter().flatten() {
-        vitped::io::check_output_path(p)?;
-    }
-    if a.video_out.is_some() {
-        super::outputs::check_ffmpeg("--video-out")?;
-    }
+    check_args(a)?;
     let model = match model {
         Some(m) => m.clone(),
         None => super::load_model(a.weights.as_deref())?,
     };
-    let mut source = super::detect::open_source(a.frames.as_deref(), a.video.as_deref(), a.strict)?;
+    let live = LiveOptions {
+        realtime: !a.no_realtime,
+        stall_timeout: Duration::from_secs_f64(a.stall_timeout),
+        queue: 2,
+    };
+    let (frames, video) = (a.frames.as_deref(), a.video.as_deref());
+    let mut source = super::detect::open_source(frames, video, a.strict, (live, a.realtime))?;
     let size = source.frame_size()?;
-    let tracking = tracking(a)?;
+    let tracking = tracking(a, source.live_read().is_some())?;
     let given = match &tracking {
         Tracking::Given(t) => {
             let path = a.tracks.as_deref().unwrap_or(Path::new("--tracks"));
@@ -188,6 +192,44 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
     })
 }
 
+/// The flags checked alone and together, before anything is opened.
+fn check_args(a: &PredictArgs) -> Result<()> {
+    if let Some(f) = a.fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
+        return Err(Error::field(
+            "--fps",
+            format!("must be a positive number, not {f}"),
+        ));
+    }
+    if a.stride == 0 {
+        return Err(Error::field("--stride", "must be at least 1"));
+    }
+    if !(a.stall_timeout.is_finite() && a.stall_timeout > 0.0 && a.stall_timeout <= 3600.0) {
+        return Err(Error::field(
+            "--stall-timeout",
+            format!("must be seconds in (0, 3600], not {}", a.stall_timeout),
+        ));
+    }
+    if a.frames.is_some() && (a.realtime || a.no_realtime) {
+        return Err(Error::field(
+            "--realtime/--no-realtime",
+            "read a live source (--video); a --frames folder is read as fast as it goes",
+        ));
+    }
+    if a.out == Path::new("-") && a.format != RowFormat::Jsonl {
+        return Err(Error::field(
+            "--out",
+            "- (standard output) takes the frames' JSON lines: add --format jsonl",
+        ));
+    }
+    for p in [&a.save_inputs, &a.video_out].into_iter().flatten() {
+        vitped::io::check_output_path(p)?;
+    }
+    if a.video_out.is_some() {
+        super::outputs::check_ffmpeg("--video-out")?;
+    }
+    Ok(())
+}
+
 /// The source's rate (`--fps`, else what it says), which times its frames
 /// and `--video-out`; says once when it is unknown, or too slow for any
 /// window to be bridged.
@@ -196,7 +238,12 @@ fn frame_rate(a: &PredictArgs, source: &mut FrameSource, model: &vitped::model::
     if let Some(f) = a.fps {
         source.set_fps(f);
     }
+    let timed_on_arrival = source.live_read().is_some() && !a.no_realtime;
     let Some(fps) = source.fps() else {
+        if timed_on_arrival {
+            // Its frames are timed as they come: the rate only sets --video-out's.
+            return trained;
+        }
         eprintln!(
             "notice: the source's frame rate is unknown: its frames are taken as {trained} fps \
              apart, the model's rate (--fps sets it)"
@@ -232,7 +279,10 @@ fn predict_model(
 ) -> Result<PredictSummary> {
     let started = Instant::now();
     let setup = set_up(a, model)?;
-    let mut out = OutDir::claim(&a.out, a.overwrite)?;
+    let mut out = match a.out == Path::new("-") {
+        true => OutDir::stdout(),
+        false => OutDir::claim(&a.out, a.overwrite)?,
+    };
     let result = run_claimed(a, backend, setup, &mut out, started, stop);
     if result.is_err() {
         out.abandon();
@@ -259,44 +309,110 @@ fn run_claimed(
     } = setup;
     let detecting = matches!(tracking, Tracking::Detect { .. });
     let mut pipeline = make_pipeline(a, backend, &model, tracking, pose)?;
-    let mut pose_rows = pipeline.estimates_poses().then(PoseRows::default);
+    if source.live_read().is_some() {
+        // Planned before the first frame: none is dropped waiting for it.
+        pipeline.prepare([size[1], size[0]])?;
+    }
     let video = match &a.video_out {
         Some(v) => Some(VideoWriter::start(v, size, fps)?),
         None => None,
     };
-    let pngs = (!a.no_overlay).then(|| out.overlay()).transpose()?;
-    let mut overlays = OverlayWriter::start(Targets { pngs, video })?;
-    let mut rows = Rows::default();
-    let bar = progress(source.len_hint());
-    let mut last = 0;
+    let poses = pipeline.estimates_poses();
+    let mut sinks = Sinks::start(a, out, poses, video, source.len_hint())?;
+    let live = source.live_read().is_some();
     let run = pipeline.run(&mut source, |r| {
-        stop()?;
-        last = r.frame.index;
-        rows.add(r.predictions);
-        if let Some(p) = &mut pose_rows {
-            p.add(r.frame.index, r.tracks, r.poses);
+        // A live source ends at a stop instead, its outputs written whole.
+        if !live {
+            stop()?;
         }
-        if let Some(w) = &mut overlays {
-            w.push(r)?;
-        }
-        bar.set_position(r.frame.index as u64);
-        bar.set_message(format!("{} predictions", rows.count()));
-        Ok(())
+        sinks.take(r)
     });
-    let written = overlays.map(OverlayWriter::finish).transpose();
-    bar.finish_and_clear();
-    let (summary, video) = match (run, written) {
-        (Ok(s), Ok(v)) => (s, v.flatten()),
-        (Err(e), _) | (_, Err(e)) => return Err(keep_rows(e, &rows, out, a.format, last)),
-    };
+    let stream = StreamEnd::of(&mut source, &sinks);
     for w in source.warnings() {
         eprintln!("warning: {}", super::flags::in_flags(&w.to_string()));
     }
-    if detecting {
+    // A live source's ffmpeg stops here, before the files are written.
+    drop(source);
+    let (summary, video) = match (run, sinks.finish()) {
+        (Ok(s), Ok(v)) => (s, v),
+        (Err(e), _) | (_, Err(e)) => return Err(keep_rows(e, &sinks, out, a.format)),
+    };
+    stream.say(a);
+    if detecting && out.writes_files() {
         write_tracks(a, &summary)?;
     }
-    let files = rows.write(&out.path, a.format)?;
-    let poses = pose_rows.map(|p| p.write(&out.path)).transpose()?;
+    let files = write_files(a, out, &mut pipeline, &mut sinks, video, fps)?;
+    if summary.predictions == 0 {
+        let tracks = given.as_ref().unwrap_or(&summary.tracks);
+        let window = pipeline.predictor_mut().window();
+        let why = why_no_predictions(tracks, summary.frames, a.stride, window);
+        eprintln!("notice: no prediction: {}", super::flags::in_flags(&why));
+    }
+    let s = predict_summary(a, &summary, &sinks, files, (out, stream), started);
+    if out.writes_files() {
+        write_run_json(&out.path, model_label(a, &model), (backend, &model), &s)?;
+    }
+    Ok(s)
+}
+
+/// How a source ended: what it sent, and whether it stalled or was stopped.
+#[derive(Clone, Copy, Debug)]
+pub struct StreamEnd {
+    pub live: bool,
+    /// Frames the source sent (for a file: those read).
+    pub read: usize,
+    /// Of them, not processed: dropped while the pipeline was behind, or
+    /// waiting at the stop.
+    pub dropped: usize,
+    pub stalled: bool,
+    /// Frames handed over.
+    pub processed: usize,
+    last: usize,
+}
+
+impl StreamEnd {
+    fn of(source: &mut FrameSource, sinks: &Sinks) -> Self {
+        StreamEnd {
+            live: source.live_read().is_some(),
+            read: source.live_read().unwrap_or(sinks.taken),
+            dropped: source.dropped(),
+            stalled: source.as_live().is_some_and(|l| l.stalled()),
+            processed: sinks.taken,
+            last: sinks.last,
+        }
+    }
+
+    /// Says why a live source ended, and what it dropped.
+    fn say(&self, a: &PredictArgs) {
+        if !self.live {
+            return;
+        }
+        let why = if super::interrupt::requested() {
+            format!("was stopped ({})", super::interrupt::name())
+        } else if self.stalled {
+            format!("sent no frame for {} s (--stall-timeout)", a.stall_timeout)
+        } else {
+            "ended".to_string()
+        };
+        eprintln!(
+            "notice: the live source {why} after frame {}: {} frames read, {} processed, {} \
+             dropped; the outputs are whole",
+            self.last, self.read, self.processed, self.dropped
+        );
+    }
+}
+
+/// The rows, the summary, the poses, the saved inputs and the video, each
+/// written whole; the rows' and the summary's paths (none for `--out -`),
+/// and the poses'.
+fn write_files(
+    a: &PredictArgs,
+    out: &OutDir,
+    pipeline: &mut Pipeline,
+    sinks: &mut Sinks,
+    video: Option<VideoWriter>,
+    fps: f64,
+) -> Result<(Option<[PathBuf; 2]>, Option<PathBuf>)> {
     if let (Some(p), Some(saved)) = (&a.save_inputs, pipeline.predictor_mut().take_saved()) {
         write_saved(p, saved)?;
     }
@@ -304,89 +420,31 @@ fn run_claimed(
         let n = v.finish()?;
         eprintln!("wrote {} ({n} frames at {fps:.3} fps)", path.display());
     }
-    if summary.predictions == 0 {
-        let tracks = given.as_ref().unwrap_or(&summary.tracks);
-        let window = pipeline.predictor_mut().window();
-        let why = why_no_predictions(tracks, summary.frames, a.stride, window);
-        eprintln!("notice: no prediction: {}", super::flags::in_flags(&why));
+    if !out.writes_files() {
+        return Ok((None, None));
     }
-    let files = (files, poses);
-    let s = predict_summary(a, &summary, &rows, files, out, started);
-    write_run_json(&out.path, model_label(a, &model), backend, &s)?;
-    Ok(s)
-}
-
-/// `poses.csv`: one row per joint of every tracked pedestrian in every
-/// frame the estimator ran on, frames numbered as in `predictions.csv`.
-struct PoseRows {
-    csv: csv::Writer<Vec<u8>>,
-    people: usize,
-}
-
-impl Default for PoseRows {
-    fn default() -> Self {
-        let mut csv = csv::Writer::from_writer(Vec::new());
-        // Writing into memory cannot fail.
-        let _ = csv.write_record(["frame", "track", "joint", "x", "y", "score"]);
-        PoseRows { csv, people: 0 }
-    }
-}
-
-impl PoseRows {
-    fn add(
-        &mut self,
-        frame: usize,
-        tracks: &[vitped::perception::tracks::Detection],
-        poses: &[vitped::perception::pose::Pose],
-    ) {
-        let frame = frame.to_string();
-        for (d, p) in tracks.iter().zip(poses) {
-            self.people += 1;
-            for (name, k) in vitped::perception::pose::KEYPOINTS.iter().zip(p) {
-                let _ = self.csv.write_record([
-                    frame.as_str(),
-                    d.track.as_str(),
-                    name,
-                    &format!("{:.2}", k.x),
-                    &format!("{:.2}", k.y),
-                    &format!("{:.4}", k.score),
-                ]);
-            }
-        }
-    }
-
-    fn write(self, dir: &Path) -> Result<PathBuf> {
-        let path = dir.join("poses.csv");
-        let people = self.people;
-        let bytes = self
-            .csv
-            .into_inner()
-            .map_err(|e| Error::data(&path, format!("cannot write: {e}")))?;
-        vitped::io::write_atomically(&path, &bytes)?;
-        eprintln!(
-            "estimated {people} poses (17 keypoints each): {}",
-            path.display()
-        );
-        Ok(path)
-    }
+    let files = sinks.rows.write(&out.path, a.format)?;
+    let poses = sinks.poses.take().map(|p| p.write(&out.path)).transpose()?;
+    Ok((Some(files), poses))
 }
 
 fn predict_summary(
     a: &PredictArgs,
     summary: &vitped::runtime::pipeline::PipelineSummary,
-    rows: &Rows,
-    (files, poses): ([PathBuf; 2], Option<PathBuf>),
-    out: &OutDir,
+    sinks: &Sinks,
+    (files, poses): (Option<[PathBuf; 2]>, Option<PathBuf>),
+    (out, stream): (&OutDir, StreamEnd),
     started: Instant,
 ) -> PredictSummary {
-    let summaries = rows.summaries();
+    let summaries = sinks.rows.summaries();
+    let overlay = !a.no_overlay && out.writes_files() && summary.frames > 0;
     PredictSummary {
         frames: summary.frames,
         predictions: summary.predictions,
         seconds: started.elapsed().as_secs_f64(),
         stages: summary.stages,
         files,
-        overlay: (!a.no_overlay && summary.frames > 0).then(|| out.path.join("overlay")),
+        overlay: overlay.then(|| out.path.join("overlay")),
         crossing: summaries
             .iter()
             .filter(|s| s.first_crossing_frame.is_some())
@@ -394,23 +452,25 @@ fn predict_summary(
         tracks: summaries.len(),
         poses,
         latency_ms: super::outputs::latency_ms(&summary.latencies),
+        stream,
     }
 }
 
 /// A run that stopped part way (a GPU lost or timed out, Ctrl-C, a bad
 /// frame): the rows made before it are written whole, and said where.
-fn keep_rows(e: Error, rows: &Rows, out: &OutDir, format: RowFormat, last: usize) -> Error {
-    if rows.count() == 0 {
+fn keep_rows(e: Error, sinks: &Sinks, out: &OutDir, format: RowFormat) -> Error {
+    if sinks.rows.count() == 0 || !out.writes_files() {
         return e;
     }
-    match rows.write(&out.path, format) {
+    match sinks.rows.write(&out.path, format) {
         Ok([p, s]) => {
             let gpu = matches!(e, Error::Gpu(_))
                 .then_some(" (`--backend cpu` runs the source on the CPU)");
             eprintln!(
-                "notice: the run stopped after frame {last}{}: the {} predictions made before it are in {} and {}",
+                "notice: the run stopped after frame {}{}: the {} predictions made before it are in {} and {}",
+                sinks.last,
                 gpu.unwrap_or(""),
-                rows.count(),
+                sinks.rows.count(),
                 p.display(),
                 s.display()
             );
@@ -459,23 +519,6 @@ fn make_pipeline(
     Ok(pipeline)
 }
 
-/// A bar with the total and the time left where the frame count is known,
-/// a spinner otherwise (shown on a terminal only).
-fn progress(total: Option<usize>) -> indicatif::ProgressBar {
-    match total {
-        Some(n) => indicatif::ProgressBar::new(n as u64).with_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} frame {pos}/{len}, {msg} ({per_sec}, {eta} left)",
-            )
-            .expect("static template"),
-        ),
-        None => indicatif::ProgressBar::new_spinner().with_style(
-            indicatif::ProgressStyle::with_template("{spinner} frame {pos}, {msg} ({per_sec})")
-                .expect("static template"),
-        ),
-    }
-}
-
 /// A plan too large for the device, its hint naming this command's flag.
 fn name_batch_flag(e: Error, flag: &str) -> Error {
     match e {
@@ -497,8 +540,9 @@ fn name_batch_flag(e: Error, flag: &str) -> Error {
 }
 
 /// Where the tracks come from: `--tracks`, `--detections` through the
-/// tracker, or the detector and the tracker.
-fn tracking(a: &PredictArgs) -> Result<Tracking> {
+/// tracker, or the detector and the tracker (one frame a run for a `live`
+/// source unless --detect-batch says).
+fn tracking(a: &PredictArgs, live: bool) -> Result<Tracking> {
     let tracker = vitped::perception::tracker::TrackerOptions::default();
     Ok(match (&a.tracks, &a.detections) {
         (Some(t), _) => Tracking::Given(Tracks::read(t)?),
@@ -508,7 +552,10 @@ fn tracking(a: &PredictArgs) -> Result<Tracking> {
             Tracking::Detect {
                 detector: Box::new(a.detector.load()?),
                 decode: o.decode,
-                batch: o.batch,
+                batch: match (live, a.detector.detect_batch) {
+                    (true, None) => 1,
+                    _ => o.batch,
+                },
                 tracker,
             }
         }
@@ -608,8 +655,13 @@ fn model_label(a: &PredictArgs, model: &vitped::model::Model) -> String {
 }
 
 /// `OUT/run.json`: what the run read and did, its latency and its stages,
-/// for a program to read.
-fn write_run_json(dir: &Path, model: String, backend: &Backend, s: &PredictSummary) -> Result<()> {
+/// for a program to read (docs/STREAMING.md, "Live sources").
+fn write_run_json(
+    dir: &Path,
+    label: String,
+    (backend, model): (&Backend, &vitped::model::Model),
+    s: &PredictSummary,
+) -> Result<()> {
     let stages: serde_json::Map<String, serde_json::Value> = s
         .stages
         .named()
@@ -619,49 +671,64 @@ fn write_run_json(dir: &Path, model: String, backend: &Backend, s: &PredictSumma
     let latency = s.latency_ms.map(
         |[p50, p95, p99, max]| serde_json::json!({"p50": p50, "p95": p95, "p99": p99, "max": max}),
     );
+    let member = &model.config.members()[0];
     let json = serde_json::json!({
-        "frames_read": s.frames,
+        "frames_read": s.stream.read,
         "frames_processed": s.frames,
-        "frames_dropped": 0,
+        "frames_dropped": s.stream.dropped,
+        "live": s.stream.live,
+        "stalled": s.stream.stalled,
         "predictions": s.predictions,
         "seconds": s.seconds,
         "fps": s.frames as f64 / s.seconds.max(1e-9),
         "latency_ms": latency,
         "stage_seconds": stages,
         "backend": backend.name(),
-        "model": model,
+        "model": label,
+        "model_window": {"frames": member.frames, "fps": member.fps},
     });
     let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
     vitped::io::write_atomically(&dir.join("run.json"), text.as_bytes())
 }
 
-/// The CLI's entry: runs, then says where everything is.
+/// The CLI's entry: runs, then says where everything is (on standard
+/// error when standard output carries the JSON lines).
 pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
     let backend = device.gpu_or_cpu()?;
     let s = predict(a, &backend)?;
     let latency = s.latency_ms.map_or(String::new(), |[p50, p95, p99, max]| {
         format!("; latency p50 {p50:.1} ms, p95 {p95:.1}, p99 {p99:.1}, max {max:.1}")
     });
-    println!(
-        "{} frames, {} predictions in {:.2} s end to end ({:.1} frames/s) on {}; {}{latency}",
+    let dropped = (s.stream.dropped > 0).then(|| format!(" ({} dropped)", s.stream.dropped));
+    let line = format!(
+        "{} frames{}, {} predictions in {:.2} s end to end ({:.1} frames/s) on {}; {}{latency}",
         s.frames,
+        dropped.unwrap_or_default(),
         s.predictions,
         s.seconds,
         s.frames as f64 / s.seconds.max(1e-9),
         backend.name(),
         stage_shares(&s.stages, s.seconds)
     );
+    if s.files.is_none() {
+        eprintln!("{line}");
+        return Ok(());
+    }
+    println!("{line}");
     say_where(&s);
     Ok(())
 }
 
 fn say_where(s: &PredictSummary) {
-    println!("predictions: {}", s.files[0].display());
+    let Some([rows, summary]) = &s.files else {
+        return;
+    };
+    println!("predictions: {}", rows.display());
     println!(
         "per track ({} tracks with predictions, {} of them predicted to cross; the first frame of each): {}",
         s.tracks,
         s.crossing,
-        s.files[1].display()
+        summary.display()
     );
     if let Some(p) = &s.poses {
         println!("poses (frame, track, joint, x, y, score): {}", p.display());
@@ -704,6 +771,9 @@ pub fn demo(
     let args = PredictArgs {
         frames: Some(frames.to_path_buf()),
         video: None,
+        realtime: false,
+        no_realtime: false,
+        stall_timeout: 5.0,
         tracks: None,
         detections: None,
         detector: super::detect::DetectorArgs::default(),

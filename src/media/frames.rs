@@ -94,6 +94,15 @@ impl FrameSource {
         }
     }
 
+    /// A live source's count of the frames it took so far, those dropped
+    /// included (`None` for the others).
+    pub fn live_read(&self) -> Option<usize> {
+        match self {
+            FrameSource::Live(l) => Some(l.read()),
+            _ => None,
+        }
+    }
+
     /// Frames a live source dropped because the caller was behind (0 for
     /// the others).
     pub fn dropped(&self) -> usize {

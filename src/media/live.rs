@@ -120,6 +120,11 @@ impl Live {
         }
         let mut cmd = Command::new("ffmpeg");
         cmd.args(["-hide_banner", "-nostats", "-loglevel", "info"]);
+        // No probing beyond the codec's parameters: frames probed are
+        // handed over in one burst, which a realtime queue would drop.
+        cmd.args(["-probesize", "32", "-analyzeduration", "0"]);
+        // A decoder that holds no frame back for reordering it does not need.
+        cmd.args(["-flags", "low_delay"]);
         if name == "-" {
             cmd.args(["-i", "pipe:0"]).stdin(Stdio::inherit());
         } else {
@@ -211,9 +216,15 @@ impl Live {
         self.cancel = Some(cancel);
     }
 
-    /// Frames dropped so far because the caller was behind.
+    /// Frames dropped so far: because the caller was behind, or left
+    /// waiting when it was cancelled.
     pub fn dropped(&self) -> usize {
         self.lock().dropped
+    }
+
+    /// Frames taken from the source so far, dropped ones included.
+    pub fn read(&self) -> usize {
+        self.lock().read
     }
 
     /// Whether the source ended by sending nothing for the stall timeout.
@@ -234,6 +245,16 @@ impl Live {
         let (lock, ready) = &*self.shared;
         let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
         loop {
+            // Asked first: a camera that keeps the queue full must not
+            // outlast a stop.
+            if self.cancel.as_ref().is_some_and(|c| c()) {
+                // The frames waiting are dropped, and the reader takes no more.
+                q.dropped += q.frames.len();
+                q.frames.clear();
+                q.ended.get_or_insert(None);
+                ready.notify_all();
+                return Ok(None);
+            }
             if let Some(f) = q.frames.pop_front() {
                 ready.notify_all();
                 self.last_frame = Instant::now();
@@ -243,9 +264,6 @@ impl Live {
                 Some(None) => return Ok(None),
                 Some(Some(why)) => return Err(Error::data(&self.name, why.clone())),
                 None => {}
-            }
-            if self.cancel.as_ref().is_some_and(|c| c()) {
-                return Ok(None);
             }
             if self.last_frame.elapsed() >= self.opts.stall_timeout {
                 self.stalled = true;
@@ -351,6 +369,9 @@ fn read_frames(
         }
         let arrived = Instant::now();
         let mut q = lock.lock().unwrap_or_else(|p| p.into_inner());
+        if q.ended.is_some() {
+            return;
+        }
         q.read += 1;
         let mut f = Frame::new(q.read, w, h, rgb);
         let t0 = *first.get_or_insert(arrived);

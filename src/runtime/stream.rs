@@ -326,6 +326,30 @@ impl StreamingPredictor {
         self.opts.max_tracks
     }
 
+    /// Plans every batch size now (the model's, the cached slices' and, for
+    /// `[height, width]` frames, the crops'), where they would otherwise be
+    /// planned when first needed: no frame then waits for planning (a live
+    /// camera's first frames, a crowd's first larger batch).
+    ///
+    /// # Errors
+    /// A plan the device cannot hold.
+    pub fn prepare(&mut self, size: [usize; 2]) -> Result<()> {
+        for b in buckets(self.opts.max_tracks) {
+            if !self.sessions.contains_key(&b) {
+                let s = session(&self.model, self.cached, &self.backend, b)?;
+                self.sessions.insert(b, s);
+            }
+            if let (false, Some(sg)) = (self.slices.contains_key(&b), self.slice_graphs.get(&b)) {
+                let plan = slice_plan(sg, &self.visual, b, &self.backend)?;
+                self.slices.insert(b, plan);
+            }
+            if !self.visual.is_empty() {
+                self.crop_plan_for(size, b)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Frames per window (the model's `frames`).
     pub fn window(&self) -> usize {
         self.window
@@ -342,16 +366,22 @@ impl StreamingPredictor {
     }
 
     fn crop_plan(&mut self, frame: &Frame, rows: usize) -> Result<&mut CropPlan> {
+        self.crop_plan_for([frame.height, frame.width], rows)
+    }
+
+    /// The crop plan for `rows` boxes of `[height, width]` frames (those of
+    /// another size go).
+    fn crop_plan_for(&mut self, [height, width]: [usize; 2], rows: usize) -> Result<&mut CropPlan> {
         if self
             .crop_plans
             .values()
-            .any(|p| p.width != frame.width || p.height != frame.height)
+            .any(|p| p.width != width || p.height != height)
         {
             self.crop_plans.clear();
         }
         if !self.crop_plans.contains_key(&rows) {
             let mut g = Graph::default();
-            let frames = g.input("frame", vec![1, frame.height, frame.width, 3]);
+            let frames = g.input("frame", vec![1, height, width, 3]);
             let mut sizes: Vec<usize> = self.visual.iter().map(|v| v.size).collect();
             sizes.sort();
             sizes.dedup();
@@ -366,8 +396,8 @@ impl StreamingPredictor {
                     table,
                     y,
                     frame_count: 1,
-                    height: frame.height,
-                    width: frame.width,
+                    height,
+                    width,
                     crops: n,
                     size: s,
                 })?;
@@ -376,8 +406,8 @@ impl StreamingPredictor {
             }
             let plan = self.backend.plan(&g, &reads)?;
             let p = CropPlan {
-                width: frame.width,
-                height: frame.height,
+                width,
+                height,
                 plan,
                 frames,
                 ops,

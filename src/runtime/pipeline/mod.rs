@@ -341,6 +341,30 @@ impl Pipeline {
         self
     }
 
+    /// Plans every stage now for `[height, width]` frames: the detector's
+    /// batch, the pose estimator's and the predictor's every batch size.
+    /// Without it each is planned when first needed, and the frames behind
+    /// wait: a live camera's are then dropped.
+    ///
+    /// # Errors
+    /// A plan the device cannot hold.
+    pub fn prepare(&mut self, size: [usize; 2]) -> Result<()> {
+        if let Some(d) = &mut self.detecting {
+            if d.session.is_none() {
+                d.session = Some(d.detector.session(&self.backend, d.batch, size)?);
+            }
+        }
+        if let Some(p) = &mut self.posing {
+            let max = crate::perception::pose::MAX_CROPS;
+            for rows in (0..).map(|i| 1usize << i).take_while(|&r| r <= max) {
+                if let std::collections::btree_map::Entry::Vacant(e) = p.sessions.entry(rows) {
+                    e.insert(p.estimator.session(&self.backend, rows, size)?);
+                }
+            }
+        }
+        self.predictor.prepare(size)
+    }
+
     /// Whether the pose estimator runs.
     pub fn estimates_poses(&self) -> bool {
         self.posing.is_some()

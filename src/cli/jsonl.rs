@@ -1,0 +1,93 @@
+//! `--format jsonl`: one JSON object per frame, written and flushed as the
+//! frame is done, for a program downstream (a planner) that reads as the
+//! run goes. The layout is documented in docs/STREAMING.md, "Live
+//! sources".
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use vitped::error::{Error, Result};
+use vitped::runtime::pipeline::FrameResult;
+use vitped::runtime::stream::crosses;
+
+/// Where the lines go: `OUT/predictions.jsonl`, or standard output.
+pub struct JsonLines {
+    out: Box<dyn Write>,
+    /// The file, where there is one (for errors and the final words).
+    pub path: Option<PathBuf>,
+}
+
+impl JsonLines {
+    /// Lines into `path` (made new), each whole once written: a run that
+    /// stops keeps the frames it finished.
+    pub fn to_file(path: &Path) -> Result<Self> {
+        let f = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+        Ok(JsonLines {
+            out: Box::new(std::io::BufWriter::new(f)),
+            path: Some(path.to_path_buf()),
+        })
+    }
+
+    /// Lines onto standard output.
+    pub fn to_stdout() -> Self {
+        JsonLines {
+            out: Box::new(std::io::stdout()),
+            path: None,
+        }
+    }
+
+    /// Writes and flushes `r`'s line.
+    pub fn frame(&mut self, r: &FrameResult) -> Result<()> {
+        let mut line = serde_json::to_vec(&record(r)).unwrap_or_default();
+        line.push(b'\n');
+        let wrote = self.out.write_all(&line).and_then(|_| self.out.flush());
+        wrote.map_err(|e| match &self.path {
+            Some(p) => Error::io(p, e),
+            None => Error::Unsupported(format!("writing to standard output: {e}")),
+        })
+    }
+}
+
+/// One frame: its number and time, the latency so far, and every tracked
+/// pedestrian with its box, probability (null while its window fills),
+/// keypoints and orientation where they were computed.
+fn record(r: &FrameResult) -> serde_json::Value {
+    let pedestrians: Vec<serde_json::Value> = r
+        .tracks
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let p = r.predictions.iter().find(|p| p.track == d.track);
+            let p = p.map(|p| p.probability);
+            let keypoints = r.poses.get(i).map(|pose| {
+                pose.iter()
+                    .map(|k| [round(k.x, 2), round(k.y, 2), round(k.score, 4)])
+                    .collect::<Vec<_>>()
+            });
+            let facing = r.orientations.get(i).copied().flatten();
+            serde_json::json!({
+                "track": d.track,
+                "box": d.bbox.map(|v| round(v, 2)),
+                "probability": p,
+                "crossing": p.map(crosses),
+                "keypoints": keypoints,
+                "orientation": facing.map(|o| format!("{o:?}").to_lowercase()),
+            })
+        })
+        .collect();
+    let latency = r
+        .frame
+        .arrived
+        .map(|t| round(t.elapsed().as_secs_f64() * 1e3, 2));
+    serde_json::json!({
+        "frame": r.frame.index,
+        "time": r.frame.time.map(|t| round(t, 4)),
+        "latency_ms": latency,
+        "pedestrians": pedestrians,
+    })
+}
+
+fn round(v: impl Into<f64>, digits: i32) -> f64 {
+    let scale = 10f64.powi(digits);
+    (v.into() * scale).round() / scale
+}
