@@ -37,6 +37,7 @@ fn main() -> vitped::Result<()> {
             cache_slices: true,
             ..StreamOptions::default()
         },
+        ..PipelineOptions::default()
     };
     // The CPU backend needs no adapter; Backend::gpu(...) runs the same on a GPU.
     let mut pipeline = Pipeline::new(&model, &Backend::cpu(), tracking, opts)?;

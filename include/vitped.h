@@ -275,8 +275,10 @@ enum VitpedStatus vitped_pipeline_new(const struct VitpedModel *model,
                                       struct VitpedPipeline **out);
 
 // Runs one frame, `width × height` RGB bytes row by row (`rgb` holds
-// `width · height · 3`), through every stage; `*count` is then the number
-// of tracked pedestrians, read with `vitped_pipeline_pedestrian`.
+// `width · height · 3`), taken at `time` seconds (the camera's timestamp;
+// NaN: when this call came), through every stage; `*count` is then the
+// number of tracked pedestrians, read with `vitped_pipeline_pedestrian`.
+// Times must grow from frame to frame.
 //
 // # Safety
 // `pipeline` is a live handle; `rgb` holds `width · height · 3` bytes;
@@ -285,6 +287,7 @@ enum VitpedStatus vitped_pipeline_push(struct VitpedPipeline *pipeline,
                                        const uint8_t *rgb,
                                        size_t width,
                                        size_t height,
+                                       double time,
                                        size_t *count);
 
 // Pedestrian `index` of the last frame pushed into `*out`.

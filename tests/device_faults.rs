@@ -144,6 +144,7 @@ fn a_device_lost_mid_stream_ends_the_pipeline_with_an_error() {
             cache_slices: true,
             ..StreamOptions::default()
         },
+        ..PipelineOptions::default()
     };
     let mut p = Pipeline::new(
         &model,

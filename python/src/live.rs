@@ -107,7 +107,11 @@ impl Pipeline {
             ..StreamOptions::default()
         };
         let inner =
-            Inner::live(model, &backend, PipelineOptions { stride, stream }, pose).or_py()?;
+            Inner::live(model, &backend, PipelineOptions {
+                stride,
+                stream,
+                ..PipelineOptions::default()
+            }, pose).or_py()?;
         Ok(Pipeline {
             inner: Mutex::new(inner),
         })

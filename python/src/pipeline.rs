@@ -59,6 +59,7 @@ fn run(
     let opts = PipelineOptions {
         stride: a.stride,
         stream,
+        ..PipelineOptions::default()
     };
     let mut pipeline = Pipeline::new(&model, backend, tracking(a.tracks.as_ref())?, opts)?;
     if a.pose || reads_pose(&model) {

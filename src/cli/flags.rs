@@ -28,6 +28,7 @@ const PHRASES: &[(&str, &str)] = &[
 /// The library's names and the flags that set them.
 const NAMES: &[(&str, &str)] = &[
     ("PipelineOptions::stride", "--stride"),
+    ("PipelineOptions::pose_every", "--pose-every"),
     ("StreamOptions::max_tracks", "--max-tracks"),
     ("`FrameSource::folder`", "--frames"),
     ("`FrameSource::video`", "--video"),

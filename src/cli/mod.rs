@@ -295,12 +295,14 @@ pub enum Command {
     /// OUT/predictions.csv (frame,track,probability) and OUT/overlay/NNNNNN.png
     /// (boxes red when p ≥ 0.5, green below, grey while a window fills)
     ///
-    /// Windows are the model's `frames` consecutive observations of a track
-    /// (a track that misses a frame starts again). The shipped models were
-    /// trained at JAAD's 30 fps: with another source rate a window spans
-    /// frames/fps seconds instead of frames/30 (use --stride to thin a faster
-    /// source). Frames do not give the ego vehicle's speed: models that read it
-    /// get --ego-action for every frame.
+    /// Each window is the model's `frames` samples at the rate it was trained
+    /// at (its config's `fps`, 30 for the shipped models), placed by time
+    /// among the frames a track was seen in and blended between them, so any
+    /// camera rate, a jittery or a dropping one, gives the windows the model
+    /// learned (docs/STREAMING.md, "Windows"). Live sources (a stream URL, -,
+    /// a camera) are read as they come (docs/STREAMING.md, "Live sources").
+    /// Frames do not give the ego vehicle's speed: models that read it get
+    /// --ego-action for every frame.
     Predict {
         #[command(flatten)]
         args: predict::PredictArgs,

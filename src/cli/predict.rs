@@ -100,6 +100,11 @@ pub struct PredictArgs {
     /// "What a camera gives")
     #[arg(long)]
     pub pose: bool,
+    /// Estimate each tracked pedestrian's pose on every Nth frame it is seen, carrying it with
+    /// its box between (1 to 10): 1/N of the pose work, for keypoints up to N-1 frames old
+    /// (docs/STREAMING.md, "Live sources")
+    #[arg(long, default_value_t = 1)]
+    pub pose_every: usize,
     /// The pose estimator (a vitped-pose-1 file, docs/POSE.md); implies --pose. Default: the
     /// shipped MoveNet lightning (weights/movenet-lightning.safetensors, built into vitped)
     #[arg(long)]
@@ -310,8 +315,16 @@ fn run_claimed(
     let detecting = matches!(tracking, Tracking::Detect { .. });
     let mut pipeline = make_pipeline(a, backend, &model, tracking, pose)?;
     if source.live_read().is_some() {
-        // Planned before the first frame: none is dropped waiting for it.
+        // Planned at the first frame, before the next: none waits for planning later.
+        let t = Instant::now();
         pipeline.prepare([size[1], size[0]])?;
+        eprintln!(
+            "reading {} live ({}x{}); every stage planned in {:.1} s",
+            a.video.as_deref().unwrap_or(Path::new("-")).display(),
+            size[0],
+            size[1],
+            t.elapsed().as_secs_f64()
+        );
     }
     let video = match &a.video_out {
         Some(v) => Some(VideoWriter::start(v, size, fps)?),
@@ -493,6 +506,7 @@ fn make_pipeline(
 ) -> Result<Pipeline> {
     let opts = PipelineOptions {
         stride: a.stride,
+        pose_every: a.pose_every,
         stream: StreamOptions {
             max_tracks: a.max_tracks,
             ego_action: a.ego_action as u8,
@@ -791,6 +805,7 @@ pub fn demo(
         no_overlay: false,
         strict: false,
         pose: true,
+        pose_every: 1,
         pose_weights: None,
     };
     println!();

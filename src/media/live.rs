@@ -68,6 +68,12 @@ struct Queue {
     read: usize,
     /// Frames dropped because the caller was behind.
     dropped: usize,
+    /// Frames the reader may keep beyond the queue's size: `None` until the
+    /// caller takes its first frame (it plans its stages first), up to
+    /// [`STARTUP_BACKLOG`] then; after, what was waiting at that first
+    /// take, one less at every take: the start's frames are worked off,
+    /// never added to.
+    allowance: Option<usize>,
     /// The reader's end: `Some(None)` at the source's end, `Some(Some(why))`
     /// on an error.
     ended: Option<Option<String>>,
@@ -101,6 +107,12 @@ pub struct Live {
     cancel: Option<Box<dyn Fn() -> bool + Send>>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
+
+/// Frames kept for a caller that has not taken its first one yet (it plans
+/// its stages once the frame size is known): a start without drops where
+/// the caller then keeps up, its first frames late instead, as the latency
+/// figures show.
+pub const STARTUP_BACKLOG: usize = 32;
 
 /// Waits up to this much longer than the stall timeout for the first
 /// frame: ffmpeg probes a stream before it decodes it.
@@ -256,6 +268,9 @@ impl Live {
                 return Ok(None);
             }
             if let Some(f) = q.frames.pop_front() {
+                let left = q.frames.len();
+                let a = q.allowance.get_or_insert(left + 1);
+                *a = a.saturating_sub(1).min(left);
                 ready.notify_all();
                 self.last_frame = Instant::now();
                 return Ok(Some(f));
@@ -380,7 +395,8 @@ fn read_frames(
             _ => arrived.duration_since(t0).as_secs_f64(),
         });
         f.arrived = Some(arrived);
-        while q.frames.len() >= opts.queue && q.ended.is_none() {
+        let room = opts.queue.max(q.allowance.unwrap_or(STARTUP_BACKLOG));
+        while q.frames.len() >= room && q.ended.is_none() {
             if opts.realtime {
                 q.frames.pop_front();
                 q.dropped += 1;

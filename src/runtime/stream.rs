@@ -227,26 +227,8 @@ impl StreamingPredictor {
     pub fn new(model: &Model, backend: &Backend, opts: StreamOptions) -> Result<Self> {
         let members = model.config.members();
         let (window, fps) = (members[0].frames, members[0].fps);
-        if members.iter().any(|m| m.frames != window || m.fps != fps) {
-            return Err(Error::Unsupported(
-                "ensemble members with different `frames` or `fps` cannot share one stream of \
-                 windows"
-                    .into(),
-            ));
-        }
-        if !(opts.max_gap.is_finite() && opts.max_gap > 0.0) {
-            return Err(Error::field(
-                "StreamOptions::max_gap",
-                format!("must be a positive number of seconds, not {}", opts.max_gap),
-            ));
-        }
+        check_stream(model, &opts)?;
         let (specs, visual) = stream_specs(members)?;
-        if opts.max_tracks == 0 {
-            return Err(Error::field(
-                "StreamOptions::max_tracks",
-                "must be at least 1",
-            ));
-        }
         let batch = crate::io::limits::at_most(
             opts.max_tracks,
             crate::io::limits::MAX_BATCH,
@@ -939,6 +921,32 @@ fn buckets(max: usize) -> Vec<usize> {
         .collect();
     v.push(max);
     v
+}
+
+/// What one stream of windows needs: ensemble members that agree on
+/// `frames` and `fps`, a positive `max_gap` and at least one track.
+fn check_stream(model: &Model, opts: &StreamOptions) -> Result<()> {
+    let members = model.config.members();
+    let (window, fps) = (members[0].frames, members[0].fps);
+    if members.iter().any(|m| m.frames != window || m.fps != fps) {
+        return Err(Error::Unsupported(
+            "ensemble members with different `frames` or `fps` cannot share one stream of windows"
+                .into(),
+        ));
+    }
+    if !(opts.max_gap.is_finite() && opts.max_gap > 0.0) {
+        return Err(Error::field(
+            "StreamOptions::max_gap",
+            format!("must be a positive number of seconds, not {}", opts.max_gap),
+        ));
+    }
+    if opts.max_tracks == 0 {
+        return Err(Error::field(
+            "StreamOptions::max_tracks",
+            "must be at least 1",
+        ));
+    }
+    Ok(())
 }
 
 /// The smallest bucket that holds `n` (`max` beyond it: the work is split).

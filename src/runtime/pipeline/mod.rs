@@ -21,14 +21,17 @@ use crate::media::frames::{Ahead, Frame, FrameSource, READ_AHEAD};
 use crate::model::Model;
 use crate::perception::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
 use crate::perception::orientation::{orientation, Motion, Orientation};
-use crate::perception::pose::{Pose, PoseEstimator, PoseSession};
+use crate::perception::pose::{Pose, PoseEstimator};
 use crate::perception::scene::{scene, SceneClasses};
 use crate::perception::tracker::{Tracker, TrackerOptions};
 use crate::perception::tracks::{Detection, Tracks};
 use crate::runtime::backend::Backend;
 use crate::runtime::stream::{Observations, StreamOptions, StreamingPredictor, TrackProbability};
 
+mod posing;
 mod push;
+
+use posing::Posing;
 pub use push::{reads_pose, FrameOutput, Pedestrian};
 
 /// Where the pedestrians' tracks come from.
@@ -58,14 +61,23 @@ pub struct PipelineOptions {
     /// Use every Nth frame of the source (the others are handed over with
     /// their boxes but not detected in or predicted on).
     pub stride: usize,
+    /// Estimate each track's pose on every Nth frame it is seen (from its
+    /// first), carried with its box between: 1/N of the pose estimator's
+    /// work, for keypoints up to N-1 frames old. 1: every frame.
+    pub pose_every: usize,
     /// The streaming predictor's options.
     pub stream: StreamOptions,
 }
+
+/// The largest [`PipelineOptions::pose_every`]: a pose carried longer
+/// than this many frames no longer says how the pedestrian stands.
+pub const MAX_POSE_EVERY: usize = 10;
 
 impl Default for PipelineOptions {
     fn default() -> Self {
         PipelineOptions {
             stride: 1,
+            pose_every: 1,
             stream: StreamOptions::default(),
         }
     }
@@ -209,39 +221,6 @@ fn reads(model: &Model, features: &[Feature]) -> Option<Feature> {
         .find(|f| features.contains(f))
 }
 
-/// The pose estimator's state across a run: sessions by crop-count bucket
-/// (powers of two), planned for the first frame's size on first use.
-struct Posing {
-    estimator: PoseEstimator,
-    sessions: BTreeMap<usize, PoseSession>,
-}
-
-impl Posing {
-    /// Every box's pose, all of them in one submission (up to `MAX_CROPS`).
-    fn estimate(
-        &mut self,
-        backend: &Backend,
-        frame: &Frame,
-        tracks: &[Detection],
-    ) -> Result<Vec<Pose>> {
-        if tracks.is_empty() {
-            return Ok(Vec::new());
-        }
-        let max = crate::perception::pose::MAX_CROPS;
-        let rows = tracks.len().min(max).next_power_of_two().min(max);
-        let s = match self.sessions.entry(rows) {
-            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::btree_map::Entry::Vacant(e) => e.insert(self.estimator.session(
-                backend,
-                rows,
-                [frame.height, frame.width],
-            )?),
-        };
-        let boxes: Vec<[f32; 4]> = tracks.iter().map(|d| d.bbox.map(|v| v as f32)).collect();
-        s.estimate(frame, &boxes)
-    }
-}
-
 /// A model and its tracks, ready to run over a frame source.
 pub struct Pipeline {
     /// The pose estimator, where it runs.
@@ -275,6 +254,12 @@ impl Pipeline {
             return Err(Error::field(
                 "PipelineOptions::stride",
                 "must be at least 1",
+            ));
+        }
+        if !(1..=MAX_POSE_EVERY).contains(&opts.pose_every) {
+            return Err(Error::field(
+                "PipelineOptions::pose_every",
+                format!("must be 1 to {MAX_POSE_EVERY}"),
             ));
         }
         let predictor = StreamingPredictor::new(model, backend, opts.stream)?;
@@ -334,10 +319,7 @@ impl Pipeline {
     /// feature (without it, `pose` is zeros).
     #[must_use]
     pub fn with_pose(mut self, estimator: PoseEstimator) -> Self {
-        self.posing = Some(Posing {
-            estimator,
-            sessions: BTreeMap::new(),
-        });
+        self.posing = Some(Posing::new(estimator, self.opts.pose_every));
         self
     }
 
@@ -355,12 +337,7 @@ impl Pipeline {
             }
         }
         if let Some(p) = &mut self.posing {
-            let max = crate::perception::pose::MAX_CROPS;
-            for rows in (0..).map(|i| 1usize << i).take_while(|&r| r <= max) {
-                if let std::collections::btree_map::Entry::Vacant(e) = p.sessions.entry(rows) {
-                    e.insert(p.estimator.session(&self.backend, rows, size)?);
-                }
-            }
+            p.prepare(&self.backend, size)?;
         }
         self.predictor.prepare(size)
     }
