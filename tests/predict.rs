@@ -157,8 +157,10 @@ fn predict_writes_the_csv_and_an_overlay_per_frame() {
         .map(|l| l.split(',').map(String::from).collect())
         .collect();
     assert!(rows.len() > 40, "{} rows", rows.len());
-    // A window needs 16 consecutive observations: nothing before frame 16.
-    assert!(rows.iter().all(|r| r[0].parse::<usize>().unwrap() >= 16));
+    // A window spans 15/30 s of the track: at the excerpt's 10 fps
+    // (seqinfo.ini), 6 frames, so nothing before frame 6.
+    assert!(rows.iter().all(|r| r[0].parse::<usize>().unwrap() >= 6));
+    assert!(rows.iter().any(|r| r[0] == "6"));
     let overlays = std::fs::read_dir(out.join("overlay")).unwrap().count();
     assert_eq!(overlays, 40);
     let img = image::open(out.join("overlay/000030.png"))

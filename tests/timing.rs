@@ -48,8 +48,8 @@ fn probabilities(
         }
         let context = vec![FrameContext::default(); dets.len()];
         let obs = Observations {
-            poses: None,
             context: Some(&context),
+            ..Observations::default()
         };
         for p in s.push_observed(&f, dets, obs).unwrap() {
             out.insert((p.frame, p.track), p.probability);

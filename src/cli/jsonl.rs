@@ -6,6 +6,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use vitped::data::context::Light;
 use vitped::error::{Error, Result};
 use vitped::runtime::pipeline::FrameResult;
 use vitped::runtime::stream::crosses;
@@ -48,7 +49,8 @@ impl JsonLines {
     }
 }
 
-/// One frame: its number and time, the latency so far, and every tracked
+/// One frame: its number and time, the latency so far, the scene flags
+/// where the model reads them, and every tracked
 /// pedestrian with its box, probability (null while its window fills),
 /// keypoints and orientation where they were computed.
 fn record(r: &FrameResult) -> serde_json::Value {
@@ -79,10 +81,19 @@ fn record(r: &FrameResult) -> serde_json::Value {
         .frame
         .arrived
         .map(|t| round(t.elapsed().as_secs_f64() * 1e3, 2));
+    let scene = r.scene.map(|s| {
+        let light = match s.light {
+            Light::None => None,
+            Light::Red => Some("red"),
+            Light::Green => Some("green"),
+        };
+        serde_json::json!({"stop_sign": s.stop_sign, "traffic_light": light})
+    });
     serde_json::json!({
         "frame": r.frame.index,
         "time": r.frame.time.map(|t| round(t, 4)),
         "latency_ms": latency,
+        "scene": scene,
         "pedestrians": pedestrians,
     })
 }

@@ -82,6 +82,8 @@ struct Observation {
     pose: [f32; 36],
     /// What the camera made of its scene and orientation.
     context: FrameContext,
+    /// The ego vehicle's action code.
+    ego: u8,
     /// One `[S, S, 3]` crop per visual stream.
     crops: Vec<Vec<f32>>,
 }
@@ -133,7 +135,8 @@ pub struct StreamOptions {
     /// Tracks per model submission (the plan's batch).
     pub max_tracks: usize,
     /// The ego vehicle's action code for the `speed` feature (0 stopped ..
-    /// 4 accelerating), used for every frame: a camera alone does not know it.
+    /// 4 accelerating), used for every frame that does not give its own
+    /// ([`Observations::ego_action`]): a camera alone does not know it.
     pub ego_action: u8,
     /// Run each time slice of a factorised ViViT stream through its spatial
     /// encoder once, when its last frame arrives, and keep the result; off:
@@ -169,6 +172,9 @@ pub struct Observations<'a> {
     /// (`perception::scene`): required by a model that reads `orientation`,
     /// `stop_sign` or `traffic_light`.
     pub context: Option<&'a [FrameContext]>,
+    /// The ego vehicle's action at this frame (the vehicle's own bus knows
+    /// it), in [`StreamOptions::ego_action`]'s codes; `None`: that option's.
+    pub ego_action: Option<u8>,
 }
 
 /// The inputs of every window run so far (for `--save-inputs`).
@@ -487,7 +493,7 @@ impl StreamingPredictor {
     ) -> Result<Vec<TrackProbability>> {
         let obs = Observations {
             poses,
-            context: None,
+            ..Observations::default()
         };
         self.push_observed(frame, dets, obs)
     }
@@ -576,6 +582,15 @@ impl StreamingPredictor {
         dets: &[Detection],
         obs: &Observations,
     ) -> Result<()> {
+        if let Some(e) = obs.ego_action.filter(|&e| e > 4) {
+            return Err(Error::input(
+                "ego_action",
+                format!(
+                    "{e} at frame {} is no action code (0 stopped .. 4 accelerating)",
+                    frame.index
+                ),
+            ));
+        }
         let lens = [
             ("poses", obs.poses.map(<[_]>::len)),
             ("context", obs.context.map(<[_]>::len)),
@@ -641,6 +656,7 @@ impl StreamingPredictor {
                 bbox: d.bbox,
                 pose: obs.poses.map_or([0.0; 36], |p| p[i]),
                 context: obs.context.map_or_else(FrameContext::default, |c| c[i]),
+                ego: obs.ego_action.unwrap_or(self.opts.ego_action),
                 crops: crops.next().unwrap_or_default(),
             });
             // The second oldest reaching the first sample: the oldest is not needed.
@@ -830,7 +846,7 @@ impl StreamingPredictor {
             start_frame: 0,
             label: 0,
             boxes,
-            actions: vec![self.opts.ego_action; self.window],
+            actions: samples.iter().map(|s| seen[s.nearest()].ego).collect(),
             context: samples.iter().map(|s| seen[s.nearest()].context).collect(),
             poses,
         }

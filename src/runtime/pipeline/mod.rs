@@ -32,7 +32,7 @@ mod posing;
 mod push;
 
 use posing::Posing;
-pub use push::{reads_pose, FrameOutput, Pedestrian};
+pub use push::{reads_pose, FrameOutput, Known, Pedestrian};
 
 /// Where the pedestrians' tracks come from.
 pub enum Tracking {
@@ -102,6 +102,10 @@ pub struct FrameResult<'a> {
     pub predictions: &'a [TrackProbability],
     /// Each visible track's latest probability, for drawing.
     pub latest: &'a BTreeMap<String, f32>,
+    /// The scene the detector saw in this frame (its stop sign and traffic
+    /// light), where the model reads them; `None` otherwise, and off the
+    /// stride.
+    pub scene: Option<Scene>,
 }
 
 /// Seconds spent in each stage of a run.
@@ -411,10 +415,10 @@ impl Pipeline {
                 .push_back(frame.arrived.unwrap_or_else(Instant::now));
             pending.push(frame);
             if on_stride && self.batch_ready(&pending, batch) {
-                self.flush(&mut pending, &mut run, sink)?;
+                self.flush(&mut pending, &mut run, &Known::default(), sink)?;
             }
         }
-        self.flush(&mut pending, &mut run, sink)?;
+        self.flush(&mut pending, &mut run, &Known::default(), sink)?;
         Ok(run)
     }
 
@@ -428,19 +432,28 @@ impl Pipeline {
         (frame.index - 1).is_multiple_of(self.opts.stride)
     }
 
-    /// Detects in the stride frames of `pending` (where the detector runs),
-    /// then tracks, predicts and hands over each frame in order.
+    /// Detects in the stride frames of `pending` (where the detector runs
+    /// and `known` leaves it work), then tracks, predicts and hands over
+    /// each frame in order. `known` is what the caller gave of the frames
+    /// (one frame's, from a push; nothing, from a run).
     fn flush(
         &mut self,
         pending: &mut Vec<Frame>,
         run: &mut RunState,
+        known: &Known,
         sink: &mut impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<()> {
-        let detected = self.detect(pending, &mut run.summary.stages)?;
+        let detected = match self.detector_needed(known) {
+            true => self.detect(pending, &mut run.summary.stages)?,
+            false => vec![(Vec::new(), Scene::default()); pending.len()],
+        };
+        let sees_scene = self.detecting.as_ref().is_some_and(|d| d.scene.is_some());
         for (frame, (dets, scene)) in pending.drain(..).zip(detected) {
             let on_stride = self.on_stride(&frame);
+            let scene = known.scene.unwrap_or(scene);
+            let seen = ((sees_scene || known.scene.is_some()) && on_stride).then_some(scene);
             let t = Instant::now();
-            let tracks = self.tracks_at(&frame, &dets, on_stride, &mut run.summary);
+            let tracks = self.tracks_at(&frame, &dets, known, on_stride, &mut run.summary)?;
             run.summary.stages.track += t.elapsed().as_secs_f64();
             let t = Instant::now();
             let poses = match &mut self.posing {
@@ -456,27 +469,12 @@ impl Pipeline {
             };
             run.summary.stages.pose += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let predictions = if on_stride {
-                let features: Option<Vec<[f32; 36]>> = self.posing.as_ref().map(|_| {
-                    let size = [frame.height, frame.width];
-                    poses
-                        .iter()
-                        .map(|p| crate::perception::pose::pose_feature(p, size))
-                        .collect()
-                });
-                let obs = Observations {
-                    poses: features.as_deref(),
-                    context: context.as_deref(),
-                };
-                let out = self.predictor.push_observed(&frame, &tracks, obs)?;
-                run.latest
-                    .retain(|k, _| tracks.iter().any(|d| &d.track == k));
-                for p in &out {
-                    run.latest.insert(p.track.clone(), p.probability);
+            let predictions = match on_stride {
+                true => {
+                    let seen = (&poses[..], context.as_deref(), known.ego_action);
+                    self.predict_frame(&frame, &tracks, seen, &mut run.latest)?
                 }
-                out
-            } else {
-                Vec::new()
+                false => Vec::new(),
             };
             run.summary.stages.predict += t.elapsed().as_secs_f64();
             run.summary.frames += 1;
@@ -490,6 +488,7 @@ impl Pipeline {
                 orientations: &facing,
                 predictions: &predictions,
                 latest: &run.latest,
+                scene: seen,
             })?;
             run.summary.stages.sink += t.elapsed().as_secs_f64();
             if let Some(arrived) = run.arrivals.pop_front() {
@@ -497,6 +496,46 @@ impl Pipeline {
             }
         }
         Ok(())
+    }
+
+    /// Whether the detector must run: it is there, and the caller did not
+    /// give both the pedestrians and (where the model reads it) the scene.
+    fn detector_needed(&self, known: &Known) -> bool {
+        let Some(d) = &self.detecting else {
+            return false;
+        };
+        let people = known.tracks.is_some() || known.detections.is_some();
+        !people || (d.scene.is_some() && known.scene.is_none())
+    }
+
+    /// The streaming predictor's probabilities at `frame` from what was
+    /// seen of it (poses, context, the ego action), `latest` kept for
+    /// drawing.
+    fn predict_frame(
+        &mut self,
+        frame: &Frame,
+        tracks: &[Detection],
+        (poses, context, ego_action): (&[Pose], Option<&[FrameContext]>, Option<u8>),
+        latest: &mut BTreeMap<String, f32>,
+    ) -> Result<Vec<TrackProbability>> {
+        let features: Option<Vec<[f32; 36]>> = self.posing.as_ref().map(|_| {
+            let size = [frame.height, frame.width];
+            poses
+                .iter()
+                .map(|p| crate::perception::pose::pose_feature(p, size))
+                .collect()
+        });
+        let obs = Observations {
+            poses: features.as_deref(),
+            context,
+            ego_action,
+        };
+        let out = self.predictor.push_observed(frame, tracks, obs)?;
+        latest.retain(|k, _| tracks.iter().any(|d| &d.track == k));
+        for p in &out {
+            latest.insert(p.track.clone(), p.probability);
+        }
+        Ok(out)
     }
 
     /// The detector's boxes and the scene it sees for each frame of
@@ -546,22 +585,37 @@ impl Pipeline {
         Ok(out)
     }
 
-    /// The tracked boxes at `frame`: given, or the tracker's update with
-    /// `dets` on stride frames (it sees only the frames detected in, so a
-    /// stride does not age its tracks).
+    /// The tracked boxes at `frame`: the caller's (`known`), given, or the
+    /// tracker's update with `dets` (or the caller's detections) on stride
+    /// frames (it sees only the frames detected in, so a stride does not
+    /// age its tracks).
     fn tracks_at(
         &mut self,
         frame: &Frame,
         dets: &[Detection],
+        known: &Known,
         on_stride: bool,
         summary: &mut PipelineSummary,
-    ) -> Vec<Detection> {
+    ) -> Result<Vec<Detection>> {
+        if let Some(t) = &known.tracks {
+            if !t.is_empty() {
+                summary.tracks.frames.insert(frame.index, t.clone());
+            }
+            return Ok(t.clone());
+        }
         let Some(d) = &mut self.detecting else {
-            return self.given.at(frame.index).to_vec();
+            if known.detections.is_some() {
+                return Err(Error::field(
+                    "Known::detections",
+                    "need the pipeline's tracker (Tracking::Detect); give Known::tracks instead",
+                ));
+            }
+            return Ok(self.given.at(frame.index).to_vec());
         };
         if !on_stride {
-            return Vec::new();
+            return Ok(Vec::new());
         }
+        let dets = known.detections.as_deref().unwrap_or(dets);
         if !dets.is_empty() {
             summary.detections.frames.insert(frame.index, dets.to_vec());
         }
@@ -575,7 +629,7 @@ impl Pipeline {
         if !boxes.is_empty() {
             summary.tracks.frames.insert(frame.index, boxes.clone());
         }
-        boxes
+        Ok(boxes)
     }
 }
 

@@ -30,6 +30,26 @@ pub struct Pedestrian {
     pub probability: Option<f32>,
 }
 
+/// What the caller knows of a frame besides its pixels, for
+/// [`Pipeline::push_with`]; each part is optional, and what it gives the
+/// pipeline does not compute.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Known {
+    /// The frame's tracked pedestrians, from the caller's own tracker:
+    /// used as they are (the pipeline's tracker does not run).
+    pub tracks: Option<Vec<Detection>>,
+    /// The frame's person boxes, from the caller's own detector: tracked by
+    /// the pipeline's tracker instead of the detector's boxes.
+    pub detections: Option<Vec<Detection>>,
+    /// The scene (stop sign, traffic light) for a model that reads it,
+    /// instead of the detector's. With `tracks` or `detections` too, the
+    /// detector does not run at all.
+    pub scene: Option<crate::data::context::Scene>,
+    /// The ego vehicle's action at this frame, for a model that reads
+    /// `speed` (codes as `StreamOptions::ego_action`).
+    pub ego_action: Option<u8>,
+}
+
 /// What [`Pipeline::push`] gives back for one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameOutput {
@@ -39,6 +59,9 @@ pub struct FrameOutput {
     pub pedestrians: Vec<Pedestrian>,
     /// The detector's boxes at this frame, where it runs.
     pub detections: Vec<Detection>,
+    /// The scene flags the detector saw (stop sign, traffic light), where
+    /// the model reads them.
+    pub scene: Option<crate::data::context::Scene>,
     /// Seconds from the call to its results.
     pub latency: f64,
 }
@@ -66,6 +89,7 @@ impl FrameOutput {
             frame: r.frame.index,
             pedestrians,
             detections: r.detections.to_vec(),
+            scene: r.scene,
             latency: 0.0,
         }
     }
@@ -85,7 +109,25 @@ impl Pipeline {
     /// pose estimator; a time not after the last frame's; the detector's,
     /// the pose estimator's and the predictor's errors. After an error the
     /// pipeline may take further frames.
-    pub fn push(&mut self, mut frame: Frame, time: Option<f64>) -> Result<FrameOutput> {
+    pub fn push(&mut self, frame: Frame, time: Option<f64>) -> Result<FrameOutput> {
+        self.push_with(frame, time, &Known::default())
+    }
+
+    /// [`Pipeline::push`] with what the caller knows of the frame: its own
+    /// tracks or detections (an integrator's tracker), the scene, the ego
+    /// vehicle's action. A model reading the scene then runs on the
+    /// caller's tracks with the scene from the detector beside (a pipeline
+    /// made with [`Pipeline::live`]) or from `known`.
+    ///
+    /// # Errors
+    /// As [`Pipeline::push`]; `known.detections` without the pipeline's
+    /// tracker; an ego action that is no code.
+    pub fn push_with(
+        &mut self,
+        mut frame: Frame,
+        time: Option<f64>,
+        known: &Known,
+    ) -> Result<FrameOutput> {
         let t0 = frame.arrived.unwrap_or_else(Instant::now);
         self.check_stages()?;
         let mut state = std::mem::take(&mut self.pushed);
@@ -98,10 +140,15 @@ impl Pipeline {
         let done = match frame.check_same_size(&mut state.size) {
             Ok(()) => {
                 state.arrivals.push_back(t0);
-                self.flush(&mut vec![frame], &mut state, &mut |r: &FrameResult| {
-                    out = Some(FrameOutput::of(r));
-                    Ok(())
-                })
+                self.flush(
+                    &mut vec![frame],
+                    &mut state,
+                    known,
+                    &mut |r: &FrameResult| {
+                        out = Some(FrameOutput::of(r));
+                        Ok(())
+                    },
+                )
             }
             Err(e) => Err(e),
         };
