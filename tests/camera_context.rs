@@ -113,10 +113,46 @@ fn refused(weights: &str, extra: &[&str], needles: &[&str]) {
     assert!(!out.exists(), "a refused run leaves no folder");
 }
 
-/// Scene features come from the detector: given tracks cannot give them.
+/// Scene features come from the detector: with given tracks it runs beside
+/// them for the scene, and the given tracks are the pedestrians predicted.
 #[test]
-fn the_pixel_model_needs_the_detector() {
-    refused(PIXEL, &["--tracks", TRACKS], &["stop_sign", "detector"]);
+fn the_pixel_model_runs_on_given_tracks_with_the_detector_beside() {
+    let out = tmp("out");
+    let (ok, _, err) = vitped(&[
+        "predict",
+        "--backend",
+        "cpu",
+        "--frames",
+        FRAMES,
+        "--weights",
+        PIXEL,
+        "--tracks",
+        TRACKS,
+        "--no-overlay",
+        "--out",
+        s(&out),
+    ]);
+    assert!(ok, "{err}");
+    let given: std::collections::BTreeSet<String> = std::fs::read_to_string(TRACKS)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').nth(1).unwrap().to_string())
+        .collect();
+    let rows = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
+    let tracks: Vec<&str> = rows
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap())
+        .collect();
+    assert!(tracks.len() > 30, "{} rows", tracks.len());
+    assert!(
+        tracks.iter().all(|t| given.contains(*t)),
+        "only the given tracks"
+    );
+    assert!(
+        !out.join("detections.txt").exists(),
+        "the detector found no pedestrians here"
+    );
 }
 
 /// A model reading what only an annotator knows is refused, naming it.

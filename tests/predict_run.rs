@@ -66,11 +66,19 @@ fn unpadded_frames(n: usize) -> Tmp {
 #[test]
 fn frames_named_without_zero_padding_are_taken_in_counting_order() {
     let padded = tmp("padded");
-    let (ok, _, err) = predict(&padded, &["--frames", &frames(), "--tracks", &tracks()]);
+    // The copy has no ../seqinfo.ini: both runs are told the excerpt's rate.
+    let fps = ["--fps", "10"];
+    let (ok, _, err) = predict(
+        &padded,
+        &[&["--frames", &frames(), "--tracks", &tracks()][..], &fps].concat(),
+    );
     assert!(ok, "{err}");
     let dir = unpadded_frames(40);
     let out = tmp("unpadded-out");
-    let (ok, _, err) = predict(&out, &["--frames", s(&dir), "--tracks", &tracks()]);
+    let (ok, _, err) = predict(
+        &out,
+        &[&["--frames", s(&dir), "--tracks", &tracks()][..], &fps].concat(),
+    );
     assert!(ok, "{err}");
     assert_eq!(rows(&out), rows(&padded));
     assert!(rows(&out).len() > 40);
@@ -304,7 +312,7 @@ fn each_run_owns_its_output_folder_and_its_video() {
 }
 
 #[test]
-fn the_video_keeps_the_source_rate_and_a_notice_names_the_model_rate() {
+fn the_video_keeps_the_source_rate_and_windows_need_no_notice() {
     let v10 = tmp("ten.mp4");
     let (ok, _, err) = predict(
         &tmp("o"),
@@ -320,14 +328,11 @@ fn the_video_keeps_the_source_rate_and_a_notice_names_the_model_rate() {
     );
     assert!(ok, "{err}");
     assert_eq!(video_frames(&v10), (40, "10/1".to_string()));
+    // Windows are sampled at the model's rate from the 10 fps frames: no
+    // rate is wrong, so none is said.
     assert!(
-        err.contains("runs at 10 fps") && err.contains("trained at 30 fps"),
+        !err.contains("notice: at") && !err.contains("rate is unknown"),
         "{err}"
-    );
-    assert_eq!(
-        err.matches("trained at 30 fps").count(),
-        1,
-        "said once: {err}"
     );
     // A 30 fps video: its rate, and no notice.
     let src = tmp("thirty.mp4");
@@ -354,7 +359,7 @@ fn the_video_keeps_the_source_rate_and_a_notice_names_the_model_rate() {
     );
     assert!(ok, "{err}");
     assert_eq!(video_frames(&v30), (20, "30/1".to_string()));
-    assert!(!err.contains("trained at 30 fps"), "{err}");
+    assert!(!err.contains("frame rate"), "{err}");
 }
 
 #[test]
@@ -596,8 +601,9 @@ fn a_gpu_that_fails_mid_stream_is_an_error_that_leaves_no_video() {
     assert!(!ok, "{err}");
     assert!(err.contains("gpu:"), "{err}");
     assert!(!video.exists() && !video.with_file_name(".v.mp4.partial").exists());
-    // The frames before the first full window were drawn, and stay.
-    assert!(overlays(&out) >= 15, "{}", overlays(&out));
+    // The frames before the first full window (frame 6: 15/30 s at the
+    // excerpt's 10 fps) were drawn, and stay.
+    assert!(overlays(&out) >= 5, "{}", overlays(&out));
 }
 
 /// The overlays are written on a thread of their own: an encoder that stops

@@ -514,8 +514,12 @@ fn make_pipeline(
             ..StreamOptions::default()
         },
     };
+    let (tracking, beside) = scene_beside(a, model, tracking)?;
     let mut pipeline = Pipeline::new(model, backend, tracking, opts)
         .map_err(|e| name_batch_flag(e, "--max-tracks"))?;
+    if let Some((given, tracked)) = beside {
+        pipeline = pipeline.with_pedestrians(given, tracked)?;
+    }
     if let Some(p) = pose {
         pipeline = pipeline.with_pose(p);
     }
@@ -574,6 +578,35 @@ fn tracking(a: &PredictArgs, live: bool) -> Result<Tracking> {
             }
         }
     })
+}
+
+/// A model that reads the scene (`stop_sign`, `traffic_light`) on given
+/// tracks or detections: the detector runs beside them for the scene
+/// only, and they are taken as the frames' pedestrians.
+fn scene_beside(
+    a: &PredictArgs,
+    model: &vitped::model::Model,
+    tracking: Tracking,
+) -> Result<(Tracking, Option<(Tracks, bool)>)> {
+    let scene = [Feature::StopSign, Feature::TrafficLight];
+    let reads_scene = model
+        .config
+        .nonvisual_features()
+        .iter()
+        .any(|f| scene.contains(f));
+    let given = match tracking {
+        Tracking::Given(t) if reads_scene => (t, true),
+        Tracking::Detections(d, _) if reads_scene => (d, false),
+        other => return Ok((other, None)),
+    };
+    let o = a.detector.options(a.stride)?;
+    let detect = Tracking::Detect {
+        detector: Box::new(a.detector.load()?),
+        decode: o.decode,
+        batch: o.batch,
+        tracker: vitped::perception::tracker::TrackerOptions::default(),
+    };
+    Ok((detect, Some(given)))
 }
 
 /// What the model's predictions rest on that a user should know, said

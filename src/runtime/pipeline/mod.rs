@@ -240,6 +240,10 @@ pub struct Pipeline {
     opts: PipelineOptions,
     /// What the frames given to `push` did so far.
     pushed: RunState,
+    /// Pedestrians taken instead of the detector's, by frame: tracks
+    /// (`true`) or detections for the tracker (`false`)
+    /// ([`Pipeline::with_pedestrians`]).
+    beside: Option<(Tracks, bool)>,
 }
 
 impl Pipeline {
@@ -292,7 +296,8 @@ impl Pipeline {
             _ if scene_feature.is_some() => {
                 return Err(Error::Unsupported(format!(
                     "the model reads `{}`, which comes from the detector's COCO classes: let the \
-                     detector find the pedestrians (not given tracks or detections)",
+                     detector run beside given tracks or detections (Tracking::Detect with \
+                     Pipeline::with_pedestrians)",
                     scene_feature.map_or("", Feature::name)
                 )))
             }
@@ -315,7 +320,37 @@ impl Pipeline {
             seeing,
             opts,
             pushed: RunState::default(),
+            beside: None,
         })
+    }
+
+    /// Takes the pedestrians of every frame from `given` instead of the
+    /// detector, which then runs beside for the scene only (a model reading
+    /// `stop_sign` or `traffic_light` on an integrator's tracks): `given`
+    /// holds tracks (`tracked`) or detections the tracker links.
+    ///
+    /// # Errors
+    /// A pipeline without the detector (not [`Tracking::Detect`]).
+    pub fn with_pedestrians(mut self, given: Tracks, tracked: bool) -> Result<Self> {
+        if self.detecting.is_none() {
+            return Err(Error::field(
+                "Pipeline::with_pedestrians",
+                "needs a pipeline with the detector (Tracking::Detect): it runs beside for the scene",
+            ));
+        }
+        self.beside = Some((given, tracked));
+        Ok(self)
+    }
+
+    /// What is known of `frame`: `known`, or the pedestrians taken beside
+    /// the detector ([`Pipeline::with_pedestrians`]).
+    fn known_for(&self, frame: &Frame, known: &Known) -> Known {
+        let mut k = known.clone();
+        if let (None, None, Some((given, tracked))) = (&k.tracks, &k.detections, &self.beside) {
+            let at = Some(given.at(frame.index).to_vec());
+            (k.tracks, k.detections) = if *tracked { (at, None) } else { (None, at) };
+        }
+        k
     }
 
     /// Runs `estimator` on every tracked pedestrian of every used frame: the
@@ -453,6 +488,7 @@ impl Pipeline {
             let scene = known.scene.unwrap_or(scene);
             let seen = ((sees_scene || known.scene.is_some()) && on_stride).then_some(scene);
             let t = Instant::now();
+            let known = &self.known_for(&frame, known);
             let tracks = self.tracks_at(&frame, &dets, known, on_stride, &mut run.summary)?;
             run.summary.stages.track += t.elapsed().as_secs_f64();
             let t = Instant::now();
@@ -504,7 +540,7 @@ impl Pipeline {
         let Some(d) = &self.detecting else {
             return false;
         };
-        let people = known.tracks.is_some() || known.detections.is_some();
+        let people = known.tracks.is_some() || known.detections.is_some() || self.beside.is_some();
         !people || (d.scene.is_some() && known.scene.is_none())
     }
 
