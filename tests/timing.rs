@@ -1,6 +1,6 @@
 //! Windows in time, not in frames: the same pedestrians seen at 10 fps, and
 //! at every 2nd and every 3rd of those frames with their timestamps, give
-//! probabilities that agree (docs/STREAMING.md, "Time"), where windows
+//! probabilities that agree (docs/STREAMING.md, "Windows"), where windows
 //! counted in frames do not.
 
 use std::collections::BTreeMap;

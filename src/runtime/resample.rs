@@ -3,7 +3,7 @@
 //! sample times ending at the newest frame, `1/fps` apart, placed among
 //! the frames the track was actually seen in. A camera at 10, 15, 25 or
 //! 60 fps, or one that drops frames, then gives windows that span what the
-//! model learned (docs/STREAMING.md, "Time").
+//! model learned (docs/STREAMING.md, "Windows").
 
 /// Where one sample time falls among a track's observations (oldest
 /// first): between `before` and `after` (equal where it falls on one),

@@ -144,7 +144,7 @@ pub struct StreamOptions {
     pub cache_slices: bool,
     /// Seconds a track may go unseen between two frames it is in before
     /// its window starts again: a longer gap is not bridged by
-    /// interpolation (docs/STREAMING.md, "Time").
+    /// interpolation (docs/STREAMING.md, "Windows").
     pub max_gap: f64,
 }
 
