@@ -52,20 +52,8 @@ fn orientation_of_real_pedestrians_from_the_engines_keypoints() {
 #[test]
 fn the_pixel_model_runs_from_pixels_with_orientation_filled() {
     let (out, saved) = (tmp("out"), tmp("inputs.safetensors"));
-    let (ok, _, err) = vitped(&[
-        "predict",
-        "--backend",
-        "cpu",
-        "--frames",
-        FRAMES,
-        "--weights",
-        PIXEL,
-        "--out",
-        s(&out),
-        "--no-overlay",
-        "--save-inputs",
-        s(&saved),
-    ]);
+    let extra = ["--no-overlay", "--save-inputs", s(&saved)];
+    let (ok, _, err) = vitped(&predict_args(PIXEL, &extra, &out));
     assert!(ok, "{err}");
     let rows = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
     assert!(rows.lines().count() > 10, "{rows}");
@@ -94,10 +82,9 @@ fn the_pixel_model_runs_from_pixels_with_orientation_filled() {
     );
 }
 
-/// `predict` over the excerpt's frames with `weights` and `extra` flags
-/// fails naming each of `needles`, and leaves no output folder.
-fn refused(weights: &str, extra: &[&str], needles: &[&str]) {
-    let out = tmp("out");
+/// `predict` on the CPU over the excerpt's frames with `weights`, `extra`
+/// flags and `--out out`.
+fn predict_args<'a>(weights: &'a str, extra: &[&'a str], out: &'a Path) -> Vec<&'a str> {
     let mut args = vec![
         "predict",
         "--backend",
@@ -108,8 +95,15 @@ fn refused(weights: &str, extra: &[&str], needles: &[&str]) {
         weights,
     ];
     args.extend(extra);
-    args.extend(["--out", s(&out)]);
-    common::fails_with(&args, needles);
+    args.extend(["--out", s(out)]);
+    args
+}
+
+/// `predict` over the excerpt's frames with `weights` and `extra` flags
+/// fails naming each of `needles`, and leaves no output folder.
+fn refused(weights: &str, extra: &[&str], needles: &[&str]) {
+    let out = tmp("out");
+    common::fails_with(&predict_args(weights, extra, &out), needles);
     assert!(!out.exists(), "a refused run leaves no folder");
 }
 
@@ -118,20 +112,8 @@ fn refused(weights: &str, extra: &[&str], needles: &[&str]) {
 #[test]
 fn the_pixel_model_runs_on_given_tracks_with_the_detector_beside() {
     let out = tmp("out");
-    let (ok, _, err) = vitped(&[
-        "predict",
-        "--backend",
-        "cpu",
-        "--frames",
-        FRAMES,
-        "--weights",
-        PIXEL,
-        "--tracks",
-        TRACKS,
-        "--no-overlay",
-        "--out",
-        s(&out),
-    ]);
+    let extra = ["--tracks", TRACKS, "--no-overlay"];
+    let (ok, _, err) = vitped(&predict_args(PIXEL, &extra, &out));
     assert!(ok, "{err}");
     let given: std::collections::BTreeSet<String> = std::fs::read_to_string(TRACKS)
         .unwrap()

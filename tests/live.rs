@@ -85,6 +85,16 @@ fn count(j: &serde_json::Value, key: &str) -> u64 {
         .unwrap_or_else(|| panic!("run.json {key}: {j}"))
 }
 
+/// run.json's frames read, after checking that each was processed or
+/// dropped: counted apart (the reader counts what it takes and drops, the
+/// run what it finished), so a frame lost between them shows.
+fn frames_read(j: &serde_json::Value) -> u64 {
+    let read = count(j, "frames_read");
+    let (done, dropped) = (count(j, "frames_processed"), count(j, "frames_dropped"));
+    assert_eq!(read, done + dropped, "{j}");
+    read
+}
+
 /// The frame numbers of `predictions.csv`, each row's probability in [0, 1].
 fn prediction_frames(out: &Path) -> Vec<u64> {
     let text = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
@@ -137,14 +147,7 @@ fn an_mpegts_stream_over_udp_is_read_live_and_ends_by_the_stall_timeout() {
     let j = run_json(&out);
     assert_eq!(j["live"], true);
     assert_eq!(j["stalled"], true);
-    let (read, done, dropped) = (
-        count(&j, "frames_read"),
-        count(&j, "frames_processed"),
-        count(&j, "frames_dropped"),
-    );
-    // Counted apart (the reader counts what it takes and drops, the run
-    // what it finished): every frame handed over is one or the other.
-    assert_eq!(read, done + dropped, "{j}");
+    let (read, dropped) = (frames_read(&j), count(&j, "frames_dropped"));
     // ffmpeg keeps a stream's newest few frames until more data comes, and
     // this stream stops: at most 6 of the 80 stay there.
     assert!((74..=80).contains(&read), "{j}");
@@ -218,14 +221,10 @@ fn a_source_that_stalls_ends_the_run_with_its_outputs_whole() {
     assert!(err.contains("sent no frame for 1 s"), "{err}");
     let j = run_json(&out);
     assert_eq!(j["stalled"], true);
-    let read = count(&j, "frames_read");
+    let read = frames_read(&j);
     // The MJPEG reader ends a frame at the next one's start: the last of
     // the 12 waits for a 13th that never comes.
     assert!((10..=12).contains(&read), "{j}");
-    assert_eq!(
-        read,
-        count(&j, "frames_processed") + count(&j, "frames_dropped")
-    );
     assert!(out.join("summary.csv").is_file() && out.join("predictions.csv").is_file());
 }
 
@@ -298,12 +297,7 @@ fn sigterm_in_the_middle_of_a_stream_ends_it_with_the_outputs_whole() {
     assert!(err.contains("was stopped (SIGTERM)"), "{err}");
     let j = run_json(&out);
     assert_eq!(j["stalled"], false);
-    let read = count(&j, "frames_read");
-    assert!(read >= 5, "{j}");
-    assert_eq!(
-        read,
-        count(&j, "frames_processed") + count(&j, "frames_dropped")
-    );
+    assert!(frames_read(&j) >= 5, "{j}");
     prediction_frames(&out);
     assert!(!running(ffmpeg), "ffmpeg {ffmpeg} outlived the run");
 }

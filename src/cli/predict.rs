@@ -18,7 +18,7 @@ use vitped::perception::pose::PoseEstimator;
 use vitped::perception::tracks::Tracks;
 use vitped::runtime::backend::Backend;
 use vitped::runtime::pipeline::{
-    reads_pose, why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
+    reads_pose, reads_scene, why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
 };
 use vitped::runtime::stream::StreamOptions;
 
@@ -167,7 +167,7 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
     let (frames, video) = (a.frames.as_deref(), a.video.as_deref());
     let mut source = super::detect::open_source(frames, video, a.strict, (live, a.realtime))?;
     let size = source.frame_size()?;
-    let tracking = tracking(a, source.live_read().is_some())?;
+    let tracking = tracking(a, source.is_live())?;
     let given = match &tracking {
         Tracking::Given(t) => {
             let path = a.tracks.as_deref().unwrap_or(Path::new("--tracks"));
@@ -243,7 +243,7 @@ fn frame_rate(a: &PredictArgs, source: &mut FrameSource, model: &vitped::model::
     if let Some(f) = a.fps {
         source.set_fps(f);
     }
-    let timed_on_arrival = source.live_read().is_some() && !a.no_realtime;
+    let timed_on_arrival = source.is_live() && !a.no_realtime;
     let Some(fps) = source.fps() else {
         if timed_on_arrival {
             // Its frames are timed as they come: the rate only sets --video-out's.
@@ -314,7 +314,7 @@ fn run_claimed(
     } = setup;
     let detecting = matches!(tracking, Tracking::Detect { .. });
     let mut pipeline = make_pipeline(a, backend, &model, tracking, pose)?;
-    if source.live_read().is_some() {
+    if source.is_live() {
         // Planned at the first frame, before the next: none waits for planning later.
         let t = Instant::now();
         pipeline.prepare([size[1], size[0]])?;
@@ -332,7 +332,7 @@ fn run_claimed(
     };
     let poses = pipeline.estimates_poses();
     let mut sinks = Sinks::start(a, out, poses, video, source.len_hint())?;
-    let live = source.live_read().is_some();
+    let live = source.is_live();
     let run = pipeline.run(&mut source, |r| {
         // A live source ends at a stop instead, its outputs written whole.
         if !live {
@@ -386,7 +386,7 @@ pub struct StreamEnd {
 impl StreamEnd {
     fn of(source: &mut FrameSource, sinks: &Sinks) -> Self {
         StreamEnd {
-            live: source.live_read().is_some(),
+            live: source.is_live(),
             read: source.live_read().unwrap_or(sinks.taken),
             dropped: source.dropped(),
             stalled: source.as_live().is_some_and(|l| l.stalled()),
@@ -588,12 +588,7 @@ fn scene_beside(
     model: &vitped::model::Model,
     tracking: Tracking,
 ) -> Result<(Tracking, Option<(Tracks, bool)>)> {
-    let scene = [Feature::StopSign, Feature::TrafficLight];
-    let reads_scene = model
-        .config
-        .nonvisual_features()
-        .iter()
-        .any(|f| scene.contains(f));
+    let reads_scene = reads_scene(model);
     let given = match tracking {
         Tracking::Given(t) if reads_scene => (t, true),
         Tracking::Detections(d, _) if reads_scene => (d, false),

@@ -94,6 +94,11 @@ impl FrameSource {
         }
     }
 
+    /// Whether this is a live source ([`Live`]).
+    pub fn is_live(&self) -> bool {
+        matches!(self, FrameSource::Live(_))
+    }
+
     /// A live source's count of the frames it took so far, those dropped
     /// included (`None` for the others).
     pub fn live_read(&self) -> Option<usize> {

@@ -15,7 +15,7 @@ use std::sync::{mpsc, Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use super::frame::Frame;
-use super::video::{kill_with_parent, spawn_error};
+use super::video::spawn_ffmpeg;
 use crate::error::{Error, Result};
 
 /// How a live source is read.
@@ -149,14 +149,7 @@ impl Live {
             cmd.args(["-i", name]);
         }
         cmd.args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
-        kill_with_parent(&mut cmd);
-        let mut child = cmd
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| spawn_error("ffmpeg", e))?;
-        let stdout = child.stdout.take().expect("piped stdout");
-        let stderr = child.stderr.take().expect("piped stderr");
+        let (child, stdout, stderr) = spawn_ffmpeg(&mut cmd)?;
         let said = Arc::new(Mutex::new(VecDeque::new()));
         let (to_open, header) = mpsc::channel();
         let log = std::thread::spawn({

@@ -6,7 +6,7 @@
 
 use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, Stdio};
+use std::process::{Child, ChildStderr, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -35,6 +35,20 @@ pub fn kill_with_parent(cmd: &mut Command) {
     }
     #[cfg(not(target_os = "linux"))]
     let _ = cmd;
+}
+
+/// Starts `ffmpeg` as `cmd` says, its frames and its messages piped to
+/// us, dying with this process ([`kill_with_parent`]).
+pub(crate) fn spawn_ffmpeg(cmd: &mut Command) -> Result<(Child, ChildStdout, ChildStderr)> {
+    kill_with_parent(cmd);
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| spawn_error("ffmpeg", e))?;
+    let stdout = child.stdout.take().expect("piped stdout");
+    let stderr = child.stderr.take().expect("piped stderr");
+    Ok((child, stdout, stderr))
 }
 
 pub(crate) fn spawn_error(what: &str, e: std::io::Error) -> Error {
@@ -190,14 +204,7 @@ impl Video {
         cmd.args(["-v", "error", "-nostdin", "-i"])
             .arg(path)
             .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
-        kill_with_parent(&mut cmd);
-        let mut child = cmd
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| spawn_error("ffmpeg", e))?;
-        let stdout = child.stdout.take().expect("piped stdout");
-        let stderr = child.stderr.take().expect("piped stderr");
+        let (child, stdout, stderr) = spawn_ffmpeg(&mut cmd)?;
         let decoded = Arc::new(AtomicUsize::new(0));
         let log = Arc::new(Mutex::new(DecodeLog::default()));
         let (d, l) = (decoded.clone(), log.clone());

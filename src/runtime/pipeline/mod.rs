@@ -217,6 +217,16 @@ impl Seeing {
 }
 
 /// The first of `features` that a non-visual stream of `model` reads.
+/// The features made from the detector's scene classes.
+const SCENE: [Feature; 2] = [Feature::StopSign, Feature::TrafficLight];
+
+/// Whether `model` reads the scene (`stop_sign`, `traffic_light`), which
+/// the detector gives: on given tracks it must run beside them
+/// ([`Pipeline::with_pedestrians`]).
+pub fn reads_scene(model: &Model) -> bool {
+    reads(model, &SCENE).is_some()
+}
+
 fn reads(model: &Model, features: &[Feature]) -> Option<Feature> {
     model
         .config
@@ -271,7 +281,7 @@ impl Pipeline {
             ));
         }
         let predictor = StreamingPredictor::new(model, backend, opts.stream)?;
-        let scene_feature = reads(model, &[Feature::StopSign, Feature::TrafficLight]);
+        let scene_feature = reads(model, &SCENE);
         let (given, detecting) = match tracking {
             Tracking::Detect {
                 detector,
