@@ -4,48 +4,61 @@
 //! sources".
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+use super::rowfile::RowFile;
 use vitped::data::context::Light;
 use vitped::error::{Error, Result};
 use vitped::runtime::pipeline::FrameResult;
 use vitped::runtime::stream::crosses;
 
 /// Where the lines go: `OUT/predictions.jsonl`, or standard output.
-pub struct JsonLines {
-    out: Box<dyn Write>,
-    /// The file, where there is one (for errors and the final words).
-    pub path: Option<PathBuf>,
+pub enum JsonLines {
+    File(RowFile),
+    /// Standard output, written as each line is done. A reader that is
+    /// slow holds the run back (the pipe fills and the write waits: a live
+    /// source then drops frames, counted); one that is gone ends the run
+    /// quietly, as a Unix tool does.
+    Stdout,
 }
 
 impl JsonLines {
     /// Lines into `path` (made new), each whole once written: a run that
     /// stops keeps the frames it finished.
     pub fn to_file(path: &Path) -> Result<Self> {
-        let f = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-        Ok(JsonLines {
-            out: Box::new(std::io::BufWriter::new(f)),
-            path: Some(path.to_path_buf()),
-        })
+        Ok(JsonLines::File(RowFile::create(path, b"", b"")?))
     }
 
-    /// Lines onto standard output.
-    pub fn to_stdout() -> Self {
-        JsonLines {
-            out: Box::new(std::io::stdout()),
-            path: None,
-        }
-    }
-
-    /// Writes and flushes `r`'s line.
+    /// Writes `r`'s line.
     pub fn frame(&mut self, r: &FrameResult) -> Result<()> {
         let mut line = serde_json::to_vec(&record(r)).unwrap_or_default();
         line.push(b'\n');
-        let wrote = self.out.write_all(&line).and_then(|_| self.out.flush());
-        wrote.map_err(|e| match &self.path {
-            Some(p) => Error::io(p, e),
-            None => Error::Unsupported(format!("writing to standard output: {e}")),
-        })
+        match self {
+            JsonLines::File(f) => {
+                f.row(&line);
+                f.commit()
+            }
+            JsonLines::Stdout => {
+                let mut out = std::io::stdout().lock();
+                match out.write_all(&line).and_then(|_| out.flush()) {
+                    Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+                        super::interrupt::stdout_closed();
+                        Ok(())
+                    }
+                    r => r.map_err(|e| {
+                        Error::Unsupported(format!("writing to standard output: {e}"))
+                    }),
+                }
+            }
+        }
+    }
+
+    /// Closes the file (its lines are whole already).
+    pub fn finish(self) -> Result<()> {
+        match self {
+            JsonLines::File(f) => f.finish().map(|_| ()),
+            JsonLines::Stdout => Ok(()),
+        }
     }
 }
 
@@ -95,6 +108,7 @@ fn record(r: &FrameResult) -> serde_json::Value {
         "latency_ms": latency,
         "scene": scene,
         "pedestrians": pedestrians,
+        "cpu_fallback": r.fallback,
     })
 }
 

@@ -12,6 +12,7 @@ mod outputs;
 mod overlays;
 mod predict;
 mod profile;
+mod rowfile;
 mod sinks;
 
 use clap::{Parser, Subcommand, ValueEnum};

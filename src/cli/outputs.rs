@@ -9,7 +9,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 
+use super::rowfile::RowFile;
 use vitped::error::{Error, Result};
+use vitped::runtime::pipeline::FrameResult;
 use vitped::runtime::stream::{crosses, TrackProbability};
 
 /// The files a run writes into OUT (besides `overlay/`).
@@ -64,6 +66,7 @@ impl OutDir {
         }
         let made = !path.exists();
         std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
+        check_writable(path)?;
         Ok(OutDir {
             path: path.to_path_buf(),
             made,
@@ -110,6 +113,73 @@ impl OutDir {
     }
 }
 
+/// Refuses a run that would write over what it reads: an output path
+/// (`--video-out`, `--save-inputs`, OUT's files and `overlay/`) that is
+/// one of its inputs (the frames, the video, the tracks or detections, the
+/// model, the pose estimator, the detector).
+pub fn check_not_inputs(a: &super::predict::PredictArgs) -> Result<()> {
+    let inputs = [
+        ("--frames", &a.frames),
+        ("--video", &a.video),
+        ("--tracks", &a.tracks),
+        ("--detections", &a.detections),
+        ("--weights", &a.weights),
+        ("--pose-weights", &a.pose_weights),
+        ("--detector", &a.detector.detector),
+    ];
+    let mut outputs: Vec<(String, PathBuf)> = [("--video-out", &a.video_out), ("--save-inputs", &a.save_inputs)]
+        .into_iter()
+        .filter_map(|(f, p)| p.clone().map(|p| (f.to_string(), p)))
+        .collect();
+    if a.out != Path::new("-") {
+        for f in RUN_FILES.iter().chain(&["overlay"]) {
+            outputs.push((format!("--out's {f}"), a.out.join(f)));
+        }
+    }
+    for (out_flag, o) in &outputs {
+        let o = resolved(o);
+        for (in_flag, i) in inputs.iter().filter_map(|(f, p)| Some((f, p.as_deref()?))) {
+            let name = i.to_string_lossy();
+            if name != "-" && !name.contains("://") && resolved(i) == o {
+                return Err(Error::data(
+                    i,
+                    format!(
+                        "is both {in_flag} and {out_flag}: the run would write over what it \
+                         reads; name another output"
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `p` absolute with its links resolved, as far as it exists.
+fn resolved(p: &Path) -> PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    match (parent.canonicalize(), p.file_name()) {
+        (Ok(d), Some(n)) => d.join(n),
+        _ => std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf()),
+    }
+}
+
+/// A file made and removed in `dir`: a folder that cannot be written (read
+/// only, full) is refused before any frame is read.
+fn check_writable(dir: &Path) -> Result<()> {
+    let probe = dir.join(format!(".vitped-write-check-{}", std::process::id()));
+    let made = std::fs::File::create(&probe).and_then(|mut f| f.write_all(b"0\n"));
+    let _ = std::fs::remove_file(&probe);
+    made.map_err(|e| {
+        Error::data(
+            dir,
+            format!("cannot be written ({e}): --out names a folder the run can write into"),
+        )
+    })
+}
+
 /// Removes [`RUN_FILES`] and `overlay/NNNNNN.png` from `dir` (and
 /// `overlay/` once empty).
 fn remove_earlier_run(dir: &Path) -> Result<()> {
@@ -136,9 +206,11 @@ fn remove_earlier_run(dir: &Path) -> Result<()> {
 }
 
 /// `--video-out`: frames piped into `ffmpeg` as they are drawn, encoded to a
-/// hidden file beside the target and renamed onto it when whole. Dropped
-/// before [`VideoWriter::finish`] (an error, Ctrl-C), it stops `ffmpeg` and
-/// removes the hidden file.
+/// hidden file beside the target and renamed onto it when whole. An MP4 is
+/// written in fragments of about a second, each playable alone, so a run
+/// cut short (a full disk, a failure elsewhere) keeps a video that plays
+/// up to its last whole fragment ([`VideoWriter::salvage`]). Dropped
+/// otherwise, it stops `ffmpeg` and removes the hidden file.
 pub struct VideoWriter {
     target: PathBuf,
     partial: PathBuf,
@@ -169,7 +241,14 @@ impl VideoWriter {
         // veryfast: a third of the default preset's CPU time, so the
         // encoder keeps pace with the detector on two cores (docs/DECISIONS.md).
         .args(["-c:v", "libx264", "-preset", "veryfast"])
-        .args(["-pix_fmt", "yuv420p", "-f", &format])
+        .args(["-pix_fmt", "yuv420p", "-f", &format]);
+        if matches!(format.as_str(), "mp4" | "mov" | "m4v") {
+            // A key frame a second, each starting a fragment with its own index.
+            let gop = fps.round().max(1.0).to_string();
+            cmd.args(["-g", &gop])
+                .args(["-movflags", "+frag_keyframe+empty_moov+default_base_moof"]);
+        }
+        cmd
         .arg(&partial)
         .stdin(Stdio::piped());
         // Its own process group: Ctrl-C reaches vitped, which stops it.
@@ -195,11 +274,34 @@ impl VideoWriter {
     /// Appends one frame's RGB bytes.
     pub fn push(&mut self, rgb: &[u8]) -> Result<()> {
         let stdin = self.stdin.as_mut().expect("open until finish");
-        stdin
-            .write_all(rgb)
-            .map_err(|e| Error::data(&self.target, format!("ffmpeg stopped taking frames: {e}")))?;
+        if let Err(e) = stdin.write_all(rgb) {
+            // It ended: its status says why (a size limit kills it).
+            let status = self.child.wait().ok();
+            let why = match status.and_then(|s| std::os::unix::process::ExitStatusExt::signal(&s)) {
+                Some(libc::SIGXFSZ) => "the file reached the size limit (ulimit -f)".to_string(),
+                _ => format!("{e}; ffmpeg {}", status.map_or("?".into(), |s| s.to_string())),
+            };
+            return Err(Error::data(
+                &self.target,
+                format!("ffmpeg stopped taking frames: {why}"),
+            ));
+        }
         self.frames += 1;
         Ok(())
+    }
+
+    /// After the run failed: ends the stream, waits for `ffmpeg` and puts
+    /// what it wrote in place (whole fragments play); the frames sent, or
+    /// `None` where nothing was written.
+    pub fn salvage(mut self) -> Option<usize> {
+        drop(self.stdin.take());
+        let _ = self.child.wait();
+        let written = std::fs::metadata(&self.partial).is_ok_and(|m| m.len() > 0);
+        (written && std::fs::rename(&self.partial, &self.target).is_ok()).then_some(self.frames)
+    }
+
+    pub fn target(&self) -> &Path {
+        &self.target
     }
 
     /// Ends the stream, waits for `ffmpeg` and puts the video in place;
@@ -277,49 +379,99 @@ impl RowFormat {
     }
 }
 
-/// Every prediction, and per track what a reader asks first: when it is
-/// first predicted to cross.
-#[derive(Default)]
+/// The predictions, written row by row as frames are done
+/// (`predictions.csv` or `.json`; JSON lines are written by
+/// [`super::jsonl::JsonLines`]), and per track what a reader asks first,
+/// written at the end. Memory holds one summary per track seen, never
+/// the rows.
 pub struct Rows {
-    rows: Vec<TrackProbability>,
+    file: Option<RowFile>,
+    format: RowFormat,
+    /// `Some(name)`: each row names the backend it ran on (`gpu`, `cpu` after the GPU failed).
+    backend_column: Option<&'static str>,
     tracks: BTreeMap<String, TrackSummary>,
+    count: usize,
 }
 
-/// One track's predictions, summed up.
+/// One track, summed up: when it was seen, when predicted on, and its
+/// first frame predicted to cross (docs/STREAMING.md, "Outputs").
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TrackSummary {
     pub track: String,
-    pub first_frame: usize,
-    pub last_frame: usize,
+    pub first_seen_frame: usize,
+    pub last_seen_frame: usize,
+    /// The first frame with a probability: its window filled.
+    pub first_predicted_frame: Option<usize>,
+    pub last_predicted_frame: Option<usize>,
     pub predictions: usize,
-    pub max_probability: f32,
+    pub max_probability: Option<f32>,
     /// The first frame at which p ≥ 0.5, if any.
     pub first_crossing_frame: Option<usize>,
 }
 
 impl Rows {
-    pub fn add(&mut self, predictions: &[TrackProbability]) {
-        for p in predictions {
-            let s = self.tracks.entry(p.track.clone()).or_insert(TrackSummary {
-                track: p.track.clone(),
-                first_frame: p.frame,
-                last_frame: p.frame,
-                predictions: 0,
-                max_probability: p.probability,
-                first_crossing_frame: None,
-            });
-            s.last_frame = p.frame;
-            s.predictions += 1;
-            s.max_probability = s.max_probability.max(p.probability);
-            if crosses(p.probability) && s.first_crossing_frame.is_none() {
-                s.first_crossing_frame = Some(p.frame);
+    /// Rows into `dir` (none: `--out -`) in `format`, with a `backend`
+    /// column where `backend_column` names the run's.
+    pub fn start(
+        dir: Option<&Path>,
+        format: RowFormat,
+        backend_column: Option<&'static str>,
+    ) -> Result<Self> {
+        let mut head = String::from("frame,track,probability");
+        if backend_column.is_some() {
+            head.push_str(",backend");
+        }
+        head.push('\n');
+        let file = match (dir, format) {
+            (Some(d), RowFormat::Csv) => Some(RowFile::create(
+                &d.join(format.rows_file()),
+                head.as_bytes(),
+                b"",
+            )?),
+            (Some(d), RowFormat::Json) => {
+                Some(RowFile::create(&d.join(format.rows_file()), b"[", b"\n]\n")?)
+            }
+            _ => None,
+        };
+        Ok(Rows {
+            file,
+            format,
+            backend_column,
+            tracks: BTreeMap::new(),
+            count: 0,
+        })
+    }
+
+    /// Takes one frame: its tracks seen, its predictions written.
+    pub fn add(&mut self, r: &FrameResult) -> Result<()> {
+        for d in r.tracks {
+            let s = self
+                .tracks
+                .entry(d.track.clone())
+                .or_insert_with(|| TrackSummary::seen(&d.track, r.frame.index));
+            s.last_seen_frame = r.frame.index;
+        }
+        let backend = self
+            .backend_column
+            .map(|b| if r.fallback { "cpu" } else { b });
+        for p in r.predictions {
+            if let Some(s) = self.tracks.get_mut(&p.track) {
+                s.predicted(p);
+            }
+            self.count += 1;
+            if let Some(f) = &mut self.file {
+                let row = row_text(p, self.format, f.rows() == 0, backend);
+                f.row(row.as_bytes());
             }
         }
-        self.rows.extend_from_slice(predictions);
+        match &mut self.file {
+            Some(f) => f.commit(),
+            None => Ok(()),
+        }
     }
 
     pub fn count(&self) -> usize {
-        self.rows.len()
+        self.count
     }
 
     /// The tracks in natural id order.
@@ -329,89 +481,117 @@ impl Rows {
         v
     }
 
-    /// Writes `predictions.*` and `summary.*` into `dir`; their paths. The
-    /// JSON lines were written as the frames came: only the summary is.
-    pub fn write(&self, dir: &Path, format: RowFormat) -> Result<[PathBuf; 2]> {
-        let paths = [
-            dir.join(format.rows_file()),
-            dir.join(format.summary_file()),
-        ];
-        let (rows, summary) = match format {
-            RowFormat::Csv => (Some(self.rows_csv()?), self.summary_csv()?),
-            RowFormat::Json => (Some(self.rows_json()), self.summary_json()),
-            RowFormat::Jsonl => (None, self.summary_json()),
+    /// Closes `predictions.*` and writes `summary.*` into `dir`; their paths.
+    pub fn finish(&mut self, dir: &Path) -> Result<[PathBuf; 2]> {
+        let rows = dir.join(self.format.rows_file());
+        if let Some(f) = self.file.take() {
+            f.finish()?;
+        }
+        Ok([rows, self.write_summary(dir)?])
+    }
+
+    /// Writes `summary.*` into `dir` (whole, or not at all); its path.
+    pub fn write_summary(&self, dir: &Path) -> Result<PathBuf> {
+        let path = dir.join(self.format.summary_file());
+        let summary = match self.format {
+            RowFormat::Csv => self.summary_csv()?,
+            RowFormat::Json | RowFormat::Jsonl => {
+                serde_json::to_vec_pretty(&self.summaries()).unwrap_or_default()
+            }
         };
-        if let Some(rows) = rows {
-            vitped::io::write_atomically(&paths[0], &rows)?;
-        }
-        vitped::io::write_atomically(&paths[1], &summary)?;
-        Ok(paths)
+        vitped::io::write_atomically(&path, &summary)?;
+        Ok(path)
     }
 
-    fn rows_csv(&self) -> Result<Vec<u8>> {
-        let mut csv = csv::Writer::from_writer(Vec::new());
-        csv.write_record(["frame", "track", "probability"])
-            .map_err(csv_err)?;
-        for p in &self.rows {
-            let row = [
-                p.frame.to_string(),
-                p.track.clone(),
-                p.probability.to_string(),
-            ];
-            csv.write_record(row).map_err(csv_err)?;
+    /// After a failure: the rows written stay, closed whole.
+    pub fn close_whole(&mut self) {
+        if let Some(f) = self.file.take() {
+            f.close_whole();
         }
-        csv.into_inner()
-            .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
-    }
-
-    fn rows_json(&self) -> Vec<u8> {
-        let rows: Vec<serde_json::Value> = self
-            .rows
-            .iter()
-            .map(|p| {
-                serde_json::json!({
-                    "frame": p.frame,
-                    "track": p.track,
-                    "probability": p.probability,
-                    "crossing": crosses(p.probability),
-                })
-            })
-            .collect();
-        serde_json::to_vec_pretty(&rows).unwrap_or_default()
     }
 
     fn summary_csv(&self) -> Result<Vec<u8>> {
         let mut csv = csv::Writer::from_writer(Vec::new());
-        csv.write_record([
-            "track",
-            "first_frame",
-            "last_frame",
-            "predictions",
-            "max_probability",
-            "first_crossing_frame",
-        ])
-        .map_err(csv_err)?;
+        csv.write_record(SUMMARY_COLUMNS).map_err(csv_err)?;
+        let opt = |v: Option<usize>| v.map(|f| f.to_string()).unwrap_or_default();
         for s in self.summaries() {
-            let crossing = s
-                .first_crossing_frame
-                .map(|f| f.to_string())
-                .unwrap_or_default();
             let row = [
                 s.track.clone(),
-                s.first_frame.to_string(),
-                s.last_frame.to_string(),
+                s.first_seen_frame.to_string(),
+                s.last_seen_frame.to_string(),
+                opt(s.first_predicted_frame),
+                opt(s.last_predicted_frame),
                 s.predictions.to_string(),
-                s.max_probability.to_string(),
-                crossing,
+                s.max_probability.map(|p| p.to_string()).unwrap_or_default(),
+                opt(s.first_crossing_frame),
             ];
             csv.write_record(row).map_err(csv_err)?;
         }
         csv.into_inner()
             .map_err(|e| Error::Unsupported(format!("writing the CSV: {e}")))
     }
+}
 
-    fn summary_json(&self) -> Vec<u8> {
-        serde_json::to_vec_pretty(&self.summaries()).unwrap_or_default()
+/// `summary.csv`'s header: each column says what it holds.
+pub const SUMMARY_COLUMNS: [&str; 8] = [
+    "track",
+    "first_seen_frame",
+    "last_seen_frame",
+    "first_predicted_frame",
+    "last_predicted_frame",
+    "predictions",
+    "max_probability",
+    "first_crossing_frame",
+];
+
+impl TrackSummary {
+    fn seen(track: &str, frame: usize) -> Self {
+        TrackSummary {
+            track: track.to_string(),
+            first_seen_frame: frame,
+            last_seen_frame: frame,
+            first_predicted_frame: None,
+            last_predicted_frame: None,
+            predictions: 0,
+            max_probability: None,
+            first_crossing_frame: None,
+        }
+    }
+
+    fn predicted(&mut self, p: &TrackProbability) {
+        self.first_predicted_frame.get_or_insert(p.frame);
+        self.last_predicted_frame = Some(p.frame);
+        self.predictions += 1;
+        let max = self.max_probability.unwrap_or(p.probability);
+        self.max_probability = Some(max.max(p.probability));
+        if crosses(p.probability) && self.first_crossing_frame.is_none() {
+            self.first_crossing_frame = Some(p.frame);
+        }
+    }
+}
+
+/// One prediction as a CSV row or a JSON array's element (`first`: no comma before).
+fn row_text(p: &TrackProbability, format: RowFormat, first: bool, backend: Option<&str>) -> String {
+    match format {
+        RowFormat::Json => {
+            let mut o = serde_json::json!({
+                "frame": p.frame,
+                "track": p.track,
+                "probability": p.probability,
+                "crossing": crosses(p.probability),
+            });
+            if let Some(b) = backend {
+                o["backend"] = serde_json::json!(b);
+            }
+            format!("{}\n  {o}", if first { "" } else { "," })
+        }
+        _ => {
+            let mut csv = csv::WriterBuilder::new().from_writer(Vec::new());
+            let mut row = vec![p.frame.to_string(), p.track.clone(), p.probability.to_string()];
+            row.extend(backend.map(String::from));
+            let _ = csv.write_record(&row);
+            String::from_utf8(csv.into_inner().unwrap_or_default()).unwrap_or_default()
+        }
     }
 }
 

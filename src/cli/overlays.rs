@@ -41,8 +41,13 @@ pub struct Targets {
 /// The writer thread and the queue to it.
 pub struct OverlayWriter {
     queue: Option<SyncSender<Job>>,
-    worker: Option<JoinHandle<Result<Option<VideoWriter>>>>,
+    worker: Option<JoinHandle<Ended>>,
+    /// The video writer of a writer that ended on an error.
+    video: Option<VideoWriter>,
 }
+
+/// How the writer thread ended, and its video writer.
+type Ended = (Result<()>, Option<VideoWriter>);
 
 impl OverlayWriter {
     /// Starts the thread; None where there is nothing to write.
@@ -60,14 +65,17 @@ impl OverlayWriter {
                 block_sigpipe();
                 let Targets { pngs, mut video } = targets;
                 for job in jobs {
-                    write(&job, pngs.as_deref(), video.as_mut())?;
+                    if let Err(e) = write(&job, pngs.as_deref(), video.as_mut()) {
+                        return (Err(e), video);
+                    }
                 }
-                Ok(video)
+                (Ok(()), video)
             })
             .map_err(|e| Error::Unsupported(format!("cannot start the overlay writer: {e}")))?;
         Ok(Some(OverlayWriter {
             queue: Some(queue),
             worker: Some(worker),
+            video: None,
         }))
     }
 
@@ -89,7 +97,9 @@ impl OverlayWriter {
             return Ok(());
         }
         // The writer has ended, which it does early only on an error.
-        Err(self.join().err().unwrap_or_else(stopped))
+        let (ended, video) = self.join();
+        self.video = self.video.take().or(video);
+        Err(ended.err().unwrap_or_else(stopped))
     }
 
     /// Waits for every queued frame; returns the video writer, for
@@ -98,22 +108,31 @@ impl OverlayWriter {
     /// # Errors
     /// The writer's first error.
     pub fn finish(mut self) -> Result<Option<VideoWriter>> {
-        self.join()
+        let (ended, video) = self.join();
+        let video = video.or(self.video.take());
+        ended.map(|()| video)
     }
 
-    fn join(&mut self) -> Result<Option<VideoWriter>> {
+    /// After a failure: the frames queued are written where they can be,
+    /// and the video writer is given back for [`VideoWriter::salvage`].
+    pub fn salvage(mut self) -> Option<VideoWriter> {
+        let (_, video) = self.join();
+        video.or(self.video.take())
+    }
+
+    fn join(&mut self) -> Ended {
         drop(self.queue.take());
         match self.worker.take().map(JoinHandle::join) {
             Some(Ok(done)) => done,
-            Some(Err(_)) => Err(stopped()),
-            None => Ok(None),
+            Some(Err(_)) => (Err(stopped()), None),
+            None => (Ok(()), None),
         }
     }
 }
 
 impl Drop for OverlayWriter {
-    /// After an error elsewhere: the queued frames are still written, and
-    /// a video writer left unfinished removes its partial file.
+    /// Neither finished nor salvaged: the queued frames are still written,
+    /// and a video writer left unfinished removes its partial file.
     fn drop(&mut self) {
         let _ = self.join();
     }

@@ -2,11 +2,12 @@
 //! out, with overlay frames a person can check.
 
 use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use super::outputs::{OutDir, RowFormat, VideoWriter};
-use super::sinks::Sinks;
+use super::sinks::{Sinks, Wants};
 
 use super::DeviceArgs;
 use vitped::config::Feature;
@@ -18,7 +19,8 @@ use vitped::perception::pose::PoseEstimator;
 use vitped::perception::tracks::Tracks;
 use vitped::runtime::backend::Backend;
 use vitped::runtime::pipeline::{
-    reads_pose, reads_scene, why_no_predictions, Pipeline, PipelineOptions, StageTimes, Tracking,
+    reads_pose, reads_scene, why_no_predictions, DeviceLoss, Pipeline, PipelineOptions,
+    StageTimes, Tracking,
 };
 use vitped::runtime::stream::StreamOptions;
 
@@ -30,6 +32,16 @@ pub enum EgoAction {
     MovingFast,
     Decelerating,
     Accelerating,
+}
+
+/// What `predict` does when the GPU fails part way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnDeviceLoss {
+    /// End the run with the GPU's error, the rows before it written whole
+    Fail,
+    /// Plan every stage again on the CPU and go on: every track's window
+    /// starts again, and each row after says `cpu` in a `backend` column
+    Cpu,
 }
 
 /// Everything `vitped predict` is told.
@@ -73,9 +85,12 @@ pub struct PredictArgs {
     /// Detect and predict on every Nth frame only (the others are drawn with no boxes): less work; windows still span the model's time, sampled from the frames used
     #[arg(long, default_value_t = 1)]
     pub stride: usize,
-    /// The ego vehicle's action, for models with a `speed` feature
-    #[arg(long, value_enum, default_value_t = EgoAction::Stopped)]
-    pub ego_action: EgoAction,
+    /// The ego vehicle's action, for models with a `speed` feature (refused for a model that reads none); default: stopped
+    #[arg(long, value_enum)]
+    pub ego_action: Option<EgoAction>,
+    /// When the GPU fails part way (lost, reset, past its timeout): end the run (the rows before are kept), or go on on the CPU backend, every track's window starting again and each later row marked (docs/DECISIONS.md, "A GPU lost on the road")
+    #[arg(long, value_enum, default_value_t = OnDeviceLoss::Fail)]
+    pub on_device_loss: OnDeviceLoss,
     /// Tracks per model submission at most (fewer where the device cannot hold that many: said once)
     #[arg(long, default_value_t = 32)]
     pub max_tracks: usize,
@@ -154,7 +169,6 @@ struct Setup {
 }
 
 fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup> {
-    check_args(a)?;
     let model = match model {
         Some(m) => m.clone(),
         None => super::load_model(a.weights.as_deref())?,
@@ -178,7 +192,7 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
         }
         _ => None,
     };
-    notice_model(&model, a.ego_action);
+    notice_model(&model, a.ego_action)?;
     let fps = frame_rate(a, &mut source, &model);
     let wants_pose = a.pose || a.pose_weights.is_some() || reads_pose(&model);
     let pose = match (&a.pose_weights, wants_pose) {
@@ -269,26 +283,30 @@ fn frame_rate(a: &PredictArgs, source: &mut FrameSource, model: &vitped::model::
 
 pub fn predict(a: &PredictArgs, backend: &Backend) -> Result<PredictSummary> {
     // From here Ctrl-C asks the run to stop at the next frame, so that it
-    // can stop ffmpeg and remove what it half wrote.
+    // can stop ffmpeg and close every output whole.
     super::interrupt::install();
-    predict_model(a, None, backend, &super::interrupt::check)
+    predict_model(a, None, backend, &super::interrupt::requested)
 }
 
 /// `vitped predict` with `model` in place of `--weights` (`None`: load
-/// them), asking `stop` at every frame whether to stop (with its error).
+/// them), asking `stop` before every frame whether to end there.
 fn predict_model(
     a: &PredictArgs,
     model: Option<&vitped::model::Model>,
     backend: &Backend,
-    stop: &dyn Fn() -> Result<()>,
+    stop: &dyn Fn() -> bool,
 ) -> Result<PredictSummary> {
     let started = Instant::now();
-    let setup = set_up(a, model)?;
+    check_args(a)?;
+    super::outputs::check_not_inputs(a)?;
+    // Claimed (and found writable) before the source is opened: a camera
+    // is not started for a run that could write nothing.
     let mut out = match a.out == Path::new("-") {
         true => OutDir::stdout(),
         false => OutDir::claim(&a.out, a.overwrite)?,
     };
-    let result = run_claimed(a, backend, setup, &mut out, started, stop);
+    let result = set_up(a, model)
+        .and_then(|setup| run_claimed(a, backend, setup, &mut out, (started, stop)));
     if result.is_err() {
         out.abandon();
     }
@@ -300,8 +318,7 @@ fn run_claimed(
     backend: &Backend,
     setup: Setup,
     out: &mut OutDir,
-    started: Instant,
-    stop: &dyn Fn() -> Result<()>,
+    (started, stop): (Instant, &dyn Fn() -> bool),
 ) -> Result<PredictSummary> {
     let Setup {
         model,
@@ -314,58 +331,88 @@ fn run_claimed(
     } = setup;
     let detecting = matches!(tracking, Tracking::Detect { .. });
     let mut pipeline = make_pipeline(a, backend, &model, tracking, pose)?;
-    if source.is_live() {
-        // Planned at the first frame, before the next: none waits for planning later.
-        let t = Instant::now();
-        pipeline.prepare([size[1], size[0]])?;
-        eprintln!(
-            "reading {} live ({}x{}); every stage planned in {:.1} s",
-            a.video.as_deref().unwrap_or(Path::new("-")).display(),
-            size[0],
-            size[1],
-            t.elapsed().as_secs_f64()
-        );
-    }
+    prepare_live(a, &mut pipeline, &source, size)?;
     let video = match &a.video_out {
         Some(v) => Some(VideoWriter::start(v, size, fps)?),
         None => None,
     };
-    let poses = pipeline.estimates_poses();
-    let mut sinks = Sinks::start(a, out, poses, video, source.len_hint())?;
-    let live = source.is_live();
-    let run = pipeline.run(&mut source, |r| {
-        // A live source ends at a stop instead, its outputs written whole.
-        if !live {
-            stop()?;
-        }
-        sinks.take(r)
-    });
+    let wants = Wants {
+        poses: pipeline.estimates_poses(),
+        detecting,
+        video,
+        total: source.len_hint(),
+        backend_column: backend_column(a, backend),
+    };
+    let mut sinks = Sinks::start(a, out, wants)?;
+    let run = pipeline.run_until(&mut source, stop, |r| sinks.take(r));
     let stream = StreamEnd::of(&mut source, &sinks);
     for w in source.warnings() {
         eprintln!("warning: {}", super::flags::in_flags(&w.to_string()));
     }
     // A live source's ffmpeg stops here, before the files are written.
     drop(source);
-    let (summary, video) = match (run, sinks.finish()) {
+    let (summary, video) = match (run, sinks.finish_frames()) {
         (Ok(s), Ok(v)) => (s, v),
-        (Err(e), _) | (_, Err(e)) => return Err(keep_rows(e, &sinks, out, a.format)),
+        (Err(e), _) | (_, Err(e)) => return Err(keep_rows(e, &mut sinks, out, a.format)),
     };
     stream.say(a);
-    if detecting && out.writes_files() {
-        write_tracks(a, &summary)?;
-    }
     let files = write_files(a, out, &mut pipeline, &mut sinks, video, fps)?;
     if summary.predictions == 0 {
-        let tracks = given.as_ref().unwrap_or(&summary.tracks);
-        let window = pipeline.predictor_mut().window();
-        let why = why_no_predictions(tracks, summary.frames, a.stride, window);
-        eprintln!("notice: no prediction: {}", super::flags::in_flags(&why));
+        say_why_none(a, given.as_ref().or(sinks.early.as_ref()), &summary, &mut pipeline);
+    }
+    if let Some(f) = &summary.fell_back {
+        eprintln!(
+            "notice: the GPU failed at frame {} ({}): the run went on on the CPU, every track's \
+             window starting again there",
+            f.frame, f.error
+        );
     }
     let s = predict_summary(a, &summary, &sinks, files, (out, stream), started);
     if out.writes_files() {
-        write_run_json(&out.path, model_label(a, &model), (backend, &model), &s)?;
+        write_run_json(&out.path, model_label(a, &model), (backend, &model), &s, &summary)?;
     }
     Ok(s)
+}
+
+/// A live source's stages planned at its first frame, before the next:
+/// none waits for planning later.
+fn prepare_live(
+    a: &PredictArgs,
+    pipeline: &mut Pipeline,
+    source: &FrameSource,
+    size: [usize; 2],
+) -> Result<()> {
+    if !source.is_live() {
+        return Ok(());
+    }
+    let t = Instant::now();
+    pipeline.prepare([size[1], size[0]])?;
+    eprintln!(
+        "reading {} live ({}x{}); every stage planned in {:.1} s",
+        a.video.as_deref().unwrap_or(Path::new("-")).display(),
+        size[0],
+        size[1],
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// Rows name their backend where a GPU run may go on on the CPU.
+fn backend_column(a: &PredictArgs, backend: &Backend) -> Option<&'static str> {
+    let name = if backend.is_gpu() { "gpu" } else { "cpu" };
+    (a.on_device_loss == OnDeviceLoss::Cpu).then_some(name)
+}
+
+fn say_why_none(
+    a: &PredictArgs,
+    tracks: Option<&Tracks>,
+    summary: &vitped::runtime::pipeline::PipelineSummary,
+    pipeline: &mut Pipeline,
+) {
+    let empty = Tracks::default();
+    let window = pipeline.predictor_mut().window();
+    let why = why_no_predictions(tracks.unwrap_or(&empty), summary.frames, a.stride, window);
+    eprintln!("notice: no prediction: {}", super::flags::in_flags(&why));
 }
 
 /// How a source ended: what it sent, and whether it stalled or was stopped.
@@ -380,6 +427,8 @@ pub struct StreamEnd {
     pub stalled: bool,
     /// Frames handed over.
     pub processed: usize,
+    /// Ended by a signal or a closed standard output (its name).
+    pub stopped: Option<&'static str>,
     last: usize,
 }
 
@@ -391,32 +440,43 @@ impl StreamEnd {
             dropped: source.dropped(),
             stalled: source.as_live().is_some_and(|l| l.stalled()),
             processed: sinks.taken,
+            stopped: super::interrupt::requested().then(super::interrupt::name),
             last: sinks.last,
         }
     }
 
-    /// Says why a live source ended, and what it dropped.
+    /// Says why a live source ended, and what it dropped, or where a
+    /// recording was stopped.
     fn say(&self, a: &PredictArgs) {
+        let why = match (self.stopped, self.stalled) {
+            (Some(s), _) => format!("was stopped ({s})"),
+            (None, true) => format!("sent no frame for {} s (--stall-timeout)", a.stall_timeout),
+            (None, false) if self.live => "ended".to_string(),
+            (None, false) => return,
+        };
         if !self.live {
+            eprintln!(
+                "notice: the run {why} after frame {}: every output holds the frames before, whole",
+                self.last
+            );
             return;
         }
-        let why = if super::interrupt::requested() {
-            format!("was stopped ({})", super::interrupt::name())
-        } else if self.stalled {
-            format!("sent no frame for {} s (--stall-timeout)", a.stall_timeout)
-        } else {
-            "ended".to_string()
-        };
         eprintln!(
             "notice: the live source {why} after frame {}: {} frames read, {} processed, {} \
              dropped; the outputs are whole",
             self.last, self.read, self.processed, self.dropped
         );
     }
+
+    /// A recording stopped by a signal ends with the shell's code for it;
+    /// a live source's stop is how it ends (0), as is a closed standard output.
+    pub fn exit_code(&self) -> Option<i32> {
+        (!self.live && super::interrupt::signalled()).then(super::interrupt::exit_code)
+    }
 }
 
 /// The rows, the summary, the poses, the saved inputs and the video, each
-/// written whole; the rows' and the summary's paths (none for `--out -`),
+/// closed whole; the rows' and the summary's paths (none for `--out -`),
 /// and the poses'.
 fn write_files(
     a: &PredictArgs,
@@ -436,8 +496,16 @@ fn write_files(
     if !out.writes_files() {
         return Ok((None, None));
     }
-    let files = sinks.rows.write(&out.path, a.format)?;
-    let poses = sinks.poses.take().map(|p| p.write(&out.path)).transpose()?;
+    if let Some((boxes, tracked)) = sinks.mot_counts() {
+        eprintln!(
+            "detected {boxes} person boxes ({}), tracked into {tracked} boxes of {} tracks: {}, {}",
+            a.detector.name(),
+            sinks.rows.summaries().len(),
+            out.path.join("detections.txt").display(),
+            out.path.join("tracks.txt").display()
+        );
+    }
+    let (files, poses) = sinks.finish_files(&out.path)?;
     Ok((Some(files), poses))
 }
 
@@ -462,38 +530,42 @@ fn predict_summary(
             .iter()
             .filter(|s| s.first_crossing_frame.is_some())
             .count(),
-        tracks: summaries.len(),
+        tracks: summaries.iter().filter(|s| s.predictions > 0).count(),
         poses,
         latency_ms: super::outputs::latency_ms(&summary.latencies),
         stream,
     }
 }
 
-/// A run that stopped part way (a GPU lost or timed out, Ctrl-C, a bad
-/// frame): the rows made before it are written whole, and said where.
-fn keep_rows(e: Error, sinks: &Sinks, out: &OutDir, format: RowFormat) -> Error {
+/// A run that failed part way (a GPU lost or timed out, a full disk, a bad
+/// frame): every file keeps the whole rows written before it, the video its
+/// whole fragments, and the summary is written where it can be; said where.
+fn keep_rows(e: Error, sinks: &mut Sinks, out: &OutDir, format: RowFormat) -> Error {
+    if let Some((path, n)) = sinks.salvage() {
+        eprintln!(
+            "notice: {} keeps what was encoded of the {n} frames sent (whole fragments play)",
+            path.display()
+        );
+    }
     if sinks.rows.count() == 0 || !out.writes_files() {
         return e;
     }
-    match sinks.rows.write(&out.path, format) {
-        Ok([p, s]) => {
-            let gpu = matches!(e, Error::Gpu(_))
-                .then_some(" (`--backend cpu` runs the source on the CPU)");
-            eprintln!(
-                "notice: the run stopped after frame {}{}: the {} predictions made before it are in {} and {}",
-                sinks.last,
-                gpu.unwrap_or(""),
-                sinks.rows.count(),
-                p.display(),
-                s.display()
-            );
-            e
+    let summary = sinks.rows.write_summary(&out.path);
+    let gpu = matches!(e, Error::Gpu(_)).then_some(
+        " (`--backend cpu` runs the source on the CPU; `--on-device-loss cpu` goes on there)",
+    );
+    eprintln!(
+        "notice: the run stopped after frame {}{}: the {} predictions made before it are in {}{}",
+        sinks.last,
+        gpu.unwrap_or(""),
+        sinks.rows.count(),
+        out.path.join(format.rows_file()).display(),
+        match summary {
+            Ok(p) => format!(", summed up in {}", p.display()),
+            Err(w) => format!("; the summary could not be written: {w}"),
         }
-        Err(w) => {
-            eprintln!("notice: the rows made before the stop could not be written either: {w}");
-            e
-        }
-    }
+    );
+    e
 }
 
 /// The pipeline `a` asks for, its batch fitted to the device (said once).
@@ -509,9 +581,13 @@ fn make_pipeline(
         pose_every: a.pose_every,
         stream: StreamOptions {
             max_tracks: a.max_tracks,
-            ego_action: a.ego_action as u8,
+            ego_action: a.ego_action.unwrap_or(EgoAction::Stopped) as u8,
             cache_slices: true,
             ..StreamOptions::default()
+        },
+        on_device_loss: match a.on_device_loss {
+            OnDeviceLoss::Fail => DeviceLoss::Fail,
+            OnDeviceLoss::Cpu => DeviceLoss::Cpu,
         },
     };
     let (tracking, beside) = scene_beside(a, model, tracking)?;
@@ -606,8 +682,9 @@ fn scene_beside(
 
 /// What the model's predictions rest on that a user should know, said
 /// once: random weights, features filled with zeros, and the ego speed
-/// that frames do not give.
-fn notice_model(model: &vitped::model::Model, ego: EgoAction) {
+/// that frames do not give. An ego action for a model that reads none is
+/// refused: it would change nothing.
+fn notice_model(model: &vitped::model::Model, ego: Option<EgoAction>) -> Result<()> {
     if model.is_untrained() {
         eprintln!(
             "notice: the weights are untrained (made by `vitped init`, {}): the probabilities are noise",
@@ -615,38 +692,26 @@ fn notice_model(model: &vitped::model::Model, ego: EgoAction) {
         );
     }
     let features = model.config.nonvisual_features();
-    if features.contains(&Feature::Speed) {
-        eprintln!(
-            "notice: the model reads the ego vehicle's speed, which frames do not give: \
-             every frame gets --ego-action {ego:?}"
-        );
+    let reads_speed = features.contains(&Feature::Speed);
+    match (reads_speed, ego) {
+        (false, Some(e)) => Err(Error::field(
+            "--ego-action",
+            format!(
+                "{e:?}: the model reads no `speed` feature (it reads {}), so the ego action would \
+                 change nothing; leave the flag out",
+                features.iter().map(|f| f.name()).collect::<Vec<_>>().join(", ")
+            ),
+        )),
+        (true, ego) => {
+            eprintln!(
+                "notice: the model reads the ego vehicle's speed, which frames do not give: \
+                 every frame gets --ego-action {:?}",
+                ego.unwrap_or(EgoAction::Stopped)
+            );
+            Ok(())
+        }
+        (false, None) => Ok(()),
     }
-}
-
-/// `OUT/detections.txt` and `OUT/tracks.txt` of a run whose detector found
-/// the pedestrians.
-fn write_tracks(a: &PredictArgs, s: &vitped::runtime::pipeline::PipelineSummary) -> Result<()> {
-    let (dpath, tpath) = (a.out.join("detections.txt"), a.out.join("tracks.txt"));
-    vitped::io::write_atomically(&dpath, s.detections.mot_text(false).as_bytes())?;
-    vitped::io::write_atomically(&tpath, s.tracks.mot_text(true).as_bytes())?;
-    let ids: std::collections::BTreeSet<&String> = s
-        .tracks
-        .frames
-        .values()
-        .flatten()
-        .map(|d| &d.track)
-        .collect();
-    eprintln!(
-        "detected {} person boxes in {} frames ({:.1} frames/s of detection, {}), tracked into {} tracks: {}, {}",
-        s.detections.boxes(),
-        s.frames,
-        s.frames as f64 / s.stages.detect.max(1e-9),
-        a.detector.name(),
-        ids.len(),
-        dpath.display(),
-        tpath.display()
-    );
-    Ok(())
 }
 
 /// `--save-inputs`: every window's inputs, `frame` and `track`, and the ids.
@@ -703,6 +768,7 @@ fn write_run_json(
     label: String,
     (backend, model): (&Backend, &vitped::model::Model),
     s: &PredictSummary,
+    run: &vitped::runtime::pipeline::PipelineSummary,
 ) -> Result<()> {
     let stages: serde_json::Map<String, serde_json::Value> = s
         .stages
@@ -720,6 +786,12 @@ fn write_run_json(
         "frames_dropped": s.stream.dropped,
         "live": s.stream.live,
         "stalled": s.stream.stalled,
+        "stopped_by": s.stream.stopped,
+        "device_lost": run.fell_back.as_ref().map(|f| serde_json::json!({
+            "frame": f.frame,
+            "error": f.error,
+            "continued_on": "cpu",
+        })),
         "predictions": s.predictions,
         "seconds": s.seconds,
         "fps": s.frames as f64 / s.seconds.max(1e-9),
@@ -754,33 +826,40 @@ pub fn run(a: &PredictArgs, device: &DeviceArgs) -> Result<()> {
     );
     if s.files.is_none() {
         eprintln!("{line}");
-        return Ok(());
+    } else {
+        // A closed standard output (`| head`) loses these lines, not the run.
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "{line}").and_then(|_| say_where(&mut out, &s));
     }
-    println!("{line}");
-    say_where(&s);
+    if let Some(code) = s.stream.exit_code() {
+        std::process::exit(code);
+    }
     Ok(())
 }
 
-fn say_where(s: &PredictSummary) {
+fn say_where(out: &mut impl std::io::Write, s: &PredictSummary) -> std::io::Result<()> {
     let Some([rows, summary]) = &s.files else {
-        return;
+        return Ok(());
     };
-    println!("predictions: {}", rows.display());
-    println!(
-        "per track ({} tracks with predictions, {} of them predicted to cross; the first frame of each): {}",
+    writeln!(out, "predictions: {}", rows.display())?;
+    writeln!(
+        out,
+        "per track ({} tracks with predictions, {} of them predicted to cross; when each was seen, predicted on and first predicted to cross): {}",
         s.tracks,
         s.crossing,
         summary.display()
-    );
+    )?;
     if let Some(p) = &s.poses {
-        println!("poses (frame, track, joint, x, y, score): {}", p.display());
+        writeln!(out, "poses (frame, track, joint, x, y, score): {}", p.display())?;
     }
     if let Some(o) = &s.overlay {
-        println!(
+        writeln!(
+            out,
             "overlay frames (red: will cross, p >= 0.5; green: will not; grey: window filling): {}",
             o.display()
-        );
+        )?;
     }
+    Ok(())
 }
 
 /// "decode 12 %, detect 70 %, ..., setup and files 5 %": each stage's
@@ -824,7 +903,8 @@ pub fn demo(
         // The demo's folder is its own: each run replaces the last.
         overwrite: true,
         stride: 1,
-        ego_action: EgoAction::Stopped,
+        ego_action: None,
+        on_device_loss: OnDeviceLoss::Fail,
         max_tracks: 32,
         format: RowFormat::Csv,
         save_inputs: None,
@@ -843,7 +923,7 @@ pub fn demo(
         std::fs::read_dir(frames).map(|d| d.count()).unwrap_or(0)
     );
     super::interrupt::install();
-    let stop = &super::interrupt::check;
+    let stop = &super::interrupt::requested;
     let s =
         super::device::with_cpu_fallback(backend, |b| predict_model(&args, Some(model), b, stop))?;
     println!(
@@ -855,6 +935,6 @@ pub fn demo(
         backend.name(),
         stage_shares(&s.stages, s.seconds)
     );
-    say_where(&s);
+    let _ = say_where(&mut std::io::stdout().lock(), &s);
     Ok(())
 }

@@ -1,6 +1,8 @@
 //! Where `vitped predict` puts each frame's results as the pipeline hands
-//! them over: the rows, the poses, the overlay frames, the JSON lines and
-//! the progress line.
+//! them over: the rows, the poses, the detector's boxes and tracks, the
+//! overlay frames, the JSON lines and the progress line. Every file of
+//! rows is written frame by frame ([`RowFile`]): memory holds no row past
+//! its frame, and a run that stops anywhere leaves whole rows.
 
 use std::path::{Path, PathBuf};
 
@@ -8,13 +10,20 @@ use super::jsonl::JsonLines;
 use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
 use super::overlays::{OverlayWriter, Targets};
 use super::predict::PredictArgs;
-use vitped::error::{Error, Result};
+use super::rowfile::RowFile;
+use vitped::error::Result;
+use vitped::perception::tracks::{Detection, Tracks};
 use vitped::runtime::pipeline::FrameResult;
 
-/// Every frame's outputs, gathered as the run goes.
+/// Frames of tracks kept to say why no prediction was made, at most.
+const EARLY_FRAMES: usize = 100_000;
+
+/// Every frame's outputs, written as the run goes.
 pub struct Sinks {
     pub rows: Rows,
     pub poses: Option<PoseRows>,
+    /// `detections.txt` and `tracks.txt`, where the detector runs.
+    mot: Option<[MotRows; 2]>,
     overlays: Option<OverlayWriter>,
     lines: Option<JsonLines>,
     bar: indicatif::ProgressBar,
@@ -22,36 +31,64 @@ pub struct Sinks {
     pub taken: usize,
     /// The last frame's number.
     pub last: usize,
+    /// The tracks seen while no prediction has been made (to say why
+    /// none was), dropped at the first.
+    pub early: Option<Tracks>,
+}
+
+/// What [`Sinks::start`] is told beyond the arguments.
+pub struct Wants {
+    /// The pose estimator runs: `poses.csv`.
+    pub poses: bool,
+    /// The detector finds the tracks: `detections.txt` and `tracks.txt`.
+    pub detecting: bool,
+    pub video: Option<VideoWriter>,
+    /// Frames, where the source knows.
+    pub total: Option<usize>,
+    /// Each row names its backend (`--on-device-loss cpu` on a GPU).
+    pub backend_column: Option<&'static str>,
 }
 
 impl Sinks {
-    /// The outputs `a` asks for, into `out`: `poses` where the pose
-    /// estimator runs, `total` frames where the source knows.
-    pub fn start(
-        a: &PredictArgs,
-        out: &mut OutDir,
-        poses: bool,
-        video: Option<VideoWriter>,
-        total: Option<usize>,
-    ) -> Result<Self> {
-        let pngs = (!a.no_overlay && out.writes_files())
+    /// The outputs `a` asks for, into `out`, each file made (with its
+    /// header) before the first frame.
+    pub fn start(a: &PredictArgs, out: &mut OutDir, w: Wants) -> Result<Self> {
+        let files = out.writes_files().then(|| out.path.clone());
+        let dir = files.as_deref();
+        let pngs = (!a.no_overlay && dir.is_some())
             .then(|| out.overlay())
             .transpose()?;
-        let lines = match (a.format, out.writes_files()) {
-            (RowFormat::Jsonl, true) => Some(JsonLines::to_file(
-                &out.path.join(RowFormat::Jsonl.rows_file()),
-            )?),
-            (RowFormat::Jsonl, false) => Some(JsonLines::to_stdout()),
+        let lines = match (a.format, dir) {
+            (RowFormat::Jsonl, Some(d)) => {
+                Some(JsonLines::to_file(&d.join(RowFormat::Jsonl.rows_file()))?)
+            }
+            (RowFormat::Jsonl, None) => Some(JsonLines::Stdout),
+            _ => None,
+        };
+        let poses = match (w.poses, dir) {
+            (true, Some(d)) => Some(PoseRows::create(d)?),
+            _ => None,
+        };
+        let mot = match (w.detecting, dir) {
+            (true, Some(d)) => Some([
+                MotRows::create(&d.join("detections.txt"), false)?,
+                MotRows::create(&d.join("tracks.txt"), true)?,
+            ]),
             _ => None,
         };
         Ok(Sinks {
-            rows: Rows::default(),
-            poses: poses.then(PoseRows::default),
-            overlays: OverlayWriter::start(Targets { pngs, video })?,
+            rows: Rows::start(dir, a.format, w.backend_column)?,
+            poses,
+            mot,
+            overlays: OverlayWriter::start(Targets {
+                pngs,
+                video: w.video,
+            })?,
             lines,
-            bar: progress(total),
+            bar: progress(w.total),
             taken: 0,
             last: 0,
+            early: Some(Tracks::default()),
         })
     }
 
@@ -59,9 +96,14 @@ impl Sinks {
     pub fn take(&mut self, r: &FrameResult) -> Result<()> {
         self.taken += 1;
         self.last = r.frame.index;
-        self.rows.add(r.predictions);
+        self.rows.add(r)?;
+        self.keep_early(r);
         if let Some(p) = &mut self.poses {
-            p.add(r.frame.index, r.tracks, r.poses);
+            p.add(r.frame.index, r.tracks, r.poses)?;
+        }
+        if let Some([d, t]) = &mut self.mot {
+            d.add(r.frame.index, r.detections)?;
+            t.add(r.frame.index, r.tracks)?;
         }
         if let Some(w) = &mut self.overlays {
             w.push(r)?;
@@ -69,6 +111,22 @@ impl Sinks {
         if let Some(l) = &mut self.lines {
             l.frame(r)?;
         }
+        self.show(r);
+        Ok(())
+    }
+
+    fn keep_early(&mut self, r: &FrameResult) {
+        if self.rows.count() > 0 {
+            self.early = None;
+        }
+        if let Some(t) = self.early.as_mut().filter(|t| t.frames.len() < EARLY_FRAMES) {
+            if !r.tracks.is_empty() {
+                t.frames.insert(r.frame.index, r.tracks.to_vec());
+            }
+        }
+    }
+
+    fn show(&mut self, r: &FrameResult) {
         self.bar.set_position(r.frame.index as u64);
         let latency = r.frame.arrived.map_or(String::new(), |t| {
             format!(", latency {:.0} ms", t.elapsed().as_secs_f64() * 1e3)
@@ -81,15 +139,52 @@ impl Sinks {
             self.rows.count(),
             dropped.unwrap_or_default()
         ));
-        Ok(())
     }
 
     /// Waits for the overlay writer and clears the progress line; the
     /// video writer, for [`VideoWriter::finish`].
-    pub fn finish(&mut self) -> Result<Option<VideoWriter>> {
+    pub fn finish_frames(&mut self) -> Result<Option<VideoWriter>> {
         self.bar.finish_and_clear();
         let written = self.overlays.take().map(OverlayWriter::finish);
         Ok(written.transpose()?.flatten())
+    }
+
+    /// The boxes in `detections.txt` and `tracks.txt`, where written.
+    pub fn mot_counts(&self) -> Option<(usize, usize)> {
+        self.mot.as_ref().map(|[d, t]| (d.file.rows(), t.file.rows()))
+    }
+
+    /// Closes every file of rows and writes the summary into `dir`: the
+    /// rows' and the summary's paths, and the poses'.
+    pub fn finish_files(&mut self, dir: &Path) -> Result<([PathBuf; 2], Option<PathBuf>)> {
+        let files = self.rows.finish(dir)?;
+        let poses = self.poses.take().map(PoseRows::finish).transpose()?;
+        for m in self.mot.take().into_iter().flatten() {
+            m.file.finish()?;
+        }
+        if let Some(l) = self.lines.take() {
+            l.finish()?;
+        }
+        Ok((files, poses))
+    }
+
+    /// After a failure: every file keeps its whole rows, closed, and a
+    /// video keeps its whole fragments (its path and frames, where kept).
+    pub fn salvage(&mut self) -> Option<(PathBuf, usize)> {
+        self.bar.finish_and_clear();
+        self.rows.close_whole();
+        if let Some(p) = self.poses.take() {
+            p.file.close_whole();
+        }
+        for m in self.mot.take().into_iter().flatten() {
+            m.file.close_whole();
+        }
+        if let Some(JsonLines::File(f)) = self.lines.take() {
+            f.close_whole();
+        }
+        let video = self.overlays.take().and_then(OverlayWriter::salvage)?;
+        let target = video.target().to_path_buf();
+        video.salvage().map(|n| (target, n))
     }
 }
 
@@ -114,55 +209,81 @@ fn progress(total: Option<usize>) -> indicatif::ProgressBar {
 /// `poses.csv`: one row per joint of every tracked pedestrian in every
 /// frame the estimator ran on, frames numbered as in `predictions.csv`.
 pub struct PoseRows {
-    csv: csv::Writer<Vec<u8>>,
+    file: RowFile,
     people: usize,
 }
 
-impl Default for PoseRows {
-    fn default() -> Self {
-        let mut csv = csv::Writer::from_writer(Vec::new());
-        // Writing into memory cannot fail.
-        let _ = csv.write_record(["frame", "track", "joint", "x", "y", "score"]);
-        PoseRows { csv, people: 0 }
-    }
-}
-
 impl PoseRows {
+    fn create(dir: &Path) -> Result<Self> {
+        let head = b"frame,track,joint,x,y,score\n";
+        Ok(PoseRows {
+            file: RowFile::create(&dir.join("poses.csv"), head, b"")?,
+            people: 0,
+        })
+    }
+
     fn add(
         &mut self,
         frame: usize,
-        tracks: &[vitped::perception::tracks::Detection],
+        tracks: &[Detection],
         poses: &[vitped::perception::pose::Pose],
-    ) {
-        let frame = frame.to_string();
+    ) -> Result<()> {
         for (d, p) in tracks.iter().zip(poses) {
             self.people += 1;
             for (name, k) in vitped::perception::pose::KEYPOINTS.iter().zip(p) {
-                let _ = self.csv.write_record([
-                    frame.as_str(),
-                    d.track.as_str(),
-                    name,
-                    &format!("{:.2}", k.x),
-                    &format!("{:.2}", k.y),
-                    &format!("{:.4}", k.score),
-                ]);
+                let row = format!(
+                    "{frame},{},{name},{:.2},{:.2},{:.4}\n",
+                    csv_field(&d.track),
+                    k.x,
+                    k.y,
+                    k.score
+                );
+                self.file.row(row.as_bytes());
             }
         }
+        self.file.commit()
     }
 
-    /// Writes `dir/poses.csv`; its path.
-    pub fn write(self, dir: &Path) -> Result<PathBuf> {
-        let path = dir.join("poses.csv");
+    /// Closes `poses.csv`; its path.
+    fn finish(self) -> Result<PathBuf> {
         let people = self.people;
-        let bytes = self
-            .csv
-            .into_inner()
-            .map_err(|e| Error::data(&path, format!("cannot write: {e}")))?;
-        vitped::io::write_atomically(&path, &bytes)?;
+        let path = self.file.finish()?;
         eprintln!(
             "estimated {people} poses (17 keypoints each): {}",
             path.display()
         );
         Ok(path)
+    }
+}
+
+/// A track id as a CSV field: quoted where it holds a comma or a quote.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// `detections.txt` (ids -1) or `tracks.txt`: MOTChallenge rows, frame by frame.
+struct MotRows {
+    file: RowFile,
+    ids: bool,
+}
+
+impl MotRows {
+    fn create(path: &Path, ids: bool) -> Result<Self> {
+        Ok(MotRows {
+            file: RowFile::create(path, b"", b"")?,
+            ids,
+        })
+    }
+
+    fn add(&mut self, frame: usize, boxes: &[Detection]) -> Result<()> {
+        for b in boxes {
+            let row = vitped::perception::tracks::mot_row(frame, b, self.ids);
+            self.file.row(row.as_bytes());
+        }
+        self.file.commit()
     }
 }

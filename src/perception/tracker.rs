@@ -195,6 +195,11 @@ impl Tracker {
         }
     }
 
+    /// Tracks alive: confirmed, tentative and coasting ones.
+    pub fn alive(&self) -> usize {
+        self.tracks.len()
+    }
+
     /// Takes one frame's detections (`[x1, y1, x2, y2]`, score) and returns
     /// the tracks reported at that frame.
     pub fn update(&mut self, detections: &[([f64; 4], f64)]) -> Vec<TrackedBox> {

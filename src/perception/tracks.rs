@@ -37,14 +37,7 @@ impl Tracks {
         let mut text = String::new();
         for (frame, boxes) in &self.frames {
             for b in boxes {
-                let [x1, y1, x2, y2] = b.bbox;
-                let id = if ids { b.track.as_str() } else { "-1" };
-                text.push_str(&format!(
-                    "{frame},{id},{x1:.2},{y1:.2},{:.2},{:.2},{:.4},-1,-1,-1\n",
-                    x2 - x1,
-                    y2 - y1,
-                    b.score
-                ));
+                text.push_str(&mot_row(*frame, b, ids));
             }
         }
         text
@@ -418,4 +411,17 @@ fn parse_row(
         _ => 1.0,
     };
     Ok((frame as usize, Detection { track, bbox, score }))
+}
+
+/// One MOTChallenge row (`frame,id,left,top,width,height,score,-1,-1,-1`)
+/// of `b` at `frame`; the id is -1 unless `ids` (detections, not tracks).
+pub fn mot_row(frame: usize, b: &Detection, ids: bool) -> String {
+    let [x1, y1, x2, y2] = b.bbox;
+    let id = if ids { b.track.as_str() } else { "-1" };
+    format!(
+        "{frame},{id},{x1:.2},{y1:.2},{:.2},{:.2},{:.4},-1,-1,-1\n",
+        x2 - x1,
+        y2 - y1,
+        b.score
+    )
 }

@@ -301,6 +301,29 @@ impl StreamingPredictor {
         })
     }
 
+    /// The same model and options planned on `backend`, its windows empty
+    /// (a GPU lost mid-run: every track's window starts again there).
+    ///
+    /// # Errors
+    /// As [`StreamingPredictor::new`].
+    /// Inputs saved so far move to it.
+    pub fn replanned(&mut self, backend: &Backend) -> Result<StreamingPredictor> {
+        let mut p = StreamingPredictor::new(&self.model, backend, self.opts)?;
+        p.saved = self.saved.take();
+        Ok(p)
+    }
+
+    /// Tracks whose window is held (a track leaves when it is not seen
+    /// for longer than a window bridges).
+    pub fn tracks_held(&self) -> usize {
+        self.tracks.len()
+    }
+
+    /// Model sessions planned (one per batch bucket at most).
+    pub fn sessions(&self) -> usize {
+        self.sessions.len()
+    }
+
     /// Queue submissions so far: per frame one for the crops (visual models),
     /// one for new slices (cached factorised streams) and one for the model,
     /// each per `max_tracks` tracks.

@@ -67,6 +67,48 @@ pub struct PipelineOptions {
     pub pose_every: usize,
     /// The streaming predictor's options.
     pub stream: StreamOptions,
+    /// What happens when the GPU fails part way.
+    pub on_device_loss: DeviceLoss,
+}
+
+/// What a pipeline on a GPU does when the device fails part way (lost,
+/// reset, past its timeout); docs/DECISIONS.md says why it fails by default.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DeviceLoss {
+    /// The run ends with the GPU's error; the frames handed over before it
+    /// are the caller's.
+    #[default]
+    Fail,
+    /// Every stage is planned again on the CPU backend and the frame is
+    /// run again there: the tracker keeps its tracks and ids, every track's
+    /// window starts again, and each frame from then on is handed over
+    /// marked ([`FrameResult::fallback`]).
+    Cpu,
+}
+
+/// Where a run went on on the CPU backend ([`DeviceLoss::Cpu`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FallBack {
+    /// The frame being run when the GPU failed: the first run on the CPU.
+    pub frame: usize,
+    /// The GPU's error.
+    pub error: String,
+}
+
+/// What a pipeline holds now, for a caller that watches a long run
+/// ([`Pipeline::stats`]): each stays bounded however long the run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PipelineStats {
+    /// The tracker's live tracks (confirmed, tentative and coasting).
+    pub tracks_alive: usize,
+    /// Tracks whose window the streaming predictor holds.
+    pub windows_held: usize,
+    /// The predictor's model sessions (one per batch bucket at most).
+    pub model_sessions: usize,
+    /// The pose estimator's sessions (one per crop-count bucket at most).
+    pub pose_sessions: usize,
+    /// Tracks whose pose is carried between estimates.
+    pub poses_held: usize,
 }
 
 /// The largest [`PipelineOptions::pose_every`]: a pose carried longer
@@ -79,6 +121,7 @@ impl Default for PipelineOptions {
             stride: 1,
             pose_every: 1,
             stream: StreamOptions::default(),
+            on_device_loss: DeviceLoss::Fail,
         }
     }
 }
@@ -106,6 +149,8 @@ pub struct FrameResult<'a> {
     /// light), where the model reads them; `None` otherwise, and off the
     /// stride.
     pub scene: Option<Scene>,
+    /// Run on the CPU backend after the GPU failed ([`DeviceLoss::Cpu`]).
+    pub fallback: bool,
 }
 
 /// Seconds spent in each stage of a run.
@@ -151,14 +196,14 @@ pub struct PipelineSummary {
     pub seconds: f64,
     /// Each stage's share of them.
     pub stages: StageTimes,
-    /// The detector's boxes by frame (empty unless it ran).
-    pub detections: Tracks,
-    /// The tracker's tracks by frame (empty unless the detector ran).
-    pub tracks: Tracks,
     /// Each frame's latency in seconds, in frame order: from the moment the
     /// pipeline took it (from its reader, or from `push`) to its results
-    /// handed over, waiting for its detector batch included.
+    /// handed over, waiting for its detector batch included. Four bytes a
+    /// frame are all a run keeps: boxes and tracks are handed over with
+    /// each frame ([`FrameResult`]), not gathered.
     pub latencies: Vec<f32>,
+    /// Where the run went on on the CPU after the GPU failed.
+    pub fell_back: Option<FallBack>,
 }
 
 /// The detector's state across a run: the session, planned for the first
@@ -254,6 +299,8 @@ pub struct Pipeline {
     /// (`true`) or detections for the tracker (`false`)
     /// ([`Pipeline::with_pedestrians`]).
     beside: Option<(Tracks, bool)>,
+    /// Where the GPU failed and the run went on on the CPU.
+    fell_back: Option<FallBack>,
 }
 
 impl Pipeline {
@@ -331,6 +378,7 @@ impl Pipeline {
             opts,
             pushed: RunState::default(),
             beside: None,
+            fell_back: None,
         })
     }
 
@@ -409,20 +457,36 @@ impl Pipeline {
     pub fn run(
         &mut self,
         source: &mut FrameSource,
+        sink: impl FnMut(&FrameResult) -> Result<()>,
+    ) -> Result<PipelineSummary> {
+        self.run_until(source, &|| false, sink)
+    }
+
+    /// [`Pipeline::run`] that also ends, as at the source's end, once
+    /// `stop` says so (asked before each frame is taken): the frames taken
+    /// are handed over, the summary is whole, the rest are not read.
+    ///
+    /// # Errors
+    /// As [`Pipeline::run`].
+    pub fn run_until(
+        &mut self,
+        source: &mut FrameSource,
+        stop: &dyn Fn() -> bool,
         mut sink: impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<PipelineSummary> {
         self.check_stages()?;
         let t0 = Instant::now();
         let batch = self.detecting.as_ref().map_or(1, |d| d.batch);
         let mut run = source.read_ahead(batch + READ_AHEAD, |frames| {
-            self.run_frames(frames, batch, &mut sink)
+            self.run_frames(frames, (batch, stop), &mut sink)
         })?;
-        if run.summary.frames == 0 {
+        if run.summary.frames == 0 && !stop() {
             return Err(Error::Unsupported(
                 "the frame source holds no frames".into(),
             ));
         }
         run.summary.seconds = t0.elapsed().as_secs_f64();
+        run.summary.fell_back = self.fell_back.clone();
         Ok(run.summary)
     }
 
@@ -443,12 +507,12 @@ impl Pipeline {
     fn run_frames(
         &mut self,
         frames: &mut Ahead,
-        batch: usize,
+        (batch, stop): (usize, &dyn Fn() -> bool),
         sink: &mut impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<RunState> {
         let mut run = RunState::default();
         let mut pending: Vec<Frame> = Vec::with_capacity(batch);
-        loop {
+        while !stop() {
             let t = Instant::now();
             let next = frames.next_frame()?;
             run.summary.stages.decode += t.elapsed().as_secs_f64();
@@ -488,60 +552,129 @@ impl Pipeline {
         known: &Known,
         sink: &mut impl FnMut(&FrameResult) -> Result<()>,
     ) -> Result<()> {
+        let first = pending.first().map_or(0, |f| f.index);
+        let stages = &mut run.summary.stages;
         let detected = match self.detector_needed(known) {
-            true => self.detect(pending, &mut run.summary.stages)?,
+            true => self.on_device(first, |p| p.detect(pending, stages))?,
             false => vec![(Vec::new(), Scene::default()); pending.len()],
         };
-        let sees_scene = self.detecting.as_ref().is_some_and(|d| d.scene.is_some());
         for (frame, (dets, scene)) in pending.drain(..).zip(detected) {
-            let on_stride = self.on_stride(&frame);
-            let scene = known.scene.unwrap_or(scene);
-            let seen = ((sees_scene || known.scene.is_some()) && on_stride).then_some(scene);
-            let t = Instant::now();
-            let known = &self.known_for(&frame, known);
-            let tracks = self.tracks_at(&frame, &dets, known, on_stride, &mut run.summary)?;
-            run.summary.stages.track += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let poses = match &mut self.posing {
-                Some(p) if on_stride => p.estimate(&self.backend, &frame, &tracks)?,
-                _ => Vec::new(),
-            };
-            let (facing, context) = match &mut self.seeing {
-                Some(s) if on_stride => {
-                    let (f, c) = s.context(&tracks, &poses, scene);
-                    (f, Some(c))
-                }
-                _ => (Vec::new(), None),
-            };
-            run.summary.stages.pose += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let predictions = match on_stride {
-                true => {
-                    let seen = (&poses[..], context.as_deref(), known.ego_action);
-                    self.predict_frame(&frame, &tracks, seen, &mut run.latest)?
-                }
-                false => Vec::new(),
-            };
-            run.summary.stages.predict += t.elapsed().as_secs_f64();
-            run.summary.frames += 1;
-            run.summary.predictions += predictions.len();
-            let t = Instant::now();
-            sink(&FrameResult {
-                frame: &frame,
-                tracks: &tracks,
-                detections: &dets,
-                poses: &poses,
-                orientations: &facing,
-                predictions: &predictions,
-                latest: &run.latest,
-                scene: seen,
-            })?;
-            run.summary.stages.sink += t.elapsed().as_secs_f64();
+            self.frame_stages(&frame, (&dets, scene), known, run, sink)?;
             if let Some(arrived) = run.arrivals.pop_front() {
                 run.summary.latencies.push(arrived.elapsed().as_secs_f32());
             }
         }
         Ok(())
+    }
+
+    /// Tracks, poses, sees and predicts one frame whose detections are
+    /// `dets`, and hands it to `sink`.
+    fn frame_stages(
+        &mut self,
+        frame: &Frame,
+        (dets, scene): (&[Detection], Scene),
+        known: &Known,
+        run: &mut RunState,
+        sink: &mut impl FnMut(&FrameResult) -> Result<()>,
+    ) -> Result<()> {
+        let on_stride = self.on_stride(frame);
+        let sees_scene = self.detecting.as_ref().is_some_and(|d| d.scene.is_some());
+        let scene = known.scene.unwrap_or(scene);
+        let seen = ((sees_scene || known.scene.is_some()) && on_stride).then_some(scene);
+        let (stages, i) = (&mut run.summary.stages, frame.index);
+        let t = Instant::now();
+        let known = &self.known_for(frame, known);
+        let tracks = self.tracks_at(frame, dets, known, on_stride)?;
+        stages.track += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let poses = match on_stride && self.posing.is_some() {
+            true => self.on_device(i, |p| {
+                let posing = p.posing.as_mut().expect("checked above");
+                posing.estimate(&p.backend, frame, &tracks)
+            })?,
+            false => Vec::new(),
+        };
+        let (facing, context) = match &mut self.seeing {
+            Some(s) if on_stride => {
+                let (f, c) = s.context(&tracks, &poses, scene);
+                (f, Some(c))
+            }
+            _ => (Vec::new(), None),
+        };
+        stages.pose += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let latest = &mut run.latest;
+        let predictions = match on_stride {
+            true => self.on_device(i, |p| {
+                let seen = (&poses[..], context.as_deref(), known.ego_action);
+                p.predict_frame(frame, &tracks, seen, latest)
+            })?,
+            false => Vec::new(),
+        };
+        stages.predict += t.elapsed().as_secs_f64();
+        run.summary.frames += 1;
+        run.summary.predictions += predictions.len();
+        let t = Instant::now();
+        sink(&FrameResult {
+            frame,
+            tracks: &tracks,
+            detections: dets,
+            poses: &poses,
+            orientations: &facing,
+            predictions: &predictions,
+            latest: &run.latest,
+            scene: seen,
+            fallback: self.fell_back.is_some(),
+        })?;
+        run.summary.stages.sink += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// `stage` on the pipeline's backend; where the GPU fails and
+    /// [`PipelineOptions::on_device_loss`] says so, once more after every
+    /// stage is planned again on the CPU backend.
+    fn on_device<T>(
+        &mut self,
+        frame: usize,
+        mut stage: impl FnMut(&mut Self) -> Result<T>,
+    ) -> Result<T> {
+        match stage(self) {
+            Err(Error::Gpu(why))
+                if self.opts.on_device_loss == DeviceLoss::Cpu && self.backend.is_gpu() =>
+            {
+                self.fall_back(frame, why)?;
+                stage(self)
+            }
+            r => r,
+        }
+    }
+
+    /// Plans every stage again on the CPU backend (the same plan options):
+    /// the tracker and the carried poses stay, the windows start again.
+    fn fall_back(&mut self, frame: usize, error: String) -> Result<()> {
+        let cpu = Backend::cpu().with_options(self.backend.options.clone());
+        self.predictor = self.predictor.replanned(&cpu)?;
+        if let Some(d) = &mut self.detecting {
+            d.session = None;
+        }
+        if let Some(p) = &mut self.posing {
+            p.forget_sessions();
+        }
+        self.backend = cpu;
+        self.fell_back = Some(FallBack { frame, error });
+        Ok(())
+    }
+
+    /// What the pipeline holds now (see [`PipelineStats`]).
+    pub fn stats(&self) -> PipelineStats {
+        let (pose_sessions, poses_held) = self.posing.as_ref().map_or((0, 0), Posing::held);
+        PipelineStats {
+            tracks_alive: self.detecting.as_ref().map_or(0, |d| d.tracker.alive()),
+            windows_held: self.predictor.tracks_held(),
+            model_sessions: self.predictor.sessions(),
+            pose_sessions,
+            poses_held,
+        }
     }
 
     /// Whether the detector must run: it is there, and the caller did not
@@ -641,12 +774,8 @@ impl Pipeline {
         dets: &[Detection],
         known: &Known,
         on_stride: bool,
-        summary: &mut PipelineSummary,
     ) -> Result<Vec<Detection>> {
         if let Some(t) = &known.tracks {
-            if !t.is_empty() {
-                summary.tracks.frames.insert(frame.index, t.clone());
-            }
             return Ok(t.clone());
         }
         let Some(d) = &mut self.detecting else {
@@ -662,20 +791,13 @@ impl Pipeline {
             return Ok(Vec::new());
         }
         let dets = known.detections.as_deref().unwrap_or(dets);
-        if !dets.is_empty() {
-            summary.detections.frames.insert(frame.index, dets.to_vec());
-        }
         let input: Vec<([f64; 4], f64)> = dets.iter().map(|d| (d.bbox, d.score)).collect();
-        let boxes: Vec<Detection> = d
+        Ok(d
             .tracker
             .update(&input)
             .into_iter()
             .map(crate::perception::tracker::TrackedBox::detection)
-            .collect();
-        if !boxes.is_empty() {
-            summary.tracks.frames.insert(frame.index, boxes.clone());
-        }
-        Ok(boxes)
+            .collect())
     }
 }
 

@@ -54,6 +54,17 @@ impl Posing {
         }
     }
 
+    /// Forgets the sessions (planned again on the next backend); the
+    /// carried poses stay.
+    pub(super) fn forget_sessions(&mut self) {
+        self.sessions.clear();
+    }
+
+    /// Sessions planned, and tracks whose pose is carried.
+    pub(super) fn held(&self) -> (usize, usize) {
+        (self.sessions.len(), self.held.len())
+    }
+
     /// Plans every session size for `[height, width]` frames.
     pub(super) fn prepare(&mut self, backend: &Backend, size: [usize; 2]) -> Result<()> {
         for rows in all_rows() {

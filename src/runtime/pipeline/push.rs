@@ -64,6 +64,9 @@ pub struct FrameOutput {
     pub scene: Option<crate::data::context::Scene>,
     /// Seconds from the call to its results.
     pub latency: f64,
+    /// Run on the CPU backend after the GPU failed
+    /// ([`super::DeviceLoss::Cpu`]).
+    pub fallback: bool,
 }
 
 impl FrameOutput {
@@ -91,6 +94,7 @@ impl FrameOutput {
             detections: r.detections.to_vec(),
             scene: r.scene,
             latency: 0.0,
+            fallback: r.fallback,
         }
     }
 }
@@ -214,7 +218,9 @@ impl Pipeline {
     /// What the pushed frames did (frames, predictions, stage times, the
     /// detector's boxes and tracks); the next push starts a new count.
     pub fn finish(&mut self) -> PipelineSummary {
-        std::mem::take(&mut self.pushed).summary
+        let mut s = std::mem::take(&mut self.pushed).summary;
+        s.fell_back = self.fell_back.clone();
+        s
     }
 }
 
