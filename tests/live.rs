@@ -346,3 +346,188 @@ fn a_named_pipe_is_read_as_it_comes_without_hanging() {
     assert_eq!(count(&j, "frames_dropped"), 0);
     assert!(!prediction_frames(&out).is_empty());
 }
+
+/// The excerpt as MPEG-TS (MPEG-2 video, a key frame every 10), scaled
+/// to `size` where given.
+fn mpegts(size: Option<&str>) -> Vec<u8> {
+    let mut cmd = Command::new("ffmpeg");
+    cmd.args(["-v", "error", "-framerate", "10", "-i"])
+        .arg(frames_dir().join("%06d.jpg"));
+    if let Some(wh) = size {
+        cmd.args(["-vf", &format!("scale={wh}")]);
+    }
+    let o = cmd
+        .args(["-c:v", "mpeg2video", "-g", "10", "-q:v", "3", "-f", "mpegts", "-"])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    o.stdout
+}
+
+/// Sends `bytes` into `child`'s standard input and closes it.
+fn send(child: &mut Child, bytes: Vec<u8>) -> std::thread::JoinHandle<()> {
+    let mut stdin = child.stdin.take().unwrap();
+    std::thread::spawn(move || {
+        let _ = stdin.write_all(&bytes);
+    })
+}
+
+#[test]
+fn corrupt_mpegts_packets_are_warned_of_by_frame_and_the_run_goes_on() {
+    let mut ts = mpegts(None);
+    // Bytes flipped in 12 packets past the first frame (188-byte packets,
+    // headers left whole so the demuxer keeps its place).
+    let n = ts.len() / 188;
+    for k in 0..12 {
+        let at = (n / 4 + k * n / 20) * 188 + 40;
+        for b in &mut ts[at..at + 24] {
+            *b ^= 0x5a;
+        }
+    }
+    let out = tmp("out");
+    let mut child = spawn_predict("-", s(&out), &["--no-realtime", "--tracks", TRACKS]);
+    let feeder = send(&mut child, ts);
+    let (ok, _, err) = finish(child, Duration::from_secs(60));
+    feeder.join().unwrap();
+    assert!(ok, "{err}");
+    assert!(err.contains("near frame ") && err.contains(": ffmpeg: "), "{err}");
+    let j = run_json(&out);
+    assert!(frames_read(&j) >= 36, "the run went on past the damage: {j}");
+    assert!(!prediction_frames(&out).is_empty());
+}
+
+const TRACKS: &str = "tests/fixtures/vtest-excerpt/tracks.txt";
+
+/// A stream that pauses for less than the stall timeout goes on: the same
+/// tracks (their ids) after the pause, their windows started again where
+/// the gap is more than a window bridges (`max_gap`, 0.4 s).
+#[test]
+fn a_pause_shorter_than_the_stall_timeout_is_bridged_by_time() {
+    let out = tmp("out");
+    let mut child = spawn_predict("-", s(&out), &["--stall-timeout", "4", "--tracks", TRACKS]);
+    let mut stdin = child.stdin.take().unwrap();
+    let feeder = std::thread::spawn(move || {
+        for (i, j) in jpegs().iter().enumerate() {
+            stdin.write_all(j).unwrap();
+            let pause = if i == 19 { 1500 } else { 100 };
+            std::thread::sleep(Duration::from_millis(pause));
+        }
+    });
+    let (ok, _, err) = finish(child, Duration::from_secs(60));
+    feeder.join().unwrap();
+    assert!(ok, "{err}");
+    let j = run_json(&out);
+    assert_eq!(j["stalled"], false, "{j}");
+    // The MJPEG reader ends a frame at the next one's start: the last waits.
+    assert!(frames_read(&j) >= 39, "{j}");
+    let rows = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
+    let (before, after): (Vec<&str>, Vec<&str>) = rows
+        .lines()
+        .skip(1)
+        .partition(|l| l.split(',').next().unwrap().parse::<u64>().unwrap() <= 20);
+    assert!(!before.is_empty() && !after.is_empty(), "{rows}");
+    let track = |l: &&str| l.split(',').nth(1).unwrap().to_string();
+    let first_after = after.iter().map(|l| l.split(',').next().unwrap().parse::<u64>().unwrap()).min().unwrap();
+    // 16 samples at 30 fps span 0.5 s: frames 21 and 22 alone cannot fill one.
+    assert!(first_after >= 23, "windows start again after the 1.5 s gap: {first_after}");
+    assert!(after.iter().map(track).any(|t| before.iter().map(track).any(|b| b == t)), "{rows}");
+}
+
+#[test]
+fn a_frame_size_change_of_the_same_shape_is_scaled_and_another_shape_ends_the_run() {
+    let first = mpegts(None);
+    for (size, same) in [("384:288", true), ("576:576", false)] {
+        let mut ts = first.clone();
+        ts.extend(mpegts(Some(size)));
+        let out = tmp("out");
+        let mut child = spawn_predict("-", s(&out), &["--no-realtime", "--tracks", TRACKS]);
+        let feeder = send(&mut child, ts);
+        let (ok, _, err) = finish(child, Duration::from_secs(60));
+        feeder.join().unwrap();
+        if same {
+            assert!(ok, "{err}");
+            assert!(err.contains("changed its frame size from 768x576 to 384x288"), "{err}");
+            assert!(err.contains("scaled to 768x576"), "{err}");
+            assert_eq!(frames_read(&run_json(&out)), 80);
+        } else {
+            assert!(!ok, "another shape is refused");
+            assert!(err.contains("from 768x576 to 576x576") && err.contains("another shape"), "{err}");
+            // The rows of the frames before the change are kept, whole.
+            assert!(!prediction_frames(&out).is_empty(), "{err}");
+        }
+    }
+}
+
+/// A camera that disappears mid-stream (its writer killed, as a V4L2
+/// device unplugged ends its stream) ends the run with its rows whole.
+#[test]
+fn a_source_that_disappears_ends_the_run_with_its_rows_whole() {
+    let fifo = tmp("camera.ts");
+    assert!(Command::new("mkfifo").arg(&*fifo).status().unwrap().success());
+    let out = tmp("out");
+    let child = spawn_predict(s(&fifo), s(&out), &["--tracks", TRACKS]);
+    let mut camera = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-re", "-stream_loop", "-1", "-framerate", "10", "-i"])
+        .arg(frames_dir().join("%06d.jpg"))
+        .args(["-c:v", "mpeg2video", "-f", "mpegts"])
+        .arg(&*fifo)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(5));
+    camera.kill().unwrap();
+    camera.wait().unwrap();
+    let (ok, _, err) = finish(child, Duration::from_secs(30));
+    assert!(ok, "{err}");
+    assert!(err.contains("the live source ended"), "{err}");
+    let j = run_json(&out);
+    assert!(frames_read(&j) >= 20, "{j}");
+    assert!(!prediction_frames(&out).is_empty());
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(summary.lines().count() > 1, "{summary}");
+}
+
+/// `--out -` into a reader that stops reading: vitped's writes wait, the
+/// realtime reader drops (and counts) what the camera sends meanwhile, and
+/// memory stays flat; a reader that goes away ends the run quietly.
+#[test]
+fn a_slow_then_gone_reader_of_standard_output_drops_counted_frames_and_ends_quietly() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vitped"))
+        .args(["predict", "--backend", "cpu", "--video", "-", "--tracks", TRACKS])
+        // Keypoints make each line a few KiB: the pipe fills within seconds.
+        .args(["--pose", "--format", "jsonl", "--out", "-"])
+        .current_dir(ROOT)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (feeder, _) = feed_forever(&mut child);
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap());
+    let rss = |pid: u32| {
+        let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+        s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok()).unwrap_or(0)
+    };
+    let mut line = String::new();
+    let mut early = 0;
+    // Three lines a second against the camera's ten, for fifteen seconds;
+    // memory read once every session size was planned and ran (it warms
+    // up over the first five seconds) and at the end.
+    for i in 0..45 {
+        if i == 20 {
+            early = rss(child.id());
+        }
+        line.clear();
+        std::io::BufRead::read_line(&mut lines, &mut line).unwrap();
+        assert!(serde_json::from_str::<serde_json::Value>(&line).is_ok(), "{line}");
+        std::thread::sleep(Duration::from_millis(330));
+    }
+    let late = rss(child.id());
+    assert!(late < early + 32 * 1024, "RSS grew from {early} to {late} KiB");
+    drop(lines);
+    let (ok, _, err) = finish(child, Duration::from_secs(30));
+    feeder.join().unwrap();
+    assert!(ok, "a gone reader is a quiet end: {err}");
+    assert!(!err.contains("error"), "{err}");
+    assert!(err.contains("was stopped (standard output closed)"), "{err}");
+    assert!(number_before(&err, " dropped; the outputs") > 0, "{err}");
+}

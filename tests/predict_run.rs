@@ -362,8 +362,12 @@ fn the_video_keeps_the_source_rate_and_windows_need_no_notice() {
     assert!(!err.contains("frame rate"), "{err}");
 }
 
+/// Ctrl-C, SIGTERM and SIGHUP stop a recording's run at the next frame:
+/// every output is closed whole (the rows parse, the video plays every
+/// frame drawn, run.json says what stopped it), and the exit code is the
+/// shell's for the signal.
 #[test]
-fn ctrl_c_leaves_no_video_and_stops_ffmpeg() {
+fn a_signal_stops_a_recording_with_every_output_whole() {
     // 200 frames: the excerpt five times over, so the run is still going.
     let dir = tmp("long");
     std::fs::create_dir_all(&*dir).unwrap();
@@ -371,44 +375,40 @@ fn ctrl_c_leaves_no_video_and_stops_ffmpeg() {
         let src = fixture(&format!("vtest-excerpt/img1/{:06}.jpg", i % 40 + 1));
         std::fs::copy(src, dir.join(format!("{}.jpg", i + 1))).unwrap();
     }
-    let (out, video) = (tmp("o"), tmp("v.mp4"));
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .args([
-            "predict",
-            "--backend",
-            "cpu",
-            "--frames",
-            s(&dir),
-            "--tracks",
-            &tracks(),
-        ])
-        .args(["--out", s(&out), "--video-out", s(&video)])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    // Past frame 16, where the first windows are full: rows exist to keep.
-    while overlays(&out) < 30 && start.elapsed() < Duration::from_secs(120) {
-        std::thread::sleep(Duration::from_millis(50));
+    for (signal, code, name) in [("INT", 130, "Ctrl-C"), ("TERM", 143, "SIGTERM"), ("HUP", 129, "SIGHUP")] {
+        let (out, video) = (tmp(&format!("o{signal}")), tmp(&format!("v{signal}.mp4")));
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
+            .args(["predict", "--backend", "cpu", "--frames", s(&dir), "--tracks", &tracks()])
+            .args(["--out", s(&out), "--video-out", s(&video)])
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        // Past frame 16, where the first windows are full: rows exist to keep.
+        while overlays(&out) < 30 && start.elapsed() < Duration::from_secs(120) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let partial = video.with_file_name(format!(".v{signal}.mp4.partial"));
+        assert!(partial.exists(), "the video is written beside the target while it runs");
+        let kill = std::process::Command::new("kill")
+            .args([&format!("-{signal}"), &child.id().to_string()])
+            .status();
+        assert!(kill.unwrap().success());
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(code), "{err}");
+        assert!(err.contains(&format!("was stopped ({name})")), "{err}");
+        let drawn = overlays(&out);
+        assert!(drawn < 200, "the run ended early");
+        assert!(!partial.exists(), "no hidden partial file is left");
+        assert_eq!(video_frames(&video).0, drawn, "the video plays every frame drawn");
+        let rows = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
+        assert!(rows.lines().count() > 1 && rows.ends_with('\n'), "{rows}");
+        assert!(rows.lines().skip(1).all(|l| l.split(',').count() == 3), "{rows}");
+        let run = std::fs::read_to_string(out.join("run.json")).unwrap();
+        assert!(run.contains(&format!("\"stopped_by\": \"{name}\"")), "{run}");
+        assert!(out.join("summary.csv").exists());
     }
-    let partial = video.with_file_name(".v.mp4.partial");
-    assert!(
-        partial.exists(),
-        "the video is written beside the target while it runs"
-    );
-    let kill = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status();
-    assert!(kill.unwrap().success());
-    let o = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(130), "{err}");
-    assert!(err.contains("interrupted"), "{err}");
-    assert!(overlays(&out) < 200, "the run ended early");
-    assert!(
-        !video.exists() && !partial.exists(),
-        "no video, whole or partial"
-    );
 }
 
 #[test]

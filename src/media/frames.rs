@@ -152,11 +152,13 @@ impl FrameSource {
     }
 
     /// What was wrong with the source, once read to its end (a video's
-    /// decode problems, or fewer frames than it announced).
-    pub fn warnings(&self) -> &[String] {
+    /// decode problems, or fewer frames than it announced; a live
+    /// source's corrupt packets and size changes, each with its frame).
+    pub fn warnings(&self) -> Vec<String> {
         match self {
-            FrameSource::Folder { .. } | FrameSource::Live(_) => &[],
-            FrameSource::Video(v) => v.warnings(),
+            FrameSource::Folder { .. } => Vec::new(),
+            FrameSource::Video(v) => v.warnings().to_vec(),
+            FrameSource::Live(l) => l.warnings(),
         }
     }
 

@@ -77,7 +77,14 @@ struct Queue {
     /// The reader's end: `Some(None)` at the source's end, `Some(Some(why))`
     /// on an error.
     ended: Option<Option<String>>,
+    /// ffmpeg's warnings and errors after the first frame, each naming the
+    /// frame it came at (the first [`WARNINGS_KEPT`]), and how many more.
+    warnings: Vec<String>,
+    more_warnings: usize,
 }
+
+/// Warnings kept whole; the rest are counted.
+const WARNINGS_KEPT: usize = 20;
 
 type Shared = Arc<(Mutex<Queue>, Condvar)>;
 
@@ -131,7 +138,9 @@ impl Live {
             return Err(Error::field("LiveOptions::queue", "must be at least 1"));
         }
         let mut cmd = Command::new("ffmpeg");
-        cmd.args(["-hide_banner", "-nostats", "-loglevel", "info"]);
+        // Each line tagged with its level; `verbose` for the filter graph's
+        // input size, which says when a stream changes its frame size.
+        cmd.args(["-hide_banner", "-nostats", "-loglevel", "level+verbose"]);
         // No probing beyond the codec's parameters: frames probed are
         // handed over in one burst, which a realtime queue would drop.
         cmd.args(["-probesize", "32", "-analyzeduration", "0"]);
@@ -151,15 +160,16 @@ impl Live {
         cmd.args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
         let (child, stdout, stderr) = spawn_ffmpeg(&mut cmd)?;
         let said = Arc::new(Mutex::new(VecDeque::new()));
+        let shared: Shared = Arc::new((Mutex::new(Queue::default()), Condvar::new()));
         let (to_open, header) = mpsc::channel();
         let log = std::thread::spawn({
-            let said = said.clone();
-            move || read_log(stderr, to_open, said)
+            let (said, shared) = (said.clone(), shared.clone());
+            move || read_log(stderr, to_open, said, shared)
         });
         let mut live = Live {
             name: name.to_string(),
             child,
-            shared: Arc::new((Mutex::new(Queue::default()), Condvar::new())),
+            shared,
             opts,
             fps: None,
             width: 0,
@@ -173,7 +183,7 @@ impl Live {
         let h = live.header(header)?;
         (live.width, live.height, live.fps) = (h.width, h.height, h.fps);
         let shared = live.shared.clone();
-        let frame = (h.width, h.height, h.fps);
+        let frame = (h.width, h.height);
         live.threads.push(std::thread::spawn(move || {
             read_frames(stdout, frame, opts, shared)
         }));
@@ -232,6 +242,17 @@ impl Live {
         self.lock().read
     }
 
+    /// ffmpeg's warnings after the first frame (a corrupt packet, a frame
+    /// size that changed), each naming the frame it came at.
+    pub fn warnings(&self) -> Vec<String> {
+        let q = self.lock();
+        let mut w: Vec<String> = q.warnings.iter().map(|m| format!("{}: {m}", self.name)).collect();
+        if q.more_warnings > 0 {
+            w.push(format!("{}: {} more warnings from ffmpeg", self.name, q.more_warnings));
+        }
+        w
+    }
+
     /// Whether the source ended by sending nothing for the stall timeout.
     pub fn stalled(&self) -> bool {
         self.stalled
@@ -260,7 +281,10 @@ impl Live {
                 ready.notify_all();
                 return Ok(None);
             }
-            if let Some(f) = q.frames.pop_front() {
+            if let Some(mut f) = q.frames.pop_front() {
+                if let (false, Some(r)) = (self.opts.realtime, self.fps) {
+                    f.time = Some((f.index - 1) as f64 / r);
+                }
                 let left = q.frames.len();
                 let a = q.allowance.get_or_insert(left + 1);
                 *a = a.saturating_sub(1).min(left);
@@ -305,31 +329,108 @@ impl Drop for Live {
 }
 
 /// Reads ffmpeg's messages: the output's size (and the input's rate) is
-/// sent once, the rest kept as the last few lines.
+/// sent once, the last few lines kept; after the first frame its warnings
+/// and errors, and a change of the frame size, go to the queue.
 fn read_log(
     stderr: std::process::ChildStderr,
     to_open: mpsc::Sender<Header>,
     said: Arc<Mutex<VecDeque<String>>>,
+    shared: Shared,
 ) {
     let (mut fps, mut output, mut sent) = (None, false, false);
+    let mut first_size = None;
     for line in std::io::BufReader::new(stderr)
         .lines()
         .map_while(|l| l.ok())
     {
-        output |= line.starts_with("Output #0");
-        if line.contains("Video:") && !sent {
-            if !output {
-                fps = fps.or_else(|| rate_in(&line));
-            } else if let Some((width, height)) = size_in(&line) {
+        let (level, text) = leveled(&line);
+        output |= text.starts_with("Output #0");
+        if text.contains("Video:") && !sent {
+            // The input's rate where it says one, else the output's (ffmpeg's guess).
+            fps = fps.or_else(|| rate_in(text));
+            if let (true, Some((width, height))) = (output, size_in(text)) {
                 let _ = to_open.send(Header { width, height, fps });
                 sent = true;
             }
         }
+        if let Some(size) = graph_input_size(&line) {
+            match first_size {
+                None => first_size = Some(size),
+                Some(first) if first != size => resized(&shared, first, size),
+                Some(_) => {}
+            }
+        } else if sent && matches!(level, "warning" | "error" | "fatal") {
+            warn(&shared, text);
+        }
+        if level == "verbose" {
+            continue;
+        }
         let mut s = said.lock().unwrap_or_else(|p| p.into_inner());
-        s.push_back(line);
+        s.push_back(text.to_string());
         if s.len() > 8 {
             s.pop_front();
         }
+    }
+}
+
+/// A line of `-loglevel level+…` as its level and its text, the tags
+/// (`[mpegts @ 0x…] [error] `) taken off.
+fn leveled(line: &str) -> (&str, &str) {
+    for level in ["fatal", "error", "warning", "info", "verbose"] {
+        let tag = format!("[{level}] ");
+        if let Some(at) = line.find(&tag) {
+            return (level, &line[at + tag.len()..]);
+        }
+    }
+    ("info", line)
+}
+
+/// The `w:W h:H` of a filter graph's input line: the size ffmpeg decodes.
+fn graph_input_size(line: &str) -> Option<(usize, usize)> {
+    if !line.contains("graph 0 input from stream") {
+        return None;
+    }
+    let field = |k: &str| {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix(k))
+            .and_then(|v| v.parse().ok())
+    };
+    Some((field("w:")?, field("h:")?))
+}
+
+/// One of ffmpeg's warnings, named by the frame it came at.
+fn warn(shared: &Shared, text: &str) {
+    let mut q = shared.0.lock().unwrap_or_else(|p| p.into_inner());
+    if q.warnings.len() < WARNINGS_KEPT {
+        let at = q.read + 1;
+        q.warnings.push(format!("near frame {at}: ffmpeg: {text}"));
+    } else {
+        q.more_warnings += 1;
+    }
+}
+
+/// The stream's frame size changed from `from` to `to`: ffmpeg scales its
+/// frames to the first size, which keeps the tracks' pixels where the
+/// shape is the same (a camera's lower bitrate); another shape is another
+/// picture, and the stream ends there (docs/DECISIONS.md).
+fn resized(shared: &Shared, from: (usize, usize), to: (usize, usize)) {
+    let ratio = |(w, h): (usize, usize)| w as f64 / h.max(1) as f64;
+    let mut q = shared.0.lock().unwrap_or_else(|p| p.into_inner());
+    let at = q.read + 1;
+    let sizes = format!("{}x{} to {}x{}", from.0, from.1, to.0, to.1);
+    if (ratio(from) / ratio(to) - 1.0).abs() < 0.01 {
+        q.warnings.push(format!(
+            "near frame {at}: the stream changed its frame size from {sizes}, the same shape: its \
+             frames are scaled to {}x{}, the run's size",
+            from.0, from.1
+        ));
+    } else {
+        q.ended.get_or_insert(Some(format!(
+            "the stream changed its frame size from {sizes} near frame {at}, another shape: a \
+             run keeps one frame size (its detector's plan, its tracks' pixels); start a new run \
+             on the new stream"
+        )));
+        shared.1.notify_all();
     }
 }
 
@@ -353,10 +454,11 @@ fn rate_in(line: &str) -> Option<f64> {
 }
 
 /// The reader thread: every frame from ffmpeg into the queue, timed as it
-/// arrives (realtime) or at the stream's rate.
+/// arrives ([`Live::next_frame`] times it at the stream's rate instead
+/// where it is not realtime).
 fn read_frames(
     mut stdout: ChildStdout,
-    (w, h, fps): (usize, usize, Option<f64>),
+    (w, h): (usize, usize),
     opts: LiveOptions,
     shared: Shared,
 ) {
@@ -383,10 +485,8 @@ fn read_frames(
         q.read += 1;
         let mut f = Frame::new(q.read, w, h, rgb);
         let t0 = *first.get_or_insert(arrived);
-        f.time = Some(match (opts.realtime, fps) {
-            (false, Some(r)) => (q.read - 1) as f64 / r,
-            _ => arrived.duration_since(t0).as_secs_f64(),
-        });
+        // Timed at the stream's rate instead when taken (`--no-realtime`).
+        f.time = Some(arrived.duration_since(t0).as_secs_f64());
         f.arrived = Some(arrived);
         let room = opts.queue.max(q.allowance.unwrap_or(STARTUP_BACKLOG));
         while q.frames.len() >= room && q.ended.is_none() {
