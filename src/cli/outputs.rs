@@ -275,12 +275,9 @@ impl VideoWriter {
     pub fn push(&mut self, rgb: &[u8]) -> Result<()> {
         let stdin = self.stdin.as_mut().expect("open until finish");
         if let Err(e) = stdin.write_all(rgb) {
-            // It ended: its status says why (a size limit kills it).
             let status = self.child.wait().ok();
-            let why = match status.and_then(|s| std::os::unix::process::ExitStatusExt::signal(&s)) {
-                Some(libc::SIGXFSZ) => "the file reached the size limit (ulimit -f)".to_string(),
-                _ => format!("{e}; ffmpeg {}", status.map_or("?".into(), |s| s.to_string())),
-            };
+            let status = status.map_or("?".into(), |s| s.to_string());
+            let why = full(&self.partial).unwrap_or_else(|| format!("{e}; ffmpeg {status}"));
             return Err(Error::data(
                 &self.target,
                 format!("ffmpeg stopped taking frames: {why}"),
@@ -328,6 +325,24 @@ impl Drop for VideoWriter {
         }
         let _ = std::fs::remove_file(&self.partial);
     }
+}
+
+/// Why `path` could take no more, where it is for want of room: the size
+/// limit (`ulimit -f`) reached, or its disk full.
+fn full(path: &Path) -> Option<String> {
+    let size = std::fs::metadata(path).ok()?.len();
+    let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit and statvfs write only into the structs given.
+    let limited = unsafe { libc::getrlimit(libc::RLIMIT_FSIZE, &mut limit) } == 0
+        && limit.rlim_cur != libc::RLIM_INFINITY
+        && size + 4096 >= limit.rlim_cur;
+    if limited {
+        return Some("the file reached the size limit (ulimit -f)".into());
+    }
+    let dir = std::ffi::CString::new(path.parent()?.as_os_str().as_encoded_bytes()).ok()?;
+    let mut fs: libc::statvfs = unsafe { std::mem::zeroed() };
+    let ok = unsafe { libc::statvfs(dir.as_ptr(), &mut fs) } == 0;
+    (ok && fs.f_bavail == 0).then(|| "the disk is full".into())
 }
 
 /// Checks that the `ffmpeg` program runs, before any work.

@@ -102,15 +102,12 @@ impl OverlayWriter {
         Err(ended.err().unwrap_or_else(stopped))
     }
 
-    /// Waits for every queued frame; returns the video writer, for
-    /// [`VideoWriter::finish`].
-    ///
-    /// # Errors
-    /// The writer's first error.
-    pub fn finish(mut self) -> Result<Option<VideoWriter>> {
+    /// Waits for every queued frame: how the writer ended (its first
+    /// error), and the video writer, for [`VideoWriter::finish`] (or, after
+    /// an error, [`VideoWriter::salvage`]).
+    pub fn finish(mut self) -> (Result<()>, Option<VideoWriter>) {
         let (ended, video) = self.join();
-        let video = video.or(self.video.take());
-        ended.map(|()| video)
+        (ended, video.or(self.video.take()))
     }
 
     /// After a failure: the frames queued are written where they can be,

@@ -34,6 +34,8 @@ pub struct Sinks {
     /// The tracks seen while no prediction has been made (to say why
     /// none was), dropped at the first.
     pub early: Option<Tracks>,
+    /// The video writer of an overlay writer that ended on an error.
+    video_left: Option<VideoWriter>,
 }
 
 /// What [`Sinks::start`] is told beyond the arguments.
@@ -89,6 +91,7 @@ impl Sinks {
             taken: 0,
             last: 0,
             early: Some(Tracks::default()),
+            video_left: None,
         })
     }
 
@@ -145,8 +148,15 @@ impl Sinks {
     /// video writer, for [`VideoWriter::finish`].
     pub fn finish_frames(&mut self) -> Result<Option<VideoWriter>> {
         self.bar.finish_and_clear();
-        let written = self.overlays.take().map(OverlayWriter::finish);
-        Ok(written.transpose()?.flatten())
+        let Some(w) = self.overlays.take() else {
+            return Ok(None);
+        };
+        let (ended, video) = w.finish();
+        if ended.is_err() {
+            self.video_left = video;
+            return ended.map(|()| None);
+        }
+        Ok(video)
     }
 
     /// The boxes in `detections.txt` and `tracks.txt`, where written.
@@ -182,7 +192,10 @@ impl Sinks {
         if let Some(JsonLines::File(f)) = self.lines.take() {
             f.close_whole();
         }
-        let video = self.overlays.take().and_then(OverlayWriter::salvage)?;
+        let video = match self.overlays.take() {
+            Some(w) => w.salvage(),
+            None => self.video_left.take(),
+        }?;
         let target = video.target().to_path_buf();
         video.salvage().map(|n| (target, n))
     }
