@@ -547,17 +547,19 @@ fn keep_rows(e: Error, sinks: &mut Sinks, out: &OutDir, format: RowFormat) -> Er
             path.display()
         );
     }
+    if matches!(e, Error::Gpu(_)) {
+        eprintln!(
+            "notice: the GPU failed: `--backend cpu` runs the source on the CPU, and \
+             `--on-device-loss cpu` goes on there when the GPU fails"
+        );
+    }
     if sinks.rows.count() == 0 || !out.writes_files() {
         return e;
     }
     let summary = sinks.rows.write_summary(&out.path);
-    let gpu = matches!(e, Error::Gpu(_)).then_some(
-        " (`--backend cpu` runs the source on the CPU; `--on-device-loss cpu` goes on there)",
-    );
     eprintln!(
-        "notice: the run stopped after frame {}{}: the {} predictions made before it are in {}{}",
+        "notice: the run stopped after frame {}: the {} predictions made before it are in {}{}",
         sinks.last,
-        gpu.unwrap_or(""),
         sinks.rows.count(),
         out.path.join(format.rows_file()).display(),
         match summary {

@@ -280,6 +280,23 @@ fn reads(model: &Model, features: &[Feature]) -> Option<Feature> {
         .find(|f| features.contains(f))
 }
 
+/// The streaming predictor planned on `backend`, or on the CPU where the
+/// GPU fails while planning and `on_device_loss` says so.
+fn plan_predictor(
+    model: &Model,
+    backend: &Backend,
+    opts: &PipelineOptions,
+) -> Result<(StreamingPredictor, Backend, Option<FallBack>)> {
+    match StreamingPredictor::new(model, backend, opts.stream) {
+        Err(Error::Gpu(error)) if opts.on_device_loss == DeviceLoss::Cpu && backend.is_gpu() => {
+            let cpu = Backend::cpu().with_options(backend.options.clone());
+            let p = StreamingPredictor::new(model, &cpu, opts.stream)?;
+            Ok((p, cpu, Some(FallBack { frame: 1, error })))
+        }
+        r => Ok((r?, backend.clone(), None)),
+    }
+}
+
 /// A model and its tracks, ready to run over a frame source.
 pub struct Pipeline {
     /// The pose estimator, where it runs.
@@ -327,7 +344,7 @@ impl Pipeline {
                 format!("must be 1 to {MAX_POSE_EVERY}"),
             ));
         }
-        let predictor = StreamingPredictor::new(model, backend, opts.stream)?;
+        let (predictor, backend, fell_back) = plan_predictor(model, backend, &opts)?;
         let scene_feature = reads(model, &SCENE);
         let (given, detecting) = match tracking {
             Tracking::Detect {
@@ -371,14 +388,14 @@ impl Pipeline {
         Ok(Pipeline {
             posing: None,
             predictor,
-            backend: backend.clone(),
+            backend,
             given,
             detecting,
             seeing,
             opts,
             pushed: RunState::default(),
             beside: None,
-            fell_back: None,
+            fell_back,
         })
     }
 
@@ -428,6 +445,10 @@ impl Pipeline {
     /// # Errors
     /// A plan the device cannot hold.
     pub fn prepare(&mut self, size: [usize; 2]) -> Result<()> {
+        self.on_device(1, |p| p.prepare_on_backend(size))
+    }
+
+    fn prepare_on_backend(&mut self, size: [usize; 2]) -> Result<()> {
         if let Some(d) = &mut self.detecting {
             if d.session.is_none() {
                 d.session = Some(d.detector.session(&self.backend, d.batch, size)?);
