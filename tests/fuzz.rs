@@ -1,7 +1,8 @@
 //! A fuzz harness on stable Rust: a seeded mutator over valid files, fed to
 //! the loaders and readers a user's files reach (safetensors models, configs,
 //! input files, JAAD XML, detections, detector configs, track files (MOT,
-//! CSV with headers, JAAD XML as tracks), detector files, frame images). Any panic is a failure; the input that caused it
+//! CSV with headers, JAAD XML as tracks), detector files, frame images,
+//! live streams (MPEG-TS and MJPEG through ffmpeg into the live reader)). Any panic is a failure; the input that caused it
 //! is saved under `tests/fixtures/fuzz/<target>/` and replayed first on every
 //! later run, so each crash ever found stays a regression case.
 //!
@@ -603,4 +604,87 @@ fn fuzz_detector_files() {
 #[test]
 fn fuzz_frame_images() {
     fuzz(&targets().remove(9));
+}
+
+/// The live reader on a named pipe (no pacing, no probe ahead): mutated
+/// MPEG-TS and MJPEG bytes through ffmpeg into [`vitped::media::live::Live`],
+/// read to their end. A panic on the reader's own threads counts too.
+fn live_stream(bytes: &[u8], scratch: &Path) {
+    use std::os::unix::fs::OpenOptionsExt;
+    let fifo = scratch.join("camera");
+    let _ = std::fs::remove_file(&fifo);
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid path for mkfifo.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let (path, data) = (fifo.clone(), bytes.to_vec());
+    let writer = std::thread::spawn(move || {
+        // ffmpeg may refuse the input before it opens the pipe: never wait on it for long.
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(5) {
+            let f = std::fs::OpenOptions::new()
+                .write(true)
+                .custom_flags(libc::O_NONBLOCK)
+                .open(&path);
+            if let Ok(mut f) = f {
+                for chunk in data.chunks(4096) {
+                    while let Err(e) = std::io::Write::write_all(&mut f, chunk) {
+                        if e.kind() != std::io::ErrorKind::WouldBlock || t0.elapsed().as_secs() > 20 {
+                            return;
+                        }
+                        std::thread::sleep(Duration::from_millis(2));
+                    }
+                }
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    });
+    let opts = vitped::media::live::LiveOptions {
+        realtime: false,
+        stall_timeout: Duration::from_secs(2),
+        queue: 2,
+    };
+    if let Ok(mut live) = vitped::media::live::Live::open(fifo.to_str().unwrap(), opts) {
+        while let Ok(Some(_)) = live.next_frame() {}
+        let _ = live.warnings();
+    }
+    writer.join().unwrap();
+}
+
+/// Small streams a camera tool sends: MPEG-TS (MPEG-2 video) and MJPEG of
+/// five excerpt frames at 160x120.
+fn stream_seeds() -> Vec<Vec<u8>> {
+    let enc = |codec: &[&str]| {
+        let o = std::process::Command::new("ffmpeg")
+            .args(["-v", "error", "-framerate", "10", "-i"])
+            .arg(Path::new(ROOT).join("tests/fixtures/vtest-excerpt/img1/%06d.jpg"))
+            .args(["-frames:v", "5", "-vf", "scale=160:120"])
+            .args(codec)
+            .arg("-")
+            .output()
+            .expect("ffmpeg makes the stream seeds");
+        assert!(o.status.success());
+        o.stdout
+    };
+    vec![
+        enc(&["-c:v", "mpeg2video", "-f", "mpegts"]),
+        enc(&["-c:v", "mjpeg", "-f", "mjpeg"]),
+    ]
+}
+
+#[test]
+fn fuzz_live_streams() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static PANICS: AtomicUsize = AtomicUsize::new(0);
+    let before = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        PANICS.fetch_add(1, Ordering::SeqCst);
+        before(info);
+    }));
+    fuzz(&Target {
+        name: "live_stream",
+        seeds: stream_seeds(),
+        run: live_stream,
+    });
+    assert_eq!(PANICS.load(Ordering::SeqCst), 0, "a thread of the live reader panicked");
 }

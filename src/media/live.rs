@@ -157,7 +157,10 @@ impl Live {
             }
             cmd.args(["-i", name]);
         }
-        cmd.args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
+        // Each decoded frame once: a stream whose timestamps jump (a
+        // corrupt packet) must not be filled with copies of a frame.
+        cmd.args(["-map", "0:v:0", "-fps_mode", "passthrough"]);
+        cmd.args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
         let (child, stdout, stderr) = spawn_ffmpeg(&mut cmd)?;
         let said = Arc::new(Mutex::new(VecDeque::new()));
         let shared: Shared = Arc::new((Mutex::new(Queue::default()), Condvar::new()));
