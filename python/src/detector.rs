@@ -3,14 +3,12 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use numpy::{
-    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods,
-};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::prelude::*;
 use vitped::media::frame::Frame;
 use vitped::perception::detector::{DecodeOptions, FrameDetector};
 
-use crate::{InputError, OrPy};
+use crate::OrPy;
 
 /// The person detector (NanoDet-g, docs/DETECTOR.md) on the engine's kernels.
 ///

@@ -3,7 +3,7 @@
 
 use std::sync::Mutex;
 
-use numpy::{PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use vitped::media::frames::Frame;
@@ -106,12 +106,17 @@ impl Pipeline {
             max_tracks,
             ..StreamOptions::default()
         };
-        let inner =
-            Inner::live(model, &backend, PipelineOptions {
+        let inner = Inner::live(
+            model,
+            &backend,
+            PipelineOptions {
                 stride,
                 stream,
                 ..PipelineOptions::default()
-            }, pose).or_py()?;
+            },
+            pose,
+        )
+        .or_py()?;
         Ok(Pipeline {
             inner: Mutex::new(inner),
         })

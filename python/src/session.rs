@@ -30,6 +30,9 @@ pub struct Session {
     session: Mutex<vitped::Session>,
     backend: String,
     taps: Vec<String>,
+    config: vitped::config::Config,
+    /// Range warnings said already: each once per session.
+    warned: Mutex<std::collections::BTreeSet<String>>,
 }
 
 #[pymethods]
@@ -54,6 +57,8 @@ impl Session {
             session: Mutex::new(session),
             backend: b.name(),
             taps,
+            config: model.model.config.clone(),
+            warned: Mutex::new(Default::default()),
         })
     }
 
@@ -75,6 +80,9 @@ impl Session {
     /// ``(N, *shape)``; C-contiguous float32 arrays are read in place, others
     /// are converted first. Raises ``InputError`` for a missing input, a
     /// wrong shape or a non-finite value (naming the input and the sample).
+    /// Values off their documented range (pixel boxes where the model reads
+    /// deltas, pixels not divided by 255) give a ``UserWarning`` naming
+    /// the encoding expected, once per session.
     fn predict<'py>(
         &self,
         py: Python<'py>,
@@ -104,6 +112,22 @@ impl Session {
 }
 
 impl Session {
+    fn warn_off_range(&self, py: Python<'_>, views: &BTreeMap<String, TensorView>) -> PyResult<()> {
+        for msg in vitped::runtime::ranges::off_range(&self.config, views) {
+            let new = self
+                .warned
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .insert(msg.clone());
+            if new {
+                let text = std::ffi::CString::new(msg).unwrap_or_default();
+                let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+                PyErr::warn(py, &category, &text, 1)?;
+            }
+        }
+        Ok(())
+    }
+
     /// The session; one that panicked in another thread is still usable
     /// (every run rewrites the plan's inputs).
     fn lock(&self) -> std::sync::MutexGuard<'_, vitped::Session> {
@@ -145,6 +169,7 @@ impl Session {
                 .map_err(|e| InputError::new_err(format!("input `{name}`: {e}")))?;
             views.insert(name.clone(), TensorView::new(name, shape, data).or_py()?);
         }
+        self.warn_off_range(py, &views)?;
         // Other Python threads run meanwhile; the arrays stay borrowed.
         let out = py.detach(|| self.lock().predict_views(&views)).or_py()?;
         let taps = PyDict::new(py);

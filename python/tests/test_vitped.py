@@ -233,3 +233,19 @@ def test_auto_prints_no_adapter_noise_on_a_headless_machine():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert "XDG_RUNTIME_DIR" not in r.stderr, r.stderr
+
+
+def test_pixel_boxes_where_the_model_reads_deltas_warn_once():
+    model = vitped.Model.shipped()
+    rng = np.random.default_rng(1)
+    # Boxes as a tracker gives them (pixels), not offsets from the first frame.
+    raw = np.tile(np.array([600, 300, 660, 420], np.float32), (4, 15, 1)) + rng.normal(0, 3, (4, 15, 4)).astype(np.float32)
+    session = vitped.Session(model, backend="cpu")
+    with pytest.warns(UserWarning, match=r"`bbox` holds positions.*v_t − v_0"):
+        session.predict({"bbox": raw})
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        session.predict({"bbox": raw})  # said once per session
+        deltas = raw - raw[:, :1, :]
+        vitped.Session(model, backend="cpu").predict({"bbox": deltas})

@@ -9,6 +9,7 @@ pub mod backend;
 pub mod options;
 pub mod pipeline;
 pub mod plan;
+pub mod ranges;
 mod resample;
 pub mod session;
 pub mod stream;
