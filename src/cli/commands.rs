@@ -233,6 +233,14 @@ fn run_model(
         .max();
     // A plan for more samples than there are would only allocate emptiness.
     let batch = batch.min(samples.unwrap_or(1).max(1));
+    let views: std::collections::BTreeMap<String, vitped::io::tensor::TensorView> = file
+        .tensors
+        .iter()
+        .map(|(k, t)| (k.clone(), t.view()))
+        .collect();
+    for w in vitped::runtime::ranges::off_range(&model.config, &views) {
+        eprintln!("warning: {}: {w}", inputs.display());
+    }
     let mut results = Vec::new();
     for backend in device.backends()? {
         let mut s = Session::new(&model, &backend, batch, &[])?;
