@@ -143,6 +143,87 @@ impl Pipeline {
             .collect::<PyResult<Vec<_>>>()?;
         PyList::new(py, records)
     }
+
+    /// Runs over a whole video file or frame folder (decoded by ffmpeg on a
+    /// thread of its own), from a fresh state: every track, window and
+    /// frame count of earlier frames is forgotten, the plans are kept.
+    /// ``fps`` times the frames (default: the video's rate). Returns a dict
+    /// of columns with a row per tracked pedestrian per frame: ``frame``,
+    /// ``track``, ``x1``, ``y1``, ``x2``, ``y2``, ``orientation`` ("" where
+    /// none) and ``probability`` (NaN while its window fills), and
+    /// ``frames`` and ``seconds``.
+    #[pyo3(signature = (source, fps=None))]
+    fn run<'py>(
+        &self,
+        py: Python<'py>,
+        source: std::path::PathBuf,
+        fps: Option<f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (cols, summary) = py
+            .detach(|| {
+                let mut src = match source.is_dir() {
+                    true => vitped::media::frames::FrameSource::folder(&source),
+                    false => vitped::media::frames::FrameSource::video(&source, false),
+                }?;
+                if let Some(f) = fps {
+                    src.set_fps(f);
+                }
+                let mut inner = self.lock();
+                inner.reset();
+                let mut cols = Columns::default();
+                let summary = inner.run(&mut src, |r| {
+                    cols.add(r);
+                    Ok(())
+                })?;
+                Ok::<_, vitped::Error>((cols, summary))
+            })
+            .or_py()?;
+        let d = cols.into_dict(py)?;
+        d.set_item("frames", summary.frames)?;
+        d.set_item("seconds", summary.seconds)?;
+        Ok(d)
+    }
+}
+
+/// A run's rows, column by column.
+#[derive(Default)]
+struct Columns {
+    frame: Vec<i64>,
+    track: Vec<String>,
+    boxes: [Vec<f64>; 4],
+    orientation: Vec<String>,
+    probability: Vec<f32>,
+}
+
+impl Columns {
+    fn add(&mut self, r: &vitped::runtime::pipeline::FrameResult) {
+        for (i, d) in r.tracks.iter().enumerate() {
+            self.frame.push(r.frame.index as i64);
+            self.track.push(d.track.clone());
+            for (c, v) in self.boxes.iter_mut().zip(d.bbox) {
+                c.push(v);
+            }
+            let facing = r.orientations.get(i).copied().flatten();
+            self.orientation
+                .push(facing.map_or(String::new(), |o| format!("{o:?}").to_lowercase()));
+            let p = r.predictions.iter().find(|p| p.track == d.track);
+            self.probability.push(p.map_or(f32::NAN, |p| p.probability));
+        }
+    }
+
+    fn into_dict(self, py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+        use numpy::PyArray1;
+        let d = PyDict::new(py);
+        d.set_item("frame", PyArray1::from_vec(py, self.frame))?;
+        d.set_item("track", self.track)?;
+        let [x1, y1, x2, y2] = self.boxes;
+        for (name, c) in [("x1", x1), ("y1", y1), ("x2", x2), ("y2", y2)] {
+            d.set_item(name, PyArray1::from_vec(py, c))?;
+        }
+        d.set_item("orientation", self.orientation)?;
+        d.set_item("probability", PyArray1::from_vec(py, self.probability))?;
+        Ok(d)
+    }
 }
 
 impl Pipeline {

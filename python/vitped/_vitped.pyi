@@ -102,6 +102,11 @@ class Pipeline:
         call came; times must grow): a dict per tracked pedestrian with
         track, box, probability (None while its window fills), keypoints
         and orientation."""
+    def run(self, source: str, fps: Optional[float] = None) -> Dict[str, Any]:
+        """A whole video or frame folder from a fresh state (plans kept):
+        columns frame, track, x1, y1, x2, y2, orientation, probability (NaN
+        while the window fills), a row per tracked pedestrian per frame,
+        and frames, seconds."""
 
 def predict_video(
     source: str,

@@ -76,7 +76,7 @@ pub struct PredictArgs {
     /// The model; default: the shipped box model (weights/bbox-only-jaad_all.safetensors, built into vitped)
     #[arg(long)]
     pub weights: Option<std::path::PathBuf>,
-    /// Output folder (made if missing); one that holds files is refused unless --overwrite. With --format jsonl, - writes the frames' lines to standard output and no file
+    /// Output folder (made if missing, tried for writing before the source is opened); one that holds files is refused unless --overwrite. Rows are written frame by frame: a run that ends anywhere leaves whole rows. With --format jsonl, - writes the frames' lines to standard output and no file
     #[arg(long)]
     pub out: std::path::PathBuf,
     /// Replace an earlier run's outputs in --out (predictions, summary, detections, tracks, overlay frames)
@@ -100,7 +100,7 @@ pub struct PredictArgs {
     /// Also write the model inputs of every window (the crops and features the model file declares, plus `frame` and `track`): `vitped run --inputs` gives the same probabilities
     #[arg(long)]
     pub save_inputs: Option<std::path::PathBuf>,
-    /// Also encode the overlay frames into this video with ffmpeg (written whole, or not at all)
+    /// Also encode the overlay frames into this video with ffmpeg; an MP4 is written in one-second fragments, so a run cut short (a full disk, a failure) keeps one that plays to its last whole fragment
     #[arg(long)]
     pub video_out: Option<std::path::PathBuf>,
     /// The source's frame rate: times its frames (each window spans the model's 16 frames at 30 fps, interpolated from the frames seen: docs/STREAMING.md) and --video-out. Default: a video's, a frame folder's ../seqinfo.ini, else the model's

@@ -195,6 +195,11 @@ impl Tracker {
         }
     }
 
+    /// The options it was made with.
+    pub fn options(&self) -> TrackerOptions {
+        self.opts
+    }
+
     /// Tracks alive: confirmed, tentative and coasting ones.
     pub fn alive(&self) -> usize {
         self.tracks.len()

@@ -313,6 +313,14 @@ impl StreamingPredictor {
         Ok(p)
     }
 
+    /// Forgets every track's window and the time (a new video, a camera
+    /// that reconnected); the plans stay.
+    pub fn reset(&mut self) {
+        self.tracks.clear();
+        self.step = 0;
+        self.last_time = None;
+    }
+
     /// Tracks whose window is held (a track leaves when it is not seen
     /// for longer than a window bridges).
     pub fn tracks_held(&self) -> usize {

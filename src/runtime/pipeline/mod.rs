@@ -686,6 +686,25 @@ impl Pipeline {
         Ok(())
     }
 
+    /// Forgets everything a source left (tracks and their ids, windows,
+    /// carried poses, motion, the frame count of pushes) and keeps every
+    /// plan: the next run or push starts as on a new pipeline, without
+    /// planning again (one pipeline over many videos, a camera that
+    /// reconnected). A switch to the CPU after a GPU failure stays.
+    pub fn reset(&mut self) {
+        self.predictor.reset();
+        if let Some(d) = &mut self.detecting {
+            d.tracker = Tracker::new(d.tracker.options());
+        }
+        if let Some(p) = &mut self.posing {
+            p.forget_poses();
+        }
+        if let Some(s) = &mut self.seeing {
+            s.motion = Motion::default();
+        }
+        self.pushed = RunState::default();
+    }
+
     /// What the pipeline holds now (see [`PipelineStats`]).
     pub fn stats(&self) -> PipelineStats {
         let (pose_sessions, poses_held) = self.posing.as_ref().map_or((0, 0), Posing::held);

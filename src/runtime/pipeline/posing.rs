@@ -54,6 +54,11 @@ impl Posing {
         }
     }
 
+    /// Forgets the carried poses (a new source).
+    pub(super) fn forget_poses(&mut self) {
+        self.held.clear();
+    }
+
     /// Forgets the sessions (planned again on the next backend); the
     /// carried poses stay.
     pub(super) fn forget_sessions(&mut self) {
