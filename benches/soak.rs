@@ -122,13 +122,27 @@ fn cli(frames: usize, pose_every: usize, exe: &str) -> Vec<Sample> {
     use std::process::{Command, Stdio};
     let loops = frames / 795 + 1;
     let mut ffmpeg = Command::new("ffmpeg")
-        .args(["-v", "error", "-stream_loop", &loops.to_string(), "-i", VTEST])
+        .args([
+            "-v",
+            "error",
+            "-stream_loop",
+            &loops.to_string(),
+            "-i",
+            VTEST,
+        ])
         .args(["-c:v", "mpeg2video", "-q:v", "3", "-f", "mpegts", "-"])
         .stdout(Stdio::piped())
         .spawn()
         .expect("ffmpeg");
     let mut vitped = Command::new(exe)
-        .args(["predict", "--backend", "cpu", "--video", "-", "--no-realtime"])
+        .args([
+            "predict",
+            "--backend",
+            "cpu",
+            "--video",
+            "-",
+            "--no-realtime",
+        ])
         .args(["--weights", "weights/pixel-jaad_beh.safetensors"])
         .args(["--pose-every", &pose_every.to_string()])
         .args(["--format", "jsonl", "--out", "-"])
@@ -185,16 +199,27 @@ fn show(feed: &str, s: &Sample) {
 fn check(feed: &str, samples: &[Sample]) -> Vec<String> {
     let after: Vec<&Sample> = samples.iter().filter(|s| s.frames > WARM_UP).collect();
     let Some(first) = after.first() else {
-        return vec![format!("{feed}: too few frames to judge ({} samples)", samples.len())];
+        return vec![format!(
+            "{feed}: too few frames to judge ({} samples)",
+            samples.len()
+        )];
     };
     let mut bad = Vec::new();
-    let (lo, hi) = after.iter().fold((f64::MAX, 0f64), |(l, h), s| (l.min(s.rss_mib), h.max(s.rss_mib)));
+    let (lo, hi) = after.iter().fold((f64::MAX, 0f64), |(l, h), s| {
+        (l.min(s.rss_mib), h.max(s.rss_mib))
+    });
     if hi - lo > RSS_BOUND_MIB {
-        bad.push(format!("{feed}: RSS moved {:.1} MiB past the warm-up", hi - lo));
+        bad.push(format!(
+            "{feed}: RSS moved {:.1} MiB past the warm-up",
+            hi - lo
+        ));
     }
     for s in &after {
         if (s.fds, s.threads, s.sessions) != (first.fds, first.threads, first.sessions) {
-            bad.push(format!("{feed}: files/threads/sessions changed at frame {}", s.frames));
+            bad.push(format!(
+                "{feed}: files/threads/sessions changed at frame {}",
+                s.frames
+            ));
         }
     }
     bad
@@ -208,16 +233,31 @@ fn table(feed: &str, samples: &[Sample]) -> String {
     for s in samples {
         t.push_str(&format!(
             "| {} | {:.1} | {} | {} | {} | {} | {} | {:.0} | {:.1} |\n",
-            s.frames, s.rss_mib, s.fds, s.threads, s.tracks, s.windows, s.sessions, s.p99_ms, s.rate
+            s.frames,
+            s.rss_mib,
+            s.fds,
+            s.threads,
+            s.tracks,
+            s.windows,
+            s.sessions,
+            s.p99_ms,
+            s.rate
         ));
     }
     t
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
-    let frames: usize = arg(&args, "--frames").and_then(|f| f.parse().ok()).unwrap_or(30_000);
-    let pose_every: usize = arg(&args, "--pose-every").and_then(|f| f.parse().ok()).unwrap_or(1);
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a != "--bench")
+        .collect();
+    let frames: usize = arg(&args, "--frames")
+        .and_then(|f| f.parse().ok())
+        .unwrap_or(30_000);
+    let pose_every: usize = arg(&args, "--pose-every")
+        .and_then(|f| f.parse().ok())
+        .unwrap_or(1);
     let feed = arg(&args, "--feed").unwrap_or_else(|| "both".into());
     if !Path::new(VTEST).exists() {
         eprintln!("{VTEST} does not exist: apt-get install opencv-doc");

@@ -205,13 +205,22 @@ fn a_device_lost_mid_stream_goes_on_on_the_cpu_when_asked() {
     assert_eq!(summary.frames, 40);
     let fell = summary.fell_back.expect("the switch is recorded");
     assert_eq!(fell.frame, 21, "{fell:?}");
-    assert!(rows.iter().all(|(f, _, cpu)| *cpu == (*f >= 21)), "rows marked from frame 21");
+    assert!(
+        rows.iter().all(|(f, _, cpu)| *cpu == (*f >= 21)),
+        "rows marked from frame 21"
+    );
     let first_cpu = rows.iter().find(|r| r.2).map(|r| r.0).expect("CPU rows");
     // 16 samples at the model's 30 fps span 0.5 s: 5 frames of the 10 fps excerpt.
-    assert!(first_cpu >= 25, "every window starts again on the CPU: {first_cpu}");
+    assert!(
+        first_cpu >= 25,
+        "every window starts again on the CPU: {first_cpu}"
+    );
     let before: std::collections::BTreeSet<&String> =
         rows.iter().filter(|r| !r.2).map(|r| &r.1).collect();
-    assert!(rows.iter().filter(|r| r.2).any(|r| before.contains(&r.1)), "ids kept");
+    assert!(
+        rows.iter().filter(|r| r.2).any(|r| before.contains(&r.1)),
+        "ids kept"
+    );
 }
 
 /// `predict --on-device-loss cpu` on a GPU that fails at its first run (the
@@ -221,9 +230,20 @@ fn a_device_lost_mid_stream_goes_on_on_the_cpu_when_asked() {
 fn predict_goes_on_on_the_cpu_after_a_gpu_failure_when_asked() {
     let dir = common::tmp("fallback");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .args(["predict", "--backend", "gpu", "--on-device-loss", "cpu", "--no-overlay"])
+        .args([
+            "predict",
+            "--backend",
+            "gpu",
+            "--on-device-loss",
+            "cpu",
+            "--no-overlay",
+        ])
         .args(["--frames", "tests/fixtures/vtest-excerpt/img1"])
-        .args(["--tracks", "tests/fixtures/vtest-excerpt/tracks.txt", "--out"])
+        .args([
+            "--tracks",
+            "tests/fixtures/vtest-excerpt/tracks.txt",
+            "--out",
+        ])
         .arg(&*dir)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("VITPED_GPU_TIMEOUT_S", "0.000001")
@@ -231,11 +251,17 @@ fn predict_goes_on_on_the_cpu_after_a_gpu_failure_when_asked() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    assert!(err.contains("the GPU failed at frame") && err.contains("on the CPU"), "{err}");
+    assert!(
+        err.contains("the GPU failed at frame") && err.contains("on the CPU"),
+        "{err}"
+    );
     let rows = std::fs::read_to_string(dir.join("predictions.csv")).unwrap();
     let mut lines = rows.lines();
     assert_eq!(lines.next(), Some("frame,track,probability,backend"));
-    assert!(lines.clone().count() > 0 && lines.all(|l| l.ends_with(",cpu")), "{rows}");
+    assert!(
+        lines.clone().count() > 0 && lines.all(|l| l.ends_with(",cpu")),
+        "{rows}"
+    );
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
     assert!(run["device_lost"]["frame"].as_u64().is_some(), "{run}");
@@ -244,12 +270,19 @@ fn predict_goes_on_on_the_cpu_after_a_gpu_failure_when_asked() {
     let failed = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
         .args(["predict", "--backend", "gpu", "--no-overlay"])
         .args(["--frames", "tests/fixtures/vtest-excerpt/img1"])
-        .args(["--tracks", "tests/fixtures/vtest-excerpt/tracks.txt", "--out"])
+        .args([
+            "--tracks",
+            "tests/fixtures/vtest-excerpt/tracks.txt",
+            "--out",
+        ])
         .arg(dir.with_file_name("failed"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("VITPED_GPU_TIMEOUT_S", "0.000001")
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&failed.stderr);
-    assert!(!failed.status.success() && err.contains("--on-device-loss cpu"), "{err}");
+    assert!(
+        !failed.status.success() && err.contains("--on-device-loss cpu"),
+        "{err}"
+    );
 }

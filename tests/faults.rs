@@ -22,12 +22,17 @@ const TRACKS: &str = "tests/fixtures/vtest-excerpt/tracks.txt";
 /// to `limit` bytes where given (`ulimit -f`).
 fn predict(args: &[&str], limit: Option<u64>) -> (Option<i32>, String) {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_vitped"));
-    cmd.args(["predict", "--backend", "cpu"]).args(args).current_dir(ROOT);
+    cmd.args(["predict", "--backend", "cpu"])
+        .args(args)
+        .current_dir(ROOT);
     if let Some(bytes) = limit {
         // SAFETY: setrlimit is async-signal-safe; nothing else runs here.
         unsafe {
             cmd.pre_exec(move || {
-                let r = libc::rlimit { rlim_cur: bytes, rlim_max: bytes };
+                let r = libc::rlimit {
+                    rlim_cur: bytes,
+                    rlim_max: bytes,
+                };
                 match libc::setrlimit(libc::RLIMIT_FSIZE, &r) {
                     0 => Ok(()),
                     _ => Err(std::io::Error::last_os_error()),
@@ -44,7 +49,11 @@ fn predict(args: &[&str], limit: Option<u64>) -> (Option<i32>, String) {
 /// Every line of `path` has `fields` comma-separated fields and ends whole.
 fn whole_rows(path: &Path, fields: usize) -> usize {
     let text = std::fs::read_to_string(path).unwrap();
-    assert!(text.is_empty() || text.ends_with('\n'), "{}: a row cut short", path.display());
+    assert!(
+        text.is_empty() || text.ends_with('\n'),
+        "{}: a row cut short",
+        path.display()
+    );
     for l in text.lines() {
         assert_eq!(l.split(',').count(), fields, "{}: {l}", path.display());
     }
@@ -58,22 +67,41 @@ fn video_frames(v: &Path) -> usize {
         .arg(v)
         .output()
         .unwrap();
-    String::from_utf8_lossy(&o.stdout).trim().parse().unwrap_or(0)
+    String::from_utf8_lossy(&o.stdout)
+        .trim()
+        .parse()
+        .unwrap_or(0)
 }
 
 #[test]
 fn a_video_past_the_size_limit_is_named_and_keeps_its_whole_fragments() {
     let (out, video) = (tmp("out"), tmp("v.mp4"));
     let (code, err) = predict(
-        &["--frames", FRAMES, "--tracks", TRACKS, "--no-overlay", "--out", s(&out), "--video-out", s(&video)],
+        &[
+            "--frames",
+            FRAMES,
+            "--tracks",
+            TRACKS,
+            "--no-overlay",
+            "--out",
+            s(&out),
+            "--video-out",
+            s(&video),
+        ],
         Some(160 * 1024),
     );
     assert_eq!(code, Some(1), "{err}");
-    assert!(err.contains(s(&video)) && err.contains("size limit"), "{err}");
+    assert!(
+        err.contains(s(&video)) && err.contains("size limit"),
+        "{err}"
+    );
     let rows = whole_rows(&out.join("predictions.csv"), 3);
     assert!(rows > 1, "the rows before the failure are kept: {err}");
     let n = video_frames(&video);
-    assert!(n > 0 && n < 40, "the video plays its whole fragments: {n} frames\n{err}");
+    assert!(
+        n > 0 && n < 40,
+        "the video plays its whole fragments: {n} frames\n{err}"
+    );
     assert!(!video.with_file_name(".v.mp4.partial").exists());
 }
 
@@ -81,12 +109,24 @@ fn a_video_past_the_size_limit_is_named_and_keeps_its_whole_fragments() {
 fn rows_past_the_size_limit_are_named_and_cut_back_to_whole_rows() {
     let out = tmp("out");
     let (code, err) = predict(
-        &["--frames", FRAMES, "--tracks", TRACKS, "--pose", "--no-overlay", "--out", s(&out)],
+        &[
+            "--frames",
+            FRAMES,
+            "--tracks",
+            TRACKS,
+            "--pose",
+            "--no-overlay",
+            "--out",
+            s(&out),
+        ],
         Some(48 * 1024),
     );
     assert_eq!(code, Some(1), "{err}");
     let poses = out.join("poses.csv");
-    assert!(err.contains(s(&poses)) && err.contains("size limit"), "{err}");
+    assert!(
+        err.contains(s(&poses)) && err.contains("size limit"),
+        "{err}"
+    );
     assert!(whole_rows(&poses, 6) > 17, "{err}");
     whole_rows(&out.join("predictions.csv"), 3);
     assert!(out.join("summary.csv").exists(), "{err}");
@@ -115,14 +155,25 @@ fn a_read_only_out_is_refused_before_the_first_frame() {
     std::os::unix::fs::PermissionsExt::set_mode(&mut perms, 0o555);
     std::fs::set_permissions(&*out, perms).unwrap();
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_vitped"));
-    cmd.args(["predict", "--backend", "cpu", "--frames", FRAMES, "--tracks", TRACKS])
-        .args(["--out", s(&out)])
-        .current_dir(ROOT);
+    cmd.args([
+        "predict",
+        "--backend",
+        "cpu",
+        "--frames",
+        FRAMES,
+        "--tracks",
+        TRACKS,
+    ])
+    .args(["--out", s(&out)])
+    .current_dir(ROOT);
     as_user(&mut cmd);
     let o = cmd.output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains(s(&out)) && err.contains("cannot be written"), "{err}");
+    assert!(
+        err.contains(s(&out)) && err.contains("cannot be written"),
+        "{err}"
+    );
     assert!(!err.contains("frames,"), "refused before any frame: {err}");
 }
 
@@ -130,7 +181,9 @@ fn many_frames(n: usize) -> common::Tmp {
     let dir = tmp("long");
     std::fs::create_dir_all(&*dir).unwrap();
     for i in 0..n {
-        let src: PathBuf = Path::new(ROOT).join(FRAMES).join(format!("{:06}.jpg", i % 40 + 1));
+        let src: PathBuf = Path::new(ROOT)
+            .join(FRAMES)
+            .join(format!("{:06}.jpg", i % 40 + 1));
         std::fs::copy(src, dir.join(format!("{}.jpg", i + 1))).unwrap();
     }
     dir
@@ -141,7 +194,15 @@ fn a_second_ctrl_c_exits_at_once_saying_what_was_not_written() {
     let frames = many_frames(400);
     let (out, video) = (tmp("out"), tmp("v.mp4"));
     let child = Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .args(["predict", "--backend", "cpu", "--frames", s(&frames), "--tracks", TRACKS])
+        .args([
+            "predict",
+            "--backend",
+            "cpu",
+            "--frames",
+            s(&frames),
+            "--tracks",
+            TRACKS,
+        ])
         .args(["--out", s(&out), "--video-out", s(&video)])
         .current_dir(ROOT)
         .stderr(Stdio::piped())
@@ -162,7 +223,10 @@ fn a_second_ctrl_c_exits_at_once_saying_what_was_not_written() {
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(130), "{err}");
-    assert!(err.contains("stopped at once by a second signal") && err.contains("run.json"), "{err}");
+    assert!(
+        err.contains("stopped at once by a second signal") && err.contains("run.json"),
+        "{err}"
+    );
     whole_rows(&rows, 3);
 }
 

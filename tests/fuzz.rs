@@ -628,7 +628,8 @@ fn live_stream(bytes: &[u8], scratch: &Path) {
             if let Ok(mut f) = f {
                 for chunk in data.chunks(4096) {
                     while let Err(e) = std::io::Write::write_all(&mut f, chunk) {
-                        if e.kind() != std::io::ErrorKind::WouldBlock || t0.elapsed().as_secs() > 20 {
+                        if e.kind() != std::io::ErrorKind::WouldBlock || t0.elapsed().as_secs() > 20
+                        {
                             return;
                         }
                         std::thread::sleep(Duration::from_millis(2));
@@ -686,5 +687,9 @@ fn fuzz_live_streams() {
         seeds: stream_seeds(),
         run: live_stream,
     });
-    assert_eq!(PANICS.load(Ordering::SeqCst), 0, "a thread of the live reader panicked");
+    assert_eq!(
+        PANICS.load(Ordering::SeqCst),
+        0,
+        "a thread of the live reader panicked"
+    );
 }

@@ -358,7 +358,17 @@ fn mpegts(size: Option<&str>) -> Vec<u8> {
         cmd.args(["-vf", &format!("scale={wh}")]);
     }
     let o = cmd
-        .args(["-c:v", "mpeg2video", "-g", "10", "-q:v", "3", "-f", "mpegts", "-"])
+        .args([
+            "-c:v",
+            "mpeg2video",
+            "-g",
+            "10",
+            "-q:v",
+            "3",
+            "-f",
+            "mpegts",
+            "-",
+        ])
         .output()
         .unwrap();
     assert!(o.status.success());
@@ -391,9 +401,15 @@ fn corrupt_mpegts_packets_are_warned_of_by_frame_and_the_run_goes_on() {
     let (ok, _, err) = finish(child, Duration::from_secs(60));
     feeder.join().unwrap();
     assert!(ok, "{err}");
-    assert!(err.contains("near frame ") && err.contains(": ffmpeg: "), "{err}");
+    assert!(
+        err.contains("near frame ") && err.contains(": ffmpeg: "),
+        "{err}"
+    );
     let j = run_json(&out);
-    assert!(frames_read(&j) >= 36, "the run went on past the damage: {j}");
+    assert!(
+        frames_read(&j) >= 36,
+        "the run went on past the damage: {j}"
+    );
     assert!(!prediction_frames(&out).is_empty());
 }
 
@@ -428,10 +444,23 @@ fn a_pause_shorter_than_the_stall_timeout_is_bridged_by_time() {
         .partition(|l| l.split(',').next().unwrap().parse::<u64>().unwrap() <= 20);
     assert!(!before.is_empty() && !after.is_empty(), "{rows}");
     let track = |l: &&str| l.split(',').nth(1).unwrap().to_string();
-    let first_after = after.iter().map(|l| l.split(',').next().unwrap().parse::<u64>().unwrap()).min().unwrap();
+    let first_after = after
+        .iter()
+        .map(|l| l.split(',').next().unwrap().parse::<u64>().unwrap())
+        .min()
+        .unwrap();
     // 16 samples at 30 fps span 0.5 s: frames 21 and 22 alone cannot fill one.
-    assert!(first_after >= 23, "windows start again after the 1.5 s gap: {first_after}");
-    assert!(after.iter().map(track).any(|t| before.iter().map(track).any(|b| b == t)), "{rows}");
+    assert!(
+        first_after >= 23,
+        "windows start again after the 1.5 s gap: {first_after}"
+    );
+    assert!(
+        after
+            .iter()
+            .map(track)
+            .any(|t| before.iter().map(track).any(|b| b == t)),
+        "{rows}"
+    );
 }
 
 #[test]
@@ -447,12 +476,18 @@ fn a_frame_size_change_of_the_same_shape_is_scaled_and_another_shape_ends_the_ru
         feeder.join().unwrap();
         if same {
             assert!(ok, "{err}");
-            assert!(err.contains("changed its frame size from 768x576 to 384x288"), "{err}");
+            assert!(
+                err.contains("changed its frame size from 768x576 to 384x288"),
+                "{err}"
+            );
             assert!(err.contains("scaled to 768x576"), "{err}");
             assert_eq!(frames_read(&run_json(&out)), 80);
         } else {
             assert!(!ok, "another shape is refused");
-            assert!(err.contains("from 768x576 to 576x576") && err.contains("another shape"), "{err}");
+            assert!(
+                err.contains("from 768x576 to 576x576") && err.contains("another shape"),
+                "{err}"
+            );
             // The rows of the frames before the change are kept, whole.
             assert!(!prediction_frames(&out).is_empty(), "{err}");
         }
@@ -464,11 +499,25 @@ fn a_frame_size_change_of_the_same_shape_is_scaled_and_another_shape_ends_the_ru
 #[test]
 fn a_source_that_disappears_ends_the_run_with_its_rows_whole() {
     let fifo = tmp("camera.ts");
-    assert!(Command::new("mkfifo").arg(&*fifo).status().unwrap().success());
+    assert!(Command::new("mkfifo")
+        .arg(&*fifo)
+        .status()
+        .unwrap()
+        .success());
     let out = tmp("out");
     let child = spawn_predict(s(&fifo), s(&out), &["--tracks", TRACKS]);
     let mut camera = Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-re", "-stream_loop", "-1", "-framerate", "10", "-i"])
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-re",
+            "-stream_loop",
+            "-1",
+            "-framerate",
+            "10",
+            "-i",
+        ])
         .arg(frames_dir().join("%06d.jpg"))
         .args(["-c:v", "mpeg2video", "-f", "mpegts"])
         .arg(&*fifo)
@@ -493,7 +542,15 @@ fn a_source_that_disappears_ends_the_run_with_its_rows_whole() {
 #[test]
 fn a_slow_then_gone_reader_of_standard_output_drops_counted_frames_and_ends_quietly() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_vitped"))
-        .args(["predict", "--backend", "cpu", "--video", "-", "--tracks", TRACKS])
+        .args([
+            "predict",
+            "--backend",
+            "cpu",
+            "--video",
+            "-",
+            "--tracks",
+            TRACKS,
+        ])
         // Keypoints make each line a few KiB: the pipe fills within seconds.
         .args(["--pose", "--format", "jsonl", "--out", "-"])
         .current_dir(ROOT)
@@ -506,7 +563,10 @@ fn a_slow_then_gone_reader_of_standard_output_drops_counted_frames_and_ends_quie
     let mut lines = std::io::BufReader::new(child.stdout.take().unwrap());
     let rss = |pid: u32| {
         let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-        s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok()).unwrap_or(0)
+        s.lines()
+            .find(|l| l.starts_with("VmRSS:"))
+            .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+            .unwrap_or(0)
     };
     let mut line = String::new();
     let mut early = 0;
@@ -519,16 +579,25 @@ fn a_slow_then_gone_reader_of_standard_output_drops_counted_frames_and_ends_quie
         }
         line.clear();
         std::io::BufRead::read_line(&mut lines, &mut line).unwrap();
-        assert!(serde_json::from_str::<serde_json::Value>(&line).is_ok(), "{line}");
+        assert!(
+            serde_json::from_str::<serde_json::Value>(&line).is_ok(),
+            "{line}"
+        );
         std::thread::sleep(Duration::from_millis(330));
     }
     let late = rss(child.id());
-    assert!(late < early + 32 * 1024, "RSS grew from {early} to {late} KiB");
+    assert!(
+        late < early + 32 * 1024,
+        "RSS grew from {early} to {late} KiB"
+    );
     drop(lines);
     let (ok, _, err) = finish(child, Duration::from_secs(30));
     feeder.join().unwrap();
     assert!(ok, "a gone reader is a quiet end: {err}");
     assert!(!err.contains("error"), "{err}");
-    assert!(err.contains("was stopped (standard output closed)"), "{err}");
+    assert!(
+        err.contains("was stopped (standard output closed)"),
+        "{err}"
+    );
     assert!(number_before(&err, " dropped; the outputs") > 0, "{err}");
 }

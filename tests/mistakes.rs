@@ -15,7 +15,11 @@ fn excerpt_video(dir: &Path) -> std::path::PathBuf {
     let v = dir.join("in.mp4");
     let st = std::process::Command::new("ffmpeg")
         .args(["-v", "error", "-y", "-framerate", "10", "-i"])
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join(FRAMES).join("%06d.jpg"))
+        .arg(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join(FRAMES)
+                .join("%06d.jpg"),
+        )
         .args(["-frames:v", "20", "-pix_fmt", "yuv420p"])
         .arg(&v)
         .status()
@@ -32,20 +36,53 @@ fn an_output_that_is_an_input_is_refused_and_the_input_left_alone() {
     let before = std::fs::read(&video).unwrap();
     let out = dir.join("out");
     fails_with(
-        &["predict", "--video", s(&video), "--tracks", TRACKS, "--out", s(&out), "--video-out", s(&video)],
+        &[
+            "predict",
+            "--video",
+            s(&video),
+            "--tracks",
+            TRACKS,
+            "--out",
+            s(&out),
+            "--video-out",
+            s(&video),
+        ],
         &["is both --video and --video-out"],
     );
-    assert_eq!(std::fs::read(&video).unwrap(), before, "the input is untouched");
+    assert_eq!(
+        std::fs::read(&video).unwrap(),
+        before,
+        "the input is untouched"
+    );
     // The tracks inside OUT, which --overwrite would replace.
     let tracks = dir.join("tracks.txt");
     std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join(TRACKS), &tracks).unwrap();
     fails_with(
-        &["predict", "--frames", FRAMES, "--tracks", s(&tracks), "--out", s(&dir), "--overwrite"],
+        &[
+            "predict",
+            "--frames",
+            FRAMES,
+            "--tracks",
+            s(&tracks),
+            "--out",
+            s(&dir),
+            "--overwrite",
+        ],
         &["is both --tracks and --out's tracks.txt"],
     );
     assert!(tracks.exists());
     fails_with(
-        &["predict", "--frames", FRAMES, "--tracks", TRACKS, "--out", s(&out), "--save-inputs", TRACKS],
+        &[
+            "predict",
+            "--frames",
+            FRAMES,
+            "--tracks",
+            TRACKS,
+            "--out",
+            s(&out),
+            "--save-inputs",
+            TRACKS,
+        ],
         &["is both --tracks and --save-inputs"],
     );
 }
@@ -58,14 +95,33 @@ fn a_csv_header_that_misnames_its_box_columns_is_an_error_naming_the_cause() {
     let mut csv = String::from("frame,track,left,top,width,height\n");
     for l in mot.lines() {
         let f: Vec<f64> = l.split(',').take(6).map(|v| v.parse().unwrap()).collect();
-        csv += &format!("{},{},{},{},{},{}\n", f[0], f[1], f[2], f[3], f[2] + f[4], f[3] + f[5]);
+        csv += &format!(
+            "{},{},{},{},{},{}\n",
+            f[0],
+            f[1],
+            f[2],
+            f[3],
+            f[2] + f[4],
+            f[3] + f[5]
+        );
     }
     let p = tmp("tracks.csv");
     std::fs::write(&*p, csv).unwrap();
     let out = tmp("out");
     fails_with(
-        &["predict", "--frames", FRAMES, "--tracks", s(&p), "--out", s(&out)],
-        &["reach past the frame's edge", "header names the columns wrongly"],
+        &[
+            "predict",
+            "--frames",
+            FRAMES,
+            "--tracks",
+            s(&p),
+            "--out",
+            s(&out),
+        ],
+        &[
+            "reach past the frame's edge",
+            "header names the columns wrongly",
+        ],
     );
     assert!(!out.exists(), "nothing is left of a refused run");
 }
@@ -74,15 +130,38 @@ fn a_csv_header_that_misnames_its_box_columns_is_an_error_naming_the_cause() {
 fn an_ego_action_for_a_model_that_reads_no_speed_is_refused() {
     let out = tmp("out");
     fails_with(
-        &["predict", "--frames", FRAMES, "--tracks", TRACKS, "--out", s(&out), "--ego-action", "moving-fast"],
+        &[
+            "predict",
+            "--frames",
+            FRAMES,
+            "--tracks",
+            TRACKS,
+            "--out",
+            s(&out),
+            "--ego-action",
+            "moving-fast",
+        ],
         &["--ego-action", "reads no `speed` feature"],
     );
     let (ok, _, err) = vitped(&[
-        "predict", "--frames", FRAMES, "--tracks", TRACKS, "--out", s(&out), "--no-overlay",
-        "--weights", "weights/nonvisual-jaad_beh.safetensors", "--ego-action", "moving-fast",
+        "predict",
+        "--frames",
+        FRAMES,
+        "--tracks",
+        TRACKS,
+        "--out",
+        s(&out),
+        "--no-overlay",
+        "--weights",
+        "weights/nonvisual-jaad_beh.safetensors",
+        "--ego-action",
+        "moving-fast",
     ]);
     assert!(ok, "{err}");
-    assert!(err.contains("every frame gets --ego-action MovingFast"), "{err}");
+    assert!(
+        err.contains("every frame gets --ego-action MovingFast"),
+        "{err}"
+    );
 }
 
 /// summary.csv says when each track was first seen and when first
@@ -91,7 +170,14 @@ fn an_ego_action_for_a_model_that_reads_no_speed_is_refused() {
 fn the_summary_tells_first_seen_from_first_predicted() {
     let out = tmp("out");
     let (ok, _, err) = vitped(&[
-        "predict", "--frames", FRAMES, "--tracks", TRACKS, "--out", s(&out), "--no-overlay",
+        "predict",
+        "--frames",
+        FRAMES,
+        "--tracks",
+        TRACKS,
+        "--out",
+        s(&out),
+        "--no-overlay",
     ]);
     assert!(ok, "{err}");
     let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
@@ -113,7 +199,10 @@ fn the_summary_tells_first_seen_from_first_predicted() {
             .unwrap();
         assert_eq!(seen, first_in_file, "{l}");
         if let Ok(predicted) = f[3].parse::<usize>() {
-            assert!(predicted > seen, "a window fills after the first sighting: {l}");
+            assert!(
+                predicted > seen,
+                "a window fills after the first sighting: {l}"
+            );
             checked += 1;
         } else {
             assert_eq!(f[5], "0", "{l}");

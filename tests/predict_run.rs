@@ -375,10 +375,22 @@ fn a_signal_stops_a_recording_with_every_output_whole() {
         let src = fixture(&format!("vtest-excerpt/img1/{:06}.jpg", i % 40 + 1));
         std::fs::copy(src, dir.join(format!("{}.jpg", i + 1))).unwrap();
     }
-    for (signal, code, name) in [("INT", 130, "Ctrl-C"), ("TERM", 143, "SIGTERM"), ("HUP", 129, "SIGHUP")] {
+    for (signal, code, name) in [
+        ("INT", 130, "Ctrl-C"),
+        ("TERM", 143, "SIGTERM"),
+        ("HUP", 129, "SIGHUP"),
+    ] {
         let (out, video) = (tmp(&format!("o{signal}")), tmp(&format!("v{signal}.mp4")));
         let child = std::process::Command::new(env!("CARGO_BIN_EXE_vitped"))
-            .args(["predict", "--backend", "cpu", "--frames", s(&dir), "--tracks", &tracks()])
+            .args([
+                "predict",
+                "--backend",
+                "cpu",
+                "--frames",
+                s(&dir),
+                "--tracks",
+                &tracks(),
+            ])
             .args(["--out", s(&out), "--video-out", s(&video)])
             .stderr(std::process::Stdio::piped())
             .spawn()
@@ -389,7 +401,10 @@ fn a_signal_stops_a_recording_with_every_output_whole() {
             std::thread::sleep(Duration::from_millis(50));
         }
         let partial = video.with_file_name(format!(".v{signal}.mp4.partial"));
-        assert!(partial.exists(), "the video is written beside the target while it runs");
+        assert!(
+            partial.exists(),
+            "the video is written beside the target while it runs"
+        );
         let kill = std::process::Command::new("kill")
             .args([&format!("-{signal}"), &child.id().to_string()])
             .status();
@@ -401,12 +416,22 @@ fn a_signal_stops_a_recording_with_every_output_whole() {
         let drawn = overlays(&out);
         assert!(drawn < 200, "the run ended early");
         assert!(!partial.exists(), "no hidden partial file is left");
-        assert_eq!(video_frames(&video).0, drawn, "the video plays every frame drawn");
+        assert_eq!(
+            video_frames(&video).0,
+            drawn,
+            "the video plays every frame drawn"
+        );
         let rows = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
         assert!(rows.lines().count() > 1 && rows.ends_with('\n'), "{rows}");
-        assert!(rows.lines().skip(1).all(|l| l.split(',').count() == 3), "{rows}");
+        assert!(
+            rows.lines().skip(1).all(|l| l.split(',').count() == 3),
+            "{rows}"
+        );
         let run = std::fs::read_to_string(out.join("run.json")).unwrap();
-        assert!(run.contains(&format!("\"stopped_by\": \"{name}\"")), "{run}");
+        assert!(
+            run.contains(&format!("\"stopped_by\": \"{name}\"")),
+            "{run}"
+        );
         assert!(out.join("summary.csv").exists());
     }
 }

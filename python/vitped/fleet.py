@@ -171,6 +171,8 @@ class Fleet:
     gpus_per_worker: float = 1.0
     cpus: Optional[int] = None
     results: List[Result] = field(default_factory=list)
+    #: Seconds from the first video sent to the last result (no Ray start).
+    dispatch_seconds: float = 0.0
 
     def todo(self) -> List[Path]:
         """The videos to run: not done yet, or asked for again."""
@@ -233,6 +235,7 @@ class Fleet:
             frames += r.frames
             finished += 1
             self._progress(progress, finished, len(todo), frames, time.time() - started)
+        self.dispatch_seconds = time.time() - started
         if progress is not None:
             progress.write("\n")
 

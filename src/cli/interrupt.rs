@@ -6,7 +6,6 @@
 
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
-
 /// The signal that asked, 0 for none.
 static REQUESTED: AtomicI32 = AtomicI32::new(0);
 /// Standard output's reader has gone.

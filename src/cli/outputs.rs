@@ -127,10 +127,13 @@ pub fn check_not_inputs(a: &super::predict::PredictArgs) -> Result<()> {
         ("--pose-weights", &a.pose_weights),
         ("--detector", &a.detector.detector),
     ];
-    let mut outputs: Vec<(String, PathBuf)> = [("--video-out", &a.video_out), ("--save-inputs", &a.save_inputs)]
-        .into_iter()
-        .filter_map(|(f, p)| p.clone().map(|p| (f.to_string(), p)))
-        .collect();
+    let mut outputs: Vec<(String, PathBuf)> = [
+        ("--video-out", &a.video_out),
+        ("--save-inputs", &a.save_inputs),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| p.clone().map(|p| (f.to_string(), p)))
+    .collect();
     if a.out != Path::new("-") {
         for f in RUN_FILES.iter().chain(&["overlay"]) {
             outputs.push((format!("--out's {f}"), a.out.join(f)));
@@ -159,10 +162,15 @@ fn resolved(p: &Path) -> PathBuf {
     if let Ok(c) = p.canonicalize() {
         return c;
     }
-    let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let parent = p
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     match (parent.canonicalize(), p.file_name()) {
         (Ok(d), Some(n)) => d.join(n),
-        _ => std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf()),
+        _ => std::env::current_dir()
+            .map(|d| d.join(p))
+            .unwrap_or_else(|_| p.to_path_buf()),
     }
 }
 
@@ -248,9 +256,7 @@ impl VideoWriter {
             cmd.args(["-g", &gop])
                 .args(["-movflags", "+frag_keyframe+empty_moov+default_base_moof"]);
         }
-        cmd
-        .arg(&partial)
-        .stdin(Stdio::piped());
+        cmd.arg(&partial).stdin(Stdio::piped());
         // Its own process group: Ctrl-C reaches vitped, which stops it.
         #[cfg(unix)]
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
@@ -331,7 +337,10 @@ impl Drop for VideoWriter {
 /// limit (`ulimit -f`) reached, or its disk full.
 fn full(path: &Path) -> Option<String> {
     let size = std::fs::metadata(path).ok()?.len();
-    let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    let mut limit = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
     // SAFETY: getrlimit and statvfs write only into the structs given.
     let limited = unsafe { libc::getrlimit(libc::RLIMIT_FSIZE, &mut limit) } == 0
         && limit.rlim_cur != libc::RLIM_INFINITY
@@ -443,9 +452,11 @@ impl Rows {
                 head.as_bytes(),
                 b"",
             )?),
-            (Some(d), RowFormat::Json) => {
-                Some(RowFile::create(&d.join(format.rows_file()), b"[", b"\n]\n")?)
-            }
+            (Some(d), RowFormat::Json) => Some(RowFile::create(
+                &d.join(format.rows_file()),
+                b"[",
+                b"\n]\n",
+            )?),
             _ => None,
         };
         Ok(Rows {
@@ -602,7 +613,11 @@ fn row_text(p: &TrackProbability, format: RowFormat, first: bool, backend: Optio
         }
         _ => {
             let mut csv = csv::WriterBuilder::new().from_writer(Vec::new());
-            let mut row = vec![p.frame.to_string(), p.track.clone(), p.probability.to_string()];
+            let mut row = vec![
+                p.frame.to_string(),
+                p.track.clone(),
+                p.probability.to_string(),
+            ];
             row.extend(backend.map(String::from));
             let _ = csv.write_record(&row);
             String::from_utf8(csv.into_inner().unwrap_or_default()).unwrap_or_default()

@@ -19,8 +19,8 @@ use vitped::perception::pose::PoseEstimator;
 use vitped::perception::tracks::Tracks;
 use vitped::runtime::backend::Backend;
 use vitped::runtime::pipeline::{
-    reads_pose, reads_scene, why_no_predictions, DeviceLoss, Pipeline, PipelineOptions,
-    StageTimes, Tracking,
+    reads_pose, reads_scene, why_no_predictions, DeviceLoss, Pipeline, PipelineOptions, StageTimes,
+    Tracking,
 };
 use vitped::runtime::stream::StreamOptions;
 
@@ -358,7 +358,12 @@ fn run_claimed(
     stream.say(a);
     let files = write_files(a, out, &mut pipeline, &mut sinks, video, fps)?;
     if summary.predictions == 0 {
-        say_why_none(a, given.as_ref().or(sinks.early.as_ref()), &summary, &mut pipeline);
+        say_why_none(
+            a,
+            given.as_ref().or(sinks.early.as_ref()),
+            &summary,
+            &mut pipeline,
+        );
     }
     if let Some(f) = &summary.fell_back {
         eprintln!(
@@ -369,7 +374,13 @@ fn run_claimed(
     }
     let s = predict_summary(a, &summary, &sinks, files, (out, stream), started);
     if out.writes_files() {
-        write_run_json(&out.path, model_label(a, &model), (backend, &model), &s, &summary)?;
+        write_run_json(
+            &out.path,
+            model_label(a, &model),
+            (backend, &model),
+            &s,
+            &summary,
+        )?;
     }
     Ok(s)
 }
@@ -696,14 +707,16 @@ fn notice_model(model: &vitped::model::Model, ego: Option<EgoAction>) -> Result<
     let features = model.config.nonvisual_features();
     let reads_speed = features.contains(&Feature::Speed);
     match (reads_speed, ego) {
-        (false, Some(e)) => Err(Error::field(
-            "--ego-action",
-            format!(
+        (false, Some(e)) => {
+            Err(Error::field(
+                "--ego-action",
+                format!(
                 "{e:?}: the model reads no `speed` feature (it reads {}), so the ego action would \
                  change nothing; leave the flag out",
                 features.iter().map(|f| f.name()).collect::<Vec<_>>().join(", ")
             ),
-        )),
+            ))
+        }
         (true, ego) => {
             eprintln!(
                 "notice: the model reads the ego vehicle's speed, which frames do not give: \
@@ -852,7 +865,11 @@ fn say_where(out: &mut impl std::io::Write, s: &PredictSummary) -> std::io::Resu
         summary.display()
     )?;
     if let Some(p) = &s.poses {
-        writeln!(out, "poses (frame, track, joint, x, y, score): {}", p.display())?;
+        writeln!(
+            out,
+            "poses (frame, track, joint, x, y, score): {}",
+            p.display()
+        )?;
     }
     if let Some(o) = &s.overlay {
         writeln!(

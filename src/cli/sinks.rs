@@ -122,7 +122,11 @@ impl Sinks {
         if self.rows.count() > 0 {
             self.early = None;
         }
-        if let Some(t) = self.early.as_mut().filter(|t| t.frames.len() < EARLY_FRAMES) {
+        if let Some(t) = self
+            .early
+            .as_mut()
+            .filter(|t| t.frames.len() < EARLY_FRAMES)
+        {
             if !r.tracks.is_empty() {
                 t.frames.insert(r.frame.index, r.tracks.to_vec());
             }
@@ -161,7 +165,9 @@ impl Sinks {
 
     /// The boxes in `detections.txt` and `tracks.txt`, where written.
     pub fn mot_counts(&self) -> Option<(usize, usize)> {
-        self.mot.as_ref().map(|[d, t]| (d.file.rows(), t.file.rows()))
+        self.mot
+            .as_ref()
+            .map(|[d, t]| (d.file.rows(), t.file.rows()))
     }
 
     /// Closes every file of rows and writes the summary into `dir`: the

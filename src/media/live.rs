@@ -249,9 +249,16 @@ impl Live {
     /// size that changed), each naming the frame it came at.
     pub fn warnings(&self) -> Vec<String> {
         let q = self.lock();
-        let mut w: Vec<String> = q.warnings.iter().map(|m| format!("{}: {m}", self.name)).collect();
+        let mut w: Vec<String> = q
+            .warnings
+            .iter()
+            .map(|m| format!("{}: {m}", self.name))
+            .collect();
         if q.more_warnings > 0 {
-            w.push(format!("{}: {} more warnings from ffmpeg", self.name, q.more_warnings));
+            w.push(format!(
+                "{}: {} more warnings from ffmpeg",
+                self.name, q.more_warnings
+            ));
         }
         w
     }
@@ -459,12 +466,7 @@ fn rate_in(line: &str) -> Option<f64> {
 /// The reader thread: every frame from ffmpeg into the queue, timed as it
 /// arrives ([`Live::next_frame`] times it at the stream's rate instead
 /// where it is not realtime).
-fn read_frames(
-    mut stdout: ChildStdout,
-    (w, h): (usize, usize),
-    opts: LiveOptions,
-    shared: Shared,
-) {
+fn read_frames(mut stdout: ChildStdout, (w, h): (usize, usize), opts: LiveOptions, shared: Shared) {
     let (lock, ready) = &*shared;
     let mut first = None;
     let end = loop {

@@ -88,13 +88,16 @@ impl Tracks {
             )));
         }
         if crossing * 2 > all.len() {
-            return Err(Error::data(path, format!(
+            return Err(Error::data(
+                path,
+                format!(
                 "{crossing} of {} boxes reach past the frame's edge ({sizes}): most likely the \
                  header names the columns wrongly (left,top,width,height over x1,y1,x2,y2 data, \
                  or the reverse), or the tracks are of another frame size; docs/STREAMING.md, \
                  \"Track files\", lists the headers read",
                 all.len()
-            )));
+            ),
+            ));
         }
         let mut warnings = Vec::new();
         if crossing > 0 {

@@ -17,7 +17,9 @@ use crate::io::tensor::TensorView;
 pub fn off_range(config: &Config, inputs: &BTreeMap<String, TensorView>) -> Vec<String> {
     let mut out = Vec::new();
     for s in config.members().iter().flat_map(|m| &m.streams) {
-        let Some(v) = inputs.get(s.name()) else { continue };
+        let Some(v) = inputs.get(s.name()) else {
+            continue;
+        };
         let found = match s {
             Stream::Vivit(_) => pixels(v.data),
             Stream::NonVisual(n) => {
@@ -45,14 +47,20 @@ pub fn off_range(config: &Config, inputs: &BTreeMap<String, TensorView>) -> Vec<
 
 /// The values of columns `cols` of rows `width` wide.
 fn column(data: &[f32], width: usize, cols: std::ops::Range<usize>) -> Vec<f32> {
-    if width == 0 || data.len() % width != 0 {
+    if width == 0 || !data.len().is_multiple_of(width) {
         return Vec::new();
     }
-    data.chunks(width).flat_map(|r| r[cols.clone()].iter().copied()).collect()
+    data.chunks(width)
+        .flat_map(|r| r[cols.clone()].iter().copied())
+        .collect()
 }
 
 fn median_abs(v: &[f32]) -> f32 {
-    let mut a: Vec<f32> = v.iter().map(|x| x.abs()).filter(|x| x.is_finite()).collect();
+    let mut a: Vec<f32> = v
+        .iter()
+        .map(|x| x.abs())
+        .filter(|x| x.is_finite())
+        .collect();
     a.sort_by(f32::total_cmp);
     a.get(a.len() / 2).copied().unwrap_or(0.0)
 }
@@ -63,7 +71,9 @@ fn feature(f: Feature, normalize: bool, speed: SpeedEncoding, values: &[f32]) ->
         return None;
     }
     let name = f.name();
-    let (lo, hi) = values.iter().fold((f32::MAX, f32::MIN), |(l, h), &x| (l.min(x), h.max(x)));
+    let (lo, hi) = values
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(l, h), &x| (l.min(x), h.max(x)));
     match f {
         Feature::Bbox | Feature::Center if normalize => (lo >= 0.0 && median_abs(values) > 150.0)
             .then(|| format!(
@@ -96,10 +106,14 @@ fn feature(f: Feature, normalize: bool, speed: SpeedEncoding, values: &[f32]) ->
 
 /// Why crops are not RGB / 255, if they are not.
 fn pixels(data: &[f32]) -> Option<String> {
-    let (lo, hi) = data.iter().fold((f32::MAX, f32::MIN), |(l, h), &x| (l.min(x), h.max(x)));
-    (!data.is_empty() && (hi > 1.5 || lo < -0.5)).then(|| format!(
+    let (lo, hi) = data
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(l, h), &x| (l.min(x), h.max(x)));
+    (!data.is_empty() && (hi > 1.5 || lo < -0.5)).then(|| {
+        format!(
         "the crops span [{lo:.0}, {hi:.0}], where the model reads RGB divided by 255, in [0, 1]"
-    ))
+    )
+    })
 }
 
 #[cfg(test)]
@@ -119,11 +133,26 @@ mod tests {
         let deltas: Vec<f32> = (0..n).map(|i| (i % 9) as f32 * 4.0 - 16.0).collect();
         let mut shape1 = vec![1];
         shape1.extend(&shape);
-        let raw_in = BTreeMap::from([(name.clone(), TensorView { shape: &shape1, data: &raw })]);
+        let raw_in = BTreeMap::from([(
+            name.clone(),
+            TensorView {
+                shape: &shape1,
+                data: &raw,
+            },
+        )]);
         let w = off_range(&c, &raw_in);
         assert_eq!(w.len(), 1, "{w:?}");
-        assert!(w[0].contains("`bbox` holds positions") && w[0].contains("v_t − v_0"), "{w:?}");
-        let ok_in = BTreeMap::from([(name, TensorView { shape: &shape1, data: &deltas })]);
+        assert!(
+            w[0].contains("`bbox` holds positions") && w[0].contains("v_t − v_0"),
+            "{w:?}"
+        );
+        let ok_in = BTreeMap::from([(
+            name,
+            TensorView {
+                shape: &shape1,
+                data: &deltas,
+            },
+        )]);
         assert!(off_range(&c, &ok_in).is_empty());
     }
 }

@@ -832,8 +832,7 @@ impl Pipeline {
         }
         let dets = known.detections.as_deref().unwrap_or(dets);
         let input: Vec<([f64; 4], f64)> = dets.iter().map(|d| (d.bbox, d.score)).collect();
-        Ok(d
-            .tracker
+        Ok(d.tracker
             .update(&input)
             .into_iter()
             .map(crate::perception::tracker::TrackedBox::detection)
