@@ -1,5 +1,6 @@
-"""vitped.fleet on a local Ray with 2 CPUs over three inputs: the vtest
-excerpt as a video, a copy with every second frame, and a broken file.
+"""vitped.fleet on a local Ray with 2 CPUs over four inputs: the vtest
+excerpt as a video, a copy with every second frame, one at half the size
+(an actor's next video of another size), and a broken file.
 The rows equal `vitped predict`'s on the same inputs, the broken file is in
 the errors table, and a second run skips all three."""
 
@@ -30,12 +31,13 @@ def need(module):
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("drives")
-    whole, half, broken = d / "excerpt.mp4", d / "excerpt-half.mp4", d / "broken.mp4"
+    whole, half, small, broken = (d / n for n in ["excerpt.mp4", "excerpt-half.mp4", "excerpt-small.mp4", "broken.mp4"])
     enc = ["ffmpeg", "-v", "error", "-y", "-framerate", "10", "-i", str(FRAMES / "%06d.jpg"), "-pix_fmt", "yuv420p"]
     subprocess.run(enc + [str(whole)], check=True)
     subprocess.run(enc + ["-vf", "select=not(mod(n\\,2)),setpts=N/5/TB", "-r", "5", str(half)], check=True)
+    subprocess.run(enc + ["-vf", "scale=384:288", str(small)], check=True)
     broken.write_bytes(b"\x00\x00\x00\x18ftypmp42" + os.urandom(4000))
-    return [whole, half, broken]
+    return [whole, half, small, broken]
 
 
 def predicted(video, out):
@@ -53,12 +55,16 @@ def test_fleet_rows_equal_predict_and_a_rerun_skips(inputs, tmp_path):
     pq = need("pyarrow.parquet")
     need("ray")
     out = tmp_path / "results"
-    run = fleet.Fleet(videos=inputs, out=out, weights=str(PIXEL), workers=2, cpus=2)
+    # One actor takes every video in turn: each from a fresh state, the
+    # small one on plans made again for its size.
+    run = fleet.Fleet(videos=inputs, out=out, weights=str(PIXEL), workers=1, cpus=2)
     results = {Path(r.video).name: r for r in run.run(progress=None)}
     assert results["broken.mp4"].status == "failed" and results["broken.mp4"].error
     errors = pq.read_table(out / "errors").to_pydict()
-    assert errors["video"] == [str(inputs[2])] and "broken.mp4" in errors["error"][0]
-    for video in inputs[:2]:
+    assert errors["video"] == [str(inputs[3])] and "broken.mp4" in errors["error"][0]
+    # Each folder reads as one dataset, its types fixed.
+    assert pq.read_table(out / "summaries").num_rows > 0 and pq.read_table(out / "rows").num_rows > 0
+    for video in inputs[:3]:
         assert results[video.name].status == "done"
         rows = pq.read_table(out / "rows" / f"{fleet.key_of(video)}.parquet").to_pydict()
         got = {(f, t): p for f, t, p in zip(rows["frame"], rows["track"], rows["probability"]) if not np.isnan(p)}
@@ -69,8 +75,8 @@ def test_fleet_rows_equal_predict_and_a_rerun_skips(inputs, tmp_path):
         summary = pq.read_table(out / "summaries" / f"{fleet.key_of(video)}.parquet").to_pydict()
         assert sum(summary["predictions"]) == len(want)
     again = fleet.Fleet(videos=inputs, out=out, weights=str(PIXEL), workers=2, cpus=2).run(progress=None)
-    assert [r.status for r in again] == ["skipped"] * 3
-    assert fleet.Fleet(videos=inputs, out=out, retry_failed=True).todo() == [inputs[2]]
+    assert [r.status for r in again] == ["skipped"] * 4
+    assert fleet.Fleet(videos=inputs, out=out, retry_failed=True).todo() == [inputs[3]]
     assert fleet.Fleet(videos=inputs, out=out, redo=True).todo() == inputs
 
 
@@ -85,8 +91,10 @@ def test_the_command_line_exits_with_the_failures(tmp_path):
     need("ray")
     bad = tmp_path / "missing.mp4"
     r = subprocess.run(
-        [os.sys.executable, "-m", "vitped.fleet", "--videos", str(bad), "--out", str(tmp_path / "o"), "--cpus", "1"],
+        [os.sys.executable, "-m", "vitped.fleet", "--videos", str(bad), str(FRAMES), "--out", str(tmp_path / "o"),
+         "--cpus", "2", "--workers", "2"],
         capture_output=True, text=True,
     )
     assert r.returncode == 1, r.stderr
     assert "missing.mp4" in r.stdout and "failed" in r.stdout
+    assert "img1" in r.stdout and " done " in r.stdout, r.stdout

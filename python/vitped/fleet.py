@@ -113,13 +113,27 @@ def summarise(video: str, cols: Dict) -> Dict[str, list]:
     return out
 
 
-def _write_parquet(columns: Dict[str, list], path: Path) -> None:
-    """One Parquet file, written whole or not at all."""
+def schemas():
+    """The three tables' column types, fixed: a video where nobody crosses
+    (all nulls) or nobody is seen (no rows) reads as one dataset with the
+    others."""
+    pa = _need("pyarrow")
+    i64, f64, s = pa.int64(), pa.float64(), pa.string()
+    rows = [("video", s), ("frame", i64), ("track", s), ("x1", f64), ("y1", f64),
+            ("x2", f64), ("y2", f64), ("orientation", s), ("probability", pa.float32())]
+    summary = [("video", s), ("track", s)] + [(c, i64) for c in SUMMARY_COLUMNS[2:7]]
+    summary += [("max_probability", pa.float32()), ("first_crossing_frame", i64)]
+    errors = [("video", s), ("error", s), ("seconds", f64)]
+    return {k: pa.schema(v) for k, v in [("rows", rows), ("summaries", summary), ("errors", errors)]}
+
+
+def _write_parquet(columns: Dict[str, list], path: Path, kind: str) -> None:
+    """One Parquet file of table `kind`, written whole or not at all."""
     pa = _need("pyarrow")
     pq = __import__("pyarrow.parquet", fromlist=["parquet"])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial")
-    pq.write_table(pa.table(columns), tmp)
+    pq.write_table(pa.table(columns, schema=schemas()[kind]), tmp)
     os.replace(tmp, path)
 
 
@@ -137,7 +151,9 @@ class Worker:
         started = time.time()
         try:
             cols = self.pipeline.run(video, fps)
-        except Exception as e:  # every failure is the video's, reported
+        except BaseException as e:  # a vitped panic too (PanicException): the video's, reported
+            if isinstance(e, (KeyboardInterrupt, SystemExit)):
+                raise
             return {"video": video, "error": f"{type(e).__name__}: {e}", "seconds": time.time() - started}
         return {"video": video, "cols": cols, "seconds": time.time() - started}
 
@@ -191,6 +207,8 @@ class Fleet:
         todo = self.todo()
         self.results = [Result(str(v), status="skipped") for v in self.videos if v not in todo]
         if not todo:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self._write_record()
             return self.results
         self._start(ray)
         try:
@@ -209,29 +227,41 @@ class Fleet:
 
     def _actors(self, ray):
         cpus = int(ray.cluster_resources().get("CPU", 1))
-        threads = threads_per_worker(self.workers, cpus)
+        # An actor fits on one node: never more threads than its smallest has.
+        nodes = [n["Resources"].get("CPU", 0) for n in ray.nodes() if n.get("Alive")]
+        threads = min(threads_per_worker(self.workers, cpus), int(min(nodes, default=cpus)) or 1)
         resources = {"num_cpus": threads}
-        if self.backend != "cpu":
+        if self.backend == "gpu":
             resources["num_gpus"] = self.gpus_per_worker
         env = {"env_vars": {"RAYON_NUM_THREADS": str(threads)}}
-        remote = ray.remote(**resources)(Worker).options(runtime_env=env)
-        return [remote.remote(self.weights, self.backend, self.options, self.pose) for _ in range(self.workers)]
+        self._remote = ray.remote(**resources)(Worker).options(runtime_env=env)
+        return [self._new_actor() for _ in range(self.workers)]
+
+    def _new_actor(self):
+        return self._remote.remote(self.weights, self.backend, self.options, self.pose)
 
     def _dispatch(self, ray, actors, todo: List[Path], progress) -> None:
         queue = list(todo)
-        running = {}
+        running, sent = {}, {}
         for a in actors:
             if queue:
                 v = queue.pop(0)
-                running[a.run.remote(str(v), self.fps)] = a
+                ref = a.run.remote(str(v), self.fps)
+                running[ref], sent[ref] = a, str(v)
         started, frames, finished = time.time(), 0, 0
         while running:
             [ref], _ = ray.wait(list(running), num_returns=1)
             actor = running.pop(ref)
+            try:
+                got = ray.get(ref)
+            except Exception as e:  # the actor died (its model refused, out of memory): the video's error
+                got = {"video": sent[ref], "error": f"{type(e).__name__}: {e}".strip(), "seconds": 0.0}
+                actor = self._new_actor()
             if queue:
                 v = queue.pop(0)
-                running[actor.run.remote(str(v), self.fps)] = actor
-            r = self._record(ray.get(ref))
+                nxt = actor.run.remote(str(v), self.fps)
+                running[nxt], sent[nxt] = actor, str(v)
+            r = self._record(got)
             frames += r.frames
             finished += 1
             self._progress(progress, finished, len(todo), frames, time.time() - started)
@@ -245,15 +275,18 @@ class Fleet:
         errors = self.out / "errors" / f"{key}.parquet"
         if "error" in got:
             r = Result(video, seconds=got["seconds"], status="failed", error=got["error"])
-            _write_parquet({"video": [video], "error": [r.error], "seconds": [r.seconds]}, errors)
+            # No rows of an earlier run stay beside the error (a --redo that failed).
+            for kind in ("rows", "summaries"):
+                (self.out / kind / f"{key}.parquet").unlink(missing_ok=True)
+            _write_parquet({"video": [video], "error": [r.error], "seconds": [r.seconds]}, errors, "errors")
         else:
             cols = got["cols"]
             n = len(cols["frame"])
             rows = {"video": [video] * n, **{c: cols[c] for c in ROW_COLUMNS[1:]}}
             summary = summarise(video, cols)
             errors.unlink(missing_ok=True)
-            _write_parquet(summary, self.out / "summaries" / f"{key}.parquet")
-            _write_parquet(rows, self.out / "rows" / f"{key}.parquet")
+            _write_parquet(summary, self.out / "summaries" / f"{key}.parquet", "summaries")
+            _write_parquet(rows, self.out / "rows" / f"{key}.parquet", "rows")
             crossing = sum(f is not None for f in summary["first_crossing_frame"])
             r = Result(video, int(cols["frames"]), len(summary["track"]), crossing, got["seconds"])
         self.results.append(r)
@@ -314,6 +347,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     a = p.parse_args(argv)
     if a.workers < 1:
         p.error("--workers must be at least 1")
+    if any("=" not in o for o in a.option):
+        p.error("--option takes NAME=VALUE (vitped.plan_options() lists the names)")
     options = dict(o.split("=", 1) for o in a.option) or None
     fleet = Fleet(
         videos=videos_of(a.videos),

@@ -37,9 +37,10 @@ pub struct OutDir {
 }
 
 impl OutDir {
-    /// Claims `path` for this run: made when missing; when it holds files,
-    /// refused unless `overwrite`, which removes an earlier run's outputs
-    /// ([`RUN_FILES`] and `overlay/`'s frames) and leaves anything else.
+    /// Claims `path` for this run: made when missing and tried for
+    /// writing; when it holds files, refused unless `overwrite`. An earlier
+    /// run's outputs are removed later, by [`OutDir::replace_earlier`],
+    /// once the run's inputs are found good.
     pub fn claim(path: &Path, overwrite: bool) -> Result<Self> {
         if path.exists() && !path.is_dir() {
             return Err(Error::data(
@@ -61,9 +62,6 @@ impl OutDir {
                 ),
             ));
         }
-        if overwrite {
-            remove_earlier_run(path)?;
-        }
         let made = !path.exists();
         std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
         check_writable(path)?;
@@ -73,6 +71,16 @@ impl OutDir {
             overlay_made: false,
             files: true,
         })
+    }
+
+    /// Removes an earlier run's outputs ([`RUN_FILES`] and `overlay/`'s
+    /// frames) and leaves anything else; for `--overwrite`, once nothing
+    /// is left that could refuse the run.
+    pub fn replace_earlier(&self) -> Result<()> {
+        match self.files {
+            true => remove_earlier_run(&self.path),
+            false => Ok(()),
+        }
     }
 
     /// `--out -`: nothing is written but standard output's lines.

@@ -343,6 +343,9 @@ fn run_claimed(
         total: source.len_hint(),
         backend_column: backend_column(a, backend),
     };
+    if a.overwrite {
+        out.replace_earlier()?;
+    }
     let mut sinks = Sinks::start(a, out, wants)?;
     let run = pipeline.run_until(&mut source, stop, |r| sinks.take(r));
     let stream = StreamEnd::of(&mut source, &sinks);
@@ -353,10 +356,16 @@ fn run_claimed(
     drop(source);
     let (summary, video) = match (run, sinks.finish_frames()) {
         (Ok(s), Ok(v)) => (s, v),
-        (Err(e), _) | (_, Err(e)) => return Err(keep_rows(e, &mut sinks, out, a.format)),
+        (Err(e), v) => {
+            // The video the failed run drew so far is kept, not dropped.
+            sinks.keep_video(v.ok().flatten());
+            return Err(keep_rows(e, &mut sinks, out, a.format));
+        }
+        (_, Err(e)) => return Err(keep_rows(e, &mut sinks, out, a.format)),
     };
     stream.say(a);
-    let files = write_files(a, out, &mut pipeline, &mut sinks, video, fps)?;
+    let files = write_files(a, out, &mut pipeline, &mut sinks, video, fps)
+        .map_err(|e| keep_rows(e, &mut sinks, out, a.format))?;
     if summary.predictions == 0 {
         say_why_none(
             a,
@@ -482,7 +491,8 @@ impl StreamEnd {
     /// A recording stopped by a signal ends with the shell's code for it;
     /// a live source's stop is how it ends (0), as is a closed standard output.
     pub fn exit_code(&self) -> Option<i32> {
-        (!self.live && super::interrupt::signalled()).then(super::interrupt::exit_code)
+        let signalled = self.stopped.is_some() && super::interrupt::signalled();
+        (!self.live && signalled).then(super::interrupt::exit_code)
     }
 }
 
@@ -564,10 +574,13 @@ fn keep_rows(e: Error, sinks: &mut Sinks, out: &OutDir, format: RowFormat) -> Er
              `--on-device-loss cpu` goes on there when the GPU fails"
         );
     }
-    if sinks.rows.count() == 0 || !out.writes_files() {
+    if !out.writes_files() {
         return e;
     }
     let summary = sinks.rows.write_summary(&out.path);
+    if sinks.rows.count() == 0 {
+        return e;
+    }
     eprintln!(
         "notice: the run stopped after frame {}: the {} predictions made before it are in {}{}",
         sinks.last,

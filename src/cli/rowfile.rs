@@ -80,11 +80,12 @@ impl RowFile {
         }
     }
 
-    /// Back to the last whole row, then the closer where it fits.
+    /// Back to the last whole row, then the closer where it fits (and
+    /// where the head is whole: `]` alone is no JSON).
     fn cut_back(&mut self) {
         let _ = self.file.set_len(self.whole);
         let _ = self.file.seek(SeekFrom::Start(self.whole));
-        if self.file.write_all(self.closer).is_err() {
+        if self.whole == 0 || self.file.write_all(self.closer).is_err() {
             let _ = self.file.set_len(self.whole);
         }
     }

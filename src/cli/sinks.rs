@@ -184,6 +184,14 @@ impl Sinks {
         Ok((files, poses))
     }
 
+    /// A video writer to keep with [`Sinks::salvage`] (a run that failed
+    /// after its overlay writer had ended well).
+    pub fn keep_video(&mut self, video: Option<VideoWriter>) {
+        if video.is_some() {
+            self.video_left = video;
+        }
+    }
+
     /// After a failure: every file keeps its whole rows, closed, and a
     /// video keeps its whole fragments (its path and frames, where kept).
     pub fn salvage(&mut self) -> Option<(PathBuf, usize)> {

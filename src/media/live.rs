@@ -410,10 +410,15 @@ fn graph_input_size(line: &str) -> Option<(usize, usize)> {
 
 /// One of ffmpeg's warnings, named by the frame it came at.
 fn warn(shared: &Shared, text: &str) {
+    let at = shared.0.lock().unwrap_or_else(|p| p.into_inner()).read + 1;
+    warn_raw(shared, format!("near frame {at}: ffmpeg: {text}"));
+}
+
+/// A warning kept, or counted past the first [`WARNINGS_KEPT`].
+fn warn_raw(shared: &Shared, msg: String) {
     let mut q = shared.0.lock().unwrap_or_else(|p| p.into_inner());
     if q.warnings.len() < WARNINGS_KEPT {
-        let at = q.read + 1;
-        q.warnings.push(format!("near frame {at}: ffmpeg: {text}"));
+        q.warnings.push(msg);
     } else {
         q.more_warnings += 1;
     }
@@ -429,11 +434,15 @@ fn resized(shared: &Shared, from: (usize, usize), to: (usize, usize)) {
     let at = q.read + 1;
     let sizes = format!("{}x{} to {}x{}", from.0, from.1, to.0, to.1);
     if (ratio(from) / ratio(to) - 1.0).abs() < 0.01 {
-        q.warnings.push(format!(
-            "near frame {at}: the stream changed its frame size from {sizes}, the same shape: its \
-             frames are scaled to {}x{}, the run's size",
-            from.0, from.1
-        ));
+        drop(q);
+        warn_raw(
+            shared,
+            format!(
+                "near frame {at}: the stream changed its frame size from {sizes}, the same \
+                 shape: its frames are scaled to {}x{}, the run's size",
+                from.0, from.1
+            ),
+        );
     } else {
         q.ended.get_or_insert(Some(format!(
             "the stream changed its frame size from {sizes} near frame {at}, another shape: a \

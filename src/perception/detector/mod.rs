@@ -159,6 +159,11 @@ pub struct HeadOutputs {
 }
 
 impl DetectorSession {
+    /// `[height, width]` of the frames it was planned for.
+    pub fn frame_size(&self) -> [usize; 2] {
+        self.frame
+    }
+
     /// Frames per run.
     pub fn batch(&self) -> usize {
         self.batch

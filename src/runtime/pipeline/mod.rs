@@ -777,6 +777,13 @@ impl Pipeline {
         }
         let t = Instant::now();
         let f0 = &frames[picked[0]];
+        // Planned again for frames of another size (the next video of a fleet).
+        if d.session
+            .as_ref()
+            .is_some_and(|s| s.frame_size() != [f0.height, f0.width])
+        {
+            d.session = None;
+        }
         let s = match &mut d.session {
             Some(s) => s,
             None => d.session.insert(d.detector.session(

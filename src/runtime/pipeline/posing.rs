@@ -84,6 +84,14 @@ impl Posing {
         rows: usize,
         size: [usize; 2],
     ) -> Result<&mut PoseSession> {
+        // Planned again for frames of another size (the next video of a fleet).
+        if self
+            .sessions
+            .get(&rows)
+            .is_some_and(|s| s.frame_size() != size)
+        {
+            self.sessions.remove(&rows);
+        }
         Ok(match self.sessions.entry(rows) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::btree_map::Entry::Vacant(e) => {
