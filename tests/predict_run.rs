@@ -605,7 +605,7 @@ fn temporary_folders_go_with_the_test() {
 }
 
 #[test]
-fn a_gpu_that_fails_mid_stream_is_an_error_that_leaves_no_video() {
+fn a_gpu_that_fails_mid_stream_is_an_error_that_keeps_the_video_drawn() {
     let (out, video) = (tmp("o"), tmp("v.mp4"));
     let (ok, _, err) = common::vitped_env(
         &[
@@ -625,10 +625,12 @@ fn a_gpu_that_fails_mid_stream_is_an_error_that_leaves_no_video() {
     );
     assert!(!ok, "{err}");
     assert!(err.contains("gpu:"), "{err}");
-    assert!(!video.exists() && !video.with_file_name(".v.mp4.partial").exists());
+    assert!(!video.with_file_name(".v.mp4.partial").exists());
     // The frames before the first full window (frame 6: 15/30 s at the
-    // excerpt's 10 fps) were drawn, and stay.
-    assert!(overlays(&out) >= 5, "{}", overlays(&out));
+    // excerpt's 10 fps) were drawn, and stay, in the overlays and the video.
+    let drawn = overlays(&out);
+    assert!(drawn >= 5, "{drawn}");
+    assert_eq!(video_frames(&video).0, drawn, "{err}");
 }
 
 /// The overlays are written on a thread of their own: an encoder that stops
