@@ -1,6 +1,7 @@
 //! Device faults on lavapipe: a run past its timeout and a lost device end
-//! with clear errors (never a hang or a panic), and `demo` falls back to the
-//! CPU backend when the GPU fails.
+//! with clear errors (never a hang or a panic), `demo` falls back to the
+//! CPU backend when the GPU fails, and a pipeline asked to
+//! (`DeviceLoss::Cpu`, `predict --on-device-loss cpu`) goes on there.
 
 mod common;
 
