@@ -4,7 +4,7 @@
 
 mod common;
 
-use vitped::metrics::timing::measure;
+use vitped::metrics::timing::{measure, Runs};
 use vitped::model::presets::{synthetic_inputs, PRESETS};
 use vitped::{Backend, Model, Session};
 
@@ -34,8 +34,8 @@ fn main() {
                 }
             };
             let runs = if *name == "spatiotemporal-224" { 2 } else { 5 };
-            let ct = measure(&mut c, &inputs, flop, 1, runs, |_| {}).unwrap();
-            let gt = measure(&mut g, &inputs, flop, 1, runs, |_| {}).unwrap();
+            let ct = measure(&mut c, &inputs, flop, Runs::exactly(runs), |_| {}).unwrap();
+            let gt = measure(&mut g, &inputs, flop, Runs::exactly(runs), |_| {}).unwrap();
             let share = gt
                 .gpu_time_share
                 .map_or("n/a".into(), |s| format!("{:.1}%", 100.0 * s));

@@ -11,7 +11,7 @@ mod common;
 
 use std::time::Instant;
 
-use vitped::metrics::timing::{measure, profile};
+use vitped::metrics::timing::{measure, profile, Runs};
 use vitped::model::presets::{synthetic_inputs, PRESETS};
 
 use vitped::rng::Rng;
@@ -71,7 +71,7 @@ fn main() {
         let lin_rate = lin_gflop / lin_s;
         for (i, (b, s, inputs)) in sessions.iter_mut().enumerate() {
             let runs = if *b == 1 { 9 } else { 3 };
-            let t = measure(s, inputs, flop, 1, runs, |_| {}).expect("run");
+            let t = measure(s, inputs, flop, Runs::exactly(runs), |_| {}).expect("run");
             let graph = model.graph(*b).expect("graph");
             let kernels: f64 = profile(&graph, &gpu, inputs, 0, 1)
                 .expect("profile")

@@ -107,6 +107,8 @@ fn bench_and_profile_honour_the_plan_flags() {
         "1",
         "--runs",
         "1",
+        "--min-seconds",
+        "0",
     ]);
     assert_fuses(&["profile", "--preset", "bbox-only", "--runs", "1"]);
 }

@@ -128,6 +128,8 @@ fn eval_and_bench_draw_their_charts() {
         "4",
         "--runs",
         "2",
+        "--min-seconds",
+        "0",
         "--plot",
         bars.to_str().unwrap(),
     ]);
@@ -146,6 +148,8 @@ fn bench_json_has_one_object_per_preset_backend_and_batch() {
         "2",
         "--runs",
         "3",
+        "--min-seconds",
+        "0",
         "--json",
     ]);
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
@@ -154,6 +158,7 @@ fn bench_json_has_one_object_per_preset_backend_and_batch() {
     for r in rows {
         assert!(r["clips_per_s"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["ms_min"].as_f64().unwrap() <= r["ms_median"].as_f64().unwrap());
+        assert!(r["ms_median"].as_f64().unwrap() <= r["ms_p90"].as_f64().unwrap());
         assert_eq!(r["runs"], 3);
         if r["backend"] == "gpu" {
             assert!(r["gpu_cpu_throughput"].as_f64().unwrap() > 0.0);
@@ -192,6 +197,8 @@ fn bench_times_the_detector_on_frames_made_before() {
         "1",
         "--runs",
         "1",
+        "--min-seconds",
+        "0",
         "--warmup",
         "0",
         "--json",
@@ -220,4 +227,37 @@ fn inspect_shows_the_training_record() {
     let out = ok(&["inspect", MODEL]);
     assert!(out.contains("training record (vitped.trained)"), "{out}");
     assert!(out.contains("\"best_epoch\""), "{out}");
+}
+
+/// A bench times for at least --min-seconds, however few --runs say: a
+/// 1 ms plan is timed hundreds of times, not twice.
+#[test]
+fn bench_times_for_at_least_the_minimum_seconds() {
+    let out = ok(&[
+        "bench",
+        "--preset",
+        "bbox-only",
+        "--batch",
+        "1",
+        "--backend",
+        "cpu",
+        "--runs",
+        "2",
+        "--min-seconds",
+        "0.5",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let r = &v.as_array().unwrap()[0];
+    let (runs, median) = (
+        r["runs"].as_f64().unwrap(),
+        r["ms_median"].as_f64().unwrap(),
+    );
+    assert!(runs > 2.0 && runs * median >= 0.3 * 1e3, "{r}");
+    assert!(
+        r["ms_min"].as_f64().unwrap() <= median && median <= r["ms_p90"].as_f64().unwrap(),
+        "{r}"
+    );
+    let err = common::fails_with(&["bench", "--min-seconds=-1"], &["--min-seconds"]);
+    assert!(err.contains("[0, 3600]"), "{err}");
 }

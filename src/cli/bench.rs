@@ -10,7 +10,7 @@ use super::{BackendArg, DeviceArgs};
 use vitped::error::{Error, Result};
 use vitped::media::frame::Frame;
 use vitped::metrics::plots::Bar;
-use vitped::metrics::timing::{measure, measure_runs, presets, Timing};
+use vitped::metrics::timing::{measure, measure_runs, presets, Runs, Timing};
 use vitped::model::presets::synthetic_inputs;
 use vitped::model::Model;
 use vitped::perception::detector::Detector;
@@ -45,9 +45,12 @@ pub struct BenchArgs {
     /// Samples per run (repeatable)
     #[arg(long = "batch", default_values_t = vec![1usize, 8])]
     pub batches: Vec<usize>,
-    /// Timed runs per (preset, backend, batch)
-    #[arg(long, default_value_t = 5)]
+    /// Timed runs per (preset, backend, batch), at least: they go on until --min-seconds have passed
+    #[arg(long, default_value_t = 20)]
     pub runs: usize,
+    /// Seconds of timed runs per (preset, backend, batch), at least (0: exactly --runs)
+    #[arg(long, default_value_t = 1.0)]
+    pub min_seconds: f64,
     /// Untimed runs first
     #[arg(long, default_value_t = 1)]
     pub warmup: usize,
@@ -60,6 +63,15 @@ pub struct BenchArgs {
 }
 
 impl BenchArgs {
+    /// What each measurement times.
+    fn timed(&self) -> Runs {
+        Runs {
+            warmup: self.warmup,
+            runs: self.runs,
+            min_seconds: self.min_seconds,
+        }
+    }
+
     /// The device flags among these.
     pub fn device(&self) -> DeviceArgs {
         DeviceArgs {
@@ -165,6 +177,12 @@ pub fn bench(opts: &BenchArgs) -> Result<()> {
     if opts.runs == 0 {
         return Err(Error::field("--runs", "must be at least 1"));
     }
+    if !(opts.min_seconds.is_finite() && (0.0..=3600.0).contains(&opts.min_seconds)) {
+        return Err(Error::field(
+            "--min-seconds",
+            format!("must be seconds in [0, 3600], not {}", opts.min_seconds),
+        ));
+    }
     if let Some(p) = &opts.plot {
         vitped::io::check_output_path(p)?;
     }
@@ -228,7 +246,7 @@ fn preset_rows(
             for backend in backends {
                 let label = backend_label(backend);
                 let run = Session::new(&model, backend, batch, &[]).and_then(|mut s| {
-                    let t = measure(&mut s, &inputs, flop, opts.warmup, opts.runs, |i| {
+                    let t = measure(&mut s, &inputs, flop, opts.timed(), |i| {
                         tick(progress, name, batch, &label, i, opts.runs)
                     })?;
                     Ok((t, s.predict(&inputs)?.probability))
@@ -263,7 +281,7 @@ fn detector_rows(
                 flop = s.flops() / batch as u64;
                 let frames = random_frames(batch, [h, w]);
                 let refs: Vec<&Frame> = frames.iter().collect();
-                let runs = [batch, opts.warmup, opts.runs];
+                let runs = (batch, opts.timed());
                 let tick = |i| tick(progress, &name, batch, &label, i, opts.runs);
                 let mut t = measure_runs(runs, flop, tick, || {
                     let t0 = Instant::now();
@@ -330,7 +348,7 @@ fn print_table(rows: &[Row], detector: bool) {
         "backend",
         "batch",
         "GFLOP/clip",
-        "ms median (min-max)",
+        "ms median (min-p90)",
         "clips/s",
         "GFLOP/s",
         "GPU time",
@@ -358,7 +376,7 @@ fn print_table(rows: &[Row], detector: bool) {
                     r.backend,
                     r.batch,
                     r.gflop_per_clip,
-                    format!("{:.2} ({:.2}-{:.2})", t.ms_median, t.ms_min, t.ms_max),
+                    format!("{:.2} ({:.2}-{:.2})", t.ms_median, t.ms_min, t.ms_p90),
                     t.clips_per_s,
                     t.gflops,
                     share,
@@ -402,6 +420,7 @@ fn print_json(rows: &[Row], adapter: Option<&str>) {
                     o["clips_per_s"] = t.clips_per_s.into();
                     o["ms_median"] = t.ms_median.into();
                     o["ms_min"] = t.ms_min.into();
+                    o["ms_p90"] = t.ms_p90.into();
                     o["ms_max"] = t.ms_max.into();
                     o["runs"] = t.runs.into();
                     o["gflops"] = t.gflops.into();

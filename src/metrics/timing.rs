@@ -55,6 +55,8 @@ pub struct Timing {
     pub ms_median: f64,
     /// Fastest run, ms.
     pub ms_min: f64,
+    /// The 90th percentile run (nearest rank), ms.
+    pub ms_p90: f64,
     /// Slowest run, ms.
     pub ms_max: f64,
     /// Samples per second at the median.
@@ -79,19 +81,42 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Times `runs` predictions of `inputs` (one batch: as many samples as the
-/// session's batch) after `warmup` untimed ones; `on_run(i)` is called
-/// before each timed run (progress).
+/// How long a measurement times: `warmup` untimed runs, then at least
+/// `runs` timed ones and until they add up to `min_seconds` (a 3 ms plan
+/// timed five times says nothing a second run would repeat).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Runs {
+    /// Untimed runs first.
+    pub warmup: usize,
+    /// Timed runs, at least.
+    pub runs: usize,
+    /// Seconds of timed runs, at least.
+    pub min_seconds: f64,
+}
+
+impl Runs {
+    /// Exactly `runs` timed runs after one untimed.
+    pub fn exactly(runs: usize) -> Self {
+        Runs {
+            warmup: 1,
+            runs,
+            min_seconds: 0.0,
+        }
+    }
+}
+
+/// Times predictions of `inputs` (one batch: as many samples as the
+/// session's batch) as `runs` says; `on_run(i)` is called before each
+/// timed run (progress).
 pub fn measure(
     session: &mut Session,
     inputs: &BTreeMap<String, Tensor>,
     flop_per_clip: u64,
-    warmup: usize,
-    runs: usize,
+    runs: Runs,
     on_run: impl FnMut(usize),
 ) -> Result<Timing> {
     let batch = session.batch();
-    let mut t = measure_runs([batch, warmup, runs], flop_per_clip, on_run, || {
+    let mut t = measure_runs((batch, runs), flop_per_clip, on_run, || {
         session.predict(inputs)?;
         Ok((session.last_wall_seconds, session.last_kernel_seconds))
     })?;
@@ -100,24 +125,25 @@ pub fn measure(
     Ok(t)
 }
 
-/// The timing of `runs` calls of `run` after `warmup` untimed ones, `batch`
-/// samples a call; `run` returns its wall seconds and, where the device
-/// timed it, its kernel seconds. The [`Timing`]'s plan fields are left for
-/// the caller (no dispatch count, one part).
+/// The timing of calls of `run` as `runs` says, `batch` samples a call;
+/// `run` returns its wall seconds and, where the device timed it, its
+/// kernel seconds. The [`Timing`]'s plan fields are left for the caller
+/// (no dispatch count, one part).
 pub fn measure_runs(
-    [batch, warmup, runs]: [usize; 3],
+    (batch, runs): (usize, Runs),
     flop_per_clip: u64,
     mut on_run: impl FnMut(usize),
     mut run: impl FnMut() -> Result<(f64, Option<f64>)>,
 ) -> Result<Timing> {
-    for _ in 0..warmup {
+    for _ in 0..runs.warmup {
         run()?;
     }
-    let runs = runs.max(1);
-    let mut wall = Vec::with_capacity(runs);
+    let least = runs.runs.max(1);
+    let mut wall = Vec::with_capacity(least);
     let mut share = Vec::new();
-    for i in 0..runs {
-        on_run(i);
+    let started = std::time::Instant::now();
+    while wall.len() < least || started.elapsed().as_secs_f64() < runs.min_seconds {
+        on_run(wall.len());
         let (w, kernel) = run()?;
         wall.push(w);
         if let Some(k) = kernel {
@@ -128,11 +154,14 @@ pub fn measure_runs(
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(a, b), &w| (a.min(w), b.max(w)));
     let med = median(&mut wall);
+    // `median` sorted the runs.
+    let p90 = wall[((wall.len() as f64 * 0.9).ceil() as usize).clamp(1, wall.len()) - 1];
     Ok(Timing {
         batch,
-        runs,
+        runs: wall.len(),
         ms_median: med * 1e3,
         ms_min: ms_min * 1e3,
+        ms_p90: p90 * 1e3,
         ms_max: ms_max * 1e3,
         clips_per_s: batch as f64 / med,
         gflops: flop_per_clip as f64 * batch as f64 / med / 1e9,
