@@ -11,6 +11,15 @@ use common::{fails_with, s, tmp, vitped};
 const FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
 const TRACKS: &str = "tests/fixtures/vtest-excerpt/tracks.txt";
 
+/// `predict` on the excerpt's frames and tracks into `out`, then `extra`.
+fn on_excerpt<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "predict", "--frames", FRAMES, "--tracks", TRACKS, "--out", out,
+    ];
+    args.extend(extra);
+    args
+}
+
 fn excerpt_video(dir: &Path) -> std::path::PathBuf {
     let v = dir.join("in.mp4");
     let st = std::process::Command::new("ffmpeg")
@@ -72,17 +81,7 @@ fn an_output_that_is_an_input_is_refused_and_the_input_left_alone() {
     );
     assert!(tracks.exists());
     fails_with(
-        &[
-            "predict",
-            "--frames",
-            FRAMES,
-            "--tracks",
-            TRACKS,
-            "--out",
-            s(&out),
-            "--save-inputs",
-            TRACKS,
-        ],
+        &on_excerpt(s(&out), &["--save-inputs", TRACKS]),
         &["is both --tracks and --save-inputs"],
     );
 }
@@ -129,34 +128,16 @@ fn a_csv_header_that_misnames_its_box_columns_is_an_error_naming_the_cause() {
 #[test]
 fn an_ego_action_for_a_model_that_reads_no_speed_is_refused() {
     let out = tmp("out");
+    let fast = ["--ego-action", "moving-fast"];
     fails_with(
-        &[
-            "predict",
-            "--frames",
-            FRAMES,
-            "--tracks",
-            TRACKS,
-            "--out",
-            s(&out),
-            "--ego-action",
-            "moving-fast",
-        ],
+        &on_excerpt(s(&out), &fast),
         &["--ego-action", "reads no `speed` feature"],
     );
-    let (ok, _, err) = vitped(&[
-        "predict",
-        "--frames",
-        FRAMES,
-        "--tracks",
-        TRACKS,
-        "--out",
+    let nonvisual = ["--weights", "weights/nonvisual-jaad_beh.safetensors"];
+    let (ok, _, err) = vitped(&on_excerpt(
         s(&out),
-        "--no-overlay",
-        "--weights",
-        "weights/nonvisual-jaad_beh.safetensors",
-        "--ego-action",
-        "moving-fast",
-    ]);
+        &[&nonvisual[..], &fast, &["--no-overlay"]].concat(),
+    ));
     assert!(ok, "{err}");
     assert!(
         err.contains("every frame gets --ego-action MovingFast"),
@@ -169,16 +150,7 @@ fn an_ego_action_for_a_model_that_reads_no_speed_is_refused() {
 #[test]
 fn the_summary_tells_first_seen_from_first_predicted() {
     let out = tmp("out");
-    let (ok, _, err) = vitped(&[
-        "predict",
-        "--frames",
-        FRAMES,
-        "--tracks",
-        TRACKS,
-        "--out",
-        s(&out),
-        "--no-overlay",
-    ]);
+    let (ok, _, err) = vitped(&on_excerpt(s(&out), &["--no-overlay"]));
     assert!(ok, "{err}");
     let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     let mut lines = text.lines();

@@ -354,12 +354,12 @@ fn full(path: &Path) -> Option<String> {
         && limit.rlim_cur != libc::RLIM_INFINITY
         && size + 4096 >= limit.rlim_cur;
     if limited {
-        return Some("the file reached the size limit (ulimit -f)".into());
+        return Some(super::rowfile::SIZE_LIMIT.into());
     }
     let dir = std::ffi::CString::new(path.parent()?.as_os_str().as_encoded_bytes()).ok()?;
     let mut fs: libc::statvfs = unsafe { std::mem::zeroed() };
     let ok = unsafe { libc::statvfs(dir.as_ptr(), &mut fs) } == 0;
-    (ok && fs.f_bavail == 0).then(|| "the disk is full".into())
+    (ok && fs.f_bavail == 0).then(|| super::rowfile::DISK_FULL.into())
 }
 
 /// Checks that the `ffmpeg` program runs, before any work.

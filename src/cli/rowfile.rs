@@ -119,11 +119,16 @@ impl RowFile {
     }
 }
 
+/// Why a file could take no more: its disk is full.
+pub const DISK_FULL: &str = "the disk is full";
+/// Why a file could take no more: the process's file size limit.
+pub const SIZE_LIMIT: &str = "the file reached the size limit (ulimit -f)";
+
 /// A failed write of `path`, with the cause a user can act on.
 pub fn write_error(path: &Path, e: std::io::Error) -> Error {
     let why = match e.raw_os_error() {
-        Some(libc::ENOSPC) => "the disk is full",
-        Some(libc::EFBIG) => "the file reached the size limit (ulimit -f)",
+        Some(libc::ENOSPC) => DISK_FULL,
+        Some(libc::EFBIG) => SIZE_LIMIT,
         Some(libc::EDQUOT) => "the disk quota is used up",
         _ => "writing failed",
     };
