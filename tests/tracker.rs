@@ -45,7 +45,23 @@ fn ground_truth_detections_give_one_track_per_person() {
         let (ok, stdout, err) = vitped(&["track", "--detections", s(&det), "--out", s(&out)]);
         assert!(ok, "{err}");
         assert!(stdout.contains("tracks"), "{stdout}");
-        let tracks = rows(&out);
+        let all = rows(&out);
+        // Coasted boxes (score 0) follow a track past its last detection:
+        // at most one per track end here, where no detection is missed.
+        let text = std::fs::read_to_string(&out).unwrap();
+        let coasted: Vec<bool> = text
+            .lines()
+            .map(|l| l.split(',').nth(6) == Some("0.0000"))
+            .collect();
+        let ends: BTreeSet<i64> = all.iter().map(|r| r.1).collect();
+        let n_coasted = coasted.iter().filter(|&&c| c).count();
+        assert!(n_coasted <= ends.len(), "{seq}: {n_coasted} coasted boxes");
+        let tracks: Vec<_> = all
+            .into_iter()
+            .zip(coasted)
+            .filter(|(_, c)| !c)
+            .map(|(r, _)| r)
+            .collect();
         // Each output box (Kalman-filtered) is the person whose ground-truth
         // box of that frame it overlaps most, by IoU ≥ 0.7.
         let mut persons_of_track: BTreeMap<i64, BTreeSet<i64>> = BTreeMap::new();
@@ -190,4 +206,42 @@ fn predict_from_detections_tracks_them_first() {
     );
     let csv = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
     assert!(csv.lines().skip(1).count() > 20, "{csv}");
+}
+
+/// vtest.avi frame 400: a walker near x = 270, detected at 0.62 and 0.52
+/// in frames 399 and 401, scores 0.30 at 400 (below the detector's 0.35).
+/// The second association keeps his box; SORT on the strong boxes alone
+/// (the tracker before it) loses it for that frame.
+#[test]
+fn a_weak_detection_keeps_the_frame_400_walker_boxed() {
+    let det = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/vtest-excerpt/detections-380-410.txt");
+    let walker = |tracks: &[(u32, i64, [f64; 4])], frame: u32| {
+        tracks
+            .iter()
+            .find(|(f, _, b)| *f == frame && (255.0..285.0).contains(&b[0]) && b[3] > 60.0)
+            .map(|r| r.1)
+    };
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp(name);
+        let mut args = vec!["track", "--detections", s(&det), "--out", s(&out)];
+        args.extend(extra);
+        let (ok, _, err) = vitped(&args);
+        assert!(ok, "{err}");
+        rows(&out)
+    };
+    let byte = run("frame400-byte.txt", &[]);
+    let id = walker(&byte, 399).expect("the walker is tracked at frame 399");
+    assert_eq!(walker(&byte, 400), Some(id), "frame 400");
+    assert_eq!(walker(&byte, 401), Some(id), "frame 401");
+    let sort = run(
+        "frame400-sort.txt",
+        &["--min-score", "0.35", "--high-score", "0", "--coast", "0"],
+    );
+    assert!(walker(&sort, 399).is_some() && walker(&sort, 401).is_some());
+    assert_eq!(
+        walker(&sort, 400),
+        None,
+        "SORT on strong boxes misses frame 400"
+    );
 }

@@ -20,13 +20,17 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SEQUENCES = ["TUD-Campus", "TUD-Stadtmitte"]
-# name, jitter (fraction of the box's size, std), dropped fraction, false boxes per frame
+# name, jitter (fraction of the box's size, std), dropped fraction, false
+# boxes per frame, weak fraction: true boxes the detector doubts, scored
+# 0.1-0.35 (below its threshold) instead of 0.9
 NOISE = [
-    ("clean", 0.0, 0.0, 0.0),
-    ("jitter 5 %", 0.05, 0.0, 0.0),
-    ("jitter 5 %, 10 % dropped", 0.05, 0.10, 0.0),
-    ("jitter 5 %, 10 % dropped, 1 false box/frame", 0.05, 0.10, 1.0),
-    ("jitter 10 %, 20 % dropped, 2 false boxes/frame", 0.10, 0.20, 2.0),
+    ("clean", 0.0, 0.0, 0.0, 0.0),
+    ("jitter 5 %", 0.05, 0.0, 0.0, 0.0),
+    ("jitter 5 %, 10 % dropped", 0.05, 0.10, 0.0, 0.0),
+    ("jitter 5 %, 10 % dropped, 1 false box/frame", 0.05, 0.10, 1.0, 0.0),
+    ("jitter 10 %, 20 % dropped, 2 false boxes/frame", 0.10, 0.20, 2.0, 0.0),
+    ("jitter 5 %, 20 % weak, 1 weak false box/frame", 0.05, 0.0, 1.0, 0.20),
+    ("jitter 5 %, 10 % dropped, 20 % weak, 1 weak false box/frame", 0.05, 0.10, 1.0, 0.20),
 ]
 
 
@@ -35,8 +39,9 @@ def read_gt(path):
     return rows[:, :6]  # frame, id, left, top, width, height
 
 
-def detections(gt, jitter, drop, false_per_frame, rng):
-    """MOT detection rows from ground truth with the given noise."""
+def detections(gt, jitter, drop, false_per_frame, weak, rng):
+    """MOT detection rows from ground truth with the given noise; with
+    `weak`, false boxes are weak too (0.1-0.35), else scored 0.5."""
     out = []
     frames = np.unique(gt[:, 0]).astype(int)
     w_med, h_med = np.median(gt[:, 4]), np.median(gt[:, 5])
@@ -50,12 +55,14 @@ def detections(gt, jitter, drop, false_per_frame, rng):
             y1 = y + rng.normal(0, jitter * h)
             x2 = x + w + rng.normal(0, jitter * w)
             y2 = y + h + rng.normal(0, jitter * h)
+            score = rng.uniform(0.1, 0.35) if rng.random() < weak else 0.9
             if x2 > x1 + 1 and y2 > y1 + 1:
-                out.append((f, -1, x1, y1, x2 - x1, y2 - y1, 0.9))
+                out.append((f, -1, x1, y1, x2 - x1, y2 - y1, round(score, 3)))
         for _ in range(rng.poisson(false_per_frame)):
             w = w_med * rng.uniform(0.6, 1.4)
             h = h_med * rng.uniform(0.6, 1.4)
-            out.append((f, -1, rng.uniform(0, xmax - w), rng.uniform(0, ymax - h), w, h, 0.5))
+            score = round(rng.uniform(0.1, 0.35), 3) if weak else 0.5
+            out.append((f, -1, rng.uniform(0, xmax - w), rng.uniform(0, ymax - h), w, h, score))
     return out
 
 
@@ -74,6 +81,9 @@ def main():
     ap.add_argument("--vitped", default=os.path.join(HERE, "..", "target", "release", "vitped"))
     ap.add_argument("--data", default=os.path.join(HERE, "..", "tests", "fixtures", "mot"))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tracker-args", default="",
+                    help="more arguments for `vitped track`, e.g. '--high-score 0 --coast 0 --min-score 0.35' "
+                         "for SORT on the detector's own boxes alone")
     args = ap.parse_args()
     print(f"motmetrics {mm.__version__}", file=sys.stderr)
     print("| sequence | detections | MOTA | IDF1 | ID switches | mostly tracked | precision | recall |")
@@ -82,15 +92,15 @@ def main():
         for seq in SEQUENCES:
             gt_path = os.path.join(args.data, seq, "gt.txt")
             gt = read_gt(gt_path)
-            for k, (name, jitter, drop, fp) in enumerate(NOISE):
+            for k, (name, jitter, drop, fp, weak) in enumerate(NOISE):
                 rng = np.random.default_rng(args.seed * 100 + k)
                 det = os.path.join(tmp, f"{seq}-{k}-det.txt")
                 with open(det, "w") as f:
-                    for r in detections(gt, jitter, drop, fp, rng):
+                    for r in detections(gt, jitter, drop, fp, weak, rng):
                         f.write(f"{int(r[0])},-1,{r[2]:.2f},{r[3]:.2f},{r[4]:.2f},{r[5]:.2f},{r[6]},-1,-1,-1\n")
                 trk = os.path.join(tmp, f"{seq}-{k}-tracks.txt")
-                subprocess.run([args.vitped, "track", "--detections", det, "--out", trk], check=True,
-                               capture_output=True)
+                subprocess.run([args.vitped, "track", "--detections", det, "--out", trk,
+                                *args.tracker_args.split()], check=True, capture_output=True)
                 s = score(gt_path, trk)
                 print(f"| {seq} | {name} | {s['mota']:.3f} | {s['idf1']:.3f} | {int(s['num_switches'])} | "
                       f"{int(s['mostly_tracked'])}/{int(s['num_unique_objects'])} | {s['precision']:.3f} | "

@@ -74,9 +74,10 @@ fn record<'py>(py: Python<'py>, p: &Pedestrian) -> PyResult<Bound<'py, PyDict>> 
         .pose
         .map(|k| k.iter().map(|k| (k.x, k.y, k.score)).collect::<Vec<_>>());
     d.set_item("keypoints", keypoints)?;
+    d.set_item("orientation", p.orientation.map(|f| f.orientation.word()))?;
     d.set_item(
-        "orientation",
-        p.orientation.map(|o| format!("{o:?}").to_lowercase()),
+        "orientation_from",
+        p.orientation.map_or("none", |f| f.from.name()),
     )?;
     Ok(d)
 }
@@ -205,7 +206,7 @@ impl Columns {
             }
             let facing = r.orientations.get(i).copied().flatten();
             self.orientation
-                .push(facing.map_or(String::new(), |o| format!("{o:?}").to_lowercase()));
+                .push(facing.map_or(String::new(), |f| f.orientation.word().into()));
             let p = r.predictions.iter().find(|p| p.track == d.track);
             self.probability.push(p.map_or(f32::NAN, |p| p.probability));
         }

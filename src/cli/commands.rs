@@ -37,12 +37,18 @@ pub fn run(cli: Cli) -> Result<()> {
             min_hits,
             iou,
             min_score,
+            high_score,
+            low_iou,
+            coast,
         } => {
             let opts = vitped::perception::tracker::TrackerOptions {
                 max_age,
                 min_hits,
                 iou,
                 min_score,
+                high_score,
+                low_iou,
+                coast,
             };
             track(&detections, &out, opts)
         }
@@ -128,6 +134,9 @@ fn track(
 ) -> Result<()> {
     if !(0.0..=1.0).contains(&opts.iou) {
         return Err(Error::field("--iou", "must be within 0 and 1"));
+    }
+    if !(0.0..=1.0).contains(&opts.low_iou) {
+        return Err(Error::field("--low-iou", "must be within 0 and 1"));
     }
     if opts.min_hits == 0 {
         return Err(Error::field("--min-hits", "must be at least 1"));

@@ -86,7 +86,8 @@ fn record(r: &FrameResult) -> serde_json::Value {
                 "probability": p,
                 "crossing": p.map(crosses),
                 "keypoints": keypoints,
-                "orientation": facing.map(|o| format!("{o:?}").to_lowercase()),
+                "orientation": facing.map(|f| f.orientation.word()),
+                "orientation_from": facing.map_or("none", |f| f.from.name()),
             })
         })
         .collect();

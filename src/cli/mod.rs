@@ -2,6 +2,7 @@
 
 mod bench;
 mod commands;
+mod context;
 mod detect;
 mod device;
 pub mod flags;
@@ -321,7 +322,9 @@ pub enum Command {
         device: DeviceArgs,
     },
     /// Detections in, tracks out: SORT (a constant-velocity Kalman filter per
-    /// track, Hungarian matching on IoU) over MOTChallenge detections
+    /// track, Hungarian matching on IoU) with ByteTrack's second matching of
+    /// weak detections and one coasted frame (docs/TRACKER.md) over
+    /// MOTChallenge detections
     /// (`frame,-1,left,top,width,height,score,...`, 1-based frames), written
     /// as MOTChallenge tracks (`frame,id,left,top,width,height,score,-1,-1,-1`)
     /// that `vitped predict --tracks` reads
@@ -342,8 +345,20 @@ pub enum Command {
         #[arg(long, default_value_t = 0.3)]
         iou: f64,
         /// Detections scoring below this are ignored
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.1)]
         min_score: f64,
+        /// Detections scoring at least this are matched first and start
+        /// tracks; weaker ones only extend a track the strong ones left
+        /// (ByteTrack). --high-score 0 matches every detection at once (SORT)
+        #[arg(long, default_value_t = 0.35)]
+        high_score: f64,
+        /// Least IoU of a weak detection's match
+        #[arg(long, default_value_t = 0.5)]
+        low_iou: f64,
+        /// Frames a confirmed track that missed its detection is still
+        /// written, on its predicted box with score 0 (0: never)
+        #[arg(long, default_value_t = 1)]
+        coast: usize,
     },
     /// Time presets (seeded random weights, synthetic inputs) per backend and
     /// batch: warm-up, then timed runs; median and spread, clips/s, GFLOP/s,

@@ -15,7 +15,7 @@ use vitped::runtime::pipeline::FrameResult;
 use vitped::runtime::stream::{crosses, TrackProbability};
 
 /// The files a run writes into OUT (besides `overlay/`).
-pub const RUN_FILES: [&str; 9] = [
+pub const RUN_FILES: [&str; 11] = [
     "predictions.csv",
     "predictions.json",
     "predictions.jsonl",
@@ -24,6 +24,8 @@ pub const RUN_FILES: [&str; 9] = [
     "detections.txt",
     "tracks.txt",
     "poses.csv",
+    "context.csv",
+    "context.json",
     "run.json",
 ];
 

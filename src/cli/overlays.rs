@@ -89,7 +89,11 @@ impl OverlayWriter {
             frame: r.frame.clone(),
             tracks: r.tracks.to_vec(),
             poses: r.poses.to_vec(),
-            facing: r.orientations.to_vec(),
+            facing: r
+                .orientations
+                .iter()
+                .map(|f| f.map(|f| f.orientation))
+                .collect(),
             probs: r.latest.clone(),
         };
         let sent = self.queue.as_ref().is_some_and(|q| q.send(job).is_ok());

@@ -16,6 +16,7 @@ use vitped::io::tensor::Tensor;
 use vitped::media::frames::FrameSource;
 use vitped::media::live::LiveOptions;
 use vitped::perception::pose::PoseEstimator;
+use vitped::perception::tracker::TrackerOptions;
 use vitped::perception::tracks::Tracks;
 use vitped::runtime::backend::Backend;
 use vitped::runtime::pipeline::{
@@ -339,6 +340,7 @@ fn run_claimed(
     let wants = Wants {
         poses: pipeline.estimates_poses(),
         detecting,
+        context: pipeline.sees_context(),
         video,
         total: source.len_hint(),
         backend_column: backend_column(a, backend),
@@ -663,7 +665,7 @@ fn name_batch_flag(e: Error, flag: &str) -> Error {
 /// tracker, or the detector and the tracker (one frame a run for a `live`
 /// source unless --detect-batch says).
 fn tracking(a: &PredictArgs, live: bool) -> Result<Tracking> {
-    let tracker = vitped::perception::tracker::TrackerOptions::default();
+    let tracker = TrackerOptions::default();
     Ok(match (&a.tracks, &a.detections) {
         (Some(t), _) => Tracking::Given(Tracks::read(t)?),
         (None, Some(d)) => Tracking::Detections(Tracks::read_detections(d)?, tracker),
@@ -676,7 +678,11 @@ fn tracking(a: &PredictArgs, live: bool) -> Result<Tracking> {
                     (true, None) => 1,
                     _ => o.batch,
                 },
-                tracker,
+                // A box --min-score keeps is one that may start a track.
+                tracker: TrackerOptions {
+                    high_score: f64::from(o.decode.score_threshold),
+                    ..tracker
+                },
             }
         }
     })
@@ -701,7 +707,7 @@ fn scene_beside(
         detector: Box::new(a.detector.load()?),
         decode: o.decode,
         batch: o.batch,
-        tracker: vitped::perception::tracker::TrackerOptions::default(),
+        tracker: TrackerOptions::default(),
     };
     Ok((detect, Some(given)))
 }

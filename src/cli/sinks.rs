@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
+use super::context::ContextRows;
 use super::jsonl::JsonLines;
 use super::outputs::{OutDir, RowFormat, Rows, VideoWriter};
 use super::overlays::{OverlayWriter, Targets};
@@ -22,6 +23,9 @@ const EARLY_FRAMES: usize = 100_000;
 pub struct Sinks {
     pub rows: Rows,
     pub poses: Option<PoseRows>,
+    /// `context.csv` (or `.json`), where the pipeline sees orientation or
+    /// the scene.
+    context: Option<ContextRows>,
     /// `detections.txt` and `tracks.txt`, where the detector runs.
     mot: Option<[MotRows; 2]>,
     overlays: Option<OverlayWriter>,
@@ -44,6 +48,8 @@ pub struct Wants {
     pub poses: bool,
     /// The detector finds the tracks: `detections.txt` and `tracks.txt`.
     pub detecting: bool,
+    /// The pipeline computes orientation or the scene: `context.csv`.
+    pub context: bool,
     pub video: Option<VideoWriter>,
     /// Frames, where the source knows.
     pub total: Option<usize>,
@@ -71,6 +77,10 @@ impl Sinks {
             (true, Some(d)) => Some(PoseRows::create(d)?),
             _ => None,
         };
+        let context = match (w.context && a.format != RowFormat::Jsonl, dir) {
+            (true, Some(d)) => Some(ContextRows::create(d, a.format)?),
+            _ => None,
+        };
         let mot = match (w.detecting, dir) {
             (true, Some(d)) => Some([
                 MotRows::create(&d.join("detections.txt"), false)?,
@@ -81,6 +91,7 @@ impl Sinks {
         Ok(Sinks {
             rows: Rows::start(dir, a.format, w.backend_column)?,
             poses,
+            context,
             mot,
             overlays: OverlayWriter::start(Targets {
                 pngs,
@@ -103,6 +114,9 @@ impl Sinks {
         self.keep_early(r);
         if let Some(p) = &mut self.poses {
             p.add(r.frame.index, r.tracks, r.poses)?;
+        }
+        if let Some(c) = &mut self.context {
+            c.add(r)?;
         }
         if let Some([d, t]) = &mut self.mot {
             d.add(r.frame.index, r.detections)?;
@@ -175,6 +189,14 @@ impl Sinks {
     pub fn finish_files(&mut self, dir: &Path) -> Result<([PathBuf; 2], Option<PathBuf>)> {
         let files = self.rows.finish(dir)?;
         let poses = self.poses.take().map(PoseRows::finish).transpose()?;
+        if let Some(c) = self.context.take() {
+            let rows = c.rows();
+            let path = c.finish()?;
+            eprintln!(
+                "what the camera told the model ({rows} boxes: orientation and its cue, scene): {}",
+                path.display()
+            );
+        }
         for m in self.mot.take().into_iter().flatten() {
             m.file.finish()?;
         }
@@ -199,6 +221,9 @@ impl Sinks {
         self.rows.close_whole();
         if let Some(p) = self.poses.take() {
             p.file.close_whole();
+        }
+        if let Some(c) = self.context.take() {
+            c.close_whole();
         }
         for m in self.mot.take().into_iter().flatten() {
             m.file.close_whole();

@@ -73,7 +73,7 @@ pub fn draw_posed(
 ) -> Result<RgbImage> {
     let notes: Vec<&str> = facing
         .iter()
-        .map(|f| f.map_or("", |o| &o.name()[5..]))
+        .map(|f| f.map_or("", Orientation::word))
         .collect();
     draw_with(
         frame,

@@ -36,14 +36,28 @@ impl Orientation {
     pub fn name(self) -> &'static str {
         ["pose_front", "pose_back", "pose_left", "pose_right"][self.appearance_bit()]
     }
+
+    /// The word written in outputs and drawn on overlays: front, back,
+    /// left or right.
+    pub fn word(self) -> &'static str {
+        &self.name()[5..]
+    }
 }
 
 /// Shoulders (or hips) at least this far apart, in box heights, face the
-/// camera or away from it; closer, the body is side-on. An adult's shoulders
-/// span about 0.23 of their height, so this is a turn of about 65°.
-pub const FRONTAL_WIDTH: f32 = 0.10;
-/// The nose this far, in box heights, to one side of the shoulders' (or
-/// ears') midpoint says which way a side-on head faces.
+/// camera or away from it, unless the head says profile; closer, the body
+/// is side-on. An adult's shoulders span about 0.23 of their height, so
+/// this is a turn of about 70°.
+pub const FRONTAL_WIDTH: f32 = 0.08;
+/// The nose this far, in box heights, ahead of the ears' midpoint is a
+/// head in profile: it overrules wide shoulders, which MoveNet often
+/// spreads on a side-on walker seen from above.
+pub const PROFILE_NOSE: f32 = 0.0775;
+/// The nose off the shoulders' midpoint by at least this share of the
+/// shoulders' width is a body turned side-on.
+pub const TURNED_NOSE: f32 = 0.6;
+/// The nose this far, in box heights, to one side of the shoulders'
+/// midpoint says which way a side-on head faces.
 pub const NOSE_OFFSET: f32 = 0.02;
 /// Box-centre motion of at least this, in box heights per frame, says which
 /// way a side-on pedestrian whose face is not seen is walking.
@@ -56,32 +70,85 @@ const EARS: [usize; 2] = [3, 4];
 const SHOULDERS: [usize; 2] = [5, 6];
 const HIPS: [usize; 2] = [11, 12];
 
+/// What told a pedestrian's orientation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cue {
+    /// The keypoints (shoulders, hips, nose, ears).
+    Keypoints,
+    /// The track's motion: the keypoints did not say.
+    Motion,
+}
+
+impl Cue {
+    /// The name written in `context.csv`'s `orientation_from`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Cue::Keypoints => "keypoints",
+            Cue::Motion => "motion",
+        }
+    }
+}
+
+/// A pedestrian's orientation and the cue that told it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Facing {
+    /// Which way they face.
+    pub orientation: Orientation,
+    /// What said so.
+    pub from: Cue,
+}
+
 /// The orientation of one pedestrian: `pose` in frame pixels, `height` the
 /// box's height in pixels, `motion` the box centre's horizontal motion in
 /// box heights per frame. `None` where neither keypoints nor motion say.
 pub fn orientation(pose: &Pose, height: f32, motion: f32) -> Option<Orientation> {
+    facing(pose, height, motion).map(|f| f.orientation)
+}
+
+/// [`orientation`] with the cue that told it. The rule and how its
+/// thresholds were fitted are in docs/POSE.md ("Orientation, measured").
+pub fn facing(pose: &Pose, height: f32, motion: f32) -> Option<Facing> {
+    let keypoints = |orientation| Facing {
+        orientation,
+        from: Cue::Keypoints,
+    };
+    let h = height.max(1.0);
     let seen = |k: usize| pose[k].score >= MIN_SCORE;
     let pair = |[l, r]: [usize; 2]| (seen(l) && seen(r)).then(|| (pose[l].x, pose[r].x));
     let torso = pair(SHOULDERS).or_else(|| pair(HIPS));
-    let h = height.max(1.0);
+    let nose = seen(NOSE).then_some(pose[NOSE].x);
+    let head = pair(EARS)
+        .zip(nose)
+        .map(|((l, r), n)| (n - (l + r) / 2.0) / h);
+    let profile = head.filter(|v| v.abs() >= PROFILE_NOSE);
+    // Facing the camera, the left shoulder is on the image's right.
+    let frontal = |l: f32, r: f32| {
+        if l > r {
+            Orientation::Front
+        } else {
+            Orientation::Back
+        }
+    };
+    let off = torso.zip(nose).map(|((l, r), n)| (n - (l + r) / 2.0) / h);
     if let Some((l, r)) = torso {
-        if (l - r).abs() / h >= FRONTAL_WIDTH {
-            // Facing the camera, the left shoulder is on the image's right.
-            return Some(if l > r {
-                Orientation::Front
-            } else {
-                Orientation::Back
-            });
+        let width = (l - r) / h;
+        let turned = off.is_some_and(|o| o.abs() >= TURNED_NOSE * width.abs());
+        if width.abs() >= FRONTAL_WIDTH && profile.is_none() && !turned {
+            return Some(keypoints(frontal(l, r)));
         }
     }
-    let mid = torso.or_else(|| pair(EARS)).map(|(l, r)| (l + r) / 2.0);
-    if let (Some(mid), true) = (mid, seen(NOSE)) {
-        let off = (pose[NOSE].x - mid) / h;
-        if off.abs() >= NOSE_OFFSET {
-            return Some(side(off));
-        }
+    if let Some(p) = profile.or(off.filter(|o| o.abs() >= NOSE_OFFSET)) {
+        return Some(keypoints(side(p)));
     }
-    (motion.abs() >= MIN_MOTION).then(|| side(motion))
+    if motion.abs() >= MIN_MOTION {
+        return Some(Facing {
+            orientation: side(motion),
+            from: Cue::Motion,
+        });
+    }
+    // Narrow shoulders, a head that says nothing, standing: the
+    // shoulders' order still tells front from back.
+    torso.map(|(l, r)| keypoints(frontal(l, r)))
 }
 
 fn side(dx: f32) -> Orientation {
@@ -149,14 +216,35 @@ mod tests {
         assert_eq!(orientation(&front, 100.0, 0.0), Some(Orientation::Front));
         let back = pose(&[(5, 35.0), (6, 65.0), (0, 50.0)]);
         assert_eq!(orientation(&back, 100.0, 0.5), Some(Orientation::Back));
-        // 11 px is wide enough, 9 px is side-on.
-        let just = pose(&[(5, 44.5), (6, 55.5)]);
-        assert_eq!(orientation(&just, 100.0, 0.0), Some(Orientation::Back));
-        let side = pose(&[(5, 45.5), (6, 54.5)]);
-        assert_eq!(orientation(&side, 100.0, 0.0), None);
+        // 9 px is wide enough, 7 px is side-on: motion decides.
+        let just = pose(&[(5, 45.5), (6, 54.5)]);
+        assert_eq!(orientation(&just, 100.0, 0.3), Some(Orientation::Back));
+        let side = pose(&[(5, 46.5), (6, 53.5)]);
+        assert_eq!(orientation(&side, 100.0, 0.3), Some(Orientation::Right));
+        // ...and standing still, the shoulders' order.
+        assert_eq!(orientation(&side, 100.0, 0.0), Some(Orientation::Back));
         // Hips stand in for unseen shoulders.
         let hips = pose(&[(11, 62.0), (12, 38.0), (0, 50.0)]);
         assert_eq!(orientation(&hips, 100.0, 0.0), Some(Orientation::Front));
+    }
+
+    #[test]
+    fn a_head_in_profile_overrules_wide_shoulders() {
+        // Shoulders 20 px apart in back order, ears at 50, the nose 8 px
+        // ahead of them: a walker side-on to the left.
+        let seen_from_above = pose(&[(5, 40.0), (6, 60.0), (3, 49.0), (4, 51.0), (0, 42.0)]);
+        let f = facing(&seen_from_above, 100.0, 0.0).unwrap();
+        assert_eq!((f.orientation, f.from), (Orientation::Left, Cue::Keypoints));
+        // 7 px ahead is not profile: the back stands.
+        let turned_head = pose(&[(5, 40.0), (6, 60.0), (3, 49.0), (4, 51.0), (0, 57.0)]);
+        assert_eq!(
+            orientation(&turned_head, 100.0, 0.0),
+            Some(Orientation::Back)
+        );
+        // The nose off the shoulders' midpoint by 0.6 of their width:
+        // turned side-on, whatever the ears.
+        let turned = pose(&[(5, 60.0), (6, 40.0), (0, 63.0)]);
+        assert_eq!(orientation(&turned, 100.0, -0.5), Some(Orientation::Right));
     }
 
     #[test]
@@ -167,10 +255,10 @@ mod tests {
         assert_eq!(orientation(&right, 100.0, -0.3), Some(Orientation::Right));
         // The nose over the midpoint says nothing: motion decides.
         let level = pose(&[(5, 52.0), (6, 48.0), (0, 50.5)]);
-        assert_eq!(orientation(&level, 100.0, -0.02), Some(Orientation::Left));
+        let f = facing(&level, 100.0, -0.02).unwrap();
+        assert_eq!((f.orientation, f.from), (Orientation::Left, Cue::Motion));
         assert_eq!(orientation(&level, 100.0, 0.02), Some(Orientation::Right));
-        assert_eq!(orientation(&level, 100.0, 0.005), None);
-        // Nothing seen: motion alone.
+        // Nothing seen: motion alone, or nothing.
         assert_eq!(
             orientation(&pose(&[]), 100.0, 0.05),
             Some(Orientation::Right)

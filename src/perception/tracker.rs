@@ -15,6 +15,13 @@
 //! with noise proportional to the box height, instead of one 7-state filter
 //! over centre, area and aspect ratio. It keeps the filter 2×2 and readable;
 //! both predict a box moving at constant speed.
+//!
+//! Two additions keep a pedestrian's box from flickering off when the
+//! detector doubts it for a frame. Detections below `high_score` are not
+//! thrown away: they are matched, at a stricter IoU, to the tracks the
+//! strong ones left (ByteTrack, Zhang et al. 2022), and start no track. And
+//! a confirmed track that still misses is reported on its predicted box for
+//! `coast` frames, with score 0.
 
 use super::assignment::assign;
 
@@ -29,18 +36,35 @@ pub struct TrackerOptions {
     pub iou: f64,
     /// Detections scoring below this are ignored.
     pub min_score: f64,
+    /// Detections scoring at least this are matched first and start
+    /// tracks; weaker ones (from `min_score`) only extend a confirmed track
+    /// the strong ones left unmatched (ByteTrack's second association).
+    pub high_score: f64,
+    /// Least IoU of a weak detection's match.
+    pub low_iou: f64,
+    /// Frames a confirmed track that missed its detection is still
+    /// reported, on its predicted box with score 0 (so a box does not
+    /// flicker off for one missed detection); 0 reports matched boxes only.
+    pub coast: usize,
 }
 
 impl Default for TrackerOptions {
     /// SORT's published settings (`max_age` 1, `min_hits` 3, IoU 0.3), with
     /// `max_age` 3: one missed detection should not end a pedestrian's track,
-    /// whose windows need 16 frames.
+    /// whose windows need 16 frames. ByteTrack's second association takes
+    /// detections from 0.1 at IoU 0.5 (its paper's), below the strong ones
+    /// from 0.35 (the detector's own threshold, `DecodeOptions`); one
+    /// missed frame is coasted (docs/DECISIONS.md, "Tracks that do not
+    /// flicker").
     fn default() -> Self {
         TrackerOptions {
             max_age: 3,
             min_hits: 3,
             iou: 0.3,
-            min_score: 0.0,
+            min_score: 0.1,
+            high_score: 0.35,
+            low_iou: 0.5,
+            coast: 1,
         }
     }
 }
@@ -209,56 +233,96 @@ impl Tracker {
     /// the tracks reported at that frame.
     pub fn update(&mut self, detections: &[([f64; 4], f64)]) -> Vec<TrackedBox> {
         self.frame += 1;
-        let dets: Vec<&([f64; 4], f64)> = detections
+        let o = self.opts;
+        let (high, low): (Vec<_>, Vec<_>) = detections
             .iter()
-            .filter(|(b, s)| *s >= self.opts.min_score && b[2] > b[0] && b[3] > b[1])
-            .collect();
+            .filter(|(b, s)| *s >= o.min_score && b[2] > b[0] && b[3] > b[1])
+            .partition(|(_, s)| *s >= o.high_score);
         for t in &mut self.tracks {
             let q = (PROCESS_STD * t.height()).powi(2);
             t.axes.iter_mut().for_each(|a| a.predict(q));
             t.since_update += 1;
         }
-        let (nt, nd) = (self.tracks.len(), dets.len());
-        let predicted: Vec<[f64; 4]> = self.tracks.iter().map(Track::bbox).collect();
-        let cost: Vec<f64> = predicted
-            .iter()
-            .flat_map(|p| dets.iter().map(move |(b, _)| -iou(p, b)))
+        let all: Vec<usize> = (0..self.tracks.len()).collect();
+        let (high_taken, left) = self.associate(&all, &high, o.iou);
+        // ByteTrack's second association: a weak detection only extends a
+        // confirmed track the strong ones left, at a stricter IoU, and
+        // starts none (nor confirms a tentative one: clutter would).
+        let confirmed: Vec<usize> = left
+            .into_iter()
+            .filter(|&t| self.tracks[t].confirmed)
             .collect();
-        let mut det_taken = vec![false; nd];
-        for (ti, di) in assign(&cost, nt, nd).into_iter().enumerate() {
-            let Some(di) = di else { continue };
-            if -cost[ti * nd + di] < self.opts.iou {
-                continue;
-            }
-            det_taken[di] = true;
-            let (b, score) = dets[di];
-            let t = &mut self.tracks[ti];
-            let z = measure(b);
-            let r = measure_var(z[3]);
-            t.axes.iter_mut().zip(z).for_each(|(a, z)| a.update(z, r));
-            t.streak = if t.since_update == 1 { t.streak + 1 } else { 1 };
-            t.confirmed |= t.streak >= self.opts.min_hits;
-            t.since_update = 0;
-            t.score = *score;
+        self.associate(&confirmed, &low, o.low_iou);
+        for (b, score) in high
+            .iter()
+            .zip(high_taken)
+            .filter(|(_, t)| !t)
+            .map(|(d, _)| d)
+        {
+            self.tracks.push(Track::new(self.next_id, b, *score));
+            self.next_id += 1;
         }
-        for (di, (b, score)) in dets.iter().enumerate() {
-            if !det_taken[di] {
-                self.tracks.push(Track::new(self.next_id, b, *score));
-                self.next_id += 1;
-            }
-        }
-        let max_age = self.opts.max_age;
-        self.tracks.retain(|t| t.since_update <= max_age);
-        let warm = self.frame <= self.opts.min_hits;
+        self.tracks.retain(|t| t.since_update <= o.max_age);
+        let warm = self.frame <= o.min_hits;
         self.tracks
             .iter()
-            .filter(|t| t.since_update == 0 && (t.confirmed || warm))
-            .map(|t| TrackedBox {
-                id: t.id,
-                bbox: t.bbox(),
-                score: t.score,
+            .filter_map(|t| {
+                let matched = t.since_update == 0 && (t.confirmed || warm);
+                let coasting = t.confirmed && (1..=o.coast).contains(&t.since_update);
+                (matched || coasting).then(|| TrackedBox {
+                    id: t.id,
+                    bbox: t.bbox(),
+                    score: if matched { t.score } else { 0.0 },
+                })
             })
             .collect()
+    }
+
+    /// Matches the tracks at `tracks` (indices) to `dets` by the Hungarian
+    /// method on IoU, refusing matches below `min_iou`, and updates the
+    /// matched tracks; which detections were taken, and the tracks left.
+    fn associate(
+        &mut self,
+        tracks: &[usize],
+        dets: &[&([f64; 4], f64)],
+        min_iou: f64,
+    ) -> (Vec<bool>, Vec<usize>) {
+        let (nt, nd) = (tracks.len(), dets.len());
+        let cost: Vec<f64> = tracks
+            .iter()
+            .map(|&ti| self.tracks[ti].bbox())
+            .flat_map(|p| dets.iter().map(move |(b, _)| -iou(&p, b)))
+            .collect();
+        let mut taken = vec![false; nd];
+        let mut left = Vec::new();
+        for (k, di) in assign(&cost, nt, nd).into_iter().enumerate() {
+            let Some(di) = di.filter(|&di| -cost[k * nd + di] >= min_iou) else {
+                left.push(tracks[k]);
+                continue;
+            };
+            taken[di] = true;
+            self.tracks[tracks[k]].matched(dets[di], self.opts.min_hits);
+        }
+        (taken, left)
+    }
+}
+
+impl Track {
+    fn matched(&mut self, (b, score): &([f64; 4], f64), min_hits: usize) {
+        let z = measure(b);
+        let r = measure_var(z[3]);
+        self.axes
+            .iter_mut()
+            .zip(z)
+            .for_each(|(a, z)| a.update(z, r));
+        self.streak = if self.since_update == 1 {
+            self.streak + 1
+        } else {
+            1
+        };
+        self.confirmed |= self.streak >= min_hits;
+        self.since_update = 0;
+        self.score = *score;
     }
 }
 
@@ -312,8 +376,9 @@ mod tests {
             }
         }
         assert!(ids.iter().all(|&i| i == 1), "{ids:?}");
-        // Reported at every matched frame: confirmed tracks stay confirmed.
-        assert_eq!(ids.len(), 28);
+        // Reported at every matched frame (confirmed tracks stay
+        // confirmed) and coasted through the first missed one.
+        assert_eq!(ids.len(), 29);
     }
 
     #[test]
@@ -336,6 +401,61 @@ mod tests {
             // The third appears at frame 10 and is reported from its third match.
             assert_eq!(by_id(3).is_some(), f >= 12, "frame {f}: {out:?}");
         }
+    }
+
+    #[test]
+    fn a_weak_detection_extends_a_track_but_starts_none() {
+        let mut t = Tracker::new(TrackerOptions {
+            coast: 0,
+            ..TrackerOptions::default()
+        });
+        let walker = |f: usize| [10.0 + 4.0 * f as f64, 50.0, 30.0 + 4.0 * f as f64, 110.0];
+        for f in 0..12 {
+            // Frames 5-7 see the walker only weakly; a weak stranger is
+            // there throughout.
+            let score = if (5..8).contains(&f) { 0.2 } else { 0.9 };
+            let out = t.update(&[(walker(f), score), ([400.0, 0.0, 420.0, 60.0], 0.2)]);
+            let ids: Vec<u64> = out.iter().map(|b| b.id).collect();
+            assert_eq!(ids, vec![1], "frame {f}");
+            assert_eq!(out[0].score, score);
+        }
+        // Strong detections only: the weak frames break the track.
+        let mut sort = Tracker::new(TrackerOptions {
+            coast: 0,
+            min_score: 0.35,
+            ..TrackerOptions::default()
+        });
+        let seen: Vec<bool> = (0..12)
+            .map(|f| {
+                let s = if (5..8).contains(&f) { 0.2 } else { 0.9 };
+                !sort.update(&[(walker(f), s)]).is_empty()
+            })
+            .collect();
+        assert!(!seen[5] && !seen[6] && !seen[7] && seen[8], "{seen:?}");
+    }
+
+    #[test]
+    fn a_confirmed_track_coasts_through_a_missed_frame_only() {
+        let mut t = Tracker::new(TrackerOptions::default());
+        let walker = |f: usize| [10.0 + 4.0 * f as f64, 50.0, 30.0 + 4.0 * f as f64, 110.0];
+        for f in 0..10 {
+            t.update(&[(walker(f), 0.9)]);
+        }
+        let coasted = t.update(&[]);
+        assert_eq!(coasted.len(), 1);
+        assert_eq!(coasted[0].score, 0.0);
+        assert!(
+            (coasted[0].bbox[0] - walker(10)[0]).abs() < 1.0,
+            "{coasted:?}"
+        );
+        assert!(t.update(&[]).is_empty(), "coasted for one frame only");
+        // A tentative track is not coasted.
+        let mut t = Tracker::new(TrackerOptions::default());
+        for _ in 0..5 {
+            t.update(&[]);
+        }
+        t.update(&[(walker(0), 0.9)]);
+        assert!(t.update(&[]).is_empty());
     }
 
     #[test]

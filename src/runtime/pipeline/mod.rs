@@ -20,7 +20,7 @@ use crate::error::{Error, Result};
 use crate::media::frames::{Ahead, Frame, FrameSource, READ_AHEAD};
 use crate::model::Model;
 use crate::perception::detector::{as_detections, DecodeOptions, Detector, DetectorSession};
-use crate::perception::orientation::{orientation, Motion, Orientation};
+use crate::perception::orientation::{facing, Facing, Motion};
 use crate::perception::pose::{Pose, PoseEstimator};
 use crate::perception::scene::{scene, SceneClasses};
 use crate::perception::tracker::{Tracker, TrackerOptions};
@@ -137,10 +137,10 @@ pub struct FrameResult<'a> {
     /// Each tracked box's pose, in `tracks` order, when the pose estimator
     /// runs (empty otherwise, and off the stride).
     pub poses: &'a [Pose],
-    /// Each tracked box's orientation, in `tracks` order, where the model
-    /// reads it (empty otherwise, and off the stride); `None` where neither
-    /// keypoints nor motion say.
-    pub orientations: &'a [Option<Orientation>],
+    /// Each tracked box's orientation and the cue that told it, in
+    /// `tracks` order, where the model reads it (empty otherwise, and off
+    /// the stride); `None` where neither keypoints nor motion say.
+    pub orientations: &'a [Option<Facing>],
     /// The probabilities computed at this frame (tracks whose window is full).
     pub predictions: &'a [TrackProbability],
     /// Each visible track's latest probability, for drawing.
@@ -234,14 +234,14 @@ impl Seeing {
         tracks: &[Detection],
         poses: &[Pose],
         scene: Scene,
-    ) -> (Vec<Option<Orientation>>, Vec<FrameContext>) {
+    ) -> (Vec<Option<Facing>>, Vec<FrameContext>) {
         let motion = self.motion.update(tracks);
-        let facing: Vec<Option<Orientation>> = if self.orientation {
+        let facing: Vec<Option<Facing>> = if self.orientation {
             tracks
                 .iter()
                 .zip(poses)
                 .zip(&motion)
-                .map(|((d, p), &m)| orientation(p, (d.bbox[3] - d.bbox[1]) as f32, m))
+                .map(|((d, p), &m)| facing(p, (d.bbox[3] - d.bbox[1]) as f32, m))
                 .collect()
         } else {
             Vec::new()
@@ -253,7 +253,7 @@ impl Seeing {
                     .get(i)
                     .copied()
                     .flatten()
-                    .map_or(0, |o| 1 << o.appearance_bit()),
+                    .map_or(0, |f| 1 << f.orientation.appearance_bit()),
                 ..FrameContext::default()
             })
             .collect();
@@ -460,6 +460,12 @@ impl Pipeline {
         self.predictor.prepare(size)
     }
 
+    /// Whether the pipeline computes orientation or the scene for the
+    /// model ([`FrameResult::orientations`], [`FrameResult::scene`]).
+    pub fn sees_context(&self) -> bool {
+        self.seeing.is_some()
+    }
+
     /// Whether the pose estimator runs.
     pub fn estimates_poses(&self) -> bool {
         self.posing.is_some()
@@ -636,10 +642,17 @@ impl Pipeline {
         run.summary.frames += 1;
         run.summary.predictions += predictions.len();
         let t = Instant::now();
+        let reported: Vec<Detection> = match &self.detecting {
+            Some(d) => {
+                let floor = f64::from(d.decode.score_threshold);
+                dets.iter().filter(|b| b.score > floor).cloned().collect()
+            }
+            None => dets.to_vec(),
+        };
         sink(&FrameResult {
             frame,
             tracks: &tracks,
-            detections: dets,
+            detections: &reported,
             poses: &poses,
             orientations: &facing,
             predictions: &predictions,
@@ -797,12 +810,22 @@ impl Pipeline {
         if let Some(c) = d.scene {
             classes.extend([c.stop_sign, c.traffic_light]);
         }
-        for (&i, found) in picked
-            .iter()
-            .zip(s.detect_classes(&refs, &d.decode, &classes)?)
-        {
+        // Weaker boxes too, for the tracker's second association; the
+        // scene and the reported detections keep the decode threshold.
+        let floor = d.decode.score_threshold;
+        let weak = DecodeOptions {
+            score_threshold: floor.min(d.tracker.options().min_score as f32),
+            ..d.decode
+        };
+        for (&i, found) in picked.iter().zip(s.detect_classes(&refs, &weak, &classes)?) {
+            let strong = |c: &[crate::perception::detector::BoxDetection]| {
+                c.iter()
+                    .filter(|b| b.score > floor)
+                    .cloned()
+                    .collect::<Vec<_>>()
+            };
             let seen = match found.get(1..) {
-                Some([stops, lights]) => scene(&frames[i], stops, lights),
+                Some([stops, lights]) => scene(&frames[i], &strong(stops), &strong(lights)),
                 _ => Scene::default(),
             };
             out[i] = (as_detections(&found[0]), seen);

@@ -9,7 +9,7 @@ use std::time::Instant;
 use super::{FrameResult, Pipeline, PipelineSummary};
 use crate::error::{Error, Result};
 use crate::media::frames::Frame;
-use crate::perception::orientation::Orientation;
+use crate::perception::orientation::Facing;
 use crate::perception::pose::Pose;
 use crate::perception::tracks::Detection;
 
@@ -22,9 +22,9 @@ pub struct Pedestrian {
     pub bbox: [f64; 4],
     /// Its 17 keypoints, where the pose estimator runs.
     pub pose: Option<Pose>,
-    /// Which way it faces, where the model reads orientation and the
-    /// keypoints or the motion say.
-    pub orientation: Option<Orientation>,
+    /// Which way it faces and what said so, where the model reads
+    /// orientation and the keypoints or the motion say.
+    pub orientation: Option<Facing>,
     /// p(crossing) at this frame; `None` while its window is filling (or on
     /// a frame off the stride).
     pub probability: Option<f32>,
