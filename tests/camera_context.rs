@@ -145,6 +145,38 @@ fn predict_refuses_features_a_camera_cannot_give() {
     );
 }
 
+/// `poses.csv`'s keypoints of `dets` at `frame`.
+fn poses_at(
+    path: &Path,
+    frame: usize,
+    dets: &[vitped::perception::tracks::Detection],
+) -> Vec<vitped::perception::pose::Pose> {
+    use vitped::perception::pose::Keypoint;
+    let text = std::fs::read_to_string(path).unwrap();
+    let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
+    dets.iter()
+        .map(|d| {
+            let mut p = [Keypoint {
+                x: 0.0,
+                y: 0.0,
+                score: 0.0,
+            }; 17];
+            let joints = rows
+                .iter()
+                .filter(|f| f[0] == frame.to_string() && f[1] == d.track);
+            for (k, f) in joints.enumerate() {
+                let v = |i: usize| f[i].parse().unwrap();
+                p[k] = Keypoint {
+                    x: v(3),
+                    y: v(4),
+                    score: v(5),
+                };
+            }
+            p
+        })
+        .collect()
+}
+
 /// `context.csv` says what the overlays draw: frame 3's overlay (drawn
 /// before any window is full, so its labels hold the track and the
 /// orientation only) is redrawn from the file's boxes and orientations and
@@ -155,7 +187,6 @@ fn predict_refuses_features_a_camera_cannot_give() {
 #[test]
 fn context_csv_says_what_the_overlay_draws() {
     use vitped::media::overlay::draw_posed;
-    use vitped::perception::pose::Keypoint;
     use vitped::perception::tracks::Detection;
     let out = tmp("out");
     let (ok, _, err) = vitped(&predict_args(PIXEL, &[], &out));
@@ -192,29 +223,7 @@ fn context_csv_says_what_the_overlay_draws() {
     };
     let said: Vec<Option<usize>> = at3.iter().map(|r| word(r[6])).collect();
     assert!(said.iter().filter(|s| s.is_some()).count() >= 2, "{at3:?}");
-    let poses_text = std::fs::read_to_string(out.join("poses.csv")).unwrap();
-    let poses: Vec<[Keypoint; 17]> = dets
-        .iter()
-        .map(|d| {
-            let mut p = [Keypoint {
-                x: 0.0,
-                y: 0.0,
-                score: 0.0,
-            }; 17];
-            let joints = poses_text
-                .lines()
-                .map(|l| l.split(',').collect::<Vec<_>>())
-                .filter(|f| f[0] == "3" && f[1] == d.track);
-            for (k, f) in joints.enumerate() {
-                p[k] = Keypoint {
-                    x: f[3].parse().unwrap(),
-                    y: f[4].parse().unwrap(),
-                    score: f[5].parse().unwrap(),
-                };
-            }
-            p
-        })
-        .collect();
+    let poses = poses_at(&out.join("poses.csv"), 3, &dets);
     let frame = Frame::read(Path::new(&format!("{FRAMES}/000003.jpg")), 3).unwrap();
     let drawn = image::open(out.join("overlay/000003.png"))
         .unwrap()

@@ -30,12 +30,14 @@ fn jpegs() -> Vec<Vec<u8>> {
     names.iter().map(|p| std::fs::read(p).unwrap()).collect()
 }
 
-/// `vitped predict` on the CPU with the shipped models, no overlays, into
-/// `out`, standard input and output piped.
+/// `vitped predict` on the CPU with the shipped detector and box model, no
+/// overlays, into `out`, standard input and output piped.
 fn spawn_predict(video: &str, out: &str, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_vitped"))
         .args([
             "predict",
+            "--weights",
+            "weights/bbox-only-jaad_all.safetensors",
             "--backend",
             "cpu",
             "--no-overlay",
@@ -53,25 +55,38 @@ fn spawn_predict(video: &str, out: &str, extra: &[&str]) -> Child {
 }
 
 /// Waits at most `limit` for `child`: (success, stdout, stderr); killed
-/// and failed past it (a live run must end by itself).
+/// and failed past it (a live run must end by itself). Both pipes are read
+/// as the run goes, so a full pipe never holds it.
 fn finish(mut child: Child, limit: Duration) -> (bool, String, String) {
+    use std::io::Read;
+    let drain = |mut r: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut v = Vec::new();
+            let _ = r.read_to_end(&mut v);
+            String::from_utf8_lossy(&v).to_string()
+        })
+    };
+    let out = child.stdout.take().map(|o| drain(Box::new(o)));
+    let err = child.stderr.take().map(|e| drain(Box::new(e)));
     let t0 = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if t0.elapsed() > limit {
+    let mut killed = false;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > limit && !killed {
             child.kill().unwrap();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "vitped did not end within {limit:?}:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            killed = true;
         }
         std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    };
+    let text = |h: Option<std::thread::JoinHandle<String>>| {
+        h.map(|h| h.join().unwrap()).unwrap_or_default()
+    };
+    let (stdout, err) = (text(out), text(err));
+    assert!(!killed, "vitped did not end within {limit:?}:\n{err}");
     assert!(!err.contains("panicked"), "vitped panicked:\n{err}");
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    (out.status.success(), stdout, err)
+    (status.success(), stdout, err)
 }
 
 fn run_json(out: &Path) -> serde_json::Value {

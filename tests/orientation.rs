@@ -164,7 +164,7 @@ fn the_estimator_is_as_right_as_measured_on_the_labelled_set() {
     let all = confusion(&labels.iter().collect::<Vec<_>>(), &said);
     print("all", &all);
     // docs/POSE.md's figures for the shipped thresholds, less one label's
-    // worth: on the whole set (98 front, 97 back, 41 left, 26 right), and
+    // worth: on the whole set (94 front, 97 back, 41 left, 26 right), and
     // on the held-out part (105).
     let at_least = |got: f64, measured: f64, n: usize, what: &str| {
         assert!(
@@ -172,10 +172,10 @@ fn the_estimator_is_as_right_as_measured_on_the_labelled_set() {
             "{what}: {got:.3}, measured {measured}"
         );
     };
-    at_least(accuracy(&all), 0.950, labels.len(), "accuracy");
+    at_least(accuracy(&all), 0.953, labels.len(), "accuracy");
     at_least(recall(&all, 2), 0.878, 41, "left recall");
     at_least(recall(&all, 3), 0.962, 26, "right recall");
     at_least(recall(&all, 0), 0.979, 94, "front recall");
-    at_least(recall(&all, 1), 0.948, 97, "back recall");
-    at_least(accuracy(&held), 0.905, held_l.len(), "held-out accuracy");
+    at_least(recall(&all, 1), 0.959, 97, "back recall");
+    at_least(accuracy(&held), 0.914, held_l.len(), "held-out accuracy");
 }

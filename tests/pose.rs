@@ -159,6 +159,8 @@ fn predict_with_pose_writes_every_joint_of_every_tracked_pedestrian() {
     let run = |out: &std::path::Path, pose: bool| {
         let mut args = vec![
             "predict",
+            "--weights",
+            "weights/bbox-only-jaad_all.safetensors",
             "--backend",
             "cpu",
             "--frames",
@@ -363,4 +365,38 @@ fn the_largest_pose_submission_plans_on_the_gpu() {
         .unwrap()
         .to_string();
     assert!(e.contains("pose crops per submission"), "{e}");
+}
+
+/// vtest.avi frame 754: a woman seen from behind (box x 201–232) with a man
+/// walking in front of her to her right. Her crop, wider than her box,
+/// holds him, and MoveNet puts most of her keypoints on his body (x
+/// 232–258): they are dropped, so nothing is read from them, while his
+/// own box keeps his keypoints. A keypoint outside a box by more than the
+/// margin is dropped whatever the rest.
+#[test]
+fn keypoints_of_the_neighbour_are_dropped() {
+    use vitped::perception::pose::{isolate, Keypoint, MIN_SCORE, OUTSIDE_MARGIN};
+    let est = PoseEstimator::load(Path::new(SHIPPED)).unwrap();
+    let frame = Frame::read(
+        Path::new("tests/fixtures/orientation/frames/000754.jpg"),
+        754,
+    )
+    .unwrap();
+    let her = [201.58, 203.63, 231.99, 273.47];
+    let him = [227.98, 219.25, 267.0, 309.58];
+    let mut s = est
+        .session(&Backend::cpu(), 2, [frame.height, frame.width])
+        .unwrap();
+    let poses = s.estimate(&frame, &[her, him]).unwrap();
+    let seen = |p: &[Keypoint; 17]| p.iter().filter(|k| k.score >= MIN_SCORE).count();
+    assert_eq!(seen(&poses[0]), 0, "her keypoints are his: {:?}", poses[0]);
+    assert!(seen(&poses[1]) >= 10, "his own: {:?}", poses[1]);
+    // One stray keypoint among many of its own body: only it goes.
+    let k = |x, y| Keypoint { x, y, score: 0.9 };
+    let mut p = [k(215.0, 240.0); 17];
+    let m = OUTSIDE_MARGIN * (her[3] - her[1]);
+    p[3] = k(her[2] + m + 1.0, 240.0);
+    p[4] = k(her[2] + m - 1.0, 240.0);
+    assert!(!isolate(&mut p, her));
+    assert_eq!((p[3].score, p[4].score, seen(&p)), (0.0, 0.9, 16));
 }

@@ -13,6 +13,9 @@ use std::time::{Duration, Instant};
 use common::{s, tmp, vitped, Tmp};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+/// The shipped box model, for runs that test what a model without pose
+/// does (the default model reads orientation, so it runs the pose estimator).
+const BOX_MODEL: &str = "weights/bbox-only-jaad_all.safetensors";
 
 fn fixture(p: &str) -> PathBuf {
     Path::new(ROOT).join("tests/fixtures").join(p)
@@ -503,7 +506,11 @@ fn json_rows_a_track_summary_and_the_notices_a_user_needs() {
         ],
     );
     assert!(ok, "{err}");
-    assert!(err.contains("shipped box model"), "{err}");
+    assert!(err.contains("shipped pixel model"), "{err}");
+    // It reads orientation: what the camera gave it is written beside.
+    let context: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(out.join("context.json")).unwrap()).unwrap();
+    assert!(context.iter().all(|c| c["orientation_from"].is_string()));
     let rows: Vec<serde_json::Value> =
         serde_json::from_slice(&std::fs::read(out.join("predictions.json")).unwrap()).unwrap();
     assert!(rows.len() > 40);
@@ -610,6 +617,8 @@ fn a_gpu_that_fails_mid_stream_is_an_error_that_keeps_the_video_drawn() {
     let (ok, _, err) = common::vitped_env(
         &[
             "predict",
+            "--weights",
+            BOX_MODEL,
             "--backend",
             "gpu",
             "--frames",

@@ -162,17 +162,52 @@ fn eval_on_the_excerpt_is_the_same_on_gpu_and_cpu() {
     }
 }
 
+/// The demo scores the shipped pixel model on the whole jaad_beh test
+/// split (its shipped windows file): the figures are README's row.
 #[test]
-fn demo_runs_the_shipped_model_over_the_excerpt() {
+fn demo_runs_the_shipped_model_over_the_whole_test_split() {
     let out = common::tmp("demo");
     let text = vitped_ok(&["demo", "--backend", "gpu", "--out", out.to_str().unwrap()]);
-    assert!(
-        text.contains("windows 99  positives 88"),
-        "demo output:\n{text}"
-    );
-    assert!(text.contains("video_0178"), "demo output:\n{text}");
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let row = readme
+        .lines()
+        .find(|l| l.starts_with("| **ours** `pixel-jaad_beh`"))
+        .unwrap();
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    let (acc, bal, auc, f1) = (cells[4], cells[5], cells[6], cells[7]);
+    for want in [
+        "windows 1881  positives 1177".to_string(),
+        format!("accuracy {acc}  balanced accuracy (paper \"AUC\") {bal}  ROC AUC {auc}  F1 {f1}"),
+    ] {
+        assert!(text.contains(&want), "{want}: demo output:\n{text}");
+    }
     assert!(
         text.contains("max |GPU - CPU|"),
         "demo did not compare with the CPU:\n{text}"
     );
+}
+
+/// Over a JAAD folder of a few videos the demo says that they cannot
+/// measure accuracy.
+#[test]
+fn demo_over_an_excerpt_says_it_measures_nothing() {
+    let out = common::tmp("demo-excerpt");
+    let jaad = "tests/fixtures/jaad-excerpt";
+    let args = [
+        "demo",
+        "--backend",
+        "cpu",
+        "--jaad",
+        jaad,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let text = vitped_ok(&args);
+    for want in [
+        "windows 99  positives 88",
+        "video_0178",
+        "99 windows of 3 videos cannot measure accuracy",
+    ] {
+        assert!(text.contains(want), "{want}: demo output:\n{text}");
+    }
 }

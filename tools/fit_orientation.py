@@ -109,6 +109,9 @@ def main():
         if k == 0:
             report(f"held-out part (fitted on the rest: {t})", test)
     report("3-fold by track, each label once", pairs)
+    matrix = [[sum(1 for c, p in pairs if c == k and (p if p is not None else 4) == j) for j in range(5)]
+              for k in range(4)]
+    print("3-fold confusion (label: front, back, left, right, none):", matrix, file=sys.stderr)
     shipped = fit(rows)
     report(f"fitted on every label (ships: {shipped})", [(c, rule(kp, m, *shipped)) for _, c, kp, m in rows])
     print("folds' thresholds (width, profile, turn):", folds, file=sys.stderr)

@@ -49,6 +49,10 @@ REVIEWED = {
     "f0780_t218": "right",  # face to the right; the box slides onto a passer-by
 }
 WIDTH, HEIGHT = 768, 576
+# Frames kept beside the labelled ones: 754 holds a pedestrian seen from
+# behind whose crop MoveNet fills with the neighbour in front of her
+# (tests/pose.rs, `keypoints_of_the_neighbour_are_dropped`).
+EXTRA_FRAMES = [754]
 
 
 def read_tracks(path):
@@ -88,7 +92,8 @@ def extract(frames, tmp):
 
 def crops(args):
     tracks = read_tracks(args.tracks)
-    frames = [f for f in range(STEP, max(tracks) + 1, STEP) if f in tracks]
+    labelled = [f for f in range(STEP, max(tracks) + 1, STEP) if f in tracks]
+    frames = sorted(set(labelled + EXTRA_FRAMES))
     os.makedirs(os.path.join(args.crops, "crops"), exist_ok=True)
     os.makedirs(os.path.join(FIXTURE, "frames"), exist_ok=True)
     rows = []
@@ -98,7 +103,7 @@ def crops(args):
             png = os.path.join(tmp, f"f{f:06d}.png")
             subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", png, "-q:v", "4",
                             os.path.join(FIXTURE, "frames", f"{f:06d}.jpg")], check=True)
-            for t, x1, y1, x2, y2 in tracks[f]:
+            for t, x1, y1, x2, y2 in tracks[f] if f in labelled else []:
                 if y2 - y1 < MIN_HEIGHT:
                     continue
                 dx, dy = motion(tracks, f, t, y2 - y1)
@@ -110,7 +115,7 @@ def crops(args):
         w = csv.writer(out)
         w.writerow(["id", "frame", "track", "x1", "y1", "x2", "y2", "dx", "dy"])
         w.writerows(rows)
-    print(f"{len(rows)} crops from {len(frames)} frames: {args.crops}/crops")
+    print(f"{len(rows)} crops from {len(labelled)} frames: {args.crops}/crops")
 
 
 def cut(png, box, out):

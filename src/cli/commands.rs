@@ -30,28 +30,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Predict { args, device } => super::predict::run(&args, &device),
         Command::Detect { args, device } => super::detect::run(&args, &device),
         Command::Profile { args, device } => super::profile::run(&args, &device),
-        Command::Track {
-            detections,
-            out,
-            max_age,
-            min_hits,
-            iou,
-            min_score,
-            high_score,
-            low_iou,
-            coast,
-        } => {
-            let opts = vitped::perception::tracker::TrackerOptions {
-                max_age,
-                min_hits,
-                iou,
-                min_score,
-                high_score,
-                low_iou,
-                coast,
-            };
-            track(&detections, &out, opts)
-        }
+        Command::Track { args } => track(&args),
         Command::Bench { args } => super::bench::bench(&args),
         Command::Demo {
             jaad,
@@ -83,14 +62,21 @@ pub fn run(cli: Cli) -> Result<()> {
             json,
             batch,
             allow_appearance_leak,
+            orientation_noise,
+            noise_draws,
+            noise_seed,
             device,
         } => {
+            let noise = orientation_noise
+                .map(|n| super::jaad::Noise::of(&n, noise_draws, noise_seed))
+                .transpose()?;
             let opts = super::jaad::EvalOptions {
                 predictions: predictions.as_deref(),
                 plot: plot.as_deref(),
                 json,
                 batch,
                 allow_appearance_leak,
+                noise,
             };
             super::jaad::eval(&data, &weights, &opts, &device.backends()?)
         }
@@ -116,22 +102,37 @@ fn demo(
         Some(w) => Model::load(w)?,
         None => Model::shipped_pixel()?,
     };
-    let jaad = match jaad {
-        Some(j) => j,
-        None => super::find_data(data, super::jaad::DEMO_JAAD)?,
-    };
     let frames = super::find_data(data, super::predict::DEMO_FRAMES)?;
     // One backend for both parts: a GPU that failed in the first is not tried again.
     let mut backend = device.gpu_or_cpu()?;
-    super::jaad::demo(&jaad, &model, &mut backend)?;
+    let whole_split = match &jaad {
+        Some(_) => false,
+        None => {
+            let windows = super::find_data(data, super::jaad::DEMO_WINDOWS)?;
+            super::jaad::demo_windows(&windows, &model, &mut backend)?
+        }
+    };
+    if !whole_split {
+        let jaad = match jaad {
+            Some(j) => j,
+            None => super::find_data(data, super::jaad::DEMO_JAAD)?,
+        };
+        super::jaad::demo(&jaad, &model, &mut backend)?;
+    }
     super::predict::demo(&frames, &model, out, &mut backend)
 }
 
-fn track(
-    detections: &Path,
-    out: &Path,
-    opts: vitped::perception::tracker::TrackerOptions,
-) -> Result<()> {
+fn track(a: &super::TrackArgs) -> Result<()> {
+    let (detections, out) = (&a.detections, &a.out);
+    let opts = vitped::perception::tracker::TrackerOptions {
+        max_age: a.max_age,
+        min_hits: a.min_hits,
+        iou: a.iou,
+        min_score: a.min_score,
+        high_score: a.high_score,
+        low_iou: a.low_iou,
+        coast: a.coast,
+    };
     if !(0.0..=1.0).contains(&opts.iou) {
         return Err(Error::field("--iou", "must be within 0 and 1"));
     }

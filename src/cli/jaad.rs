@@ -189,7 +189,14 @@ pub fn eval(
         vitped::metrics::plots::roc_pr(p, &title, &curves(&labels, &probs), &m)?;
         eprintln!("wrote {}", p.display());
     }
-    report(data, weights, &backends[0], &m, diff, opts.json);
+    let noisy = match &opts.noise {
+        Some(n) => Some((
+            n,
+            noisy_runs(n, &ws, &specs, &model, (&backends[0], batch))?,
+        )),
+        None => None,
+    };
+    report(data, weights, &backends[0], &m, diff, opts.json, noisy);
     Ok(())
 }
 
@@ -235,11 +242,17 @@ fn report(
     m: &vitped::metrics::Metrics,
     diff: Option<f32>,
     json: bool,
+    noisy: Option<(&Noise, Vec<vitped::metrics::Metrics>)>,
 ) {
     let (subset, name) = (
         data.subset,
         format!("{} {}", data.subset.name(), data.split.name()),
     );
+    if !json {
+        println!("{} on {name} ({})", weights.display(), backend.name());
+        println!("{}", metrics_line(m));
+    }
+    let noise = noisy.map(|(n, ms)| noise_report(n, &ms, json));
     if json {
         println!(
             "{}",
@@ -258,12 +271,10 @@ fn report(
                 "f1": m.f1,
                 "precision": m.precision,
                 "recall": m.recall,
-                "max_gpu_cpu_difference": diff
+                "max_gpu_cpu_difference": diff,
+                "orientation_noise": noise,
             })
         );
-    } else {
-        println!("{} on {name} ({})", weights.display(), backend.name());
-        println!("{}", metrics_line(m));
     }
 }
 
@@ -284,6 +295,105 @@ pub struct EvalOptions<'a> {
     pub batch: usize,
     /// Evaluate an appearance-feature model on jaad_all anyway.
     pub allow_appearance_leak: bool,
+    /// Score it again with orientation drawn as a camera gives it.
+    pub noise: Option<Noise>,
+}
+
+/// `--orientation-noise`: the confusion, the draws and the first seed.
+pub struct Noise {
+    confusion: vitped::data::noise::Confusion,
+    name: String,
+    draws: usize,
+    seed: u64,
+}
+
+impl Noise {
+    /// `vtest` or a confusion file, checked.
+    pub fn of(source: &str, draws: usize, seed: u64) -> Result<Self> {
+        if draws < 2 {
+            return Err(Error::field("--noise-draws", "needs at least 2 (a spread)"));
+        }
+        let confusion = match source {
+            "vtest" => vitped::data::noise::Confusion::vtest(),
+            path => vitped::data::noise::Confusion::read(Path::new(path))?,
+        };
+        Ok(Noise {
+            confusion,
+            name: source.to_string(),
+            draws,
+            seed,
+        })
+    }
+}
+
+/// Each draw's metrics: `ws`' orientation redrawn from `noise`, predicted
+/// on the first backend.
+fn noisy_runs(
+    noise: &Noise,
+    ws: &[vitped::data::sequences::Window],
+    specs: &[vitped::data::features::FeatureSpec],
+    model: &Model,
+    (backend, batch): (&Backend, usize),
+) -> Result<Vec<vitped::metrics::Metrics>> {
+    let reads = |f| specs.iter().any(|s| s.features.contains(&f));
+    if !reads(Feature::Orientation) {
+        return Err(Error::field(
+            "--orientation-noise",
+            "the model reads no `orientation` feature",
+        ));
+    }
+    let session = &mut Session::new(model, backend, ws.len().min(batch), &[])?;
+    let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
+    (0..noise.draws)
+        .map(|d| {
+            let mut drawn = ws.to_vec();
+            noise.confusion.redraw(&mut drawn, noise.seed + d as u64);
+            let inputs = stream_inputs(&drawn, specs)?;
+            let probs = predict_with_progress(session, &inputs, drawn.len())?;
+            Ok(evaluate(&labels, &probs))
+        })
+        .collect()
+}
+
+/// Mean and standard deviation (n − 1) of one metric over the draws.
+fn spread(
+    ms: &[vitped::metrics::Metrics],
+    f: impl Fn(&vitped::metrics::Metrics) -> f64,
+) -> (f64, f64) {
+    let v: Vec<f64> = ms.iter().map(f).collect();
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1).max(1) as f64;
+    (mean, var.sqrt())
+}
+
+/// The noisy draws' line (or JSON object).
+fn noise_report(noise: &Noise, ms: &[vitped::metrics::Metrics], json: bool) -> serde_json::Value {
+    let named: [(&str, fn(&vitped::metrics::Metrics) -> f64); 6] = [
+        ("accuracy", |m| m.accuracy),
+        ("balanced_accuracy", |m| m.balanced_accuracy),
+        ("roc_auc", |m| m.roc_auc),
+        ("f1", |m| m.f1),
+        ("precision", |m| m.precision),
+        ("recall", |m| m.recall),
+    ];
+    let mut o =
+        serde_json::json!({"confusion": noise.name, "draws": noise.draws, "seed": noise.seed});
+    let mut line = Vec::new();
+    for (name, f) in named {
+        let (mean, sd) = spread(ms, f);
+        o[name] = serde_json::json!({"mean": mean, "sd": sd});
+        line.push(format!("{} {mean:.3} ± {sd:.3}", name.replace('_', " ")));
+    }
+    if !json {
+        println!(
+            "orientation from a camera ({} confusion, {} draws from seed {}): {}",
+            noise.name,
+            noise.draws,
+            noise.seed,
+            line.join("  ")
+        );
+    }
+    o
 }
 
 /// An appearance-feature model on jaad_all is refused unless `allowed`:
@@ -325,6 +435,81 @@ fn check_appearance_leak(
 /// Where `vitped demo` finds its JAAD part, below a data folder.
 pub const DEMO_JAAD: &str = "tests/fixtures/jaad-excerpt";
 
+/// The shipped pixel model's inputs for every jaad_beh test window, as
+/// `vitped dataset` writes them, below a data folder.
+pub const DEMO_WINDOWS: &str = "tests/fixtures/jaad-windows/pixel-jaad_beh-test.safetensors";
+
+/// The demo's JAAD part on the whole jaad_beh test split, from the windows
+/// file at `path`, where it holds every input `model` reads (else
+/// `Ok(false)`: another model's features are not in it).
+pub fn demo_windows(path: &Path, model: &Model, backend: &mut Backend) -> Result<bool> {
+    let file = vitped::io::read(path)?;
+    let n = file.tensors.get("label").map_or(0, |t| t.data.len());
+    let mut inputs = BTreeMap::new();
+    for (name, shape) in model.inputs() {
+        match file.tensors.get(&name) {
+            Some(t) if t.shape[0] == n && t.shape[1..] == shape[..] => {
+                inputs.insert(name, t.clone())
+            }
+            _ => return Ok(false),
+        };
+    }
+    let labels: Vec<u8> = file.tensors["label"]
+        .data
+        .iter()
+        .map(|&l| l as u8)
+        .collect();
+    let run = |backend: &Backend| -> Result<(Vec<f32>, f64)> {
+        let mut session = Session::new(model, backend, n.min(256), &[])?;
+        let probs = session.predict(&inputs)?.probability;
+        Ok((probs, session.last_wall_seconds))
+    };
+    let (probs, seconds) = super::device::with_cpu_fallback(backend, run)?;
+    let videos = file.metadata.get("vitped.samples");
+    let videos = videos.and_then(|s| serde_json::from_str::<Vec<String>>(s).ok());
+    println!(
+        "{} on all {n} jaad_beh test windows of JAAD's {} test videos (their annotations, as \
+         `vitped dataset` writes them: {})",
+        model.config.name().unwrap_or("model"),
+        videos.map_or(0, |ids| distinct_videos(&ids)),
+        path.display(),
+    );
+    println!("backend: {}", backend.name());
+    println!("{}", metrics_line(&evaluate(&labels, &probs)));
+    println!(
+        "(README's row for the model: the same windows, `vitped eval --subset beh --split test`)"
+    );
+    timings(model, backend, &inputs, (&probs, seconds))?;
+    Ok(true)
+}
+
+/// Each pedestrian's windows' probabilities on one line.
+fn print_windows(ws: &[vitped::data::sequences::Window], probs: &[f32]) {
+    println!("probability of crossing per window (! = wrong side of 0.5), oldest window first");
+    println!(
+        "{:<11} {:<11} {:>5}  windows",
+        "video", "pedestrian", "truth"
+    );
+    let mut i = 0;
+    while i < ws.len() {
+        let (v, ped, label) = (&ws[i].video, &ws[i].pedestrian, ws[i].label);
+        let mut cells = Vec::new();
+        while i < ws.len() && ws[i].video == *v && ws[i].pedestrian == *ped {
+            let p = probs[i];
+            let wrong = (p >= 0.5) != (label == 1);
+            cells.push(format!("{p:.2}{}", if wrong { "!" } else { " " }));
+            i += 1;
+        }
+        println!("{v:<11} {ped:<11} {label:>5}  {}", cells.join(" "));
+    }
+}
+
+fn distinct_videos(ids: &[String]) -> usize {
+    let videos: std::collections::BTreeSet<&str> =
+        ids.iter().filter_map(|i| i.split('/').next()).collect();
+    videos.len()
+}
+
 /// The main job: a trained model over real JAAD tracks, per pedestrian and
 /// window, then the metrics; on a GPU where there is one, checked against the CPU.
 pub fn demo(jaad: &Path, model: &Model, backend: &mut Backend) -> Result<()> {
@@ -359,47 +544,43 @@ pub fn demo(jaad: &Path, model: &Model, backend: &mut Backend) -> Result<()> {
         jaad.display()
     );
     println!("backend: {}", backend.name());
-    println!("probability of crossing per window (! = wrong side of 0.5), oldest window first");
-    println!(
-        "{:<11} {:<11} {:>5}  windows",
-        "video", "pedestrian", "truth"
-    );
-    let mut i = 0;
-    while i < ws.len() {
-        let (v, ped, label) = (&ws[i].video, &ws[i].pedestrian, ws[i].label);
-        let mut cells = Vec::new();
-        while i < ws.len() && ws[i].video == *v && ws[i].pedestrian == *ped {
-            let p = probs[i];
-            let wrong = (p >= 0.5) != (label == 1);
-            cells.push(format!("{p:.2}{}", if wrong { "!" } else { " " }));
-            i += 1;
-        }
-        println!("{v:<11} {ped:<11} {label:>5}  {}", cells.join(" "));
-    }
+    print_windows(&ws, &probs);
     let labels: Vec<u8> = ws.iter().map(|w| w.label).collect();
     let m = evaluate(&labels, &probs);
     println!("{}", metrics_line(&m));
+    println!(
+        "note: {} windows of {} cannot measure accuracy (they show the model running); its \
+         accuracy is `vitped eval` on a whole test split",
+        ws.len(),
+        match distinct_videos(&ws.iter().map(|w| w.video.clone()).collect::<Vec<_>>()) {
+            1 => "one video".to_string(),
+            v => format!("{v} videos"),
+        }
+    );
+    timings(model, backend, &inputs, (&probs, seconds))
+}
+
+/// The run's time, and on a GPU the CPU backend's beside it with the
+/// largest difference.
+fn timings(
+    model: &Model,
+    backend: &Backend,
+    inputs: &BTreeMap<String, Tensor>,
+    (probs, seconds): (&[f32], f64),
+) -> Result<()> {
+    let n = probs.len();
     if backend.is_gpu() {
-        let mut cpu = Session::new(
-            model,
-            &Backend::cpu().with_options(backend.options.clone()),
-            ws.len().min(256),
-            &[],
-        )?;
-        let c = cpu.predict(&inputs)?.probability;
-        let diff = max_abs_diff(&c, &probs);
+        let cpu_backend = Backend::cpu().with_options(backend.options.clone());
+        let mut cpu = Session::new(model, &cpu_backend, n.min(256), &[])?;
+        let c = cpu.predict(inputs)?.probability;
+        let diff = max_abs_diff(&c, probs);
         println!(
-            "GPU {:.1} ms, CPU backend {:.1} ms for all {} windows; max |GPU - CPU| {diff:.1e}",
+            "GPU {:.1} ms, CPU backend {:.1} ms for all {n} windows; max |GPU - CPU| {diff:.1e}",
             seconds * 1e3,
             cpu.last_wall_seconds * 1e3,
-            ws.len()
         );
     } else {
-        println!(
-            "CPU backend {:.1} ms for all {} windows",
-            seconds * 1e3,
-            ws.len()
-        );
+        println!("CPU backend {:.1} ms for all {n} windows", seconds * 1e3);
     }
     Ok(())
 }

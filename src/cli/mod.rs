@@ -21,7 +21,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 pub use commands::run;
 pub use device::{DeviceArgs, PlanArgs};
 
-/// `--weights`' model, or the shipped box model (said on stderr).
+/// `--weights`' model, or the shipped pixel-path model (said on stderr).
 ///
 /// # Errors
 /// The file's errors, naming it.
@@ -30,10 +30,13 @@ pub fn load_model(weights: Option<&std::path::Path>) -> vitped::Result<vitped::M
         Some(w) => vitped::Model::load(w),
         None => {
             eprintln!(
-                "notice: no --weights given: using the shipped box model, {}",
-                vitped::io::assets::BBOX_MODEL_NAME
+                "notice: no --weights given: using the shipped pixel model, {}: boxes, each \
+                 pedestrian's orientation from MoveNet's keypoints, stop signs and traffic lights \
+                 from the detector (the best shipped model that runs from pixels; \
+                 --weights weights/bbox-only-jaad_all.safetensors runs the box model alone)",
+                vitped::io::assets::PIXEL_MODEL_NAME
             );
-            vitped::Model::shipped_bbox()
+            vitped::Model::shipped_pixel()
         }
     }
 }
@@ -267,6 +270,19 @@ pub enum Command {
         /// the label away (docs/JAAD.md)
         #[arg(long)]
         allow_appearance_leak: bool,
+        /// Also score the model with its `orientation` as a camera gives it: each annotated
+        /// orientation replaced, frame by frame, by a draw from the estimator's confusion
+        /// matrix: `vtest` (measured on labelled vtest.avi pedestrians, docs/POSE.md) or a
+        /// CSV of counts (header `label,front,back,left,right,none`). Prints the mean and
+        /// standard deviation over --noise-draws seeded draws (docs/JAAD.md, "From a camera")
+        #[arg(long, value_name = "vtest|FILE")]
+        orientation_noise: Option<String>,
+        /// Draws of --orientation-noise
+        #[arg(long, default_value_t = 5, requires = "orientation_noise")]
+        noise_draws: usize,
+        /// The first draw's seed (the others follow it)
+        #[arg(long, default_value_t = 0, requires = "orientation_noise")]
+        noise_seed: u64,
         #[command(flatten)]
         device: DeviceArgs,
     },
@@ -329,36 +345,8 @@ pub enum Command {
     /// as MOTChallenge tracks (`frame,id,left,top,width,height,score,-1,-1,-1`)
     /// that `vitped predict --tracks` reads
     Track {
-        /// The detections (MOTChallenge text; the id column is ignored)
-        #[arg(long)]
-        detections: std::path::PathBuf,
-        /// Where the tracks go
-        #[arg(long)]
-        out: std::path::PathBuf,
-        /// Frames a track may go unmatched before it ends
-        #[arg(long, default_value_t = 3)]
-        max_age: usize,
-        /// Consecutive matches before a track is reported
-        #[arg(long, default_value_t = 3)]
-        min_hits: usize,
-        /// Least IoU between a track's predicted box and its detection
-        #[arg(long, default_value_t = 0.3)]
-        iou: f64,
-        /// Detections scoring below this are ignored
-        #[arg(long, default_value_t = 0.1)]
-        min_score: f64,
-        /// Detections scoring at least this are matched first and start
-        /// tracks; weaker ones only extend a track the strong ones left
-        /// (ByteTrack). --high-score 0 matches every detection at once (SORT)
-        #[arg(long, default_value_t = 0.35)]
-        high_score: f64,
-        /// Least IoU of a weak detection's match
-        #[arg(long, default_value_t = 0.5)]
-        low_iou: f64,
-        /// Frames a confirmed track that missed its detection is still
-        /// written, on its predicted box with score 0 (0: never)
-        #[arg(long, default_value_t = 1)]
-        coast: usize,
+        #[command(flatten)]
+        args: TrackArgs,
     },
     /// Time presets (seeded random weights, synthetic inputs) per backend and
     /// batch: warm-up, then timed runs; median and spread, clips/s, GFLOP/s,
@@ -379,4 +367,39 @@ pub enum Command {
         #[command(flatten)]
         device: DeviceArgs,
     },
+}
+
+/// `vitped track`'s flags.
+#[derive(clap::Args, Debug)]
+pub struct TrackArgs {
+    /// The detections (MOTChallenge text; the id column is ignored)
+    #[arg(long)]
+    pub detections: std::path::PathBuf,
+    /// Where the tracks go
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Frames a track may go unmatched before it ends
+    #[arg(long, default_value_t = 3)]
+    pub max_age: usize,
+    /// Consecutive matches before a track is reported
+    #[arg(long, default_value_t = 3)]
+    pub min_hits: usize,
+    /// Least IoU between a track's predicted box and its detection
+    #[arg(long, default_value_t = 0.3)]
+    pub iou: f64,
+    /// Detections scoring below this are ignored
+    #[arg(long, default_value_t = 0.1)]
+    pub min_score: f64,
+    /// Detections scoring at least this are matched first and start
+    /// tracks; weaker ones only extend a track the strong ones left
+    /// (ByteTrack). --high-score 0 matches every detection at once (SORT)
+    #[arg(long, default_value_t = 0.35)]
+    pub high_score: f64,
+    /// Least IoU of a weak detection's match
+    #[arg(long, default_value_t = 0.5)]
+    pub low_iou: f64,
+    /// Frames a confirmed track that missed its detection is still
+    /// written, on its predicted box with score 0 (0: never)
+    #[arg(long, default_value_t = 1)]
+    pub coast: usize,
 }

@@ -74,7 +74,7 @@ pub struct PredictArgs {
     pub detections: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub detector: super::detect::DetectorArgs,
-    /// The model; default: the shipped box model (weights/bbox-only-jaad_all.safetensors, built into vitped)
+    /// The model; default: the shipped pixel model (weights/pixel-jaad_beh.safetensors, built into vitped: boxes, orientation from the pose estimator's keypoints, the detector's stop signs and traffic lights), the best shipped model that runs from pixels
     #[arg(long)]
     pub weights: Option<std::path::PathBuf>,
     /// Output folder (made if missing, tried for writing before the source is opened); one that holds files is refused unless --overwrite. Rows are written frame by frame: a run that ends anywhere leaves whole rows. With --format jsonl, - writes the frames' lines to standard output and no file
@@ -333,10 +333,11 @@ fn run_claimed(
     let detecting = matches!(tracking, Tracking::Detect { .. });
     let mut pipeline = make_pipeline(a, backend, &model, tracking, pose)?;
     prepare_live(a, &mut pipeline, &source, size)?;
-    let video = match &a.video_out {
-        Some(v) => Some(VideoWriter::start(v, size, fps)?),
-        None => None,
-    };
+    let video = a
+        .video_out
+        .as_ref()
+        .map(|v| VideoWriter::start(v, size, fps))
+        .transpose()?;
     let wants = Wants {
         poses: pipeline.estimates_poses(),
         detecting,
@@ -376,13 +377,7 @@ fn run_claimed(
             &mut pipeline,
         );
     }
-    if let Some(f) = &summary.fell_back {
-        eprintln!(
-            "notice: the GPU failed at frame {} ({}): the run went on on the CPU, every track's \
-             window starting again there",
-            f.frame, f.error
-        );
-    }
+    say_fell_back(&summary);
     let s = predict_summary(a, &summary, &sinks, files, (out, stream), started);
     if out.writes_files() {
         write_run_json(
@@ -394,6 +389,16 @@ fn run_claimed(
         )?;
     }
     Ok(s)
+}
+
+fn say_fell_back(summary: &vitped::runtime::pipeline::PipelineSummary) {
+    if let Some(f) = &summary.fell_back {
+        eprintln!(
+            "notice: the GPU failed at frame {} ({}): the run went on on the CPU, every track's \
+             window starting again there",
+            f.frame, f.error
+        );
+    }
 }
 
 /// A live source's stages planned at its first frame, before the next:
@@ -792,7 +797,7 @@ fn write_saved(p: &Path, saved: vitped::runtime::stream::SavedInputs) -> Result<
 fn model_label(a: &PredictArgs, model: &vitped::model::Model) -> String {
     let label = a.weights.as_ref().map(|w| w.display().to_string());
     let label = label.or_else(|| model.config.name().map(String::from));
-    label.unwrap_or_else(|| "the shipped box model".into())
+    label.unwrap_or_else(|| vitped::io::assets::PIXEL_MODEL_NAME.into())
 }
 
 /// `OUT/run.json`: what the run read and did, its latency and its stages,
@@ -957,7 +962,7 @@ pub fn demo(
     println!();
     println!(
         "real footage: {} frames of OpenCV's vtest.avi (10 fps): the engine's detector (NanoDet-g) \
-         finds the pedestrians, its tracker (SORT) links them, the model predicts",
+         finds the pedestrians, its tracker (SORT with ByteTrack's second association) links them, the model predicts",
         std::fs::read_dir(frames).map(|d| d.count()).unwrap_or(0)
     );
     super::interrupt::install();

@@ -4,5 +4,6 @@
 pub mod context;
 pub mod features;
 pub mod jaad;
+pub mod noise;
 pub mod sequences;
 pub mod xml;

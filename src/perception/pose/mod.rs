@@ -344,10 +344,38 @@ impl PoseSession {
                     let [x, y] = g.to_frame(u, v);
                     *kp = Keypoint { x, y, score };
                 }
+                isolate(&mut poses[*i], boxes[*i]);
             }
         }
         Ok(poses)
     }
+}
+
+/// A keypoint further than this outside its box, in box heights on each
+/// side, lies on another body (the crop is wider than the box): dropped.
+pub const OUTSIDE_MARGIN: f32 = 0.1;
+
+/// Drops (scores 0) the keypoints of `pose` that lie outside `bbox` grown
+/// by [`OUTSIDE_MARGIN`]; where most of the keypoints seen (score ≥
+/// [`MIN_SCORE`]) lay outside, MoveNet took the neighbour for the box's
+/// pedestrian and every keypoint is dropped. Whether the whole pose was.
+pub fn isolate(pose: &mut Pose, bbox: [f32; 4]) -> bool {
+    let m = OUTSIDE_MARGIN * (bbox[3] - bbox[1]).max(0.0);
+    let inside = |k: &Keypoint| {
+        (bbox[0] - m..=bbox[2] + m).contains(&k.x) && (bbox[1] - m..=bbox[3] + m).contains(&k.y)
+    };
+    let seen = pose.iter().filter(|k| k.score >= MIN_SCORE).count();
+    let outside = pose
+        .iter()
+        .filter(|k| k.score >= MIN_SCORE && !inside(k))
+        .count();
+    let whole = outside * 2 > seen;
+    for k in pose.iter_mut() {
+        if whole || !inside(k) {
+            k.score = 0.0;
+        }
+    }
+    whole
 }
 
 /// A keypoint below this score is missing: zeros in the `pose` feature, not
