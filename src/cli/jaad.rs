@@ -368,7 +368,8 @@ fn spread(
 
 /// The noisy draws' line (or JSON object).
 fn noise_report(noise: &Noise, ms: &[vitped::metrics::Metrics], json: bool) -> serde_json::Value {
-    let named: [(&str, fn(&vitped::metrics::Metrics) -> f64); 6] = [
+    type Metric = fn(&vitped::metrics::Metrics) -> f64;
+    let named: [(&str, Metric); 6] = [
         ("accuracy", |m| m.accuracy),
         ("balanced_accuracy", |m| m.balanced_accuracy),
         ("roc_auc", |m| m.roc_auc),
