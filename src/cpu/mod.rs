@@ -116,10 +116,12 @@ pub mod layer_norm;
 pub mod linear;
 pub mod lstm_recurrent;
 pub mod mean_pool;
+pub mod packed;
 pub mod patch_embed;
 pub mod patchify;
 pub mod pool_fast;
 pub mod pool_resize;
+pub mod scratch;
 pub mod softmax;
 pub mod split;
 pub mod unary;
@@ -127,6 +129,7 @@ pub mod vector;
 pub mod winograd;
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ValueKind};
@@ -230,15 +233,22 @@ impl Values<'_> {
     }
 }
 
-/// A graph made ready for the CPU: every intermediate has a slot, allocated once.
+/// A graph made ready for the CPU: every intermediate has a slot. The
+/// slots of values read after a run are the plan's own; the others are
+/// borrowed from the running thread's [`scratch`] for the run and handed
+/// back, so plans that run one after another (a pipeline's detector, pose
+/// sessions and model) hold the largest one's memory, not the sum.
 pub struct CpuPlan {
     graph: Graph,
     slot_of: Vec<Option<usize>>,
     slots: Vec<Vec<f32>>,
+    /// Each slot's length, and whether the plan keeps it between runs.
+    slot_len: Vec<usize>,
+    kept: Vec<bool>,
     inputs: BTreeMap<ValueId, Vec<f32>>,
     reads: Vec<ValueId>,
     /// Constant weights packed for the micro-kernels (`CpuOp::packed_weight`).
-    panels: BTreeMap<ValueId, (gemm::Isa, Vec<f32>)>,
+    panels: BTreeMap<ValueId, Packing>,
     /// Constant 3 × 3 weights transformed for `cpu::winograd`.
     winograd: BTreeMap<ValueId, Transformed>,
 }
@@ -249,7 +259,15 @@ impl CpuPlan {
     pub fn new(graph: &Graph, reads: &[ValueId], options: &Resolved) -> Result<Self> {
         let alloc = graph.allocate(reads);
         graph.check_plan_size(&alloc)?;
-        let slots = alloc.slot_len.iter().map(|&n| vec![0.0; n]).collect();
+        let mut kept = vec![false; alloc.slot_len.len()];
+        for &r in reads {
+            if let Some(s) = alloc.slot_of[r] {
+                kept[s] = true;
+            }
+        }
+        let slots = (alloc.slot_len.iter().zip(&kept))
+            .map(|(&n, &k)| if k { vec![0.0; n] } else { Vec::new() })
+            .collect();
         // Input buffers are made on the first write_input: runs through
         // run_with read the caller's memory and need none.
         let inputs = BTreeMap::new();
@@ -258,6 +276,8 @@ impl CpuPlan {
             graph: graph.clone(),
             slot_of: alloc.slot_of,
             slots,
+            slot_len: alloc.slot_len,
+            kept,
             inputs,
             reads: reads.to_vec(),
             panels,
@@ -275,8 +295,9 @@ impl CpuPlan {
     }
 }
 
-/// A weight as a kernel reads it, and the tile it is packed for.
-type Packing = (gemm::Isa, Vec<f32>);
+/// A weight as a kernel reads it, and the tile it is packed for; shared by
+/// the plans of one constant (`packed::shared`).
+type Packing = (gemm::Isa, Arc<Vec<f32>>);
 
 /// A 3 × 3 weight transformed for `cpu::winograd`, and its tiling.
 type Transformed = (winograd::Tiling, Packing);
@@ -294,13 +315,19 @@ fn pack_weights(
             let isa = gemm::Isa::for_width(p.n);
             if let Some(tiling) = p.winograd.filter(|_| winograd) {
                 transformed.entry(p.w).or_insert_with(|| {
-                    let u = winograd::transform_weight(d, [p.n, p.k / 9], tiling, isa);
+                    let u = packed::shared(d, packed::Form::Winograd(tiling, isa), || {
+                        winograd::transform_weight(d, [p.n, p.k / 9], tiling, isa)
+                    });
                     (tiling, (isa, u))
                 });
             } else {
-                panels
-                    .entry(p.w)
-                    .or_insert_with(|| (isa, gemm::pack(d, p.n, p.k, isa.tile().1)));
+                panels.entry(p.w).or_insert_with(|| {
+                    let form = packed::Form::Panels(isa, p.n, p.k);
+                    (
+                        isa,
+                        packed::shared(d, form, || gemm::pack(d, p.n, p.k, isa.tile().1)),
+                    )
+                });
             }
         }
     }
@@ -323,8 +350,28 @@ impl CpuPlan {
 
     /// Every op once, inputs in `borrowed` read in place, the rest from the plan.
     fn execute(&mut self, borrowed: &[(ValueId, &[f32])]) {
+        self.borrow_slots();
         for i in 0..self.graph.ops.len() {
             self.run_op(i, borrowed);
+        }
+        self.return_slots();
+    }
+
+    /// The slots not kept, from this thread's scratch.
+    fn borrow_slots(&mut self) {
+        for (s, &n) in self.slot_len.iter().enumerate() {
+            if !self.kept[s] {
+                self.slots[s] = scratch::take(n);
+            }
+        }
+    }
+
+    /// The slots not kept, back to this thread's scratch.
+    fn return_slots(&mut self) {
+        for (s, slot) in self.slots.iter_mut().enumerate() {
+            if !self.kept[s] {
+                scratch::give(std::mem::take(slot));
+            }
         }
     }
 
@@ -380,6 +427,7 @@ impl Plan for CpuPlan {
     fn profile(&mut self) -> Result<Vec<KernelTime>> {
         self.graph.zero_unwritten_inputs(&mut self.inputs);
         let mut times = Vec::with_capacity(self.graph.ops.len());
+        self.borrow_slots();
         for i in 0..self.graph.ops.len() {
             let t0 = std::time::Instant::now();
             self.run_op(i, &[]);
@@ -389,6 +437,7 @@ impl Plan for CpuPlan {
                 seconds: t0.elapsed().as_secs_f64(),
             });
         }
+        self.return_slots();
         Ok(times)
     }
 

@@ -13,9 +13,20 @@ use crate::ops::{
     Add, Concat, Conv2d, ConvActivation, CopyPart, MaxPool2d, Resize2d, ResizeMode, ValueId,
 };
 
+/// Each convolution's constants as folded (batch norm, input scale), by
+/// layer output: a network planned for several batch sizes (the pose
+/// estimator's sessions) shares one copy, and the CPU plans then share
+/// their packing of it too (`cpu::pack_weights`).
+pub type Folded = std::sync::Mutex<BTreeMap<String, FoldedConv>>;
+
+/// One convolution's folded weight and bias.
+pub type FoldedConv = (Arc<Vec<f32>>, Option<Arc<Vec<f32>>>);
+
 /// A network's layers as engine ops, over named channels-last values; the
 /// detector and the pose estimator build their own inputs and outputs around it.
 pub(crate) struct Build<'a> {
+    /// Constants folded by earlier builds of the same network.
+    folded: Option<&'a Folded>,
     /// The value the first layers read.
     input_name: &'a str,
     /// Folded into the convolutions that read the input (1 when there is none).
@@ -44,6 +55,7 @@ impl<'a> Build<'a> {
         batch: usize,
     ) -> Self {
         Build {
+            folded: None,
             input_name,
             scale,
             tensors,
@@ -52,6 +64,12 @@ impl<'a> Build<'a> {
             batch,
             values: BTreeMap::new(),
         }
+    }
+
+    /// Reuses (and adds to) the constants of `folded`.
+    pub(crate) fn with_folded(mut self, folded: &'a Folded) -> Self {
+        self.folded = Some(folded);
+        self
     }
 
     /// Names `id` (`[batch, h, w, c]`) as the value the first layers read.
@@ -328,12 +346,57 @@ impl<'a> Build<'a> {
     ) -> Result<(ValueId, Option<ValueId>)> {
         let cout = shape[0];
         let wt = self.tensor(c.weight, &shape)?;
+        let earlier = self
+            .folded
+            .and_then(|f| f.lock().ok()?.get(c.output).cloned());
+        let (data, bias) = match earlier {
+            Some(d) => {
+                self.mark_folded(c);
+                d
+            }
+            None => {
+                let d = self.fold(c, wt.data.clone(), cout)?;
+                if let Some(f) = self.folded.and_then(|f| f.lock().ok()) {
+                    let mut f = f;
+                    f.insert(c.output.to_string(), d.clone());
+                }
+                d
+            }
+        };
+        let w_id = self.graph.constant(c.weight, shape.to_vec(), data);
+        let bias_id = bias.map(|b| {
+            let name = c
+                .bias
+                .map_or_else(|| format!("{}.folded_bias", c.output), str::to_string);
+            self.graph.constant(name, vec![cout], b)
+        });
+        Ok((w_id, bias_id))
+    }
+
+    /// The tensors a convolution's folding reads, as read (its constants
+    /// came from an earlier build).
+    fn mark_folded(&mut self, c: &ConvLayer<'a>) {
+        self.used.extend(c.bias);
+        if let Some(bn) = c.batch_norm {
+            self.used.extend([bn.mean.as_str(), bn.variance.as_str()]);
+            self.used.extend(bn.scale.as_deref());
+            self.used.extend(bn.offset.as_deref());
+        }
+    }
+
+    /// A convolution's weight `wt` and bias, the input scale and batch norm folded in.
+    fn fold(
+        &mut self,
+        c: &ConvLayer<'a>,
+        wt: Vec<f32>,
+        cout: usize,
+    ) -> Result<FoldedConv> {
         // conv(s·x) = conv_{s·w}(x): the 1/255 scale costs nothing, padding stays zero.
         let scale = self.scale;
         let mut data: Vec<f32> = if c.input == self.input_name && scale != 1.0 {
-            wt.data.iter().map(|v| v * scale).collect()
+            wt.iter().map(|v| v * scale).collect()
         } else {
-            wt.data.clone()
+            wt
         };
         let mut bias = match c.bias {
             Some(bn) => Some(self.tensor(bn, &[cout])?.data.clone()),
@@ -344,16 +407,7 @@ impl<'a> Build<'a> {
             data = w;
             bias = Some(b);
         }
-        let w_id = self
-            .graph
-            .constant(c.weight, shape.to_vec(), Arc::new(data));
-        let bias_id = bias.map(|b| {
-            let name = c
-                .bias
-                .map_or_else(|| format!("{}.folded_bias", c.output), str::to_string);
-            self.graph.constant(name, vec![cout], Arc::new(b))
-        });
-        Ok((w_id, bias_id))
+        Ok((Arc::new(data), bias.map(Arc::new)))
     }
 
     fn max_pool(

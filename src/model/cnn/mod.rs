@@ -4,6 +4,7 @@
 //! `perception::pose`.
 
 mod build;
+pub use build::Folded;
 pub mod layers;
 
 pub(crate) use build::{Build, Image};

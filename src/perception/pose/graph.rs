@@ -37,7 +37,8 @@ pub struct PoseGraph {
     pub center_weight: Vec<f32>,
 }
 
-/// Builds the pose graph for `crops` crops of one `frame` = `[height, width]`.
+/// Builds the pose graph for `crops` crops of one `frame` = `[height, width]`,
+/// its convolutions' folded constants taken from (and added to) `folded`.
 ///
 /// # Errors
 /// [`Error::Tensor`] for a missing or mis-shaped tensor (naming it),
@@ -47,8 +48,9 @@ pub fn build(
     tensors: &BTreeMap<String, Tensor>,
     crops: usize,
     frame: [usize; 2],
+    folded: &crate::model::cnn::Folded,
 ) -> Result<PoseGraph> {
-    let mut b = Build::new(&cfg.input.name, 1.0, tensors, crops);
+    let mut b = Build::new(&cfg.input.name, 1.0, tensors, crops).with_folded(folded);
     let (frame_id, table) = input(&mut b, cfg, crops, frame)?;
     b.layers(&cfg.layers)?;
     let cells = cfg.cells;

@@ -51,6 +51,8 @@ pub struct PoseEstimator {
     /// Its config.
     pub config: PoseConfig,
     tensors: BTreeMap<String, Tensor>,
+    /// The folded constants, shared by every session's graph.
+    folded: crate::model::cnn::Folded,
 }
 
 impl crate::io::formats::VitpedFile for PoseEstimator {
@@ -97,6 +99,7 @@ impl PoseEstimator {
             path: path.to_path_buf(),
             config,
             tensors: file.tensors,
+            folded: Default::default(),
         })
     }
 
@@ -121,7 +124,7 @@ impl PoseEstimator {
         crate::io::limits::at_most(crops, MAX_CROPS, "pose crops per submission")
             .map_err(Error::Plan)?;
         let crops = crops.max(1);
-        let g = graph::build(&self.config, &self.tensors, crops, frame)?;
+        let g = graph::build(&self.config, &self.tensors, crops, frame, &self.folded)?;
         let plan = backend.plan(&g.graph, &[g.heatmap, g.center, g.regress, g.offset])?;
         Ok(PoseSession {
             config: self.config.clone(),
