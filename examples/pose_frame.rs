@@ -1,7 +1,8 @@
 //! The pose estimator as a library: the shipped MoveNet lightning planned
 //! once per crop count for one frame's size, every box of the frame in one
 //! submission; prints the first pose's keypoints and, per crop count, the
-//! warm rate in crops (pedestrians) per second.
+//! warm rate in crops (pedestrians) per second: the median of at least
+//! 20 runs and 2 s, with the fastest and the 90th percentile.
 //! `cargo run --release --example pose_frame -- [cpu|gpu]`.
 
 use std::path::Path;
@@ -30,7 +31,7 @@ fn main() -> vitped::Result<()> {
         .collect();
     let est = PoseEstimator::load(Path::new(SHIPPED))?;
     println!("{} on {}", est.path.display(), backend.name());
-    for n in [1, 4, 16] {
+    for n in [1, 4, 8, 16] {
         // The frame's boxes, repeated to n pedestrians.
         let some: Vec<[f32; 4]> = boxes.iter().cycle().take(n).copied().collect();
         let mut s = est.session(&backend, n, [frame.height, frame.width])?;
@@ -43,17 +44,26 @@ fn main() -> vitped::Result<()> {
                 );
             }
         }
-        let runs = 3;
-        let t = std::time::Instant::now();
-        for _ in 0..runs {
-            s.estimate(&frame, &some)?;
-        }
-        let dt = t.elapsed().as_secs_f64() / runs as f64;
+        // At least 20 runs and 2 s, as `vitped bench` times.
+        let runs = vitped::metrics::timing::Runs {
+            warmup: 1,
+            runs: 20,
+            min_seconds: 2.0,
+        };
+        let t = vitped::metrics::timing::measure_runs(
+            (n, runs),
+            s.flops() / n as u64,
+            |_| {},
+            || {
+                let t0 = std::time::Instant::now();
+                s.estimate(&frame, &some)?;
+                Ok((t0.elapsed().as_secs_f64(), None))
+            },
+        )?;
         println!(
-            "{n:>2} pedestrians in one submission: {:.3} s, {:.1} pedestrians/s ({:.1} GFLOP/s)",
-            dt,
-            n as f64 / dt,
-            s.flops() as f64 / dt / 1e9
+            "{n:>2} pedestrians in one submission: {:.2} ms (min {:.2}, p90 {:.2}; {} runs), \
+             {:.1} pedestrians/s ({:.1} GFLOP/s)",
+            t.ms_median, t.ms_min, t.ms_p90, t.runs, t.clips_per_s, t.gflops
         );
     }
     Ok(())

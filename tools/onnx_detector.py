@@ -113,6 +113,8 @@ def layer_op(layer, values, w, op, const):
             return op("LeakyRelu", [y], alpha=layer["slope"])
         if act == "relu":
             return op("Relu", [y])
+        if act == "relu6":
+            return op("Clip", [y, const(np.float32(0.0)), const(np.float32(6.0))])
         if act == "silu":
             return op("Mul", [y, op("Sigmoid", [y])])
         if act != "none":

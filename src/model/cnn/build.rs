@@ -385,12 +385,7 @@ impl<'a> Build<'a> {
     }
 
     /// A convolution's weight `wt` and bias, the input scale and batch norm folded in.
-    fn fold(
-        &mut self,
-        c: &ConvLayer<'a>,
-        wt: Vec<f32>,
-        cout: usize,
-    ) -> Result<FoldedConv> {
+    fn fold(&mut self, c: &ConvLayer<'a>, wt: Vec<f32>, cout: usize) -> Result<FoldedConv> {
         // conv(s·x) = conv_{s·w}(x): the 1/255 scale costs nothing, padding stays zero.
         let scale = self.scale;
         let mut data: Vec<f32> = if c.input == self.input_name && scale != 1.0 {
