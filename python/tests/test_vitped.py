@@ -117,7 +117,8 @@ def test_detector_boxes_equal_vitped_detect(tmp_path):
 
 def test_predict_video_equals_vitped_predict(tmp_path):
     cli_out = tmp_path / "cli"
-    vitped_cli("predict", "--frames", FRAMES, "--out", cli_out, "--backend", "cpu", "--no-overlay")
+    box = ROOT / "weights/bbox-only-jaad_all.safetensors"  # predict_video's default
+    vitped_cli("predict", "--frames", FRAMES, "--weights", box, "--out", cli_out, "--backend", "cpu", "--no-overlay")
     with open(cli_out / "predictions.csv") as f:
         want = [(int(r["frame"]), r["track"], float(r["probability"])) for r in csv.DictReader(f)]
     rows = vitped.predict_video(FRAMES, backend="cpu")
@@ -201,7 +202,9 @@ def test_pushing_frames_equals_vitped_predict(tmp_path):
     got, posed = [], 0
     for k, path in enumerate(sorted(FRAMES.glob("*.jpg")), start=1):
         for p in pipeline.push(vitped.read_frame(path), t=(k - 1) / 10):  # vtest: 10 fps
-            assert set(p) == {"track", "box", "probability", "keypoints", "orientation"}
+            assert set(p) == {"track", "box", "probability", "keypoints", "orientation", "orientation_from"}
+            assert p["orientation_from"] in ("keypoints", "motion", "none")
+            assert (p["orientation"] is None) == (p["orientation_from"] == "none")
             posed += p["keypoints"] is not None
             if p["probability"] is not None:
                 got.append((k, p["track"], p["probability"]))

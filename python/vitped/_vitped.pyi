@@ -100,8 +100,8 @@ class Pipeline:
     def push(self, frame: npt.NDArray[np.uint8], t: Optional[float] = None) -> List[Dict[str, Any]]:
         """One RGB frame (H, W, 3) uint8 taken at t seconds (None: when the
         call came; times must grow): a dict per tracked pedestrian with
-        track, box, probability (None while its window fills), keypoints
-        and orientation."""
+        track, box, probability (None while its window fills), keypoints,
+        orientation and orientation_from (keypoints, motion or none)."""
     def run(self, source: str, fps: Optional[float] = None) -> Dict[str, Any]:
         """A whole video or frame folder from a fresh state (plans kept):
         columns frame, track, x1, y1, x2, y2, orientation, probability (NaN
