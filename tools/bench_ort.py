@@ -3,8 +3,12 @@ vitped-1 file (`vitped init`), exported to a standard ONNX graph with the
 same weights (tools/onnx_export.py), checked against `vitped run` on the
 same inputs (probabilities within 1e-4) before anything is timed, then
 timed in interleaved rounds: ORT with its default threads, ORT with
-intra-op threads set to the core count, and `vitped bench --backend cpu`.
-The best of the rounds is kept for each side; prints a Markdown table.
+intra-op threads set to the core count, and `vitped bench --backend cpu`;
+then ORT with one intra-op thread against vitped on one rayon thread
+(`RAYON_NUM_THREADS=1`: a one-core share of a vehicle's CPU). Both sides
+are timed alike: at least 20 runs and --seconds after a warm-up, the
+median with the run's min and 90th percentile. The best of the rounds is
+kept for each side; prints a Markdown table.
 
     python3 -m venv tools/.venv-ort
     tools/.venv-ort/bin/pip install onnx onnxruntime numpy
@@ -44,6 +48,10 @@ import onnx_export  # noqa: E402
 from peer_inputs import inputs_for, vitped_probabilities  # noqa: E402
 
 BATCHES = {"spatiotemporal-224": [1, 4]}
+# Both sides are timed alike, as `vitped bench` times: at least MIN_RUNS
+# timed runs and --seconds, after a warm-up; the median, with the fastest
+# and the 90th-percentile run.
+MIN_RUNS = 20
 DEFAULT_BATCHES = [1, 32]
 
 
@@ -65,21 +73,35 @@ def ort_runner(onnx_path, threads):
         x = inputs_for(shapes, batch)
         sess.run(None, x)
         times, start = [], time.perf_counter()
-        while time.perf_counter() - start < seconds or len(times) < 3:
+        while time.perf_counter() - start < seconds or len(times) < MIN_RUNS:
             t = time.perf_counter()
             sess.run(None, x)
             times.append(time.perf_counter() - t)
-        return batch / float(np.median(times))
+        return timed(batch, times)
 
     return run
 
 
-def vitped_bench(vitped, configs, preset, batch, seconds, per_run_s):
-    runs = max(3, min(200, int(seconds / max(per_run_s, 1e-4))))
+def timed(batch, seconds):
+    """Samples/s at the median run, with the run's min and p90 (ms)."""
+    ms = np.sort(np.array(seconds) * 1e3)
+    p90 = ms[min(len(ms), int(np.ceil(len(ms) * 0.9))) - 1]
+    return {"rate": batch / float(np.median(ms)) * 1e3, "ms_min": float(ms[0]), "ms_p90": float(p90)}
+
+
+def best_of(a, b):
+    """The round with the higher rate (each keeps its own spread)."""
+    return b if a is None or b["rate"] > a["rate"] else a
+
+
+def vitped_bench(vitped, configs, preset, batch, seconds, threads=0):
+    """`vitped bench` timed as ORT is (`threads` 1: one rayon thread)."""
+    env = dict(os.environ, **({"RAYON_NUM_THREADS": str(threads)} if threads else {}))
     out = subprocess.run([vitped, "bench", "--configs", configs, "--preset", preset, "--batch", str(batch),
-                          "--backend", "cpu", "--json", "--runs", str(runs)],
-                         check=True, capture_output=True, text=True).stdout
-    return json.loads(out)[0]["clips_per_s"]
+                          "--backend", "cpu", "--json", "--runs", str(MIN_RUNS), "--min-seconds", str(seconds)],
+                         check=True, capture_output=True, text=True, env=env).stdout
+    t = json.loads(out)[0]
+    return {"rate": t["clips_per_s"], "ms_min": t["ms_min"], "ms_p90": t["ms_p90"]}
 
 
 FRAMES = os.path.join(HERE, "..", "tests", "fixtures", "vtest-excerpt", "img1")
@@ -128,7 +150,7 @@ def ort_frames_per_s(sess, frames, batch, seconds):
     cycling through the decoded frames."""
     sess.run(None, {"frames": frames[:batch]})
     times, start = [], time.perf_counter()
-    while time.perf_counter() - start < seconds or len(times) < 3:
+    while time.perf_counter() - start < seconds or len(times) < MIN_RUNS:
         k = len(times) * batch % (len(frames) - batch + 1)
         t = time.perf_counter()
         sess.run(None, {"frames": frames[k:k + batch]})
@@ -139,10 +161,10 @@ def ort_frames_per_s(sess, frames, batch, seconds):
 def vitped_detector_bench(vitped, batch, seconds, ort_rate):
     """Frames/s at the median run of `vitped bench --detector`: the network on
     frames made before timing starts, as ORT is timed."""
-    runs = max(3, min(200, int(seconds * max(ort_rate, 1.0) / batch)))
     det = os.path.join(HERE, "..", "weights", "nanodet-g-416.safetensors")
     r = subprocess.run([vitped, "bench", "--detector", det, "--frame-size", "768x576", "--batch", str(batch),
-                        "--backend", "cpu", "--json", "--runs", str(runs)], capture_output=True, text=True)
+                        "--backend", "cpu", "--json", "--runs", str(MIN_RUNS), "--min-seconds", str(seconds)],
+                       capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"{vitped} bench --detector failed (a build from before `bench --detector`?):\n{r.stderr}")
     return json.loads(r.stdout)[0]["clips_per_s"]
@@ -163,12 +185,18 @@ def detect_rate(vitped, batch):
     return float(found.group(1))
 
 
+def cell(t, fmt):
+    """A rate with its runs' spread: `1,234.5 (0.81–0.97 ms)`."""
+    return f"{format(t['rate'], f',{fmt}')} ({t['ms_min']:.2f}–{t['ms_p90']:.2f} ms)"
+
+
 def print_row(r, fmt, diff):
-    ort_best = max(r["ort_default"], r["ort_threads"])
-    cells = [r["preset"], r["batch"], format(r["ort_default"], f",{fmt}"), format(r["ort_threads"], f",{fmt}"),
-             format(r["vitped_cpu"], f",{fmt}"), f"{r['ratio']:.2f}×"]
+    ort_best = max(r["ort_default"]["rate"], r["ort_threads"]["rate"])
+    cells = [r["preset"], r["batch"], cell(r["ort_default"], fmt), cell(r["ort_threads"], fmt),
+             cell(r["vitped_cpu"], fmt), f"{r['ratio']:.2f}×", cell(r["ort_1"], fmt), cell(r["vitped_1"], fmt),
+             f"{r['vitped_1']['rate'] / r['ort_1']['rate']:.2f}×"]
     if "before_cpu" in r:
-        cells += [format(r["before_cpu"], f",{fmt}"), f"{r['before_cpu'] / ort_best:.2f}×"]
+        cells += [cell(r["before_cpu"], fmt), f"{r['before_cpu']['rate'] / ort_best:.2f}×"]
     print("| " + " | ".join(str(c) for c in cells + [diff]) + " |", flush=True)
 
 
@@ -201,9 +229,10 @@ def main():
     print(f"ONNX Runtime {ort.__version__}, {cores} CPUs, {platform.processor() or platform.machine()}",
           file=sys.stderr)
     before = " before clips/s | before / best ORT |" if args.before else ""
-    print("| preset | batch | ORT default clips/s | ORT {0} threads clips/s | vitped CPU clips/s | "
-          "vitped / best ORT |{1} max abs diff |".format(cores, before))
-    print("| --- | --- | --- | --- | --- | --- |" + " --- | --- |" * bool(args.before) + " --- |")
+    print("| preset | batch | ORT default clips/s (run min–p90) | ORT {0} threads clips/s | vitped CPU clips/s | "
+          "vitped / best ORT | ORT 1 thread | vitped 1 thread | 1 thread: vitped / ORT |{1} max abs diff |"
+          .format(cores, before))
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |" + " --- | --- |" * bool(args.before) + " --- |")
     rows = []
     for preset in presets:
         model = os.path.join(cache, f"{preset}.safetensors")
@@ -214,18 +243,22 @@ def main():
         diff = check(args.vitped, model, onnx_path, shapes)
         if diff > 1e-4:
             raise SystemExit(f"{preset}: ORT and vitped differ by {diff:.2e} (> 1e-4): not timed")
-        runners = [ort_runner(onnx_path, 0), ort_runner(onnx_path, cores)]
+        runners = [ort_runner(onnx_path, 0), ort_runner(onnx_path, cores), ort_runner(onnx_path, 1)]
         for batch in BATCHES.get(preset, DEFAULT_BATCHES):
-            best = [0.0] * (2 + len(binaries))
+            best = [None] * (4 + len(binaries))
             for _ in range(args.rounds):
                 for i, run in enumerate(runners):
-                    best[i] = max(best[i], run(shapes, batch, args.seconds))
+                    best[i] = best_of(best[i], run(shapes, batch, args.seconds))
                 for i, binary in enumerate(binaries):
-                    best[2 + i] = max(best[2 + i], vitped_bench(binary, args.configs, preset, batch,
-                                                                args.seconds, batch / max(best[0], 1e-9)))
+                    best[4 + i] = best_of(best[4 + i], vitped_bench(binary, args.configs, preset, batch,
+                                                                    args.seconds))
+                best[3] = best_of(best[3], vitped_bench(args.vitped, args.configs, preset, batch,
+                                                        args.seconds, threads=1))
+            ort_best = max(best[0]["rate"], best[1]["rate"])
             rows.append({"preset": preset, "batch": batch, "ort_default": best[0], "ort_threads": best[1],
-                         "vitped_cpu": best[2], "ratio": best[2] / max(best[0], best[1]), "max_abs_diff": diff,
-                         **({"before_cpu": best[3]} if args.before else {})})
+                         "ort_1": best[2], "vitped_1": best[3], "vitped_cpu": best[4],
+                         "ratio": best[4]["rate"] / ort_best, "max_abs_diff": diff,
+                         **({"before_cpu": best[5]} if args.before else {})})
             print_row(rows[-1], ".1f", f"{diff:.1e}")
     if args.detector:
         print("\n| detector | batch | ORT default frames/s | ORT {0} threads frames/s | vitped CPU frames/s | "
