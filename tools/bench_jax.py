@@ -47,6 +47,10 @@ BATCHES = {"spatiotemporal-224": [1, 4]}
 DEFAULT_BATCHES = [1, 32]
 
 
+# Both sides are timed alike, as `vitped bench` times: at least MIN_RUNS
+# timed runs and --seconds after a warm-up, the median run.
+MIN_RUNS = 20
+
 def jax_runner(path):
     """A function of the batch size giving clips/s over `seconds` of jitted calls."""
     cfg = load(open_config(path))
@@ -65,7 +69,7 @@ def jax_runner(path):
         fn(tv, ntv, x).block_until_ready()  # compile and warm up
         times = []
         start = time.perf_counter()
-        while time.perf_counter() - start < seconds or len(times) < 3:
+        while time.perf_counter() - start < seconds or len(times) < MIN_RUNS:
             t = time.perf_counter()
             fn(tv, ntv, x).block_until_ready()
             times.append(time.perf_counter() - t)
@@ -89,7 +93,7 @@ def plain_jax_runner(vitped, model, onnx_path):
         fn(x).block_until_ready()  # compile and warm up
         times = []
         start = time.perf_counter()
-        while time.perf_counter() - start < seconds or len(times) < 3:
+        while time.perf_counter() - start < seconds or len(times) < MIN_RUNS:
             t = time.perf_counter()
             fn(x).block_until_ready()
             times.append(time.perf_counter() - t)
@@ -105,9 +109,11 @@ def open_config(path):
 
 
 def vitped_run(vitped, preset, batch, seconds, per_run_s, backend="cpu", configs=None):
-    runs = max(3, min(200, int(seconds / max(per_run_s, 1e-4))))
+    # Timed as the JAX side is: at least MIN_RUNS runs and `seconds` (a
+    # software GPU's few slow runs: as many as fit, at least 3).
+    runs = MIN_RUNS if backend == "cpu" else max(3, min(MIN_RUNS, int(seconds / max(per_run_s, 1e-4))))
     cmd = [vitped, "bench", "--preset", preset, "--batch", str(batch), "--backend", backend,
-           "--json", "--runs", str(runs)]
+           "--json", "--runs", str(runs), "--min-seconds", str(seconds)]
     if configs:
         cmd += ["--configs", configs]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True)
