@@ -36,7 +36,6 @@ import re
 import subprocess
 import sys
 import tempfile
-import time
 
 import numpy as np
 import onnxruntime as ort
@@ -45,13 +44,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import onnx_detector  # noqa: E402
 import onnx_export  # noqa: E402
-from peer_inputs import inputs_for, vitped_probabilities  # noqa: E402
+from peer_inputs import MIN_RUNS, inputs_for, time_runs, timed, vitped_probabilities  # noqa: E402
 
 BATCHES = {"spatiotemporal-224": [1, 4]}
-# Both sides are timed alike, as `vitped bench` times: at least MIN_RUNS
-# timed runs and --seconds, after a warm-up; the median, with the fastest
-# and the 90th-percentile run.
-MIN_RUNS = 20
 DEFAULT_BATCHES = [1, 32]
 
 
@@ -71,22 +66,9 @@ def ort_runner(onnx_path, threads):
 
     def run(shapes, batch, seconds):
         x = inputs_for(shapes, batch)
-        sess.run(None, x)
-        times, start = [], time.perf_counter()
-        while time.perf_counter() - start < seconds or len(times) < MIN_RUNS:
-            t = time.perf_counter()
-            sess.run(None, x)
-            times.append(time.perf_counter() - t)
-        return timed(batch, times)
+        return timed(batch, time_runs(lambda: sess.run(None, x), seconds))
 
     return run
-
-
-def timed(batch, seconds):
-    """Samples/s at the median run, with the run's min and p90 (ms)."""
-    ms = np.sort(np.array(seconds) * 1e3)
-    p90 = ms[min(len(ms), int(np.ceil(len(ms) * 0.9))) - 1]
-    return {"rate": batch / float(np.median(ms)) * 1e3, "ms_min": float(ms[0]), "ms_p90": float(p90)}
 
 
 def best_of(a, b):
@@ -135,7 +117,7 @@ def detector_rows(binaries, seconds, rounds, cores):
             for i, sess in enumerate(sessions):
                 best[i] = max(best[i], ort_frames_per_s(sess, frames, batch, seconds))
             for i, binary in enumerate(binaries):
-                best[2 + 2 * i] = max(best[2 + 2 * i], vitped_detector_bench(binary, batch, seconds, best[0]))
+                best[2 + 2 * i] = max(best[2 + 2 * i], vitped_detector_bench(binary, batch, seconds))
                 best[3 + 2 * i] = max(best[3 + 2 * i], detect_rate(binary, batch))
         ort_best = max(best[0], best[1])
         rows.append({"preset": "nanodet-g-416", "batch": batch, "ort_default": best[0],
@@ -148,17 +130,17 @@ def detector_rows(binaries, seconds, rounds, cores):
 def ort_frames_per_s(sess, frames, batch, seconds):
     """Frames/s at the median run, as for the presets: `batch` frames a run,
     cycling through the decoded frames."""
-    sess.run(None, {"frames": frames[:batch]})
-    times, start = [], time.perf_counter()
-    while time.perf_counter() - start < seconds or len(times) < MIN_RUNS:
-        k = len(times) * batch % (len(frames) - batch + 1)
-        t = time.perf_counter()
+    calls = [0]
+
+    def run():
+        k = calls[0] * batch % (len(frames) - batch + 1)
+        calls[0] += 1
         sess.run(None, {"frames": frames[k:k + batch]})
-        times.append(time.perf_counter() - t)
-    return batch / float(np.median(times))
+
+    return timed(batch, time_runs(run, seconds))["rate"]
 
 
-def vitped_detector_bench(vitped, batch, seconds, ort_rate):
+def vitped_detector_bench(vitped, batch, seconds):
     """Frames/s at the median run of `vitped bench --detector`: the network on
     frames made before timing starts, as ORT is timed."""
     det = os.path.join(HERE, "..", "weights", "nanodet-g-416.safetensors")

@@ -27,13 +27,14 @@ OPSET = 17
 FIXTURE = "tests/fixtures/detector/nanodet-tfjs.json"
 
 
-def read_detector(path):
+def read_network(path, fmt):
+    """A vitped network file's config and f32 tensors; `fmt` its format."""
     raw = open(path, "rb").read()
     (n,) = struct.unpack("<Q", raw[:8])
     header = json.loads(raw[8 : 8 + n])
     meta = header.pop("__metadata__", {})
-    if meta.get("format") != "vitped-detector-1":
-        raise SystemExit(f"{path}: not a vitped-detector-1 file")
+    if meta.get("format") != fmt:
+        raise SystemExit(f"{path}: not a {fmt} file")
     dtypes = {"F32": np.float32, "F16": np.float16}
     tensors = {}
     for name, t in header.items():
@@ -43,8 +44,13 @@ def read_detector(path):
     return json.loads(meta["config"]), tensors
 
 
-def export(path, out, frame):
-    cfg, w = read_detector(path)
+def read_detector(path):
+    return read_network(path, "vitped-detector-1")
+
+
+def builder():
+    """An empty graph: its nodes and initializers, and `const(array)` and
+    `op(kind, inputs, output=None, **attrs)`, each returning the value's name."""
     nodes, inits, k = [], [], [0]
 
     def const(a):
@@ -59,6 +65,12 @@ def export(path, out, frame):
         nodes.append(helper.make_node(kind, inputs, [output], **attrs))
         return output
 
+    return nodes, inits, const, op
+
+
+def export(path, out, frame):
+    cfg, w = read_detector(path)
+    nodes, inits, const, op = builder()
     inp = cfg["input"]
     x = op("Transpose", ["frames"], perm=[0, 3, 1, 2])
     if [frame[1], frame[0]] != [inp["height"], inp["width"]]:

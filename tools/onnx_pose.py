@@ -15,52 +15,23 @@ vitped's (a few microseconds a crop).
 """
 
 import json
-import struct
 import sys
-import time
 
 import numpy as np
 import onnx
-from onnx import TensorProto, helper, numpy_helper
+from onnx import TensorProto, helper
 
-from onnx_detector import layer_op, read_frame
+from onnx_detector import builder, layer_op, read_frame, read_network
+from peer_inputs import time_runs, timed
 
 OPSET = 17
 FIXTURE = "tests/fixtures/pose/movenet-lightning-tfjs.json"
 HEADS = [("heatmap", True), ("center", True), ("regress", False), ("offset", False)]
 
 
-def read_pose(path):
-    raw = open(path, "rb").read()
-    (n,) = struct.unpack("<Q", raw[:8])
-    header = json.loads(raw[8: 8 + n])
-    meta = header.pop("__metadata__", {})
-    if meta.get("format") != "vitped-pose-1":
-        raise SystemExit(f"{path}: not a vitped-pose-1 file")
-    dtypes = {"F32": np.float32, "F16": np.float16}
-    tensors = {}
-    for name, t in header.items():
-        a, b = t["data_offsets"]
-        data = np.frombuffer(raw[8 + n + a: 8 + n + b], dtype=dtypes[t["dtype"]])
-        tensors[name] = data.astype(np.float32).reshape(t["shape"])
-    return json.loads(meta["config"]), tensors
-
-
 def export(path, out):
-    cfg, w = read_pose(path)
-    nodes, inits, k = [], [], [0]
-
-    def const(a):
-        k[0] += 1
-        name = f"c{k[0]}"
-        inits.append(numpy_helper.from_array(np.asarray(a), name))
-        return name
-
-    def op(kind, inputs, output=None, **attrs):
-        k[0] += 1
-        output = output or f"v{k[0]}"
-        nodes.append(helper.make_node(kind, inputs, [output], **attrs))
-        return output
+    cfg, w = read_network(path, "vitped-pose-1")
+    nodes, inits, const, op = builder()
 
     inp, size = cfg["input"], cfg["input"]["size"]
     x = op("Transpose", ["image"], perm=[0, 3, 1, 2])
@@ -102,18 +73,11 @@ def check(sess, fixture=FIXTURE):
     return worst
 
 
-def rate(sess, batch, seconds=3.0, least=20):
-    """Crops/s at the median of at least `least` runs and `seconds`, with
-    the spread (min and p90 ms)."""
+def rate(sess, batch, seconds=3.0):
+    """Crops/s at the median run, with the runs' min and p90 (ms), timed
+    as `vitped bench` times."""
     x = {"image": np.random.default_rng(0).uniform(0, 255, (batch, 192, 192, 3)).astype(np.float32)}
-    sess.run(None, x)
-    times, start = [], time.perf_counter()
-    while time.perf_counter() - start < seconds or len(times) < least:
-        t = time.perf_counter()
-        sess.run(None, x)
-        times.append(time.perf_counter() - t)
-    t = np.array(times) * 1e3
-    return batch / float(np.median(t)) * 1e3, float(t.min()), float(np.percentile(t, 90, method="higher"))
+    return timed(batch, time_runs(lambda: sess.run(None, x), seconds))
 
 
 def main():
@@ -133,10 +97,10 @@ def main():
                 opts.intra_op_num_threads = threads
             s = ort.InferenceSession(out, opts, providers=["CPUExecutionProvider"])
             for batch in [1, 4, 8, 16]:
-                r, lo, p90 = rate(s, batch)
+                t = rate(s, batch)
                 label = threads or "default"
-                print(f"ORT threads {label}: {batch:>2} crops a run: {r:.1f} crops/s "
-                      f"(run min {lo:.2f} ms, p90 {p90:.2f})", flush=True)
+                print(f"ORT threads {label}: {batch:>2} crops a run: {t['rate']:.1f} crops/s "
+                      f"(run min {t['ms_min']:.2f} ms, p90 {t['ms_p90']:.2f})", flush=True)
 
 
 if __name__ == "__main__":

@@ -40,3 +40,27 @@ def vitped_probabilities(vitped, model, x):
         out = subprocess.run([vitped, "run", "--backend", "cpu", "--weights", model, "--inputs", path],
                              check=True, capture_output=True, text=True).stdout
     return np.array(out.split(), np.float32)
+
+
+# Both sides of a peer benchmark are timed alike, as `vitped bench` times:
+# at least MIN_RUNS timed runs and `seconds`, after a warm-up.
+MIN_RUNS = 20
+
+
+def time_runs(run, seconds, least=MIN_RUNS):
+    """Seconds of each timed call of `run`, after one untimed."""
+    import time
+    run()
+    times, start = [], time.perf_counter()
+    while time.perf_counter() - start < seconds or len(times) < least:
+        t = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t)
+    return times
+
+
+def timed(batch, seconds):
+    """Samples/s at the median run, with the runs' min and p90 (ms)."""
+    ms = np.sort(np.array(seconds) * 1e3)
+    p90 = ms[min(len(ms), int(np.ceil(len(ms) * 0.9))) - 1]
+    return {"rate": batch / float(np.median(ms)) * 1e3, "ms_min": float(ms[0]), "ms_p90": float(p90)}

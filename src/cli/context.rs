@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use super::outputs::RowFormat;
 use super::rowfile::RowFile;
-use vitped::data::context::{Light, Scene};
+use vitped::data::context::Scene;
 use vitped::error::Result;
 use vitped::perception::orientation::Facing;
 use vitped::runtime::pipeline::FrameResult;
@@ -72,14 +72,6 @@ impl ContextRows {
     }
 }
 
-fn light(s: Scene) -> Option<&'static str> {
-    match s.light {
-        Light::None => None,
-        Light::Red => Some("red"),
-        Light::Green => Some("green"),
-    }
-}
-
 fn csv_row(
     frame: usize,
     track: &str,
@@ -99,7 +91,7 @@ fn csv_row(
         facing.map_or("", |f| f.orientation.word()).into(),
         facing.map_or("none", |f| f.from.name()).into(),
         scene.map_or(String::new(), |s| u8::from(s.stop_sign).to_string()),
-        scene.and_then(light).unwrap_or("").into(),
+        scene.and_then(|s| s.light.colour()).unwrap_or("").into(),
     ];
     let _ = csv.write_record(&row);
     String::from_utf8(csv.into_inner().unwrap_or_default()).unwrap_or_default()
@@ -120,7 +112,7 @@ fn json_row(
         "orientation": facing.map(|f| f.orientation.word()),
         "orientation_from": facing.map_or("none", |f| f.from.name()),
         "stop_sign": scene.map(|s| s.stop_sign),
-        "traffic_light": scene.and_then(light),
+        "traffic_light": scene.and_then(|s| s.light.colour()),
     });
     format!("{}\n  {o}", if first { "" } else { "," })
 }

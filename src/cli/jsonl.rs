@@ -7,7 +7,6 @@ use std::io::Write;
 use std::path::Path;
 
 use super::rowfile::RowFile;
-use vitped::data::context::Light;
 use vitped::error::{Error, Result};
 use vitped::runtime::pipeline::FrameResult;
 use vitped::runtime::stream::crosses;
@@ -95,14 +94,9 @@ fn record(r: &FrameResult) -> serde_json::Value {
         .frame
         .arrived
         .map(|t| round(t.elapsed().as_secs_f64() * 1e3, 2));
-    let scene = r.scene.map(|s| {
-        let light = match s.light {
-            Light::None => None,
-            Light::Red => Some("red"),
-            Light::Green => Some("green"),
-        };
-        serde_json::json!({"stop_sign": s.stop_sign, "traffic_light": light})
-    });
+    let scene = r
+        .scene
+        .map(|s| serde_json::json!({"stop_sign": s.stop_sign, "traffic_light": s.light.colour()}));
     serde_json::json!({
         "frame": r.frame.index,
         "time": r.frame.time.map(|t| round(t, 4)),

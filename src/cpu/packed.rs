@@ -57,14 +57,6 @@ pub fn shared(
     packed
 }
 
-/// Packings shared now.
-pub fn live() -> usize {
-    SHARED.lock().map_or(0, |mut e| {
-        e.retain(|e| e.constant.strong_count() > 0 && e.packed.strong_count() > 0);
-        e.len()
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

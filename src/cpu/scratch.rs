@@ -50,7 +50,8 @@ pub fn give(v: Vec<f32>) {
 }
 
 /// Values the calling thread's scratch holds.
-pub fn held() -> usize {
+#[cfg(test)]
+fn held() -> usize {
     POOL.with(|p| p.borrow().iter().map(Vec::len).sum())
 }
 

@@ -24,6 +24,17 @@ pub enum Light {
     Green,
 }
 
+impl Light {
+    /// The colour as outputs write it (`red`, `green`), none for no light.
+    pub fn colour(self) -> Option<&'static str> {
+        match self {
+            Light::None => None,
+            Light::Red => Some("red"),
+            Light::Green => Some("green"),
+        }
+    }
+}
+
 /// The video's road (`road_type`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Road {

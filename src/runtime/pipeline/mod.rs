@@ -211,6 +211,9 @@ pub struct PipelineSummary {
 struct Detecting {
     detector: Box<Detector>,
     decode: DecodeOptions,
+    /// `decode` down to the tracker's weakest detection, for its second
+    /// association; the scene and the reported boxes keep `decode`'s.
+    weak: DecodeOptions,
     batch: usize,
     session: Option<DetectorSession>,
     tracker: Tracker,
@@ -357,9 +360,14 @@ impl Pipeline {
                     Some(_) => Some(SceneClasses::of(&detector.config)?),
                     None => None,
                 };
+                let weak = DecodeOptions {
+                    score_threshold: decode.score_threshold.min(tracker.min_score as f32),
+                    ..decode
+                };
                 let d = Detecting {
                     detector,
                     decode,
+                    weak,
                     batch: batch.max(1),
                     session: None,
                     tracker: Tracker::new(tracker),
@@ -810,14 +818,11 @@ impl Pipeline {
         if let Some(c) = d.scene {
             classes.extend([c.stop_sign, c.traffic_light]);
         }
-        // Weaker boxes too, for the tracker's second association; the
-        // scene and the reported detections keep the decode threshold.
         let floor = d.decode.score_threshold;
-        let weak = DecodeOptions {
-            score_threshold: floor.min(d.tracker.options().min_score as f32),
-            ..d.decode
-        };
-        for (&i, found) in picked.iter().zip(s.detect_classes(&refs, &weak, &classes)?) {
+        for (&i, found) in picked
+            .iter()
+            .zip(s.detect_classes(&refs, &d.weak, &classes)?)
+        {
             let strong = |c: &[crate::perception::detector::BoxDetection]| {
                 c.iter()
                     .filter(|b| b.score > floor)
