@@ -286,20 +286,24 @@ pub enum Command {
         #[command(flatten)]
         device: DeviceArgs,
     },
-    /// The main job: the shipped pixel-path model over real footage (the vtest
-    /// excerpt: the detector, the tracker, the pose estimator and each
-    /// pedestrian's orientation → a probability per pedestrian and frame,
-    /// drawn on overlay frames), then over the JAAD excerpt's jaad_beh windows
-    /// with the metrics (a hardware GPU if there is one, else the CPU backend;
-    /// `--backend gpu` takes lavapipe too)
+    /// The main job: the shipped pixel-path model scored on all jaad_beh test
+    /// windows (tests/fixtures/jaad-windows: README's row), then over real
+    /// footage (the vtest excerpt: the detector, the tracker, the pose
+    /// estimator and each pedestrian's orientation → a probability per
+    /// pedestrian and frame, drawn on overlay frames, and what the camera told
+    /// the model in context.csv) (a hardware GPU if there is one, else the CPU
+    /// backend; `--backend gpu` takes lavapipe too)
     Demo {
-        /// A JAAD folder (default: the excerpt, tests/fixtures/jaad-excerpt of the data folder)
+        /// A JAAD folder to score the model on instead, all its jaad_beh test windows
+        /// (default: the shipped windows; for another model, whose features they do not
+        /// hold, the excerpt tests/fixtures/jaad-excerpt of the data folder, which
+        /// measures nothing)
         #[arg(long)]
         jaad: Option<std::path::PathBuf>,
         /// The model (default: the shipped weights/pixel-jaad_beh.safetensors, built into vitped)
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
-        /// The folder holding tests/fixtures/ (the demo's footage and JAAD excerpt); default: the
+        /// The folder holding tests/fixtures/ (the demo's footage and JAAD windows); default: the
         /// checkout beside the executable, INSTALL_ROOT/share/vitped, or the checkout it was built from
         #[arg(long, env = "VITPED_DATA")]
         data: Option<std::path::PathBuf>,
