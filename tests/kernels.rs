@@ -842,6 +842,10 @@ fn conv2d_matches_cpu() {
         // MoveNet's: depthwise 3×3 stride 2 with SAME padding, and a blocked 1×1, ReLU6.
         (1, 19, 17, 6, 6, 3, 2, [0, 0, 1, 1], 6, A::Relu6),
         (2, 11, 9, 8, 12, 1, 1, [0, 0, 0, 0], 1, A::Relu6),
+        // 1×1 to one and to three channels (MoveNet's centre head): dot
+        // products on the CPU, and enough pixels to run in parallel there.
+        (1, 33, 41, 96, 1, 1, 1, [0, 0, 0, 0], 1, A::None),
+        (2, 9, 7, 24, 3, 1, 1, [0, 0, 0, 0], 1, A::Relu6),
     ] {
         let (g, x, y) = conv_graph(b, h, w, cin, cout, k, s, pad, groups, act);
         let (reference, gpu) = run_both(&g, &[x], y, None);

@@ -572,8 +572,17 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         (1, 13, 11, 17, 5, 2, [1, 2, 2, 1], true, A::LeakyRelu(0.1)),
         (1, 9, 8, 40, 3, 1, [1, 1, 1, 1], true, A::Relu),
         (2, 6, 5, 7, 3, 2, [0, 1, 1, 0], false, A::Silu),
-        // 113 channels: a block of 64 lanes, one of 32, one of 16, one alone.
+        // 113 channels: a block of 64 lanes, one of 32, one of 16, one alone;
+        // on explicit vectors, seven of 16 and one overlapping the seventh.
         (1, 5, 6, 113, 3, 1, [1, 1, 1, 1], true, A::None),
+        // 24 channels (one vector of 16 and an overlapping one), rows of
+        // four-pixel groups and a remainder; stride 2 with TF's uneven padding.
+        (1, 12, 23, 24, 3, 1, [1, 1, 1, 1], true, A::Relu6),
+        (2, 11, 30, 144, 3, 2, [0, 0, 1, 1], true, A::Relu6),
+        (1, 9, 14, 8, 3, 1, [1, 1, 1, 1], false, A::LeakyRelu(0.2)),
+        // A per-channel scale and shift (1×1), and a 1×1 with padding.
+        (2, 4, 5, 3, 1, 1, [0, 0, 0, 0], true, A::None),
+        (1, 4, 5, 20, 1, 1, [1, 0, 0, 1], true, A::Relu),
     ] {
         let op = common::conv_op([b, h, w, c, c], [k, k], s, pad, c, bias, act);
         let [oh, ow] = op.out_size();
@@ -583,12 +592,18 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         let bias = bias.then_some(bv.as_slice());
         let (mut want, mut got) = (vec![0.0; b * oh * ow * c], vec![0.0; b * oh * ow * c]);
         vitped::reference::conv2d::conv2d(&op, &x, &wt, bias, &mut want);
-        vitped::cpu::depthwise::depthwise(&op, &x, &wt, bias, &mut got);
-        let e = common::max_rel_err(&got, &want);
-        assert!(
-            e <= 1e-5,
-            "{b}x{h}x{w}x{c} k{k} s{s} {pad:?} {act:?}: {e:e}"
-        );
+        for isa in vitped::cpu::gemm::Isa::ALL
+            .into_iter()
+            .filter(|i| i.available())
+        {
+            got.fill(f32::NAN);
+            vitped::cpu::depthwise::depthwise_on(isa, &op, &x, &wt, bias, &mut got);
+            let e = common::max_rel_err(&got, &want);
+            assert!(
+                e <= 1e-5,
+                "{b}x{h}x{w}x{c} k{k} s{s} {pad:?} {act:?} {isa:?}: {e:e}"
+            );
+        }
         if act == A::Relu6 {
             assert!(want.contains(&6.0), "ReLU6's clamp was not reached");
         }
@@ -835,5 +850,62 @@ fn the_indirect_conv_matches_the_reference_at_odd_shapes() {
                 "{isa:?} {b}x{h}x{w}x{cin}->{cout} k{k:?} s{s} {pad:?} {act:?}: {e:e}"
             );
         }
+    }
+}
+
+/// The crop-and-resize fast path against the reference, to the bit: crops
+/// shrunk and enlarged, of one pixel, at the frame's edges, from two
+/// frames, into target rectangles that leave margins, and one with a grey
+/// rectangle (the reference's per-pixel path).
+#[test]
+fn the_fast_crops_equal_the_reference() {
+    use vitped::ops::{CropResize, CropRow, CROP_ROW};
+    let (h, w, size) = (37, 53, 24);
+    let mut rng = vitped::rng::Rng::new(11);
+    let frames = rng.vec_uniform(2 * h * w * 3, 1.0);
+    let row = |frame, src, dst, grey| CropRow {
+        frame,
+        src,
+        dst,
+        grey,
+    };
+    let cases = [
+        vec![row(0, [3, 4, 40, 30], [0, 0, 24, 24], None)],
+        vec![
+            row(1, [0, 0, 7, 5], [2, 3, 19, 13], None),
+            row(0, [50, 30, 3, 7], [0, 0, 24, 24], None),
+            row(1, [52, 36, 1, 1], [5, 5, 3, 2], None),
+            row(0, [0, 0, 53, 37], [0, 4, 24, 17], None),
+        ],
+        vec![
+            row(0, [10, 10, 20, 20], [0, 0, 24, 24], None),
+            row(1, [5, 2, 30, 30], [0, 0, 24, 24], Some([12, 8, 20, 25])),
+        ],
+    ];
+    for crops in cases {
+        let op = CropResize {
+            frames: 0,
+            table: 1,
+            y: 2,
+            frame_count: 2,
+            height: h,
+            width: w,
+            crops: crops.len(),
+            size,
+        };
+        let table: Vec<f32> = crops.iter().flat_map(|c| c.encode()).collect();
+        assert_eq!(table.len(), crops.len() * CROP_ROW);
+        let n = crops.len() * size * size * 3;
+        let mut want = vec![0.0; n];
+        vitped::reference::crop_resize::crop_resize(&op, &frames, &table, &mut want);
+        let mut got = vec![f32::NAN; n];
+        vitped::cpu::crop_resize::crop_resize(&op, &frames, &table, &mut got);
+        assert!(
+            got.iter()
+                .zip(&want)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{crops:?}"
+        );
+        assert!(want.iter().any(|&v| v != 0.0));
     }
 }

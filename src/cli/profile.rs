@@ -17,21 +17,24 @@ use vitped::runtime::backend::Backend;
 #[derive(clap::Args, Clone, Debug)]
 pub struct ProfileArgs {
     /// A preset by name (seeded random weights): bbox-only, nonvisual, small-multimodal, spatiotemporal-224, ensemble-3, or a file stem of --configs
-    #[arg(long, value_name = "NAME", conflicts_with_all = ["model", "detector"])]
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["model", "detector", "pose"])]
     pub preset: Option<String>,
     /// A model file (.safetensors, vitped-1)
-    #[arg(long, conflicts_with = "detector")]
+    #[arg(long, conflicts_with_all = ["detector", "pose"])]
     pub model: Option<PathBuf>,
     /// A detector file (vitped-detector-1, e.g. weights/nanodet-g-416.safetensors)
-    #[arg(long)]
+    #[arg(long, conflicts_with = "pose")]
     pub detector: Option<PathBuf>,
-    /// Frame size the detector is fed, WIDTHxHEIGHT
+    /// A pose estimator file (vitped-pose-1, e.g. weights/movenet-lightning.safetensors): --batch crops of one frame, each the whole frame
+    #[arg(long, value_name = "FILE")]
+    pub pose: Option<PathBuf>,
+    /// Frame size the detector (or the pose estimator) is fed, WIDTHxHEIGHT
     #[arg(long, default_value = "768x576", value_parser = parse_size)]
     pub frame_size: [usize; 2],
     /// Folder of preset configs (*.json) to choose from instead of the built-in presets
     #[arg(long)]
     pub configs: Option<PathBuf>,
-    /// Samples (or frames) per run
+    /// Samples (frames, or pose crops) per run
     #[arg(long, default_value_t = 1)]
     pub batch: usize,
     /// Profiled runs; each kernel's time is its median over them
@@ -63,6 +66,9 @@ pub(super) fn parse_size(s: &str) -> std::result::Result<[usize; 2], String> {
 /// The graph to profile, its inputs and a label.
 fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> {
     let batch = super::device::check_batch(a.batch)?;
+    if let Some(path) = &a.pose {
+        return pose_target(path, batch, a.frame_size);
+    }
     if let Some(path) = &a.detector {
         let det = vitped::perception::detector::Detector::load(path)?;
         let g = det.graph(batch, a.frame_size)?.graph;
@@ -95,13 +101,40 @@ fn target(a: &ProfileArgs) -> Result<(Graph, BTreeMap<String, Tensor>, String)> 
         (None, Some(m)) => (Model::load(m)?, m.display().to_string()),
         (None, None) => {
             return Err(Error::field(
-                "--preset/--model/--detector",
+                "--preset/--model/--detector/--pose",
                 "give one of them",
             ))
         }
     };
     let inputs = synthetic_inputs(&model, batch, 1);
     Ok((model.graph(batch)?, inputs, label))
+}
+
+/// The pose graph with `crops` crops of one frame of random pixels, each
+/// crop the whole frame.
+fn pose_target(
+    path: &std::path::Path,
+    crops: usize,
+    [h, w]: [usize; 2],
+) -> Result<(Graph, BTreeMap<String, Tensor>, String)> {
+    use vitped::perception::pose::{CropGeometry, PoseEstimator};
+    let est = PoseEstimator::load(path)?;
+    let g = est.graph(crops, [h, w])?;
+    let mut rng = Rng::new(1);
+    let pixels = (0..h * w * 3).map(|_| 255.0 * rng.unit()).collect();
+    let row = CropGeometry::whole([h, w], est.config.input.size)
+        .row
+        .encode();
+    let table: Vec<f32> = (0..crops).flat_map(|_| row).collect();
+    let inputs = BTreeMap::from([
+        ("frame".to_string(), Tensor::new(vec![1, h, w, 3], pixels)),
+        (
+            "crops".to_string(),
+            Tensor::new(vec![crops, row.len()], table),
+        ),
+    ]);
+    let label = format!("{} on {crops} crops of {w}x{h} frames", path.display());
+    Ok((g.graph, inputs, label))
 }
 
 pub fn run(a: &ProfileArgs, device: &DeviceArgs) -> Result<()> {

@@ -191,7 +191,7 @@ impl Head {
                 *p = qkv[base + (q0 + r) * 3 * d..][..dh].as_ptr();
             }
             // SAFETY: each pointer starts a query row, `dh` values.
-            unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, keys, n, scores, n) };
+            unsafe { gemm_rows(self.isa[0], &ptrs[..rows], dh, keys, n, (scores, n), None) };
             let mut sums = [0f32; BLOCK_ROWS];
             let causal = self.causal.then_some(q0);
             softmax_block(self.isa[0], scores, n, scale, causal, &mut sums[..rows]);
@@ -200,7 +200,7 @@ impl Head {
             }
             let o = &mut yb[h * dh..];
             // SAFETY: each pointer starts a row of scores, `n` values.
-            unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, values, dh, o, d) };
+            unsafe { gemm_rows(self.isa[1], &ptrs[..rows], n, values, dh, (o, d), None) };
             // The softmax's division, done on the dh outputs, not the n weights.
             for (row, sum) in o.chunks_mut(d).zip(&sums[..rows]) {
                 let inv = 1.0 / sum;

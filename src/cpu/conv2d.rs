@@ -11,6 +11,8 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
+use super::conv_indirect::padded_bias;
+use super::gemm::{gemm_packed_epilogue, Clamp, Epilogue};
 use super::linear::{linear_gemm_on, Weight};
 use super::unary::conv_activate;
 use super::{CpuOp, PackedWeight, Values};
@@ -35,6 +37,9 @@ impl CpuOp for Conv2d {
             super::winograd::conv2d_winograd_packed(self, x, u, bias, y);
             return;
         }
+        if is_narrow_pointwise(self) {
+            return narrow_pointwise(self, x, v.get(self.w), bias, y);
+        }
         let w = v.weight(self.w);
         match (isa_for(self), is_pointwise(self), w) {
             (Some(_), false, Weight::Panels(isa, p)) => {
@@ -47,7 +52,7 @@ impl CpuOp for Conv2d {
 
     fn packed_weight(&self) -> Option<PackedWeight> {
         let k = self.kernel[0] * self.kernel[1] * self.cin;
-        let packed = (self.groups == 1)
+        let packed = (self.groups == 1 && !is_narrow_pointwise(self))
             .then(|| PackedWeight::new(self.w, self.cout, k))
             .flatten();
         packed.map(|p| PackedWeight {
@@ -60,6 +65,35 @@ impl CpuOp for Conv2d {
 /// A 1×1 convolution without stride or padding: a linear layer over pixels.
 fn is_pointwise(op: &Conv2d) -> bool {
     op.kernel == [1, 1] && op.stride == [1, 1] && op.pad == [0; 4]
+}
+
+/// A 1×1 convolution to fewer channels than [`NARROW`]: a tile's panel
+/// would be mostly empty columns (MoveNet's centre head, 96 → 1, ran at
+/// 2 GFLOP/s so).
+fn is_narrow_pointwise(op: &Conv2d) -> bool {
+    is_pointwise(op) && op.cout < NARROW
+}
+
+/// Output channels below which a 1×1 convolution is dot products.
+const NARROW: usize = 4;
+
+/// [`is_narrow_pointwise`] convolutions: each output a dot product of the
+/// pixel's channels with the weight's row, then the bias and activation.
+fn narrow_pointwise(op: &Conv2d, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+    let (k, n) = (op.cin, op.cout);
+    let m = op.batch * op.height * op.width;
+    let pixels = 256;
+    let work = m * k * n;
+    super::for_rows(&mut y[..m * n], pixels * n, work, |b, yb| {
+        let xs = &x[b * pixels * k..];
+        for (p, yp) in yb.chunks_exact_mut(n).enumerate() {
+            let xp = &xs[p * k..(p + 1) * k];
+            for (j, o) in yp.iter_mut().enumerate() {
+                let sum = super::vector::dot(xp, &w[j * k..(j + 1) * k]);
+                *o = conv_activate(op.act, sum + bias.map_or(0.0, |b| b[j]));
+            }
+        }
+    });
 }
 
 /// Output pixels per im2col block: about 256 KiB of patches, so a block
@@ -85,18 +119,16 @@ pub fn conv2d_gemm(op: &Conv2d, x: &[f32], w: Weight, bias: Option<&[f32]>, y: &
     let k = kh * kw * cin;
     let m = op.batch * oh * ow;
     if is_pointwise(op) {
+        let parallel = m * k * cout >= 1 << 18;
+        if let (Weight::Panels(isa, p), Some(clamp)) = (w, Clamp::of(op.act)) {
+            // The tiles add the bias and clamp as they store.
+            let bias = padded_bias(bias, cout, isa.tile().1);
+            let epilogue = Epilogue { bias: &bias, clamp };
+            gemm_packed_epilogue(isa, x, p, y, [m, k, cout], parallel, epilogue);
+            return;
+        }
         // A 1×1 convolution is a linear layer over pixels.
-        linear_gemm_on(
-            x,
-            w,
-            bias,
-            y,
-            m,
-            k,
-            cout,
-            Activation::None,
-            m * k * cout >= 1 << 18,
-        );
+        linear_gemm_on(x, w, bias, y, m, k, cout, Activation::None, parallel);
         activate_all(op.act, &mut y[..m * cout]);
         return;
     }

@@ -389,7 +389,7 @@ thread_local! {
 
 /// The first `n` values of `bias` (zeros without one), zero past them up
 /// to whole panels of `nr`: what a tile's columns add.
-pub(super) fn padded_bias(bias: Option<&[f32]>, n: usize, nr: usize) -> Vec<f32> {
+pub(crate) fn padded_bias(bias: Option<&[f32]>, n: usize, nr: usize) -> Vec<f32> {
     let mut padded = vec![0f32; n.div_ceil(nr) * nr];
     if let Some(b) = bias {
         padded[..n].copy_from_slice(&b[..n]);

@@ -182,6 +182,8 @@ pub(crate) enum Clamp {
     None,
     /// `v.max(0)` (a NaN gives 0, as `f32::max`).
     Relu,
+    /// `v.clamp(0, 6)` (a NaN stays NaN, as `f32::clamp`): MobileNet's.
+    Relu6,
     /// v for v ≥ 0, `slope · v` below, for a slope in [0, 1] (where it
     /// equals `max(v, slope · v)`, which is what the lanes compute).
     Leaky(f32),
@@ -189,12 +191,13 @@ pub(crate) enum Clamp {
 
 impl Clamp {
     /// The tile's form of a convolution's `act`, or None where the tile
-    /// does not apply it (ReLU6, SiLU, a leaky slope outside [0, 1]).
+    /// does not apply it (SiLU, a leaky slope outside [0, 1]).
     pub(crate) fn of(act: crate::ops::ConvActivation) -> Option<Clamp> {
         use crate::ops::ConvActivation as A;
         match act {
             A::None => Some(Clamp::None),
             A::Relu => Some(Clamp::Relu),
+            A::Relu6 => Some(Clamp::Relu6),
             A::LeakyRelu(s) if (0.0..=1.0).contains(&s) => Some(Clamp::Leaky(s)),
             _ => None,
         }
@@ -205,6 +208,7 @@ impl Clamp {
         match self {
             Clamp::None => v,
             Clamp::Relu => v.max(0.0),
+            Clamp::Relu6 => v.clamp(0.0, 6.0),
             Clamp::Leaky(s) => {
                 if v >= 0.0 {
                     v
@@ -399,6 +403,11 @@ mod x86 {
                         // The sum first: maxps returns its second operand
                         // for a NaN, 0 as `f32::max` does.
                         super::Clamp::Relu => _mm512_max_ps(a, _mm512_setzero_ps()),
+                        // The sum second: a NaN passes both, as `f32::clamp`.
+                        super::Clamp::Relu6 => _mm512_min_ps(
+                            _mm512_set1_ps(6.0),
+                            _mm512_max_ps(_mm512_setzero_ps(), a),
+                        ),
                         super::Clamp::Leaky(s) => {
                             _mm512_max_ps(a, _mm512_mul_ps(a, _mm512_set1_ps(s)))
                         }
@@ -446,6 +455,10 @@ mod x86 {
                             super::Clamp::None => *a,
                             // As in the AVX-512 tile.
                             super::Clamp::Relu => _mm256_max_ps(*a, _mm256_setzero_ps()),
+                            super::Clamp::Relu6 => _mm256_min_ps(
+                                _mm256_set1_ps(6.0),
+                                _mm256_max_ps(_mm256_setzero_ps(), *a),
+                            ),
                             super::Clamp::Leaky(s) => {
                                 _mm256_max_ps(*a, _mm256_mul_ps(*a, _mm256_set1_ps(s)))
                             }
@@ -513,9 +526,67 @@ pub fn gemm_packed_around(
     x: &[f32],
     w: &[f32],
     y: &mut [f32],
-    [m, k, n]: [usize; 3],
+    shape: [usize; 3],
     parallel: bool,
     prep: Option<Prep>,
+    then: impl Fn(usize, &mut [f32]) + Sync,
+) {
+    let jobs = Jobs {
+        prep,
+        epilogue: None,
+    };
+    gemm_packed_jobs(isa, x, w, y, shape, parallel, jobs, then);
+}
+
+/// Where the tiles of a GEMM's last pass over k add a bias and apply an
+/// activation as they store their sums (a convolution's: no pass over `y`
+/// afterwards, which would read it back from memory).
+#[derive(Clone, Copy)]
+pub(crate) struct Epilogue<'a> {
+    /// The bias, zeros past `n` up to whole panels of `NR`.
+    pub bias: &'a [f32],
+    /// The activation after it.
+    pub clamp: Clamp,
+}
+
+/// [`gemm_packed`] with the bias and activation of `epilogue` applied as
+/// the tiles store.
+///
+/// # Panics
+/// As [`gemm_packed`], and when the bias is not padded to whole panels.
+pub(crate) fn gemm_packed_epilogue(
+    isa: Isa,
+    x: &[f32],
+    w: &[f32],
+    y: &mut [f32],
+    [m, k, n]: [usize; 3],
+    parallel: bool,
+    epilogue: Epilogue,
+) {
+    assert_eq!(epilogue.bias.len(), n.div_ceil(isa.tile().1) * isa.tile().1);
+    let jobs = Jobs {
+        prep: None,
+        epilogue: Some(epilogue),
+    };
+    gemm_packed_jobs(isa, x, w, y, [m, k, n], parallel, jobs, |_, _| {});
+}
+
+/// What each block does besides its tiles.
+#[derive(Clone, Copy)]
+struct Jobs<'a> {
+    prep: Option<Prep<'a>>,
+    epilogue: Option<Epilogue<'a>>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn gemm_packed_jobs(
+    isa: Isa,
+    x: &[f32],
+    w: &[f32],
+    y: &mut [f32],
+    [m, k, n]: [usize; 3],
+    parallel: bool,
+    jobs: Jobs,
     then: impl Fn(usize, &mut [f32]) + Sync,
 ) {
     let (_, nr) = isa.tile();
@@ -536,13 +607,13 @@ pub fn gemm_packed_around(
     };
     let block = |(b, yb): (usize, &mut [f32])| {
         let xb = &x[b * rows * k..][..yb.len() / n * k];
-        match prep {
+        match jobs.prep {
             Some(prep) => PREPPED.with_borrow_mut(|buf| {
                 buf.resize(xb.len(), 0.0);
                 prep(xb, buf);
-                gemm_block(isa, buf, w, yb, k, n);
+                gemm_block(isa, buf, w, yb, [k, n], jobs.epilogue);
             }),
-            None => gemm_block(isa, xb, w, yb, k, n),
+            None => gemm_block(isa, xb, w, yb, [k, n], jobs.epilogue),
         }
         then(b * rows, yb);
     };
@@ -560,7 +631,14 @@ thread_local! {
 
 /// At most [`BLOCK_ROWS`] rows of `y`: panels outside, tiles inside; the
 /// rows past the block's end repeat its last row (and are not stored).
-fn gemm_block(isa: Isa, x: &[f32], w: &[f32], y: &mut [f32], k: usize, n: usize) {
+fn gemm_block(
+    isa: Isa,
+    x: &[f32],
+    w: &[f32],
+    y: &mut [f32],
+    [k, n]: [usize; 2],
+    epilogue: Option<Epilogue>,
+) {
     let rows = y.len() / n;
     let x = &x[..rows * k];
     let mut ptrs = [std::ptr::null::<f32>(); BLOCK_ROWS];
@@ -568,11 +646,12 @@ fn gemm_block(isa: Isa, x: &[f32], w: &[f32], y: &mut [f32], k: usize, n: usize)
         *p = x[r * k..].as_ptr();
     }
     // SAFETY: each pointer starts a row of x, `k` values.
-    unsafe { gemm_rows(isa, &ptrs[..rows], k, w, n, y, n) }
+    unsafe { gemm_rows(isa, &ptrs[..rows], k, w, n, (y, n), epilogue) }
 }
 
 /// `y[r, ..n] = row_r · wᵀ` for the rows `rows` points at (at most
-/// [`BLOCK_ROWS`]), row `r` of `y` at `y[r · ldy]`.
+/// [`BLOCK_ROWS`]), row `r` of `y` at `y[r · ldy]`; the last pass over k
+/// finished by `epilogue` where given.
 ///
 /// # Safety
 /// Each pointer in `rows` starts `k` readable values.
@@ -585,8 +664,8 @@ pub(crate) unsafe fn gemm_rows(
     k: usize,
     w: &[f32],
     n: usize,
-    y: &mut [f32],
-    ldy: usize,
+    (y, ldy): (&mut [f32], usize),
+    epilogue: Option<Epilogue>,
 ) {
     let (mr, nr) = isa.tile();
     let m = rows.len();
@@ -609,10 +688,13 @@ pub(crate) unsafe fn gemm_rows(
             let wk = &wp[k0 * nr..(k0 + kc) * nr];
             for (t, rows_t) in shifted[..tiles * mr].chunks_exact(mr).enumerate() {
                 let at = y[t * mr * ldy + c0..].as_mut_ptr();
-                let out = Out {
+                let mut out = Out {
                     add: k0 > 0,
                     ..Out::rows(at, ldy, mr.min(m - t * mr))
                 };
+                if let Some(e) = epilogue.filter(|_| k0 + kc >= k) {
+                    out = out.with_bias(&e.bias[c0..], e.clamp);
+                }
                 // SAFETY: each pointer starts `k` values (the caller's
                 // promise), so `k0 + kc` of them from its start; the tile's
                 // rows of y hold `width` values from c0 (asserted above).

@@ -348,8 +348,17 @@ impl CpuPlan {
         }
     }
 
-    /// Every op once, inputs in `borrowed` read in place, the rest from the plan.
+    /// Every op once, inputs in `borrowed` read in place, the rest from
+    /// the plan; on a thread of rayon's pool. Called from outside it, every
+    /// op that spreads over the cores would hand its work to the pool and
+    /// sleep until it is done, a wake-up per op (MoveNet's 75 convolutions
+    /// on one crop spent a third of their time so); the run moves into the
+    /// pool once instead.
     fn execute(&mut self, borrowed: &[(ValueId, &[f32])]) {
+        in_pool(|| self.execute_here(borrowed))
+    }
+
+    fn execute_here(&mut self, borrowed: &[(ValueId, &[f32])]) {
         self.borrow_slots();
         for i in 0..self.graph.ops.len() {
             self.run_op(i, borrowed);
@@ -426,6 +435,23 @@ impl Plan for CpuPlan {
 
     fn profile(&mut self) -> Result<Vec<KernelTime>> {
         self.graph.zero_unwritten_inputs(&mut self.inputs);
+        // In the pool, as a run is (`CpuPlan::execute`).
+        Ok(in_pool(|| self.profile_here()))
+    }
+
+    fn read(&self, id: ValueId) -> Result<&[f32]> {
+        if !self.reads.contains(&id) {
+            return Err(Error::Plan(format!(
+                "value {id} was not planned for reading"
+            )));
+        }
+        Ok(self.get(id))
+    }
+}
+
+impl CpuPlan {
+    /// Every op once, each timed.
+    fn profile_here(&mut self) -> Vec<KernelTime> {
         let mut times = Vec::with_capacity(self.graph.ops.len());
         self.borrow_slots();
         for i in 0..self.graph.ops.len() {
@@ -438,15 +464,16 @@ impl Plan for CpuPlan {
             });
         }
         self.return_slots();
-        Ok(times)
+        times
     }
+}
 
-    fn read(&self, id: ValueId) -> Result<&[f32]> {
-        if !self.reads.contains(&id) {
-            return Err(Error::Plan(format!(
-                "value {id} was not planned for reading"
-            )));
-        }
-        Ok(self.get(id))
+/// `f` on a thread of rayon's pool: where it is called, if that is one,
+/// else handed to the pool once (the caller waits).
+fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_thread_index().is_some() {
+        f()
+    } else {
+        rayon::scope(|_| f())
     }
 }

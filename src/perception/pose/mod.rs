@@ -108,6 +108,15 @@ impl PoseEstimator {
         self.tensors.values().map(|t| t.data.len()).sum()
     }
 
+    /// The graph a session of `crops` crops of `frame` = `[height, width]`
+    /// frames runs (`vitped profile --pose` times it op by op).
+    ///
+    /// # Errors
+    /// As [`graph::build`].
+    pub fn graph(&self, crops: usize, frame: [usize; 2]) -> Result<graph::PoseGraph> {
+        graph::build(&self.config, &self.tensors, crops, frame, &self.folded)
+    }
+
     /// A session planned on `backend` for up to `crops` crops of frames of
     /// `frame` = `[height, width]`.
     ///
@@ -124,7 +133,7 @@ impl PoseEstimator {
         crate::io::limits::at_most(crops, MAX_CROPS, "pose crops per submission")
             .map_err(Error::Plan)?;
         let crops = crops.max(1);
-        let g = graph::build(&self.config, &self.tensors, crops, frame, &self.folded)?;
+        let g = self.graph(crops, frame)?;
         let plan = backend.plan(&g.graph, &[g.heatmap, g.center, g.regress, g.offset])?;
         Ok(PoseSession {
             config: self.config.clone(),
@@ -275,8 +284,19 @@ impl PoseSession {
                 ),
             ));
         }
-        for (d, &s) in self.pixels.iter_mut().zip(&frame.rgb) {
-            *d = f32::from(s);
+        // Only the crops' source rectangles: the crop op reads nothing
+        // else (`ops::CropResize`), and a whole 768×576 frame as f32 is
+        // 5.3 MB written, and pushed through the cache, on every run.
+        let width = frame.width;
+        for c in crops {
+            let [x, y, w, h] = c.row.src;
+            for row in y..y + h {
+                let span = (row * width + x) * 3..(row * width + x + w) * 3;
+                let (to, from) = (&mut self.pixels[span.clone()], &frame.rgb[span]);
+                to.iter_mut()
+                    .zip(from)
+                    .for_each(|(d, &s)| *d = f32::from(s));
+            }
         }
         self.table.fill(0.0);
         for (k, c) in crops.iter().enumerate() {
