@@ -256,8 +256,8 @@ fn a_batch_cut_into_parts_equals_the_whole() {
 }
 
 /// A model with enough work per sample (small-multimodal, 0.27 GFLOP) is
-/// cut into more parts than threads, four samples each, and still equals
-/// the batch planned whole.
+/// cut into more parts than threads, four a thread of two samples each,
+/// and still equals the batch planned whole.
 #[test]
 fn a_heavy_batch_cut_into_more_parts_than_threads_equals_the_whole() {
     let m = Model::init(include_str!("../weights/configs/small-multimodal.json"), 2).unwrap();
@@ -265,7 +265,7 @@ fn a_heavy_batch_cut_into_more_parts_than_threads_equals_the_whole() {
     let inputs = synthetic_inputs(&m, batch, 5);
     let mut split = Session::new(&m, &Backend::cpu(), batch, &[]).unwrap();
     if rayon::current_num_threads() == 2 {
-        assert_eq!(split.parts(), 4);
+        assert_eq!(split.parts(), 8);
     }
     let parts = split.predict(&inputs).unwrap();
     let whole = Session::from_graph(&m.graph(batch).unwrap(), &Backend::cpu(), batch, &[])
@@ -276,7 +276,7 @@ fn a_heavy_batch_cut_into_more_parts_than_threads_equals_the_whole() {
         &parts.probability,
         &whole.probability,
         1e-6,
-        "small-multimodal, 4 parts",
+        "small-multimodal, 8 parts",
     );
 }
 

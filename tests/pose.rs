@@ -84,6 +84,10 @@ fn matches_tfjs(backend: Backend) {
         })
         .collect();
     let out = session.run_raw(&frame, &geo).unwrap();
+    if backend.name() == "cpu" && rayon::current_num_threads() > 1 {
+        // The crops ran as parts that each read the whole frame.
+        assert!(session.parts() > 1, "{} parts", session.parts());
+    }
     let cells = est.config.cells * est.config.cells;
     let (mut raw, mut px) = (0f32, 0f32);
     for (k, w) in want.iter().enumerate() {

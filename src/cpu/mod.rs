@@ -251,7 +251,16 @@ pub struct CpuPlan {
     panels: BTreeMap<ValueId, Packing>,
     /// Constant 3 × 3 weights transformed for `cpu::winograd`.
     winograd: BTreeMap<ValueId, Transformed>,
+    /// Whether a run called from outside rayon's pool moves into it
+    /// ([`CpuPlan::execute`]): plans of at least [`POOL_FLOPS`].
+    in_pool: bool,
 }
+
+/// A plan's work from which a run called from outside rayon's pool moves
+/// into it: the move costs a hand-off and a wake-up (tens of microseconds,
+/// more than a whole bbox-only run at batch 1, 2 MFLOP), which each op that
+/// spreads over the cores would pay otherwise.
+const POOL_FLOPS: u64 = 20_000_000;
 
 impl CpuPlan {
     /// Plans `graph`; `reads` are the values `read` may return after a run;
@@ -273,6 +282,7 @@ impl CpuPlan {
         let inputs = BTreeMap::new();
         let (panels, winograd) = pack_weights(graph, options.cpu_winograd);
         Ok(CpuPlan {
+            in_pool: graph.flops() >= POOL_FLOPS,
             graph: graph.clone(),
             slot_of: alloc.slot_of,
             slots,
@@ -349,13 +359,17 @@ impl CpuPlan {
     }
 
     /// Every op once, inputs in `borrowed` read in place, the rest from
-    /// the plan; on a thread of rayon's pool. Called from outside it, every
-    /// op that spreads over the cores would hand its work to the pool and
-    /// sleep until it is done, a wake-up per op (MoveNet's 75 convolutions
-    /// on one crop spent a third of their time so); the run moves into the
-    /// pool once instead.
+    /// the plan; on a thread of rayon's pool where the plan is large enough.
+    /// Called from outside it, every op that spreads over the cores would
+    /// hand its work to the pool and sleep until it is done, a wake-up per
+    /// op (MoveNet's 75 convolutions on one crop spent a third of their
+    /// time so); the run moves into the pool once instead.
     fn execute(&mut self, borrowed: &[(ValueId, &[f32])]) {
-        in_pool(|| self.execute_here(borrowed))
+        if self.in_pool {
+            in_pool(|| self.execute_here(borrowed))
+        } else {
+            self.execute_here(borrowed)
+        }
     }
 
     fn execute_here(&mut self, borrowed: &[(ValueId, &[f32])]) {
@@ -435,8 +449,12 @@ impl Plan for CpuPlan {
 
     fn profile(&mut self) -> Result<Vec<KernelTime>> {
         self.graph.zero_unwritten_inputs(&mut self.inputs);
-        // In the pool, as a run is (`CpuPlan::execute`).
-        Ok(in_pool(|| self.profile_here()))
+        // Where a run is (`CpuPlan::execute`).
+        if self.in_pool {
+            Ok(in_pool(|| self.profile_here()))
+        } else {
+            Ok(self.profile_here())
+        }
     }
 
     fn read(&self, id: ValueId) -> Result<&[f32]> {

@@ -16,8 +16,11 @@ use crate::ops::ValueId;
 use crate::runtime::options::Resolved;
 use crate::runtime::plan::{Plan, RunStats};
 
-/// Samples a part holds at least when there are more parts than threads,
-/// and work: below it, each op's fixed cost (tens of microseconds for a
+/// Samples a part holds at least when there are more parts than threads
+/// and a sample is less than [`MIN_PART_FLOPS`] of work (a larger sample is
+/// a part alone: MoveNet's crops, 540 MFLOP each, ran a fifth faster one
+/// a part than four, their intermediates staying in the cache), and work:
+/// below it, each op's fixed cost (tens of microseconds for a
 /// hand-off and a small GEMM's set-up, times some 25 ops) costs more than
 /// the balance wins (bbox-only at batch 32, 2.1 MFLOP a sample, ran 9,700
 /// clips/s as 2 parts and 6,700 as 8 on 2 cores).
@@ -31,7 +34,12 @@ const MIN_PART_FLOPS: u64 = 20_000_000;
 pub fn split_parts(batch: usize, threads: usize, per_thread: usize, flops: u64) -> usize {
     let per_sample = (flops / batch.max(1) as u64).max(1);
     let min_samples = MIN_PART_FLOPS.div_ceil(per_sample) as usize;
-    let fit = batch / min_samples.max(MIN_PART_SAMPLES);
+    let floor = if per_sample >= MIN_PART_FLOPS {
+        1
+    } else {
+        MIN_PART_SAMPLES
+    };
+    let fit = batch / min_samples.max(floor);
     let parts = (threads * per_thread.max(1)).min(fit);
     if parts <= threads {
         return threads.min(batch);
@@ -69,8 +77,10 @@ pub fn cut(
 struct Part {
     plan: CpuPlan,
     samples: usize,
-    /// Whole-graph input id → this part's.
-    inputs: BTreeMap<ValueId, ValueId>,
+    /// Whole-graph input id → this part's, and whether the part reads it
+    /// whole (an input every sample shares: the pose estimator's frame, of
+    /// which each crop is cut) rather than its samples' rows.
+    inputs: BTreeMap<ValueId, (ValueId, bool)>,
     /// Whole-graph read id → this part's.
     reads: BTreeMap<ValueId, ValueId>,
 }
@@ -86,7 +96,8 @@ pub struct SplitPlan {
 impl SplitPlan {
     /// `whole` is the graph of the whole batch (its ids are the plan's), and
     /// `parts` the graphs of the parts with their sample counts, in batch
-    /// order, built by the same builder. None when a part's inputs or reads
+    /// order, built by the same builder. An input a part has whole is
+    /// shared by every sample. None when a part's other inputs or its reads
     /// are not the whole graph's cut by samples (then the whole graph must
     /// be planned as one).
     pub fn new(
@@ -107,10 +118,15 @@ impl SplitPlan {
                 whole.values[whole_id].len() / batch * samples == g.values[part_id].len()
                     && whole.values[whole_id].len().is_multiple_of(batch)
             };
+            let whole_len =
+                |id: ValueId, pid: ValueId| whole.values[id].len() == g.values[pid].len();
             let mut inputs = BTreeMap::new();
             for (name, id) in &whole.inputs {
                 match g.inputs.iter().find(|(n, _)| n == name) {
-                    Some(&(_, pid)) if cut(*id, pid) => inputs.insert(*id, pid),
+                    // A part has fewer samples than the batch, so an input
+                    // of the same length is not one of samples.
+                    Some(&(_, pid)) if whole_len(*id, pid) => inputs.insert(*id, (pid, true)),
+                    Some(&(_, pid)) if cut(*id, pid) => inputs.insert(*id, (pid, false)),
                     _ => return Ok(None),
                 };
             }
@@ -198,8 +214,13 @@ impl Plan for SplitPlan {
 }
 
 impl SplitPlan {
-    /// Input `id`'s rows of each part, with the part's id of that input.
+    /// Input `id`'s rows of each part (all of it where the parts share
+    /// it), with the part's id of that input.
     fn cut<'d>(&self, id: ValueId, data: &'d [f32]) -> Result<Vec<(ValueId, &'d [f32])>> {
+        let shared = self.parts.first().and_then(|p| p.inputs.get(&id));
+        if let Some(&(_, true)) = shared {
+            return Ok(self.parts.iter().map(|p| (p.inputs[&id].0, data)).collect());
+        }
         if !data.len().is_multiple_of(self.batch) {
             return Err(Error::input(
                 format!("value {id}"),
@@ -214,7 +235,7 @@ impl SplitPlan {
         let mut at = 0;
         let mut out = Vec::with_capacity(self.parts.len());
         for p in &self.parts {
-            let Some(&pid) = p.inputs.get(&id) else {
+            let Some(&(pid, _)) = p.inputs.get(&id) else {
                 return Err(Error::Plan(format!("value {id} is not an input")));
             };
             out.push((pid, &data[at..at + p.samples * per]));
@@ -247,12 +268,17 @@ mod tests {
         let big = 32 * 100_000_000; // 100 MFLOP a sample
                                     // 2 threads, 4 parts each: 32 samples in 8 parts of 4.
         assert_eq!(split_parts(32, 2, 4, big), 8);
-        // 16 samples: 4 parts of 4, not 8 of 2.
-        assert_eq!(split_parts(16, 2, 4, big / 2), 4);
+        // 16 samples of 5 MFLOP: 4 parts of 4, not 8 of 2.
+        assert_eq!(split_parts(16, 2, 4, 16 * 5_000_000), 4);
+        // 16 samples of 100 MFLOP: 8 parts of 2; 8 of them, a part each.
+        assert_eq!(split_parts(16, 2, 4, big / 2), 8);
+        assert_eq!(split_parts(8, 2, 4, big / 4), 8);
         // 2 MFLOP a sample: parts of at least 10, so 3, rounded to 2 threads' 2.
         assert_eq!(split_parts(32, 2, 4, 32 * 2_000_000), 2);
-        // 20 samples of 100 MFLOP on 2 threads: 5 parts of 4 round down to 4.
-        assert_eq!(split_parts(20, 2, 4, 20 * 100_000_000), 4);
+        // 20 samples of 10 MFLOP on 2 threads: 5 parts of 4 round down to 4.
+        assert_eq!(split_parts(20, 2, 4, 20 * 10_000_000), 4);
+        // Of 100 MFLOP: 8 parts (of 3 and 2), 4 a thread.
+        assert_eq!(split_parts(20, 2, 4, 20 * 100_000_000), 8);
         // Small batches still get a part per thread, never more than the samples.
         assert_eq!(split_parts(7, 2, 4, 7), 2);
         assert_eq!(split_parts(2, 2, 4, big), 2);

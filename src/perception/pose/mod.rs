@@ -134,7 +134,11 @@ impl PoseEstimator {
             .map_err(Error::Plan)?;
         let crops = crops.max(1);
         let g = self.graph(crops, frame)?;
-        let plan = backend.plan(&g.graph, &[g.heatmap, g.center, g.regress, g.offset])?;
+        let reads = [g.heatmap, g.center, g.regress, g.offset];
+        // The CPU runs the crops as parts of a few crops each, side by side
+        // (`cpu::split`): their intermediates stay in the cache.
+        let part = |n: usize| Ok(self.graph(n, frame)?.graph);
+        let plan = backend.plan_batch(&g.graph, &part, crops, &reads)?;
         Ok(PoseSession {
             config: self.config.clone(),
             plan,
@@ -251,6 +255,12 @@ impl PoseSession {
     /// The frame size it was planned for, `[height, width]`.
     pub fn frame_size(&self) -> [usize; 2] {
         self.frame
+    }
+
+    /// How many parts a submission runs as, side by side (`cpu::split`:
+    /// crops of a CPU session; 1 elsewhere).
+    pub fn parts(&self) -> usize {
+        self.plan.parts()
     }
 
     /// FLOPs per submission (all crops).
