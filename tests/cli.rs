@@ -332,6 +332,42 @@ fn profile_times_every_op_and_kernel() {
         out.contains("slowest ops") && out.contains("linear"),
         "{out}"
     );
+    // A pose estimator: crops of one frame, cut and run op by op.
+    let pose = "weights/movenet-lightning.safetensors";
+    let (ok, out, err) = vitped(&[
+        "profile",
+        "--pose",
+        pose,
+        "--frame-size",
+        "200x150",
+        "--batch",
+        "2",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("2 crops of 200x150 frames")
+            && out.contains("crop_resize")
+            && out.contains("conv2d"),
+        "{out}"
+    );
+    fails_with(
+        &[
+            "profile",
+            "--pose",
+            "weights/nanodet-g-416.safetensors",
+            "--backend",
+            "cpu",
+        ],
+        &[
+            "nanodet-g-416.safetensors",
+            "not a pose estimator",
+            "--detector",
+        ],
+    );
     fails_with(
         &["profile", "--backend", "cpu"],
         &["--preset/--model/--detector"],
