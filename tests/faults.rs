@@ -214,11 +214,19 @@ fn a_second_ctrl_c_exits_at_once_saying_what_was_not_written() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let pid = child.id() as i32;
-    // SAFETY: signals to a child this test started.
-    unsafe {
-        libc::kill(pid, libc::SIGINT);
-        std::thread::sleep(Duration::from_millis(5));
-        libc::kill(pid, libc::SIGINT);
+    let mut child = child;
+    // SAFETY (each kill): a signal to a child this test started and has
+    // not reaped (`try_wait` reaps it only once it has exited).
+    unsafe { libc::kill(pid, libc::SIGINT) };
+    // The second signal again every millisecond until the child is gone:
+    // one sent before the first is delivered merges with it, and one sent
+    // a fixed time after may come when a quick stop has already ended.
+    for _ in 0..5000 {
+        std::thread::sleep(Duration::from_millis(1));
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        unsafe { libc::kill(pid, libc::SIGINT) };
     }
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
