@@ -332,7 +332,32 @@ fn profile_times_every_op_and_kernel() {
         out.contains("slowest ops") && out.contains("linear"),
         "{out}"
     );
-    // A pose estimator: crops of one frame, cut and run op by op.
+    fails_with(
+        &["profile", "--backend", "cpu"],
+        &["--preset/--model/--detector"],
+    );
+    fails_with(
+        &["profile", "--preset", "nope", "--backend", "cpu"],
+        &["no preset `nope`", "bbox-only"],
+    );
+    fails_with(
+        &[
+            "profile",
+            "--preset",
+            "bbox-only",
+            "--runs",
+            "0",
+            "--backend",
+            "cpu",
+        ],
+        &["--runs"],
+    );
+}
+
+/// `vitped profile --pose`: a pose estimator's crops of one frame, cut and
+/// run op by op; a detector file is refused by name.
+#[test]
+fn profile_times_a_pose_estimator() {
     let pose = "weights/movenet-lightning.safetensors";
     let (ok, out, err) = vitped(&[
         "profile",
@@ -367,26 +392,6 @@ fn profile_times_every_op_and_kernel() {
             "not a pose estimator",
             "--detector",
         ],
-    );
-    fails_with(
-        &["profile", "--backend", "cpu"],
-        &["--preset/--model/--detector"],
-    );
-    fails_with(
-        &["profile", "--preset", "nope", "--backend", "cpu"],
-        &["no preset `nope`", "bbox-only"],
-    );
-    fails_with(
-        &[
-            "profile",
-            "--preset",
-            "bbox-only",
-            "--runs",
-            "0",
-            "--backend",
-            "cpu",
-        ],
-        &["--runs"],
     );
 }
 
