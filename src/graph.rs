@@ -200,14 +200,19 @@ impl Graph {
             let y = op.output_id();
             if slot_of[y].is_none() && matches!(self.values[y].kind, ValueKind::Temp) {
                 let need = self.values[y].len();
-                // Best fit: the smallest free slot that holds it, else grow the largest.
+                // Best fit: the smallest free slot that holds it, else grow
+                // the largest; a kept value gets a slot of its own size,
+                // since a free slot would lend it a larger earlier value's
+                // length for good (MoveNet's 1.4 MB of heads held 4.5 MB).
+                let reuse = !keep.contains(&y);
                 let pick = free
                     .iter()
                     .enumerate()
                     .filter(|(_, s)| slot_len[**s] >= need)
                     .min_by_key(|(_, s)| slot_len[**s])
                     .or_else(|| free.iter().enumerate().max_by_key(|(_, s)| slot_len[**s]))
-                    .map(|(fi, _)| fi);
+                    .map(|(fi, _)| fi)
+                    .filter(|_| reuse);
                 let slot = match pick {
                     Some(fi) => free.swap_remove(fi),
                     None => {
@@ -271,4 +276,46 @@ pub struct Allocation {
     pub slot_of: Vec<Option<usize>>,
     /// Length in f32 of each slot.
     pub slot_len: Vec<usize>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::{Activation, Linear};
+
+    /// `x [1, k] → y [1, n]`, a linear layer without bias.
+    fn linear(g: &mut Graph, x: ValueId, k: usize, n: usize, name: &str) -> ValueId {
+        let w = g.constant(format!("{name}.w"), vec![n, k], Arc::new(vec![0.0; n * k]));
+        let y = g.temp(name, vec![1, n]);
+        g.push(Linear {
+            x,
+            w,
+            bias: None,
+            y,
+            m: 1,
+            k,
+            n,
+            act: Activation::None,
+            residual: None,
+            norm: None,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_kept_value_gets_a_slot_of_its_own_size() {
+        // x → a (1000) → b (10) → d (10): a's slot is free when d is made.
+        let mut g = Graph::default();
+        let x = g.input("x", vec![1, 4]);
+        let a = linear(&mut g, x, 4, 1000, "a");
+        let b = linear(&mut g, a, 1000, 10, "b");
+        let d = linear(&mut g, b, 10, 10, "d");
+        // Not kept, d reuses a's slot; kept, it has one of its own length.
+        let loose = g.allocate(&[]);
+        assert_eq!(loose.slot_of[d], loose.slot_of[a]);
+        let kept = g.allocate(&[d]);
+        let slot = kept.slot_of[d].unwrap();
+        assert_eq!(kept.slot_len[slot], 10);
+        assert_ne!(kept.slot_of[d], kept.slot_of[a]);
+    }
 }

@@ -1,6 +1,7 @@
 //! The orientation estimator on the labelled vtest.avi set of
 //! tests/fixtures/orientation (258 pedestrians read by eye on enlarged
-//! crops, `tools/make_orientation_set.py`): the engine's keypoints and the
+//! crops to fit and hold out, 136 more on frames no fitting saw,
+//! `tools/make_orientation_set.py`): the engine's keypoints and the
 //! track's motion at each labelled box, held to the accuracy docs/POSE.md
 //! reports ("Orientation, measured"). `--nocapture` prints the confusion
 //! matrices.
@@ -26,7 +27,9 @@ struct Label {
     /// The track's box-centre motion, in box heights per frame.
     motion: [f32; 2],
     label: usize,
-    held_out: bool,
+    /// `fit`, `held-out` (a track never fitted on) or `fresh` (frames no
+    /// fitting saw, labelled after the thresholds were chosen).
+    split: String,
 }
 
 fn labels() -> Vec<Label> {
@@ -42,7 +45,7 @@ fn labels() -> Vec<Label> {
                 bbox: [num(2), num(3), num(4), num(5)],
                 motion: [num(6), num(7)],
                 label: CLASSES.iter().position(|c| *c == f[8]).unwrap(),
-                held_out: f[9] == "held-out",
+                split: f[9].to_string(),
             }
         })
         .collect()
@@ -116,12 +119,14 @@ fn dump(labels: &[Label], poses: &[Pose]) {
         text += &format!(",x{k},y{k},s{k}");
     }
     text.push('\n');
-    for (l, p) in labels.iter().zip(poses) {
+    // The fresh labels stay out of what rules are fitted on.
+    for (l, p) in labels.iter().zip(poses).filter(|(l, _)| l.split != "fresh") {
         let [x1, y1, x2, y2] = l.bbox;
         let h = y2 - y1;
         let [mx, my] = l.motion;
         let (t, c) = (l.track, CLASSES[l.label]);
-        text += &format!("{t},{c},{},{mx},{my},{}", l.held_out, (x2 - x1) / h);
+        let held = l.split == "held-out";
+        text += &format!("{t},{c},{held},{mx},{my},{}", (x2 - x1) / h);
         for k in p {
             text += &format!(
                 ",{:.4},{:.4},{:.3}",
@@ -148,34 +153,40 @@ fn the_estimator_is_as_right_as_measured_on_the_labelled_set() {
         .zip(&poses)
         .map(|(l, p)| orientation(p, l.bbox[3] - l.bbox[1], l.motion[0]))
         .collect();
-    let part = |held: bool| -> (Vec<&Label>, Vec<Option<Orientation>>) {
+    let part = |split: &str| -> (Vec<&Label>, Vec<Option<Orientation>>) {
         labels
             .iter()
             .zip(&said)
-            .filter(|(l, _)| l.held_out == held)
+            .filter(|(l, _)| split == "fitted" && l.split != "fresh" || l.split == split)
             .map(|(l, s)| (l, *s))
             .unzip()
     };
-    let (fit_l, fit_s) = part(false);
-    let (held_l, held_s) = part(true);
-    let (fit, held) = (confusion(&fit_l, &fit_s), confusion(&held_l, &held_s));
-    print("fit", &fit);
+    let (held_l, held_s) = part("held-out");
+    let (all_l, all_s) = part("fitted");
+    let (fresh_l, fresh_s) = part("fresh");
+    let held = confusion(&held_l, &held_s);
+    let all = confusion(&all_l, &all_s);
+    let fresh = confusion(&fresh_l, &fresh_s);
     print("held-out", &held);
-    let all = confusion(&labels.iter().collect::<Vec<_>>(), &said);
-    print("all", &all);
+    print("all fitted on", &all);
+    print("fresh", &fresh);
     // docs/POSE.md's figures for the shipped thresholds, less one label's
-    // worth: on the whole set (94 front, 97 back, 41 left, 26 right), and
-    // on the held-out part (105).
+    // worth: on the labels fitted on (94 front, 97 back, 41 left, 26
+    // right), on their held-out part (105), and on the fresh frames.
     let at_least = |got: f64, measured: f64, n: usize, what: &str| {
         assert!(
             got >= measured - 1.0 / n as f64,
             "{what}: {got:.3}, measured {measured}"
         );
     };
-    at_least(accuracy(&all), 0.953, labels.len(), "accuracy");
+    at_least(accuracy(&all), 0.953, all_l.len(), "accuracy");
     at_least(recall(&all, 2), 0.878, 41, "left recall");
     at_least(recall(&all, 3), 0.962, 26, "right recall");
     at_least(recall(&all, 0), 0.979, 94, "front recall");
     at_least(recall(&all, 1), 0.959, 97, "back recall");
     at_least(accuracy(&held), 0.914, held_l.len(), "held-out accuracy");
+    // The fresh frames (136: 58 front, 44 back, 23 left, 11 right).
+    at_least(accuracy(&fresh), 0.919, fresh_l.len(), "fresh accuracy");
+    at_least(recall(&fresh, 2), 0.869, 23, "fresh left recall");
+    at_least(recall(&fresh, 3), 0.909, 11, "fresh right recall");
 }

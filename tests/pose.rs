@@ -149,6 +149,46 @@ fn pose_matches_tfjs_on_the_gpu() {
     matches_tfjs(Backend::gpu(common::gpu()));
 }
 
+/// A CPU session planned for eight crops, a crop a part, runs three as
+/// three parts (`Plan::run_first`): the heads a three-crop session gives,
+/// to the bit, from the parts' reads copied as each part ends.
+#[test]
+fn a_session_for_eight_crops_runs_three_alone() {
+    let fx = fixture();
+    let crops: Vec<Frame> = fx["crops"].as_array().unwrap()[..3]
+        .iter()
+        .map(|c| Frame::read(Path::new(c["file"].as_str().unwrap()), 1).unwrap())
+        .collect();
+    let frame = strip(&crops);
+    let est = PoseEstimator::load(Path::new(SHIPPED)).unwrap();
+    let s = est.config.input.size;
+    let size = [frame.height, frame.width];
+    let geo: Vec<CropGeometry> = (0..3)
+        .map(|k| {
+            let mut g = CropGeometry::whole([s, s], s);
+            g.row.src[0] = k * s;
+            g
+        })
+        .collect();
+    let mut eight = est.session(&Backend::cpu(), 8, size).unwrap();
+    if rayon::current_num_threads() > 1 {
+        assert!(eight.runs_fewer(), "{} parts of 8 crops", eight.parts());
+    }
+    let mut three = est.session(&Backend::cpu(), 3, size).unwrap();
+    let (a, b) = (
+        eight.run_raw(&frame, &geo).unwrap(),
+        three.run_raw(&frame, &geo).unwrap(),
+    );
+    assert!(a.heatmap == b.heatmap && a.center == b.center);
+    assert!(a.regress == b.regress && a.offset == b.offset);
+    // Eight crops again, then three: nothing of the eight is left over.
+    let mut all = geo.clone();
+    all.extend(geo.iter().rev().chain(&geo[..2]).copied());
+    eight.run_raw(&frame, &all).unwrap();
+    let again = eight.run_raw(&frame, &geo).unwrap();
+    assert!(again.heatmap == b.heatmap && again.offset == b.offset);
+}
+
 const FRAMES: &str = "tests/fixtures/vtest-excerpt/img1";
 const TRACKS: &str = "tests/fixtures/vtest-excerpt/tracks.txt";
 

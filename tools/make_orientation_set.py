@@ -23,6 +23,11 @@ label; one not reviewed takes the motion's side. Both are printed.
 A track whose id is a multiple of HELD_OUT_EVERY is held out (`split`
 held-out), so no fitted rule sees a held-out person.
 
+The fresh set (frames no threshold was fitted on) was made so:
+
+    python3 tools/make_orientation_set.py crops --tracks RUN/tracks.txt --crops DIR --first 15 --step 20
+    python3 tools/make_orientation_set.py merge --crops DIR --reads reads-fresh.csv --fresh
+
 Needs ffmpeg; standard library otherwise.
 """
 
@@ -92,8 +97,8 @@ def extract(frames, tmp):
 
 def crops(args):
     tracks = read_tracks(args.tracks)
-    labelled = [f for f in range(STEP, max(tracks) + 1, STEP) if f in tracks]
-    frames = sorted(set(labelled + EXTRA_FRAMES))
+    labelled = [f for f in range(args.first, max(tracks) + 1, args.step) if f in tracks]
+    frames = sorted(set(labelled + (EXTRA_FRAMES if args.first == STEP else [])))
     os.makedirs(os.path.join(args.crops, "crops"), exist_ok=True)
     os.makedirs(os.path.join(FIXTURE, "frames"), exist_ok=True)
     rows = []
@@ -129,7 +134,7 @@ def cut(png, box, out):
 
 def merge(args):
     manifest = {r["id"]: r for r in csv.DictReader(open(os.path.join(args.crops, "manifest.csv")))}
-    reads = csv.DictReader(open(os.path.join(FIXTURE, "reads.csv")))
+    reads = csv.DictReader(open(os.path.join(FIXTURE, args.reads)))
     labels = {r["id"]: r["label"].strip() for r in reads}
     rows, changed = [], 0
     for ident, label in sorted(labels.items()):
@@ -147,9 +152,15 @@ def merge(args):
             changed += kept != label
             label = kept
         split = "held-out" if int(m["track"]) % HELD_OUT_EVERY == 0 else "fit"
+        split = "fresh" if args.fresh else split
         rows.append([m["frame"], m["track"], m["x1"], m["y1"], m["x2"], m["y2"],
                      m["dx"], m["dy"], label, split])
-    with open(os.path.join(FIXTURE, "labels.csv"), "w", newline="") as out:
+    path = os.path.join(FIXTURE, "labels.csv")
+    if args.fresh:
+        # Added to the labels fitted on, replacing an earlier fresh set.
+        kept = [r for r in csv.reader(open(path))][1:]
+        rows = [r for r in kept if r[9] != "fresh"] + rows
+    with open(path, "w", newline="") as out:
         w = csv.writer(out)
         w.writerow(["frame", "track", "x1", "y1", "x2", "y2", "motion_x", "motion_y", "label", "split"])
         w.writerows(rows)
@@ -163,8 +174,14 @@ def main():
     c = sub.add_parser("crops")
     c.add_argument("--tracks", required=True)
     c.add_argument("--crops", required=True)
+    c.add_argument("--first", type=int, default=STEP, help="the first frame picked")
+    c.add_argument("--step", type=int, default=STEP, help="frames between those picked")
     m = sub.add_parser("merge")
     m.add_argument("--crops", required=True)
+    m.add_argument("--reads", default="reads.csv", help="the reads by eye, in the fixture")
+    m.add_argument("--fresh", action="store_true",
+                   help="labels of frames no rule was fitted on: split `fresh`, "
+                        "added to labels.csv")
     args = ap.parse_args()
     crops(args) if args.cmd == "crops" else merge(args)
 

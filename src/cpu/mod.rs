@@ -235,7 +235,7 @@ impl Values<'_> {
 
 /// A graph made ready for the CPU: every intermediate has a slot. The
 /// slots of values read after a run are the plan's own; the others are
-/// borrowed from the running thread's [`scratch`] for the run and handed
+/// borrowed from the process's [`scratch`] for the run and handed
 /// back, so plans that run one after another (a pipeline's detector, pose
 /// sessions and model) hold the largest one's memory, not the sum.
 pub struct CpuPlan {
@@ -266,10 +266,22 @@ impl CpuPlan {
     /// Plans `graph`; `reads` are the values `read` may return after a run;
     /// `options` choose among the CPU's kernels (`Resolved::cpu_winograd`).
     pub fn new(graph: &Graph, reads: &[ValueId], options: &Resolved) -> Result<Self> {
+        Self::planned(graph, reads, options, true)
+    }
+
+    /// Like [`CpuPlan::new`], but `reads` too live in the [`scratch`] pool
+    /// and are read only as a run ends ([`CpuPlan::run_into`]): the plan
+    /// holds no memory of its values between runs (a [`split`] part, whose
+    /// reads are copied into the whole batch's at once).
+    pub fn streamed(graph: &Graph, reads: &[ValueId], options: &Resolved) -> Result<Self> {
+        Self::planned(graph, reads, options, false)
+    }
+
+    fn planned(graph: &Graph, reads: &[ValueId], options: &Resolved, keep: bool) -> Result<Self> {
         let alloc = graph.allocate(reads);
         graph.check_plan_size(&alloc)?;
         let mut kept = vec![false; alloc.slot_len.len()];
-        for &r in reads {
+        for &r in reads.iter().filter(|_| keep) {
             if let Some(s) = alloc.slot_of[r] {
                 kept[s] = true;
             }
@@ -364,23 +376,61 @@ impl CpuPlan {
     /// hand its work to the pool and sleep until it is done, a wake-up per
     /// op (MoveNet's 75 convolutions on one crop spent a third of their
     /// time so); the run moves into the pool once instead.
-    fn execute(&mut self, borrowed: &[(ValueId, &[f32])]) {
+    fn execute(&mut self, borrowed: &[(ValueId, &[f32])], out: &mut [(ValueId, &mut [f32])]) {
         if self.in_pool {
-            in_pool(|| self.execute_here(borrowed))
+            in_pool(|| self.execute_here(borrowed, out))
         } else {
-            self.execute_here(borrowed)
+            self.execute_here(borrowed, out)
         }
     }
 
-    fn execute_here(&mut self, borrowed: &[(ValueId, &[f32])]) {
+    /// The ops, then each of `out` copied from its value before the
+    /// borrowed slots go back.
+    fn execute_here(&mut self, borrowed: &[(ValueId, &[f32])], out: &mut [(ValueId, &mut [f32])]) {
         self.borrow_slots();
         for i in 0..self.graph.ops.len() {
             self.run_op(i, borrowed);
         }
+        let values = Values {
+            plan: self,
+            borrowed,
+        };
+        for (id, to) in out.iter_mut() {
+            to.copy_from_slice(values.get(*id));
+        }
         self.return_slots();
     }
 
-    /// The slots not kept, from this thread's scratch.
+    /// Runs with `inputs` read in place, and copies each read value of
+    /// `out` into its slice (of the value's length) as the run ends: the
+    /// way a [`CpuPlan::streamed`] plan is read.
+    ///
+    /// # Errors
+    /// An input or an output of the wrong length, or not the plan's.
+    pub fn run_into(
+        &mut self,
+        inputs: &[(ValueId, &[f32])],
+        out: &mut [(ValueId, &mut [f32])],
+    ) -> Result<()> {
+        for (id, data) in inputs {
+            self.graph.check_input(*id, data.len())?;
+        }
+        if inputs.is_empty() {
+            self.graph.zero_unwritten_inputs(&mut self.inputs);
+        }
+        for (id, to) in out.iter() {
+            if !self.reads.contains(id) || self.graph.values[*id].len() != to.len() {
+                return Err(Error::Plan(format!(
+                    "value {id} was not planned for reading into {} values",
+                    to.len()
+                )));
+            }
+        }
+        self.execute(inputs, out);
+        Ok(())
+    }
+
+    /// The slots not kept, from the scratch pool.
     fn borrow_slots(&mut self) {
         for (s, &n) in self.slot_len.iter().enumerate() {
             if !self.kept[s] {
@@ -389,7 +439,7 @@ impl CpuPlan {
         }
     }
 
-    /// The slots not kept, back to this thread's scratch.
+    /// The slots not kept, back to the scratch pool.
     fn return_slots(&mut self) {
         for (s, slot) in self.slots.iter_mut().enumerate() {
             if !self.kept[s] {
@@ -435,7 +485,7 @@ impl Plan for CpuPlan {
 
     fn run(&mut self) -> Result<RunStats> {
         self.graph.zero_unwritten_inputs(&mut self.inputs);
-        self.execute(&[]);
+        self.execute(&[], &mut []);
         Ok(RunStats::default())
     }
 
@@ -443,7 +493,7 @@ impl Plan for CpuPlan {
         for (id, data) in inputs {
             self.graph.check_input(*id, data.len())?;
         }
-        self.execute(inputs);
+        self.execute(inputs, &mut []);
         Ok(RunStats::default())
     }
 
@@ -458,7 +508,12 @@ impl Plan for CpuPlan {
     }
 
     fn read(&self, id: ValueId) -> Result<&[f32]> {
-        if !self.reads.contains(&id) {
+        // A streamed plan's reads are gone once the run ends.
+        let streamed = |id: ValueId| {
+            matches!(self.graph.values[id].kind, ValueKind::Temp)
+                && self.slot_of[id].is_some_and(|s| !self.kept[s])
+        };
+        if !self.reads.contains(&id) || streamed(id) {
             return Err(Error::Plan(format!(
                 "value {id} was not planned for reading"
             )));

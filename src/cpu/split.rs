@@ -139,7 +139,7 @@ impl SplitPlan {
             }
             let ids: Vec<ValueId> = part_reads.values().copied().collect();
             out.push(Part {
-                plan: CpuPlan::new(&g, &ids, options)?,
+                plan: CpuPlan::streamed(&g, &ids, options)?,
                 samples,
                 inputs,
                 reads: part_reads,
@@ -182,27 +182,30 @@ impl Plan for SplitPlan {
     }
 
     fn run(&mut self) -> Result<RunStats> {
+        let outs = part_outputs(&self.parts, &mut self.gathered, self.batch);
         self.parts
             .par_iter_mut()
-            .map(|p| p.plan.run().map(|_| ()))
+            .zip(outs)
+            .map(|(p, mut out)| p.plan.run_into(&[], &mut out))
             .collect::<Result<Vec<()>>>()?;
-        self.gather()
+        Ok(RunStats::default())
     }
 
     fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
-        // Each part reads its samples' rows of the caller's inputs in place.
-        let mut cuts: Vec<Vec<(ValueId, &[f32])>> = vec![Vec::new(); self.parts.len()];
-        for (id, data) in inputs {
-            for (cut, part) in cuts.iter_mut().zip(self.cut(*id, data)?) {
-                cut.push(part);
-            }
-        }
-        self.parts
-            .par_iter_mut()
-            .zip(cuts.par_iter())
-            .map(|(p, cut)| p.plan.run_with(cut).map(|_| ()))
-            .collect::<Result<Vec<()>>>()?;
-        self.gather()
+        self.run_parts(self.parts.len(), inputs)
+    }
+
+    fn run_first(
+        &mut self,
+        samples: usize,
+        inputs: &[(ValueId, &[f32])],
+    ) -> Option<Result<RunStats>> {
+        let mut held = 0;
+        let parts = 1 + self.parts.iter().position(|p| {
+            held += p.samples;
+            held >= samples
+        })?;
+        (held == samples).then(|| self.run_parts(parts, inputs))
     }
 
     fn read(&self, id: ValueId) -> Result<&[f32]> {
@@ -214,6 +217,25 @@ impl Plan for SplitPlan {
 }
 
 impl SplitPlan {
+    /// The first `parts` parts, each reading its samples' rows of the
+    /// caller's inputs in place.
+    fn run_parts(&mut self, parts: usize, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
+        let mut cuts: Vec<Vec<(ValueId, &[f32])>> = vec![Vec::new(); self.parts.len()];
+        for (id, data) in inputs {
+            for (cut, part) in cuts.iter_mut().zip(self.cut(*id, data)?) {
+                cut.push(part);
+            }
+        }
+        let outs = part_outputs(&self.parts, &mut self.gathered, self.batch);
+        self.parts[..parts]
+            .par_iter_mut()
+            .zip(cuts.par_iter())
+            .zip(outs)
+            .map(|((p, cut), mut out)| p.plan.run_into(cut, &mut out))
+            .collect::<Result<Vec<()>>>()?;
+        Ok(RunStats::default())
+    }
+
     /// Input `id`'s rows of each part (all of it where the parts share
     /// it), with the part's id of that input.
     fn cut<'d>(&self, id: ValueId, data: &'d [f32]) -> Result<Vec<(ValueId, &'d [f32])>> {
@@ -243,20 +265,27 @@ impl SplitPlan {
         }
         Ok(out)
     }
+}
 
-    /// Copies each part's share of every read value into the whole batch's.
-    fn gather(&mut self) -> Result<RunStats> {
-        for (id, buf) in &mut self.gathered {
-            let per = buf.len() / self.batch;
-            let mut at = 0;
-            for p in &self.parts {
-                let v = p.plan.read(p.reads[id])?;
-                buf[at..at + p.samples * per].copy_from_slice(&v[..p.samples * per]);
-                at += p.samples * per;
-            }
+/// Each part's share of every read value of the whole batch, with the
+/// part's id of it: where its plan copies its reads as its run ends (its
+/// own are in the scratch pool, `CpuPlan::streamed`).
+fn part_outputs<'g>(
+    parts: &[Part],
+    gathered: &'g mut BTreeMap<ValueId, Vec<f32>>,
+    batch: usize,
+) -> Vec<Vec<(ValueId, &'g mut [f32])>> {
+    let mut outs: Vec<Vec<(ValueId, &mut [f32])>> = parts.iter().map(|_| Vec::new()).collect();
+    for (id, buf) in gathered.iter_mut() {
+        let per = buf.len() / batch;
+        let mut rest = buf.as_mut_slice();
+        for (p, out) in parts.iter().zip(&mut outs) {
+            let (mine, tail) = std::mem::take(&mut rest).split_at_mut(p.samples * per);
+            out.push((p.reads[id], mine));
+            rest = tail;
         }
-        Ok(RunStats::default())
     }
+    outs
 }
 
 #[cfg(test)]

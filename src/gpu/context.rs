@@ -139,6 +139,13 @@ pub struct GpuContext {
 impl GpuContext {
     /// Opens the best adapter the request allows (discrete, integrated, virtual, software).
     pub fn new(req: &AdapterRequest) -> Result<Self> {
+        Self::open(&Self::adapter(req)?)
+    }
+
+    /// The adapter [`GpuContext::new`] would open, not opened: what it is
+    /// can be asked first (`Backend::auto` passes over a software one
+    /// without opening it, and lavapipe's device costs memory).
+    pub fn adapter(req: &AdapterRequest) -> Result<wgpu::Adapter> {
         // Without a named backend, GL is only a fallback: it duplicates the
         // Vulkan adapters where both exist and is the slowest path.
         let mut adapters = if req.backend.is_none() {
@@ -162,7 +169,11 @@ impl GpuContext {
                 names.join(", ")
             )));
         };
-        let adapter = &adapters[i];
+        Ok(adapters.swap_remove(i))
+    }
+
+    /// Opens a device on `adapter`.
+    pub fn open(adapter: &wgpu::Adapter) -> Result<Self> {
         let info = adapter.get_info();
         let limits = adapter.limits();
         // Where GPU memory is host memory (lavapipe, integrated GPUs), input
@@ -213,7 +224,7 @@ impl GpuContext {
 
     /// True on software rasterisers (lavapipe, WARP, SwiftShader).
     pub fn is_software(&self) -> bool {
-        self.info.device_type == wgpu::DeviceType::Cpu
+        is_software(&self.info)
     }
 
     pub(crate) fn take_error(&self) -> Result<()> {
@@ -225,11 +236,18 @@ impl GpuContext {
 
     /// Name, backend and type of the adapter.
     pub fn describe(&self) -> String {
-        format!(
-            "{} ({:?}, {:?})",
-            self.info.name, self.info.backend, self.info.device_type
-        )
+        describe(&self.info)
     }
+}
+
+/// True for software rasterisers (lavapipe, WARP, SwiftShader).
+pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
+    info.device_type == wgpu::DeviceType::Cpu
+}
+
+/// An adapter's name, backend and kind, for messages.
+pub fn describe(info: &wgpu::AdapterInfo) -> String {
+    format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
 }
 
 /// What `vitped info` shows of one adapter.

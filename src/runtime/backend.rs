@@ -98,17 +98,26 @@ impl Backend {
         options: PlanOptions,
         pass_software: bool,
     ) -> (Self, Option<String>) {
-        match GpuContext::new(req) {
-            Ok(c) if pass_software && c.is_software() => {
+        // A software adapter is passed over before a device is opened on
+        // it: lavapipe's device alone held some 50 MB for the whole run.
+        let opened = GpuContext::adapter(req).and_then(|a| {
+            let info = a.get_info();
+            if pass_software && crate::gpu::context::is_software(&info) {
+                return Ok(Err(info));
+            }
+            GpuContext::open(&a).map(Ok)
+        });
+        match opened {
+            Ok(Err(info)) => {
                 let why = format!(
                     "the only GPU adapter is {}, a software rasteriser that runs these models \
                      slower than the CPU backend (`vitped bench`); running the CPU backend \
                      (`Backend::gpu` runs the adapter)",
-                    c.describe()
+                    crate::gpu::context::describe(&info)
                 );
                 (Backend::cpu().with_options(options), Some(why))
             }
-            Ok(c) => (Backend::gpu(Arc::new(c)).with_options(options), None),
+            Ok(Ok(c)) => (Backend::gpu(Arc::new(c)).with_options(options), None),
             Err(e) => {
                 let why = format!("{e}\nnotice: running the CPU backend instead");
                 (Backend::cpu().with_options(options), Some(why))

@@ -37,6 +37,18 @@ pub trait Plan: Send {
         }
         self.run()
     }
+    /// Runs only the batch's first `samples` samples, where they are whole
+    /// parts of a batch cut into parts (`cpu::split`): the other parts do
+    /// not run, and the reads hold those samples only. `inputs` are the
+    /// whole batch's. None where the plan cannot (then run it whole).
+    fn run_first(
+        &mut self,
+        samples: usize,
+        inputs: &[(ValueId, &[f32])],
+    ) -> Option<Result<RunStats>> {
+        let _ = (samples, inputs);
+        None
+    }
     /// A value planned for reading, as of the last run.
     fn read(&self, id: ValueId) -> Result<&[f32]>;
     /// Compute dispatches per run, for plans that have them (GPU).

@@ -147,7 +147,6 @@ impl PoseEstimator {
             crops,
             frame,
             flops: g.graph.flops(),
-            pixels: vec![0.0; frame[0] * frame[1] * 3],
             table: vec![0.0; crops * CROP_ROW],
         })
     }
@@ -242,7 +241,6 @@ pub struct PoseSession {
     crops: usize,
     frame: [usize; 2],
     flops: u64,
-    pixels: Vec<f32>,
     table: Vec<f32>,
 }
 
@@ -261,6 +259,13 @@ impl PoseSession {
     /// crops of a CPU session; 1 elsewhere).
     pub fn parts(&self) -> usize {
         self.plan.parts()
+    }
+
+    /// Whether a run of fewer crops than [`PoseSession::capacity`] costs
+    /// only those crops (a CPU session of a crop a part): one such session
+    /// serves every count up to it.
+    pub fn runs_fewer(&self) -> bool {
+        self.plan.parts() == self.crops
     }
 
     /// FLOPs per submission (all crops).
@@ -285,7 +290,8 @@ impl PoseSession {
                 format!("{} crops given; 1 to {} per run", crops.len(), self.crops),
             ));
         }
-        if [frame.height, frame.width] != self.frame || frame.rgb.len() != self.pixels.len() {
+        let frame_len = self.frame[0] * self.frame[1] * 3;
+        if [frame.height, frame.width] != self.frame || frame.rgb.len() != frame_len {
             return Err(Error::input(
                 "frames",
                 format!(
@@ -296,13 +302,15 @@ impl PoseSession {
         }
         // Only the crops' source rectangles: the crop op reads nothing
         // else (`ops::CropResize`), and a whole 768×576 frame as f32 is
-        // 5.3 MB written, and pushed through the cache, on every run.
+        // 5.3 MB written, and pushed through the cache, on every run. The
+        // buffer is the scratch pool's, shared by every session size.
+        let mut pixels = crate::cpu::scratch::take(frame_len);
         let width = frame.width;
         for c in crops {
             let [x, y, w, h] = c.row.src;
             for row in y..y + h {
                 let span = (row * width + x) * 3..(row * width + x + w) * 3;
-                let (to, from) = (&mut self.pixels[span.clone()], &frame.rgb[span]);
+                let (to, from) = (&mut pixels[span.clone()], &frame.rgb[span]);
                 to.iter_mut()
                     .zip(from)
                     .for_each(|(d, &s)| *d = f32::from(s));
@@ -314,9 +322,15 @@ impl PoseSession {
         }
         // Unused rows copy nothing: a 0×0 target rectangle.
         let [fr, tb] = [self.ids[0], self.ids[1]];
-        self.plan
-            .run_with(&[(fr, &self.pixels), (tb, &self.table)])?;
         let n = crops.len();
+        let inputs = [(fr, &pixels[..frame_len]), (tb, &self.table[..])];
+        // A CPU session of a crop a part runs only the crops given.
+        let ran = match self.plan.run_first(n, &inputs) {
+            Some(ran) => ran,
+            None => self.plan.run_with(&inputs),
+        };
+        crate::cpu::scratch::give(pixels);
+        ran?;
         let cells = self.config.cells * self.config.cells;
         let read = |id: ValueId, ch: usize| -> Result<Vec<f32>> {
             Ok(self.plan.read(id)?[..n * cells * ch].to_vec())

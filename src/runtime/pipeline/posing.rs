@@ -37,6 +37,10 @@ fn rows_for(n: usize) -> usize {
     }
 }
 
+/// The CPU's session for 1 to 8 crops, where it runs only those given
+/// ([`PoseSession::runs_fewer`]).
+const FEWER_ROWS: usize = 8;
+
 /// Every session size [`rows_for`] gives.
 fn all_rows() -> Vec<usize> {
     let mut v: Vec<usize> = (1..=8).collect();
@@ -70,12 +74,27 @@ impl Posing {
         (self.sessions.len(), self.held.len())
     }
 
-    /// Plans every session size for `[height, width]` frames.
+    /// Plans every session size [`Posing::rows`] may pick for
+    /// `[height, width]` frames.
     pub(super) fn prepare(&mut self, backend: &Backend, size: [usize; 2]) -> Result<()> {
-        for rows in all_rows() {
+        for n in all_rows() {
+            let rows = self.rows(backend, n, size)?;
             self.session(backend, rows, size)?;
         }
         Ok(())
+    }
+
+    /// The session size that runs `n` crops: [`rows_for`], or on the CPU
+    /// the [`FEWER_ROWS`] session where it runs only the crops given: one
+    /// session's memory instead of eight (each holds its reads for every
+    /// crop it may run, 1.4 MB a crop).
+    fn rows(&mut self, backend: &Backend, n: usize, size: [usize; 2]) -> Result<usize> {
+        let rows = rows_for(n);
+        if rows >= FEWER_ROWS || backend.is_gpu() {
+            return Ok(rows);
+        }
+        let fewer = self.session(backend, FEWER_ROWS, size)?.runs_fewer();
+        Ok(if fewer { FEWER_ROWS } else { rows })
     }
 
     fn session(
@@ -124,8 +143,10 @@ impl Posing {
             .map(|(d, _)| d.bbox.map(|v| v as f32))
             .collect();
         let mut fresh = Vec::with_capacity(boxes.len());
+        let size = [frame.height, frame.width];
         for chunk in boxes.chunks(MAX_CROPS) {
-            let s = self.session(backend, rows_for(chunk.len()), [frame.height, frame.width])?;
+            let rows = self.rows(backend, chunk.len(), size)?;
+            let s = self.session(backend, rows, size)?;
             fresh.extend(s.estimate(frame, chunk)?);
         }
         let mut fresh = fresh.into_iter();
