@@ -27,7 +27,7 @@ pub struct DetectorArgs {
     /// At most this many boxes per frame
     #[arg(long, default_value_t = DecodeOptions::default().max_detections)]
     pub max_per_frame: usize,
-    /// Frames per detector run (default 4; 1 for a live source, whose frames cannot wait for the next ones)
+    /// Frames per detector run (default: 1 for predict, whose frames wait for no other; 4 for detect)
     #[arg(long)]
     pub detect_batch: Option<usize>,
 }

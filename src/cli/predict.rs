@@ -182,7 +182,7 @@ fn set_up(a: &PredictArgs, model: Option<&vitped::model::Model>) -> Result<Setup
     let (frames, video) = (a.frames.as_deref(), a.video.as_deref());
     let mut source = super::detect::open_source(frames, video, a.strict, (live, a.realtime))?;
     let size = source.frame_size()?;
-    let tracking = tracking(a, source.is_live())?;
+    let tracking = tracking(a)?;
     let given = match &tracking {
         Tracking::Given(t) => {
             let path = a.tracks.as_deref().unwrap_or(Path::new("--tracks"));
@@ -667,9 +667,11 @@ fn name_batch_flag(e: Error, flag: &str) -> Error {
 }
 
 /// Where the tracks come from: `--tracks`, `--detections` through the
-/// tracker, or the detector and the tracker (one frame a run for a `live`
-/// source unless --detect-batch says).
-fn tracking(a: &PredictArgs, live: bool) -> Result<Tracking> {
+/// tracker, or the detector and the tracker (one frame a run unless
+/// --detect-batch says: a frame then waits for no other, and on 2 cores
+/// of an AMD EPYC the whole of vtest.avi with pose ran 1.15× as fast as
+/// with 4, in 20 % less memory, docs/PERFORMANCE.md).
+fn tracking(a: &PredictArgs) -> Result<Tracking> {
     let tracker = TrackerOptions::default();
     Ok(match (&a.tracks, &a.detections) {
         (Some(t), _) => Tracking::Given(Tracks::read(t)?),
@@ -679,10 +681,7 @@ fn tracking(a: &PredictArgs, live: bool) -> Result<Tracking> {
             Tracking::Detect {
                 detector: Box::new(a.detector.load()?),
                 decode: o.decode,
-                batch: match (live, a.detector.detect_batch) {
-                    (true, None) => 1,
-                    _ => o.batch,
-                },
+                batch: a.detector.detect_batch.map_or(1, |_| o.batch),
                 // A box --min-score keeps is one that may start a track.
                 tracker: TrackerOptions {
                     high_score: f64::from(o.decode.score_threshold),
