@@ -1017,3 +1017,48 @@ fn encoder_block_matches_cpu() {
         );
     }
 }
+
+/// A CPU plan keeps a weight it reads packed only as its panels: the
+/// graph's copy of it is not held twice, and the run still equals the
+/// reference's.
+#[test]
+fn a_cpu_plan_holds_a_packed_weight_once() {
+    let (m, k, n) = (5, 24, 40);
+    let mut rng = Rng::new(7);
+    let mut g = Graph::default();
+    let x = g.input("x", vec![m, k]);
+    let w_data = Arc::new(rng.vec_uniform(n * k, 0.3));
+    let w = g.constant("w", vec![n, k], w_data.clone());
+    let y = g.temp("y", vec![m, n]);
+    g.push(Linear {
+        x,
+        w,
+        bias: None,
+        y,
+        m,
+        k,
+        n,
+        act: Activation::None,
+        residual: None,
+        norm: None,
+    })
+    .unwrap();
+    let xs = data(&mut rng, m * k);
+    let mut cpu = vitped::runtime::backend::Backend::cpu()
+        .plan(&g, &[y])
+        .unwrap();
+    let mut reference = vitped::runtime::backend::Backend::reference()
+        .plan(&g, &[y])
+        .unwrap();
+    drop(g);
+    // The test's own and the reference plan's: the CPU plan holds panels.
+    assert_eq!(Arc::strong_count(&w_data), 2);
+    cpu.run_with(&[(x, &xs)]).unwrap();
+    reference.run_with(&[(x, &xs)]).unwrap();
+    assert_close(
+        cpu.read(y).unwrap(),
+        reference.read(y).unwrap(),
+        TOL,
+        "packed linear",
+    );
+}

@@ -582,6 +582,8 @@ fn the_depthwise_conv_matches_the_reference_at_odd_shapes() {
         (1, 9, 14, 8, 3, 1, [1, 1, 1, 1], false, A::LeakyRelu(0.2)),
         // A per-channel scale and shift (1×1), and a 1×1 with padding.
         (2, 4, 5, 3, 1, 1, [0, 0, 0, 0], true, A::None),
+        // 63 pixels: three lines of 16 and 15 left, no bias, clamped.
+        (1, 7, 9, 3, 1, 1, [0, 0, 0, 0], false, A::Relu6),
         (1, 4, 5, 20, 1, 1, [1, 0, 0, 1], true, A::Relu),
     ] {
         let op = common::conv_op([b, h, w, c, c], [k, k], s, pad, c, bias, act);

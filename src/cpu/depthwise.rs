@@ -75,15 +75,35 @@ pub fn depthwise_on(
 }
 
 /// `y = act(x · w[ch] + bias[ch])` per channel: a 1×1 depthwise
-/// convolution (the pose input's normalisation).
+/// convolution (the pose input's normalisation, 3 channels). The weights
+/// are repeated over 16 pixels, so the compiler's vectors span whole
+/// lines however few the channels (a loop per pixel ran 1 GFLOP/s).
 fn scale_shift(act: ConvActivation, x: &[f32], w: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+    const PIXELS: usize = 16;
     let c = w.len();
-    for (yp, xp) in y.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
-        for ch in 0..c {
-            yp[ch] = xp[ch] * w[ch] + bias.map_or(0.0, |b| b[ch]);
+    let line = c * PIXELS;
+    let wl: Vec<f32> = w.iter().copied().cycle().take(line).collect();
+    let bl: Vec<f32> = match bias {
+        Some(b) => b.iter().copied().cycle().take(line).collect(),
+        None => vec![0.0; line],
+    };
+    let mut ys = y.chunks_exact_mut(line);
+    let mut xs = x.chunks_exact(line);
+    for (yl, xl) in (&mut ys).zip(&mut xs) {
+        for i in 0..line {
+            yl[i] = xl[i] * wl[i] + bl[i];
         }
-        activate_in_place(act, yp);
     }
+    // The last pixels: a line's start, so channel i % c is weight i's.
+    for ((d, &v), (&wv, &bv)) in ys
+        .into_remainder()
+        .iter_mut()
+        .zip(xs.remainder())
+        .zip(wl.iter().zip(&bl))
+    {
+        *d = v * wv + bv;
+    }
+    activate_in_place(act, y);
 }
 
 /// An output row's function on explicit vectors, where `isa` has them and

@@ -295,7 +295,7 @@ impl CpuPlan {
         let (panels, winograd) = pack_weights(graph, options.cpu_winograd);
         Ok(CpuPlan {
             in_pool: graph.flops() >= POOL_FLOPS,
-            graph: graph.clone(),
+            graph: without_packed(graph, reads, &panels, &winograd),
             slot_of: alloc.slot_of,
             slots,
             slot_len: alloc.slot_len,
@@ -315,6 +315,41 @@ impl CpuPlan {
             ValueKind::Temp => &self.slots[self.slot_of[id].expect("unallocated value")][..len],
         }
     }
+}
+
+/// `graph` without the data of the constants every op reads packed: the
+/// kernels read the panels or the Winograd transform instead, and the
+/// plan's copy of the graph would keep the weights alive beside them (the
+/// detector's 15 MB, its 3 × 3 weights four times over once transformed).
+/// A constant some op reads as it is, or the caller reads, keeps its data.
+fn without_packed(
+    graph: &Graph,
+    reads: &[ValueId],
+    panels: &BTreeMap<ValueId, Packing>,
+    winograd: &BTreeMap<ValueId, Transformed>,
+) -> Graph {
+    let mut packed = std::collections::BTreeSet::new();
+    let mut raw: std::collections::BTreeSet<ValueId> = reads.iter().copied().collect();
+    for op in &graph.ops {
+        let w = op
+            .packed_weight()
+            .map(|p| p.w)
+            .filter(|w| panels.contains_key(w) || winograd.contains_key(w));
+        for id in op.inputs() {
+            if Some(id) == w {
+                packed.insert(id);
+            } else {
+                raw.insert(id);
+            }
+        }
+    }
+    let mut g = graph.clone();
+    for id in packed.difference(&raw) {
+        if let ValueKind::Const(_) = g.values[*id].kind {
+            g.values[*id].kind = ValueKind::Const(Arc::new(Vec::new()));
+        }
+    }
+    g
 }
 
 /// A weight as a kernel reads it, and the tile it is packed for; shared by
