@@ -668,9 +668,9 @@ fn name_batch_flag(e: Error, flag: &str) -> Error {
 
 /// Where the tracks come from: `--tracks`, `--detections` through the
 /// tracker, or the detector and the tracker (one frame a run unless
-/// --detect-batch says: a frame then waits for no other, and on 2 cores
-/// of an AMD EPYC the whole of vtest.avi with pose ran 1.15× as fast as
-/// with 4, in 20 % less memory, docs/PERFORMANCE.md).
+/// --detect-batch says: a frame then waits for no other; on vtest.avi
+/// with pose, the frames/s of 4-frame batches at under half the latency
+/// and 20 % less memory, docs/PERFORMANCE.md).
 fn tracking(a: &PredictArgs) -> Result<Tracking> {
     let tracker = TrackerOptions::default();
     Ok(match (&a.tracks, &a.detections) {
