@@ -62,27 +62,37 @@ fn strip(crops: &[Frame]) -> Frame {
     Frame::new(1, w, s, rgb)
 }
 
+/// The fixture's crop images.
+fn read_crops(crops: &[Value]) -> Vec<Frame> {
+    crops
+        .iter()
+        .map(|c| Frame::read(Path::new(c["file"].as_str().unwrap()), 1).unwrap())
+        .collect()
+}
+
+/// Each of `n` crops of side `s`, side by side in [`strip`]'s frame, whole.
+fn side_by_side(n: usize, s: usize) -> Vec<CropGeometry> {
+    (0..n)
+        .map(|k| {
+            let mut g = CropGeometry::whole([s, s], s);
+            g.row.src[0] = k * s;
+            g
+        })
+        .collect()
+}
+
 fn matches_tfjs(backend: Backend) {
     let fx = fixture();
     let every = fx["sample_every"].as_u64().unwrap() as usize;
     let want = fx["crops"].as_array().unwrap();
-    let crops: Vec<Frame> = want
-        .iter()
-        .map(|c| Frame::read(Path::new(c["file"].as_str().unwrap()), 1).unwrap())
-        .collect();
+    let crops = read_crops(want);
     let frame = strip(&crops);
     let est = PoseEstimator::load(Path::new(SHIPPED)).unwrap();
     let s = est.config.input.size;
     let mut session = est
         .session(&backend, crops.len(), [frame.height, frame.width])
         .unwrap();
-    let geo: Vec<CropGeometry> = (0..crops.len())
-        .map(|k| {
-            let mut g = CropGeometry::whole([s, s], s);
-            g.row.src[0] = k * s;
-            g
-        })
-        .collect();
+    let geo = side_by_side(crops.len(), s);
     let out = session.run_raw(&frame, &geo).unwrap();
     if backend.name() == "cpu" && rayon::current_num_threads() > 1 {
         // The crops ran as parts that each read the whole frame.
@@ -155,21 +165,12 @@ fn pose_matches_tfjs_on_the_gpu() {
 #[test]
 fn a_session_for_eight_crops_runs_three_alone() {
     let fx = fixture();
-    let crops: Vec<Frame> = fx["crops"].as_array().unwrap()[..3]
-        .iter()
-        .map(|c| Frame::read(Path::new(c["file"].as_str().unwrap()), 1).unwrap())
-        .collect();
+    let crops = read_crops(&fx["crops"].as_array().unwrap()[..3]);
     let frame = strip(&crops);
     let est = PoseEstimator::load(Path::new(SHIPPED)).unwrap();
     let s = est.config.input.size;
     let size = [frame.height, frame.width];
-    let geo: Vec<CropGeometry> = (0..3)
-        .map(|k| {
-            let mut g = CropGeometry::whole([s, s], s);
-            g.row.src[0] = k * s;
-            g
-        })
-        .collect();
+    let geo = side_by_side(3, s);
     let mut eight = est.session(&Backend::cpu(), 8, size).unwrap();
     if rayon::current_num_threads() > 1 {
         assert!(eight.runs_fewer(), "{} parts of 8 crops", eight.parts());

@@ -525,10 +525,7 @@ impl Plan for CpuPlan {
     }
 
     fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
-        for (id, data) in inputs {
-            self.graph.check_input(*id, data.len())?;
-        }
-        self.execute(inputs, &mut []);
+        self.run_into(inputs, &mut [])?;
         Ok(RunStats::default())
     }
 

@@ -182,13 +182,8 @@ impl Plan for SplitPlan {
     }
 
     fn run(&mut self) -> Result<RunStats> {
-        let outs = part_outputs(&self.parts, &mut self.gathered, self.batch);
-        self.parts
-            .par_iter_mut()
-            .zip(outs)
-            .map(|(p, mut out)| p.plan.run_into(&[], &mut out))
-            .collect::<Result<Vec<()>>>()?;
-        Ok(RunStats::default())
+        // Each part reads what write_input gave it.
+        self.run_parts(self.parts.len(), &[])
     }
 
     fn run_with(&mut self, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
@@ -218,7 +213,7 @@ impl Plan for SplitPlan {
 
 impl SplitPlan {
     /// The first `parts` parts, each reading its samples' rows of the
-    /// caller's inputs in place.
+    /// caller's inputs in place (none: those written before).
     fn run_parts(&mut self, parts: usize, inputs: &[(ValueId, &[f32])]) -> Result<RunStats> {
         let mut cuts: Vec<Vec<(ValueId, &[f32])>> = vec![Vec::new(); self.parts.len()];
         for (id, data) in inputs {

@@ -98,30 +98,26 @@ impl Backend {
         options: PlanOptions,
         pass_software: bool,
     ) -> (Self, Option<String>) {
-        // A software adapter is passed over before a device is opened on
-        // it: lavapipe's device alone held some 50 MB for the whole run.
-        let opened = GpuContext::adapter(req).and_then(|a| {
-            let info = a.get_info();
-            if pass_software && crate::gpu::context::is_software(&info) {
-                return Ok(Err(info));
-            }
-            GpuContext::open(&a).map(Ok)
-        });
-        match opened {
-            Ok(Err(info)) => {
-                let why = format!(
-                    "the only GPU adapter is {}, a software rasteriser that runs these models \
-                     slower than the CPU backend (`vitped bench`); running the CPU backend \
-                     (`Backend::gpu` runs the adapter)",
-                    crate::gpu::context::describe(&info)
-                );
-                (Backend::cpu().with_options(options), Some(why))
-            }
-            Ok(Ok(c)) => (Backend::gpu(Arc::new(c)).with_options(options), None),
-            Err(e) => {
-                let why = format!("{e}\nnotice: running the CPU backend instead");
-                (Backend::cpu().with_options(options), Some(why))
-            }
+        use crate::gpu::context::{describe, is_software};
+        let cpu = |why: String| (Backend::cpu().with_options(options.clone()), Some(why));
+        let failed = |e: crate::Error| cpu(format!("{e}\nnotice: running the CPU backend instead"));
+        // A software adapter is passed over before a device is opened on it.
+        let adapter = match GpuContext::adapter(req) {
+            Ok(a) => a,
+            Err(e) => return failed(e),
+        };
+        let info = adapter.get_info();
+        if pass_software && is_software(&info) {
+            return cpu(format!(
+                "the only GPU adapter is {}, a software rasteriser that runs these models \
+                 slower than the CPU backend (`vitped bench`); running the CPU backend \
+                 (`Backend::gpu` runs the adapter)",
+                describe(&info)
+            ));
+        }
+        match GpuContext::open(&adapter) {
+            Ok(c) => (Backend::gpu(Arc::new(c)).with_options(options), None),
+            Err(e) => failed(e),
         }
     }
 

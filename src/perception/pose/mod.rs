@@ -265,7 +265,7 @@ impl PoseSession {
     /// only those crops (a CPU session of a crop a part): one such session
     /// serves every count up to it.
     pub fn runs_fewer(&self) -> bool {
-        self.plan.parts() == self.crops
+        self.parts() == self.crops
     }
 
     /// FLOPs per submission (all crops).
